@@ -1,0 +1,70 @@
+# The paper's example (section 4) and the project's defaults for what the paper leaves open.
+# ROS 2 parameter-file form: `--ros-args --params-file config/paper.yaml` on a Jazzy machine;
+# read directly by `hyst`. This file is the single source of default values: the nodes and
+# tools take every default from here (other files in config/ override parts of it).
+/plant:
+  ros__parameters:
+    model: single_link_arm
+    inertia_kg_m2: 0.5          # M
+    link_mass_kg: 1.0           # m_1
+    link_length_m: 1.0          # l
+    gravity_m_s2: 9.8           # g
+    motor_inductance_h: 0.5     # arm_with_motor only
+    motor_resistance_ohm: 1.0   # arm_with_motor only
+    motor_back_emf_n_m_s: 0.2   # arm_with_motor only
+    disturbance_amplitude: 1.0  # d_2 = sin t
+    disturbance_frequency_rad_s: 1.0
+    hysteresis_m: 1.0
+    hysteresis_gamma: 4.125
+    hysteresis_c: 0.432
+    hysteresis_u0: 0.0
+    hysteresis_v0: 0.0
+    initial_state: [0.5, 0.0]   # zeta_1(0) rad, zeta_2(0) rad/s
+    joint_name: joint1
+    physics_substeps: 10
+    control_period_s: 0.001
+    mode: lockstep
+    command_timeout_s: 0.05
+    wait_for_subscribers: 0
+    qos_depth: 1000
+
+/controller:
+  ros__parameters:
+    method: command_filter
+    gains_k: [10.0, 10.0]
+    gains_a: [1.0, 1.0]
+    adaptation_rho: 0.5
+    adaptation_beta: 2.0
+    control_gains_g: [1.0, 2.0]   # g_1 = 1, g_2 = 1/M
+    hysteresis_gamma: 4.125
+    filter_omega_n_rad_s: 50.0
+    filter_tau: 0.9
+    dsc_filter_time_constant_s: 0.02
+    rbf_grid_min: -2.0
+    rbf_grid_max: 2.0
+    rbf_points_per_dim: 5
+    rbf_width: 1.0
+    cross_term_sign: corrected
+    reference_kind: sine
+    reference_amplitudes_rad: [0.5]
+    reference_frequencies_rad_s: [2.0]
+    reference_phases_rad: [0.0]
+    reference_offset_rad: 0.0
+    reference_step_height_rad: 0.5
+    reference_step_start_s: 1.0
+    reference_step_rise_s: 0.5
+    control_rate_hz: 1000.0
+    output_limit: 0.0             # 0: no limit
+    joint_name: joint1
+    state_timeout_s: 0.1
+    safe_command: 0.0
+    wait_for_subscribers: 0
+    wait_for_state_subscribers: 0
+    qos_depth: 1000
+
+/experiment:
+  ros__parameters:
+    t_end_s: 20.0
+    metric_window_start_s: 5.0
+    metric_window_end_s: 20.0
+    signal_bound: 1000.0

@@ -1,0 +1,1 @@
+"""Adaptive command-filter controller: ROS-free core and the ROS 2 controller node."""

@@ -1,0 +1,86 @@
+"""
+Reading ROS 2 parameter files (``/node: ros__parameters: ...``) without ROS.
+
+The same YAML files are passed to the nodes with ``--ros-args --params-file`` on a Jazzy
+machine and read here by the project's tools. :func:`default_param_file` finds the installed
+or source copy of ``config/paper.yaml``, the single source of default values.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+import sys
+from typing import Any
+
+import yaml
+
+from adaptive_ctrl.paramspec import ConfigError
+
+DEFAULT_FILE_NAME = 'paper.yaml'
+
+
+def load_param_file(path: Path) -> dict[str, dict[str, Any]]:
+    """
+    Return ``{'/node': {param: value}}`` from a ROS 2 parameter file.
+
+    Node keys are normalised to a leading slash. :raises ConfigError: naming the file and
+    the problem (unreadable, not a mapping, no ``ros__parameters``).
+    """
+    try:
+        text = Path(path).read_text(encoding='utf-8')
+    except OSError as exc:
+        raise ConfigError(f'cannot read parameter file {path}: {exc.strerror}') from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ConfigError(f'parameter file {path} is not valid YAML: {exc}') from None
+    if not isinstance(data, dict):
+        raise ConfigError(f'parameter file {path} must be a mapping of node names')
+    out: dict[str, dict[str, Any]] = {}
+    for node, body in data.items():
+        key = str(node) if str(node).startswith('/') else '/' + str(node)
+        if not isinstance(body, dict) or 'ros__parameters' not in body:
+            raise ConfigError(f'parameter file {path}: section {key} has no ros__parameters')
+        params = body['ros__parameters']
+        if not isinstance(params, dict):
+            raise ConfigError(f'parameter file {path}: {key}.ros__parameters is not a mapping')
+        out[key] = dict(params)
+    return out
+
+
+def default_param_file() -> Path:
+    """
+    Return the path of the default parameter file ``paper.yaml``.
+
+    Looked up in the ament share directory of ``adaptive_ctrl`` (colcon install), then under
+    ``sys.prefix/share`` (pip install), then in the source tree's ``config/``.
+    :raises ConfigError: if none exists.
+    """
+    candidates: list[Path] = []
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        candidates.append(Path(get_package_share_directory('adaptive_ctrl')) / 'config')
+    except Exception:  # noqa: BLE001 - ament index absent or package not registered
+        pass
+    candidates.append(Path(sys.prefix) / 'share' / 'adaptive_ctrl' / 'config')
+    candidates.append(Path(__file__).resolve().parents[3] / 'config')
+    for folder in candidates:
+        path = folder / DEFAULT_FILE_NAME
+        if path.is_file():
+            return path
+    raise ConfigError(
+        f'default parameter file {DEFAULT_FILE_NAME} not found in: '
+        + ', '.join(str(c) for c in candidates))
+
+
+def merged_section(section: str, override_file: Path | None = None) -> dict[str, Any]:
+    """
+    Return the defaults of ``section`` updated with the same section of ``override_file``.
+
+    Unknown names in the override are kept so that validation reports them.
+    """
+    defaults = load_param_file(default_param_file())
+    values = dict(defaults.get(section, {}))
+    if override_file is not None:
+        values.update(load_param_file(override_file).get(section, {}))
+    return values

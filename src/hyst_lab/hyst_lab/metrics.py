@@ -1,0 +1,93 @@
+"""
+Closed-loop run data and the metrics reported by ``hyst sim`` and ``hyst analyze``.
+
+Definitions (samples k = 0..N-1 at the control instants t_k, e_1 = zeta_1 - zeta_d):
+
+- ``rms_e1``, ``max_abs_e1``: over samples with ``window_s[0] <= t_k <= window_s[1]``;
+- ``iae_e1`` = sum_k |e_1(t_k)| dt over the whole run (rectangle rule, dt = control period);
+- ``peak_abs_v``, ``peak_abs_u``: max |v_k|, max |u_k| (u_k = torque applied on [t_k, t_k+1));
+- ``theta_hat_max``: max over k and over the adaptive parameters of theta_hat;
+- ``bounded``: the run completed and every signal stayed finite with |.| < bound.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import math
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+FloatArray = npt.NDArray[np.float64]
+
+
+@dataclass
+class RunData:
+    """
+    Sampled signals of one closed-loop run.
+
+    :param method: controller method.
+    :param dt_s: control period.
+    :param time_s: (N,) control instants.
+    :param state: (N, n) measured state at t_k.
+    :param v: (N,) command applied on [t_k, t_k+1).
+    :param u: (N,) hysteresis output applied on [t_k, t_k+1).
+    :param fields: controller diagnostics, name -> (N,) array (see the controllers).
+    :param completed: False if the run stopped early (divergence, bound exceeded).
+    :param note: why the run stopped early, if it did.
+    """
+
+    method: str
+    dt_s: float
+    time_s: FloatArray
+    state: FloatArray
+    v: FloatArray
+    u: FloatArray
+    fields: dict[str, FloatArray]
+    completed: bool = True
+    note: str = ''
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def e1(self) -> FloatArray:
+        """Return the tracking error e_1."""
+        return self.fields['e_1']
+
+    def theta_columns(self) -> list[str]:
+        """Return the names of the adaptive-parameter fields."""
+        return [k for k in self.fields if k.startswith('theta_hat')]
+
+
+def compute_metrics(run: RunData, window_s: tuple[float, float], bound: float,
+                    t_end_s: float) -> dict[str, Any]:
+    """Return the metrics dictionary (keys as in the module docstring)."""
+    t = run.time_s
+    e1 = run.e1
+    mask = (t >= window_s[0]) & (t <= window_s[1])
+    win = e1[mask]
+    theta = np.concatenate([run.fields[c] for c in run.theta_columns()]) if \
+        run.theta_columns() else np.zeros(0)
+    signals = [run.state.ravel(), run.v, run.u, theta, e1]
+    finite = all(bool(np.all(np.isfinite(s))) for s in signals)
+    peak = max((float(np.max(np.abs(s))) for s in signals if s.size), default=0.0)
+    bounded = bool(run.completed and finite and peak < bound)
+    return {
+        'method': run.method,
+        't_end_s': float(t_end_s),
+        'window_s': [float(window_s[0]), float(window_s[1])],
+        'samples': int(t.size),
+        'rms_e1': _or_nan(float(np.sqrt(np.mean(win * win))) if win.size else math.nan),
+        'max_abs_e1': _or_nan(float(np.max(np.abs(win))) if win.size else math.nan),
+        'iae_e1': _or_nan(float(np.sum(np.abs(e1)) * run.dt_s)),
+        'peak_abs_v': _or_nan(float(np.max(np.abs(run.v))) if run.v.size else math.nan),
+        'peak_abs_u': _or_nan(float(np.max(np.abs(run.u))) if run.u.size else math.nan),
+        'theta_hat_max': _or_nan(float(np.max(theta)) if theta.size else math.nan),
+        'bounded': bounded,
+        'completed': bool(run.completed),
+    }
+
+
+def _or_nan(x: float) -> float | None:
+    """Return ``x``, or None for NaN so that JSON output stays valid."""
+    return None if math.isnan(x) else x

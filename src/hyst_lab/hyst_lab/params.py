@@ -1,0 +1,124 @@
+"""
+Run configuration: the plant, controller and experiment sections of one parameter file.
+
+``load_run_config(path)`` reads ``config/paper.yaml`` (the defaults) and overlays the given
+file, validates all three sections and checks that they agree with each other.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from adaptive_ctrl.config import ControllerConfig
+from adaptive_ctrl.param_file import default_param_file, load_param_file
+from adaptive_ctrl.paramspec import ConfigError, ParamSpec, validate_params
+from hyst_sim.config import PlantConfig
+
+EXPERIMENT_SECTION = '/experiment'
+KNOWN_SECTIONS = ('/plant', '/controller', EXPERIMENT_SECTION)
+
+EXPERIMENT_PARAMS: tuple[ParamSpec, ...] = (
+    ParamSpec('t_end_s', 'double', 'run length [s]', minimum=0.0, exclusive_minimum=True,
+              maximum=1e5),
+    ParamSpec('metric_window_start_s', 'double', 'start of the steady-state metric window [s]',
+              minimum=0.0, maximum=1e5),
+    ParamSpec('metric_window_end_s', 'double', 'end of the steady-state metric window [s]',
+              minimum=0.0, maximum=1e5),
+    ParamSpec('signal_bound', 'double', 'a run is bounded if every signal stays below this',
+              minimum=0.0, exclusive_minimum=True, maximum=1e300),
+)
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    """Run length, metric window and the bound used for ``bounded``."""
+
+    t_end_s: float
+    metric_window_start_s: float
+    metric_window_end_s: float
+    signal_bound: float
+
+    @classmethod
+    def from_params(cls, values: Mapping[str, object]) -> ExperimentConfig:
+        """Validate and return; raise ConfigError naming the parameter."""
+        checked = validate_params(EXPERIMENT_PARAMS, values, EXPERIMENT_SECTION)
+        cfg = cls(**checked)  # type: ignore[arg-type]
+        if not cfg.metric_window_end_s > cfg.metric_window_start_s:
+            raise ConfigError(
+                f'parameters {EXPERIMENT_SECTION}.metric_window_start_s = '
+                f'{cfg.metric_window_start_s!r} and metric_window_end_s = '
+                f'{cfg.metric_window_end_s!r}: need end > start')
+        return cfg
+
+    @property
+    def window_s(self) -> tuple[float, float]:
+        """Return the metric window."""
+        return self.metric_window_start_s, self.metric_window_end_s
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """The three validated sections of a run."""
+
+    plant: PlantConfig
+    controller: ControllerConfig
+    experiment: ExperimentConfig
+    source: str
+
+    def with_method(self, method: str) -> RunConfig:
+        """Return a copy with the controller method replaced (validated)."""
+        return RunConfig(self.plant, self.controller.replace({'method': method}),
+                         self.experiment, self.source)
+
+    def to_params(self) -> dict[str, dict[str, Any]]:
+        """Return the run as a ROS 2 parameter-file mapping."""
+        return {
+            '/plant': {'ros__parameters': self.plant.to_params()},
+            '/controller': {'ros__parameters': self.controller.to_params()},
+            EXPERIMENT_SECTION: {'ros__parameters': {
+                't_end_s': self.experiment.t_end_s,
+                'metric_window_start_s': self.experiment.metric_window_start_s,
+                'metric_window_end_s': self.experiment.metric_window_end_s,
+                'signal_bound': self.experiment.signal_bound,
+            }},
+        }
+
+
+def run_config_from_sections(sections: Mapping[str, Mapping[str, Any]], source: str
+                             ) -> RunConfig:
+    """Validate the sections (already merged with defaults) and check their agreement."""
+    unknown = sorted(set(sections) - set(KNOWN_SECTIONS))
+    if unknown:
+        raise ConfigError(f'{source}: unknown section {unknown[0]} (known: '
+                          + ', '.join(KNOWN_SECTIONS) + ')')
+    plant = PlantConfig.from_params(sections.get('/plant', {}))
+    ctrl = ControllerConfig.from_params(sections.get('/controller', {}))
+    exp = ExperimentConfig.from_params(sections.get(EXPERIMENT_SECTION, {}))
+    n_plant = len(plant.initial_state)
+    if ctrl.order != n_plant:
+        raise ConfigError(
+            f'{source}: /controller.gains_k has {ctrl.order} elements but the plant model '
+            f'{plant.model!r} has {n_plant} states')
+    if ctrl.control_period_ns != plant.control_period_ns:
+        raise ConfigError(
+            f'{source}: /controller.control_rate_hz = {ctrl.control_rate_hz!r} does not match '
+            f'/plant.control_period_s = {plant.control_period_s!r}')
+    if ctrl.joint_name != plant.joint_name:
+        raise ConfigError(
+            f'{source}: /controller.joint_name = {ctrl.joint_name!r} differs from '
+            f'/plant.joint_name = {plant.joint_name!r}')
+    return RunConfig(plant, ctrl, exp, source)
+
+
+def load_run_config(path: Path | None = None) -> RunConfig:
+    """Return the run config of ``path`` over the defaults (defaults alone if None)."""
+    default_path = default_param_file()
+    sections: dict[str, dict[str, Any]] = {
+        k: dict(v) for k, v in load_param_file(default_path).items()}
+    if path is not None:
+        for key, values in load_param_file(Path(path)).items():
+            sections.setdefault(key, {}).update(values)
+    return run_config_from_sections(sections, str(path or default_path))

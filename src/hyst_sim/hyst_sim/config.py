@@ -1,0 +1,155 @@
+"""
+Plant-simulator configuration: the parameter schema of the plant node and its frozen config.
+
+The schema (:data:`PLANT_PARAMS`) is the one list of the plant's parameters, used to declare
+ROS 2 parameters and to validate parameter files offline. Defaults live only in
+``config/paper.yaml`` (section ``/plant``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, fields
+from typing import Any
+
+from adaptive_ctrl.paramspec import ConfigError, ParamSpec, validate_params
+from hyst_sim.hysteresis import BacklashHysteresis, HysteresisParams
+from hyst_sim.plants import ArmWithMotor, Disturbance, PlantModel, PlantSimulator, SingleLinkArm
+
+SECTION = '/plant'
+MODELS = ('single_link_arm', 'arm_with_motor')
+MODES = ('lockstep', 'realtime')
+
+_P = ParamSpec
+PLANT_PARAMS: tuple[ParamSpec, ...] = (
+    _P('model', 'string', 'plant model: single_link_arm (paper, n = 2) or arm_with_motor '
+       '(n = 3)', choices=MODELS),
+    _P('inertia_kg_m2', 'double', 'link moment of inertia M [kg m^2]', minimum=0.0,
+       exclusive_minimum=True, maximum=1e4),
+    _P('link_mass_kg', 'double', 'link mass m_1 [kg]', minimum=0.0, maximum=1e4),
+    _P('link_length_m', 'double', 'link length l [m]', minimum=0.0, maximum=1e3),
+    _P('gravity_m_s2', 'double', 'gravitational acceleration g [m/s^2]', minimum=0.0,
+       maximum=100.0),
+    _P('motor_inductance_h', 'double', 'motor inductance L [H] (arm_with_motor only)',
+       minimum=0.0, exclusive_minimum=True, maximum=1e3),
+    _P('motor_resistance_ohm', 'double', 'motor resistance R [ohm] (arm_with_motor only)',
+       minimum=0.0, maximum=1e4),
+    _P('motor_back_emf_n_m_s', 'double', 'back-EMF coefficient K_b [N m s] (arm_with_motor '
+       'only)', minimum=0.0, maximum=1e4),
+    _P('disturbance_amplitude', 'double', 'amplitude of d(t) = A sin(w t) on the '
+       'acceleration [rad/s^2]', minimum=-1e4, maximum=1e4),
+    _P('disturbance_frequency_rad_s', 'double', 'frequency w of d(t) [rad/s]', minimum=0.0,
+       maximum=1e4),
+    _P('hysteresis_m', 'double', 'hysteresis constant m of (2.2)', minimum=0.0,
+       exclusive_minimum=True, maximum=1e6),
+    _P('hysteresis_gamma', 'double', 'hysteresis slope gamma of (2.2), > c', minimum=0.0,
+       exclusive_minimum=True, maximum=1e6),
+    _P('hysteresis_c', 'double', 'hysteresis constant c of (2.2), 0 < c < gamma', minimum=0.0,
+       exclusive_minimum=True, maximum=1e6),
+    _P('hysteresis_u0', 'double', 'initial hysteresis output u(0) [N m]', minimum=-1e6,
+       maximum=1e6),
+    _P('hysteresis_v0', 'double', 'initial hysteresis input v(0)', minimum=-1e6,
+       maximum=1e6),
+    _P('initial_state', 'double_array', 'initial state zeta(0): [q rad, dq rad/s (, tau N m)]',
+       minimum=-1e6, maximum=1e6, min_length=2),
+    _P('joint_name', 'string', 'joint name published in /joint_states'),
+    _P('physics_substeps', 'int', 'RK4 substeps per control period', minimum=1,
+       maximum=10000),
+    _P('control_period_s', 'double', 'control (command hold) period [s]', minimum=1e-6,
+       maximum=10.0),
+    _P('mode', 'string', 'lockstep: advance one period per command, publish /clock; '
+       'realtime: integrate on a wall-clock timer', choices=MODES),
+    _P('command_timeout_s', 'double', 'realtime watchdog: hold the last command this long, '
+       'then command zero [s]', minimum=0.0, exclusive_minimum=True, maximum=60.0),
+    _P('wait_for_subscribers', 'int', 'lockstep: before the first state, wait until '
+       '/joint_states and /clock have this many matched subscribers', minimum=0,
+       maximum=100),
+    _P('qos_depth', 'int', 'history depth of the reliable state and command topics',
+       minimum=1, maximum=100000),
+)
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    """Validated plant parameters (see :data:`PLANT_PARAMS` for meanings)."""
+
+    model: str
+    inertia_kg_m2: float
+    link_mass_kg: float
+    link_length_m: float
+    gravity_m_s2: float
+    motor_inductance_h: float
+    motor_resistance_ohm: float
+    motor_back_emf_n_m_s: float
+    disturbance_amplitude: float
+    disturbance_frequency_rad_s: float
+    hysteresis_m: float
+    hysteresis_gamma: float
+    hysteresis_c: float
+    hysteresis_u0: float
+    hysteresis_v0: float
+    initial_state: tuple[float, ...]
+    joint_name: str
+    physics_substeps: int
+    control_period_s: float
+    mode: str
+    command_timeout_s: float
+    wait_for_subscribers: int
+    qos_depth: int
+
+    @classmethod
+    def from_params(cls, values: Mapping[str, object], section: str = SECTION) -> PlantConfig:
+        """Validate a full parameter mapping and return the config, or raise ConfigError."""
+        checked = validate_params(PLANT_PARAMS, values, section)
+        cfg = cls(**checked)  # type: ignore[arg-type]
+        cfg.check_consistency(section)
+        return cfg
+
+    def to_params(self) -> dict[str, Any]:
+        """Return the parameters as a plain mapping (arrays as lists)."""
+        out: dict[str, Any] = {}
+        for f in fields(self):
+            value = getattr(self, f.name)
+            out[f.name] = list(value) if isinstance(value, tuple) else value
+        return out
+
+    def check_consistency(self, section: str = SECTION) -> None:
+        """Check relations between parameters; raise ConfigError naming them."""
+        if not self.hysteresis_gamma > self.hysteresis_c:
+            raise ConfigError(
+                f'parameters {section}.hysteresis_gamma = {self.hysteresis_gamma!r} and '
+                f'{section}.hysteresis_c = {self.hysteresis_c!r}: need gamma > c')
+        n = self.build_model().order
+        if len(self.initial_state) != n:
+            raise ConfigError(
+                f'parameter {section}.initial_state = {list(self.initial_state)!r} has '
+                f'{len(self.initial_state)} elements; model {self.model!r} has {n} states')
+        if abs(self.control_period_ns * 1e-9 - self.control_period_s) > 1e-15:
+            raise ConfigError(
+                f'parameter {section}.control_period_s = {self.control_period_s!r} is not a '
+                'whole number of nanoseconds (ROS time resolution)')
+
+    @property
+    def control_period_ns(self) -> int:
+        """Return the control period in integer nanoseconds."""
+        return int(round(self.control_period_s * 1e9))
+
+    def build_model(self) -> PlantModel:
+        """Return the plant model."""
+        dist = Disturbance(self.disturbance_amplitude, self.disturbance_frequency_rad_s)
+        if self.model == 'single_link_arm':
+            return SingleLinkArm(self.inertia_kg_m2, self.link_mass_kg, self.link_length_m,
+                                 self.gravity_m_s2, dist)
+        return ArmWithMotor(self.inertia_kg_m2, self.link_mass_kg, self.link_length_m,
+                            self.gravity_m_s2, self.motor_inductance_h,
+                            self.motor_resistance_ohm, self.motor_back_emf_n_m_s, dist)
+
+    def hysteresis_params(self) -> HysteresisParams:
+        """Return the hysteresis constants."""
+        return HysteresisParams(self.hysteresis_m, self.hysteresis_gamma, self.hysteresis_c,
+                                self.hysteresis_u0, self.hysteresis_v0)
+
+    def build_simulator(self) -> PlantSimulator:
+        """Return a plant simulator (model + hysteresis) in its initial state."""
+        return PlantSimulator(self.build_model(), BacklashHysteresis(self.hysteresis_params()),
+                              self.initial_state, self.physics_substeps)

@@ -1,0 +1,288 @@
+"""
+Plants of the class (2.1) and their fixed-step RK4 simulation.
+
+Every model has the nonstrict-feedback chain form
+
+    dzeta_i/dt = f_i(zeta) + g_i zeta_{i+1} + d_i(t),   i = 1..n-1
+    dzeta_n/dt = f_n(zeta) + g_n u + d_n(t)
+
+with constant known gains ``g_i`` (exposed as ``control_gains`` so that a controller config
+can be checked against the plant). Time is explicit: ``derivative(t_s, state, u)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+from typing import Protocol
+
+import numpy as np
+import numpy.typing as npt
+
+from hyst_sim.hysteresis import BacklashHysteresis
+
+FloatArray = npt.NDArray[np.float64]
+
+
+class PlantModel(Protocol):
+    """A plant of the class (2.1): order, known gains and the state derivative."""
+
+    @property
+    def order(self) -> int:
+        """Return the state dimension n."""
+        ...
+
+    @property
+    def control_gains(self) -> tuple[float, ...]:
+        """Return the known gains (g_1, ..., g_n)."""
+        ...
+
+    def derivative(self, t_s: float, state: FloatArray, u: float) -> FloatArray:
+        """Return dzeta/dt at time ``t_s`` for plant input ``u``."""
+        ...
+
+
+class Actuator(Protocol):
+    """Maps the controller output v to the plant input u (with memory)."""
+
+    @property
+    def u(self) -> float:
+        """Return the current plant input."""
+        ...
+
+    def apply(self, v: float) -> float:
+        """Move the controller output to ``v`` and return the plant input."""
+        ...
+
+    def reset(self) -> None:
+        """Restore the initial state."""
+        ...
+
+
+@dataclass(frozen=True)
+class Disturbance:
+    """
+    Bounded sinusoidal disturbance ``d(t) = amplitude sin(frequency t)`` on one state.
+
+    The paper's example has ``d_2 = sin t`` (amplitude 1, frequency 1 rad/s).
+    """
+
+    amplitude: float = 1.0
+    frequency_rad_s: float = 1.0
+
+    def __call__(self, t_s: float) -> float:
+        """Return d(t_s)."""
+        return self.amplitude * math.sin(self.frequency_rad_s * t_s)
+
+
+@dataclass(frozen=True)
+class SingleLinkArm:
+    """
+    Single-link manipulator (4.1)-(4.2): ``M q'' + 1/2 m_1 g l sin q = u`` plus d(t).
+
+    State ``(zeta_1, zeta_2) = (q [rad], dq/dt [rad/s])``; ``u`` is the joint torque [N m].
+    ``g_1 = 1``, ``g_2 = 1/M``, ``f_2 = -(m_1 g l / (2 M)) sin zeta_1``, ``d_2`` = disturbance.
+    """
+
+    inertia_kg_m2: float = 0.5
+    link_mass_kg: float = 1.0
+    link_length_m: float = 1.0
+    gravity_m_s2: float = 9.8
+    disturbance: Disturbance = Disturbance()
+
+    @property
+    def order(self) -> int:
+        """Return 2."""
+        return 2
+
+    @property
+    def control_gains(self) -> tuple[float, ...]:
+        """Return (1, 1/M)."""
+        return (1.0, 1.0 / self.inertia_kg_m2)
+
+    @property
+    def gravity_coefficient(self) -> float:
+        """Return m_1 g l / (2 M) [1/s^2]."""
+        return self.link_mass_kg * self.gravity_m_s2 * self.link_length_m / (
+            2.0 * self.inertia_kg_m2)
+
+    def derivative(self, t_s: float, state: FloatArray, u: float) -> FloatArray:
+        """Return (dzeta_1, dzeta_2) of (4.2)."""
+        q, dq = float(state[0]), float(state[1])
+        ddq = (u / self.inertia_kg_m2 - self.gravity_coefficient * math.sin(q)
+               + self.disturbance(t_s))
+        return np.array((dq, ddq))
+
+    def energy_j(self, state: FloatArray) -> float:
+        """Return the mechanical energy 1/2 M dq^2 - 1/2 m_1 g l cos q [J] (no input)."""
+        q, dq = float(state[0]), float(state[1])
+        return 0.5 * self.inertia_kg_m2 * dq * dq - 0.5 * (
+            self.link_mass_kg * self.gravity_m_s2 * self.link_length_m * math.cos(q))
+
+
+@dataclass(frozen=True)
+class ArmWithMotor:
+    """
+    Single-link arm driven through a motor with electrical dynamics: a third-order plant.
+
+    State ``(q [rad], dq/dt [rad/s], tau [N m])``:
+
+        dq/dt   = dq
+        ddq/dt  = tau / M - (m_1 g l / (2 M)) sin q + d(t)
+        dtau/dt = -(R / L) tau - (K_b / L) dq + u / L
+
+    (``tau`` is the motor torque, the torque constant folded into ``u``.) Gains
+    ``g = (1, 1/M, 1/L)``; ``f_3 = -(R tau + K_b dq) / L`` is unknown to the controller.
+    """
+
+    inertia_kg_m2: float = 0.5
+    link_mass_kg: float = 1.0
+    link_length_m: float = 1.0
+    gravity_m_s2: float = 9.8
+    inductance_h: float = 0.5
+    resistance_ohm: float = 1.0
+    back_emf_n_m_s: float = 0.2
+    disturbance: Disturbance = Disturbance()
+
+    @property
+    def order(self) -> int:
+        """Return 3."""
+        return 3
+
+    @property
+    def control_gains(self) -> tuple[float, ...]:
+        """Return (1, 1/M, 1/L)."""
+        return (1.0, 1.0 / self.inertia_kg_m2, 1.0 / self.inductance_h)
+
+    def derivative(self, t_s: float, state: FloatArray, u: float) -> FloatArray:
+        """Return the state derivative."""
+        q, dq, tau = float(state[0]), float(state[1]), float(state[2])
+        grav = self.link_mass_kg * self.gravity_m_s2 * self.link_length_m / (
+            2.0 * self.inertia_kg_m2)
+        ddq = tau / self.inertia_kg_m2 - grav * math.sin(q) + self.disturbance(t_s)
+        dtau = (-self.resistance_ohm * tau - self.back_emf_n_m_s * dq + u) / self.inductance_h
+        return np.array((dq, ddq, dtau))
+
+
+@dataclass(frozen=True)
+class IntegratorChain:
+    """
+    The ideal plant of the class: ``f_i = 0``, ``d_i = 0``, ``dzeta_i/dt = g_i zeta_{i+1}``.
+
+    Used to check the Lyapunov decrease of the corrected control law (SPEC.md).
+    """
+
+    gains: tuple[float, ...] = (1.0, 2.0)
+
+    @property
+    def order(self) -> int:
+        """Return n = len(gains)."""
+        return len(self.gains)
+
+    @property
+    def control_gains(self) -> tuple[float, ...]:
+        """Return the gains."""
+        return self.gains
+
+    def derivative(self, t_s: float, state: FloatArray, u: float) -> FloatArray:
+        """Return g_i zeta_{i+1} and g_n u."""
+        out = np.empty(len(self.gains))
+        for i, g in enumerate(self.gains[:-1]):
+            out[i] = g * float(state[i + 1])
+        out[-1] = self.gains[-1] * u
+        return out
+
+
+class LinearActuator:
+    """An ideal actuator ``u = gamma v`` (no hysteresis), for reference experiments."""
+
+    def __init__(self, gamma: float) -> None:
+        """Create the actuator with slope ``gamma``."""
+        self.gamma = gamma
+        self._u = 0.0
+
+    @property
+    def u(self) -> float:
+        """Return the current plant input."""
+        return self._u
+
+    def apply(self, v: float) -> float:
+        """Return gamma v."""
+        if not math.isfinite(v):
+            raise ValueError(f'actuator input must be finite, got {v!r}')
+        self._u = self.gamma * v
+        return self._u
+
+    def reset(self) -> None:
+        """Restore u = 0."""
+        self._u = 0.0
+
+
+def rk4_step(model: PlantModel, t_s: float, state: FloatArray, u: float,
+             h_s: float) -> FloatArray:
+    """Return the state after one classical RK4 step of length ``h_s`` with ``u`` held."""
+    k1 = model.derivative(t_s, state, u)
+    k2 = model.derivative(t_s + 0.5 * h_s, state + (0.5 * h_s) * k1, u)
+    k3 = model.derivative(t_s + 0.5 * h_s, state + (0.5 * h_s) * k2, u)
+    k4 = model.derivative(t_s + h_s, state + h_s * k3, u)
+    result: FloatArray = state + (h_s / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    return result
+
+
+class PlantSimulator:
+    """
+    Zero-order-hold plant: actuator (hysteresis) followed by the model, RK4 substeps.
+
+    ``step(v, t_s, dt_s)`` applies the held command ``v`` through the actuator at ``t_s``
+    and integrates the model to ``t_s + dt_s`` in ``substeps`` RK4 steps. Time is given by
+    the caller so that an offline loop and a ROS node that use the same times produce the
+    same floats.
+    """
+
+    def __init__(self, model: PlantModel, actuator: Actuator | BacklashHysteresis,
+                 initial_state: FloatArray | tuple[float, ...], substeps: int) -> None:
+        """Create the simulator; ``initial_state`` must have ``model.order`` entries."""
+        init = np.asarray(initial_state, dtype=np.float64).copy()
+        if init.shape != (model.order,):
+            raise ValueError(
+                f'initial_state must have {model.order} entries, got {init.shape[0]}')
+        if not np.all(np.isfinite(init)):
+            raise ValueError(f'initial_state must be finite, got {init.tolist()}')
+        if substeps < 1:
+            raise ValueError(f'substeps must be >= 1, got {substeps}')
+        self.model = model
+        self.actuator = actuator
+        self.substeps = substeps
+        self._initial_state = init
+        self._state = init.copy()
+
+    @property
+    def state(self) -> FloatArray:
+        """Return a copy of the current state."""
+        return self._state.copy()
+
+    @property
+    def u(self) -> float:
+        """Return the plant input currently applied."""
+        return self.actuator.u
+
+    def reset(self) -> None:
+        """Restore the initial state of model and actuator."""
+        self._state = self._initial_state.copy()
+        self.actuator.reset()
+
+    def step(self, v: float, t_s: float, dt_s: float) -> float:
+        """
+        Apply command ``v`` at ``t_s``, integrate over ``dt_s``; return the applied ``u``.
+
+        :raises ValueError: for a non-finite command or a non-positive period.
+        """
+        if not dt_s > 0.0:
+            raise ValueError(f'dt_s must be > 0, got {dt_s!r}')
+        u = self.actuator.apply(v)
+        h_s = dt_s / self.substeps
+        x = self._state
+        for j in range(self.substeps):
+            x = rk4_step(self.model, t_s + j * h_s, x, u, h_s)
+        self._state = x
+        return u
