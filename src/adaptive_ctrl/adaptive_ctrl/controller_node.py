@@ -1,0 +1,260 @@
+"""
+Adaptive controller node: command filters, compensation signals and the RBF adaptive law.
+
+Reads the controlled joint from ``/joint_states`` by name (any order, other joints ignored),
+publishes the command v on ``/effort_controller/commands`` (std_msgs/Float64MultiArray, as
+ros2_control's effort controller takes it) and one ``~/controller_state`` message per step
+(std_msgs/Float64MultiArray whose ``layout.dim[0].label`` lists the field names, comma
+separated, in data order).
+
+Timing. A timer at the control rate on the node's ROS clock drives the loop. With
+``use_sim_time`` (lockstep against the plant's ``/clock``), a step is taken exactly once for
+each new state stamp t_k, at t_k, whatever order the clock and state messages arrive in; in
+real time each timer tick steps with the newest state at the current ROS time.
+
+Safety. Bad state input (NaN, Inf, joint missing, array lengths that disagree) is ignored and
+counted. When the newest valid state is older than ``state_timeout_s`` (ROS time), the node
+publishes ``safe_command`` instead and says so; it resumes by itself when fresh state
+returns. A non-finite control result is never published (the safe command is). On SIGINT or
+SIGTERM the last command published is the safe command.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+import math
+
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.time import Time
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+from adaptive_ctrl.config import CONTROLLER_PARAMS, ControllerConfig, LIVE_PARAMS, SECTION
+from adaptive_ctrl.controllers import ControllerDiverged, make_controller
+from adaptive_ctrl.paramspec import ConfigError
+from adaptive_ctrl.ros_params import declare_and_read, plain_value
+from adaptive_ctrl.ros_runtime import run_node
+
+COMMAND_TOPIC = '/effort_controller/commands'
+STATE_TOPIC = '/joint_states'
+CONTROLLER_STATE_TOPIC = '~/controller_state'
+STARTUP_POLL_S = 0.01
+WARN_THROTTLE_S = 1.0
+FINAL_ACK_TIMEOUT_S = 0.3
+
+
+@dataclass(frozen=True)
+class JointSample:
+    """One valid measurement of the controlled joint."""
+
+    stamp_ns: int
+    received_ns: int
+    position: float
+    velocity: float
+
+
+def extract_joint(msg: JointState, joint: str) -> JointSample | str:
+    """Return the joint's sample from ``msg``, or a reason string why it is unusable."""
+    names = list(msg.name)
+    if joint not in names:
+        return f'joint {joint!r} not in {names}'
+    if len(msg.position) != len(names) or len(msg.velocity) != len(names):
+        return (f'array lengths disagree: {len(names)} names, {len(msg.position)} positions, '
+                f'{len(msg.velocity)} velocities')
+    i = names.index(joint)
+    q, dq = float(msg.position[i]), float(msg.velocity[i])
+    if not (math.isfinite(q) and math.isfinite(dq)):
+        return f'non-finite state position={q!r} velocity={dq!r}'
+    stamp = Time.from_msg(msg.header.stamp).nanoseconds
+    return JointSample(stamp, 0, q, dq)
+
+
+class ControllerNode(Node):
+    """The adaptive controller as a ROS 2 node (see the module docstring)."""
+
+    def __init__(self, **kwargs: object) -> None:
+        """Declare parameters, build the controller, create topics (kwargs go to Node)."""
+        super().__init__('controller', **kwargs)  # type: ignore[arg-type]
+        values = declare_and_read(self, CONTROLLER_PARAMS, SECTION)
+        self.config = ControllerConfig.from_params(values, SECTION)
+        if self.config.order != 2:
+            raise ConfigError(
+                f'parameter {SECTION}.gains_k has {self.config.order} elements; the controller '
+                'node reads one joint (position, velocity) and supports order 2 only')
+        self.controller = make_controller(self.config)
+        self._pending_config: ControllerConfig | None = None
+        self.lockstep = bool(self.get_parameter('use_sim_time').value)
+        self.dt_s = self.config.control_period_ns / 1e9
+        self.latest: JointSample | None = None
+        self.last_step_stamp_ns: int | None = None
+        self.rejected_states = 0
+        self.stale_events = 0
+        self.diverged_events = 0
+        self.commands_published = 0
+        self.stale = False
+        self.ready = False
+        cfg = self.config
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=cfg.qos_depth,
+                         reliability=ReliabilityPolicy.RELIABLE)
+        self.command_pub = self.create_publisher(Float64MultiArray, COMMAND_TOPIC, qos)
+        self.state_pub = self.create_publisher(Float64MultiArray, CONTROLLER_STATE_TOPIC, qos)
+        self.state_sub = self.create_subscription(JointState, STATE_TOPIC, self._on_state, qos)
+        self.timer = self.create_timer(self.dt_s, self._on_timer)
+        self._startup_timer = self.create_timer(
+            STARTUP_POLL_S, self._check_ready, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._layout_label = ','.join(self.controller.field_names)
+        self.get_logger().info(
+            f'controller {cfg.method} at {cfg.control_rate_hz} Hz on joint {cfg.joint_name!r} '
+            f'({"lockstep, sim time" if self.lockstep else "real time"})')
+
+    # -- readiness -----------------------------------------------------------------------
+    def _check_ready(self) -> None:
+        need_cmd = max(self.config.wait_for_subscribers, 1 if self.lockstep else 0)
+        if (self.command_pub.get_subscription_count() >= need_cmd
+                and self.state_pub.get_subscription_count()
+                >= self.config.wait_for_state_subscribers):
+            self.ready = True
+            self._startup_timer.cancel()
+            if self.lockstep:
+                self._try_lockstep_step()
+
+    # -- parameters ----------------------------------------------------------------------
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        changes = {p.name: plain_value(p.value) for p in params if p.name in LIVE_PARAMS}
+        others = [p.name for p in params if p.name not in LIVE_PARAMS]
+        if others:
+            return SetParametersResult(
+                successful=False, reason=f'parameter {others[0]} cannot change while running')
+        if not changes:
+            return SetParametersResult(successful=True)
+        base = self._pending_config or self.config
+        try:
+            new = base.replace(changes, SECTION)
+        except ConfigError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        self._pending_config = new
+        self.get_logger().info(f'parameters changed, effective next step: {changes}')
+        return SetParametersResult(successful=True)
+
+    # -- inputs --------------------------------------------------------------------------
+    def _on_state(self, msg: JointState) -> None:
+        sample = extract_joint(msg, self.config.joint_name)
+        if isinstance(sample, str):
+            self.rejected_states += 1
+            self.get_logger().warning(
+                f'ignored {STATE_TOPIC} message: {sample} ({self.rejected_states} so far)',
+                throttle_duration_sec=WARN_THROTTLE_S)
+            return
+        last = self.last_step_stamp_ns
+        if self.lockstep and last is not None and sample.stamp_ns < last:
+            self.get_logger().warning(
+                f'state time went back from {last / 1e9} s to {sample.stamp_ns / 1e9} s '
+                '(plant restarted?): controller reset')
+            self.controller.reset()
+            self.last_step_stamp_ns = None
+        self.latest = JointSample(sample.stamp_ns, self.get_clock().now().nanoseconds,
+                                  sample.position, sample.velocity)
+        if self.lockstep:
+            self._try_lockstep_step()
+
+    def _on_timer(self) -> None:
+        if self.lockstep:
+            self._check_stale(self.get_clock().now().nanoseconds)
+            self._try_lockstep_step()
+            return
+        now_ns = self.get_clock().now().nanoseconds
+        if not self.ready:
+            return
+        if self._check_stale(now_ns):
+            return
+        assert self.latest is not None
+        self._step(now_ns, self.latest)
+
+    # -- stepping ------------------------------------------------------------------------
+    def _check_stale(self, now_ns: int) -> bool:
+        """Publish the safe command and return True if the state is missing or too old."""
+        timeout_ns = int(self.config.state_timeout_s * 1e9)
+        latest = self.latest
+        stale = latest is None or now_ns - latest.received_ns > timeout_ns
+        if self.lockstep and latest is None:
+            return True  # nothing to control yet; sim time has not started
+        if stale:
+            if not self.stale:
+                self.stale = True
+                self.stale_events += 1
+                age = 'none received' if latest is None else \
+                    f'{(now_ns - latest.received_ns) / 1e9:.3f} s old'
+                self.get_logger().warning(
+                    f'state of {self.config.joint_name!r} stale ({age}, timeout '
+                    f'{self.config.state_timeout_s} s): publishing safe command '
+                    f'{self.config.safe_command}')
+            self._publish_command(self.config.safe_command)
+            return True
+        if self.stale:
+            self.stale = False
+            self.get_logger().info('fresh state again: control resumed')
+        return False
+
+    def _try_lockstep_step(self) -> None:
+        latest = self.latest
+        if not self.ready or latest is None:
+            return
+        if self.last_step_stamp_ns is not None and latest.stamp_ns <= self.last_step_stamp_ns:
+            return
+        self._step(latest.stamp_ns, latest)
+
+    def _step(self, t_ns: int, sample: JointSample) -> None:
+        if self._pending_config is not None:
+            self.controller.reconfigure(self._pending_config)
+            self.config = self._pending_config
+            self._pending_config = None
+        self.last_step_stamp_ns = t_ns
+        t_s = t_ns / 1e9
+        try:
+            out = self.controller.step(t_s, (sample.position, sample.velocity), self.dt_s)
+        except (ControllerDiverged, ValueError) as exc:
+            self.diverged_events += 1
+            self.get_logger().error(f'control step at t = {t_s} s failed ({exc}): publishing '
+                                    f'safe command {self.config.safe_command}',
+                                    throttle_duration_sec=WARN_THROTTLE_S)
+            self._publish_command(self.config.safe_command)
+            return
+        self._publish_command(out.v)
+        state = Float64MultiArray()
+        state.layout.dim = [MultiArrayDimension(label=self._layout_label,
+                                                size=len(out.values), stride=len(out.values))]
+        state.data = list(out.values)
+        self.state_pub.publish(state)
+
+    def _publish_command(self, v: float) -> None:
+        if not math.isfinite(v):  # defence in depth: the core never returns non-finite v
+            v = self.config.safe_command
+        self.command_pub.publish(Float64MultiArray(data=[float(v)]))
+        self.commands_published += 1
+
+    def publish_safe_and_flush(self) -> None:
+        """Publish the safe command and wait briefly until subscribers acknowledge it."""
+        self._publish_command(self.config.safe_command)
+        self.command_pub.wait_for_all_acked(Duration(seconds=FINAL_ACK_TIMEOUT_S))
+
+
+def _on_stop(node: Node) -> None:
+    if isinstance(node, ControllerNode):
+        node.publish_safe_and_flush()
+        node.get_logger().info('stopped: safe command published')
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    """Run the controller node (``ros2 run adaptive_ctrl controller``)."""
+    return run_node(ControllerNode, args, on_stop=_on_stop)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,93 @@
+"""
+ROS 2 adapter for :mod:`adaptive_ctrl.paramspec`: descriptors, declaration, reading.
+
+Used by the plant and controller nodes: every parameter is declared with a descriptor (type,
+description, range, read-only flag) and the default taken from the packaged ``paper.yaml``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                ParameterType)
+from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterValueException,
+                              ParameterException)
+from rclpy.node import Node
+
+from adaptive_ctrl.param_file import default_param_file, load_param_file
+from adaptive_ctrl.paramspec import ConfigError, ParamSpec
+
+_TYPES = {
+    'double': ParameterType.PARAMETER_DOUBLE,
+    'int': ParameterType.PARAMETER_INTEGER,
+    'bool': ParameterType.PARAMETER_BOOL,
+    'string': ParameterType.PARAMETER_STRING,
+    'double_array': ParameterType.PARAMETER_DOUBLE_ARRAY,
+    'string_array': ParameterType.PARAMETER_STRING_ARRAY,
+}
+
+
+def descriptor(spec: ParamSpec) -> ParameterDescriptor:
+    """Return the ROS parameter descriptor of ``spec``."""
+    desc = ParameterDescriptor(
+        name=spec.name, type=_TYPES[spec.kind], description=spec.description,
+        read_only=spec.read_only, additional_constraints=spec.allowed())
+    if spec.kind == 'double' and spec.minimum is not None and spec.maximum is not None:
+        desc.floating_point_range = [FloatingPointRange(
+            from_value=float(spec.minimum), to_value=float(spec.maximum), step=0.0)]
+    if spec.kind == 'int' and spec.minimum is not None and spec.maximum is not None:
+        desc.integer_range = [IntegerRange(
+            from_value=int(spec.minimum), to_value=int(spec.maximum), step=1)]
+    return desc
+
+
+def packaged_defaults(section: str) -> dict[str, Any]:
+    """Return the default values of ``section`` from the packaged ``paper.yaml``."""
+    return load_param_file(default_param_file()).get(section, {})
+
+
+def declare_and_read(node: Node, specs: Sequence[ParamSpec], section: str,
+                     defaults: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """
+    Declare every parameter of ``specs`` on ``node`` and return their values.
+
+    Overrides (``--params-file``, ``-p``, ``parameter_overrides=``) that name no declared
+    parameter are errors, as are values of the wrong type or out of range.
+    :raises ConfigError: naming the parameter, the value and what is allowed.
+    """
+    values = dict(packaged_defaults(section) if defaults is None else defaults)
+    known = {s.name for s in specs}
+    overrides = getattr(node, '_parameter_overrides', {})
+    unknown = sorted(k for k in overrides if k not in known and k != 'use_sim_time'
+                     and not k.startswith('qos_overrides.'))
+    if unknown:
+        raise ConfigError(f'unknown parameter {section}.{unknown[0]} = '
+                          f'{overrides[unknown[0]].value!r} (known: {", ".join(sorted(known))})')
+    for spec in specs:
+        if spec.name not in values:
+            raise ConfigError(f'no default for parameter {section}.{spec.name} in '
+                              f'{default_param_file()}')
+        default = values[spec.name]
+        if spec.kind == 'double_array':
+            default = [float(x) for x in default]
+        elif spec.kind == 'double' and isinstance(default, int):
+            default = float(default)
+        try:
+            node.declare_parameter(spec.name, default, descriptor(spec))
+        except (InvalidParameterTypeException, InvalidParameterValueException,
+                ParameterException) as exc:
+            given = overrides[spec.name].value if spec.name in overrides else default
+            raise ConfigError(f'parameter {section}.{spec.name} = {given!r} is invalid: {exc}; '
+                              f'allowed: {spec.allowed()}') from None
+    return {s.name: plain_value(node.get_parameter(s.name).value) for s in specs}
+
+
+def plain_value(value: Any) -> Any:
+    """Return ROS parameter values as plain Python (arrays as lists)."""
+    if hasattr(value, 'tolist'):
+        return value.tolist()
+    if isinstance(value, (list, tuple)):
+        return list(value)
+    return value

@@ -1,0 +1,72 @@
+"""
+The Jazzy ``main()`` pattern shared by the project's nodes, with a clean signal path.
+
+SIGINT and SIGTERM stop the spin loop from Python (rclpy's own handlers are not installed),
+so that a node can still publish its final message (the controller's safe command) before
+the context is shut down. The loop wakes at least every ``poll_s`` to notice a signal.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+import signal
+import sys
+from types import FrameType
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+
+from adaptive_ctrl.paramspec import ConfigError
+
+POLL_S = 0.05
+
+
+class _Stop:
+    """Set by the signal handler."""
+
+    requested = False
+    signum = 0
+
+
+def run_node(factory: Callable[..., Node], argv: Sequence[str] | None = None,
+             on_stop: Callable[[Node], None] | None = None) -> int:
+    """
+    Create the node with ``factory(**kwargs)``, spin until a signal, then shut down.
+
+    :param factory: node class or function; called with no arguments.
+    :param argv: command-line arguments (``--ros-args`` ...); default ``sys.argv``.
+    :param on_stop: called with the node before it is destroyed (context still valid).
+    :returns: process exit code: 0 after a signal, 2 for a configuration error.
+    """
+    stop = _Stop()
+
+    def handler(signum: int, frame: FrameType | None) -> None:
+        stop.requested, stop.signum = True, signum
+
+    rclpy.init(args=list(sys.argv if argv is None else argv),
+               signal_handler_options=SignalHandlerOptions.NO)
+    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    node: Node | None = None
+    code = 0
+    try:
+        node = factory()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while not stop.requested and rclpy.ok():
+            executor.spin_once(timeout_sec=POLL_S)
+    except ConfigError as exc:
+        print(f'error: {exc}', file=sys.stderr)
+        code = 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            if on_stop is not None and rclpy.ok():
+                on_stop(node)
+            node.destroy_node()
+        rclpy.try_shutdown()
+        for s, h in old.items():
+            signal.signal(s, h)
+    return code

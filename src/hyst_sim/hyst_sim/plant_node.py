@@ -1,0 +1,197 @@
+"""
+Plant-simulator node: the single-link arm behind backlash-like hysteresis.
+
+Subscribes ``/effort_controller/commands`` (std_msgs/Float64MultiArray, one value per joint:
+the hysteresis input v), publishes ``/joint_states`` (sensor_msgs/JointState: position,
+velocity, effort = the torque u applied) and, in lockstep mode, ``/clock``.
+
+- ``lockstep``: the plant owns the time. It publishes the state at t_k (and /clock t_k), waits
+  for one valid command, integrates one control period and publishes t_{k+1}. Each valid
+  command advances exactly one step; the run is deterministic.
+- ``realtime``: a wall-clock timer integrates one period per tick with the last valid
+  command. Watchdog: the last command is held for ``command_timeout_s``, then the drive is
+  commanded zero until a valid command arrives again.
+
+Bad commands (NaN, Inf, wrong length, empty) are rejected with a throttled warning, counted
+in ``rejected_commands`` and never reach the hysteresis; the last valid command is held.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+import math
+
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.time import Time
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from adaptive_ctrl.paramspec import ConfigError
+from adaptive_ctrl.ros_params import declare_and_read
+from adaptive_ctrl.ros_runtime import run_node
+from hyst_sim.config import PLANT_PARAMS, PlantConfig, SECTION
+
+COMMAND_TOPIC = '/effort_controller/commands'
+STATE_TOPIC = '/joint_states'
+CLOCK_TOPIC = '/clock'
+STARTUP_POLL_S = 0.01
+WARN_THROTTLE_S = 1.0
+
+
+def reliable_qos(depth: int) -> QoSProfile:
+    """Return the reliable, volatile, keep-last QoS used for state and commands."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      reliability=ReliabilityPolicy.RELIABLE)
+
+
+def stamp_from_ns(t_ns: int) -> Time:
+    """Return a ROS time for integer nanoseconds."""
+    return Time(nanoseconds=t_ns)
+
+
+class PlantNode(Node):
+    """The plant simulator as a ROS 2 node (see the module docstring)."""
+
+    def __init__(self, **kwargs: object) -> None:
+        """Declare parameters, build the simulator, create topics (kwargs go to Node)."""
+        super().__init__('plant', **kwargs)  # type: ignore[arg-type]
+        values = declare_and_read(self, PLANT_PARAMS, SECTION)
+        self.config = PlantConfig.from_params(values, SECTION)
+        self.sim = self.config.build_simulator()
+        if self.sim.model.order != 2:
+            raise ConfigError(
+                f'parameter {SECTION}.model = {self.config.model!r} has '
+                f'{self.sim.model.order} states; the plant node publishes one joint '
+                '(position, velocity) and supports order-2 models only')
+        cfg = self.config
+        self.dt_ns = cfg.control_period_ns
+        self.dt_s = self.dt_ns / 1e9
+        self.step_index = 0
+        self.held_command = 0.0
+        self.commands_applied = 0
+        self.rejected_commands = 0
+        self.watchdog_trips = 0
+        self.watchdog_active = False
+        self._last_command_wall_ns: int | None = None
+        self._waiting_for_command = False
+        self._started = False
+        qos = reliable_qos(cfg.qos_depth)
+        self.state_pub = self.create_publisher(JointState, STATE_TOPIC, qos)
+        self.clock_pub = (self.create_publisher(Clock, CLOCK_TOPIC, qos)
+                          if cfg.mode == 'lockstep' else None)
+        self.command_sub = self.create_subscription(
+            Float64MultiArray, COMMAND_TOPIC, self._on_command, qos)
+        if cfg.mode == 'lockstep':
+            self._startup_timer = self.create_timer(STARTUP_POLL_S, self._try_start)
+        else:
+            self._startup_timer = None
+            self._tick_timer = self.create_timer(self.dt_s, self._on_realtime_tick)
+        self.get_logger().info(
+            f'plant {cfg.model} ({cfg.mode}), joint {cfg.joint_name!r}, period '
+            f'{cfg.control_period_s} s, {cfg.physics_substeps} RK4 substeps')
+
+    # -- helpers -------------------------------------------------------------------------
+    @property
+    def time_ns(self) -> int:
+        """Return the simulated time of the current state (integer ns)."""
+        return self.step_index * self.dt_ns
+
+    def _validate(self, data: Sequence[float]) -> float | None:
+        """Return the command value, or None (counted, warned) if it is not acceptable."""
+        reason = ''
+        if len(data) != 1:
+            reason = f'expected 1 value (one joint), got {len(data)}'
+        elif not math.isfinite(data[0]):
+            reason = f'non-finite value {data[0]!r}'
+        if reason:
+            self.rejected_commands += 1
+            self.get_logger().warning(
+                f'rejected command on {COMMAND_TOPIC}: {reason} '
+                f'({self.rejected_commands} rejected so far); holding {self.held_command}',
+                throttle_duration_sec=WARN_THROTTLE_S)
+            return None
+        return float(data[0])
+
+    def _publish_state(self, stamp_ns: int) -> None:
+        msg = JointState()
+        msg.header.stamp = stamp_from_ns(stamp_ns).to_msg()
+        x = self.sim.state
+        msg.name = [self.config.joint_name]
+        msg.position = [float(x[0])]
+        msg.velocity = [float(x[1])]
+        msg.effort = [float(self.sim.u)]
+        if self.clock_pub is not None:
+            self.clock_pub.publish(Clock(clock=msg.header.stamp))
+        self.state_pub.publish(msg)
+
+    def _advance(self, v: float) -> None:
+        t_s = self.time_ns / 1e9
+        self.sim.step(v, t_s, self.dt_s)
+        self.step_index += 1
+
+    # -- lockstep ------------------------------------------------------------------------
+    def _subscribers_ready(self) -> bool:
+        need = max(self.config.wait_for_subscribers, 1)
+        pubs = [self.state_pub] + ([self.clock_pub] if self.clock_pub is not None else [])
+        return (all(p.get_subscription_count() >= need for p in pubs)
+                and self.command_sub.get_publisher_count() >= 1)
+
+    def _try_start(self) -> None:
+        if self._started or not self._subscribers_ready():
+            return
+        self._started = True
+        if self._startup_timer is not None:
+            self._startup_timer.cancel()
+        self.get_logger().info('lockstep: subscribers matched, publishing t = 0')
+        self._waiting_for_command = True
+        self._publish_state(self.time_ns)
+
+    # -- callbacks -----------------------------------------------------------------------
+    def _on_command(self, msg: Float64MultiArray) -> None:
+        v = self._validate(msg.data)
+        if v is None:
+            return
+        self.held_command = v
+        self._last_command_wall_ns = self.get_clock().now().nanoseconds
+        if self.watchdog_active:
+            self.watchdog_active = False
+            self.get_logger().info('valid command again: watchdog released')
+        if self.config.mode != 'lockstep':
+            return
+        if not self._waiting_for_command:
+            # A command before t = 0 was published: the controller cannot have seen a state.
+            self.get_logger().warning('lockstep: command before the first state ignored',
+                                      throttle_duration_sec=WARN_THROTTLE_S)
+            return
+        self._advance(v)
+        self.commands_applied += 1
+        self._publish_state(self.time_ns)
+
+    def _on_realtime_tick(self) -> None:
+        now_ns = self.get_clock().now().nanoseconds
+        last = self._last_command_wall_ns
+        timeout_ns = int(self.config.command_timeout_s * 1e9)
+        if last is None or now_ns - last > timeout_ns:
+            if not self.watchdog_active:
+                self.watchdog_active = True
+                self.watchdog_trips += 1
+                self.get_logger().warning(
+                    f'no valid command for {self.config.command_timeout_s} s: '
+                    'commanding zero (watchdog)')
+            v = 0.0
+        else:
+            v = self.held_command
+            self.commands_applied += 1
+        self._advance(v)
+        self._publish_state(now_ns)
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    """Run the plant node (``ros2 run hyst_sim plant``)."""
+    return run_node(PlantNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
