@@ -38,6 +38,8 @@ def run_node(factory: Callable[..., Node], argv: Sequence[str] | None = None,
     :param factory: node class or function; called with no arguments.
     :param argv: command-line arguments (``--ros-args`` ...); default ``sys.argv``.
     :param on_stop: called with the node before it is destroyed (context still valid).
+
+    The loop also ends when the node sets an attribute ``finished`` to True.
     :returns: process exit code: 0 after a signal, 2 for a configuration error.
     """
     stop = _Stop()
@@ -54,7 +56,7 @@ def run_node(factory: Callable[..., Node], argv: Sequence[str] | None = None,
         node = factory()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        while not stop.requested and rclpy.ok():
+        while not stop.requested and rclpy.ok() and not getattr(node, 'finished', False):
             executor.spin_once(timeout_sec=POLL_S)
     except ConfigError as exc:
         print(f'error: {exc}', file=sys.stderr)

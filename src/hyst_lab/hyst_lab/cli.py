@@ -1,7 +1,9 @@
 """
 The ``hyst`` command: experiment tools for the hysteresis control stack.
 
-Subcommands: ``sim`` (offline closed loop, no ROS).
+Subcommands: ``run`` (the main job: recorded ROS runs of both methods, then the analysis),
+``sim`` (offline closed loop, no ROS), ``analyze`` (metrics and figures from bags) and
+``replay`` (publish a bag, or re-run a fresh controller on its recorded states).
 """
 
 from __future__ import annotations
@@ -93,6 +95,90 @@ def cmd_sim(args: argparse.Namespace) -> int:
     return 0
 
 
+def _progress_printer(stream: Any = None) -> Any:
+    out = sys.stderr if stream is None else stream
+    last = {'text': ''}
+
+    def show(method: str, t_s: float, t_end_s: float) -> None:
+        width = 30
+        frac = 0.0 if t_end_s <= 0 else min(max(t_s / t_end_s, 0.0), 1.0)
+        bar = '#' * int(round(frac * width))
+        text = f'  {method:<15} [{bar:<{width}}] {t_s:6.2f} / {t_end_s:.2f} s sim time'
+        if text != last['text']:
+            end = '\n' if frac >= 1.0 else ''
+            print('\r' + text, end=end, file=out, flush=True)
+            last['text'] = text
+    return show
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    """Record one ROS run per method, analyse the bags, write figures and a report."""
+    from datetime import datetime
+
+    from hyst_lab.params import load_run_config
+    from hyst_lab.ros_run import run_experiment, RunError
+    import dataclasses
+
+    cfg = load_run_config(args.config)
+    if args.t_end is not None:
+        if not (math.isfinite(args.t_end) and args.t_end > 0.0):
+            raise ConfigError(f'--t-end must be a positive number of seconds, got {args.t_end}')
+        cfg = dataclasses.replace(cfg, experiment=dataclasses.replace(
+            cfg.experiment, t_end_s=args.t_end))
+    out_dir = args.out or Path('bags') / datetime.now().strftime('run-%Y%m%d-%H%M%S')
+    if out_dir.exists() and any(out_dir.iterdir()):
+        raise ConfigError(f'output folder {out_dir} exists and is not empty')
+    out_dir.mkdir(parents=True, exist_ok=True)
+    mode = 'real time' if args.realtime else 'lockstep'
+    print(f'hyst run: {mode}, config {cfg.source}, t_end {cfg.experiment.t_end_s} s, '
+          f'output {out_dir}', file=sys.stderr)
+    bags = []
+    for method in _methods(args.method):
+        try:
+            outcome = run_experiment(cfg.with_method(method), out_dir,
+                                     realtime=args.realtime, progress=_progress_printer())
+        except RunError as exc:
+            print(f'\nhyst run: {method} failed: {exc}', file=sys.stderr)
+            return 1
+        print(f'  {method}: {outcome.steps} steps in {outcome.wall_s:.1f} s wall, bag '
+              f'{outcome.bag_dir}', file=sys.stderr)
+        bags.append(outcome.bag_dir)
+    command = 'hyst run ' + ' '.join(args.argv_text)
+    return _analyze_and_report(bags, out_dir / 'report', args.json, command.strip())
+
+
+def _analyze_and_report(bags: Sequence[Path], report_dir: Path | None, as_json: bool,
+                        command: str) -> int:
+    from hyst_lab.analyze import analyze_bag, read_bag_run
+
+    results = [analyze_bag(b) for b in bags]
+    if report_dir is not None:
+        from hyst_lab.figures import write_figures
+        from hyst_lab.report import write_report
+        runs = {}
+        for b in bags:
+            br = read_bag_run(b)
+            runs[br.run.method] = br.run
+        report_dir.mkdir(parents=True, exist_ok=True)
+        figures = write_figures(runs, report_dir)
+        source = ', '.join(str(b) for b in bags)
+        report = write_report(results, figures, report_dir, title='Recorded runs',
+                              source=source, command=command)
+    if as_json:
+        print(json.dumps(results[0] if len(results) == 1 else results, indent=2))
+    else:
+        print(format_table(results))
+        if report_dir is not None:
+            print(f'report: {report}')
+    return 0 if all(r['bounded'] for r in results) else 1
+
+
+def cmd_analyze(args: argparse.Namespace) -> int:
+    """Print the metrics of bags; optionally write figures and a report."""
+    return _analyze_and_report(args.bags, args.figures, args.json,
+                               'hyst analyze ' + ' '.join(args.argv_text))
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Return the argument parser of ``hyst``."""
     parser = argparse.ArgumentParser(
@@ -107,18 +193,42 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument('--t-end', type=float, default=None, help='run length [s]')
     sim.add_argument('--json', action='store_true', help='print JSON instead of a table')
     sim.set_defaults(func=cmd_sim)
+
+    run = sub.add_parser('run', help='the main job: lockstep ROS runs of both methods, '
+                         'recorded to MCAP bags, then the analysis and figures')
+    run.add_argument('--config', type=Path, default=None,
+                     help='ROS 2 parameter file (default: the packaged config/paper.yaml)')
+    run.add_argument('--method', action='append', default=None,
+                     help='cf (proposed), dsc (baseline), or cf,dsc (default: both)')
+    run.add_argument('--t-end', type=float, default=None, help='run length [s]')
+    run.add_argument('--realtime', action='store_true',
+                     help='wall-clock timers instead of lockstep sim time')
+    run.add_argument('--out', type=Path, default=None,
+                     help='output folder (default: bags/run-YYYYmmdd-HHMMSS)')
+    run.add_argument('--json', action='store_true', help='print JSON instead of a table')
+    run.set_defaults(func=cmd_run)
+
+    ana = sub.add_parser('analyze', help='metrics (and figures) from recorded bags')
+    ana.add_argument('bags', type=Path, nargs='+', help='rosbag2 folders or .mcap files')
+    ana.add_argument('--json', action='store_true', help='print JSON instead of a table')
+    ana.add_argument('--figures', type=Path, default=None,
+                     help='write the figures and report.md into this folder')
+    ana.set_defaults(func=cmd_analyze)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``hyst``."""
     parser = build_parser()
-    args = parser.parse_args(argv)
-    if getattr(args, 'method', None) is None and args.command == 'sim':
+    argv_list = list(sys.argv[1:] if argv is None else argv)
+    args = parser.parse_args(argv_list)
+    args.argv_text = argv_list[1:]
+    if getattr(args, 'method', 'unset') is None:
         args.method = ['cf,dsc']
+    from hyst_lab.bag import BagError
     try:
         return int(args.func(args))
-    except ConfigError as exc:
+    except (ConfigError, BagError) as exc:
         print(f'hyst: error: {exc}', file=sys.stderr)
         return 2
 

@@ -61,11 +61,15 @@ PLANT_PARAMS: tuple[ParamSpec, ...] = (
        'realtime: integrate on a wall-clock timer', choices=MODES),
     _P('command_timeout_s', 'double', 'realtime watchdog: hold the last command this long, '
        'then command zero [s]', minimum=0.0, exclusive_minimum=True, maximum=60.0),
-    _P('wait_for_subscribers', 'int', 'lockstep: before the first state, wait until '
+    _P('wait_for_subscribers', 'int', 'before the first state, wait until '
        '/joint_states and /clock have this many matched subscribers', minimum=0,
        maximum=100),
     _P('qos_depth', 'int', 'history depth of the reliable state and command topics',
        minimum=1, maximum=100000),
+    _P('stop_after_steps', 'int', 'after this many steps publish the final state, wait for '
+       'its acknowledgement and exit (0: run until stopped)', minimum=0, maximum=10**12),
+    _P('progress_log_period_s', 'double', 'log "sim time t s" every this much simulated time '
+       '(0: off)', minimum=0.0, maximum=1e6),
 )
 
 
@@ -96,6 +100,8 @@ class PlantConfig:
     command_timeout_s: float
     wait_for_subscribers: int
     qos_depth: int
+    stop_after_steps: int
+    progress_log_period_s: float
 
     @classmethod
     def from_params(cls, values: Mapping[str, object], section: str = SECTION) -> PlantConfig:

@@ -21,9 +21,11 @@ from __future__ import annotations
 from collections.abc import Sequence
 import math
 
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.time import Time
+from rclpy.timer import Timer
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -38,6 +40,7 @@ STATE_TOPIC = '/joint_states'
 CLOCK_TOPIC = '/clock'
 STARTUP_POLL_S = 0.01
 WARN_THROTTLE_S = 1.0
+FINAL_ACK_TIMEOUT_S = 2.0
 
 
 def reliable_qos(depth: int) -> QoSProfile:
@@ -77,17 +80,16 @@ class PlantNode(Node):
         self._last_command_wall_ns: int | None = None
         self._waiting_for_command = False
         self._started = False
+        self.finished = False
+        self.commands_after_end = 0
         qos = reliable_qos(cfg.qos_depth)
         self.state_pub = self.create_publisher(JointState, STATE_TOPIC, qos)
         self.clock_pub = (self.create_publisher(Clock, CLOCK_TOPIC, qos)
                           if cfg.mode == 'lockstep' else None)
         self.command_sub = self.create_subscription(
             Float64MultiArray, COMMAND_TOPIC, self._on_command, qos)
-        if cfg.mode == 'lockstep':
-            self._startup_timer = self.create_timer(STARTUP_POLL_S, self._try_start)
-        else:
-            self._startup_timer = None
-            self._tick_timer = self.create_timer(self.dt_s, self._on_realtime_tick)
+        self._tick_timer: Timer | None = None
+        self._startup_timer = self.create_timer(STARTUP_POLL_S, self._try_start)
         self.get_logger().info(
             f'plant {cfg.model} ({cfg.mode}), joint {cfg.joint_name!r}, period '
             f'{cfg.control_period_s} s, {cfg.physics_substeps} RK4 substeps')
@@ -130,23 +132,32 @@ class PlantNode(Node):
         t_s = self.time_ns / 1e9
         self.sim.step(v, t_s, self.dt_s)
         self.step_index += 1
+        period_ns = int(round(self.config.progress_log_period_s * 1e9))
+        if period_ns > 0 and self.time_ns % period_ns < self.dt_ns:
+            self.get_logger().info(f'sim time {self.time_ns / 1e9:.3f} s')
 
     # -- lockstep ------------------------------------------------------------------------
     def _subscribers_ready(self) -> bool:
-        need = max(self.config.wait_for_subscribers, 1)
+        """Return True when the outputs have their subscribers (lockstep: and a commander)."""
+        lockstep = self.config.mode == 'lockstep'
+        need = max(self.config.wait_for_subscribers, 1 if lockstep else 0)
         pubs = [self.state_pub] + ([self.clock_pub] if self.clock_pub is not None else [])
         return (all(p.get_subscription_count() >= need for p in pubs)
-                and self.command_sub.get_publisher_count() >= 1)
+                and (not lockstep or self.command_sub.get_publisher_count() >= 1))
 
     def _try_start(self) -> None:
         if self._started or not self._subscribers_ready():
             return
         self._started = True
-        if self._startup_timer is not None:
-            self._startup_timer.cancel()
-        self.get_logger().info('lockstep: subscribers matched, publishing t = 0')
-        self._waiting_for_command = True
-        self._publish_state(self.time_ns)
+        self._startup_timer.cancel()
+        if self.config.mode == 'lockstep':
+            self.get_logger().info('lockstep: subscribers matched, publishing t = 0')
+            self._waiting_for_command = True
+            self._publish_state(self.time_ns)
+        else:
+            self.get_logger().info('realtime: integrating on a wall-clock timer')
+            self._publish_state(self.get_clock().now().nanoseconds)
+            self._tick_timer = self.create_timer(self.dt_s, self._on_realtime_tick)
 
     # -- callbacks -----------------------------------------------------------------------
     def _on_command(self, msg: Float64MultiArray) -> None:
@@ -161,6 +172,9 @@ class PlantNode(Node):
         if self.config.mode != 'lockstep':
             return
         if not self._waiting_for_command:
+            if self.finished or self._done():
+                self.commands_after_end += 1
+                return
             # A command before t = 0 was published: the controller cannot have seen a state.
             self.get_logger().warning('lockstep: command before the first state ignored',
                                       throttle_duration_sec=WARN_THROTTLE_S)
@@ -168,6 +182,22 @@ class PlantNode(Node):
         self._advance(v)
         self.commands_applied += 1
         self._publish_state(self.time_ns)
+        if self._done():
+            self._finish()
+
+    def _done(self) -> bool:
+        n = self.config.stop_after_steps
+        return n > 0 and self.step_index >= n
+
+    def _finish(self) -> None:
+        """Stop stepping after ``stop_after_steps``: flush the last state, then end."""
+        self._waiting_for_command = False
+        for pub in (self.state_pub, self.clock_pub):
+            if pub is not None:
+                pub.wait_for_all_acked(Duration(seconds=FINAL_ACK_TIMEOUT_S))
+        self.get_logger().info(f'run complete after {self.step_index} steps '
+                               f'(t = {self.time_ns / 1e9} s)')
+        self.finished = True
 
     def _on_realtime_tick(self) -> None:
         now_ns = self.get_clock().now().nanoseconds
@@ -186,6 +216,10 @@ class PlantNode(Node):
             self.commands_applied += 1
         self._advance(v)
         self._publish_state(now_ns)
+        if self._done():
+            if self._tick_timer is not None:
+                self._tick_timer.cancel()
+            self._finish()
 
 
 def main(args: Sequence[str] | None = None) -> int:
