@@ -26,6 +26,7 @@
     mode: lockstep
     command_timeout_s: 0.05
     wait_for_subscribers: 0
+    wait_for_clock_subscribers: 0
     qos_depth: 1000
     stop_after_steps: 0         # 0: run until stopped
     progress_log_period_s: 0.0  # 0: no progress log lines

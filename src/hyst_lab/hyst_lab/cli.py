@@ -179,6 +179,46 @@ def cmd_analyze(args: argparse.Namespace) -> int:
                                'hyst analyze ' + ' '.join(args.argv_text))
 
 
+def _parse_set(items: Sequence[str]) -> dict[str, object]:
+    import yaml
+    changes: dict[str, object] = {}
+    for item in items:
+        name, sep, text = item.partition('=')
+        if not sep or not name:
+            raise ConfigError(f'--set takes NAME=VALUE (YAML value), got {item!r}')
+        changes[name] = yaml.safe_load(text)
+    return changes
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    """Publish a bag over ROS, or regression-replay its states through a fresh controller."""
+    if args.check_controller:
+        from hyst_lab.replay import regression_replay
+        result = regression_replay(args.bag, _parse_set(args.set))
+        if args.json:
+            print(json.dumps(result.as_dict(), indent=2))
+        elif result.identical:
+            print(f'{args.bag}: all {result.steps} commands reproduced exactly')
+        else:
+            print(f'{args.bag}: commands differ from step {result.first_diff_step} '
+                  f'(t = {result.first_diff_time_s} s); max |dv| = {result.max_abs_diff:.6g} '
+                  f'over {result.steps} steps; changes {result.changes}')
+        return 0 if result.identical or args.set else 1
+    if args.set:
+        raise ConfigError('--set goes with --check-controller')
+    from hyst_lab.ros_run import ros_environment
+    import os
+    os.environ.update(ros_environment())
+    from hyst_lab.ros_replay import replay_bag
+    stats = replay_bag(args.bag, rate=args.rate, fast=args.fast, clock=args.clock,
+                       topics=args.topic or None,
+                       wait_for_subscribers=args.wait_for_subscribers)
+    total = sum(stats.published.values())
+    print(f'published {total} messages in {stats.wall_s:.2f} s: '
+          + ', '.join(f'{t}={n}' for t, n in sorted(stats.published.items())))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Return the argument parser of ``hyst``."""
     parser = argparse.ArgumentParser(
@@ -214,6 +254,23 @@ def build_parser() -> argparse.ArgumentParser:
     ana.add_argument('--figures', type=Path, default=None,
                      help='write the figures and report.md into this folder')
     ana.set_defaults(func=cmd_analyze)
+
+    rep = sub.add_parser('replay', help='publish a bag with its recorded timing, or '
+                         '--check-controller: re-run a fresh controller on its states')
+    rep.add_argument('bag', type=Path, help='rosbag2 folder or .mcap file')
+    rep.add_argument('--rate', type=float, default=1.0, help='time factor (default 1)')
+    rep.add_argument('--fast', action='store_true', help='as fast as possible')
+    rep.add_argument('--clock', action='store_true', help='publish /clock from the bag')
+    rep.add_argument('--topic', action='append', default=None, help='only this topic '
+                     '(repeatable)')
+    rep.add_argument('--wait-for-subscribers', type=int, default=0,
+                     help='wait until each topic has this many subscribers')
+    rep.add_argument('--check-controller', action='store_true',
+                     help='regression: compare a fresh controller\'s commands with the bag\'s')
+    rep.add_argument('--set', action='append', default=[], metavar='NAME=VALUE',
+                     help='with --check-controller: change a controller parameter')
+    rep.add_argument('--json', action='store_true', help='print JSON')
+    rep.set_defaults(func=cmd_replay)
     return parser
 
 

@@ -79,7 +79,9 @@ def run_params(cfg: RunConfig, bag_dir: Path, realtime: bool) -> dict[str, Any]:
     n_steps = steps_for(cfg.experiment.t_end_s, cfg.plant.control_period_ns)
     plant = params['/plant']['ros__parameters']
     plant.update(mode='realtime' if realtime else 'lockstep', stop_after_steps=n_steps,
-                 wait_for_subscribers=2, progress_log_period_s=PROGRESS_LOG_PERIOD_S)
+                 wait_for_subscribers=2, progress_log_period_s=PROGRESS_LOG_PERIOD_S,
+                 # controller and recorder time sources, and the recorder's own subscription
+                 wait_for_clock_subscribers=0 if realtime else 3)
     ctrl = params['/controller']['ros__parameters']
     ctrl.update(wait_for_subscribers=2, wait_for_state_subscribers=1,
                 use_sim_time=not realtime)

@@ -62,8 +62,10 @@ PLANT_PARAMS: tuple[ParamSpec, ...] = (
     _P('command_timeout_s', 'double', 'realtime watchdog: hold the last command this long, '
        'then command zero [s]', minimum=0.0, exclusive_minimum=True, maximum=60.0),
     _P('wait_for_subscribers', 'int', 'before the first state, wait until '
-       '/joint_states and /clock have this many matched subscribers', minimum=0,
-       maximum=100),
+       '/joint_states has this many matched subscribers', minimum=0, maximum=100),
+    _P('wait_for_clock_subscribers', 'int', 'lockstep: before the first state, wait until '
+       '/clock has this many matched subscribers (a node with use_sim_time has one)',
+       minimum=0, maximum=100),
     _P('qos_depth', 'int', 'history depth of the reliable state and command topics',
        minimum=1, maximum=100000),
     _P('stop_after_steps', 'int', 'after this many steps publish the final state, wait for '
@@ -99,6 +101,7 @@ class PlantConfig:
     mode: str
     command_timeout_s: float
     wait_for_subscribers: int
+    wait_for_clock_subscribers: int
     qos_depth: int
     stop_after_steps: int
     progress_log_period_s: float

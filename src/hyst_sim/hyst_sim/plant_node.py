@@ -141,9 +141,12 @@ class PlantNode(Node):
         """Return True when the outputs have their subscribers (lockstep: and a commander)."""
         lockstep = self.config.mode == 'lockstep'
         need = max(self.config.wait_for_subscribers, 1 if lockstep else 0)
-        pubs = [self.state_pub] + ([self.clock_pub] if self.clock_pub is not None else [])
-        return (all(p.get_subscription_count() >= need for p in pubs)
-                and (not lockstep or self.command_sub.get_publisher_count() >= 1))
+        if self.state_pub.get_subscription_count() < need:
+            return False
+        if self.clock_pub is not None and (self.clock_pub.get_subscription_count()
+                                           < self.config.wait_for_clock_subscribers):
+            return False
+        return not lockstep or self.command_sub.get_publisher_count() >= 1
 
     def _try_start(self) -> None:
         if self._started or not self._subscribers_ready():
