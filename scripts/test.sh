@@ -1,0 +1,40 @@
+#!/usr/bin/env bash
+# The project's test command: bootstrap, then lint (ruff check), type-check (mypy --strict on the
+# core modules listed in pyproject.toml) and the pytest suite in tests/. Extra arguments go to
+# pytest. Every step runs; the exit status is non-zero if any failed.
+set -uo pipefail
+
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$root"
+
+bash scripts/bootstrap.sh || {
+    echo 'test.sh: FAILED (bootstrap)'
+    exit 1
+}
+# shellcheck source=scripts/env.sh
+source scripts/env.sh || {
+    echo 'test.sh: FAILED (env.sh)'
+    exit 1
+}
+
+failed=()
+
+echo '==> ruff check'
+ruff check . || failed+=(ruff)
+
+echo '==> mypy (strict, core modules)'
+mypy || failed+=(mypy)
+
+echo '==> pytest'
+pytest -q tests "$@"
+rc=$?
+if [ "$rc" -eq 5 ]; then
+    echo 'test.sh: pytest collected no tests'
+fi
+[ "$rc" -eq 0 ] || failed+=("pytest(exit $rc)")
+
+if [ "${#failed[@]}" -gt 0 ]; then
+    echo "test.sh: FAILED: ${failed[*]}"
+    exit 1
+fi
+echo 'test.sh: OK (ruff check, mypy, pytest)'

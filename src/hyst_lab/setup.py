@@ -1,0 +1,31 @@
+"""Setuptools script of the ament_python package ``hyst_lab``."""
+
+from setuptools import find_packages, setup
+
+package_name = 'hyst_lab'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='hyst-adaptive maintainers',
+    maintainer_email='maintainers@hyst-adaptive.invalid',
+    description=(
+        'Experiment tools: the hyst CLI, in-process simulation, metrics, plots and a bag '
+        'recorder node.'
+    ),
+    license='Apache-2.0',
+    tests_require=['pytest'],
+    entry_points={
+        'console_scripts': [
+            'hyst = hyst_lab.cli:main',
+            'recorder = hyst_lab.recorder_node:main',
+        ],
+    },
+)

@@ -1,0 +1,142 @@
+"""The three ament_python packages, the colcon workspace and the venv's console scripts."""
+
+from __future__ import annotations
+
+import ast
+import configparser
+from importlib import metadata
+import os
+from pathlib import Path
+import shutil
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+
+import pytest
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+
+ENTRY_POINTS = {
+    'hyst_sim': {'plant': 'hyst_sim.plant_node:main'},
+    'adaptive_ctrl': {'controller': 'adaptive_ctrl.controller_node:main'},
+    'hyst_lab': {'hyst': 'hyst_lab.cli:main', 'recorder': 'hyst_lab.recorder_node:main'},
+}
+PACKAGES = tuple(ENTRY_POINTS)
+SCRIPTS = sorted(name for eps in ENTRY_POINTS.values() for name in eps)
+RUNTIME_DEPENDS = {'rclpy', 'std_msgs', 'sensor_msgs', 'rosgraph_msgs', 'python3-numpy'}
+TEST_DEPENDS = {'ament_flake8', 'ament_pep257', 'python3-pytest'}
+
+
+def _setup_strings(pkg: str) -> set[str]:
+    """Return every string literal in ``src/<pkg>/setup.py``."""
+    tree = ast.parse((REPO_ROOT / 'src' / pkg / 'setup.py').read_text())
+    return {
+        node.value
+        for node in ast.walk(tree)
+        if isinstance(node, ast.Constant) and isinstance(node.value, str)
+    }
+
+
+@pytest.mark.parametrize('pkg', PACKAGES)
+def test_package_xml(pkg: str) -> None:
+    root = ET.parse(REPO_ROOT / 'src' / pkg / 'package.xml').getroot()
+    assert root.tag == 'package'
+    assert root.get('format') == '3'
+    assert root.findtext('name') == pkg
+    assert root.findtext('version') == '0.1.0'
+    assert root.findtext('license') == 'Apache-2.0'
+    assert root.findtext('export/build_type') == 'ament_python'
+    exec_depends = {e.text for e in root.findall('exec_depend')}
+    assert RUNTIME_DEPENDS <= exec_depends
+    assert TEST_DEPENDS <= {e.text for e in root.findall('test_depend')}
+    if pkg == 'hyst_lab':
+        assert {'hyst_sim', 'adaptive_ctrl', 'python3-matplotlib'} <= exec_depends
+
+
+@pytest.mark.parametrize('pkg', PACKAGES)
+def test_setup_py(pkg: str) -> None:
+    strings = _setup_strings(pkg)
+    for name, target in ENTRY_POINTS[pkg].items():
+        assert f'{name} = {target}' in strings
+    assert 'share/ament_index/resource_index/packages' in strings
+    assert 'package.xml' in strings
+    if pkg != 'hyst_lab':
+        assert '../../config/fastdds_loopback.xml' in strings
+
+
+@pytest.mark.parametrize('pkg', PACKAGES)
+def test_resource_marker(pkg: str) -> None:
+    marker = REPO_ROOT / 'src' / pkg / 'resource' / pkg
+    assert marker.is_file()
+
+
+@pytest.mark.parametrize('pkg', PACKAGES)
+def test_setup_cfg_script_dir(pkg: str) -> None:
+    cfg = configparser.ConfigParser(interpolation=None)
+    cfg.read(REPO_ROOT / 'src' / pkg / 'setup.cfg')
+    assert cfg.get('develop', 'script_dir') == f'$base/lib/{pkg}'
+    assert cfg.get('install', 'install_scripts') == f'$base/lib/{pkg}'
+
+
+@pytest.mark.parametrize('name', ['src', 'config'])
+def test_colcon_workspace_links(name: str) -> None:
+    # ros2_ws/config makes the setup.py paths '../../config/...' resolve from
+    # ros2_ws/src/<pkg> even where they are normalised as text (colcon --symlink-install).
+    link = REPO_ROOT / 'ros2_ws' / name
+    assert link.is_symlink()
+    assert os.readlink(link) == f'../{name}'
+    assert link.resolve() == (REPO_ROOT / name).resolve()
+
+
+def test_colcon_workspace_holds_the_packages() -> None:
+    for pkg in PACKAGES:
+        assert (REPO_ROOT / 'ros2_ws' / 'src' / pkg / 'package.xml').is_file()
+
+
+@pytest.mark.parametrize('pkg', PACKAGES)
+def test_installed_entry_points(pkg: str) -> None:
+    eps = metadata.distribution(pkg).entry_points
+    found = {ep.name: ep.value for ep in eps if ep.group == 'console_scripts'}
+    assert found == ENTRY_POINTS[pkg]
+
+
+@pytest.mark.parametrize('script', SCRIPTS)
+def test_console_script_on_path(script: str) -> None:
+    path = shutil.which(script)
+    assert path is not None, f'{script} is not on PATH (source scripts/env.sh)'
+    assert Path(path).resolve().parent == Path(sys.prefix, 'bin').resolve(), path
+
+
+def test_env_sh_exports() -> None:
+    env = {k: v for k, v in os.environ.items() if k != 'ROS_DOMAIN_ID'}
+    out = subprocess.run(
+        ['bash', '-c', 'source scripts/env.sh && env'],
+        cwd=REPO_ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=True,
+    ).stdout
+    exported = dict(line.split('=', 1) for line in out.splitlines() if '=' in line)
+    profile = REPO_ROOT / 'config' / 'fastdds_loopback.xml'
+    assert Path(exported['FASTRTPS_DEFAULT_PROFILES_FILE']) == profile
+    assert exported['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
+    assert exported['RMW_IMPLEMENTATION'] == 'rmw_fastrtps_cpp'
+    assert exported['MPLBACKEND'] == 'Agg'
+    assert 1 <= int(exported['ROS_DOMAIN_ID']) <= 100
+    assert Path(exported['VIRTUAL_ENV']).resolve() == (REPO_ROOT / '.venv').resolve()
+
+
+def test_ros_context_fixture(ros_context: object, ros_domain_id: int) -> None:
+    import rclpy
+    from std_msgs.msg import Float64
+
+    assert os.environ['ROS_DOMAIN_ID'] == str(ros_domain_id)
+    assert ros_domain_id != 0
+    node = rclpy.create_node('packaging_probe', context=ros_context)
+    try:
+        assert node.get_name() == 'packaging_probe'
+        node.create_publisher(Float64, 'probe', 10).publish(Float64(data=1.0))
+    finally:
+        node.destroy_node()
