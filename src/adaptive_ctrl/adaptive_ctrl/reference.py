@@ -89,4 +89,4 @@ def make_reference(kind: str, amplitudes: Sequence[float], frequencies_rad_s: Se
                           offset)
     if kind == 'step':
         return SmoothStep(step_height, step_start_s, step_rise_s, offset)
-    raise ValueError(f"unknown reference kind {kind!r} (sine, sum_of_sines, step)")
+    raise ValueError(f'unknown reference kind {kind!r} (sine, sum_of_sines, step)')

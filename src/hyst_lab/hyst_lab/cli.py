@@ -113,11 +113,11 @@ def _progress_printer(stream: Any = None) -> Any:
 
 def cmd_run(args: argparse.Namespace) -> int:
     """Record one ROS run per method, analyse the bags, write figures and a report."""
+    import dataclasses
     from datetime import datetime
 
     from hyst_lab.params import load_run_config
     from hyst_lab.ros_run import run_experiment, RunError
-    import dataclasses
 
     cfg = load_run_config(args.config)
     if args.t_end is not None:
@@ -206,8 +206,9 @@ def cmd_replay(args: argparse.Namespace) -> int:
         return 0 if result.identical or args.set else 1
     if args.set:
         raise ConfigError('--set goes with --check-controller')
-    from hyst_lab.ros_run import ros_environment
     import os
+
+    from hyst_lab.ros_run import ros_environment
     os.environ.update(ros_environment())
     from hyst_lab.ros_replay import replay_bag
     stats = replay_bag(args.bag, rate=args.rate, fast=args.fast, clock=args.clock,
@@ -266,7 +267,7 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument('--wait-for-subscribers', type=int, default=0,
                      help='wait until each topic has this many subscribers')
     rep.add_argument('--check-controller', action='store_true',
-                     help='regression: compare a fresh controller\'s commands with the bag\'s')
+                     help="regression: compare a fresh controller's commands with the bag's")
     rep.add_argument('--set', action='append', default=[], metavar='NAME=VALUE',
                      help='with --check-controller: change a controller parameter')
     rep.add_argument('--json', action='store_true', help='print JSON')

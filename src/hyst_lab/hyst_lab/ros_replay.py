@@ -72,7 +72,7 @@ def replay_bag(path: Path, *, rate: float = 1.0, fast: bool = False, clock: bool
     qos = QoSProfile(depth=qos_depth, reliability=ReliabilityPolicy.RELIABLE)
     pubs = {t: node.create_publisher(message_type(bag.topics[t]), t, qos) for t in wanted}
     clock_pub = node.create_publisher(Clock, CLOCK_TOPIC, qos) if clock else None
-    counts = {t: 0 for t in pubs}
+    counts = dict.fromkeys(pubs, 0)
     if clock_pub is not None:
         counts[CLOCK_TOPIC] = 0
     try:

@@ -27,8 +27,12 @@ import yaml
 
 from adaptive_ctrl.param_file import default_param_file
 from hyst_lab import __version__
-from hyst_lab.analyze import COMMAND_TOPIC, CONTROLLER_STATE_TOPIC, custom_data_for, \
-    JOINT_STATES_TOPIC
+from hyst_lab.analyze import (
+    COMMAND_TOPIC,
+    CONTROLLER_STATE_TOPIC,
+    custom_data_for,
+    JOINT_STATES_TOPIC,
+)
 from hyst_lab.params import RunConfig
 from hyst_lab.simulate import steps_for
 
