@@ -220,6 +220,13 @@ def cmd_replay(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_params(args: argparse.Namespace) -> int:
+    """Print the parameter tables generated from the schemas."""
+    from hyst_lab.docs import all_params_markdown
+    print(all_params_markdown(), end='')
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Return the argument parser of ``hyst``."""
     parser = argparse.ArgumentParser(
@@ -272,6 +279,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help='with --check-controller: change a controller parameter')
     rep.add_argument('--json', action='store_true', help='print JSON')
     rep.set_defaults(func=cmd_replay)
+
+    par = sub.add_parser('params', help='print the nodes\' parameter tables (markdown)')
+    par.set_defaults(func=cmd_params)
     return parser
 
 
