@@ -19,17 +19,6 @@ from typing import Any
 from adaptive_ctrl.paramspec import ConfigError
 
 METHOD_ALIASES = {'cf': 'command_filter', 'command_filter': 'command_filter', 'dsc': 'dsc'}
-METRIC_ROWS = (
-    ('rms_e1', 'rms e_1 in window [rad]'),
-    ('max_abs_e1', 'max |e_1| in window [rad]'),
-    ('iae_e1', 'IAE e_1 whole run [rad s]'),
-    ('peak_abs_v', 'peak |v|'),
-    ('peak_abs_u', 'peak |u| [N m]'),
-    ('theta_hat_max', 'max theta_hat'),
-    ('bounded', 'bounded'),
-)
-METHOD_LABELS = {'command_filter': 'proposed (command filter)',
-                 'dsc': 'DSC baseline (reconstruction)'}
 
 
 def _methods(values: Sequence[str]) -> list[str]:
@@ -43,21 +32,15 @@ def _methods(values: Sequence[str]) -> list[str]:
 
 
 def format_table(results: Sequence[dict[str, Any]]) -> str:
-    """Return a readable metrics table, one column per run."""
-    header = ['metric'] + [METHOD_LABELS.get(r['method'], r['method']) for r in results]
-    rows = [header]
+    """Return a readable metrics table, one column per run (rows as in the report)."""
+    from hyst_lab.report import format_value, method_label, METRIC_ROWS
+    window = results[0].get('window_s') if results else None
+    suffix = f' {window}' if window and all(r.get('window_s') == window for r in results) \
+        else ''
+    rows = [['metric'] + [method_label(r['method']) for r in results]]
     for key, label in METRIC_ROWS:
-        cells = [label]
-        for r in results:
-            value = r.get(key)
-            if isinstance(value, bool):
-                cells.append('yes' if value else 'NO')
-            elif isinstance(value, float):
-                cells.append(f'{value:.6g}')
-            else:
-                cells.append('n/a' if value is None else str(value))
-        rows.append(cells)
-    widths = [max(len(row[i]) for row in rows) for i in range(len(header))]
+        rows.append([label.format(window=suffix)] + [format_value(r.get(key)) for r in results])
+    widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
     lines = ['  '.join(c.ljust(w) for c, w in zip(row, widths)).rstrip() for row in rows]
     lines.insert(1, '  '.join('-' * w for w in widths))
     return '\n'.join(lines)
@@ -160,7 +143,8 @@ def _analyze_and_report(bags: Sequence[Path], report_dir: Path | None, as_json: 
             br = read_bag_run(b)
             runs[br.run.method] = br.run
         report_dir.mkdir(parents=True, exist_ok=True)
-        figures = write_figures(runs, report_dir)
+        window = tuple(results[0]['window_s'])
+        figures = write_figures(runs, report_dir, window_s=(window[0], window[1]))
         source = ', '.join(str(b) for b in bags)
         report = write_report(results, figures, report_dir, title='Recorded runs',
                               source=source, command=command)
@@ -280,7 +264,7 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument('--json', action='store_true', help='print JSON')
     rep.set_defaults(func=cmd_replay)
 
-    par = sub.add_parser('params', help='print the nodes\' parameter tables (markdown)')
+    par = sub.add_parser('params', help="print the nodes' parameter tables (markdown)")
     par.set_defaults(func=cmd_params)
     return parser
 

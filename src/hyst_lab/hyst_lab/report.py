@@ -26,7 +26,7 @@ METRIC_ROWS: tuple[tuple[str, str], ...] = (
     ('rms_e1', 'rms e_1 in window{window} [rad]'),
     ('max_abs_e1', 'max |e_1| in window{window} [rad]'),
     ('iae_e1', 'IAE e_1, whole run [rad s]'),
-    ('peak_abs_v', 'peak |v| [N m]'),
+    ('peak_abs_v', 'peak |v| (hysteresis input)'),
     ('peak_abs_u', 'peak |u| [N m]'),
     ('theta_hat_max', 'max theta_hat (all adaptive parameters)'),
     ('bounded', 'bounded'),
