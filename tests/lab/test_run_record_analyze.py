@@ -1,0 +1,153 @@
+"""
+Recorded lockstep runs (plant, controller, recorder as processes): nothing lost, analysis
+equal to the offline simulation, regression replay, ROS replay.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+import time
+
+import numpy as np
+import pytest
+
+from hyst_lab.analyze import analyze_bag, read_bag_run
+from hyst_lab.bag import open_bag
+from hyst_lab.metrics import compute_metrics
+from hyst_lab.params import load_run_config, RunConfig
+from hyst_lab.replay import regression_replay
+from hyst_lab.simulate import simulate
+
+T_END_S = 1.0
+WINDOW = (0.5, 1.0)
+DT_NS = 1_000_000
+N_STEPS = 1000
+METHODS = ('command_filter', 'dsc')
+
+
+def short_config(method: str) -> RunConfig:
+    cfg = load_run_config().with_method(method)
+    exp = dataclasses.replace(cfg.experiment, t_end_s=T_END_S,
+                              metric_window_start_s=WINDOW[0], metric_window_end_s=WINDOW[1])
+    return dataclasses.replace(cfg, experiment=exp)
+
+
+@pytest.fixture(scope='module')
+def recorded(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """Record one short lockstep run per method (DDS on loopback, own domain)."""
+    import os
+
+    from hyst_lab.ros_run import run_experiment
+    out = tmp_path_factory.mktemp('runs')
+    old = os.environ.get('ROS_DOMAIN_ID')
+    os.environ['ROS_DOMAIN_ID'] = str(os.getpid() % 50 + 150)
+    try:
+        bags = {m: run_experiment(short_config(m), out, timeout_s=120.0).bag_dir
+                for m in METHODS}
+    finally:
+        if old is None:
+            os.environ.pop('ROS_DOMAIN_ID', None)
+        else:
+            os.environ['ROS_DOMAIN_ID'] = old
+    return bags
+
+
+def stamp_ns(msg: object) -> int:
+    return int(msg.header.stamp.sec) * 10**9 + int(msg.header.stamp.nanosec)  # type: ignore
+
+
+@pytest.mark.timeout(300)
+@pytest.mark.parametrize('method', METHODS)
+def test_every_message_recorded_exactly_once(recorded: dict[str, Path], method: str) -> None:
+    bag = open_bag(recorded[method])
+    counts = bag.message_counts
+    # States and clock for t_0 .. t_N; one command per state plus the safe command at stop.
+    assert counts == {'/joint_states': N_STEPS + 1, '/clock': N_STEPS + 1,
+                      '/controller/controller_state': N_STEPS + 1,
+                      '/effort_controller/commands': N_STEPS + 2}
+    js = [stamp_ns(m.msg) for m in bag.messages(['/joint_states'])]
+    assert js == [k * DT_NS for k in range(N_STEPS + 1)]
+    clock = [int(m.msg.clock.sec) * 10**9 + int(m.msg.clock.nanosec)
+             for m in bag.messages(['/clock'])]
+    assert clock == js
+    times = [float(m.msg.data[0]) for m in bag.messages(['/controller/controller_state'])]
+    assert [round(t * 1e9) for t in times] == js
+    commands = [float(m.msg.data[0]) for m in bag.messages(['/effort_controller/commands'])]
+    assert commands[-1] == 0.0  # the controller's safe command at shutdown
+    states = [m.msg for m in bag.messages(['/controller/controller_state'])]
+    v_index = str(states[0].layout.dim[0].label).split(',').index('v')
+    assert commands[:-1] == [float(s.data[v_index]) for s in states]
+    assert bag.custom_data['hyst.mode'] == 'lockstep'
+    assert bag.custom_data['hyst.method'] == method
+    assert 'hyst.params_yaml' in bag.custom_data and bag.custom_data['hyst.version']
+
+
+@pytest.mark.timeout(300)
+@pytest.mark.parametrize('method', METHODS)
+def test_analysis_equals_offline_simulation(recorded: dict[str, Path], method: str) -> None:
+    cfg = short_config(method)
+    offline = simulate(cfg)
+    expected = compute_metrics(offline, WINDOW, cfg.experiment.signal_bound, T_END_S)
+    got = analyze_bag(recorded[method])
+    for key, value in expected.items():
+        assert got[key] == value, key
+    run = read_bag_run(recorded[method]).run
+    assert np.array_equal(run.time_s, offline.time_s)
+    assert np.max(np.abs(run.e1 - offline.e1)) <= 1e-9
+    assert np.array_equal(run.state, offline.state)
+    assert np.array_equal(run.u, offline.u)
+    assert np.array_equal(run.v, offline.v)
+
+
+@pytest.mark.timeout(300)
+def test_regression_replay_identical_and_detects_gain_change(
+        recorded: dict[str, Path]) -> None:
+    same = regression_replay(recorded['command_filter'])
+    assert same.identical and same.steps == N_STEPS and same.max_abs_diff == 0.0
+    changed = regression_replay(recorded['command_filter'], {'gains_k': [5.0, 5.0]})
+    assert not changed.identical
+    assert changed.first_diff_step == 0
+    assert changed.max_abs_diff > 0.1
+
+
+@pytest.mark.timeout(300)
+def test_ros_replay_delivers_every_message(recorded: dict[str, Path], ros_context: object
+                                           ) -> None:
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+    import threading
+
+    from hyst_lab.ros_replay import replay_bag
+
+    node = Node('replay_listener', context=ros_context)
+    got: list[int] = []
+    node.create_subscription(JointState, '/joint_states', lambda m: got.append(stamp_ns(m)),
+                             QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE))
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(node)
+    stop = threading.Event()
+
+    def spin() -> None:
+        while not stop.is_set():
+            executor.spin_once(timeout_sec=0.05)
+
+    thread = threading.Thread(target=spin)
+    thread.start()
+    try:
+        stats = replay_bag(recorded['dsc'], rate=4.0, topics=['/joint_states'],
+                           context=ros_context, wait_for_subscribers=1)
+        deadline = time.monotonic() + 10.0
+        while len(got) < N_STEPS + 1 and time.monotonic() < deadline:
+            time.sleep(0.02)
+    finally:
+        stop.set()
+        thread.join()
+        executor.shutdown()
+        node.destroy_node()
+    assert stats.published == {'/joint_states': N_STEPS + 1}
+    assert got == [k * DT_NS for k in range(N_STEPS + 1)]
+    # Recorded timing: 1 s of sim time at rate 4 takes about 0.25 s (loose: not a timed test).
+    assert stats.wall_s >= 0.2
