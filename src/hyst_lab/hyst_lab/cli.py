@@ -87,10 +87,17 @@ def _progress_printer(stream: Any = None) -> Any:
         frac = 0.0 if t_end_s <= 0 else min(max(t_s / t_end_s, 0.0), 1.0)
         bar = '#' * int(round(frac * width))
         text = f'  {method:<15} [{bar:<{width}}] {t_s:6.2f} / {t_end_s:.2f} s sim time'
-        if text != last['text']:
-            end = '\n' if frac >= 1.0 else ''
-            print('\r' + text, end=end, file=out, flush=True)
-            last['text'] = text
+        if out.isatty():
+            if text != last['text']:
+                end = '\n' if frac >= 1.0 else ''
+                print('\r' + text, end=end, file=out, flush=True)
+                last['text'] = text
+            return
+        # Not a terminal (CI log, file): one line per quarter of the run.
+        quarter = f'{method}:{int(frac * 4)}'
+        if quarter != last['text']:
+            print(text, file=out, flush=True)
+            last['text'] = quarter
     return show
 
 
