@@ -1,0 +1,474 @@
+"""Tests of hyst_lab.recorder_node: the rosbag2 recorder node, in-process and as a process."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+import json
+import os
+from pathlib import Path
+import queue
+import signal
+import subprocess
+import sys
+import threading
+import time
+from typing import Any
+
+import pytest
+from rclpy.context import Context
+from rclpy.duration import Duration
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+from hyst_lab.bag import open_bag
+from hyst_lab.recorder_node import parse_topic_spec, qos_to_rosbag2, RecorderNode
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+JOINT_STATE = 'sensor_msgs/msg/JointState'
+MULTI_ARRAY = 'std_msgs/msg/Float64MultiArray'
+N = 500
+# Topic names of this test process only, so a node of another run on the same ROS domain
+# cannot mix into the counts.
+NS = f'/rec_test_{os.getpid()}'
+JS_TOPIC = f'{NS}/joint_states'
+TH_TOPIC = f'{NS}/theta'
+
+
+def joint_state(i: int) -> JointState:
+    """Return JointState number ``i`` (header stamp sec = i)."""
+    msg = JointState()
+    msg.header.stamp.sec = i
+    msg.header.frame_id = 'plant'
+    msg.name = ['q']
+    msg.position = [0.001 * i]
+    return msg
+
+
+def multi_array(i: int) -> Float64MultiArray:
+    """Return Float64MultiArray number ``i`` with a labelled layout."""
+    msg = Float64MultiArray()
+    msg.layout.dim = [MultiArrayDimension(label='theta', size=2, stride=2)]
+    msg.data = [float(i), -float(i)]
+    return msg
+
+
+def reliable_qos(depth: int) -> QoSProfile:
+    """Return a reliable, volatile KEEP_LAST profile."""
+    return QoSProfile(
+        depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.VOLATILE,
+    )
+
+
+def spin_until(
+    executor: SingleThreadedExecutor, done: Callable[[], bool], limit_s: float, what: str
+) -> None:
+    """Spin ``executor`` until ``done()`` or fail after ``limit_s`` wall-clock seconds."""
+    deadline = time.monotonic() + limit_s
+    while not done():
+        if time.monotonic() > deadline:
+            pytest.fail(f'timed out after {limit_s} s waiting for {what}')
+        executor.spin_once(timeout_sec=0.01)
+
+
+def test_parse_topic_spec() -> None:
+    assert parse_topic_spec('/a') == ('/a', None)
+    assert parse_topic_spec(' /a : std_msgs/msg/Float64 ') == ('/a', 'std_msgs/msg/Float64')
+    with pytest.raises(ValueError, match='pkg/msg/Type'):
+        parse_topic_spec('/a:Float64')
+    with pytest.raises(ValueError, match='empty topic name'):
+        parse_topic_spec(':std_msgs/msg/Float64')
+
+
+def test_qos_to_rosbag2() -> None:
+    qos = QoSProfile(depth=3, reliability=ReliabilityPolicy.BEST_EFFORT)
+    qos.deadline = Duration(seconds=1, nanoseconds=5)
+    out = qos_to_rosbag2(qos)
+    assert out['history'] == 'keep_last' and out['depth'] == 3
+    assert out['reliability'] == 'best_effort' and out['durability'] == 'volatile'
+    assert out['deadline'] == {'sec': 1, 'nsec': 5}
+    assert out['liveliness'] == 'system_default'
+
+
+@pytest.fixture
+def executor(ros_context: Context) -> Iterator[SingleThreadedExecutor]:
+    """Yield a SingleThreadedExecutor on the test's context; shut it down afterwards."""
+    ex = SingleThreadedExecutor(context=ros_context)
+    try:
+        yield ex
+    finally:
+        ex.shutdown(timeout_sec=1.0)
+
+
+def test_records_every_message_once_in_order(
+    ros_context: Context, executor: SingleThreadedExecutor, tmp_path: Path
+) -> None:
+    bag_dir = tmp_path / 'bag'
+    custom = {'run': 'r42', 'params': json.dumps({'gamma': 0.5}), 'version': '0.1.0'}
+    recorder = RecorderNode(
+        context=ros_context,
+        namespace=NS,
+        parameter_overrides=[
+            Parameter('output_dir', value=str(bag_dir)),
+            # one topic typed explicitly, one relative (to NS) and typed from the ROS graph
+            Parameter('topics', value=[f'{JS_TOPIC}:{JOINT_STATE}', 'theta']),
+            Parameter('custom_data_json', value=json.dumps(custom)),
+            Parameter('expected_publishers', value=1),
+        ],
+    )
+    talker = Node('talker', context=ros_context)
+    try:
+        js_pub = talker.create_publisher(JointState, JS_TOPIC, reliable_qos(N))
+        th_pub = talker.create_publisher(Float64MultiArray, TH_TOPIC, reliable_qos(N))
+        executor.add_node(recorder)
+        executor.add_node(talker)
+        spin_until(
+            executor,
+            lambda: (
+                recorder.is_ready()
+                and js_pub.get_subscription_count() >= 1
+                and th_pub.get_subscription_count() >= 1
+            ),
+            5.0,
+            'recorder readiness',
+        )
+        for i in range(N):
+            js_pub.publish(joint_state(i))
+            th_pub.publish(multi_array(i))
+            if i % 50 == 49:
+                executor.spin_once(timeout_sec=0)
+        spin_until(
+            executor,
+            lambda: recorder.written == {JS_TOPIC: N, TH_TOPIC: N},
+            8.0,
+            f'{N} messages per topic (have {recorder.written})',
+        )
+        assert recorder.received == {JS_TOPIC: N, TH_TOPIC: N}
+        assert recorder.receive_count == 2 * N
+        assert recorder.lost == {}
+        recorder.close()
+        recorder.close()  # idempotent
+    finally:
+        executor.remove_node(recorder)
+        executor.remove_node(talker)
+        recorder.destroy_node()
+        talker.destroy_node()
+
+    bag = open_bag(bag_dir)
+    assert bag.topics == {JS_TOPIC: JOINT_STATE, TH_TOPIC: MULTI_ARRAY}
+    assert bag.message_counts == {JS_TOPIC: N, TH_TOPIC: N}
+    assert bag.custom_data == custom
+    assert bag.mcap_metadata['hyst_run'] == custom
+    messages = list(bag.messages())
+    assert [m.log_time_ns for m in messages] == sorted(m.log_time_ns for m in messages)
+    js = [m.msg for m in messages if m.topic == JS_TOPIC]
+    assert [m.header.stamp.sec for m in js] == list(range(N))
+    assert js[7].header.frame_id == 'plant'
+    assert list(js[7].position) == [0.007]
+    theta = [m.msg for m in messages if m.topic == TH_TOPIC]
+    assert [int(m.data[0]) for m in theta] == list(range(N))
+    assert theta[3].layout.dim[0].label == 'theta'
+    assert all(m.publish_time_ns <= m.log_time_ns for m in messages)
+    assert [m.sequence for m in messages if m.topic == TH_TOPIC] == list(range(1, N + 1))
+    for topic in (JS_TOPIC, TH_TOPIC):
+        (qos,) = bag.offered_qos_profiles[topic]
+        assert qos['reliability'] == 'reliable'
+        assert qos['durability'] == 'volatile'
+        assert set(qos) >= {'history', 'depth', 'deadline', 'liveliness_lease_duration'}
+    info = bag.bag_metadata
+    assert info is not None and info['ros_distro'] == 'jazzy' and info['version'] == 9
+    topics = {t['topic_metadata']['name']: t for t in info['topics_with_message_count']}
+    meta_qos = topics[TH_TOPIC]['topic_metadata']['offered_qos_profiles']
+    assert meta_qos[0]['reliability'] == 'reliable'
+
+
+def test_bad_parameters_fail_before_creating_the_bag(ros_context: Context, tmp_path: Path) -> None:
+    cases: list[tuple[list[Parameter], str]] = [
+        ([Parameter('topics', value=['/a'])], 'output_dir is required'),
+        ([Parameter('output_dir', value=str(tmp_path / 'b'))], 'topics is required'),
+        (
+            [
+                Parameter('output_dir', value=str(tmp_path / 'b')),
+                Parameter('topics', value=['/a']),
+                Parameter('custom_data_json', value='{"a": 1}'),
+            ],
+            'str to str',
+        ),
+        (
+            [
+                Parameter('output_dir', value=str(tmp_path / 'b')),
+                Parameter('topics', value=['/a:nope_msgs/msg/Nope']),
+            ],
+            'not importable',
+        ),
+        (
+            [
+                Parameter('output_dir', value=str(tmp_path / 'b')),
+                Parameter('topics', value=['/a']),
+                Parameter('best_effort_topics', value=['/b']),
+            ],
+            'not in topics',
+        ),
+    ]
+    for overrides, message in cases:
+        with pytest.raises(ValueError, match=message):
+            RecorderNode(context=ros_context, parameter_overrides=overrides)
+    assert not (tmp_path / 'b').exists()
+
+
+class _Lines:
+    """Collect a subprocess's output lines in a background thread."""
+
+    def __init__(self, stream: Any) -> None:
+        self.lines: list[str] = []
+        self._queue: queue.Queue[str] = queue.Queue()
+        self._thread = threading.Thread(target=self._pump, args=(stream,), daemon=True)
+        self._thread.start()
+
+    def _pump(self, stream: Any) -> None:
+        for line in stream:
+            self._queue.put(line)
+
+    def wait_for(self, text: str, limit_s: float) -> bool:
+        deadline = time.monotonic() + limit_s
+        while time.monotonic() < deadline:
+            try:
+                line = self._queue.get(timeout=0.05)
+            except queue.Empty:
+                continue
+            self.lines.append(line)
+            if text in line:
+                return True
+        return False
+
+    def rest(self) -> str:
+        self._thread.join(timeout=2.0)
+        while not self._queue.empty():
+            self.lines.append(self._queue.get())
+        return ''.join(self.lines)
+
+
+@pytest.mark.parametrize('signum', [signal.SIGTERM, signal.SIGINT], ids=['SIGTERM', 'SIGINT'])
+def test_main_process_closes_bag_on_signal(
+    ros_context: Context,
+    ros_domain_id: int,
+    executor: SingleThreadedExecutor,
+    tmp_path: Path,
+    signum: signal.Signals,
+) -> None:
+    bag_dir = tmp_path / 'proc_bag'
+    env = dict(os.environ)
+    env['ROS_DOMAIN_ID'] = str(ros_domain_id)
+    env['PYTHONPATH'] = os.pathsep.join(
+        p for p in (str(REPO_ROOT / 'src' / 'hyst_lab'), env.get('PYTHONPATH', '')) if p
+    )
+    env['PYTHONUNBUFFERED'] = '1'
+    cmd = [
+        sys.executable,
+        '-m',
+        'hyst_lab.recorder_node',
+        '--ros-args',
+        '-p',
+        f'output_dir:={bag_dir}',
+        '-p',
+        f'topics:=[{JS_TOPIC}, "{TH_TOPIC}:{MULTI_ARRAY}"]',
+        '-p',
+        'expected_publishers:=1',
+        '-p',
+        'custom_data_json:=\'{"run": "proc"}\'',
+        '-p',
+        'progress_period:=0.05',
+    ]
+    talker = Node('proc_talker', context=ros_context)
+    js_pub = talker.create_publisher(JointState, JS_TOPIC, reliable_qos(100))
+    th_pub = talker.create_publisher(Float64MultiArray, TH_TOPIC, reliable_qos(100))
+    executor.add_node(talker)
+    proc = subprocess.Popen(
+        cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+    )
+    lines = _Lines(proc.stdout)
+    try:
+        assert lines.wait_for('recorder ready', 8.0), lines.rest()
+        spin_until(
+            executor,
+            lambda: js_pub.get_subscription_count() >= 1 and th_pub.get_subscription_count() >= 1,
+            5.0,
+            'the recorder process to match the publishers',
+        )
+        for i in range(50):
+            js_pub.publish(joint_state(i))
+            th_pub.publish(multi_array(i))
+        # The recorder's progress line confirms receipt (deterministic, unlike a sleep).
+        progress = f'recorder progress: 100 messages: {JS_TOPIC}=50, {TH_TOPIC}=50'
+        assert lines.wait_for(progress, 5.0), lines.rest()
+        sent = time.monotonic()
+        proc.send_signal(signum)
+        returncode = proc.wait(timeout=5.0)
+        elapsed = time.monotonic() - sent
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        executor.remove_node(talker)
+        talker.destroy_node()
+    output = lines.rest()
+    assert returncode == 0, output
+    assert elapsed < 2.0, output
+    assert f'recorded 100 messages: {JS_TOPIC}=50, {TH_TOPIC}=50' in output, output
+    bag = open_bag(bag_dir)
+    assert not bag.truncated
+    assert (bag_dir / 'metadata.yaml').is_file()
+    assert bag.message_counts == {JS_TOPIC: 50, TH_TOPIC: 50}
+    assert bag.custom_data == {'run': 'proc'}
+    assert [m.msg.header.stamp.sec for m in bag.messages([JS_TOPIC])] == list(range(50))
+
+
+def test_topics_without_messages_are_listed_and_unresolved_ones_logged(
+    ros_context: Context, tmp_path: Path
+) -> None:
+    bag_dir = tmp_path / 'quiet'
+    recorder = RecorderNode(
+        context=ros_context,
+        parameter_overrides=[
+            Parameter('output_dir', value=str(bag_dir)),
+            Parameter('topics', value=['/quiet:rosgraph_msgs/msg/Clock', '/never_published']),
+            Parameter('best_effort_topics', value=['/quiet']),
+        ],
+    )
+    try:
+        assert not recorder.is_ready()  # /never_published has no type yet
+        recorder.close()
+    finally:
+        recorder.destroy_node()
+    bag = open_bag(bag_dir)
+    assert bag.topics == {'/quiet': 'rosgraph_msgs/msg/Clock'}
+    assert bag.message_counts == {'/quiet': 0}
+    assert bag.mcap_metadata['hyst_run'] == {}
+
+
+def test_log_time_is_sim_time_with_use_sim_time(
+    ros_context: Context, executor: SingleThreadedExecutor, tmp_path: Path
+) -> None:
+    from rosgraph_msgs.msg import Clock
+
+    bag_dir = tmp_path / 'sim'
+    recorder = RecorderNode(
+        context=ros_context,
+        parameter_overrides=[
+            Parameter('output_dir', value=str(bag_dir)),
+            Parameter('topics', value=[f'{JS_TOPIC}:{JOINT_STATE}']),
+            Parameter('expected_publishers', value=1),
+            Parameter('use_sim_time', value=True),
+        ],
+    )
+    talker = Node('sim_talker', context=ros_context)
+    try:
+        clock_pub = talker.create_publisher(Clock, '/clock', reliable_qos(10))
+        js_pub = talker.create_publisher(JointState, JS_TOPIC, reliable_qos(10))
+        executor.add_node(recorder)
+        executor.add_node(talker)
+        spin_until(
+            executor,
+            lambda: (
+                recorder.is_ready()
+                and js_pub.get_subscription_count() >= 1
+                and clock_pub.get_subscription_count() >= 1
+            ),
+            5.0,
+            'recorder readiness',
+        )
+        tick = Clock()
+        tick.clock.sec, tick.clock.nanosec = 42, 500_000_000
+        clock_pub.publish(tick)
+        spin_until(
+            executor,
+            lambda: recorder.get_clock().now().nanoseconds == 42_500_000_000,
+            5.0,
+            'sim time 42.5 s',
+        )
+        for i in range(5):
+            js_pub.publish(joint_state(i))
+        spin_until(executor, lambda: recorder.written == {JS_TOPIC: 5}, 5.0, '5 messages')
+        recorder.close()
+    finally:
+        executor.remove_node(recorder)
+        executor.remove_node(talker)
+        recorder.destroy_node()
+        talker.destroy_node()
+    messages = list(open_bag(bag_dir).messages())
+    assert [m.log_time_ns for m in messages] == [42_500_000_000] * 5
+    assert [m.msg.header.stamp.sec for m in messages] == list(range(5))  # ties keep order
+    assert all(m.publish_time_ns > 42_500_000_000 for m in messages)  # DDS wall-clock stamp
+
+
+def test_custom_type_definition_from_share_dirs(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from hyst_lab.bag import build_msgdef
+    from hyst_lab.recorder_node import load_local_msg
+
+    prefix = tmp_path / 'install'
+    (prefix / 'share' / 'hyst_fake' / 'msg').mkdir(parents=True)
+    (prefix / 'share' / 'hyst_fake' / 'msg' / 'Thing.msg').write_text(
+        'std_msgs/Header header\nPart[] parts\n'
+    )
+    (prefix / 'share' / 'hyst_fake' / 'msg' / 'Part.msg').write_text('float64 x\n')
+    monkeypatch.setenv(
+        'AMENT_PREFIX_PATH',
+        os.pathsep.join([str(prefix), os.environ.get('AMENT_PREFIX_PATH', '')]),
+    )
+    text = build_msgdef('hyst_fake/msg/Thing', load_local_msg)
+    assert text.startswith('std_msgs/Header header\nPart[] parts\n\n' + '=' * 80)
+    assert '\nMSG: hyst_fake/Part\nfloat64 x\n' in text
+    assert '\nMSG: std_msgs/Header\n' in text and '\nMSG: builtin_interfaces/Time\n' in text
+
+
+def test_queue_overflow_is_counted_as_lost(
+    ros_context: Context, executor: SingleThreadedExecutor, tmp_path: Path
+) -> None:
+    """With a tiny subscription queue a burst overflows; the sequence gaps are reported."""
+    recorder = RecorderNode(
+        context=ros_context,
+        parameter_overrides=[
+            Parameter('output_dir', value=str(tmp_path / 'lossy')),
+            Parameter('topics', value=[f'{JS_TOPIC}:{JOINT_STATE}']),
+            Parameter('expected_publishers', value=1),
+            Parameter('qos_depth', value=3),
+        ],
+    )
+    talker = Node('lossy_talker', context=ros_context)
+    try:
+        js_pub = talker.create_publisher(JointState, JS_TOPIC, reliable_qos(100))
+        executor.add_node(recorder)
+        executor.add_node(talker)
+        spin_until(
+            executor,
+            lambda: recorder.is_ready() and js_pub.get_subscription_count() >= 1,
+            5.0,
+            'recorder readiness',
+        )
+        js_pub.publish(joint_state(0))
+        spin_until(executor, lambda: recorder.written == {JS_TOPIC: 1}, 5.0, 'first message')
+        for i in range(1, 60):
+            js_pub.publish(joint_state(i))
+        spin_until(
+            executor,
+            lambda: recorder.lost.get(JS_TOPIC, 0) + recorder.written[JS_TOPIC] == 60,
+            5.0,
+            'the last message of the burst',
+        )
+        recorder.close()
+    finally:
+        executor.remove_node(recorder)
+        executor.remove_node(talker)
+        recorder.destroy_node()
+        talker.destroy_node()
+    assert recorder.lost[JS_TOPIC] > 0
+    stamps = [m.msg.header.stamp.sec for m in open_bag(tmp_path / 'lossy').messages()]
+    assert stamps[0] == 0 and stamps[-1] == 59 and stamps == sorted(stamps)
+    assert len(stamps) + recorder.lost[JS_TOPIC] == 60
