@@ -1,6 +1,7 @@
 """
-Recorded lockstep runs (plant, controller, recorder as processes): nothing lost, analysis
-equal to the offline simulation, regression replay, ROS replay.
+Recorded lockstep runs: plant, controller, recorder as processes.
+
+Nothing lost, analysis equal to the offline simulation, regression replay, ROS replay.
 """
 
 from __future__ import annotations
@@ -114,11 +115,12 @@ def test_regression_replay_identical_and_detects_gain_change(
 @pytest.mark.timeout(300)
 def test_ros_replay_delivers_every_message(recorded: dict[str, Path], ros_context: object
                                            ) -> None:
+    import threading
+
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
-    import threading
 
     from hyst_lab.ros_replay import replay_bag
 

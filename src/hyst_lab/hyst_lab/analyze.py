@@ -65,15 +65,17 @@ def _stamp_ns(msg: Any) -> int:
     return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
 
 
-def read_bag_run(path: Path, joint: str | None = None) -> BagRun:
+def read_bag_run(path: Path, joint: str | None = None,
+                 fallback_config: RunConfig | None = None) -> BagRun:
     """
     Return the run recorded in the bag at ``path``.
 
+    :param fallback_config: used when the bag carries no run parameters (another writer).
     :raises BagError: if the bag lacks the controller state or joint states.
     """
     bag = open_bag(Path(path))
     custom = dict(bag.custom_data)
-    cfg = run_config_from_custom_data(custom, str(path))
+    cfg = run_config_from_custom_data(custom, str(path)) or fallback_config
     joint_name = joint or (cfg.plant.joint_name if cfg else None)
     names: tuple[str, ...] | None = None
     rows: list[np.ndarray] = []
@@ -137,20 +139,33 @@ def _align(fields: dict[str, np.ndarray], js_t: np.ndarray, js_x: np.ndarray,
 
 
 def analyze_bag(path: Path, config_override: Path | None = None) -> dict[str, Any]:
-    """Return the metrics of the run in ``path`` (keys as ``hyst sim --json``)."""
-    br = read_bag_run(path)
-    cfg = br.config
-    if cfg is None:
-        cfg = load_run_config(config_override)
-    elif config_override is not None:
-        raise ConfigError('--config is only for bags that carry no run parameters')
+    """
+    Return the metrics of the run in ``path`` (keys as ``hyst sim --json``).
+
+    A bag that carries its run parameters is analysed with them. For a bag without them
+    (another writer) the parameters come from ``config_override`` over the defaults; without
+    an override the run length is the recorded one.
+    """
+    probe = open_bag(Path(path))
+    if PARAMS_KEY in probe.custom_data:
+        if config_override is not None:
+            raise ConfigError(f'{path} carries its run parameters; --config is only for bags '
+                              'that carry none')
+        br = read_bag_run(path)
+    else:
+        br = read_bag_run(path, fallback_config=(
+            load_run_config(config_override) if config_override is not None else None))
+    cfg = br.config or load_run_config()
     t = br.run.time_s
-    t_end = cfg.experiment.t_end_s if br.config else (float(t[-1] - t[0]) + br.run.dt_s)
-    window = cfg.experiment.window_s
+    if br.config is not None:
+        t_end = cfg.experiment.t_end_s
+    else:
+        t_end = float(t[-1] - t[0]) + br.run.dt_s if t.size else 0.0
     if br.mode == 'realtime' and t.size:
         # Real-time stamps are wall-clock times: measure the window from the first step.
         br.run.time_s = t - t[0]
-    metrics = compute_metrics(br.run, window, cfg.experiment.signal_bound, t_end)
+    metrics = compute_metrics(br.run, cfg.experiment.window_s, cfg.experiment.signal_bound,
+                              t_end)
     metrics['bag'] = str(path)
     metrics['mode'] = br.mode
     return metrics

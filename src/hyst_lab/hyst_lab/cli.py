@@ -138,16 +138,18 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def _analyze_and_report(bags: Sequence[Path], report_dir: Path | None, as_json: bool,
-                        command: str) -> int:
+                        command: str, config: Path | None = None) -> int:
     from hyst_lab.analyze import analyze_bag, read_bag_run
+    from hyst_lab.params import load_run_config
 
-    results = [analyze_bag(b) for b in bags]
+    results = [analyze_bag(b, config) for b in bags]
     if report_dir is not None:
         from hyst_lab.figures import write_figures
         from hyst_lab.report import write_report
         runs = {}
         for b in bags:
-            br = read_bag_run(b)
+            br = read_bag_run(b, fallback_config=(
+                load_run_config(config) if config is not None else None))
             runs[br.run.method] = br.run
         report_dir.mkdir(parents=True, exist_ok=True)
         window = tuple(results[0]['window_s'])
@@ -167,7 +169,7 @@ def _analyze_and_report(bags: Sequence[Path], report_dir: Path | None, as_json: 
 def cmd_analyze(args: argparse.Namespace) -> int:
     """Print the metrics of bags; optionally write figures and a report."""
     return _analyze_and_report(args.bags, args.figures, args.json,
-                               'hyst analyze ' + ' '.join(args.argv_text))
+                               'hyst analyze ' + ' '.join(args.argv_text), args.config)
 
 
 def _parse_set(items: Sequence[str]) -> dict[str, object]:
@@ -250,6 +252,8 @@ def build_parser() -> argparse.ArgumentParser:
     ana = sub.add_parser('analyze', help='metrics (and figures) from recorded bags')
     ana.add_argument('bags', type=Path, nargs='+', help='rosbag2 folders or .mcap files')
     ana.add_argument('--json', action='store_true', help='print JSON instead of a table')
+    ana.add_argument('--config', type=Path, default=None,
+                     help='parameters for bags that carry none (written by other tools)')
     ana.add_argument('--figures', type=Path, default=None,
                      help='write the figures and report.md into this folder')
     ana.set_defaults(func=cmd_analyze)

@@ -1,0 +1,117 @@
+"""
+Analysis of runs written by other tools.
+
+The first 2 s of the committed reference run, re-written once with rosbags' rosbag2 MCAP
+writer and once as a bare .mcap with mcap-ros2-support, give the metrics of the offline
+simulation of the same 2 s.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any
+
+from mcap_ros2.writer import Writer as Ros2McapWriter
+import pytest
+from rosbags.rosbag2 import StoragePlugin
+from rosbags.rosbag2 import Writer as RosbagsWriter
+from rosbags.typesys import get_typestore, Stores
+import yaml
+
+from hyst_lab.analyze import analyze_bag, PARAMS_KEY
+from hyst_lab.bag import open_bag
+from hyst_lab.metrics import compute_metrics
+from hyst_lab.params import load_run_config
+from hyst_lab.simulate import simulate
+
+REFERENCE = Path(__file__).resolve().parents[2] / 'bags' / 'reference' / 'command_filter'
+T_END_S = 2.0
+WINDOW = [1.0, 2.0]
+KEYS = ('samples', 'rms_e1', 'max_abs_e1', 'iae_e1', 'peak_abs_v', 'peak_abs_u',
+        'theta_hat_max', 'bounded')
+
+
+def first_seconds() -> list[Any]:
+    """Return the reference messages of the first T_END_S seconds (states up to T_END_S)."""
+    out = []
+    commands = 0
+    for m in open_bag(REFERENCE).messages():
+        msg = m.msg
+        if m.topic == '/joint_states':
+            keep = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9 <= T_END_S
+        elif m.topic == '/clock':
+            keep = msg.clock.sec + msg.clock.nanosec * 1e-9 <= T_END_S
+        elif m.topic == '/controller/controller_state':
+            keep = float(msg.data[0]) < T_END_S
+        else:
+            commands += 1
+            keep = commands <= round(T_END_S * 1000)
+        if keep:
+            out.append(m)
+    return out
+
+
+def short_params() -> dict[str, Any]:
+    params = yaml.safe_load(open_bag(REFERENCE).custom_data[PARAMS_KEY])
+    params['/experiment']['ros__parameters'].update(
+        t_end_s=T_END_S, metric_window_start_s=WINDOW[0], metric_window_end_s=WINDOW[1])
+    return params
+
+
+@pytest.fixture(scope='module')
+def expected() -> dict[str, Any]:
+    cfg = load_run_config()
+    cfg = dataclasses.replace(cfg, experiment=dataclasses.replace(
+        cfg.experiment, t_end_s=T_END_S, metric_window_start_s=WINDOW[0],
+        metric_window_end_s=WINDOW[1]))
+    run = simulate(cfg)
+    return compute_metrics(run, cfg.experiment.window_s, cfg.experiment.signal_bound, T_END_S)
+
+
+def test_rosbags_written_rosbag2_mcap(tmp_path: Path, expected: dict[str, Any]) -> None:
+    store = get_typestore(Stores.ROS2_JAZZY)
+    bag_dir = tmp_path / 'rosbags_copy'
+    messages = first_seconds()
+    with RosbagsWriter(bag_dir, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        writer.set_custom_data(PARAMS_KEY, yaml.safe_dump(short_params()))
+        conns = {}
+        for m in messages:
+            if m.topic not in conns:
+                conns[m.topic] = writer.add_connection(m.topic, m.type_name, typestore=store)
+            writer.write(conns[m.topic], m.log_time_ns, m.cdr)
+    got = analyze_bag(bag_dir)
+    for key in KEYS:
+        assert got[key] == expected[key], key
+
+
+def _as_dict(msg: Any) -> Any:
+    if hasattr(msg, '__dataclass_fields__'):
+        return {k: _as_dict(getattr(msg, k)) for k in msg.__dataclass_fields__
+                if k != '__msgtype__'}
+    if hasattr(msg, 'tolist'):
+        return msg.tolist()
+    if isinstance(msg, list):
+        return [_as_dict(x) for x in msg]
+    return msg
+
+
+def test_mcap_ros2_support_bare_mcap(tmp_path: Path, expected: dict[str, Any]) -> None:
+    bag = open_bag(REFERENCE)
+    path = tmp_path / 'foxglove.mcap'
+    with open(path, 'wb') as stream:
+        writer = Ros2McapWriter(stream)
+        store = get_typestore(Stores.ROS2_JAZZY)
+        schemas = {topic: writer.register_msgdef(
+            type_name, store.generate_msgdef(type_name, ros_version=2)[0])
+            for topic, type_name in bag.topics.items()}
+        for m in first_seconds():
+            writer.write_message(m.topic, schemas[m.topic], _as_dict(m.msg),
+                                 log_time=m.log_time_ns)
+        writer.finish()
+    override = tmp_path / 'short.yaml'
+    override.write_text(yaml.safe_dump({'/experiment': short_params()['/experiment']}))
+    got = analyze_bag(path, override)
+    assert open_bag(path).custom_data == {}
+    for key in KEYS:
+        assert got[key] == expected[key], key
