@@ -1,0 +1,85 @@
+"""The ``hyst`` command end to end: sim, run (the main job, short), analyze, replay, errors."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+import subprocess
+import sys
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+REFERENCE = REPO / 'bags' / 'reference'
+KEYS = {'method', 't_end_s', 'window_s', 'rms_e1', 'max_abs_e1', 'iae_e1', 'peak_abs_v',
+        'peak_abs_u', 'theta_hat_max', 'bounded'}
+
+
+def hyst(*args: str, env: dict[str, str] | None = None, timeout: float = 240.0
+         ) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, '-m', 'hyst_lab.cli', *args], capture_output=True,
+                          text=True, timeout=timeout, env=env, cwd=REPO)
+
+
+def test_sim_json_has_the_documented_keys() -> None:
+    out = hyst('sim', '--method', 'cf', '--t-end', '6', '--json')
+    assert out.returncode == 0, out.stderr
+    data = json.loads(out.stdout)
+    assert KEYS <= set(data)
+    assert data['method'] == 'command_filter' and data['t_end_s'] == 6.0
+    assert data['window_s'] == [5.0, 20.0] and data['bounded'] is True
+
+
+def test_sim_table_lists_both_methods() -> None:
+    out = hyst('sim', '--t-end', '1')
+    assert out.returncode == 0, out.stderr
+    assert 'proposed (command filter)' in out.stdout and 'DSC baseline' in out.stdout
+    assert 'rms e_1' in out.stdout
+
+
+def test_bad_parameter_file_fails_with_named_parameter(tmp_path: Path) -> None:
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('/controller:\n  ros__parameters:\n    filter_tau: 2.0\n')
+    out = hyst('sim', '--config', str(bad))
+    assert out.returncode == 2
+    assert '/controller.filter_tau' in out.stderr and '2.0' in out.stderr
+    assert '(0.0, 1.0]' in out.stderr
+    unknown = tmp_path / 'unknown.yaml'
+    unknown.write_text('/plant:\n  ros__parameters:\n    inertia: 0.5\n')
+    out = hyst('sim', '--config', str(unknown))
+    assert out.returncode == 2 and 'unknown parameter /plant.inertia' in out.stderr
+
+
+@pytest.mark.timeout(400)
+def test_run_main_job_short(tmp_path: Path, ros_domain_id: int) -> None:
+    env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain_id))
+    out_dir = tmp_path / 'run'
+    out = hyst('run', '--t-end', '0.3', '--out', str(out_dir), '--json', env=env, timeout=360)
+    assert out.returncode == 0, out.stderr[-3000:]
+    results = json.loads(out.stdout)
+    assert [r['method'] for r in results] == ['command_filter', 'dsc']
+    assert all(r['bounded'] and r['samples'] == 300 for r in results)
+    for method in ('command_filter', 'dsc'):
+        assert (out_dir / method / 'metadata.yaml').is_file()
+        assert list((out_dir / method).glob('*.mcap'))
+    report = out_dir / 'report'
+    assert (report / 'report.md').is_file()
+    assert len(list(report.glob('fig*.png'))) == 6
+    assert 'sim time' in out.stderr  # progress was shown
+    again = hyst('analyze', str(out_dir / 'dsc'), '--json')
+    assert again.returncode == 0, again.stderr
+    assert json.loads(again.stdout)['rms_e1'] == results[1]['rms_e1']
+
+
+def test_replay_check_controller_on_reference() -> None:
+    out = hyst('replay', str(REFERENCE / 'dsc'), '--check-controller')
+    assert out.returncode == 0, out.stderr
+    assert 'all 20000 commands reproduced exactly' in out.stdout
+    changed = hyst('replay', str(REFERENCE / 'dsc'), '--check-controller', '--json',
+                   '--set', 'adaptation_beta=4.0')
+    data = json.loads(changed.stdout)
+    assert data['identical'] is False and data['max_abs_diff'] > 0.0
+    bad = hyst('replay', str(REFERENCE / 'dsc'), '--check-controller', '--set',
+               'adaptation_beta=-1')
+    assert bad.returncode == 2 and 'adaptation_beta' in bad.stderr
