@@ -28,6 +28,7 @@ import math
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
+from rclpy.executors import Executor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -245,7 +246,7 @@ class ControllerNode(Node):
         self.command_pub.wait_for_all_acked(Duration(seconds=FINAL_ACK_TIMEOUT_S))
 
 
-def _on_stop(node: Node) -> None:
+def _on_stop(node: Node, executor: Executor) -> None:
     if isinstance(node, ControllerNode):
         node.publish_safe_and_flush()
         node.get_logger().info('stopped: safe command published')

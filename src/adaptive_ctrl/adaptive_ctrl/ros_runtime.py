@@ -14,7 +14,7 @@ import sys
 from types import FrameType
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
@@ -31,13 +31,17 @@ class _Stop:
 
 
 def run_node(factory: Callable[..., Node], argv: Sequence[str] | None = None,
-             on_stop: Callable[[Node], None] | None = None) -> int:
+             on_stop: Callable[[Node, Executor], None] | None = None,
+             config_errors: tuple[type[Exception], ...] = (ConfigError,)) -> int:
     """
     Create the node with ``factory(**kwargs)``, spin until a signal, then shut down.
 
     :param factory: node class or function; called with no arguments.
     :param argv: command-line arguments (``--ros-args`` ...); default ``sys.argv``.
-    :param on_stop: called with the node before it is destroyed (context still valid).
+    :param on_stop: called with the node and its executor before the node is destroyed
+        (context still valid): the controller publishes its safe command, the recorder
+        writes the messages already received.
+    :param config_errors: exceptions from the factory reported as configuration errors.
 
     The loop also ends when the node sets an attribute ``finished`` to True.
     :returns: process exit code: 0 after a signal, 2 for a configuration error.
@@ -51,14 +55,14 @@ def run_node(factory: Callable[..., Node], argv: Sequence[str] | None = None,
                signal_handler_options=SignalHandlerOptions.NO)
     old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
     node: Node | None = None
+    executor = SingleThreadedExecutor()
     code = 0
     try:
         node = factory()
-        executor = SingleThreadedExecutor()
         executor.add_node(node)
         while not stop.requested and rclpy.ok() and not getattr(node, 'finished', False):
             executor.spin_once(timeout_sec=POLL_S)
-    except ConfigError as exc:
+    except config_errors as exc:
         print(f'error: {exc}', file=sys.stderr)
         code = 2
     except (KeyboardInterrupt, ExternalShutdownException):
@@ -66,7 +70,8 @@ def run_node(factory: Callable[..., Node], argv: Sequence[str] | None = None,
     finally:
         if node is not None:
             if on_stop is not None and rclpy.ok():
-                on_stop(node)
+                on_stop(node, executor)
+            executor.remove_node(node)
             node.destroy_node()
         rclpy.try_shutdown()
         for s, h in old.items():

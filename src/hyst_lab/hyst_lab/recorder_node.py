@@ -6,7 +6,7 @@ or ``python -m hyst_lab.recorder_node ...``.  Entries with an explicit type cont
 be quoted for the YAML parser: ``-p 'topics:=["/theta:std_msgs/msg/Float64MultiArray"]'``.
 
 SIGINT and SIGTERM both stop the spin loop; the messages DDS already delivered are then taken and
-written (at most 0.5 s), and the bag is closed in ``finally``.
+written (at most 0.5 s), and the bag is closed.
 """
 
 from __future__ import annotations
@@ -19,24 +19,22 @@ import json
 import os
 from pathlib import Path
 import re
-import signal
 import sys
 import time
-from types import FrameType
 from typing import Any
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-import rclpy
 from rclpy.clock import Clock
 from rclpy.clock_type import ClockType
 from rclpy.exceptions import InvalidHandle
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import Executor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import Subscription
 
+from adaptive_ctrl.paramspec import ConfigError
+from adaptive_ctrl.ros_runtime import run_node
 from hyst_lab.bag import (
     BagError,
     BagWriter,
@@ -453,78 +451,27 @@ class RecorderNode(Node):
         super().destroy_node()
 
 
-class StopRequest:
-    """
-    SIGINT/SIGTERM handler: the first signal asks the spin loop to stop, a second one aborts.
-
-    Setting a flag (instead of shutting the context down, as rclpy's own handlers do) lets the
-    recorder take and write the messages its DDS readers already hold before closing the bag.
-    """
-
-    def __init__(self) -> None:
-        """Start with no stop requested."""
-        self.requested = False
-        self.closing = False
-        self.signum: int | None = None
-
-    def __call__(self, signum: int, frame: FrameType | None) -> None:
-        """Record the request; a repeated signal aborts the drain, but never the bag's close."""
-        if self.closing:
-            return
-        if self.requested:
-            raise KeyboardInterrupt
-        self.requested = True
-        self.signum = signum
-
-
-def spin_until_stopped(
-    executor: SingleThreadedExecutor, node: RecorderNode, stop: StopRequest
-) -> None:
-    """Spin until ``stop`` is requested, then drain the messages already received (<= 0.5 s)."""
-    while not stop.requested and executor.context.ok():
-        executor.spin_once(timeout_sec=_POLL_PERIOD_S)
-    deadline = time.monotonic() + _DRAIN_LIMIT_S
-    while executor.context.ok() and time.monotonic() < deadline:
-        before = node.receive_count
-        executor.spin_once(timeout_sec=_DRAIN_IDLE_S)
-        if node.receive_count == before:
-            break
+def drain_and_close(node: Node, executor: Executor) -> None:
+    """After a stop signal: write the messages already received (<= 0.5 s), close the bag."""
+    if isinstance(node, RecorderNode):
+        deadline = time.monotonic() + _DRAIN_LIMIT_S
+        while executor.context.ok() and time.monotonic() < deadline:
+            before = node.receive_count
+            executor.spin_once(timeout_sec=_DRAIN_IDLE_S)
+            if node.receive_count == before:
+                break
+        node.close()
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """
     Run the recorder until SIGINT or SIGTERM, then close the bag; return the exit status.
 
-    Both signals go through StopRequest (rclpy's signal handlers are not installed), so either
-    one drains pending messages and closes the bag in ``finally``.
+    Both signals stop the spin loop (rclpy's own handlers are not installed, see
+    ``adaptive_ctrl.ros_runtime``); pending messages are written, then the bag is closed.
     """
-    args = list(sys.argv if argv is None else argv)
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    stop = StopRequest()
-    previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
-    node: RecorderNode | None = None
-    executor: SingleThreadedExecutor | None = None
-    try:
-        node = RecorderNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        spin_until_stopped(executor, node, stop)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ValueError, BagError) as exc:
-        print(f'recorder: {exc}', file=sys.stderr)
-        return 2
-    finally:
-        stop.closing = True
-        if node is not None:
-            node.close()
-            if executor is not None:
-                executor.remove_node(node)
-            node.destroy_node()
-        rclpy.try_shutdown()
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
-    return 0
+    return run_node(RecorderNode, argv, on_stop=drain_and_close,
+                    config_errors=(ConfigError, ValueError, BagError))
 
 
 if __name__ == '__main__':
