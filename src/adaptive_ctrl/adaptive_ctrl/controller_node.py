@@ -10,7 +10,9 @@ separated, in data order).
 Timing. A timer at the control rate on the node's ROS clock drives the loop. With
 ``use_sim_time`` (lockstep against the plant's ``/clock``), a step is taken exactly once for
 each new state stamp t_k, at t_k, whatever order the clock and state messages arrive in; in
-real time each timer tick steps with the newest state at the current ROS time.
+real time each timer tick steps with the newest state at the current ROS time. The control
+law's time (reference, ``time_s`` of ``~/controller_state``) is sim time in lockstep and the
+time since the first step in real time.
 
 Safety. Bad state input (NaN, Inf, joint missing, array lengths that disagree) is ignored and
 counted. When the newest valid state is older than ``state_timeout_s`` (ROS time), the node
@@ -94,6 +96,7 @@ class ControllerNode(Node):
         self.dt_s = self.config.control_period_ns / 1e9
         self.latest: JointSample | None = None
         self.last_step_stamp_ns: int | None = None
+        self._time_origin_ns: int | None = None
         self.rejected_states = 0
         self.stale_events = 0
         self.diverged_events = 0
@@ -160,6 +163,7 @@ class ControllerNode(Node):
                 '(plant restarted?): controller reset')
             self.controller.reset()
             self.last_step_stamp_ns = None
+            self._time_origin_ns = None
         self.latest = JointSample(sample.stamp_ns, self.get_clock().now().nanoseconds,
                                   sample.position, sample.velocity)
         if self.lockstep:
@@ -217,7 +221,10 @@ class ControllerNode(Node):
             self.config = self._pending_config
             self._pending_config = None
         self.last_step_stamp_ns = t_ns
-        t_s = t_ns / 1e9
+        if self._time_origin_ns is None:
+            # Lockstep: sim time starts at 0. Real time: the run starts at the first step.
+            self._time_origin_ns = 0 if self.lockstep else t_ns
+        t_s = (t_ns - self._time_origin_ns) / 1e9
         try:
             out = self.controller.step(t_s, (sample.position, sample.velocity), self.dt_s)
         except (ControllerDiverged, ValueError) as exc:

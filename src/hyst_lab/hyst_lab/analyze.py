@@ -79,7 +79,9 @@ def read_bag_run(path: Path, joint: str | None = None,
     joint_name = joint or (cfg.plant.joint_name if cfg else None)
     names: tuple[str, ...] | None = None
     rows: list[np.ndarray] = []
+    row_log_ns: list[int] = []
     js_t: list[int] = []
+    js_log_ns: list[int] = []
     js_x: list[tuple[float, float, float]] = []
     commands: list[float] = []
     for m in bag.messages([CONTROLLER_STATE_TOPIC, JOINT_STATES_TOPIC, COMMAND_TOPIC]):
@@ -92,6 +94,7 @@ def read_bag_run(path: Path, joint: str | None = None,
             elif these != names:
                 raise BagError(f'{path}: controller state fields changed within the run')
             rows.append(np.asarray(msg.data, dtype=np.float64))
+            row_log_ns.append(m.log_time_ns)
         elif m.topic == JOINT_STATES_TOPIC:
             jn = list(msg.name)
             name = joint_name if joint_name is not None else (jn[0] if jn else '')
@@ -99,6 +102,7 @@ def read_bag_run(path: Path, joint: str | None = None,
                 continue
             i = jn.index(name)
             js_t.append(_stamp_ns(msg))
+            js_log_ns.append(m.log_time_ns)
             js_x.append((float(msg.position[i]), float(msg.velocity[i]),
                          float(msg.effort[i]) if len(msg.effort) > i else float('nan')))
         else:
@@ -109,25 +113,32 @@ def read_bag_run(path: Path, joint: str | None = None,
         raise BagError(f'{path}: no {JOINT_STATES_TOPIC} messages for the controlled joint')
     values = np.vstack(rows)
     t_end = cfg.experiment.t_end_s if cfg else float('inf')
-    times = values[:, names.index('time_s')]
-    keep = times < t_end - 1e-12
+    keep = values[:, names.index('time_s')] < t_end - 1e-12
     values = values[keep]
     fields = {name: values[:, j].copy() for j, name in enumerate(names)}
-    run = _align(fields, np.asarray(js_t, dtype=np.int64), np.asarray(js_x), cfg)
+    if custom.get(MODE_KEY) == 'realtime':
+        # Real time: controller time and joint-state stamps are different clocks; align the
+        # two by the recorder's receive times instead.
+        step_ns = np.asarray(row_log_ns, dtype=np.int64)[keep]
+        run = _align(fields, step_ns, np.asarray(js_log_ns, dtype=np.int64),
+                     np.asarray(js_x), cfg)
+    else:
+        step_ns = np.rint(fields['time_s'] * 1e9).astype(np.int64)
+        run = _align(fields, step_ns, np.asarray(js_t, dtype=np.int64), np.asarray(js_x), cfg)
     return BagRun(Path(path), run, cfg, custom, dict(bag.message_counts),
                   np.asarray(commands))
 
 
-def _align(fields: dict[str, np.ndarray], js_t: np.ndarray, js_x: np.ndarray,
-           cfg: RunConfig | None) -> RunData:
+def _align(fields: dict[str, np.ndarray], step_ns: np.ndarray, js_t: np.ndarray,
+           js_x: np.ndarray, cfg: RunConfig | None) -> RunData:
+    """Pair each step (time ``step_ns``) with the joint state at or before it, u after it."""
     order = np.argsort(js_t, kind='stable')
     js_t, js_x = js_t[order], js_x[order]
-    t_s = fields['time_s']
-    t_ns = np.rint(t_s * 1e9).astype(np.int64)
-    idx = np.searchsorted(js_t, t_ns, side='right') - 1
+    idx = np.searchsorted(js_t, step_ns, side='right') - 1
     idx = np.clip(idx, 0, len(js_t) - 1)
     state = js_x[idx, :2]
     u = js_x[np.clip(idx + 1, 0, len(js_t) - 1), 2]
+    t_s = fields['time_s']
     method = 'dsc' if 'theta_hat_1' in fields else 'command_filter'
     if cfg is not None:
         method = cfg.controller.method
@@ -161,9 +172,6 @@ def analyze_bag(path: Path, config_override: Path | None = None) -> dict[str, An
         t_end = cfg.experiment.t_end_s
     else:
         t_end = float(t[-1] - t[0]) + br.run.dt_s if t.size else 0.0
-    if br.mode == 'realtime' and t.size:
-        # Real-time stamps are wall-clock times: measure the window from the first step.
-        br.run.time_s = t - t[0]
     metrics = compute_metrics(br.run, cfg.experiment.window_s, cfg.experiment.signal_bound,
                               t_end)
     metrics['bag'] = str(path)
