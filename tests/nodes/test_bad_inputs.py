@@ -1,0 +1,506 @@
+"""
+Bad inputs never reach the numerics: plant command checks and watchdog, controller checks.
+
+The plant's command validation and realtime watchdog; the controller's state validation,
+lockstep stepping and state timeout.
+
+The test node stands in for the peer (controller or plant) and publishes what it likes.
+Timeouts are shortened through parameter overrides; every wait is bounded.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+import math
+import time
+
+from node_helpers import all_finite, DT_NS, record_logger, Recorder, spin_for, spin_until
+import pytest
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+
+from adaptive_ctrl.controller_node import ControllerNode
+from hyst_sim.plant_node import PlantNode
+
+NAN, INF = float('nan'), float('inf')
+BAD_COMMANDS = [
+    pytest.param([NAN], id='nan'),
+    pytest.param([INF], id='inf'),
+    pytest.param([-INF], id='-inf'),
+    pytest.param([1.0, 2.0], id='two-values'),
+    pytest.param([], id='empty'),
+]
+BAD_COMMAND_VALUES = [p.values[0] for p in BAD_COMMANDS]
+WAIT_S = 10.0
+
+
+def watch_actuator(plant: PlantNode) -> list[float]:
+    """Record every input that reaches the plant's hysteresis (wraps ``apply``)."""
+    seen: list[float] = []
+    actuator = plant.sim.actuator
+    inner = actuator.apply
+
+    def apply(v: float) -> float:
+        seen.append(v)
+        return inner(v)
+
+    actuator.apply = apply  # type: ignore[method-assign]
+    return seen
+
+
+def assert_plant_finite(plant: PlantNode, seen: list[float]) -> None:
+    """Assert that the plant state, its u and every hysteresis input so far are finite."""
+    assert all_finite(seen), f'non-finite hysteresis input: {seen}'
+    assert all_finite(list(plant.sim.state)), plant.sim.state
+    assert math.isfinite(plant.sim.u)
+
+
+# -- plant ---------------------------------------------------------------------------------
+def test_plant_lockstep_rejects_bad_commands(ros_context: Context) -> None:
+    executor = SingleThreadedExecutor(context=ros_context)
+    plant = peer = None
+    try:
+        peer = Recorder(
+            ros_context,
+            joint_states=True,
+            clock=True,
+            publish_commands=True,
+            name='test_controller',
+        )
+        plant = PlantNode(context=ros_context)
+        assert plant.config.mode == 'lockstep'
+        seen = watch_actuator(plant)
+        for node in (peer, plant):
+            executor.add_node(node)
+        spin_until(executor, lambda: len(peer.states) == 1, WAIT_S, 'the state at t = 0')
+
+        def reject_all(held: float, step: int) -> None:
+            for data in BAD_COMMAND_VALUES:
+                n = plant.rejected_commands + 1
+                peer.send_command(data)
+                spin_until(
+                    executor,
+                    lambda n=n: plant.rejected_commands == n,  # type: ignore[misc]
+                    WAIT_S,
+                    f'the rejection of {data}',
+                )
+                assert plant.held_command == held
+                assert plant.step_index == step, f'{data} advanced the plant'
+                assert_plant_finite(plant, seen)
+            spin_for(executor, 0.05)
+            assert len(peer.states) == step + 1, 'a rejected command produced a state'
+
+        reject_all(held=0.0, step=0)
+        assert seen == []
+        peer.send_command([0.7])
+        spin_until(executor, lambda: len(peer.states) == 2, WAIT_S, 'the state after 0.7')
+        assert plant.held_command == 0.7 and plant.step_index == 1 and seen == [0.7]
+        reject_all(held=0.7, step=1)
+        assert seen == [0.7]
+        peer.send_command([-0.3])
+        spin_until(executor, lambda: len(peer.states) == 3, WAIT_S, 'the state after -0.3')
+        assert seen == [0.7, -0.3]
+        assert plant.rejected_commands == 2 * len(BAD_COMMAND_VALUES)
+        assert plant.commands_applied == 2
+        assert [s[0] for s in peer.states] == [0, DT_NS, 2 * DT_NS]
+        for _, _, pos, vel, eff in peer.states:
+            assert all_finite(pos + vel + eff)
+        assert_plant_finite(plant, seen)
+    finally:
+        for node in (plant, peer):
+            if node is not None:
+                executor.remove_node(node)
+                node.destroy_node()
+        executor.shutdown()
+
+
+def spin_sending(
+    executor: SingleThreadedExecutor,
+    send: Callable[[], None],
+    until: Callable[[], bool],
+    timeout_s: float,
+    what: str,
+    period_s: float = 0.01,
+) -> None:
+    """Spin, calling ``send()`` every ``period_s``, until ``until()``; bounded."""
+    deadline = time.monotonic() + timeout_s
+    next_send = time.monotonic()
+    while not until():
+        now = time.monotonic()
+        if now > deadline:
+            raise AssertionError(f'timed out after {timeout_s} s waiting for {what}')
+        if now >= next_send:
+            send()
+            next_send = now + period_s
+        executor.spin_once(timeout_sec=0.002)
+
+
+def spin_sending_for(
+    executor: SingleThreadedExecutor,
+    send: Callable[[], None],
+    duration_s: float,
+    period_s: float = 0.01,
+) -> None:
+    """Spin for ``duration_s``, calling ``send()`` every ``period_s``."""
+    end = time.monotonic() + duration_s
+    spin_sending(
+        executor,
+        send,
+        lambda: time.monotonic() > end,
+        duration_s + 5.0,
+        'the end of the sending period',
+        period_s,
+    )
+
+
+def test_plant_realtime_rejects_bad_commands_and_watchdog(ros_context: Context) -> None:
+    executor = SingleThreadedExecutor(context=ros_context)
+    plant = peer = None
+    try:
+        peer = Recorder(
+            ros_context, joint_states=True, publish_commands=True, name='test_controller'
+        )
+        plant = PlantNode(
+            context=ros_context,
+            parameter_overrides=[
+                Parameter('mode', value='realtime'),
+                Parameter('command_timeout_s', value=0.05),
+            ],
+        )
+        seen = watch_actuator(plant)
+        for node in (peer, plant):
+            executor.add_node(node)
+
+        # No command yet: the watchdog commands zero from the first tick on.
+        spin_until(executor, lambda: len(seen) >= 20, WAIT_S, '20 realtime ticks')
+        assert plant.watchdog_active and plant.watchdog_trips == 1
+        assert set(seen) == {0.0}
+
+        # Bad commands: rejected, counted; they neither release the watchdog nor drive.
+        for data in BAD_COMMAND_VALUES:
+            n = plant.rejected_commands + 1
+            peer.send_command(data)
+            spin_until(
+                executor,
+                lambda n=n: plant.rejected_commands == n,  # type: ignore[misc]
+                WAIT_S,
+                f'the rejection of {data}',
+            )
+            assert plant.watchdog_active and plant.held_command == 0.0
+        assert set(seen) == {0.0}
+        assert_plant_finite(plant, seen)
+
+        # Valid commands: the watchdog releases and the command drives the plant.
+        spin_sending(
+            executor,
+            lambda: peer.send_command([0.4]),
+            lambda: not plant.watchdog_active and 0.4 in seen,
+            WAIT_S,
+            'the watchdog release by valid commands',
+        )
+        assert plant.held_command == 0.4
+        # Bad commands among valid ones: rejected, the valid ones keep driving.
+        for data in BAD_COMMAND_VALUES:
+            n = plant.rejected_commands + 1
+            peer.send_command(data)
+            peer.send_command([0.4])
+            spin_until(
+                executor,
+                lambda n=n: plant.rejected_commands == n,  # type: ignore[misc]
+                WAIT_S,
+                f'the rejection of {data}',
+            )
+            assert plant.held_command == 0.4
+        assert set(seen) <= {0.0, 0.4}
+        assert_plant_finite(plant, seen)
+
+        # Commands stop: after command_timeout_s the watchdog commands zero again.
+        spin_sending(
+            executor,
+            lambda: peer.send_command([0.4]),
+            lambda: not plant.watchdog_active,
+            WAIT_S,
+            'valid commands to drive',
+        )
+        trips = plant.watchdog_trips
+        spin_until(
+            executor,
+            lambda: plant.watchdog_trips == trips + 1,
+            WAIT_S,
+            'the watchdog to trip after the commands stopped',
+        )
+        assert plant.watchdog_active
+        n_seen = len(seen)
+        spin_until(executor, lambda: len(seen) >= n_seen + 20, WAIT_S, '20 more ticks')
+        assert set(seen[n_seen:]) == {0.0}, 'the watchdog did not command zero'
+
+        # Commands return: released again.
+        spin_sending(
+            executor,
+            lambda: peer.send_command([-0.2]),
+            lambda: not plant.watchdog_active and -0.2 in seen,
+            WAIT_S,
+            'the watchdog release by returning commands',
+        )
+        assert plant.held_command == -0.2
+        assert plant.rejected_commands == 2 * len(BAD_COMMAND_VALUES)
+        assert_plant_finite(plant, seen)
+        for _, _, pos, vel, eff in peer.states:
+            assert all_finite(pos + vel + eff)
+    finally:
+        for node in (plant, peer):
+            if node is not None:
+                executor.remove_node(node)
+                node.destroy_node()
+        executor.shutdown()
+
+
+# -- controller ----------------------------------------------------------------------------
+BAD_STATES = [
+    pytest.param(['joint1'], [NAN], [0.0], 'non-finite', id='nan-position'),
+    pytest.param(['joint1'], [0.1], [INF], 'non-finite', id='inf-velocity'),
+    pytest.param(['joint1'], [-INF], [NAN], 'non-finite', id='both-non-finite'),
+    pytest.param(['joint2'], [0.1], [0.0], 'not in', id='missing-joint'),
+    pytest.param([], [], [], 'not in', id='empty'),
+    pytest.param(['joint1'], [0.1, 0.2], [0.0], 'lengths disagree', id='long-position'),
+    pytest.param(['joint2', 'joint1'], [0.1], [0.0, 0.0], 'lengths disagree', id='short-position'),
+    pytest.param(['joint1'], [0.1], [], 'lengths disagree', id='no-velocity'),
+]
+BAD_STATE_VALUES = [p.values for p in BAD_STATES]
+
+
+@pytest.mark.filterwarnings(
+    'ignore:overflow encountered:RuntimeWarning', 'ignore:invalid value encountered:RuntimeWarning'
+)
+def test_controller_ignores_bad_states(ros_context: Context) -> None:
+    executor = SingleThreadedExecutor(context=ros_context)
+    ctrl = peer = None
+    try:
+        peer = Recorder(ros_context, commands=True, publish_states=True, name='test_plant')
+        ctrl = ControllerNode(context=ros_context)
+        assert not ctrl.lockstep
+        log = record_logger(ctrl)
+        for node in (peer, ctrl):
+            executor.add_node(node)
+        peer.send_state(0, ['joint1'], [0.3], [0.1])
+        spin_until(executor, lambda: ctrl.latest is not None, WAIT_S, 'the first valid state')
+        good = ctrl.latest
+        assert good is not None and (good.position, good.velocity) == (0.3, 0.1)
+        for i, (names, pos, vel, reason) in enumerate(BAD_STATE_VALUES):
+            peer.send_state(0, names, pos, vel)
+            spin_until(
+                executor,
+                lambda i=i: ctrl.rejected_states == i + 1,  # type: ignore[misc]
+                WAIT_S,
+                f'the rejection of names={names} position={pos} velocity={vel}',
+            )
+            assert ctrl.latest is good, f'{names}/{pos}/{vel} replaced the valid state'
+            last_warning = log.messages('warning')[-1]
+            assert 'ignored /joint_states' in last_warning and reason in last_warning, last_warning
+
+        # Other joints, other order: accepted by name; other joints may even be NaN.
+        peer.send_state(0, ['wrist', 'joint1', 'elbow'], [NAN, 0.25, 5.0], [1.0, -0.2, INF])
+        spin_until(executor, lambda: ctrl.latest is not good, WAIT_S, 'the named joint state')
+        assert ctrl.latest is not None
+        assert (ctrl.latest.position, ctrl.latest.velocity) == (0.25, -0.2)
+        assert ctrl.rejected_states == len(BAD_STATE_VALUES)
+
+        # A state that drives the control law to overflow: the safe command, never inf.
+        n_div = ctrl.diverged_events
+        spin_sending(
+            executor,
+            lambda: peer.send_state(0, ['joint1'], [1e308], [-1e308]),
+            lambda: ctrl.diverged_events > n_div,
+            WAIT_S,
+            'a diverged control step',
+        )
+        spin_sending_for(executor, lambda: peer.send_state(0, ['joint1'], [0.3], [0.1]), 0.1)
+        assert ctrl.commands_published > 0
+        assert len(peer.commands) > 0
+        assert all(len(c) == 1 for c in peer.commands)
+        values = [c[0] for c in peer.commands]
+        assert all_finite(values), 'a non-finite command was published'
+        assert ctrl.config.safe_command in values
+        assert any(v != ctrl.config.safe_command for v in values), 'control never ran'
+    finally:
+        for node in (ctrl, peer):
+            if node is not None:
+                executor.remove_node(node)
+                node.destroy_node()
+        executor.shutdown()
+
+
+def test_controller_lockstep_bad_state_takes_no_step(ros_context: Context) -> None:
+    executor = SingleThreadedExecutor(context=ros_context)
+    ctrl = peer = None
+    try:
+        peer = Recorder(
+            ros_context, commands=True, publish_states=True, publish_clock=True, name='test_plant'
+        )
+        ctrl = ControllerNode(
+            context=ros_context, parameter_overrides=[Parameter('use_sim_time', value=True)]
+        )
+        for node in (peer, ctrl):
+            executor.add_node(node)
+        spin_until(executor, lambda: ctrl.ready, WAIT_S, 'the controller to be ready')
+        peer.send_state(0, ['joint1'], [0.5], [0.0], clock=True)
+        spin_until(executor, lambda: len(peer.commands) == 1, WAIT_S, 'the command at t = 0')
+        for i, (names, pos, vel, _) in enumerate(BAD_STATE_VALUES):
+            peer.send_state(DT_NS, names, pos, vel, clock=True)
+            spin_until(
+                executor,
+                lambda i=i: ctrl.rejected_states == i + 1,  # type: ignore[misc]
+                WAIT_S,
+                f'the rejection of {names}/{pos}/{vel}',
+            )
+        spin_for(executor, 0.05)
+        assert len(peer.commands) == 1, 'a bad state made the controller step'
+        peer.send_state(DT_NS, ['joint1'], [0.5], [0.01], clock=True)
+        spin_until(executor, lambda: len(peer.commands) == 2, WAIT_S, 'the command at t = dt')
+        # The same stamp again (a duplicate): no second step.
+        peer.send_state(DT_NS, ['joint1'], [0.5], [0.01], clock=True)
+        spin_for(executor, 0.05)
+        assert len(peer.commands) == 2
+        assert all_finite([c[0] for c in peer.commands])
+        assert ctrl.last_step_stamp_ns == DT_NS
+    finally:
+        for node in (ctrl, peer):
+            if node is not None:
+                executor.remove_node(node)
+                node.destroy_node()
+        executor.shutdown()
+
+
+def test_controller_state_timeout_and_resume(ros_context: Context) -> None:
+    executor = SingleThreadedExecutor(context=ros_context)
+    ctrl = peer = None
+    safe = -0.25
+    try:
+        peer = Recorder(ros_context, commands=True, publish_states=True, name='test_plant')
+        ctrl = ControllerNode(
+            context=ros_context,
+            parameter_overrides=[
+                Parameter('state_timeout_s', value=0.1),
+                Parameter('safe_command', value=safe),
+            ],
+        )
+        log = record_logger(ctrl)
+        for node in (peer, ctrl):
+            executor.add_node(node)
+
+        def commands() -> list[float]:
+            return [c[0] for c in peer.commands]
+
+        def feed() -> None:
+            peer.send_state(0, ['joint1'], [0.3], [0.1])
+
+        # No state at all: the safe command, and a warning saying so.
+        spin_until(executor, lambda: len(peer.commands) >= 10, WAIT_S, '10 commands')
+        assert set(commands()) == {safe}
+        assert ctrl.stale and ctrl.stale_events == 1
+        warnings = log.messages('warning')
+        assert any(
+            'stale' in w and 'none received' in w and f'safe command {safe}' in w for w in warnings
+        ), warnings
+
+        # Fresh state: control runs by itself.
+        spin_sending(executor, feed, lambda: not ctrl.stale, WAIT_S, 'control to resume')
+        n = len(peer.commands)
+        spin_sending(
+            executor,
+            feed,
+            lambda: len(peer.commands) >= n + 20,
+            WAIT_S,
+            '20 commands under control',
+        )
+        assert any(v != safe for v in commands()[n:]), 'no control command after fresh state'
+        assert any('control resumed' in m for m in log.messages('info'))
+
+        # The state stops: after state_timeout_s the safe command again, said so.
+        n_stop = len(peer.commands)
+        events = ctrl.stale_events
+        spin_until(
+            executor,
+            lambda: ctrl.stale_events == events + 1,
+            WAIT_S,
+            'the state timeout after the state stopped',
+        )
+
+        def safe_since_stop() -> list[float]:
+            after_stop = commands()[n_stop:]
+            return after_stop[after_stop.index(safe) :] if safe in after_stop else []
+
+        spin_until(
+            executor,
+            lambda: len(safe_since_stop()) >= 10,
+            WAIT_S,
+            '10 commands from the first safe command on',
+        )
+        assert set(safe_since_stop()) == {safe}, 'control ran on stale state'
+        assert any('stale' in w and 's old' in w for w in log.messages('warning'))
+
+        # Fresh state returns: resumed by itself.
+        spin_sending(executor, feed, lambda: not ctrl.stale, WAIT_S, 'control to resume again')
+        n = len(peer.commands)
+        spin_sending(
+            executor,
+            feed,
+            lambda: len(peer.commands) >= n + 20,
+            WAIT_S,
+            '20 commands under control',
+        )
+        assert any(v != safe for v in commands()[n:])
+        assert ctrl.stale_events >= 2
+        assert all_finite(commands())
+        assert ctrl.rejected_states == 0
+    finally:
+        for node in (ctrl, peer):
+            if node is not None:
+                executor.remove_node(node)
+                node.destroy_node()
+        executor.shutdown()
+
+
+def test_controller_lockstep_resets_when_time_goes_back(ros_context: Context) -> None:
+    """A plant restart (state time back to 0) resets the controller: step 0 again, exactly."""
+    executor = SingleThreadedExecutor(context=ros_context)
+    ctrl = peer = None
+    try:
+        peer = Recorder(
+            ros_context, commands=True, publish_states=True, publish_clock=True, name='test_plant'
+        )
+        ctrl = ControllerNode(
+            context=ros_context, parameter_overrides=[Parameter('use_sim_time', value=True)]
+        )
+        log = record_logger(ctrl)
+        for node in (peer, ctrl):
+            executor.add_node(node)
+        spin_until(executor, lambda: ctrl.ready, WAIT_S, 'the controller to be ready')
+        states = [(0.5 - 0.01 * k, 0.02 * k) for k in range(30)]
+        for k, (q, dq) in enumerate(states):
+            peer.send_state(k * DT_NS, ['joint1'], [q], [dq], clock=True)
+            spin_until(
+                executor,
+                lambda k=k: len(peer.commands) == k + 1,  # type: ignore[misc]
+                WAIT_S,
+                f'the command of step {k}',
+            )
+        first_run = [c[0] for c in peer.commands]
+        for k, (q, dq) in enumerate(states[:5]):
+            peer.send_state(k * DT_NS, ['joint1'], [q], [dq], clock=True)
+            spin_until(
+                executor,
+                lambda k=k: len(peer.commands) == 31 + k,  # type: ignore[misc]
+                WAIT_S,
+                f'the command of step {k} after the restart',
+            )
+        second_run = [c[0] for c in peer.commands[30:]]
+        assert second_run == first_run[:5], 'the controller did not start over'
+        assert any('went back' in w for w in log.messages('warning'))
+    finally:
+        for node in (ctrl, peer):
+            if node is not None:
+                executor.remove_node(node)
+                node.destroy_node()
+        executor.shutdown()
