@@ -140,3 +140,20 @@ def test_ros_context_fixture(ros_context: object, ros_domain_id: int) -> None:
         node.create_publisher(Float64, 'probe', 10).publish(Float64(data=1.0))
     finally:
         node.destroy_node()
+
+
+def test_fastdds_profile_is_loopback_only() -> None:
+    """The project's profile keeps every participant on 127.0.0.1 (the network rule)."""
+    import xml.etree.ElementTree as ET
+
+    ns = {'f': 'http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles'}
+    root = ET.parse(REPO_ROOT / 'config' / 'fastdds_loopback.xml').getroot()
+    participants = root.findall('f:participant', ns)
+    assert len(participants) == 1 and participants[0].get('is_default_profile') == 'true'
+    rtps = participants[0].find('f:rtps', ns)
+    assert rtps is not None
+    assert rtps.findtext('f:useBuiltinTransports', namespaces=ns) == 'false'
+    whitelist = [a.text for a in root.iter(f'{{{ns["f"]}}}address')]
+    assert whitelist and set(whitelist) == {'127.0.0.1'}
+    transports = root.findall('f:transport_descriptors/f:transport_descriptor', ns)
+    assert [t.findtext('f:type', namespaces=ns) for t in transports] == ['UDPv4']
