@@ -134,11 +134,12 @@ def cmd_run(args: argparse.Namespace) -> int:
               f'{outcome.bag_dir}', file=sys.stderr)
         bags.append(outcome.bag_dir)
     command = 'hyst run ' + ' '.join(args.argv_text)
-    return _analyze_and_report(bags, out_dir / 'report', args.json, command.strip())
+    return _analyze_and_report(bags, out_dir / 'report', args.json, command.strip(),
+                               source=cfg.source)
 
 
 def _analyze_and_report(bags: Sequence[Path], report_dir: Path | None, as_json: bool,
-                        command: str, config: Path | None = None) -> int:
+                        command: str, config: Path | None = None, source: str = '') -> int:
     from hyst_lab.analyze import analyze_bag, read_bag_run
     from hyst_lab.params import load_run_config
 
@@ -154,7 +155,8 @@ def _analyze_and_report(bags: Sequence[Path], report_dir: Path | None, as_json: 
         report_dir.mkdir(parents=True, exist_ok=True)
         window = tuple(results[0]['window_s'])
         figures = write_figures(runs, report_dir, window_s=(window[0], window[1]))
-        source = ', '.join(str(b) for b in bags)
+        if not source:
+            source = 'parameters recorded in ' + ', '.join(str(b) for b in bags)
         report = write_report(results, figures, report_dir, title='Recorded runs',
                               source=source, command=command)
     if as_json:
