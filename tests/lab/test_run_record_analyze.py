@@ -6,9 +6,13 @@ Nothing lost, analysis equal to the offline simulation, regression replay, ROS r
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+import contextlib
 import dataclasses
 from pathlib import Path
+import threading
 import time
+from typing import Any
 
 import numpy as np
 import pytest
@@ -52,6 +56,24 @@ def recorded(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
         else:
             os.environ['ROS_DOMAIN_ID'] = old
     return bags
+
+
+@contextlib.contextmanager
+def spinning(executor: Any) -> Iterator[None]:
+    """Spin ``executor`` in a background thread while the block runs."""
+    stop = threading.Event()
+
+    def spin() -> None:
+        while not stop.is_set():
+            executor.spin_once(timeout_sec=0.05)
+
+    thread = threading.Thread(target=spin)
+    thread.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        thread.join()
 
 
 def stamp_ns(msg: object) -> int:
@@ -115,8 +137,6 @@ def test_regression_replay_identical_and_detects_gain_change(
 @pytest.mark.timeout(300)
 def test_ros_replay_delivers_every_message(recorded: dict[str, Path], ros_context: object
                                            ) -> None:
-    import threading
-
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
     from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -130,26 +150,53 @@ def test_ros_replay_delivers_every_message(recorded: dict[str, Path], ros_contex
                              QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE))
     executor = SingleThreadedExecutor(context=ros_context)
     executor.add_node(node)
-    stop = threading.Event()
-
-    def spin() -> None:
-        while not stop.is_set():
-            executor.spin_once(timeout_sec=0.05)
-
-    thread = threading.Thread(target=spin)
-    thread.start()
     try:
-        stats = replay_bag(recorded['dsc'], rate=4.0, topics=['/joint_states'],
-                           context=ros_context, wait_for_subscribers=1)
-        deadline = time.monotonic() + 10.0
-        while len(got) < N_STEPS + 1 and time.monotonic() < deadline:
-            time.sleep(0.02)
+        with spinning(executor):
+            stats = replay_bag(recorded['dsc'], rate=4.0, topics=['/joint_states'],
+                               context=ros_context, wait_for_subscribers=1)
+            deadline = time.monotonic() + 10.0
+            while len(got) < N_STEPS + 1 and time.monotonic() < deadline:
+                time.sleep(0.02)
     finally:
-        stop.set()
-        thread.join()
         executor.shutdown()
         node.destroy_node()
     assert stats.published == {'/joint_states': N_STEPS + 1}
     assert got == [k * DT_NS for k in range(N_STEPS + 1)]
     # Recorded timing: 1 s of sim time at rate 4 takes about 0.25 s (loose: not a timed test).
     assert stats.wall_s >= 0.2
+
+
+@pytest.mark.timeout(300)
+def test_ros_replay_clock_from_bag(recorded: dict[str, Path], ros_context: object) -> None:
+    """With clock=True the replay publishes /clock at each message's recorded log time."""
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rosgraph_msgs.msg import Clock
+
+    from hyst_lab.ros_replay import replay_bag
+
+    node = Node('clock_listener', context=ros_context)
+    got: list[int] = []
+    node.create_subscription(
+        Clock, '/clock', lambda m: got.append(m.clock.sec * 10**9 + m.clock.nanosec),
+        QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE))
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(node)
+    try:
+        with spinning(executor):
+            stats = replay_bag(recorded['command_filter'], fast=True, clock=True,
+                               topics=['/controller/controller_state'], context=ros_context,
+                               wait_for_subscribers=1)
+            deadline = time.monotonic() + 10.0
+            while len(got) < N_STEPS + 1 and time.monotonic() < deadline:
+                time.sleep(0.02)
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+    log_times = [m.log_time_ns for m in open_bag(recorded['command_filter']).messages(
+        ['/controller/controller_state'])]
+    assert stats.published == {'/controller/controller_state': N_STEPS + 1,
+                               '/clock': N_STEPS + 1}
+    assert got == log_times
+    assert got == sorted(got)
