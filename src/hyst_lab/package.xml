@@ -16,6 +16,8 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <!-- Also needed, from PyPI (no rosdep keys): rosbags, mcap, mcap-ros2-support
+       (pinned in the repository's requirements.txt). -->
 
   <test_depend>ament_flake8</test_depend>
   <test_depend>ament_pep257</test_depend>
