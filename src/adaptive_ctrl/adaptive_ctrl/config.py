@@ -9,10 +9,10 @@ Defaults live only in ``config/paper.yaml`` (section ``/controller``).
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Any
 
-from adaptive_ctrl.paramspec import ConfigError, ParamSpec, validate_params
+from adaptive_ctrl.paramspec import config_to_params, ConfigError, ParamSpec, validate_params
 from adaptive_ctrl.reference import make_reference, Reference
 
 SECTION = '/controller'
@@ -134,11 +134,7 @@ class ControllerConfig:
 
     def to_params(self) -> dict[str, Any]:
         """Return the parameters as a plain mapping (arrays as lists), for YAML and ROS."""
-        out: dict[str, Any] = {}
-        for f in fields(self):
-            value = getattr(self, f.name)
-            out[f.name] = list(value) if isinstance(value, tuple) else value
-        return out
+        return config_to_params(self)
 
     def replace(self, changes: Mapping[str, object], section: str = SECTION
                 ) -> ControllerConfig:

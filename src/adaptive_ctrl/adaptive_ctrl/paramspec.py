@@ -10,9 +10,9 @@ allowed. Default values are not kept here: they live in ``config/paper.yaml`` on
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields, is_dataclass
 import math
-from typing import Literal
+from typing import Any, Literal
 
 ParamKind = Literal['double', 'int', 'bool', 'string', 'double_array', 'string_array']
 ParamValue = float | int | bool | str | tuple[float, ...] | tuple[str, ...]
@@ -142,3 +142,14 @@ def validate_params(specs: Sequence[ParamSpec], values: Mapping[str, object],
     if missing:
         raise ConfigError(f'missing parameter {section}.{missing[0]}')
     return {s.name: s.check(values[s.name], section) for s in specs}
+
+
+def config_to_params(config: object) -> dict[str, Any]:
+    """Return a frozen config dataclass as a plain parameter mapping (arrays as lists)."""
+    if not is_dataclass(config) or isinstance(config, type):
+        raise TypeError(f'expected a config dataclass instance, got {type(config).__name__}')
+    out: dict[str, Any] = {}
+    for f in fields(config):
+        value = getattr(config, f.name)
+        out[f.name] = list(value) if isinstance(value, tuple) else value
+    return out

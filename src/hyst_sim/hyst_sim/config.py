@@ -9,10 +9,10 @@ ROS 2 parameters and to validate parameter files offline. Defaults live only in
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Any
 
-from adaptive_ctrl.paramspec import ConfigError, ParamSpec, validate_params
+from adaptive_ctrl.paramspec import config_to_params, ConfigError, ParamSpec, validate_params
 from hyst_sim.hysteresis import BacklashHysteresis, HysteresisParams
 from hyst_sim.plants import ArmWithMotor, Disturbance, PlantModel, PlantSimulator, SingleLinkArm
 
@@ -116,11 +116,7 @@ class PlantConfig:
 
     def to_params(self) -> dict[str, Any]:
         """Return the parameters as a plain mapping (arrays as lists)."""
-        out: dict[str, Any] = {}
-        for f in fields(self):
-            value = getattr(self, f.name)
-            out[f.name] = list(value) if isinstance(value, tuple) else value
-        return out
+        return config_to_params(self)
 
     def check_consistency(self, section: str = SECTION) -> None:
         """Check relations between parameters; raise ConfigError naming them."""
