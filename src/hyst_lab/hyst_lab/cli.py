@@ -31,6 +31,15 @@ def _methods(values: Sequence[str]) -> list[str]:
     return out
 
 
+def display_path(path: str | Path) -> str:
+    """Return ``path`` relative to the working directory when it lies below it."""
+    p = Path(path).resolve()
+    try:
+        return str(p.relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(p)
+
+
 def format_table(results: Sequence[dict[str, Any]]) -> str:
     """Return a readable metrics table, one column per run (rows as in the report)."""
     from hyst_lab.report import format_value, method_label, METRIC_ROWS
@@ -69,7 +78,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
         out: Any = results[0] if len(results) == 1 else results
         print(json.dumps(out, indent=2))
     else:
-        print(f'offline closed loop, config {cfg.source}, t_end {t_end} s, window '
+        print(f'offline closed loop, config {display_path(cfg.source)}, t_end {t_end} s, window '
               f'{list(cfg.experiment.window_s)} s')
         print(format_table(results))
         for r in results:
@@ -120,8 +129,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise ConfigError(f'output folder {out_dir} exists and is not empty')
     out_dir.mkdir(parents=True, exist_ok=True)
     mode = 'real time' if args.realtime else 'lockstep'
-    print(f'hyst run: {mode}, config {cfg.source}, t_end {cfg.experiment.t_end_s} s, '
-          f'output {out_dir}', file=sys.stderr)
+    print(f'hyst run: {mode}, config {display_path(cfg.source)}, '
+          f't_end {cfg.experiment.t_end_s} s, output {out_dir}', file=sys.stderr)
     bags = []
     for method in _methods(args.method):
         try:
@@ -135,7 +144,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         bags.append(outcome.bag_dir)
     command = 'hyst run ' + ' '.join(args.argv_text)
     return _analyze_and_report(bags, out_dir / 'report', args.json, command.strip(),
-                               source=cfg.source)
+                               source=display_path(cfg.source))
 
 
 def _analyze_and_report(bags: Sequence[Path], report_dir: Path | None, as_json: bool,
