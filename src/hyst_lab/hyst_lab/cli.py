@@ -12,6 +12,7 @@ import argparse
 from collections.abc import Sequence
 import json
 import math
+import os
 from pathlib import Path
 import sys
 from typing import Any
@@ -210,7 +211,6 @@ def cmd_replay(args: argparse.Namespace) -> int:
         return 0 if result.identical or args.set else 1
     if args.set:
         raise ConfigError('--set goes with --check-controller')
-    import os
 
     from hyst_lab.ros_run import ros_environment
     os.environ.update(ros_environment())
@@ -305,6 +305,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ConfigError, BagError) as exc:
         print(f'hyst: error: {exc}', file=sys.stderr)
         return 2
+    except BrokenPipeError:  # output piped into a reader that stopped early (e.g. head)
+        sys.stdout = open(os.devnull, 'w')
+        return 0
 
 
 if __name__ == '__main__':
