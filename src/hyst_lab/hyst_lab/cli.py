@@ -305,6 +305,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ConfigError, BagError) as exc:
         print(f'hyst: error: {exc}', file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print('\nhyst: interrupted (bags recorded so far are closed and readable)',
+              file=sys.stderr)
+        return 130
     except BrokenPipeError:  # output piped into a reader that stopped early (e.g. head)
         sys.stdout = open(os.devnull, 'w')
         return 0

@@ -116,6 +116,16 @@ def _tail(path: Path, lines: int = 15) -> str:
     return '\n'.join('    ' + line for line in text[-lines:])
 
 
+def _interrupt(proc: subprocess.Popen[bytes]) -> None:
+    """Send SIGINT and wait; kill the process if it does not stop in time."""
+    proc.send_signal(signal.SIGINT)
+    try:
+        proc.wait(STOP_TIMEOUT_S)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+
+
 def _stop(proc: subprocess.Popen[bytes], name: str, log: Path) -> int:
     if proc.poll() is None:
         proc.send_signal(signal.SIGINT)
@@ -183,10 +193,11 @@ def run_experiment(cfg: RunConfig, out_dir: Path, *, realtime: bool = False,
                 raise RunError(f'{name} exited with code {code}; log {log_path}:\n'
                                f'{_tail(log_path)}')
     finally:
-        for proc, _ in procs.values():
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait()
+        # On an error or Ctrl-C: stop what still runs with SIGINT (the recorder last, so that
+        # it closes its bag with everything the others sent), SIGKILL only if that fails.
+        for name in ('plant', 'controller', 'recorder'):
+            if name in procs and procs[name][0].poll() is None:
+                _interrupt(procs[name][0])
     if progress is not None:
         progress(method, t_end, t_end)
     return RunOutcome(method, bag_dir, log_dir, params_file, time.monotonic() - started,
