@@ -83,3 +83,40 @@ def test_replay_check_controller_on_reference() -> None:
     bad = hyst('replay', str(REFERENCE / 'dsc'), '--check-controller', '--set',
                'adaptation_beta=-1')
     assert bad.returncode == 2 and 'adaptation_beta' in bad.stderr
+
+
+@pytest.mark.timeout(200)
+def test_run_interrupted_leaves_a_closed_consistent_bag(tmp_path: Path, ros_domain_id: int
+                                                        ) -> None:
+    """Ctrl-C (SIGINT to the process group) mid-run: exit 130, every node stopped, bag ok."""
+    import signal
+    import time
+
+    from hyst_lab.bag import open_bag
+
+    env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain_id))
+    out_dir = tmp_path / 'run'
+    log = open(tmp_path / 'hyst.log', 'w')
+    proc = subprocess.Popen([sys.executable, '-m', 'hyst_lab.cli', 'run', '--method', 'cf',
+                             '--out', str(out_dir)], cwd=REPO, env=env, stdout=log,
+                            stderr=subprocess.STDOUT, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 120
+        plant_log = out_dir / 'logs' / 'command_filter_plant.log'
+        while not (plant_log.is_file() and 'sim time' in plant_log.read_text()):
+            assert proc.poll() is None, (tmp_path / 'hyst.log').read_text()
+            assert time.monotonic() < deadline, 'the run did not start stepping'
+            time.sleep(0.1)
+        os.killpg(proc.pid, signal.SIGINT)
+        assert proc.wait(timeout=30) == 130
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+        log.close()
+    bag = open_bag(out_dir / 'command_filter')
+    counts = bag.message_counts
+    assert not bag.truncated
+    steps = counts['/controller/controller_state']
+    assert 0 < steps < 20001
+    assert counts['/joint_states'] in (steps, steps + 1)
+    assert counts['/effort_controller/commands'] == steps + 1  # plus the safe command
