@@ -120,3 +120,16 @@ def test_run_interrupted_leaves_a_closed_consistent_bag(tmp_path: Path, ros_doma
     assert 0 < steps < 20001
     assert counts['/joint_states'] in (steps, steps + 1)
     assert counts['/effort_controller/commands'] == steps + 1  # plus the safe command
+
+
+def test_model_mismatch_is_noted(tmp_path: Path) -> None:
+    cfg = tmp_path / 'mismatch.yaml'
+    cfg.write_text('/controller:\n  ros__parameters:\n    control_gains_g: [1.0, 1.5]\n'
+                   '    hysteresis_gamma: 4.0\n')
+    out = hyst('sim', '--config', str(cfg), '--t-end', '0.2')
+    assert out.returncode == 0, out.stderr
+    assert 'control_gains_g = [1.0, 1.5] differs from the plant model gains [1.0, 2.0]' \
+        in out.stderr
+    assert 'hysteresis_gamma = 4.0 differs from /plant.hysteresis_gamma = 4.125' in out.stderr
+    clean = hyst('sim', '--t-end', '0.2')
+    assert 'note:' not in clean.stderr

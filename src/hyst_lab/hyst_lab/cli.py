@@ -56,6 +56,11 @@ def format_table(results: Sequence[dict[str, Any]]) -> str:
     return '\n'.join(lines)
 
 
+def _print_notes(cfg: Any) -> None:
+    for note in cfg.notes():
+        print(f'hyst: note: {note}', file=sys.stderr)
+
+
 def cmd_sim(args: argparse.Namespace) -> int:
     """Run the offline closed loop for each method and print metrics."""
     from hyst_lab.metrics import compute_metrics
@@ -63,6 +68,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
     from hyst_lab.simulate import simulate
 
     cfg = load_run_config(args.config)
+    _print_notes(cfg)
     t_end = cfg.experiment.t_end_s if args.t_end is None else args.t_end
     if not (math.isfinite(t_end) and t_end > 0.0):
         raise ConfigError(f'--t-end must be a finite positive number of seconds, got {t_end}')
@@ -120,6 +126,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from hyst_lab.ros_run import run_experiment, RunError
 
     cfg = load_run_config(args.config)
+    _print_notes(cfg)
     if args.t_end is not None:
         if not (math.isfinite(args.t_end) and args.t_end > 0.0):
             raise ConfigError(f'--t-end must be a positive number of seconds, got {args.t_end}')

@@ -73,6 +73,22 @@ class RunConfig:
         return RunConfig(self.plant, self.controller.replace({'method': method}),
                          self.experiment, self.source)
 
+    def notes(self) -> list[str]:
+        """Return remarks on a run whose controller's model differs from the plant's.
+
+        Allowed (robustness studies), but worth saying: the known gains g_i and the slope
+        gamma of the controller should match the plant's.
+        """
+        out = []
+        plant_g = self.plant.build_model().control_gains
+        if tuple(self.controller.control_gains_g) != tuple(plant_g):
+            out.append(f'/controller.control_gains_g = {list(self.controller.control_gains_g)} '
+                       f'differs from the plant model gains {list(plant_g)}')
+        if self.controller.hysteresis_gamma != self.plant.hysteresis_gamma:
+            out.append(f'/controller.hysteresis_gamma = {self.controller.hysteresis_gamma} '
+                       f'differs from /plant.hysteresis_gamma = {self.plant.hysteresis_gamma}')
+        return out
+
     def to_params(self) -> dict[str, dict[str, Any]]:
         """Return the run as a ROS 2 parameter-file mapping."""
         return {
