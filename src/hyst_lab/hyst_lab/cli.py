@@ -14,6 +14,7 @@ import json
 import math
 import os
 from pathlib import Path
+import signal
 import sys
 from typing import Any
 
@@ -117,8 +118,22 @@ def _progress_printer(stream: Any = None) -> Any:
     return show
 
 
+def _interrupt_on_signals() -> None:
+    """Make SIGINT and SIGTERM raise KeyboardInterrupt, even if SIGINT came in ignored.
+
+    A background job of a non-interactive shell starts with SIGINT ignored; ``hyst run``
+    still has to stop its nodes and close the bags when asked to.
+    """
+    def handler(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, handler)
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     """Record one ROS run per method, analyse the bags, write figures and a report."""
+    _interrupt_on_signals()
     import dataclasses
     from datetime import datetime
 
