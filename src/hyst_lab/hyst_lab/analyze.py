@@ -149,23 +149,25 @@ def _align(fields: dict[str, np.ndarray], step_ns: np.ndarray, js_t: np.ndarray,
                    fields)
 
 
-def analyze_bag(path: Path, config_override: Path | None = None) -> dict[str, Any]:
+def load_bag_run(path: Path, config_override: Path | None = None) -> BagRun:
     """
-    Return the metrics of the run in ``path`` (keys as ``hyst sim --json``).
+    Read the run in ``path`` once, with the parameters it should be analysed with.
 
     A bag that carries its run parameters is analysed with them. For a bag without them
     (another writer) the parameters come from ``config_override`` over the defaults; without
     an override the run length is the recorded one.
+    :raises ConfigError: if an override is given for a bag that carries its parameters.
     """
-    probe = open_bag(Path(path))
-    if PARAMS_KEY in probe.custom_data:
-        if config_override is not None:
-            raise ConfigError(f'{path} carries its run parameters; --config is only for bags '
-                              'that carry none')
-        br = read_bag_run(path)
-    else:
-        br = read_bag_run(path, fallback_config=(
-            load_run_config(config_override) if config_override is not None else None))
+    fallback = load_run_config(config_override) if config_override is not None else None
+    br = read_bag_run(path, fallback_config=fallback)
+    if fallback is not None and PARAMS_KEY in br.custom_data:
+        raise ConfigError(f'{path} carries its run parameters; --config is only for bags '
+                          'that carry none')
+    return br
+
+
+def bag_metrics(br: BagRun) -> dict[str, Any]:
+    """Return the metrics of a run read from a bag (keys as ``hyst sim --json``)."""
     cfg = br.config or load_run_config()
     t = br.run.time_s
     if br.config is not None:
@@ -174,9 +176,14 @@ def analyze_bag(path: Path, config_override: Path | None = None) -> dict[str, An
         t_end = float(t[-1] - t[0]) + br.run.dt_s if t.size else 0.0
     metrics = compute_metrics(br.run, cfg.experiment.window_s, cfg.experiment.signal_bound,
                               t_end)
-    metrics['bag'] = str(path)
+    metrics['bag'] = str(br.path)
     metrics['mode'] = br.mode
     return metrics
+
+
+def analyze_bag(path: Path, config_override: Path | None = None) -> dict[str, Any]:
+    """Return the metrics of the run in ``path`` (see :func:`load_bag_run`)."""
+    return bag_metrics(load_bag_run(path, config_override))
 
 
 def custom_data_for(cfg: RunConfig, mode: str, version: str) -> dict[str, str]:

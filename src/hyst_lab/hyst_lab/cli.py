@@ -172,18 +172,14 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 def _analyze_and_report(bags: Sequence[Path], report_dir: Path | None, as_json: bool,
                         command: str, config: Path | None = None, source: str = '') -> int:
-    from hyst_lab.analyze import analyze_bag, read_bag_run
-    from hyst_lab.params import load_run_config
+    from hyst_lab.analyze import bag_metrics, load_bag_run
 
-    results = [analyze_bag(b, config) for b in bags]
+    bag_runs = [load_bag_run(b, config) for b in bags]
+    results = [bag_metrics(br) for br in bag_runs]
     if report_dir is not None:
         from hyst_lab.figures import write_figures
         from hyst_lab.report import write_report
-        runs = {}
-        for b in bags:
-            br = read_bag_run(b, fallback_config=(
-                load_run_config(config) if config is not None else None))
-            runs[br.run.method] = br.run
+        runs = {br.run.method: br.run for br in bag_runs}
         report_dir.mkdir(parents=True, exist_ok=True)
         window = tuple(results[0]['window_s'])
         figures = write_figures(runs, report_dir, window_s=(window[0], window[1]))

@@ -12,7 +12,7 @@ Definitions (samples k = 0..N-1 at the control instants t_k, e_1 = zeta_1 - zeta
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 import math
 from typing import Any
 
@@ -47,7 +47,6 @@ class RunData:
     fields: dict[str, FloatArray]
     completed: bool = True
     note: str = ''
-    extra: dict[str, Any] = field(default_factory=dict)
 
     @property
     def e1(self) -> FloatArray:
