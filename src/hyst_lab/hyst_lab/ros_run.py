@@ -103,9 +103,12 @@ def run_params(cfg: RunConfig, bag_dir: Path, realtime: bool) -> dict[str, Any]:
 
 def _start(module: str, params_file: Path, log: IO[bytes], env: Mapping[str, str]
            ) -> subprocess.Popen[bytes]:
+    # A session of its own: a Ctrl-C at the terminal reaches only hyst, which then stops the
+    # nodes in order (recorder last, so the controller's final safe command is recorded).
     return subprocess.Popen(
         [sys.executable, '-m', module, '--ros-args', '--params-file', str(params_file)],
-        stdout=log, stderr=subprocess.STDOUT, env=dict(env), stdin=subprocess.DEVNULL)
+        stdout=log, stderr=subprocess.STDOUT, env=dict(env), stdin=subprocess.DEVNULL,
+        start_new_session=True)
 
 
 def _tail(path: Path, lines: int = 15) -> str:
