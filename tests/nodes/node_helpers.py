@@ -19,7 +19,7 @@ import time
 from typing import Any
 
 from rclpy.context import Context
-from rclpy.executors import Executor
+from rclpy.executors import Executor, SingleThreadedExecutor
 from rclpy.impl.rcutils_logger import RcutilsLogger
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -73,6 +73,42 @@ def spin_for(executor: Executor, duration_s: float, poll_s: float = 0.005) -> No
     deadline = time.monotonic() + duration_s
     while time.monotonic() < deadline:
         executor.spin_once(timeout_sec=poll_s)
+
+
+class NodeGroup:
+    """
+    A single-threaded executor and the nodes added to it, all torn down on exit.
+
+    ``with NodeGroup(context) as group: group.add(a, b)``; on leaving the block every added
+    node is removed and destroyed (last added first) and the executor is shut down.
+    """
+
+    def __init__(self, context: Context) -> None:
+        """Create the executor on ``context``."""
+        self.executor = SingleThreadedExecutor(context=context)
+        self.nodes: list[Node] = []
+
+    def add(self, *nodes: Node) -> None:
+        """Add nodes to the executor (and to the teardown)."""
+        for node in nodes:
+            self.executor.add_node(node)
+            self.nodes.append(node)
+
+    def close(self) -> None:
+        """Remove and destroy the nodes, shut the executor down."""
+        for node in reversed(self.nodes):
+            self.executor.remove_node(node)
+            node.destroy_node()
+        self.nodes.clear()
+        self.executor.shutdown()
+
+    def __enter__(self) -> NodeGroup:
+        """Return the group."""
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        """Tear everything down."""
+        self.close()
 
 
 # -- recording -----------------------------------------------------------------------------

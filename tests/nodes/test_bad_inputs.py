@@ -14,7 +14,15 @@ from collections.abc import Callable
 import math
 import time
 
-from node_helpers import all_finite, DT_NS, record_logger, Recorder, spin_for, spin_until
+from node_helpers import (
+    all_finite,
+    DT_NS,
+    NodeGroup,
+    record_logger,
+    Recorder,
+    spin_for,
+    spin_until,
+)
 import pytest
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
@@ -58,9 +66,8 @@ def assert_plant_finite(plant: PlantNode, seen: list[float]) -> None:
 
 # -- plant ---------------------------------------------------------------------------------
 def test_plant_lockstep_rejects_bad_commands(ros_context: Context) -> None:
-    executor = SingleThreadedExecutor(context=ros_context)
-    plant = peer = None
-    try:
+    with NodeGroup(ros_context) as group:
+        executor = group.executor
         peer = Recorder(
             ros_context,
             joint_states=True,
@@ -71,8 +78,7 @@ def test_plant_lockstep_rejects_bad_commands(ros_context: Context) -> None:
         plant = PlantNode(context=ros_context)
         assert plant.config.mode == 'lockstep'
         seen = watch_actuator(plant)
-        for node in (peer, plant):
-            executor.add_node(node)
+        group.add(peer, plant)
         spin_until(executor, lambda: len(peer.states) == 1, WAIT_S, 'the state at t = 0')
 
         def reject_all(held: float, step: int) -> None:
@@ -107,12 +113,6 @@ def test_plant_lockstep_rejects_bad_commands(ros_context: Context) -> None:
         for _, _, pos, vel, eff in peer.states:
             assert all_finite(pos + vel + eff)
         assert_plant_finite(plant, seen)
-    finally:
-        for node in (plant, peer):
-            if node is not None:
-                executor.remove_node(node)
-                node.destroy_node()
-        executor.shutdown()
 
 
 def spin_sending(
@@ -155,9 +155,8 @@ def spin_sending_for(
 
 
 def test_plant_realtime_rejects_bad_commands_and_watchdog(ros_context: Context) -> None:
-    executor = SingleThreadedExecutor(context=ros_context)
-    plant = peer = None
-    try:
+    with NodeGroup(ros_context) as group:
+        executor = group.executor
         peer = Recorder(
             ros_context, joint_states=True, publish_commands=True, name='test_controller'
         )
@@ -169,8 +168,7 @@ def test_plant_realtime_rejects_bad_commands_and_watchdog(ros_context: Context) 
             ],
         )
         seen = watch_actuator(plant)
-        for node in (peer, plant):
-            executor.add_node(node)
+        group.add(peer, plant)
 
         # No command yet: the watchdog commands zero from the first tick on.
         spin_until(executor, lambda: len(seen) >= 20, WAIT_S, '20 realtime ticks')
@@ -248,12 +246,6 @@ def test_plant_realtime_rejects_bad_commands_and_watchdog(ros_context: Context) 
         assert_plant_finite(plant, seen)
         for _, _, pos, vel, eff in peer.states:
             assert all_finite(pos + vel + eff)
-    finally:
-        for node in (plant, peer):
-            if node is not None:
-                executor.remove_node(node)
-                node.destroy_node()
-        executor.shutdown()
 
 
 # -- controller ----------------------------------------------------------------------------
@@ -274,15 +266,13 @@ BAD_STATE_VALUES = [p.values for p in BAD_STATES]
     'ignore:overflow encountered:RuntimeWarning', 'ignore:invalid value encountered:RuntimeWarning'
 )
 def test_controller_ignores_bad_states(ros_context: Context) -> None:
-    executor = SingleThreadedExecutor(context=ros_context)
-    ctrl = peer = None
-    try:
+    with NodeGroup(ros_context) as group:
+        executor = group.executor
         peer = Recorder(ros_context, commands=True, publish_states=True, name='test_plant')
         ctrl = ControllerNode(context=ros_context)
         assert not ctrl.lockstep
         log = record_logger(ctrl)
-        for node in (peer, ctrl):
-            executor.add_node(node)
+        group.add(peer, ctrl)
         peer.send_state(0, ['joint1'], [0.3], [0.1])
         spin_until(executor, lambda: ctrl.latest is not None, WAIT_S, 'the first valid state')
         good = ctrl.latest
@@ -323,26 +313,18 @@ def test_controller_ignores_bad_states(ros_context: Context) -> None:
         assert all_finite(values), 'a non-finite command was published'
         assert ctrl.config.safe_command in values
         assert any(v != ctrl.config.safe_command for v in values), 'control never ran'
-    finally:
-        for node in (ctrl, peer):
-            if node is not None:
-                executor.remove_node(node)
-                node.destroy_node()
-        executor.shutdown()
 
 
 def test_controller_lockstep_bad_state_takes_no_step(ros_context: Context) -> None:
-    executor = SingleThreadedExecutor(context=ros_context)
-    ctrl = peer = None
-    try:
+    with NodeGroup(ros_context) as group:
+        executor = group.executor
         peer = Recorder(
             ros_context, commands=True, publish_states=True, publish_clock=True, name='test_plant'
         )
         ctrl = ControllerNode(
             context=ros_context, parameter_overrides=[Parameter('use_sim_time', value=True)]
         )
-        for node in (peer, ctrl):
-            executor.add_node(node)
+        group.add(peer, ctrl)
         spin_until(executor, lambda: ctrl.ready, WAIT_S, 'the controller to be ready')
         peer.send_state(0, ['joint1'], [0.5], [0.0], clock=True)
         spin_until(executor, lambda: len(peer.commands) == 1, WAIT_S, 'the command at t = 0')
@@ -364,19 +346,12 @@ def test_controller_lockstep_bad_state_takes_no_step(ros_context: Context) -> No
         assert len(peer.commands) == 2
         assert all_finite([c[0] for c in peer.commands])
         assert ctrl.last_step_stamp_ns == DT_NS
-    finally:
-        for node in (ctrl, peer):
-            if node is not None:
-                executor.remove_node(node)
-                node.destroy_node()
-        executor.shutdown()
 
 
 def test_controller_state_timeout_and_resume(ros_context: Context) -> None:
-    executor = SingleThreadedExecutor(context=ros_context)
-    ctrl = peer = None
     safe = -0.25
-    try:
+    with NodeGroup(ros_context) as group:
+        executor = group.executor
         peer = Recorder(ros_context, commands=True, publish_states=True, name='test_plant')
         ctrl = ControllerNode(
             context=ros_context,
@@ -386,8 +361,7 @@ def test_controller_state_timeout_and_resume(ros_context: Context) -> None:
             ],
         )
         log = record_logger(ctrl)
-        for node in (peer, ctrl):
-            executor.add_node(node)
+        group.add(peer, ctrl)
 
         def commands() -> list[float]:
             return [c[0] for c in peer.commands]
@@ -454,19 +428,12 @@ def test_controller_state_timeout_and_resume(ros_context: Context) -> None:
         assert ctrl.stale_events >= 2
         assert all_finite(commands())
         assert ctrl.rejected_states == 0
-    finally:
-        for node in (ctrl, peer):
-            if node is not None:
-                executor.remove_node(node)
-                node.destroy_node()
-        executor.shutdown()
 
 
 def test_controller_lockstep_resets_when_time_goes_back(ros_context: Context) -> None:
     """A plant restart (state time back to 0) resets the controller: step 0 again, exactly."""
-    executor = SingleThreadedExecutor(context=ros_context)
-    ctrl = peer = None
-    try:
+    with NodeGroup(ros_context) as group:
+        executor = group.executor
         peer = Recorder(
             ros_context, commands=True, publish_states=True, publish_clock=True, name='test_plant'
         )
@@ -474,8 +441,7 @@ def test_controller_lockstep_resets_when_time_goes_back(ros_context: Context) ->
             context=ros_context, parameter_overrides=[Parameter('use_sim_time', value=True)]
         )
         log = record_logger(ctrl)
-        for node in (peer, ctrl):
-            executor.add_node(node)
+        group.add(peer, ctrl)
         spin_until(executor, lambda: ctrl.ready, WAIT_S, 'the controller to be ready')
         states = [(0.5 - 0.01 * k, 0.02 * k) for k in range(30)]
         for k, (q, dq) in enumerate(states):
@@ -498,9 +464,3 @@ def test_controller_lockstep_resets_when_time_goes_back(ros_context: Context) ->
         second_run = [c[0] for c in peer.commands[30:]]
         assert second_run == first_run[:5], 'the controller did not start over'
         assert any('went back' in w for w in log.messages('warning'))
-    finally:
-        for node in (ctrl, peer):
-            if node is not None:
-                executor.remove_node(node)
-                node.destroy_node()
-        executor.shutdown()

@@ -9,9 +9,8 @@ computes from the same states.
 
 from __future__ import annotations
 
-from node_helpers import DT_NS, Recorder, spin_for, spin_until
+from node_helpers import DT_NS, NodeGroup, Recorder, spin_for, spin_until
 from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.time import Time
 from rosgraph_msgs.msg import Clock
@@ -30,15 +29,13 @@ def state_at(k: int) -> tuple[float, float]:
 
 
 def test_one_command_per_stamp_in_any_arrival_order(ros_context: Context) -> None:
-    executor = SingleThreadedExecutor(context=ros_context)
-    ctrl = peer = None
-    try:
+    with NodeGroup(ros_context) as group:
+        executor = group.executor
         peer = Recorder(ros_context, commands=True, publish_states=True, publish_clock=True,
                         name='scripted_plant')
         ctrl = ControllerNode(context=ros_context,
                               parameter_overrides=[Parameter('use_sim_time', value=True)])
-        for node in (peer, ctrl):
-            executor.add_node(node)
+        group.add(peer, ctrl)
         spin_until(executor, lambda: ctrl.ready and peer.state_pub.get_subscription_count() > 0
                    and peer.clock_pub.get_subscription_count() > 0, WAIT_S, 'discovery')
 
@@ -63,12 +60,6 @@ def test_one_command_per_stamp_in_any_arrival_order(ros_context: Context) -> Non
                        f'the command of step {k}')
         spin_for(executor, 0.3)  # anything extra would arrive now
         got = [c[0] for c in peer.commands]
-    finally:
-        for node in (ctrl, peer):
-            if node is not None:
-                executor.remove_node(node)
-                node.destroy_node()
-        executor.shutdown()
     assert len(got) == len(script), f'expected one command per stamp, got {got}'
     offline = make_controller(load_run_config().controller)
     expected = [offline.step(k * DT_NS / 1e9, state_at(k), DT_NS / 1e9).v

@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-from node_helpers import DT_NS, Recorder, spin_until
+from node_helpers import DT_NS, NodeGroup, Recorder, spin_until
 import numpy as np
 import pytest
 from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 
 from adaptive_ctrl.controller_node import ControllerNode
@@ -20,9 +19,8 @@ TOL = 1e-9
 
 @pytest.mark.parametrize('method', ['command_filter', 'dsc'])
 def test_lockstep_matches_offline_simulation(ros_context: Context, method: str) -> None:
-    plant = controller = recorder = None
-    executor = SingleThreadedExecutor(context=ros_context)
-    try:
+    with NodeGroup(ros_context) as group:
+        executor = group.executor
         # The recorder subscribes /joint_states and /clock as well, so that the plant's
         # wait_for_subscribers = 2 (controller + recorder) holds t = 0 until it is matched.
         recorder = Recorder(ros_context, controller_state=True, joint_states=True, clock=True)
@@ -39,8 +37,7 @@ def test_lockstep_matches_offline_simulation(ros_context: Context, method: str) 
         )
         assert plant.config.mode == 'lockstep'
         assert controller.lockstep
-        for node in (recorder, plant, controller):
-            executor.add_node(node)
+        group.add(recorder, plant, controller)
         spin_until(
             executor,
             lambda: len(recorder.ctrl.rows) >= N_STEPS,
@@ -90,9 +87,3 @@ def test_lockstep_matches_offline_simulation(ros_context: Context, method: str) 
         effort = np.array([s[4][0] for s in recorder.states])
         assert effort[0] == cfg.plant.hysteresis_u0
         assert float(np.max(np.abs(effort[1:] - ref.u[: n_states - 1]))) <= TOL
-    finally:
-        for node in (controller, plant, recorder):
-            if node is not None:
-                executor.remove_node(node)
-                node.destroy_node()
-        executor.shutdown()
