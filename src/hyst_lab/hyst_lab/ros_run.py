@@ -119,26 +119,23 @@ def _tail(path: Path, lines: int = 15) -> str:
     return '\n'.join('    ' + line for line in text[-lines:])
 
 
-def _interrupt(proc: subprocess.Popen[bytes]) -> None:
-    """Send SIGINT and wait; kill the process if it does not stop in time."""
+def _interrupt(proc: subprocess.Popen[bytes]) -> bool:
+    """Send SIGINT and wait; kill the process if it does not stop in time (return False)."""
     proc.send_signal(signal.SIGINT)
     try:
         proc.wait(STOP_TIMEOUT_S)
+        return True
     except subprocess.TimeoutExpired:
         proc.kill()
         proc.wait()
+        return False
 
 
 def _stop(proc: subprocess.Popen[bytes], name: str, log: Path) -> int:
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(STOP_TIMEOUT_S)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-            raise RunError(f'{name} did not stop within {STOP_TIMEOUT_S} s after SIGINT; '
-                           f'log {log}:\n{_tail(log)}') from None
+    """Stop a node that should still run; return its exit code or raise RunError."""
+    if proc.poll() is None and not _interrupt(proc):
+        raise RunError(f'{name} did not stop within {STOP_TIMEOUT_S} s after SIGINT; '
+                       f'log {log}:\n{_tail(log)}')
     return int(proc.returncode)
 
 
