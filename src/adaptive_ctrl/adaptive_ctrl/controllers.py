@@ -55,6 +55,15 @@ class ControlStep:
     limited: bool
 
 
+def _common_fields(n: int) -> tuple[str, ...]:
+    """Return the diagnostic fields both controllers publish first, in data order."""
+    return (('time_s', 'zeta_d', 'dzeta_d')
+            + tuple(f'e_{i}' for i in range(1, n + 1))
+            + tuple(f'zeta_c_{i}' for i in range(2, n + 1))
+            + tuple(f'dzeta_c_{i}' for i in range(2, n + 1))
+            + tuple(f'alpha_{i}' for i in range(1, n)))
+
+
 def make_rbf(cfg: ControllerConfig) -> GaussianRBF:
     """Return the RBF network over the whole state (nonstrict feedback: X = zeta)."""
     return GaussianRBF.grid(cfg.rbf_grid_min, cfg.rbf_grid_max, cfg.rbf_points_per_dim,
@@ -121,11 +130,7 @@ class CommandFilterController(_ControllerBase):
         self.theta_hat = 0.0
         n = self.n
         self.field_names: tuple[str, ...] = (
-            ('time_s', 'zeta_d', 'dzeta_d')
-            + tuple(f'e_{i}' for i in range(1, n + 1))
-            + tuple(f'zeta_c_{i}' for i in range(2, n + 1))
-            + tuple(f'dzeta_c_{i}' for i in range(2, n + 1))
-            + tuple(f'alpha_{i}' for i in range(1, n))
+            _common_fields(n)
             + tuple(f'xi_{i}' for i in range(1, n + 1))
             + tuple(f'z_{i}' for i in range(1, n + 1))
             + ('theta_hat', 'v'))
@@ -234,11 +239,7 @@ class DSCController(_ControllerBase):
         self.theta_hat = np.zeros(self.n)
         n = self.n
         self.field_names = (
-            ('time_s', 'zeta_d', 'dzeta_d')
-            + tuple(f'e_{i}' for i in range(1, n + 1))
-            + tuple(f'zeta_c_{i}' for i in range(2, n + 1))
-            + tuple(f'dzeta_c_{i}' for i in range(2, n + 1))
-            + tuple(f'alpha_{i}' for i in range(1, n))
+            _common_fields(n)
             + tuple(f'theta_hat_{i}' for i in range(1, n + 1))
             + ('v',))
 
