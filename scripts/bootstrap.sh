@@ -12,7 +12,7 @@ root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
 venv="$root/.venv"
 stamp="$venv/.bootstrap-stamp"
-packages=(src/hyst_sim src/adaptive_ctrl src/hyst_lab)
+packages=(src/hyst_node_common src/hyst_sim src/adaptive_ctrl src/hyst_lab)
 
 die() {
     echo "bootstrap: $*" >&2

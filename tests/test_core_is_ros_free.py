@@ -16,7 +16,7 @@ import tomllib
 import pytest
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
-PACKAGES = ('hyst_sim', 'adaptive_ctrl', 'hyst_lab')
+PACKAGES = ('hyst_node_common', 'hyst_sim', 'adaptive_ctrl', 'hyst_lab')
 ROS_MODULES = ('rclpy', 'std_msgs', 'sensor_msgs', 'rosgraph_msgs')
 
 

@@ -17,6 +17,7 @@ import pytest
 REPO_ROOT = Path(__file__).resolve().parent.parent
 
 ENTRY_POINTS = {
+    'hyst_node_common': {},
     'hyst_sim': {'plant': 'hyst_sim.plant_node:main'},
     'adaptive_ctrl': {'controller': 'adaptive_ctrl.controller_node:main'},
     'hyst_lab': {'hyst': 'hyst_lab.cli:main', 'recorder': 'hyst_lab.recorder_node:main'},
@@ -47,7 +48,10 @@ def test_package_xml(pkg: str) -> None:
     assert root.findtext('license') == 'Apache-2.0'
     assert root.findtext('export/build_type') == 'ament_python'
     exec_depends = {e.text for e in root.findall('exec_depend')}
-    assert RUNTIME_DEPENDS <= exec_depends
+    assert 'rclpy' in exec_depends
+    if pkg != 'hyst_node_common':
+        assert RUNTIME_DEPENDS <= exec_depends
+        assert 'hyst_node_common' in exec_depends
     assert TEST_DEPENDS <= {e.text for e in root.findall('test_depend')}
     if pkg == 'hyst_lab':
         assert {'hyst_sim', 'adaptive_ctrl', 'python3-matplotlib'} <= exec_depends
@@ -60,7 +64,7 @@ def test_setup_py(pkg: str) -> None:
         assert f'{name} = {target}' in strings
     assert 'share/ament_index/resource_index/packages' in strings
     assert 'package.xml' in strings
-    if pkg != 'hyst_lab':
+    if pkg in ('hyst_node_common', 'hyst_sim', 'adaptive_ctrl'):
         assert '../../config/fastdds_loopback.xml' in strings
 
 

@@ -7,7 +7,7 @@
   <maintainer email="maintainers@hyst-adaptive.invalid">hyst-adaptive maintainers</maintainer>
   <license>Apache-2.0</license>
 
-  <exec_depend>adaptive_ctrl</exec_depend>
+  <exec_depend>hyst_node_common</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>

@@ -9,9 +9,9 @@ import pytest
 import yaml
 
 from adaptive_ctrl.config import CONTROLLER_PARAMS, ControllerConfig, LIVE_PARAMS
-from adaptive_ctrl.param_file import default_param_file, load_param_file
-from adaptive_ctrl.paramspec import ConfigError
 from hyst_lab.params import load_run_config
+from hyst_node_common.param_file import default_param_file, load_param_file
+from hyst_node_common.paramspec import ConfigError
 from hyst_sim.config import PLANT_PARAMS
 from hyst_sim.plants import SingleLinkArm
 

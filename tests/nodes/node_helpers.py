@@ -27,14 +27,18 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
+from hyst_node_common.topics import (  # noqa: F401 - re-exported for the node tests
+    CLOCK_TOPIC,
+    COMMAND_TOPIC,
+    CONTROLLER_STATE_TOPIC,
+    STATE_TOPIC,
+)
+
 REPO_ROOT = Path(__file__).resolve().parents[2]
 LOOPBACK_PROFILE = REPO_ROOT / 'config' / 'fastdds_loopback.xml'
-SRC_DIRS = [REPO_ROOT / 'src' / p for p in ('hyst_sim', 'adaptive_ctrl', 'hyst_lab')]
+PACKAGES = ('hyst_node_common', 'hyst_sim', 'adaptive_ctrl', 'hyst_lab')
+SRC_DIRS = [REPO_ROOT / 'src' / p for p in PACKAGES]
 
-COMMAND_TOPIC = '/effort_controller/commands'
-STATE_TOPIC = '/joint_states'
-CLOCK_TOPIC = '/clock'
-CONTROLLER_STATE_TOPIC = '/controller/controller_state'
 DT_NS = 1_000_000  # config/paper.yaml: 1 kHz
 
 

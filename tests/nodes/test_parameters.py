@@ -27,9 +27,9 @@ from rclpy.parameter_client import AsyncParameterClient
 from adaptive_ctrl.config import ControllerConfig
 from adaptive_ctrl.controller_node import ControllerNode
 from adaptive_ctrl.controllers import make_controller
-from adaptive_ctrl.paramspec import ConfigError
 from hyst_lab.params import load_run_config
 from hyst_lab.simulate import simulate
+from hyst_node_common.paramspec import ConfigError
 from hyst_sim.plant_node import PlantNode
 
 NAN = float('nan')

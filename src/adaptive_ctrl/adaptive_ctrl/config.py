@@ -12,8 +12,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from adaptive_ctrl.paramspec import config_to_params, ConfigError, ParamSpec, validate_params
 from adaptive_ctrl.reference import make_reference, Reference
+from hyst_node_common.paramspec import config_to_params, ConfigError, ParamSpec, validate_params
 
 SECTION = '/controller'
 METHODS = ('command_filter', 'dsc')

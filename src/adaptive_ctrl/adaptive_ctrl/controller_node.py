@@ -33,20 +33,18 @@ from rclpy.duration import Duration
 from rclpy.executors import Executor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.time import Time
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from adaptive_ctrl.config import CONTROLLER_PARAMS, ControllerConfig, LIVE_PARAMS, SECTION
 from adaptive_ctrl.controllers import ControllerDiverged, make_controller
-from adaptive_ctrl.paramspec import ConfigError
-from adaptive_ctrl.ros_params import declare_and_read, plain_value
-from adaptive_ctrl.ros_runtime import run_node
+from hyst_node_common.paramspec import ConfigError
+from hyst_node_common.qos import reliable_qos
+from hyst_node_common.ros_params import declare_and_read, plain_value
+from hyst_node_common.ros_runtime import run_node
+from hyst_node_common.topics import COMMAND_TOPIC, CONTROLLER_STATE_RELATIVE, STATE_TOPIC
 
-COMMAND_TOPIC = '/effort_controller/commands'
-STATE_TOPIC = '/joint_states'
-CONTROLLER_STATE_TOPIC = '~/controller_state'
 STARTUP_POLL_S = 0.01
 WARN_THROTTLE_S = 1.0
 FINAL_ACK_TIMEOUT_S = 0.3
@@ -104,10 +102,9 @@ class ControllerNode(Node):
         self.stale = False
         self.ready = False
         cfg = self.config
-        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=cfg.qos_depth,
-                         reliability=ReliabilityPolicy.RELIABLE)
+        qos = reliable_qos(cfg.qos_depth)
         self.command_pub = self.create_publisher(Float64MultiArray, COMMAND_TOPIC, qos)
-        self.state_pub = self.create_publisher(Float64MultiArray, CONTROLLER_STATE_TOPIC, qos)
+        self.state_pub = self.create_publisher(Float64MultiArray, CONTROLLER_STATE_RELATIVE, qos)
         self.state_sub = self.create_subscription(JointState, STATE_TOPIC, self._on_state, qos)
         self.timer = self.create_timer(self.dt_s, self._on_timer)
         self._startup_timer = self.create_timer(

@@ -20,14 +20,12 @@ from typing import Any
 import numpy as np
 import yaml
 
-from adaptive_ctrl.paramspec import ConfigError
 from hyst_lab.bag import BagError, open_bag
 from hyst_lab.metrics import compute_metrics, RunData
 from hyst_lab.params import load_run_config, run_config_from_sections, RunConfig
+from hyst_node_common.paramspec import ConfigError
+from hyst_node_common.topics import COMMAND_TOPIC, CONTROLLER_STATE_TOPIC, STATE_TOPIC
 
-CONTROLLER_STATE_TOPIC = '/controller/controller_state'
-JOINT_STATES_TOPIC = '/joint_states'
-COMMAND_TOPIC = '/effort_controller/commands'
 PARAMS_KEY = 'hyst.params_yaml'
 VERSION_KEY = 'hyst.version'
 MODE_KEY = 'hyst.mode'
@@ -84,7 +82,7 @@ def read_bag_run(path: Path, joint: str | None = None,
     js_log_ns: list[int] = []
     js_x: list[tuple[float, float, float]] = []
     commands: list[float] = []
-    for m in bag.messages([CONTROLLER_STATE_TOPIC, JOINT_STATES_TOPIC, COMMAND_TOPIC]):
+    for m in bag.messages([CONTROLLER_STATE_TOPIC, STATE_TOPIC, COMMAND_TOPIC]):
         msg = m.msg
         if m.topic == CONTROLLER_STATE_TOPIC:
             label = str(msg.layout.dim[0].label) if len(msg.layout.dim) else ''
@@ -95,7 +93,7 @@ def read_bag_run(path: Path, joint: str | None = None,
                 raise BagError(f'{path}: controller state fields changed within the run')
             rows.append(np.asarray(msg.data, dtype=np.float64))
             row_log_ns.append(m.log_time_ns)
-        elif m.topic == JOINT_STATES_TOPIC:
+        elif m.topic == STATE_TOPIC:
             jn = list(msg.name)
             name = joint_name if joint_name is not None else (jn[0] if jn else '')
             if name not in jn:
@@ -110,7 +108,7 @@ def read_bag_run(path: Path, joint: str | None = None,
     if names is None or not rows:
         raise BagError(f'{path}: no {CONTROLLER_STATE_TOPIC} messages')
     if not js_t:
-        raise BagError(f'{path}: no {JOINT_STATES_TOPIC} messages for the controlled joint')
+        raise BagError(f'{path}: no {STATE_TOPIC} messages for the controlled joint')
     values = np.vstack(rows)
     t_end = cfg.experiment.t_end_s if cfg else float('inf')
     keep = values[:, names.index('time_s')] < t_end - 1e-12

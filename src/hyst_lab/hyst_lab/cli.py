@@ -18,7 +18,7 @@ import signal
 import sys
 from typing import Any
 
-from adaptive_ctrl.paramspec import ConfigError
+from hyst_node_common.paramspec import ConfigError
 
 METHOD_ALIASES = {'cf': 'command_filter', 'command_filter': 'command_filter', 'dsc': 'dsc'}
 

@@ -10,8 +10,8 @@ from collections.abc import Sequence
 from typing import Any
 
 from adaptive_ctrl.config import CONTROLLER_PARAMS
-from adaptive_ctrl.param_file import default_param_file, load_param_file
-from adaptive_ctrl.paramspec import ParamSpec
+from hyst_node_common.param_file import default_param_file, load_param_file
+from hyst_node_common.paramspec import ParamSpec
 from hyst_sim.config import PLANT_PARAMS
 
 

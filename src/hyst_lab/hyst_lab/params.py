@@ -13,8 +13,8 @@ from pathlib import Path
 from typing import Any
 
 from adaptive_ctrl.config import ControllerConfig
-from adaptive_ctrl.param_file import default_param_file, load_param_file
-from adaptive_ctrl.paramspec import ConfigError, ParamSpec, validate_params
+from hyst_node_common.param_file import default_param_file, load_param_file
+from hyst_node_common.paramspec import ConfigError, ParamSpec, validate_params
 from hyst_sim.config import PlantConfig
 
 EXPERIMENT_SECTION = '/experiment'

@@ -33,8 +33,6 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.subscription import Subscription
 
-from adaptive_ctrl.paramspec import ConfigError
-from adaptive_ctrl.ros_runtime import run_node
 from hyst_lab.bag import (
     BagError,
     BagWriter,
@@ -42,6 +40,8 @@ from hyst_lab.bag import (
     has_builtin_definition,
     make_qos_profile,
 )
+from hyst_node_common.paramspec import ConfigError
+from hyst_node_common.ros_runtime import run_node
 
 _TYPE_RE = re.compile(r'^[A-Za-z0-9_]+/msg/[A-Za-z0-9_]+$')
 _POLL_PERIOD_S = 0.1
@@ -468,7 +468,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     Run the recorder until SIGINT or SIGTERM, then close the bag; return the exit status.
 
     Both signals stop the spin loop (rclpy's own handlers are not installed, see
-    ``adaptive_ctrl.ros_runtime``); pending messages are written, then the bag is closed.
+    ``hyst_node_common.ros_runtime``); pending messages are written, then the bag is closed.
     """
     return run_node(RecorderNode, argv, on_stop=drain_and_close,
                     config_errors=(ConfigError, ValueError, BagError))

@@ -17,8 +17,8 @@ from typing import Any
 import numpy as np
 
 from adaptive_ctrl.controllers import make_controller
-from adaptive_ctrl.paramspec import ConfigError
 from hyst_lab.analyze import read_bag_run
+from hyst_node_common.paramspec import ConfigError
 
 
 @dataclass(frozen=True)

@@ -25,8 +25,8 @@ from rclpy.time import Time
 from rosgraph_msgs.msg import Clock
 
 from hyst_lab.bag import open_bag
+from hyst_node_common.topics import CLOCK_TOPIC
 
-CLOCK_TOPIC = '/clock'
 DISCOVERY_WAIT_S = 2.0
 FINAL_ACK_TIMEOUT_S = 2.0
 

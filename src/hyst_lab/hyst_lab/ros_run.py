@@ -25,20 +25,20 @@ from typing import Any, IO
 
 import yaml
 
-from adaptive_ctrl.param_file import default_param_file
 from hyst_lab import __version__
-from hyst_lab.analyze import (
-    COMMAND_TOPIC,
-    CONTROLLER_STATE_TOPIC,
-    custom_data_for,
-    JOINT_STATES_TOPIC,
-)
+from hyst_lab.analyze import custom_data_for
 from hyst_lab.params import RunConfig
 from hyst_lab.simulate import steps_for
+from hyst_node_common.param_file import default_param_file
+from hyst_node_common.topics import (
+    CLOCK_TOPIC,
+    COMMAND_TOPIC,
+    CONTROLLER_STATE_TOPIC,
+    STATE_TOPIC,
+)
 
-CLOCK_TOPIC = '/clock'
 RECORDED_TOPICS = (
-    f'{JOINT_STATES_TOPIC}:sensor_msgs/msg/JointState',
+    f'{STATE_TOPIC}:sensor_msgs/msg/JointState',
     f'{COMMAND_TOPIC}:std_msgs/msg/Float64MultiArray',
     f'{CONTROLLER_STATE_TOPIC}:std_msgs/msg/Float64MultiArray',
     f'{CLOCK_TOPIC}:rosgraph_msgs/msg/Clock',

@@ -12,7 +12,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from adaptive_ctrl.paramspec import config_to_params, ConfigError, ParamSpec, validate_params
+from hyst_node_common.paramspec import config_to_params, ConfigError, ParamSpec, validate_params
 from hyst_sim.hysteresis import BacklashHysteresis, HysteresisParams
 from hyst_sim.plants import ArmWithMotor, Disturbance, PlantModel, PlantSimulator, SingleLinkArm
 

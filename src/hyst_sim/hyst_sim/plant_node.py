@@ -23,30 +23,22 @@ import math
 
 from rclpy.duration import Duration
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.time import Time
 from rclpy.timer import Timer
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from adaptive_ctrl.paramspec import ConfigError
-from adaptive_ctrl.ros_params import declare_and_read
-from adaptive_ctrl.ros_runtime import run_node
+from hyst_node_common.paramspec import ConfigError
+from hyst_node_common.qos import reliable_qos
+from hyst_node_common.ros_params import declare_and_read
+from hyst_node_common.ros_runtime import run_node
+from hyst_node_common.topics import CLOCK_TOPIC, COMMAND_TOPIC, STATE_TOPIC
 from hyst_sim.config import PLANT_PARAMS, PlantConfig, SECTION
 
-COMMAND_TOPIC = '/effort_controller/commands'
-STATE_TOPIC = '/joint_states'
-CLOCK_TOPIC = '/clock'
 STARTUP_POLL_S = 0.01
 WARN_THROTTLE_S = 1.0
 FINAL_ACK_TIMEOUT_S = 2.0
-
-
-def reliable_qos(depth: int) -> QoSProfile:
-    """Return the reliable, volatile, keep-last QoS used for state and commands."""
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
-                      reliability=ReliabilityPolicy.RELIABLE)
 
 
 def stamp_from_ns(t_ns: int) -> Time:

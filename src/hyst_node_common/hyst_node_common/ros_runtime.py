@@ -18,7 +18,7 @@ from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedE
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
-from adaptive_ctrl.paramspec import ConfigError
+from hyst_node_common.paramspec import ConfigError
 
 POLL_S = 0.05
 

@@ -1,5 +1,5 @@
 """
-ROS 2 adapter for :mod:`adaptive_ctrl.paramspec`: descriptors, declaration, reading.
+ROS 2 adapter for :mod:`hyst_node_common.paramspec`: descriptors, declaration, reading.
 
 Used by the plant and controller nodes: every parameter is declared with a descriptor (type,
 description, range, read-only flag) and the default taken from the packaged ``paper.yaml``.
@@ -18,8 +18,8 @@ from rclpy.exceptions import (
 )
 from rclpy.node import Node
 
-from adaptive_ctrl.param_file import default_param_file, load_param_file
-from adaptive_ctrl.paramspec import ConfigError, ParamSpec
+from hyst_node_common.param_file import default_param_file, load_param_file
+from hyst_node_common.paramspec import ConfigError, ParamSpec
 
 _TYPES = {
     'double': ParameterType.PARAMETER_DOUBLE,

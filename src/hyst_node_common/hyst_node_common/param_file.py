@@ -14,9 +14,10 @@ from typing import Any
 
 import yaml
 
-from adaptive_ctrl.paramspec import ConfigError
+from hyst_node_common.paramspec import ConfigError
 
 DEFAULT_FILE_NAME = 'paper.yaml'
+PACKAGE = 'hyst_node_common'
 
 
 def load_param_file(path: Path) -> dict[str, dict[str, Any]]:
@@ -52,18 +53,23 @@ def default_param_file() -> Path:
     """
     Return the path of the default parameter file ``paper.yaml``.
 
-    Looked up in the ament share directory of ``adaptive_ctrl`` (colcon install), then under
-    ``sys.prefix/share`` (pip install), then in the source tree's ``config/``.
+    Looked up in the ament share directory of ``hyst_node_common`` (a sourced colcon
+    workspace), then beside this module's own install prefix (an unsourced colcon install:
+    ``<prefix>/lib/pythonX.Y/site-packages/hyst_node_common/``), then under ``sys.prefix/share``
+    (pip install), then in the source tree's ``config/``.
     :raises ConfigError: if none exists.
     """
     candidates: list[Path] = []
     try:
         from ament_index_python.packages import get_package_share_directory
-        candidates.append(Path(get_package_share_directory('adaptive_ctrl')) / 'config')
+        candidates.append(Path(get_package_share_directory(PACKAGE)) / 'config')
     except Exception:  # noqa: BLE001 - ament index absent or package not registered
         pass
-    candidates.append(Path(sys.prefix) / 'share' / 'adaptive_ctrl' / 'config')
-    candidates.append(Path(__file__).resolve().parents[3] / 'config')
+    here = Path(__file__).resolve()
+    if len(here.parents) > 4:
+        candidates.append(here.parents[4] / 'share' / PACKAGE / 'config')
+    candidates.append(Path(sys.prefix) / 'share' / PACKAGE / 'config')
+    candidates.append(here.parents[3] / 'config')
     for folder in candidates:
         path = folder / DEFAULT_FILE_NAME
         if path.is_file():

@@ -1,0 +1,1 @@
+"""What every hyst node shares: parameters, runtime, topic names and QoS."""

@@ -1,0 +1,25 @@
+"""
+Topic names and QoS of the hyst nodes: the one place each is defined.
+
+The names follow ros2_control where it has one: the joint state on ``/joint_states``
+(sensor_msgs/JointState), effort commands on ``/effort_controller/commands``
+(std_msgs/Float64MultiArray), sim time on ``/clock`` (rosgraph_msgs/Clock). This module does
+not import ROS, so the tools that read bags can use the names without rclpy.
+"""
+
+from __future__ import annotations
+
+from typing import Final
+
+COMMAND_TOPIC: Final = '/effort_controller/commands'
+STATE_TOPIC: Final = '/joint_states'
+CLOCK_TOPIC: Final = '/clock'
+CONTROLLER_NODE_NAME: Final = 'controller'
+PLANT_NODE_NAME: Final = 'plant'
+RECORDER_NODE_NAME: Final = 'recorder'
+# The controller publishes its labelled diagnostics on its private topic ``~/controller_state``;
+# resolved with the default node name this is CONTROLLER_STATE_TOPIC.
+CONTROLLER_STATE_RELATIVE: Final = '~/controller_state'
+CONTROLLER_STATE_TOPIC: Final = f'/{CONTROLLER_NODE_NAME}/controller_state'
+# Every topic a run records, in the order the tools list them.
+RUN_TOPICS: Final = (STATE_TOPIC, COMMAND_TOPIC, CONTROLLER_STATE_TOPIC, CLOCK_TOPIC)
