@@ -1,0 +1,416 @@
+"""
+Gain tuning: the lowest rms e_1 under a peak-torque limit, by differential evolution.
+
+The paper chose its gains "by trial and error"; :func:`tune` searches them with
+``scipy.optimize.differential_evolution(vectorized=True, updating='deferred')``, so that each
+generation (the whole population) is one call of the batch engine
+(:func:`hyst_lab.sweep.evaluate`: the compiled batch kernel over the cores, or a Dask
+cluster). The search is deterministic for a seed: the optimiser's draws come from
+``numpy.random.default_rng(seed)`` and every run is deterministic.
+
+Objective of one candidate (to minimise), with ``rms`` the rms e_1 over the metric window and
+``peak`` the peak |u| (the torque applied to the link) over the run:
+
+- ``rms`` if the run is bounded and ``peak <= limit``;
+- ``PENALTY + (peak - limit) / limit`` if it is bounded but over the limit;
+- ``UNBOUNDED`` if it is not bounded, and ``INVALID`` if the gains make an invalid
+  configuration (e.g. too stiff for the control rate).
+
+Every feasible candidate is thus better than every infeasible one, and among infeasible ones
+the smaller violation is better. The starting gains (the configuration's, clipped to the
+bounds) are a member of the initial population, so the result is never worse than them.
+:func:`write_tuned_file` writes the winner as a ROS 2 parameter file over ``config/paper.yaml``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+import math
+from pathlib import Path
+import time
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from hyst_lab.params import load_run_config, RunConfig
+from hyst_lab.sweep import (
+    base_value,
+    build_configs,
+    evaluate,
+    Metrics,
+    ParamRef,
+    Point,
+    progress_bar,
+    resolve_param,
+    split_top_level,
+)
+from hyst_node_common.param_file import load_param_file
+from hyst_node_common.paramspec import ConfigError, ParamValue
+
+PENALTY = 1e6
+UNBOUNDED = 1e9
+INVALID = 2e9
+DEFAULT_LIMIT_N_M = 30.0
+DEFAULT_GAIN_RANGE = (2.0, 40.0)
+SIGNIFICANT_DIGITS = 6
+
+
+@dataclass(frozen=True)
+class Bound:
+    """Search range of one controller parameter (arrays element-wise)."""
+
+    param: ParamRef
+    lo: tuple[float, ...]
+    hi: tuple[float, ...]
+    array: bool
+
+    @property
+    def size(self) -> int:
+        """Return the number of decision variables."""
+        return len(self.lo)
+
+    def text(self) -> str:
+        """Return the bound as ``NAME=LO:HI``."""
+        if self.array:
+            return f'{self.param.name}={list(self.lo)}:{list(self.hi)}'.replace(' ', '')
+        return f'{self.param.name}={self.lo[0]}:{self.hi[0]}'
+
+
+def default_bounds(base: RunConfig) -> list[Bound]:
+    """Return the default search space: every k_i in [2, 40]."""
+    ref = resolve_param('/controller.gains_k')
+    assert ref is not None
+    n = base.controller.order
+    lo, hi = DEFAULT_GAIN_RANGE
+    return [Bound(ref, (lo,) * n, (hi,) * n, True)]
+
+
+def _num_list(text: str, where: str) -> tuple[float, ...] | float:
+    import yaml
+    try:
+        value = yaml.safe_load(text)
+    except yaml.YAMLError:
+        raise ConfigError(f'{where}: {text!r} is not a YAML value') from None
+    if isinstance(value, list) and value and all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+        return tuple(float(v) for v in value)
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        return float(value)
+    raise ConfigError(f'{where}: {text!r} is not a number or a list of numbers')
+
+
+def parse_bounds(specs: str | Sequence[str], base: RunConfig) -> list[Bound]:
+    """
+    Return the bounds of ``'gains_k=[2,2]:[40,40],adaptation_beta=0.5:10'``.
+
+    Only ``/controller`` parameters of type double or double array can be tuned; an array
+    bound may be given by numbers (the same for every element) or by lists of the array's
+    length. :raises ConfigError: naming the bad bound.
+    """
+    texts = [specs] if isinstance(specs, str) else list(specs)
+    out: list[Bound] = []
+    for text in texts:
+        for part in split_top_level(text, ','):
+            where = f'bound {part.strip()!r}'
+            name, sep, spec = part.partition('=')
+            ends = split_top_level(spec, ':')
+            if not sep or not name.strip() or len(ends) != 2:
+                raise ConfigError(f'{where}: expected NAME=LO:HI, e.g. gains_k=[2,2]:[40,40]')
+            try:
+                ref = resolve_param(name)
+            except ConfigError as exc:
+                raise ConfigError(f'{where}: {exc}') from None
+            assert ref is not None
+            if ref.section != '/controller':
+                raise ConfigError(f'{where}: {ref.qualified} is a plant parameter; hyst tune '
+                                  'searches controller parameters')
+            if ref.spec.kind not in ('double', 'double_array'):
+                raise ConfigError(f'{where}: {ref.qualified} is a {ref.spec.kind} parameter; '
+                                  'only double (array) parameters can be tuned')
+            if any(b.param == ref for b in out):
+                raise ConfigError(f'{where}: {ref.qualified} given twice')
+            lo, hi = (_num_list(e, where) for e in ends)
+            array = ref.spec.kind == 'double_array'
+            if array:
+                current = base_value(base, ref)
+                assert isinstance(current, tuple)
+                n = len(current)
+                lo_t = lo if isinstance(lo, tuple) else (lo,) * n
+                hi_t = hi if isinstance(hi, tuple) else (hi,) * n
+                if len(lo_t) != n or len(hi_t) != n:
+                    raise ConfigError(f'{where}: {ref.qualified} has {n} elements in the '
+                                      f'configuration; LO and HI need {n} too')
+            else:
+                if isinstance(lo, tuple) or isinstance(hi, tuple):
+                    raise ConfigError(f'{where}: {ref.qualified} is a scalar; LO and HI must '
+                                      'be numbers')
+                lo_t, hi_t = (lo,), (hi,)
+            for a, b in zip(lo_t, hi_t):
+                if not a < b:
+                    raise ConfigError(f'{where}: need LO < HI, got {a} and {b}')
+                try:
+                    ref.spec.check(a if not array else [a], ref.section)
+                    ref.spec.check(b if not array else [b], ref.section)
+                except ConfigError as exc:
+                    raise ConfigError(f'{where}: {exc}') from None
+            out.append(Bound(ref, lo_t, hi_t, array))
+    if not out:
+        raise ConfigError('--bounds: no parameters')
+    return out
+
+
+def objective(m: Mapping[str, Any], limit: float) -> float:
+    """Return the value to minimise for one run's metrics (see the module docstring)."""
+    rms, peak = m.get('rms_e1'), m.get('peak_abs_u')
+    if not m.get('bounded') or rms is None or peak is None:
+        return UNBOUNDED
+    if peak > limit:
+        return PENALTY + (float(peak) - limit) / limit
+    return float(rms)
+
+
+def feasible(m: Mapping[str, Any], limit: float) -> bool:
+    """Return True if the run is bounded, has an rms e_1 and stays within the torque limit."""
+    return objective(m, limit) < PENALTY
+
+
+def _point(bounds: Sequence[Bound], x: Sequence[float]) -> Point:
+    point: Point = {}
+    j = 0
+    for b in bounds:
+        values = tuple(float(v) for v in x[j:j + b.size])
+        point[b.param] = values if b.array else values[0]
+        j += b.size
+    return point
+
+
+def _start_vector(base: RunConfig, bounds: Sequence[Bound]) -> tuple[list[float], bool]:
+    """Return the configuration's values clipped to the bounds, and whether any was clipped."""
+    x0: list[float] = []
+    for b in bounds:
+        value = base_value(base, b.param)
+        if isinstance(value, tuple):
+            x0.extend(float(v) for v in value)
+        else:
+            x0.append(float(value))
+    lo = [v for b in bounds for v in b.lo]
+    hi = [v for b in bounds for v in b.hi]
+    clipped = [min(max(v, a), c) for v, a, c in zip(x0, lo, hi)]
+    return clipped, clipped != x0
+
+
+def _round(x: float, digits: int = SIGNIFICANT_DIGITS) -> float:
+    if x == 0.0 or not math.isfinite(x):
+        return x
+    return round(x, digits - 1 - int(math.floor(math.log10(abs(x)))))
+
+
+@dataclass
+class TuneResult:
+    """Outcome of :func:`tune`."""
+
+    bounds: list[Bound]
+    values: Point
+    metrics: Metrics
+    objective: float
+    start_values: Point
+    start_metrics: Metrics
+    start_objective: float
+    start_clipped: bool
+    peak_torque_limit: float
+    t_end_s: float
+    seed: int
+    maxiter: int
+    popsize: int
+    generations: int
+    runs: int
+    wall_s: float
+    message: str
+    history: list[float] = field(default_factory=list)
+
+    @property
+    def feasible(self) -> bool:
+        """Return True if the winner is bounded and within the torque limit."""
+        return self.objective < PENALTY
+
+    def tuned_params(self) -> dict[str, Any]:
+        """Return the winning values as parameter-file entries (arrays as lists)."""
+        return {ref.name: list(v) if isinstance(v, tuple) else v
+                for ref, v in self.values.items()}
+
+
+def tune(base: RunConfig, bounds: Sequence[Bound] | None = None, *,
+         peak_torque_limit: float = DEFAULT_LIMIT_N_M, maxiter: int = 20, popsize: int = 10,
+         seed: int = 0, t_end_s: float | None = None, scheduler: str | None = None,
+         tol: float = 0.01, progress: bool = False) -> TuneResult:
+    """
+    Search the controller parameters of ``bounds`` (default: ``gains_k``) for ``base``.
+
+    :param peak_torque_limit: the largest allowed peak |u| [N m].
+    :param maxiter: generations of differential evolution after the initial population.
+    :param popsize: population size multiplier (population = popsize x number of variables).
+    :param seed: seed of the optimiser's random generator.
+    :param t_end_s: run length of every candidate (default: the experiment's).
+    :param scheduler: Dask scheduler address for the runs (default: here, all cores).
+    :param tol: relative convergence tolerance of differential evolution.
+    :param progress: draw a progress bar (runs) on stderr.
+    :raises ConfigError: for bad settings, or if the metric window is not reached.
+    """
+    from scipy.optimize import differential_evolution  # type: ignore[import-untyped]
+
+    bounds = list(bounds) if bounds is not None else default_bounds(base)
+    t_end = base.experiment.t_end_s if t_end_s is None else float(t_end_s)
+    if not (math.isfinite(t_end) and t_end > 0.0):
+        raise ConfigError(f'--t-end must be a finite positive number of seconds, got {t_end}')
+    if not base.experiment.metric_window_start_s < t_end:
+        raise ConfigError(f'the metric window {list(base.experiment.window_s)} s starts after '
+                          f'--t-end {t_end:g} s: rms e_1 would be undefined')
+    if not (math.isfinite(peak_torque_limit) and peak_torque_limit > 0.0):
+        raise ConfigError(f'--peak-torque-limit must be positive, got {peak_torque_limit}')
+    if maxiter < 1 or popsize < 1:
+        raise ConfigError(f'--maxiter and --popsize must be at least 1, got {maxiter} and '
+                          f'{popsize}')
+    if not (math.isfinite(tol) and tol >= 0.0):
+        raise ConfigError(f'tol must be non-negative, got {tol}')
+    n_vars = sum(b.size for b in bounds)
+    population = popsize * n_vars
+    x0, clipped = _start_vector(base, bounds)
+    history: list[float] = []
+    runs = 0
+
+    def run_points(points: Sequence[Point], tick: Any) -> list[Metrics | None]:
+        nonlocal runs
+        cfgs: list[RunConfig] = []
+        slots: list[int] = []
+        for i, point in enumerate(points):
+            try:
+                cfgs.extend(build_configs(base, [point]))
+                slots.append(i)
+            except ConfigError:
+                tick(1)
+        metrics = evaluate(cfgs, t_end, scheduler=scheduler, progress=tick)
+        runs += len(cfgs)
+        out: list[Metrics | None] = [None] * len(points)
+        for i, m in zip(slots, metrics):
+            out[i] = m
+        return out
+
+    def score(m: Metrics | None) -> float:
+        return INVALID if m is None else objective(m, peak_torque_limit)
+
+    start = time.perf_counter()
+    with progress_bar(population * (maxiter + 1) + 3, 'hyst tune', progress) as tick:
+        def func(X: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+            pts = [_point(bounds, [float(v) for v in X[:, s]]) for s in range(X.shape[1])]
+            return np.array([score(m) for m in run_points(pts, tick)], dtype=float)
+
+        def callback(intermediate_result: Any) -> None:
+            history.append(float(intermediate_result.fun))
+
+        res = differential_evolution(
+            func, [(lo, hi) for b in bounds for lo, hi in zip(b.lo, b.hi)],
+            maxiter=maxiter, popsize=popsize, rng=seed, tol=tol, polish=False,
+            updating='deferred', vectorized=True, workers=1, x0=np.array(x0),
+            init='latinhypercube', callback=callback)
+        best_exact = _point(bounds, [float(v) for v in res.x])
+        best_round = _point(bounds, [_round(float(v)) for v in res.x])
+        start_point = _point(bounds, x0)
+        m_exact, m_round, m_start = run_points([best_exact, best_round, start_point], tick)
+    wall = time.perf_counter() - start
+    # The rounded winner (a readable parameter file) unless rounding made it worse by more
+    # than a relative 1e-6, or worse than the start.
+    exact, rounded = score(m_exact), score(m_round)
+    if (rounded < PENALTY) == (exact < PENALTY) and \
+            rounded <= min(exact + 1e-6 * abs(exact), score(m_start)):
+        values, metrics = best_round, m_round
+    else:
+        values, metrics = best_exact, m_exact
+    assert metrics is not None and m_start is not None
+    return TuneResult(
+        bounds, values, metrics, score(metrics), start_point, m_start, score(m_start), clipped,
+        peak_torque_limit, t_end, seed, maxiter, popsize, int(res.nit), runs, wall,
+        str(res.message), history)
+
+
+def _yaml_values(values: Mapping[str, ParamValue | list[float]]) -> dict[str, Any]:
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in values.items()}
+
+
+def write_tuned_file(path: Path, result: TuneResult, base_file: Path | None = None,
+                     command: str = '') -> Path:
+    """
+    Write the winning values as a ROS 2 parameter file over ``config/paper.yaml``.
+
+    The file holds the sections of ``base_file`` (the configuration tuned, if not the
+    defaults) with the tuned ``/controller`` values in place, so that
+    ``hyst sim --config FILE`` and ``hyst run --config FILE`` run the tuned controller on the
+    same plant. The file is checked by loading it back.
+    :raises ConfigError: if it does not load (it should).
+    """
+    import yaml
+
+    sections: dict[str, dict[str, Any]] = {}
+    if base_file is not None:
+        sections = {k: dict(v) for k, v in load_param_file(base_file).items()}
+    ctrl = sections.setdefault('/controller', {})
+    ctrl.update(_yaml_values(result.tuned_params()))
+    data = {key: {'ros__parameters': values} for key, values in sections.items()}
+    m, s = result.metrics, result.start_metrics
+    start_text = ', '.join(f'{r.name} = {_plain(v)}' for r, v in result.start_values.items())
+    header = [
+        f'# Controller tuned by `{command or "hyst tune"}`:',
+        f'# differential evolution (seed {result.seed}, popsize {result.popsize}, maxiter '
+        f'{result.maxiter}, {result.generations} generations, {result.runs} runs of '
+        f'{result.t_end_s:g} s),',
+        '# bounds ' + ', '.join(b.text() for b in result.bounds)
+        + f'; peak |u| <= {result.peak_torque_limit:g} N m.',
+        f'# Result: rms e_1 {_g(m.get("rms_e1"))} rad, peak |u| {_g(m.get("peak_abs_u"))} N m '
+        f'(bounded {m.get("bounded")});',
+        f'# start ({start_text}): rms e_1 {_g(s.get("rms_e1"))} rad, peak |u| '
+        f'{_g(s.get("peak_abs_u"))} N m.',
+        f'# Over config/paper.yaml{" and " + base_file.name if base_file else ""}; '
+        '`hyst sim --config` / `hyst run --config` this file.',
+    ]
+    body = yaml.safe_dump(data, sort_keys=False, default_flow_style=None)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text('\n'.join(header) + '\n' + body, encoding='utf-8')
+    load_run_config(path)
+    return path
+
+
+def _plain(v: object) -> object:
+    return list(v) if isinstance(v, tuple) else v
+
+
+def _g(x: object) -> str:
+    return 'n/a' if x is None else f'{x:.6g}'
+
+
+def format_result(result: TuneResult) -> str:
+    """Return a readable summary: winner, start, feasibility, cost."""
+    m, s = result.metrics, result.start_metrics
+    rows = [['', 'tuned', 'start']]
+    for ref in result.values:
+        rows.append([ref.name, str(_plain(result.values[ref])),
+                     str(_plain(result.start_values[ref]))])
+    for key, label in (('rms_e1', 'rms e_1 [rad]'), ('max_abs_e1', 'max |e_1| [rad]'),
+                       ('peak_abs_u', 'peak |u| [N m]'), ('peak_abs_v', 'peak |v|'),
+                       ('bounded', 'bounded')):
+        rows.append([label, _g(m.get(key)) if key != 'bounded' else str(m.get(key)),
+                     _g(s.get(key)) if key != 'bounded' else str(s.get(key))])
+    widths = [max(len(r[i]) for r in rows) for i in range(3)]
+    lines = ['  '.join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in rows]
+    lines.insert(1, '  '.join('-' * w for w in widths))
+    status = 'within' if result.feasible else 'NOT within'
+    lines.append('')
+    lines.append(f'peak |u| limit {result.peak_torque_limit:g} N m: the tuned gains are '
+                 f'{status} it')
+    if result.start_clipped:
+        lines.append('note: the starting values lay outside the bounds and were clipped')
+    lines.append(f'{result.generations} generations, {result.runs} runs of '
+                 f'{result.t_end_s:g} s in {result.wall_s:.1f} s wall '
+                 f'({result.runs * result.t_end_s / max(result.wall_s, 1e-9):.0f} simulated s '
+                 f'per wall s); {result.message}')
+    return '\n'.join(lines)
