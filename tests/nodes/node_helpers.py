@@ -19,7 +19,7 @@ import time
 from typing import Any
 
 from rclpy.context import Context
-from rclpy.executors import Executor, SingleThreadedExecutor
+from rclpy.executors import Executor
 from rclpy.impl.rcutils_logger import RcutilsLogger
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -27,6 +27,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
+from hyst_node_common.lean_executor import LeanExecutor
 from hyst_node_common.topics import (  # noqa: F401 - re-exported for the node tests
     CLOCK_TOPIC,
     COMMAND_TOPIC,
@@ -89,7 +90,7 @@ class NodeGroup:
 
     def __init__(self, context: Context) -> None:
         """Create the executor on ``context``."""
-        self.executor = SingleThreadedExecutor(context=context)
+        self.executor = LeanExecutor(context=context)
         self.nodes: list[Node] = []
 
     def add(self, *nodes: Node) -> None:

@@ -3,8 +3,9 @@ Lockstep controller: one step per new state stamp, whatever the order of /clock 
 
 A scripted peer stands in for the plant and publishes, step by step, the state before its
 /clock, the clock before its state, a state twice, and a clock with no state. The controller
-must publish exactly one command per distinct stamp, each equal to what an offline controller
-computes from the same states.
+takes its sim time from the state stamps (it has no /clock subscription), so /clock must not
+matter: it publishes exactly one command per distinct stamp, each equal to what an offline
+controller computes from the same states.
 """
 
 from __future__ import annotations
@@ -36,8 +37,10 @@ def test_one_command_per_stamp_in_any_arrival_order(ros_context: Context) -> Non
         ctrl = ControllerNode(context=ros_context,
                               parameter_overrides=[Parameter('use_sim_time', value=True)])
         group.add(peer, ctrl)
-        spin_until(executor, lambda: ctrl.ready and peer.state_pub.get_subscription_count() > 0
-                   and peer.clock_pub.get_subscription_count() > 0, WAIT_S, 'discovery')
+        spin_until(executor, lambda: ctrl.ready and peer.state_pub.get_subscription_count() > 0,
+                   WAIT_S, 'discovery')
+        # Sim time comes from the state stamps: the controller takes no /clock of its own.
+        assert '/clock' not in [s.topic_name for s in ctrl.subscriptions]
 
         def clock(k: int) -> None:
             peer.clock_pub.publish(Clock(clock=Time(nanoseconds=k * DT_NS).to_msg()))

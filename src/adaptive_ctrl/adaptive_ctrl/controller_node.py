@@ -8,9 +8,14 @@ ros2_control's effort controller takes it) and one ``~/controller_state`` messag
 separated, in data order).
 
 Timing. A timer at the control rate on the node's ROS clock drives the loop. With
-``use_sim_time`` (lockstep against the plant's ``/clock``), a step is taken exactly once for
-each new state stamp t_k, at t_k, whatever order the clock and state messages arrive in; in
-real time each timer tick steps with the newest state at the current ROS time. The control
+``use_sim_time`` (lockstep), the node's sim time is set from the stamps of the joint states it
+takes (no ``/clock`` subscription of its own; the plant still publishes ``/clock`` for other
+sim-time users): each new stamp t_k moves the clock to t_k and the sim-time timer steps the
+control law once at t_k. A new stamp that does not make the timer due (the first one, one after
+time went back, or one less than a period after the last) is stepped from the state callback,
+so a step is taken exactly once for each new state stamp, whatever order clock and state
+messages arrive in. In real time each timer tick steps with the newest state at the current ROS
+time. The control
 law's time (reference, ``time_s`` of ``~/controller_state``) is sim time in lockstep and the
 time since the first step in real time.
 
@@ -28,7 +33,8 @@ from dataclasses import dataclass
 import math
 
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.clock import Clock, ClockType
+from rclpy.clock import Clock
+from rclpy.clock_type import ClockType
 from rclpy.duration import Duration
 from rclpy.executors import Executor
 from rclpy.node import Node
@@ -42,7 +48,7 @@ from adaptive_ctrl.controllers import ControllerDiverged, make_controller
 from hyst_node_common.paramspec import ConfigError
 from hyst_node_common.qos import reliable_qos
 from hyst_node_common.ros_params import declare_and_read, plain_value
-from hyst_node_common.ros_runtime import run_node
+from hyst_node_common.ros_runtime import drive_sim_time_from_messages, run_node
 from hyst_node_common.topics import COMMAND_TOPIC, CONTROLLER_STATE_RELATIVE, STATE_TOPIC
 
 STARTUP_POLL_S = 0.01
@@ -91,6 +97,7 @@ class ControllerNode(Node):
         self.controller = make_controller(self.config)
         self._pending_config: ControllerConfig | None = None
         self.lockstep = bool(self.get_parameter('use_sim_time').value)
+        self._sim_clock = drive_sim_time_from_messages(self) if self.lockstep else None
         self.dt_s = self.config.control_period_ns / 1e9
         self.latest: JointSample | None = None
         self.last_step_stamp_ns: int | None = None
@@ -111,6 +118,8 @@ class ControllerNode(Node):
             STARTUP_POLL_S, self._check_ready, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._layout_label = ','.join(self.controller.field_names)
+        self._command_msg = Float64MultiArray()
+        self._state_msg = Float64MultiArray()
         self.get_logger().info(
             f'controller {cfg.method} at {cfg.control_rate_hz} Hz on joint {cfg.joint_name!r} '
             f'({"lockstep, sim time" if self.lockstep else "real time"})')
@@ -163,8 +172,12 @@ class ControllerNode(Node):
             self._time_origin_ns = None
         self.latest = JointSample(sample.stamp_ns, self.get_clock().now().nanoseconds,
                                   sample.position, sample.velocity)
-        if self.lockstep:
-            self._try_lockstep_step()
+        if self._sim_clock is not None:
+            if sample.stamp_ns != self._sim_clock.now().nanoseconds:
+                self._sim_clock.set_ros_time_override(
+                    Time(nanoseconds=sample.stamp_ns, clock_type=ClockType.ROS_TIME))
+            if not self.timer.is_ready():
+                self._try_lockstep_step()
 
     def _on_timer(self) -> None:
         if self.lockstep:
@@ -232,16 +245,19 @@ class ControllerNode(Node):
             self._publish_command(self.config.safe_command)
             return
         self._publish_command(out.v)
-        state = Float64MultiArray()
-        state.layout.dim = [MultiArrayDimension(label=self._layout_label,
-                                                size=len(out.values), stride=len(out.values))]
+        state = self._state_msg
+        if not state.layout.dim or state.layout.dim[0].size != len(out.values):
+            state.layout.dim = [MultiArrayDimension(
+                label=self._layout_label, size=len(out.values), stride=len(out.values))]
         state.data = list(out.values)
         self.state_pub.publish(state)
 
     def _publish_command(self, v: float) -> None:
         if not math.isfinite(v):  # defence in depth: the core never returns non-finite v
             v = self.config.safe_command
-        self.command_pub.publish(Float64MultiArray(data=[float(v)]))
+        msg = self._command_msg
+        msg.data = [float(v)]
+        self.command_pub.publish(msg)
         self.commands_published += 1
 
     def publish_safe_and_flush(self) -> None:

@@ -3,7 +3,11 @@ The Jazzy ``main()`` pattern shared by the project's nodes, with a clean signal 
 
 SIGINT and SIGTERM stop the spin loop from Python (rclpy's own handlers are not installed),
 so that a node can still publish its final message (the controller's safe command) before
-the context is shut down. The loop wakes at least every ``poll_s`` to notice a signal.
+the context is shut down. The loop wakes at least every ``POLL_S`` to notice a signal.
+
+The hot loop runs on :class:`~hyst_node_common.lean_executor.LeanExecutor` (one reused wait
+set, direct takes); :func:`drive_sim_time_from_messages` lets a node set its sim time from the
+stamps of the messages it already takes instead of a ``/clock`` subscription of its own.
 """
 
 from __future__ import annotations
@@ -14,11 +18,14 @@ import sys
 from types import FrameType
 
 import rclpy
-from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
+from rclpy.clock import ROSClock
+from rclpy.executors import Executor, ExternalShutdownException
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
+from hyst_node_common.lean_executor import LeanExecutor
 from hyst_node_common.paramspec import ConfigError
+from hyst_node_common.topics import CLOCK_TOPIC
 
 POLL_S = 0.05
 
@@ -55,7 +62,7 @@ def run_node(factory: Callable[..., Node], argv: Sequence[str] | None = None,
                signal_handler_options=SignalHandlerOptions.NO)
     old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
     node: Node | None = None
-    executor = SingleThreadedExecutor()
+    executor = LeanExecutor()
     code = 0
     try:
         node = factory()
@@ -77,3 +84,22 @@ def run_node(factory: Callable[..., Node], argv: Sequence[str] | None = None,
         for s, h in old.items():
             signal.signal(s, h)
     return code
+
+
+def drive_sim_time_from_messages(node: Node) -> ROSClock:
+    """
+    Return the node's ROS clock, to be set from message stamps, with no /clock subscription.
+
+    For a node with ``use_sim_time`` true: the subscription that rclpy's time source made on
+    ``/clock`` is destroyed (one take and one callback less per step); the clock stays a ROS
+    clock with ROS time active, so sim-time timers created on it fire when the node moves it with
+    ``clock.set_ros_time_override(Time(...))``. ``/clock`` itself is still published (by the
+    plant) for other sim-time users.
+    """
+    clock = node.get_clock()
+    if not isinstance(clock, ROSClock) or not clock.ros_time_is_active:
+        raise ValueError('drive_sim_time_from_messages needs use_sim_time true')
+    for sub in list(node.subscriptions):
+        if sub.topic_name == CLOCK_TOPIC:
+            node.destroy_subscription(sub)
+    return clock

@@ -20,10 +20,10 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 import math
+import time
 
 from rclpy.duration import Duration
 from rclpy.node import Node
-from rclpy.time import Time
 from rclpy.timer import Timer
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -39,11 +39,7 @@ from hyst_sim.config import PLANT_PARAMS, PlantConfig, SECTION
 STARTUP_POLL_S = 0.01
 WARN_THROTTLE_S = 1.0
 FINAL_ACK_TIMEOUT_S = 2.0
-
-
-def stamp_from_ns(t_ns: int) -> Time:
-    """Return a ROS time for integer nanoseconds."""
-    return Time(nanoseconds=t_ns)
+NS_PER_S = 1_000_000_000
 
 
 class PlantNode(Node):
@@ -72,6 +68,7 @@ class PlantNode(Node):
         self._last_command_wall_ns: int | None = None
         self._waiting_for_command = False
         self._started = False
+        self._run_start_wall = 0.0
         self.finished = False
         self.commands_after_end = 0
         qos = reliable_qos(cfg.qos_depth)
@@ -80,6 +77,8 @@ class PlantNode(Node):
                           if cfg.mode == 'lockstep' else None)
         self.command_sub = self.create_subscription(
             Float64MultiArray, COMMAND_TOPIC, self._on_command, qos)
+        self._state_msg = JointState(name=[cfg.joint_name])
+        self._clock_msg = Clock()
         self._tick_timer: Timer | None = None
         self._startup_timer = self.create_timer(STARTUP_POLL_S, self._try_start)
         self.get_logger().info(
@@ -109,15 +108,17 @@ class PlantNode(Node):
         return float(data[0])
 
     def _publish_state(self, stamp_ns: int) -> None:
-        msg = JointState()
-        msg.header.stamp = stamp_from_ns(stamp_ns).to_msg()
+        """Publish the state (and, in lockstep, /clock) stamped ``stamp_ns``; messages reused."""
+        msg = self._state_msg
+        stamp = msg.header.stamp
+        stamp.sec, stamp.nanosec = divmod(stamp_ns, NS_PER_S)
         x = self.sim.state
-        msg.name = [self.config.joint_name]
         msg.position = [float(x[0])]
         msg.velocity = [float(x[1])]
         msg.effort = [float(self.sim.u)]
         if self.clock_pub is not None:
-            self.clock_pub.publish(Clock(clock=msg.header.stamp))
+            self._clock_msg.clock = stamp
+            self.clock_pub.publish(self._clock_msg)
         self.state_pub.publish(msg)
 
     def _advance(self, v: float) -> None:
@@ -144,6 +145,7 @@ class PlantNode(Node):
         if self._started or not self._subscribers_ready():
             return
         self._started = True
+        self._run_start_wall = time.perf_counter()
         self._startup_timer.cancel()
         if self.config.mode == 'lockstep':
             self.get_logger().info('lockstep: subscribers matched, publishing t = 0')
@@ -190,8 +192,10 @@ class PlantNode(Node):
         for pub in (self.state_pub, self.clock_pub):
             if pub is not None:
                 pub.wait_for_all_acked(Duration(seconds=FINAL_ACK_TIMEOUT_S))
+        wall_s = time.perf_counter() - self._run_start_wall
         self.get_logger().info(f'run complete after {self.step_index} steps '
-                               f'(t = {self.time_ns / 1e9} s)')
+                               f'(t = {self.time_ns / 1e9} s): {self.step_index} steps in '
+                               f'{wall_s:.6f} s of wall time')
         self.finished = True
 
     def _on_realtime_tick(self) -> None:

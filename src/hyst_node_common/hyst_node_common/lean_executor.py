@@ -1,0 +1,301 @@
+"""
+A lean single-threaded executor for the hot loop: one reused wait set and direct takes.
+
+rclpy's :class:`~rclpy.executors.SingleThreadedExecutor` builds a new wait set, enters every
+handle and makes a coroutine task for each callback, on every ``spin_once``; at 1 kHz lockstep
+that is most of a node's CPU. :class:`LeanExecutor` keeps its wait set (rebuilt only when the
+nodes' entities change), takes subscription messages and calls timers directly, and, after the
+subscription callbacks of one wake-up, calls every timer that they made ready (a sim-time timer
+whose clock a callback moved) without waiting again. Callbacks run in the same order as in the
+standard executor for one node: timers, then subscriptions, then the rest. Anything else that is
+ready (services, clients, guard conditions, waitables such as QoS events, polled every
+``WAITABLE_POLL_S``) goes through the standard executor's path, so parameter services and
+events keep working unchanged.
+
+Subscriptions whose callback takes ``(msg, info)`` get ``info['publisher_gid']`` (bytes) too,
+taken with :func:`take_with_publisher_gid`: rclpy's own message info lacks the publisher GID.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+from itertools import chain
+from pathlib import Path
+import time
+from typing import Any, TYPE_CHECKING
+
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.serialization import deserialize_message
+from rclpy.subscription import Subscription
+from rclpy.timer import Timer
+
+if TYPE_CHECKING:
+    from rclpy.context import Context
+    from rclpy.node import Node
+
+GID_SIZE = 16  # RMW_GID_STORAGE_SIZE in Jazzy's rmw/types.h
+RCL_RET_OK = 0
+RCL_RET_SUBSCRIPTION_TAKE_FAILED = 401
+SERIALIZED_CAPACITY = 1024
+# Waitables (QoS event handlers: incompatible QoS or type) are polled this often, not on every
+# wake-up; they only log.
+WAITABLE_POLL_S = 0.1
+
+
+# -- taking a message with its publisher's GID (rcl through ctypes) ----------------------------
+class _Allocator(ctypes.Structure):
+    _fields_ = [('allocate', ctypes.c_void_p), ('deallocate', ctypes.c_void_p),
+                ('reallocate', ctypes.c_void_p), ('zero_allocate', ctypes.c_void_p),
+                ('state', ctypes.c_void_p)]
+
+
+class _Uint8Array(ctypes.Structure):
+    _fields_ = [('buffer', ctypes.POINTER(ctypes.c_uint8)), ('buffer_length', ctypes.c_size_t),
+                ('buffer_capacity', ctypes.c_size_t), ('allocator', _Allocator)]
+
+
+class _Gid(ctypes.Structure):
+    _fields_ = [('implementation_identifier', ctypes.c_char_p),
+                ('data', ctypes.c_uint8 * GID_SIZE)]
+
+
+class _MessageInfo(ctypes.Structure):
+    _fields_ = [('source_timestamp', ctypes.c_int64), ('received_timestamp', ctypes.c_int64),
+                ('publication_sequence_number', ctypes.c_uint64),
+                ('reception_sequence_number', ctypes.c_uint64),
+                ('publisher_gid', _Gid), ('from_intra_process', ctypes.c_bool)]
+
+
+def _load(name: str) -> ctypes.CDLL:
+    """Load an ROS library: already mapped by rclpy, else from the wheel or install prefix."""
+    for candidate in (f'lib{name}.so', ctypes.util.find_library(name)):
+        if candidate:
+            try:
+                return ctypes.CDLL(candidate)
+            except OSError:
+                pass
+    prefix = Path(rclpy.__file__).resolve().parents[3]  # <prefix>/lib/pythonX.Y/site-packages
+    return ctypes.CDLL(str(prefix / f'lib{name}.so'))
+
+
+class _Rcl:
+    """The few rcl/rcutils functions used here, loaded on first use."""
+
+    _instance: _Rcl | None = None
+
+    def __init__(self) -> None:
+        rcl, rcutils = _load('rcl'), _load('rcutils')
+        self.take = rcl.rcl_take_serialized_message
+        self.take.restype = ctypes.c_int32
+        self.take.argtypes = [ctypes.c_void_p, ctypes.POINTER(_Uint8Array),
+                              ctypes.POINTER(_MessageInfo), ctypes.c_void_p]
+        self.default_allocator = rcutils.rcutils_get_default_allocator
+        self.default_allocator.restype = _Allocator
+        self.array_init = rcutils.rcutils_uint8_array_init
+        self.array_init.restype = ctypes.c_int32
+        self.array_init.argtypes = [ctypes.POINTER(_Uint8Array), ctypes.c_size_t,
+                                    ctypes.POINTER(_Allocator)]
+        self.reset_error = rcutils.rcutils_reset_error
+        self.reset_error.restype = None
+
+    @classmethod
+    def get(cls) -> _Rcl:
+        """Return the loaded functions."""
+        if cls._instance is None:
+            cls._instance = _Rcl()
+        return cls._instance
+
+
+class GidTaker:
+    """Takes messages of one subscription with the publisher GID (buffers reused)."""
+
+    def __init__(self, sub: Subscription) -> None:
+        """Prepare the serialized buffer and message info of ``sub``."""
+        self.sub = sub
+        self.rcl = _Rcl.get()
+        self.buffer = _Uint8Array()
+        self.info = _MessageInfo()
+        allocator = self.rcl.default_allocator()
+        if self.rcl.array_init(ctypes.byref(self.buffer), SERIALIZED_CAPACITY,
+                               ctypes.byref(allocator)) != RCL_RET_OK:
+            raise MemoryError('rcutils_uint8_array_init failed')
+
+    def take(self) -> tuple[Any, dict[str, Any]] | None:
+        """Return ``(message, info)`` with ``info['publisher_gid']``, or None if none waits."""
+        sub = self.sub
+        with sub.handle:
+            ret = self.rcl.take(sub.handle.pointer, ctypes.byref(self.buffer),
+                                ctypes.byref(self.info), None)
+        if ret != RCL_RET_OK:
+            self.rcl.reset_error()
+            if ret == RCL_RET_SUBSCRIPTION_TAKE_FAILED:
+                return None
+            raise RuntimeError(f'rcl_take_serialized_message failed ({ret})')
+        data = ctypes.string_at(self.buffer.buffer, self.buffer.buffer_length)
+        info = self.info
+        return deserialize_message(data, sub.msg_type), {
+            'source_timestamp': info.source_timestamp,
+            'received_timestamp': info.received_timestamp,
+            'publication_sequence_number': info.publication_sequence_number,
+            'reception_sequence_number': info.reception_sequence_number,
+            'publisher_gid': bytes(info.publisher_gid.data),
+        }
+
+
+def take_with_publisher_gid(sub: Subscription) -> tuple[Any, dict[str, Any]] | None:
+    """Take one message of ``sub`` with its message info, ``publisher_gid`` included."""
+    taker = getattr(sub, '_hyst_gid_taker', None)
+    if taker is None:
+        taker = GidTaker(sub)
+        sub._hyst_gid_taker = taker  # type: ignore[attr-defined]
+    return taker.take()
+
+
+def gid_bytes(endpoint_gid: Any) -> bytes:
+    """Return a TopicEndpointInfo ``endpoint_gid`` as the bytes of a message's publisher GID."""
+    return bytes(list(endpoint_gid)[:GID_SIZE])
+
+
+# -- the executor -----------------------------------------------------------------------------
+class LeanExecutor(SingleThreadedExecutor):
+    """A single-threaded executor with a reused wait set and direct takes (module docstring)."""
+
+    def __init__(self, *, context: Context | None = None) -> None:
+        """Create the executor on ``context`` (default: the global one)."""
+        super().__init__(context=context)
+        self._signature: tuple[int, ...] = ()
+        self._wait_set: Any = None
+        self._subs: list[Subscription] = []
+        self._sub_by_ptr: dict[int, Subscription] = {}
+        self._timers: list[Any] = []
+        self._others: list[Any] = []
+        self._waitables: list[Any] = []
+        self._gc_handles: list[Any] = []
+        self._srv_handles: list[Any] = []
+        self._cli_handles: list[Any] = []
+        self._with_info: set[int] = set()
+        self._fallback = False
+        self._next_waitable_poll = 0.0
+        self.wakeups = 0
+        self.fallbacks = 0
+
+    # -- wait set --------------------------------------------------------------------------
+    def _entity_signature(self, nodes: list[Node]) -> tuple[int, ...]:
+        return tuple(map(id, chain.from_iterable(
+            chain(n.subscriptions, n.timers, n.services, n.clients, n.guards, n.waitables)
+            for n in nodes)))
+
+    def _rebuild(self, nodes: list[Node], signature: tuple[int, ...]) -> None:
+        self._signature = signature
+        self._subs = [s for n in nodes for s in n.subscriptions]
+        self._sub_by_ptr = {s.handle.pointer: s for s in self._subs}
+        self._with_info = {id(s) for s in self._subs
+                           if s._callback_type is Subscription.CallbackType.WithMessageInfo}
+        self._timers = [t for n in nodes for t in n.timers]
+        guards = [g for n in nodes for g in n.guards] + [self._guard, self._sigint_gc]
+        self._gc_handles = [g.handle for g in guards]
+        self._srv_handles = [s.handle for n in nodes for s in n.services]
+        self._cli_handles = [c.handle for n in nodes for c in n.clients]
+        self._waitables = [w for n in nodes for w in n.waitables]
+        n_events = n_subs = n_gcs = n_timers = n_clients = n_services = 0
+        for w in self._waitables:
+            with w:
+                count = w.get_num_entities()
+            n_subs += count.num_subscriptions
+            n_gcs += count.num_guard_conditions
+            n_timers += count.num_timers
+            n_clients += count.num_clients
+            n_services += count.num_services
+            n_events += count.num_events
+        self._wait_set = _rclpy.WaitSet(
+            len(self._subs) + n_subs, len(self._gc_handles) + n_gcs,
+            len(self._timers) + n_timers, len(self._cli_handles) + n_clients,
+            len(self._srv_handles) + n_services, n_events, self._context.handle)
+
+    # -- spinning --------------------------------------------------------------------------
+    def spin_once(self, timeout_sec: float | None = None) -> None:
+        """Wait up to ``timeout_sec`` (None: forever) and run what is ready."""
+        if self._is_shutdown or not self._context.ok():
+            return
+        nodes = self.get_nodes()
+        signature = self._entity_signature(nodes)
+        if signature != self._signature or self._wait_set is None:
+            self._rebuild(nodes, signature)
+        ws = self._wait_set
+        ws.clear_entities()
+        for s in self._subs:
+            ws.add_subscription(s.handle)
+        for t in self._timers:
+            ws.add_timer(t.handle)
+        for g in self._gc_handles:
+            ws.add_guard_condition(g)
+        for srv in self._srv_handles:
+            ws.add_service(srv)
+        for cli in self._cli_handles:
+            ws.add_client(cli)
+        now = time.monotonic()
+        poll_waitables = now >= self._next_waitable_poll
+        if poll_waitables:
+            self._next_waitable_poll = now + WAITABLE_POLL_S
+            for w in self._waitables:
+                with w:
+                    w.add_to_wait_set(ws)
+        timeout_ns = -1 if timeout_sec is None else max(0, int(timeout_sec * 1e9))
+        ws.wait(timeout_ns)
+        self.wakeups += 1
+        if self._is_shutdown or not self._context.ok():
+            return
+        timers_ready = ws.get_ready_entities('timer')
+        subs_ready = ws.get_ready_entities('subscription')
+        guards_ready = set(ws.get_ready_entities('guard_condition'))
+        other_ready = bool(guards_ready or self._tasks or ws.get_ready_entities('service')
+                           or ws.get_ready_entities('client')
+                           or (poll_waitables and any(w.is_ready(ws) for w in self._waitables)))
+        for node in nodes:
+            for gc in node.guards:
+                if gc.handle.pointer in guards_ready:
+                    gc._executor_triggered = True  # the standard path re-triggers it
+        for t in self._timers:
+            if t.handle.pointer in timers_ready:
+                self._call_timer(t)
+        for ptr in subs_ready:
+            sub = self._sub_by_ptr.get(ptr)
+            if sub is not None:
+                self._take_and_call(sub)
+        # Timers that the callbacks above made ready (sim time moved by a state message).
+        for t in self._timers:
+            self._call_timer(t)
+        if other_ready:
+            self.fallbacks += 1
+            self._fallback = True
+            try:
+                super().spin_once(timeout_sec=0.0)
+            finally:
+                self._fallback = False
+
+    def can_execute(self, entity: Any) -> bool:
+        """Return False for subscriptions and timers in the fallback: this class runs those."""
+        if self._fallback and isinstance(entity, (Subscription, Timer)):
+            return False
+        return bool(super().can_execute(entity))
+
+    def _call_timer(self, t: Any) -> None:
+        handle = t.handle
+        if not handle.is_timer_ready():
+            return
+        handle.call_timer()
+        t.callback()
+
+    def _take_and_call(self, sub: Subscription) -> None:
+        if id(sub) in self._with_info:
+            taken = take_with_publisher_gid(sub)
+            if taken is not None:
+                sub.callback(taken[0], taken[1])
+            return
+        with sub.handle:
+            got = sub.handle.take_message(sub.msg_type, sub.raw)
+        if got is not None:
+            sub.callback(got[0])

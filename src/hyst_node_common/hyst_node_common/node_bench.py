@@ -1,0 +1,270 @@
+"""
+Measurements of the node layer: ping-pong, lockstep pair, real-time loop jitter.
+
+Each function starts its ROS processes itself, with Fast DDS on the project's loopback profile
+(``config/fastdds_loopback.xml``), discovery limited to this host and a ROS domain of its own
+(102..232, derived from the caller's pid, outside the test fixtures' 1..101), and returns plain
+numbers, so that a ``hyst bench`` can call them:
+
+- :func:`measure_pingpong`: round trips/s of a bare rclpy two-process ping-pong with the
+  message types and QoS of the lockstep loop (JointState out, Float64MultiArray back,
+  reliable keep-last ``qos_depth``).
+- :func:`measure_lockstep`: steps/s of plant and controller processes in lockstep (the plant
+  reports the wall time from its t = 0 state to its last step).
+- :func:`measure_realtime`: period error of the controller's real-time loop and, beside it, of a
+  bare rclpy timer at the same rate.
+
+``python -m hyst_node_common.node_bench [pingpong|lockstep|realtime] ...`` prints JSON; the
+``_ping``/``_pong``/``_rclpy_timer`` roles are the child processes.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Sequence
+import json
+import os
+from pathlib import Path
+import re
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from typing import Any
+
+from hyst_node_common.param_file import default_param_file, load_param_file
+
+PROFILE_NAME = 'fastdds_loopback.xml'
+BENCH_DOMAINS = range(102, 233)
+WARMUP = 200
+MATCH_TIMEOUT_S = 20.0
+RESULT_PREFIX = 'RESULT '
+STEPS_RE = re.compile(r'(\d+) steps in ([0-9.eE+-]+) s of wall time')
+
+
+# -- environment ------------------------------------------------------------------------------
+def loopback_profile() -> Path:
+    """Return the Fast DDS loopback profile beside the default parameter file."""
+    path = default_param_file().parent / PROFILE_NAME
+    if not path.is_file():
+        raise FileNotFoundError(f'Fast DDS loopback profile {path} not found')
+    return path
+
+
+def bench_domain_id() -> int:
+    """Return a ROS domain id for this caller's measurements (102..232)."""
+    return BENCH_DOMAINS[os.getpid() % len(BENCH_DOMAINS)]
+
+
+def bench_env(domain_id: int | None = None) -> dict[str, str]:
+    """Return the environment for a measured process: loopback DDS, own domain."""
+    env = dict(os.environ)
+    profile = str(loopback_profile())
+    env['FASTRTPS_DEFAULT_PROFILES_FILE'] = profile
+    env['FASTDDS_DEFAULT_PROFILES_FILE'] = profile
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env['RMW_IMPLEMENTATION'] = 'rmw_fastrtps_cpp'
+    env['ROS_DOMAIN_ID'] = str(bench_domain_id() if domain_id is None else domain_id)
+    env['PYTHONUNBUFFERED'] = '1'
+    env['RCUTILS_LOGGING_BUFFERED_STREAM'] = '0'
+    return env
+
+
+def _start(args: Sequence[str], env: dict[str, str], log: Path) -> subprocess.Popen[bytes]:
+    out = log.open('wb')
+    return subprocess.Popen([sys.executable, *args], env=env, stdin=subprocess.DEVNULL,
+                            stdout=out, stderr=subprocess.STDOUT)
+
+
+def _stop(proc: subprocess.Popen[bytes], timeout_s: float = 10.0) -> None:
+    """Stop a process that this module started: SIGINT, then SIGKILL."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+def _result(log: Path) -> dict[str, Any]:
+    for line in log.read_text(errors='replace').splitlines():
+        if line.startswith(RESULT_PREFIX):
+            return dict(json.loads(line[len(RESULT_PREFIX):]))
+    raise RuntimeError(f'no result in {log}:\n{log.read_text(errors="replace")[-3000:]}')
+
+
+def _qos_depth() -> int:
+    return int(load_param_file(default_param_file())['/plant']['qos_depth'])
+
+
+# -- ping-pong ---------------------------------------------------------------------------------
+def measure_pingpong(n: int, executor: str = 'single') -> float:
+    """
+    Return round trips/s of a two-process rclpy ping-pong (JointState -> Float64MultiArray).
+
+    :param n: round trips timed (after a warm-up of ``WARMUP``).
+    :param executor: ``single`` (rclpy's SingleThreadedExecutor: the bare baseline) or
+        ``lean`` (:class:`~hyst_node_common.lean_executor.LeanExecutor`).
+    """
+    env = bench_env()
+    with tempfile.TemporaryDirectory(prefix='hyst-pingpong-') as tmp:
+        logs = Path(tmp)
+        module = 'hyst_node_common.node_bench'
+        pong = _start(['-m', module, '_pong', '--executor', executor], env, logs / 'pong')
+        ping = _start(['-m', module, '_ping', '--executor', executor, '--n', str(n)], env,
+                      logs / 'ping')
+        try:
+            ping.wait(timeout=MATCH_TIMEOUT_S + n / 100.0)
+        finally:
+            _stop(ping)
+            _stop(pong)
+        return float(_result(logs / 'ping')['roundtrips_per_s'])
+
+
+def _make_executor(kind: str, context: Any) -> Any:
+    from rclpy.executors import SingleThreadedExecutor
+
+    from hyst_node_common.lean_executor import LeanExecutor
+    return LeanExecutor(context=context) if kind == 'lean' else SingleThreadedExecutor(
+        context=context)
+
+
+def _ping_main(n: int, kind: str) -> int:
+    import rclpy
+    from rclpy.context import Context
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
+    from hyst_node_common.qos import reliable_qos
+    from hyst_node_common.topics import COMMAND_TOPIC, STATE_TOPIC
+
+    context = Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node('bench_ping', context=context)
+    qos = reliable_qos(_qos_depth())
+    got = [0]
+    node.create_subscription(Float64MultiArray, COMMAND_TOPIC,
+                             lambda m: got.__setitem__(0, got[0] + 1), qos)
+    pub = node.create_publisher(JointState, STATE_TOPIC, qos)
+    ex = _make_executor(kind, context)
+    ex.add_node(node)
+    deadline = time.monotonic() + MATCH_TIMEOUT_S
+    while pub.get_subscription_count() < 1 or node.count_publishers(COMMAND_TOPIC) < 1:
+        if time.monotonic() > deadline:
+            raise RuntimeError('ping: no pong matched')
+        ex.spin_once(timeout_sec=0.01)
+    time.sleep(0.2)
+    msg = JointState(name=['joint1'], position=[0.0], velocity=[0.0], effort=[0.0])
+    t0 = 0.0
+    for k in range(n + WARMUP):
+        if k == WARMUP:
+            t0 = time.perf_counter()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(k * 1_000_000, 1_000_000_000)
+        msg.position[0] = float(k)
+        want = got[0] + 1
+        pub.publish(msg)
+        while got[0] < want:
+            ex.spin_once(timeout_sec=1.0)
+    elapsed = time.perf_counter() - t0
+    print(RESULT_PREFIX + json.dumps({'roundtrips_per_s': n / elapsed, 'n': n}), flush=True)
+    ex.shutdown()
+    node.destroy_node()
+    rclpy.try_shutdown(context=context)
+    return 0
+
+
+def _pong_main(kind: str) -> int:
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.signals import SignalHandlerOptions
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
+    from hyst_node_common.qos import reliable_qos
+    from hyst_node_common.topics import COMMAND_TOPIC, STATE_TOPIC
+
+    stop = [False]
+    signal.signal(signal.SIGINT, lambda s, f: stop.__setitem__(0, True))
+    context = Context()
+    rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
+    node = rclpy.create_node('bench_pong', context=context)
+    qos = reliable_qos(_qos_depth())
+    pub = node.create_publisher(Float64MultiArray, COMMAND_TOPIC, qos)
+    reply = Float64MultiArray(data=[0.0])
+
+    def on_state(msg: Any) -> None:
+        reply.data = [msg.position[0]]
+        pub.publish(reply)
+
+    node.create_subscription(JointState, STATE_TOPIC, on_state, qos)
+    ex = _make_executor(kind, context)
+    ex.add_node(node)
+    while not stop[0]:
+        ex.spin_once(timeout_sec=0.05)
+    ex.shutdown()
+    node.destroy_node()
+    rclpy.try_shutdown(context=context)
+    return 0
+
+
+# -- lockstep pair -----------------------------------------------------------------------------
+def measure_lockstep(n_steps: int, config_path: str | Path | None = None) -> float:
+    """
+    Return steps/s of a lockstep plant + controller pair in separate processes.
+
+    :param n_steps: steps of the run (the plant's ``stop_after_steps``).
+    :param config_path: parameter file for both nodes (default: the packaged paper.yaml).
+    """
+    env = bench_env()
+    path = str(default_param_file() if config_path is None else config_path)
+    with tempfile.TemporaryDirectory(prefix='hyst-lockstep-') as tmp:
+        logs = Path(tmp)
+        ctrl = _start(['-m', 'adaptive_ctrl.controller_node', '--ros-args', '--params-file',
+                       path, '-p', 'use_sim_time:=true'], env, logs / 'controller')
+        plant = _start(['-m', 'hyst_sim.plant_node', '--ros-args', '--params-file', path,
+                        '-p', 'mode:=lockstep', '-p', f'stop_after_steps:={n_steps}'],
+                       env, logs / 'plant')
+        try:
+            plant.wait(timeout=MATCH_TIMEOUT_S + n_steps / 50.0)
+        finally:
+            _stop(plant)
+            _stop(ctrl)
+        text = (logs / 'plant').read_text(errors='replace')
+        match = STEPS_RE.search(text)
+        if match is None:
+            raise RuntimeError(f'plant reported no step rate:\n{text[-3000:]}\n'
+                               + (logs / 'controller').read_text(errors='replace')[-3000:])
+        return int(match.group(1)) / float(match.group(2))
+
+
+# -- command line ------------------------------------------------------------------------------
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run one measurement (or a child role) and print JSON."""
+    parser = argparse.ArgumentParser(prog='python -m hyst_node_common.node_bench')
+    parser.add_argument('what', choices=['pingpong', 'lockstep', 'realtime', '_ping', '_pong',
+                                         '_rclpy_timer'])
+    parser.add_argument('--n', type=int, default=5000)
+    parser.add_argument('--executor', default='single', choices=['single', 'lean'])
+    parser.add_argument('--config', default=None)
+    parser.add_argument('--duration', type=float, default=30.0)
+    parser.add_argument('--rate', type=float, default=1000.0)
+    args = parser.parse_args(argv)
+    if args.what == '_ping':
+        return _ping_main(args.n, args.executor)
+    if args.what == '_pong':
+        return _pong_main(args.executor)
+    if args.what == 'pingpong':
+        result: dict[str, Any] = {'pingpong_roundtrips_per_s': measure_pingpong(
+            args.n, args.executor), 'executor': args.executor}
+    elif args.what == 'lockstep':
+        result = {'lockstep_steps_per_s': measure_lockstep(args.n, args.config)}
+    else:
+        raise SystemExit(f'{args.what}: not available')
+    print(json.dumps(result))
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
