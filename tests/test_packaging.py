@@ -24,8 +24,10 @@ ENTRY_POINTS = {
 }
 PACKAGES = tuple(ENTRY_POINTS)
 SCRIPTS = sorted(name for eps in ENTRY_POINTS.values() for name in eps)
-RUNTIME_DEPENDS = {'rclpy', 'std_msgs', 'sensor_msgs', 'rosgraph_msgs', 'python3-numpy'}
 TEST_DEPENDS = {'ament_flake8', 'ament_pep257', 'python3-pytest'}
+# The committers' identity (git log --format='%an <%ae>'): package.xml and setup.py name it.
+MAINTAINER = 'Hystadaptive maintainers'
+MAINTAINER_EMAIL = 'maintainers@users.noreply.hystadaptive.example'
 
 
 def _setup_strings(pkg: str) -> set[str]:
@@ -40,6 +42,7 @@ def _setup_strings(pkg: str) -> set[str]:
 
 @pytest.mark.parametrize('pkg', PACKAGES)
 def test_package_xml(pkg: str) -> None:
+    # The dependencies themselves: tests/test_declared_imports.py and tests/test_layers.py.
     root = ET.parse(REPO_ROOT / 'src' / pkg / 'package.xml').getroot()
     assert root.tag == 'package'
     assert root.get('format') == '3'
@@ -47,14 +50,10 @@ def test_package_xml(pkg: str) -> None:
     assert root.findtext('version') == '0.1.0'
     assert root.findtext('license') == 'Apache-2.0'
     assert root.findtext('export/build_type') == 'ament_python'
-    exec_depends = {e.text for e in root.findall('exec_depend')}
-    assert 'rclpy' in exec_depends
-    if pkg != 'hyst_node_common':
-        assert RUNTIME_DEPENDS <= exec_depends
-        assert 'hyst_node_common' in exec_depends
+    maintainers = root.findall('maintainer')
+    assert [(m.text, m.get('email')) for m in maintainers] == [(MAINTAINER, MAINTAINER_EMAIL)]
+    assert 'rclpy' in {e.text for e in root.findall('exec_depend')}
     assert TEST_DEPENDS <= {e.text for e in root.findall('test_depend')}
-    if pkg == 'hyst_lab':
-        assert {'hyst_sim', 'adaptive_ctrl', 'python3-matplotlib'} <= exec_depends
 
 
 @pytest.mark.parametrize('pkg', PACKAGES)
@@ -64,8 +63,60 @@ def test_setup_py(pkg: str) -> None:
         assert f'{name} = {target}' in strings
     assert 'share/ament_index/resource_index/packages' in strings
     assert 'package.xml' in strings
-    if pkg in ('hyst_node_common', 'hyst_sim', 'adaptive_ctrl'):
-        assert '../../config/fastdds_loopback.xml' in strings
+    assert {MAINTAINER, MAINTAINER_EMAIL, 'Apache-2.0'} <= strings
+    # setuptools >= 72 rejects tests_require ('Unknown distribution option').
+    assert 'tests_require' not in (REPO_ROOT / 'src' / pkg / 'setup.py').read_text()
+    # The parameter files and the Fast DDS profile: installed once, by hyst_node_common, to
+    # share/hyst_node_common/config/ (param_file.default_param_file looks there).
+    ships_config = '../../config/fastdds_loopback.xml' in strings
+    assert ships_config == (pkg == 'hyst_node_common')
+
+
+def test_license_file() -> None:
+    text = (REPO_ROOT / 'LICENSE').read_text(encoding='utf-8')
+    assert text.lstrip().startswith('Apache License')
+    assert 'Version 2.0, January 2004' in text
+    assert 'END OF TERMS AND CONDITIONS' in text
+
+
+def test_setuptools_pin_keeps_symlink_install() -> None:
+    # colcon build --symlink-install runs `setup.py develop --editable`, which setuptools 80
+    # removed ('option --editable not recognized'); colcon-core requires setuptools < 80.
+    pins = dict(
+        line.split('==', 1)
+        for line in (REPO_ROOT / 'requirements.txt').read_text().splitlines()
+        if '==' in line and not line.startswith('#')
+    )
+    major = int(pins['setuptools'].split('.')[0])
+    assert major < 80, f'setuptools=={pins["setuptools"]} breaks colcon --symlink-install'
+
+
+@pytest.mark.parametrize('pkg', PACKAGES)
+def test_package_tests_run_here(pkg: str, tmp_path: Path) -> None:
+    # src/<pkg>/test/ is what `colcon test` runs; its smoke tests run in the project venv too
+    # (the ament linters skip where ament_flake8 / ament_pep257 are not installed).
+    junit = tmp_path / 'junit.xml'
+    proc = subprocess.run(
+        [
+            sys.executable,
+            '-m',
+            'pytest',
+            '-q',
+            '-p',
+            'no:cacheprovider',
+            f'--junitxml={junit}',
+            str(REPO_ROOT / 'src' / pkg / 'test'),
+        ],
+        cwd=REPO_ROOT,
+        capture_output=True,
+        text=True,
+        timeout=240,
+    )
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    suite = ET.parse(junit).getroot().find('testsuite')
+    assert suite is not None
+    ran = int(suite.get('tests', '0')) - int(suite.get('skipped', '0'))
+    assert ran >= 1, f'src/{pkg}/test ran no test outside the linters'
 
 
 @pytest.mark.parametrize('pkg', PACKAGES)

@@ -4,16 +4,16 @@
   <name>adaptive_ctrl</name>
   <version>0.1.0</version>
   <description>Neural-network adaptive command-filter controller for nonlinear systems with backlash-like hysteresis (ROS 2 controller node and ROS-free core).</description>
-  <maintainer email="maintainers@hyst-adaptive.invalid">hyst-adaptive maintainers</maintainer>
+  <maintainer email="maintainers@users.noreply.hystadaptive.example">Hystadaptive maintainers</maintainer>
   <license>Apache-2.0</license>
 
   <exec_depend>hyst_node_common</exec_depend>
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
-  <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-numba</exec_depend>
 
   <test_depend>ament_flake8</test_depend>
   <test_depend>ament_pep257</test_depend>

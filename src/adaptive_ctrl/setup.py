@@ -1,13 +1,8 @@
 """Setuptools script of the ament_python package ``adaptive_ctrl``."""
 
-from glob import glob
-
 from setuptools import find_packages, setup
 
 package_name = 'adaptive_ctrl'
-# The project's parameter files and Fast DDS profile live in the repository's top-level
-# config/ folder; they are installed into share/<package>/config/.
-CONFIG_FILES = sorted(glob('../../config/*.yaml')) + ['../../config/fastdds_loopback.xml']
 
 setup(
     name=package_name,
@@ -16,18 +11,17 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
-        ('share/' + package_name + '/config', CONFIG_FILES),
     ],
     install_requires=['setuptools'],
     zip_safe=True,
-    maintainer='hyst-adaptive maintainers',
-    maintainer_email='maintainers@hyst-adaptive.invalid',
+    maintainer='Hystadaptive maintainers',
+    maintainer_email='maintainers@users.noreply.hystadaptive.example',
     description=(
         'Neural-network adaptive command-filter controller for nonlinear systems with '
         'backlash-like hysteresis (ROS 2 controller node and ROS-free core).'
     ),
     license='Apache-2.0',
-    tests_require=['pytest'],
+    extras_require={'test': ['pytest']},
     entry_points={
         'console_scripts': [
             'controller = adaptive_ctrl.controller_node:main',

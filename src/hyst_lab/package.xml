@@ -4,21 +4,31 @@
   <name>hyst_lab</name>
   <version>0.1.0</version>
   <description>Experiment tools: the hyst CLI, in-process simulation, metrics, plots and a bag recorder node.</description>
-  <maintainer email="maintainers@hyst-adaptive.invalid">hyst-adaptive maintainers</maintainer>
+  <maintainer email="maintainers@users.noreply.hystadaptive.example">Hystadaptive maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>hyst_node_common</exec_depend>
   <exec_depend>hyst_sim</exec_depend>
   <exec_depend>adaptive_ctrl</exec_depend>
-  <exec_depend>hyst_node_common</exec_depend>
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <!-- The recorder and hyst replay import the recorded message types by name
+       (std_msgs, sensor_msgs, rosgraph_msgs) and read their .msg definitions. -->
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
-  <!-- Also needed, from PyPI (no rosdep keys): rosbags, mcap, mcap-ros2-support
-       (pinned in the repository's requirements.txt). -->
+  <exec_depend>python3-numba</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
+  <!-- rosdep keys of ros/rosdistro rosdep/python.yaml that install from PyPI: rosbags, and
+       mcap-ros2-support, which requires mcap (the module hyst_lab imports). -->
+  <exec_depend>python3-rosbags-pip</exec_depend>
+  <exec_depend>mcap-ros2-support</exec_depend>
+  <!-- PyPI only, no rosdep key: dask[distributed] (parameter sweeps on a dask cluster;
+       pip install 'dask[distributed]', pinned in the repository's requirements.txt). -->
 
   <test_depend>ament_flake8</test_depend>
   <test_depend>ament_pep257</test_depend>

@@ -14,14 +14,14 @@ setup(
     ],
     install_requires=['setuptools'],
     zip_safe=True,
-    maintainer='hyst-adaptive maintainers',
-    maintainer_email='maintainers@hyst-adaptive.invalid',
+    maintainer='Hystadaptive maintainers',
+    maintainer_email='maintainers@users.noreply.hystadaptive.example',
     description=(
         'Experiment tools: the hyst CLI, in-process simulation, metrics, plots and a bag '
         'recorder node.'
     ),
     license='Apache-2.0',
-    tests_require=['pytest'],
+    extras_require={'test': ['pytest']},
     entry_points={
         'console_scripts': [
             'hyst = hyst_lab.cli:main',

@@ -4,13 +4,16 @@
   <name>hyst_node_common</name>
   <version>0.1.0</version>
   <description>What every hyst node shares: parameter schemas and files, ROS parameter declaration, the node runtime, topic names and QoS.</description>
-  <maintainer email="maintainers@hyst-adaptive.invalid">hyst-adaptive maintainers</maintainer>
+  <maintainer email="maintainers@users.noreply.hystadaptive.example">Hystadaptive maintainers</maintainer>
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <!-- node_bench: the node-layer measurements publish the lockstep loop's message types. -->
+  <exec_depend>std_msgs</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
 
   <test_depend>ament_flake8</test_depend>
   <test_depend>ament_pep257</test_depend>

@@ -21,13 +21,13 @@ setup(
     ],
     install_requires=['setuptools'],
     zip_safe=True,
-    maintainer='hyst-adaptive maintainers',
-    maintainer_email='maintainers@hyst-adaptive.invalid',
+    maintainer='Hystadaptive maintainers',
+    maintainer_email='maintainers@users.noreply.hystadaptive.example',
     description=(
         'What every hyst node shares: parameter schemas and files, ROS parameter declaration, '
         'the node runtime, topic names and QoS.'
     ),
     license='Apache-2.0',
-    tests_require=['pytest'],
+    extras_require={'test': ['pytest']},
     entry_points={'console_scripts': []},
 )

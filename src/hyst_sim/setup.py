@@ -1,13 +1,8 @@
 """Setuptools script of the ament_python package ``hyst_sim``."""
 
-from glob import glob
-
 from setuptools import find_packages, setup
 
 package_name = 'hyst_sim'
-# The project's parameter files and Fast DDS profile live in the repository's top-level
-# config/ folder; they are installed into share/<package>/config/.
-CONFIG_FILES = sorted(glob('../../config/*.yaml')) + ['../../config/fastdds_loopback.xml']
 
 setup(
     name=package_name,
@@ -16,17 +11,16 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
-        ('share/' + package_name + '/config', CONFIG_FILES),
     ],
     install_requires=['setuptools'],
     zip_safe=True,
-    maintainer='hyst-adaptive maintainers',
-    maintainer_email='maintainers@hyst-adaptive.invalid',
+    maintainer='Hystadaptive maintainers',
+    maintainer_email='maintainers@users.noreply.hystadaptive.example',
     description=(
         'Simulated plants with backlash-like hysteresis (ROS 2 plant node and ROS-free core).'
     ),
     license='Apache-2.0',
-    tests_require=['pytest'],
+    extras_require={'test': ['pytest']},
     entry_points={
         'console_scripts': [
             'plant = hyst_sim.plant_node:main',
