@@ -1,0 +1,234 @@
+"""
+``hyst bench``: the project's speed figures, measured in one run on the machine it runs on.
+
+Every figure is measured here, now, by this process and the processes it starts (DDS on the
+project's loopback profile, ROS domains of their own), so the ratios compare numbers taken
+under the same load. Keys (JSON with ``--json``):
+
+- ``offline_compile_s``: compiling every numba kernel in a fresh process with an empty cache;
+  ``offline_cache_load_s``: loading them from the on-disk cache (what a second run pays).
+- ``offline_rt_factor``: one 20 s paper run through the compiled kernel, simulated seconds per
+  wall second, compile excluded; ``reference_rt_factor``: the same run through the readable
+  numpy reference (``hyst_lab.simulate``); ``offline_vs_reference``: their ratio.
+- ``batch_rt_factor``: ``batch_runs`` runs of 20 s in one parallel batch call (metrics mode),
+  aggregate simulated seconds per wall second.
+- ``pingpong_roundtrips_per_s``: a bare rclpy two-process ping-pong with the lockstep loop's
+  message types and QoS; ``lockstep_steps_per_s``: plant and controller processes in lockstep;
+  ``lockstep_vs_pingpong``.
+- ``run_steps_per_s``: the full ``hyst run`` (plant, controller and recorder processes), from
+  the recorded receive times of the first and last joint state; ``run_vs_pingpong``;
+  ``run_wall_s``: the whole command, start-up and report included.
+- ``rt_period_error_{p50,p99,max}_ms``, ``rt_periods_over_2ms``, ``rt_sched_fifo``: the
+  controller's real-time loop at 1 kHz; the same with ``rclpy_timer_`` for a bare rclpy timer
+  measured beside it.
+- ``recorder_lossless_msgs_per_s``: the highest message rate the recorder took without loss.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+import json
+import os
+from pathlib import Path
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from typing import Any
+
+PAPER_T_END_S = 20.0
+SECTIONS = ('offline', 'batch', 'pingpong', 'lockstep', 'run', 'realtime', 'recorder')
+
+
+def machine_facts() -> dict[str, Any]:
+    """Return what the figures depend on: CPU, cores, kernel, Python and library versions."""
+    from importlib import metadata
+
+    cpu = platform.processor()
+    try:
+        for line in Path('/proc/cpuinfo').read_text().splitlines():
+            if line.startswith('model name'):
+                cpu = line.split(':', 1)[1].strip()
+                break
+    except OSError:
+        pass
+    versions: dict[str, str | None] = {}
+    for dist in ('numpy', 'numba', 'ros-jazzy-rclpy', 'mcap', 'rosbags'):
+        try:
+            versions[dist] = metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            versions[dist] = None
+    return {
+        'cpu': cpu,
+        'cpu_count': os.cpu_count(),
+        'kernel': platform.release(),
+        'python': platform.python_version(),
+        'versions': versions,
+    }
+
+
+def _compile_in_fresh_process() -> float:
+    """Return the seconds a fresh interpreter with an empty numba cache takes to compile."""
+    code = 'from hyst_lab.fastsim import warm_up; print(warm_up())'
+    with tempfile.TemporaryDirectory(prefix='hyst-numba-cache-') as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        out = subprocess.run([sys.executable, '-c', code], env=env, check=True,
+                             capture_output=True, text=True, timeout=600)
+    return float(out.stdout.strip().splitlines()[-1])
+
+
+def bench_offline() -> dict[str, Any]:
+    """Return compile time, kernel and reference real-time factors of the 20 s paper run."""
+    from hyst_lab.fastsim import simulate_fast, warm_up
+    from hyst_lab.params import load_run_config
+    from hyst_lab.simulate import simulate
+
+    compile_s = _compile_in_fresh_process()
+    cache_s = warm_up()
+    cfg = load_run_config()
+    best = float('inf')
+    for _ in range(5):
+        start = time.perf_counter()
+        fast = simulate_fast(cfg, PAPER_T_END_S)
+        best = min(best, time.perf_counter() - start)
+    start = time.perf_counter()
+    ref = simulate(cfg, PAPER_T_END_S)
+    ref_s = time.perf_counter() - start
+    if not (fast.completed and ref.completed):
+        raise RuntimeError('the 20 s paper run did not complete')
+    return {
+        'offline_compile_s': compile_s,
+        'offline_cache_load_s': cache_s,
+        'offline_rt_factor': PAPER_T_END_S / best,
+        'reference_rt_factor': PAPER_T_END_S / ref_s,
+        'offline_vs_reference': ref_s / best,
+    }
+
+
+def bench_batch(runs: int) -> dict[str, Any]:
+    """Return the aggregate real-time factor of ``runs`` 20 s runs in one batch call."""
+    from hyst_lab.fastsim import simulate_batch_metrics, warm_up
+    from hyst_lab.params import load_run_config
+
+    warm_up()
+    cfg = load_run_config()
+    cfgs = [cfg if r % 2 == 0 else cfg.with_method('dsc') for r in range(runs)]
+    start = time.perf_counter()
+    metrics = simulate_batch_metrics(cfgs, PAPER_T_END_S)
+    wall = time.perf_counter() - start
+    if not all(m['completed'] for m in metrics):
+        raise RuntimeError('a batch member did not complete')
+    return {'batch_runs': runs, 'batch_wall_s': wall,
+            'batch_rt_factor': runs * PAPER_T_END_S / wall}
+
+
+def bench_pingpong(n: int) -> dict[str, Any]:
+    """Return the bare rclpy ping-pong round trips per second."""
+    from hyst_node_common.node_bench import measure_pingpong
+
+    return {'pingpong_roundtrips_per_s': measure_pingpong(n)}
+
+
+def bench_lockstep(n_steps: int) -> dict[str, Any]:
+    """Return plant + controller lockstep steps per second (separate processes)."""
+    from hyst_node_common.node_bench import measure_lockstep
+
+    return {'lockstep_steps_per_s': measure_lockstep(n_steps)}
+
+
+def _joint_state_rate(bag_dir: Path) -> tuple[int, float]:
+    """Return (joint states, their rate per second of recorder receive time) of a bag."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import get_typestore, Stores
+
+    from hyst_node_common.topics import STATE_TOPIC
+
+    with AnyReader([bag_dir], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        conns = [c for c in reader.connections if c.topic == STATE_TOPIC]
+        times = [t for _, t, _ in reader.messages(connections=conns)]
+    if len(times) < 2 or times[-1] <= times[0]:
+        raise RuntimeError(f'{bag_dir}: too few joint states to measure a rate')
+    return len(times), (len(times) - 1) / ((times[-1] - times[0]) / 1e9)
+
+
+def bench_run(t_end_s: float) -> dict[str, Any]:
+    """Return the step rate of a full recorded ``hyst run`` (command-filter method)."""
+    with tempfile.TemporaryDirectory(prefix='hyst-bench-run-') as tmp:
+        out = Path(tmp) / 'run'
+        start = time.perf_counter()
+        proc = subprocess.run(
+            [sys.executable, '-m', 'hyst_lab.cli', 'run', '--method', 'cf', '--t-end',
+             repr(t_end_s), '--out', str(out)],
+            capture_output=True, text=True, timeout=600, check=False)
+        wall = time.perf_counter() - start
+        if proc.returncode != 0:
+            raise RuntimeError(f'hyst run failed ({proc.returncode}):\n{proc.stderr[-3000:]}')
+        bags = sorted(p.parent for p in out.rglob('metadata.yaml'))
+        if not bags:
+            raise RuntimeError(f'hyst run left no bag in {out}')
+        count, rate = _joint_state_rate(bags[0])
+    return {'run_t_end_s': t_end_s, 'run_joint_states': count, 'run_steps_per_s': rate,
+            'run_wall_s': wall}
+
+
+def bench_realtime(duration_s: float) -> dict[str, Any]:
+    """Return the 1 kHz real-time loop's period statistics and a bare rclpy timer's."""
+    from hyst_node_common.node_bench import measure_realtime
+
+    result = measure_realtime(duration_s, 1000.0)
+    result['rt_duration_s'] = duration_s
+    return result
+
+
+def bench_recorder() -> dict[str, Any]:
+    """Return the highest message rate the recorder takes without losing a message."""
+    from hyst_lab.bench_recorder import measure_recorder_lossless
+
+    return {'recorder_lossless_msgs_per_s': measure_recorder_lossless()}
+
+
+def run_bench(sections: Sequence[str], *, quick: bool = False,
+              rt_duration_s: float = 60.0,
+              log: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """
+    Measure the chosen ``sections`` (of :data:`SECTIONS`) and return every figure.
+
+    ``quick`` shrinks every measurement (for a smoke test; its figures are not the README's).
+    """
+    say = log or (lambda text: None)
+    result: dict[str, Any] = {'machine': machine_facts(), 'quick': quick}
+    steps = {
+        'offline': bench_offline,
+        'batch': lambda: bench_batch(20 if quick else 1000),
+        'pingpong': lambda: bench_pingpong(500 if quick else 5000),
+        'lockstep': lambda: bench_lockstep(500 if quick else 20000),
+        'run': lambda: bench_run(0.5 if quick else PAPER_T_END_S),
+        'realtime': lambda: bench_realtime(2.0 if quick else rt_duration_s),
+        'recorder': bench_recorder,
+    }
+    for name in sections:
+        if name not in steps:
+            raise ValueError(f'unknown bench section {name!r} (one of {", ".join(SECTIONS)})')
+        say(f'hyst bench: {name} ...')
+        start = time.perf_counter()
+        result.update(steps[name]())
+        say(f'hyst bench: {name} done in {time.perf_counter() - start:.1f} s')
+    ping = result.get('pingpong_roundtrips_per_s')
+    if ping:
+        for key, ratio in (('lockstep_steps_per_s', 'lockstep_vs_pingpong'),
+                           ('run_steps_per_s', 'run_vs_pingpong')):
+            if key in result:
+                result[ratio] = result[key] / ping
+    return result
+
+
+def format_bench(result: dict[str, Any]) -> str:
+    """Return the figures as an aligned two-column table."""
+    rows = [(k, v) for k, v in result.items() if k not in ('machine',)]
+    width = max(len(k) for k, _ in rows)
+    lines = [f'machine: {json.dumps(result.get("machine"))}']
+    for key, value in rows:
+        text = f'{value:.4g}' if isinstance(value, float) else str(value)
+        lines.append(f'{key.ljust(width)}  {text}')
+    return '\n'.join(lines)
