@@ -30,6 +30,10 @@
     qos_depth: 1000
     stop_after_steps: 0         # 0: run until stopped
     progress_log_period_s: 0.0  # 0: no progress log lines
+    realtime_thread: true       # realtime: loop thread on absolute monotonic deadlines
+    realtime_priority: 40       # SCHED_FIFO priority (0: do not ask); below the controller's
+    realtime_lock_memory: true  # mlockall where permitted
+    realtime_max_catchup_steps: 50
 
 /controller:
   ros__parameters:
@@ -64,6 +68,9 @@
     wait_for_subscribers: 0
     wait_for_state_subscribers: 0
     qos_depth: 1000
+    realtime_thread: true         # real time: loop thread on absolute monotonic deadlines
+    realtime_priority: 50         # SCHED_FIFO priority (0: do not ask)
+    realtime_lock_memory: true    # mlockall where permitted
 
 /experiment:
   ros__parameters:

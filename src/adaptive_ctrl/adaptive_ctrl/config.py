@@ -82,6 +82,12 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
        '~/controller_state has this many matched subscribers', minimum=0, maximum=100),
     _P('qos_depth', 'int', 'history depth of the reliable state and command topics',
        minimum=1, maximum=100000),
+    _P('realtime_thread', 'bool', 'real time: run the control loop on a dedicated thread that '
+       'sleeps to absolute monotonic deadlines (false: an rclpy wall timer)'),
+    _P('realtime_priority', 'int', 'real time: SCHED_FIFO priority of the loop thread (0: do '
+       'not ask; refused without the privilege, then logged)', minimum=0, maximum=99),
+    _P('realtime_lock_memory', 'bool', 'real time: lock the process memory (mlockall) where '
+       'permitted'),
 )
 
 LIVE_PARAMS = frozenset(s.name for s in CONTROLLER_PARAMS if not s.read_only)
@@ -122,6 +128,9 @@ class ControllerConfig:
     wait_for_subscribers: int
     wait_for_state_subscribers: int
     qos_depth: int
+    realtime_thread: bool
+    realtime_priority: int
+    realtime_lock_memory: bool
 
     @classmethod
     def from_params(cls, values: Mapping[str, object], section: str = SECTION

@@ -14,10 +14,13 @@ sim-time users): each new stamp t_k moves the clock to t_k and the sim-time time
 control law once at t_k. A new stamp that does not make the timer due (the first one, one after
 time went back, or one less than a period after the last) is stepped from the state callback,
 so a step is taken exactly once for each new state stamp, whatever order clock and state
-messages arrive in. In real time each timer tick steps with the newest state at the current ROS
-time. The control
-law's time (reference, ``time_s`` of ``~/controller_state``) is sim time in lockstep and the
-time since the first step in real time.
+messages arrive in. In real time the loop runs on a dedicated thread
+(:class:`~hyst_node_common.realtime.RealtimeLoop`, ``realtime_thread``) that sleeps to absolute
+monotonic deadlines, with SCHED_FIFO (``realtime_priority``) and locked memory
+(``realtime_lock_memory``) where permitted; each tick steps with the newest state at the current
+ROS time (``realtime_thread: false``: an rclpy wall timer does the same). The control law's time
+(reference, ``time_s`` of ``~/controller_state``) is sim time in lockstep and the time since the
+first step in real time. On stop the loop's period statistics are logged.
 
 Safety. Bad state input (NaN, Inf, joint missing, array lengths that disagree) is ignored and
 counted. When the newest valid state is older than ``state_timeout_s`` (ROS time), the node
@@ -30,6 +33,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+import json
 import math
 
 from rcl_interfaces.msg import SetParametersResult
@@ -40,6 +44,7 @@ from rclpy.executors import Executor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.time import Time
+from rclpy.timer import Timer
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
@@ -47,6 +52,7 @@ from adaptive_ctrl.config import CONTROLLER_PARAMS, ControllerConfig, LIVE_PARAM
 from adaptive_ctrl.controllers import ControllerDiverged, make_controller
 from hyst_node_common.paramspec import ConfigError
 from hyst_node_common.qos import reliable_qos
+from hyst_node_common.realtime import RealtimeLoop
 from hyst_node_common.ros_params import declare_and_read, plain_value
 from hyst_node_common.ros_runtime import drive_sim_time_from_messages, run_node
 from hyst_node_common.topics import COMMAND_TOPIC, CONTROLLER_STATE_RELATIVE, STATE_TOPIC
@@ -54,6 +60,7 @@ from hyst_node_common.topics import COMMAND_TOPIC, CONTROLLER_STATE_RELATIVE, ST
 STARTUP_POLL_S = 0.01
 WARN_THROTTLE_S = 1.0
 FINAL_ACK_TIMEOUT_S = 0.3
+LOOP_STATS_TAG = 'real-time loop stats:'
 
 
 @dataclass(frozen=True)
@@ -113,7 +120,15 @@ class ControllerNode(Node):
         self.command_pub = self.create_publisher(Float64MultiArray, COMMAND_TOPIC, qos)
         self.state_pub = self.create_publisher(Float64MultiArray, CONTROLLER_STATE_RELATIVE, qos)
         self.state_sub = self.create_subscription(JointState, STATE_TOPIC, self._on_state, qos)
-        self.timer = self.create_timer(self.dt_s, self._on_timer)
+        self.timer: Timer | None = None
+        self.rt_loop: RealtimeLoop | None = None
+        if self.lockstep or not cfg.realtime_thread:
+            self.timer = self.create_timer(self.dt_s, self._on_timer)
+        else:
+            self.rt_loop = RealtimeLoop(
+                cfg.control_period_ns, self._on_loop_tick, self.get_logger(),
+                priority=cfg.realtime_priority, lock=cfg.realtime_lock_memory,
+                name='controller-loop')
         self._startup_timer = self.create_timer(
             STARTUP_POLL_S, self._check_ready, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -123,6 +138,8 @@ class ControllerNode(Node):
         self.get_logger().info(
             f'controller {cfg.method} at {cfg.control_rate_hz} Hz on joint {cfg.joint_name!r} '
             f'({"lockstep, sim time" if self.lockstep else "real time"})')
+        if self.rt_loop is not None:
+            self.rt_loop.start()
 
     # -- readiness -----------------------------------------------------------------------
     def _check_ready(self) -> None:
@@ -176,8 +193,12 @@ class ControllerNode(Node):
             if sample.stamp_ns != self._sim_clock.now().nanoseconds:
                 self._sim_clock.set_ros_time_override(
                     Time(nanoseconds=sample.stamp_ns, clock_type=ClockType.ROS_TIME))
-            if not self.timer.is_ready():
+            if self.timer is None or not self.timer.is_ready():
                 self._try_lockstep_step()
+
+    def _on_loop_tick(self, deadline_ns: int, now_ns: int) -> None:
+        """Real-time loop thread: one control period (the same as a wall-timer tick)."""
+        self._on_timer()
 
     def _on_timer(self) -> None:
         if self.lockstep:
@@ -190,6 +211,8 @@ class ControllerNode(Node):
         if self._check_stale(now_ns):
             return
         assert self.latest is not None
+        if self._time_origin_ns is None and self.rt_loop is not None:
+            self.rt_loop.reset_stats()  # period statistics of the control phase only
         self._step(now_ns, self.latest)
 
     # -- stepping ------------------------------------------------------------------------
@@ -260,8 +283,21 @@ class ControllerNode(Node):
         self.command_pub.publish(msg)
         self.commands_published += 1
 
+    def stop_loop(self) -> None:
+        """Stop the real-time loop thread (if any) and log its period statistics."""
+        loop, self.rt_loop = self.rt_loop, None
+        if loop is not None:
+            loop.stop()
+            self.get_logger().info(f'{LOOP_STATS_TAG} {json.dumps(loop.stats())}')
+
+    def destroy_node(self) -> None:
+        """Stop the real-time loop, then destroy the node."""
+        self.stop_loop()
+        super().destroy_node()
+
     def publish_safe_and_flush(self) -> None:
-        """Publish the safe command and wait briefly until subscribers acknowledge it."""
+        """Stop the loop, publish the safe command, wait briefly for its acknowledgement."""
+        self.stop_loop()
         self._publish_command(self.config.safe_command)
         self.command_pub.wait_for_all_acked(Duration(seconds=FINAL_ACK_TIMEOUT_S))
 

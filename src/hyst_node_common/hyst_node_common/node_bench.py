@@ -239,6 +239,82 @@ def measure_lockstep(n_steps: int, config_path: str | Path | None = None) -> flo
         return int(match.group(1)) / float(match.group(2))
 
 
+# -- real time ---------------------------------------------------------------------------------
+def measure_realtime(duration_s: float, rate_hz: float) -> dict[str, Any]:
+    """
+    Return the period statistics of the controller's real-time loop and of a bare rclpy timer.
+
+    Plant and controller run in real time (``control_rate_hz`` = ``rate_hz``, plant period
+    1/``rate_hz``) for ``duration_s``, a bare rclpy timer process at ``rate_hz`` beside them.
+    Keys: ``rt_period_error_p50_ms``, ``rt_period_error_p99_ms``, ``rt_period_error_max_ms``,
+    ``rt_periods_over_2ms``, ``rt_sched_fifo``, the same with ``rclpy_timer_`` instead of
+    ``rt_``, and the plant's ``plant_late_periods`` and ``plant_watchdog_trips``.
+    """
+    env = bench_env()
+    period_s = 1.0 / rate_hz
+    with tempfile.TemporaryDirectory(prefix='hyst-realtime-') as tmp:
+        logs = Path(tmp)
+        plant = _start(['-m', 'hyst_sim.plant_node', '--ros-args', '-p', 'mode:=realtime',
+                        '-p', f'control_period_s:={period_s!r}'], env, logs / 'plant')
+        ctrl = _start(['-m', 'adaptive_ctrl.controller_node', '--ros-args',
+                       '-p', f'control_rate_hz:={float(rate_hz)!r}'], env, logs / 'controller')
+        bare = _start(['-m', 'hyst_node_common.node_bench', '_rclpy_timer', '--rate',
+                       str(rate_hz)], env, logs / 'timer')
+        try:
+            time.sleep(duration_s)
+        finally:
+            for proc in (bare, ctrl, plant):
+                _stop(proc)
+        ctrl_stats = _loop_stats(logs / 'controller')
+        plant_text = (logs / 'plant').read_text(errors='replace')
+        plant_stats = _loop_stats(logs / 'plant')
+        timer_stats = _result(logs / 'timer')
+    out: dict[str, Any] = {}
+    for key in ('period_error_p50_ms', 'period_error_p99_ms', 'period_error_max_ms',
+                'periods_over_2ms', 'sched_fifo', 'periods'):
+        out[f'rt_{key}'] = ctrl_stats.get(key)
+        out[f'rclpy_timer_{key}'] = timer_stats.get(key)
+    out['plant_late_periods'] = plant_stats.get('late_periods')
+    out['plant_watchdog_trips'] = plant_text.count('commanding zero (watchdog)')
+    return out
+
+
+def _loop_stats(log: Path) -> dict[str, Any]:
+    tag = 'real-time loop stats: '
+    text = log.read_text(errors='replace')
+    for line in text.splitlines():
+        if tag in line:
+            return dict(json.loads(line.split(tag, 1)[1]))
+    raise RuntimeError(f'no loop statistics in {log}:\n{text[-3000:]}')
+
+
+def _rclpy_timer_main(rate_hz: float) -> int:
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
+
+    from hyst_node_common.realtime import period_stats
+
+    stop = [False]
+    signal.signal(signal.SIGINT, lambda s, f: stop.__setitem__(0, True))
+    context = Context()
+    rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
+    node = rclpy.create_node('bench_rclpy_timer', context=context)
+    stamps: list[int] = []
+    node.create_timer(1.0 / rate_hz, lambda: stamps.append(time.monotonic_ns()))
+    ex = SingleThreadedExecutor(context=context)
+    ex.add_node(node)
+    while not stop[0]:
+        ex.spin_once(timeout_sec=0.05)
+    stats = period_stats(stamps, len(stamps), int(round(1e9 / rate_hz)), sched_fifo=False)
+    print(RESULT_PREFIX + json.dumps(stats), flush=True)
+    ex.shutdown()
+    node.destroy_node()
+    rclpy.try_shutdown(context=context)
+    return 0
+
+
 # -- command line ------------------------------------------------------------------------------
 def main(argv: Sequence[str] | None = None) -> int:
     """Run one measurement (or a child role) and print JSON."""
@@ -255,13 +331,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _ping_main(args.n, args.executor)
     if args.what == '_pong':
         return _pong_main(args.executor)
+    if args.what == '_rclpy_timer':
+        return _rclpy_timer_main(args.rate)
     if args.what == 'pingpong':
         result: dict[str, Any] = {'pingpong_roundtrips_per_s': measure_pingpong(
             args.n, args.executor), 'executor': args.executor}
     elif args.what == 'lockstep':
         result = {'lockstep_steps_per_s': measure_lockstep(args.n, args.config)}
     else:
-        raise SystemExit(f'{args.what}: not available')
+        result = measure_realtime(args.duration, args.rate)
     print(json.dumps(result))
     return 0
 

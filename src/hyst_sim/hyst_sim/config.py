@@ -72,6 +72,15 @@ PLANT_PARAMS: tuple[ParamSpec, ...] = (
        'its acknowledgement and exit (0: run until stopped)', minimum=0, maximum=10**12),
     _P('progress_log_period_s', 'double', 'log "sim time t s" every this much simulated time '
        '(0: off)', minimum=0.0, maximum=1e6),
+    _P('realtime_thread', 'bool', 'realtime: integrate on a dedicated thread that sleeps to '
+       'absolute monotonic deadlines (false: an rclpy wall timer)'),
+    _P('realtime_priority', 'int', 'realtime: SCHED_FIFO priority of the loop thread (0: do not '
+       'ask; refused without the privilege, then logged)', minimum=0, maximum=99),
+    _P('realtime_lock_memory', 'bool', 'realtime: lock the process memory (mlockall) where '
+       'permitted'),
+    _P('realtime_max_catchup_steps', 'int', 'realtime: at most this many periods integrated in '
+       'one tick to catch up with wall time (the rest on the next ticks; all counted)',
+       minimum=1, maximum=100000),
 )
 
 
@@ -105,6 +114,10 @@ class PlantConfig:
     qos_depth: int
     stop_after_steps: int
     progress_log_period_s: float
+    realtime_thread: bool
+    realtime_priority: int
+    realtime_lock_memory: bool
+    realtime_max_catchup_steps: int
 
     @classmethod
     def from_params(cls, values: Mapping[str, object], section: str = SECTION) -> PlantConfig:

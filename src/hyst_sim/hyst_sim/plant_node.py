@@ -8,9 +8,13 @@ velocity, effort = the torque u applied) and, in lockstep mode, ``/clock``.
 - ``lockstep``: the plant owns the time. It publishes the state at t_k (and /clock t_k), waits
   for one valid command, integrates one control period and publishes t_{k+1}. Each valid
   command advances exactly one step; the run is deterministic.
-- ``realtime``: a wall-clock timer integrates one period per tick with the last valid
-  command. Watchdog: the last command is held for ``command_timeout_s``, then the drive is
-  commanded zero until a valid command arrives again.
+- ``realtime``: integration locked to wall time with the last valid command: a dedicated loop
+  thread (:class:`~hyst_node_common.realtime.RealtimeLoop`; SCHED_FIFO and mlockall where
+  permitted) wakes at absolute CLOCK_MONOTONIC deadlines and integrates every period due since
+  the start, so a late wake-up catches up (counted in ``missed_ticks``, logged) instead of
+  slowing physics (``realtime_thread: false``: an rclpy wall timer, one period per tick).
+  Watchdog: the last command is held for ``command_timeout_s``, then the drive is commanded
+  zero until a valid command arrives again.
 
 Bad commands (NaN, Inf, wrong length, empty) are rejected with a throttled warning, counted
 in ``rejected_commands`` and never reach the hysteresis; the last valid command is held.
@@ -19,6 +23,7 @@ in ``rejected_commands`` and never reach the hysteresis; the last valid command 
 from __future__ import annotations
 
 from collections.abc import Sequence
+import json
 import math
 import time
 
@@ -31,6 +36,7 @@ from std_msgs.msg import Float64MultiArray
 
 from hyst_node_common.paramspec import ConfigError
 from hyst_node_common.qos import reliable_qos
+from hyst_node_common.realtime import RealtimeLoop
 from hyst_node_common.ros_params import declare_and_read
 from hyst_node_common.ros_runtime import run_node
 from hyst_node_common.topics import CLOCK_TOPIC, COMMAND_TOPIC, STATE_TOPIC
@@ -40,6 +46,7 @@ STARTUP_POLL_S = 0.01
 WARN_THROTTLE_S = 1.0
 FINAL_ACK_TIMEOUT_S = 2.0
 NS_PER_S = 1_000_000_000
+LOOP_STATS_TAG = 'real-time loop stats:'
 
 
 class PlantNode(Node):
@@ -80,6 +87,10 @@ class PlantNode(Node):
         self._state_msg = JointState(name=[cfg.joint_name])
         self._clock_msg = Clock()
         self._tick_timer: Timer | None = None
+        self.rt_loop: RealtimeLoop | None = None
+        self._rt_steps = 0
+        self.missed_ticks = 0
+        self._command_timeout_ns = int(round(cfg.command_timeout_s * 1e9))
         self._startup_timer = self.create_timer(STARTUP_POLL_S, self._try_start)
         self.get_logger().info(
             f'plant {cfg.model} ({cfg.mode}), joint {cfg.joint_name!r}, period '
@@ -154,7 +165,14 @@ class PlantNode(Node):
         else:
             self.get_logger().info('realtime: integrating on a wall-clock timer')
             self._publish_state(self.get_clock().now().nanoseconds)
-            self._tick_timer = self.create_timer(self.dt_s, self._on_realtime_tick)
+            if self.config.realtime_thread:
+                self.rt_loop = RealtimeLoop(
+                    self.dt_ns, self._on_loop_tick, self.get_logger(),
+                    priority=self.config.realtime_priority,
+                    lock=self.config.realtime_lock_memory, name='plant-loop')
+                self.rt_loop.start()
+            else:
+                self._tick_timer = self.create_timer(self.dt_s, self._on_realtime_tick)
 
     # -- callbacks -----------------------------------------------------------------------
     def _on_command(self, msg: Float64MultiArray) -> None:
@@ -198,11 +216,42 @@ class PlantNode(Node):
                                f'{wall_s:.6f} s of wall time')
         self.finished = True
 
-    def _on_realtime_tick(self) -> None:
+    def _on_loop_tick(self, deadline_ns: int, now_mono_ns: int) -> None:
+        """
+        Real-time loop thread: integrate every period due by now, locked to wall time.
+
+        The periods due are counted from the loop's start on CLOCK_MONOTONIC, so a late tick
+        integrates the periods it missed (at most ``realtime_max_catchup_steps`` per tick, the
+        rest on the next ticks); each catch-up is counted in ``missed_ticks`` and logged.
+        Physics never slows down silently.
+        """
+        loop = self.rt_loop
+        if loop is None or self.finished:
+            return
+        due = (now_mono_ns - loop.start_ns) // self.dt_ns - self._rt_steps
+        if due <= 0:
+            return
+        n = min(due, self.config.realtime_max_catchup_steps)
+        if due > 1:
+            self.missed_ticks += due - 1
+            self.get_logger().warning(
+                f'realtime: {due - 1} period(s) late, integrating {n} now '
+                f'({self.missed_ticks} late periods so far)',
+                throttle_duration_sec=WARN_THROTTLE_S)
+        for _ in range(n):
+            self._rt_steps += 1
+            self._realtime_step()
+            if self._done():
+                break
+        self._publish_state(self.get_clock().now().nanoseconds)
+        if self._done():
+            self._finish()
+
+    def _realtime_step(self) -> None:
+        """Integrate one period with the held command, or zero when the watchdog has tripped."""
         now_ns = self.get_clock().now().nanoseconds
         last = self._last_command_wall_ns
-        timeout_ns = int(self.config.command_timeout_s * 1e9)
-        if last is None or now_ns - last > timeout_ns:
+        if last is None or now_ns - last > self._command_timeout_ns:
             if not self.watchdog_active:
                 self.watchdog_active = True
                 self.watchdog_trips += 1
@@ -214,11 +263,30 @@ class PlantNode(Node):
             v = self.held_command
             self.commands_applied += 1
         self._advance(v)
+
+    def _on_realtime_tick(self) -> None:
+        """Wall timer (``realtime_thread: false``): one period per tick."""
+        now_ns = self.get_clock().now().nanoseconds
+        self._realtime_step()
         self._publish_state(now_ns)
         if self._done():
             if self._tick_timer is not None:
                 self._tick_timer.cancel()
             self._finish()
+
+    def stop_loop(self) -> None:
+        """Stop the real-time loop thread (if any) and log its period statistics."""
+        loop, self.rt_loop = self.rt_loop, None
+        if loop is not None:
+            loop.stop()
+            stats = loop.stats()
+            stats['late_periods'] = self.missed_ticks
+            self.get_logger().info(f'{LOOP_STATS_TAG} {json.dumps(stats)}')
+
+    def destroy_node(self) -> None:
+        """Stop the real-time loop, then destroy the node."""
+        self.stop_loop()
+        super().destroy_node()
 
 
 def main(args: Sequence[str] | None = None) -> int:
