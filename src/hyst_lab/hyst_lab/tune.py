@@ -150,11 +150,11 @@ def parse_bounds(specs: str | Sequence[str], base: RunConfig) -> list[Bound]:
             for a, b in zip(lo_t, hi_t):
                 if not a < b:
                     raise ConfigError(f'{where}: need LO < HI, got {a} and {b}')
-                try:
-                    ref.spec.check(a if not array else [a], ref.section)
-                    ref.spec.check(b if not array else [b], ref.section)
-                except ConfigError as exc:
-                    raise ConfigError(f'{where}: {exc}') from None
+            try:
+                for end in (lo_t, hi_t):
+                    ref.spec.check(list(end) if array else end[0], ref.section)
+            except ConfigError as exc:
+                raise ConfigError(f'{where}: {exc}') from None
             out.append(Bound(ref, lo_t, hi_t, array))
     if not out:
         raise ConfigError('--bounds: no parameters')
@@ -373,7 +373,14 @@ def write_tuned_file(path: Path, result: TuneResult, base_file: Path | None = No
         f'# Over config/paper.yaml{" and " + base_file.name if base_file else ""}; '
         '`hyst sim --config` / `hyst run --config` this file.',
     ]
-    body = yaml.safe_dump(data, sort_keys=False, default_flow_style=None)
+    class Dumper(yaml.SafeDumper):
+        """Block mappings, flow lists: the layout of config/*.yaml."""
+
+    def flow_list(dumper: yaml.SafeDumper, value: list[Any]) -> yaml.Node:
+        return dumper.represent_sequence('tag:yaml.org,2002:seq', value, flow_style=True)
+
+    Dumper.add_representer(list, flow_list)
+    body = yaml.dump(data, Dumper=Dumper, sort_keys=False, default_flow_style=False)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text('\n'.join(header) + '\n' + body, encoding='utf-8')
     load_run_config(path)

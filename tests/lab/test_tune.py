@@ -1,0 +1,156 @@
+"""Gain tuning: bounds, objective, a tiny deterministic search, the written parameter file."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import pytest
+import yaml
+
+from hyst_lab import cli_batch, sweep, tune
+from hyst_lab.params import load_run_config, RunConfig
+from hyst_node_common.paramspec import ConfigError
+
+SHORT = """\
+/experiment:
+  ros__parameters:
+    t_end_s: 2.0
+    metric_window_start_s: 0.5
+    metric_window_end_s: 2.0
+"""
+TINY = {'maxiter': 3, 'popsize': 3, 'seed': 5}
+
+
+@pytest.fixture
+def short_config(tmp_path: Path) -> Path:
+    path = tmp_path / 'short.yaml'
+    path.write_text(SHORT)
+    return path
+
+
+@pytest.fixture
+def base(short_config: Path) -> RunConfig:
+    return load_run_config(short_config)
+
+
+def test_parse_bounds_known_answers(base: RunConfig) -> None:
+    b = tune.parse_bounds('gains_k=[2,3]:[40,41],adaptation_beta=0.5:10', base)
+    assert [x.param.qualified for x in b] == ['/controller.gains_k',
+                                              '/controller.adaptation_beta']
+    assert (b[0].lo, b[0].hi, b[0].array) == ((2.0, 3.0), (40.0, 41.0), True)
+    assert (b[1].lo, b[1].hi, b[1].array) == ((0.5,), (10.0,), False)
+    # A scalar range for an array applies to every element.
+    assert tune.parse_bounds('gains_a=0.1:5', base)[0].lo == (0.1, 0.1)
+    assert tune.default_bounds(base)[0].text() == 'gains_k=[2.0,2.0]:[40.0,40.0]'
+
+
+@pytest.mark.parametrize(('spec', 'expected'), [
+    ('gains_k=[2,2]', 'expected NAME=LO:HI'),
+    ('gains_k=[2,2,2]:[40,40,40]', 'has 2 elements in the configuration'),
+    ('inertia_kg_m2=0.1:1', 'is a plant parameter'),
+    ('method=1:2', 'only double (array) parameters'),
+    ('adaptation_rho=2:1', 'need LO < HI'),
+    ('adaptation_rho=[1]:[2]', 'is a scalar'),
+    ('adaptation_rho=-1:1', '/controller.adaptation_rho = -1.0 is invalid'),
+    ('gains=1:2', "unknown parameter 'gains'"),
+    ('gains_k=1:2,gains_k=3:4', 'given twice'),
+])
+def test_bad_bounds_are_named(base: RunConfig, spec: str, expected: str) -> None:
+    with pytest.raises(ConfigError) as info:
+        tune.parse_bounds(spec, base)
+    assert expected in str(info.value)
+
+
+def test_objective_orders_feasible_before_infeasible() -> None:
+    ok = {'bounded': True, 'rms_e1': 0.04, 'peak_abs_u': 20.0}
+    over = {'bounded': True, 'rms_e1': 0.01, 'peak_abs_u': 33.0}
+    worse = {'bounded': True, 'rms_e1': 0.01, 'peak_abs_u': 36.0}
+    unbounded = {'bounded': False, 'rms_e1': 0.01, 'peak_abs_u': 1.0}
+    assert tune.objective(ok, 30.0) == 0.04
+    assert tune.objective(over, 30.0) == pytest.approx(tune.PENALTY + 0.1)
+    assert tune.objective(ok, 30.0) < tune.objective(over, 30.0) < tune.objective(worse, 30.0)
+    assert tune.objective(worse, 30.0) < tune.objective(unbounded, 30.0)
+    assert tune.feasible(ok, 30.0) and not tune.feasible(over, 30.0)
+
+
+def test_tiny_tune_is_deterministic_within_the_limit_and_no_worse(
+        base: RunConfig, short_config: Path, tmp_path: Path) -> None:
+    limit = 20.0  # the paper's gains give 22.17 N m: the start is over the limit
+    first = tune.tune(base, peak_torque_limit=limit, **TINY)
+    second = tune.tune(base, peak_torque_limit=limit, **TINY)
+    assert first.values == second.values and first.metrics == second.metrics
+    assert first.history == second.history and first.runs == second.runs
+    assert first.runs == 3 * 2 * (first.generations + 1) + 3
+    assert first.feasible
+    assert first.metrics['bounded'] and first.metrics['peak_abs_u'] <= limit
+    assert first.objective <= first.start_objective
+    assert not tune.feasible(first.start_metrics, limit)
+    # A limit the paper's gains meet: the tuned rms e_1 is at most theirs.
+    loose = tune.tune(base, peak_torque_limit=30.0, **TINY)
+    assert loose.feasible and loose.metrics['peak_abs_u'] <= 30.0
+    assert loose.metrics['rms_e1'] <= loose.start_metrics['rms_e1']
+    k = loose.values[tune.default_bounds(base)[0].param]
+    assert isinstance(k, tuple) and all(2.0 <= v <= 40.0 for v in k)
+
+    out = tune.write_tuned_file(tmp_path / 'tuned.yaml', loose, short_config, 'hyst tune x')
+    data = yaml.safe_load(out.read_text())
+    assert data['/controller']['ros__parameters'] == {'gains_k': list(k)}
+    assert data['/experiment']['ros__parameters']['t_end_s'] == 2.0  # the base file's sections
+    cfg = load_run_config(out)
+    assert cfg.controller.gains_k == k
+    assert cfg.controller.adaptation_rho == base.controller.adaptation_rho
+    # The file reproduces the reported metrics.
+    assert sweep.evaluate([cfg], 2.0) == [loose.metrics]
+    assert out.read_text().startswith('# Controller tuned by `hyst tune x`')
+
+
+def test_tune_more_parameters(base: RunConfig) -> None:
+    bounds = tune.parse_bounds('gains_k=[5,5]:[15,15],adaptation_beta=0.5:4', base)
+    result = tune.tune(base, bounds, maxiter=2, popsize=2, seed=1)
+    assert set(result.tuned_params()) == {'gains_k', 'adaptation_beta'}
+    assert 0.5 <= result.tuned_params()['adaptation_beta'] <= 4.0
+    assert result.objective <= result.start_objective
+
+
+def test_tune_rejects_a_window_beyond_the_run(base: RunConfig) -> None:
+    with pytest.raises(ConfigError, match='metric window'):
+        tune.tune(base, t_end_s=0.4, maxiter=1, popsize=1)
+    with pytest.raises(ConfigError, match='--peak-torque-limit'):
+        tune.tune(base, peak_torque_limit=0.0, maxiter=1, popsize=1)
+
+
+def run_cli(*argv: str) -> int:
+    p = argparse.ArgumentParser(prog='hyst')
+    cli_batch.register(p.add_subparsers(dest='command', required=True))
+    args = p.parse_args(list(argv))
+    args.argv_text = list(argv[1:])
+    return int(args.func(args))
+
+
+def test_cli_tune_writes_a_loadable_file(short_config: Path, tmp_path: Path,
+                                         capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / 'tuned.yaml'
+    code = run_cli('tune', '--config', str(short_config), '--maxiter', '2', '--popsize', '2',
+                   '--bounds', 'gains_k=[4,4]:[20,20]', '--out', str(out), '--no-progress')
+    captured = capsys.readouterr()
+    assert code == 0, captured.err
+    assert 'within it' in captured.out and 'gains_k' in captured.out
+    cfg = load_run_config(out)
+    assert all(4.0 <= v <= 20.0 for v in cfg.controller.gains_k)
+    text = out.read_text()
+    assert "--bounds 'gains_k=[4,4]:[20,20]'" in text
+    assert '/experiment:\n  ros__parameters:\n    t_end_s: 2.0\n' in text  # block style
+
+
+@pytest.mark.parametrize(('argv', 'expected'), [
+    (['--bounds', 'inertia_kg_m2=1:2'], 'is a plant parameter'),
+    (['--bounds', 'gains_k=1'], 'expected NAME=LO:HI'),
+    (['--maxiter', '0'], '--maxiter'),
+])
+def test_cli_tune_errors_exit_2(argv: list[str], expected: str, tmp_path: Path,
+                                capsys: pytest.CaptureFixture[str]) -> None:
+    code = run_cli('tune', *argv, '--out', str(tmp_path / 't.yaml'))
+    err = capsys.readouterr().err
+    assert code == 2 and expected in err and 'Traceback' not in err
+    assert not (tmp_path / 't.yaml').exists()
