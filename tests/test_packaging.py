@@ -212,3 +212,30 @@ def test_fastdds_profile_is_loopback_only() -> None:
     assert whitelist and set(whitelist) == {'127.0.0.1'}
     transports = root.findall('f:transport_descriptors/f:transport_descriptor', ns)
     assert [t.findtext('f:type', namespaces=ns) for t in transports] == ['UDPv4']
+
+
+def test_pre_commit_runs_the_test_commands_checks() -> None:
+    import yaml
+
+    config = yaml.safe_load((REPO_ROOT / '.pre-commit-config.yaml').read_text())
+    hooks = {h['id']: h for repo in config['repos'] for h in repo['hooks']}
+    assert all(repo['repo'] == 'local' for repo in config['repos'])
+    commands = {}
+    for hook_id, hook in hooks.items():
+        assert hook['language'] == 'system', hook_id
+        tool, *args = hook['entry'].split()
+        if tool.startswith('.venv/bin/'):
+            # the project venv's own tools, so the versions are requirements.txt's pins
+            assert (REPO_ROOT / tool).is_file(), f'{tool} missing (run scripts/bootstrap.sh)'
+            commands[hook_id] = ' '.join([Path(tool).name, *(a for a in args if a[:2] != '--')])
+    assert commands == {
+        'ruff-check': 'ruff check',
+        'ruff-format': 'ruff format',
+        'mypy': 'mypy',
+    }
+    assert '--check' in hooks['ruff-format']['entry'].split()
+    assert hooks['mypy']['pass_filenames'] is False  # mypy checks the files of pyproject.toml
+    assert hooks['pytest']['stages'] == ['manual']
+    test_sh = (REPO_ROOT / 'scripts' / 'test.sh').read_text()
+    for command in ('ruff check', 'mypy', 'pytest -q tests'):
+        assert command in test_sh
