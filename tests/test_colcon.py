@@ -181,6 +181,8 @@ def test_colcon_build(installs: dict[str, Install], mode: str) -> None:
     paper = config / 'paper.yaml'
     assert paper.is_file() and (config / 'fastdds_loopback.xml').is_file()
     assert paper.read_bytes() == (REPO_ROOT / 'config' / 'paper.yaml').read_bytes()
+    layout = install.install / 'hyst_lab' / 'share' / 'hyst_lab' / 'foxglove' / 'hyst_layout.json'
+    assert layout.is_file(), 'the Foxglove layout is not installed'
     # --symlink-install links the data files (and, through the build folder, the modules)
     # to the sources, so that an edit needs no rebuild; a copy install copies them.
     assert paper.is_symlink() == (mode == 'symlink')

@@ -11,6 +11,8 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
+        # The Foxglove layout for the recorded bags (repository folder config/foxglove/).
+        ('share/' + package_name + '/foxglove', ['../../config/foxglove/hyst_layout.json']),
     ],
     install_requires=['setuptools'],
     zip_safe=True,
