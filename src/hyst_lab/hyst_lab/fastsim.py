@@ -1,0 +1,595 @@
+"""
+Compiled offline closed loop: :func:`simulate_fast` and the parallel batch engine.
+
+One numba loop (``@njit(cache=True)``, IEEE arithmetic, no ``fastmath``) runs what
+:func:`hyst_lab.simulate.simulate` runs, in the same order: at ``t_k = k dt_ns / 1e9`` the
+controller kernel (:mod:`adaptive_ctrl.control_kernel`) computes ``v`` from the measured
+state, the plant kernel (:mod:`hyst_sim.plant_kernel`) applies it through the hysteresis
+(zero-order hold) and integrates the model over the period in RK4 substeps; the run stops at
+the same step, with the same ``completed`` flag and note, when the controller diverges, the
+state is not finite or a signal reaches ``signal_bound``. :func:`simulate` stays the readable
+reference; the results agree to rounding (``exp`` and the dot product in ``P^T P``, see
+:mod:`adaptive_ctrl.control_kernel`), the plant to the bit.
+
+:func:`simulate_batch` runs many configurations (any mix of methods, orders, gains, plants)
+in one call, one run per core at a time (numba ``prange``); :func:`simulate_batch_metrics`
+does the same but keeps only what :func:`hyst_lab.metrics.compute_metrics` needs, so that
+thousands of long runs fit in memory. A batch member equals its single run exactly: both go
+through the same compiled per-run loop.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+import hashlib
+import math
+from pathlib import Path
+from typing import Any, cast, TypeVar
+
+import numba
+import numpy as np
+import numpy.typing as npt
+
+from adaptive_ctrl import control_kernel as ck
+from adaptive_ctrl.control_kernel import (
+    controller_layout,
+    controller_step,
+    CTRL_BAD_INPUT,
+    CTRL_BAD_STATE,
+    CTRL_BAD_V,
+    CTRL_LIMITED,
+    diverged_message,
+)
+from hyst_lab.metrics import RunData
+from hyst_lab.params import RunConfig
+from hyst_lab.simulate import ns_to_s, steps_for
+from hyst_sim import plant_kernel as pk
+from hyst_sim.plant_kernel import actuator_apply, as_int64, pack_plant, plant_integrate, S_X
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+_F = TypeVar('_F', bound=Callable[..., Any])
+
+# Run status codes (controller codes 2-4 pass through).
+RUN_OK = 0
+RUN_BOUND = 10          # a signal reached signal_bound (the sample is kept)
+RUN_PLANT_DOMAIN = 11   # the readable plant raises ValueError('math domain error')
+
+# Per-run statistics of the metrics mode.
+ST_MAX_ABS_X = 0
+ST_MAX_ABS_V = 1
+ST_MAX_ABS_U = 2
+ST_MAX_ABS_THETA = 3
+ST_MAX_THETA = 4
+ST_NONFINITE = 5
+ST_NAN_V = 6
+ST_NAN_U = 7
+ST_NAN_THETA = 8
+ST_SIZE = 9
+
+_PROGRESS_EVERY = 1000
+# A disturbance table (sin(w t) at the RK4 stage times) is shared by the batch members with
+# the same w, period and substeps when at least two share it and it is at most this long.
+TABLE_MAX_VALUES = 1 << 23
+
+
+def _kernel(fn: _F) -> _F:
+    """Compile ``fn`` with numba: nopython, cached on disk, IEEE (numpy) float semantics."""
+    return cast(_F, numba.njit(cache=True, nogil=True, error_model='numpy')(fn))
+
+
+def _parallel_kernel(fn: _F) -> _F:
+    """Compile ``fn`` like :func:`_kernel`, with ``prange`` loops run on all cores."""
+    return cast(_F, numba.njit(cache=True, nogil=True, error_model='numpy',
+                               parallel=True)(fn))
+
+
+@_kernel
+def _max_update(stats: FloatArray, idx: int, nan_idx: int, value: float) -> None:
+    """Fold ``value`` into the running maximum ``stats[idx]`` (NaN: set ``stats[nan_idx]``)."""
+    if value != value:
+        stats[nan_idx] = 1.0
+    elif value > stats[idx]:
+        stats[idx] = value
+
+
+@_kernel
+def _run_one(pp: FloatArray, ps: FloatArray, pw: FloatArray, cp: FloatArray, cs: FloatArray,
+             cw: FloatArray, scratch: FloatArray, dt_ns: int, k0: int, k1: int, bound: float,
+             full: bool, t_rec: FloatArray, x_rec: FloatArray, v_rec: FloatArray,
+             u_rec: FloatArray, f_rec: FloatArray, e1_rec: FloatArray, stats: FloatArray,
+             so: int, tab: FloatArray) -> tuple[int, int, float]:
+    """
+    Run steps ``k0 <= k < k1`` of one closed loop; return ``(status, samples, aux)``.
+
+    The loop body of :func:`hyst_lab.simulate.simulate`. ``full``: record time, state, v, u
+    and the diagnostics of step k at row k of the ``*_rec`` arrays (flat, row-major);
+    otherwise only ``e_1`` and the running statistics ``stats[so:so + ST_SIZE]``. ``aux`` is
+    the controller's ``v`` for ``CTRL_BAD_V``. ``tab``: the run's disturbance table from step
+    0 (:func:`hyst_sim.plant_kernel.disturbance_table`) or empty.
+    """
+    n = int(pp[pk.P_ORDER])
+    stride = 3 * int(pp[pk.P_SUBSTEPS])
+    nf = scratch.shape[0]
+    cf = int(cp[ck.C_METHOD]) == ck.METHOD_COMMAND_FILTER
+    th0 = 6 * n if cf else 4 * n
+    th1 = th0 + 1 if cf else th0 + n
+    dt_s = dt_ns / 1e9
+    xo = as_int64(S_X)  # run-time int: a literal argument would specialise the callee again
+    for k in range(k0, k1):
+        t_s = (k * dt_ns) / 1e9
+        if full:
+            out = f_rec
+            oo = k * nf
+        else:
+            out = scratch
+            oo = 0
+        st, v = controller_step(cp, cs, cw, t_s, ps, xo, dt_s, out, oo)
+        if st > CTRL_LIMITED:
+            return st, k, v
+        inside = abs(v) < bound
+        e1_rec[k] = out[oo + 3]
+        for i in range(n):
+            xi = ps[S_X + i]
+            if not abs(xi) < bound:
+                inside = False
+            if full:
+                x_rec[k * n + i] = xi
+            else:
+                _max_update(stats, so + ST_MAX_ABS_X, so + ST_NONFINITE, abs(xi))
+                if not math.isfinite(xi):
+                    stats[so + ST_NONFINITE] = 1.0
+        u = actuator_apply(pp, ps, v)
+        if plant_integrate(pp, ps, u, t_s, dt_s, pw, tab, k * stride) != pk.PLANT_OK:
+            return RUN_PLANT_DOMAIN, k, 0.0
+        if full:
+            t_rec[k] = t_s
+            v_rec[k] = v
+            u_rec[k] = u
+        else:
+            _max_update(stats, so + ST_MAX_ABS_V, so + ST_NAN_V, abs(v))
+            _max_update(stats, so + ST_MAX_ABS_U, so + ST_NAN_U, abs(u))
+            if not math.isfinite(v) or not math.isfinite(u):
+                stats[so + ST_NONFINITE] = 1.0
+            for j in range(th0, th1):
+                th = out[oo + j]
+                _max_update(stats, so + ST_MAX_THETA, so + ST_NAN_THETA, th)
+                _max_update(stats, so + ST_MAX_ABS_THETA, so + ST_NAN_THETA, abs(th))
+                if not math.isfinite(th):
+                    stats[so + ST_NONFINITE] = 1.0
+        if not (inside and abs(u) < bound):
+            return RUN_BOUND, k + 1, 0.0
+    return RUN_OK, k1, 0.0
+
+
+@_kernel
+def _run_member(r: int, pp_all: FloatArray, pp_ptr: IntArray, ps_all: FloatArray,
+                ps_ptr: IntArray, pw_all: FloatArray, pw_ptr: IntArray, cp_all: FloatArray,
+                cp_ptr: IntArray, cs_all: FloatArray, cw_all: FloatArray, cs_ptr: IntArray,
+                sc_all: FloatArray, sc_ptr: IntArray, dt_ns: IntArray, k_begin: IntArray,
+                k_end: IntArray, bound: FloatArray, full: bool, t_all: FloatArray,
+                t_ptr: IntArray, x_all: FloatArray, x_ptr: IntArray, v_all: FloatArray,
+                u_all: FloatArray, f_all: FloatArray, f_ptr: IntArray, e1_all: FloatArray,
+                stats: FloatArray, status: IntArray, samples: IntArray, aux: FloatArray,
+                tab_all: FloatArray, tab_lo: IntArray, tab_hi: IntArray) -> None:
+    """Run member ``r`` of a packed batch from ``k_begin[r]`` to ``k_end[r]``."""
+    if status[r] != RUN_OK or k_begin[r] >= k_end[r]:
+        return
+    ta, tb = t_ptr[r], t_ptr[r + 1]
+    if full:
+        t_rec = t_all[ta:tb]
+        v_rec = v_all[ta:tb]
+        u_rec = u_all[ta:tb]
+        x_rec = x_all[x_ptr[r]:x_ptr[r + 1]]
+        f_rec = f_all[f_ptr[r]:f_ptr[r + 1]]
+    else:
+        t_rec = t_all[0:0]
+        v_rec = v_all[0:0]
+        u_rec = u_all[0:0]
+        x_rec = x_all[0:0]
+        f_rec = f_all[0:0]
+    st, k, a = _run_one(
+        pp_all[pp_ptr[r]:pp_ptr[r + 1]], ps_all[ps_ptr[r]:ps_ptr[r + 1]],
+        pw_all[pw_ptr[r]:pw_ptr[r + 1]], cp_all[cp_ptr[r]:cp_ptr[r + 1]],
+        cs_all[cs_ptr[r]:cs_ptr[r + 1]], cw_all[cs_ptr[r]:cs_ptr[r + 1]],
+        sc_all[sc_ptr[r]:sc_ptr[r + 1]], dt_ns[r], k_begin[r], k_end[r], bound[r], full,
+        t_rec, x_rec, v_rec, u_rec, f_rec, e1_all[ta:tb], stats, r * ST_SIZE,
+        tab_all[tab_lo[r]:tab_hi[r]])
+    status[r] = st
+    samples[r] = k
+    aux[r] = a
+
+
+@_kernel
+def _run_serial(pp_all: FloatArray, pp_ptr: IntArray, ps_all: FloatArray, ps_ptr: IntArray,
+                pw_all: FloatArray, pw_ptr: IntArray, cp_all: FloatArray, cp_ptr: IntArray,
+                cs_all: FloatArray, cw_all: FloatArray, cs_ptr: IntArray, sc_all: FloatArray,
+                sc_ptr: IntArray, dt_ns: IntArray, k_begin: IntArray, k_end: IntArray,
+                bound: FloatArray, full: bool, t_all: FloatArray, t_ptr: IntArray,
+                x_all: FloatArray, x_ptr: IntArray, v_all: FloatArray, u_all: FloatArray,
+                f_all: FloatArray, f_ptr: IntArray, e1_all: FloatArray, stats: FloatArray,
+                status: IntArray, samples: IntArray, aux: FloatArray, tab_all: FloatArray,
+                tab_lo: IntArray, tab_hi: IntArray) -> None:
+    """Run every member of a packed batch, one after the other (this thread)."""
+    for r in range(dt_ns.shape[0]):
+        _run_member(r, pp_all, pp_ptr, ps_all, ps_ptr, pw_all, pw_ptr, cp_all, cp_ptr, cs_all,
+                    cw_all, cs_ptr, sc_all, sc_ptr, dt_ns, k_begin, k_end, bound, full, t_all,
+                    t_ptr, x_all, x_ptr, v_all, u_all, f_all, f_ptr, e1_all, stats, status,
+                    samples, aux, tab_all, tab_lo, tab_hi)
+
+
+@_parallel_kernel
+def _run_parallel(pp_all: FloatArray, pp_ptr: IntArray, ps_all: FloatArray, ps_ptr: IntArray,
+                  pw_all: FloatArray, pw_ptr: IntArray, cp_all: FloatArray, cp_ptr: IntArray,
+                  cs_all: FloatArray, cw_all: FloatArray, cs_ptr: IntArray,
+                  sc_all: FloatArray, sc_ptr: IntArray, dt_ns: IntArray, k_begin: IntArray,
+                  k_end: IntArray, bound: FloatArray, full: bool, t_all: FloatArray,
+                  t_ptr: IntArray, x_all: FloatArray, x_ptr: IntArray, v_all: FloatArray,
+                  u_all: FloatArray, f_all: FloatArray, f_ptr: IntArray, e1_all: FloatArray,
+                  stats: FloatArray, status: IntArray, samples: IntArray, aux: FloatArray,
+                  tab_all: FloatArray, tab_lo: IntArray, tab_hi: IntArray) -> None:
+    """Run every member of a packed batch, members spread over the cores (``prange``)."""
+    for i in numba.prange(dt_ns.shape[0]):
+        r = as_int64(i)  # prange counts in uint64; the member loop takes int64
+        _run_member(r, pp_all, pp_ptr, ps_all, ps_ptr, pw_all, pw_ptr, cp_all, cp_ptr, cs_all,
+                    cw_all, cs_ptr, sc_all, sc_ptr, dt_ns, k_begin, k_end, bound, full, t_all,
+                    t_ptr, x_all, x_ptr, v_all, u_all, f_all, f_ptr, e1_all, stats, status,
+                    samples, aux, tab_all, tab_lo, tab_hi)
+
+
+@_parallel_kernel
+def _fill_table(freq: float, dt_ns: int, substeps: int, n_steps: int, out: FloatArray) -> None:
+    """Fill a disturbance table of ``n_steps`` steps, blocks of steps spread over the cores."""
+    block = 1024
+    stride = 3 * substeps
+    for b in numba.prange((n_steps + block - 1) // block):
+        k0 = as_int64(b) * block
+        k1 = min(n_steps, k0 + block)
+        pk.disturbance_table(freq, dt_ns, substeps, k0, k1, out[k0 * stride:k1 * stride])
+
+
+def _guard_cache() -> None:
+    """
+    Drop this module's cached loops if the plant or controller kernel source changed.
+
+    numba invalidates a cached function only when its own file changes; the loops here
+    compile the kernels of two other files into themselves, so a fingerprint of those files
+    is kept next to the cache and a mismatch flushes the loops' cache index.
+    """
+    digest = hashlib.sha256()
+    for mod in (pk, ck):
+        digest.update(Path(cast(str, mod.__file__)).read_bytes())
+    stamp = digest.hexdigest()
+    for fn in (_max_update, _run_one, _run_member, _run_serial, _run_parallel,
+               _fill_table):
+        cache = getattr(fn, '_cache', None)
+        path = getattr(cache, 'cache_path', None)
+        if cache is None or not path:
+            continue
+        stamp_file = Path(path) / f'fastsim.{fn.__name__}.deps'
+        try:
+            if stamp_file.is_file() and stamp_file.read_text() == stamp:
+                continue
+            cache.flush()
+            stamp_file.write_text(stamp)
+        except OSError:
+            cache.disable()
+
+
+_guard_cache()
+
+
+@dataclass
+class _Batch:
+    """A batch packed into flat arrays (``*_ptr``: member r owns ``[ptr[r], ptr[r + 1])``)."""
+
+    cfgs: list[RunConfig]
+    names: list[tuple[str, ...]]
+    orders: list[int]
+    n_steps: IntArray
+    arrays: dict[str, Any]
+
+    def call(self, parallel: bool) -> None:
+        """Run the compiled loop over every member from ``k_begin`` to ``k_end``."""
+        a = self.arrays
+        args = (a['pp'], a['pp_ptr'], a['ps'], a['ps_ptr'], a['pw'], a['pw_ptr'], a['cp'],
+                a['cp_ptr'], a['cs'], a['cw'], a['cs_ptr'], a['sc'], a['sc_ptr'], a['dt_ns'],
+                a['k_begin'], a['k_end'], a['bound'], a['full'], a['t'], a['t_ptr'], a['x'],
+                a['x_ptr'], a['v'], a['u'], a['f'], a['f_ptr'], a['e1'], a['stats'],
+                a['status'], a['samples'], a['aux'], a['tab'], a['tab_lo'], a['tab_hi'])
+        if parallel and len(self.cfgs) > 1:
+            old = numba.set_parallel_chunksize(1)
+            try:
+                _run_parallel(*args)
+            finally:
+                numba.set_parallel_chunksize(old)
+        else:
+            _run_serial(*args)
+
+
+def _ptr(sizes: Sequence[int] | IntArray) -> IntArray:
+    """Return the offsets ``[0, s_0, s_0 + s_1, ...]`` of consecutive blocks."""
+    out = np.zeros(len(sizes) + 1, dtype=np.int64)
+    np.cumsum(np.asarray(sizes, dtype=np.int64), out=out[1:])
+    return out
+
+
+def _pack(cfgs: Sequence[RunConfig], t_end_s: float | None, full: bool) -> _Batch:
+    """Validate and pack the runs of ``cfgs`` (ValueError where ``simulate`` raises)."""
+    pps, pss, cps, names, orders, steps, dts, bounds = [], [], [], [], [], [], [], []
+    for cfg in cfgs:
+        t_end = cfg.experiment.t_end_s if t_end_s is None else t_end_s
+        dt_ns = cfg.plant.control_period_ns
+        pp = pack_plant(cfg.plant)
+        layout = controller_layout(cfg.controller)
+        pps.append(pp)
+        pss.append(pk.initial_state(pp))
+        cps.append(layout.params)
+        names.append(layout.field_names)
+        orders.append(int(pp[pk.P_ORDER]))
+        steps.append(steps_for(t_end, dt_ns))
+        dts.append(dt_ns)
+        bounds.append(cfg.experiment.signal_bound)
+    n_steps = np.asarray(steps, dtype=np.int64)
+    n_arr = np.asarray(orders, dtype=np.int64)
+    nf = np.asarray([len(nm) for nm in names], dtype=np.int64)
+    t_ptr = _ptr(n_steps)
+    x_ptr = _ptr(n_steps * n_arr) if full else np.zeros(len(cfgs) + 1, dtype=np.int64)
+    f_ptr = _ptr(n_steps * nf) if full else np.zeros(len(cfgs) + 1, dtype=np.int64)
+    cs_sizes = [ck.state_size(n) for n in orders]
+    status = np.zeros(len(cfgs), dtype=np.int64)
+    for r, cfg in enumerate(cfgs):
+        if cfg.controller.order != orders[r]:
+            status[r] = CTRL_BAD_INPUT  # the readable loop fails its first step
+    tab, tab_lo, tab_hi = _tables(cfgs, pps, n_steps)
+    arrays: dict[str, Any] = {
+        'tab': tab,
+        'tab_lo': tab_lo,
+        'tab_hi': tab_hi,
+        'pp': np.concatenate(pps) if pps else np.zeros(0),
+        'pp_ptr': _ptr([p.size for p in pps]),
+        'ps': np.concatenate(pss) if pss else np.zeros(0),
+        'ps_ptr': _ptr([s.size for s in pss]),
+        'pw': np.zeros(sum(pk.work_size(n) for n in orders)),
+        'pw_ptr': _ptr([pk.work_size(n) for n in orders]),
+        'cp': np.concatenate(cps) if cps else np.zeros(0),
+        'cp_ptr': _ptr([c.size for c in cps]),
+        'cs': np.zeros(sum(cs_sizes)),
+        'cw': np.zeros(sum(cs_sizes)),
+        'cs_ptr': _ptr(cs_sizes),
+        'sc': np.zeros(int(nf.sum())),
+        'sc_ptr': _ptr(nf),
+        'dt_ns': np.asarray(dts, dtype=np.int64),
+        'k_begin': np.zeros(len(cfgs), dtype=np.int64),
+        'k_end': n_steps.copy(),
+        'bound': np.asarray(bounds, dtype=np.float64),
+        'full': bool(full),
+        't': np.zeros(int(t_ptr[-1])) if full else np.zeros(0),
+        't_ptr': t_ptr,
+        'x': np.zeros(int(x_ptr[-1])),
+        'x_ptr': x_ptr,
+        'v': np.zeros(int(t_ptr[-1])) if full else np.zeros(0),
+        'u': np.zeros(int(t_ptr[-1])) if full else np.zeros(0),
+        'f': np.zeros(int(f_ptr[-1])),
+        'f_ptr': f_ptr,
+        'e1': np.zeros(int(t_ptr[-1])),
+        'stats': _initial_stats(len(cfgs)),
+        'status': status,
+        'samples': np.zeros(len(cfgs), dtype=np.int64),
+        'aux': np.zeros(len(cfgs)),
+    }
+    return _Batch(list(cfgs), names, orders, n_steps, arrays)
+
+
+def _tables(cfgs: Sequence[RunConfig], pps: Sequence[FloatArray], n_steps: IntArray
+            ) -> tuple[FloatArray, IntArray, IntArray]:
+    """Return the shared disturbance tables and each member's slice of them (empty: none)."""
+    groups: dict[tuple[float, int, int], list[int]] = {}
+    for r, pp in enumerate(pps):
+        if int(pp[pk.P_MODEL]) == pk.MODEL_INTEGRATOR_CHAIN:
+            continue
+        key = (float(pp[pk.P_DIST_FREQ]), cfgs[r].plant.control_period_ns,
+               int(pp[pk.P_SUBSTEPS]))
+        groups.setdefault(key, []).append(r)
+    lo = np.zeros(len(cfgs), dtype=np.int64)
+    hi = np.zeros(len(cfgs), dtype=np.int64)
+    parts: list[FloatArray] = []
+    used = 0
+    for (freq, dt_ns, substeps), members in groups.items():
+        longest = int(max(n_steps[r] for r in members))
+        size = 3 * substeps * longest
+        if len(members) < 2 or size > TABLE_MAX_VALUES:
+            continue
+        table = np.empty(size)
+        _fill_table(freq, dt_ns, substeps, longest, table)
+        parts.append(table)
+        for r in members:
+            lo[r] = used
+            hi[r] = used + 3 * substeps * int(n_steps[r])
+        used += size
+    return (np.concatenate(parts) if parts else np.zeros(0)), lo, hi
+
+
+def _initial_stats(runs: int) -> FloatArray:
+    stats = np.zeros((runs, ST_SIZE))
+    stats[:, ST_MAX_THETA] = -math.inf
+    return stats.ravel()
+
+
+def _note(batch: _Batch, r: int) -> tuple[bool, str]:
+    """Return ``(completed, note)`` of member ``r`` as ``simulate`` words them."""
+    a = batch.arrays
+    st = int(a['status'][r])
+    if st == RUN_OK:
+        return True, ''
+    cfg = batch.cfgs[r]
+    k = int(a['samples'][r])
+    dt_ns = cfg.plant.control_period_ns
+    if st == RUN_BOUND:
+        t_s = ns_to_s((k - 1) * dt_ns)
+        return False, f'stopped at t = {t_s} s: a signal exceeded {cfg.experiment.signal_bound}'
+    t_s = ns_to_s(k * dt_ns)
+    if st == RUN_PLANT_DOMAIN:
+        raise ValueError('math domain error')
+    if st == CTRL_BAD_INPUT:
+        n_ctrl = cfg.controller.order
+        if n_ctrl != batch.orders[r]:
+            msg = f'state must have {n_ctrl} entries, got shape {(batch.orders[r],)}'
+        else:
+            ps = a['ps'][a['ps_ptr'][r]:a['ps_ptr'][r + 1]]
+            msg = f'state must be finite, got {ps[S_X:].tolist()}'
+    elif st in (CTRL_BAD_V, CTRL_BAD_STATE):
+        msg = diverged_message(st, float(a['aux'][r]), t_s)
+    else:  # pragma: no cover - no other codes exist
+        raise AssertionError(f'unknown run status {st}')
+    return False, f'stopped at t = {t_s} s: {msg}'
+
+
+def _run_data(batch: _Batch, r: int) -> RunData:
+    """Return member ``r`` as the RunData ``simulate`` returns (full mode)."""
+    a = batch.arrays
+    completed, note = _note(batch, r)
+    k = int(a['samples'][r])
+    n, names = batch.orders[r], batch.names[r]
+    ns = int(batch.n_steps[r])
+    ta, tb = a['t_ptr'][r], a['t_ptr'][r + 1]
+    state = a['x'][a['x_ptr'][r]:a['x_ptr'][r + 1]].reshape(ns, n)
+    values = a['f'][a['f_ptr'][r]:a['f_ptr'][r + 1]].reshape(ns, len(names))
+    fields = {name: values[:k, j].copy() for j, name in enumerate(names)}
+    cfg = batch.cfgs[r]
+    return RunData(cfg.controller.method, ns_to_s(cfg.plant.control_period_ns),
+                   a['t'][ta:tb][:k], state[:k], a['v'][ta:tb][:k], a['u'][ta:tb][:k],
+                   fields, completed, note)
+
+
+def simulate_fast(cfg: RunConfig, t_end_s: float | None = None,
+                  progress: Callable[[int, int], None] | None = None) -> RunData:
+    """
+    Run the closed loop of ``cfg`` compiled; the same RunData as :func:`simulate`.
+
+    ``progress(k, n_steps)`` is called after steps k = 0, 1000, 2000, ... as ``simulate``
+    calls it (the loop then runs in chunks of 1000 steps).
+    """
+    batch = _pack([cfg], t_end_s, full=True)
+    if progress is None:
+        batch.call(parallel=False)
+    else:
+        a = batch.arrays
+        n_steps = int(batch.n_steps[0])
+        k = 0
+        while k < n_steps:
+            stop = k + 1 if k % _PROGRESS_EVERY == 0 else min(
+                n_steps, (k // _PROGRESS_EVERY + 1) * _PROGRESS_EVERY + 1)
+            a['k_begin'][0], a['k_end'][0] = k, stop
+            batch.call(parallel=False)
+            if a['status'][0] != RUN_OK:
+                break
+            k = stop
+            if (k - 1) % _PROGRESS_EVERY == 0:
+                progress(k - 1, n_steps)
+        if a['status'][0] == RUN_OK:
+            a['samples'][0] = n_steps
+    return _run_data(batch, 0)
+
+
+def simulate_batch(cfgs: Sequence[RunConfig], t_end_s: float | None = None,
+                   parallel: bool = True) -> list[RunData]:
+    """
+    Run every configuration of ``cfgs`` (any mix) and return their RunData, in order.
+
+    Member r equals ``simulate_fast(cfgs[r], t_end_s)``; ``t_end_s`` defaults to each
+    run's own experiment length. ``parallel``: spread the runs over the cores.
+    """
+    batch = _pack(cfgs, t_end_s, full=True)
+    batch.call(parallel)
+    return [_run_data(batch, r) for r in range(len(cfgs))]
+
+
+def _metrics(batch: _Batch, r: int, t_end_s: float | None) -> dict[str, Any]:
+    """Return ``compute_metrics`` of member ``r`` (plus ``note``) from the metrics mode."""
+    a = batch.arrays
+    cfg = batch.cfgs[r]
+    completed, note = _note(batch, r)
+    k = int(a['samples'][r])
+    dt_ns = cfg.plant.control_period_ns
+    t_end = cfg.experiment.t_end_s if t_end_s is None else t_end_s
+    window = cfg.experiment.window_s
+    bound = cfg.experiment.signal_bound
+    t = np.arange(k, dtype=np.int64) * dt_ns / 1e9
+    e1 = a['e1'][a['t_ptr'][r]:a['t_ptr'][r] + k]
+    st = a['stats'][r * ST_SIZE:(r + 1) * ST_SIZE]
+    win = e1[(t >= window[0]) & (t <= window[1])]
+    nan = math.nan
+    finite = bool(st[ST_NONFINITE] == 0.0 and np.all(np.isfinite(e1)))
+    if k:
+        peak = max(float(st[ST_MAX_ABS_X]), float(st[ST_MAX_ABS_V]),
+                   float(st[ST_MAX_ABS_U]), float(st[ST_MAX_ABS_THETA]),
+                   float(np.max(np.abs(e1))))
+    else:
+        peak = 0.0
+
+    def peak_of(idx: int, nan_idx: int) -> float:
+        return nan if not k or st[nan_idx] else float(st[idx])
+
+    out: dict[str, Any] = {
+        'method': cfg.controller.method,
+        't_end_s': float(t_end),
+        'window_s': [float(window[0]), float(window[1])],
+        'samples': k,
+        'rms_e1': _or_nan(float(np.sqrt(np.mean(win * win))) if win.size else nan),
+        'max_abs_e1': _or_nan(float(np.max(np.abs(win))) if win.size else nan),
+        'iae_e1': _or_nan(float(np.sum(np.abs(e1)) * ns_to_s(dt_ns))),
+        'peak_abs_v': _or_nan(peak_of(ST_MAX_ABS_V, ST_NAN_V)),
+        'peak_abs_u': _or_nan(peak_of(ST_MAX_ABS_U, ST_NAN_U)),
+        'theta_hat_max': _or_nan(peak_of(ST_MAX_THETA, ST_NAN_THETA)),
+        'bounded': bool(completed and finite and peak < bound),
+        'completed': completed,
+    }
+    if note:
+        out['note'] = note
+    return out
+
+
+def _or_nan(x: float) -> float | None:
+    """Return ``x``, or None for NaN (as ``compute_metrics``)."""
+    return None if math.isnan(x) else x
+
+
+def simulate_batch_metrics(cfgs: Sequence[RunConfig], t_end_s: float | None = None,
+                           parallel: bool = True) -> list[dict[str, Any]]:
+    """
+    Run every configuration of ``cfgs`` and return the ``hyst sim --json`` metrics of each.
+
+    Each entry equals ``compute_metrics(simulate(cfg, t))`` over the run's window and bound,
+    with ``note`` added when the run stopped early, as ``hyst sim`` prints it. Only ``e_1``
+    is kept per step (8 bytes), the other signals are folded into running maxima.
+    """
+    batch = _pack(cfgs, t_end_s, full=False)
+    batch.call(parallel)
+    return [_metrics(batch, r, t_end_s) for r in range(len(cfgs))]
+
+
+def warm_up() -> float:
+    """
+    Compile (or load from the on-disk cache) every kernel; return the seconds it took.
+
+    Runs the plant and controller kernels and the single, serial-batch, parallel-batch and
+    metrics loops once on tiny runs of both methods, so that later calls only run.
+    """
+    import time
+
+    from hyst_lab.params import load_run_config
+
+    start = time.perf_counter()
+    pk.warm_up()
+    ck.warm_up()
+    cfg = load_run_config()
+    cfgs = [cfg, cfg.with_method('dsc')]
+    simulate_fast(cfg, 0.002)
+    simulate_fast(cfg, 0.002, progress=lambda k, n: None)
+    simulate_batch(cfgs, 0.002)
+    simulate_batch(cfgs[:1], 0.002)
+    simulate_batch_metrics(cfgs, 0.002)
+    simulate_batch_metrics(cfgs, 0.002, parallel=False)
+    return time.perf_counter() - start
