@@ -30,6 +30,11 @@
     qos_depth: 1000
     stop_after_steps: 0         # 0: run until stopped
     progress_log_period_s: 0.0  # 0: no progress log lines
+    command_limit: 100.0        # |v| above: rejected (paper peak |v| 6.06)
+    torque_limit_n_m: 200.0     # |u| it would give above: rejected (paper peak |u| 22.2)
+    commander_node: ''          # lockstep: '' = publisher of the first valid command
+    lockstep_watch_period_s: 0.5
+    lockstep_republish_after_s: 2.0
     realtime_thread: true       # realtime: loop thread on absolute monotonic deadlines
     realtime_priority: 40       # SCHED_FIFO priority (0: do not ask); below the controller's
     realtime_lock_memory: true  # mlockall where permitted
@@ -68,6 +73,11 @@
     wait_for_subscribers: 0
     wait_for_state_subscribers: 0
     qos_depth: 1000
+    command_limit: 100.0          # |v| published never exceeds this
+    state_position_limit_rad: 100.0
+    state_velocity_limit_rad_s: 1000.0
+    state_max_jump_rad: 1.0       # per sample
+    internal_state_limit: 1000000.0  # beyond it (or non-finite): adaptive state reset
     realtime_thread: true         # real time: loop thread on absolute monotonic deadlines
     realtime_priority: 50         # SCHED_FIFO priority (0: do not ask)
     realtime_lock_memory: true    # mlockall where permitted

@@ -296,22 +296,21 @@ def test_controller_ignores_bad_states(ros_context: Context) -> None:
         assert (ctrl.latest.position, ctrl.latest.velocity) == (0.25, -0.2)
         assert ctrl.rejected_states == len(BAD_STATE_VALUES)
 
-        # A state that drives the control law to overflow: the safe command, never inf.
-        n_div = ctrl.diverged_events
-        spin_sending(
-            executor,
-            lambda: peer.send_state(0, ['joint1'], [1e308], [-1e308]),
-            lambda: ctrl.diverged_events > n_div,
-            WAIT_S,
-            'a diverged control step',
-        )
+        # A finite state far beyond the bounds never reaches the control law (it used to
+        # drive it to overflow): rejected and counted; commands stay finite and bounded.
+        n_rej = ctrl.rejected_states
+        peer.send_state(0, ['joint1'], [1e308], [-1e308])
+        spin_until(executor, lambda: ctrl.rejected_states == n_rej + 1, WAIT_S,
+                   'the rejection of a state at 1e308')
+        assert 'state_position_limit_rad' in log.messages('warning')[-1]
         spin_sending_for(executor, lambda: peer.send_state(0, ['joint1'], [0.3], [0.1]), 0.1)
+        assert ctrl.diverged_events == 0
         assert ctrl.commands_published > 0
         assert len(peer.commands) > 0
         assert all(len(c) == 1 for c in peer.commands)
         values = [c[0] for c in peer.commands]
         assert all_finite(values), 'a non-finite command was published'
-        assert ctrl.config.safe_command in values
+        assert all(abs(v) <= ctrl.config.command_limit for v in values)
         assert any(v != ctrl.config.safe_command for v in values), 'control never ran'
 
 

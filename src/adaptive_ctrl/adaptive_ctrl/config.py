@@ -82,6 +82,19 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
        '~/controller_state has this many matched subscribers', minimum=0, maximum=100),
     _P('qos_depth', 'int', 'history depth of the reliable state and command topics',
        minimum=1, maximum=100000),
+    _P('command_limit', 'double', 'largest |v| that leaves the node; a control result beyond it '
+       'resets the adaptive state and the safe command is published instead', minimum=0.0,
+       exclusive_minimum=True, maximum=1e6),
+    _P('state_position_limit_rad', 'double', 'joint states with |position| above this are '
+       'rejected (counted) [rad]', minimum=0.0, exclusive_minimum=True, maximum=1e6),
+    _P('state_velocity_limit_rad_s', 'double', 'joint states with |velocity| above this are '
+       'rejected (counted) [rad/s]', minimum=0.0, exclusive_minimum=True, maximum=1e6),
+    _P('state_max_jump_rad', 'double', 'joint states whose position differs from the previous '
+       'in-bounds one by more than this are rejected (counted) [rad]', minimum=0.0,
+       exclusive_minimum=True, maximum=1e6),
+    _P('internal_state_limit', 'double', 'if any controller signal (filters, compensation, '
+       'theta_hat, ...) leaves +-this or is non-finite, the adaptive state is reset',
+       minimum=0.0, exclusive_minimum=True, maximum=1e12),
     _P('realtime_thread', 'bool', 'real time: run the control loop on a dedicated thread that '
        'sleeps to absolute monotonic deadlines (false: an rclpy wall timer)'),
     _P('realtime_priority', 'int', 'real time: SCHED_FIFO priority of the loop thread (0: do '
@@ -128,6 +141,11 @@ class ControllerConfig:
     wait_for_subscribers: int
     wait_for_state_subscribers: int
     qos_depth: int
+    command_limit: float
+    state_position_limit_rad: float
+    state_velocity_limit_rad_s: float
+    state_max_jump_rad: float
+    internal_state_limit: float
     realtime_thread: bool
     realtime_priority: int
     realtime_lock_memory: bool
@@ -183,6 +201,16 @@ class ControllerConfig:
                 f'{section}.control_rate_hz = {self.control_rate_hz!r} is too slow for '
                 f'filter_omega_n_rad_s / gains_k / dsc_filter_time_constant_s (need rate >= '
                 f'{2.0 * stiff:.6g} Hz)')
+        if abs(self.safe_command) > self.command_limit:
+            raise ConfigError(
+                f'parameters {section}.safe_command = {self.safe_command!r} and '
+                f'{section}.command_limit = {self.command_limit!r}: need |safe_command| <= '
+                'command_limit')
+        if self.output_limit > self.command_limit:
+            raise ConfigError(
+                f'parameters {section}.output_limit = {self.output_limit!r} and '
+                f'{section}.command_limit = {self.command_limit!r}: need output_limit <= '
+                'command_limit (0 disables output_limit)')
         if self.rbf_points_per_dim ** n > 100000:
             raise ConfigError(
                 f'parameter {section}.rbf_points_per_dim = {self.rbf_points_per_dim} gives '

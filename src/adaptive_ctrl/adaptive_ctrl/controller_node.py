@@ -53,7 +53,12 @@ from adaptive_ctrl.controllers import ControllerDiverged, make_controller
 from hyst_node_common.paramspec import ConfigError
 from hyst_node_common.qos import reliable_qos
 from hyst_node_common.realtime import RealtimeLoop
-from hyst_node_common.ros_params import declare_and_read, plain_value
+from hyst_node_common.ros_params import (
+    as_declared_type,
+    declare_and_read,
+    double_kinds,
+    plain_value,
+)
 from hyst_node_common.ros_runtime import drive_sim_time_from_messages, run_node
 from hyst_node_common.topics import COMMAND_TOPIC, CONTROLLER_STATE_RELATIVE, STATE_TOPIC
 
@@ -61,6 +66,8 @@ STARTUP_POLL_S = 0.01
 WARN_THROTTLE_S = 1.0
 FINAL_ACK_TIMEOUT_S = 0.3
 LOOP_STATS_TAG = 'real-time loop stats:'
+DOUBLE_KINDS = double_kinds(CONTROLLER_PARAMS)
+NS_PER_S = 1_000_000_000
 
 
 @dataclass(frozen=True)
@@ -73,11 +80,25 @@ class JointSample:
     velocity: float
 
 
+def stamp_ns_of(sec: int, nanosec: int) -> int | str:
+    """
+    Return a header stamp as integer nanoseconds, or why it is not a usable ROS time.
+
+    Any int32 ``sec`` and uint32 ``nanosec`` is accepted without raising; usable are
+    ``sec >= 0`` and ``nanosec < 1e9`` (rclpy's Time refuses the others).
+    """
+    if sec < 0:
+        return f'stamp sec = {sec} is negative (not a ROS time)'
+    if nanosec >= NS_PER_S:
+        return f'stamp nanosec = {nanosec} is not below 1e9 (not a ROS time)'
+    return sec * NS_PER_S + nanosec
+
+
 def extract_joint(msg: JointState, joint: str) -> JointSample | str:
     """Return the joint's sample from ``msg``, or a reason string why it is unusable."""
     names = list(msg.name)
     if joint not in names:
-        return f'joint {joint!r} not in {names}'
+        return f'joint {joint!r} not in {names[:8]}{" ..." if len(names) > 8 else ""}'
     if len(msg.position) != len(names) or len(msg.velocity) != len(names):
         return (f'array lengths disagree: {len(names)} names, {len(msg.position)} positions, '
                 f'{len(msg.velocity)} velocities')
@@ -85,8 +106,33 @@ def extract_joint(msg: JointState, joint: str) -> JointSample | str:
     q, dq = float(msg.position[i]), float(msg.velocity[i])
     if not (math.isfinite(q) and math.isfinite(dq)):
         return f'non-finite state position={q!r} velocity={dq!r}'
-    stamp = Time.from_msg(msg.header.stamp).nanoseconds
+    stamp = stamp_ns_of(msg.header.stamp.sec, msg.header.stamp.nanosec)
+    if isinstance(stamp, str):
+        return stamp
     return JointSample(stamp, 0, q, dq)
+
+
+def implausible(sample: JointSample, previous: JointSample | None, cfg: ControllerConfig
+                ) -> tuple[str | None, bool]:
+    """
+    Return (why a finite sample is implausible or None, whether it is within the bounds).
+
+    Bounds: ``|q| <= state_position_limit_rad``, ``|dq| <= state_velocity_limit_rad_s``. Rate
+    of change: ``|q - q_prev| <= state_max_jump_rad`` against the previous in-bounds sample
+    (accepted or not), so that a single glitch is rejected and a real change of level costs
+    one sample.
+    """
+    if abs(sample.position) > cfg.state_position_limit_rad:
+        return (f'position {sample.position!r} outside +-{cfg.state_position_limit_rad} rad '
+                '(state_position_limit_rad)'), False
+    if abs(sample.velocity) > cfg.state_velocity_limit_rad_s:
+        return (f'velocity {sample.velocity!r} outside +-{cfg.state_velocity_limit_rad_s} '
+                'rad/s (state_velocity_limit_rad_s)'), False
+    if previous is not None and abs(sample.position - previous.position) > \
+            cfg.state_max_jump_rad:
+        return (f'position jumped from {previous.position!r} to {sample.position!r} '
+                f'(more than state_max_jump_rad = {cfg.state_max_jump_rad})'), True
+    return None, True
 
 
 class ControllerNode(Node):
@@ -110,6 +156,10 @@ class ControllerNode(Node):
         self.last_step_stamp_ns: int | None = None
         self._time_origin_ns: int | None = None
         self.rejected_states = 0
+        self.states_received = 0
+        self.controller_resets = 0
+        self.rejected_outputs = 0
+        self._previous_in_bounds: JointSample | None = None
         self.stale_events = 0
         self.diverged_events = 0
         self.commands_published = 0
@@ -131,7 +181,9 @@ class ControllerNode(Node):
                 name='controller-loop')
         self._startup_timer = self.create_timer(
             STARTUP_POLL_S, self._check_ready, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.add_pre_set_parameters_callback(self._pre_set_parameters)
         self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._post_set_parameters)
         self._layout_label = ','.join(self.controller.field_names)
         self._command_msg = Float64MultiArray()
         self._state_msg = Float64MultiArray()
@@ -153,7 +205,12 @@ class ControllerNode(Node):
                 self._try_lockstep_step()
 
     # -- parameters ----------------------------------------------------------------------
+    def _pre_set_parameters(self, params: list[Parameter]) -> list[Parameter]:
+        """Accept integers (and integer arrays) for double parameters, as ``hyst`` does."""
+        return [as_declared_type(p, DOUBLE_KINDS.get(p.name)) for p in params]
+
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        """Validate a set as a whole (range, finite, consistency); change nothing."""
         changes = {p.name: plain_value(p.value) for p in params if p.name in LIVE_PARAMS}
         others = [p.name for p in params if p.name not in LIVE_PARAMS]
         if others:
@@ -161,18 +218,36 @@ class ControllerNode(Node):
                 successful=False, reason=f'parameter {others[0]} cannot change while running')
         if not changes:
             return SetParametersResult(successful=True)
-        base = self._pending_config or self.config
         try:
-            new = base.replace(changes, SECTION)
+            self._live_config().replace(changes, SECTION)
         except ConfigError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
-        self._pending_config = new
-        self.get_logger().info(f'parameters changed, effective next step: {changes}')
         return SetParametersResult(successful=True)
+
+    def _post_set_parameters(self, params: list[Parameter]) -> None:
+        """Apply a set that succeeded: the config of the node's parameters, next step."""
+        names = [p.name for p in params if p.name in LIVE_PARAMS]
+        if not names:
+            return
+        self._pending_config = self._live_config()
+        self.get_logger().info(f'parameters changed, effective next step: '
+                               f'{ {n: plain_value(self.get_parameter(n).value) for n in names} }')
+
+    def _live_config(self) -> ControllerConfig:
+        """Return the config with the live parameters' current values (validated)."""
+        current = {n: plain_value(self.get_parameter(n).value) for n in LIVE_PARAMS}
+        return self.config.replace(current, SECTION)
 
     # -- inputs --------------------------------------------------------------------------
     def _on_state(self, msg: JointState) -> None:
+        self.states_received += 1
         sample = extract_joint(msg, self.config.joint_name)
+        if not isinstance(sample, str):
+            reason, in_bounds = implausible(sample, self._previous_in_bounds, self.config)
+            if in_bounds:
+                self._previous_in_bounds = sample
+            if reason is not None:
+                sample = reason
         if isinstance(sample, str):
             self.rejected_states += 1
             self.get_logger().warning(
@@ -187,14 +262,17 @@ class ControllerNode(Node):
             self.controller.reset()
             self.last_step_stamp_ns = None
             self._time_origin_ns = None
-        self.latest = JointSample(sample.stamp_ns, self.get_clock().now().nanoseconds,
-                                  sample.position, sample.velocity)
         if self._sim_clock is not None:
             if sample.stamp_ns != self._sim_clock.now().nanoseconds:
                 self._sim_clock.set_ros_time_override(
                     Time(nanoseconds=sample.stamp_ns, clock_type=ClockType.ROS_TIME))
+            self.latest = JointSample(sample.stamp_ns, sample.stamp_ns, sample.position,
+                                      sample.velocity)
             if self.timer is None or not self.timer.is_ready():
                 self._try_lockstep_step()
+            return
+        self.latest = JointSample(sample.stamp_ns, self.get_clock().now().nanoseconds,
+                                  sample.position, sample.velocity)
 
     def _on_loop_tick(self, deadline_ns: int, now_ns: int) -> None:
         """Real-time loop thread: one control period (the same as a wall-timer tick)."""
@@ -260,12 +338,11 @@ class ControllerNode(Node):
         t_s = (t_ns - self._time_origin_ns) / 1e9
         try:
             out = self.controller.step(t_s, (sample.position, sample.velocity), self.dt_s)
-        except (ControllerDiverged, ValueError) as exc:
-            self.diverged_events += 1
-            self.get_logger().error(f'control step at t = {t_s} s failed ({exc}): publishing '
-                                    f'safe command {self.config.safe_command}',
-                                    throttle_duration_sec=WARN_THROTTLE_S)
-            self._publish_command(self.config.safe_command)
+            problem = self._out_of_bounds(out.values, out.v)
+        except (ControllerDiverged, ValueError, OverflowError) as exc:
+            problem = str(exc)
+        if problem is not None:
+            self._reset_after(problem, t_s)
             return
         self._publish_command(out.v)
         state = self._state_msg
@@ -275,8 +352,31 @@ class ControllerNode(Node):
         state.data = list(out.values)
         self.state_pub.publish(state)
 
+    def _out_of_bounds(self, values: Sequence[float], v: float) -> str | None:
+        """Return why the controller's own state or output left its bounds, or None."""
+        limit = self.config.internal_state_limit
+        for name, x in zip(self.controller.field_names, values):
+            if not (math.isfinite(x) and abs(x) <= limit):
+                return f'{name} = {x!r} outside +-{limit} (internal_state_limit)'
+        if not abs(v) <= self.config.command_limit:
+            return f'command v = {v!r} outside +-{self.config.command_limit} (command_limit)'
+        return None
+
+    def _reset_after(self, problem: str, t_s: float) -> None:
+        """Reset the adaptive state after a divergence, publish the safe command, resume."""
+        self.diverged_events += 1
+        self.controller_resets += 1
+        self.controller.reset()
+        self.get_logger().error(
+            f'control step at t = {t_s} s: {problem}; adaptive state reset '
+            f'({self.controller_resets} resets so far), safe command '
+            f'{self.config.safe_command} published, control resumes next step',
+            throttle_duration_sec=WARN_THROTTLE_S)
+        self._publish_command(self.config.safe_command)
+
     def _publish_command(self, v: float) -> None:
-        if not math.isfinite(v):  # defence in depth: the core never returns non-finite v
+        if not (math.isfinite(v) and abs(v) <= self.config.command_limit):
+            self.rejected_outputs += 1  # defence in depth: _step already checked
             v = self.config.safe_command
         msg = self._command_msg
         msg.data = [float(v)]

@@ -17,6 +17,7 @@ from rclpy.exceptions import (
     ParameterException,
 )
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 
 from hyst_node_common.param_file import default_param_file, load_param_file
 from hyst_node_common.paramspec import ConfigError, ParamSpec
@@ -68,6 +69,10 @@ def declare_and_read(node: Node, specs: Sequence[ParamSpec], section: str,
         raise ConfigError(f'unknown parameter {section}.{unknown[0]} = '
                           f'{overrides[unknown[0]].value!r} (known: {", ".join(sorted(known))})')
     for spec in specs:
+        if spec.name in overrides and spec.kind in ('double', 'double_array'):
+            # An integer where a double is expected (``-p x:=1``, ``x: [10, 10]``) is accepted,
+            # as the project's tools accept it.
+            overrides[spec.name] = as_declared_type(overrides[spec.name], spec.kind)
         if spec.name not in values:
             raise ConfigError(f'no default for parameter {section}.{spec.name} in '
                               f'{default_param_file()}')
@@ -84,6 +89,25 @@ def declare_and_read(node: Node, specs: Sequence[ParamSpec], section: str,
             raise ConfigError(f'parameter {section}.{spec.name} = {given!r} is invalid: {exc}; '
                               f'allowed: {spec.allowed()}') from None
     return {s.name: plain_value(node.get_parameter(s.name).value) for s in specs}
+
+
+def double_kinds(specs: Sequence[ParamSpec]) -> dict[str, str]:
+    """Return ``{name: kind}`` of the ``double`` and ``double_array`` parameters of ``specs``."""
+    return {s.name: s.kind for s in specs if s.kind in ('double', 'double_array')}
+
+
+def as_declared_type(param: Parameter, kind: str | None) -> Parameter:
+    """
+    Return ``param`` with an integer (array) value as double (array) if ``kind`` wants one.
+
+    Other values are returned unchanged (the descriptor check then refuses a wrong type).
+    """
+    if kind == 'double' and param.type_ == Parameter.Type.INTEGER:
+        return Parameter(param.name, Parameter.Type.DOUBLE, float(param.value))
+    if kind == 'double_array' and param.type_ == Parameter.Type.INTEGER_ARRAY:
+        return Parameter(param.name, Parameter.Type.DOUBLE_ARRAY,
+                         [float(x) for x in param.value])
+    return param
 
 
 def plain_value(value: Any) -> Any:

@@ -99,7 +99,12 @@ def drive_sim_time_from_messages(node: Node) -> ROSClock:
     clock = node.get_clock()
     if not isinstance(clock, ROSClock) or not clock.ros_time_is_active:
         raise ValueError('drive_sim_time_from_messages needs use_sim_time true')
+    drop_clock_subscription(node)
+    return clock
+
+
+def drop_clock_subscription(node: Node) -> None:
+    """Destroy the ``/clock`` subscription that rclpy's time source made for ``use_sim_time``."""
     for sub in list(node.subscriptions):
         if sub.topic_name == CLOCK_TOPIC:
             node.destroy_subscription(sub)
-    return clock

@@ -72,6 +72,20 @@ PLANT_PARAMS: tuple[ParamSpec, ...] = (
        'its acknowledgement and exit (0: run until stopped)', minimum=0, maximum=10**12),
     _P('progress_log_period_s', 'double', 'log "sim time t s" every this much simulated time '
        '(0: off)', minimum=0.0, maximum=1e6),
+    _P('command_limit', 'double', 'commands with |v| above this are rejected (counted, the last '
+       'valid command held)', minimum=0.0, exclusive_minimum=True, maximum=1e6),
+    _P('torque_limit_n_m', 'double', 'commands whose hysteresis output |u| would exceed this are '
+       'rejected (counted, the last valid command held) [N m]', minimum=0.0,
+       exclusive_minimum=True, maximum=1e9),
+    _P('commander_node', 'string', "lockstep: fully qualified name of the one node whose "
+       "commands are applied (e.g. '/controller'); empty: the publisher of the first valid "
+       'command after t = 0'),
+    _P('lockstep_watch_period_s', 'double', 'lockstep: how often the plant checks its peers '
+       '(matched subscribers and publishers) while running [s]', minimum=0.0,
+       exclusive_minimum=True, maximum=60.0),
+    _P('lockstep_republish_after_s', 'double', 'lockstep: waiting this long for a command, the '
+       'plant says so and publishes its current state again (a restarted controller resumes '
+       'from it) [s]', minimum=0.0, exclusive_minimum=True, maximum=3600.0),
     _P('realtime_thread', 'bool', 'realtime: integrate on a dedicated thread that sleeps to '
        'absolute monotonic deadlines (false: an rclpy wall timer)'),
     _P('realtime_priority', 'int', 'realtime: SCHED_FIFO priority of the loop thread (0: do not '
@@ -114,6 +128,11 @@ class PlantConfig:
     qos_depth: int
     stop_after_steps: int
     progress_log_period_s: float
+    command_limit: float
+    torque_limit_n_m: float
+    commander_node: str
+    lockstep_watch_period_s: float
+    lockstep_republish_after_s: float
     realtime_thread: bool
     realtime_priority: int
     realtime_lock_memory: bool

@@ -26,21 +26,28 @@ from collections.abc import Sequence
 import json
 import math
 import time
+from typing import Any
 
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.clock import Clock as RosClock
+from rclpy.clock_type import ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.timer import Timer
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
+from hyst_node_common.lean_executor import gid_bytes
 from hyst_node_common.paramspec import ConfigError
 from hyst_node_common.qos import reliable_qos
 from hyst_node_common.realtime import RealtimeLoop
 from hyst_node_common.ros_params import declare_and_read
-from hyst_node_common.ros_runtime import run_node
+from hyst_node_common.ros_runtime import drop_clock_subscription, run_node
 from hyst_node_common.topics import CLOCK_TOPIC, COMMAND_TOPIC, STATE_TOPIC
 from hyst_sim.config import PLANT_PARAMS, PlantConfig, SECTION
+from hyst_sim.hysteresis import backlash_map, BacklashHysteresis
 
 STARTUP_POLL_S = 0.01
 WARN_THROTTLE_S = 1.0
@@ -78,6 +85,26 @@ class PlantNode(Node):
         self._run_start_wall = 0.0
         self.finished = False
         self.commands_after_end = 0
+        self.commands_received = 0
+        self.foreign_commands = 0
+        self.stale_commands = 0
+        self.republished_states = 0
+        self.commander_gid: bytes | None = None
+        self.commander_name = ''
+        self._gid_warned = False
+        self._state_sent_ns = 0
+        self._last_publish_mono = 0.0
+        self._peer_counts = (0, 0)
+        self._hyst_params = cfg.hysteresis_params()
+        if self.get_parameter('use_sim_time').value:
+            if cfg.mode != 'lockstep':
+                raise ConfigError(
+                    f'parameter use_sim_time = True: the plant is the time source; in '
+                    f'{SECTION}.mode = {cfg.mode!r} it runs on wall time (set use_sim_time '
+                    'false for the plant)')
+            drop_clock_subscription(self)
+            self.get_logger().info('use_sim_time is true: ignored, the plant is the time '
+                                   'source (it publishes /clock)')
         qos = reliable_qos(cfg.qos_depth)
         self.state_pub = self.create_publisher(JointState, STATE_TOPIC, qos)
         self.clock_pub = (self.create_publisher(Clock, CLOCK_TOPIC, qos)
@@ -91,10 +118,24 @@ class PlantNode(Node):
         self._rt_steps = 0
         self.missed_ticks = 0
         self._command_timeout_ns = int(round(cfg.command_timeout_s * 1e9))
-        self._startup_timer = self.create_timer(STARTUP_POLL_S, self._try_start)
+        self._steady = RosClock(clock_type=ClockType.STEADY_TIME)
+        self._startup_timer = self.create_timer(STARTUP_POLL_S, self._try_start,
+                                                clock=self._steady)
+        self._watch_timer: Timer | None = None
+        self.add_on_set_parameters_callback(self._on_set_parameters)
         self.get_logger().info(
             f'plant {cfg.model} ({cfg.mode}), joint {cfg.joint_name!r}, period '
             f'{cfg.control_period_s} s, {cfg.physics_substeps} RK4 substeps')
+
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        """Refuse a live change of use_sim_time (the plant is the time source)."""
+        for p in params:
+            if p.name == 'use_sim_time':
+                return SetParametersResult(
+                    successful=False,
+                    reason='use_sim_time cannot change while running: the plant is the time '
+                           'source')
+        return SetParametersResult(successful=True)
 
     # -- helpers -------------------------------------------------------------------------
     @property
@@ -109,6 +150,15 @@ class PlantNode(Node):
             reason = f'expected 1 value (one joint), got {len(data)}'
         elif not math.isfinite(data[0]):
             reason = f'non-finite value {data[0]!r}'
+        elif abs(data[0]) > self.config.command_limit:
+            reason = f'|v| = {abs(data[0])!r} above command_limit {self.config.command_limit}'
+        else:
+            act, v = self.sim.actuator, float(data[0])
+            u = (backlash_map(self._hyst_params, act.u, act.v, v)
+                 if isinstance(act, BacklashHysteresis) else self._hyst_params.gamma * v)
+            if not (math.isfinite(u) and abs(u) <= self.config.torque_limit_n_m):
+                reason = (f'v = {data[0]!r} would give torque u = {u!r}, above '
+                          f'torque_limit_n_m {self.config.torque_limit_n_m}')
         if reason:
             self.rejected_commands += 1
             self.get_logger().warning(
@@ -161,7 +211,11 @@ class PlantNode(Node):
         if self.config.mode == 'lockstep':
             self.get_logger().info('lockstep: subscribers matched, publishing t = 0')
             self._waiting_for_command = True
-            self._publish_state(self.time_ns)
+            self._peer_counts = (self.state_pub.get_subscription_count(),
+                                 self.command_sub.get_publisher_count())
+            self._publish_new_state()
+            self._watch_timer = self.create_timer(
+                self.config.lockstep_watch_period_s, self._on_watch, clock=self._steady)
         else:
             self.get_logger().info('realtime: integrating on a wall-clock timer')
             self._publish_state(self.get_clock().now().nanoseconds)
@@ -175,16 +229,17 @@ class PlantNode(Node):
                 self._tick_timer = self.create_timer(self.dt_s, self._on_realtime_tick)
 
     # -- callbacks -----------------------------------------------------------------------
-    def _on_command(self, msg: Float64MultiArray) -> None:
+    def _on_command(self, msg: Float64MultiArray, info: dict[str, Any] | None = None) -> None:
+        self.commands_received += 1
         v = self._validate(msg.data)
         if v is None:
             return
-        self.held_command = v
-        self._last_command_wall_ns = self.get_clock().now().nanoseconds
-        if self.watchdog_active:
-            self.watchdog_active = False
-            self.get_logger().info('valid command again: watchdog released')
         if self.config.mode != 'lockstep':
+            self.held_command = v
+            self._last_command_wall_ns = self.get_clock().now().nanoseconds
+            if self.watchdog_active:
+                self.watchdog_active = False
+                self.get_logger().info('valid command again: watchdog released')
             return
         if not self._waiting_for_command:
             if self.finished or self._done():
@@ -194,11 +249,101 @@ class PlantNode(Node):
             self.get_logger().warning('lockstep: command before the first state ignored',
                                       throttle_duration_sec=WARN_THROTTLE_S)
             return
+        if not self._from_commander(info):
+            return
+        if info is not None and info.get('source_timestamp', 0) < self._state_sent_ns:
+            # Published before the current state went out: it answers an older state (a
+            # burst, a duplicate). At most one command is applied per published state.
+            self.stale_commands += 1
+            self.get_logger().warning(
+                f'lockstep: command published before the state at t = {self.time_ns / 1e9} s '
+                f'ignored ({self.stale_commands} so far): one command per state',
+                throttle_duration_sec=WARN_THROTTLE_S)
+            return
+        self.held_command = v
         self._advance(v)
         self.commands_applied += 1
-        self._publish_state(self.time_ns)
+        self._publish_new_state()
         if self._done():
             self._finish()
+
+    # -- one commander (lockstep) ----------------------------------------------------------
+    def _publishers_by_gid(self) -> dict[bytes, str]:
+        """Return publisher GID -> fully qualified node name of the command topic."""
+        out: dict[bytes, str] = {}
+        for ep in self.get_publishers_info_by_topic(COMMAND_TOPIC):
+            ns = ep.node_namespace.rstrip('/')
+            out[gid_bytes(ep.endpoint_gid)] = f'{ns}/{ep.node_name}'
+        return out
+
+    def _from_commander(self, info: dict[str, Any] | None) -> bool:
+        """Return True if the command comes from the commander (chosen on first use)."""
+        gid = None if info is None else info.get('publisher_gid')
+        if gid is None:
+            if not self._gid_warned:
+                self._gid_warned = True
+                self.get_logger().warning(
+                    "lockstep: no publisher GID in the message info (not run by run_node's "
+                    'executor): commands from any publisher are applied')
+            return True
+        if gid == self.commander_gid:
+            return True
+        names = self._publishers_by_gid()
+        name = names.get(gid, '?')
+        wanted = self.config.commander_node
+        if self.commander_gid is None and (not wanted or name == wanted):
+            self.commander_gid, self.commander_name = gid, name
+            self.get_logger().info(
+                f'lockstep: applying commands from {name} only '
+                f'({len(names)} publisher(s) on {COMMAND_TOPIC})')
+            return True
+        self.foreign_commands += 1
+        self.get_logger().warning(
+            f'lockstep: command from {name} ignored: the plant applies commands of '
+            f'{self.commander_name or wanted} only ({self.foreign_commands} ignored so far)',
+            throttle_duration_sec=WARN_THROTTLE_S)
+        return False
+
+    def _on_watch(self) -> None:
+        """Lockstep: notice peers that come and go, say so; republish while waiting."""
+        if not self._started or self.finished:
+            return
+        subs = self.state_pub.get_subscription_count()
+        pubs = self.command_sub.get_publisher_count()
+        if (subs, pubs) != self._peer_counts:
+            old_subs, old_pubs = self._peer_counts
+            self._peer_counts = (subs, pubs)
+            self.get_logger().info(
+                f'lockstep: {STATE_TOPIC} subscribers {old_subs} -> {subs}, {COMMAND_TOPIC} '
+                f'publishers {old_pubs} -> {pubs}')
+            if self.commander_gid is not None and \
+                    self.commander_gid not in self._publishers_by_gid():
+                self.get_logger().warning(
+                    f'lockstep: commander {self.commander_name} is gone; waiting at t = '
+                    f'{self.time_ns / 1e9} s for a controller (the next one to command is '
+                    'applied)')
+                self.commander_gid, self.commander_name = None, ''
+            if subs > old_subs and self._waiting_for_command:
+                self._republish('a new subscriber matched')
+                return
+        waited = time.monotonic() - self._last_publish_mono
+        if self._waiting_for_command and waited >= self.config.lockstep_republish_after_s:
+            self._republish(f'no command for {waited:.1f} s ({pubs} publisher(s) on '
+                            f'{COMMAND_TOPIC})')
+
+    def _republish(self, why: str) -> None:
+        self.republished_states += 1
+        self.get_logger().warning(
+            f'lockstep: waiting for the command of t = {self.time_ns / 1e9} s: {why}; '
+            'publishing the current state again')
+        self._last_publish_mono = time.monotonic()
+        self._publish_state(self.time_ns)
+
+    def _publish_new_state(self) -> None:
+        """Lockstep: publish the state of a new step (commands must be published after it)."""
+        self._state_sent_ns = time.time_ns()
+        self._last_publish_mono = time.monotonic()
+        self._publish_state(self.time_ns)
 
     def _done(self) -> bool:
         n = self.config.stop_after_steps
