@@ -118,6 +118,21 @@ def test_bad_axis_is_named(spec: str, expected: str) -> None:
     assert 'grid axis' in str(info.value)
 
 
+def test_grid_over_array_elements(base: RunConfig) -> None:
+    axes = sweep.parse_grid('gains_k_1=5:20:4,gains_k_2=5|10')
+    assert [(a.param.qualified, a.param.column) for a in axes] == [
+        ('/controller.gains_k_1', 'gains_k_1'), ('/controller.gains_k_2', 'gains_k_2')]
+    cfgs = sweep.build_configs(base, sweep.grid_points(axes))
+    assert [c.controller.gains_k for c in cfgs[:3]] == [(5.0, 5.0), (5.0, 10.0), (10.0, 5.0)]
+    assert sweep.base_value(base, ref('gains_k_2')) == 10.0
+    with pytest.raises(ConfigError, match=r'/controller.gains_k_1 = -1 is invalid'):
+        sweep.parse_grid('gains_k_1=-1|2')
+    with pytest.raises(ConfigError, match=r'given twice \(as /controller.gains_k\)'):
+        sweep.parse_grid('gains_k=[1,1]|[2,2],gains_k_1=3')
+    with pytest.raises(ConfigError, match='/controller.gains_k has 2 elements'):
+        sweep.build_configs(base, sweep.grid_points(sweep.parse_grid('gains_k_3=1')))
+
+
 def test_grid_rejects_repeats_and_empty_axes() -> None:
     with pytest.raises(ConfigError, match='given twice'):
         sweep.parse_grid('adaptation_rho=1|2,adaptation_rho=3')

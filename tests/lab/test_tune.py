@@ -55,6 +55,8 @@ def test_parse_bounds_known_answers(base: RunConfig) -> None:
     ('adaptation_rho=-1:1', '/controller.adaptation_rho = -1.0 is invalid'),
     ('gains=1:2', "unknown parameter 'gains'"),
     ('gains_k=1:2,gains_k=3:4', 'given twice'),
+    ('gains_k=1:2,gains_k_1=3:4', 'given twice'),
+    ('gains_k_3=1:2', '/controller.gains_k has 2 elements'),
 ])
 def test_bad_bounds_are_named(base: RunConfig, spec: str, expected: str) -> None:
     with pytest.raises(ConfigError) as info:
@@ -110,6 +112,15 @@ def test_tune_more_parameters(base: RunConfig) -> None:
     result = tune.tune(base, bounds, maxiter=2, popsize=2, seed=1)
     assert set(result.tuned_params()) == {'gains_k', 'adaptation_beta'}
     assert 0.5 <= result.tuned_params()['adaptation_beta'] <= 4.0
+    assert result.objective <= result.start_objective
+
+
+def test_tune_one_element_keeps_the_others(base: RunConfig) -> None:
+    bounds = tune.parse_bounds('gains_k_2=4:16', base)
+    assert (bounds[0].lo, bounds[0].hi, bounds[0].array) == ((4.0,), (16.0,), False)
+    result = tune.tune(base, bounds, maxiter=2, popsize=3, seed=2)
+    k = result.tuned_params()['gains_k']
+    assert k[0] == base.controller.gains_k[0] and 4.0 <= k[1] <= 16.0
     assert result.objective <= result.start_objective
 
 

@@ -29,12 +29,14 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
+import dataclasses
 from dataclasses import dataclass
 import itertools
 import json
 import math
 import os
 from pathlib import Path
+import re
 from typing import Any, cast, TYPE_CHECKING
 
 import numpy as np
@@ -65,33 +67,77 @@ Progress = Callable[[int], None]
 
 @dataclass(frozen=True)
 class ParamRef:
-    """One parameter of the ``/plant`` or ``/controller`` section."""
+    """
+    One parameter of the ``/plant`` or ``/controller`` section, or one element of an array.
+
+    ``element`` (0-based) selects one element of a double array, written ``NAME_i``
+    (1-based, as the paper's k_1, k_2): ``gains_k_2`` is k_2.
+    """
 
     section: str
     spec: ParamSpec
+    element: int | None = None
 
     @property
     def name(self) -> str:
-        """Return the parameter name."""
+        """Return the parameter name in the file (the array's, for an element)."""
         return self.spec.name
 
     @property
+    def label(self) -> str:
+        """Return ``NAME`` or, for an element, ``NAME_i``."""
+        return self.name if self.element is None else f'{self.name}_{self.element + 1}'
+
+    @property
+    def kind(self) -> str:
+        """Return the value type (``double`` for an array element)."""
+        return self.spec.kind if self.element is None else 'double'
+
+    @property
     def qualified(self) -> str:
-        """Return ``/section.name``."""
-        return f'{self.section}.{self.name}'
+        """Return ``/section.label``."""
+        return f'{self.section}.{self.label}'
 
     @property
     def column(self) -> str:
-        """Return the CSV column name: the bare name unless it needs its section."""
-        if resolve_param(self.name, strict=False) == self:
-            return self.name
-        return f'{self.section[1:]}.{self.name}'
+        """Return the CSV column name: the bare label unless it needs its section."""
+        if resolve_param(self.label, strict=False) == self:
+            return self.label
+        return f'{self.section[1:]}.{self.label}'
+
+    def check(self, value: object) -> ParamValue:
+        """Return ``value`` validated against the schema, or raise ConfigError naming it."""
+        if self.element is None:
+            return self.spec.check(value, self.section)
+        element_spec = dataclasses.replace(self.spec, name=self.label, kind='double',
+                                           min_length=0)
+        return element_spec.check(value, self.section)
+
+    def overlaps(self, other: ParamRef) -> bool:
+        """Return True if both refer to the same value (an array and one of its elements)."""
+        return (self.section, self.name) == (other.section, other.name) and (
+            self.element is None or other.element is None or self.element == other.element)
+
+
+def _lookup(name: str, section: str | None) -> list[ParamRef]:
+    found = [ParamRef(sec, spec) for sec, specs in SECTIONS.items() for spec in specs
+             if spec.name == name and (section is None or sec == section)]
+    if found:
+        return found
+    match = re.fullmatch(r'(.+)_([0-9]+)', name)
+    if match and int(match.group(2)) >= 1:
+        return [ParamRef(sec, spec, int(match.group(2)) - 1)
+                for sec, specs in SECTIONS.items() for spec in specs
+                if spec.name == match.group(1) and spec.kind == 'double_array'
+                and (section is None or sec == section)]
+    return []
 
 
 def resolve_param(text: str, *, strict: bool = True) -> ParamRef | None:
     """
     Return the parameter named ``text`` (``NAME``, ``/plant.NAME``, ``controller.NAME``).
 
+    ``NAME_i`` names element i (1-based) of a double array, e.g. ``gains_k_1``.
     :raises ConfigError: naming ``text`` if it is unknown, ambiguous or not sweepable (only if
         ``strict``; otherwise return None).
     """
@@ -101,10 +147,9 @@ def resolve_param(text: str, *, strict: bool = True) -> ParamRef | None:
         for prefix in (sec + '.', sec[1:] + '.'):
             if name.startswith(prefix):
                 section, name = sec, name[len(prefix):]
-    found = [ParamRef(sec, spec) for sec, specs in SECTIONS.items() for spec in specs
-             if spec.name == name and (section is None or sec == section)]
+    found = _lookup(name, section)
     if len(found) > 1:
-        preferred = PREFERRED_SECTION.get(name)
+        preferred = PREFERRED_SECTION.get(found[0].name)
         found = [r for r in found if r.section == preferred]
         if not found:
             if not strict:
@@ -121,11 +166,10 @@ def resolve_param(text: str, *, strict: bool = True) -> ParamRef | None:
         raise ConfigError(f'unknown parameter {text!r}: not a /plant or /controller parameter '
                           f'(`hyst params` lists them){hint}')
     ref = found[0]
-    if ref.spec.kind not in SWEEPABLE_KINDS or (ref.spec.kind == 'string'
-                                               and ref.spec.choices is None):
+    if ref.kind not in SWEEPABLE_KINDS or (ref.kind == 'string' and ref.spec.choices is None):
         if not strict:
             return None
-        raise ConfigError(f'parameter {ref.qualified} ({ref.spec.kind}) cannot be swept')
+        raise ConfigError(f'parameter {ref.qualified} ({ref.kind}) cannot be swept')
     return ref
 
 
@@ -181,7 +225,7 @@ def _numbers(value: object, where: str) -> tuple[float, ...] | float:
 
 def _linspace(param: ParamRef, lo_text: str, hi_text: str, n_text: str, where: str
               ) -> list[object]:
-    kind = param.spec.kind
+    kind = param.kind
     if kind not in ('double', 'int', 'double_array'):
         raise ConfigError(f'{where}: {param.qualified} is a {kind} parameter; a range '
                           'LO:HI:N needs a number (use A|B|C for a list)')
@@ -245,7 +289,7 @@ def parse_axis(text: str) -> Axis:
     else:
         raise ConfigError(f'{where}: a range is LO:HI:N (three parts), got {len(colon)}')
     try:
-        values = tuple(param.spec.check(v, param.section) for v in raw)
+        values = tuple(param.check(v) for v in raw)
     except ConfigError as exc:
         raise ConfigError(f'{where}: {exc}') from None
     if len(set(values)) != len(values):
@@ -266,8 +310,11 @@ def parse_grid(specs: str | Sequence[str]) -> list[Axis]:
             if not part.strip():
                 raise ConfigError(f'grid {text!r}: empty axis')
             axis = parse_axis(part)
-            if any(a.param == axis.param for a in axes):
-                raise ConfigError(f'grid: parameter {axis.param.qualified} given twice')
+            for a in axes:
+                if a.param.overlaps(axis.param):
+                    raise ConfigError(f'grid: parameter {axis.param.qualified} given twice'
+                                      + ('' if a.param == axis.param else
+                                         f' (as {a.param.qualified})'))
             axes.append(axis)
     if not axes:
         raise ConfigError('grid: no axes')
@@ -284,7 +331,14 @@ def base_value(base: RunConfig, param: ParamRef) -> ParamValue:
     """Return the value of ``param`` in the base configuration."""
     section = base.plant if param.section == '/plant' else base.controller
     value: ParamValue = getattr(section, param.name)
-    return value
+    if param.element is None:
+        return value
+    assert isinstance(value, tuple)
+    if param.element >= len(value):
+        raise ConfigError(f'parameter {param.qualified}: {param.section}.{param.name} has '
+                          f'{len(value)} elements')
+    element: float = value[param.element]  # type: ignore[assignment]
+    return element
 
 
 def sample_points(base: RunConfig, n: int, seed: int, spread: float = 0.2,
@@ -305,10 +359,10 @@ def sample_points(base: RunConfig, n: int, seed: int, spread: float = 0.2,
     for name in names:
         ref = resolve_param(name)
         assert ref is not None
-        if ref.spec.kind not in ('double', 'double_array'):
-            raise ConfigError(f'parameter {ref.qualified} ({ref.spec.kind}) cannot be drawn '
+        if ref.kind not in ('double', 'double_array'):
+            raise ConfigError(f'parameter {ref.qualified} ({ref.kind}) cannot be drawn '
                               'at random; only double parameters')
-        if ref in refs:
+        if any(ref.overlaps(r) for r in refs):
             raise ConfigError(f'parameter {ref.qualified} given twice')
         refs.append(ref)
     sizes = [len(v) if isinstance(v := base_value(base, r), tuple) else 1 for r in refs]
@@ -352,9 +406,17 @@ def build_configs(base: RunConfig, points: Sequence[Mapping[ParamRef, ParamValue
     out = []
     for i, point in enumerate(points):
         run_sections = {k: dict(v) for k, v in sections.items()}
-        for ref, value in point.items():
-            run_sections[ref.section][ref.name] = _plain(value)
         try:
+            for ref, value in point.items():
+                if ref.element is None:
+                    run_sections[ref.section][ref.name] = _plain(value)
+                    continue
+                array = list(run_sections[ref.section][ref.name])
+                if ref.element >= len(array):
+                    raise ConfigError(f'parameter {ref.qualified}: {ref.section}.{ref.name} '
+                                      f'has {len(array)} elements')
+                array[ref.element] = value
+                run_sections[ref.section][ref.name] = array
             out.append(run_config_from_sections(run_sections, base.source))
         except ConfigError as exc:
             raise ConfigError(f'run {i} ({describe_point(point)}): {exc}') from None
@@ -482,7 +544,7 @@ def param_columns(points: Sequence[Mapping[ParamRef, ParamValue]]) -> list[tuple
             if ref in seen:
                 continue
             seen.add(ref)
-            if isinstance(value, tuple) and ref.spec.kind == 'double_array':
+            if isinstance(value, tuple) and ref.kind == 'double_array':
                 cols.extend((f'{ref.column}_{j + 1}', (ref, j)) for j in range(len(value)))
             else:
                 cols.append((ref.column, (ref, None)))

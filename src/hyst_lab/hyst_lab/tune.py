@@ -74,8 +74,8 @@ class Bound:
     def text(self) -> str:
         """Return the bound as ``NAME=LO:HI``."""
         if self.array:
-            return f'{self.param.name}={list(self.lo)}:{list(self.hi)}'.replace(' ', '')
-        return f'{self.param.name}={self.lo[0]}:{self.hi[0]}'
+            return f'{self.param.label}={list(self.lo)}:{list(self.hi)}'.replace(' ', '')
+        return f'{self.param.label}={self.lo[0]}:{self.hi[0]}'
 
 
 def default_bounds(base: RunConfig) -> list[Bound]:
@@ -126,13 +126,13 @@ def parse_bounds(specs: str | Sequence[str], base: RunConfig) -> list[Bound]:
             if ref.section != '/controller':
                 raise ConfigError(f'{where}: {ref.qualified} is a plant parameter; hyst tune '
                                   'searches controller parameters')
-            if ref.spec.kind not in ('double', 'double_array'):
-                raise ConfigError(f'{where}: {ref.qualified} is a {ref.spec.kind} parameter; '
+            if ref.kind not in ('double', 'double_array'):
+                raise ConfigError(f'{where}: {ref.qualified} is a {ref.kind} parameter; '
                                   'only double (array) parameters can be tuned')
-            if any(b.param == ref for b in out):
+            if any(b.param.overlaps(ref) for b in out):
                 raise ConfigError(f'{where}: {ref.qualified} given twice')
             lo, hi = (_num_list(e, where) for e in ends)
-            array = ref.spec.kind == 'double_array'
+            array = ref.kind == 'double_array'
             if array:
                 current = base_value(base, ref)
                 assert isinstance(current, tuple)
@@ -152,7 +152,8 @@ def parse_bounds(specs: str | Sequence[str], base: RunConfig) -> list[Bound]:
                     raise ConfigError(f'{where}: need LO < HI, got {a} and {b}')
             try:
                 for end in (lo_t, hi_t):
-                    ref.spec.check(list(end) if array else end[0], ref.section)
+                    ref.check(list(end) if array else end[0])
+                base_value(base, ref)  # an element beyond the array's length
             except ConfigError as exc:
                 raise ConfigError(f'{where}: {exc}') from None
             out.append(Bound(ref, lo_t, hi_t, array))
@@ -229,6 +230,7 @@ class TuneResult:
     wall_s: float
     message: str
     history: list[float] = field(default_factory=list)
+    params: dict[str, Any] = field(default_factory=dict)
 
     @property
     def feasible(self) -> bool:
@@ -236,9 +238,8 @@ class TuneResult:
         return self.objective < PENALTY
 
     def tuned_params(self) -> dict[str, Any]:
-        """Return the winning values as parameter-file entries (arrays as lists)."""
-        return {ref.name: list(v) if isinstance(v, tuple) else v
-                for ref, v in self.values.items()}
+        """Return the winning values as /controller parameter-file entries (arrays whole)."""
+        return dict(self.params)
 
 
 def tune(base: RunConfig, bounds: Sequence[Bound] | None = None, *,
@@ -328,10 +329,12 @@ def tune(base: RunConfig, bounds: Sequence[Bound] | None = None, *,
     else:
         values, metrics = best_exact, m_exact
     assert metrics is not None and m_start is not None
+    winner = build_configs(base, [values])[0].controller.to_params()
+    params = {name: winner[name] for name in dict.fromkeys(b.param.name for b in bounds)}
     return TuneResult(
         bounds, values, metrics, score(metrics), start_point, m_start, score(m_start), clipped,
         peak_torque_limit, t_end, seed, maxiter, popsize, int(res.nit), runs, wall,
-        str(res.message), history)
+        str(res.message), history, params)
 
 
 def _yaml_values(values: Mapping[str, ParamValue | list[float]]) -> dict[str, Any]:
@@ -358,7 +361,7 @@ def write_tuned_file(path: Path, result: TuneResult, base_file: Path | None = No
     ctrl.update(_yaml_values(result.tuned_params()))
     data = {key: {'ros__parameters': values} for key, values in sections.items()}
     m, s = result.metrics, result.start_metrics
-    start_text = ', '.join(f'{r.name} = {_plain(v)}' for r, v in result.start_values.items())
+    start_text = ', '.join(f'{r.label} = {_plain(v)}' for r, v in result.start_values.items())
     header = [
         f'# Controller tuned by `{command or "hyst tune"}`:',
         f'# differential evolution (seed {result.seed}, popsize {result.popsize}, maxiter '
@@ -400,7 +403,7 @@ def format_result(result: TuneResult) -> str:
     m, s = result.metrics, result.start_metrics
     rows = [['', 'tuned', 'start']]
     for ref in result.values:
-        rows.append([ref.name, str(_plain(result.values[ref])),
+        rows.append([ref.label, str(_plain(result.values[ref])),
                      str(_plain(result.start_values[ref]))])
     for key, label in (('rms_e1', 'rms e_1 [rad]'), ('max_abs_e1', 'max |e_1| [rad]'),
                        ('peak_abs_u', 'peak |u| [N m]'), ('peak_abs_v', 'peak |v|'),
