@@ -1,0 +1,675 @@
+"""
+Two hosts over a link that fails: the plant on one, the controller on the other.
+
+Two network namespaces joined by a veth pair stand for two machines (``netns.py``): host ``a``
+runs the plant and a recorder beside it, host ``b`` the controller (and, in real time, a second
+recorder beside the controller, the reference for what the controller published). DDS runs
+over the veth link only (a Fast DDS profile per namespace, written here, whitelists that
+namespace's veth address; static peers, no multicast); nothing leaves the namespaces.
+
+The link is cut (``ip link set down``) for ``CUT_S`` and restored:
+
+- real time: the controller's state timeout and the plant's watchdog fire within their bounds
+  (timeout + ``SLACK_S``), the controller publishes only the safe command and the plant holds
+  zero drive (constant torque) while the link is down, and after it returns the loop resumes
+  by itself (no restart) and converges again; each bag has every message its host published,
+  the other host's messages show the gap in their receive times and arrive after the link
+  returns (reliable QoS), none lost;
+- lockstep: the loop stops during the cut and resumes with no step skipped or doubled (the
+  bag's stamps are 0, dt, 2 dt, ...), and the commands equal the offline closed loop.
+
+Where the kernel has ``tc netem``: loss and delay on the link; lockstep delivers everything and
+gives the same commands bit for bit as the undisturbed run, real time stays bounded.
+
+Real-time runs use a 200 Hz loop (paper: 1 kHz) so that all processes keep their rate on a
+loaded 2-core machine; lockstep runs use the paper's 1 kHz (its speed does not matter).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
+import importlib.util
+import json
+import math
+import os
+from pathlib import Path
+import re
+import time
+from typing import Any
+
+import netns
+from netns import Host, HostProcess, VethPair
+import numpy as np
+import pytest
+import yaml
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+PACKAGES = ('hyst_node_common', 'hyst_sim', 'adaptive_ctrl', 'hyst_lab')
+SRC_DIRS = [REPO_ROOT / 'src' / p for p in PACKAGES]
+DEFAULT_PARAMS = REPO_ROOT / 'config' / 'paper.yaml'
+
+STATE_TOPIC = '/joint_states'
+COMMAND_TOPIC = '/effort_controller/commands'
+CTRL_STATE_TOPIC = '/controller/controller_state'
+CLOCK_TOPIC = '/clock'
+TOPIC_TYPES = {
+    STATE_TOPIC: 'sensor_msgs/msg/JointState',
+    COMMAND_TOPIC: 'std_msgs/msg/Float64MultiArray',
+    CTRL_STATE_TOPIC: 'std_msgs/msg/Float64MultiArray',
+    CLOCK_TOPIC: 'rosgraph_msgs/msg/Clock',
+}
+
+CUT_S = 1.5           # how long the link is down
+SLACK_S = 0.5         # allowance on every timing bound (a loaded 2-core machine)
+RESUME_S = 2.0        # the loop must have resumed this long after the link is back
+START_TIMEOUT_S = 30.0
+STOP_TIMEOUT_S = 10.0
+RT_RATE_HZ = 200.0
+RT_CUT_AT_S = 3.0     # real time: cut this long after the plant starts ...
+RT_STEPS = 1800       # ... of a 9 s run (the plant stops itself after RT_STEPS periods)
+LS_STEPS = 4000       # lockstep: 4 s of simulated time at 1 kHz
+LS_CUT_AT_SIM_S = 1.0  # lockstep: cut once the plant reports this simulated time
+NETEM_LOSS_PERCENT = 5.0
+NETEM_DELAY_MS = 5.0
+NETEM_LS_STEPS = 600
+TOL = 1e-9            # lockstep run vs offline closed loop (as tests/nodes)
+E1_CONVERGED_RAD = 0.3  # real time: |e_1| bound once the loop has converged again
+
+TIMEOUT = (
+    pytest.mark.timeout(240)
+    if importlib.util.find_spec('pytest_timeout') is not None
+    else pytest.mark.ros
+)
+pytestmark = [pytest.mark.ros, TIMEOUT]
+
+
+# -- fixtures ------------------------------------------------------------------------------
+@pytest.fixture
+def pair(request: pytest.FixtureRequest) -> Iterator[VethPair]:
+    """Yield a fresh veth pair between two namespaces; skip where namespaces are refused."""
+    reason = netns.unavailable_reason()
+    if reason is not None:
+        pytest.skip(reason)
+    netns.remove_stale_namespaces()
+    veth = VethPair()
+    request.addfinalizer(veth.destroy)  # even if create() fails half-way
+    veth.create()
+    yield veth
+
+
+def require_netem(veth: VethPair) -> None:
+    """Skip (with the kernel's reason) unless netem qdiscs can be put on the link."""
+    reason = veth.netem_unavailable_reason()
+    if reason is not None:
+        pytest.skip(reason)
+
+
+# -- logs ----------------------------------------------------------------------------------
+LOG_LINE = re.compile(r'^\[(\w+)\] \[(\d+(?:\.\d+)?)\] \[([^\]]+)\]: (.*)$')
+
+
+@dataclass(frozen=True)
+class LogLine:
+    """One rcutils console line: severity, wall time [s], logger name, message."""
+
+    severity: str
+    t: float
+    name: str
+    message: str
+
+
+def parse_log(text: str) -> list[LogLine]:
+    """Return the rcutils lines of a node's output (other lines are skipped)."""
+    out = []
+    for line in text.splitlines():
+        m = LOG_LINE.match(line.strip())
+        if m:
+            out.append(LogLine(m.group(1), float(m.group(2)), m.group(3), m.group(4)))
+    return out
+
+
+def events(lines: Sequence[LogLine], on: Callable[[str], bool],
+           off: Callable[[str], bool]) -> list[tuple[float, bool]]:
+    """Return (wall time, active) for every line that switches a condition on or off."""
+    out = []
+    for line in lines:
+        if on(line.message):
+            out.append((line.t, True))
+        elif off(line.message):
+            out.append((line.t, False))
+    return out
+
+
+def active_at(evs: Sequence[tuple[float, bool]], t: float) -> bool:
+    """Return whether the condition was on at wall time ``t`` (off before any event)."""
+    state = False
+    for te, on in evs:
+        if te > t:
+            break
+        state = on
+    return state
+
+
+def watchdog_trip(msg: str) -> bool:
+    """Match the plant's watchdog line (zero drive)."""
+    return 'watchdog' in msg and 'zero' in msg and 'releas' not in msg
+
+
+def watchdog_release(msg: str) -> bool:
+    """Match the plant's line when a valid command releases the watchdog."""
+    return 'watchdog' in msg and 'releas' in msg
+
+
+def controller_stale(msg: str) -> bool:
+    """Match the controller's state-timeout line (safe command)."""
+    return 'stale' in msg and 'safe command' in msg
+
+
+def controller_resumed(msg: str) -> bool:
+    """Match the controller's line when fresh state returns."""
+    return 'resumed' in msg or 'fresh state' in msg
+
+
+# -- bags ----------------------------------------------------------------------------------
+@dataclass
+class BagData:
+    """The recorded topics of one bag as arrays (log times in ns, wall clock)."""
+
+    path: Path
+    state_log: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    state_stamp: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    state: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))  # q, dq, effort u
+    cmd_log: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    cmd: list[tuple[float, ...]] = field(default_factory=list)
+    ctrl_log: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    ctrl_names: list[str] = field(default_factory=list)
+    ctrl: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    clock: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+
+    def ctrl_field(self, name: str) -> np.ndarray:
+        """Return one field of every controller_state row."""
+        return self.ctrl[:, self.ctrl_names.index(name)]
+
+    @property
+    def cmd_values(self) -> np.ndarray:
+        """Return the first value of every command (the nodes handle one joint)."""
+        return np.array([c[0] if c else math.nan for c in self.cmd])
+
+
+def read_bag(path: Path) -> BagData:
+    """Read a rosbag2 bag with rosbags (AnyReader, the Jazzy typestore)."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import get_typestore, Stores
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    rows: dict[str, list[Any]] = {t: [] for t in TOPIC_TYPES}
+    data = BagData(path)
+    with AnyReader([path], default_typestore=store) as reader:
+        for con, log_ns, raw in reader.messages():
+            if con.topic not in rows:
+                continue
+            msg = reader.deserialize(raw, con.msgtype)
+            if con.topic == STATE_TOPIC:
+                stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+                rows[con.topic].append((log_ns, stamp, msg.position[0], msg.velocity[0],
+                                        msg.effort[0]))
+            elif con.topic == COMMAND_TOPIC:
+                rows[con.topic].append((log_ns, tuple(float(x) for x in msg.data)))
+            elif con.topic == CTRL_STATE_TOPIC:
+                if not data.ctrl_names:
+                    data.ctrl_names = msg.layout.dim[0].label.split(',')
+                rows[con.topic].append((log_ns, [float(x) for x in msg.data]))
+            else:
+                rows[con.topic].append(msg.clock.sec * 1_000_000_000 + msg.clock.nanosec)
+    st = rows[STATE_TOPIC]
+    data.state_log = np.array([r[0] for r in st], dtype=np.int64)
+    data.state_stamp = np.array([r[1] for r in st], dtype=np.int64)
+    data.state = np.array([r[2:] for r in st], dtype=float).reshape(-1, 3)
+    data.cmd_log = np.array([r[0] for r in rows[COMMAND_TOPIC]], dtype=np.int64)
+    data.cmd = [r[1] for r in rows[COMMAND_TOPIC]]
+    data.ctrl_log = np.array([r[0] for r in rows[CTRL_STATE_TOPIC]], dtype=np.int64)
+    data.ctrl = np.array([r[1] for r in rows[CTRL_STATE_TOPIC]], dtype=float)
+    data.clock = np.array(rows[CLOCK_TOPIC], dtype=np.int64)
+    return data
+
+
+def ns(t_s: float) -> int:
+    """Return integer nanoseconds of a wall time in seconds."""
+    return int(round(t_s * 1e9))
+
+
+def in_window(log_ns: np.ndarray, t0: float, t1: float) -> np.ndarray:
+    """Return the mask of log times within [t0, t1] (wall seconds)."""
+    return (log_ns >= ns(t0)) & (log_ns <= ns(t1))
+
+
+# -- one run over the link -----------------------------------------------------------------
+@dataclass
+class LinkTimes:
+    """Wall times (time.time) of the run's events."""
+
+    plant_start: float = 0.0
+    cut: float = 0.0           # the link was down by then
+    restore_begin: float = 0.0  # still down until here
+    restore: float = 0.0       # up again, both ends with carrier
+    plant_exit: float = 0.0
+
+
+@dataclass
+class RunResult:
+    """What one run left: bags, logs, event times, configuration."""
+
+    bag_a: BagData
+    bag_b: BagData | None
+    logs: dict[str, list[LogLine]]
+    raw_logs: dict[str, str]
+    times: LinkTimes
+    params: dict[str, Any]
+
+
+def run_params(mode: str, steps: int, rate_hz: float | None, realtime_b_recorder: bool
+               ) -> dict[str, Any]:
+    """Return config/paper.yaml with the overrides of one run (and no recorder section)."""
+    params: dict[str, Any] = yaml.safe_load(DEFAULT_PARAMS.read_text())
+    plant = params['/plant']['ros__parameters']
+    ctrl = params['/controller']['ros__parameters']
+    realtime = mode == 'realtime'
+    recorders = 2 if realtime_b_recorder else 1
+    if rate_hz is not None:
+        plant['control_period_s'] = 1.0 / rate_hz
+        ctrl['control_rate_hz'] = rate_hz
+    # Lockstep: state subscribers = controller + recorder; /clock: the recorder records it.
+    # Real time: the plant starts when controller and recorders subscribe; the controller
+    # when the plant and the recorders subscribe to its commands and the recorders to its state.
+    plant.update(mode=mode, stop_after_steps=steps, wait_for_subscribers=1 + recorders,
+                 wait_for_clock_subscribers=0 if realtime else 1,
+                 progress_log_period_s=0.5 if realtime else 0.1)
+    ctrl.update(use_sim_time=not realtime, wait_for_subscribers=1 + recorders,
+                wait_for_state_subscribers=recorders)
+    return params
+
+
+def recorder_params(params: dict[str, Any], bag_dir: Path, topics: Sequence[str]
+                    ) -> dict[str, Any]:
+    """Return ``params`` with a /recorder section recording ``topics`` to ``bag_dir``."""
+    out = json.loads(json.dumps(params))
+    qos_depth = max(1000, int(params['/plant']['ros__parameters'].get('qos_depth', 1000)))
+    # Log time on the wall clock (no use_sim_time) in both modes: the bag shows the gap.
+    out['/recorder'] = {'ros__parameters': {
+        'output_dir': str(bag_dir),
+        'topics': [f'{t}:{TOPIC_TYPES[t]}' for t in topics],
+        'qos_depth': qos_depth,
+    }}
+    return out
+
+
+class TwoHostRun:
+    """Plant + recorder on host a, controller (+ recorder in real time) on host b."""
+
+    def __init__(self, veth: VethPair, tmp: Path, domain_id: int, tag: str) -> None:
+        """Prepare the run directory."""
+        self.veth = veth
+        self.dir = tmp / tag
+        self.dir.mkdir(parents=True)
+        self.domain_id = domain_id
+        self.procs: dict[str, HostProcess] = {}
+        self.times = LinkTimes()
+
+    def _env(self, host: Host) -> dict[str, str]:
+        profile = self.dir / f'fastdds_{host.netns}.xml'
+        if not profile.exists():
+            profile.write_text(host.fastdds_profile())
+        return netns.host_env(os.environ, profile, self.domain_id, SRC_DIRS)
+
+    def _start(self, host: Host, tag: str, module: str, params: dict[str, Any]) -> None:
+        path = self.dir / f'{tag}_params.yaml'
+        path.write_text(yaml.safe_dump(params, sort_keys=False))
+        self.procs[tag] = HostProcess(host, module, ['--ros-args', '--params-file', str(path)],
+                                      self._env(host), self.dir / f'{tag}.log', REPO_ROOT, tag)
+
+    def _outputs(self) -> str:
+        return '\n'.join(p.output() for p in self.procs.values())
+
+    def _check_alive(self, except_: Sequence[str] = ()) -> None:
+        for tag, p in self.procs.items():
+            if tag not in except_ and p.poll() is not None:
+                raise AssertionError(f'{tag} exited early with {p.poll()}\n{self._outputs()}')
+
+    def _wait_log(self, tag: str, predicate: Callable[[str], bool], timeout_s: float,
+                  what: str) -> None:
+        deadline = time.monotonic() + timeout_s
+        while not predicate(self.procs[tag].log()):
+            self._check_alive()
+            if time.monotonic() > deadline:
+                raise AssertionError(f'timed out after {timeout_s} s waiting for {what}\n'
+                                     + self._outputs())
+            time.sleep(0.005)
+
+    def run(self, mode: str, steps: int, rate_hz: float | None,
+            cut_when: Callable[[TwoHostRun], bool] | None, timeout_s: float) -> RunResult:
+        """
+        Run ``steps`` periods; cut the link for ``CUT_S`` once ``cut_when(self)`` is true.
+
+        The plant stops by itself after ``steps``; then the controller and the recorders are
+        stopped with SIGINT (recorders last) and the bags are read.
+        """
+        realtime = mode == 'realtime'
+        params = run_params(mode, steps, rate_hz, realtime_b_recorder=realtime)
+        a, b = self.veth.a, self.veth.b
+        topics_a = [STATE_TOPIC, COMMAND_TOPIC, CTRL_STATE_TOPIC] + ([] if realtime
+                                                                     else [CLOCK_TOPIC])
+        try:
+            self._start(a, 'recorder_a', 'hyst_lab.recorder_node',
+                        recorder_params(params, self.dir / 'bag_a', topics_a))
+            if realtime:
+                self._start(b, 'recorder_b', 'hyst_lab.recorder_node',
+                            recorder_params(params, self.dir / 'bag_b',
+                                            [STATE_TOPIC, COMMAND_TOPIC, CTRL_STATE_TOPIC]))
+            self._start(b, 'controller', 'adaptive_ctrl.controller_node', params)
+            self._start(a, 'plant', 'hyst_sim.plant_node', params)
+            started = 'integrating on a wall' if realtime else 'publishing t = 0'
+            self._wait_log('plant', lambda text: started in text, START_TIMEOUT_S,
+                           'the plant to start (discovery over the veth link)')
+            self.times.plant_start = time.time()
+            deadline = time.monotonic() + timeout_s
+            plant = self.procs['plant']
+            while plant.poll() is None:
+                self._check_alive(except_=('plant',))
+                if time.monotonic() > deadline:
+                    raise AssertionError(f'run did not finish within {timeout_s} s\n'
+                                         + self._outputs())
+                if cut_when is not None and not self.times.cut and cut_when(self):
+                    self.times.cut = self.veth.cut()
+                if self.times.cut and not self.times.restore and \
+                        time.time() >= self.times.cut + CUT_S:
+                    self.times.restore_begin = time.time()
+                    self.times.restore = self.veth.restore()
+                time.sleep(0.002)
+            self.times.plant_exit = time.time()
+            if self.times.cut and not self.times.restore:
+                self.times.restore_begin = time.time()
+                self.times.restore = self.veth.restore()
+            assert plant.poll() == 0, f'plant exit code {plant.poll()}\n{self._outputs()}'
+            if cut_when is not None:
+                assert self.times.cut and self.times.restore_begin < self.times.plant_exit, (
+                    'the run ended before the link came back: the cut was not mid-run\n'
+                    + self._outputs())
+            time.sleep(0.3)  # the controller's last commands reach the recorders
+            codes = {'controller': self.procs['controller'].interrupt(STOP_TIMEOUT_S)}
+            time.sleep(0.3)
+            for tag in ('recorder_a', 'recorder_b'):
+                if tag in self.procs:
+                    codes[tag] = self.procs[tag].interrupt(STOP_TIMEOUT_S)
+            assert all(c == 0 for c in codes.values()), f'exit codes {codes}\n' + self._outputs()
+        finally:
+            for p in self.procs.values():
+                p.kill()
+        raw = {tag: p.log() for tag, p in self.procs.items()}
+        for tag, text in raw.items():
+            assert 'Traceback' not in text, f'{tag} raised\n{text[-4000:]}'
+        return RunResult(
+            bag_a=read_bag(self.dir / 'bag_a'),
+            bag_b=read_bag(self.dir / 'bag_b') if realtime else None,
+            logs={tag: parse_log(text) for tag, text in raw.items()},
+            raw_logs=raw, times=self.times, params=params)
+
+    # -- cut triggers ---------------------------------------------------------------------
+    @staticmethod
+    def after_wall(seconds: float) -> Callable[[TwoHostRun], bool]:
+        """Cut ``seconds`` after the plant started."""
+        return lambda run: time.time() >= run.times.plant_start + seconds
+
+    @staticmethod
+    def at_sim_time(t_s: float) -> Callable[[TwoHostRun], bool]:
+        """Cut once the plant's progress log reports simulated time ``t_s``."""
+        def due(run: TwoHostRun) -> bool:
+            marks = re.findall(r'sim time (\d+\.\d+) s', run.procs['plant'].log())
+            return bool(marks) and float(marks[-1]) >= t_s
+        return due
+
+
+# -- checks shared by the tests ------------------------------------------------------------
+def assert_same_stream(name: str, local: Sequence[Any], remote: Sequence[Any]) -> None:
+    """Assert the other host's bag has every message, in order (first difference named)."""
+    if list(local) == list(remote):
+        return
+    n = min(len(local), len(remote))
+    first = next((i for i in range(n) if local[i] != remote[i]), n)
+    raise AssertionError(
+        f'{name}: the bag across the link differs from the one beside the publisher: '
+        f'{len(local)} vs {len(remote)} messages, first difference at index {first}')
+
+
+def assert_lockstep_complete(bag: BagData, steps: int, dt_ns: int) -> None:
+    """Assert stamps 0, dt, ..., steps dt exactly once each (states, clock, controller)."""
+    expected = np.arange(steps + 1, dtype=np.int64) * dt_ns
+    stamps = bag.state_stamp
+    diffs = np.diff(stamps)
+    assert np.array_equal(stamps, expected), (
+        f'joint_states stamps are not 0..{steps} x dt: {len(stamps)} messages, '
+        f'{int(np.sum(diffs == 0))} doubled, {int(np.sum(diffs > dt_ns))} gaps')
+    assert np.array_equal(bag.clock, expected), (
+        f'/clock is not 0..{steps} x dt ({len(bag.clock)} messages)')
+    t_ctrl = bag.ctrl_field('time_s')
+    n = len(t_ctrl)
+    assert n >= steps, f'{n} controller_state messages for {steps} steps'
+    assert np.array_equal(t_ctrl, np.arange(n, dtype=np.int64) * dt_ns / 1e9), (
+        'controller_state time_s skips or repeats a step')
+    assert len(bag.cmd) >= steps, f'{len(bag.cmd)} commands for {steps} steps'
+
+
+def offline_commands(params: dict[str, Any], steps: int) -> np.ndarray:
+    """Return the offline closed loop's commands v for the run's parameters (no ROS)."""
+    from hyst_lab.params import run_config_from_sections
+    from hyst_lab.simulate import simulate
+
+    sections = {k: dict(v['ros__parameters']) for k, v in params.items()
+                if k in ('/plant', '/controller', '/experiment')}
+    for section in sections.values():
+        section.pop('use_sim_time', None)  # a ROS parameter of the node, not of the config
+    cfg = run_config_from_sections(sections, 'two-host run')
+    dt_s = cfg.plant.control_period_ns / 1e9
+    ref = simulate(cfg, t_end_s=steps * dt_s)
+    assert ref.completed and len(ref.v) == steps, ref.note
+    return np.asarray(ref.v)
+
+
+def backlash_zero(params: dict[str, Any], u0: float, v0: float) -> float:
+    """Return the torque after the hysteresis input moves from ``v0`` to 0 (watchdog)."""
+    from hyst_sim.hysteresis import backlash_map, HysteresisParams
+
+    p = params['/plant']['ros__parameters']
+    hp = HysteresisParams(m=float(p['hysteresis_m']), gamma=float(p['hysteresis_gamma']),
+                          c=float(p['hysteresis_c']))
+    return backlash_map(hp, u0, v0, 0.0)
+
+
+# -- real time -----------------------------------------------------------------------------
+def test_realtime_link_cut(pair: VethPair, tmp_path: Path, ros_domain_id: int) -> None:
+    run = TwoHostRun(pair, tmp_path, ros_domain_id, 'realtime_cut')
+    res = run.run('realtime', RT_STEPS, RT_RATE_HZ, TwoHostRun.after_wall(RT_CUT_AT_S),
+                  timeout_s=RT_STEPS / RT_RATE_HZ + 30.0)
+    t = res.times
+    a, b = res.bag_a, res.bag_b
+    assert b is not None
+    plant_p = res.params['/plant']['ros__parameters']
+    ctrl_p = res.params['/controller']['ros__parameters']
+    cmd_timeout = float(plant_p['command_timeout_s'])
+    state_timeout = float(ctrl_p['state_timeout_s'])
+    safe = float(ctrl_p['safe_command'])
+
+    # Timeouts fire within their bounds and hold until the link is back.
+    trips = events(res.logs['plant'], watchdog_trip, watchdog_release)
+    stale = events(res.logs['controller'], controller_stale, controller_resumed)
+    wd_bound, stale_bound = t.cut + cmd_timeout + SLACK_S, t.cut + state_timeout + SLACK_S
+    assert active_at(trips, wd_bound), (
+        f'plant watchdog not active {cmd_timeout} + {SLACK_S} s after the cut: {trips}')
+    assert active_at(stale, stale_bound), (
+        f'controller not stale {state_timeout} + {SLACK_S} s after the cut: {stale}')
+    assert not [e for e in trips if wd_bound <= e[0] <= t.restore_begin and not e[1]], (
+        f'watchdog released while the link was down: {trips}')
+    assert not [e for e in stale if stale_bound <= e[0] <= t.restore_begin and not e[1]], (
+        f'controller resumed while the link was down: {stale}')
+    # ... and clear by themselves once it is back (no restart).
+    released = [te for te, on in trips if not on and t.restore_begin <= te]
+    resumed = [te for te, on in stale if not on and t.restore_begin <= te]
+    assert released and released[0] <= t.restore + RESUME_S, f'watchdog not released: {trips}'
+    assert resumed and resumed[0] <= t.restore + RESUME_S, f'controller not resumed: {stale}'
+    first_trip = min((te for te, on in trips if on and te >= t.cut - SLACK_S), default=math.nan)
+    first_stale = min((te for te, on in stale if on and te >= t.cut - SLACK_S), default=math.nan)
+
+    # Each bag has every message its host published (local, no link in between); the bag
+    # across the link has them all too, in order: reliable QoS delivered what the cut held up.
+    states_a = [tuple(r) for r in np.column_stack([a.state_stamp, a.state])]
+    states_b = [tuple(r) for r in np.column_stack([b.state_stamp, b.state])]
+    assert_same_stream(STATE_TOPIC, states_a, states_b)
+    n_cmd = int(np.sum(b.cmd_log <= ns(t.plant_exit)))  # the controller ran on after the plant
+    assert_same_stream(COMMAND_TOPIC, b.cmd[:n_cmd], a.cmd[:n_cmd])
+    n_ctrl = int(np.sum(b.ctrl_log <= ns(t.plant_exit)))
+    assert_same_stream(CTRL_STATE_TOPIC, [tuple(r) for r in b.ctrl[:n_ctrl]],
+                       [tuple(r) for r in a.ctrl[:n_ctrl]])
+    assert np.all(np.diff(a.state_stamp) > 0), 'joint_states stamps not increasing'
+    # The plant kept its rate throughout (also while the link was down).
+    gaps_ms = np.diff(a.state_stamp) / 1e6
+    assert gaps_ms.max() < 1e3 * SLACK_S, f'the plant paused {gaps_ms.max():.0f} ms'
+    t_run = (a.state_stamp[-1] - a.state_stamp[0]) / 1e9
+    assert t_run >= RT_STEPS / RT_RATE_HZ - SLACK_S, f'{RT_STEPS} periods in {t_run:.2f} s'
+
+    # The gap: nothing crossed the link while it was down; what was published meanwhile
+    # arrived after it came back.
+    down0, down1 = t.cut + SLACK_S / 10, t.restore_begin
+    for name, log_remote in ((STATE_TOPIC, b.state_log), (COMMAND_TOPIC, a.cmd_log),
+                             (CTRL_STATE_TOPIC, a.ctrl_log)):
+        crossed = int(np.sum(in_window(log_remote, down0, down1)))
+        assert crossed == 0, f'{name}: {crossed} messages received across a cut link'
+    held_states = in_window(a.state_log, down0, down1)
+    assert held_states.sum() > 0.5 * RT_RATE_HZ * (down1 - down0)
+    assert np.all(b.state_log[:len(a.state_log)][held_states] >= ns(t.restore_begin))
+    held_cmds = in_window(b.cmd_log[:n_cmd], down0, down1)
+    assert held_cmds.sum() > 0, 'the controller published nothing while the link was down'
+    assert np.all(a.cmd_log[:n_cmd][held_cmds] >= ns(t.restore_begin))
+
+    # Safe behaviour during the cut: the controller publishes only the safe command and
+    # steps no control law; the plant holds zero drive (v = 0: the torque stays constant at
+    # the value the hysteresis gives for v -> 0 from the last command).
+    safe_window = in_window(b.cmd_log, stale_bound, t.restore_begin)
+    assert safe_window.sum() > 0
+    assert {c for c, m in zip(b.cmd, safe_window) if m} == {(safe,)}, (
+        'controller published other than the safe command while its state was stale')
+    assert int(np.sum(in_window(b.ctrl_log, stale_bound, t.restore_begin))) == 0
+    zero_drive = in_window(a.state_stamp, wd_bound, t.restore_begin)
+    u_cut = a.state[zero_drive, 2]
+    assert len(u_cut) > 0.5 * RT_RATE_HZ * (t.restore_begin - wd_bound)
+    assert np.all(u_cut == u_cut[0]), 'the torque changed while the watchdog held zero drive'
+    before = (a.state_stamp < ns(wd_bound)) & (a.state_stamp >= ns(t.cut - SLACK_S))
+    u_before = np.unique(a.state[before, 2])
+    near_cut = (a.cmd_log >= ns(t.cut - 2 * SLACK_S)) & (a.cmd_log <= ns(t.restore + RESUME_S))
+    candidates = {c[0] for c, m in zip(a.cmd, near_cut) if m}
+    assert any(math.isclose(backlash_zero(res.params, u0, v0), u_cut[0], rel_tol=1e-9,
+                            abs_tol=1e-12) for u0 in u_before for v0 in candidates), (
+        f'torque {u_cut[0]} during the cut is not the hysteresis output for v = 0')
+
+    # After the link is back: new commands reach the plant, the controller steps again, the
+    # loop converges again (real time: the reference runs on; e_1 was ~0.6 rad after the cut).
+    after = a.state_stamp >= ns(t.restore + RESUME_S)
+    assert len(np.unique(a.state[after, 2])) > 0.5 * RT_RATE_HZ, 'the torque no longer varies'
+    ctrl_after = a.ctrl_log >= ns(t.restore + RESUME_S)
+    assert ctrl_after.sum() > 0.5 * RT_RATE_HZ, 'the controller did not step after the cut'
+    e1 = a.ctrl_field('e_1')
+    late = a.ctrl_log >= ns(t.plant_exit - 2.0)
+    assert np.all(np.isfinite(e1)) and late.sum() > 0
+    e1_late = float(np.max(np.abs(e1[late])))
+    e1_after_cut = float(np.max(np.abs(e1[a.ctrl_log >= ns(t.restore)])))
+    assert e1_late < E1_CONVERGED_RAD, f'|e_1| = {e1_late:.3g} rad at the end: not converged'
+
+    late_ms = (a.cmd_log[:n_cmd] - b.cmd_log[:n_cmd]) / 1e6
+    print(json.dumps({
+        'realtime_rate_hz': RT_RATE_HZ, 'cut_s': round(t.restore_begin - t.cut, 3),
+        'watchdog_after_cut_s': round(first_trip - t.cut, 3),
+        'stale_after_cut_s': round(first_stale - t.cut, 3),
+        'watchdog_released_after_restore_s': round(released[0] - t.restore, 3),
+        'controller_resumed_after_restore_s': round(resumed[0] - t.restore, 3),
+        'joint_states': len(a.state_stamp), 'commands': n_cmd, 'controller_states': n_ctrl,
+        'commands_delivered_late': int(np.sum(late_ms > 1e3 * SLACK_S)),
+        'max_command_delay_s': round(float(late_ms.max()) / 1e3, 3),
+        'watchdog_trips': sum(1 for _, on in trips if on),
+        'max_abs_e1_after_cut': round(e1_after_cut, 3), 'max_abs_e1_last_2s': round(e1_late, 4),
+    }))
+
+
+def test_realtime_netem_stays_bounded(pair: VethPair, tmp_path: Path,
+                                      ros_domain_id: int) -> None:
+    require_netem(pair)
+    pair.set_netem(NETEM_LOSS_PERCENT, NETEM_DELAY_MS)
+    steps = int(6 * RT_RATE_HZ)
+    res = TwoHostRun(pair, tmp_path, ros_domain_id, 'realtime_netem').run(
+        'realtime', steps, RT_RATE_HZ, None, timeout_s=steps / RT_RATE_HZ + 30.0)
+    a = res.bag_a
+    assert res.bag_b is not None
+    e1 = a.ctrl_field('e_1')
+    assert np.all(np.isfinite(e1)) and np.all(np.isfinite(a.state))
+    settled = a.ctrl_log >= ns(res.times.plant_start + 2.0)
+    assert settled.sum() > RT_RATE_HZ, 'the controller hardly stepped'
+    e1_max = float(np.max(np.abs(e1[settled])))
+    assert e1_max < E1_CONVERGED_RAD, f'|e_1| up to {e1_max:.3g} rad with {pair.netem}'
+    n_cmd = int(np.sum(res.bag_b.cmd_log <= ns(res.times.plant_exit)))
+    assert_same_stream(COMMAND_TOPIC, res.bag_b.cmd[:n_cmd], a.cmd[:n_cmd])
+    print(json.dumps({'netem': pair.netem, 'max_abs_e1_after_2s': e1_max,
+                      'commands': n_cmd, 'joint_states': len(a.state_stamp)}))
+
+
+# -- lockstep ------------------------------------------------------------------------------
+def test_lockstep_link_cut(pair: VethPair, tmp_path: Path, ros_domain_id: int) -> None:
+    run = TwoHostRun(pair, tmp_path, ros_domain_id, 'lockstep_cut')
+    res = run.run('lockstep', LS_STEPS, None, TwoHostRun.at_sim_time(LS_CUT_AT_SIM_S),
+                  timeout_s=120.0)
+    t, a = res.times, res.bag_a
+    dt_ns = ns(float(res.params['/plant']['ros__parameters']['control_period_s']))
+    assert_lockstep_complete(a, LS_STEPS, dt_ns)
+
+    # The loop stood still while the link was down (wall-clock log times of the bag) ...
+    down = in_window(a.state_log, t.cut + SLACK_S, t.restore_begin)
+    assert down.sum() == 0, f'{down.sum()} steps taken while the link was down'
+    before = int(np.sum(a.state_log < ns(t.cut)))
+    after = int(np.sum(a.state_log > ns(t.restore_begin)))
+    assert 0 < before and after > 0 and before + after <= LS_STEPS + 1
+    gap_s = float(np.max(np.diff(a.state_log))) / 1e9
+    assert gap_s >= CUT_S - SLACK_S, f'largest pause {gap_s:.2f} s for a {CUT_S} s cut'
+    # ... and then took every remaining step exactly once, with the offline loop's commands.
+    v = a.cmd_values[:LS_STEPS]
+    v_ref = offline_commands(res.params, LS_STEPS)
+    max_diff = float(np.max(np.abs(v - v_ref)))
+    assert max_diff <= TOL, f'commands differ from the offline closed loop by {max_diff}'
+    resumed_at = a.state_log[a.state_log > ns(t.restore_begin)][0] / 1e9
+    assert resumed_at <= t.restore + RESUME_S, 'the loop did not resume after the link came back'
+    wall = (a.state_log[-1] - a.state_log[0]) / 1e9
+    print(json.dumps({
+        'steps': LS_STEPS, 'cut_at_step': before - 1, 'pause_s': round(gap_s, 3),
+        'resumed_after_restore_s': round(resumed_at - t.restore, 3),
+        'wall_s': round(wall, 2), 'steps_per_s_outside_cut': round(LS_STEPS / (wall - gap_s)),
+        'max_abs_v_minus_offline': max_diff, 'bit_identical': bool(np.array_equal(v, v_ref)),
+    }))
+
+
+def test_lockstep_netem_delivers_everything(pair: VethPair, tmp_path: Path,
+                                            ros_domain_id: int) -> None:
+    require_netem(pair)
+    clean = TwoHostRun(pair, tmp_path, ros_domain_id, 'lockstep_clean').run(
+        'lockstep', NETEM_LS_STEPS, None, None, timeout_s=120.0)
+    pair.set_netem(NETEM_LOSS_PERCENT, NETEM_DELAY_MS)
+    lossy = TwoHostRun(pair, tmp_path, ros_domain_id, 'lockstep_netem').run(
+        'lockstep', NETEM_LS_STEPS, None, None, timeout_s=180.0)
+    dt_ns = ns(float(clean.params['/plant']['ros__parameters']['control_period_s']))
+    for res in (clean, lossy):
+        assert_lockstep_complete(res.bag_a, NETEM_LS_STEPS, dt_ns)
+    v_clean = clean.bag_a.cmd_values[:NETEM_LS_STEPS]
+    v_lossy = lossy.bag_a.cmd_values[:NETEM_LS_STEPS]
+    assert np.array_equal(v_clean, v_lossy), (
+        f'commands with {pair.netem} differ from the undisturbed run')
+    assert np.array_equal(clean.bag_a.state, lossy.bag_a.state)
+    v_ref = offline_commands(clean.params, NETEM_LS_STEPS)
+    assert float(np.max(np.abs(v_clean - v_ref))) <= TOL
+    walls = [float(r.bag_a.state_log[-1] - r.bag_a.state_log[0]) / 1e9 for r in (clean, lossy)]
+    print(json.dumps({'netem': pair.netem, 'steps': NETEM_LS_STEPS,
+                      'wall_clean_s': round(walls[0], 2), 'wall_netem_s': round(walls[1], 2)}))
