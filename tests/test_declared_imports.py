@@ -8,7 +8,7 @@ ones of ros/rosdistro ``rosdep/python.yaml``; ROS packages are keyed by their ow
 
 from __future__ import annotations
 
-from import_scan import PACKAGES, read_package_xml, third_party_imports
+from import_scan import ImportSite, PACKAGES, read_package_xml, third_party_imports
 import pytest
 
 # Python module -> rosdep key (ros/rosdistro rosdep/python.yaml).
@@ -42,6 +42,13 @@ ROS_PACKAGES = {
 }
 # Modules with no rosdep key at all: the package.xml names the PyPI requirement in a comment.
 NO_ROSDEP_KEY = {'dask': 'dask[distributed]', 'distributed': 'dask[distributed]'}
+# Imports that are genuinely optional: only inside functions, guarded (ImportError handled or a
+# clear error raised). They need no key; the reason says why.
+OPTIONAL_IMPORTS = {
+    'hyst_lab': {
+        'zstandard': 'bag.py catches ZstdError where zstandard is installed (mcap requires it)',
+    },
+}
 # Keys declared ahead of the code that imports them (kernels, node benchmarks, progress bars,
 # sweeps and tuning are being added). Remove a key here once its import has landed.
 DECLARED_AHEAD = {
@@ -67,13 +74,22 @@ def rosdep_key(module: str) -> str | None:
     return PYTHON_KEYS.get(module)
 
 
-def _unknown(found: dict[str, list[object]]) -> list[str]:
+def _unknown(found: dict[str, list[ImportSite]]) -> list[str]:
     return sorted(m for m in found if rosdep_key(m) is None and m not in NO_ROSDEP_KEY)
+
+
+def required_imports(pkg: str) -> dict[str, list[ImportSite]]:
+    """Return the imports of ``src/<pkg>/<pkg>`` less the optional ones (checked lazy)."""
+    found = third_party_imports(pkg, pkg)
+    for module in OPTIONAL_IMPORTS.get(pkg, {}).keys() & found.keys():
+        eager = [s.where() for s in found.pop(module) if not s.lazy]
+        assert not eager, f'optional import {module} runs at module import: {eager}'
+    return found
 
 
 @pytest.mark.parametrize('pkg', PACKAGES)
 def test_every_import_is_declared(pkg: str) -> None:
-    found = third_party_imports(pkg, pkg)
+    found = required_imports(pkg)
     assert not _unknown(found), (
         f'{pkg} imports modules with no known rosdep key: {_unknown(found)}; look the key up '
         'in ros/rosdistro rosdep/python.yaml and add it to PYTHON_KEYS'
@@ -95,7 +111,7 @@ def test_every_import_is_declared(pkg: str) -> None:
 @pytest.mark.parametrize('pkg', PACKAGES)
 def test_every_declared_dependency_is_used(pkg: str) -> None:
     xml = read_package_xml(pkg)
-    used = {rosdep_key(m) for m in third_party_imports(pkg, pkg)}
+    used = {rosdep_key(m) for m in required_imports(pkg)}
     unused = xml.exec_depends - used - DECLARED_AHEAD[pkg] - USED_BY_NAME[pkg]
     assert not unused, f'{pkg}/package.xml declares <exec_depend> it does not import: {unused}'
 
