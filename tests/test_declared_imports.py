@@ -49,14 +49,6 @@ OPTIONAL_IMPORTS = {
         'zstandard': 'bag.py catches ZstdError where zstandard is installed (mcap requires it)',
     },
 }
-# Keys declared ahead of the code that imports them (kernels, node benchmarks, progress bars,
-# sweeps and tuning are being added). Remove a key here once its import has landed.
-DECLARED_AHEAD = {
-    'hyst_node_common': {'std_msgs', 'sensor_msgs'},
-    'hyst_sim': {'python3-numba'},
-    'adaptive_ctrl': {'python3-numba'},
-    'hyst_lab': {'python3-numba', 'python3-tqdm', 'python3-scipy'},
-}
 # Keys used without an import statement: the recorder and ``hyst replay`` import the recorded
 # message types by name (importlib) and read their .msg files from the packages' share/.
 USED_BY_NAME = {
@@ -112,7 +104,7 @@ def test_every_import_is_declared(pkg: str) -> None:
 def test_every_declared_dependency_is_used(pkg: str) -> None:
     xml = read_package_xml(pkg)
     used = {rosdep_key(m) for m in required_imports(pkg)}
-    unused = xml.exec_depends - used - DECLARED_AHEAD[pkg] - USED_BY_NAME[pkg]
+    unused = xml.exec_depends - used - USED_BY_NAME[pkg]
     assert not unused, f'{pkg}/package.xml declares <exec_depend> it does not import: {unused}'
 
 
@@ -132,11 +124,6 @@ def test_test_imports_are_declared(pkg: str) -> None:
     test_keys = {rosdep_key(m) for m in found}
     unused = xml.test_depends - test_keys
     assert not unused, f'{pkg}/package.xml declares <test_depend> no test uses: {unused}'
-
-
-def test_keys_declared_ahead_are_declared() -> None:
-    for pkg, keys in DECLARED_AHEAD.items():
-        assert keys <= read_package_xml(pkg).exec_depends, pkg
 
 
 def test_the_scan_sees_lazy_and_optional_imports() -> None:
