@@ -46,6 +46,16 @@ def ref(name: str) -> sweep.ParamRef:
     return found
 
 
+def batch_member_metrics(cfgs: list[RunConfig], t_end: float) -> list[dict[str, object]]:
+    """Return compute_metrics of each member of one simulate_batch call (full signals)."""
+    try:
+        from hyst_lab.fastsim import simulate_batch
+    except ImportError:
+        return [single_run_metrics(cfg, t_end) for cfg in cfgs]
+    return [sweep.run_metrics(cfg, run, t_end)
+            for cfg, run in zip(cfgs, simulate_batch(cfgs, t_end))]
+
+
 def single_run_metrics(cfg: RunConfig, t_end: float) -> dict[str, object]:
     """Return one run's metrics on its own: the kernel's single run, else the reference loop."""
     try:
@@ -195,8 +205,10 @@ def test_mixed_batch_rows_equal_single_runs(base: RunConfig) -> None:
                               cfg.experiment.signal_bound, T_END)
         for key in ('rms_e1', 'max_abs_e1', 'iae_e1', 'peak_abs_u', 'theta_hat_max'):
             assert got[key] == pytest.approx(ref[key], rel=1e-9, abs=1e-12), key
-    # One batch call for everything gives the same numbers as chunks of two.
+    # One batch call for everything gives the same numbers as chunks of two, and as the
+    # metrics of the full signals of one simulate_batch call.
     assert sweep.evaluate(cfgs, T_END, chunk_size=len(cfgs)) == batch
+    assert batch_member_metrics(cfgs, T_END) == batch
 
 
 def test_progress_counts_every_run(base: RunConfig) -> None:

@@ -42,7 +42,9 @@ def test_parse_bounds_known_answers(base: RunConfig) -> None:
     assert (b[1].lo, b[1].hi, b[1].array) == ((0.5,), (10.0,), False)
     # A scalar range for an array applies to every element.
     assert tune.parse_bounds('gains_a=0.1:5', base)[0].lo == (0.1, 0.1)
-    assert tune.default_bounds(base)[0].text() == 'gains_k=[2.0,2.0]:[40.0,40.0]'
+    assert [b.text() for b in tune.default_bounds(base)] == [
+        'gains_k=[2.0,2.0]:[40.0,40.0]', 'gains_a=[0.1,0.1]:[10.0,10.0]',
+        'adaptation_rho=0.05:5.0', 'adaptation_beta=0.1:20.0']
 
 
 @pytest.mark.parametrize(('spec', 'expected'), [
@@ -79,8 +81,9 @@ def test_objective_orders_feasible_before_infeasible() -> None:
 def test_tiny_tune_is_deterministic_within_the_limit_and_no_worse(
         base: RunConfig, short_config: Path, tmp_path: Path) -> None:
     limit = 20.0  # the paper's gains give 22.17 N m: the start is over the limit
-    first = tune.tune(base, peak_torque_limit=limit, **TINY)
-    second = tune.tune(base, peak_torque_limit=limit, **TINY)
+    k_only = tune.parse_bounds('gains_k=2:40', base)
+    first = tune.tune(base, k_only, peak_torque_limit=limit, **TINY)
+    second = tune.tune(base, k_only, peak_torque_limit=limit, **TINY)
     assert first.values == second.values and first.metrics == second.metrics
     assert first.history == second.history and first.runs == second.runs
     assert first.runs == 3 * 2 * (first.generations + 1) + 3
@@ -88,20 +91,25 @@ def test_tiny_tune_is_deterministic_within_the_limit_and_no_worse(
     assert first.metrics['bounded'] and first.metrics['peak_abs_u'] <= limit
     assert first.objective <= first.start_objective
     assert not tune.feasible(first.start_metrics, limit)
-    # A limit the paper's gains meet: the tuned rms e_1 is at most theirs.
+    # A limit the paper's gains meet, every design constant searched (the default): the
+    # tuned rms e_1 is at most theirs.
     loose = tune.tune(base, peak_torque_limit=30.0, **TINY)
     assert loose.feasible and loose.metrics['peak_abs_u'] <= 30.0
     assert loose.metrics['rms_e1'] <= loose.start_metrics['rms_e1']
-    k = loose.values[tune.default_bounds(base)[0].param]
+    assert loose.values == tune.tune(base, peak_torque_limit=30.0, **TINY).values
+    k = loose.values[k_only[0].param]
     assert isinstance(k, tuple) and all(2.0 <= v <= 40.0 for v in k)
+    assert set(loose.params) == {'gains_k', 'gains_a', 'adaptation_rho', 'adaptation_beta'}
 
     out = tune.write_tuned_file(tmp_path / 'tuned.yaml', loose, short_config, 'hyst tune x')
     data = yaml.safe_load(out.read_text())
-    assert data['/controller']['ros__parameters'] == {'gains_k': list(k)}
+    assert data['/controller']['ros__parameters'] == loose.params
+    assert loose.params['gains_k'] == list(k)
     assert data['/experiment']['ros__parameters']['t_end_s'] == 2.0  # the base file's sections
     cfg = load_run_config(out)
     assert cfg.controller.gains_k == k
-    assert cfg.controller.adaptation_rho == base.controller.adaptation_rho
+    assert cfg.controller.adaptation_beta == loose.params['adaptation_beta']
+    assert cfg.controller.control_gains_g == base.controller.control_gains_g
     # The file reproduces the reported metrics.
     assert sweep.evaluate([cfg], 2.0) == [loose.metrics]
     assert out.read_text().startswith('# Controller tuned by `hyst tune x`')

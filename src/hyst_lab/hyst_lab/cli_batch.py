@@ -33,8 +33,9 @@ def register(subparsers: Any) -> None:
     mode = sw.add_mutually_exclusive_group(required=True)
     mode.add_argument('--grid', action='append', default=None, metavar='AXES',
                       help='axes NAME=LO:HI:N (linspace; arrays element-wise: '
-                      'gains_k=[5,5]:[20,20]:4), NAME=A|B|C or NAME=VALUE, separated by '
-                      'commas; the runs are their Cartesian product (repeatable)')
+                      'gains_k=[5,5]:[20,20]:4; one element: gains_k_2=5:20:4), NAME=A|B|C '
+                      'or NAME=VALUE, separated by commas; the runs are their Cartesian '
+                      'product (repeatable)')
     mode.add_argument('--samples', type=int, default=None, metavar='N',
                       help='N random plant draws around the configuration (robustness)')
     sw.add_argument('--seed', type=int, default=0, help='with --samples: the random seed')
@@ -67,7 +68,9 @@ def register(subparsers: Any) -> None:
                     help='largest allowed peak |u| [N m] (default 30)')
     tu.add_argument('--bounds', action='append', default=None, metavar='BOUNDS',
                     help="NAME=LO:HI, comma-separated, e.g. 'gains_k=[2,2]:[40,40]' "
-                    '(default: every k_i in [2, 40]); /controller double parameters')
+                    '(a number for every element of an array; NAME_i for element i alone); '
+                    '/controller double parameters (default: gains_k=2:40, gains_a=0.1:10, '
+                    'adaptation_rho=0.05:5, adaptation_beta=0.1:20)')
     tu.add_argument('--maxiter', type=int, default=20, help='generations (default 20)')
     tu.add_argument('--popsize', type=int, default=10,
                     help='population = popsize x variables (default 10)')

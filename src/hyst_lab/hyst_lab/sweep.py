@@ -13,7 +13,8 @@ A sweep takes one base configuration (a parameter file over ``config/paper.yaml`
 
 A name maps to its section through the schemas (:data:`hyst_sim.config.PLANT_PARAMS`,
 :data:`adaptive_ctrl.config.CONTROLLER_PARAMS`); ``/plant.NAME`` or ``/controller.NAME`` picks
-a section explicitly. ``hysteresis_gamma`` is in both: unqualified it is the plant's (the real
+a section explicitly, and ``NAME_i`` is element i (1-based) of an array (``gains_k_2`` is k_2,
+so ``gains_k_1=5:20:4,gains_k_2=5:20:4`` is a 4 x 4 grid). ``hysteresis_gamma`` is in both: unqualified it is the plant's (the real
 hysteresis; the controller keeps its known value unless ``/controller.hysteresis_gamma`` is
 swept as well).
 

@@ -53,7 +53,9 @@ PENALTY = 1e6
 UNBOUNDED = 1e9
 INVALID = 2e9
 DEFAULT_LIMIT_N_M = 30.0
-DEFAULT_GAIN_RANGE = (2.0, 40.0)
+# The design constants the paper chose by trial and error: k_i, a_i (every element in the
+# range), rho and beta.
+DEFAULT_BOUNDS = 'gains_k=2:40,gains_a=0.1:10,adaptation_rho=0.05:5,adaptation_beta=0.1:20'
 SIGNIFICANT_DIGITS = 6
 
 
@@ -79,12 +81,8 @@ class Bound:
 
 
 def default_bounds(base: RunConfig) -> list[Bound]:
-    """Return the default search space: every k_i in [2, 40]."""
-    ref = resolve_param('/controller.gains_k')
-    assert ref is not None
-    n = base.controller.order
-    lo, hi = DEFAULT_GAIN_RANGE
-    return [Bound(ref, (lo,) * n, (hi,) * n, True)]
+    """Return the default search space :data:`DEFAULT_BOUNDS` (every design constant)."""
+    return parse_bounds(DEFAULT_BOUNDS, base)
 
 
 def _num_list(text: str, where: str) -> tuple[float, ...] | float:
@@ -247,7 +245,7 @@ def tune(base: RunConfig, bounds: Sequence[Bound] | None = None, *,
          seed: int = 0, t_end_s: float | None = None, scheduler: str | None = None,
          tol: float = 0.01, progress: bool = False) -> TuneResult:
     """
-    Search the controller parameters of ``bounds`` (default: ``gains_k``) for ``base``.
+    Search the controller parameters of ``bounds`` (default :data:`DEFAULT_BOUNDS`).
 
     :param peak_torque_limit: the largest allowed peak |u| [N m].
     :param maxiter: generations of differential evolution after the initial population.
