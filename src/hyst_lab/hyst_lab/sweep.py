@@ -14,12 +14,13 @@ A sweep takes one base configuration (a parameter file over ``config/paper.yaml`
 A name maps to its section through the schemas (:data:`hyst_sim.config.PLANT_PARAMS`,
 :data:`adaptive_ctrl.config.CONTROLLER_PARAMS`); ``/plant.NAME`` or ``/controller.NAME`` picks
 a section explicitly, and ``NAME_i`` is element i (1-based) of an array (``gains_k_2`` is k_2,
-so ``gains_k_1=5:20:4,gains_k_2=5:20:4`` is a 4 x 4 grid). ``hysteresis_gamma`` is in both: unqualified it is the plant's (the real
-hysteresis; the controller keeps its known value unless ``/controller.hysteresis_gamma`` is
-swept as well).
+so ``gains_k_1=5:20:4,gains_k_2=5:20:4`` is a 4 x 4 grid). ``hysteresis_gamma`` is in both
+sections: unqualified it is the plant's (the real hysteresis; the controller keeps its known
+value unless ``/controller.hysteresis_gamma`` is swept as well).
 
 :func:`evaluate` runs configurations in chunks, each chunk one call of the compiled batch
-kernel (:func:`hyst_lab.fastsim.simulate_batch`, parallel over the cores), either here or on a
+kernel (:func:`hyst_lab.fastsim.simulate_batch_metrics`: :func:`~hyst_lab.fastsim.simulate_batch`
+keeping only what the metrics need, parallel over the cores), either here or on a
 Dask distributed cluster (one chunk per task), and returns the metrics of ``hyst sim --json``
 for every run, in order. Each run's numbers do not depend on the chunking nor on where the
 chunk ran. :func:`make_rows` and :func:`write_csv` give one CSV row per run;
