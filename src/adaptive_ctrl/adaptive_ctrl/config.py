@@ -89,8 +89,9 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
        'rejected (counted) [rad]', minimum=0.0, exclusive_minimum=True, maximum=1e6),
     _P('state_velocity_limit_rad_s', 'double', 'joint states with |velocity| above this are '
        'rejected (counted) [rad/s]', minimum=0.0, exclusive_minimum=True, maximum=1e6),
-    _P('state_max_jump_rad', 'double', 'joint states whose position differs from the previous '
-       'in-bounds one by more than this are rejected (counted) [rad]', minimum=0.0,
+    _P('state_max_jump_rad', 'double', 'a joint state whose position differs from the last '
+       'accepted one by more than this is rejected (counted), unless the one before was such a '
+       'jump and this one is within the limit of it (a new level) [rad]', minimum=0.0,
        exclusive_minimum=True, maximum=1e6),
     _P('internal_state_limit', 'double', 'if any controller signal (filters, compensation, '
        'theta_hat, ...) leaves +-this or is non-finite, the adaptive state is reset',

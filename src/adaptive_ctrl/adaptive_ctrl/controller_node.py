@@ -112,15 +112,16 @@ def extract_joint(msg: JointState, joint: str) -> JointSample | str:
     return JointSample(stamp, 0, q, dq)
 
 
-def implausible(sample: JointSample, previous: JointSample | None, cfg: ControllerConfig
-                ) -> tuple[str | None, bool]:
+def implausible(sample: JointSample, accepted: JointSample | None,
+                candidate: JointSample | None, cfg: ControllerConfig) -> tuple[str | None, bool]:
     """
-    Return (why a finite sample is implausible or None, whether it is within the bounds).
+    Return (why a finite sample is implausible or None, whether it is a new-level candidate).
 
     Bounds: ``|q| <= state_position_limit_rad``, ``|dq| <= state_velocity_limit_rad_s``. Rate
-    of change: ``|q - q_prev| <= state_max_jump_rad`` against the previous in-bounds sample
-    (accepted or not), so that a single glitch is rejected and a real change of level costs
-    one sample.
+    of change: ``|q - q_accepted| <= state_max_jump_rad`` against the last accepted sample. A
+    sample that jumps is rejected and kept as a candidate; the next sample is accepted if it is
+    within the jump of that candidate (a real change of level costs one sample, a single glitch
+    is rejected and the next valid sample accepted).
     """
     if abs(sample.position) > cfg.state_position_limit_rad:
         return (f'position {sample.position!r} outside +-{cfg.state_position_limit_rad} rad '
@@ -128,11 +129,13 @@ def implausible(sample: JointSample, previous: JointSample | None, cfg: Controll
     if abs(sample.velocity) > cfg.state_velocity_limit_rad_s:
         return (f'velocity {sample.velocity!r} outside +-{cfg.state_velocity_limit_rad_s} '
                 'rad/s (state_velocity_limit_rad_s)'), False
-    if previous is not None and abs(sample.position - previous.position) > \
-            cfg.state_max_jump_rad:
-        return (f'position jumped from {previous.position!r} to {sample.position!r} '
-                f'(more than state_max_jump_rad = {cfg.state_max_jump_rad})'), True
-    return None, True
+    jump = cfg.state_max_jump_rad
+    if accepted is not None and abs(sample.position - accepted.position) > jump:
+        if candidate is not None and abs(sample.position - candidate.position) <= jump:
+            return None, False  # the new level is confirmed by a second sample
+        return (f'position jumped from {accepted.position!r} to {sample.position!r} '
+                f'(more than state_max_jump_rad = {jump})'), True
+    return None, False
 
 
 class ControllerNode(Node):
@@ -159,7 +162,8 @@ class ControllerNode(Node):
         self.states_received = 0
         self.controller_resets = 0
         self.rejected_outputs = 0
-        self._previous_in_bounds: JointSample | None = None
+        self._accepted: JointSample | None = None
+        self._jump_candidate: JointSample | None = None
         self.stale_events = 0
         self.diverged_events = 0
         self.commands_published = 0
@@ -243,10 +247,13 @@ class ControllerNode(Node):
         self.states_received += 1
         sample = extract_joint(msg, self.config.joint_name)
         if not isinstance(sample, str):
-            reason, in_bounds = implausible(sample, self._previous_in_bounds, self.config)
-            if in_bounds:
-                self._previous_in_bounds = sample
-            if reason is not None:
+            reason, candidate = implausible(sample, self._accepted, self._jump_candidate,
+                                            self.config)
+            if reason is None:
+                self._accepted, self._jump_candidate = sample, None
+            else:
+                if candidate:
+                    self._jump_candidate = sample
                 sample = reason
         if isinstance(sample, str):
             self.rejected_states += 1

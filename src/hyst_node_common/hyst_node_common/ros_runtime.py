@@ -13,6 +13,7 @@ stamps of the messages it already takes instead of a ``/clock`` subscription of 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from pathlib import Path
 import signal
 import sys
 from types import FrameType
@@ -20,14 +21,17 @@ from types import FrameType
 import rclpy
 from rclpy.clock import ROSClock
 from rclpy.executors import Executor, ExternalShutdownException
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from hyst_node_common.lean_executor import LeanExecutor
+from hyst_node_common.param_file import load_param_file
 from hyst_node_common.paramspec import ConfigError
 from hyst_node_common.topics import CLOCK_TOPIC
 
 POLL_S = 0.05
+RCLError = _rclpy.RCLError
 
 
 class _Stop:
@@ -58,8 +62,19 @@ def run_node(factory: Callable[..., Node], argv: Sequence[str] | None = None,
     def handler(signum: int, frame: FrameType | None) -> None:
         stop.requested, stop.signum = True, signum
 
-    rclpy.init(args=list(sys.argv if argv is None else argv),
-               signal_handler_options=SignalHandlerOptions.NO)
+    args = list(sys.argv if argv is None else argv)
+    try:
+        # The files rcl would parse, read first: a missing or malformed file gets the same
+        # clean message (and exit code 2) as a bad value, not an RCLError traceback.
+        for path in params_files(args):
+            load_param_file(Path(path))
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    except ConfigError as exc:
+        print(f'error: {exc}', file=sys.stderr)
+        return 2
+    except RCLError as exc:
+        print(f'error: invalid ROS arguments: {exc}', file=sys.stderr)
+        return 2
     old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
     node: Node | None = None
     executor = LeanExecutor()
@@ -84,6 +99,20 @@ def run_node(factory: Callable[..., Node], argv: Sequence[str] | None = None,
         for s, h in old.items():
             signal.signal(s, h)
     return code
+
+
+def params_files(args: Sequence[str]) -> list[str]:
+    """Return the ``--params-file`` paths inside the ``--ros-args`` sections of ``args``."""
+    out: list[str] = []
+    in_ros = False
+    for i, arg in enumerate(args):
+        if arg == '--ros-args':
+            in_ros = True
+        elif arg == '--':
+            in_ros = False
+        elif in_ros and arg == '--params-file' and i + 1 < len(args):
+            out.append(args[i + 1])
+    return out
 
 
 def drive_sim_time_from_messages(node: Node) -> ROSClock:

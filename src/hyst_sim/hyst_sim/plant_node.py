@@ -109,8 +109,10 @@ class PlantNode(Node):
         self.state_pub = self.create_publisher(JointState, STATE_TOPIC, qos)
         self.clock_pub = (self.create_publisher(Clock, CLOCK_TOPIC, qos)
                           if cfg.mode == 'lockstep' else None)
+        # (msg, info) callback: the publisher GID picks the one commander (rclpy 7.1 supports
+        # the form; its type hint names only (msg)).
         self.command_sub = self.create_subscription(
-            Float64MultiArray, COMMAND_TOPIC, self._on_command, qos)
+            Float64MultiArray, COMMAND_TOPIC, self._on_command, qos)  # type: ignore[arg-type]
         self._state_msg = JointState(name=[cfg.joint_name])
         self._clock_msg = Clock()
         self._tick_timer: Timer | None = None
@@ -229,7 +231,7 @@ class PlantNode(Node):
                 self._tick_timer = self.create_timer(self.dt_s, self._on_realtime_tick)
 
     # -- callbacks -----------------------------------------------------------------------
-    def _on_command(self, msg: Float64MultiArray, info: dict[str, Any] | None = None) -> None:
+    def _on_command(self, msg: Float64MultiArray, info: dict[str, Any] | None) -> None:
         self.commands_received += 1
         v = self._validate(msg.data)
         if v is None:
