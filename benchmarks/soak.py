@@ -1,0 +1,357 @@
+"""
+Soak: one long lockstep run of plant, controller and recorder as separate processes.
+
+Run: ``source scripts/env.sh && python benchmarks/soak.py [--steps 600000]`` (600 000 steps =
+10 simulated minutes at the paper's 1 kHz; not part of the test suite). The three nodes run
+as ``hyst run`` starts them (lockstep, DDS on loopback, a ROS domain of the soak's own, the
+recorder with sim time recording /joint_states, /effort_controller/commands,
+/controller/controller_state and /clock), from config/paper.yaml plus the run's overrides
+(``stop_after_steps``, the ``wait_for_*`` counts). While it runs, each process's resident
+memory (VmRSS of /proc/<pid>/status) is sampled every ``--sample-s``; afterwards the bag is
+read with rosbags and checked: every stamp 0, dt, ..., N dt exactly once on /joint_states and
+/clock, controller_state times consecutive, a command per step.
+
+Prints a JSON summary: steps, wall time, steps/s, RSS start (end of warm-up)/end/max and growth
+after warm-up per process, message counts, missing and doubled stamps, and ``passed`` (bag
+complete, no step skipped or doubled, every process's RSS within ``--flat-mib`` after warm-up,
+clean exits). Exit code 0 if passed, 1 otherwise.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+import json
+import os
+from pathlib import Path
+import re
+import shutil
+import signal
+import struct
+import subprocess
+import sys
+import tempfile
+import time
+from typing import Any, IO
+
+import numpy as np
+import yaml
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+DEFAULT_PARAMS = REPO_ROOT / 'config' / 'paper.yaml'
+LOOPBACK_PROFILE = REPO_ROOT / 'config' / 'fastdds_loopback.xml'
+PACKAGES = ('hyst_node_common', 'hyst_sim', 'adaptive_ctrl', 'hyst_lab')
+TOPICS = {
+    '/joint_states': 'sensor_msgs/msg/JointState',
+    '/effort_controller/commands': 'std_msgs/msg/Float64MultiArray',
+    '/controller/controller_state': 'std_msgs/msg/Float64MultiArray',
+    '/clock': 'rosgraph_msgs/msg/Clock',
+}
+NODES = (('recorder', 'hyst_lab.recorder_node'), ('controller', 'adaptive_ctrl.controller_node'),
+         ('plant', 'hyst_sim.plant_node'))
+MIB = 1024.0
+STOP_TIMEOUT_S = 30.0
+
+
+def soak_params(steps: int, bag_dir: Path, progress_s: float) -> dict[str, Any]:
+    """Return config/paper.yaml with the soak's overrides and a /recorder section."""
+    params: dict[str, Any] = yaml.safe_load(DEFAULT_PARAMS.read_text())
+    plant = params['/plant']['ros__parameters']
+    ctrl = params['/controller']['ros__parameters']
+    # /joint_states: controller + recorder; /clock: the recorder's time source and its
+    # recording subscription (the controller takes sim time from the state stamps).
+    plant.update(mode='lockstep', stop_after_steps=steps, wait_for_subscribers=2,
+                 wait_for_clock_subscribers=2, progress_log_period_s=progress_s)
+    ctrl.update(use_sim_time=True, wait_for_subscribers=2, wait_for_state_subscribers=1)
+    params['/recorder'] = {'ros__parameters': {
+        'output_dir': str(bag_dir),
+        'topics': [f'{name}:{kind}' for name, kind in TOPICS.items()],
+        'qos_depth': max(1000, int(plant.get('qos_depth', 1000))),
+        'use_sim_time': True,
+    }}
+    return params
+
+
+def node_env(domain_id: int) -> dict[str, str]:
+    """Return the nodes' environment: DDS on loopback, the soak's domain, the source tree."""
+    env = dict(os.environ)
+    env['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(LOOPBACK_PROFILE)
+    env['FASTDDS_DEFAULT_PROFILES_FILE'] = str(LOOPBACK_PROFILE)
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env['RMW_IMPLEMENTATION'] = 'rmw_fastrtps_cpp'
+    env['ROS_DOMAIN_ID'] = str(domain_id)
+    env['PYTHONUNBUFFERED'] = '1'
+    src = [str(REPO_ROOT / 'src' / p) for p in PACKAGES]
+    old = env.get('PYTHONPATH', '')
+    env['PYTHONPATH'] = os.pathsep.join(src + ([old] if old else []))
+    return env
+
+
+def rss_kib(pid: int) -> int | None:
+    """Return VmRSS of ``pid`` in KiB, or None if the process is gone."""
+    try:
+        text = Path(f'/proc/{pid}/status').read_text()
+    except OSError:
+        return None
+    m = re.search(r'^VmRSS:\s+(\d+)\s+kB', text, re.MULTILINE)
+    return int(m.group(1)) if m else None
+
+
+@dataclass
+class Node:
+    """One node process, its log and its memory samples (wall s since start, KiB)."""
+
+    name: str
+    popen: subprocess.Popen[bytes]
+    log_path: Path
+    log: IO[bytes]
+    rss: list[tuple[float, int]] = field(default_factory=list)
+
+    def tail(self, n: int = 20) -> str:
+        """Return the last ``n`` log lines."""
+        self.log.flush()
+        lines = self.log_path.read_text(errors='replace').splitlines()
+        return '\n'.join(lines[-n:])
+
+
+def start(name: str, module: str, params_file: Path, log_dir: Path, env: Mapping[str, str]
+          ) -> Node:
+    """Start ``python -m module`` with the parameter file, output to ``log_dir/name.log``."""
+    log_path = log_dir / f'{name}.log'
+    log = log_path.open('wb')
+    popen = subprocess.Popen(
+        [sys.executable, '-m', module, '--ros-args', '--params-file', str(params_file)],
+        stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=dict(env),
+        cwd=REPO_ROOT, start_new_session=True)
+    return Node(name, popen, log_path, log)
+
+
+def interrupt(node: Node) -> int:
+    """Stop a node with SIGINT (SIGKILL after ``STOP_TIMEOUT_S``); return its exit code."""
+    if node.popen.poll() is None:
+        node.popen.send_signal(signal.SIGINT)
+        try:
+            node.popen.wait(STOP_TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            node.popen.kill()
+            node.popen.wait()
+    return int(node.popen.returncode)
+
+
+def sim_time_reached(plant: Node) -> float:
+    """Return the plant's last 'sim time X s' progress mark (0 before the first)."""
+    with open(plant.log_path, 'rb') as f:
+        f.seek(0, os.SEEK_END)
+        f.seek(max(0, f.tell() - 4096))
+        tail = f.read().decode(errors='replace')
+    marks = re.findall(r'sim time (\d+(?:\.\d+)?) s', tail)
+    return float(marks[-1]) if marks else 0.0
+
+
+def memory_summary(samples: Sequence[tuple[float, int]], warmup_s: float) -> dict[str, Any]:
+    """Return RSS start (first sample after warm-up), end, max, growth and slope in MiB."""
+    if not samples:
+        return {'samples': 0}
+    t = np.array([s[0] for s in samples])
+    kib = np.array([s[1] for s in samples], dtype=float)
+    after = t >= warmup_s
+    if after.sum() < 2:
+        after = np.ones_like(t, dtype=bool)
+    ta, ka = t[after], kib[after]
+    slope = float(np.polyfit(ta, ka, 1)[0]) * 3600.0 / MIB if len(ta) > 2 else 0.0
+    return {
+        'samples': len(samples),
+        'rss_first_mib': round(kib[0] / MIB, 2),
+        'rss_start_mib': round(ka[0] / MIB, 2),
+        'rss_end_mib': round(ka[-1] / MIB, 2),
+        'rss_max_mib': round(kib.max() / MIB, 2),
+        'rss_min_after_warmup_mib': round(ka.min() / MIB, 2),
+        'rss_max_after_warmup_mib': round(ka.max() / MIB, 2),
+        'growth_after_warmup_mib': round((ka[-1] - ka[0]) / MIB, 2),
+        'spread_after_warmup_mib': round((ka.max() - ka.min()) / MIB, 2),
+        'slope_mib_per_h': round(slope, 2),
+    }
+
+
+def cdr_stamp_ns(raw: bytes) -> int | None:
+    """
+    Return the leading builtin_interfaces/Time of a little-endian CDR message, else None.
+
+    JointState (header.stamp) and Clock (clock) both start with it: int32 sec, uint32
+    nanosec right after the 4-byte encapsulation header. A fast path for 1.2 M messages.
+    """
+    if len(raw) < 12 or raw[1] != 1:
+        return None
+    sec, nanosec = struct.unpack_from('<iI', raw, 4)
+    return sec * 1_000_000_000 + nanosec
+
+
+def check_bag(bag_dir: Path, steps: int, dt_ns: int) -> dict[str, Any]:
+    """Read the bag with rosbags and count messages, missing and doubled stamps."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import get_typestore, Stores
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    stamps: dict[str, list[int]] = {'/joint_states': [], '/clock': []}
+    ctrl_times: list[float] = []
+    n_cmd = 0
+    time_index = -1
+    with AnyReader([bag_dir], default_typestore=store) as reader:
+        for con, _, raw in reader.messages():
+            topic = con.topic
+            if topic == '/effort_controller/commands':
+                n_cmd += 1
+                continue
+            if topic in stamps:
+                fast = cdr_stamp_ns(raw)
+                if fast is not None:
+                    stamps[topic].append(fast)
+                    continue
+            msg = reader.deserialize(raw, con.msgtype)
+            if topic == '/joint_states':
+                stamps[topic].append(msg.header.stamp.sec * 1_000_000_000
+                                     + msg.header.stamp.nanosec)
+            elif topic == '/clock':
+                stamps[topic].append(msg.clock.sec * 1_000_000_000 + msg.clock.nanosec)
+            elif topic == '/controller/controller_state':
+                if time_index < 0:
+                    time_index = msg.layout.dim[0].label.split(',').index('time_s')
+                ctrl_times.append(float(msg.data[time_index]))
+    expected = np.arange(steps + 1, dtype=np.int64) * dt_ns
+    out: dict[str, Any] = {'commands': n_cmd}
+    complete = n_cmd >= steps
+    for topic, values in stamps.items():
+        arr = np.array(values, dtype=np.int64)
+        uniq, counts = np.unique(arr, return_counts=True)
+        missing = int(len(np.setdiff1d(expected, uniq, assume_unique=True)))
+        doubled = int(np.sum(counts - 1))
+        in_order = bool(np.all(np.diff(arr) > 0))
+        key = topic.strip('/')
+        out[key] = {'messages': len(arr), 'missing_stamps': missing,
+                    'doubled_stamps': doubled, 'unexpected_stamps':
+                    int(len(np.setdiff1d(uniq, expected, assume_unique=True))),
+                    'in_order': in_order}
+        complete = complete and missing == 0 and doubled == 0 and in_order \
+            and len(arr) == steps + 1
+    t_ctrl = np.array(ctrl_times)
+    expected_ctrl = np.arange(len(t_ctrl), dtype=np.int64) * dt_ns / 1e9
+    ctrl_ok = len(t_ctrl) >= steps and bool(np.array_equal(t_ctrl, expected_ctrl))
+    out['controller_state'] = {'messages': len(t_ctrl), 'consecutive': ctrl_ok}
+    out['complete'] = bool(complete and ctrl_ok)
+    return out
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the soak and print its JSON summary."""
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument('--steps', type=int, default=600_000,
+                        help='lockstep steps (default 600000 = 600 s at 1 kHz)')
+    parser.add_argument('--sample-s', type=float, default=5.0, help='RSS sampling period [s]')
+    parser.add_argument('--warmup-s', type=float, default=60.0,
+                        help='wall time after the first step excluded from the RSS check [s]')
+    parser.add_argument('--flat-mib', type=float, default=4.0,
+                        help='allowed RSS spread per process after warm-up [MiB]')
+    parser.add_argument('--domain', type=int, default=150 + os.getpid() % 80,
+                        help='ROS domain id (default 150..229, away from the test domains 1..101)')
+    parser.add_argument('--out', type=Path, default=None,
+                        help='directory for bag, logs and parameters (default: a temp dir)')
+    parser.add_argument('--keep', action='store_true', help='keep the bag afterwards')
+    parser.add_argument('--json-out', type=Path, default=None, help='also write the JSON here')
+    args = parser.parse_args(argv)
+
+    out = args.out or Path(tempfile.mkdtemp(prefix='hyst-soak-'))
+    out.mkdir(parents=True, exist_ok=True)
+    bag_dir = out / 'bag'
+    params = soak_params(args.steps, bag_dir, progress_s=10.0)
+    dt_ns = int(round(float(params['/plant']['ros__parameters']['control_period_s']) * 1e9))
+    params_file = out / 'soak_params.yaml'
+    params_file.write_text(yaml.safe_dump(params, sort_keys=False))
+    env = node_env(args.domain)
+    nodes: dict[str, Node] = {}
+    exit_codes: dict[str, int] = {}
+    error = ''
+    started = time.monotonic()
+    loop_start = loop_end = 0.0
+    limit_s = 600.0 + args.steps / 50.0  # a generous bound: 50 steps/s
+    try:
+        for name, module in NODES:
+            nodes[name] = start(name, module, params_file, out, env)
+        plant = nodes['plant']
+        next_sample = time.monotonic()
+        last_progress = 0.0
+        while plant.popen.poll() is None:
+            now = time.monotonic()
+            for name, node in nodes.items():
+                if name != 'plant' and node.popen.poll() is not None:
+                    raise RuntimeError(f'{name} exited early ({node.popen.returncode}):\n'
+                                       + node.tail())
+            if not loop_start and 'publishing t = 0' in plant.log_path.read_text(
+                    errors='replace')[:20000]:
+                loop_start = now
+            if now >= next_sample:
+                for node in nodes.values():
+                    kib = rss_kib(node.popen.pid)
+                    if kib is not None:
+                        node.rss.append((now - (loop_start or now), kib))
+                next_sample += args.sample_s
+                sim_s = sim_time_reached(plant)
+                if sim_s >= last_progress + 60.0 or (sim_s and not last_progress):
+                    last_progress = sim_s
+                    rate = sim_s * 1e9 / dt_ns / max(now - (loop_start or now), 1e-9)
+                    print(f'soak: sim {sim_s:.0f} s, {rate:.0f} steps/s, RSS MiB '
+                          + ', '.join(f'{n}={v.rss[-1][1] / MIB:.1f}' for n, v in
+                                      nodes.items() if v.rss), file=sys.stderr)
+            if now - started > limit_s:
+                raise RuntimeError(f'not finished within {limit_s:.0f} s:\n' + plant.tail())
+            time.sleep(0.1)
+        loop_end = time.monotonic()
+        exit_codes['plant'] = int(plant.popen.returncode)
+        for name in ('controller', 'recorder'):
+            exit_codes[name] = interrupt(nodes[name])
+    except (RuntimeError, KeyboardInterrupt) as exc:
+        error = str(exc) or type(exc).__name__
+    finally:
+        for name in ('plant', 'controller', 'recorder'):
+            if name in nodes:
+                exit_codes.setdefault(name, interrupt(nodes[name]))
+                nodes[name].log.close()
+
+    wall_s = (loop_end or time.monotonic()) - (loop_start or started)
+    summary: dict[str, Any] = {
+        'steps': args.steps,
+        'sim_s': args.steps * dt_ns / 1e9,
+        'wall_s': round(wall_s, 1),
+        'steps_per_s': round(args.steps / wall_s, 1) if wall_s > 0 else None,
+        'domain_id': args.domain,
+        'exit_codes': exit_codes,
+        'warmup_s': args.warmup_s,
+        'processes': {n: memory_summary(v.rss, args.warmup_s) for n, v in nodes.items()},
+    }
+    if error:
+        summary['error'] = error[-2000:]
+    try:
+        summary['bag'] = check_bag(bag_dir, args.steps, dt_ns)
+        summary['bag_bytes'] = sum(p.stat().st_size for p in bag_dir.rglob('*') if p.is_file())
+    except Exception as exc:  # reported in the summary
+        summary['bag'] = {'complete': False, 'error': f'{type(exc).__name__}: {exc}'}
+    flat = all(p.get('spread_after_warmup_mib', 1e9) <= args.flat_mib
+               for p in summary['processes'].values())
+    summary['rss_flat_within_mib'] = args.flat_mib
+    summary['rss_flat'] = flat
+    summary['passed'] = bool(not error and flat and summary['bag'].get('complete')
+                             and all(c == 0 for c in exit_codes.values()))
+    summary['out_dir'] = str(out)
+    if not args.keep and bag_dir.exists():
+        shutil.rmtree(bag_dir)
+        summary['bag_deleted'] = True
+    text = json.dumps(summary, indent=2)
+    print(text)
+    if args.json_out is not None:
+        args.json_out.write_text(text + '\n')
+    return 0 if summary['passed'] else 1
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
