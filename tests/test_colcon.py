@@ -197,7 +197,9 @@ def test_installed_default_param_file(
 ) -> None:
     install = installs[mode]
     code = (
-        'from hyst_node_common.param_file import default_param_file; print(default_param_file())'
+        'from pathlib import Path; import hyst_sim;'
+        ' from hyst_node_common.param_file import default_param_file;'
+        ' print(Path(hyst_sim.__file__).resolve()); print(default_param_file())'
     )
     proc = subprocess.run(
         in_install(install, sourced, [str(colcon_venv / 'bin' / 'python'), '-c', code]),
@@ -207,7 +209,11 @@ def test_installed_default_param_file(
         timeout=NODE_TIMEOUT_S,
     )
     assert proc.returncode == 0, proc.stdout + proc.stderr
-    found = Path(proc.stdout.strip().splitlines()[-1])
+    module, found = (Path(line) for line in proc.stdout.strip().splitlines()[-2:])
+    # the installed package: a copy in the install, or (symlink install) the source itself
+    package_root = REPO_ROOT / 'src' if mode == 'symlink' else install.install
+    assert module.is_relative_to(package_root.resolve()), module
+    # the nodes' defaults: the installed paper.yaml, found with and without the ament index
     expected = install.install / 'hyst_node_common' / 'share' / 'hyst_node_common' / 'config'
     assert found == expected / 'paper.yaml'
 
