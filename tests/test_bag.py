@@ -12,6 +12,7 @@ from mcap.writer import Writer as McapWriter
 from mcap_ros2.writer import Writer as Ros2McapWriter
 import numpy as np
 import pytest
+from rosbags.highlevel import AnyReaderError
 from rosbags.interfaces import (
     Qos,
     QosDurability,
@@ -27,19 +28,21 @@ from rosbags.typesys.store import Typestore
 import yaml
 
 from hyst_lab import bag as bagmod
-from hyst_lab.bag import (
-    BagError,
-    BagWriter,
-    build_msgdef,
-    has_builtin_definition,
-    make_qos_profile,
-    open_bag,
-)
+from hyst_lab.bag import BagError, BagWriter, has_builtin_definition, open_bag
+from hyst_lab.bag.repair import repair_bag
+from hyst_lab.recorder_node import build_msgdef
 
 JOINT_STATE = 'sensor_msgs/msg/JointState'
 MULTI_ARRAY = 'std_msgs/msg/Float64MultiArray'
 CLOCK = 'rosgraph_msgs/msg/Clock'
 T0 = 1_700_000_000_000_000_000
+INF = QosTime(9223372036, 854775807)
+
+
+def make_qos(depth: int = 10, reliability: QosReliability = QosReliability.RELIABLE) -> Qos:
+    """Return an offered QoS profile with infinite durations, as rosbag2 records them."""
+    return Qos(QosHistory.KEEP_LAST, depth, reliability, QosDurability.VOLATILE, INF, INF,
+               QosLiveliness.AUTOMATIC, INF, False)
 
 
 @pytest.fixture(scope='module')
@@ -83,11 +86,11 @@ def clock(store: Typestore, i: int) -> bytes:
 
 def write_sample_bag(bag_dir: Path, store: Typestore, n: int = 30, **kwargs: Any) -> None:
     """Write n messages on each of /joint_states, /theta and /clock, interleaved."""
-    qos = [make_qos_profile(depth=7)]
+    qos = [make_qos(depth=7)]
     with BagWriter(bag_dir, custom_data={'run': 'r1', 'params': '{"k": 2}'}, **kwargs) as writer:
         writer.add_topic('/joint_states', JOINT_STATE, qos)
-        writer.add_topic('/theta', MULTI_ARRAY, bagmod._dump_yaml(qos))
-        writer.add_topic('/clock', CLOCK, [make_qos_profile(reliability='best_effort')])
+        writer.add_topic('/theta', MULTI_ARRAY, qos)
+        writer.add_topic('/clock', CLOCK, [make_qos(reliability=QosReliability.BEST_EFFORT)])
         writer.add_mcap_metadata('hyst_run', {'version': '0.1.0', 'seed': '7'})
         for i in range(n):
             t = T0 + i * 1000
@@ -110,8 +113,6 @@ def test_round_trip_contents_and_order(tmp_path: Path, store: Typestore) -> None
     assert [m.log_time_ns for m in messages] == sorted(m.log_time_ns for m in messages)
     assert [m.topic for m in messages[:3]] == ['/clock', '/joint_states', '/theta']
     js = [m for m in messages if m.topic == '/joint_states']
-    assert [m.sequence for m in js] == list(range(1, 31))
-    assert all(m.publish_time_ns == m.log_time_ns - 1 for m in js)
     assert js[4].type_name == JOINT_STATE
     assert js[4].cdr == joint_state(store, 4)
     msg = js[4].msg
@@ -205,7 +206,11 @@ def test_mcap_summary_schema_and_channels(tmp_path: Path, store: Typestore) -> N
         summary = reader.get_summary()
         records = {rec.name: rec.metadata for rec in reader.iter_metadata()}
     with open(bag_dir / 'summary_0.mcap', 'rb') as stream:  # CRCs of chunks and data section
-        assert len(list(NonSeekingReader(stream, validate_crcs=True).iter_messages())) == 36
+        stored = list(NonSeekingReader(stream, validate_crcs=True).iter_messages())
+    assert len(stored) == 36
+    js = [message for _, channel, message in stored if channel.topic == '/joint_states']
+    assert [m.sequence for m in js] == list(range(1, 13))  # per topic, from 1
+    assert all(m.publish_time == m.log_time - 1 for m in js)
     assert header.profile == 'ros2'
     assert header.library.startswith('hyst_lab.bag/')
     assert summary is not None and summary.statistics is not None
@@ -255,17 +260,10 @@ def test_rosbags_reads_our_bag(tmp_path: Path, store: Typestore) -> None:
     assert positions[2] == [1.0, -1.0]
 
 
-@pytest.mark.parametrize(
-    ('compression', 'chunked'), [('lz4', True), ('none', True), ('zstd', False)]
-)
-def test_compression_and_unchunked(
-    tmp_path: Path,
-    store: Typestore,
-    compression: str,
-    chunked: bool,
-) -> None:
-    bag_dir = tmp_path / f'c_{compression}_{chunked}'
-    write_sample_bag(bag_dir, store, n=6, compression=compression, chunked=chunked, chunk_size=256)
+@pytest.mark.parametrize('compression', ['lz4', 'none'])
+def test_compression(tmp_path: Path, store: Typestore, compression: str) -> None:
+    bag_dir = tmp_path / f'c_{compression}'
+    write_sample_bag(bag_dir, store, n=6, compression=compression, chunk_size=256)
     bag = open_bag(bag_dir)
     assert bag.message_counts == {'/joint_states': 6, '/theta': 6, '/clock': 6}
     assert [m.msg.data[0] for m in bag.messages(['/theta'])] == [0.0, 1, 2, 3, 4, 5]
@@ -288,9 +286,6 @@ def test_out_of_order_log_times_are_sorted(tmp_path: Path, store: Typestore) -> 
             writer.write('/c', clock(store, i), T0 + i)
     bag = open_bag(tmp_path / 'ooo')
     assert [m.log_time_ns - T0 for m in bag.messages()] == list(range(6))
-    assert [m.log_time_ns - T0 for m in bag.messages(order='write')] == [5, 1, 4, 2, 3, 0]
-    with pytest.raises(BagError, match='order must be'):
-        list(bag.messages(order='random'))
 
 
 def test_empty_bag(tmp_path: Path) -> None:
@@ -327,7 +322,6 @@ def test_read_rosbags_writer_mcap_bag(tmp_path: Path, store: Typestore) -> None:
     assert bag.topics == {'/js': JOINT_STATE, '/theta': MULTI_ARRAY}
     assert bag.message_counts == {'/js': 10, '/theta': 10}
     assert bag.custom_data == {'origin': 'rosbags'}
-    assert bag.offered_qos_profiles['/js'][0]['durability'] == 'transient_local'
     messages = list(bag.messages())
     assert [m.topic for m in messages[:4]] == ['/js', '/theta', '/js', '/theta']
     assert [m.log_time_ns - T0 for m in messages] == list(range(20))
@@ -454,38 +448,14 @@ def test_directory_without_metadata_and_truncated_mcap(tmp_path: Path, store: Ty
     assert sum(bag.message_counts.values()) == len(messages)
     assert [m.log_time_ns for m in messages] == sorted(m.log_time_ns for m in messages)
     assert messages[-1].msg is not None
-    written = list(bag.messages(order='write'))
-    assert [m.topic for m in written[:3]] == ['/clock', '/joint_states', '/theta']
-
-
-def test_close_requested_during_write_is_deferred(
-    tmp_path: Path, store: Typestore, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    """close() from a signal handler that interrupts write() completes after the write."""
-    writer = BagWriter(tmp_path / 'sig')
-    writer.add_topic('/clock', CLOCK, [])
-    writer.write('/clock', clock(store, 0), T0)
-    real_add = writer._mcap.add_message
-
-    def add_then_interrupt(*args: Any, **kwargs: Any) -> None:
-        writer.close()  # what a signal handler would do mid-write
-        assert not writer.closed
-        real_add(*args, **kwargs)
-
-    monkeypatch.setattr(writer._mcap, 'add_message', add_then_interrupt)
-    writer.write('/clock', clock(store, 1), T0 + 1)
-    assert writer.closed
-    writer.close()  # idempotent
-    with pytest.raises(BagError, match='closed'):
-        writer.write('/clock', clock(store, 2), T0 + 2)
-    assert open_bag(tmp_path / 'sig').message_counts == {'/clock': 2}
+    assert [m.topic for m in messages[:3]] == ['/clock', '/joint_states', '/theta']
 
 
 def test_writer_errors(tmp_path: Path, store: Typestore) -> None:
     occupied = tmp_path / 'occupied'
     occupied.mkdir()
     (occupied / 'x').write_text('x')
-    with pytest.raises(BagError, match=f'{re.escape(str(occupied))}.*not empty'):
+    with pytest.raises(BagError, match=f'{re.escape(str(occupied))}: .*not an empty directory'):
         BagWriter(occupied)
     (tmp_path / 'empty_ok').mkdir()
     BagWriter(tmp_path / 'empty_ok').close()
@@ -494,8 +464,8 @@ def test_writer_errors(tmp_path: Path, store: Typestore) -> None:
     with BagWriter(tmp_path / 'w') as writer:
         with pytest.raises(BagError, match='unknown message type'):
             writer.add_topic('/x', 'nope_msgs/msg/Nope', [])
-        with pytest.raises(BagError, match='lacks'):
-            writer.add_topic('/x', CLOCK, [{'history': 'keep_last'}])
+        with pytest.raises(BagError, match='rosbags Qos'):
+            writer.add_topic('/x', CLOCK, [{'history': 'keep_last'}])  # type: ignore[list-item]
         writer.add_topic('/clock', CLOCK, [])
         with pytest.raises(BagError, match='already added'):
             writer.add_topic('/clock', CLOCK, [])
@@ -505,6 +475,12 @@ def test_writer_errors(tmp_path: Path, store: Typestore) -> None:
             writer.write('/clock', clock(store, 0), -1)
         with pytest.raises(BagError, match='reserved'):
             writer.add_mcap_metadata('rosbag2', {})
+    with pytest.raises(BagError, match='flush_interval_s must be > 0'):
+        BagWriter(tmp_path / 'bad_flush', flush_interval_s=0.0)
+    with pytest.raises(BagError, match="unknown compression 'rar'"):
+        BagWriter(tmp_path / 'bad_comp', compression='rar')
+    with pytest.raises(BagError, match='bag is closed'):
+        writer.write('/clock', clock(store, 0), T0)
 
 
 def test_reader_errors_name_the_path(tmp_path: Path, store: Typestore) -> None:
@@ -517,7 +493,7 @@ def test_reader_errors_name_the_path(tmp_path: Path, store: Typestore) -> None:
         open_bag(empty)
     not_mcap = tmp_path / 'notes.mcap'
     not_mcap.write_text('hello, this is not an mcap file')
-    with pytest.raises(BagError, match=re.escape(f'{not_mcap}: not an MCAP file')):
+    with pytest.raises(BagError, match=re.escape(f'{not_mcap}: not an MCAP file: InvalidMagic')):
         open_bag(not_mcap)
     json_mcap = tmp_path / 'json.mcap'
     with open(json_mcap, 'wb') as stream:
@@ -542,27 +518,15 @@ def test_reader_errors_name_the_path(tmp_path: Path, store: Typestore) -> None:
         BagError, match=re.escape(f'{json_ros2}: topic /thing: unknown message encoding')
     ):
         open_bag(json_ros2)
-    sqlite_bag = tmp_path / 'sqlite_bag'
-    sqlite_bag.mkdir()
-    (sqlite_bag / 'metadata.yaml').write_text(
-        yaml.safe_dump(
-            {
-                'rosbag2_bagfile_information': {
-                    'version': 9,
-                    'storage_identifier': 'sqlite3',
-                    'relative_file_paths': ['a.db3'],
-                }
-            }
-        )
-    )
-    with pytest.raises(
-        BagError, match=re.escape(f"{sqlite_bag}/metadata.yaml: storage_identifier is 'sqlite3'")
-    ):
-        open_bag(sqlite_bag)
+    broken_meta = tmp_path / 'broken_meta'
+    broken_meta.mkdir()
+    (broken_meta / 'metadata.yaml').write_text('rosbag2_bagfile_information: {version: 9}\n')
+    with pytest.raises(BagError, match=re.escape(f'{broken_meta}: ReaderError: A metadata key')):
+        open_bag(broken_meta)
     lost = tmp_path / 'lost_file'
     write_sample_bag(lost, store, n=1)
     (lost / 'lost_file_0.mcap').unlink()
-    with pytest.raises(BagError, match=re.escape(f'{lost}/lost_file_0.mcap: storage file listed')):
+    with pytest.raises(BagError, match=re.escape(f'{lost}: ReaderError: Some database files')):
         open_bag(lost)
     write_sample_bag(tmp_path / 'ok', store, n=1)
     with pytest.raises(BagError, match='no such topic'):
@@ -614,3 +578,67 @@ def test_build_msgdef_follows_rosbag2_layout() -> None:
     assert not has_builtin_definition('hyst_test/msg/Tuning')
     with pytest.raises(BagError, match='not understood'):
         build_msgdef('not a type', load)
+
+
+def killed_copy(source: Path, target: Path, length: int | None = None) -> Path:
+    """Copy the MCAP file of ``source`` into ``target`` (no metadata.yaml), cut at ``length``."""
+    data = next(source.glob('*.mcap')).read_bytes()
+    target.mkdir()
+    (target / f'{target.name}_0.mcap').write_bytes(data if length is None else data[:length])
+    return target
+
+
+def test_flush_interval_puts_complete_chunks_on_disk(tmp_path: Path, store: Typestore) -> None:
+    """What the file holds while the writer is open is what a SIGKILL would leave."""
+    with BagWriter(tmp_path / 'live', custom_data={'run': 'x'}, flush_interval_s=1e-9) as writer:
+        writer.add_topic('/clock', CLOCK, [make_qos()])
+        writer.add_mcap_metadata('hyst_run', {'run': 'x'})
+        for i in range(20):
+            writer.write('/clock', clock(store, i), T0 + i)
+        killed = killed_copy(tmp_path / 'live', tmp_path / 'killed')
+    bag = open_bag(killed)
+    assert bag.truncated
+    assert bag.message_counts == {'/clock': 20}  # every write flushed its own chunk
+    assert [m.msg.clock.nanosec // 1_000_000 for m in bag.messages()] == list(range(20))
+    assert bag.mcap_metadata['hyst_run'] == {'run': 'x'}
+    with BagWriter(tmp_path / 'unflushed') as writer:
+        writer.add_mcap_metadata('hyst_run', {'run': 'y'})  # on disk at once
+        writer.add_topic('/clock', CLOCK, [make_qos()])
+        writer.write('/clock', clock(store, 0), T0)
+        unflushed = open_bag(killed_copy(tmp_path / 'unflushed', tmp_path / 'unflushed_killed'))
+    assert unflushed.mcap_metadata['hyst_run'] == {'run': 'y'}
+    assert unflushed.message_counts == {}  # the open chunk held the channel and the message
+
+
+def test_repair_rebuilds_summary_and_metadata(tmp_path: Path, store: Typestore) -> None:
+    from rosbags.highlevel import AnyReader
+
+    full = tmp_path / 'full'
+    write_sample_bag(full, store, n=40, chunk_size=512)
+    cut = len(next(full.glob('*.mcap')).read_bytes()) * 2 // 3
+    bag_dir = killed_copy(full, tmp_path / 'crashed', cut)
+    before = open_bag(bag_dir)
+    assert before.truncated
+    with pytest.raises((AnyReaderError, FileNotFoundError)):
+        with AnyReader([bag_dir]):  # rosbags cannot open it: no metadata.yaml
+            pass
+    result = repair_bag(bag_dir)
+    assert result.repaired and result.messages == sum(before.message_counts.values())
+    assert (bag_dir / 'crashed_0.mcap.truncated').read_bytes() == \
+        next(full.glob('*.mcap')).read_bytes()[:cut]
+    after = open_bag(bag_dir)
+    assert not after.truncated
+    assert after.message_counts == before.message_counts
+    assert [m.cdr for m in after.messages()] == [m.cdr for m in before.messages()]
+    with AnyReader([bag_dir]) as reader:  # rosbags: metadata.yaml, summary, RIHS01 hashes
+        assert reader.message_count == result.messages
+    with open(bag_dir / 'crashed_0.mcap', 'rb') as stream:
+        summary = make_reader(stream).get_summary()
+    assert summary is not None and summary.statistics is not None
+    assert summary.statistics.message_count == result.messages
+    info = yaml.safe_load((bag_dir / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert info['message_count'] == result.messages
+    topics = {t['topic_metadata']['name']: t['topic_metadata']
+              for t in info['topics_with_message_count']}
+    assert topics['/clock']['offered_qos_profiles'][0]['reliability'] == 'best_effort'
+    assert not repair_bag(bag_dir).repaired  # a complete bag is left alone

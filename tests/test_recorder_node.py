@@ -23,6 +23,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+import yaml
 
 from hyst_lab.bag import open_bag
 from hyst_lab.recorder_node import parse_topic_spec, qos_to_rosbag2, RecorderNode
@@ -65,6 +66,15 @@ def reliable_qos(depth: int) -> QoSProfile:
     )
 
 
+def stored_messages(bag_dir: Path) -> list[tuple[str, Any]]:
+    """Return (topic, mcap Message record) in file order, read by mcap's own reader."""
+    from mcap.reader import make_reader
+
+    with open(next(bag_dir.glob('*.mcap')), 'rb') as stream:
+        return [(ch.topic, m) for _, ch, m in make_reader(stream).iter_messages(
+            log_time_order=False)]
+
+
 def spin_until(
     executor: SingleThreadedExecutor, done: Callable[[], bool], limit_s: float, what: str
 ) -> None:
@@ -86,9 +96,11 @@ def test_parse_topic_spec() -> None:
 
 
 def test_qos_to_rosbag2() -> None:
+    from rosbags.rosbag2.metadata import dump_qos_v9
+
     qos = QoSProfile(depth=3, reliability=ReliabilityPolicy.BEST_EFFORT)
     qos.deadline = Duration(seconds=1, nanoseconds=5)
-    out = qos_to_rosbag2(qos)
+    (out,) = dump_qos_v9([qos_to_rosbag2(qos)])
     assert out['history'] == 'keep_last' and out['depth'] == 3
     assert out['reliability'] == 'best_effort' and out['durability'] == 'volatile'
     assert out['deadline'] == {'sec': 1, 'nsec': 5}
@@ -109,7 +121,7 @@ def test_records_every_message_once_in_order(
     ros_context: Context, executor: SingleThreadedExecutor, tmp_path: Path
 ) -> None:
     bag_dir = tmp_path / 'bag'
-    custom = {'run': 'r42', 'params': json.dumps({'gamma': 0.5}), 'version': '0.1.0'}
+    custom = {'run': 'r42', 'params': json.dumps({'gamma': 0.5}), 'version': '0.1.0=x'}
     recorder = RecorderNode(
         context=ros_context,
         namespace=NS,
@@ -117,7 +129,7 @@ def test_records_every_message_once_in_order(
             Parameter('output_dir', value=str(bag_dir)),
             # one topic typed explicitly, one relative (to NS) and typed from the ROS graph
             Parameter('topics', value=[f'{JS_TOPIC}:{JOINT_STATE}', 'theta']),
-            Parameter('custom_data_json', value=json.dumps(custom)),
+            Parameter('custom_data', value=[f'{k}={v}' for k, v in custom.items()]),
             Parameter('expected_publishers', value=1),
         ],
     )
@@ -173,18 +185,16 @@ def test_records_every_message_once_in_order(
     theta = [m.msg for m in messages if m.topic == TH_TOPIC]
     assert [int(m.data[0]) for m in theta] == list(range(N))
     assert theta[3].layout.dim[0].label == 'theta'
-    assert all(m.publish_time_ns <= m.log_time_ns for m in messages)
-    assert [m.sequence for m in messages if m.topic == TH_TOPIC] == list(range(1, N + 1))
-    for topic in (JS_TOPIC, TH_TOPIC):
-        (qos,) = bag.offered_qos_profiles[topic]
-        assert qos['reliability'] == 'reliable'
-        assert qos['durability'] == 'volatile'
-        assert set(qos) >= {'history', 'depth', 'deadline', 'liveliness_lease_duration'}
-    info = bag.bag_metadata
-    assert info is not None and info['ros_distro'] == 'jazzy' and info['version'] == 9
+    stored = stored_messages(bag_dir)
+    assert all(m.publish_time <= m.log_time for _, m in stored)
+    assert [m.sequence for topic, m in stored if topic == TH_TOPIC] == list(range(1, N + 1))
+    info = yaml.safe_load((bag_dir / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert info['ros_distro'] == 'jazzy' and info['version'] == 9
     topics = {t['topic_metadata']['name']: t for t in info['topics_with_message_count']}
-    meta_qos = topics[TH_TOPIC]['topic_metadata']['offered_qos_profiles']
-    assert meta_qos[0]['reliability'] == 'reliable'
+    for topic in (JS_TOPIC, TH_TOPIC):
+        (qos,) = topics[topic]['topic_metadata']['offered_qos_profiles']
+        assert qos['reliability'] == 'reliable' and qos['durability'] == 'volatile'
+        assert set(qos) >= {'history', 'depth', 'deadline', 'liveliness_lease_duration'}
 
 
 def test_bad_parameters_fail_before_creating_the_bag(ros_context: Context, tmp_path: Path) -> None:
@@ -195,9 +205,9 @@ def test_bad_parameters_fail_before_creating_the_bag(ros_context: Context, tmp_p
             [
                 Parameter('output_dir', value=str(tmp_path / 'b')),
                 Parameter('topics', value=['/a']),
-                Parameter('custom_data_json', value='{"a": 1}'),
+                Parameter('custom_data', value=['a']),
             ],
-            'str to str',
+            'not key=value',
         ),
         (
             [
@@ -280,7 +290,7 @@ def test_main_process_closes_bag_on_signal(
         '-p',
         'expected_publishers:=1',
         '-p',
-        'custom_data_json:=\'{"run": "proc"}\'',
+        'custom_data:=[run=proc]',
         '-p',
         'progress_period:=0.05',
     ]
@@ -403,14 +413,43 @@ def test_log_time_is_sim_time_with_use_sim_time(
     messages = list(open_bag(bag_dir).messages())
     assert [m.log_time_ns for m in messages] == [42_500_000_000] * 5
     assert [m.msg.header.stamp.sec for m in messages] == list(range(5))  # ties keep order
-    assert all(m.publish_time_ns > 42_500_000_000 for m in messages)  # DDS wall-clock stamp
+    stored = stored_messages(bag_dir)
+    assert all(m.publish_time > 42_500_000_000 for _, m in stored)  # DDS wall-clock stamp
+
+
+def test_run_record_from_the_run_parameter_file(ros_context: Context, tmp_path: Path) -> None:
+    """The recorder reads the run's parameter file itself: no JSON inside the YAML."""
+    from hyst_lab.params import load_run_config
+    from hyst_node_common.run_record import RunRecord
+
+    params = load_run_config().to_params()
+    run_file = tmp_path / 'run_params.yaml'
+    run_file.write_text(yaml.safe_dump(params))
+    recorder = RecorderNode(
+        context=ros_context,
+        parameter_overrides=[
+            Parameter('output_dir', value=str(tmp_path / 'rec')),
+            Parameter('topics', value=['/quiet:rosgraph_msgs/msg/Clock']),
+            Parameter('run_params_file', value=str(run_file)),
+            Parameter('run_mode', value='realtime'),
+        ],
+    )
+    try:
+        recorder.close()
+    finally:
+        recorder.destroy_node()
+    bag = open_bag(tmp_path / 'rec')
+    record = RunRecord.from_custom_data(bag.custom_data, 'bag')
+    assert record is not None and record.mode == 'realtime'
+    assert {k: dict(v) for k, v in record.params.items()} == {
+        k: v['ros__parameters'] for k, v in params.items()}
+    assert bag.mcap_metadata['hyst_run'] == bag.custom_data
 
 
 def test_custom_type_definition_from_share_dirs(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from hyst_lab.bag import build_msgdef
-    from hyst_lab.recorder_node import load_local_msg
+    from hyst_lab.recorder_node import build_msgdef, load_local_msg
 
     prefix = tmp_path / 'install'
     (prefix / 'share' / 'hyst_fake' / 'msg').mkdir(parents=True)
@@ -454,8 +493,10 @@ def test_queue_overflow_is_counted_as_lost(
         )
         js_pub.publish(joint_state(0))
         spin_until(executor, lambda: recorder.written == {JS_TOPIC: 1}, 5.0, 'first message')
-        for i in range(1, 60):
-            js_pub.publish(joint_state(i))
+        with recorder._lock:  # the take loop waits: the burst overflows the queue of 3
+            for i in range(1, 60):
+                js_pub.publish(joint_state(i))
+            assert js_pub.wait_for_all_acked(Duration(seconds=5.0))
         spin_until(
             executor,
             lambda: recorder.lost.get(JS_TOPIC, 0) + recorder.written[JS_TOPIC] == 60,

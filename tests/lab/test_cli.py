@@ -66,7 +66,7 @@ def test_run_main_job_short(tmp_path: Path, ros_domain_id: int) -> None:
     report = out_dir / 'report'
     assert (report / 'report.md').is_file()
     assert len(list(report.glob('fig*.png'))) == 6
-    assert 'sim time' in out.stderr  # progress was shown
+    assert '0.30/0.30 s sim time' in out.stderr  # the progress bar reached the end
     again = hyst('analyze', str(out_dir / 'dsc'), '--json')
     assert again.returncode == 0, again.stderr
     assert json.loads(again.stdout)['rms_e1'] == results[1]['rms_e1']
@@ -102,8 +102,9 @@ def test_run_interrupted_leaves_a_closed_consistent_bag(tmp_path: Path, ros_doma
                             stderr=subprocess.STDOUT, start_new_session=True)
     try:
         deadline = time.monotonic() + 120
-        plant_log = out_dir / 'logs' / 'command_filter_plant.log'
-        while not (plant_log.is_file() and 'sim time' in plant_log.read_text()):
+        mcap = out_dir / 'command_filter' / 'command_filter_0.mcap'
+        # The recorder flushes its first chunk after flush_interval_s: messages are flowing.
+        while not (mcap.is_file() and mcap.stat().st_size > 4096):
             assert proc.poll() is None, (tmp_path / 'hyst.log').read_text()
             assert time.monotonic() < deadline, 'the run did not start stepping'
             time.sleep(0.1)
@@ -120,6 +121,20 @@ def test_run_interrupted_leaves_a_closed_consistent_bag(tmp_path: Path, ros_doma
     assert 0 < steps < 20001
     assert counts['/joint_states'] in (steps, steps + 1)
     assert counts['/effort_controller/commands'] == steps + 1  # plus the safe command
+
+
+def test_bad_run_length_rate_and_topic_are_clean_errors() -> None:
+    """No traceback, no run that never ends: exit 2 and a message naming the value."""
+    for args, text in (
+            (('sim', '--t-end', '0.0001'), '--t-end 0.0001 s is shorter than one control'),
+            (('run', '--t-end', '0.0004'), '--t-end 0.0004 s is shorter than one control'),
+            (('replay', str(REFERENCE / 'dsc'), '--rate', '0'), '--rate must be a finite'),
+            (('replay', str(REFERENCE / 'dsc'), '--rate', 'nan'), '--rate must be a finite'),
+            (('replay', str(REFERENCE / 'dsc'), '--topic', '/nope'),
+             '--topic /nope: no such topic')):
+        out = hyst(*args)
+        assert out.returncode == 2, (args, out.stderr)
+        assert text in out.stderr and 'Traceback' not in out.stderr, (args, out.stderr)
 
 
 def test_model_mismatch_is_noted(tmp_path: Path) -> None:

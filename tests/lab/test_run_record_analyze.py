@@ -29,6 +29,7 @@ WINDOW = (0.5, 1.0)
 DT_NS = 1_000_000
 N_STEPS = 1000
 METHODS = ('command_filter', 'dsc')
+OUTCOMES: dict[str, Any] = {}
 
 
 def short_config(method: str) -> RunConfig:
@@ -48,8 +49,9 @@ def recorded(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     old = os.environ.get('ROS_DOMAIN_ID')
     os.environ['ROS_DOMAIN_ID'] = str(os.getpid() % 50 + 150)
     try:
-        bags = {m: run_experiment(short_config(m), out, timeout_s=120.0).bag_dir
-                for m in METHODS}
+        OUTCOMES.update({m: run_experiment(short_config(m), out, timeout_s=120.0)
+                         for m in METHODS})
+        bags = {m: outcome.bag_dir for m, outcome in OUTCOMES.items()}
     finally:
         if old is None:
             os.environ.pop('ROS_DOMAIN_ID', None)
@@ -104,6 +106,18 @@ def test_every_message_recorded_exactly_once(recorded: dict[str, Path], method: 
     assert bag.custom_data['hyst.mode'] == 'lockstep'
     assert bag.custom_data['hyst.method'] == method
     assert 'hyst.params_yaml' in bag.custom_data and bag.custom_data['hyst.version']
+
+
+@pytest.mark.timeout(300)
+def test_progress_follows_the_simulated_time_the_plant_published(
+        recorded: dict[str, Path]) -> None:
+    """The monitor node of hyst saw the plant's last /clock (t_end), not a scraped log line."""
+    assert {m: o.sim_time_s for m, o in OUTCOMES.items()} == dict.fromkeys(METHODS, T_END_S)
+    assert all(o.domain_id == OUTCOMES['dsc'].domain_id for o in OUTCOMES.values())
+    import yaml
+
+    params = yaml.safe_load((recorded['dsc'].parent / 'dsc_params.yaml').read_text())
+    assert params['/plant']['ros__parameters'].get('progress_log_period_s', 0.0) == 0.0
 
 
 @pytest.mark.timeout(300)
@@ -173,6 +187,7 @@ def test_ros_replay_clock_from_bag(recorded: dict[str, Path], ros_context: objec
     from rclpy.node import Node
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from rosgraph_msgs.msg import Clock
+    from std_msgs.msg import Float64MultiArray
 
     from hyst_lab.ros_replay import replay_bag
 
@@ -180,6 +195,9 @@ def test_ros_replay_clock_from_bag(recorded: dict[str, Path], ros_context: objec
     got: list[int] = []
     node.create_subscription(
         Clock, '/clock', lambda m: got.append(m.clock.sec * 10**9 + m.clock.nanosec),
+        QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE))
+    node.create_subscription(  # the replay waits for a subscriber on every topic it plays
+        Float64MultiArray, '/controller/controller_state', lambda m: None,
         QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE))
     executor = SingleThreadedExecutor(context=ros_context)
     executor.add_node(node)
@@ -200,3 +218,14 @@ def test_ros_replay_clock_from_bag(recorded: dict[str, Path], ros_context: objec
                                '/clock': N_STEPS + 1}
     assert got == log_times
     assert got == sorted(got)
+
+
+def test_ros_replay_fails_clearly_without_its_subscribers(ros_context: object) -> None:
+    """Instead of publishing into the void after a silent wait, the replay names the topics."""
+    from hyst_lab.ros_replay import replay_bag, ReplayError
+
+    reference = Path(__file__).resolve().parents[2] / 'bags' / 'reference' / 'dsc'
+    with pytest.raises(ReplayError, match=r'after 0.3 s, fewer than 1 subscriber\(s\) on '
+                       r'/joint_states; nothing was published'):
+        replay_bag(reference, fast=True, topics=['/joint_states'], context=ros_context,
+                   wait_for_subscribers=1, discovery_timeout_s=0.3)

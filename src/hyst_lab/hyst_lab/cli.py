@@ -2,8 +2,9 @@
 The ``hyst`` command: experiment tools for the hysteresis control stack.
 
 Subcommands: ``run`` (the main job: recorded ROS runs of both methods, then the analysis),
-``sim`` (offline closed loop, no ROS), ``analyze`` (metrics and figures from bags) and
-``replay`` (publish a bag, or re-run a fresh controller on its recorded states).
+``sim`` (offline closed loop, no ROS), ``analyze`` (metrics and figures from bags),
+``replay`` (publish a bag, or re-run a fresh controller on its recorded states) and
+``bag repair`` (rebuild the summary and metadata.yaml of a killed recorder's bag).
 """
 
 from __future__ import annotations
@@ -31,6 +32,17 @@ def _methods(values: Sequence[str]) -> list[str]:
                 raise ConfigError(f'unknown method {part!r} (cf, dsc)')
             out.append(METHOD_ALIASES[part])
     return out
+
+
+def _check_t_end(t_end: float, control_period_ns: int) -> None:
+    """Refuse a run length that is not finite or shorter than one control period."""
+    from hyst_lab.simulate import steps_for
+
+    if not (math.isfinite(t_end) and t_end > 0.0):
+        raise ConfigError(f'--t-end must be a finite positive number of seconds, got {t_end}')
+    if steps_for(t_end, control_period_ns) < 1:
+        raise ConfigError(f'--t-end {t_end} s is shorter than one control period '
+                          f'({control_period_ns / 1e9} s)')
 
 
 def display_path(path: str | Path) -> str:
@@ -71,8 +83,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
     cfg = load_run_config(args.config)
     _print_notes(cfg)
     t_end = cfg.experiment.t_end_s if args.t_end is None else args.t_end
-    if not (math.isfinite(t_end) and t_end > 0.0):
-        raise ConfigError(f'--t-end must be a finite positive number of seconds, got {t_end}')
+    _check_t_end(t_end, cfg.plant.control_period_ns)
     results = []
     for method in _methods(args.method):
         run_cfg = cfg.with_method(method)
@@ -95,26 +106,26 @@ def cmd_sim(args: argparse.Namespace) -> int:
     return 0
 
 
-def _progress_printer(stream: Any = None) -> Any:
+def _progress_bars(stream: Any = None) -> Any:
+    """Return a progress callback that draws one tqdm bar per method (simulated seconds)."""
+    from tqdm import tqdm
+
     out = sys.stderr if stream is None else stream
-    last = {'text': ''}
+    tty = out.isatty()
+    bars: dict[str, Any] = {}
 
     def show(method: str, t_s: float, t_end_s: float) -> None:
-        width = 30
-        frac = 0.0 if t_end_s <= 0 else min(max(t_s / t_end_s, 0.0), 1.0)
-        bar = '#' * int(round(frac * width))
-        text = f'  {method:<15} [{bar:<{width}}] {t_s:6.2f} / {t_end_s:.2f} s sim time'
-        if out.isatty():
-            if text != last['text']:
-                end = '\n' if frac >= 1.0 else ''
-                print('\r' + text, end=end, file=out, flush=True)
-                last['text'] = text
-            return
-        # Not a terminal (CI log, file): one line per quarter of the run.
-        quarter = f'{method}:{int(frac * 4)}'
-        if quarter != last['text']:
-            print(text, file=out, flush=True)
-            last['text'] = quarter
+        bar = bars.get(method)
+        if bar is None:
+            bar = bars[method] = tqdm(
+                total=t_end_s, desc=f'  {method}', file=out, leave=True, dynamic_ncols=tty,
+                mininterval=0.2 if tty else 5.0,
+                bar_format='{desc} |{bar:30}| {n:.2f}/{total:.2f} s sim time '
+                           '[{elapsed}<{remaining}]')
+        bar.update(max(0.0, min(t_s, t_end_s) - bar.n))
+        if t_s >= t_end_s and not bar.disable:
+            bar.close()
+            bar.disable = True
     return show
 
 
@@ -138,13 +149,12 @@ def cmd_run(args: argparse.Namespace) -> int:
     from datetime import datetime
 
     from hyst_lab.params import load_run_config
-    from hyst_lab.ros_run import run_experiment, RunError
+    from hyst_lab.ros_run import DomainBusyError, run_experiment, RunError
 
     cfg = load_run_config(args.config)
     _print_notes(cfg)
     if args.t_end is not None:
-        if not (math.isfinite(args.t_end) and args.t_end > 0.0):
-            raise ConfigError(f'--t-end must be a positive number of seconds, got {args.t_end}')
+        _check_t_end(args.t_end, cfg.plant.control_period_ns)
         cfg = dataclasses.replace(cfg, experiment=dataclasses.replace(
             cfg.experiment, t_end_s=args.t_end))
     out_dir = args.out or Path('bags') / datetime.now().strftime('run-%Y%m%d-%H%M%S')
@@ -158,12 +168,15 @@ def cmd_run(args: argparse.Namespace) -> int:
     for method in _methods(args.method):
         try:
             outcome = run_experiment(cfg.with_method(method), out_dir,
-                                     realtime=args.realtime, progress=_progress_printer())
+                                     realtime=args.realtime, progress=_progress_bars(),
+                                     domain_id=args.domain)
+        except DomainBusyError as exc:
+            raise ConfigError(str(exc)) from None
         except RunError as exc:
             print(f'\nhyst run: {method} failed: {exc}', file=sys.stderr)
             return 1
-        print(f'  {method}: {outcome.steps} steps in {outcome.wall_s:.1f} s wall, bag '
-              f'{outcome.bag_dir}', file=sys.stderr)
+        print(f'  {method}: {outcome.steps} steps in {outcome.wall_s:.1f} s wall (ROS domain '
+              f'{outcome.domain_id}), bag {outcome.bag_dir}', file=sys.stderr)
         bags.append(outcome.bag_dir)
     command = 'hyst run ' + ' '.join(args.argv_text)
     return _analyze_and_report(bags, out_dir / 'report', args.json, command.strip(),
@@ -230,15 +243,46 @@ def cmd_replay(args: argparse.Namespace) -> int:
     if args.set:
         raise ConfigError('--set goes with --check-controller')
 
+    if not (math.isfinite(args.rate) and args.rate > 0.0):
+        raise ConfigError(f'--rate must be a finite number > 0, got {args.rate}')
+    if not (math.isfinite(args.discovery_timeout) and args.discovery_timeout > 0.0):
+        raise ConfigError(f'--discovery-timeout must be > 0 s, got {args.discovery_timeout}')
+    if args.wait_for_subscribers < 0:
+        raise ConfigError(f'--wait-for-subscribers must be >= 0, got {args.wait_for_subscribers}')
+    from hyst_lab.bag import open_bag
+    known = open_bag(args.bag).topics
+    unknown = sorted(set(args.topic or ()) - set(known))
+    if unknown:
+        raise ConfigError(f'--topic {unknown[0]}: no such topic in {args.bag} (it has '
+                          f'{", ".join(sorted(known))})')
     from hyst_lab.ros_run import ros_environment
     os.environ.update(ros_environment())
-    from hyst_lab.ros_replay import replay_bag
-    stats = replay_bag(args.bag, rate=args.rate, fast=args.fast, clock=args.clock,
-                       topics=args.topic or None,
-                       wait_for_subscribers=args.wait_for_subscribers)
+    from hyst_lab.ros_replay import replay_bag, ReplayError
+    try:
+        stats = replay_bag(args.bag, rate=args.rate, fast=args.fast, clock=args.clock,
+                           topics=args.topic or None,
+                           wait_for_subscribers=args.wait_for_subscribers,
+                           discovery_timeout_s=args.discovery_timeout)
+    except ReplayError as exc:
+        print(f'hyst: error: {exc}', file=sys.stderr)
+        return 1
     total = sum(stats.published.values())
     print(f'published {total} messages in {stats.wall_s:.2f} s: '
           + ', '.join(f'{t}={n}' for t, n in sorted(stats.published.items())))
+    return 0
+
+
+def cmd_bag_repair(args: argparse.Namespace) -> int:
+    """Rebuild the MCAP summary and metadata.yaml of a bag whose recorder was killed."""
+    from hyst_lab.bag.repair import repair_bag
+
+    result = repair_bag(args.bag)
+    if not result.repaired:
+        print(f'{args.bag}: complete (summary and metadata.yaml present), nothing to repair')
+    else:
+        print(f'{args.bag}: rebuilt the summary of {result.mcap_path.name} and metadata.yaml: '
+              f'{result.messages} messages (the damaged file is kept as '
+              f'{result.mcap_path.name}.truncated)')
     return 0
 
 
@@ -276,6 +320,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument('--out', type=Path, default=None,
                      help='output folder (default: bags/run-YYYYmmdd-HHMMSS)')
     run.add_argument('--json', action='store_true', help='print JSON instead of a table')
+    run.add_argument('--domain', type=int, default=None, metavar='N',
+                     help='ROS domain of the run (default: ROS_DOMAIN_ID if set, else a free '
+                     'one); refused if it has a plant, controller or recorder already')
     run.set_defaults(func=cmd_run)
 
     ana = sub.add_parser('analyze', help='metrics (and figures) from recorded bags')
@@ -295,14 +342,24 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument('--clock', action='store_true', help='publish /clock from the bag')
     rep.add_argument('--topic', action='append', default=None, help='only this topic '
                      '(repeatable)')
-    rep.add_argument('--wait-for-subscribers', type=int, default=0,
-                     help='wait until each topic has this many subscribers')
+    rep.add_argument('--wait-for-subscribers', type=int, default=0, metavar='N',
+                     help='before publishing, wait until each topic has N subscribers '
+                     '(fails after --discovery-timeout)')
+    rep.add_argument('--discovery-timeout', type=float, default=10.0, metavar='S',
+                     help='how long to wait for the subscribers (default 10 s)')
     rep.add_argument('--check-controller', action='store_true',
                      help="regression: compare a fresh controller's commands with the bag's")
     rep.add_argument('--set', action='append', default=[], metavar='NAME=VALUE',
                      help='with --check-controller: change a controller parameter')
     rep.add_argument('--json', action='store_true', help='print JSON')
     rep.set_defaults(func=cmd_replay)
+
+    bag = sub.add_parser('bag', help='bag tools')
+    bag_sub = bag.add_subparsers(dest='bag_command', required=True)
+    repair = bag_sub.add_parser('repair', help="rebuild a killed recorder's bag: MCAP summary "
+                                'and metadata.yaml, so that rosbags, mcap tools and hyst read it')
+    repair.add_argument('bag', type=Path, help='rosbag2 folder')
+    repair.set_defaults(func=cmd_bag_repair)
 
     par = sub.add_parser('params', help="print the nodes' parameter tables (markdown)")
     par.set_defaults(func=cmd_params)

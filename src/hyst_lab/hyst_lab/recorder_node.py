@@ -11,39 +11,48 @@ written (at most 0.5 s), and the bag is closed.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-import functools
 import importlib
-import json
 import os
 from pathlib import Path
 import re
 import sys
+import threading
 import time
 from typing import Any
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.clock import Clock
 from rclpy.clock_type import ClockType
-from rclpy.exceptions import InvalidHandle
 from rclpy.executors import Executor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.subscription import Subscription
-
-from hyst_lab.bag import (
-    BagError,
-    BagWriter,
-    build_msgdef,
-    has_builtin_definition,
-    make_qos_profile,
+from rclpy.type_support import check_is_valid_msg_type
+from rosbags.interfaces import (
+    Qos,
+    QosDurability,
+    QosHistory,
+    QosLiveliness,
+    QosReliability,
+    QosTime,
 )
+
+from hyst_lab import __version__
+from hyst_lab.bag import BagError, BagWriter, has_builtin_definition
 from hyst_node_common.paramspec import ConfigError
 from hyst_node_common.ros_runtime import run_node
+from hyst_node_common.run_record import MODES, RECORD_NAME, RunRecord
 
 _TYPE_RE = re.compile(r'^[A-Za-z0-9_]+/msg/[A-Za-z0-9_]+$')
+# rosbag2_cpp local_message_definition_source.cpp: field types of a .msg definition.
+_FIELD_TYPE = re.compile(r'(?:^|\n)\s*([a-zA-Z0-9_/]+)(?:\[[^\]]*\])?\s+')
+_PRIMITIVES = frozenset({
+    'bool', 'byte', 'char', 'float32', 'float64', 'int8', 'uint8', 'int16', 'uint16', 'int32',
+    'uint32', 'int64', 'uint64', 'string', 'wstring'})
+_TYPE_NAME = re.compile(r'^([A-Za-z0-9_]+)/(?:msg/)?([A-Za-z0-9_]+)$')
 _POLL_PERIOD_S = 0.1
 _DRAIN_LIMIT_S = 0.5  # after a stop signal, at most this long taking pending messages
 _DRAIN_IDLE_S = 0.05  # ... and stop as soon as none arrived for this long
@@ -56,8 +65,9 @@ class _TopicState:
     name: str
     type_name: str | None
     best_effort: bool
-    subscription: Subscription | None = None
-    offered_qos: list[dict[str, Any]] | None = None
+    subscription: Any = None  # an rclpy C subscription handle, outside any executor
+    msg_class: Any = None
+    offered_qos: list[Qos] | None = None
     registered: bool = False
     last_sequence: int | None = None
 
@@ -109,25 +119,56 @@ def load_local_msg(type_name: str) -> str:
     raise BagError(f'no definition for {type_name}: none of {where} exists')
 
 
-def _policy_name(policy: Any) -> str:
-    """Return rosbag2's v9 string for an rclpy QoS policy enum (e.g. 'best_effort')."""
-    name = getattr(policy, 'name', None)
-    return str(name).lower() if name else 'unknown'
+def build_msgdef(type_name: str, load: Callable[[str], str]) -> str:
+    """
+    Assemble the full ros2msg definition of ``type_name`` from ``.msg`` sources.
+
+    ``load('pkg/msg/Type')`` returns the text of that ``.msg`` file. Dependencies follow the
+    main text depth-first, sorted by name, each after a line of 80 ``=`` and ``MSG: <name as
+    written>``, as rosbag2's LocalMessageDefinitionSource does.
+    """
+    def full_name(name: str) -> str:
+        match = _TYPE_NAME.match(name)
+        if match is None:
+            raise BagError(f'message type name {name!r} not understood')
+        return f'{match.group(1)}/msg/{match.group(2)}'
+
+    seen = {full_name(type_name)}
+
+    def append(name: str, depth: int) -> str:
+        if depth <= 0:
+            raise BagError(f'definition of {type_name} nests too deeply')
+        package = full_name(name).split('/')[0]
+        text = load(full_name(name))
+        deps = {found if '/' in found else f'{package}/{found}'
+                for found in _FIELD_TYPE.findall(text) if found not in _PRIMITIVES}
+        for dep in sorted(deps):
+            if full_name(dep) not in seen:
+                seen.add(full_name(dep))
+                text += f'\n{"=" * 80}\nMSG: {dep}\n' + append(dep, depth - 1)
+        return text
+
+    return append(type_name, 50)
 
 
-def qos_to_rosbag2(qos: QoSProfile) -> dict[str, Any]:
-    """Convert an rclpy QoSProfile (e.g. from get_publishers_info_by_topic) to rosbag2's shape."""
-    return make_qos_profile(
-        history=_policy_name(qos.history),
-        depth=int(qos.depth),
-        reliability=_policy_name(qos.reliability),
-        durability=_policy_name(qos.durability),
-        deadline_ns=qos.deadline.nanoseconds,
-        lifespan_ns=qos.lifespan.nanoseconds,
-        liveliness=_policy_name(qos.liveliness),
-        liveliness_lease_duration_ns=qos.liveliness_lease_duration.nanoseconds,
-        avoid_ros_namespace_conventions=bool(qos.avoid_ros_namespace_conventions),
-    )
+def _qos_time(nanoseconds: int) -> QosTime:
+    """Return rosbag2's {sec, nsec} of a duration (2**63 - 1 and above: infinite)."""
+    sec, nsec = divmod(min(int(nanoseconds), 9223372036854775807), 1_000_000_000)
+    return QosTime(sec, nsec)
+
+
+def qos_to_rosbag2(qos: QoSProfile) -> Qos:
+    """Convert an rclpy QoSProfile (e.g. from get_publishers_info_by_topic) for the bag."""
+    def member(enum: Any, policy: Any) -> Any:
+        name = str(getattr(policy, 'name', '')).upper()
+        return enum[name] if name in enum.__members__ else enum.UNKNOWN
+
+    return Qos(member(QosHistory, qos.history), int(qos.depth),
+               member(QosReliability, qos.reliability), member(QosDurability, qos.durability),
+               _qos_time(qos.deadline.nanoseconds), _qos_time(qos.lifespan.nanoseconds),
+               member(QosLiveliness, qos.liveliness),
+               _qos_time(qos.liveliness_lease_duration.nanoseconds),
+               bool(qos.avoid_ros_namespace_conventions))
 
 
 def _descriptor(description: str, **kwargs: Any) -> ParameterDescriptor:
@@ -157,6 +198,12 @@ class RecorderNode(Node):
         self.receive_count = 0
         self._write_error_logged = False
         self._last_progress = 0
+        self._lock = threading.Lock()  # the bag, the counters and the subscription list
+        self._stopping = False
+        self._subs_changed = True
+        self._wake = _rclpy.GuardCondition(self.context.handle)
+        self._thread = threading.Thread(target=self._take_loop, name='recorder-take',
+                                        daemon=True)
         self._read_parameters()
         for state in self._topics.values():
             if state.type_name is not None:
@@ -164,13 +211,15 @@ class RecorderNode(Node):
         has_builtin_definition('std_msgs/msg/Header')  # load the typestore now, not on 1st msg
         self._open_bag()
         self._start_timers()
+        self._thread.start()
         self.get_logger().info(f'recording {", ".join(self._topics)} to {self._output_dir}')
 
     def _open_bag(self) -> None:
         """Create the bag and subscribe to the topics whose type is given."""
-        self._bag = BagWriter(Path(self._output_dir), custom_data=self._custom_data)
+        self._bag = BagWriter(Path(self._output_dir), custom_data=self._custom_data,
+                              flush_interval_s=self._flush_interval)
         try:
-            self._bag.add_mcap_metadata('hyst_run', self._custom_data)
+            self._bag.add_mcap_metadata(RECORD_NAME, self._custom_data)
             for state in self._topics.values():
                 if state.type_name is not None:
                     self._subscribe(state)
@@ -209,12 +258,18 @@ class RecorderNode(Node):
         best_effort = self._declare(
             'best_effort_topics', string_array, 'topics subscribed best effort, not reliable'
         )
-        custom_json = self._declare(
-            'custom_data_json',
-            '{}',
-            "JSON object str->str: rosbag2 custom_data and MCAP metadata record 'hyst_run'",
-        )
-        self._custom_data = self._parse_custom_data(str(custom_json))
+        custom = self._declare(
+            'custom_data', string_array,
+            "'key=value' entries of rosbag2 custom_data and of the MCAP record 'hyst_run'")
+        run_file = str(self._declare(
+            'run_params_file', '',
+            "the run's ROS 2 parameter file: its run record goes into the bag's custom_data"))
+        run_mode = str(self._declare('run_mode', 'lockstep', 'mode of the run: '
+                                     + ' or '.join(MODES)))
+        self._custom_data = self._parse_custom_data(list(custom or []))
+        if run_file:
+            record = RunRecord.from_param_file(Path(run_file), run_mode, __version__)
+            self._custom_data.update(record.to_custom_data())
         self._qos_depth = int(
             self._declare(
                 'qos_depth',
@@ -239,18 +294,25 @@ class RecorderNode(Node):
                 floating_point_range=[FloatingPointRange(from_value=0.0, to_value=3600.0)],
             )
         )
+        self._flush_interval = float(
+            self._declare(
+                'flush_interval_s',
+                1.0,
+                'write the open chunk to the bag file and fsync it at least this often [s]: '
+                'what a killed recorder loses at most',
+                floating_point_range=[FloatingPointRange(from_value=0.01, to_value=3600.0)],
+            )
+        )
         self._topics = self._parse_topics(list(specs), list(best_effort or []))
 
-    def _parse_custom_data(self, text: str) -> dict[str, str]:
-        """Parse custom_data_json into a str->str dict."""
-        try:
-            data = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise ValueError(f'parameter custom_data_json is not valid JSON: {exc}') from None
-        if not isinstance(data, dict) or not all(
-            isinstance(k, str) and isinstance(v, str) for k, v in data.items()
-        ):
-            raise ValueError('parameter custom_data_json must be a JSON object of str to str')
+    def _parse_custom_data(self, entries: list[str]) -> dict[str, str]:
+        """Parse 'key=value' entries into a dict."""
+        data: dict[str, str] = {}
+        for entry in entries:
+            key, sep, value = entry.partition('=')
+            if not sep or not key:
+                raise ValueError(f'parameter custom_data: entry {entry!r} is not key=value')
+            data[key] = value
         return data
 
     def _parse_topics(self, specs: list[str], best_effort: list[str]) -> dict[str, _TopicState]:
@@ -284,13 +346,16 @@ class RecorderNode(Node):
         )
         self.received.setdefault(state.name, 0)
         self.written.setdefault(state.name, 0)
-        state.subscription = self.create_subscription(
-            message_class(state.type_name),
-            state.name,
-            functools.partial(self._on_message, state),
-            qos,
-            raw=True,
-        )
+        msg_class = message_class(state.type_name)
+        check_is_valid_msg_type(msg_class)  # also loads the type support
+        with self.handle:
+            handle = _rclpy.Subscription(self.handle, msg_class, state.name,
+                                         qos.get_c_qos_profile())
+        state.msg_class = msg_class
+        with self._lock:
+            state.subscription = handle
+            self._subs_changed = True
+        self._wake.trigger_guard_condition()
 
     def _subscribe_discovered(self, state: _TopicState, type_name: str) -> None:
         """Subscribe to a topic whose type was found in the graph (log unusable types once)."""
@@ -302,23 +367,76 @@ class RecorderNode(Node):
         except ValueError as exc:
             self.get_logger().error(f'cannot subscribe to {state.name}: {exc}')
 
-    def _on_message(self, state: _TopicState, data: bytes, info: dict[str, Any]) -> None:
-        """Record a message, then take and record what else is queued (up to qos_depth)."""
-        self._record(state, data, info)
-        sub = state.subscription
-        if sub is None or self._closed:
-            return
-        # Taking the backlog here instead of one message per executor wake-up is several times
-        # faster with rclpy's Python executor (it rebuilds its wait set for every callback).
-        for _ in range(self._qos_depth):
-            try:
-                with sub.handle:
-                    taken = sub.handle.take_message(sub.msg_type, True)
-            except InvalidHandle:
-                return
+    # -- the take loop -----------------------------------------------------------------------
+
+    def _take_loop(self) -> None:
+        """
+        Wait on the subscriptions and take every queued message with its info, in a thread.
+
+        The subscriptions are not in the node's executor: an executor takes one message per
+        ready subscription and wake-up (rclpy's rebuilds its wait set each time, and rclpy
+        7.1's EventsExecutor fails on callbacks that take message info). Here one wait set is
+        reused and each ready subscription is drained.
+        """
+        states: list[_TopicState] = []
+        wait_set: Any = None
+        while not self._stopping:
+            with self._lock:
+                if self._subs_changed or wait_set is None:
+                    states = [s for s in self._topics.values() if s.subscription is not None]
+                    wait_set = _rclpy.WaitSet(len(states), 1, 0, 0, 0, 0,
+                                              self.context.handle)
+                    self._subs_changed = False
+            wait_set.clear_entities()
+            for state in states:
+                wait_set.add_subscription(state.subscription)
+            wait_set.add_guard_condition(self._wake)
+            wait_set.wait(int(_POLL_PERIOD_S * 1e9))
+            ready = set(wait_set.get_ready_entities('subscription'))
+            with self._lock:
+                for state in states:
+                    if state.subscription.pointer in ready:
+                        self._drain(state)
+                self._flush_if_due()
+
+    def _drain(self, state: _TopicState) -> int:
+        """Take and record every queued message of one topic; return how many (lock held)."""
+        handle, n = state.subscription, 0
+        while not self._closed:
+            with handle:
+                taken = handle.take_message(state.msg_class, True)
             if taken is None:
-                return
+                break
             self._record(state, taken[0], taken[1])
+            n += 1
+        return n
+
+    def _flush_if_due(self) -> None:
+        if self._bag is not None:
+            try:
+                self._bag.flush_if_due()
+            except (BagError, OSError) as exc:
+                self.get_logger().error(f'cannot flush the bag: {exc}')
+
+    def drain(self, limit_s: float = _DRAIN_LIMIT_S, idle_s: float = _DRAIN_IDLE_S) -> None:
+        """Stop the take loop, then take what arrives until ``idle_s`` passes with nothing."""
+        self._stop_take_loop()
+        deadline = time.monotonic() + limit_s
+        idle_since = time.monotonic()
+        while time.monotonic() < deadline and time.monotonic() - idle_since < idle_s:
+            with self._lock:
+                taken = sum(self._drain(s) for s in self._topics.values()
+                            if s.subscription is not None)
+            if taken:
+                idle_since = time.monotonic()
+            else:
+                time.sleep(0.005)
+
+    def _stop_take_loop(self) -> None:
+        self._stopping = True
+        self._wake.trigger_guard_condition()
+        if self._thread.is_alive() and self._thread is not threading.current_thread():
+            self._thread.join(timeout=5.0)
 
     def _record(self, state: _TopicState, data: bytes, info: dict[str, Any]) -> None:
         """Write one raw message: log time = node clock now, publish time = source stamp."""
@@ -395,7 +513,9 @@ class RecorderNode(Node):
         for state in self._topics.values():
             if state.subscription is None:
                 return False
-            if state.subscription.get_publisher_count() < self._expected_publishers:
+            with state.subscription:
+                publishers = state.subscription.get_publisher_count()
+            if publishers < self._expected_publishers:
                 return False
         if not self._announced:
             self._announced = True
@@ -411,10 +531,15 @@ class RecorderNode(Node):
 
     def close(self) -> None:
         """Register topics without messages, close the bag and log the counts (idempotent)."""
-        if self._closed:
-            return
-        self._closed = True
-        bag, self._bag = self._bag, None
+        self._stop_take_loop()
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            bag, self._bag = self._bag, None
+        for state in self._topics.values():
+            if state.subscription is not None:
+                state.subscription.destroy_when_not_in_use()
         if bag is None:
             return
         try:
@@ -452,14 +577,9 @@ class RecorderNode(Node):
 
 
 def drain_and_close(node: Node, executor: Executor) -> None:
-    """After a stop signal: write the messages already received (<= 0.5 s), close the bag."""
+    """After a stop signal: write the messages already delivered (<= 0.5 s), close the bag."""
     if isinstance(node, RecorderNode):
-        deadline = time.monotonic() + _DRAIN_LIMIT_S
-        while executor.context.ok() and time.monotonic() < deadline:
-            before = node.receive_count
-            executor.spin_once(timeout_sec=_DRAIN_IDLE_S)
-            if node.receive_count == before:
-                break
+        node.drain()
         node.close()
 
 

@@ -54,8 +54,8 @@ def regression_replay(path: Path, changes: Mapping[str, object] | None = None
     """
     br = read_bag_run(path)
     if br.config is None:
-        raise ConfigError(f'{path}: the bag carries no run parameters (custom data '
-                          "'hyst.params_yaml'); regression replay needs them")
+        raise ConfigError(f'{path}: the bag carries no run record (custom data or MCAP '
+                          "metadata 'hyst_run'); regression replay needs its parameters")
     cfg = br.config.controller
     if changes:
         cfg = cfg.replace(dict(changes))

@@ -12,6 +12,7 @@ from __future__ import annotations
 from collections.abc import Iterable
 from dataclasses import dataclass
 import importlib
+import math
 from pathlib import Path
 import time
 from typing import Any
@@ -25,10 +26,14 @@ from rclpy.time import Time
 from rosgraph_msgs.msg import Clock
 
 from hyst_lab.bag import open_bag
+from hyst_node_common.paramspec import ConfigError
 from hyst_node_common.topics import CLOCK_TOPIC
 
-DISCOVERY_WAIT_S = 2.0
 FINAL_ACK_TIMEOUT_S = 2.0
+
+
+class ReplayError(RuntimeError):
+    """The replay could not deliver: its subscribers were not discovered in time."""
 
 
 @dataclass
@@ -47,21 +52,24 @@ def message_type(type_name: str) -> Any:
 
 def replay_bag(path: Path, *, rate: float = 1.0, fast: bool = False, clock: bool = False,
                topics: Iterable[str] | None = None, context: Context | None = None,
-               wait_for_subscribers: int = 0, qos_depth: int = 1000) -> ReplayStats:
+               wait_for_subscribers: int = 0, qos_depth: int = 1000,
+               discovery_timeout_s: float = 10.0) -> ReplayStats:
     """
     Publish the bag at ``path``; return counts per topic.
 
     :param rate: time factor (2.0 plays twice as fast); ignored with ``fast``.
-    :param wait_for_subscribers: before publishing, wait (up to a few seconds) until every
-        publisher has this many matched subscribers.
+    :param wait_for_subscribers: before publishing, wait until every publisher has this many
+        matched subscribers.
+    :raises ConfigError: for a rate that is not > 0 or a topic the bag lacks.
+    :raises ReplayError: if the subscribers are not matched within ``discovery_timeout_s``.
     """
-    if not (rate > 0.0):
-        raise ValueError(f'rate must be > 0, got {rate!r}')
+    if not (math.isfinite(rate) and rate > 0.0):
+        raise ConfigError(f'rate must be a finite number > 0, got {rate!r}')
     bag = open_bag(Path(path))
     wanted = set(bag.topics) if topics is None else set(topics)
     missing = wanted - set(bag.topics)
     if missing:
-        raise ValueError(f'{path}: no topic {sorted(missing)[0]} (has {sorted(bag.topics)})')
+        raise ConfigError(f'{path}: no topic {sorted(missing)[0]} (has {sorted(bag.topics)})')
     if clock:
         wanted.discard(CLOCK_TOPIC)
     own_context = context is None
@@ -76,10 +84,14 @@ def replay_bag(path: Path, *, rate: float = 1.0, fast: bool = False, clock: bool
     if clock_pub is not None:
         counts[CLOCK_TOPIC] = 0
     try:
-        deadline = time.monotonic() + DISCOVERY_WAIT_S
+        deadline = time.monotonic() + discovery_timeout_s
         everyone = list(pubs.values()) + ([clock_pub] if clock_pub is not None else [])
-        while wait_for_subscribers and time.monotonic() < deadline and not all(
-                p.get_subscription_count() >= wait_for_subscribers for p in everyone):
+        while short := [p.topic_name for p in everyone
+                        if p.get_subscription_count() < wait_for_subscribers]:
+            if time.monotonic() > deadline:
+                raise ReplayError(
+                    f'after {discovery_timeout_s} s, fewer than {wait_for_subscribers} '
+                    f'subscriber(s) on {", ".join(sorted(short))}; nothing was published')
             time.sleep(0.01)
         start_wall = time.monotonic()
         first_ns: int | None = None

@@ -8,25 +8,25 @@ stopped with SIGINT (its last command is the safe one, recorded too) and finally
 which closes the bag. Real time: the same processes on wall-clock timers.
 
 DDS stays on loopback: the packaged Fast DDS profile is set when the caller did not set one.
+The run's domain is ROS_DOMAIN_ID (or ``domain_id``) if given, else a free one (no node
+discovered); a domain that already has a plant, controller or recorder is refused. A node of
+hyst's own (:mod:`hyst_lab.ros_monitor`) follows the run's simulated time for the progress bar.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-import json
 import os
 from pathlib import Path
 import signal
 import subprocess
 import sys
 import time
-from typing import Any, IO
+from typing import Any, IO, TYPE_CHECKING
 
 import yaml
 
-from hyst_lab import __version__
-from hyst_lab.analyze import custom_data_for
 from hyst_lab.params import RunConfig
 from hyst_lab.simulate import steps_for
 from hyst_node_common.param_file import default_param_file
@@ -37,6 +37,9 @@ from hyst_node_common.topics import (
     STATE_TOPIC,
 )
 
+if TYPE_CHECKING:
+    from hyst_lab.ros_monitor import RunMonitor
+
 RECORDED_TOPICS = (
     f'{STATE_TOPIC}:sensor_msgs/msg/JointState',
     f'{COMMAND_TOPIC}:std_msgs/msg/Float64MultiArray',
@@ -44,12 +47,18 @@ RECORDED_TOPICS = (
     f'{CLOCK_TOPIC}:rosgraph_msgs/msg/Clock',
 )
 STOP_TIMEOUT_S = 10.0
-PROGRESS_LOG_PERIOD_S = 0.5
 POLL_S = 0.2
+DOMAIN_IDS = range(1, 102)  # searched for a free domain; 0 is everyone's default
+MAX_DOMAIN_ID = 232  # the largest domain id Fast DDS accepts on Linux
+FREE_DOMAIN_TRIES = 20
 
 
 class RunError(RuntimeError):
     """A process of the run failed; the message names it and quotes its log."""
+
+
+class DomainBusyError(RunError):
+    """The run's ROS domain already has nodes of another run (or no free domain was found)."""
 
 
 @dataclass
@@ -62,6 +71,8 @@ class RunOutcome:
     params_file: Path
     wall_s: float
     steps: int
+    domain_id: int
+    sim_time_s: float  # the last simulated time the run itself published
 
 
 def ros_environment(base: Mapping[str, str] | None = None) -> dict[str, str]:
@@ -77,24 +88,26 @@ def ros_environment(base: Mapping[str, str] | None = None) -> dict[str, str]:
     return env
 
 
-def run_params(cfg: RunConfig, bag_dir: Path, realtime: bool) -> dict[str, Any]:
+def run_params(cfg: RunConfig, bag_dir: Path, params_file: Path, realtime: bool
+               ) -> dict[str, Any]:
     """Return the parameter file of one run: plant, controller, recorder, experiment."""
     params = cfg.to_params()
     n_steps = steps_for(cfg.experiment.t_end_s, cfg.plant.control_period_ns)
     plant = params['/plant']['ros__parameters']
+    # Subscribers the plant waits for: /joint_states: controller and recorder (and hyst's
+    # monitor in real time); /clock in lockstep: the recorder's time source, its recording
+    # subscription and hyst's monitor (the controller takes sim time from the state stamps).
     plant.update(mode='realtime' if realtime else 'lockstep', stop_after_steps=n_steps,
-                 wait_for_subscribers=2, progress_log_period_s=PROGRESS_LOG_PERIOD_S,
-                 # controller and recorder time sources, and the recorder's own subscription
+                 wait_for_subscribers=3 if realtime else 2,
                  wait_for_clock_subscribers=0 if realtime else 3)
     ctrl = params['/controller']['ros__parameters']
     ctrl.update(wait_for_subscribers=2, wait_for_state_subscribers=1,
                 use_sim_time=not realtime)
-    mode = 'realtime' if realtime else 'lockstep'
-    custom = custom_data_for(cfg, mode, __version__)
     params['/recorder'] = {'ros__parameters': {
         'output_dir': str(bag_dir),
         'topics': list(RECORDED_TOPICS),
-        'custom_data_json': json.dumps(custom),
+        'run_params_file': str(params_file),  # the recorder takes its run record from here
+        'run_mode': 'realtime' if realtime else 'lockstep',
         'qos_depth': max(1000, cfg.plant.qos_depth),
         'use_sim_time': not realtime,
     }}
@@ -139,14 +152,59 @@ def _stop(proc: subprocess.Popen[bytes], name: str, log: Path) -> int:
     return int(proc.returncode)
 
 
+def open_monitor(domain_id: int | None = None) -> RunMonitor:
+    """
+    Return hyst's monitor node on the run's domain.
+
+    The domain is ``domain_id``, else ROS_DOMAIN_ID if set, else the first free domain (no
+    node discovered) from one derived from the PID.
+
+    :raises DomainBusyError: if the given domain has a plant, controller or recorder, or no
+        free domain was found.
+    """
+    from hyst_lab.ros_monitor import DISCOVERY_S, RUN_NODE_NAMES, RunMonitor
+
+    env = ros_environment()
+    for key in ('FASTRTPS_DEFAULT_PROFILES_FILE', 'ROS_AUTOMATIC_DISCOVERY_RANGE',
+                'RMW_IMPLEMENTATION'):  # hyst's own node stays on loopback too
+        os.environ[key] = env[key]
+    given = os.environ.get('ROS_DOMAIN_ID', '').strip() if domain_id is None else str(domain_id)
+    if given:
+        if not given.isdigit() or int(given) > MAX_DOMAIN_ID:
+            raise DomainBusyError(f'ROS domain {given!r} is not an integer in 0..{MAX_DOMAIN_ID}')
+        monitor = RunMonitor(int(given))
+        others = monitor.other_nodes(stop_at=RUN_NODE_NAMES)
+        busy = [n for n in others if n.rsplit('/', 1)[-1] in RUN_NODE_NAMES]
+        if busy:
+            monitor.close()
+            raise DomainBusyError(
+                f'ROS domain {given} already has {", ".join(busy)} of another run; stop it or '
+                'choose another domain (--domain N, or unset ROS_DOMAIN_ID to pick a free one)')
+        return monitor
+    first = os.getpid() % (len(DOMAIN_IDS) - 1) + 1
+    tried = []
+    for domain in [d for d in DOMAIN_IDS if d >= first] + [d for d in DOMAIN_IDS if d < first]:
+        if len(tried) == FREE_DOMAIN_TRIES:
+            break
+        tried.append(domain)
+        monitor = RunMonitor(domain)
+        if not monitor.other_nodes(DISCOVERY_S, stop_at=None):
+            return monitor
+        monitor.close()
+    raise DomainBusyError(f'no free ROS domain: every one of {tried} has nodes; pass --domain')
+
+
 def run_experiment(cfg: RunConfig, out_dir: Path, *, realtime: bool = False,
                    progress: Callable[[str, float, float], None] | None = None,
-                   timeout_s: float | None = None) -> RunOutcome:
+                   timeout_s: float | None = None, domain_id: int | None = None) -> RunOutcome:
     """
     Run ``cfg`` (its method, its t_end) as separate ROS processes and record a bag.
 
     :param out_dir: the bag goes to ``out_dir/<method>``, logs to ``out_dir/logs``.
-    :param progress: called with (method, t_s, t_end_s) about every 0.2 s.
+    :param progress: called with (method, t_s, t_end_s) about every 0.2 s; t_s is the
+        simulated time the plant published last.
+    :param domain_id: the ROS domain (default: ROS_DOMAIN_ID if set, else a free one).
+    :raises DomainBusyError: if the domain has nodes of another run.
     :raises RunError: if a process fails or the run does not finish in time.
     """
     method = cfg.controller.method
@@ -154,16 +212,19 @@ def run_experiment(cfg: RunConfig, out_dir: Path, *, realtime: bool = False,
     log_dir = out_dir / 'logs'
     log_dir.mkdir(parents=True, exist_ok=True)
     params_file = out_dir / f'{method}_params.yaml'
-    params_file.write_text(yaml.safe_dump(run_params(cfg, bag_dir, realtime),
+    params_file.write_text(yaml.safe_dump(run_params(cfg, bag_dir, params_file, realtime),
                                           sort_keys=False))
     t_end = cfg.experiment.t_end_s
     n_steps = steps_for(t_end, cfg.plant.control_period_ns)
     limit = timeout_s if timeout_s is not None else (
         t_end + 60.0 if realtime else 60.0 + 10.0 * t_end)
+    monitor = open_monitor(domain_id)
     env = ros_environment()
+    env['ROS_DOMAIN_ID'] = str(monitor.domain_id)
     procs: dict[str, tuple[subprocess.Popen[bytes], Path]] = {}
     started = time.monotonic()
     try:
+        monitor.follow(realtime)
         for name, module in (('recorder', 'hyst_lab.recorder_node'),
                              ('controller', 'adaptive_ctrl.controller_node'),
                              ('plant', 'hyst_sim.plant_node')):
@@ -181,7 +242,7 @@ def run_experiment(cfg: RunConfig, out_dir: Path, *, realtime: bool = False,
                 raise RunError(f'run of {method} did not finish within {limit:.0f} s; plant '
                                f'log {plant_log}:\n{_tail(plant_log)}')
             if progress is not None:
-                progress(method, _progress_from_log(plant_log, t_end), t_end)
+                progress(method, min(monitor.sim_time_s, t_end), t_end)
             time.sleep(POLL_S)
         if plant.returncode != 0:
             raise RunError(f'plant exited with code {plant.returncode}; log {plant_log}:\n'
@@ -198,26 +259,9 @@ def run_experiment(cfg: RunConfig, out_dir: Path, *, realtime: bool = False,
         for name in ('plant', 'controller', 'recorder'):
             if name in procs and procs[name][0].poll() is None:
                 _interrupt(procs[name][0])
+        monitor.close()
     if progress is not None:
-        progress(method, t_end, t_end)
+        progress(method, min(monitor.sim_time_s, t_end), t_end)
     return RunOutcome(method, bag_dir, log_dir, params_file, time.monotonic() - started,
-                      n_steps)
+                      n_steps, monitor.domain_id, monitor.sim_time_s)
 
-
-def _progress_from_log(plant_log: Path, t_end_s: float) -> float:
-    """Return the simulated time reached: the plant's last 'sim time' log line."""
-    try:
-        with open(plant_log, 'rb') as f:
-            f.seek(0, os.SEEK_END)
-            f.seek(max(0, f.tell() - 4096))
-            tail = f.read().decode(errors='replace')
-    except OSError:
-        return 0.0
-    marks = [line.rsplit('sim time ', 1)[1].split()[0] for line in tail.splitlines()
-             if 'sim time ' in line]
-    if not marks:
-        return 0.0
-    try:
-        return min(float(marks[-1]), t_end_s)
-    except ValueError:
-        return 0.0

@@ -78,15 +78,3 @@ def default_param_file() -> Path:
         f'default parameter file {DEFAULT_FILE_NAME} not found in: '
         + ', '.join(str(c) for c in candidates))
 
-
-def merged_section(section: str, override_file: Path | None = None) -> dict[str, Any]:
-    """
-    Return the defaults of ``section`` updated with the same section of ``override_file``.
-
-    Unknown names in the override are kept so that validation reports them.
-    """
-    defaults = load_param_file(default_param_file())
-    values = dict(defaults.get(section, {}))
-    if override_file is not None:
-        values.update(load_param_file(override_file).get(section, {}))
-    return values

@@ -1,0 +1,267 @@
+"""
+Reading rosbag2 MCAP bags through rosbags; mcap's stream reader for files without a summary.
+
+``open_bag`` accepts a rosbag2 directory (metadata.yaml + storage files: rosbags' ``Reader``),
+a bare ``.mcap`` file of any ros2-profile writer, or what a killed recorder leaves (no
+metadata.yaml, an MCAP file without summary, cut anywhere): such files are read linearly with
+mcap's ``StreamReader`` up to their last complete record.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass, field
+import heapq
+from pathlib import Path
+from typing import Any, BinaryIO
+import weakref
+
+from mcap.reader import make_reader
+from mcap.records import Channel, DataEnd, Header, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
+from rosbags.interfaces import ConnectionExtRosbag2, MessageDefinitionFormat
+from rosbags.rosbag2 import Reader
+import yaml
+
+from hyst_lab.bag.errors import BagError, describe, READ_ERRORS, TYPE_ERRORS
+from hyst_lab.bag.msgdefs import typestore_for
+from hyst_lab.bag.writer import METADATA_FILENAME, ROSBAG2_RECORD
+
+# A message on its way out: topic, log time, CDR bytes.
+_Raw = tuple[str, int, bytes]
+_FORMATS = {MessageDefinitionFormat.MSG: 'ros2msg', MessageDefinitionFormat.IDL: 'ros2idl'}
+
+
+class BagMessage:
+    """One recorded message; ``msg`` is deserialized on first access."""
+
+    __slots__ = ('topic', 'type_name', 'log_time_ns', 'cdr', '_decode', '_msg')
+
+    def __init__(self, topic: str, type_name: str, log_time_ns: int, cdr: bytes,
+                 decode: Callable[[bytes], object]) -> None:
+        """Keep the raw message and the decoder of its type."""
+        self.topic, self.type_name, self.log_time_ns, self.cdr = topic, type_name, log_time_ns, cdr
+        self._decode = decode
+        self._msg: object = None
+
+    @property
+    def msg(self) -> Any:
+        """The message, deserialized with the bag's definition of its type."""
+        if self._msg is None:
+            self._msg = self._decode(self.cdr)
+        return self._msg
+
+
+@dataclass
+class Topic:
+    """One topic of a bag: type, its definition (schema encoding and text), message count."""
+
+    type_name: str
+    encoding: str
+    schema: str
+    count: int = 0
+
+
+def _decoder(path: Path, topic: Topic) -> Callable[[bytes], object]:
+    """Return a function that deserializes the CDR bytes of the topic's type."""
+    name = topic.type_name
+    try:
+        store = typestore_for(name, topic.encoding, topic.schema)
+    except BagError as exc:
+        raise BagError(f'{path}: {exc}') from None
+    msgdef = store.get_msgdef(name)
+    little, cls = msgdef.deserialize_cdr_le, msgdef.cls
+
+    def decode(cdr: bytes) -> object:
+        try:
+            if cdr[:2] == b'\x00\x01':  # little-endian CDR: rosbags' own step, minus the checks
+                return little(cdr[4:], 0, cls, store)[0]
+            return store.deserialize_cdr(cdr, name)
+        except TYPE_ERRORS as exc:
+            raise BagError(f'{path}: cannot deserialize {name}: {exc}') from None
+    return decode
+
+
+class Bag:
+    """A bag opened for reading (see :func:`open_bag`)."""
+
+    def __init__(self, path: Path, topics: dict[str, Topic], custom_data: dict[str, str],
+                 mcap_metadata: dict[str, dict[str, str]], truncated: bool,
+                 iterate: Callable[[set[str] | None], Iterator[_Raw]]) -> None:
+        """Use open_bag() instead."""
+        self.path, self._topics, self._iterate = path, topics, iterate
+        self.topics = {name: t.type_name for name, t in topics.items()}
+        self.message_counts = {name: t.count for name, t in topics.items()}
+        self.custom_data = custom_data
+        self.mcap_metadata = mcap_metadata
+        self.truncated = truncated  # a storage file ended before its summary
+
+    def messages(self, topics: Iterable[str] | None = None) -> Iterator[BagMessage]:
+        """Yield the messages of ``topics`` (default: all) by log time, ties in write order."""
+        wanted = None if topics is None else set(topics)
+        if wanted is not None and (unknown := sorted(wanted - set(self.topics))):
+            raise BagError(f'{self.path}: no such topic(s) in bag: {", ".join(unknown)}')
+        decoders = {name: (t.type_name, _decoder(self.path, t))
+                    for name, t in self._topics.items() if wanted is None or name in wanted}
+        for topic, log_time, data in self._iterate(wanted):
+            type_name, decode = decoders[topic]
+            yield BagMessage(topic, type_name, log_time, data, decode)
+
+
+def _add_topic(path: Path, topics: dict[str, Topic], name: str, encoding: str,
+               topic: Topic) -> Topic:
+    """Add ``topic`` (CDR messages only) unless known; refuse a second type."""
+    if encoding != 'cdr':
+        raise BagError(f"{path}: topic {name}: unknown message encoding {encoding!r}, "
+                       "expected 'cdr'")
+    known = topics.setdefault(name, topic)
+    if known.type_name != topic.type_name:
+        raise BagError(f'{path}: topic {name} has two types: {known.type_name} and '
+                       f'{topic.type_name}')
+    return known
+
+
+def _custom_data(meta: dict[str, dict[str, str]]) -> dict[str, str]:
+    """Return custom_data of the MCAP 'rosbag2' record (what a bare rosbag2 file carries)."""
+    text = meta.get(ROSBAG2_RECORD, {}).get('serialized_metadata', '')
+    try:
+        info = yaml.safe_load(text) if text else None
+    except yaml.YAMLError:
+        info = None
+    data = info.get('custom_data') if isinstance(info, dict) else None
+    return {str(k): '' if v is None else str(v) for k, v in (data or {}).items()}
+
+
+def _open(path: Path) -> BinaryIO:
+    try:
+        return open(path, 'rb')  # noqa: SIM115 - the callers close it
+    except OSError as exc:
+        raise BagError(f'{path}: cannot open: {exc.strerror}') from None
+
+
+def _with_rosbags(path: Path) -> Bag:
+    """Open a rosbag2 directory, or an MCAP file with a summary, with rosbags' Reader."""
+    reader = Reader(path)
+    reader.open()
+    try:
+        storage: Any = reader.storage
+        custom = dict(getattr(storage.metadata, 'custom', None) or {})
+        topics: dict[str, Topic] = {}
+        for conn in reader.connections:
+            assert isinstance(conn.ext, ConnectionExtRosbag2)
+            topic = Topic(conn.msgtype, _FORMATS.get(conn.msgdef.format, ''), conn.msgdef.data)
+            _add_topic(path, topics, conn.topic, conn.ext.serialization_format,
+                       topic).count += conn.msgcount
+        meta: dict[str, dict[str, str]] = {}
+        for file in sorted(path.glob('*.mcap')) if path.is_dir() else [path]:
+            with _open(file) as stream:
+                records = make_reader(stream).iter_metadata()
+                meta.update({rec.name: dict(rec.metadata) for rec in records})
+    except BaseException:
+        reader.close()
+        raise
+    conns = list(reader.connections)
+
+    def iterate(wanted: set[str] | None) -> Iterator[_Raw]:
+        chosen = [c for c in conns if wanted is None or c.topic in wanted]
+        try:
+            for conn, log_time, data in reader.messages(chosen) if chosen else ():
+                yield conn.topic, log_time, data
+        except READ_ERRORS as exc:
+            raise BagError(f'{path}: damaged bag: {describe(exc)}') from None
+
+    bag = Bag(path, topics, custom if path.is_dir() else _custom_data(meta), meta, False, iterate)
+    weakref.finalize(bag, reader.close)  # the storage files stay open while the bag lives
+    return bag
+
+
+@dataclass
+class Scan:
+    """What a linear scan of one MCAP file found, up to its last complete record."""
+
+    path: Path
+    schemas: dict[int, Schema] = field(default_factory=dict)
+    channels: dict[int, Channel] = field(default_factory=dict)
+    messages: list[Message] = field(default_factory=list)
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    header: Header | None = None
+    truncated: bool = True  # no DataEnd record: the writer never finished
+
+
+def scan_mcap(path: Path) -> Scan:
+    """Read every complete record of ``path`` in file order (a killed writer's file too)."""
+    scan = Scan(Path(path))
+    kinds: dict[type, Callable[[Any], None]] = {
+        Message: scan.messages.append, Channel: lambda r: scan.channels.update({r.id: r}),
+        Schema: lambda r: scan.schemas.update({r.id: r}),
+        Metadata: lambda r: scan.metadata.update({r.name: dict(r.metadata)})}
+    with _open(path) as stream:
+        try:
+            for rec in StreamReader(stream, record_size_limit=1 << 32).records:
+                if (add := kinds.get(type(rec))) is not None:
+                    add(rec)
+                elif isinstance(rec, Header):
+                    scan.header = rec
+                elif isinstance(rec, DataEnd):
+                    scan.truncated = False
+        except READ_ERRORS as exc:
+            if scan.header is None:
+                raise BagError(f'{path}: not an MCAP file: {describe(exc)}') from None
+    if scan.header is None or scan.header.profile != 'ros2':
+        profile = None if scan.header is None else scan.header.profile
+        raise BagError(f"{path}: MCAP profile is {profile!r}, expected 'ros2'")
+    return scan
+
+
+def _by_scan(path: Path, files: list[Path]) -> Bag:
+    """Open MCAP files without a summary (a killed recorder's) by a linear scan of each."""
+    topics: dict[str, Topic] = {}
+    meta: dict[str, dict[str, str]] = {}
+    streams, truncated = [], False
+    for index, scan in enumerate(scan_mcap(file) for file in files):
+        meta.update(scan.metadata)
+        truncated |= scan.truncated
+        names: dict[int, Topic] = {}
+        for channel in scan.channels.values():
+            schema = scan.schemas.get(channel.schema_id)
+            if schema is None:
+                raise BagError(f'{scan.path}: topic {channel.topic}: channel has no schema')
+            names[channel.id] = _add_topic(path, topics, channel.topic, channel.message_encoding,
+                                           Topic(schema.name, schema.encoding,
+                                                 schema.data.decode('utf-8', 'replace')))
+        topic_of = {cid: channel.topic for cid, channel in scan.channels.items()}
+        rows = sorted((m.log_time, index, pos, m) for pos, m in enumerate(scan.messages)
+                      if m.channel_id in names)
+        for row in rows:
+            names[row[3].channel_id].count += 1
+        streams.append([(t, i, p, (topic_of[m.channel_id], t, m.data)) for t, i, p, m in rows])
+
+    def iterate(wanted: set[str] | None) -> Iterator[_Raw]:
+        for *_, raw in heapq.merge(*streams):
+            if wanted is None or raw[0] in wanted:
+                yield raw
+
+    return Bag(path, topics, _custom_data(meta), meta, truncated, iterate)
+
+
+def open_bag(path: Path) -> Bag:
+    """
+    Open a rosbag2 bag directory or a bare ros2 ``.mcap`` file for reading.
+
+    A directory without metadata.yaml, or a file rosbags cannot open (no summary, cut short),
+    is read by a linear scan. Raises BagError naming the path and the problem.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise BagError(f'{path}: no such bag file or directory')
+    files = sorted(path.glob('*.mcap')) if path.is_dir() else [path]
+    if path.is_dir() and not (path / METADATA_FILENAME).is_file():
+        if not files:
+            raise BagError(f'{path}: not a rosbag2 bag: no {METADATA_FILENAME} and no .mcap files')
+        return _by_scan(path, files)
+    try:
+        return _with_rosbags(path)
+    except READ_ERRORS as exc:
+        if path.is_dir():
+            raise BagError(f'{path}: {describe(exc)}') from None
+    return _by_scan(path, files)

@@ -1,0 +1,242 @@
+"""
+A rosbag2 Jazzy bag writer on the ``mcap`` library's writer.
+
+It keeps what rosbags' writer lacks and the project needs: publish time and a sequence number
+per message, the offered QoS and RIHS01 hash per channel, MCAP metadata records, and a flush of
+the open chunk with fsync every ``flush_interval_s``, so that a killed recorder loses at most
+that much (``hyst bag repair`` rebuilds the summary and metadata.yaml).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from importlib import metadata as importlib_metadata
+import os
+from pathlib import Path
+import time
+from types import TracebackType
+from typing import Any, Final, Self
+
+from mcap.exceptions import McapError
+from mcap.writer import CompressionType
+from mcap.writer import Writer as McapWriter
+from rosbags.interfaces import Qos
+from rosbags.rosbag2.metadata import dump_qos_v9
+import yaml
+
+from hyst_lab.bag.errors import BagError
+from hyst_lab.bag.msgdefs import msgdef_and_hash
+
+METADATA_VERSION: Final = 9
+ROS_DISTRO: Final = 'jazzy'
+METADATA_FILENAME: Final = 'metadata.yaml'
+ROSBAG2_RECORD: Final = 'rosbag2'
+_COMPRESSION: Final = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4,
+                       'none': CompressionType.NONE}
+# One topic of a bag for metadata.yaml: name, type, offered QoS (v9 mappings), hash, count.
+TopicInfo = tuple[str, str, list[dict[str, Any]], str, int]
+
+
+def _library() -> str:
+    """Return the MCAP header's library string."""
+    def version(dist: str) -> str:
+        try:
+            return importlib_metadata.version(dist)
+        except importlib_metadata.PackageNotFoundError:
+            return 'unknown'
+    return f'hyst_lab.bag/{version("hyst_lab")} (mcap-python/{version("mcap")})'
+
+
+def dump_yaml(data: object) -> str:
+    """Dump YAML in block style, keeping key order."""
+    return str(yaml.safe_dump(data, sort_keys=False, allow_unicode=True))
+
+
+def str_mapping(data: Mapping[str, str] | None, what: str) -> dict[str, str]:
+    """Return ``data`` as a plain str->str dict or raise BagError naming ``what``."""
+    if not isinstance(data, Mapping | None) or any(
+            not isinstance(k, str) or not isinstance(v, str) for k, v in (data or {}).items()):
+        raise BagError(f'{what} must be a mapping of str to str, got {data!r}')
+    return dict(data or {})
+
+
+class BagWriter:
+    """Write a rosbag2 bag ``<bag_dir>/<name>_0.mcap`` + ``metadata.yaml``; from one thread."""
+
+    def __init__(self, bag_dir: Path, *, custom_data: Mapping[str, str] | None = None,
+                 compression: str = 'zstd', chunk_size: int = 1024 * 1024,
+                 flush_interval_s: float | None = None) -> None:
+        """
+        Create ``bag_dir`` (absent or empty) and start its MCAP file.
+
+        ``compression``: 'zstd', 'lz4' or 'none'. With ``flush_interval_s`` the open chunk is
+        written and fsync'd once that long has passed since the last flush (checked by every
+        write and by :meth:`flush_if_due`).
+        """
+        self.bag_dir = path = Path(bag_dir)
+        self.custom_data = str_mapping(custom_data, f'{path}: custom_data')
+        if compression not in _COMPRESSION:
+            raise BagError(f'unknown compression {compression!r}; use zstd, lz4 or none')
+        if flush_interval_s is not None and not flush_interval_s > 0.0:
+            raise BagError(f'flush_interval_s must be > 0 s, got {flush_interval_s!r}')
+        self.flush_interval_s = flush_interval_s
+        if path.exists() and (not path.is_dir() or any(path.iterdir())):
+            raise BagError(f'{path}: exists and is not an empty directory')
+        try:
+            path.mkdir(parents=True, exist_ok=True)
+            self.mcap_path = path / f'{path.resolve().name}_0.mcap'
+            self._file = open(self.mcap_path, 'xb')  # noqa: SIM115 - closed in close()
+        except OSError as exc:
+            raise BagError(f'{path}: cannot create the bag: {exc}') from None
+        try:
+            self._mcap = McapWriter(self._file, chunk_size=chunk_size,
+                                    compression=_COMPRESSION[compression])
+        except McapError as exc:
+            self._file.close()
+            raise BagError(f'{self.mcap_path}: {exc}') from None
+        # mcap 1.6 closes the open chunk only inside finish(); this is that private step.
+        self._finish_chunk = self._mcap._Writer__finalize_chunk  # type: ignore[attr-defined]
+        self._mcap.start(profile='ros2', library=_library())
+        self._topics: dict[str, list[Any]] = {}  # name -> [channel id, TopicInfo fields]
+        self._schemas: dict[str, int] = {}
+        self._start_ns: int | None = None
+        self._end_ns = 0
+        self._last_flush = time.monotonic()
+        self.closed = False
+
+    def __enter__(self) -> Self:
+        """Return self."""
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        """Close the bag, also on error, so that what was written stays readable."""
+        self.close()
+
+    def _check_open(self, what: str) -> None:
+        if self.closed:
+            raise BagError(f'{self.mcap_path}: cannot {what}: bag is closed')
+
+    def add_topic(self, name: str, type_name: str, offered_qos_profiles: Sequence[Qos], *,
+                  msgdef: str | None = None) -> None:
+        """
+        Register topic ``name`` of ``type_name`` (e.g. 'sensor_msgs/msg/JointState').
+
+        ``msgdef`` (the full ros2msg text) is needed only for types rosbags does not know.
+        """
+        self._check_open('add topic')
+        where = f'{self.mcap_path}: topic {name}'
+        if name in self._topics:
+            raise BagError(f'{where}: topic already added')
+        if not all(isinstance(q, Qos) for q in offered_qos_profiles):
+            raise BagError(f'{where}: offered QoS profiles must be rosbags Qos values')
+        qos = [dict(q) for q in dump_qos_v9(list(offered_qos_profiles))]
+        text, rihs01 = msgdef_and_hash(type_name, msgdef, where)
+        if type_name not in self._schemas:
+            self._schemas[type_name] = self._mcap.register_schema(
+                type_name, 'ros2msg', text.encode())
+        channel = self._mcap.register_channel(
+            name, 'cdr', self._schemas[type_name],
+            {'offered_qos_profiles': dump_yaml(qos), 'topic_type_hash': rihs01})
+        self._topics[name] = [channel, name, type_name, qos, rihs01, 0]
+
+    def write(self, topic: str, cdr: bytes, log_time_ns: int,
+              publish_time_ns: int | None = None, sequence: int | None = None) -> None:
+        """
+        Append one CDR-serialized message of ``topic``.
+
+        ``log_time_ns`` is the receive time, ``publish_time_ns`` the send time (default: the
+        log time), ``sequence`` by default a per-topic count from 1 in write order.
+        """
+        self._check_open('write')
+        entry = self._topics.get(topic)
+        if entry is None:
+            raise BagError(f'{self.mcap_path}: write to unknown topic {topic!r}; add_topic first')
+        publish = log_time_ns if publish_time_ns is None else publish_time_ns
+        for label, stamp in (('log_time_ns', log_time_ns), ('publish_time_ns', publish)):
+            if not isinstance(stamp, int) or not 0 <= stamp < 2**64:
+                raise BagError(f'{self.mcap_path}: topic {topic}: bad {label} {stamp!r}')
+        entry[5] += 1
+        self._mcap.add_message(entry[0], log_time=log_time_ns, data=cdr, publish_time=publish,
+                               sequence=(entry[5] if sequence is None else sequence) % 2**32)
+        if self._start_ns is None or log_time_ns < self._start_ns:
+            self._start_ns = log_time_ns
+        self._end_ns = max(self._end_ns, log_time_ns)
+        if self.flush_interval_s is not None:
+            self.flush_if_due()
+
+    def add_mcap_metadata(self, name: str, data: Mapping[str, str]) -> None:
+        """Add the MCAP Metadata record ``name``, written and fsync'd at once (not in a chunk)."""
+        self._check_open('add metadata')
+        where = f'{self.mcap_path}: metadata {name!r}'
+        if not name or name == ROSBAG2_RECORD:
+            raise BagError(f'{where}: name is empty or reserved for the rosbag2 storage record')
+        self._mcap.add_metadata(name, str_mapping(data, where))
+        self._file.flush()
+        os.fsync(self._file.fileno())
+
+    def flush(self) -> None:
+        """Write the open chunk to the file and fsync it."""
+        self._check_open('flush')
+        self._finish_chunk()
+        self._file.flush()
+        os.fsync(self._file.fileno())
+        self._last_flush = time.monotonic()
+
+    def flush_if_due(self) -> None:
+        """Flush if ``flush_interval_s`` has passed since the last flush."""
+        interval = self.flush_interval_s
+        if interval is not None and not self.closed and \
+                time.monotonic() - self._last_flush >= interval:
+            self.flush()
+
+    def close(self) -> None:
+        """Finish the MCAP (summary, Statistics), fsync it, write metadata.yaml (idempotent)."""
+        if self.closed:
+            return
+        self.closed = True
+        info = bagfile_information(self.mcap_path.name, self._start_ns, self._end_ns,
+                                   [tuple(t[1:]) for t in self._topics.values()],
+                                   self.custom_data)
+        try:
+            self._mcap.add_metadata(ROSBAG2_RECORD, {'serialized_metadata': dump_yaml(info)})
+            self._mcap.finish()  # type: ignore[no-untyped-call]
+            self._file.flush()
+            os.fsync(self._file.fileno())
+        finally:
+            self._file.close()
+        write_metadata_yaml(self.bag_dir, info)
+
+
+def bagfile_information(file_name: str, start_ns: int | None, end_ns: int,
+                        topics: Sequence[TopicInfo], custom_data: Mapping[str, str]
+                        ) -> dict[str, Any]:
+    """Return rosbag2 Jazzy metadata (version 9, rosbag2_storage/yaml.hpp) of one file."""
+    start = start_ns or 0
+    span = {'duration': {'nanoseconds': end_ns - start if start_ns is not None else 0},
+            'starting_time': {'nanoseconds_since_epoch': start}}
+    count = sum(topic[4] for topic in topics)
+    return {
+        'version': METADATA_VERSION, 'storage_identifier': 'mcap', **span,
+        'message_count': count,
+        'topics_with_message_count': [
+            {'topic_metadata': {'name': name, 'type': type_name, 'serialization_format': 'cdr',
+                                'offered_qos_profiles': qos, 'type_description_hash': rihs01},
+             'message_count': n}
+            for name, type_name, qos, rihs01, n in topics],
+        'compression_format': '', 'compression_mode': '', 'relative_file_paths': [file_name],
+        'files': [{'path': file_name, 'starting_time': dict(span['starting_time']),
+                   'duration': dict(span['duration']), 'message_count': count}],
+        'custom_data': dict(custom_data), 'ros_distro': ROS_DISTRO,
+    }
+
+
+def write_metadata_yaml(bag_dir: Path, info: Mapping[str, Any]) -> None:
+    """Write ``bag_dir/metadata.yaml`` atomically (temporary file, fsync, rename)."""
+    target = bag_dir / METADATA_FILENAME
+    tmp = target.with_name(METADATA_FILENAME + '.tmp')
+    with open(tmp, 'w', encoding='utf-8') as stream:
+        stream.write(dump_yaml({'rosbag2_bagfile_information': dict(info)}))
+        stream.flush()
+        os.fsync(stream.fileno())
+    os.replace(tmp, target)

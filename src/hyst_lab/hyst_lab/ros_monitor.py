@@ -1,0 +1,102 @@
+"""
+A node of ``hyst run``'s own in the run's ROS domain: picks the domain, follows the run.
+
+Before a run it looks at the domain's graph: a domain where no node is discovered is free; a
+domain that already has a ``plant``, ``controller`` or ``recorder`` belongs to another run,
+and a run there would step its plant twice per state. During the run it follows the simulated
+time from the messages the plant publishes (``/clock`` in lockstep, the ``/joint_states``
+stamps in real time), taken raw and reliable with a queue of one: the progress bar shows what
+the run reached, not a log line.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+import struct
+import threading
+import time
+
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+
+from hyst_node_common.topics import (
+    CLOCK_TOPIC,
+    CONTROLLER_NODE_NAME,
+    PLANT_NODE_NAME,
+    RECORDER_NODE_NAME,
+    STATE_TOPIC,
+)
+
+RUN_NODE_NAMES = (PLANT_NODE_NAME, CONTROLLER_NODE_NAME, RECORDER_NODE_NAME)
+MONITOR_NODE_NAME = 'hyst_run_monitor'
+DISCOVERY_S = 3.0  # a domain watched this long without a node is free (graph: 0.2-2.8 s here)
+
+
+class RunMonitor:
+    """A private context and node on one domain, spun in a background thread."""
+
+    def __init__(self, domain_id: int) -> None:
+        """Join ``domain_id`` (DDS settings from the environment: keep it on loopback)."""
+        self.domain_id = domain_id
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.node = Node(MONITOR_NODE_NAME, context=self.context,
+                         start_parameter_services=False)
+        self.sim_time_s = 0.0
+        self._first_ns: int | None = None
+        self._relative = False
+        self._stop = threading.Event()
+        self._executor = SingleThreadedExecutor(context=self.context)
+        self._executor.add_node(self.node)
+        self._thread = threading.Thread(target=self._spin, name='hyst-run-monitor', daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        while not self._stop.is_set() and self.context.ok():
+            self._executor.spin_once(timeout_sec=0.05)
+
+    def other_nodes(self, wait_s: float = DISCOVERY_S,
+                    stop_at: Iterable[str] | None = ()) -> list[str]:
+        """
+        Return the other nodes discovered within ``wait_s`` as '/namespace/name'.
+
+        Returns early once a node named in ``stop_at`` (None: any node) is seen.
+        """
+        wanted = None if stop_at is None else set(stop_at)
+        deadline = time.monotonic() + wait_s
+        while True:
+            found = [(ns, name) for name, ns in self.node.get_node_names_and_namespaces()
+                     if name != MONITOR_NODE_NAME]
+            early = bool(found) if wanted is None else any(name in wanted for _, name in found)
+            if early or time.monotonic() >= deadline:
+                return sorted(f'{ns.rstrip("/")}/{name}' for ns, name in found)
+            time.sleep(0.05)
+
+    def follow(self, realtime: bool) -> None:
+        """Follow the run's time: /clock (lockstep) or the joint-state stamps (real time)."""
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                         reliability=ReliabilityPolicy.RELIABLE)
+        self._relative = realtime
+        msg_type, topic = (JointState, STATE_TOPIC) if realtime else (Clock, CLOCK_TOPIC)
+        self.node.create_subscription(msg_type, topic, self._on_stamp, qos, raw=True)
+
+    def _on_stamp(self, data: bytes) -> None:
+        # Both types start with a builtin_interfaces/Time (after the 4-byte CDR header).
+        sec, nsec = struct.unpack_from('<iI' if data[1:2] == b'\x01' else '>iI', data, 4)
+        stamp = sec * 1_000_000_000 + nsec
+        if self._first_ns is None:
+            self._first_ns = stamp
+        self.sim_time_s = (stamp - (self._first_ns if self._relative else 0)) / 1e9
+
+    def close(self) -> None:
+        """Stop the thread, destroy the node, shut the context down."""
+        self._stop.set()
+        self._thread.join(timeout=5.0)
+        self._executor.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
