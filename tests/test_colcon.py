@@ -22,6 +22,7 @@ import os
 from pathlib import Path
 import signal
 import subprocess
+import sys
 import xml.etree.ElementTree as ET
 
 import pytest
@@ -87,11 +88,16 @@ def base_env(extra: Mapping[str, str] | None = None) -> dict[str, str]:
 @pytest.fixture(scope='module')
 def colcon_venv() -> Path:
     """Return the colcon venv made (or reused) by scripts/colcon_venv.sh; skip if it fails."""
+    # The interpreter the project venv was made from (CPython 3.11), not whatever is on PATH.
+    base_python = (
+        Path(sys.base_prefix) / 'bin' / f'python{sys.version_info[0]}.{sys.version_info[1]}'
+    )
+    extra = {'PYTHON': str(base_python)} if base_python.is_file() else {}
     try:
         proc = subprocess.run(
             ['bash', str(COLCON_VENV_SCRIPT)],
             cwd=REPO_ROOT,
-            env=base_env(),
+            env=base_env(extra),
             capture_output=True,
             text=True,
             timeout=VENV_TIMEOUT_S,
