@@ -257,6 +257,7 @@ def nodes() -> Iterator[list[Node]]:
         node.stop()
 
 
+@pytest.mark.ros
 @pytest.mark.parametrize(('mode', 'sourced'), RUN_CASES, ids=RUN_IDS)
 def test_installed_plant_and_controller_lockstep(
     installs: dict[str, Install],
