@@ -44,16 +44,16 @@ WAIT_S = 10.0
 
 
 def watch_actuator(plant: PlantNode) -> list[float]:
-    """Record every input that reaches the plant's hysteresis (wraps ``apply``)."""
+    """Record every input that reaches the plant's hysteresis (wraps the simulator's ``step``)."""
     seen: list[float] = []
-    actuator = plant.sim.actuator
-    inner = actuator.apply
+    sim = plant.sim
+    inner = sim.step
 
-    def apply(v: float) -> float:
+    def step(v: float, t_s: float, dt_s: float) -> float:
         seen.append(v)
-        return inner(v)
+        return inner(v, t_s, dt_s)
 
-    actuator.apply = apply  # type: ignore[method-assign]
+    sim.step = step  # type: ignore[method-assign]
     return seen
 
 

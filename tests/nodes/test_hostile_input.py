@@ -30,8 +30,8 @@ from rclpy.context import Context
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
+from adaptive_ctrl.control_kernel import make_fast_controller as make_controller
 from adaptive_ctrl.controller_node import ControllerNode
-from adaptive_ctrl.controllers import make_controller
 from hyst_lab.params import load_run_config
 from hyst_lab.simulate import simulate
 from hyst_node_common.paramspec import ConfigError
@@ -192,7 +192,7 @@ def test_controller_resets_a_diverged_adaptive_state_and_resumes(ros_context: Co
         for k in range(10):
             feed(group, peer, ctrl, k, states[k][0], states[k][1])
         spin_until(group.executor, lambda: len(peer.commands) == 10, WAIT_S, '10 commands')
-        ctrl.controller.theta_hat = 1e300  # type: ignore[attr-defined]  # a corrupted state
+        ctrl.controller._cs[1] = 1e300  # corrupt theta_hat in the kernel's state vector
         feed(group, peer, ctrl, 10, states[10][0], states[10][1])
         spin_until(group.executor, lambda: len(peer.commands) == 11, WAIT_S, 'command 10')
         assert peer.commands[10] == [ctrl.config.safe_command]

@@ -173,8 +173,7 @@ def test_plant_survives_any_command(ros_context: Context) -> None:
         def acceptable(data: Any) -> bool:
             if len(data) != 1 or not math.isfinite(data[0]) or abs(data[0]) > cfg.command_limit:
                 return False
-            act = plant.sim.actuator
-            u = backlash_map(params, act.u, act.v, float(data[0]))  # type: ignore[union-attr]
+            u = backlash_map(params, plant.sim.u, plant.sim.v, float(data[0]))
             return math.isfinite(u) and abs(u) <= cfg.torque_limit_n_m
 
         @EXAMPLES

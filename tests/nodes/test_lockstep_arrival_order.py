@@ -16,8 +16,8 @@ from rclpy.parameter import Parameter
 from rclpy.time import Time
 from rosgraph_msgs.msg import Clock
 
+from adaptive_ctrl.control_kernel import make_fast_controller as make_controller
 from adaptive_ctrl.controller_node import ControllerNode
-from adaptive_ctrl.controllers import make_controller
 from hyst_lab.params import load_run_config
 
 WAIT_S = 20.0

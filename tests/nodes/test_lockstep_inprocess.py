@@ -1,4 +1,10 @@
-"""Lockstep plant + controller in one executor reproduce the offline closed loop exactly."""
+"""
+Lockstep plant + controller in one executor reproduce the offline closed loop exactly.
+
+The nodes run the compiled kernel: their numbers equal the kernel's offline closed loop
+(``hyst_lab.fastsim.simulate_fast``) bit for bit, and the readable numpy reference
+(``hyst_lab.simulate.simulate``) to 1e-9.
+"""
 
 from __future__ import annotations
 
@@ -9,6 +15,7 @@ from rclpy.context import Context
 from rclpy.parameter import Parameter
 
 from adaptive_ctrl.controller_node import ControllerNode
+from hyst_lab.fastsim import simulate_fast
 from hyst_lab.params import load_run_config
 from hyst_lab.simulate import simulate
 from hyst_sim.plant_node import PlantNode
@@ -83,6 +90,11 @@ def test_lockstep_matches_offline_simulation(ros_context: Context, method: str) 
         vel = np.array([s[3][0] for s in recorder.states])
         assert float(np.max(np.abs(pos - ref.state[:, 0]))) <= TOL
         assert float(np.max(np.abs(vel - ref.state[:, 1]))) <= TOL
+        # Bit for bit: the kernel's offline closed loop.
+        fast = simulate_fast(cfg, n_states * DT_NS / 1e9)
+        assert np.array_equal(e1, fast.fields['e_1'][:n_rows]), 'e_1 differs from the kernel'
+        assert np.array_equal(v, fast.v[:n_rows])
+        assert np.array_equal(pos, fast.state[:, 0]) and np.array_equal(vel, fast.state[:, 1])
         # u published with the state at t_k is the hysteresis output applied over [t_{k-1}, t_k].
         effort = np.array([s[4][0] for s in recorder.states])
         assert effort[0] == cfg.plant.hysteresis_u0

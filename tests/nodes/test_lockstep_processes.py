@@ -1,7 +1,8 @@
 """
 The full paper example (20 000 lockstep steps) with plant and controller as separate processes.
 
-The controller's e_1 must equal the offline closed loop at every step, and two runs must be
+The controller's e_1 must equal the offline closed loop at every step (the kernel's
+``simulate_fast`` bit for bit, the readable ``simulate`` to 1e-9), and two runs must be
 identical. Both processes stop on SIGINT with exit code 0.
 """
 
@@ -18,6 +19,7 @@ import pytest
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 
+from hyst_lab.fastsim import simulate_fast
 from hyst_lab.params import load_run_config
 from hyst_lab.simulate import simulate, steps_for
 
@@ -123,6 +125,7 @@ def test_full_paper_example_across_processes(
     ref = simulate(cfg)
     assert ref.completed and len(ref.time_s) == n_steps
     e1_ref = ref.fields['e_1']
+    fast = simulate_fast(cfg)
 
     runs = []
     for tag in ('run1', 'run2'):
@@ -133,6 +136,8 @@ def test_full_paper_example_across_processes(
             f'({1e3 * loop_s / n_steps:.2f} ms/step), max |e_1 - offline| = {max_diff:.3g}'
         )
         assert max_diff <= TOL, f'{tag}: e_1 differs from simulate() by {max_diff}'
+        assert np.array_equal(e1, fast.fields['e_1']), f'{tag}: e_1 differs from the kernel'
+        assert np.array_equal(v, fast.v), f'{tag}: v differs from the kernel'
         assert float(np.max(np.abs(v - ref.v))) <= TOL
         assert stamps == [k * DT_NS for k in range(len(stamps))], 'joint_states have gaps'
         assert len(stamps) >= n_steps

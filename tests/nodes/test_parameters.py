@@ -25,8 +25,8 @@ from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
 
 from adaptive_ctrl.config import ControllerConfig
+from adaptive_ctrl.control_kernel import make_fast_controller as make_controller
 from adaptive_ctrl.controller_node import ControllerNode
-from adaptive_ctrl.controllers import make_controller
 from hyst_lab.params import load_run_config
 from hyst_lab.simulate import simulate
 from hyst_node_common.paramspec import ConfigError

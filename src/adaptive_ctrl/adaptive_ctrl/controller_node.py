@@ -36,6 +36,7 @@ from dataclasses import dataclass
 import json
 import math
 
+import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock
 from rclpy.clock_type import ClockType
@@ -49,7 +50,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from adaptive_ctrl.config import CONTROLLER_PARAMS, ControllerConfig, LIVE_PARAMS, SECTION
-from adaptive_ctrl.controllers import ControllerDiverged, make_controller
+from adaptive_ctrl.control_kernel import make_fast_controller
+from adaptive_ctrl.controllers import ControllerDiverged
 from hyst_node_common.paramspec import ConfigError
 from hyst_node_common.qos import reliable_qos
 from hyst_node_common.realtime import RealtimeLoop
@@ -150,7 +152,17 @@ class ControllerNode(Node):
             raise ConfigError(
                 f'parameter {SECTION}.gains_k has {self.config.order} elements; the controller '
                 'node reads one joint (position, velocity) and supports order 2 only')
-        self.controller = make_controller(self.config)
+        # The compiled kernel (same floats as the readable controllers and hyst sim); a
+        # throwaway copy is stepped once so that compiling or loading it never happens in the
+        # loop. step_into writes into preallocated arrays (no allocation per step).
+        self.controller = make_fast_controller(self.config)
+        self._x = np.zeros(self.config.order)
+        self._out = np.zeros(len(self.controller.field_names))
+        try:
+            make_fast_controller(self.config).step_into(
+                0.0, self._x, self.dt_s_of(self.config), self._out)
+        except (ControllerDiverged, ValueError):
+            pass  # compiled all the same; only the warm-up's made-up state diverged
         self._pending_config: ControllerConfig | None = None
         self.lockstep = bool(self.get_parameter('use_sim_time').value)
         self._sim_clock = drive_sim_time_from_messages(self) if self.lockstep else None
@@ -196,6 +208,11 @@ class ControllerNode(Node):
             f'({"lockstep, sim time" if self.lockstep else "real time"})')
         if self.rt_loop is not None:
             self.rt_loop.start()
+
+    @staticmethod
+    def dt_s_of(cfg: ControllerConfig) -> float:
+        """Return the control period of ``cfg`` [s] as the node steps it."""
+        return cfg.control_period_ns / 1e9
 
     # -- readiness -----------------------------------------------------------------------
     def _check_ready(self) -> None:
@@ -344,19 +361,22 @@ class ControllerNode(Node):
             self._time_origin_ns = 0 if self.lockstep else t_ns
         t_s = (t_ns - self._time_origin_ns) / 1e9
         try:
-            out = self.controller.step(t_s, (sample.position, sample.velocity), self.dt_s)
-            problem = self._out_of_bounds(out.values, out.v)
+            x, out = self._x, self._out
+            x[0], x[1] = sample.position, sample.velocity
+            v = self.controller.step_into(t_s, x, self.dt_s, out)
+            values = out.tolist()
+            problem = self._out_of_bounds(values, v)
         except (ControllerDiverged, ValueError, OverflowError) as exc:
             problem = str(exc)
         if problem is not None:
             self._reset_after(problem, t_s)
             return
-        self._publish_command(out.v)
+        self._publish_command(v)
         state = self._state_msg
-        if not state.layout.dim or state.layout.dim[0].size != len(out.values):
+        if not state.layout.dim or state.layout.dim[0].size != len(values):
             state.layout.dim = [MultiArrayDimension(
-                label=self._layout_label, size=len(out.values), stride=len(out.values))]
-        state.data = list(out.values)
+                label=self._layout_label, size=len(values), stride=len(values))]
+        state.data = values
         self.state_pub.publish(state)
 
     def _out_of_bounds(self, values: Sequence[float], v: float) -> str | None:

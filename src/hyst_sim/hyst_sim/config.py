@@ -84,8 +84,9 @@ PLANT_PARAMS: tuple[ParamSpec, ...] = (
        '(matched subscribers and publishers) while running [s]', minimum=0.0,
        exclusive_minimum=True, maximum=60.0),
     _P('lockstep_republish_after_s', 'double', 'lockstep: waiting this long for a command, the '
-       'plant says so and publishes its current state again (a restarted controller resumes '
-       'from it) [s]', minimum=0.0, exclusive_minimum=True, maximum=3600.0),
+       'plant says so, and if a peer came or went since the last command it publishes its '
+       'current state again (a restarted controller resumes from it) [s]', minimum=0.0,
+       exclusive_minimum=True, maximum=3600.0),
     _P('realtime_thread', 'bool', 'realtime: integrate on a dedicated thread that sleeps to '
        'absolute monotonic deadlines (false: an rclpy wall timer)'),
     _P('realtime_priority', 'int', 'realtime: SCHED_FIFO priority of the loop thread (0: do not '

@@ -47,7 +47,8 @@ from hyst_node_common.ros_params import declare_and_read
 from hyst_node_common.ros_runtime import drop_clock_subscription, run_node
 from hyst_node_common.topics import CLOCK_TOPIC, COMMAND_TOPIC, STATE_TOPIC
 from hyst_sim.config import PLANT_PARAMS, PlantConfig, SECTION
-from hyst_sim.hysteresis import backlash_map, BacklashHysteresis
+from hyst_sim.hysteresis import backlash_map
+from hyst_sim.plant_kernel import FastPlant
 
 STARTUP_POLL_S = 0.01
 WARN_THROTTLE_S = 1.0
@@ -64,7 +65,10 @@ class PlantNode(Node):
         super().__init__('plant', **kwargs)  # type: ignore[arg-type]
         values = declare_and_read(self, PLANT_PARAMS, SECTION)
         self.config = PlantConfig.from_params(values, SECTION)
-        self.sim = self.config.build_simulator()
+        # The compiled kernel (same floats as PlantSimulator and hyst sim); a throwaway copy is
+        # stepped once so that compiling or loading it never happens inside the loop.
+        self.sim = FastPlant.from_config(self.config)
+        FastPlant.from_config(self.config).step(0.0, 0.0, self.config.control_period_s)
         if self.sim.model.order != 2:
             raise ConfigError(
                 f'parameter {SECTION}.model = {self.config.model!r} has '
@@ -95,6 +99,8 @@ class PlantNode(Node):
         self._state_sent_ns = 0
         self._last_publish_mono = 0.0
         self._peer_counts = (0, 0)
+        self._peers_changed = False
+        self._wait_warned = False
         self._hyst_params = cfg.hysteresis_params()
         if self.get_parameter('use_sim_time').value:
             if cfg.mode != 'lockstep':
@@ -155,9 +161,7 @@ class PlantNode(Node):
         elif abs(data[0]) > self.config.command_limit:
             reason = f'|v| = {abs(data[0])!r} above command_limit {self.config.command_limit}'
         else:
-            act, v = self.sim.actuator, float(data[0])
-            u = (backlash_map(self._hyst_params, act.u, act.v, v)
-                 if isinstance(act, BacklashHysteresis) else self._hyst_params.gamma * v)
+            u = backlash_map(self._hyst_params, self.sim.u, self.sim.v, float(data[0]))
             if not (math.isfinite(u) and abs(u) <= self.config.torque_limit_n_m):
                 reason = (f'v = {data[0]!r} would give torque u = {u!r}, above '
                           f'torque_limit_n_m {self.config.torque_limit_n_m}')
@@ -175,7 +179,7 @@ class PlantNode(Node):
         msg = self._state_msg
         stamp = msg.header.stamp
         stamp.sec, stamp.nanosec = divmod(stamp_ns, NS_PER_S)
-        x = self.sim.state
+        x = self.sim.state_view
         msg.position = [float(x[0])]
         msg.velocity = [float(x[1])]
         msg.effort = [float(self.sim.u)]
@@ -315,6 +319,7 @@ class PlantNode(Node):
         if (subs, pubs) != self._peer_counts:
             old_subs, old_pubs = self._peer_counts
             self._peer_counts = (subs, pubs)
+            self._peers_changed = True
             self.get_logger().info(
                 f'lockstep: {STATE_TOPIC} subscribers {old_subs} -> {subs}, {COMMAND_TOPIC} '
                 f'publishers {old_pubs} -> {pubs}')
@@ -330,8 +335,15 @@ class PlantNode(Node):
                 return
         waited = time.monotonic() - self._last_publish_mono
         if self._waiting_for_command and waited >= self.config.lockstep_republish_after_s:
-            self._republish(f'no command for {waited:.1f} s ({pubs} publisher(s) on '
-                            f'{COMMAND_TOPIC})')
+            why = f'no command for {waited:.1f} s ({pubs} publisher(s) on {COMMAND_TOPIC})'
+            if self._peers_changed:
+                # A peer came or went since the last command: a new controller may have missed
+                # the state (volatile QoS), so it goes out again.
+                self._republish(why)
+            elif not self._wait_warned:
+                self._wait_warned = True
+                self.get_logger().warning(
+                    f'lockstep: waiting for the command of t = {self.time_ns / 1e9} s: {why}')
 
     def _republish(self, why: str) -> None:
         self.republished_states += 1
@@ -345,6 +357,7 @@ class PlantNode(Node):
         """Lockstep: publish the state of a new step (commands must be published after it)."""
         self._state_sent_ns = time.time_ns()
         self._last_publish_mono = time.monotonic()
+        self._peers_changed = self._wait_warned = False
         self._publish_state(self.time_ns)
 
     def _done(self) -> bool:
