@@ -198,6 +198,7 @@ class RecorderNode(Node):
         self.receive_count = 0
         self._write_error_logged = False
         self._last_progress = 0
+        self.finished = False  # run_node stops spinning when True
         self._lock = threading.Lock()  # the bag, the counters and the subscription list
         self._stopping = False
         self._subs_changed = True
@@ -205,6 +206,7 @@ class RecorderNode(Node):
         self._thread = threading.Thread(target=self._take_loop, name='recorder-take',
                                         daemon=True)
         self._read_parameters()
+        self._clock_handle = self.get_clock().handle
         for state in self._topics.values():
             if state.type_name is not None:
                 message_class(state.type_name)  # fail before creating the bag
@@ -370,6 +372,14 @@ class RecorderNode(Node):
     # -- the take loop -----------------------------------------------------------------------
 
     def _take_loop(self) -> None:
+        """Run :meth:`_take_messages`; an error ends the node (``finished``), logged."""
+        try:
+            self._take_messages()
+        except Exception as exc:  # noqa: BLE001 - reported, then the node stops
+            self.get_logger().error(f'the take loop failed: {type(exc).__name__}: {exc}')
+            self.finished = True
+
+    def _take_messages(self) -> None:
         """
         Wait on the subscriptions and take every queued message with its info, in a thread.
 
@@ -440,14 +450,19 @@ class RecorderNode(Node):
 
     def _record(self, state: _TopicState, data: bytes, info: dict[str, Any]) -> None:
         """Write one raw message: log time = node clock now, publish time = source stamp."""
-        log_time = self.get_clock().now().nanoseconds
+        clock = self._clock_handle  # the node clock's C handle: Clock.now() costs 4x more
+        with clock:
+            log_time = clock.get_now().nanoseconds
         self.receive_count += 1
         self.received[state.name] += 1
-        self._track_sequence(state, info)
+        seq = info['publication_sequence_number']
+        last, state.last_sequence = state.last_sequence, seq
+        if last is not None and seq > last + 1:  # messages DDS or a queue dropped
+            self.lost[state.name] = self.lost.get(state.name, 0) + seq - last - 1
         if self._closed or self._bag is None:
             return
-        source = info.get('source_timestamp') if isinstance(info, dict) else None
-        publish_time = source if isinstance(source, int) and source > 0 else log_time
+        source = info['source_timestamp']
+        publish_time = source if source > 0 else log_time
         try:
             if not state.registered:
                 self._register(self._bag, state, refresh=True)
@@ -458,15 +473,6 @@ class RecorderNode(Node):
                 self._write_error_logged = True
             return
         self.written[state.name] += 1
-
-    def _track_sequence(self, state: _TopicState, info: dict[str, Any]) -> None:
-        """Count gaps in the publisher's sequence numbers (messages DDS or a queue dropped)."""
-        seq = info.get('publication_sequence_number') if isinstance(info, dict) else None
-        if not isinstance(seq, int) or seq <= 0:
-            return
-        if state.last_sequence is not None and seq > state.last_sequence + 1:
-            self.lost[state.name] = self.lost.get(state.name, 0) + seq - state.last_sequence - 1
-        state.last_sequence = seq
 
     def _register(self, bag: BagWriter, state: _TopicState, *, refresh: bool) -> None:
         """Add the topic to the bag, with the publishers' offered QoS as far as known."""

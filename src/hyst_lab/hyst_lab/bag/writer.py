@@ -101,7 +101,7 @@ class BagWriter:
         self._schemas: dict[str, int] = {}
         self._start_ns: int | None = None
         self._end_ns = 0
-        self._last_flush = time.monotonic()
+        self._flush_at = None if flush_interval_s is None else time.monotonic() + flush_interval_s
         self.closed = False
 
     def __enter__(self) -> Self:
@@ -153,17 +153,19 @@ class BagWriter:
         if entry is None:
             raise BagError(f'{self.mcap_path}: write to unknown topic {topic!r}; add_topic first')
         publish = log_time_ns if publish_time_ns is None else publish_time_ns
-        for label, stamp in (('log_time_ns', log_time_ns), ('publish_time_ns', publish)):
-            if not isinstance(stamp, int) or not 0 <= stamp < 2**64:
-                raise BagError(f'{self.mcap_path}: topic {topic}: bad {label} {stamp!r}')
+        if not (isinstance(log_time_ns, int) and isinstance(publish, int)
+                and 0 <= log_time_ns < 2**64 and 0 <= publish < 2**64):
+            raise BagError(f'{self.mcap_path}: topic {topic}: bad log_time_ns {log_time_ns!r} '
+                           f'or publish_time_ns {publish!r}')
         entry[5] += 1
         self._mcap.add_message(entry[0], log_time=log_time_ns, data=cdr, publish_time=publish,
                                sequence=(entry[5] if sequence is None else sequence) % 2**32)
         if self._start_ns is None or log_time_ns < self._start_ns:
             self._start_ns = log_time_ns
-        self._end_ns = max(self._end_ns, log_time_ns)
-        if self.flush_interval_s is not None:
-            self.flush_if_due()
+        if log_time_ns > self._end_ns:
+            self._end_ns = log_time_ns
+        if self._flush_at is not None and time.monotonic() >= self._flush_at:
+            self.flush()
 
     def add_mcap_metadata(self, name: str, data: Mapping[str, str]) -> None:
         """Add the MCAP Metadata record ``name``, written and fsync'd at once (not in a chunk)."""
@@ -181,13 +183,12 @@ class BagWriter:
         self._finish_chunk()
         self._file.flush()
         os.fsync(self._file.fileno())
-        self._last_flush = time.monotonic()
+        if self.flush_interval_s is not None:
+            self._flush_at = time.monotonic() + self.flush_interval_s
 
     def flush_if_due(self) -> None:
         """Flush if ``flush_interval_s`` has passed since the last flush."""
-        interval = self.flush_interval_s
-        if interval is not None and not self.closed and \
-                time.monotonic() - self._last_flush >= interval:
+        if self._flush_at is not None and not self.closed and time.monotonic() >= self._flush_at:
             self.flush()
 
     def close(self) -> None:
