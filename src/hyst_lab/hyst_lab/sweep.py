@@ -439,6 +439,15 @@ def _run_batch(cfgs: Sequence[RunConfig], t_end_s: float) -> list[RunData]:
     return list(simulate_batch(list(cfgs), t_end_s))
 
 
+def warm_up() -> float:
+    """Compile or load the batch kernel here; return the seconds it took (0 without it)."""
+    try:
+        from hyst_lab.fastsim import warm_up as kernel_warm_up
+    except ImportError:  # pragma: no cover - the kernel is part of the package
+        return 0.0
+    return float(kernel_warm_up())
+
+
 def run_metrics(cfg: RunConfig, run: RunData, t_end_s: float) -> Metrics:
     """Return the metrics of ``hyst sim --json`` for one run (with ``note`` if it stopped)."""
     metrics = compute_metrics(run, cfg.experiment.window_s, cfg.experiment.signal_bound,
@@ -667,7 +676,9 @@ def plot_pareto(rows: Sequence[Row], path: Path, *, title: str = '',
     unbounded = len(rows) - len(ok)
     text = title + (f' ({unbounded} run(s) unbounded or without a window, not shown)'
                     if unbounded else '')
-    ax.set_title(text, fontsize=9)
+    import textwrap
+    ax.set_title('\n'.join(textwrap.fill(line, 110, break_on_hyphens=False)
+                           for line in text.splitlines()), fontsize=8)
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
@@ -799,6 +810,7 @@ def run_sweep(base: RunConfig, points: Sequence[Point], *, t_end_s: float | None
 
     t_end = base.experiment.t_end_s if t_end_s is None else t_end_s
     cfgs = build_configs(base, points)
+    compile_s = warm_up() if scheduler is None else None
     start = time.perf_counter()
     with progress_bar(len(cfgs) + 1, 'hyst sweep', progress) as tick:
         metrics = evaluate([*cfgs, base], t_end, chunk_size=chunk_size, scheduler=scheduler,
@@ -811,7 +823,9 @@ def run_sweep(base: RunConfig, points: Sequence[Point], *, t_end_s: float | None
     where = f'Dask scheduler {scheduler}' if scheduler else f'local, {os.cpu_count()} cores'
     lines.append(f'{len(rows)} runs + the base configuration, {t_end:g} s each, window '
                  f'{list(base.experiment.window_s)} s; {wall:.1f} s wall ({where}; '
-                 f'{(len(rows) + 1) * t_end / wall:.0f} simulated s per wall s)')
+                 f'{(len(rows) + 1) * t_end / wall:.0f} simulated s per wall s; '
+                 + (f'kernel compile or cache load {compile_s:.1f} s before, not included)'
+                    if compile_s is not None else 'worker start-up and compile included)'))
     lines.append(f'base ({base.source}): rms e_1 {_fmt_opt(base_metrics["rms_e1"])} rad, '
                  f'peak |u| {_fmt_opt(base_metrics["peak_abs_u"])} N m, bounded '
                  f'{base_metrics["bounded"]}')

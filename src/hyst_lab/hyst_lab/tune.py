@@ -28,6 +28,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 import math
 from pathlib import Path
+import textwrap
 import time
 from typing import Any
 
@@ -45,6 +46,7 @@ from hyst_lab.sweep import (
     progress_bar,
     resolve_param,
     split_top_level,
+    warm_up,
 )
 from hyst_node_common.param_file import load_param_file
 from hyst_node_common.paramspec import ConfigError, ParamValue
@@ -229,6 +231,7 @@ class TuneResult:
     message: str
     history: list[float] = field(default_factory=list)
     params: dict[str, Any] = field(default_factory=dict)
+    compile_s: float = 0.0
 
     @property
     def feasible(self) -> bool:
@@ -299,6 +302,7 @@ def tune(base: RunConfig, bounds: Sequence[Bound] | None = None, *,
     def score(m: Metrics | None) -> float:
         return INVALID if m is None else objective(m, peak_torque_limit)
 
+    compile_s = warm_up() if scheduler is None else 0.0
     start = time.perf_counter()
     with progress_bar(population * (maxiter + 1) + 3, 'hyst tune', progress) as tick:
         def func(X: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
@@ -332,7 +336,7 @@ def tune(base: RunConfig, bounds: Sequence[Bound] | None = None, *,
     return TuneResult(
         bounds, values, metrics, score(metrics), start_point, m_start, score(m_start), clipped,
         peak_torque_limit, t_end, seed, maxiter, popsize, int(res.nit), runs, wall,
-        str(res.message), history, params)
+        str(res.message), history, params, compile_s)
 
 
 def _yaml_values(values: Mapping[str, ParamValue | list[float]]) -> dict[str, Any]:
@@ -360,20 +364,21 @@ def write_tuned_file(path: Path, result: TuneResult, base_file: Path | None = No
     data = {key: {'ros__parameters': values} for key, values in sections.items()}
     m, s = result.metrics, result.start_metrics
     start_text = ', '.join(f'{r.label} = {_plain(v)}' for r, v in result.start_values.items())
-    header = [
-        f'# Controller tuned by `{command or "hyst tune"}`:',
-        f'# differential evolution (seed {result.seed}, popsize {result.popsize}, maxiter '
-        f'{result.maxiter}, {result.generations} generations, {result.runs} runs of '
-        f'{result.t_end_s:g} s),',
-        '# bounds ' + ', '.join(b.text() for b in result.bounds)
-        + f'; peak |u| <= {result.peak_torque_limit:g} N m.',
-        f'# Result: rms e_1 {_g(m.get("rms_e1"))} rad, peak |u| {_g(m.get("peak_abs_u"))} N m '
-        f'(bounded {m.get("bounded")});',
-        f'# start ({start_text}): rms e_1 {_g(s.get("rms_e1"))} rad, peak |u| '
-        f'{_g(s.get("peak_abs_u"))} N m.',
-        f'# Over config/paper.yaml{" and " + base_file.name if base_file else ""}; '
-        '`hyst sim --config` / `hyst run --config` this file.',
-    ]
+    with_base = f' (with the sections of {base_file.name})' if base_file else ''
+    text = (
+        f'Controller tuned by `{command or "hyst tune"}`: differential evolution (seed '
+        f'{result.seed}, popsize {result.popsize}, maxiter {result.maxiter}; '
+        f'{result.generations} generations, {result.runs} runs of {result.t_end_s:g} s) over '
+        + ', '.join(b.text() for b in result.bounds)
+        + f' with peak |u| <= {result.peak_torque_limit:g} N m. '
+        f'Result: rms e_1 {_g(m.get("rms_e1"))} rad, peak |u| {_g(m.get("peak_abs_u"))} N m '
+        f'(bounded {m.get("bounded")}); start ({start_text}): rms e_1 {_g(s.get("rms_e1"))} '
+        f'rad, peak |u| {_g(s.get("peak_abs_u"))} N m. '
+        f'Overrides config/paper.yaml{with_base}: '
+        '`hyst sim --config FILE`, `hyst run --config FILE`.')
+    header = ['# ' + line for line in textwrap.wrap(text, 96, break_on_hyphens=False,
+                                                     break_long_words=False)]
+
     class Dumper(yaml.SafeDumper):
         """Block mappings, flow lists: the layout of config/*.yaml."""
 
@@ -420,5 +425,6 @@ def format_result(result: TuneResult) -> str:
     lines.append(f'{result.generations} generations, {result.runs} runs of '
                  f'{result.t_end_s:g} s in {result.wall_s:.1f} s wall '
                  f'({result.runs * result.t_end_s / max(result.wall_s, 1e-9):.0f} simulated s '
-                 f'per wall s); {result.message}')
+                 f'per wall s; kernel compile or cache load {result.compile_s:.1f} s before, '
+                 f'not included); {result.message}')
     return '\n'.join(lines)
