@@ -513,3 +513,56 @@ def test_queue_overflow_is_counted_as_lost(
     stamps = [m.msg.header.stamp.sec for m in open_bag(tmp_path / 'lossy').messages()]
     assert stamps[0] == 0 and stamps[-1] == 59 and stamps == sorted(stamps)
     assert len(stamps) + recorder.lost[JS_TOPIC] == 60
+
+
+def test_sigkilled_recorder_loses_at_most_one_flush_interval_and_repairs(
+    ros_context: Context,
+    ros_domain_id: int,
+    executor: SingleThreadedExecutor,
+    tmp_path: Path,
+) -> None:
+    """Everything received more than flush_interval_s before a SIGKILL is in the file."""
+    from rosbags.highlevel import AnyReader
+
+    from hyst_lab.bag.repair import repair_bag
+
+    bag_dir = tmp_path / 'killed'
+    env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain_id), PYTHONUNBUFFERED='1')
+    proc = subprocess.Popen(
+        [sys.executable, '-m', 'hyst_lab.recorder_node', '--ros-args', '-p',
+         f'output_dir:={bag_dir}', '-p', f'topics:=["{TH_TOPIC}:{MULTI_ARRAY}"]', '-p',
+         'flush_interval_s:=0.2', '-p', 'custom_data:=[run=killed]'],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines = _Lines(proc.stdout)
+    talker = Node('kill_talker', context=ros_context)
+    th_pub = talker.create_publisher(Float64MultiArray, TH_TOPIC, reliable_qos(N))
+    executor.add_node(talker)
+    try:
+        assert lines.wait_for('recording', 8.0), lines.rest()
+        spin_until(executor, lambda: th_pub.get_subscription_count() >= 1, 5.0, 'the recorder')
+        for i in range(N):
+            th_pub.publish(multi_array(i))
+        assert th_pub.wait_for_all_acked(Duration(seconds=5.0))
+
+        def on_disk() -> int:
+            try:
+                return open_bag(bag_dir).message_counts.get(TH_TOPIC, 0)
+            except Exception:  # noqa: BLE001 - the header may not be flushed yet
+                return 0
+        spin_until(executor, lambda: on_disk() == N, 5.0, f'{N} messages flushed to disk')
+        proc.kill()
+        proc.wait(timeout=5.0)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        executor.remove_node(talker)
+        talker.destroy_node()
+    killed = open_bag(bag_dir)
+    assert killed.truncated and not (bag_dir / 'metadata.yaml').exists()
+    assert [int(m.msg.data[0]) for m in killed.messages()] == list(range(N))
+    assert killed.mcap_metadata['hyst_run'] == {'run': 'killed'}
+    assert repair_bag(bag_dir).repaired
+    with AnyReader([bag_dir]) as reader:
+        assert reader.message_count == N
+    assert open_bag(bag_dir).custom_data == {'run': 'killed'}
