@@ -175,6 +175,8 @@ def test_colcon_build(installs: dict[str, Install], mode: str) -> None:
     install = installs[mode]
     for pkg in PACKAGES:
         assert f'Finished <<< {pkg}' in install.output, install.output
+    # no setuptools warning either (e.g. 'Unknown distribution option', deprecated options)
+    assert '--- stderr:' not in install.output, install.output
     for pkg, names in EXECUTABLES.items():
         for name in names:
             exe = install.install / pkg / 'lib' / pkg / name
