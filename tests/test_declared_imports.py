@@ -43,12 +43,9 @@ ROS_PACKAGES = {
 # Modules with no rosdep key at all: the package.xml names the PyPI requirement in a comment.
 NO_ROSDEP_KEY = {'dask': 'dask[distributed]', 'distributed': 'dask[distributed]'}
 # Imports that are genuinely optional: only inside functions, guarded (ImportError handled or a
-# clear error raised). They need no key; the reason says why.
-OPTIONAL_IMPORTS = {
-    'hyst_lab': {
-        'zstandard': 'bag.py catches ZstdError where zstandard is installed (mcap requires it)',
-    },
-}
+# clear error raised); package -> module -> why. They need no key. None at present (the bag
+# layer's guarded zstandard import is gone with bag.py).
+OPTIONAL_IMPORTS: dict[str, dict[str, str]] = {}
 # Keys used without an import statement: the recorder and ``hyst replay`` import the recorded
 # message types by name (importlib) and read their .msg files from the packages' share/.
 USED_BY_NAME = {
