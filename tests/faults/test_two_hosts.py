@@ -174,15 +174,23 @@ def controller_resumed(msg: str) -> bool:
 # -- bags ----------------------------------------------------------------------------------
 @dataclass
 class BagData:
-    """The recorded topics of one bag as arrays (log times in ns, wall clock)."""
+    """
+    The recorded topics of one bag as arrays, in the order the recorder wrote them.
+
+    ``*_log``: the recorder's receive time; ``*_pub``: the publisher's send time (DDS source
+    timestamp, the MCAP publish time); both ns on the wall clock.
+    """
 
     path: Path
     state_log: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    state_pub: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     state_stamp: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     state: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))  # q, dq, effort u
     cmd_log: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    cmd_pub: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     cmd: list[tuple[float, ...]] = field(default_factory=list)
     ctrl_log: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    ctrl_pub: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     ctrl_names: list[str] = field(default_factory=list)
     ctrl: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     clock: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
@@ -198,38 +206,52 @@ class BagData:
 
 
 def read_bag(path: Path) -> BagData:
-    """Read a rosbag2 bag with rosbags (AnyReader, the Jazzy typestore)."""
-    from rosbags.highlevel import AnyReader
+    """
+    Read a rosbag2 MCAP bag: records with the mcap reader, messages with rosbags' typestore.
+
+    The mcap reader gives each message's publish time (rosbags' readers give the log time
+    only); the Jazzy typestore of rosbags decodes the CDR. Files in name order, records in
+    file order (the recorder's write order).
+    """
+    from mcap.reader import make_reader
     from rosbags.typesys import get_typestore, Stores
 
     store = get_typestore(Stores.ROS2_JAZZY)
     rows: dict[str, list[Any]] = {t: [] for t in TOPIC_TYPES}
     data = BagData(path)
-    with AnyReader([path], default_typestore=store) as reader:
-        for con, log_ns, raw in reader.messages():
-            if con.topic not in rows:
-                continue
-            msg = reader.deserialize(raw, con.msgtype)
-            if con.topic == STATE_TOPIC:
-                stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-                rows[con.topic].append((log_ns, stamp, msg.position[0], msg.velocity[0],
+    files = sorted(path.glob('*.mcap'))
+    assert files, f'no .mcap file in {path}'
+    for file in files:
+        with file.open('rb') as f:
+            for _, channel, rec in make_reader(f).iter_messages(log_time_order=False):
+                topic = channel.topic
+                if topic not in rows:
+                    continue
+                msg = store.deserialize_cdr(rec.data, TOPIC_TYPES[topic])
+                times = (rec.log_time, rec.publish_time)
+                if topic == STATE_TOPIC:
+                    stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+                    rows[topic].append((*times, stamp, msg.position[0], msg.velocity[0],
                                         msg.effort[0]))
-            elif con.topic == COMMAND_TOPIC:
-                rows[con.topic].append((log_ns, tuple(float(x) for x in msg.data)))
-            elif con.topic == CTRL_STATE_TOPIC:
-                if not data.ctrl_names:
-                    data.ctrl_names = msg.layout.dim[0].label.split(',')
-                rows[con.topic].append((log_ns, [float(x) for x in msg.data]))
-            else:
-                rows[con.topic].append(msg.clock.sec * 1_000_000_000 + msg.clock.nanosec)
+                elif topic == COMMAND_TOPIC:
+                    rows[topic].append((*times, tuple(float(x) for x in msg.data)))
+                elif topic == CTRL_STATE_TOPIC:
+                    if not data.ctrl_names:
+                        data.ctrl_names = msg.layout.dim[0].label.split(',')
+                    rows[topic].append((*times, [float(x) for x in msg.data]))
+                else:
+                    rows[topic].append(msg.clock.sec * 1_000_000_000 + msg.clock.nanosec)
+
+    def col(topic: str, i: int) -> np.ndarray:
+        return np.array([r[i] for r in rows[topic]], dtype=np.int64)
+
     st = rows[STATE_TOPIC]
-    data.state_log = np.array([r[0] for r in st], dtype=np.int64)
-    data.state_stamp = np.array([r[1] for r in st], dtype=np.int64)
-    data.state = np.array([r[2:] for r in st], dtype=float).reshape(-1, 3)
-    data.cmd_log = np.array([r[0] for r in rows[COMMAND_TOPIC]], dtype=np.int64)
-    data.cmd = [r[1] for r in rows[COMMAND_TOPIC]]
-    data.ctrl_log = np.array([r[0] for r in rows[CTRL_STATE_TOPIC]], dtype=np.int64)
-    data.ctrl = np.array([r[1] for r in rows[CTRL_STATE_TOPIC]], dtype=float)
+    data.state_log, data.state_pub, data.state_stamp = (col(STATE_TOPIC, i) for i in range(3))
+    data.state = np.array([r[3:] for r in st], dtype=float).reshape(-1, 3)
+    data.cmd_log, data.cmd_pub = col(COMMAND_TOPIC, 0), col(COMMAND_TOPIC, 1)
+    data.cmd = [r[2] for r in rows[COMMAND_TOPIC]]
+    data.ctrl_log, data.ctrl_pub = col(CTRL_STATE_TOPIC, 0), col(CTRL_STATE_TOPIC, 1)
+    data.ctrl = np.array([r[2] for r in rows[CTRL_STATE_TOPIC]], dtype=float)
     data.clock = np.array(rows[CLOCK_TOPIC], dtype=np.int64)
     return data
 
@@ -307,8 +329,10 @@ def recorder_params(params: dict[str, Any], bag_dir: Path, topics: Sequence[str]
 class TwoHostRun:
     """Plant + recorder on host a, controller (+ recorder in real time) on host b."""
 
-    def __init__(self, veth: VethPair, tmp: Path, domain_id: int, tag: str) -> None:
-        """Prepare the run directory."""
+    def __init__(self, veth: VethPair, tmp: Path, domain_id: int, tag: str,
+                 non_blocking_send: bool = True) -> None:
+        """Prepare the run directory (``non_blocking_send``: see Host.fastdds_profile)."""
+        self.non_blocking_send = non_blocking_send
         self.veth = veth
         self.dir = tmp / tag
         self.dir.mkdir(parents=True)
@@ -319,7 +343,7 @@ class TwoHostRun:
     def _env(self, host: Host) -> dict[str, str]:
         profile = self.dir / f'fastdds_{host.netns}.xml'
         if not profile.exists():
-            profile.write_text(host.fastdds_profile())
+            profile.write_text(host.fastdds_profile(self.non_blocking_send))
         return netns.host_env(os.environ, profile, self.domain_id, SRC_DIRS)
 
     def _start(self, host: Host, tag: str, module: str, params: dict[str, Any]) -> None:
@@ -521,12 +545,13 @@ def test_realtime_link_cut(pair: VethPair, tmp_path: Path, ros_domain_id: int) -
 
     # Each bag has every message its host published (local, no link in between); the bag
     # across the link has them all too, in order: reliable QoS delivered what the cut held up.
+    # (Windows below are on the publishers' send times: a recorder may lag behind.)
     states_a = [tuple(r) for r in np.column_stack([a.state_stamp, a.state])]
     states_b = [tuple(r) for r in np.column_stack([b.state_stamp, b.state])]
     assert_same_stream(STATE_TOPIC, states_a, states_b)
-    n_cmd = int(np.sum(b.cmd_log <= ns(t.plant_exit)))  # the controller ran on after the plant
+    n_cmd = int(np.sum(b.cmd_pub <= ns(t.plant_exit)))  # the controller ran on after the plant
     assert_same_stream(COMMAND_TOPIC, b.cmd[:n_cmd], a.cmd[:n_cmd])
-    n_ctrl = int(np.sum(b.ctrl_log <= ns(t.plant_exit)))
+    n_ctrl = int(np.sum(b.ctrl_pub <= ns(t.plant_exit)))
     assert_same_stream(CTRL_STATE_TOPIC, [tuple(r) for r in b.ctrl[:n_ctrl]],
                        [tuple(r) for r in a.ctrl[:n_ctrl]])
     assert np.all(np.diff(a.state_stamp) > 0), 'joint_states stamps not increasing'
@@ -536,36 +561,37 @@ def test_realtime_link_cut(pair: VethPair, tmp_path: Path, ros_domain_id: int) -
     t_run = (a.state_stamp[-1] - a.state_stamp[0]) / 1e9
     assert t_run >= RT_STEPS / RT_RATE_HZ - SLACK_S, f'{RT_STEPS} periods in {t_run:.2f} s'
 
-    # The gap: nothing crossed the link while it was down; what was published meanwhile
-    # arrived after it came back.
+    # The gap: nothing sent while the link was down arrived before it came back; what was
+    # sent meanwhile arrived afterwards.
     down0, down1 = t.cut + SLACK_S / 10, t.restore_begin
-    for name, log_remote in ((STATE_TOPIC, b.state_log), (COMMAND_TOPIC, a.cmd_log),
-                             (CTRL_STATE_TOPIC, a.ctrl_log)):
-        crossed = int(np.sum(in_window(log_remote, down0, down1)))
-        assert crossed == 0, f'{name}: {crossed} messages received across a cut link'
-    held_states = in_window(a.state_log, down0, down1)
-    assert held_states.sum() > 0.5 * RT_RATE_HZ * (down1 - down0)
-    assert np.all(b.state_log[:len(a.state_log)][held_states] >= ns(t.restore_begin))
-    held_cmds = in_window(b.cmd_log[:n_cmd], down0, down1)
-    assert held_cmds.sum() > 0, 'the controller published nothing while the link was down'
-    assert np.all(a.cmd_log[:n_cmd][held_cmds] >= ns(t.restore_begin))
+    for name, pub, log_remote in ((STATE_TOPIC, a.state_pub, b.state_log),
+                                  (COMMAND_TOPIC, b.cmd_pub[:n_cmd], a.cmd_log[:n_cmd]),
+                                  (CTRL_STATE_TOPIC, b.ctrl_pub[:n_ctrl], a.ctrl_log[:n_ctrl])):
+        sent = in_window(pub, down0, down1)
+        assert sent.sum() > 0 or name == CTRL_STATE_TOPIC, f'{name}: nothing sent in the cut'
+        early = int(np.sum(log_remote[sent] < ns(t.restore_begin)))
+        assert early == 0, f'{name}: {early} messages received across a cut link'
+    assert in_window(a.state_pub, down0, down1).sum() > 0.5 * RT_RATE_HZ * (down1 - down0)
 
-    # Safe behaviour during the cut: the controller publishes only the safe command and
-    # steps no control law; the plant holds zero drive (v = 0: the torque stays constant at
-    # the value the hysteresis gives for v -> 0 from the last command).
-    safe_window = in_window(b.cmd_log, stale_bound, t.restore_begin)
-    assert safe_window.sum() > 0
+    # Safe behaviour during the cut: the controller publishes only the safe command, at its
+    # rate, and steps no control law; the plant holds zero drive (v = 0: the torque stays
+    # constant at the value the hysteresis gives for v -> 0 from the last command).
+    safe_window = in_window(b.cmd_pub, stale_bound, t.restore_begin)
+    assert safe_window.sum() > 0.5 * RT_RATE_HZ * (t.restore_begin - stale_bound)
     assert {c for c, m in zip(b.cmd, safe_window) if m} == {(safe,)}, (
         'controller published other than the safe command while its state was stale')
-    assert int(np.sum(in_window(b.ctrl_log, stale_bound, t.restore_begin))) == 0
+    assert int(np.sum(in_window(b.ctrl_pub, stale_bound, t.restore_begin))) == 0
+    cut_cmds = b.cmd_pub[in_window(b.cmd_pub, t.cut, t.restore_begin)]
+    max_gap_s = float(np.max(np.diff(cut_cmds))) / 1e9
+    assert max_gap_s < SLACK_S, f'the controller stalled {max_gap_s:.3f} s during the cut'
     zero_drive = in_window(a.state_stamp, wd_bound, t.restore_begin)
     u_cut = a.state[zero_drive, 2]
     assert len(u_cut) > 0.5 * RT_RATE_HZ * (t.restore_begin - wd_bound)
     assert np.all(u_cut == u_cut[0]), 'the torque changed while the watchdog held zero drive'
     before = (a.state_stamp < ns(wd_bound)) & (a.state_stamp >= ns(t.cut - SLACK_S))
     u_before = np.unique(a.state[before, 2])
-    near_cut = (a.cmd_log >= ns(t.cut - 2 * SLACK_S)) & (a.cmd_log <= ns(t.restore + RESUME_S))
-    candidates = {c[0] for c, m in zip(a.cmd, near_cut) if m}
+    near_cut = (b.cmd_pub >= ns(t.cut - 2 * SLACK_S)) & (b.cmd_pub <= ns(t.cut + SLACK_S))
+    candidates = {c[0] for c, m in zip(b.cmd, near_cut) if m}
     assert any(math.isclose(backlash_zero(res.params, u0, v0), u_cut[0], rel_tol=1e-9,
                             abs_tol=1e-12) for u0 in u_before for v0 in candidates), (
         f'torque {u_cut[0]} during the cut is not the hysteresis output for v = 0')
@@ -574,16 +600,17 @@ def test_realtime_link_cut(pair: VethPair, tmp_path: Path, ros_domain_id: int) -
     # loop converges again (real time: the reference runs on; e_1 was ~0.6 rad after the cut).
     after = a.state_stamp >= ns(t.restore + RESUME_S)
     assert len(np.unique(a.state[after, 2])) > 0.5 * RT_RATE_HZ, 'the torque no longer varies'
-    ctrl_after = a.ctrl_log >= ns(t.restore + RESUME_S)
+    ctrl_after = a.ctrl_pub >= ns(t.restore + RESUME_S)
     assert ctrl_after.sum() > 0.5 * RT_RATE_HZ, 'the controller did not step after the cut'
     e1 = a.ctrl_field('e_1')
-    late = a.ctrl_log >= ns(t.plant_exit - 2.0)
+    late = a.ctrl_pub >= ns(t.plant_exit - 2.0)
     assert np.all(np.isfinite(e1)) and late.sum() > 0
     e1_late = float(np.max(np.abs(e1[late])))
-    e1_after_cut = float(np.max(np.abs(e1[a.ctrl_log >= ns(t.restore)])))
+    e1_after_cut = float(np.max(np.abs(e1[a.ctrl_pub >= ns(t.restore)])))
     assert e1_late < E1_CONVERGED_RAD, f'|e_1| = {e1_late:.3g} rad at the end: not converged'
 
-    late_ms = (a.cmd_log[:n_cmd] - b.cmd_log[:n_cmd]) / 1e6
+    late_ms = (a.cmd_log[:n_cmd] - a.cmd_pub[:n_cmd]) / 1e6  # across the link
+    lag_b_ms = (b.cmd_log[:n_cmd] - b.cmd_pub[:n_cmd]) / 1e6  # recorder beside the sender
     print(json.dumps({
         'realtime_rate_hz': RT_RATE_HZ, 'cut_s': round(t.restore_begin - t.cut, 3),
         'watchdog_after_cut_s': round(first_trip - t.cut, 3),
@@ -594,8 +621,50 @@ def test_realtime_link_cut(pair: VethPair, tmp_path: Path, ros_domain_id: int) -
         'commands_delivered_late': int(np.sum(late_ms > 1e3 * SLACK_S)),
         'max_command_delay_s': round(float(late_ms.max()) / 1e3, 3),
         'watchdog_trips': sum(1 for _, on in trips if on),
+        'max_command_gap_during_cut_s': round(max_gap_s, 3),
+        'max_lag_of_recorder_beside_controller_s': round(float(lag_b_ms.max()) / 1e3, 3),
         'max_abs_e1_after_cut': round(e1_after_cut, 3), 'max_abs_e1_last_2s': round(e1_late, 4),
     }))
+
+
+def test_realtime_cut_with_blocking_sends(pair: VethPair, tmp_path: Path,
+                                         ros_domain_id: int) -> None:
+    """
+    Fast DDS's default blocking UDP sends stall the controller on a dead link; safety holds.
+
+    Without ``non_blocking_send``, once the kernel's queue of packets awaiting ARP for the
+    unreachable peer fills the socket's send buffer (a fraction of a second at 200 Hz), the
+    controller's publish blocks until the link returns (or ARP gives up after ~3 s), holding
+    the GIL: its whole process stops. Characterised here so that the profile's choice is
+    justified by a measurement; the plant's watchdog keeps the drive at zero meanwhile and
+    nothing unsafe is published.
+    """
+    run = TwoHostRun(pair, tmp_path, ros_domain_id, 'realtime_blocking', non_blocking_send=False)
+    res = run.run('realtime', RT_STEPS, RT_RATE_HZ, TwoHostRun.after_wall(RT_CUT_AT_S),
+                  timeout_s=RT_STEPS / RT_RATE_HZ + 30.0)
+    t, a, b = res.times, res.bag_a, res.bag_b
+    assert b is not None
+    cut_cmds = b.cmd_pub[in_window(b.cmd_pub, t.cut, t.restore + RESUME_S)]
+    max_gap_s = float(np.max(np.diff(cut_cmds))) / 1e9
+    assert max_gap_s > SLACK_S, (
+        f'expected the blocking send to stall the controller; largest gap {max_gap_s:.3f} s')
+    safe = float(res.params['/controller']['ros__parameters']['safe_command'])
+    state_timeout = float(res.params['/controller']['ros__parameters']['state_timeout_s'])
+    stale_bound = t.cut + state_timeout + SLACK_S
+    held = in_window(b.cmd_pub, stale_bound, t.restore_begin)
+    assert {c for c, m in zip(b.cmd, held) if m} <= {(safe,)}
+    cmd_timeout = float(res.params['/plant']['ros__parameters']['command_timeout_s'])
+    trips = events(res.logs['plant'], watchdog_trip, watchdog_release)
+    assert active_at(trips, t.cut + cmd_timeout + SLACK_S)
+    u = a.state[in_window(a.state_stamp, t.cut + cmd_timeout + SLACK_S, t.restore_begin), 2]
+    assert len(u) > 0 and np.all(u == u[0]), 'zero drive did not hold during the cut'
+    resumed = [te for te, on in events(res.logs['controller'], controller_stale,
+                                       controller_resumed) if not on and te >= t.restore_begin]
+    assert resumed and resumed[0] <= t.restore + RESUME_S
+    print(json.dumps({'controller_stall_s': round(max_gap_s, 3),
+                      'stall_ended_after_restore_s': round(
+                          float(cut_cmds[np.argmax(np.diff(cut_cmds)) + 1]) / 1e9 - t.restore,
+                          3)}))
 
 
 def test_realtime_netem_stays_bounded(pair: VethPair, tmp_path: Path,
@@ -609,11 +678,11 @@ def test_realtime_netem_stays_bounded(pair: VethPair, tmp_path: Path,
     assert res.bag_b is not None
     e1 = a.ctrl_field('e_1')
     assert np.all(np.isfinite(e1)) and np.all(np.isfinite(a.state))
-    settled = a.ctrl_log >= ns(res.times.plant_start + 2.0)
+    settled = a.ctrl_pub >= ns(res.times.plant_start + 2.0)
     assert settled.sum() > RT_RATE_HZ, 'the controller hardly stepped'
     e1_max = float(np.max(np.abs(e1[settled])))
     assert e1_max < E1_CONVERGED_RAD, f'|e_1| up to {e1_max:.3g} rad with {pair.netem}'
-    n_cmd = int(np.sum(res.bag_b.cmd_log <= ns(res.times.plant_exit)))
+    n_cmd = int(np.sum(res.bag_b.cmd_pub <= ns(res.times.plant_exit)))
     assert_same_stream(COMMAND_TOPIC, res.bag_b.cmd[:n_cmd], a.cmd[:n_cmd])
     print(json.dumps({'netem': pair.netem, 'max_abs_e1_after_2s': e1_max,
                       'commands': n_cmd, 'joint_states': len(a.state_stamp)}))
@@ -628,22 +697,22 @@ def test_lockstep_link_cut(pair: VethPair, tmp_path: Path, ros_domain_id: int) -
     dt_ns = ns(float(res.params['/plant']['ros__parameters']['control_period_s']))
     assert_lockstep_complete(a, LS_STEPS, dt_ns)
 
-    # The loop stood still while the link was down (wall-clock log times of the bag) ...
-    down = in_window(a.state_log, t.cut + SLACK_S, t.restore_begin)
+    # The loop stood still while the link was down (the plant's send times) ...
+    down = in_window(a.state_pub, t.cut + SLACK_S, t.restore_begin)
     assert down.sum() == 0, f'{down.sum()} steps taken while the link was down'
-    before = int(np.sum(a.state_log < ns(t.cut)))
-    after = int(np.sum(a.state_log > ns(t.restore_begin)))
+    before = int(np.sum(a.state_pub < ns(t.cut)))
+    after = int(np.sum(a.state_pub > ns(t.restore_begin)))
     assert 0 < before and after > 0 and before + after <= LS_STEPS + 1
-    gap_s = float(np.max(np.diff(a.state_log))) / 1e9
+    gap_s = float(np.max(np.diff(a.state_pub))) / 1e9
     assert gap_s >= CUT_S - SLACK_S, f'largest pause {gap_s:.2f} s for a {CUT_S} s cut'
     # ... and then took every remaining step exactly once, with the offline loop's commands.
     v = a.cmd_values[:LS_STEPS]
     v_ref = offline_commands(res.params, LS_STEPS)
     max_diff = float(np.max(np.abs(v - v_ref)))
     assert max_diff <= TOL, f'commands differ from the offline closed loop by {max_diff}'
-    resumed_at = a.state_log[a.state_log > ns(t.restore_begin)][0] / 1e9
+    resumed_at = a.state_pub[a.state_pub > ns(t.restore_begin)][0] / 1e9
     assert resumed_at <= t.restore + RESUME_S, 'the loop did not resume after the link came back'
-    wall = (a.state_log[-1] - a.state_log[0]) / 1e9
+    wall = (a.state_pub[-1] - a.state_pub[0]) / 1e9
     print(json.dumps({
         'steps': LS_STEPS, 'cut_at_step': before - 1, 'pause_s': round(gap_s, 3),
         'resumed_after_restore_s': round(resumed_at - t.restore, 3),
@@ -670,6 +739,6 @@ def test_lockstep_netem_delivers_everything(pair: VethPair, tmp_path: Path,
     assert np.array_equal(clean.bag_a.state, lossy.bag_a.state)
     v_ref = offline_commands(clean.params, NETEM_LS_STEPS)
     assert float(np.max(np.abs(v_clean - v_ref))) <= TOL
-    walls = [float(r.bag_a.state_log[-1] - r.bag_a.state_log[0]) / 1e9 for r in (clean, lossy)]
+    walls = [float(r.bag_a.state_pub[-1] - r.bag_a.state_pub[0]) / 1e9 for r in (clean, lossy)]
     print(json.dumps({'netem': pair.netem, 'steps': NETEM_LS_STEPS,
                       'wall_clean_s': round(walls[0], 2), 'wall_netem_s': round(walls[1], 2)}))
