@@ -49,11 +49,20 @@ from adaptive_ctrl.reference import Reference
 
 FloatArray = npt.NDArray[np.float64]
 _F = TypeVar('_F', bound=Callable[..., Any])
+# numba options of every kernel (see :func:`kernel`); ``_nrt`` is not in numba's stubs.
+KERNEL_OPTIONS: dict[str, Any] = {
+    'cache': True, 'nogil': True, 'error_model': 'numpy', 'fastmath': False, '_nrt': False}
 
 
 def kernel(fn: _F) -> _F:
-    """Compile ``fn`` with numba: nopython, cached on disk, IEEE (numpy) float semantics."""
-    return cast(_F, numba.njit(cache=True, nogil=True, error_model='numpy')(fn))
+    """
+    Compile ``fn`` with numba: nopython, cached on disk, IEEE (numpy) float semantics.
+
+    Never ``fastmath``. Without reference counting (``_nrt=False``): the kernels allocate
+    nothing and only borrow the caller's arrays, and the atomic reference-count updates of
+    every array argument would otherwise cost about a fifth of a closed-loop step.
+    """
+    return cast(_F, numba.njit(**KERNEL_OPTIONS)(fn))
 
 
 METHOD_COMMAND_FILTER = 0

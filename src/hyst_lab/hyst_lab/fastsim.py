@@ -75,23 +75,13 @@ TABLE_MAX_VALUES = 1 << 23
 
 
 def _kernel(fn: _F) -> _F:
-    """Compile ``fn`` with numba: nopython, cached on disk, IEEE (numpy) float semantics."""
-    return cast(_F, numba.njit(cache=True, nogil=True, error_model='numpy')(fn))
+    """Compile ``fn`` as the kernels of plant and controller (no fastmath, no refcounts)."""
+    return cast(_F, numba.njit(**pk.KERNEL_OPTIONS)(fn))
 
 
 def _parallel_kernel(fn: _F) -> _F:
     """Compile ``fn`` like :func:`_kernel`, with ``prange`` loops run on all cores."""
-    return cast(_F, numba.njit(cache=True, nogil=True, error_model='numpy',
-                               parallel=True)(fn))
-
-
-@_kernel
-def _max_update(stats: FloatArray, idx: int, nan_idx: int, value: float) -> None:
-    """Fold ``value`` into the running maximum ``stats[idx]`` (NaN: set ``stats[nan_idx]``)."""
-    if value != value:
-        stats[nan_idx] = 1.0
-    elif value > stats[idx]:
-        stats[idx] = value
+    return cast(_F, numba.njit(**{**pk.KERNEL_OPTIONS, '_nrt': True, 'parallel': True})(fn))
 
 
 @_kernel
@@ -117,17 +107,25 @@ def _run_one(pp: FloatArray, ps: FloatArray, pw: FloatArray, cp: FloatArray, cs:
     th1 = th0 + 1 if cf else th0 + n
     dt_s = dt_ns / 1e9
     xo = as_int64(S_X)  # run-time int: a literal argument would specialise the callee again
+    out = f_rec if full else scratch
+    # Running statistics of the metrics mode, kept in locals (no array traffic per step).
+    mx_x = stats[so + ST_MAX_ABS_X]
+    mx_v = stats[so + ST_MAX_ABS_V]
+    mx_u = stats[so + ST_MAX_ABS_U]
+    mx_abs_th = stats[so + ST_MAX_ABS_THETA]
+    mx_th = stats[so + ST_MAX_THETA]
+    nonfinite = stats[so + ST_NONFINITE] != 0.0
+    nan_v = stats[so + ST_NAN_V] != 0.0
+    nan_u = stats[so + ST_NAN_U] != 0.0
+    nan_th = stats[so + ST_NAN_THETA] != 0.0
+    status, samples, aux = RUN_OK, k1, 0.0
     for k in range(k0, k1):
         t_s = (k * dt_ns) / 1e9
-        if full:
-            out = f_rec
-            oo = k * nf
-        else:
-            out = scratch
-            oo = 0
+        oo = k * nf if full else 0
         st, v = controller_step(cp, cs, cw, t_s, ps, xo, dt_s, out, oo)
         if st > CTRL_LIMITED:
-            return st, k, v
+            status, samples, aux = st, k, v
+            break
         inside = abs(v) < bound
         e1_rec[k] = out[oo + 3]
         for i in range(n):
@@ -137,30 +135,49 @@ def _run_one(pp: FloatArray, ps: FloatArray, pw: FloatArray, cp: FloatArray, cs:
             if full:
                 x_rec[k * n + i] = xi
             else:
-                _max_update(stats, so + ST_MAX_ABS_X, so + ST_NONFINITE, abs(xi))
+                if abs(xi) > mx_x:
+                    mx_x = abs(xi)
                 if not math.isfinite(xi):
-                    stats[so + ST_NONFINITE] = 1.0
+                    nonfinite = True
         u = actuator_apply(pp, ps, v)
         if plant_integrate(pp, ps, u, t_s, dt_s, pw, tab, k * stride) != pk.PLANT_OK:
-            return RUN_PLANT_DOMAIN, k, 0.0
+            status, samples = RUN_PLANT_DOMAIN, k
+            break
         if full:
             t_rec[k] = t_s
             v_rec[k] = v
             u_rec[k] = u
         else:
-            _max_update(stats, so + ST_MAX_ABS_V, so + ST_NAN_V, abs(v))
-            _max_update(stats, so + ST_MAX_ABS_U, so + ST_NAN_U, abs(u))
-            if not math.isfinite(v) or not math.isfinite(u):
-                stats[so + ST_NONFINITE] = 1.0
+            # np.max propagates NaN: note it apart from the maximum of the numbers.
+            if abs(v) > mx_v:
+                mx_v = abs(v)
+            if abs(u) > mx_u:
+                mx_u = abs(u)
+            nan_v |= v != v
+            nan_u |= u != u
+            nonfinite |= not (math.isfinite(v) and math.isfinite(u))
             for j in range(th0, th1):
                 th = out[oo + j]
-                _max_update(stats, so + ST_MAX_THETA, so + ST_NAN_THETA, th)
-                _max_update(stats, so + ST_MAX_ABS_THETA, so + ST_NAN_THETA, abs(th))
-                if not math.isfinite(th):
-                    stats[so + ST_NONFINITE] = 1.0
+                if th > mx_th:
+                    mx_th = th
+                if abs(th) > mx_abs_th:
+                    mx_abs_th = abs(th)
+                nan_th |= th != th
+                nonfinite |= not math.isfinite(th)
         if not (inside and abs(u) < bound):
-            return RUN_BOUND, k + 1, 0.0
-    return RUN_OK, k1, 0.0
+            status, samples = RUN_BOUND, k + 1
+            break
+    if not full:
+        stats[so + ST_MAX_ABS_X] = mx_x
+        stats[so + ST_MAX_ABS_V] = mx_v
+        stats[so + ST_MAX_ABS_U] = mx_u
+        stats[so + ST_MAX_ABS_THETA] = mx_abs_th
+        stats[so + ST_MAX_THETA] = mx_th
+        stats[so + ST_NONFINITE] = 1.0 if nonfinite else 0.0
+        stats[so + ST_NAN_V] = 1.0 if nan_v else 0.0
+        stats[so + ST_NAN_U] = 1.0 if nan_u else 0.0
+        stats[so + ST_NAN_THETA] = 1.0 if nan_th else 0.0
+    return status, samples, aux
 
 
 @_kernel
@@ -261,8 +278,7 @@ def _guard_cache() -> None:
     for mod in (pk, ck):
         digest.update(Path(cast(str, mod.__file__)).read_bytes())
     stamp = digest.hexdigest()
-    for fn in (_max_update, _run_one, _run_member, _run_serial, _run_parallel,
-               _fill_table):
+    for fn in (_run_one, _run_member, _run_serial, _run_parallel, _fill_table):
         cache = getattr(fn, '_cache', None)
         path = getattr(cache, 'cache_path', None)
         if cache is None or not path:
