@@ -18,10 +18,13 @@ taken with :func:`take_with_publisher_gid`: rclpy's own message info lacks the p
 
 from __future__ import annotations
 
+from array import array
 import ctypes
 import ctypes.util
 from itertools import chain
 from pathlib import Path
+import struct
+import sys
 import time
 from typing import Any, TYPE_CHECKING
 
@@ -31,6 +34,7 @@ from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.serialization import deserialize_message
 from rclpy.subscription import Subscription
 from rclpy.timer import Timer
+from std_msgs.msg import Float64MultiArray
 
 if TYPE_CHECKING:
     from rclpy.context import Context
@@ -40,6 +44,7 @@ GID_SIZE = 16  # RMW_GID_STORAGE_SIZE in Jazzy's rmw/types.h
 RCL_RET_OK = 0
 RCL_RET_SUBSCRIPTION_TAKE_FAILED = 401
 SERIALIZED_CAPACITY = 1024
+CDR_LE = b'\x00\x01'  # encapsulation: plain CDR, little endian
 # Waitables (QoS event handlers: incompatible QoS or type) are polled this often, not on every
 # wake-up; they only log.
 WAITABLE_POLL_S = 0.1
@@ -136,13 +141,42 @@ class GidTaker:
             raise RuntimeError(f'rcl_take_serialized_message failed ({ret})')
         data = ctypes.string_at(self.buffer.buffer, self.buffer.buffer_length)
         info = self.info
-        return deserialize_message(data, sub.msg_type), {
+        msg = None
+        if sub.msg_type is Float64MultiArray:
+            msg = decode_float64_multi_array(data)
+        if msg is None:
+            msg = deserialize_message(data, sub.msg_type)
+        return msg, {
             'source_timestamp': info.source_timestamp,
             'received_timestamp': info.received_timestamp,
             'publication_sequence_number': info.publication_sequence_number,
             'reception_sequence_number': info.reception_sequence_number,
             'publisher_gid': bytes(info.publisher_gid.data),
         }
+
+
+def decode_float64_multi_array(cdr: bytes) -> Float64MultiArray | None:
+    """
+    Return a serialized std_msgs/Float64MultiArray without layout dimensions, else None.
+
+    rclpy's ``deserialize_message`` costs about 90 us for this message here; the common case
+    (little-endian CDR, no ``layout.dim``: what a JointGroupEffortController command is) is
+    read with :mod:`struct` in a few microseconds. Anything else (dimensions, another
+    encoding) returns None and takes the general path.
+    """
+    if len(cdr) < 16 or cdr[:2] != CDR_LE or sys.byteorder != 'little':
+        return None
+    n_dims, data_offset, count = struct.unpack_from('<III', cdr, 4)
+    start = 4 + 16  # the doubles are 8-aligned after the 12 bytes of header fields
+    if n_dims != 0 or (count and len(cdr) < start + 8 * count):
+        return None
+    msg = Float64MultiArray()
+    msg.layout.data_offset = data_offset
+    values = array('d')
+    if count:
+        values.frombytes(cdr[start:start + 8 * count])
+    msg.data = values
+    return msg
 
 
 def take_with_publisher_gid(sub: Subscription) -> tuple[Any, dict[str, Any]] | None:

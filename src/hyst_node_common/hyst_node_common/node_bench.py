@@ -248,7 +248,8 @@ def measure_realtime(duration_s: float, rate_hz: float) -> dict[str, Any]:
     1/``rate_hz``) for ``duration_s``, a bare rclpy timer process at ``rate_hz`` beside them.
     Keys: ``rt_period_error_p50_ms``, ``rt_period_error_p99_ms``, ``rt_period_error_max_ms``,
     ``rt_periods_over_2ms``, ``rt_sched_fifo``, the same with ``rclpy_timer_`` instead of
-    ``rt_``, and the plant's ``plant_late_periods`` and ``plant_watchdog_trips``.
+    ``rt_``, the plant's ``plant_late_periods`` (periods integrated late, to catch up with wall
+    time) and ``plant_watchdog_trips_after_start`` (watchdog trips once commands flowed).
     """
     env = bench_env()
     period_s = 1.0 / rate_hz
@@ -263,7 +264,7 @@ def measure_realtime(duration_s: float, rate_hz: float) -> dict[str, Any]:
         try:
             time.sleep(duration_s)
         finally:
-            for proc in (bare, ctrl, plant):
+            for proc in (plant, ctrl, bare):  # the plant first: no watchdog trip at the end
                 _stop(proc)
         ctrl_stats = _loop_stats(logs / 'controller')
         plant_text = (logs / 'plant').read_text(errors='replace')
@@ -275,7 +276,10 @@ def measure_realtime(duration_s: float, rate_hz: float) -> dict[str, Any]:
         out[f'rt_{key}'] = ctrl_stats.get(key)
         out[f'rclpy_timer_{key}'] = timer_stats.get(key)
     out['plant_late_periods'] = plant_stats.get('late_periods')
-    out['plant_watchdog_trips'] = plant_text.count('commanding zero (watchdog)')
+    # The watchdog holds zero until the first command; trips after that one are spurious.
+    released = plant_text.split('watchdog released', 1)
+    out['plant_watchdog_trips_after_start'] = (
+        released[1].count('commanding zero (watchdog)') if len(released) == 2 else None)
     return out
 
 
