@@ -326,7 +326,9 @@ def test_dask_rows_equal_local_rows(base: RunConfig, tmp_path: Path) -> None:
     assert len(remote.rows) == 9 and all(r['bounded'] for r in remote.rows)
 
 
-def test_unreachable_scheduler_is_a_config_error(base: RunConfig) -> None:
+def test_unreachable_scheduler_is_a_config_error(base: RunConfig,
+                                                 monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(sweep, 'DASK_CONNECT_TIMEOUT_S', 1.0)
     with pytest.raises(ConfigError, match='cannot connect to the Dask scheduler'):
         sweep.evaluate([base], 0.1, scheduler='tcp://127.0.0.1:9')
 

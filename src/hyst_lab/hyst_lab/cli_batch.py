@@ -140,15 +140,14 @@ def _sweep(args: argparse.Namespace) -> int:
     out_dir = args.out or Path('sweeps') / datetime.now().strftime('sweep-%Y%m%d-%H%M%S')
     if out_dir.exists() and (not out_dir.is_dir() or any(out_dir.iterdir())):
         raise ConfigError(f'output folder {out_dir} exists and is not empty')
-    configs = sweep.build_configs(base, points)  # validate every run before starting
-    del configs
+    configs = sweep.build_configs(base, points)  # every run is valid before any starts
     description = (f'{_command("sweep", args)}\n{what}; config {base.source}, method '
                    f'{base.controller.method}')
     print(f'hyst sweep: {len(points)} runs, output {out_dir}', file=sys.stderr)
     result = sweep.run_sweep(base, points, t_end_s=t_end, out_dir=out_dir,
                              scheduler=args.scheduler, chunk_size=args.chunk_size,
                              progress=not args.no_progress, kind=kind,
-                             description=description)
+                             description=description, configs=configs)
     print(result.summary)
     return 0
 

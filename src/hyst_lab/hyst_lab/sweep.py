@@ -60,6 +60,9 @@ PREFERRED_SECTION = {'hysteresis_gamma': '/plant'}
 DEFAULT_SAMPLE_PARAMS = ('hysteresis_m', 'hysteresis_gamma', 'hysteresis_c', 'inertia_kg_m2',
                          'disturbance_amplitude')
 METHOD_ALIASES = {'cf': 'command_filter'}
+# How long to wait for a Dask scheduler to answer, and for it to have a worker.
+DASK_CONNECT_TIMEOUT_S = 20.0
+DASK_WORKER_TIMEOUT_S = 60.0
 SWEEPABLE_KINDS = ('double', 'int', 'double_array', 'bool', 'string')
 
 Metrics = dict[str, Any]
@@ -520,10 +523,15 @@ def _evaluate_dask(cfgs: Sequence[RunConfig], t_end_s: float, address: str,
 
     dd: Any = distributed  # its API is only partly typed
     try:
-        client = dd.Client(address, timeout='20s', set_as_default=False)
+        client = dd.Client(address, timeout=f'{DASK_CONNECT_TIMEOUT_S}s',
+                           set_as_default=False)
     except (OSError, TimeoutError, ValueError) as exc:
         raise ConfigError(f'cannot connect to the Dask scheduler {address}: {exc}') from None
     with client:
+        try:
+            client.wait_for_workers(1, timeout=DASK_WORKER_TIMEOUT_S)
+        except (OSError, TimeoutError) as exc:
+            raise ConfigError(f'the Dask scheduler {address} has no workers: {exc}') from None
         slots = sum(client.nthreads().values()) or 1
         size = chunk_size or default_chunk_size(len(cfgs), slots)
         bounds = chunk_bounds(len(cfgs), size)
@@ -796,7 +804,8 @@ class SweepResult:
 def run_sweep(base: RunConfig, points: Sequence[Point], *, t_end_s: float | None = None,
               out_dir: Path | None = None, scheduler: str | None = None,
               chunk_size: int | None = None, progress: bool = False, kind: str = 'grid',
-              description: str = '') -> SweepResult:
+              description: str = '', configs: Sequence[RunConfig] | None = None
+              ) -> SweepResult:
     """
     Run every point over ``base``, write ``sweep.csv``, ``pareto.png`` and ``summary.txt``.
 
@@ -805,11 +814,14 @@ def run_sweep(base: RunConfig, points: Sequence[Point], *, t_end_s: float | None
     :param kind: ``'grid'`` (the summary lists the Pareto front) or ``'samples'`` (the
         summary is the robustness table).
     :param description: the first line of the summary (what was swept, how).
+    :param configs: ``build_configs(base, points)`` if already built (validated).
     """
     import time
 
     t_end = base.experiment.t_end_s if t_end_s is None else t_end_s
-    cfgs = build_configs(base, points)
+    cfgs = list(configs) if configs is not None else build_configs(base, points)
+    if len(cfgs) != len(points):
+        raise ValueError(f'{len(points)} points but {len(cfgs)} configurations')
     compile_s = warm_up() if scheduler is None else None
     start = time.perf_counter()
     with progress_bar(len(cfgs) + 1, 'hyst sweep', progress) as tick:
