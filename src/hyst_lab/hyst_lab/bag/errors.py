@@ -16,12 +16,9 @@ class BagError(Exception):
 
 
 _DATA: Final = (ValueError, KeyError, IndexError, struct.error)
-# What mcap (and its decompressors) and rosbags raise on damaged or truncated files.
-READ_ERRORS: Final[tuple[type[Exception], ...]] = (
-    McapError, ReaderError, EOFError, OSError, RuntimeError, *_DATA)
-# What rosbags raises for bad definitions or data.
-TYPE_ERRORS: Final[tuple[type[Exception], ...]] = (
-    TypesysError, SerdeError, UnicodeDecodeError, *_DATA)
+# What mcap, its decompressors and rosbags raise for damaged files, and for bad definitions.
+READ_ERRORS: Final = (McapError, ReaderError, EOFError, OSError, RuntimeError, *_DATA)
+TYPE_ERRORS: Final = (TypesysError, SerdeError, UnicodeDecodeError, *_DATA)
 
 
 def describe(exc: BaseException) -> str:

@@ -1,8 +1,8 @@
 """
 Reading rosbag2 MCAP bags through rosbags; mcap's stream reader for files without a summary.
 
-``open_bag`` accepts a rosbag2 directory (metadata.yaml + storage files: rosbags' ``Reader``),
-a bare ``.mcap`` file of any ros2-profile writer, or what a killed recorder leaves (no
+``open_bag`` takes a rosbag2 directory (metadata.yaml + storage files: rosbags' ``Reader``), a
+bare ``.mcap`` file of any ros2-profile writer, or what a killed recorder leaves (no
 metadata.yaml, an MCAP file without summary, cut anywhere): such files are read linearly with
 mcap's ``StreamReader`` up to their last complete record.
 """
@@ -19,7 +19,7 @@ import weakref
 from mcap.reader import make_reader
 from mcap.records import Channel, DataEnd, Header, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
-from rosbags.interfaces import ConnectionExtRosbag2, MessageDefinitionFormat
+from rosbags.interfaces import MessageDefinitionFormat
 from rosbags.rosbag2 import Reader
 import yaml
 
@@ -27,8 +27,7 @@ from hyst_lab.bag.errors import BagError, describe, READ_ERRORS, TYPE_ERRORS
 from hyst_lab.bag.msgdefs import typestore_for
 from hyst_lab.bag.writer import METADATA_FILENAME, ROSBAG2_RECORD
 
-# A message on its way out: topic, log time, CDR bytes.
-_Raw = tuple[str, int, bytes]
+_Raw = tuple[str, int, bytes]  # topic, log time, CDR bytes
 _FORMATS = {MessageDefinitionFormat.MSG: 'ros2msg', MessageDefinitionFormat.IDL: 'ros2idl'}
 
 
@@ -85,15 +84,24 @@ def _decoder(path: Path, topic: Topic) -> Callable[[bytes], object]:
 class Bag:
     """A bag opened for reading (see :func:`open_bag`)."""
 
-    def __init__(self, path: Path, topics: dict[str, Topic], custom_data: dict[str, str],
-                 mcap_metadata: dict[str, dict[str, str]], truncated: bool,
+    def __init__(self, path: Path, topics: dict[str, Topic],
+                 mcap_metadata: dict[str, dict[str, str]], custom_data: dict[str, str] | None,
+                 truncated: bool,
                  iterate: Callable[[set[str] | None], Iterator[_Raw]]) -> None:
         """Use open_bag() instead."""
         self.path, self._topics, self._iterate = path, topics, iterate
         self.topics = {name: t.type_name for name, t in topics.items()}
         self.message_counts = {name: t.count for name, t in topics.items()}
-        self.custom_data = custom_data
         self.mcap_metadata = mcap_metadata
+        if custom_data is None:  # a bare rosbag2 storage file: its 'rosbag2' record
+            try:
+                info = yaml.safe_load(mcap_metadata.get(ROSBAG2_RECORD, {}).get(
+                    'serialized_metadata', '') or 'null')
+            except yaml.YAMLError:
+                info = None
+            data = info.get('custom_data') if isinstance(info, dict) else None
+            custom_data = {str(k): str(v or '') for k, v in (data or {}).items()}
+        self.custom_data = custom_data
         self.truncated = truncated  # a storage file ended before its summary
 
     def messages(self, topics: Iterable[str] | None = None) -> Iterator[BagMessage]:
@@ -108,8 +116,7 @@ class Bag:
             yield BagMessage(topic, type_name, log_time, data, decode)
 
 
-def _add_topic(path: Path, topics: dict[str, Topic], name: str, encoding: str,
-               topic: Topic) -> Topic:
+def _add(path: Path, topics: dict[str, Topic], name: str, encoding: str, topic: Topic) -> Topic:
     """Add ``topic`` (CDR messages only) unless known; refuse a second type."""
     if encoding != 'cdr':
         raise BagError(f"{path}: topic {name}: unknown message encoding {encoding!r}, "
@@ -119,17 +126,6 @@ def _add_topic(path: Path, topics: dict[str, Topic], name: str, encoding: str,
         raise BagError(f'{path}: topic {name} has two types: {known.type_name} and '
                        f'{topic.type_name}')
     return known
-
-
-def _custom_data(meta: dict[str, dict[str, str]]) -> dict[str, str]:
-    """Return custom_data of the MCAP 'rosbag2' record (what a bare rosbag2 file carries)."""
-    text = meta.get(ROSBAG2_RECORD, {}).get('serialized_metadata', '')
-    try:
-        info = yaml.safe_load(text) if text else None
-    except yaml.YAMLError:
-        info = None
-    data = info.get('custom_data') if isinstance(info, dict) else None
-    return {str(k): '' if v is None else str(v) for k, v in (data or {}).items()}
 
 
 def _open(path: Path) -> BinaryIO:
@@ -144,19 +140,17 @@ def _with_rosbags(path: Path) -> Bag:
     reader = Reader(path)
     reader.open()
     try:
-        storage: Any = reader.storage
-        custom = dict(getattr(storage.metadata, 'custom', None) or {})
         topics: dict[str, Topic] = {}
         for conn in reader.connections:
-            assert isinstance(conn.ext, ConnectionExtRosbag2)
             topic = Topic(conn.msgtype, _FORMATS.get(conn.msgdef.format, ''), conn.msgdef.data)
-            _add_topic(path, topics, conn.topic, conn.ext.serialization_format,
-                       topic).count += conn.msgcount
+            fmt = getattr(conn.ext, 'serialization_format', '')
+            _add(path, topics, conn.topic, fmt, topic).count += conn.msgcount
         meta: dict[str, dict[str, str]] = {}
         for file in sorted(path.glob('*.mcap')) if path.is_dir() else [path]:
             with _open(file) as stream:
-                records = make_reader(stream).iter_metadata()
-                meta.update({rec.name: dict(rec.metadata) for rec in records})
+                meta.update({r.name: dict(r.metadata)
+                             for r in make_reader(stream).iter_metadata()})
+        custom = reader.storage.metadata.custom if path.is_dir() else None
     except BaseException:
         reader.close()
         raise
@@ -170,7 +164,7 @@ def _with_rosbags(path: Path) -> Bag:
         except READ_ERRORS as exc:
             raise BagError(f'{path}: damaged bag: {describe(exc)}') from None
 
-    bag = Bag(path, topics, custom if path.is_dir() else _custom_data(meta), meta, False, iterate)
+    bag = Bag(path, topics, meta, None if custom is None else dict(custom), False, iterate)
     weakref.finalize(bag, reader.close)  # the storage files stay open while the bag lives
     return bag
 
@@ -184,32 +178,28 @@ class Scan:
     channels: dict[int, Channel] = field(default_factory=dict)
     messages: list[Message] = field(default_factory=list)
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
-    header: Header | None = None
     truncated: bool = True  # no DataEnd record: the writer never finished
 
 
 def scan_mcap(path: Path) -> Scan:
     """Read every complete record of ``path`` in file order (a killed writer's file too)."""
-    scan = Scan(Path(path))
-    kinds: dict[type, Callable[[Any], None]] = {
+    scan, header = Scan(Path(path)), None
+    add: dict[type, Callable[[Any], None]] = {
         Message: scan.messages.append, Channel: lambda r: scan.channels.update({r.id: r}),
         Schema: lambda r: scan.schemas.update({r.id: r}),
         Metadata: lambda r: scan.metadata.update({r.name: dict(r.metadata)})}
     with _open(path) as stream:
         try:
             for rec in StreamReader(stream, record_size_limit=1 << 32).records:
-                if (add := kinds.get(type(rec))) is not None:
-                    add(rec)
-                elif isinstance(rec, Header):
-                    scan.header = rec
-                elif isinstance(rec, DataEnd):
-                    scan.truncated = False
+                add.get(type(rec), lambda r: None)(rec)
+                header = rec if isinstance(rec, Header) else header
+                scan.truncated &= not isinstance(rec, DataEnd)
         except READ_ERRORS as exc:
-            if scan.header is None:
+            if header is None:
                 raise BagError(f'{path}: not an MCAP file: {describe(exc)}') from None
-    if scan.header is None or scan.header.profile != 'ros2':
-        profile = None if scan.header is None else scan.header.profile
-        raise BagError(f"{path}: MCAP profile is {profile!r}, expected 'ros2'")
+    if header is None or header.profile != 'ros2':
+        raise BagError(f"{path}: MCAP profile is {getattr(header, 'profile', None)!r}, "
+                       "expected 'ros2'")
     return scan
 
 
@@ -221,27 +211,26 @@ def _by_scan(path: Path, files: list[Path]) -> Bag:
     for index, scan in enumerate(scan_mcap(file) for file in files):
         meta.update(scan.metadata)
         truncated |= scan.truncated
-        names: dict[int, Topic] = {}
-        for channel in scan.channels.values():
+        of: dict[int, tuple[str, Topic]] = {}
+        for cid, channel in scan.channels.items():
             schema = scan.schemas.get(channel.schema_id)
             if schema is None:
                 raise BagError(f'{scan.path}: topic {channel.topic}: channel has no schema')
-            names[channel.id] = _add_topic(path, topics, channel.topic, channel.message_encoding,
-                                           Topic(schema.name, schema.encoding,
-                                                 schema.data.decode('utf-8', 'replace')))
-        topic_of = {cid: channel.topic for cid, channel in scan.channels.items()}
-        rows = sorted((m.log_time, index, pos, m) for pos, m in enumerate(scan.messages)
-                      if m.channel_id in names)
+            of[cid] = channel.topic, _add(path, topics, channel.topic, channel.message_encoding,
+                                          Topic(schema.name, schema.encoding,
+                                                schema.data.decode('utf-8', 'replace')))
+        rows = sorted((m.log_time, index, pos, (of[m.channel_id][0], m.log_time, m.data))
+                      for pos, m in enumerate(scan.messages) if m.channel_id in of)
         for row in rows:
-            names[row[3].channel_id].count += 1
-        streams.append([(t, i, p, (topic_of[m.channel_id], t, m.data)) for t, i, p, m in rows])
+            topics[row[3][0]].count += 1
+        streams.append(rows)
 
     def iterate(wanted: set[str] | None) -> Iterator[_Raw]:
         for *_, raw in heapq.merge(*streams):
             if wanted is None or raw[0] in wanted:
                 yield raw
 
-    return Bag(path, topics, _custom_data(meta), meta, truncated, iterate)
+    return Bag(path, topics, meta, None, truncated, iterate)
 
 
 def open_bag(path: Path) -> Bag:

@@ -1,16 +1,15 @@
 """
 A rosbag2 Jazzy bag writer on the ``mcap`` library's writer.
 
-It keeps what rosbags' writer lacks and the project needs: publish time and a sequence number
-per message, the offered QoS and RIHS01 hash per channel, MCAP metadata records, and a flush of
-the open chunk with fsync every ``flush_interval_s``, so that a killed recorder loses at most
-that much (``hyst bag repair`` rebuilds the summary and metadata.yaml).
+What rosbags' writer lacks and the project needs: publish time and sequence number of every
+message, offered QoS and RIHS01 hash per channel, MCAP metadata records, and the open chunk
+flushed and fsync'd every ``flush_interval_s`` (a killed recorder loses at most that much).
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from importlib import metadata as importlib_metadata
+from importlib import metadata
 import os
 from pathlib import Path
 import time
@@ -27,24 +26,17 @@ import yaml
 from hyst_lab.bag.errors import BagError
 from hyst_lab.bag.msgdefs import msgdef_and_hash
 
-METADATA_VERSION: Final = 9
-ROS_DISTRO: Final = 'jazzy'
 METADATA_FILENAME: Final = 'metadata.yaml'
-ROSBAG2_RECORD: Final = 'rosbag2'
+ROSBAG2_RECORD: Final = 'rosbag2'  # the MCAP metadata record rosbag2 writes at close
 _COMPRESSION: Final = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4,
                        'none': CompressionType.NONE}
-# One topic of a bag for metadata.yaml: name, type, offered QoS (v9 mappings), hash, count.
-TopicInfo = tuple[str, str, list[dict[str, Any]], str, int]
 
 
-def _library() -> str:
-    """Return the MCAP header's library string."""
-    def version(dist: str) -> str:
-        try:
-            return importlib_metadata.version(dist)
-        except importlib_metadata.PackageNotFoundError:
-            return 'unknown'
-    return f'hyst_lab.bag/{version("hyst_lab")} (mcap-python/{version("mcap")})'
+def _version(dist: str) -> str:
+    try:
+        return metadata.version(dist)
+    except metadata.PackageNotFoundError:
+        return 'unknown'
 
 
 def dump_yaml(data: object) -> str:
@@ -65,7 +57,7 @@ class BagWriter:
 
     def __init__(self, bag_dir: Path, *, custom_data: Mapping[str, str] | None = None,
                  compression: str = 'zstd', chunk_size: int = 1024 * 1024,
-                 flush_interval_s: float | None = None) -> None:
+                 flush_interval_s: float | None = None, file_name: str | None = None) -> None:
         """
         Create ``bag_dir`` (absent or empty) and start its MCAP file.
 
@@ -84,20 +76,17 @@ class BagWriter:
             raise BagError(f'{path}: exists and is not an empty directory')
         try:
             path.mkdir(parents=True, exist_ok=True)
-            self.mcap_path = path / f'{path.resolve().name}_0.mcap'
+            self.mcap_path = path / (file_name or f'{path.resolve().name}_0.mcap')
             self._file = open(self.mcap_path, 'xb')  # noqa: SIM115 - closed in close()
-        except OSError as exc:
-            raise BagError(f'{path}: cannot create the bag: {exc}') from None
-        try:
             self._mcap = McapWriter(self._file, chunk_size=chunk_size,
                                     compression=_COMPRESSION[compression])
-        except McapError as exc:
-            self._file.close()
-            raise BagError(f'{self.mcap_path}: {exc}') from None
+        except (OSError, McapError) as exc:
+            raise BagError(f'{path}: cannot create the bag: {exc}') from None
         # mcap 1.6 closes the open chunk only inside finish(); this is that private step.
         self._finish_chunk = self._mcap._Writer__finalize_chunk  # type: ignore[attr-defined]
-        self._mcap.start(profile='ros2', library=_library())
-        self._topics: dict[str, list[Any]] = {}  # name -> [channel id, TopicInfo fields]
+        self._mcap.start('ros2', f'hyst_lab.bag/{_version("hyst_lab")} '
+                         f'(mcap-python/{_version("mcap")})')
+        self._topics: dict[str, list[Any]] = {}  # name -> [channel, type, qos, hash, count]
         self._schemas: dict[str, int] = {}
         self._start_ns: int | None = None
         self._end_ns = 0
@@ -124,21 +113,26 @@ class BagWriter:
 
         ``msgdef`` (the full ros2msg text) is needed only for types rosbags does not know.
         """
-        self._check_open('add topic')
         where = f'{self.mcap_path}: topic {name}'
-        if name in self._topics:
-            raise BagError(f'{where}: topic already added')
         if not all(isinstance(q, Qos) for q in offered_qos_profiles):
             raise BagError(f'{where}: offered QoS profiles must be rosbags Qos values')
-        qos = [dict(q) for q in dump_qos_v9(list(offered_qos_profiles))]
         text, rihs01 = msgdef_and_hash(type_name, msgdef, where)
+        self.add_channel(name, type_name, text,
+                         [dict(q) for q in dump_qos_v9(list(offered_qos_profiles))], rihs01)
+
+    def add_channel(self, name: str, type_name: str, msgdef: str,
+                    qos: Sequence[Mapping[str, Any]], rihs01: str) -> None:
+        """Register a topic as given: definition text, QoS (rosbag2 v9 mappings), hash."""
+        self._check_open('add topic')
+        if name in self._topics:
+            raise BagError(f'{self.mcap_path}: topic {name}: topic already added')
         if type_name not in self._schemas:
             self._schemas[type_name] = self._mcap.register_schema(
-                type_name, 'ros2msg', text.encode())
+                type_name, 'ros2msg', msgdef.encode())
         channel = self._mcap.register_channel(
             name, 'cdr', self._schemas[type_name],
-            {'offered_qos_profiles': dump_yaml(qos), 'topic_type_hash': rihs01})
-        self._topics[name] = [channel, name, type_name, qos, rihs01, 0]
+            {'offered_qos_profiles': dump_yaml(list(qos)), 'topic_type_hash': rihs01})
+        self._topics[name] = [channel, type_name, list(qos), rihs01, 0]
 
     def write(self, topic: str, cdr: bytes, log_time_ns: int,
               publish_time_ns: int | None = None, sequence: int | None = None) -> None:
@@ -157,9 +151,9 @@ class BagWriter:
                 and 0 <= log_time_ns < 2**64 and 0 <= publish < 2**64):
             raise BagError(f'{self.mcap_path}: topic {topic}: bad log_time_ns {log_time_ns!r} '
                            f'or publish_time_ns {publish!r}')
-        entry[5] += 1
+        entry[4] += 1
         self._mcap.add_message(entry[0], log_time=log_time_ns, data=cdr, publish_time=publish,
-                               sequence=(entry[5] if sequence is None else sequence) % 2**32)
+                               sequence=(entry[4] if sequence is None else sequence) % 2**32)
         if self._start_ns is None or log_time_ns < self._start_ns:
             self._start_ns = log_time_ns
         if log_time_ns > self._end_ns:
@@ -174,6 +168,9 @@ class BagWriter:
         if not name or name == ROSBAG2_RECORD:
             raise BagError(f'{where}: name is empty or reserved for the rosbag2 storage record')
         self._mcap.add_metadata(name, str_mapping(data, where))
+        self._sync()
+
+    def _sync(self) -> None:
         self._file.flush()
         os.fsync(self._file.fileno())
 
@@ -181,8 +178,7 @@ class BagWriter:
         """Write the open chunk to the file and fsync it."""
         self._check_open('flush')
         self._finish_chunk()
-        self._file.flush()
-        os.fsync(self._file.fileno())
+        self._sync()
         if self.flush_interval_s is not None:
             self._flush_at = time.monotonic() + self.flush_interval_s
 
@@ -196,48 +192,36 @@ class BagWriter:
         if self.closed:
             return
         self.closed = True
-        info = bagfile_information(self.mcap_path.name, self._start_ns, self._end_ns,
-                                   [tuple(t[1:]) for t in self._topics.values()],
-                                   self.custom_data)
+        info = self.bagfile_information()
         try:
             self._mcap.add_metadata(ROSBAG2_RECORD, {'serialized_metadata': dump_yaml(info)})
             self._mcap.finish()  # type: ignore[no-untyped-call]
-            self._file.flush()
-            os.fsync(self._file.fileno())
+            self._sync()
         finally:
             self._file.close()
-        write_metadata_yaml(self.bag_dir, info)
+        tmp = self.bag_dir / (METADATA_FILENAME + '.tmp')  # atomic: write, fsync, rename
+        with open(tmp, 'w', encoding='utf-8') as stream:
+            stream.write(dump_yaml({'rosbag2_bagfile_information': info}))
+            stream.flush()
+            os.fsync(stream.fileno())
+        os.replace(tmp, self.bag_dir / METADATA_FILENAME)
 
+    def bagfile_information(self) -> dict[str, Any]:
+        """Return the bag's rosbag2 Jazzy metadata (version 9, rosbag2_storage/yaml.hpp)."""
+        start = self._start_ns or 0
+        count = sum(t[4] for t in self._topics.values())
 
-def bagfile_information(file_name: str, start_ns: int | None, end_ns: int,
-                        topics: Sequence[TopicInfo], custom_data: Mapping[str, str]
-                        ) -> dict[str, Any]:
-    """Return rosbag2 Jazzy metadata (version 9, rosbag2_storage/yaml.hpp) of one file."""
-    start = start_ns or 0
-    span = {'duration': {'nanoseconds': end_ns - start if start_ns is not None else 0},
-            'starting_time': {'nanoseconds_since_epoch': start}}
-    count = sum(topic[4] for topic in topics)
-    return {
-        'version': METADATA_VERSION, 'storage_identifier': 'mcap', **span,
-        'message_count': count,
-        'topics_with_message_count': [
-            {'topic_metadata': {'name': name, 'type': type_name, 'serialization_format': 'cdr',
-                                'offered_qos_profiles': qos, 'type_description_hash': rihs01},
-             'message_count': n}
-            for name, type_name, qos, rihs01, n in topics],
-        'compression_format': '', 'compression_mode': '', 'relative_file_paths': [file_name],
-        'files': [{'path': file_name, 'starting_time': dict(span['starting_time']),
-                   'duration': dict(span['duration']), 'message_count': count}],
-        'custom_data': dict(custom_data), 'ros_distro': ROS_DISTRO,
-    }
-
-
-def write_metadata_yaml(bag_dir: Path, info: Mapping[str, Any]) -> None:
-    """Write ``bag_dir/metadata.yaml`` atomically (temporary file, fsync, rename)."""
-    target = bag_dir / METADATA_FILENAME
-    tmp = target.with_name(METADATA_FILENAME + '.tmp')
-    with open(tmp, 'w', encoding='utf-8') as stream:
-        stream.write(dump_yaml({'rosbag2_bagfile_information': dict(info)}))
-        stream.flush()
-        os.fsync(stream.fileno())
-    os.replace(tmp, target)
+        def span() -> dict[str, Any]:
+            return {'duration': {'nanoseconds': self._end_ns - start if count else 0},
+                    'starting_time': {'nanoseconds_since_epoch': start}}
+        return {
+            'version': 9, 'storage_identifier': 'mcap', **span(), 'message_count': count,
+            'topics_with_message_count': [
+                {'topic_metadata': {'name': name, 'type': type_name,
+                                    'serialization_format': 'cdr', 'offered_qos_profiles': qos,
+                                    'type_description_hash': rihs01}, 'message_count': n}
+                for name, (_, type_name, qos, rihs01, n) in self._topics.items()],
+            'compression_format': '', 'compression_mode': '',
+            'relative_file_paths': [self.mcap_path.name],
+            'files': [{'path': self.mcap_path.name, **span(), 'message_count': count}],
+            'custom_data': dict(self.custom_data), 'ros_distro': 'jazzy'}
