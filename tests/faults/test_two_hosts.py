@@ -454,15 +454,26 @@ class TwoHostRun:
 
 
 # -- checks shared by the tests ------------------------------------------------------------
-def assert_same_stream(name: str, local: Sequence[Any], remote: Sequence[Any]) -> None:
-    """Assert the other host's bag has every message, in order (first difference named)."""
-    if list(local) == list(remote):
-        return
-    n = min(len(local), len(remote))
-    first = next((i for i in range(n) if local[i] != remote[i]), n)
-    raise AssertionError(
-        f'{name}: the bag across the link differs from the one beside the publisher: '
-        f'{len(local)} vs {len(remote)} messages, first difference at index {first}')
+def lost_across_link(name: str, local_pub: np.ndarray, local: Sequence[Any],
+                     remote_pub: np.ndarray, remote: Sequence[Any]) -> np.ndarray:
+    """
+    Return the send times of the messages that the bag across the link lacks.
+
+    Messages are matched by their send time (the DDS source timestamp, the same in both
+    bags); every message of the remote bag must be in the local one (beside the publisher),
+    identical and in the same order.
+    """
+    assert np.all(np.diff(local_pub) > 0), f'{name}: send times not increasing'
+    assert np.all(np.diff(remote_pub) > 0), f'{name}: received out of order or twice'
+    idx = np.searchsorted(local_pub, remote_pub)
+    found = (idx < len(local_pub)) & (local_pub[np.minimum(idx, len(local_pub) - 1)]
+                                      == remote_pub)
+    assert found.all(), f'{name}: {int(np.sum(~found))} received messages were never sent'
+    differ = [k for k, i in enumerate(idx) if tuple(local[i]) != tuple(remote[k])]
+    assert not differ, f'{name}: {len(differ)} messages changed on the way'
+    lost = np.ones(len(local_pub), dtype=bool)
+    lost[idx] = False
+    return local_pub[lost]
 
 
 def assert_lockstep_complete(bag: BagData, steps: int, dt_ns: int) -> None:
@@ -544,19 +555,38 @@ def test_realtime_link_cut(pair: VethPair, tmp_path: Path, ros_domain_id: int) -
     first_stale = min((te for te, on in stale if on and te >= t.cut - SLACK_S), default=math.nan)
 
     # Each bag has every message its host published (local, no link in between); the bag
-    # across the link has them all too, in order: reliable QoS delivered what the cut held up.
-    # (Windows below are on the publishers' send times: a recorder may lag behind.)
-    states_a = [tuple(r) for r in np.column_stack([a.state_stamp, a.state])]
-    states_b = [tuple(r) for r in np.column_stack([b.state_stamp, b.state])]
-    assert_same_stream(STATE_TOPIC, states_a, states_b)
-    n_cmd = int(np.sum(b.cmd_pub <= ns(t.plant_exit)))  # the controller ran on after the plant
-    assert_same_stream(COMMAND_TOPIC, b.cmd[:n_cmd], a.cmd[:n_cmd])
-    n_ctrl = int(np.sum(b.ctrl_pub <= ns(t.plant_exit)))
-    assert_same_stream(CTRL_STATE_TOPIC, [tuple(r) for r in b.ctrl[:n_ctrl]],
-                       [tuple(r) for r in a.ctrl[:n_ctrl]])
+    # across the link has them all too, in order: reliable QoS delivered what the cut held up
+    # (when that exceeds the history depth, KEEP_LAST drops the oldest: one block, within the
+    # cut). Windows are on the publishers' send times (a recorder may lag), and the
+    # controller's messages are compared up to the plant's exit (the controller runs on).
+    n_cmd, n_cmd_a = (int(np.sum(x <= ns(t.plant_exit))) for x in (b.cmd_pub, a.cmd_pub))
+    n_ctrl, n_ctrl_a = (int(np.sum(x <= ns(t.plant_exit))) for x in (b.ctrl_pub, a.ctrl_pub))
+    depth = int(res.params['/plant']['ros__parameters']['qos_depth'])
+    lossless = RT_RATE_HZ * CUT_S < 0.8 * depth  # all that the cut holds up fits the history
+    missing = {}
+    for name, local_pub, local, remote_pub, remote in (
+            (STATE_TOPIC, a.state_pub, np.column_stack([a.state_stamp, a.state]),
+             b.state_pub, np.column_stack([b.state_stamp, b.state])),
+            (COMMAND_TOPIC, b.cmd_pub[:n_cmd], b.cmd, a.cmd_pub[:n_cmd_a], a.cmd),
+            (CTRL_STATE_TOPIC, b.ctrl_pub[:n_ctrl], b.ctrl, a.ctrl_pub[:n_ctrl_a], a.ctrl)):
+        lost = lost_across_link(name, local_pub, local, remote_pub, remote)
+        missing[name] = len(lost)
+        if len(lost):
+            assert not lossless, (f'{name}: {len(lost)} messages lost ({RT_RATE_HZ * CUT_S:.0f} '
+                                  f'sent in the cut, history depth {depth})')
+            t0, t1 = lost.min() / 1e9 - t.cut, lost.max() / 1e9 - t.restore_begin
+            assert t0 >= -SLACK_S and t1 <= SLACK_S, (
+                f'{name}: messages lost outside the cut (from {t0:+.3f} s after the cut to '
+                f'{t1:+.3f} s after the restore)')
+    if lossless:  # nor did a recorder drop anything (its sequence-gap count at close)
+        for tag in ('recorder_a', 'recorder_b'):
+            gaps = [ln.message for ln in res.logs[tag] if 'sequence gap' in ln.message]
+            assert not gaps, f'{tag}: {gaps}'
     assert np.all(np.diff(a.state_stamp) > 0), 'joint_states stamps not increasing'
-    # The plant kept its rate throughout (also while the link was down).
-    gaps_ms = np.diff(a.state_stamp) / 1e6
+    # The plant kept its rate throughout, also while the link was down (after its start-up:
+    # its first state goes out before its loop thread starts).
+    running = a.state_stamp >= a.state_stamp[0] + ns(1.0)
+    gaps_ms = np.diff(a.state_stamp[running]) / 1e6
     assert gaps_ms.max() < 1e3 * SLACK_S, f'the plant paused {gaps_ms.max():.0f} ms'
     t_run = (a.state_stamp[-1] - a.state_stamp[0]) / 1e9
     assert t_run >= RT_STEPS / RT_RATE_HZ - SLACK_S, f'{RT_STEPS} periods in {t_run:.2f} s'
@@ -564,12 +594,14 @@ def test_realtime_link_cut(pair: VethPair, tmp_path: Path, ros_domain_id: int) -
     # The gap: nothing sent while the link was down arrived before it came back; what was
     # sent meanwhile arrived afterwards.
     down0, down1 = t.cut + SLACK_S / 10, t.restore_begin
-    for name, pub, log_remote in ((STATE_TOPIC, a.state_pub, b.state_log),
-                                  (COMMAND_TOPIC, b.cmd_pub[:n_cmd], a.cmd_log[:n_cmd]),
-                                  (CTRL_STATE_TOPIC, b.ctrl_pub[:n_ctrl], a.ctrl_log[:n_ctrl])):
-        sent = in_window(pub, down0, down1)
-        assert sent.sum() > 0 or name == CTRL_STATE_TOPIC, f'{name}: nothing sent in the cut'
-        early = int(np.sum(log_remote[sent] < ns(t.restore_begin)))
+    for name, local_pub, remote_pub, remote_log in (
+            (STATE_TOPIC, a.state_pub, b.state_pub, b.state_log),
+            (COMMAND_TOPIC, b.cmd_pub, a.cmd_pub, a.cmd_log),
+            (CTRL_STATE_TOPIC, b.ctrl_pub, a.ctrl_pub, a.ctrl_log)):
+        assert in_window(local_pub, down0, down1).sum() > 0 or name == CTRL_STATE_TOPIC, (
+            f'{name}: nothing sent while the link was down')
+        sent = in_window(remote_pub, down0, down1)
+        early = int(np.sum(remote_log[sent] < ns(t.restore_begin)))
         assert early == 0, f'{name}: {early} messages received across a cut link'
     assert in_window(a.state_pub, down0, down1).sum() > 0.5 * RT_RATE_HZ * (down1 - down0)
 
@@ -609,8 +641,8 @@ def test_realtime_link_cut(pair: VethPair, tmp_path: Path, ros_domain_id: int) -
     e1_after_cut = float(np.max(np.abs(e1[a.ctrl_pub >= ns(t.restore)])))
     assert e1_late < E1_CONVERGED_RAD, f'|e_1| = {e1_late:.3g} rad at the end: not converged'
 
-    late_ms = (a.cmd_log[:n_cmd] - a.cmd_pub[:n_cmd]) / 1e6  # across the link
-    lag_b_ms = (b.cmd_log[:n_cmd] - b.cmd_pub[:n_cmd]) / 1e6  # recorder beside the sender
+    late_ms = (a.cmd_log - a.cmd_pub) / 1e6  # across the link
+    lag_b_ms = (b.cmd_log - b.cmd_pub) / 1e6  # recorder beside the sender
     print(json.dumps({
         'realtime_rate_hz': RT_RATE_HZ, 'cut_s': round(t.restore_begin - t.cut, 3),
         'watchdog_after_cut_s': round(first_trip - t.cut, 3),
@@ -618,6 +650,7 @@ def test_realtime_link_cut(pair: VethPair, tmp_path: Path, ros_domain_id: int) -
         'watchdog_released_after_restore_s': round(released[0] - t.restore, 3),
         'controller_resumed_after_restore_s': round(resumed[0] - t.restore, 3),
         'joint_states': len(a.state_stamp), 'commands': n_cmd, 'controller_states': n_ctrl,
+        'lost_in_cut': missing,
         'commands_delivered_late': int(np.sum(late_ms > 1e3 * SLACK_S)),
         'max_command_delay_s': round(float(late_ms.max()) / 1e3, 3),
         'watchdog_trips': sum(1 for _, on in trips if on),
@@ -683,7 +716,10 @@ def test_realtime_netem_stays_bounded(pair: VethPair, tmp_path: Path,
     e1_max = float(np.max(np.abs(e1[settled])))
     assert e1_max < E1_CONVERGED_RAD, f'|e_1| up to {e1_max:.3g} rad with {pair.netem}'
     n_cmd = int(np.sum(res.bag_b.cmd_pub <= ns(res.times.plant_exit)))
-    assert_same_stream(COMMAND_TOPIC, res.bag_b.cmd[:n_cmd], a.cmd[:n_cmd])
+    n_cmd_a = int(np.sum(a.cmd_pub <= ns(res.times.plant_exit)))
+    lost = lost_across_link(COMMAND_TOPIC, res.bag_b.cmd_pub[:n_cmd], res.bag_b.cmd,
+                            a.cmd_pub[:n_cmd_a], a.cmd)
+    assert len(lost) == 0, f'{len(lost)} commands lost with {pair.netem}'
     print(json.dumps({'netem': pair.netem, 'max_abs_e1_after_2s': e1_max,
                       'commands': n_cmd, 'joint_states': len(a.state_stamp)}))
 
