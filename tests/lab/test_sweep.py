@@ -97,6 +97,9 @@ def test_grid_lists_single_values_and_sections() -> None:
     assert columns == ['method', 'gains_a', 'hysteresis_gamma', 'controller.hysteresis_gamma',
                        'rbf_points_per_dim']
     assert len(sweep.grid_points(axes)) == 2 * 2 * 1 * 2 * 5
+    # YAML 1.1 reads 1e-3 as a string; the grid takes it as the number it is.
+    assert sweep.parse_grid('adaptation_rho=1e-3|2E1')[0].values == (0.001, 20.0)
+    assert sweep.parse_grid('gains_a=[1e-1,1]:[1e1,1]:2')[0].values == ((0.1, 1.0), (10.0, 1.0))
     plant = sweep.parse_grid('inertia_kg_m2=0.4:0.6:3,hysteresis_m=1|2')
     assert [a.param.section for a in plant] == ['/plant', '/plant']
     assert plant[0].values == (0.4, 0.5, 0.6)

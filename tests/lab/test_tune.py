@@ -42,6 +42,7 @@ def test_parse_bounds_known_answers(base: RunConfig) -> None:
     assert (b[1].lo, b[1].hi, b[1].array) == ((0.5,), (10.0,), False)
     # A scalar range for an array applies to every element.
     assert tune.parse_bounds('gains_a=0.1:5', base)[0].lo == (0.1, 0.1)
+    assert tune.parse_bounds('adaptation_rho=1e-2:5e0', base)[0].lo == (0.01,)
     assert [b.text() for b in tune.default_bounds(base)] == [
         'gains_k=[2.0,2.0]:[40.0,40.0]', 'gains_a=[0.1,0.1]:[10.0,10.0]',
         'adaptation_rho=0.05:5.0', 'adaptation_beta=0.1:20.0']

@@ -214,6 +214,18 @@ def _yaml_value(text: str, where: str) -> object:
         raise ConfigError(f'{where}: {text!r} is not a YAML value') from None
     if value is None:
         raise ConfigError(f'{where}: empty value')
+    return floatish(value)
+
+
+def floatish(value: object) -> object:
+    """Return YAML strings that are numbers to Python (``1e-3``: YAML 1.1 reads a string)."""
+    if isinstance(value, list):
+        return [floatish(v) for v in value]
+    if isinstance(value, str):
+        try:
+            return float(value)
+        except ValueError:
+            return value
     return value
 
 

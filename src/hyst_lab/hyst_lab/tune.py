@@ -40,6 +40,7 @@ from hyst_lab.sweep import (
     base_value,
     build_configs,
     evaluate,
+    floatish,
     Metrics,
     ParamRef,
     Point,
@@ -93,6 +94,7 @@ def _num_list(text: str, where: str) -> tuple[float, ...] | float:
         value = yaml.safe_load(text)
     except yaml.YAMLError:
         raise ConfigError(f'{where}: {text!r} is not a YAML value') from None
+    value = floatish(value)
     if isinstance(value, list) and value and all(
             isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
         return tuple(float(v) for v in value)
