@@ -568,11 +568,11 @@ def _mixed_batch(paper: RunConfig, third: RunConfig) -> list[RunConfig]:
     return cfgs
 
 
-@pytest.mark.parametrize('parallel', [True, False])
-def test_mixed_batch_members_equal_their_single_runs(parallel: bool, paper: RunConfig,
+@pytest.mark.parametrize('workers', [None, 1, 3])
+def test_mixed_batch_members_equal_their_single_runs(workers: int | None, paper: RunConfig,
                                                      third: RunConfig) -> None:
     cfgs = _mixed_batch(paper, third)
-    runs = simulate_batch(cfgs, 1.5, parallel=parallel)
+    runs = simulate_batch(cfgs, 1.5, workers=workers)
     assert len(runs) == len(cfgs)
     for cfg, run in zip(cfgs, runs):
         assert_identical(run, simulate_fast(cfg, 1.5))

@@ -12,19 +12,31 @@ reference; the results agree to rounding (``exp`` and the dot product in ``P^T P
 :mod:`adaptive_ctrl.control_kernel`), the plant to the bit.
 
 :func:`simulate_batch` runs many configurations (any mix of methods, orders, gains, plants)
-in one call, one run per core at a time (numba ``prange``); :func:`simulate_batch_metrics`
-does the same but keeps only what :func:`hyst_lab.metrics.compute_metrics` needs, so that
-thousands of long runs fit in memory. A batch member equals its single run exactly: both go
-through the same compiled per-run loop.
+in one call, one run per core at a time: the compiled loop releases the GIL, so a pool of
+threads (one per core) runs the members side by side, longest first. (numba's ``prange``
+would do the same but costs a second, parallel compilation of the whole loop, about as long
+as the first.) :func:`simulate_batch_metrics` does the same but keeps only what
+:func:`hyst_lab.metrics.compute_metrics` needs, so that thousands of long runs fit in memory.
+A batch member equals its single run exactly: both go through the same compiled loop
+:func:`_run_one`; members of a batch with the same disturbance frequency and period share one
+table of ``sin(w t)`` at the RK4 stage times (the same floats the plant kernel computes).
+
+Compilation: the loop compiles once per process for its one signature (or loads from the
+on-disk cache); :func:`warm_up` triggers it. numba re-validates a cached function only
+against its own file, so this module keeps a fingerprint of the two kernel files next to the
+cache and drops its cached loop when they change (:func:`_guard_cache`).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 import hashlib
 import math
+import os
 from pathlib import Path
+import time
 from typing import Any, cast, TypeVar
 
 import numba
@@ -42,7 +54,7 @@ from adaptive_ctrl.control_kernel import (
     diverged_message,
 )
 from hyst_lab.metrics import RunData
-from hyst_lab.params import RunConfig
+from hyst_lab.params import load_run_config, RunConfig
 from hyst_lab.simulate import ns_to_s, steps_for
 from hyst_sim import plant_kernel as pk
 from hyst_sim.plant_kernel import actuator_apply, as_int64, pack_plant, plant_integrate, S_X
@@ -77,11 +89,6 @@ TABLE_MAX_VALUES = 1 << 23
 def _kernel(fn: _F) -> _F:
     """Compile ``fn`` as the kernels of plant and controller (no fastmath, no refcounts)."""
     return cast(_F, numba.njit(**pk.KERNEL_OPTIONS)(fn))
-
-
-def _parallel_kernel(fn: _F) -> _F:
-    """Compile ``fn`` like :func:`_kernel`, with ``prange`` loops run on all cores."""
-    return cast(_F, numba.njit(**{**pk.KERNEL_OPTIONS, '_nrt': True, 'parallel': True})(fn))
 
 
 @_kernel
@@ -180,92 +187,6 @@ def _run_one(pp: FloatArray, ps: FloatArray, pw: FloatArray, cp: FloatArray, cs:
     return status, samples, aux
 
 
-@_kernel
-def _run_member(r: int, pp_all: FloatArray, pp_ptr: IntArray, ps_all: FloatArray,
-                ps_ptr: IntArray, pw_all: FloatArray, pw_ptr: IntArray, cp_all: FloatArray,
-                cp_ptr: IntArray, cs_all: FloatArray, cw_all: FloatArray, cs_ptr: IntArray,
-                sc_all: FloatArray, sc_ptr: IntArray, dt_ns: IntArray, k_begin: IntArray,
-                k_end: IntArray, bound: FloatArray, full: bool, t_all: FloatArray,
-                t_ptr: IntArray, x_all: FloatArray, x_ptr: IntArray, v_all: FloatArray,
-                u_all: FloatArray, f_all: FloatArray, f_ptr: IntArray, e1_all: FloatArray,
-                stats: FloatArray, status: IntArray, samples: IntArray, aux: FloatArray,
-                tab_all: FloatArray, tab_lo: IntArray, tab_hi: IntArray) -> None:
-    """Run member ``r`` of a packed batch from ``k_begin[r]`` to ``k_end[r]``."""
-    if status[r] != RUN_OK or k_begin[r] >= k_end[r]:
-        return
-    ta, tb = t_ptr[r], t_ptr[r + 1]
-    if full:
-        t_rec = t_all[ta:tb]
-        v_rec = v_all[ta:tb]
-        u_rec = u_all[ta:tb]
-        x_rec = x_all[x_ptr[r]:x_ptr[r + 1]]
-        f_rec = f_all[f_ptr[r]:f_ptr[r + 1]]
-    else:
-        t_rec = t_all[0:0]
-        v_rec = v_all[0:0]
-        u_rec = u_all[0:0]
-        x_rec = x_all[0:0]
-        f_rec = f_all[0:0]
-    st, k, a = _run_one(
-        pp_all[pp_ptr[r]:pp_ptr[r + 1]], ps_all[ps_ptr[r]:ps_ptr[r + 1]],
-        pw_all[pw_ptr[r]:pw_ptr[r + 1]], cp_all[cp_ptr[r]:cp_ptr[r + 1]],
-        cs_all[cs_ptr[r]:cs_ptr[r + 1]], cw_all[cs_ptr[r]:cs_ptr[r + 1]],
-        sc_all[sc_ptr[r]:sc_ptr[r + 1]], dt_ns[r], k_begin[r], k_end[r], bound[r], full,
-        t_rec, x_rec, v_rec, u_rec, f_rec, e1_all[ta:tb], stats, r * ST_SIZE,
-        tab_all[tab_lo[r]:tab_hi[r]])
-    status[r] = st
-    samples[r] = k
-    aux[r] = a
-
-
-@_kernel
-def _run_serial(pp_all: FloatArray, pp_ptr: IntArray, ps_all: FloatArray, ps_ptr: IntArray,
-                pw_all: FloatArray, pw_ptr: IntArray, cp_all: FloatArray, cp_ptr: IntArray,
-                cs_all: FloatArray, cw_all: FloatArray, cs_ptr: IntArray, sc_all: FloatArray,
-                sc_ptr: IntArray, dt_ns: IntArray, k_begin: IntArray, k_end: IntArray,
-                bound: FloatArray, full: bool, t_all: FloatArray, t_ptr: IntArray,
-                x_all: FloatArray, x_ptr: IntArray, v_all: FloatArray, u_all: FloatArray,
-                f_all: FloatArray, f_ptr: IntArray, e1_all: FloatArray, stats: FloatArray,
-                status: IntArray, samples: IntArray, aux: FloatArray, tab_all: FloatArray,
-                tab_lo: IntArray, tab_hi: IntArray) -> None:
-    """Run every member of a packed batch, one after the other (this thread)."""
-    for r in range(dt_ns.shape[0]):
-        _run_member(r, pp_all, pp_ptr, ps_all, ps_ptr, pw_all, pw_ptr, cp_all, cp_ptr, cs_all,
-                    cw_all, cs_ptr, sc_all, sc_ptr, dt_ns, k_begin, k_end, bound, full, t_all,
-                    t_ptr, x_all, x_ptr, v_all, u_all, f_all, f_ptr, e1_all, stats, status,
-                    samples, aux, tab_all, tab_lo, tab_hi)
-
-
-@_parallel_kernel
-def _run_parallel(pp_all: FloatArray, pp_ptr: IntArray, ps_all: FloatArray, ps_ptr: IntArray,
-                  pw_all: FloatArray, pw_ptr: IntArray, cp_all: FloatArray, cp_ptr: IntArray,
-                  cs_all: FloatArray, cw_all: FloatArray, cs_ptr: IntArray,
-                  sc_all: FloatArray, sc_ptr: IntArray, dt_ns: IntArray, k_begin: IntArray,
-                  k_end: IntArray, bound: FloatArray, full: bool, t_all: FloatArray,
-                  t_ptr: IntArray, x_all: FloatArray, x_ptr: IntArray, v_all: FloatArray,
-                  u_all: FloatArray, f_all: FloatArray, f_ptr: IntArray, e1_all: FloatArray,
-                  stats: FloatArray, status: IntArray, samples: IntArray, aux: FloatArray,
-                  tab_all: FloatArray, tab_lo: IntArray, tab_hi: IntArray) -> None:
-    """Run every member of a packed batch, members spread over the cores (``prange``)."""
-    for i in numba.prange(dt_ns.shape[0]):
-        r = as_int64(i)  # prange counts in uint64; the member loop takes int64
-        _run_member(r, pp_all, pp_ptr, ps_all, ps_ptr, pw_all, pw_ptr, cp_all, cp_ptr, cs_all,
-                    cw_all, cs_ptr, sc_all, sc_ptr, dt_ns, k_begin, k_end, bound, full, t_all,
-                    t_ptr, x_all, x_ptr, v_all, u_all, f_all, f_ptr, e1_all, stats, status,
-                    samples, aux, tab_all, tab_lo, tab_hi)
-
-
-@_parallel_kernel
-def _fill_table(freq: float, dt_ns: int, substeps: int, n_steps: int, out: FloatArray) -> None:
-    """Fill a disturbance table of ``n_steps`` steps, blocks of steps spread over the cores."""
-    block = 1024
-    stride = 3 * substeps
-    for b in numba.prange((n_steps + block - 1) // block):
-        k0 = as_int64(b) * block
-        k1 = min(n_steps, k0 + block)
-        pk.disturbance_table(freq, dt_ns, substeps, k0, k1, out[k0 * stride:k1 * stride])
-
-
 def _guard_cache() -> None:
     """
     Drop this module's cached loops if the plant or controller kernel source changed.
@@ -278,7 +199,7 @@ def _guard_cache() -> None:
     for mod in (pk, ck):
         digest.update(Path(cast(str, mod.__file__)).read_bytes())
     stamp = digest.hexdigest()
-    for fn in (_run_one, _run_member, _run_serial, _run_parallel, _fill_table):
+    for fn in (_run_one,):
         cache = getattr(fn, '_cache', None)
         path = getattr(cache, 'cache_path', None)
         if cache is None or not path:
@@ -306,22 +227,53 @@ class _Batch:
     n_steps: IntArray
     arrays: dict[str, Any]
 
-    def call(self, parallel: bool) -> None:
-        """Run the compiled loop over every member from ``k_begin`` to ``k_end``."""
+    def run_member(self, r: int) -> None:
+        """Run member ``r`` from ``k_begin[r]`` to ``k_end[r]`` (releases the GIL)."""
         a = self.arrays
-        args = (a['pp'], a['pp_ptr'], a['ps'], a['ps_ptr'], a['pw'], a['pw_ptr'], a['cp'],
-                a['cp_ptr'], a['cs'], a['cw'], a['cs_ptr'], a['sc'], a['sc_ptr'], a['dt_ns'],
-                a['k_begin'], a['k_end'], a['bound'], a['full'], a['t'], a['t_ptr'], a['x'],
-                a['x_ptr'], a['v'], a['u'], a['f'], a['f_ptr'], a['e1'], a['stats'],
-                a['status'], a['samples'], a['aux'], a['tab'], a['tab_lo'], a['tab_hi'])
-        if parallel and len(self.cfgs) > 1:
-            old = numba.set_parallel_chunksize(1)
-            try:
-                _run_parallel(*args)
-            finally:
-                numba.set_parallel_chunksize(old)
-        else:
-            _run_serial(*args)
+        if a['status'][r] != RUN_OK or a['k_begin'][r] >= a['k_end'][r]:
+            return
+
+        def part(name: str, ptr: str) -> FloatArray:
+            out: FloatArray = a[name][a[ptr][r]:a[ptr][r + 1]]
+            return out
+
+        full = bool(a['full'])
+        ta, tb = int(a['t_ptr'][r]), int(a['t_ptr'][r + 1])
+        if full:
+            t_rec, x_rec, v_rec = a['t'][ta:tb], part('x', 'x_ptr'), a['v'][ta:tb]
+            u_rec, f_rec = a['u'][ta:tb], part('f', 'f_ptr')
+        else:  # empty arrays: only e_1 and the statistics are kept
+            t_rec, x_rec, v_rec, u_rec, f_rec = a['t'], a['x'], a['v'], a['u'], a['f']
+        st, k, aux = _run_one(
+            part('pp', 'pp_ptr'), part('ps', 'ps_ptr'), part('pw', 'pw_ptr'),
+            part('cp', 'cp_ptr'), part('cs', 'cs_ptr'), part('cw', 'cs_ptr'),
+            part('sc', 'sc_ptr'), int(a['dt_ns'][r]), int(a['k_begin'][r]),
+            int(a['k_end'][r]), float(a['bound'][r]), full, t_rec, x_rec, v_rec, u_rec, f_rec,
+            a['e1'][ta:tb], a['stats'], r * ST_SIZE, a['tab'][a['tab_lo'][r]:a['tab_hi'][r]])
+        a['status'][r], a['samples'][r], a['aux'][r] = st, k, aux
+
+    def call(self, workers: int) -> None:
+        """
+        Run every member, on ``workers`` threads at once (the compiled loop runs without the GIL).
+
+        Members are handed out longest first, one at a time, so the threads stay busy.
+        """
+        members = sorted(range(len(self.cfgs)), key=lambda r: -int(self.n_steps[r]))
+        if workers <= 1 or len(members) <= 1:
+            for r in members:
+                self.run_member(r)
+            return
+        with ThreadPoolExecutor(max_workers=min(workers, len(members))) as pool:
+            for future in [pool.submit(self.run_member, r) for r in members]:
+                future.result()
+
+
+def default_workers() -> int:
+    """Return the number of threads a batch runs on: the cores this process may use."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        return os.cpu_count() or 1
 
 
 def _ptr(sizes: Sequence[int] | IntArray) -> IntArray:
@@ -418,7 +370,7 @@ def _tables(cfgs: Sequence[RunConfig], pps: Sequence[FloatArray], n_steps: IntAr
         if len(members) < 2 or size > TABLE_MAX_VALUES:
             continue
         table = np.empty(size)
-        _fill_table(freq, dt_ns, substeps, longest, table)
+        pk.disturbance_table(freq, dt_ns, substeps, 0, longest, table)
         parts.append(table)
         for r in members:
             lo[r] = used
@@ -489,7 +441,7 @@ def simulate_fast(cfg: RunConfig, t_end_s: float | None = None,
     """
     batch = _pack([cfg], t_end_s, full=True)
     if progress is None:
-        batch.call(parallel=False)
+        batch.run_member(0)
     else:
         a = batch.arrays
         n_steps = int(batch.n_steps[0])
@@ -498,7 +450,7 @@ def simulate_fast(cfg: RunConfig, t_end_s: float | None = None,
             stop = k + 1 if k % _PROGRESS_EVERY == 0 else min(
                 n_steps, (k // _PROGRESS_EVERY + 1) * _PROGRESS_EVERY + 1)
             a['k_begin'][0], a['k_end'][0] = k, stop
-            batch.call(parallel=False)
+            batch.run_member(0)
             if a['status'][0] != RUN_OK:
                 break
             k = stop
@@ -510,15 +462,16 @@ def simulate_fast(cfg: RunConfig, t_end_s: float | None = None,
 
 
 def simulate_batch(cfgs: Sequence[RunConfig], t_end_s: float | None = None,
-                   parallel: bool = True) -> list[RunData]:
+                   workers: int | None = None) -> list[RunData]:
     """
     Run every configuration of ``cfgs`` (any mix) and return their RunData, in order.
 
     Member r equals ``simulate_fast(cfgs[r], t_end_s)``; ``t_end_s`` defaults to each
-    run's own experiment length. ``parallel``: spread the runs over the cores.
+    run's own experiment length. ``workers``: threads running members at once (default: one
+    per core, :func:`default_workers`; 1: this thread only).
     """
     batch = _pack(cfgs, t_end_s, full=True)
-    batch.call(parallel)
+    batch.call(default_workers() if workers is None else workers)
     return [_run_data(batch, r) for r in range(len(cfgs))]
 
 
@@ -573,16 +526,17 @@ def _or_nan(x: float) -> float | None:
 
 
 def simulate_batch_metrics(cfgs: Sequence[RunConfig], t_end_s: float | None = None,
-                           parallel: bool = True) -> list[dict[str, Any]]:
+                           workers: int | None = None) -> list[dict[str, Any]]:
     """
     Run every configuration of ``cfgs`` and return the ``hyst sim --json`` metrics of each.
 
     Each entry equals ``compute_metrics(simulate(cfg, t))`` over the run's window and bound,
     with ``note`` added when the run stopped early, as ``hyst sim`` prints it. Only ``e_1``
     is kept per step (8 bytes), the other signals are folded into running maxima.
+    ``workers`` as for :func:`simulate_batch`.
     """
     batch = _pack(cfgs, t_end_s, full=False)
-    batch.call(parallel)
+    batch.call(default_workers() if workers is None else workers)
     return [_metrics(batch, r, t_end_s) for r in range(len(cfgs))]
 
 
@@ -590,13 +544,10 @@ def warm_up() -> float:
     """
     Compile (or load from the on-disk cache) every kernel; return the seconds it took.
 
-    Runs the plant and controller kernels and the single, serial-batch, parallel-batch and
-    metrics loops once on tiny runs of both methods, so that later calls only run.
+    Runs the plant and controller kernels (:class:`~hyst_sim.plant_kernel.FastPlant`,
+    :class:`~adaptive_ctrl.control_kernel.FastController`) and the closed loop (single, with
+    progress, batch, metrics) once on tiny runs of both methods, so later calls only run.
     """
-    import time
-
-    from hyst_lab.params import load_run_config
-
     start = time.perf_counter()
     pk.warm_up()
     ck.warm_up()
@@ -607,5 +558,5 @@ def warm_up() -> float:
     simulate_batch(cfgs, 0.002)
     simulate_batch(cfgs[:1], 0.002)
     simulate_batch_metrics(cfgs, 0.002)
-    simulate_batch_metrics(cfgs, 0.002, parallel=False)
+    simulate_batch_metrics(cfgs, 0.002, workers=1)
     return time.perf_counter() - start
