@@ -38,6 +38,10 @@ class NetnsError(RuntimeError):
     """An ``ip`` or ``tc`` command failed; the message quotes it and its output."""
 
 
+class NetnsUnavailable(NetnsError):
+    """The kernel refuses a veth pair (no veth support): a reason to skip, not a failure."""
+
+
 def _run(args: Sequence[str], check: bool = True) -> subprocess.CompletedProcess[str]:
     """Run a command, capture its output; raise NetnsError on failure if ``check``."""
     proc = subprocess.run(list(args), capture_output=True, text=True, timeout=CMD_TIMEOUT_S,
@@ -167,8 +171,11 @@ class VethPair:
         for host in (self.a, self.b):
             _run(['ip', 'netns', 'add', host.netns])
             self.created.append(host.netns)
-        _run(['ip', 'link', 'add', self.a.dev, 'netns', self.a.netns, 'type', 'veth',
-              'peer', 'name', self.b.dev, 'netns', self.b.netns])
+        try:
+            _run(['ip', 'link', 'add', self.a.dev, 'netns', self.a.netns, 'type', 'veth',
+                  'peer', 'name', self.b.dev, 'netns', self.b.netns])
+        except NetnsError as exc:
+            raise NetnsUnavailable(f'no veth pair: {exc}') from None
         for host in (self.a, self.b):
             _run(['ip', '-n', host.netns, 'addr', 'add', f'{host.address}/{PREFIX_LEN}',
                   'dev', host.dev])

@@ -10,11 +10,13 @@ namespace's veth address; static peers, no multicast); nothing leaves the namesp
 The link is cut (``ip link set down``) for ``CUT_S`` and restored:
 
 - real time: the controller's state timeout and the plant's watchdog fire within their bounds
-  (timeout + ``SLACK_S``), the controller publishes only the safe command and the plant holds
-  zero drive (constant torque) while the link is down, and after it returns the loop resumes
-  by itself (no restart) and converges again; each bag has every message its host published,
-  the other host's messages show the gap in their receive times and arrive after the link
-  returns (reliable QoS), none lost;
+  (timeout + ``SLACK_S``), the controller publishes only the safe command (at its rate) and the
+  plant holds zero drive (constant torque) while the link is down, and after it returns the
+  loop resumes by itself (no restart) and converges again; each bag has every message its host
+  published, the other host's messages show the gap in their receive times and arrive after
+  the link returns (reliable QoS): none lost while the cut fits the history depth, else only
+  messages sent during the cut. Messages are matched across the bags by their send time (the
+  DDS source timestamp, the MCAP publish time);
 - lockstep: the loop stops during the cut and resumes with no step skipped or doubled (the
   bag's stamps are 0, dt, 2 dt, ...), and the commands equal the offline closed loop.
 
@@ -23,6 +25,9 @@ gives the same commands bit for bit as the undisturbed run, real time stays boun
 
 Real-time runs use a 200 Hz loop (paper: 1 kHz) so that all processes keep their rate on a
 loaded 2-core machine; lockstep runs use the paper's 1 kHz (its speed does not matter).
+
+The profiles use non-blocking UDP sends: with Fast DDS's default blocking sockets a publisher
+stalls for up to ~1 s on a dead link (``test_realtime_cut_with_blocking_sends`` measures it).
 """
 
 from __future__ import annotations
@@ -94,7 +99,10 @@ def pair(request: pytest.FixtureRequest) -> Iterator[VethPair]:
     netns.remove_stale_namespaces()
     veth = VethPair()
     request.addfinalizer(veth.destroy)  # even if create() fails half-way
-    veth.create()
+    try:
+        veth.create()
+    except netns.NetnsUnavailable as exc:
+        pytest.skip(str(exc))
     yield veth
 
 
