@@ -98,6 +98,7 @@ class PlantNode(Node):
         self._gid_warned = False
         self._state_sent_ns = 0
         self._last_publish_mono = 0.0
+        self._state_sent_mono = 0.0
         self._peer_counts = (0, 0)
         self._peers_changed = False
         self._wait_warned = False
@@ -297,7 +298,16 @@ class PlantNode(Node):
         names = self._publishers_by_gid()
         name = names.get(gid, '?')
         wanted = self.config.commander_node
-        if self.commander_gid is None and (not wanted or name == wanted):
+        silent_s = time.monotonic() - self._state_sent_mono
+        if (not wanted or name == wanted) and (
+                self.commander_gid is None
+                or silent_s >= self.config.lockstep_republish_after_s):
+            if self.commander_gid is not None:
+                # The commander has not answered the current state for this long (killed: its
+                # endpoints linger in discovery until their lease ends): another takes over.
+                self.get_logger().warning(
+                    f'lockstep: commander {self.commander_name} silent for {silent_s:.1f} s at '
+                    f't = {self.time_ns / 1e9} s: applying commands from {name} now')
             self.commander_gid, self.commander_name = gid, name
             self.get_logger().info(
                 f'lockstep: applying commands from {name} only '
@@ -356,7 +366,7 @@ class PlantNode(Node):
     def _publish_new_state(self) -> None:
         """Lockstep: publish the state of a new step (commands must be published after it)."""
         self._state_sent_ns = time.time_ns()
-        self._last_publish_mono = time.monotonic()
+        self._state_sent_mono = self._last_publish_mono = time.monotonic()
         self._peers_changed = self._wait_warned = False
         self._publish_state(self.time_ns)
 
