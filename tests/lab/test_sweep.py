@@ -324,9 +324,19 @@ def test_dask_rows_equal_local_rows(base: RunConfig, tmp_path: Path) -> None:
                       dashboard_address=None, host='127.0.0.1') as cluster:
         remote = sweep.run_sweep(base, points, scheduler=cluster.scheduler_address,
                                  chunk_size=2, kind='grid', out_dir=tmp_path / 'dask')
+        # A tiny tune on the cluster (one connection, a batch per generation) finds what the
+        # local engine finds.
+        from hyst_lab import tune
+        bounds = tune.parse_bounds('gains_k=4:20', base)
+        tuned_remote = tune.tune(base, bounds, maxiter=2, popsize=2, seed=3,
+                                 scheduler=cluster.scheduler_address)
     assert remote.rows == local.rows
     assert remote.base_metrics == local.base_metrics
     assert len(remote.rows) == 9 and all(r['bounded'] for r in remote.rows)
+    tuned_local = tune.tune(base, bounds, maxiter=2, popsize=2, seed=3)
+    assert tuned_remote.values == tuned_local.values
+    assert tuned_remote.metrics == tuned_local.metrics
+    assert tuned_remote.history == tuned_local.history
 
 
 def test_unreachable_scheduler_is_a_config_error(base: RunConfig,

@@ -503,14 +503,15 @@ def default_chunk_size(n_runs: int, n_slots: int) -> int:
 
 
 def evaluate(cfgs: Sequence[RunConfig], t_end_s: float, *, chunk_size: int | None = None,
-             scheduler: str | None = None, progress: Progress | None = None
+             scheduler: str | Any | None = None, progress: Progress | None = None
              ) -> list[Metrics]:
     """
     Return the metrics of every configuration, in order.
 
     :param t_end_s: run length of every run.
     :param chunk_size: runs per batch call (default: from the number of cores or workers).
-    :param scheduler: address of a Dask distributed scheduler; None runs here, all cores.
+    :param scheduler: address of a Dask distributed scheduler, or a client of one
+        (:func:`dask_client`); None runs here, all cores.
     :param progress: called with the number of runs finished since its last call.
     """
     if not (math.isfinite(t_end_s) and t_end_s > 0.0):
@@ -528,9 +529,14 @@ def evaluate(cfgs: Sequence[RunConfig], t_end_s: float, *, chunk_size: int | Non
     return out
 
 
-def _evaluate_dask(cfgs: Sequence[RunConfig], t_end_s: float, address: str,
-                   chunk_size: int | None, progress: Progress | None) -> list[Metrics]:
-    """Run the chunks as tasks on the Dask cluster at ``address`` and gather them in order."""
+@contextmanager
+def dask_client(address: str) -> Iterator[Any]:
+    """
+    Yield a ``distributed.Client`` of the scheduler at ``address`` with a worker; close it.
+
+    Pass it as ``scheduler`` to :func:`evaluate` to reuse one connection for many calls.
+    :raises ConfigError: if the scheduler does not answer or has no worker.
+    """
     import distributed
 
     dd: Any = distributed  # its API is only partly typed
@@ -544,16 +550,29 @@ def _evaluate_dask(cfgs: Sequence[RunConfig], t_end_s: float, address: str,
             client.wait_for_workers(1, timeout=DASK_WORKER_TIMEOUT_S)
         except (OSError, TimeoutError) as exc:
             raise ConfigError(f'the Dask scheduler {address} has no workers: {exc}') from None
-        slots = sum(client.nthreads().values()) or 1
-        size = chunk_size or default_chunk_size(len(cfgs), slots)
-        bounds = chunk_bounds(len(cfgs), size)
-        futures = [client.submit(run_chunk, list(cfgs[a:b]), t_end_s, pure=False)
-                   for a, b in bounds]
-        sizes = {f.key: b - a for f, (a, b) in zip(futures, bounds)}
-        for fut in dd.as_completed(futures, loop=client.loop):
-            if progress is not None:
-                progress(sizes[fut.key])
-        results: list[list[Metrics]] = client.gather(futures)
+        yield client
+
+
+def _evaluate_dask(cfgs: Sequence[RunConfig], t_end_s: float, scheduler: Any,
+                   chunk_size: int | None, progress: Progress | None) -> list[Metrics]:
+    """Run the chunks as tasks on a Dask cluster (address or client); gather them in order."""
+    if isinstance(scheduler, str):
+        with dask_client(scheduler) as client:
+            return _evaluate_dask(cfgs, t_end_s, client, chunk_size, progress)
+    import distributed
+
+    dd: Any = distributed
+    client = scheduler
+    slots = sum(client.nthreads().values()) or 1
+    size = chunk_size or default_chunk_size(len(cfgs), slots)
+    bounds = chunk_bounds(len(cfgs), size)
+    futures = [client.submit(run_chunk, list(cfgs[a:b]), t_end_s, pure=False)
+               for a, b in bounds]
+    sizes = {f.key: b - a for f, (a, b) in zip(futures, bounds)}
+    for fut in dd.as_completed(futures, loop=client.loop):
+        if progress is not None:
+            progress(sizes[fut.key])
+    results: list[list[Metrics]] = client.gather(futures)
     return [m for chunk in results for m in chunk]
 
 

@@ -25,6 +25,7 @@ bounds) are a member of the initial population, so the result is never worse tha
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from contextlib import ExitStack
 from dataclasses import dataclass, field
 import math
 from pathlib import Path
@@ -39,6 +40,7 @@ from hyst_lab.params import load_run_config, RunConfig
 from hyst_lab.sweep import (
     base_value,
     build_configs,
+    dask_client,
     evaluate,
     floatish,
     Metrics,
@@ -283,6 +285,7 @@ def tune(base: RunConfig, bounds: Sequence[Bound] | None = None, *,
     x0, clipped = _start_vector(base, bounds)
     history: list[float] = []
     runs = 0
+    runner: Any = None
 
     def run_points(points: Sequence[Point], tick: Any) -> list[Metrics | None]:
         nonlocal runs
@@ -294,7 +297,7 @@ def tune(base: RunConfig, bounds: Sequence[Bound] | None = None, *,
                 slots.append(i)
             except ConfigError:
                 tick(1)
-        metrics = evaluate(cfgs, t_end, scheduler=scheduler, progress=tick)
+        metrics = evaluate(cfgs, t_end, scheduler=runner, progress=tick)
         runs += len(cfgs)
         out: list[Metrics | None] = [None] * len(points)
         for i, m in zip(slots, metrics):
@@ -306,7 +309,12 @@ def tune(base: RunConfig, bounds: Sequence[Bound] | None = None, *,
 
     compile_s = warm_up() if scheduler is None else 0.0
     start = time.perf_counter()
-    with progress_bar(population * (maxiter + 1) + 3, 'hyst tune', progress) as tick:
+    with ExitStack() as stack:
+        if scheduler is not None:  # one connection for every generation
+            runner = stack.enter_context(dask_client(scheduler))
+        tick = stack.enter_context(
+            progress_bar(population * (maxiter + 1) + 3, 'hyst tune', progress))
+
         def func(X: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
             pts = [_point(bounds, [float(v) for v in X[:, s]]) for s in range(X.shape[1])]
             return np.array([score(m) for m in run_points(pts, tick)], dtype=float)
