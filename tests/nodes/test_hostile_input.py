@@ -19,6 +19,7 @@ from node_helpers import (
     DT_NS,
     node_env,
     NodeGroup,
+    NodeProcess,
     record_logger,
     Recorder,
     REPO_ROOT,
@@ -371,3 +372,40 @@ def test_live_sets_apply_exactly_what_succeeded(ros_context: Context) -> None:
         assert math.isfinite(pending.adaptation_beta)
     finally:
         ctrl.destroy_node()
+
+
+def test_lockstep_resumes_after_controller_sigkill_across_processes(
+        ros_context: Context, ros_domain_id: int, tmp_path: Path) -> None:
+    """SIGKILL the controller process mid-run, start a new one: the run goes on from t_k."""
+    with NodeGroup(ros_context) as group:
+        recorder = Recorder(ros_context, joint_states=True, name='test_recorder')
+        group.add(recorder)
+        fast = ['-p', 'lockstep_watch_period_s:=0.1', '-p', 'lockstep_republish_after_s:=0.5',
+                '-p', 'wait_for_subscribers:=2']
+        plant = NodeProcess('hyst_sim.plant_node', ['--ros-args', *fast], ros_domain_id,
+                            tmp_path, 'plant')
+        ctrl_args = ['--ros-args', '-p', 'use_sim_time:=true']
+        first = NodeProcess('adaptive_ctrl.controller_node', ctrl_args, ros_domain_id,
+                            tmp_path, 'controller1')
+        second = None
+        try:
+            spin_until(group.executor, lambda: len(recorder.states) >= 200, 60.0,
+                       lambda: 'steps with the first controller\n' + plant.output())
+            first.kill()
+            group.executor.spin_once(timeout_sec=0.1)
+            k = max(s[0] for s in recorder.states) // DT_NS
+            second = NodeProcess('adaptive_ctrl.controller_node', ctrl_args, ros_domain_id,
+                                 tmp_path, 'controller2')
+            spin_until(group.executor,
+                       lambda: max(s[0] for s in recorder.states) >= (k + 200) * DT_NS, 60.0,
+                       lambda: 'steps with the restarted controller\n' + plant.output()
+                       + second.output())
+        finally:
+            for p in (first, second, plant):
+                if p is not None:
+                    p.kill()
+        log = plant.stderr()
+        assert 'publishing the current state again' in log
+        assert 'Traceback' not in log
+        stamps = sorted({s[0] for s in recorder.states})
+        assert stamps == [i * DT_NS for i in range(len(stamps))], 'a step was skipped'
