@@ -699,8 +699,14 @@ def plot_pareto(rows: Sequence[Row], path: Path, *, title: str = '',
     ax = fig.add_subplot(1, 1, 1)
     ok = [r for r in rows if feasible(r)]
     front = pareto_rows(rows)
-    ax.scatter([r['peak_abs_u'] for r in ok], [r['rms_e1'] for r in ok], s=14,
-               color='0.6', label=f'bounded runs ({len(ok)})', zorder=2)
+    methods = sorted({str(r.get('method')) for r in ok})
+    colors = ['0.55', 'tab:green', 'tab:purple', 'tab:orange']
+    for j, method in enumerate(methods):
+        group = [r for r in ok if str(r.get('method')) == method] if len(methods) > 1 else ok
+        label = f'{method} runs ({len(group)})' if len(methods) > 1 else \
+            f'bounded runs ({len(ok)})'
+        ax.scatter([r['peak_abs_u'] for r in group], [r['rms_e1'] for r in group], s=14,
+                   color=colors[j % len(colors)], label=label, zorder=2)
     ax.plot([r['peak_abs_u'] for r in front], [r['rms_e1'] for r in front], '-o', ms=5,
             color='tab:red', label=f'Pareto front ({len(front)})', zorder=3,
             drawstyle='steps-post')
