@@ -20,6 +20,7 @@ from collections.abc import Iterator
 import dataclasses
 import math
 from pathlib import Path
+import re
 from typing import Any
 
 import numpy as np
@@ -137,7 +138,8 @@ def make_run(base: RunConfig, plant: dict[str, Any] | None = None,
     return run_config_from_sections(sections, 'test')
 
 
-def random_config(rng: np.random.Generator, paper: RunConfig, third: RunConfig) -> RunConfig:
+def random_config(rng: np.random.Generator, paper: RunConfig, third: RunConfig,
+                  method: str | None = None) -> RunConfig:
     """Return a random valid run: plant, hysteresis, gains, limit, reference, sign, method."""
     n = int(rng.choice([2, 3]))
     base = paper if n == 2 else third
@@ -166,7 +168,7 @@ def random_config(rng: np.random.Generator, paper: RunConfig, third: RunConfig) 
     kind = str(rng.choice(['sine', 'sum_of_sines', 'step']))
     terms = 1 if kind == 'sine' else int(rng.integers(2, 4))
     ctrl: dict[str, Any] = {
-        'method': str(rng.choice(['command_filter', 'dsc'])),
+        'method': method or str(rng.choice(['command_filter', 'dsc'])),
         'gains_k': [float(x) for x in rng.uniform(2.0, 30.0, n)],
         'gains_a': [float(x) for x in rng.uniform(0.3, 3.0, n)],
         'adaptation_rho': float(rng.uniform(0.1, 2.0)),
@@ -189,10 +191,17 @@ def random_config(rng: np.random.Generator, paper: RunConfig, third: RunConfig) 
         'reference_step_start_s': float(rng.uniform(0.0, 1.0)),
         'reference_step_rise_s': float(rng.uniform(0.05, 0.8)),
     }
-    return make_run(base, plant, ctrl)
+    # A wide bound: most random runs go the whole way (the bound tests are separate).
+    return make_run(base, plant, ctrl, {'signal_bound': 1e4})
 
 
 RANDOM_SEEDS = range(10)
+
+
+def seeded_config(seed: int, paper: RunConfig, third: RunConfig) -> RunConfig:
+    """Return random configuration ``seed``: even seeds command_filter, odd ones dsc."""
+    return random_config(np.random.default_rng(seed), paper, third,
+                         ('command_filter', 'dsc')[seed % 2])
 
 
 # --- plant -----------------------------------------------------------------------------------
@@ -302,7 +311,7 @@ def test_fast_plant_from_config_is_build_simulator(paper: RunConfig, third: RunC
 def test_rbf_norm_and_reference_kernels(paper: RunConfig, third: RunConfig) -> None:
     rng = np.random.default_rng(3)
     for seed in RANDOM_SEEDS:
-        cfg = random_config(np.random.default_rng(seed), paper, third).controller
+        cfg = seeded_config(seed, paper, third).controller
         cp = ck.pack_controller(cfg)
         rbf = make_controller(cfg).rbf
         ref = cfg.reference()
@@ -325,7 +334,14 @@ def _controller_pair(cfg: ControllerConfig) -> tuple[Any, FastController]:
 
 
 def _same_step(ref: Any, fast: FastController, t: float, x: Any, dt: float) -> Any:
-    a = ref.step(t, x, dt)
+    """Step both controllers; return the step, or None if both raised the same error."""
+    try:
+        a = ref.step(t, x, dt)
+    except (ValueError, ControllerDiverged) as exc:
+        with pytest.raises(type(exc)) as fast_exc:
+            fast.step(t, x, dt)
+        assert str(fast_exc.value) == str(exc)
+        return None
     b = fast.step(t, x, dt)
     assert (b.v, b.values, b.limited) == (a.v, a.values, a.limited)
     assert fast.steps == ref.steps
@@ -337,16 +353,16 @@ def _same_step(ref: Any, fast: FastController, t: float, x: Any, dt: float) -> A
 @pytest.mark.parametrize('seed', RANDOM_SEEDS)
 def test_fast_controller_steps_like_the_readable_one(seed: int, paper: RunConfig,
                                                      third: RunConfig) -> None:
-    run = random_config(np.random.default_rng(seed), paper, third)
+    run = seeded_config(seed, paper, third)
     ref, fast = _controller_pair(run.controller)
     plant = run.plant.build_simulator()
     dt = run.controller.control_period_s
     out = np.empty(len(fast.field_names))
-    limited = False
     for k in range(400):
         t, x = k * dt, plant.state
         a = _same_step(ref, fast, t, x, dt)
-        limited |= a.limited
+        if a is None:  # diverged (both the same way)
+            break
         plant.step(a.v, t, dt)
         if k == 200:
             ref.reset()
@@ -355,8 +371,13 @@ def test_fast_controller_steps_like_the_readable_one(seed: int, paper: RunConfig
     # step_into: same numbers without allocating.
     ref2, fast2 = _controller_pair(run.controller)
     for k in range(50):
-        t, x = k * dt, np.array([0.1 * k, -0.05 * k, 0.01][:run.controller.order])
-        a = ref2.step(t, x, dt)
+        t, x = k * dt, np.array([0.01 * k, -0.005 * k, 0.01][:run.controller.order])
+        try:
+            a = ref2.step(t, x, dt)
+        except ControllerDiverged as exc:
+            with pytest.raises(ControllerDiverged, match=re.escape(str(exc))):
+                fast2.step_into(t, x, dt, out)
+            break
         assert fast2.step_into(t, x, dt, out) == a.v
         assert tuple(out.tolist()) == a.values and fast2.limited == a.limited
     if run.controller.method == 'command_filter':
@@ -494,7 +515,7 @@ def test_third_order_plant(method: str, third: RunConfig) -> None:
 @pytest.mark.usefixtures('libm_rbf')
 @pytest.mark.parametrize('seed', RANDOM_SEEDS)
 def test_random_configurations(seed: int, paper: RunConfig, third: RunConfig) -> None:
-    cfg = random_config(np.random.default_rng(seed), paper, third)
+    cfg = seeded_config(seed, paper, third)
     ref = simulate(cfg, 2.0)
     fast = simulate_fast(cfg, 2.0)
     assert run_diff(ref, fast) <= TOL
