@@ -19,10 +19,10 @@ import pytest
 
 from hyst_lab.analyze import analyze_bag, read_bag_run
 from hyst_lab.bag import open_bag
+from hyst_lab.fastsim import simulate_fast as simulate  # what the nodes run, bit for bit
 from hyst_lab.metrics import compute_metrics
 from hyst_lab.params import load_run_config, RunConfig
 from hyst_lab.replay import regression_replay
-from hyst_lab.simulate import simulate
 
 T_END_S = 1.0
 WINDOW = (0.5, 1.0)

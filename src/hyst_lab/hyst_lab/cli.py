@@ -230,7 +230,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
     """Publish a bag over ROS, or regression-replay its states through a fresh controller."""
     if args.check_controller:
         from hyst_lab.replay import regression_replay
-        result = regression_replay(args.bag, _parse_set(args.set))
+        result = regression_replay(args.bag, _parse_set(args.set),
+                                   reference=args.numpy_reference)
         if args.json:
             print(json.dumps(result.as_dict(), indent=2))
         elif result.identical:
@@ -351,6 +352,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="regression: compare a fresh controller's commands with the bag's")
     rep.add_argument('--set', action='append', default=[], metavar='NAME=VALUE',
                      help='with --check-controller: change a controller parameter')
+    rep.add_argument('--numpy-reference', action='store_true',
+                     help='with --check-controller: the readable numpy controller instead of '
+                     'the compiled kernel the node runs (bags recorded before the kernel)')
     rep.add_argument('--json', action='store_true', help='print JSON')
     rep.set_defaults(func=cmd_replay)
 

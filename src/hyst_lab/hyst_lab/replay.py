@@ -4,7 +4,10 @@ Controller regression replay: a fresh controller on a bag's recorded joint state
 The controller is built from the parameters recorded in the bag (optionally changed), fed
 the joint state of every recorded control step at its recorded time, and its commands are
 compared with the recorded ones. On a lockstep bag an unchanged controller reproduces every
-command exactly; a changed gain shows as a reported difference. No ROS is needed.
+command exactly; a changed gain shows as a reported difference. No ROS is needed. The
+controller is the compiled kernel the controller node runs; ``reference=True`` takes the
+readable numpy controllers instead (what recorded bags made before the kernel: they agree with
+the kernel to about 1e-15).
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from adaptive_ctrl.control_kernel import make_fast_controller
 from adaptive_ctrl.controllers import make_controller
 from hyst_lab.analyze import read_bag_run
 from hyst_node_common.paramspec import ConfigError
@@ -44,12 +48,13 @@ class RegressionResult:
                 'first_diff_time_s': self.first_diff_time_s, 'changes': self.changes}
 
 
-def regression_replay(path: Path, changes: Mapping[str, object] | None = None
-                      ) -> RegressionResult:
+def regression_replay(path: Path, changes: Mapping[str, object] | None = None,
+                      reference: bool = False) -> RegressionResult:
     """
     Replay the bag's joint states through a fresh controller and compare the commands.
 
     :param changes: controller parameters to change before the replay (validated).
+    :param reference: use the readable numpy controller instead of the compiled kernel.
     :raises ConfigError: if the bag carries no run parameters or a change is invalid.
     """
     br = read_bag_run(path)
@@ -59,7 +64,7 @@ def regression_replay(path: Path, changes: Mapping[str, object] | None = None
     cfg = br.config.controller
     if changes:
         cfg = cfg.replace(dict(changes))
-    ctrl = make_controller(cfg)
+    ctrl = make_controller(cfg) if reference else make_fast_controller(cfg)
     run = br.run
     dt_s = cfg.control_period_ns / 1e9
     replayed = np.empty(run.time_s.size)
