@@ -10,7 +10,9 @@ avoid: the timespec and the ring buffer of wake-up times are preallocated, the c
 the tick's deadline and wake-up time as ints. While a loop runs, the interpreter's thread switch
 interval is shortened so that the loop thread gets the GIL quickly from the executor thread,
 and the thread that starts the loop (the executor's) runs at the next lower FIFO priority, so
-that it is never preempted by ordinary processes while it holds the GIL the loop needs.
+that it is never preempted by ordinary processes while it holds the GIL the loop needs; the
+process's other threads (the middleware's: DDS reception, events) get the priority below that,
+so that message delivery is not starved by ordinary load either.
 
 The loop keeps the last ``STATS_WINDOW`` wake-up times; :meth:`RealtimeLoop.stats` gives the
 period error (|actual period - nominal|) p50/p99/max in ms, the periods over
@@ -88,6 +90,29 @@ def request_fifo(priority: int, logger: Logger, who: str = 'loop thread') -> boo
     return True
 
 
+def raise_other_threads(priority: int, logger: Logger) -> int:
+    """Give SCHED_FIFO ``priority`` to this process's other threads still at SCHED_OTHER."""
+    me = threading.get_native_id()
+    raised = 0
+    try:
+        tids = [int(t) for t in os.listdir('/proc/self/task')]
+    except OSError:
+        return 0
+    for tid in tids:
+        if tid == me:
+            continue
+        try:
+            if os.sched_getscheduler(tid) != os.SCHED_OTHER:
+                continue
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+            raised += 1
+        except OSError as exc:
+            logger.warning(f'real time: SCHED_FIFO refused for middleware thread {tid} ({exc})')
+            return raised
+    logger.info(f'real time: {raised} middleware thread(s) at SCHED_FIFO priority {priority}')
+    return raised
+
+
 class RealtimeLoop:
     """
     Call ``tick(deadline_ns, now_ns)`` every ``period_ns`` on a dedicated thread.
@@ -117,6 +142,7 @@ class RealtimeLoop:
         self.missed = 0
         self.sched_fifo = False
         self.caller_fifo = False
+        self.middleware_threads = 0
         self.memory_locked = False
         self.start_ns = 0
         self._old_switch = sys.getswitchinterval()
@@ -132,6 +158,10 @@ class RealtimeLoop:
             # The starting thread (the executor's) holds the GIL that the loop needs: at a lower
             # FIFO priority it is not preempted by ordinary processes while holding it.
             self.caller_fifo = request_fifo(self._priority - 1, self._logger, 'executor thread')
+        if self._priority > 2:
+            # The middleware's threads (DDS reception, events) deliver the messages the loop
+            # uses: one step lower again, so that ordinary load does not delay them.
+            self.middleware_threads = raise_other_threads(self._priority - 2, self._logger)
         gc.freeze()  # objects of start-up are never scanned again: short collections
         self._running = True
         self._old_switch = sys.getswitchinterval()
