@@ -90,14 +90,14 @@ def request_fifo(priority: int, logger: Logger, who: str = 'loop thread') -> boo
     return True
 
 
-def raise_other_threads(priority: int, logger: Logger) -> int:
+def raise_other_threads(priority: int, logger: Logger) -> list[int]:
     """Give SCHED_FIFO ``priority`` to this process's other threads still at SCHED_OTHER."""
     me = threading.get_native_id()
-    raised = 0
+    raised: list[int] = []
     try:
         tids = [int(t) for t in os.listdir('/proc/self/task')]
     except OSError:
-        return 0
+        return raised
     for tid in tids:
         if tid == me:
             continue
@@ -105,12 +105,22 @@ def raise_other_threads(priority: int, logger: Logger) -> int:
             if os.sched_getscheduler(tid) != os.SCHED_OTHER:
                 continue
             os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
-            raised += 1
+            raised.append(tid)
         except OSError as exc:
             logger.warning(f'real time: SCHED_FIFO refused for middleware thread {tid} ({exc})')
             return raised
-    logger.info(f'real time: {raised} middleware thread(s) at SCHED_FIFO priority {priority}')
+    logger.info(f'real time: {len(raised)} middleware thread(s) at SCHED_FIFO priority '
+                f'{priority}')
     return raised
+
+
+def restore_default(tids: list[int]) -> None:
+    """Return the threads ``tids`` (those still alive) to SCHED_OTHER."""
+    for tid in tids:
+        try:
+            os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
+        except OSError:
+            pass  # gone, or not permitted: nothing to undo
 
 
 class RealtimeLoop:
@@ -143,6 +153,7 @@ class RealtimeLoop:
         self.sched_fifo = False
         self.caller_fifo = False
         self.middleware_threads = 0
+        self._raised: list[int] = []
         self.memory_locked = False
         self.start_ns = 0
         self._old_switch = sys.getswitchinterval()
@@ -158,10 +169,14 @@ class RealtimeLoop:
             # The starting thread (the executor's) holds the GIL that the loop needs: at a lower
             # FIFO priority it is not preempted by ordinary processes while holding it.
             self.caller_fifo = request_fifo(self._priority - 1, self._logger, 'executor thread')
+            if self.caller_fifo:
+                self._raised.append(threading.get_native_id())
         if self._priority > 2:
             # The middleware's threads (DDS reception, events) deliver the messages the loop
             # uses: one step lower again, so that ordinary load does not delay them.
-            self.middleware_threads = raise_other_threads(self._priority - 2, self._logger)
+            others = raise_other_threads(self._priority - 2, self._logger)
+            self.middleware_threads = len(others)
+            self._raised.extend(others)
         gc.freeze()  # objects of start-up are never scanned again: short collections
         self._running = True
         self._old_switch = sys.getswitchinterval()
@@ -179,6 +194,11 @@ class RealtimeLoop:
         if thread is not None:
             thread.join()
             sys.setswitchinterval(self._old_switch)
+            restore_default(self._raised)  # the process may go on (tests, other nodes)
+            self._raised = []
+            if self.memory_locked:
+                _libc.munlockall()
+                self.memory_locked = False
 
     @property
     def running(self) -> bool:
