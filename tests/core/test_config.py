@@ -130,6 +130,17 @@ def error_of(tmp_path: Path, sections: dict) -> str:
             ['metric_window_start_s = 30.0', 'metric_window_end_s = 20.0', 'end > start'],
         ),
         ({'/controller': {'rbf_grid_min': 3.0}}, ['rbf_grid_min = 3.0', 'rbf_grid_max = 2.0']),
+        # the input and output bounds of the nodes (issue 8)
+        (
+            {'/controller': {'safe_command': 200.0}},
+            ['/controller.safe_command = 200.0', 'command_limit = 100.0', '|safe_command|'],
+        ),
+        (
+            {'/controller': {'output_limit': 150.0}},
+            ['/controller.output_limit = 150.0', 'command_limit = 100.0'],
+        ),
+        ({'/plant': {'command_limit': 0.0}}, ['/plant.command_limit = 0.0', '(0.0, 1000000.0]']),
+        ({'/controller': {'realtime_priority': 100}}, ['/controller.realtime_priority = 100']),
         (
             {'/controller': {'control_rate_hz': 50.0}, '/plant': {'control_period_s': 0.02}},
             ['/controller.control_rate_hz = 50.0', 'too slow', '100 Hz'],
