@@ -71,7 +71,7 @@ def register(subparsers: Any) -> None:
                     '(a number for every element of an array; NAME_i for element i alone); '
                     '/controller double parameters (default: gains_k=2:40, gains_a=0.1:10, '
                     'adaptation_rho=0.05:5, adaptation_beta=0.1:20)')
-    tu.add_argument('--maxiter', type=int, default=20, help='generations (default 20)')
+    tu.add_argument('--maxiter', type=int, default=60, help='generations (default 60)')
     tu.add_argument('--popsize', type=int, default=10,
                     help='population = popsize x variables (default 10)')
     tu.add_argument('--seed', type=int, default=0, help='random seed (default 0)')

@@ -248,7 +248,7 @@ class TuneResult:
 
 
 def tune(base: RunConfig, bounds: Sequence[Bound] | None = None, *,
-         peak_torque_limit: float = DEFAULT_LIMIT_N_M, maxiter: int = 20, popsize: int = 10,
+         peak_torque_limit: float = DEFAULT_LIMIT_N_M, maxiter: int = 60, popsize: int = 10,
          seed: int = 0, t_end_s: float | None = None, scheduler: str | None = None,
          tol: float = 0.01, progress: bool = False) -> TuneResult:
     """
