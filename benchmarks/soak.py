@@ -187,6 +187,14 @@ def cdr_stamp_ns(raw: bytes) -> int | None:
     return sec * 1_000_000_000 + nanosec
 
 
+def stamp_ranges(stamps: np.ndarray, dt_ns: int) -> list[list[float]]:
+    """Return [first, last] simulated seconds of each run of consecutive stamps."""
+    if len(stamps) == 0:
+        return []
+    breaks = np.nonzero(np.diff(stamps) != dt_ns)[0] + 1
+    return [[float(r[0]) / 1e9, float(r[-1]) / 1e9] for r in np.split(stamps, breaks)]
+
+
 def check_bag(bag_dir: Path, steps: int, dt_ns: int) -> dict[str, Any]:
     """Read the bag with rosbags and count messages, missing and doubled stamps."""
     from rosbags.highlevel import AnyReader
@@ -224,7 +232,8 @@ def check_bag(bag_dir: Path, steps: int, dt_ns: int) -> dict[str, Any]:
     for topic, values in stamps.items():
         arr = np.array(values, dtype=np.int64)
         uniq, counts = np.unique(arr, return_counts=True)
-        missing = int(len(np.setdiff1d(expected, uniq, assume_unique=True)))
+        absent = np.setdiff1d(expected, uniq, assume_unique=True)
+        missing = int(len(absent))
         doubled = int(np.sum(counts - 1))
         in_order = bool(np.all(np.diff(arr) > 0))
         key = topic.strip('/')
@@ -232,6 +241,8 @@ def check_bag(bag_dir: Path, steps: int, dt_ns: int) -> dict[str, Any]:
                     'doubled_stamps': doubled, 'unexpected_stamps':
                     int(len(np.setdiff1d(uniq, expected, assume_unique=True))),
                     'in_order': in_order}
+        if missing:
+            out[key]['missing_ranges_sim_s'] = stamp_ranges(absent, dt_ns)[:10]
         complete = complete and missing == 0 and doubled == 0 and in_order \
             and len(arr) == steps + 1
     t_ctrl = np.array(ctrl_times)
@@ -275,6 +286,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     started = time.monotonic()
     loop_start = loop_end = 0.0
     limit_s = 600.0 + args.steps / 50.0  # a generous bound: 50 steps/s
+    load: list[float] = []  # 1-min load average at each sample (context for the rate)
     try:
         for name, module in NODES:
             nodes[name] = start(name, module, params_file, out, env)
@@ -291,6 +303,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                     errors='replace')[:20000]:
                 loop_start = now
             if now >= next_sample:
+                load.append(os.getloadavg()[0])
                 for node in nodes.values():
                     kib = rss_kib(node.popen.pid)
                     if kib is not None:
@@ -300,7 +313,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 if sim_s >= last_progress + 60.0 or (sim_s and not last_progress):
                     last_progress = sim_s
                     rate = sim_s * 1e9 / dt_ns / max(now - (loop_start or now), 1e-9)
-                    print(f'soak: sim {sim_s:.0f} s, {rate:.0f} steps/s, RSS MiB '
+                    print(f'soak: sim {sim_s:.0f} s, {rate:.0f} steps/s, load {load[-1]:.1f}, '
+                          'RSS MiB '
                           + ', '.join(f'{n}={v.rss[-1][1] / MIB:.1f}' for n, v in
                                       nodes.items() if v.rss), file=sys.stderr)
             if now - started > limit_s:
@@ -325,6 +339,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         'wall_s': round(wall_s, 1),
         'steps_per_s': round(args.steps / wall_s, 1) if wall_s > 0 else None,
         'domain_id': args.domain,
+        'cpu_count': os.cpu_count(),
+        'load_avg_1min_mean': round(float(np.mean(load)), 2) if load else None,
+        'load_avg_1min_max': round(float(np.max(load)), 2) if load else None,
         'exit_codes': exit_codes,
         'warmup_s': args.warmup_s,
         'processes': {n: memory_summary(v.rss, args.warmup_s) for n, v in nodes.items()},
