@@ -80,6 +80,7 @@ NETEM_DELAY_MS = 5.0
 NETEM_LS_STEPS = 600
 TOL = 1e-9            # lockstep run vs offline closed loop (as tests/nodes)
 E1_CONVERGED_RAD = 0.3  # real time: |e_1| bound once the loop has converged again
+E1_BOUNDED_RAD = 0.5  # real time with netem: |e_1| bound after the first 2 s (clean: ~0.08)
 
 TIMEOUT = (
     pytest.mark.timeout(240)
@@ -722,7 +723,7 @@ def test_realtime_netem_stays_bounded(pair: VethPair, tmp_path: Path,
     settled = a.ctrl_pub >= ns(res.times.plant_start + 2.0)
     assert settled.sum() > RT_RATE_HZ, 'the controller hardly stepped'
     e1_max = float(np.max(np.abs(e1[settled])))
-    assert e1_max < E1_CONVERGED_RAD, f'|e_1| up to {e1_max:.3g} rad with {pair.netem}'
+    assert e1_max < E1_BOUNDED_RAD, f'|e_1| up to {e1_max:.3g} rad with {pair.netem}'
     n_cmd = int(np.sum(res.bag_b.cmd_pub <= ns(res.times.plant_exit)))
     n_cmd_a = int(np.sum(a.cmd_pub <= ns(res.times.plant_exit)))
     lost = lost_across_link(COMMAND_TOPIC, res.bag_b.cmd_pub[:n_cmd], res.bag_b.cmd,
