@@ -308,6 +308,8 @@ def test_robustness_table_known_answer() -> None:
     text = sweep.robustness_table(rows)
     assert 'bounded: 4 / 5 runs (80.0 %)' in text
     assert 'rms e_1 [rad]' in text and '3.85' in text and '1.29099' in text
+    limited = sweep.robustness_table(rows, peak_torque_limit=25.0)
+    assert 'bounded and peak |u| <= 25 N m: 2 / 5 runs (40.0 %)' in limited
 
 
 # --- Dask ------------------------------------------------------------------------------------
@@ -365,11 +367,12 @@ def test_cli_sweep_samples(short_config: Path, tmp_path: Path,
                            capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / 'rob'
     code = run_cli('sweep', '--config', str(short_config), '--samples', '6', '--seed', '2',
-                   '--spread', '0.1', '--out', str(out))
+                   '--spread', '0.1', '--peak-torque-limit', '1000', '--out', str(out))
     captured = capsys.readouterr()
     assert code == 0, captured.err
     assert 'robustness over the random plant draws' in captured.out
     assert 'bounded: 6 / 6 runs (100.0 %)' in captured.out
+    assert 'bounded and peak |u| <= 1000 N m: 6 / 6 runs' in captured.out
     assert 'hyst sweep' in captured.err  # the progress bar
     assert {p.name for p in out.iterdir()} == {'sweep.csv', 'pareto.png', 'summary.txt'}
     header = (out / 'sweep.csv').read_text().splitlines()[0].split(',')
@@ -383,6 +386,7 @@ def test_cli_sweep_samples(short_config: Path, tmp_path: Path,
     (['--samples', '0'], '--samples must be at least 1'),
     (['--grid', 'adaptation_rho=1|2', '--t-end', '-1'], '--t-end'),
     (['--grid', 'hysteresis_c=9'], 'need gamma > c'),
+    (['--grid', 'adaptation_rho=1', '--peak-torque-limit', '30'], 'go with --samples'),
 ])
 def test_cli_sweep_errors_exit_2_without_traceback(
         argv: list[str], expected: str, tmp_path: Path,

@@ -45,6 +45,8 @@ def register(subparsers: Any) -> None:
                     help='with --samples: the parameters drawn, comma-separated (default: '
                     'hysteresis_m, hysteresis_gamma, hysteresis_c, inertia_kg_m2, '
                     'disturbance_amplitude)')
+    sw.add_argument('--peak-torque-limit', type=float, default=None, metavar='N_M',
+                    help='with --samples: also count the runs whose peak |u| stays within this')
     sw.add_argument('--t-end', type=float, default=None, help='run length [s]')
     sw.add_argument('--out', type=Path, default=None,
                     help='output folder (default: sweeps/sweep-YYYYmmdd-HHMMSS)')
@@ -122,9 +124,12 @@ def _sweep(args: argparse.Namespace) -> int:
         raise ConfigError(f'--chunk-size must be at least 1, got {args.chunk_size}')
     base = load_run_config(args.config)
     base = dataclasses.replace(base, source=_display(base.source))
+    limit = args.peak_torque_limit
+    if limit is not None and not (math.isfinite(limit) and limit > 0.0):
+        raise ConfigError(f'--peak-torque-limit must be positive, got {limit}')
     if args.grid is not None:
-        if args.vary is not None:
-            raise ConfigError('--vary goes with --samples')
+        if args.vary is not None or limit is not None:
+            raise ConfigError('--vary and --peak-torque-limit go with --samples')
         axes = sweep.parse_grid(args.grid)
         points = sweep.grid_points(axes)
         kind = 'grid'
@@ -147,7 +152,8 @@ def _sweep(args: argparse.Namespace) -> int:
     result = sweep.run_sweep(base, points, t_end_s=t_end, out_dir=out_dir,
                              scheduler=args.scheduler, chunk_size=args.chunk_size,
                              progress=not args.no_progress, kind=kind,
-                             description=description, configs=configs)
+                             description=description, configs=configs,
+                             peak_torque_limit=limit)
     print(result.summary)
     return 0
 

@@ -771,12 +771,21 @@ def _fmt(x: float) -> str:
     return 'n/a' if not math.isfinite(x) else f'{x:.6g}'
 
 
-def robustness_table(rows: Sequence[Row], heading: str = '') -> str:
-    """Return the robustness table: bounded fraction; rms e_1 and peak |u| statistics."""
+def robustness_table(rows: Sequence[Row], heading: str = '',
+                     peak_torque_limit: float | None = None) -> str:
+    """
+    Return the robustness table: bounded fraction; rms e_1 and peak |u| statistics.
+
+    With ``peak_torque_limit``, also the fraction of bounded runs within that peak |u|.
+    """
     s = robustness_stats(rows)
     lines = [heading] if heading else []
     lines.append(f'bounded: {s["bounded"]} / {s["runs"]} runs '
                  f'({100.0 * s["bounded_fraction"]:.1f} %)')
+    if peak_torque_limit is not None:
+        within = sum(1 for r in rows if feasible(r) and r['peak_abs_u'] <= peak_torque_limit)
+        lines.append(f'bounded and peak |u| <= {peak_torque_limit:g} N m: {within} / '
+                     f'{len(rows)} runs ({100.0 * within / max(len(rows), 1):.1f} %)')
     table = [['metric (bounded runs)', 'n', 'mean', 'std', 'min', 'max', 'p95']]
     for key, label in (('rms_e1', 'rms e_1 [rad]'), ('peak_abs_u', 'peak |u| [N m]')):
         st: Stats = s[key]
@@ -841,8 +850,8 @@ class SweepResult:
 def run_sweep(base: RunConfig, points: Sequence[Point], *, t_end_s: float | None = None,
               out_dir: Path | None = None, scheduler: str | None = None,
               chunk_size: int | None = None, progress: bool = False, kind: str = 'grid',
-              description: str = '', configs: Sequence[RunConfig] | None = None
-              ) -> SweepResult:
+              description: str = '', configs: Sequence[RunConfig] | None = None,
+              peak_torque_limit: float | None = None) -> SweepResult:
     """
     Run every point over ``base``, write ``sweep.csv``, ``pareto.png`` and ``summary.txt``.
 
@@ -852,6 +861,7 @@ def run_sweep(base: RunConfig, points: Sequence[Point], *, t_end_s: float | None
         summary is the robustness table).
     :param description: the first line of the summary (what was swept, how).
     :param configs: ``build_configs(base, points)`` if already built (validated).
+    :param peak_torque_limit: if given, the robustness table counts the runs within it.
     """
     import time
 
@@ -883,7 +893,8 @@ def run_sweep(base: RunConfig, points: Sequence[Point], *, t_end_s: float | None
                      f'reached in {t_end:g} s: rms e_1 is undefined')
     if kind == 'samples':
         lines.append('')
-        lines.append(robustness_table(rows, 'robustness over the random plant draws:'))
+        lines.append(robustness_table(rows, 'robustness over the random plant draws:',
+                                      peak_torque_limit))
     else:
         bounded = sum(1 for r in rows if r['bounded'])
         lines.append(f'bounded: {bounded} / {len(rows)}')
