@@ -3,7 +3,8 @@ Reading speed of the reference bags: hyst_lab.bag.open_bag against rosbags' AnyR
 
 Each reader opens the bag and deserializes every message; every measurement runs in a fresh
 process (imports excluded, typestore creation and code generation included), the two readers
-alternating; the script prints the median of ``--repeat`` runs per bag and reader.
+alternating; the script prints the median and the minimum of ``--repeat`` runs per bag and
+reader (on a loaded machine the minimum is the steadier figure).
 Run: ``source scripts/env.sh && python benchmarks/bench_bag_read.py``.
 """
 
@@ -64,13 +65,15 @@ def main() -> int:
         assert len(set(counts.values())) == 1, counts
         row = {'bag': bag.name, 'messages': counts['hyst_lab.bag']}
         row.update({name: statistics.median(ts) for name, ts in times.items()})
+        row.update({f'{name} min': min(ts) for name, ts in times.items()})
         results.append(row)
     if args.json:
         print(json.dumps(results, indent=2))
     else:
         for row in results:
-            print(f"{row['bag']}: {row['messages']} messages, median of {args.repeat}: "
-                  + ', '.join(f'{name} {row[name]:.3f} s' for name in _CODE))
+            print(f"{row['bag']}: {row['messages']} messages, median (min) of {args.repeat}: "
+                  + ', '.join(f"{name} {row[name]:.3f} s ({row[name + ' min']:.3f} s)"
+                              for name in _CODE))
     return 0
 
 

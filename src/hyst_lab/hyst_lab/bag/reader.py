@@ -13,7 +13,7 @@ from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 import heapq
 from pathlib import Path
-from typing import Any, BinaryIO
+from typing import Any, BinaryIO, NamedTuple
 import weakref
 
 from mcap.reader import make_reader
@@ -27,28 +27,24 @@ from hyst_lab.bag.errors import BagError, describe, READ_ERRORS, TYPE_ERRORS
 from hyst_lab.bag.msgdefs import typestore_for
 from hyst_lab.bag.writer import METADATA_FILENAME, ROSBAG2_RECORD
 
-_Raw = tuple[str, int, bytes]  # topic, log time, CDR bytes
+# What a source yields: messages (a key object, log time, CDR bytes) and id(key) -> topic.
+_Source = tuple[Iterator[tuple[Any, int, bytes]], dict[int, str]]
 _FORMATS = {MessageDefinitionFormat.MSG: 'ros2msg', MessageDefinitionFormat.IDL: 'ros2idl'}
 
 
-class BagMessage:
-    """One recorded message; ``msg`` is deserialized on first access."""
+class BagMessage(NamedTuple):
+    """One recorded message; ``msg`` deserializes it (on each access: keep the result)."""
 
-    __slots__ = ('topic', 'type_name', 'log_time_ns', 'cdr', '_decode', '_msg')
-
-    def __init__(self, topic: str, type_name: str, log_time_ns: int, cdr: bytes,
-                 decode: Callable[[bytes], object]) -> None:
-        """Keep the raw message and the decoder of its type."""
-        self.topic, self.type_name, self.log_time_ns, self.cdr = topic, type_name, log_time_ns, cdr
-        self._decode = decode
-        self._msg: object = None
+    topic: str
+    type_name: str
+    log_time_ns: int
+    cdr: bytes
+    decode: Callable[[bytes], object]
 
     @property
     def msg(self) -> Any:
         """The message, deserialized with the bag's definition of its type."""
-        if self._msg is None:
-            self._msg = self._decode(self.cdr)
-        return self._msg
+        return self.decode(self.cdr)
 
 
 @dataclass
@@ -87,7 +83,7 @@ class Bag:
     def __init__(self, path: Path, topics: dict[str, Topic],
                  mcap_metadata: dict[str, dict[str, str]], custom_data: dict[str, str] | None,
                  truncated: bool,
-                 iterate: Callable[[set[str] | None], Iterator[_Raw]]) -> None:
+                 iterate: Callable[[set[str] | None], _Source]) -> None:
         """Use open_bag() instead."""
         self.path, self._topics, self._iterate = path, topics, iterate
         self.topics = {name: t.type_name for name, t in topics.items()}
@@ -109,11 +105,18 @@ class Bag:
         wanted = None if topics is None else set(topics)
         if wanted is not None and (unknown := sorted(wanted - set(self.topics))):
             raise BagError(f'{self.path}: no such topic(s) in bag: {", ".join(unknown)}')
-        decoders = {name: (t.type_name, _decoder(self.path, t))
+        decoders = {name: _decoder(self.path, t)
                     for name, t in self._topics.items() if wanted is None or name in wanted}
-        for topic, log_time, data in self._iterate(wanted):
-            type_name, decode = decoders[topic]
-            yield BagMessage(topic, type_name, log_time, data, decode)
+        raw, keys = self._iterate(wanted)
+        by_key = {key: (name, self.topics[name], decoders[name])
+                  for key, name in keys.items() if name in decoders}
+        make = BagMessage._make  # tuple.__new__: the cheapest way to build one per message
+        try:
+            for key, log_time, data in raw:
+                name, type_name, decode = by_key[id(key)]
+                yield make((name, type_name, log_time, data, decode))
+        except READ_ERRORS as exc:
+            raise BagError(f'{self.path}: damaged bag: {describe(exc)}') from None
 
 
 def _add(path: Path, topics: dict[str, Topic], name: str, encoding: str, topic: Topic) -> Topic:
@@ -156,13 +159,10 @@ def _with_rosbags(path: Path) -> Bag:
         raise
     conns = list(reader.connections)
 
-    def iterate(wanted: set[str] | None) -> Iterator[_Raw]:
+    def iterate(wanted: set[str] | None) -> _Source:
         chosen = [c for c in conns if wanted is None or c.topic in wanted]
-        try:
-            for conn, log_time, data in reader.messages(chosen) if chosen else ():
-                yield conn.topic, log_time, data
-        except READ_ERRORS as exc:
-            raise BagError(f'{path}: damaged bag: {describe(exc)}') from None
+        # rosbags yields the connection objects it was given: they are the keys.
+        return reader.messages(chosen) if chosen else iter(()), {id(c): c.topic for c in chosen}
 
     bag = Bag(path, topics, meta, None if custom is None else dict(custom), False, iterate)
     weakref.finalize(bag, reader.close)  # the storage files stay open while the bag lives
@@ -207,6 +207,7 @@ def _by_scan(path: Path, files: list[Path]) -> Bag:
     """Open MCAP files without a summary (a killed recorder's) by a linear scan of each."""
     topics: dict[str, Topic] = {}
     meta: dict[str, dict[str, str]] = {}
+    keys: dict[int, str] = {}  # the topic strings of the channels are the keys
     streams, truncated = [], False
     for index, scan in enumerate(scan_mcap(file) for file in files):
         meta.update(scan.metadata)
@@ -221,14 +222,14 @@ def _by_scan(path: Path, files: list[Path]) -> Bag:
                                                 schema.data.decode('utf-8', 'replace')))
         rows = sorted((m.log_time, index, pos, (of[m.channel_id][0], m.log_time, m.data))
                       for pos, m in enumerate(scan.messages) if m.channel_id in of)
+        keys.update({id(topic): topic for topic, _ in of.values()})
         for row in rows:
             topics[row[3][0]].count += 1
         streams.append(rows)
 
-    def iterate(wanted: set[str] | None) -> Iterator[_Raw]:
-        for *_, raw in heapq.merge(*streams):
-            if wanted is None or raw[0] in wanted:
-                yield raw
+    def iterate(wanted: set[str] | None) -> _Source:
+        merged = (row[3] for row in heapq.merge(*streams))
+        return (r for r in merged if wanted is None or r[0] in wanted), keys
 
     return Bag(path, topics, meta, None, truncated, iterate)
 
