@@ -29,6 +29,8 @@ returns. A non-finite control result is never published (the safe command is). O
 SIGTERM the last command published is the safe command.
 """
 
+# mypy: allow-untyped-calls, implicit-reexport, disable-error-code="import-untyped"
+# (rclpy 7.1 and the ROS message packages ship no complete type information)
 from __future__ import annotations
 
 from collections.abc import Sequence

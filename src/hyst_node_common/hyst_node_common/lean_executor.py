@@ -16,6 +16,8 @@ Subscriptions whose callback takes ``(msg, info)`` get ``info['publisher_gid']``
 taken with :func:`take_with_publisher_gid`: rclpy's own message info lacks the publisher GID.
 """
 
+# mypy: allow-untyped-calls, implicit-reexport, disable-error-code="import-untyped"
+# (rclpy 7.1 and the ROS message packages ship no complete type information)
 from __future__ import annotations
 
 from array import array

@@ -18,6 +18,8 @@ numbers, so that a ``hyst bench`` can call them:
 ``_ping``/``_pong``/``_rclpy_timer`` roles are the child processes.
 """
 
+# mypy: allow-untyped-calls, implicit-reexport, disable-error-code="import-untyped"
+# (rclpy 7.1 and the ROS message packages ship no complete type information)
 from __future__ import annotations
 
 import argparse
@@ -134,6 +136,7 @@ def _make_executor(kind: str, context: Any) -> Any:
 def _ping_main(n: int, kind: str) -> int:
     import rclpy
     from rclpy.context import Context
+    from rclpy.utilities import try_shutdown
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
@@ -171,7 +174,7 @@ def _ping_main(n: int, kind: str) -> int:
     print(RESULT_PREFIX + json.dumps({'roundtrips_per_s': n / elapsed, 'n': n}), flush=True)
     ex.shutdown()
     node.destroy_node()
-    rclpy.try_shutdown(context=context)
+    try_shutdown(context=context)
     return 0
 
 
@@ -179,6 +182,7 @@ def _pong_main(kind: str) -> int:
     import rclpy
     from rclpy.context import Context
     from rclpy.signals import SignalHandlerOptions
+    from rclpy.utilities import try_shutdown
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
@@ -205,7 +209,7 @@ def _pong_main(kind: str) -> int:
         ex.spin_once(timeout_sec=0.05)
     ex.shutdown()
     node.destroy_node()
-    rclpy.try_shutdown(context=context)
+    try_shutdown(context=context)
     return 0
 
 
@@ -297,6 +301,7 @@ def _rclpy_timer_main(rate_hz: float) -> int:
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
+    from rclpy.utilities import try_shutdown
 
     from hyst_node_common.realtime import period_stats
 
@@ -315,7 +320,7 @@ def _rclpy_timer_main(rate_hz: float) -> int:
     print(RESULT_PREFIX + json.dumps(stats), flush=True)
     ex.shutdown()
     node.destroy_node()
-    rclpy.try_shutdown(context=context)
+    try_shutdown(context=context)
     return 0
 
 

@@ -19,6 +19,8 @@ period error (|actual period - nominal|) p50/p99/max in ms, the periods over
 ``LONG_PERIOD_MS`` and whether SCHED_FIFO was granted.
 """
 
+# mypy: allow-untyped-calls, implicit-reexport, disable-error-code="import-untyped"
+# (rclpy 7.1 and the ROS message packages ship no complete type information)
 from __future__ import annotations
 
 from array import array

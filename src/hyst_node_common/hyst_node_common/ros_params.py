@@ -5,6 +5,8 @@ Used by the plant and controller nodes: every parameter is declared with a descr
 description, range, read-only flag) and the default taken from the packaged ``paper.yaml``.
 """
 
+# mypy: allow-untyped-calls, implicit-reexport, disable-error-code="import-untyped"
+# (rclpy 7.1 and the ROS message packages ship no complete type information)
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence

@@ -10,6 +10,8 @@ set, direct takes); :func:`drive_sim_time_from_messages` lets a node set its sim
 stamps of the messages it already takes instead of a ``/clock`` subscription of its own.
 """
 
+# mypy: allow-untyped-calls, implicit-reexport, disable-error-code="import-untyped"
+# (rclpy 7.1 and the ROS message packages ship no complete type information)
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
@@ -24,6 +26,7 @@ from rclpy.executors import Executor, ExternalShutdownException
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
+from rclpy.utilities import ok, try_shutdown
 
 from hyst_node_common.lean_executor import LeanExecutor
 from hyst_node_common.param_file import load_param_file
@@ -82,7 +85,7 @@ def run_node(factory: Callable[..., Node], argv: Sequence[str] | None = None,
     try:
         node = factory()
         executor.add_node(node)
-        while not stop.requested and rclpy.ok() and not getattr(node, 'finished', False):
+        while not stop.requested and ok() and not getattr(node, 'finished', False):
             executor.spin_once(timeout_sec=POLL_S)
     except config_errors as exc:
         print(f'error: {exc}', file=sys.stderr)
@@ -91,11 +94,11 @@ def run_node(factory: Callable[..., Node], argv: Sequence[str] | None = None,
         pass
     finally:
         if node is not None:
-            if on_stop is not None and rclpy.ok():
+            if on_stop is not None and ok():
                 on_stop(node, executor)
             executor.remove_node(node)
             node.destroy_node()
-        rclpy.try_shutdown()
+        try_shutdown()
         for s, h in old.items():
             signal.signal(s, h)
     return code

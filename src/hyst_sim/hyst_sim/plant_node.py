@@ -20,6 +20,8 @@ Bad commands (NaN, Inf, wrong length, empty) are rejected with a throttled warni
 in ``rejected_commands`` and never reach the hysteresis; the last valid command is held.
 """
 
+# mypy: allow-untyped-calls, implicit-reexport, disable-error-code="import-untyped"
+# (rclpy 7.1 and the ROS message packages ship no complete type information)
 from __future__ import annotations
 
 from collections.abc import Sequence
