@@ -37,6 +37,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 import json
 import math
+import threading
 
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
@@ -166,6 +167,7 @@ class ControllerNode(Node):
         except (ControllerDiverged, ValueError):
             pass  # compiled all the same; only the warm-up's made-up state diverged
         self._pending_config: ControllerConfig | None = None
+        self._pending_lock = threading.Lock()  # the real-time loop thread takes it over
         self.lockstep = bool(self.get_parameter('use_sim_time').value)
         self._sim_clock = drive_sim_time_from_messages(self) if self.lockstep else None
         self.dt_s = self.config.control_period_ns / 1e9
@@ -252,7 +254,9 @@ class ControllerNode(Node):
         names = [p.name for p in params if p.name in LIVE_PARAMS]
         if not names:
             return
-        self._pending_config = self._live_config()
+        new = self._live_config()
+        with self._pending_lock:
+            self._pending_config = new
         self.get_logger().info(f'parameters changed, effective next step: '
                                f'{ {n: plain_value(self.get_parameter(n).value) for n in names} }')
 
@@ -354,9 +358,11 @@ class ControllerNode(Node):
 
     def _step(self, t_ns: int, sample: JointSample) -> None:
         if self._pending_config is not None:
-            self.controller.reconfigure(self._pending_config)
-            self.config = self._pending_config
-            self._pending_config = None
+            with self._pending_lock:
+                pending, self._pending_config = self._pending_config, None
+            if pending is not None:
+                self.controller.reconfigure(pending)
+                self.config = pending
         self.last_step_stamp_ns = t_ns
         if self._time_origin_ns is None:
             # Lockstep: sim time starts at 0. Real time: the run starts at the first step.
