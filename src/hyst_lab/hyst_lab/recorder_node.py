@@ -5,6 +5,14 @@ Run it as ``recorder --ros-args -p output_dir:=bags/run1 -p topics:=[/joint_stat
 or ``python -m hyst_lab.recorder_node ...``.  Entries with an explicit type contain ':' and must
 be quoted for the YAML parser: ``-p 'topics:=["/theta:std_msgs/msg/Float64MultiArray"]'``.
 
+Messages are taken by a thread of the node's own that waits on the raw subscriptions in one
+reused wait set and drains each ready one (the subscriptions are not in the executor: see
+``RecorderNode._take_messages``); the executor runs only the graph poll, the progress timer
+and the parameter services. Every ``flush_interval_s`` (default 1 s) the open chunk goes to the
+file and is fsync'd, so a killed recorder loses at most that much (``hyst bag repair`` rebuilds
+the summary and metadata.yaml). With ``run_params_file`` the run record (``hyst_node_common.
+run_record``) goes into the bag's custom_data and, at start, into the MCAP record ``hyst_run``.
+
 SIGINT and SIGTERM both stop the spin loop; the messages DDS already delivered are then taken and
 written (at most 0.5 s), and the bag is closed.
 """
@@ -498,6 +506,8 @@ class RecorderNode(Node):
 
     def _poll(self) -> None:
         """Resolve missing types from the graph, cache offered QoS, announce readiness."""
+        if self._closed:  # the subscriptions are destroyed
+            return
         pending = [s for s in self._topics.values() if s.subscription is None]
         if pending:
             graph = dict(self.get_topic_names_and_types())
@@ -516,6 +526,8 @@ class RecorderNode(Node):
 
     def is_ready(self) -> bool:
         """Whether every topic is subscribed with at least ``expected_publishers`` publishers."""
+        if self._closed:
+            return False
         for state in self._topics.values():
             if state.subscription is None:
                 return False
