@@ -133,6 +133,23 @@ def test_tune_one_element_keeps_the_others(base: RunConfig) -> None:
     assert result.objective <= result.start_objective
 
 
+def test_infeasible_population_is_not_taken_for_converged(base: RunConfig) -> None:
+    # No gains reach 1 N m: every member is penalised, and the search runs all generations.
+    bounds = tune.parse_bounds('gains_k=5:20', base)
+    result = tune.tune(base, bounds, peak_torque_limit=1.0, maxiter=4, popsize=2, seed=0)
+    assert not result.feasible and result.generations == 4
+    assert 'not converged' in result.message
+    assert result.objective <= result.start_objective  # the least violation found
+    assert result.metrics['peak_abs_u'] <= result.start_metrics['peak_abs_u']
+
+
+def test_tune_stops_when_converged(base: RunConfig) -> None:
+    bounds = tune.parse_bounds('gains_k=2:40', base)
+    result = tune.tune(base, bounds, maxiter=200, popsize=4, seed=0, tol=0.05)
+    assert result.generations < 200 and result.message.startswith('converged')
+    assert result.feasible
+
+
 def test_tune_rejects_a_window_beyond_the_run(base: RunConfig) -> None:
     with pytest.raises(ConfigError, match='metric window'):
         tune.tune(base, t_end_s=0.4, maxiter=1, popsize=1)

@@ -2,8 +2,9 @@
 The batch subcommands of ``hyst``: ``sweep`` (grids and random plant draws) and ``tune``.
 
 :func:`register` adds both to the ``hyst`` argument parser; each handler returns the exit
-code: 0 done, 2 for a bad parameter, axis, bound or file (one ``hyst: error:`` line naming
-it, no traceback).
+code: 0 done, 1 if ``tune`` found no gains within the torque limit (the file is written all
+the same), 2 for a bad parameter, axis, bound or file (one ``hyst: error:`` line naming it,
+no traceback).
 """
 
 from __future__ import annotations

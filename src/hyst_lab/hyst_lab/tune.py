@@ -17,8 +17,11 @@ Objective of one candidate (to minimise), with ``rms`` the rms e_1 over the metr
   configuration (e.g. too stiff for the control rate).
 
 Every feasible candidate is thus better than every infeasible one, and among infeasible ones
-the smaller violation is better. The starting gains (the configuration's, clipped to the
-bounds) are a member of the initial population, so the result is never worse than them.
+the smaller violation is better. The search stops after ``maxiter`` generations, or earlier
+when every member is feasible and the spread (std) of their rms e_1 is within ``tol`` of the
+mean (judged here: scipy's own test would call a population of penalties converged).
+The starting gains (the configuration's, clipped to the bounds) are a member of the initial
+population, so the result is never worse than them.
 :func:`write_tuned_file` writes the winner as a ROS 2 parameter file over ``config/paper.yaml``.
 """
 
@@ -284,6 +287,7 @@ def tune(base: RunConfig, bounds: Sequence[Bound] | None = None, *,
     population = popsize * n_vars
     x0, clipped = _start_vector(base, bounds)
     history: list[float] = []
+    converged: list[bool] = []
     runs = 0
     runner: Any = None
 
@@ -319,12 +323,20 @@ def tune(base: RunConfig, bounds: Sequence[Bound] | None = None, *,
             pts = [_point(bounds, [float(v) for v in X[:, s]]) for s in range(X.shape[1])]
             return np.array([score(m) for m in run_points(pts, tick)], dtype=float)
 
-        def callback(intermediate_result: Any) -> None:
+        def callback(intermediate_result: Any) -> bool:
+            # Convergence is judged here, not by scipy: with every member infeasible the
+            # penalties (about PENALTY each) would look converged to a relative tolerance.
             history.append(float(intermediate_result.fun))
+            energies = np.asarray(intermediate_result.population_energies, dtype=float)
+            if np.all(energies < PENALTY) and \
+                    float(np.std(energies)) <= tol * abs(float(np.mean(energies))):
+                converged.append(True)
+                return True
+            return False
 
         res = differential_evolution(
             func, [(lo, hi) for b in bounds for lo, hi in zip(b.lo, b.hi)],
-            maxiter=maxiter, popsize=popsize, rng=seed, tol=tol, polish=False,
+            maxiter=maxiter, popsize=popsize, rng=seed, tol=0.0, atol=0.0, polish=False,
             updating='deferred', vectorized=True, workers=1, x0=np.array(x0),
             init='latinhypercube', callback=callback)
         best_exact = _point(bounds, [float(v) for v in res.x])
@@ -341,12 +353,19 @@ def tune(base: RunConfig, bounds: Sequence[Bound] | None = None, *,
     else:
         values, metrics = best_exact, m_exact
     assert metrics is not None and m_start is not None
+    if converged:
+        message = (f'converged: the spread of rms e_1 over the population is within tol = '
+                   f'{tol:g} of its mean')
+    elif int(res.nit) >= maxiter:
+        message = f'stopped after maxiter = {maxiter} generations (not converged to tol)'
+    else:
+        message = str(res.message)
     winner = build_configs(base, [values])[0].controller.to_params()
     params = {name: winner[name] for name in dict.fromkeys(b.param.name for b in bounds)}
     return TuneResult(
         bounds, values, metrics, score(metrics), start_point, m_start, score(m_start), clipped,
         peak_torque_limit, t_end, seed, maxiter, popsize, int(res.nit), runs, wall,
-        str(res.message), history, params, compile_s)
+        message, history, params, compile_s)
 
 
 def _yaml_values(values: Mapping[str, ParamValue | list[float]]) -> dict[str, Any]:
