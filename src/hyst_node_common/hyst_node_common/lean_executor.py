@@ -6,11 +6,12 @@ handle and makes a coroutine task for each callback, on every ``spin_once``; at 
 that is most of a node's CPU. :class:`LeanExecutor` keeps its wait set (rebuilt only when the
 nodes' entities change), takes subscription messages and calls timers directly, and, after the
 subscription callbacks of one wake-up, calls every timer that they made ready (a sim-time timer
-whose clock a callback moved) without waiting again. Callbacks run in the same order as in the
-standard executor for one node: timers, then subscriptions, then the rest. Anything else that is
-ready (services, clients, guard conditions, waitables such as QoS events, polled every
-``WAITABLE_POLL_S``) goes through the standard executor's path, so parameter services and
-events keep working unchanged.
+whose clock a callback moved) without waiting again. Sim-time timers are not waited on at all
+(only this executor's callbacks move sim time), so a lockstep step costs one wake-up. Callbacks
+run in the same order as in the standard executor for one node: timers, then subscriptions,
+then the rest. Anything else that is ready (services, clients, guard conditions, waitables such
+as QoS events, polled every ``WAITABLE_POLL_S``) goes through the standard executor's path, so
+parameter services and events keep working unchanged.
 
 Subscriptions whose callback takes ``(msg, info)`` get ``info['publisher_gid']`` (bytes) too,
 taken with :func:`take_with_publisher_gid`: rclpy's own message info lacks the publisher GID.
@@ -31,6 +32,7 @@ import time
 from typing import Any, TYPE_CHECKING
 
 import rclpy
+from rclpy.clock import ROSClock
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.serialization import deserialize_message
@@ -265,6 +267,13 @@ class LeanExecutor(SingleThreadedExecutor):
         for s in self._subs:
             ws.add_subscription(s.handle)
         for t in self._timers:
+            clock = t.clock
+            if isinstance(clock, ROSClock) and clock.ros_time_is_active:
+                # Sim time moves only inside callbacks of this executor (a /clock or state
+                # callback sets the override): such a timer is checked after each wake-up's
+                # callbacks below and never waited on, so the guard condition that rcl
+                # triggers on the time jump does not cost a second wake-up per step.
+                continue
             ws.add_timer(t.handle)
         for g in self._gc_handles:
             ws.add_guard_condition(g)
