@@ -253,7 +253,9 @@ def test_fast_plant_steps_like_plant_simulator(model: Any, act: str, x0: tuple[f
         ref.reset()
         fast.reset()
         assert np.array_equal(fast.state, ref.state) and fast.u == ref.u
-    assert fast.model is model and fast.state_view.flags.writeable is False
+    view = fast.state_view  # no copy: follows the steps
+    fast.step(1.0, 0.0, 2e-3)
+    assert np.array_equal(view, fast.state) and fast.model is model
 
 
 @pytest.mark.parametrize('act', ['backlash', 'linear'])
@@ -320,7 +322,7 @@ def test_rbf_norm_and_reference_kernels(paper: RunConfig, third: RunConfig) -> N
             got = ck.rbf_squared_norm(cp, x, 0)
             assert got == _libm_squared_norm(rbf, x)
             assert got == pytest.approx(rbf.squared_norm(x), rel=1e-14, abs=1e-300)
-        for t in [0.0, *rng.uniform(0.0, 3.0, 50), cfg.reference_step_start_s,
+        for t in [0.0, *np.linspace(0.0, 60.0, 3001), cfg.reference_step_start_s,
                   cfg.reference_step_start_s + cfg.reference_step_rise_s]:
             assert ck.reference_eval(cp, float(t)) == ref(float(t))
 
@@ -632,7 +634,29 @@ def test_batch_metrics_are_hyst_sim_json_of_the_readable_loop(paper: RunConfig) 
         assert got == want
 
 
+@pytest.mark.usefixtures('libm_rbf')
+def test_hot_loop_of_the_drop_ins(paper: RunConfig) -> None:
+    # The loop a node runs: FastController.step_into on FastPlant.state_view.
+    ref = simulate(paper, 0.5)
+    plant = FastPlant.from_config(paper.plant)
+    ctrl = FastController(paper.controller)
+    out = np.empty(len(ctrl.field_names))
+    for k in range(500):
+        t = k / 1000
+        assert np.array_equal(plant.state_view, ref.state[k])
+        v = ctrl.step_into(t, plant.state_view, 1e-3, out)
+        assert (v, tuple(out.tolist())) == (ref.v[k], tuple(ref_values(ref, k)))
+        assert plant.step(v, t, 1e-3) == ref.u[k]
+
+
+def ref_values(run: RunData, k: int) -> list[float]:
+    return [float(run.fields[name][k]) for name in run.fields]
+
+
 def test_kernels_compile_once_per_process(paper: RunConfig, third: RunConfig) -> None:
+    plant = FastPlant.from_config(paper.plant)
+    ctrl = FastController(paper.controller)
+    ctrl.step_into(0.0, plant.state_view, 1e-3, np.empty(len(ctrl.field_names)))
     simulate_batch(_mixed_batch(paper, third), 0.05)
     simulate_batch_metrics(_mixed_batch(paper, third), 0.05)
     simulate_fast(third, 0.05, progress=lambda k, n: None)

@@ -7,7 +7,9 @@ numba kernels here (``@njit(cache=True)``, IEEE arithmetic, never ``fastmath``) 
 operations in the same order. Two places cannot be bit-identical: numpy's SIMD ``exp`` and the
 BLAS dot product in ``P^T P`` round differently from the C library's ``exp`` and a sequential
 sum (1 ulp of ``P^T P``); everything else is the same float operation for operation
-(``z_i ** 2`` calls the C ``pow``, as numpy's scalar power does).
+(``z_i ** 2`` calls the C ``pow``, as numpy's scalar power does; LLVM may merge the
+reference's ``sin`` and ``cos`` of one angle into one ``sincos`` call, which in glibc returns
+the same two floats).
 
 Symbols (SPEC.md; ``z_i = e_i - xi_i`` is the paper's compensated error v_i):
 
@@ -459,7 +461,7 @@ class FastController:
         return self._cp
 
     @property
-    def theta_hat(self) -> Any:
+    def theta_hat(self) -> float | FloatArray:
         """Return theta_hat (a float for command_filter, an array theta_hat_i for dsc)."""
         if self.method == 'command_filter':
             return float(self._cs[1])

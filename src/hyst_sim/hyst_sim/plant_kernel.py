@@ -441,9 +441,13 @@ class FastPlant:
 
     @property
     def state_view(self) -> FloatArray:
-        """Return the current model state as a read-only view (no copy; changes with steps)."""
-        view = self._s[S_X:]
-        view.flags.writeable = False
+        """
+        Return the current model state as a view (no copy; it changes with every step).
+
+        For hot loops (``FastController.step_into``); do not write to it. (It is not marked
+        read-only: numba would compile its kernels again for a read-only array type.)
+        """
+        view: FloatArray = self._s[S_X:]
         return view
 
     @property
