@@ -215,6 +215,7 @@ class LeanExecutor(SingleThreadedExecutor):
         self._srv_handles: list[Any] = []
         self._cli_handles: list[Any] = []
         self._with_info: set[int] = set()
+        self._no_gid: set[int] = set()
         self._fallback = False
         self._next_waitable_poll = 0.0
         self.wakeups = 0
@@ -335,12 +336,23 @@ class LeanExecutor(SingleThreadedExecutor):
         t.callback()
 
     def _take_and_call(self, sub: Subscription) -> None:
-        if id(sub) in self._with_info:
-            taken = take_with_publisher_gid(sub)
-            if taken is not None:
-                sub.callback(taken[0], taken[1])
-            return
+        with_info = id(sub) in self._with_info
+        if with_info and id(sub) not in self._no_gid:
+            try:
+                taken = take_with_publisher_gid(sub)
+            except (OSError, AttributeError, MemoryError) as exc:
+                # rcl not reachable through ctypes here: rclpy's take, info without the GID.
+                self._no_gid.add(id(sub))
+                sys.stderr.write(f'lean executor: no publisher GID for {sub.topic_name}: '
+                                 f'{exc}\n')
+            else:
+                if taken is not None:
+                    sub.callback(taken[0], taken[1])
+                return
         with sub.handle:
             got = sub.handle.take_message(sub.msg_type, sub.raw)
         if got is not None:
-            sub.callback(got[0])
+            if with_info:
+                sub.callback(got[0], got[1])
+            else:
+                sub.callback(got[0])
