@@ -34,6 +34,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock as RosClock
 from rclpy.clock_type import ClockType
 from rclpy.duration import Duration
+from rclpy.executors import Executor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.timer import Timer
@@ -55,6 +56,7 @@ from hyst_sim.plant_kernel import FastPlant
 STARTUP_POLL_S = 0.01
 WARN_THROTTLE_S = 1.0
 FINAL_ACK_TIMEOUT_S = 2.0
+STOP_ACK_TIMEOUT_S = 0.3
 NS_PER_S = 1_000_000_000
 LOOP_STATS_TAG = 'real-time loop stats:'
 
@@ -461,9 +463,20 @@ class PlantNode(Node):
         super().destroy_node()
 
 
+def _on_stop(node: Node, executor: Executor) -> None:
+    """On SIGINT/SIGTERM: stop the loop, let subscribers acknowledge the last states."""
+    if isinstance(node, PlantNode):
+        node.stop_loop()
+        for pub in (node.state_pub, node.clock_pub):
+            if pub is not None:
+                pub.wait_for_all_acked(Duration(seconds=STOP_ACK_TIMEOUT_S))
+        node.get_logger().info(f'stopped at t = {node.time_ns / 1e9} s '
+                               f'({node.step_index} steps)')
+
+
 def main(args: Sequence[str] | None = None) -> int:
     """Run the plant node (``ros2 run hyst_sim plant``)."""
-    return run_node(PlantNode, args)
+    return run_node(PlantNode, args, on_stop=_on_stop)
 
 
 if __name__ == '__main__':
