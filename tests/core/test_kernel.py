@@ -563,6 +563,20 @@ def test_runs_stop_like_simulate(paper: RunConfig, third: RunConfig) -> None:
     assert stopped_mid_run >= 4
 
 
+def test_plant_math_domain_error_raises_like_simulate(paper: RunConfig) -> None:
+    # A finite v past 1.8e308 / gamma makes u = -inf, the next RK4 stage angle -inf, and
+    # math.sin(-inf) raises in the readable plant: simulate() lets that ValueError out.
+    ctrl = dataclasses.replace(paper.controller, gains_k=(1e153, 1e154),
+                               control_gains_g=(1.0, 0.01))
+    cfg = RunConfig(paper.plant, ctrl, paper.experiment, 'test')
+    for run in (simulate, simulate_fast):
+        with pytest.raises(ValueError, match='^math domain error$'):
+            run(cfg, 0.1)
+    for batch_run in (simulate_batch, simulate_batch_metrics):
+        with pytest.raises(ValueError, match='^batch member 1: math domain error$'):
+            batch_run([paper, cfg], 0.1)
+
+
 @pytest.mark.usefixtures('libm_rbf')
 def test_progress_calls_like_simulate(paper: RunConfig) -> None:
     for cfg, t_end in [(paper, 2.5), (_step_run(paper, 'dsc'), 3.0)]:

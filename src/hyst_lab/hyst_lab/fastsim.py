@@ -82,8 +82,9 @@ ST_SIZE = 9
 
 _PROGRESS_EVERY = 1000
 # A disturbance table (sin(w t) at the RK4 stage times) is shared by the batch members with
-# the same w, period and substeps when at least two share it and it is at most this long.
-TABLE_MAX_VALUES = 1 << 23
+# the same w, period and substeps when at least two share it; the tables of one batch hold
+# at most this many values (256 MB), the most shared ones first.
+TABLE_BUDGET_VALUES = 1 << 25
 
 
 def _kernel(fn: _F) -> _F:
@@ -364,10 +365,10 @@ def _tables(cfgs: Sequence[RunConfig], pps: Sequence[FloatArray], n_steps: IntAr
     hi = np.zeros(len(cfgs), dtype=np.int64)
     parts: list[FloatArray] = []
     used = 0
-    for (freq, dt_ns, substeps), members in groups.items():
+    for (freq, dt_ns, substeps), members in sorted(groups.items(), key=lambda g: -len(g[1])):
         longest = int(max(n_steps[r] for r in members))
         size = 3 * substeps * longest
-        if len(members) < 2 or size > TABLE_MAX_VALUES:
+        if len(members) < 2 or used + size > TABLE_BUDGET_VALUES:
             continue
         table = np.empty(size)
         pk.disturbance_table(freq, dt_ns, substeps, 0, longest, table)
@@ -469,10 +470,24 @@ def simulate_batch(cfgs: Sequence[RunConfig], t_end_s: float | None = None,
     Member r equals ``simulate_fast(cfgs[r], t_end_s)``; ``t_end_s`` defaults to each
     run's own experiment length. ``workers``: threads running members at once (default: one
     per core, :func:`default_workers`; 1: this thread only).
+
+    :raises ValueError: where ``simulate`` raises for a member (its plant's ``math.sin`` of
+        an infinite angle), naming the member.
     """
     batch = _pack(cfgs, t_end_s, full=True)
     batch.call(default_workers() if workers is None else workers)
-    return [_run_data(batch, r) for r in range(len(cfgs))]
+    return [_member(_run_data, batch, r) for r in range(len(cfgs))]
+
+
+_T = TypeVar('_T')
+
+
+def _member(result: Callable[[_Batch, int], _T], batch: _Batch, r: int) -> _T:
+    """Return ``result(batch, r)``; a ValueError (as ``simulate`` raises it) names member r."""
+    try:
+        return result(batch, r)
+    except ValueError as exc:
+        raise ValueError(f'batch member {r}: {exc}') from exc
 
 
 def _metrics(batch: _Batch, r: int, t_end_s: float | None) -> dict[str, Any]:
@@ -537,7 +552,7 @@ def simulate_batch_metrics(cfgs: Sequence[RunConfig], t_end_s: float | None = No
     """
     batch = _pack(cfgs, t_end_s, full=False)
     batch.call(default_workers() if workers is None else workers)
-    return [_metrics(batch, r, t_end_s) for r in range(len(cfgs))]
+    return [_member(lambda b, i: _metrics(b, i, t_end_s), batch, r) for r in range(len(cfgs))]
 
 
 def warm_up() -> float:
