@@ -16,8 +16,24 @@ velocity, effort = the torque u applied) and, in lockstep mode, ``/clock``.
   Watchdog: the last command is held for ``command_timeout_s``, then the drive is commanded
   zero until a valid command arrives again.
 
-Bad commands (NaN, Inf, wrong length, empty) are rejected with a throttled warning, counted
-in ``rejected_commands`` and never reach the hysteresis; the last valid command is held.
+Bad commands (NaN, Inf, wrong length, empty, |v| above ``command_limit``, or a v whose
+hysteresis output |u| would exceed ``torque_limit_n_m``) are rejected with a throttled warning,
+counted in ``rejected_commands`` and never reach the hysteresis; the last valid command is
+held. The layout of a command is ignored.
+
+Lockstep, one commander: commands are applied from one publisher only, told apart by the
+publisher GID of the message info (:mod:`hyst_node_common.lean_executor`): the one named by
+``commander_node``, else the publisher of the first valid command after t = 0; others are
+ignored, counted in ``foreign_commands`` and warned about. A commander silent for
+``lockstep_republish_after_s`` while the plant waits is replaced by the next one to command.
+At most one command is applied per published state: a command published before the current
+state went out (a burst, a duplicate) is ignored and counted in ``stale_commands``. The plant
+watches its peers (``lockstep_watch_period_s``): it says when subscribers or publishers come
+and go, and while it waits it says so, and publishes its current state again after a peer
+change, so that a restarted controller resumes from the plant's current state.
+
+``use_sim_time`` true is ignored in lockstep (the plant is the time source; its own /clock
+subscription is dropped) and refused in realtime; it cannot change while running.
 """
 
 # mypy: allow-untyped-calls, implicit-reexport, disable-error-code="import-untyped"
