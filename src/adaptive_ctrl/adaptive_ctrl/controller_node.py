@@ -22,11 +22,23 @@ ROS time (``realtime_thread: false``: an rclpy wall timer does the same). The co
 (reference, ``time_s`` of ``~/controller_state``) is sim time in lockstep and the time since the
 first step in real time. On stop the loop's period statistics are logged.
 
-Safety. Bad state input (NaN, Inf, joint missing, array lengths that disagree) is ignored and
-counted. When the newest valid state is older than ``state_timeout_s`` (ROS time), the node
-publishes ``safe_command`` instead and says so; it resumes by itself when fresh state
-returns. A non-finite control result is never published (the safe command is). On SIGINT or
-SIGTERM the last command published is the safe command.
+Safety. Bad state input is ignored and counted in ``rejected_states``: the joint missing,
+position/velocity lengths that disagree with the names, NaN/Inf, a stamp that is no ROS time
+(any int32 sec / uint32 nanosec is taken without error; sec < 0 or nanosec >= 1e9 is
+rejected), |position| above ``state_position_limit_rad``, |velocity| above
+``state_velocity_limit_rad_s``, or a position more than ``state_max_jump_rad`` from the last
+accepted one (unless the sample before made the same jump: a new level). When the newest valid
+state is older than ``state_timeout_s`` (ROS time), the node publishes ``safe_command`` instead
+and says so; it resumes by itself when fresh state returns. If the controller's own state
+becomes non-finite or leaves ``internal_state_limit``, or v leaves ``command_limit``, its
+adaptive state is reset, the safe command is published for that step, it says so and control
+resumes at the next step (``controller_resets``). No NaN, Inf or |v| above ``command_limit``
+is ever published. On SIGINT or SIGTERM the last command published is the safe command.
+
+Parameters. Integers are accepted for doubles; a live set is validated as a whole in the
+on-set callback (range, finite, consistency; nothing changes there) and applied in the
+post-set callback, from the next step (``set_parameters_atomically``: all or nothing;
+``set_parameters``: each parameter on its own, as ROS defines it).
 """
 
 # mypy: allow-untyped-calls, implicit-reexport, disable-error-code="import-untyped"
