@@ -61,4 +61,23 @@ def test_a_free_domain_is_picked_when_none_is_given(ros_domain_id: int,
         rclpy.try_shutdown(context=context)
 
 
+def test_a_defaulted_domain_that_is_busy_is_left_for_a_free_one(
+        ros_context: object, ros_domain_id: int, monkeypatch: pytest.MonkeyPatch) -> None:
+    """env.sh's own pick (HYST_DOMAIN_DEFAULTED=1) is a starting point, not a demand."""
+    from rclpy.node import Node
+
+    from hyst_lab.ros_run import open_monitor
+
+    squatter = Node('someone_else', context=ros_context)
+    monkeypatch.setenv('HYST_DOMAIN_DEFAULTED', '1')
+    try:
+        monitor = open_monitor()
+        try:
+            assert monitor.domain_id != ros_domain_id
+        finally:
+            monitor.close()
+    finally:
+        squatter.destroy_node()
+
+
 pytestmark = pytest.mark.ros

@@ -157,7 +157,8 @@ def open_monitor(domain_id: int | None = None) -> RunMonitor:
     Return hyst's monitor node on the run's domain.
 
     The domain is ``domain_id``, else ROS_DOMAIN_ID if set, else the first free domain (no
-    node discovered) from one derived from the PID.
+    node discovered) from one derived from the PID. A ROS_DOMAIN_ID that a shell set up only as
+    a default (``HYST_DOMAIN_DEFAULTED=1`` beside it) is where the search for a free one starts.
 
     :raises DomainBusyError: if the given domain has a plant, controller or recorder, or no
         free domain was found.
@@ -169,6 +170,10 @@ def open_monitor(domain_id: int | None = None) -> RunMonitor:
                 'RMW_IMPLEMENTATION'):  # hyst's own node stays on loopback too
         os.environ[key] = env[key]
     given = os.environ.get('ROS_DOMAIN_ID', '').strip() if domain_id is None else str(domain_id)
+    first = os.getpid() % (len(DOMAIN_IDS) - 1) + 1
+    if domain_id is None and os.environ.get('HYST_DOMAIN_DEFAULTED') == '1':
+        first = int(given) if given.isdigit() and int(given) in DOMAIN_IDS else first
+        given = ''
     if given:
         if not given.isdigit() or int(given) > MAX_DOMAIN_ID:
             raise DomainBusyError(f'ROS domain {given!r} is not an integer in 0..{MAX_DOMAIN_ID}')
@@ -181,7 +186,6 @@ def open_monitor(domain_id: int | None = None) -> RunMonitor:
                 f'ROS domain {given} already has {", ".join(busy)} of another run; stop it or '
                 'choose another domain (--domain N, or unset ROS_DOMAIN_ID to pick a free one)')
         return monitor
-    first = os.getpid() % (len(DOMAIN_IDS) - 1) + 1
     tried = []
     for domain in [d for d in DOMAIN_IDS if d >= first] + [d for d in DOMAIN_IDS if d < first]:
         if len(tried) == FREE_DOMAIN_TRIES:
