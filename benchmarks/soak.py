@@ -11,9 +11,14 @@ memory (VmRSS of /proc/<pid>/status) is sampled every ``--sample-s``; afterwards
 read with rosbags and checked: every stamp 0, dt, ..., N dt exactly once on /joint_states and
 /clock, controller_state times consecutive, a command per step.
 
+The domain is one in which no other node shows up before the start (102..232 unless
+``--domain``), and a watch node counts the publishers of the recorded topics during the run:
+a second run in the same domain would corrupt a lockstep run and is reported.
+
 Prints a JSON summary: steps, wall time, steps/s, RSS start (end of warm-up)/end/max and growth
-after warm-up per process, message counts, missing and doubled stamps, and ``passed`` (bag
-complete, no step skipped or doubled, every process's RSS within ``--flat-mib`` after warm-up,
+after warm-up per process, message counts, missing, doubled (different content) and
+republished (same bytes) stamps, foreign nodes, and ``passed`` (bag complete, no step skipped
+or doubled, every process's RSS within ``--flat-mib`` after warm-up, alone in the domain,
 clean exits). Exit code 0 if passed, 1 otherwise.
 """
 
@@ -196,12 +201,20 @@ def stamp_ranges(stamps: np.ndarray, dt_ns: int) -> list[list[float]]:
 
 
 def check_bag(bag_dir: Path, steps: int, dt_ns: int) -> dict[str, Any]:
-    """Read the bag with rosbags and count messages, missing and doubled stamps."""
+    """
+    Read the bag with rosbags; count messages, missing stamps and duplicated stamps.
+
+    A stamp recorded twice with the same bytes is a republished state (the lockstep plant
+    republishes its state while it waits for a command); with different bytes it is a doubled
+    step, or a second plant in the domain.
+    """
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import get_typestore, Stores
 
     store = get_typestore(Stores.ROS2_JAZZY)
     stamps: dict[str, list[int]] = {'/joint_states': [], '/clock': []}
+    first_raw: dict[str, dict[int, bytes]] = {'/joint_states': {}, '/clock': {}}
+    conflicting = {'/joint_states': 0, '/clock': 0}
     ctrl_times: list[float] = []
     n_cmd = 0
     time_index = -1
@@ -212,17 +225,17 @@ def check_bag(bag_dir: Path, steps: int, dt_ns: int) -> dict[str, Any]:
                 n_cmd += 1
                 continue
             if topic in stamps:
-                fast = cdr_stamp_ns(raw)
-                if fast is not None:
-                    stamps[topic].append(fast)
-                    continue
-            msg = reader.deserialize(raw, con.msgtype)
-            if topic == '/joint_states':
-                stamps[topic].append(msg.header.stamp.sec * 1_000_000_000
-                                     + msg.header.stamp.nanosec)
-            elif topic == '/clock':
-                stamps[topic].append(msg.clock.sec * 1_000_000_000 + msg.clock.nanosec)
+                stamp = cdr_stamp_ns(raw)
+                if stamp is None:
+                    msg = reader.deserialize(raw, con.msgtype)
+                    t = msg.header.stamp if topic == '/joint_states' else msg.clock
+                    stamp = t.sec * 1_000_000_000 + t.nanosec
+                stamps[topic].append(stamp)
+                seen = first_raw[topic].setdefault(stamp, bytes(raw))
+                if seen != bytes(raw):
+                    conflicting[topic] += 1
             elif topic == '/controller/controller_state':
+                msg = reader.deserialize(raw, con.msgtype)
                 if time_index < 0:
                     time_index = msg.layout.dim[0].label.split(',').index('time_s')
                 ctrl_times.append(float(msg.data[time_index]))
@@ -234,23 +247,85 @@ def check_bag(bag_dir: Path, steps: int, dt_ns: int) -> dict[str, Any]:
         uniq, counts = np.unique(arr, return_counts=True)
         absent = np.setdiff1d(expected, uniq, assume_unique=True)
         missing = int(len(absent))
-        doubled = int(np.sum(counts - 1))
-        in_order = bool(np.all(np.diff(arr) > 0))
+        duplicates = int(np.sum(counts - 1))
+        unexpected = int(len(np.setdiff1d(uniq, expected, assume_unique=True)))
+        in_order = bool(np.all(np.diff(arr) >= 0))
         key = topic.strip('/')
         out[key] = {'messages': len(arr), 'missing_stamps': missing,
-                    'doubled_stamps': doubled, 'unexpected_stamps':
-                    int(len(np.setdiff1d(uniq, expected, assume_unique=True))),
-                    'in_order': in_order}
+                    'doubled_stamps': conflicting[topic],
+                    'republished_stamps': duplicates - conflicting[topic],
+                    'unexpected_stamps': unexpected, 'in_order': in_order}
         if missing:
             out[key]['missing_ranges_sim_s'] = stamp_ranges(absent, dt_ns)[:10]
-        complete = complete and missing == 0 and doubled == 0 and in_order \
-            and len(arr) == steps + 1
+        complete = (complete and missing == 0 and conflicting[topic] == 0 and unexpected == 0
+                    and in_order)
     t_ctrl = np.array(ctrl_times)
     expected_ctrl = np.arange(len(t_ctrl), dtype=np.int64) * dt_ns / 1e9
     ctrl_ok = len(t_ctrl) >= steps and bool(np.array_equal(t_ctrl, expected_ctrl))
     out['controller_state'] = {'messages': len(t_ctrl), 'consecutive': ctrl_ok}
     out['complete'] = bool(complete and ctrl_ok)
     return out
+
+
+class DomainWatch:
+    """
+    An rclpy node in the soak's domain that sees who else is there.
+
+    Before the run: a domain is taken only if no other node shows up within ``settle_s``.
+    During the run: the publishers of the recorded topics are counted (one each is the soak's
+    own), so that a second run in the same domain is noticed instead of corrupting the result.
+    """
+
+    def __init__(self, domain_id: int) -> None:
+        """Join ``domain_id`` on the loopback profile (the environment must be node_env's)."""
+        import rclpy
+        from rclpy.context import Context
+
+        self.domain_id = domain_id
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.node = rclpy.create_node('soak_watch', context=self.context)
+        self.max_publishers: dict[str, int] = dict.fromkeys(TOPICS, 0)
+        self.foreign_nodes: set[str] = set()
+
+    def others(self, settle_s: float) -> list[str]:
+        """Return the other nodes seen within ``settle_s`` (discovery on loopback is fast)."""
+        deadline = time.monotonic() + settle_s
+        found: set[str] = set()
+        while time.monotonic() < deadline:
+            names = self.node.get_node_names_and_namespaces()
+            found |= {f'{ns.rstrip("/")}/{n}' for n, ns in names if n != 'soak_watch'}
+            time.sleep(0.1)
+        return sorted(found)
+
+    def sample(self, own_nodes: Sequence[str]) -> None:
+        """Record the publisher counts and any node that is not one of ``own_nodes``."""
+        for topic in TOPICS:
+            count = self.node.count_publishers(topic)
+            self.max_publishers[topic] = max(self.max_publishers[topic], count)
+        for name, _ in self.node.get_node_names_and_namespaces():
+            if name != 'soak_watch' and name not in own_nodes:
+                self.foreign_nodes.add(name)
+
+    def close(self) -> None:
+        """Leave the domain."""
+        import rclpy
+
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+def free_domain(candidates: Sequence[int], settle_s: float = 2.0) -> DomainWatch:
+    """Return a watch on the first candidate domain in which no other node shows up."""
+    for domain_id in candidates:
+        watch = DomainWatch(domain_id)
+        busy = watch.others(settle_s)
+        if not busy:
+            return watch
+        print(f'soak: domain {domain_id} busy ({", ".join(busy[:5])}), trying another',
+              file=sys.stderr)
+        watch.close()
+    raise RuntimeError(f'no free ROS domain among {list(candidates)}')
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -264,8 +339,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help='wall time after the first step excluded from the RSS check [s]')
     parser.add_argument('--flat-mib', type=float, default=4.0,
                         help='allowed RSS spread per process after warm-up [MiB]')
-    parser.add_argument('--domain', type=int, default=150 + os.getpid() % 80,
-                        help='ROS domain id (default 150..229, away from the test domains 1..101)')
+    parser.add_argument('--domain', type=int, default=None,
+                        help='ROS domain id (default: the first of 102..232, from a pid-based '
+                             'start, with no other node in it)')
     parser.add_argument('--out', type=Path, default=None,
                         help='directory for bag, logs and parameters (default: a temp dir)')
     parser.add_argument('--keep', action='store_true', help='keep the bag afterwards')
@@ -279,6 +355,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     dt_ns = int(round(float(params['/plant']['ros__parameters']['control_period_s']) * 1e9))
     params_file = out / 'soak_params.yaml'
     params_file.write_text(yaml.safe_dump(params, sort_keys=False))
+    start_at = os.getpid() % 131
+    candidates = ([args.domain] if args.domain is not None
+                  else [102 + (start_at + k) % 131 for k in range(131)])
+    # The watch joins with the nodes' DDS settings (loopback profile, localhost discovery).
+    os.environ.update({k: v for k, v in node_env(candidates[0]).items()
+                       if k.startswith(('FASTRTPS', 'FASTDDS', 'ROS_AUTOMATIC', 'RMW'))})
+    watch = free_domain(candidates)
+    args.domain = watch.domain_id
     env = node_env(args.domain)
     nodes: dict[str, Node] = {}
     exit_codes: dict[str, int] = {}
@@ -304,6 +388,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 loop_start = now
             if now >= next_sample:
                 load.append(os.getloadavg()[0])
+                watch.sample([name for name, _ in NODES])
                 for node in nodes.values():
                     kib = rss_kib(node.popen.pid)
                     if kib is not None:
@@ -331,6 +416,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             if name in nodes:
                 exit_codes.setdefault(name, interrupt(nodes[name]))
                 nodes[name].log.close()
+        watch.close()
 
     wall_s = (loop_end or time.monotonic()) - (loop_start or started)
     summary: dict[str, Any] = {
@@ -345,7 +431,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         'exit_codes': exit_codes,
         'warmup_s': args.warmup_s,
         'processes': {n: memory_summary(v.rss, args.warmup_s) for n, v in nodes.items()},
+        'max_publishers_per_topic': watch.max_publishers,
+        'foreign_nodes_seen': sorted(watch.foreign_nodes),
     }
+    alone = not watch.foreign_nodes and all(n <= 1 for n in watch.max_publishers.values())
     if error:
         summary['error'] = error[-2000:]
     try:
@@ -357,7 +446,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                for p in summary['processes'].values())
     summary['rss_flat_within_mib'] = args.flat_mib
     summary['rss_flat'] = flat
-    summary['passed'] = bool(not error and flat and summary['bag'].get('complete')
+    summary['alone_in_domain'] = alone
+    summary['passed'] = bool(not error and flat and alone and summary['bag'].get('complete')
                              and all(c == 0 for c in exit_codes.values()))
     summary['out_dir'] = str(out)
     if not args.keep and bag_dir.exists():
