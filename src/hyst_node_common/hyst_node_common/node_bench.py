@@ -244,7 +244,8 @@ def measure_lockstep(n_steps: int, config_path: str | Path | None = None) -> flo
 
 
 # -- real time ---------------------------------------------------------------------------------
-def measure_realtime(duration_s: float, rate_hz: float) -> dict[str, Any]:
+def measure_realtime(duration_s: float, rate_hz: float, priority: int | None = None
+                     ) -> dict[str, Any]:
     """
     Return the period statistics of the controller's real-time loop and of a bare rclpy timer.
 
@@ -254,15 +255,19 @@ def measure_realtime(duration_s: float, rate_hz: float) -> dict[str, Any]:
     ``rt_periods_over_2ms``, ``rt_sched_fifo``, the same with ``rclpy_timer_`` instead of
     ``rt_``, the plant's ``plant_late_periods`` (periods integrated late, to catch up with wall
     time) and ``plant_watchdog_trips_after_start`` (watchdog trips once commands flowed).
+    ``priority`` overrides both nodes' ``realtime_priority`` (0: no SCHED_FIFO, as where it is
+    not permitted).
     """
     env = bench_env()
     period_s = 1.0 / rate_hz
+    prio = [] if priority is None else ['-p', f'realtime_priority:={priority}']
     with tempfile.TemporaryDirectory(prefix='hyst-realtime-') as tmp:
         logs = Path(tmp)
         plant = _start(['-m', 'hyst_sim.plant_node', '--ros-args', '-p', 'mode:=realtime',
-                        '-p', f'control_period_s:={period_s!r}'], env, logs / 'plant')
+                        '-p', f'control_period_s:={period_s!r}', *prio], env, logs / 'plant')
         ctrl = _start(['-m', 'adaptive_ctrl.controller_node', '--ros-args',
-                       '-p', f'control_rate_hz:={float(rate_hz)!r}'], env, logs / 'controller')
+                       '-p', f'control_rate_hz:={float(rate_hz)!r}', *prio], env,
+                      logs / 'controller')
         bare = _start(['-m', 'hyst_node_common.node_bench', '_rclpy_timer', '--rate',
                        str(rate_hz)], env, logs / 'timer')
         try:
@@ -335,6 +340,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument('--config', default=None)
     parser.add_argument('--duration', type=float, default=30.0)
     parser.add_argument('--rate', type=float, default=1000.0)
+    parser.add_argument('--priority', type=int, default=None)
     args = parser.parse_args(argv)
     if args.what == '_ping':
         return _ping_main(args.n, args.executor)
@@ -348,7 +354,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     elif args.what == 'lockstep':
         result = {'lockstep_steps_per_s': measure_lockstep(args.n, args.config)}
     else:
-        result = measure_realtime(args.duration, args.rate)
+        result = measure_realtime(args.duration, args.rate, args.priority)
     print(json.dumps(result))
     return 0
 

@@ -39,6 +39,7 @@ TIMER_ABSTIME = 1
 MCL_CURRENT = 1
 MCL_FUTURE = 2
 EINTR = 4
+PR_SET_TIMERSLACK = 29
 NS_PER_S = 1_000_000_000
 STATS_WINDOW = 120_000
 LONG_PERIOD_MS = 2.0
@@ -209,6 +210,9 @@ class RealtimeLoop:
 
     def _run(self, ready: threading.Event) -> None:
         self.sched_fifo = request_fifo(self._priority, self._logger)
+        # Without SCHED_FIFO the kernel may defer a timed wake-up by the thread's timer slack
+        # (50 us by default); 1 ns asks for the deadline itself.
+        _libc.prctl(PR_SET_TIMERSLACK, 1, 0, 0, 0)
         period = self.period_ns
         ts = _Timespec()
         wakeups = self._wakeups
