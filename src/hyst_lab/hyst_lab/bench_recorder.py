@@ -25,7 +25,7 @@ from hyst_lab.bag import open_bag
 from hyst_node_common.node_bench import bench_env
 from hyst_node_common.topics import CLOCK_TOPIC, COMMAND_TOPIC, CONTROLLER_STATE_TOPIC, STATE_TOPIC
 
-RATES = (8_000, 12_000, 16_000, 20_000, 24_000, 32_000, 48_000)  # aggregate messages/s tried
+RATES = (8_000, 16_000, 24_000, 32_000, 48_000, 64_000, 96_000)  # aggregate msgs/s tried
 TOPICS = (f'{STATE_TOPIC}:sensor_msgs/msg/JointState',
           f'{COMMAND_TOPIC}:std_msgs/msg/Float64MultiArray',
           f'{CONTROLLER_STATE_TOPIC}:std_msgs/msg/Float64MultiArray',
