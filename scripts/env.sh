@@ -18,8 +18,11 @@ export FASTRTPS_DEFAULT_PROFILES_FILE="$_hyst_root/config/fastdds_loopback.xml"
 export FASTDDS_DEFAULT_PROFILES_FILE="$FASTRTPS_DEFAULT_PROFILES_FILE"
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 # A domain of this shell's own (1..100, never the default 0) unless one is already chosen.
+# HYST_DOMAIN_DEFAULTED=1 tells `hyst run` that the domain was picked here, not chosen by the
+# user: it then only starts its search for a free domain there.
 if [ -z "${ROS_DOMAIN_ID:-}" ]; then
     export ROS_DOMAIN_ID=$(($$ % 100 + 1))
+    export HYST_DOMAIN_DEFAULTED=1
 else
     export ROS_DOMAIN_ID
 fi

@@ -1,5 +1,5 @@
 """
-The core modules (the mypy --strict list in pyproject.toml) import without loading ROS.
+The core modules (`[tool.hyst] core_modules` in pyproject.toml) import without loading ROS.
 
 Each module is imported in a fresh interpreter, which must then hold no rclpy and no ROS message
 package in ``sys.modules``. A listed module that does not exist fails the test.
@@ -21,10 +21,10 @@ ROS_MODULES = ('rclpy', 'std_msgs', 'sensor_msgs', 'rosgraph_msgs')
 
 
 def _core_files() -> list[str]:
-    """Return the core module files configured as ``[tool.mypy] files`` in pyproject.toml."""
+    """Return the core module files listed as ``[tool.hyst] core_modules`` in pyproject.toml."""
     with open(REPO_ROOT / 'pyproject.toml', 'rb') as f:
-        files = tomllib.load(f)['tool']['mypy']['files']
-    assert files, 'pyproject.toml lists no core modules under [tool.mypy] files'
+        files = tomllib.load(f)['tool']['hyst']['core_modules']
+    assert files, 'pyproject.toml lists no core modules under [tool.hyst] core_modules'
     return list(files)
 
 

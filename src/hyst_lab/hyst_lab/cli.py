@@ -367,6 +367,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     par = sub.add_parser('params', help="print the nodes' parameter tables (markdown)")
     par.set_defaults(func=cmd_params)
+
+    from hyst_lab.cli_batch import register as register_batch
+    from hyst_lab.cli_bench import register as register_bench
+    register_batch(sub)
+    register_bench(sub)
     return parser
 
 

@@ -186,7 +186,7 @@ def open_monitor(domain_id: int | None = None) -> RunMonitor:
                 f'ROS domain {given} already has {", ".join(busy)} of another run; stop it or '
                 'choose another domain (--domain N, or unset ROS_DOMAIN_ID to pick a free one)')
         return monitor
-    tried = []
+    tried: list[int] = []
     for domain in [d for d in DOMAIN_IDS if d >= first] + [d for d in DOMAIN_IDS if d < first]:
         if len(tried) == FREE_DOMAIN_TRIES:
             break

@@ -821,7 +821,7 @@ def progress_bar(total: int, desc: str, enabled: bool = True) -> Iterator[Progre
         return
     import sys
 
-    from tqdm import tqdm  # type: ignore[import-untyped]
+    from tqdm import tqdm
 
     bar = tqdm(total=total, desc=desc, unit='run', file=sys.stderr, dynamic_ncols=True,
                mininterval=0.5)
