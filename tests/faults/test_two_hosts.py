@@ -485,16 +485,26 @@ def lost_across_link(name: str, local_pub: np.ndarray, local: Sequence[Any],
     return local_pub[lost]
 
 
-def assert_lockstep_complete(bag: BagData, steps: int, dt_ns: int) -> None:
-    """Assert stamps 0, dt, ..., steps dt exactly once each (states, clock, controller)."""
+def assert_lockstep_complete(bag: BagData, steps: int, dt_ns: int,
+                             recorder_log: Sequence[LogLine] = ()) -> None:
+    """
+    Assert stamps 0, dt, ..., steps dt exactly once each (states, clock, controller).
+
+    A failure names the missing and doubled stamps, and quotes the recorder's count of
+    publisher sequence gaps (messages dropped before the recorder took them), which tells a
+    recorder that fell behind from a loop that skipped a step.
+    """
     expected = np.arange(steps + 1, dtype=np.int64) * dt_ns
-    stamps = bag.state_stamp
-    diffs = np.diff(stamps)
-    assert np.array_equal(stamps, expected), (
-        f'joint_states stamps are not 0..{steps} x dt: {len(stamps)} messages, '
-        f'{int(np.sum(diffs == 0))} doubled, {int(np.sum(diffs > dt_ns))} gaps')
-    assert np.array_equal(bag.clock, expected), (
-        f'/clock is not 0..{steps} x dt ({len(bag.clock)} messages)')
+    gaps = [ln.message for ln in recorder_log if 'sequence gap' in ln.message]
+    for name, stamps in (('joint_states', bag.state_stamp), ('/clock', bag.clock)):
+        if np.array_equal(stamps, expected):
+            continue
+        uniq, counts = np.unique(stamps, return_counts=True)
+        missing = np.setdiff1d(expected, uniq)
+        raise AssertionError(
+            f'{name} stamps are not 0..{steps} x dt: {len(stamps)} messages, '
+            f'{len(missing)} missing (first at {missing[:5] / 1e9} s), '
+            f'{int(np.sum(counts - 1))} doubled; recorder: {gaps or "no sequence gaps"}')
     t_ctrl = bag.ctrl_field('time_s')
     n = len(t_ctrl)
     assert n >= steps, f'{n} controller_state messages for {steps} steps'
@@ -740,7 +750,7 @@ def test_lockstep_link_cut(pair: VethPair, tmp_path: Path, ros_domain_id: int) -
                   timeout_s=120.0)
     t, a = res.times, res.bag_a
     dt_ns = ns(float(res.params['/plant']['ros__parameters']['control_period_s']))
-    assert_lockstep_complete(a, LS_STEPS, dt_ns)
+    assert_lockstep_complete(a, LS_STEPS, dt_ns, res.logs['recorder_a'])
 
     # The loop stood still while the link was down (the plant's send times) ...
     down = in_window(a.state_pub, t.cut + SLACK_S, t.restore_begin)
@@ -776,7 +786,7 @@ def test_lockstep_netem_delivers_everything(pair: VethPair, tmp_path: Path,
         'lockstep', NETEM_LS_STEPS, None, None, timeout_s=180.0)
     dt_ns = ns(float(clean.params['/plant']['ros__parameters']['control_period_s']))
     for res in (clean, lossy):
-        assert_lockstep_complete(res.bag_a, NETEM_LS_STEPS, dt_ns)
+        assert_lockstep_complete(res.bag_a, NETEM_LS_STEPS, dt_ns, res.logs['recorder_a'])
     v_clean = clean.bag_a.cmd_values[:NETEM_LS_STEPS]
     v_lossy = lossy.bag_a.cmd_values[:NETEM_LS_STEPS]
     assert np.array_equal(v_clean, v_lossy), (
