@@ -59,11 +59,19 @@ MIB = 1024.0
 STOP_TIMEOUT_S = 30.0
 
 
-def soak_params(steps: int, bag_dir: Path, progress_s: float) -> dict[str, Any]:
-    """Return config/paper.yaml with the soak's overrides and a /recorder section."""
+def soak_params(steps: int, bag_dir: Path, progress_s: float, qos_depth: int | None = None
+                ) -> dict[str, Any]:
+    """
+    Return config/paper.yaml with the soak's overrides and a /recorder section.
+
+    ``qos_depth``: history depth of every node's publishers and subscriptions (default: the
+    file's, at least 1000 for the recorder, as ``hyst run``).
+    """
     params: dict[str, Any] = yaml.safe_load(DEFAULT_PARAMS.read_text())
     plant = params['/plant']['ros__parameters']
     ctrl = params['/controller']['ros__parameters']
+    if qos_depth is not None:
+        plant['qos_depth'] = ctrl['qos_depth'] = qos_depth
     # /joint_states: controller + recorder; /clock: the recorder's time source and its
     # recording subscription (the controller takes sim time from the state stamps).
     plant.update(mode='lockstep', stop_after_steps=steps, wait_for_subscribers=2,
@@ -72,7 +80,7 @@ def soak_params(steps: int, bag_dir: Path, progress_s: float) -> dict[str, Any]:
     params['/recorder'] = {'ros__parameters': {
         'output_dir': str(bag_dir),
         'topics': [f'{name}:{kind}' for name, kind in TOPICS.items()],
-        'qos_depth': max(1000, int(plant.get('qos_depth', 1000))),
+        'qos_depth': qos_depth or max(1000, int(plant.get('qos_depth', 1000))),
         'use_sim_time': True,
     }}
     return params
@@ -344,6 +352,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                              'start, with no other node in it)')
     parser.add_argument('--out', type=Path, default=None,
                         help='directory for bag, logs and parameters (default: a temp dir)')
+    parser.add_argument('--qos-depth', type=int, default=None,
+                        help='history depth of all nodes (default: config/paper.yaml)')
     parser.add_argument('--keep', action='store_true', help='keep the bag afterwards')
     parser.add_argument('--json-out', type=Path, default=None, help='also write the JSON here')
     args = parser.parse_args(argv)
@@ -351,7 +361,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     out = args.out or Path(tempfile.mkdtemp(prefix='hyst-soak-'))
     out.mkdir(parents=True, exist_ok=True)
     bag_dir = out / 'bag'
-    params = soak_params(args.steps, bag_dir, progress_s=10.0)
+    params = soak_params(args.steps, bag_dir, progress_s=10.0, qos_depth=args.qos_depth)
     dt_ns = int(round(float(params['/plant']['ros__parameters']['control_period_s']) * 1e9))
     params_file = out / 'soak_params.yaml'
     params_file.write_text(yaml.safe_dump(params, sort_keys=False))
@@ -424,6 +434,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         'sim_s': args.steps * dt_ns / 1e9,
         'wall_s': round(wall_s, 1),
         'steps_per_s': round(args.steps / wall_s, 1) if wall_s > 0 else None,
+        'qos_depth': int(params['/plant']['ros__parameters']['qos_depth']),
         'domain_id': args.domain,
         'cpu_count': os.cpu_count(),
         'load_avg_1min_mean': round(float(np.mean(load)), 2) if load else None,
