@@ -271,3 +271,31 @@ def test_replace_revalidates_and_live_params() -> None:
     )
     # to_params/from_params round trip.
     assert ControllerConfig.from_params(cfg.to_params()) == cfg
+
+
+def _write(tmp_path: Path, text: str) -> Path:
+    path = tmp_path / 'params.yaml'
+    path.write_text(text, encoding='utf-8')
+    return path
+
+
+def test_wildcard_section_reaches_every_node_that_declares_it(tmp_path: Path) -> None:
+    path = _write(tmp_path, (
+        '/**:\n  ros__parameters:\n    use_sim_time: true\n    qos_depth: 500\n'
+        '/controller:\n  ros__parameters:\n    qos_depth: 600\n    gains_k: [5.0, 5.0]\n'))
+    cfg = load_run_config(path)
+    assert cfg.plant.qos_depth == 500
+    assert cfg.controller.qos_depth == 600  # the node's own section wins
+    assert cfg.controller.gains_k == (5.0, 5.0)
+
+
+def test_wildcard_section_alone_and_without_slash(tmp_path: Path) -> None:
+    cfg = load_run_config(_write(tmp_path, '"**":\n  ros__parameters:\n    joint_name: j7\n'))
+    assert cfg.plant.joint_name == 'j7' and cfg.controller.joint_name == 'j7'
+    assert load_param_file(tmp_path / 'params.yaml') == {'/**': {'joint_name': 'j7'}}
+
+
+def test_wildcard_parameter_no_node_declares_is_an_error(tmp_path: Path) -> None:
+    path = _write(tmp_path, '/**:\n  ros__parameters:\n    bogus_gain: 1.0\n')
+    with pytest.raises(ConfigError, match=r'/\*\*\.bogus_gain is declared by no node'):
+        load_run_config(path)

@@ -12,10 +12,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from adaptive_ctrl.config import ControllerConfig
-from hyst_node_common.param_file import default_param_file, load_param_file
+from adaptive_ctrl.config import CONTROLLER_PARAMS, ControllerConfig
+from hyst_node_common.param_file import default_param_file, load_param_file, WILDCARD
 from hyst_node_common.paramspec import ConfigError, ParamSpec, validate_params
-from hyst_sim.config import PlantConfig
+from hyst_sim.config import PLANT_PARAMS, PlantConfig
 
 EXPERIMENT_SECTION = '/experiment'
 KNOWN_SECTIONS = ('/plant', '/controller', EXPERIMENT_SECTION)
@@ -132,9 +132,33 @@ def run_config_from_sections(sections: Mapping[str, Mapping[str, Any]], source: 
 def load_run_config(path: Path | None = None) -> RunConfig:
     """Return the run config of ``path`` over the defaults (defaults alone if None)."""
     default_path = default_param_file()
-    sections: dict[str, dict[str, Any]] = {
-        k: dict(v) for k, v in load_param_file(default_path).items()}
-    if path is not None:
-        for key, values in load_param_file(Path(path)).items():
-            sections.setdefault(key, {}).update(values)
+    sections: dict[str, dict[str, Any]] = {}
+    for file in [default_path] + ([Path(path)] if path is not None else []):
+        _merge_file(sections, load_param_file(file), str(file))
     return run_config_from_sections(sections, str(path or default_path))
+
+
+def _merge_file(sections: dict[str, dict[str, Any]],
+                loaded: Mapping[str, Mapping[str, Any]], source: str) -> None:
+    """
+    Update ``sections`` with one parameter file's sections, its ``/**`` section first.
+
+    A ``/**`` value goes to each node that declares that parameter (as ROS 2 gives it to every
+    node); one that no node declares is an error. ``use_sim_time`` (ROS's own, set by the run
+    mode) is left to the nodes wherever it appears.
+    """
+    wildcard = dict(loaded.get(WILDCARD, {}))
+    wildcard.pop('use_sim_time', None)
+    declared = {'/plant': {s.name for s in PLANT_PARAMS},
+                '/controller': {s.name for s in CONTROLLER_PARAMS}}
+    unused = sorted(k for k in wildcard if not any(k in names for names in declared.values()))
+    if unused:
+        raise ConfigError(f'{source}: {WILDCARD}.{unused[0]} is declared by no node '
+                          f'(plant, controller)')
+    for node, names in declared.items():
+        sections.setdefault(node, {}).update(
+            {k: v for k, v in wildcard.items() if k in names})
+    for key, values in loaded.items():
+        if key != WILDCARD:
+            sections.setdefault(key, {}).update(
+                {k: v for k, v in values.items() if k != 'use_sim_time'})

@@ -18,14 +18,18 @@ from hyst_node_common.paramspec import ConfigError
 
 DEFAULT_FILE_NAME = 'paper.yaml'
 PACKAGE = 'hyst_node_common'
+WILDCARD = '/**'
 
 
 def load_param_file(path: Path) -> dict[str, dict[str, Any]]:
     """
     Return ``{'/node': {param: value}}`` from a ROS 2 parameter file.
 
-    Node keys are normalised to a leading slash. :raises ConfigError: naming the file and
-    the problem (unreadable, not a mapping, no ``ros__parameters``).
+    Node keys are normalised to a leading slash. A wildcard section ``/**`` (or ``**``), which
+    ROS 2 applies to every node, is kept under :data:`WILDCARD` and also folded into each
+    named section of the file, beneath that section's own values (as rcl applies them to a
+    node named in the file). :raises ConfigError: naming the file and the problem
+    (unreadable, not a mapping, no ``ros__parameters``).
     """
     try:
         text = Path(path).read_text(encoding='utf-8')
@@ -46,6 +50,11 @@ def load_param_file(path: Path) -> dict[str, dict[str, Any]]:
         if not isinstance(params, dict):
             raise ConfigError(f'parameter file {path}: {key}.ros__parameters is not a mapping')
         out[key] = dict(params)
+    wildcard = out.get(WILDCARD)
+    if wildcard:
+        for key in out:
+            if key != WILDCARD:
+                out[key] = {**wildcard, **out[key]}
     return out
 
 
