@@ -86,6 +86,15 @@ def soak_params(steps: int, bag_dir: Path, progress_s: float, qos_depth: int | N
     return params
 
 
+def control_period_s(params: dict[str, Any]) -> float:
+    """Return the control period of a parameter file (the plant's, or the shared ``/**``)."""
+    for section in ('/plant', '/**'):
+        value = params.get(section, {}).get('ros__parameters', {}).get('control_period_s')
+        if value is not None:
+            return float(value)
+    raise KeyError('control_period_s is in neither /plant nor /**')
+
+
 def node_env(domain_id: int) -> dict[str, str]:
     """Return the nodes' environment: DDS on loopback, the soak's domain, the source tree."""
     env = dict(os.environ)
@@ -362,7 +371,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     bag_dir = out / 'bag'
     params = soak_params(args.steps, bag_dir, progress_s=10.0, qos_depth=args.qos_depth)
-    dt_ns = int(round(float(params['/plant']['ros__parameters']['control_period_s']) * 1e9))
+    dt_ns = int(round(control_period_s(params) * 1e9))
     params_file = out / 'soak_params.yaml'
     params_file.write_text(yaml.safe_dump(params, sort_keys=False))
     start_at = os.getpid() % 131

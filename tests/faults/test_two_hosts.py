@@ -299,6 +299,32 @@ class RunResult:
     params: dict[str, Any]
 
 
+SECTIONS_WITH_PERIOD = ('/**', '/plant', '/controller')
+
+
+def control_period_s(params: dict[str, Any]) -> float:
+    """Return the control period of a parameter file (the plant's, or the shared one)."""
+    for section in ('/plant', '/**'):
+        value = params.get(section, {}).get('ros__parameters', {}).get('control_period_s')
+        if value is not None:
+            return float(value)
+    raise KeyError('control_period_s is in neither /plant nor /**')
+
+
+def set_control_period(params: dict[str, Any], period_s: float) -> None:
+    """Set the control period wherever the file defines it (as a period or as a rate)."""
+    placed = False
+    for section in SECTIONS_WITH_PERIOD:
+        values = params.get(section, {}).get('ros__parameters', {})
+        if 'control_period_s' in values:
+            values['control_period_s'] = period_s
+            placed = True
+        if 'control_rate_hz' in values:
+            values['control_rate_hz'] = 1.0 / period_s
+    if not placed:
+        params['/plant']['ros__parameters']['control_period_s'] = period_s
+
+
 def run_params(mode: str, steps: int, rate_hz: float | None, realtime_b_recorder: bool
                ) -> dict[str, Any]:
     """Return config/paper.yaml with the overrides of one run (and no recorder section)."""
@@ -308,8 +334,7 @@ def run_params(mode: str, steps: int, rate_hz: float | None, realtime_b_recorder
     realtime = mode == 'realtime'
     recorders = 2 if realtime_b_recorder else 1
     if rate_hz is not None:
-        plant['control_period_s'] = 1.0 / rate_hz
-        ctrl['control_rate_hz'] = rate_hz
+        set_control_period(params, 1.0 / rate_hz)
     # Lockstep: state subscribers = controller + recorder; /clock: the recorder records it.
     # Real time: the plant starts when controller and recorders subscribe; the controller
     # when the plant and the recorders subscribe to its commands and the recorders to its state.
@@ -513,18 +538,19 @@ def assert_lockstep_complete(bag: BagData, steps: int, dt_ns: int,
     assert len(bag.cmd) >= steps, f'{len(bag.cmd)} commands for {steps} steps'
 
 
-def offline_commands(params: dict[str, Any], steps: int) -> np.ndarray:
+def offline_commands(params: dict[str, Any], steps: int, tmp: Path) -> np.ndarray:
     """Return the offline closed loop's commands v for the run's parameters (no ROS)."""
-    from hyst_lab.params import run_config_from_sections
+    from hyst_lab.params import load_run_config
     from hyst_lab.simulate import simulate
 
-    sections = {k: dict(v['ros__parameters']) for k, v in params.items()
-                if k in ('/plant', '/controller', '/experiment')}
-    for section in sections.values():
-        section.pop('use_sim_time', None)  # a ROS parameter of the node, not of the config
-    cfg = run_config_from_sections(sections, 'two-host run')
-    dt_s = cfg.plant.control_period_ns / 1e9
-    ref = simulate(cfg, t_end_s=steps * dt_s)
+    config = {k: v for k, v in json.loads(json.dumps(params)).items()
+              if k in ('/**', '/plant', '/controller', '/experiment')}
+    for section in config.values():
+        section['ros__parameters'].pop('use_sim_time', None)  # the node's, not the config's
+    path = tmp / 'offline_params.yaml'
+    path.write_text(yaml.safe_dump(config, sort_keys=False))
+    cfg = load_run_config(path)  # the project's own reading of the file (sections, defaults)
+    ref = simulate(cfg, t_end_s=steps * control_period_s(params))
     assert ref.completed and len(ref.v) == steps, ref.note
     return np.asarray(ref.v)
 
@@ -749,7 +775,7 @@ def test_lockstep_link_cut(pair: VethPair, tmp_path: Path, ros_domain_id: int) -
     res = run.run('lockstep', LS_STEPS, None, TwoHostRun.at_sim_time(LS_CUT_AT_SIM_S),
                   timeout_s=120.0)
     t, a = res.times, res.bag_a
-    dt_ns = ns(float(res.params['/plant']['ros__parameters']['control_period_s']))
+    dt_ns = ns(control_period_s(res.params))
     assert_lockstep_complete(a, LS_STEPS, dt_ns, res.logs['recorder_a'])
 
     # The loop stood still while the link was down (the plant's send times) ...
@@ -762,7 +788,7 @@ def test_lockstep_link_cut(pair: VethPair, tmp_path: Path, ros_domain_id: int) -
     assert gap_s >= CUT_S - SLACK_S, f'largest pause {gap_s:.2f} s for a {CUT_S} s cut'
     # ... and then took every remaining step exactly once, with the offline loop's commands.
     v = a.cmd_values[:LS_STEPS]
-    v_ref = offline_commands(res.params, LS_STEPS)
+    v_ref = offline_commands(res.params, LS_STEPS, tmp_path)
     max_diff = float(np.max(np.abs(v - v_ref)))
     assert max_diff <= TOL, f'commands differ from the offline closed loop by {max_diff}'
     resumed_at = a.state_pub[a.state_pub > ns(t.restore_begin)][0] / 1e9
@@ -784,7 +810,7 @@ def test_lockstep_netem_delivers_everything(pair: VethPair, tmp_path: Path,
     pair.set_netem(NETEM_LOSS_PERCENT, NETEM_DELAY_MS)
     lossy = TwoHostRun(pair, tmp_path, ros_domain_id, 'lockstep_netem').run(
         'lockstep', NETEM_LS_STEPS, None, None, timeout_s=180.0)
-    dt_ns = ns(float(clean.params['/plant']['ros__parameters']['control_period_s']))
+    dt_ns = ns(control_period_s(clean.params))
     for res in (clean, lossy):
         assert_lockstep_complete(res.bag_a, NETEM_LS_STEPS, dt_ns, res.logs['recorder_a'])
     v_clean = clean.bag_a.cmd_values[:NETEM_LS_STEPS]
@@ -792,7 +818,7 @@ def test_lockstep_netem_delivers_everything(pair: VethPair, tmp_path: Path,
     assert np.array_equal(v_clean, v_lossy), (
         f'commands with {pair.netem} differ from the undisturbed run')
     assert np.array_equal(clean.bag_a.state, lossy.bag_a.state)
-    v_ref = offline_commands(clean.params, NETEM_LS_STEPS)
+    v_ref = offline_commands(clean.params, NETEM_LS_STEPS, tmp_path)
     assert float(np.max(np.abs(v_clean - v_ref))) <= TOL
     walls = [float(r.bag_a.state_pub[-1] - r.bag_a.state_pub[0]) / 1e9 for r in (clean, lossy)]
     print(json.dumps({'netem': pair.netem, 'steps': NETEM_LS_STEPS,
