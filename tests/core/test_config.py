@@ -10,7 +10,7 @@ import yaml
 
 from adaptive_ctrl.config import CONTROLLER_PARAMS, ControllerConfig, LIVE_PARAMS
 from hyst_lab.params import load_run_config
-from hyst_node_common.param_file import default_param_file, load_param_file
+from hyst_node_common.param_file import default_param_file, load_param_file, node_section
 from hyst_node_common.paramspec import ConfigError
 from hyst_sim.config import PLANT_PARAMS
 from hyst_sim.plants import SingleLinkArm
@@ -113,12 +113,12 @@ def error_of(tmp_path: Path, sections: dict) -> str:
         ),
         # control rate mismatch between /plant and /controller
         (
-            {'/controller': {'control_rate_hz': 500.0}},
-            ['/controller.control_rate_hz = 500.0', '/plant.control_period_s = 0.001'],
+            {'/controller': {'control_period_s': 0.002}},
+            ['/controller.control_period_s = 0.002', '/plant.control_period_s = 0.001'],
         ),
         (
             {'/plant': {'control_period_s': 0.002}},
-            ['control_rate_hz = 1000.0', 'control_period_s = 0.002'],
+            ['/controller.control_period_s = 0.001', '/plant.control_period_s = 0.002'],
         ),
         # other cross checks
         (
@@ -142,8 +142,8 @@ def error_of(tmp_path: Path, sections: dict) -> str:
         ({'/plant': {'command_limit': 0.0}}, ['/plant.command_limit = 0.0', '(0.0, 1000000.0]']),
         ({'/controller': {'realtime_priority': 100}}, ['/controller.realtime_priority = 100']),
         (
-            {'/controller': {'control_rate_hz': 50.0}, '/plant': {'control_period_s': 0.02}},
-            ['/controller.control_rate_hz = 50.0', 'too slow', '100 Hz'],
+            {'/controller': {'control_period_s': 0.02}, '/plant': {'control_period_s': 0.02}},
+            ['/controller.control_period_s = 0.02', 'too long', '0.01 s'],
         ),
     ],
 )
@@ -198,10 +198,13 @@ def test_default_param_file_is_config_paper_yaml() -> None:
         or path.read_bytes() == (REPO / 'config' / 'paper.yaml').read_bytes()
     )
     sections = load_param_file(path)
-    assert set(sections) == {'/plant', '/controller', '/experiment'}
+    assert set(sections) == {'/**', '/plant', '/controller', '/experiment'}
+    # One control period, given to both nodes by the wildcard section.
+    assert sections['/**'] == {'control_period_s': 0.001}
     # The file holds every schema parameter (it is the single source of defaults).
-    assert set(sections['/plant']) == {s.name for s in PLANT_PARAMS}
-    assert set(sections['/controller']) == {s.name for s in CONTROLLER_PARAMS}
+    assert set(node_section(sections, '/plant')) == {s.name for s in PLANT_PARAMS}
+    assert set(node_section(sections, '/controller')) == {s.name for s in CONTROLLER_PARAMS}
+    assert 'control_period_s' not in sections['/plant'] | sections['/controller']
 
 
 def test_paper_defaults_match_spec_table() -> None:
@@ -235,7 +238,8 @@ def test_paper_defaults_match_spec_table() -> None:
         5,
         1.0,
     )
-    assert c.control_rate_hz == 1000.0 and p.control_period_s == 0.001
+    assert c.control_period_s == 0.001 and p.control_period_s == 0.001
+    assert c.control_rate_hz == 1000.0
     assert c.control_period_ns == p.control_period_ns == 1_000_000
     assert p.physics_substeps == 10
     assert (p.hysteresis_u0, p.hysteresis_v0) == (0.0, 0.0)
@@ -265,7 +269,7 @@ def test_replace_revalidates_and_live_params() -> None:
             'hysteresis_gamma',
             'cross_term_sign',
             'method',
-            'control_rate_hz',
+            'control_period_s',
         }
         & LIVE_PARAMS
     )
@@ -299,3 +303,13 @@ def test_wildcard_parameter_no_node_declares_is_an_error(tmp_path: Path) -> None
     path = _write(tmp_path, '/**:\n  ros__parameters:\n    bogus_gain: 1.0\n')
     with pytest.raises(ConfigError, match=r'/\*\*\.bogus_gain is declared by no node'):
         load_run_config(path)
+
+
+def test_recorded_control_rate_becomes_the_one_control_period() -> None:
+    from hyst_node_common.run_record import upgraded
+
+    assert upgraded('/controller', {'control_rate_hz': 1000.0, 'gains_k': [1.0]}) == {
+        'control_period_s': 0.001, 'gains_k': [1.0]}
+    assert upgraded('/plant', {'control_rate_hz': 5.0}) == {'control_rate_hz': 5.0}
+    # A bad recorded value stays for validation to name.
+    assert upgraded('/controller', {'control_rate_hz': -1.0}) == {'control_rate_hz': -1.0}

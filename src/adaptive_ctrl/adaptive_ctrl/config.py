@@ -68,7 +68,8 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
        maximum=1e6, read_only=False),
     _P('reference_step_rise_s', 'double', 'step cosine-ramp duration [s] (kind step)',
        minimum=0.0, exclusive_minimum=True, maximum=1e3, read_only=False),
-    _P('control_rate_hz', 'double', 'control loop rate [Hz]', minimum=1.0, maximum=1e5),
+    _P('control_period_s', 'double', "control period [s]: the same value as the plant's "
+       '(config/paper.yaml gives it to both in its /** section)', minimum=1e-5, maximum=1.0),
     _P('output_limit', 'double', 'symmetric limit on the command v; 0 disables it',
        minimum=0.0, maximum=1e6),
     _P('joint_name', 'string', 'name of the controlled joint in /joint_states'),
@@ -134,7 +135,7 @@ class ControllerConfig:
     reference_step_height_rad: float
     reference_step_start_s: float
     reference_step_rise_s: float
-    control_rate_hz: float
+    control_period_s: float
     output_limit: float
     joint_name: str
     state_timeout_s: float
@@ -199,9 +200,9 @@ class ControllerConfig:
         if stiff * dt > 0.5:
             raise ConfigError(
                 f'controller states are integrated once per period (forward Euler): '
-                f'{section}.control_rate_hz = {self.control_rate_hz!r} is too slow for '
-                f'filter_omega_n_rad_s / gains_k / dsc_filter_time_constant_s (need rate >= '
-                f'{2.0 * stiff:.6g} Hz)')
+                f'{section}.control_period_s = {self.control_period_s!r} is too long for '
+                f'filter_omega_n_rad_s / gains_k / dsc_filter_time_constant_s (need period <= '
+                f'{0.5 / stiff:.6g} s)')
         if abs(self.safe_command) > self.command_limit:
             raise ConfigError(
                 f'parameters {section}.safe_command = {self.safe_command!r} and '
@@ -223,14 +224,14 @@ class ControllerConfig:
         return len(self.gains_k)
 
     @property
-    def control_period_s(self) -> float:
-        """Return the nominal control period [s]."""
-        return 1.0 / self.control_rate_hz
+    def control_rate_hz(self) -> float:
+        """Return the control rate 1 / control_period_s [Hz]."""
+        return 1.0 / self.control_period_s
 
     @property
     def control_period_ns(self) -> int:
         """Return the control period in integer nanoseconds (ROS time resolution)."""
-        return int(round(1e9 / self.control_rate_hz))
+        return int(round(self.control_period_s * 1e9))
 
     @property
     def cross_sign(self) -> float:

@@ -21,8 +21,7 @@ import numpy as np
 
 from hyst_lab.bag import BagError, open_bag
 from hyst_lab.metrics import compute_metrics, RunData
-from hyst_lab.params import load_run_config, run_config_from_sections, RunConfig
-from hyst_node_common.param_file import default_param_file, load_param_file
+from hyst_lab.params import default_sections, load_run_config, run_config_from_sections, RunConfig
 from hyst_node_common.paramspec import ConfigError
 from hyst_node_common.run_record import RECORD_NAME, RunRecord
 from hyst_node_common.topics import CONTROLLER_STATE_TOPIC, STATE_TOPIC
@@ -65,7 +64,7 @@ def read_bag_run(path: Path, joint: str | None = None,
     record = _record(path, bag.custom_data, bag.mcap_metadata)
     cfg = fallback_config
     if record is not None:  # parameters added since the bag was recorded: today's defaults
-        sections = load_param_file(default_param_file())
+        sections = default_sections()
         for key, recorded in record.params.items():
             sections.setdefault(key, {}).update(recorded)
         cfg = run_config_from_sections(sections, str(path))

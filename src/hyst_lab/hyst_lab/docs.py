@@ -10,7 +10,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from adaptive_ctrl.config import CONTROLLER_PARAMS
-from hyst_node_common.param_file import default_param_file, load_param_file
+from hyst_node_common.param_file import default_param_file, load_param_file, node_section
 from hyst_node_common.paramspec import ParamSpec
 from hyst_sim.config import PLANT_PARAMS
 
@@ -25,7 +25,7 @@ def _fmt(value: Any) -> str:
 
 def params_table(specs: Sequence[ParamSpec], section: str) -> str:
     """Return a markdown table: name, default, allowed, live, description."""
-    defaults = load_param_file(default_param_file()).get(section, {})
+    defaults = node_section(load_param_file(default_param_file()), section)
     lines = ['| parameter | default | allowed | live | description |',
              '| --- | --- | --- | --- | --- |']
     for s in specs:

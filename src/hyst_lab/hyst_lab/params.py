@@ -120,7 +120,7 @@ def run_config_from_sections(sections: Mapping[str, Mapping[str, Any]], source: 
             f'{plant.model!r} has {n_plant} states')
     if ctrl.control_period_ns != plant.control_period_ns:
         raise ConfigError(
-            f'{source}: /controller.control_rate_hz = {ctrl.control_rate_hz!r} does not match '
+            f'{source}: /controller.control_period_s = {ctrl.control_period_s!r} does not match '
             f'/plant.control_period_s = {plant.control_period_s!r}')
     if ctrl.joint_name != plant.joint_name:
         raise ConfigError(
@@ -129,13 +129,20 @@ def run_config_from_sections(sections: Mapping[str, Mapping[str, Any]], source: 
     return RunConfig(plant, ctrl, exp, source)
 
 
+def default_sections() -> dict[str, dict[str, Any]]:
+    """Return the sections of the packaged defaults, its ``/**`` section given to the nodes."""
+    sections: dict[str, dict[str, Any]] = {}
+    path = default_param_file()
+    _merge_file(sections, load_param_file(path), str(path))
+    return sections
+
+
 def load_run_config(path: Path | None = None) -> RunConfig:
     """Return the run config of ``path`` over the defaults (defaults alone if None)."""
-    default_path = default_param_file()
-    sections: dict[str, dict[str, Any]] = {}
-    for file in [default_path] + ([Path(path)] if path is not None else []):
-        _merge_file(sections, load_param_file(file), str(file))
-    return run_config_from_sections(sections, str(path or default_path))
+    sections = default_sections()
+    if path is not None:
+        _merge_file(sections, load_param_file(Path(path)), str(path))
+    return run_config_from_sections(sections, str(path or default_param_file()))
 
 
 def _merge_file(sections: dict[str, dict[str, Any]],

@@ -249,7 +249,7 @@ def measure_realtime(duration_s: float, rate_hz: float, priority: int | None = N
     """
     Return the period statistics of the controller's real-time loop and of a bare rclpy timer.
 
-    Plant and controller run in real time (``control_rate_hz`` = ``rate_hz``, plant period
+    Plant and controller run in real time (``control_period_s`` = 1/``rate_hz`` for both
     1/``rate_hz``) for ``duration_s``, a bare rclpy timer process at ``rate_hz`` beside them.
     Keys: ``rt_period_error_p50_ms``, ``rt_period_error_p99_ms``, ``rt_period_error_max_ms``,
     ``rt_periods_over_2ms``, ``rt_sched_fifo``, the same with ``rclpy_timer_`` instead of
@@ -266,7 +266,7 @@ def measure_realtime(duration_s: float, rate_hz: float, priority: int | None = N
         plant = _start(['-m', 'hyst_sim.plant_node', '--ros-args', '-p', 'mode:=realtime',
                         '-p', f'control_period_s:={period_s!r}', *prio], env, logs / 'plant')
         ctrl = _start(['-m', 'adaptive_ctrl.controller_node', '--ros-args',
-                       '-p', f'control_rate_hz:={float(rate_hz)!r}', *prio], env,
+                       '-p', f'control_period_s:={period_s!r}', *prio], env,
                       logs / 'controller')
         bare = _start(['-m', 'hyst_node_common.node_bench', '_rclpy_timer', '--rate',
                        str(rate_hz)], env, logs / 'timer')

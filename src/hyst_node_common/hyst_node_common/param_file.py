@@ -25,11 +25,10 @@ def load_param_file(path: Path) -> dict[str, dict[str, Any]]:
     """
     Return ``{'/node': {param: value}}`` from a ROS 2 parameter file.
 
-    Node keys are normalised to a leading slash. A wildcard section ``/**`` (or ``**``), which
-    ROS 2 applies to every node, is kept under :data:`WILDCARD` and also folded into each
-    named section of the file, beneath that section's own values (as rcl applies them to a
-    node named in the file). :raises ConfigError: naming the file and the problem
-    (unreadable, not a mapping, no ``ros__parameters``).
+    Node keys are normalised to a leading slash; a wildcard section ``/**`` (or ``**``), which
+    ROS 2 applies to every node, is returned under :data:`WILDCARD` (see :func:`node_section`).
+    :raises ConfigError: naming the file and the problem (unreadable, not a mapping, no
+    ``ros__parameters``).
     """
     try:
         text = Path(path).read_text(encoding='utf-8')
@@ -50,12 +49,17 @@ def load_param_file(path: Path) -> dict[str, dict[str, Any]]:
         if not isinstance(params, dict):
             raise ConfigError(f'parameter file {path}: {key}.ros__parameters is not a mapping')
         out[key] = dict(params)
-    wildcard = out.get(WILDCARD)
-    if wildcard:
-        for key in out:
-            if key != WILDCARD:
-                out[key] = {**wildcard, **out[key]}
     return out
+
+
+def node_section(sections: dict[str, dict[str, Any]], node: str) -> dict[str, Any]:
+    """
+    Return the parameters a node named ``node`` gets from one file's ``sections``.
+
+    That is the wildcard section's values beneath the node's own section's, as rcl applies
+    them.
+    """
+    return {**sections.get(WILDCARD, {}), **sections.get(node, {})}
 
 
 def default_param_file() -> Path:

@@ -21,7 +21,7 @@ from rclpy.exceptions import (
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from hyst_node_common.param_file import default_param_file, load_param_file, WILDCARD
+from hyst_node_common.param_file import default_param_file, load_param_file, node_section
 from hyst_node_common.paramspec import ConfigError, ParamSpec
 
 _TYPES = {
@@ -50,8 +50,7 @@ def descriptor(spec: ParamSpec) -> ParameterDescriptor:
 
 def packaged_defaults(section: str) -> dict[str, Any]:
     """Return the default values of ``section`` (with its ``/**`` ones) from ``paper.yaml``."""
-    sections = load_param_file(default_param_file())
-    return sections.get(section, sections.get(WILDCARD, {}))
+    return node_section(load_param_file(default_param_file()), section)
 
 
 def declare_and_read(node: Node, specs: Sequence[ParamSpec], section: str,

@@ -38,6 +38,25 @@ MODES: Final = ('lockstep', 'realtime', 'unknown')
 ROS_PARAMETERS: Final = frozenset({'use_sim_time', 'start_type_description_service'})
 
 
+def upgraded(section: str, params: Mapping[str, Any]) -> dict[str, Any]:
+    """
+    Return a recorded section in today's parameter names.
+
+    Bags recorded before the control period was stated once carry the controller's
+    ``control_rate_hz``; it becomes ``control_period_s = 1 / control_rate_hz`` (the value the
+    plant section of the same record holds).
+    """
+    out = dict(params)
+    rate = out.get('control_rate_hz')
+    if section == '/controller' and rate is not None and 'control_period_s' not in out:
+        del out['control_rate_hz']
+        if isinstance(rate, (int, float)) and not isinstance(rate, bool) and rate > 0:
+            out['control_period_s'] = 1.0 / float(rate)
+        else:
+            out['control_rate_hz'] = rate  # left for validation to report
+    return out
+
+
 @dataclass(frozen=True)
 class RunRecord:
     """A run's parameters (node section -> parameter -> value), mode and recording version."""
@@ -78,7 +97,7 @@ class RunRecord:
         if not isinstance(doc, dict):
             raise ConfigError(f'{where}: {PARAMS_KEY} is not a parameter-file mapping')
         params: dict[str, Mapping[str, Any]] = {
-            key: body['ros__parameters'] for key, body in doc.items()
+            key: upgraded(key, body['ros__parameters']) for key, body in doc.items()
             if key in SECTIONS and isinstance(body, dict)
             and isinstance(body.get('ros__parameters'), dict)}
         try:
