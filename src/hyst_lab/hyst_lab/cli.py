@@ -78,7 +78,11 @@ def cmd_sim(args: argparse.Namespace) -> int:
     """Run the offline closed loop for each method and print metrics."""
     from hyst_lab.metrics import compute_metrics
     from hyst_lab.params import load_run_config
-    from hyst_lab.simulate import simulate
+
+    if args.numpy_reference:
+        from hyst_lab.simulate import simulate as run_loop
+    else:
+        from hyst_lab.fastsim import simulate_fast as run_loop
 
     cfg = load_run_config(args.config)
     _print_notes(cfg)
@@ -87,7 +91,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
     results = []
     for method in _methods(args.method):
         run_cfg = cfg.with_method(method)
-        run = simulate(run_cfg, t_end)
+        run = run_loop(run_cfg, t_end)
         metrics = compute_metrics(run, run_cfg.experiment.window_s,
                                   run_cfg.experiment.signal_bound, t_end)
         if run.note:
@@ -307,6 +311,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help='cf (proposed), dsc (baseline), or cf,dsc (default: both)')
     sim.add_argument('--t-end', type=float, default=None, help='run length [s]')
     sim.add_argument('--json', action='store_true', help='print JSON instead of a table')
+    sim.add_argument('--numpy-reference', action='store_true',
+                     help='run the readable numpy reference loop (the test oracle) instead of '
+                     'the compiled kernel the nodes run')
     sim.set_defaults(func=cmd_sim)
 
     run = sub.add_parser('run', help='the main job: lockstep ROS runs of both methods, '
