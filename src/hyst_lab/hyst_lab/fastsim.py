@@ -425,7 +425,10 @@ def _run_data(batch: _Batch, r: int) -> RunData:
     ta, tb = a['t_ptr'][r], a['t_ptr'][r + 1]
     state = a['x'][a['x_ptr'][r]:a['x_ptr'][r + 1]].reshape(ns, n)
     values = a['f'][a['f_ptr'][r]:a['f_ptr'][r + 1]].reshape(ns, len(names))
-    fields = {name: values[:k, j].copy() for j, name in enumerate(names)}
+    # One transposing copy, each field a contiguous row of it (the same values as the
+    # column copies simulate() makes, with one pass over memory instead of one per field).
+    by_field = np.ascontiguousarray(values[:k].T)
+    fields = {name: by_field[j] for j, name in enumerate(names)}
     cfg = batch.cfgs[r]
     return RunData(cfg.controller.method, ns_to_s(cfg.plant.control_period_ns),
                    a['t'][ta:tb][:k], state[:k], a['v'][ta:tb][:k], a['u'][ta:tb][:k],
