@@ -7,9 +7,9 @@ numba kernels here (``@njit(cache=True)``, IEEE arithmetic, never ``fastmath``) 
 operations in the same order. Two places cannot be bit-identical: numpy's SIMD ``exp`` and the
 BLAS dot product in ``P^T P`` round differently from the C library's ``exp`` and a sequential
 sum (1 ulp of ``P^T P``); everything else is the same float operation for operation
-(``z_i ** 2`` calls the C ``pow``, as numpy's scalar power does; LLVM may merge the
-reference's ``sin`` and ``cos`` of one angle into one ``sincos`` call, which in glibc returns
-the same two floats).
+(``z_i ** 2`` calls the C ``pow``, as numpy's scalar power does, see :func:`_bind_libm`;
+LLVM may merge the reference's ``sin`` and ``cos`` of one angle into one ``sincos`` call,
+which in glibc returns the same two floats).
 
 Symbols (SPEC.md; ``z_i = e_i - xi_i`` is the paper's compensated error v_i):
 
@@ -36,10 +36,13 @@ of the controllers' ``field_names``.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+import ctypes
+import ctypes.util
 from dataclasses import dataclass
 import math
 from typing import Any, cast, TypeVar
 
+from llvmlite import binding as llvm_binding  # type: ignore[import-untyped]
 import numba
 import numpy as np
 import numpy.typing as npt
@@ -65,6 +68,37 @@ def kernel(fn: _F) -> _F:
     every array argument would otherwise cost about a fifth of a closed-loop step.
     """
     return cast(_F, numba.njit(**KERNEL_OPTIONS)(fn))
+
+
+def _bind_libm(name: str, nargs: int, fallback: Callable[..., float]) -> Callable[..., float]:
+    """
+    Return the C library's ``name`` as a function compiled code calls directly.
+
+    numba routes ``math.exp`` and ``**`` through wrappers of its own helper library, which
+    bind the oldest glibc symbol versions (``exp@GLIBC_2.2.5`` and ``pow@GLIBC_2.2.5`` still
+    go through the SVID error wrapper). The same C functions, called directly, return the
+    same floats as CPython's ``math`` module and numpy's scalar power (the oracle) and save
+    those hops, a few percent of a step. The binding is a named symbol
+    (``hyst_libm_<name>``) so that cached kernels stay valid in every process; without a C
+    math library (not glibc) ``fallback`` (``math.<name>``) is used.
+    """
+    path = ctypes.util.find_library('m')
+    try:
+        lib = ctypes.CDLL(path)
+        address = ctypes.cast(getattr(lib, name), ctypes.c_void_p).value
+    except (OSError, AttributeError, TypeError):
+        return fallback
+    if not address:
+        return fallback
+    symbol = f'hyst_libm_{name}'
+    llvm_binding.add_symbol(symbol, address)
+    sig = numba.float64(*([numba.float64] * nargs))
+    return cast(Callable[..., float], numba.types.ExternalFunction(symbol, sig))
+
+
+# The C functions the kernels call (same floats as CPython's math module).
+c_exp = _bind_libm('exp', 1, math.exp)
+c_pow = _bind_libm('pow', 2, math.pow)
 
 
 METHOD_COMMAND_FILTER = 0
@@ -222,7 +256,7 @@ def rbf_squared_norm(cp: FloatArray, x: FloatArray, xo: int) -> float:
         for i in range(1, n):
             d = cp[cb + i] - x[xo + i]
             acc += d * d
-        p = math.exp(-acc * inv_eta2)
+        p = c_exp(-acc * inv_eta2)
         total += p * p
     return total
 
@@ -238,14 +272,13 @@ def _finish(cp: FloatArray, v: float) -> tuple[int, float]:
 
 @kernel
 def _command_filter_step(cp: FloatArray, cs: FloatArray, w: FloatArray, t: float,
-                         x: FloatArray, xo: int, dt: float, out: FloatArray, oo: int
-                         ) -> tuple[int, float]:
+                         x: FloatArray, xo: int, dt: float, out: FloatArray, oo: int,
+                         zd: float, dzd: float) -> tuple[int, float]:
     """Step the command-filter law (3.1)-(3.8), (3.29); see :func:`controller_step`."""
     n = int(cp[C_ORDER])
     kk = C_HEADER
     dn = kk + n
     gg = kk + 2 * n
-    zd, dzd = reference_eval(cp, t)
     ptp = rbf_squared_norm(cp, x, xo)
     theta = cs[1]
     init = cs[0] != 0.0
@@ -316,7 +349,7 @@ def _command_filter_step(cp: FloatArray, cs: FloatArray, w: FloatArray, t: float
     acc = 0.0
     beta = cp[C_BETA]
     for i in range(n):
-        acc += beta * out[o_z + i] ** two * ptp / cp[dn + i]
+        acc += beta * c_pow(out[o_z + i], two) * ptp / cp[dn + i]
     w[1] = theta + dt * (acc - cp[C_RHO] * theta)
     for j in range(1, 3 * n):
         if not math.isfinite(w[j]):
@@ -331,13 +364,13 @@ def _command_filter_step(cp: FloatArray, cs: FloatArray, w: FloatArray, t: float
 
 @kernel
 def _dsc_step(cp: FloatArray, cs: FloatArray, w: FloatArray, t: float, x: FloatArray,
-              xo: int, dt: float, out: FloatArray, oo: int) -> tuple[int, float]:
+              xo: int, dt: float, out: FloatArray, oo: int, zd: float, dzd: float
+              ) -> tuple[int, float]:
     """Step the DSC baseline (SPEC.md reconstruction); see :func:`controller_step`."""
     n = int(cp[C_ORDER])
     kk = C_HEADER
     dn = kk + n
     gg = kk + 2 * n
-    zd, dzd = reference_eval(cp, t)
     ptp = rbf_squared_norm(cp, x, xo)
     init = cs[0] != 0.0
     tf = cp[C_TF]
@@ -384,7 +417,8 @@ def _dsc_step(cp: FloatArray, cs: FloatArray, w: FloatArray, t: float, x: FloatA
     rho = cp[C_RHO]
     for i in range(n):
         th_i = cs[1 + i]
-        w[1 + i] = th_i + dt * (beta * out[o_s + i] ** two * ptp / cp[dn + i] - rho * th_i)
+        w[1 + i] = th_i + dt * (beta * c_pow(out[o_s + i], two) * ptp / cp[dn + i]
+                                - rho * th_i)
     for j in range(1, 2 * n):
         if not math.isfinite(w[j]):
             return CTRL_BAD_STATE, v
@@ -397,7 +431,8 @@ def _dsc_step(cp: FloatArray, cs: FloatArray, w: FloatArray, t: float, x: FloatA
 
 @kernel
 def controller_step(cp: FloatArray, cs: FloatArray, w: FloatArray, t: float, x: FloatArray,
-                    xo: int, dt: float, out: FloatArray, oo: int) -> tuple[int, float]:
+                    xo: int, dt: float, out: FloatArray, oo: int, rtab: FloatArray, ro: int
+                    ) -> tuple[int, float]:
     """
     One control step at ``t`` from the measured state ``x[xo:xo + n]``; advance by ``dt``.
 
@@ -406,14 +441,47 @@ def controller_step(cp: FloatArray, cs: FloatArray, w: FloatArray, t: float, x: 
     Returns ``(status, v)``: ``CTRL_OK``/``CTRL_LIMITED`` with the command after the limit,
     ``CTRL_BAD_V`` with the non-finite law output, ``CTRL_BAD_STATE`` with the raw ``v``, or
     ``CTRL_BAD_INPUT`` (nothing computed). On an error nothing in ``cs`` changes.
+    ``rtab`` (empty: not used) holds ``(zeta_d, dzeta_d)`` of ``t`` at ``rtab[ro:ro + 2]``,
+    see :func:`reference_table`.
     """
     n = int(cp[C_ORDER])
     for i in range(n):
         if not math.isfinite(x[xo + i]):
             return CTRL_BAD_INPUT, 0.0
+    if rtab.shape[0] > 0:
+        zd = rtab[ro]
+        dzd = rtab[ro + 1]
+    else:
+        zd, dzd = reference_eval(cp, t)
     if int(cp[C_METHOD]) == METHOD_COMMAND_FILTER:
-        return _command_filter_step(cp, cs, w, t, x, xo, dt, out, oo)
-    return _dsc_step(cp, cs, w, t, x, xo, dt, out, oo)
+        return _command_filter_step(cp, cs, w, t, x, xo, dt, out, oo, zd, dzd)
+    return _dsc_step(cp, cs, w, t, x, xo, dt, out, oo, zd, dzd)
+
+
+@kernel
+def reference_table(cp: FloatArray, dt_ns: int, k0: int, k1: int, out: FloatArray) -> None:
+    """
+    Write ``(zeta_d, dzeta_d)`` at ``t_k = k dt_ns / 1e9``, ``k0 <= k < k1``, to ``out``.
+
+    The floats :func:`reference_eval` gives the loop at those instants, shared by all runs of
+    a batch with the same reference and period.
+    """
+    for k in range(k0, k1):
+        zd, dzd = reference_eval(cp, (k * dt_ns) / 1e9)
+        out[2 * (k - k0)] = zd
+        out[2 * (k - k0) + 1] = dzd
+
+
+def reference_key(cp: FloatArray) -> tuple[float, ...]:
+    """Return the packed reference of ``cp`` (kind, offset, step, sine terms) as a key."""
+    n = int(cp[C_ORDER])
+    m = int(cp[C_N_TERMS])
+    o = C_HEADER + 3 * n
+    return (tuple(cp[C_REF_KIND:C_N_TERMS + 1].tolist())
+            + tuple(cp[o:o + 3 * m].tolist()))
+
+
+_NO_TABLE = np.zeros(0)
 
 
 def diverged_message(status: int, v: float, t_s: object) -> str:
@@ -508,7 +576,7 @@ class FastController:
 
     def _run(self, t_s: float, x: FloatArray, dt_s: float, out: FloatArray) -> float:
         status, v = controller_step(self._cp, self._cs, self._w, float(t_s), x, 0,
-                                    float(dt_s), out, 0)
+                                    float(dt_s), out, 0, _NO_TABLE, 0)
         if status > CTRL_LIMITED:
             if status == CTRL_BAD_INPUT:
                 raise ValueError(f'state must be finite, got {x.tolist()}')
@@ -591,4 +659,5 @@ def warm_up(cfg: ControllerConfig | None = None) -> None:
         w = np.zeros(state_size(n))
         out = np.zeros(6 * n + 2)
         x = np.full(n, 0.1)
-        controller_step(cp, cs, w, 0.0, x, 0, 1e-3, out, 0)
+        controller_step(cp, cs, w, 0.0, x, 0, 1e-3, out, 0, _NO_TABLE, 0)
+    reference_table(cp, 1000000, 0, 2, np.zeros(4))

@@ -19,7 +19,8 @@ as the first.) :func:`simulate_batch_metrics` does the same but keeps only what
 :func:`hyst_lab.metrics.compute_metrics` needs, so that thousands of long runs fit in memory.
 A batch member equals its single run exactly: both go through the same compiled loop
 :func:`_run_one`; members of a batch with the same disturbance frequency and period share one
-table of ``sin(w t)`` at the RK4 stage times (the same floats the plant kernel computes).
+table of ``sin(w t)`` at the RK4 stage times, and members with the same reference one table
+of ``(zeta_d, dzeta_d)`` at the control instants (the floats the kernels would compute).
 
 Compilation: the loop compiles once per process for its one signature (or loads from the
 on-disk cache); :func:`warm_up` triggers it. numba re-validates a cached function only
@@ -97,15 +98,16 @@ def _run_one(pp: FloatArray, ps: FloatArray, pw: FloatArray, cp: FloatArray, cs:
              cw: FloatArray, scratch: FloatArray, dt_ns: int, k0: int, k1: int, bound: float,
              full: bool, t_rec: FloatArray, x_rec: FloatArray, v_rec: FloatArray,
              u_rec: FloatArray, f_rec: FloatArray, e1_rec: FloatArray, stats: FloatArray,
-             so: int, tab: FloatArray) -> tuple[int, int, float]:
+             so: int, tab: FloatArray, rtab: FloatArray) -> tuple[int, int, float]:
     """
     Run steps ``k0 <= k < k1`` of one closed loop; return ``(status, samples, aux)``.
 
     The loop body of :func:`hyst_lab.simulate.simulate`. ``full``: record time, state, v, u
     and the diagnostics of step k at row k of the ``*_rec`` arrays (flat, row-major);
     otherwise only ``e_1`` and the running statistics ``stats[so:so + ST_SIZE]``. ``aux`` is
-    the controller's ``v`` for ``CTRL_BAD_V``. ``tab``: the run's disturbance table from step
-    0 (:func:`hyst_sim.plant_kernel.disturbance_table`) or empty.
+    the controller's ``v`` for ``CTRL_BAD_V``. ``tab``, ``rtab``: the run's disturbance and
+    reference tables from step 0 (:func:`hyst_sim.plant_kernel.disturbance_table`,
+    :func:`adaptive_ctrl.control_kernel.reference_table`), or empty.
     """
     n = int(pp[pk.P_ORDER])
     stride = 3 * int(pp[pk.P_SUBSTEPS])
@@ -130,7 +132,7 @@ def _run_one(pp: FloatArray, ps: FloatArray, pw: FloatArray, cp: FloatArray, cs:
     for k in range(k0, k1):
         t_s = (k * dt_ns) / 1e9
         oo = k * nf if full else 0
-        st, v = controller_step(cp, cs, cw, t_s, ps, xo, dt_s, out, oo)
+        st, v = controller_step(cp, cs, cw, t_s, ps, xo, dt_s, out, oo, rtab, 2 * k)
         if st > CTRL_LIMITED:
             status, samples, aux = st, k, v
             break
@@ -250,7 +252,8 @@ class _Batch:
             part('cp', 'cp_ptr'), part('cs', 'cs_ptr'), part('cw', 'cs_ptr'),
             part('sc', 'sc_ptr'), int(a['dt_ns'][r]), int(a['k_begin'][r]),
             int(a['k_end'][r]), float(a['bound'][r]), full, t_rec, x_rec, v_rec, u_rec, f_rec,
-            a['e1'][ta:tb], a['stats'], r * ST_SIZE, a['tab'][a['tab_lo'][r]:a['tab_hi'][r]])
+            a['e1'][ta:tb], a['stats'], r * ST_SIZE, a['tab'][a['tab_lo'][r]:a['tab_hi'][r]],
+            a['rtab'][a['rtab_lo'][r]:a['rtab_hi'][r]])
         a['status'][r], a['samples'][r], a['aux'][r] = st, k, aux
 
     def call(self, workers: int) -> None:
@@ -312,10 +315,14 @@ def _pack(cfgs: Sequence[RunConfig], t_end_s: float | None, full: bool) -> _Batc
         if cfg.controller.order != orders[r]:
             status[r] = CTRL_BAD_INPUT  # the readable loop fails its first step
     tab, tab_lo, tab_hi = _tables(cfgs, pps, n_steps)
+    rtab, rtab_lo, rtab_hi = _reference_tables(cfgs, cps, n_steps)
     arrays: dict[str, Any] = {
         'tab': tab,
         'tab_lo': tab_lo,
         'tab_hi': tab_hi,
+        'rtab': rtab,
+        'rtab_lo': rtab_lo,
+        'rtab_hi': rtab_hi,
         'pp': np.concatenate(pps) if pps else np.zeros(0),
         'pp_ptr': _ptr([p.size for p in pps]),
         'ps': np.concatenate(pss) if pss else np.zeros(0),
@@ -377,6 +384,32 @@ def _tables(cfgs: Sequence[RunConfig], pps: Sequence[FloatArray], n_steps: IntAr
             lo[r] = used
             hi[r] = used + 3 * substeps * int(n_steps[r])
         used += size
+    return (np.concatenate(parts) if parts else np.zeros(0)), lo, hi
+
+
+def _reference_tables(cfgs: Sequence[RunConfig], cps: Sequence[FloatArray],
+                      n_steps: IntArray) -> tuple[FloatArray, IntArray, IntArray]:
+    """Return the shared reference tables and each member's slice of them (empty: none)."""
+    groups: dict[tuple[float, ...], list[int]] = {}
+    for r, cp in enumerate(cps):
+        key = ck.reference_key(cp) + (float(cfgs[r].plant.control_period_ns),)
+        groups.setdefault(key, []).append(r)
+    lo = np.zeros(len(cfgs), dtype=np.int64)
+    hi = np.zeros(len(cfgs), dtype=np.int64)
+    parts: list[FloatArray] = []
+    used = 0
+    for members in sorted(groups.values(), key=lambda g: -len(g)):
+        longest = int(max(n_steps[r] for r in members))
+        if len(members) < 2 or used + 2 * longest > TABLE_BUDGET_VALUES:
+            continue
+        table = np.empty(2 * longest)
+        first = members[0]
+        ck.reference_table(cps[first], cfgs[first].plant.control_period_ns, 0, longest, table)
+        parts.append(table)
+        for r in members:
+            lo[r] = used
+            hi[r] = used + 2 * int(n_steps[r])
+        used += 2 * longest
     return (np.concatenate(parts) if parts else np.zeros(0)), lo, hi
 
 

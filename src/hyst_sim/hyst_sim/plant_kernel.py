@@ -35,9 +35,12 @@ Python model raises ``ValueError('math domain error')`` (``math.sin`` of an infi
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+import ctypes
+import ctypes.util
 import math
 from typing import Any, cast, TYPE_CHECKING, TypeVar
 
+from llvmlite import binding as llvm_binding  # type: ignore[import-untyped]
 import numba
 import numpy as np
 import numpy.typing as npt
@@ -72,6 +75,37 @@ def kernel(fn: _F) -> _F:
     every array argument would otherwise cost about a fifth of a closed-loop step.
     """
     return cast(_F, numba.njit(**KERNEL_OPTIONS)(fn))
+
+
+def _bind_libm(name: str, nargs: int, fallback: Callable[..., float]) -> Callable[..., float]:
+    """
+    Return the C library's ``name`` as a function compiled code calls directly.
+
+    numba routes ``math.sin`` and ``math.exp`` through wrappers of its own helper library,
+    which bind the oldest glibc symbol versions (``exp@GLIBC_2.2.5`` still goes through the
+    SVID error wrapper). The same C functions, called directly, return the same floats as
+    CPython's ``math`` module (the oracle) and save those hops, a few percent of a step. The
+    binding is a named symbol (``hyst_libm_<name>``) so that cached kernels stay valid in
+    every process; without a C math library (not glibc) ``fallback`` (``math.<name>``) is
+    used.
+    """
+    path = ctypes.util.find_library('m')
+    try:
+        lib = ctypes.CDLL(path)
+        address = ctypes.cast(getattr(lib, name), ctypes.c_void_p).value
+    except (OSError, AttributeError, TypeError):
+        return fallback
+    if not address:
+        return fallback
+    symbol = f'hyst_libm_{name}'
+    llvm_binding.add_symbol(symbol, address)
+    sig = numba.float64(*([numba.float64] * nargs))
+    return cast(Callable[..., float], numba.types.ExternalFunction(symbol, sig))
+
+
+# The C functions the kernels call (same floats as CPython's math module).
+c_sin = _bind_libm('sin', 1, math.sin)
+c_exp = _bind_libm('exp', 1, math.exp)
 
 
 MODEL_SINGLE_LINK_ARM = 0
@@ -222,7 +256,7 @@ def backlash_map(m: float, gamma: float, c: float, u0: float, v0: float, v1: flo
         return u0
     lam = m if dv > 0.0 else -m
     k_off = (c - gamma) / lam
-    return gamma * v1 + k_off + (u0 - gamma * v0 - k_off) * math.exp(-lam * dv)
+    return gamma * v1 + k_off + (u0 - gamma * v0 - k_off) * c_exp(-lam * dv)
 
 
 @kernel
@@ -291,9 +325,9 @@ def disturbance_table(freq: float, dt_ns: int, substeps: int, k0: int, k1: int,
         for j in range(substeps):
             t = t_s + j * h
             o = 3 * ((k - k0) * substeps + j)
-            out[o] = math.sin(freq * t)
-            out[o + 1] = math.sin(freq * (t + 0.5 * h))
-            out[o + 2] = math.sin(freq * (t + h))
+            out[o] = c_sin(freq * t)
+            out[o + 1] = c_sin(freq * (t + 0.5 * h))
+            out[o + 2] = c_sin(freq * (t + h))
 
 
 @kernel
@@ -337,17 +371,17 @@ def plant_integrate(p: FloatArray, s: FloatArray, u: float, t_s: float, dt_s: fl
             d_half = amp * tab[o + 1]
             d1 = amp * tab[o + 2]
         else:
-            d0 = amp * math.sin(freq * t)
-            d_half = amp * math.sin(freq * (t + 0.5 * h))
-            d1 = amp * math.sin(freq * (t + h))
+            d0 = amp * c_sin(freq * t)
+            d_half = amp * c_sin(freq * (t + 0.5 * h))
+            d1 = amp * c_sin(freq * (t + h))
         if math.isinf(q):
             return PLANT_DOMAIN_ERROR
         a1 = dq
         if motor:
-            b1 = tau / inertia - gc * math.sin(q) + d0
+            b1 = tau / inertia - gc * c_sin(q) + d0
             c1 = (-res * tau - kb * dq + u) / ind
         else:
-            b1 = u_m - gc * math.sin(q) + d0
+            b1 = u_m - gc * c_sin(q) + d0
         q2 = q + (0.5 * h) * a1
         dq2 = dq + (0.5 * h) * b1
         tau2 = tau + (0.5 * h) * c1
@@ -355,10 +389,10 @@ def plant_integrate(p: FloatArray, s: FloatArray, u: float, t_s: float, dt_s: fl
             return PLANT_DOMAIN_ERROR
         a2 = dq2
         if motor:
-            b2 = tau2 / inertia - gc * math.sin(q2) + d_half
+            b2 = tau2 / inertia - gc * c_sin(q2) + d_half
             c2 = (-res * tau2 - kb * dq2 + u) / ind
         else:
-            b2 = u_m - gc * math.sin(q2) + d_half
+            b2 = u_m - gc * c_sin(q2) + d_half
         q3 = q + (0.5 * h) * a2
         dq3 = dq + (0.5 * h) * b2
         tau3 = tau + (0.5 * h) * c2
@@ -366,10 +400,10 @@ def plant_integrate(p: FloatArray, s: FloatArray, u: float, t_s: float, dt_s: fl
             return PLANT_DOMAIN_ERROR
         a3 = dq3
         if motor:
-            b3 = tau3 / inertia - gc * math.sin(q3) + d_half
+            b3 = tau3 / inertia - gc * c_sin(q3) + d_half
             c3 = (-res * tau3 - kb * dq3 + u) / ind
         else:
-            b3 = u_m - gc * math.sin(q3) + d_half
+            b3 = u_m - gc * c_sin(q3) + d_half
         q4 = q + h * a3
         dq4 = dq + h * b3
         tau4 = tau + h * c3
@@ -377,10 +411,10 @@ def plant_integrate(p: FloatArray, s: FloatArray, u: float, t_s: float, dt_s: fl
             return PLANT_DOMAIN_ERROR
         a4 = dq4
         if motor:
-            b4 = tau4 / inertia - gc * math.sin(q4) + d1
+            b4 = tau4 / inertia - gc * c_sin(q4) + d1
             c4 = (-res * tau4 - kb * dq4 + u) / ind
         else:
-            b4 = u_m - gc * math.sin(q4) + d1
+            b4 = u_m - gc * c_sin(q4) + d1
         q = q + (h / 6.0) * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
         dq = dq + (h / 6.0) * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
         if motor:
