@@ -67,10 +67,10 @@ def test_killed_recorder_bag_carries_its_run_record_in_the_mcap_metadata(tmp_pat
     assert not (bag_dir / 'metadata.yaml').exists()
     bag = open_bag(bag_dir)
     assert bag.truncated and bag.custom_data == {}
-    # The reference was recorded by the numpy controllers (before the compiled kernel).
-    result = regression_replay(bag_dir, reference=True)
+    # The reference was recorded by the nodes running the compiled kernel.
+    result = regression_replay(bag_dir)
     assert result.identical and result.steps == read_bag_run(bag_dir).run.time_s.size > 1000
-    out = hyst('replay', str(bag_dir), '--check-controller', '--numpy-reference')
+    out = hyst('replay', str(bag_dir), '--check-controller')
     assert out.returncode == 0 and 'reproduced exactly' in out.stdout, out.stderr
 
 

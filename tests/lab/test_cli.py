@@ -73,12 +73,14 @@ def test_run_main_job_short(tmp_path: Path, ros_domain_id: int) -> None:
 
 
 def test_replay_check_controller_on_reference() -> None:
-    # The references were recorded by the numpy controllers (before the compiled kernel).
-    out = hyst('replay', str(REFERENCE / 'dsc'), '--check-controller', '--numpy-reference')
+    # The references were recorded by the nodes running the compiled kernel: exact; the
+    # readable numpy controllers agree to rounding.
+    out = hyst('replay', str(REFERENCE / 'dsc'), '--check-controller')
     assert out.returncode == 0, out.stderr
     assert 'all 20000 commands reproduced exactly' in out.stdout
-    kernel = hyst('replay', str(REFERENCE / 'dsc'), '--check-controller', '--json')
-    assert json.loads(kernel.stdout)['max_abs_diff'] < 1e-12
+    numpy_ref = hyst('replay', str(REFERENCE / 'dsc'), '--check-controller', '--json',
+                     '--numpy-reference')
+    assert json.loads(numpy_ref.stdout)['max_abs_diff'] < 1e-12
     changed = hyst('replay', str(REFERENCE / 'dsc'), '--check-controller', '--json',
                    '--set', 'adaptation_beta=4.0')
     data = json.loads(changed.stdout)

@@ -14,7 +14,7 @@ import pytest
 
 from hyst_lab.analyze import analyze_bag, read_bag_run
 from hyst_lab.metrics import compute_metrics
-from hyst_lab.params import load_run_config
+from hyst_lab.params import load_run_config, RunConfig
 from hyst_lab.simulate import simulate
 
 REFERENCE = Path(__file__).resolve().parents[2] / 'bags' / 'reference'
@@ -28,8 +28,13 @@ def test_reference_run_reproduced(method: str) -> None:
     recorded = read_bag_run(bag)
     assert recorded.config is not None
     # The reference was recorded with the default configuration of the paper's example.
-    assert recorded.config.to_params()['/controller'] == \
-        load_run_config().with_method(method).to_params()['/controller']
+    # (``hyst run`` sets the start-up waits for its own recorder and monitor.)
+    def controller_params(cfg: RunConfig) -> dict[str, object]:
+        params = cfg.to_params()['/controller']['ros__parameters']
+        return {k: v for k, v in params.items() if not k.startswith('wait_for_')}
+
+    assert controller_params(recorded.config) == \
+        controller_params(load_run_config().with_method(method))
     fresh = simulate(recorded.config)
     ref = recorded.run
     assert ref.time_s.size == fresh.time_s.size == 20000
