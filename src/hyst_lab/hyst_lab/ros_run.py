@@ -88,6 +88,9 @@ def ros_environment(base: Mapping[str, str] | None = None) -> dict[str, str]:
     return env
 
 
+LOCKSTEP_QOS_DEPTH = 10000
+
+
 def run_params(cfg: RunConfig, bag_dir: Path, params_file: Path, realtime: bool
                ) -> dict[str, Any]:
     """Return the parameter file of one run: plant, controller, recorder, experiment."""
@@ -103,12 +106,20 @@ def run_params(cfg: RunConfig, bag_dir: Path, params_file: Path, realtime: bool
     ctrl = params['/controller']['ros__parameters']
     ctrl.update(wait_for_subscribers=2, wait_for_state_subscribers=1,
                 use_sim_time=not realtime)
+    depth = max(1000, cfg.plant.qos_depth)
+    if not realtime:
+        # Lockstep runs as fast as the loop allows; the recorder, a third process on two
+        # cores, can fall behind by more than 1000 messages of a keep-last history (measured
+        # in the 10-minute soak: 0.03-0.2 % lost, counted as sequence gaps). A deeper history
+        # on every recorded publisher keeps the bag complete (soak: complete, RSS flat).
+        depth = max(LOCKSTEP_QOS_DEPTH, depth)
+        plant['qos_depth'] = ctrl['qos_depth'] = depth
     params['/recorder'] = {'ros__parameters': {
         'output_dir': str(bag_dir),
         'topics': list(RECORDED_TOPICS),
         'run_params_file': str(params_file),  # the recorder takes its run record from here
         'run_mode': 'realtime' if realtime else 'lockstep',
-        'qos_depth': max(1000, cfg.plant.qos_depth),
+        'qos_depth': depth,
         'use_sim_time': not realtime,
     }}
     return params
