@@ -51,8 +51,9 @@ def bench_lockstep(repeat: int) -> float:
         ctx = Context()
         rclpy.init(context=ctx)
         plant = PlantNode(context=ctx)
-        ctrl = ControllerNode(context=ctx,
-                              parameter_overrides=[Parameter('use_sim_time', value=True)])
+        ctrl = ControllerNode(
+            context=ctx, parameter_overrides=[Parameter('use_sim_time', value=True)]
+        )
         executor = SingleThreadedExecutor(context=ctx)
         executor.add_node(plant)
         executor.add_node(ctrl)

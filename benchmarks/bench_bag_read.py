@@ -43,8 +43,12 @@ print(n, time.perf_counter() - t)
 
 def measure(reader: str, bag: Path) -> tuple[int, float]:
     """Return (messages, seconds) of one read of ``bag`` in a fresh process."""
-    out = subprocess.run([sys.executable, '-c', _CODE[reader].format(path=str(bag))],
-                         check=True, capture_output=True, text=True).stdout.split()
+    out = subprocess.run(
+        [sys.executable, '-c', _CODE[reader].format(path=str(bag))],
+        check=True,
+        capture_output=True,
+        text=True,
+    ).stdout.split()
     return int(out[0]), float(out[1])
 
 
@@ -71,9 +75,12 @@ def main() -> int:
         print(json.dumps(results, indent=2))
     else:
         for row in results:
-            print(f"{row['bag']}: {row['messages']} messages, median (min) of {args.repeat}: "
-                  + ', '.join(f"{name} {row[name]:.3f} s ({row[name + ' min']:.3f} s)"
-                              for name in _CODE))
+            print(
+                f'{row["bag"]}: {row["messages"]} messages, median (min) of {args.repeat}: '
+                + ', '.join(
+                    f'{name} {row[name]:.3f} s ({row[name + " min"]:.3f} s)' for name in _CODE
+                )
+            )
     return 0
 
 

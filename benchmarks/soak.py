@@ -53,14 +53,18 @@ TOPICS = {
     '/controller/controller_state': 'std_msgs/msg/Float64MultiArray',
     '/clock': 'rosgraph_msgs/msg/Clock',
 }
-NODES = (('recorder', 'hyst_lab.recorder_node'), ('controller', 'adaptive_ctrl.controller_node'),
-         ('plant', 'hyst_sim.plant_node'))
+NODES = (
+    ('recorder', 'hyst_lab.recorder_node'),
+    ('controller', 'adaptive_ctrl.controller_node'),
+    ('plant', 'hyst_sim.plant_node'),
+)
 MIB = 1024.0
 STOP_TIMEOUT_S = 30.0
 
 
-def soak_params(steps: int, bag_dir: Path, progress_s: float, qos_depth: int | None = None
-                ) -> dict[str, Any]:
+def soak_params(
+    steps: int, bag_dir: Path, progress_s: float, qos_depth: int | None = None
+) -> dict[str, Any]:
     """
     Return config/paper.yaml with the soak's overrides and a /recorder section.
 
@@ -74,15 +78,22 @@ def soak_params(steps: int, bag_dir: Path, progress_s: float, qos_depth: int | N
         plant['qos_depth'] = ctrl['qos_depth'] = qos_depth
     # /joint_states: controller + recorder; /clock: the recorder's time source and its
     # recording subscription (the controller takes sim time from the state stamps).
-    plant.update(mode='lockstep', stop_after_steps=steps, wait_for_subscribers=2,
-                 wait_for_clock_subscribers=2, progress_log_period_s=progress_s)
+    plant.update(
+        mode='lockstep',
+        stop_after_steps=steps,
+        wait_for_subscribers=2,
+        wait_for_clock_subscribers=2,
+        progress_log_period_s=progress_s,
+    )
     ctrl.update(use_sim_time=True, wait_for_subscribers=2, wait_for_state_subscribers=1)
-    params['/recorder'] = {'ros__parameters': {
-        'output_dir': str(bag_dir),
-        'topics': [f'{name}:{kind}' for name, kind in TOPICS.items()],
-        'qos_depth': qos_depth or max(1000, int(plant.get('qos_depth', 1000))),
-        'use_sim_time': True,
-    }}
+    params['/recorder'] = {
+        'ros__parameters': {
+            'output_dir': str(bag_dir),
+            'topics': [f'{name}:{kind}' for name, kind in TOPICS.items()],
+            'qos_depth': qos_depth or max(1000, int(plant.get('qos_depth', 1000))),
+            'use_sim_time': True,
+        }
+    }
     return params
 
 
@@ -137,15 +148,21 @@ class Node:
         return '\n'.join(lines[-n:])
 
 
-def start(name: str, module: str, params_file: Path, log_dir: Path, env: Mapping[str, str]
-          ) -> Node:
+def start(
+    name: str, module: str, params_file: Path, log_dir: Path, env: Mapping[str, str]
+) -> Node:
     """Start ``python -m module`` with the parameter file, output to ``log_dir/name.log``."""
     log_path = log_dir / f'{name}.log'
     log = log_path.open('wb')
     popen = subprocess.Popen(
         [sys.executable, '-m', module, '--ros-args', '--params-file', str(params_file)],
-        stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=dict(env),
-        cwd=REPO_ROOT, start_new_session=True)
+        stdout=log,
+        stderr=subprocess.STDOUT,
+        stdin=subprocess.DEVNULL,
+        env=dict(env),
+        cwd=REPO_ROOT,
+        start_new_session=True,
+    )
     return Node(name, popen, log_path, log)
 
 
@@ -268,14 +285,19 @@ def check_bag(bag_dir: Path, steps: int, dt_ns: int) -> dict[str, Any]:
         unexpected = int(len(np.setdiff1d(uniq, expected, assume_unique=True)))
         in_order = bool(np.all(np.diff(arr) >= 0))
         key = topic.strip('/')
-        out[key] = {'messages': len(arr), 'missing_stamps': missing,
-                    'doubled_stamps': conflicting[topic],
-                    'republished_stamps': duplicates - conflicting[topic],
-                    'unexpected_stamps': unexpected, 'in_order': in_order}
+        out[key] = {
+            'messages': len(arr),
+            'missing_stamps': missing,
+            'doubled_stamps': conflicting[topic],
+            'republished_stamps': duplicates - conflicting[topic],
+            'unexpected_stamps': unexpected,
+            'in_order': in_order,
+        }
         if missing:
             out[key]['missing_ranges_sim_s'] = stamp_ranges(absent, dt_ns)[:10]
-        complete = (complete and missing == 0 and conflicting[topic] == 0 and unexpected == 0
-                    and in_order)
+        complete = (
+            complete and missing == 0 and conflicting[topic] == 0 and unexpected == 0 and in_order
+        )
     t_ctrl = np.array(ctrl_times)
     expected_ctrl = np.arange(len(t_ctrl), dtype=np.int64) * dt_ns / 1e9
     ctrl_ok = len(t_ctrl) >= steps and bool(np.array_equal(t_ctrl, expected_ctrl))
@@ -339,30 +361,57 @@ def free_domain(candidates: Sequence[int], settle_s: float = 2.0) -> DomainWatch
         busy = watch.others(settle_s)
         if not busy:
             return watch
-        print(f'soak: domain {domain_id} busy ({", ".join(busy[:5])}), trying another',
-              file=sys.stderr)
+        print(
+            f'soak: domain {domain_id} busy ({", ".join(busy[:5])}), trying another',
+            file=sys.stderr,
+        )
         watch.close()
     raise RuntimeError(f'no free ROS domain among {list(candidates)}')
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the soak and print its JSON summary."""
-    parser = argparse.ArgumentParser(description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument('--steps', type=int, default=600_000,
-                        help='lockstep steps (default 600000 = 600 s at 1 kHz)')
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument(
+        '--steps',
+        type=int,
+        default=600_000,
+        help='lockstep steps (default 600000 = 600 s at 1 kHz)',
+    )
     parser.add_argument('--sample-s', type=float, default=5.0, help='RSS sampling period [s]')
-    parser.add_argument('--warmup-s', type=float, default=60.0,
-                        help='wall time after the first step excluded from the RSS check [s]')
-    parser.add_argument('--flat-mib', type=float, default=4.0,
-                        help='allowed RSS spread per process after warm-up [MiB]')
-    parser.add_argument('--domain', type=int, default=None,
-                        help='ROS domain id (default: the first of 102..232, from a pid-based '
-                             'start, with no other node in it)')
-    parser.add_argument('--out', type=Path, default=None,
-                        help='directory for bag, logs and parameters (default: a temp dir)')
-    parser.add_argument('--qos-depth', type=int, default=None,
-                        help='history depth of all nodes (default: config/paper.yaml)')
+    parser.add_argument(
+        '--warmup-s',
+        type=float,
+        default=60.0,
+        help='wall time after the first step excluded from the RSS check [s]',
+    )
+    parser.add_argument(
+        '--flat-mib',
+        type=float,
+        default=4.0,
+        help='allowed RSS spread per process after warm-up [MiB]',
+    )
+    parser.add_argument(
+        '--domain',
+        type=int,
+        default=None,
+        help='ROS domain id (default: the first of 102..232, from a pid-based '
+        'start, with no other node in it)',
+    )
+    parser.add_argument(
+        '--out',
+        type=Path,
+        default=None,
+        help='directory for bag, logs and parameters (default: a temp dir)',
+    )
+    parser.add_argument(
+        '--qos-depth',
+        type=int,
+        default=None,
+        help='history depth of all nodes (default: config/paper.yaml)',
+    )
     parser.add_argument('--keep', action='store_true', help='keep the bag afterwards')
     parser.add_argument('--json-out', type=Path, default=None, help='also write the JSON here')
     args = parser.parse_args(argv)
@@ -375,11 +424,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     params_file = out / 'soak_params.yaml'
     params_file.write_text(yaml.safe_dump(params, sort_keys=False))
     start_at = os.getpid() % 131
-    candidates = ([args.domain] if args.domain is not None
-                  else [102 + (start_at + k) % 131 for k in range(131)])
+    candidates = (
+        [args.domain]
+        if args.domain is not None
+        else [102 + (start_at + k) % 131 for k in range(131)]
+    )
     # The watch joins with the nodes' DDS settings (loopback profile, localhost discovery).
-    os.environ.update({k: v for k, v in node_env(candidates[0]).items()
-                       if k.startswith(('FASTRTPS', 'FASTDDS', 'ROS_AUTOMATIC', 'RMW'))})
+    os.environ.update(
+        {
+            k: v
+            for k, v in node_env(candidates[0]).items()
+            if k.startswith(('FASTRTPS', 'FASTDDS', 'ROS_AUTOMATIC', 'RMW'))
+        }
+    )
     watch = free_domain(candidates)
     args.domain = watch.domain_id
     env = node_env(args.domain)
@@ -400,10 +457,13 @@ def main(argv: Sequence[str] | None = None) -> int:
             now = time.monotonic()
             for name, node in nodes.items():
                 if name != 'plant' and node.popen.poll() is not None:
-                    raise RuntimeError(f'{name} exited early ({node.popen.returncode}):\n'
-                                       + node.tail())
-            if not loop_start and 'publishing t = 0' in plant.log_path.read_text(
-                    errors='replace')[:20000]:
+                    raise RuntimeError(
+                        f'{name} exited early ({node.popen.returncode}):\n' + node.tail()
+                    )
+            if (
+                not loop_start
+                and 'publishing t = 0' in plant.log_path.read_text(errors='replace')[:20000]
+            ):
                 loop_start = now
             if now >= next_sample:
                 load.append(os.getloadavg()[0])
@@ -417,10 +477,14 @@ def main(argv: Sequence[str] | None = None) -> int:
                 if sim_s >= last_progress + 60.0 or (sim_s and not last_progress):
                     last_progress = sim_s
                     rate = sim_s * 1e9 / dt_ns / max(now - (loop_start or now), 1e-9)
-                    print(f'soak: sim {sim_s:.0f} s, {rate:.0f} steps/s, load {load[-1]:.1f}, '
-                          'RSS MiB '
-                          + ', '.join(f'{n}={v.rss[-1][1] / MIB:.1f}' for n, v in
-                                      nodes.items() if v.rss), file=sys.stderr)
+                    print(
+                        f'soak: sim {sim_s:.0f} s, {rate:.0f} steps/s, load {load[-1]:.1f}, '
+                        'RSS MiB '
+                        + ', '.join(
+                            f'{n}={v.rss[-1][1] / MIB:.1f}' for n, v in nodes.items() if v.rss
+                        ),
+                        file=sys.stderr,
+                    )
             if now - started > limit_s:
                 raise RuntimeError(f'not finished within {limit_s:.0f} s:\n' + plant.tail())
             time.sleep(0.1)
@@ -462,13 +526,20 @@ def main(argv: Sequence[str] | None = None) -> int:
         summary['bag_bytes'] = sum(p.stat().st_size for p in bag_dir.rglob('*') if p.is_file())
     except Exception as exc:  # reported in the summary
         summary['bag'] = {'complete': False, 'error': f'{type(exc).__name__}: {exc}'}
-    flat = all(p.get('spread_after_warmup_mib', 1e9) <= args.flat_mib
-               for p in summary['processes'].values())
+    flat = all(
+        p.get('spread_after_warmup_mib', 1e9) <= args.flat_mib
+        for p in summary['processes'].values()
+    )
     summary['rss_flat_within_mib'] = args.flat_mib
     summary['rss_flat'] = flat
     summary['alone_in_domain'] = alone
-    summary['passed'] = bool(not error and flat and alone and summary['bag'].get('complete')
-                             and all(c == 0 for c in exit_codes.values()))
+    summary['passed'] = bool(
+        not error
+        and flat
+        and alone
+        and summary['bag'].get('complete')
+        and all(c == 0 for c in exit_codes.values())
+    )
     summary['out_dir'] = str(out)
     if not args.keep and bag_dir.exists():
         shutil.rmtree(bag_dir)

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
-# The project's test command: bootstrap, then lint (ruff check), type-check (mypy --strict on the
-# core modules listed in pyproject.toml) and the pytest suite in tests/. Extra arguments go to
-# pytest. Every step runs; the exit status is non-zero if any failed.
+# The project's test command: bootstrap, then lint (ruff check), formatting (ruff format --check),
+# type-check (mypy --strict on every module of the four packages) and the pytest suite in
+# tests/. Extra arguments go to pytest. Every step runs; the exit status is non-zero if any failed.
 set -uo pipefail
 
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -22,7 +22,10 @@ failed=()
 echo '==> ruff check'
 ruff check . || failed+=(ruff)
 
-echo '==> mypy (strict, core modules)'
+echo '==> ruff format --check'
+ruff format --check . || failed+=(ruff-format)
+
+echo '==> mypy (strict, every module)'
 mypy || failed+=(mypy)
 
 echo '==> pytest'
@@ -37,4 +40,4 @@ if [ "${#failed[@]}" -gt 0 ]; then
     echo "test.sh: FAILED: ${failed[*]}"
     exit 1
 fi
-echo 'test.sh: OK (ruff check, mypy, pytest)'
+echo 'test.sh: OK (ruff check, ruff format, mypy, pytest)'

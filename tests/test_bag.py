@@ -41,8 +41,17 @@ INF = QosTime(9223372036, 854775807)
 
 def make_qos(depth: int = 10, reliability: QosReliability = QosReliability.RELIABLE) -> Qos:
     """Return an offered QoS profile with infinite durations, as rosbag2 records them."""
-    return Qos(QosHistory.KEEP_LAST, depth, reliability, QosDurability.VOLATILE, INF, INF,
-               QosLiveliness.AUTOMATIC, INF, False)
+    return Qos(
+        QosHistory.KEEP_LAST,
+        depth,
+        reliability,
+        QosDurability.VOLATILE,
+        INF,
+        INF,
+        QosLiveliness.AUTOMATIC,
+        INF,
+        False,
+    )
 
 
 @pytest.fixture(scope='module')
@@ -624,8 +633,9 @@ def test_repair_rebuilds_summary_and_metadata(tmp_path: Path, store: Typestore) 
             pass
     result = repair_bag(bag_dir)
     assert result.repaired and result.messages == sum(before.message_counts.values())
-    assert (bag_dir / 'crashed_0.mcap.truncated').read_bytes() == \
-        next(full.glob('*.mcap')).read_bytes()[:cut]
+    assert (bag_dir / 'crashed_0.mcap.truncated').read_bytes() == next(
+        full.glob('*.mcap')
+    ).read_bytes()[:cut]
     after = open_bag(bag_dir)
     assert not after.truncated
     assert after.message_counts == before.message_counts
@@ -638,7 +648,8 @@ def test_repair_rebuilds_summary_and_metadata(tmp_path: Path, store: Typestore) 
     assert summary.statistics.message_count == result.messages
     info = yaml.safe_load((bag_dir / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     assert info['message_count'] == result.messages
-    topics = {t['topic_metadata']['name']: t['topic_metadata']
-              for t in info['topics_with_message_count']}
+    topics = {
+        t['topic_metadata']['name']: t['topic_metadata'] for t in info['topics_with_message_count']
+    }
     assert topics['/clock']['offered_qos_profiles'][0]['reliability'] == 'best_effort'
     assert not repair_bag(bag_dir).repaired  # a complete bag is left alone

@@ -17,6 +17,9 @@ PYTHON_KEYS = {
     'yaml': 'python3-yaml',
     'matplotlib': 'python3-matplotlib',
     'numba': 'python3-numba',
+    # llvmlite is numba's own compiler backend (a hard requirement of numba on PyPI and of the
+    # Debian/Ubuntu python3-numba package): the kernels bind the C math library through it.
+    'llvmlite': 'python3-numba',
     'scipy': 'python3-scipy',
     'tqdm': 'python3-tqdm',
     'pytest': 'python3-pytest',

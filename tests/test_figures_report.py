@@ -272,8 +272,10 @@ def test_modules_do_not_load_ros_or_pyplot() -> None:
     )
     env = dict(os.environ)
     env['PYTHONPATH'] = os.pathsep.join(
-        [str(REPO_ROOT / 'src' / p) for p in ('hyst_node_common', 'hyst_sim', 'adaptive_ctrl',
-                                              'hyst_lab')]
+        [
+            str(REPO_ROOT / 'src' / p)
+            for p in ('hyst_node_common', 'hyst_sim', 'adaptive_ctrl', 'hyst_lab')
+        ]
         + [env.get('PYTHONPATH', '')]
     ).rstrip(os.pathsep)
     result = subprocess.run(

@@ -71,8 +71,9 @@ def stored_messages(bag_dir: Path) -> list[tuple[str, Any]]:
     from mcap.reader import make_reader
 
     with open(next(bag_dir.glob('*.mcap')), 'rb') as stream:
-        return [(ch.topic, m) for _, ch, m in make_reader(stream).iter_messages(
-            log_time_order=False)]
+        return [
+            (ch.topic, m) for _, ch, m in make_reader(stream).iter_messages(log_time_order=False)
+        ]
 
 
 def spin_until(
@@ -442,7 +443,8 @@ def test_run_record_from_the_run_parameter_file(ros_context: Context, tmp_path: 
     record = RunRecord.from_custom_data(bag.custom_data, 'bag')
     assert record is not None and record.mode == 'realtime'
     assert {k: dict(v) for k, v in record.params.items()} == {
-        k: v['ros__parameters'] for k, v in params.items()}
+        k: v['ros__parameters'] for k, v in params.items()
+    }
     assert bag.mcap_metadata['hyst_run'] == bag.custom_data
 
 
@@ -529,10 +531,25 @@ def test_sigkilled_recorder_loses_at_most_one_flush_interval_and_repairs(
     bag_dir = tmp_path / 'killed'
     env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain_id), PYTHONUNBUFFERED='1')
     proc = subprocess.Popen(
-        [sys.executable, '-m', 'hyst_lab.recorder_node', '--ros-args', '-p',
-         f'output_dir:={bag_dir}', '-p', f'topics:=["{TH_TOPIC}:{MULTI_ARRAY}"]', '-p',
-         'flush_interval_s:=0.2', '-p', 'custom_data:=[run=killed]'],
-        env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        [
+            sys.executable,
+            '-m',
+            'hyst_lab.recorder_node',
+            '--ros-args',
+            '-p',
+            f'output_dir:={bag_dir}',
+            '-p',
+            f'topics:=["{TH_TOPIC}:{MULTI_ARRAY}"]',
+            '-p',
+            'flush_interval_s:=0.2',
+            '-p',
+            'custom_data:=[run=killed]',
+        ],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     lines = _Lines(proc.stdout)
     talker = Node('kill_talker', context=ros_context)
     th_pub = talker.create_publisher(Float64MultiArray, TH_TOPIC, reliable_qos(N))
@@ -549,6 +566,7 @@ def test_sigkilled_recorder_loses_at_most_one_flush_interval_and_repairs(
                 return open_bag(bag_dir).message_counts.get(TH_TOPIC, 0)
             except Exception:  # noqa: BLE001 - the header may not be flushed yet
                 return 0
+
         spin_until(executor, lambda: on_disk() == N, 5.0, f'{N} messages flushed to disk')
         proc.kill()
         proc.wait(timeout=5.0)

@@ -284,9 +284,13 @@ def _write(tmp_path: Path, text: str) -> Path:
 
 
 def test_wildcard_section_reaches_every_node_that_declares_it(tmp_path: Path) -> None:
-    path = _write(tmp_path, (
-        '/**:\n  ros__parameters:\n    use_sim_time: true\n    qos_depth: 500\n'
-        '/controller:\n  ros__parameters:\n    qos_depth: 600\n    gains_k: [5.0, 5.0]\n'))
+    path = _write(
+        tmp_path,
+        (
+            '/**:\n  ros__parameters:\n    use_sim_time: true\n    qos_depth: 500\n'
+            '/controller:\n  ros__parameters:\n    qos_depth: 600\n    gains_k: [5.0, 5.0]\n'
+        ),
+    )
     cfg = load_run_config(path)
     assert cfg.plant.qos_depth == 500
     assert cfg.controller.qos_depth == 600  # the node's own section wins
@@ -309,7 +313,9 @@ def test_recorded_control_rate_becomes_the_one_control_period() -> None:
     from hyst_node_common.run_record import upgraded
 
     assert upgraded('/controller', {'control_rate_hz': 1000.0, 'gains_k': [1.0]}) == {
-        'control_period_s': 0.001, 'gains_k': [1.0]}
+        'control_period_s': 0.001,
+        'gains_k': [1.0],
+    }
     assert upgraded('/plant', {'control_rate_hz': 5.0}) == {'control_rate_hz': 5.0}
     # A bad recorded value stays for validation to name.
     assert upgraded('/controller', {'control_rate_hz': -1.0}) == {'control_rate_hz': -1.0}

@@ -101,8 +101,7 @@ def run_diff(a: RunData, b: RunData) -> float:
     assert a.time_s.shape == b.time_s.shape and a.state.shape == b.state.shape
     pairs = [(a.time_s, b.time_s), (a.state, b.state), (a.v, b.v), (a.u, b.u)]
     pairs += [(a.fields[k], b.fields[k]) for k in a.fields]
-    return max((float(np.max(np.abs(x - y))) if x.size else 0.0 for x, y in pairs),
-               default=0.0)
+    return max((float(np.max(np.abs(x - y))) if x.size else 0.0 for x, y in pairs), default=0.0)
 
 
 def run_rel_diff(a: RunData, b: RunData) -> float:
@@ -110,8 +109,7 @@ def run_rel_diff(a: RunData, b: RunData) -> float:
     run_diff(a, b)
     pairs = [(a.state, b.state), (a.v, b.v), (a.u, b.u)]
     pairs += [(a.fields[k], b.fields[k]) for k in a.fields]
-    return max(float(np.max(np.abs(x - y))) / max(1.0, float(np.max(np.abs(x))))
-               for x, y in pairs)
+    return max(float(np.max(np.abs(x - y))) / max(1.0, float(np.max(np.abs(x)))) for x, y in pairs)
 
 
 def assert_identical(a: RunData, b: RunData) -> None:
@@ -123,23 +121,31 @@ def assert_identical(a: RunData, b: RunData) -> None:
         assert np.array_equal(a.fields[k], b.fields[k])
 
 
-def make_run(base: RunConfig, plant: dict[str, Any] | None = None,
-             ctrl: dict[str, Any] | None = None, exp: dict[str, Any] | None = None
-             ) -> RunConfig:
+def make_run(
+    base: RunConfig,
+    plant: dict[str, Any] | None = None,
+    ctrl: dict[str, Any] | None = None,
+    exp: dict[str, Any] | None = None,
+) -> RunConfig:
     """Return a validated run config: ``base`` with changes per section."""
     e = base.experiment
     sections = {
         '/plant': {**base.plant.to_params(), **(plant or {})},
         '/controller': {**base.controller.to_params(), **(ctrl or {})},
-        '/experiment': {'t_end_s': e.t_end_s, 'metric_window_start_s': e.metric_window_start_s,
-                        'metric_window_end_s': e.metric_window_end_s,
-                        'signal_bound': e.signal_bound, **(exp or {})},
+        '/experiment': {
+            't_end_s': e.t_end_s,
+            'metric_window_start_s': e.metric_window_start_s,
+            'metric_window_end_s': e.metric_window_end_s,
+            'signal_bound': e.signal_bound,
+            **(exp or {}),
+        },
     }
     return run_config_from_sections(sections, 'test')
 
 
-def random_config(rng: np.random.Generator, paper: RunConfig, third: RunConfig,
-                  method: str | None = None) -> RunConfig:
+def random_config(
+    rng: np.random.Generator, paper: RunConfig, third: RunConfig, method: str | None = None
+) -> RunConfig:
     """Return a random valid run: plant, hysteresis, gains, limit, reference, sign, method."""
     n = int(rng.choice([2, 3]))
     base = paper if n == 2 else third
@@ -162,8 +168,11 @@ def random_config(rng: np.random.Generator, paper: RunConfig, third: RunConfig,
     g = [1.0, 1.0 / inertia]
     if n == 3:
         ind = float(rng.uniform(0.2, 1.0))
-        plant.update(motor_inductance_h=ind, motor_resistance_ohm=float(rng.uniform(0.5, 2)),
-                     motor_back_emf_n_m_s=float(rng.uniform(0.0, 0.5)))
+        plant.update(
+            motor_inductance_h=ind,
+            motor_resistance_ohm=float(rng.uniform(0.5, 2)),
+            motor_back_emf_n_m_s=float(rng.uniform(0.0, 0.5)),
+        )
         g.append(1.0 / ind)
     kind = str(rng.choice(['sine', 'sum_of_sines', 'step']))
     terms = 1 if kind == 'sine' else int(rng.integers(2, 4))
@@ -200,8 +209,9 @@ RANDOM_SEEDS = range(10)
 
 def seeded_config(seed: int, paper: RunConfig, third: RunConfig) -> RunConfig:
     """Return random configuration ``seed``: even seeds command_filter, odd ones dsc."""
-    return random_config(np.random.default_rng(seed), paper, third,
-                         ('command_filter', 'dsc')[seed % 2])
+    return random_config(
+        np.random.default_rng(seed), paper, third, ('command_filter', 'dsc')[seed % 2]
+    )
 
 
 # --- plant -----------------------------------------------------------------------------------
@@ -215,15 +225,20 @@ def test_backlash_map_is_the_readable_map() -> None:
         u0, v0, v1 = rng.normal(0, 3, 3)
         v1 = v0 if rng.random() < 0.05 else v1
         assert pk.backlash_map(params.m, params.gamma, params.c, u0, v0, v1) == backlash_map(
-            params, u0, v0, v1)
+            params, u0, v0, v1
+        )
 
 
 PLANTS = [
     (SingleLinkArm(), 'backlash', (0.5, 0.0), 10),
     (SingleLinkArm(0.8, 1.3, 0.7, 9.81, Disturbance(-1.5, 2.5)), 'backlash', (-0.3, 1.2), 3),
     (ArmWithMotor(), 'backlash', (0.5, 0.0, 0.0), 10),
-    (ArmWithMotor(0.4, 1.1, 0.9, 9.8, 0.3, 1.7, 0.4, Disturbance(0.7, 3.0)), 'linear',
-     (0.1, -0.5, 0.2), 5),
+    (
+        ArmWithMotor(0.4, 1.1, 0.9, 9.8, 0.3, 1.7, 0.4, Disturbance(0.7, 3.0)),
+        'linear',
+        (0.1, -0.5, 0.2),
+        5,
+    ),
     (IntegratorChain((1.0, 2.0)), 'linear', (0.5, 0.0), 10),
     (IntegratorChain((1.0, 0.5, 3.0, 2.0)), 'backlash', (0.2, -0.1, 0.3, 0.0), 7),
 ]
@@ -237,8 +252,9 @@ def _actuators(kind: str) -> tuple[Any, Any]:
 
 
 @pytest.mark.parametrize('model,act,x0,substeps', PLANTS)
-def test_fast_plant_steps_like_plant_simulator(model: Any, act: str, x0: tuple[float, ...],
-                                               substeps: int) -> None:
+def test_fast_plant_steps_like_plant_simulator(
+    model: Any, act: str, x0: tuple[float, ...], substeps: int
+) -> None:
     ref_act, fast_act = _actuators(act)
     ref = PlantSimulator(model, ref_act, x0, substeps)
     fast = FastPlant(model, fast_act, x0, substeps)
@@ -271,7 +287,10 @@ def test_fast_plant_rejects_what_plant_simulator_rejects(act: str) -> None:
         assert str(fast_exc.value) == str(ref_exc.value)
     assert np.array_equal(fast.state, ref.state) and fast.u == ref.u
     bad_args: list[dict[str, Any]] = [
-        {'initial_state': (0.5,)}, {'initial_state': (0.5, math.nan)}, {'substeps': 0}]
+        {'initial_state': (0.5,)},
+        {'initial_state': (0.5, math.nan)},
+        {'substeps': 0},
+    ]
     for bad in bad_args:
         args: dict[str, Any] = {'initial_state': (0.5, 0.0), 'substeps': 10, **bad}
         with pytest.raises(ValueError) as ref_exc:
@@ -322,8 +341,12 @@ def test_rbf_norm_and_reference_kernels(paper: RunConfig, third: RunConfig) -> N
             got = ck.rbf_squared_norm(cp, x, 0)
             assert got == _libm_squared_norm(rbf, x)
             assert got == pytest.approx(rbf.squared_norm(x), rel=1e-14, abs=1e-300)
-        for t in [0.0, *np.linspace(0.0, 60.0, 3001), cfg.reference_step_start_s,
-                  cfg.reference_step_start_s + cfg.reference_step_rise_s]:
+        for t in [
+            0.0,
+            *np.linspace(0.0, 60.0, 3001),
+            cfg.reference_step_start_s,
+            cfg.reference_step_start_s + cfg.reference_step_rise_s,
+        ]:
             assert ck.reference_eval(cp, float(t)) == ref(float(t))
 
 
@@ -353,8 +376,9 @@ def _same_step(ref: Any, fast: FastController, t: float, x: Any, dt: float) -> A
 
 @pytest.mark.usefixtures('libm_rbf')
 @pytest.mark.parametrize('seed', RANDOM_SEEDS)
-def test_fast_controller_steps_like_the_readable_one(seed: int, paper: RunConfig,
-                                                     third: RunConfig) -> None:
+def test_fast_controller_steps_like_the_readable_one(
+    seed: int, paper: RunConfig, third: RunConfig
+) -> None:
     run = seeded_config(seed, paper, third)
     ref, fast = _controller_pair(run.controller)
     plant = run.plant.build_simulator()
@@ -373,7 +397,7 @@ def test_fast_controller_steps_like_the_readable_one(seed: int, paper: RunConfig
     # step_into: same numbers without allocating.
     ref2, fast2 = _controller_pair(run.controller)
     for k in range(50):
-        t, x = k * dt, np.array([0.01 * k, -0.005 * k, 0.01][:run.controller.order])
+        t, x = k * dt, np.array([0.01 * k, -0.005 * k, 0.01][: run.controller.order])
         try:
             a = ref2.step(t, x, dt)
         except ControllerDiverged as exc:
@@ -393,9 +417,14 @@ def test_fast_controller_rejects_bad_states(paper: RunConfig, third: RunConfig) 
     for cfg in (paper.controller, third.controller, paper.with_method('dsc').controller):
         ref, fast = _controller_pair(cfg)
         n = cfg.order
-        bad_states: list[Any] = [np.zeros(n + 1), np.zeros(n - 1), [0.0] * (n + 2),
-                                 np.full(n, math.nan), [math.inf] + [0.0] * (n - 1),
-                                 np.zeros((n, 1))]
+        bad_states: list[Any] = [
+            np.zeros(n + 1),
+            np.zeros(n - 1),
+            [0.0] * (n + 2),
+            np.full(n, math.nan),
+            [math.inf] + [0.0] * (n - 1),
+            np.zeros((n, 1)),
+        ]
         for bad in bad_states:
             with pytest.raises(ValueError) as ref_exc:
                 ref.step(0.0, bad, 1e-3)
@@ -445,19 +474,25 @@ def test_fast_controller_reconfigures_like_the_readable_one(paper: RunConfig) ->
         ref, fast = _controller_pair(cfg)
         for k in range(100):
             _same_step(ref, fast, k * 1e-3, (0.5 - 0.002 * k, 0.1), 1e-3)
-        live = cfg.replace({'gains_k': [5.0, 20.0], 'adaptation_beta': 3.0,
-                            'reference_kind': 'sum_of_sines',
-                            'reference_amplitudes_rad': [0.3, 0.1],
-                            'reference_frequencies_rad_s': [1.0, 3.0],
-                            'reference_phases_rad': [0.0, 0.5]})
+        live = cfg.replace(
+            {
+                'gains_k': [5.0, 20.0],
+                'adaptation_beta': 3.0,
+                'reference_kind': 'sum_of_sines',
+                'reference_amplitudes_rad': [0.3, 0.1],
+                'reference_frequencies_rad_s': [1.0, 3.0],
+                'reference_phases_rad': [0.0, 0.5],
+            }
+        )
         ref.reconfigure(live)
         fast.reconfigure(live)
         assert fast.config is live
         for k in range(100, 200):
             _same_step(ref, fast, k * 1e-3, (0.3, -0.1 + 0.001 * k), 1e-3)
-        for bad in (cfg.replace({'filter_tau': 0.5}), cfg.replace({'method': 'dsc' if method
-                                                                   == 'command_filter' else
-                                                                   'command_filter'})):
+        for bad in (
+            cfg.replace({'filter_tau': 0.5}),
+            cfg.replace({'method': 'dsc' if method == 'command_filter' else 'command_filter'}),
+        ):
             with pytest.raises(ValueError) as ref_exc:
                 ref.reconfigure(bad)
             with pytest.raises(ValueError) as fast_exc:
@@ -525,16 +560,28 @@ def test_random_configurations(seed: int, paper: RunConfig, third: RunConfig) ->
 
 def _step_run(base: RunConfig, method: str) -> RunConfig:
     """Return a run whose 2 rad step at 1 s drives the torque past 40 N m at about 1.05 s."""
-    return make_run(base, exp={'signal_bound': 40.0}, ctrl={
-        'method': method, 'reference_kind': 'step', 'reference_step_height_rad': 2.0,
-        'reference_step_start_s': 1.0, 'reference_step_rise_s': 0.3})
+    return make_run(
+        base,
+        exp={'signal_bound': 40.0},
+        ctrl={
+            'method': method,
+            'reference_kind': 'step',
+            'reference_step_height_rad': 2.0,
+            'reference_step_start_s': 1.0,
+            'reference_step_rise_s': 0.3,
+        },
+    )
 
 
 def _stopping_runs(paper: RunConfig, third: RunConfig) -> dict[str, RunConfig]:
     def raw(base: RunConfig, bound: float, **ctrl: Any) -> RunConfig:
         # dataclasses.replace: past validation, as the divergence cases need.
-        return RunConfig(base.plant, dataclasses.replace(base.controller, **ctrl),
-                         dataclasses.replace(base.experiment, signal_bound=bound), 'test')
+        return RunConfig(
+            base.plant,
+            dataclasses.replace(base.controller, **ctrl),
+            dataclasses.replace(base.experiment, signal_bound=bound),
+            'test',
+        )
 
     return {
         'bound_mid_run': _step_run(paper, 'command_filter'),
@@ -543,10 +590,10 @@ def _stopping_runs(paper: RunConfig, third: RunConfig) -> dict[str, RunConfig]:
         'bound_third_order': make_run(third, exp={'signal_bound': 20.0}),
         'law_overflows': raw(paper, 1000.0, gains_k=(1e160, 1e160)),
         'law_overflows_dsc': raw(paper, 1000.0, gains_k=(1e160, 1e160), method='dsc'),
-        'state_overflows': raw(paper, 1e300, gains_k=(1e4, 1e4),
-                               cross_term_sign='paper_printed'),
-        'state_overflows_dsc': raw(paper, 1e300, gains_k=(3e4, 3e4), method='dsc',
-                                   cross_term_sign='paper_printed'),
+        'state_overflows': raw(paper, 1e300, gains_k=(1e4, 1e4), cross_term_sign='paper_printed'),
+        'state_overflows_dsc': raw(
+            paper, 1e300, gains_k=(3e4, 3e4), method='dsc', cross_term_sign='paper_printed'
+        ),
         'order_mismatch': RunConfig(paper.plant, third.controller, paper.experiment, 'test'),
     }
 
@@ -566,8 +613,9 @@ def test_runs_stop_like_simulate(paper: RunConfig, third: RunConfig) -> None:
 def test_plant_math_domain_error_raises_like_simulate(paper: RunConfig) -> None:
     # A finite v past 1.8e308 / gamma makes u = -inf, the next RK4 stage angle -inf, and
     # math.sin(-inf) raises in the readable plant: simulate() lets that ValueError out.
-    ctrl = dataclasses.replace(paper.controller, gains_k=(1e153, 1e154),
-                               control_gains_g=(1.0, 0.01))
+    ctrl = dataclasses.replace(
+        paper.controller, gains_k=(1e153, 1e154), control_gains_g=(1.0, 0.01)
+    )
     cfg = RunConfig(paper.plant, ctrl, paper.experiment, 'test')
     for run in (simulate, simulate_fast):
         with pytest.raises(ValueError, match='^math domain error$'):
@@ -583,8 +631,10 @@ def test_progress_calls_like_simulate(paper: RunConfig) -> None:
         calls: list[list[tuple[int, int]]] = [[], []]
         ref = simulate(cfg, t_end, progress=lambda k, n, c=calls[0]: c.append((k, n)))
         fast = simulate_fast(cfg, t_end, progress=lambda k, n, c=calls[1]: c.append((k, n)))
-        assert calls[0] == calls[1] and calls[0][:2] == [(0, int(t_end * 1000)),
-                                                         (1000, int(t_end * 1000))]
+        assert calls[0] == calls[1] and calls[0][:2] == [
+            (0, int(t_end * 1000)),
+            (1000, int(t_end * 1000)),
+        ]
         assert run_diff(ref, fast) <= TOL
         assert_identical(fast, simulate_fast(cfg, t_end))
 
@@ -594,11 +644,15 @@ def test_progress_calls_like_simulate(paper: RunConfig) -> None:
 
 def _mixed_batch(paper: RunConfig, third: RunConfig) -> list[RunConfig]:
     rng = np.random.default_rng(11)
-    cfgs = [paper, paper.with_method('dsc'), third, third.with_method('dsc'),
-            make_run(paper, ctrl={'gains_k': [4.0, 25.0], 'cross_term_sign': 'paper_printed'}),
-            _step_run(paper, 'command_filter'),
-            make_run(third, ctrl={'method': 'dsc', 'gains_k': [5.0, 8.0, 12.0],
-                                  'output_limit': 3.0})]
+    cfgs = [
+        paper,
+        paper.with_method('dsc'),
+        third,
+        third.with_method('dsc'),
+        make_run(paper, ctrl={'gains_k': [4.0, 25.0], 'cross_term_sign': 'paper_printed'}),
+        _step_run(paper, 'command_filter'),
+        make_run(third, ctrl={'method': 'dsc', 'gains_k': [5.0, 8.0, 12.0], 'output_limit': 3.0}),
+    ]
     cfgs += [random_config(rng, paper, third) for _ in range(5)]
     stops = _stopping_runs(paper, third)
     cfgs += [stops['state_overflows'], stops['law_overflows_dsc'], stops['order_mismatch']]
@@ -606,8 +660,9 @@ def _mixed_batch(paper: RunConfig, third: RunConfig) -> list[RunConfig]:
 
 
 @pytest.mark.parametrize('workers', [None, 1, 3])
-def test_mixed_batch_members_equal_their_single_runs(workers: int | None, paper: RunConfig,
-                                                     third: RunConfig) -> None:
+def test_mixed_batch_members_equal_their_single_runs(
+    workers: int | None, paper: RunConfig, third: RunConfig
+) -> None:
     cfgs = _mixed_batch(paper, third)
     runs = simulate_batch(cfgs, 1.5, workers=workers)
     assert len(runs) == len(cfgs)
@@ -618,20 +673,27 @@ def test_mixed_batch_members_equal_their_single_runs(workers: int | None, paper:
     assert sum(not r.completed for r in runs) >= 4
 
 
-def test_batch_metrics_equal_compute_metrics_of_single_runs(paper: RunConfig,
-                                                            third: RunConfig) -> None:
+def test_batch_metrics_equal_compute_metrics_of_single_runs(
+    paper: RunConfig, third: RunConfig
+) -> None:
     cfgs = _mixed_batch(paper, third)
-    cfgs += [make_run(cfg, exp={'t_end_s': 1.0 + 0.5 * i,
-                                'metric_window_start_s': 0.2 * i,
-                                'metric_window_end_s': 1.0 + 0.5 * i})
-             for i, cfg in enumerate(cfgs[:4])]
+    cfgs += [
+        make_run(
+            cfg,
+            exp={
+                't_end_s': 1.0 + 0.5 * i,
+                'metric_window_start_s': 0.2 * i,
+                'metric_window_end_s': 1.0 + 0.5 * i,
+            },
+        )
+        for i, cfg in enumerate(cfgs[:4])
+    ]
     for t_end in (None, 1.2):
         metrics = simulate_batch_metrics(cfgs, t_end)
         for cfg, got in zip(cfgs, metrics):
             te = cfg.experiment.t_end_s if t_end is None else t_end
             run = simulate_fast(cfg, te)
-            want = compute_metrics(run, cfg.experiment.window_s, cfg.experiment.signal_bound,
-                                   te)
+            want = compute_metrics(run, cfg.experiment.window_s, cfg.experiment.signal_bound, te)
             if run.note:
                 want['note'] = run.note
             assert got == want
@@ -674,8 +736,12 @@ def test_kernels_compile_once_per_process(paper: RunConfig, third: RunConfig) ->
     simulate_batch(_mixed_batch(paper, third), 0.05)
     simulate_batch_metrics(_mixed_batch(paper, third), 0.05)
     simulate_fast(third, 0.05, progress=lambda k, n: None)
-    kernels = [getattr(mod, name) for mod in (pk, ck, fastsim) for name in dir(mod)
-               if hasattr(getattr(mod, name), 'signatures')]
+    kernels = [
+        getattr(mod, name)
+        for mod in (pk, ck, fastsim)
+        for name in dir(mod)
+        if hasattr(getattr(mod, name), 'signatures')
+    ]
     assert len(kernels) > 10
     for fn in kernels:
         assert len(fn.signatures) <= 1, (fn.__name__, fn.signatures)

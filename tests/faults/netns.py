@@ -44,11 +44,13 @@ class NetnsUnavailable(NetnsError):
 
 def _run(args: Sequence[str], check: bool = True) -> subprocess.CompletedProcess[str]:
     """Run a command, capture its output; raise NetnsError on failure if ``check``."""
-    proc = subprocess.run(list(args), capture_output=True, text=True, timeout=CMD_TIMEOUT_S,
-                          stdin=subprocess.DEVNULL)
+    proc = subprocess.run(
+        list(args), capture_output=True, text=True, timeout=CMD_TIMEOUT_S, stdin=subprocess.DEVNULL
+    )
     if check and proc.returncode != 0:
-        raise NetnsError(f'{" ".join(args)} failed ({proc.returncode}): '
-                         f'{(proc.stderr or proc.stdout).strip()}')
+        raise NetnsError(
+            f'{" ".join(args)} failed ({proc.returncode}): {(proc.stderr or proc.stdout).strip()}'
+        )
     return proc
 
 
@@ -57,8 +59,7 @@ def unavailable_reason() -> str | None:
     if shutil.which('ip') is None:
         return 'the ip command (iproute2) is not installed'
     if os.geteuid() != 0:
-        return 'network namespaces need root (CAP_NET_ADMIN); running as uid ' \
-               f'{os.geteuid()}'
+        return f'network namespaces need root (CAP_NET_ADMIN); running as uid {os.geteuid()}'
     probe = f'{PREFIX}{os.getpid()}probe'
     proc = _run(['ip', 'netns', 'add', probe], check=False)
     if proc.returncode != 0:
@@ -75,7 +76,7 @@ def remove_stale_namespaces() -> list[str]:
         name = line.split()[0] if line.split() else ''
         if not name.startswith(PREFIX):
             continue
-        digits = ''.join(ch for ch in name[len(PREFIX):].split('x')[0] if ch.isdigit())
+        digits = ''.join(ch for ch in name[len(PREFIX) :].split('x')[0] if ch.isdigit())
         if digits and not Path(f'/proc/{digits}').exists():
             _run(['ip', 'netns', 'del', name], check=False)
             removed.append(name)
@@ -172,13 +173,38 @@ class VethPair:
             _run(['ip', 'netns', 'add', host.netns])
             self.created.append(host.netns)
         try:
-            _run(['ip', 'link', 'add', self.a.dev, 'netns', self.a.netns, 'type', 'veth',
-                  'peer', 'name', self.b.dev, 'netns', self.b.netns])
+            _run(
+                [
+                    'ip',
+                    'link',
+                    'add',
+                    self.a.dev,
+                    'netns',
+                    self.a.netns,
+                    'type',
+                    'veth',
+                    'peer',
+                    'name',
+                    self.b.dev,
+                    'netns',
+                    self.b.netns,
+                ]
+            )
         except NetnsError as exc:
             raise NetnsUnavailable(f'no veth pair: {exc}') from None
         for host in (self.a, self.b):
-            _run(['ip', '-n', host.netns, 'addr', 'add', f'{host.address}/{PREFIX_LEN}',
-                  'dev', host.dev])
+            _run(
+                [
+                    'ip',
+                    '-n',
+                    host.netns,
+                    'addr',
+                    'add',
+                    f'{host.address}/{PREFIX_LEN}',
+                    'dev',
+                    host.dev,
+                ]
+            )
             _run(['ip', '-n', host.netns, 'link', 'set', 'lo', 'up'])
             _run(['ip', '-n', host.netns, 'link', 'set', host.dev, 'up'])
         self.wait_carrier()
@@ -244,34 +270,71 @@ class VethPair:
         """Return why ``tc qdisc ... netem`` cannot be used on the link, else None."""
         if shutil.which('tc') is None:
             return 'the tc command (iproute2) is not installed'
-        proc = _run(['ip', 'netns', 'exec', self.a.netns, 'tc', 'qdisc', 'add', 'dev',
-                     self.a.dev, 'root', 'netem', 'delay', '1ms'], check=False)
+        proc = _run(
+            [
+                'ip',
+                'netns',
+                'exec',
+                self.a.netns,
+                'tc',
+                'qdisc',
+                'add',
+                'dev',
+                self.a.dev,
+                'root',
+                'netem',
+                'delay',
+                '1ms',
+            ],
+            check=False,
+        )
         if proc.returncode != 0:
-            return ('tc netem is not available in this kernel (sch_netem): '
-                    f'{(proc.stderr or proc.stdout).strip()}')
-        _run(['ip', 'netns', 'exec', self.a.netns, 'tc', 'qdisc', 'del', 'dev', self.a.dev,
-              'root'], check=False)
+            return (
+                'tc netem is not available in this kernel (sch_netem): '
+                f'{(proc.stderr or proc.stdout).strip()}'
+            )
+        _run(
+            ['ip', 'netns', 'exec', self.a.netns, 'tc', 'qdisc', 'del', 'dev', self.a.dev, 'root'],
+            check=False,
+        )
         return None
 
     def set_netem(self, loss_percent: float, delay_ms: float) -> None:
         """Put netem loss and delay on both ends (each direction gets both)."""
         spec = ['delay', f'{delay_ms}ms', 'loss', f'{loss_percent}%']
         for host in (self.a, self.b):
-            _run(['ip', 'netns', 'exec', host.netns, 'tc', 'qdisc', 'replace', 'dev', host.dev,
-                  'root', 'netem', *spec])
+            _run(
+                [
+                    'ip',
+                    'netns',
+                    'exec',
+                    host.netns,
+                    'tc',
+                    'qdisc',
+                    'replace',
+                    'dev',
+                    host.dev,
+                    'root',
+                    'netem',
+                    *spec,
+                ]
+            )
         self.netem = ' '.join(spec)
 
     def clear_netem(self) -> None:
         """Remove the netem qdiscs again."""
         for host in (self.a, self.b):
-            _run(['ip', 'netns', 'exec', host.netns, 'tc', 'qdisc', 'del', 'dev', host.dev,
-                  'root'], check=False)
+            _run(
+                ['ip', 'netns', 'exec', host.netns, 'tc', 'qdisc', 'del', 'dev', host.dev, 'root'],
+                check=False,
+            )
         self.netem = None
 
 
 # -- processes inside a namespace ---------------------------------------------------------
-def host_env(base: Mapping[str, str], profile: Path, domain_id: int,
-             python_path: Sequence[Path] = ()) -> dict[str, str]:
+def host_env(
+    base: Mapping[str, str], profile: Path, domain_id: int, python_path: Sequence[Path] = ()
+) -> dict[str, str]:
     """
     Return the environment of a ROS process in a namespace with Fast DDS profile ``profile``.
 
@@ -280,8 +343,13 @@ def host_env(base: Mapping[str, str], profile: Path, domain_id: int,
     non-loopback interface is the veth end, and the profile allows only its address.
     """
     env = dict(base)
-    for name in ('ROS_STATIC_PEERS', 'ROS_LOCALHOST_ONLY', 'ROS_DISCOVERY_SERVER',
-                 'FASTDDS_BUILTIN_TRANSPORTS', 'ROS_SUPER_CLIENT'):
+    for name in (
+        'ROS_STATIC_PEERS',
+        'ROS_LOCALHOST_ONLY',
+        'ROS_DISCOVERY_SERVER',
+        'FASTDDS_BUILTIN_TRANSPORTS',
+        'ROS_SUPER_CLIENT',
+    ):
         env.pop(name, None)
     env['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(profile)
     env['FASTDDS_DEFAULT_PROFILES_FILE'] = str(profile)
@@ -301,8 +369,16 @@ def host_env(base: Mapping[str, str], profile: Path, domain_id: int,
 class HostProcess:
     """``python -m <module> <args>`` inside a namespace; stdout and stderr in one log file."""
 
-    def __init__(self, host: Host, module: str, args: Sequence[str], env: Mapping[str, str],
-                 log_path: Path, cwd: Path, tag: str) -> None:
+    def __init__(
+        self,
+        host: Host,
+        module: str,
+        args: Sequence[str],
+        env: Mapping[str, str],
+        log_path: Path,
+        cwd: Path,
+        tag: str,
+    ) -> None:
         """Start the process (``ip netns exec`` execs it: the pid is the program's)."""
         self.tag = tag
         self.host = host
@@ -310,8 +386,12 @@ class HostProcess:
         self._log: IO[bytes] = log_path.open('wb')
         self.popen = subprocess.Popen(
             [*host.exec_prefix(), sys.executable, '-m', module, *args],
-            env=dict(env), stdin=subprocess.DEVNULL, stdout=self._log,
-            stderr=subprocess.STDOUT, cwd=cwd)
+            env=dict(env),
+            stdin=subprocess.DEVNULL,
+            stdout=self._log,
+            stderr=subprocess.STDOUT,
+            cwd=cwd,
+        )
 
     @property
     def pid(self) -> int:

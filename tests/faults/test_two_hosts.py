@@ -65,20 +65,20 @@ TOPIC_TYPES = {
     CLOCK_TOPIC: 'rosgraph_msgs/msg/Clock',
 }
 
-CUT_S = 1.5           # how long the link is down
-SLACK_S = 0.5         # allowance on every timing bound (a loaded 2-core machine)
-RESUME_S = 2.0        # the loop must have resumed this long after the link is back
+CUT_S = 1.5  # how long the link is down
+SLACK_S = 0.5  # allowance on every timing bound (a loaded 2-core machine)
+RESUME_S = 2.0  # the loop must have resumed this long after the link is back
 START_TIMEOUT_S = 30.0
 STOP_TIMEOUT_S = 10.0
 RT_RATE_HZ = 200.0
-RT_CUT_AT_S = 3.0     # real time: cut this long after the plant starts ...
-RT_STEPS = 1800       # ... of a 9 s run (the plant stops itself after RT_STEPS periods)
-LS_STEPS = 4000       # lockstep: 4 s of simulated time at 1 kHz
+RT_CUT_AT_S = 3.0  # real time: cut this long after the plant starts ...
+RT_STEPS = 1800  # ... of a 9 s run (the plant stops itself after RT_STEPS periods)
+LS_STEPS = 4000  # lockstep: 4 s of simulated time at 1 kHz
 LS_CUT_AT_SIM_S = 1.0  # lockstep: cut once the plant reports this simulated time
 NETEM_LOSS_PERCENT = 5.0
 NETEM_DELAY_MS = 5.0
 NETEM_LS_STEPS = 600
-TOL = 1e-9            # lockstep run vs offline closed loop (as tests/nodes)
+TOL = 1e-9  # lockstep run vs offline closed loop (as tests/nodes)
 E1_CONVERGED_RAD = 0.3  # real time: |e_1| bound once the loop has converged again
 E1_BOUNDED_RAD = 0.5  # real time with netem: |e_1| bound after the first 2 s (clean: ~0.08)
 
@@ -138,8 +138,9 @@ def parse_log(text: str) -> list[LogLine]:
     return out
 
 
-def events(lines: Sequence[LogLine], on: Callable[[str], bool],
-           off: Callable[[str], bool]) -> list[tuple[float, bool]]:
+def events(
+    lines: Sequence[LogLine], on: Callable[[str], bool], off: Callable[[str], bool]
+) -> list[tuple[float, bool]]:
     """Return (wall time, active) for every line that switches a condition on or off."""
     out = []
     for line in lines:
@@ -240,8 +241,9 @@ def read_bag(path: Path) -> BagData:
                 times = (rec.log_time, rec.publish_time)
                 if topic == STATE_TOPIC:
                     stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-                    rows[topic].append((*times, stamp, msg.position[0], msg.velocity[0],
-                                        msg.effort[0]))
+                    rows[topic].append(
+                        (*times, stamp, msg.position[0], msg.velocity[0], msg.effort[0])
+                    )
                 elif topic == COMMAND_TOPIC:
                     rows[topic].append((*times, tuple(float(x) for x in msg.data)))
                 elif topic == CTRL_STATE_TOPIC:
@@ -281,9 +283,9 @@ class LinkTimes:
     """Wall times (time.time) of the run's events."""
 
     plant_start: float = 0.0
-    cut: float = 0.0           # the link was down by then
+    cut: float = 0.0  # the link was down by then
     restore_begin: float = 0.0  # still down until here
-    restore: float = 0.0       # up again, both ends with carrier
+    restore: float = 0.0  # up again, both ends with carrier
     plant_exit: float = 0.0
 
 
@@ -325,8 +327,9 @@ def set_control_period(params: dict[str, Any], period_s: float) -> None:
         params['/plant']['ros__parameters']['control_period_s'] = period_s
 
 
-def run_params(mode: str, steps: int, rate_hz: float | None, realtime_b_recorder: bool
-               ) -> dict[str, Any]:
+def run_params(
+    mode: str, steps: int, rate_hz: float | None, realtime_b_recorder: bool
+) -> dict[str, Any]:
     """Return config/paper.yaml with the overrides of one run (and no recorder section)."""
     params: dict[str, Any] = yaml.safe_load(DEFAULT_PARAMS.read_text())
     plant = params['/plant']['ros__parameters']
@@ -338,33 +341,44 @@ def run_params(mode: str, steps: int, rate_hz: float | None, realtime_b_recorder
     # Lockstep: state subscribers = controller + recorder; /clock: the recorder records it.
     # Real time: the plant starts when controller and recorders subscribe; the controller
     # when the plant and the recorders subscribe to its commands and the recorders to its state.
-    plant.update(mode=mode, stop_after_steps=steps, wait_for_subscribers=1 + recorders,
-                 wait_for_clock_subscribers=0 if realtime else 1,
-                 progress_log_period_s=0.5 if realtime else 0.1)
-    ctrl.update(use_sim_time=not realtime, wait_for_subscribers=1 + recorders,
-                wait_for_state_subscribers=recorders)
+    plant.update(
+        mode=mode,
+        stop_after_steps=steps,
+        wait_for_subscribers=1 + recorders,
+        wait_for_clock_subscribers=0 if realtime else 1,
+        progress_log_period_s=0.5 if realtime else 0.1,
+    )
+    ctrl.update(
+        use_sim_time=not realtime,
+        wait_for_subscribers=1 + recorders,
+        wait_for_state_subscribers=recorders,
+    )
     return params
 
 
-def recorder_params(params: dict[str, Any], bag_dir: Path, topics: Sequence[str]
-                    ) -> dict[str, Any]:
+def recorder_params(
+    params: dict[str, Any], bag_dir: Path, topics: Sequence[str]
+) -> dict[str, Any]:
     """Return ``params`` with a /recorder section recording ``topics`` to ``bag_dir``."""
     out = json.loads(json.dumps(params))
     qos_depth = max(1000, int(params['/plant']['ros__parameters'].get('qos_depth', 1000)))
     # Log time on the wall clock (no use_sim_time) in both modes: the bag shows the gap.
-    out['/recorder'] = {'ros__parameters': {
-        'output_dir': str(bag_dir),
-        'topics': [f'{t}:{TOPIC_TYPES[t]}' for t in topics],
-        'qos_depth': qos_depth,
-    }}
+    out['/recorder'] = {
+        'ros__parameters': {
+            'output_dir': str(bag_dir),
+            'topics': [f'{t}:{TOPIC_TYPES[t]}' for t in topics],
+            'qos_depth': qos_depth,
+        }
+    }
     return out
 
 
 class TwoHostRun:
     """Plant + recorder on host a, controller (+ recorder in real time) on host b."""
 
-    def __init__(self, veth: VethPair, tmp: Path, domain_id: int, tag: str,
-                 non_blocking_send: bool = True) -> None:
+    def __init__(
+        self, veth: VethPair, tmp: Path, domain_id: int, tag: str, non_blocking_send: bool = True
+    ) -> None:
         """Prepare the run directory (``non_blocking_send``: see Host.fastdds_profile)."""
         self.non_blocking_send = non_blocking_send
         self.veth = veth
@@ -383,8 +397,15 @@ class TwoHostRun:
     def _start(self, host: Host, tag: str, module: str, params: dict[str, Any]) -> None:
         path = self.dir / f'{tag}_params.yaml'
         path.write_text(yaml.safe_dump(params, sort_keys=False))
-        self.procs[tag] = HostProcess(host, module, ['--ros-args', '--params-file', str(path)],
-                                      self._env(host), self.dir / f'{tag}.log', REPO_ROOT, tag)
+        self.procs[tag] = HostProcess(
+            host,
+            module,
+            ['--ros-args', '--params-file', str(path)],
+            self._env(host),
+            self.dir / f'{tag}.log',
+            REPO_ROOT,
+            tag,
+        )
 
     def _outputs(self) -> str:
         return '\n'.join(p.output() for p in self.procs.values())
@@ -394,18 +415,26 @@ class TwoHostRun:
             if tag not in except_ and p.poll() is not None:
                 raise AssertionError(f'{tag} exited early with {p.poll()}\n{self._outputs()}')
 
-    def _wait_log(self, tag: str, predicate: Callable[[str], bool], timeout_s: float,
-                  what: str) -> None:
+    def _wait_log(
+        self, tag: str, predicate: Callable[[str], bool], timeout_s: float, what: str
+    ) -> None:
         deadline = time.monotonic() + timeout_s
         while not predicate(self.procs[tag].log()):
             self._check_alive()
             if time.monotonic() > deadline:
-                raise AssertionError(f'timed out after {timeout_s} s waiting for {what}\n'
-                                     + self._outputs())
+                raise AssertionError(
+                    f'timed out after {timeout_s} s waiting for {what}\n' + self._outputs()
+                )
             time.sleep(0.005)
 
-    def run(self, mode: str, steps: int, rate_hz: float | None,
-            cut_when: Callable[[TwoHostRun], bool] | None, timeout_s: float) -> RunResult:
+    def run(
+        self,
+        mode: str,
+        steps: int,
+        rate_hz: float | None,
+        cut_when: Callable[[TwoHostRun], bool] | None,
+        timeout_s: float,
+    ) -> RunResult:
         """
         Run ``steps`` periods; cut the link for ``CUT_S`` once ``cut_when(self)`` is true.
 
@@ -415,32 +444,50 @@ class TwoHostRun:
         realtime = mode == 'realtime'
         params = run_params(mode, steps, rate_hz, realtime_b_recorder=realtime)
         a, b = self.veth.a, self.veth.b
-        topics_a = [STATE_TOPIC, COMMAND_TOPIC, CTRL_STATE_TOPIC] + ([] if realtime
-                                                                     else [CLOCK_TOPIC])
+        topics_a = [STATE_TOPIC, COMMAND_TOPIC, CTRL_STATE_TOPIC] + (
+            [] if realtime else [CLOCK_TOPIC]
+        )
         try:
-            self._start(a, 'recorder_a', 'hyst_lab.recorder_node',
-                        recorder_params(params, self.dir / 'bag_a', topics_a))
+            self._start(
+                a,
+                'recorder_a',
+                'hyst_lab.recorder_node',
+                recorder_params(params, self.dir / 'bag_a', topics_a),
+            )
             if realtime:
-                self._start(b, 'recorder_b', 'hyst_lab.recorder_node',
-                            recorder_params(params, self.dir / 'bag_b',
-                                            [STATE_TOPIC, COMMAND_TOPIC, CTRL_STATE_TOPIC]))
+                self._start(
+                    b,
+                    'recorder_b',
+                    'hyst_lab.recorder_node',
+                    recorder_params(
+                        params, self.dir / 'bag_b', [STATE_TOPIC, COMMAND_TOPIC, CTRL_STATE_TOPIC]
+                    ),
+                )
             self._start(b, 'controller', 'adaptive_ctrl.controller_node', params)
             self._start(a, 'plant', 'hyst_sim.plant_node', params)
             started = 'integrating on a wall' if realtime else 'publishing t = 0'
-            self._wait_log('plant', lambda text: started in text, START_TIMEOUT_S,
-                           'the plant to start (discovery over the veth link)')
+            self._wait_log(
+                'plant',
+                lambda text: started in text,
+                START_TIMEOUT_S,
+                'the plant to start (discovery over the veth link)',
+            )
             self.times.plant_start = time.time()
             deadline = time.monotonic() + timeout_s
             plant = self.procs['plant']
             while plant.poll() is None:
                 self._check_alive(except_=('plant',))
                 if time.monotonic() > deadline:
-                    raise AssertionError(f'run did not finish within {timeout_s} s\n'
-                                         + self._outputs())
+                    raise AssertionError(
+                        f'run did not finish within {timeout_s} s\n' + self._outputs()
+                    )
                 if cut_when is not None and not self.times.cut and cut_when(self):
                     self.times.cut = self.veth.cut()
-                if self.times.cut and not self.times.restore and \
-                        time.time() >= self.times.cut + CUT_S:
+                if (
+                    self.times.cut
+                    and not self.times.restore
+                    and time.time() >= self.times.cut + CUT_S
+                ):
                     self.times.restore_begin = time.time()
                     self.times.restore = self.veth.restore()
                 time.sleep(0.002)
@@ -452,7 +499,8 @@ class TwoHostRun:
             if cut_when is not None:
                 assert self.times.cut and self.times.restore_begin < self.times.plant_exit, (
                     'the run ended before the link came back: the cut was not mid-run\n'
-                    + self._outputs())
+                    + self._outputs()
+                )
             time.sleep(0.3)  # the controller's last commands reach the recorders
             codes = {'controller': self.procs['controller'].interrupt(STOP_TIMEOUT_S)}
             time.sleep(0.3)
@@ -470,7 +518,10 @@ class TwoHostRun:
             bag_a=read_bag(self.dir / 'bag_a'),
             bag_b=read_bag(self.dir / 'bag_b') if realtime else None,
             logs={tag: parse_log(text) for tag, text in raw.items()},
-            raw_logs=raw, times=self.times, params=params)
+            raw_logs=raw,
+            times=self.times,
+            params=params,
+        )
 
     # -- cut triggers ---------------------------------------------------------------------
     @staticmethod
@@ -481,15 +532,22 @@ class TwoHostRun:
     @staticmethod
     def at_sim_time(t_s: float) -> Callable[[TwoHostRun], bool]:
         """Cut once the plant's progress log reports simulated time ``t_s``."""
+
         def due(run: TwoHostRun) -> bool:
             marks = re.findall(r'sim time (\d+\.\d+) s', run.procs['plant'].log())
             return bool(marks) and float(marks[-1]) >= t_s
+
         return due
 
 
 # -- checks shared by the tests ------------------------------------------------------------
-def lost_across_link(name: str, local_pub: np.ndarray, local: Sequence[Any],
-                     remote_pub: np.ndarray, remote: Sequence[Any]) -> np.ndarray:
+def lost_across_link(
+    name: str,
+    local_pub: np.ndarray,
+    local: Sequence[Any],
+    remote_pub: np.ndarray,
+    remote: Sequence[Any],
+) -> np.ndarray:
     """
     Return the send times of the messages that the bag across the link lacks.
 
@@ -500,8 +558,7 @@ def lost_across_link(name: str, local_pub: np.ndarray, local: Sequence[Any],
     assert np.all(np.diff(local_pub) > 0), f'{name}: send times not increasing'
     assert np.all(np.diff(remote_pub) > 0), f'{name}: received out of order or twice'
     idx = np.searchsorted(local_pub, remote_pub)
-    found = (idx < len(local_pub)) & (local_pub[np.minimum(idx, len(local_pub) - 1)]
-                                      == remote_pub)
+    found = (idx < len(local_pub)) & (local_pub[np.minimum(idx, len(local_pub) - 1)] == remote_pub)
     assert found.all(), f'{name}: {int(np.sum(~found))} received messages were never sent'
     differ = [k for k, i in enumerate(idx) if tuple(local[i]) != tuple(remote[k])]
     assert not differ, f'{name}: {len(differ)} messages changed on the way'
@@ -510,8 +567,9 @@ def lost_across_link(name: str, local_pub: np.ndarray, local: Sequence[Any],
     return local_pub[lost]
 
 
-def assert_lockstep_complete(bag: BagData, steps: int, dt_ns: int,
-                             recorder_log: Sequence[LogLine] = ()) -> None:
+def assert_lockstep_complete(
+    bag: BagData, steps: int, dt_ns: int, recorder_log: Sequence[LogLine] = ()
+) -> None:
     """
     Assert stamps 0, dt, ..., steps dt exactly once each (states, clock, controller).
 
@@ -529,12 +587,14 @@ def assert_lockstep_complete(bag: BagData, steps: int, dt_ns: int,
         raise AssertionError(
             f'{name} stamps are not 0..{steps} x dt: {len(stamps)} messages, '
             f'{len(missing)} missing (first at {missing[:5] / 1e9} s), '
-            f'{int(np.sum(counts - 1))} doubled; recorder: {gaps or "no sequence gaps"}')
+            f'{int(np.sum(counts - 1))} doubled; recorder: {gaps or "no sequence gaps"}'
+        )
     t_ctrl = bag.ctrl_field('time_s')
     n = len(t_ctrl)
     assert n >= steps, f'{n} controller_state messages for {steps} steps'
     assert np.array_equal(t_ctrl, np.arange(n, dtype=np.int64) * dt_ns / 1e9), (
-        'controller_state time_s skips or repeats a step')
+        'controller_state time_s skips or repeats a step'
+    )
     assert len(bag.cmd) >= steps, f'{len(bag.cmd)} commands for {steps} steps'
 
 
@@ -543,8 +603,11 @@ def offline_commands(params: dict[str, Any], steps: int, tmp: Path) -> np.ndarra
     from hyst_lab.params import load_run_config
     from hyst_lab.simulate import simulate
 
-    config = {k: v for k, v in json.loads(json.dumps(params)).items()
-              if k in ('/**', '/plant', '/controller', '/experiment')}
+    config = {
+        k: v
+        for k, v in json.loads(json.dumps(params)).items()
+        if k in ('/**', '/plant', '/controller', '/experiment')
+    }
     for section in config.values():
         section['ros__parameters'].pop('use_sim_time', None)  # the node's, not the config's
     path = tmp / 'offline_params.yaml'
@@ -560,16 +623,22 @@ def backlash_zero(params: dict[str, Any], u0: float, v0: float) -> float:
     from hyst_sim.hysteresis import backlash_map, HysteresisParams
 
     p = params['/plant']['ros__parameters']
-    hp = HysteresisParams(m=float(p['hysteresis_m']), gamma=float(p['hysteresis_gamma']),
-                          c=float(p['hysteresis_c']))
+    hp = HysteresisParams(
+        m=float(p['hysteresis_m']), gamma=float(p['hysteresis_gamma']), c=float(p['hysteresis_c'])
+    )
     return backlash_map(hp, u0, v0, 0.0)
 
 
 # -- real time -----------------------------------------------------------------------------
 def test_realtime_link_cut(pair: VethPair, tmp_path: Path, ros_domain_id: int) -> None:
     run = TwoHostRun(pair, tmp_path, ros_domain_id, 'realtime_cut')
-    res = run.run('realtime', RT_STEPS, RT_RATE_HZ, TwoHostRun.after_wall(RT_CUT_AT_S),
-                  timeout_s=RT_STEPS / RT_RATE_HZ + 30.0)
+    res = run.run(
+        'realtime',
+        RT_STEPS,
+        RT_RATE_HZ,
+        TwoHostRun.after_wall(RT_CUT_AT_S),
+        timeout_s=RT_STEPS / RT_RATE_HZ + 30.0,
+    )
     t = res.times
     a, b = res.bag_a, res.bag_b
     assert b is not None
@@ -584,13 +653,17 @@ def test_realtime_link_cut(pair: VethPair, tmp_path: Path, ros_domain_id: int) -
     stale = events(res.logs['controller'], controller_stale, controller_resumed)
     wd_bound, stale_bound = t.cut + cmd_timeout + SLACK_S, t.cut + state_timeout + SLACK_S
     assert active_at(trips, wd_bound), (
-        f'plant watchdog not active {cmd_timeout} + {SLACK_S} s after the cut: {trips}')
+        f'plant watchdog not active {cmd_timeout} + {SLACK_S} s after the cut: {trips}'
+    )
     assert active_at(stale, stale_bound), (
-        f'controller not stale {state_timeout} + {SLACK_S} s after the cut: {stale}')
+        f'controller not stale {state_timeout} + {SLACK_S} s after the cut: {stale}'
+    )
     assert not [e for e in trips if wd_bound <= e[0] <= t.restore_begin and not e[1]], (
-        f'watchdog released while the link was down: {trips}')
+        f'watchdog released while the link was down: {trips}'
+    )
     assert not [e for e in stale if stale_bound <= e[0] <= t.restore_begin and not e[1]], (
-        f'controller resumed while the link was down: {stale}')
+        f'controller resumed while the link was down: {stale}'
+    )
     # ... and clear by themselves once it is back (no restart).
     released = [te for te, on in trips if not on and t.restore_begin <= te]
     resumed = [te for te, on in stale if not on and t.restore_begin <= te]
@@ -610,19 +683,28 @@ def test_realtime_link_cut(pair: VethPair, tmp_path: Path, ros_domain_id: int) -
     lossless = RT_RATE_HZ * CUT_S < 0.8 * depth  # all that the cut holds up fits the history
     missing = {}
     for name, local_pub, local, remote_pub, remote in (
-            (STATE_TOPIC, a.state_pub, np.column_stack([a.state_stamp, a.state]),
-             b.state_pub, np.column_stack([b.state_stamp, b.state])),
-            (COMMAND_TOPIC, b.cmd_pub[:n_cmd], b.cmd, a.cmd_pub[:n_cmd_a], a.cmd),
-            (CTRL_STATE_TOPIC, b.ctrl_pub[:n_ctrl], b.ctrl, a.ctrl_pub[:n_ctrl_a], a.ctrl)):
+        (
+            STATE_TOPIC,
+            a.state_pub,
+            np.column_stack([a.state_stamp, a.state]),
+            b.state_pub,
+            np.column_stack([b.state_stamp, b.state]),
+        ),
+        (COMMAND_TOPIC, b.cmd_pub[:n_cmd], b.cmd, a.cmd_pub[:n_cmd_a], a.cmd),
+        (CTRL_STATE_TOPIC, b.ctrl_pub[:n_ctrl], b.ctrl, a.ctrl_pub[:n_ctrl_a], a.ctrl),
+    ):
         lost = lost_across_link(name, local_pub, local, remote_pub, remote)
         missing[name] = len(lost)
         if len(lost):
-            assert not lossless, (f'{name}: {len(lost)} messages lost ({RT_RATE_HZ * CUT_S:.0f} '
-                                  f'sent in the cut, history depth {depth})')
+            assert not lossless, (
+                f'{name}: {len(lost)} messages lost ({RT_RATE_HZ * CUT_S:.0f} '
+                f'sent in the cut, history depth {depth})'
+            )
             t0, t1 = lost.min() / 1e9 - t.cut, lost.max() / 1e9 - t.restore_begin
             assert t0 >= -SLACK_S and t1 <= SLACK_S, (
                 f'{name}: messages lost outside the cut (from {t0:+.3f} s after the cut to '
-                f'{t1:+.3f} s after the restore)')
+                f'{t1:+.3f} s after the restore)'
+            )
     if lossless:  # nor did a recorder drop anything (its sequence-gap count at close)
         for tag in ('recorder_a', 'recorder_b'):
             gaps = [ln.message for ln in res.logs[tag] if 'sequence gap' in ln.message]
@@ -640,11 +722,13 @@ def test_realtime_link_cut(pair: VethPair, tmp_path: Path, ros_domain_id: int) -
     # sent meanwhile arrived afterwards.
     down0, down1 = t.cut + SLACK_S / 10, t.restore_begin
     for name, local_pub, remote_pub, remote_log in (
-            (STATE_TOPIC, a.state_pub, b.state_pub, b.state_log),
-            (COMMAND_TOPIC, b.cmd_pub, a.cmd_pub, a.cmd_log),
-            (CTRL_STATE_TOPIC, b.ctrl_pub, a.ctrl_pub, a.ctrl_log)):
+        (STATE_TOPIC, a.state_pub, b.state_pub, b.state_log),
+        (COMMAND_TOPIC, b.cmd_pub, a.cmd_pub, a.cmd_log),
+        (CTRL_STATE_TOPIC, b.ctrl_pub, a.ctrl_pub, a.ctrl_log),
+    ):
         assert in_window(local_pub, down0, down1).sum() > 0 or name == CTRL_STATE_TOPIC, (
-            f'{name}: nothing sent while the link was down')
+            f'{name}: nothing sent while the link was down'
+        )
         sent = in_window(remote_pub, down0, down1)
         early = int(np.sum(remote_log[sent] < ns(t.restore_begin)))
         assert early == 0, f'{name}: {early} messages received across a cut link'
@@ -656,7 +740,8 @@ def test_realtime_link_cut(pair: VethPair, tmp_path: Path, ros_domain_id: int) -
     safe_window = in_window(b.cmd_pub, stale_bound, t.restore_begin)
     assert safe_window.sum() > 0.5 * RT_RATE_HZ * (t.restore_begin - stale_bound)
     assert {c for c, m in zip(b.cmd, safe_window) if m} == {(safe,)}, (
-        'controller published other than the safe command while its state was stale')
+        'controller published other than the safe command while its state was stale'
+    )
     assert int(np.sum(in_window(b.ctrl_pub, stale_bound, t.restore_begin))) == 0
     cut_cmds = b.cmd_pub[in_window(b.cmd_pub, t.cut, t.restore_begin)]
     max_gap_s = float(np.max(np.diff(cut_cmds))) / 1e9
@@ -669,9 +754,11 @@ def test_realtime_link_cut(pair: VethPair, tmp_path: Path, ros_domain_id: int) -
     u_before = np.unique(a.state[before, 2])
     near_cut = (b.cmd_pub >= ns(t.cut - 2 * SLACK_S)) & (b.cmd_pub <= ns(t.cut + SLACK_S))
     candidates = {c[0] for c, m in zip(b.cmd, near_cut) if m}
-    assert any(math.isclose(backlash_zero(res.params, u0, v0), u_cut[0], rel_tol=1e-9,
-                            abs_tol=1e-12) for u0 in u_before for v0 in candidates), (
-        f'torque {u_cut[0]} during the cut is not the hysteresis output for v = 0')
+    assert any(
+        math.isclose(backlash_zero(res.params, u0, v0), u_cut[0], rel_tol=1e-9, abs_tol=1e-12)
+        for u0 in u_before
+        for v0 in candidates
+    ), f'torque {u_cut[0]} during the cut is not the hysteresis output for v = 0'
 
     # After the link is back: new commands reach the plant, the controller steps again, the
     # loop converges again (real time: the reference runs on; e_1 was ~0.6 rad after the cut).
@@ -688,25 +775,34 @@ def test_realtime_link_cut(pair: VethPair, tmp_path: Path, ros_domain_id: int) -
 
     late_ms = (a.cmd_log - a.cmd_pub) / 1e6  # across the link
     lag_b_ms = (b.cmd_log - b.cmd_pub) / 1e6  # recorder beside the sender
-    print(json.dumps({
-        'realtime_rate_hz': RT_RATE_HZ, 'cut_s': round(t.restore_begin - t.cut, 3),
-        'watchdog_after_cut_s': round(first_trip - t.cut, 3),
-        'stale_after_cut_s': round(first_stale - t.cut, 3),
-        'watchdog_released_after_restore_s': round(released[0] - t.restore, 3),
-        'controller_resumed_after_restore_s': round(resumed[0] - t.restore, 3),
-        'joint_states': len(a.state_stamp), 'commands': n_cmd, 'controller_states': n_ctrl,
-        'lost_in_cut': missing,
-        'commands_delivered_late': int(np.sum(late_ms > 1e3 * SLACK_S)),
-        'max_command_delay_s': round(float(late_ms.max()) / 1e3, 3),
-        'watchdog_trips': sum(1 for _, on in trips if on),
-        'max_command_gap_during_cut_s': round(max_gap_s, 3),
-        'max_lag_of_recorder_beside_controller_s': round(float(lag_b_ms.max()) / 1e3, 3),
-        'max_abs_e1_after_cut': round(e1_after_cut, 3), 'max_abs_e1_last_2s': round(e1_late, 4),
-    }))
+    print(
+        json.dumps(
+            {
+                'realtime_rate_hz': RT_RATE_HZ,
+                'cut_s': round(t.restore_begin - t.cut, 3),
+                'watchdog_after_cut_s': round(first_trip - t.cut, 3),
+                'stale_after_cut_s': round(first_stale - t.cut, 3),
+                'watchdog_released_after_restore_s': round(released[0] - t.restore, 3),
+                'controller_resumed_after_restore_s': round(resumed[0] - t.restore, 3),
+                'joint_states': len(a.state_stamp),
+                'commands': n_cmd,
+                'controller_states': n_ctrl,
+                'lost_in_cut': missing,
+                'commands_delivered_late': int(np.sum(late_ms > 1e3 * SLACK_S)),
+                'max_command_delay_s': round(float(late_ms.max()) / 1e3, 3),
+                'watchdog_trips': sum(1 for _, on in trips if on),
+                'max_command_gap_during_cut_s': round(max_gap_s, 3),
+                'max_lag_of_recorder_beside_controller_s': round(float(lag_b_ms.max()) / 1e3, 3),
+                'max_abs_e1_after_cut': round(e1_after_cut, 3),
+                'max_abs_e1_last_2s': round(e1_late, 4),
+            }
+        )
+    )
 
 
-def test_realtime_cut_with_blocking_sends(pair: VethPair, tmp_path: Path,
-                                         ros_domain_id: int) -> None:
+def test_realtime_cut_with_blocking_sends(
+    pair: VethPair, tmp_path: Path, ros_domain_id: int
+) -> None:
     """
     Fast DDS's default blocking UDP sends stall the controller on a dead link; safety holds.
 
@@ -718,14 +814,20 @@ def test_realtime_cut_with_blocking_sends(pair: VethPair, tmp_path: Path,
     nothing unsafe is published.
     """
     run = TwoHostRun(pair, tmp_path, ros_domain_id, 'realtime_blocking', non_blocking_send=False)
-    res = run.run('realtime', RT_STEPS, RT_RATE_HZ, TwoHostRun.after_wall(RT_CUT_AT_S),
-                  timeout_s=RT_STEPS / RT_RATE_HZ + 30.0)
+    res = run.run(
+        'realtime',
+        RT_STEPS,
+        RT_RATE_HZ,
+        TwoHostRun.after_wall(RT_CUT_AT_S),
+        timeout_s=RT_STEPS / RT_RATE_HZ + 30.0,
+    )
     t, a, b = res.times, res.bag_a, res.bag_b
     assert b is not None
     cut_cmds = b.cmd_pub[in_window(b.cmd_pub, t.cut, t.restore + RESUME_S)]
     max_gap_s = float(np.max(np.diff(cut_cmds))) / 1e9
     assert max_gap_s > SLACK_S, (
-        f'expected the blocking send to stall the controller; largest gap {max_gap_s:.3f} s')
+        f'expected the blocking send to stall the controller; largest gap {max_gap_s:.3f} s'
+    )
     safe = float(res.params['/controller']['ros__parameters']['safe_command'])
     state_timeout = float(res.params['/controller']['ros__parameters']['state_timeout_s'])
     stale_bound = t.cut + state_timeout + SLACK_S
@@ -736,22 +838,31 @@ def test_realtime_cut_with_blocking_sends(pair: VethPair, tmp_path: Path,
     assert active_at(trips, t.cut + cmd_timeout + SLACK_S)
     u = a.state[in_window(a.state_stamp, t.cut + cmd_timeout + SLACK_S, t.restore_begin), 2]
     assert len(u) > 0 and np.all(u == u[0]), 'zero drive did not hold during the cut'
-    resumed = [te for te, on in events(res.logs['controller'], controller_stale,
-                                       controller_resumed) if not on and te >= t.restore_begin]
+    resumed = [
+        te
+        for te, on in events(res.logs['controller'], controller_stale, controller_resumed)
+        if not on and te >= t.restore_begin
+    ]
     assert resumed and resumed[0] <= t.restore + RESUME_S
-    print(json.dumps({'controller_stall_s': round(max_gap_s, 3),
-                      'stall_ended_after_restore_s': round(
-                          float(cut_cmds[np.argmax(np.diff(cut_cmds)) + 1]) / 1e9 - t.restore,
-                          3)}))
+    print(
+        json.dumps(
+            {
+                'controller_stall_s': round(max_gap_s, 3),
+                'stall_ended_after_restore_s': round(
+                    float(cut_cmds[np.argmax(np.diff(cut_cmds)) + 1]) / 1e9 - t.restore, 3
+                ),
+            }
+        )
+    )
 
 
-def test_realtime_netem_stays_bounded(pair: VethPair, tmp_path: Path,
-                                      ros_domain_id: int) -> None:
+def test_realtime_netem_stays_bounded(pair: VethPair, tmp_path: Path, ros_domain_id: int) -> None:
     require_netem(pair)
     pair.set_netem(NETEM_LOSS_PERCENT, NETEM_DELAY_MS)
     steps = int(6 * RT_RATE_HZ)
     res = TwoHostRun(pair, tmp_path, ros_domain_id, 'realtime_netem').run(
-        'realtime', steps, RT_RATE_HZ, None, timeout_s=steps / RT_RATE_HZ + 30.0)
+        'realtime', steps, RT_RATE_HZ, None, timeout_s=steps / RT_RATE_HZ + 30.0
+    )
     a = res.bag_a
     assert res.bag_b is not None
     e1 = a.ctrl_field('e_1')
@@ -762,18 +873,28 @@ def test_realtime_netem_stays_bounded(pair: VethPair, tmp_path: Path,
     assert e1_max < E1_BOUNDED_RAD, f'|e_1| up to {e1_max:.3g} rad with {pair.netem}'
     n_cmd = int(np.sum(res.bag_b.cmd_pub <= ns(res.times.plant_exit)))
     n_cmd_a = int(np.sum(a.cmd_pub <= ns(res.times.plant_exit)))
-    lost = lost_across_link(COMMAND_TOPIC, res.bag_b.cmd_pub[:n_cmd], res.bag_b.cmd,
-                            a.cmd_pub[:n_cmd_a], a.cmd)
+    lost = lost_across_link(
+        COMMAND_TOPIC, res.bag_b.cmd_pub[:n_cmd], res.bag_b.cmd, a.cmd_pub[:n_cmd_a], a.cmd
+    )
     assert len(lost) == 0, f'{len(lost)} commands lost with {pair.netem}'
-    print(json.dumps({'netem': pair.netem, 'max_abs_e1_after_2s': e1_max,
-                      'commands': n_cmd, 'joint_states': len(a.state_stamp)}))
+    print(
+        json.dumps(
+            {
+                'netem': pair.netem,
+                'max_abs_e1_after_2s': e1_max,
+                'commands': n_cmd,
+                'joint_states': len(a.state_stamp),
+            }
+        )
+    )
 
 
 # -- lockstep ------------------------------------------------------------------------------
 def test_lockstep_link_cut(pair: VethPair, tmp_path: Path, ros_domain_id: int) -> None:
     run = TwoHostRun(pair, tmp_path, ros_domain_id, 'lockstep_cut')
-    res = run.run('lockstep', LS_STEPS, None, TwoHostRun.at_sim_time(LS_CUT_AT_SIM_S),
-                  timeout_s=120.0)
+    res = run.run(
+        'lockstep', LS_STEPS, None, TwoHostRun.at_sim_time(LS_CUT_AT_SIM_S), timeout_s=120.0
+    )
     t, a = res.times, res.bag_a
     dt_ns = ns(control_period_s(res.params))
     assert_lockstep_complete(a, LS_STEPS, dt_ns, res.logs['recorder_a'])
@@ -794,32 +915,52 @@ def test_lockstep_link_cut(pair: VethPair, tmp_path: Path, ros_domain_id: int) -
     resumed_at = a.state_pub[a.state_pub > ns(t.restore_begin)][0] / 1e9
     assert resumed_at <= t.restore + RESUME_S, 'the loop did not resume after the link came back'
     wall = (a.state_pub[-1] - a.state_pub[0]) / 1e9
-    print(json.dumps({
-        'steps': LS_STEPS, 'cut_at_step': before - 1, 'pause_s': round(gap_s, 3),
-        'resumed_after_restore_s': round(resumed_at - t.restore, 3),
-        'wall_s': round(wall, 2), 'steps_per_s_outside_cut': round(LS_STEPS / (wall - gap_s)),
-        'max_abs_v_minus_offline': max_diff, 'bit_identical': bool(np.array_equal(v, v_ref)),
-    }))
+    print(
+        json.dumps(
+            {
+                'steps': LS_STEPS,
+                'cut_at_step': before - 1,
+                'pause_s': round(gap_s, 3),
+                'resumed_after_restore_s': round(resumed_at - t.restore, 3),
+                'wall_s': round(wall, 2),
+                'steps_per_s_outside_cut': round(LS_STEPS / (wall - gap_s)),
+                'max_abs_v_minus_offline': max_diff,
+                'bit_identical': bool(np.array_equal(v, v_ref)),
+            }
+        )
+    )
 
 
-def test_lockstep_netem_delivers_everything(pair: VethPair, tmp_path: Path,
-                                            ros_domain_id: int) -> None:
+def test_lockstep_netem_delivers_everything(
+    pair: VethPair, tmp_path: Path, ros_domain_id: int
+) -> None:
     require_netem(pair)
     clean = TwoHostRun(pair, tmp_path, ros_domain_id, 'lockstep_clean').run(
-        'lockstep', NETEM_LS_STEPS, None, None, timeout_s=120.0)
+        'lockstep', NETEM_LS_STEPS, None, None, timeout_s=120.0
+    )
     pair.set_netem(NETEM_LOSS_PERCENT, NETEM_DELAY_MS)
     lossy = TwoHostRun(pair, tmp_path, ros_domain_id, 'lockstep_netem').run(
-        'lockstep', NETEM_LS_STEPS, None, None, timeout_s=180.0)
+        'lockstep', NETEM_LS_STEPS, None, None, timeout_s=180.0
+    )
     dt_ns = ns(control_period_s(clean.params))
     for res in (clean, lossy):
         assert_lockstep_complete(res.bag_a, NETEM_LS_STEPS, dt_ns, res.logs['recorder_a'])
     v_clean = clean.bag_a.cmd_values[:NETEM_LS_STEPS]
     v_lossy = lossy.bag_a.cmd_values[:NETEM_LS_STEPS]
     assert np.array_equal(v_clean, v_lossy), (
-        f'commands with {pair.netem} differ from the undisturbed run')
+        f'commands with {pair.netem} differ from the undisturbed run'
+    )
     assert np.array_equal(clean.bag_a.state, lossy.bag_a.state)
     v_ref = offline_commands(clean.params, NETEM_LS_STEPS, tmp_path)
     assert float(np.max(np.abs(v_clean - v_ref))) <= TOL
     walls = [float(r.bag_a.state_pub[-1] - r.bag_a.state_pub[0]) / 1e9 for r in (clean, lossy)]
-    print(json.dumps({'netem': pair.netem, 'steps': NETEM_LS_STEPS,
-                      'wall_clean_s': round(walls[0], 2), 'wall_netem_s': round(walls[1], 2)}))
+    print(
+        json.dumps(
+            {
+                'netem': pair.netem,
+                'steps': NETEM_LS_STEPS,
+                'wall_clean_s': round(walls[0], 2),
+                'wall_netem_s': round(walls[1], 2),
+            }
+        )
+    )

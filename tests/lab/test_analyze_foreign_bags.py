@@ -29,8 +29,16 @@ from hyst_node_common.run_record import PARAMS_KEY
 REFERENCE = Path(__file__).resolve().parents[2] / 'bags' / 'reference' / 'command_filter'
 T_END_S = 2.0
 WINDOW = [1.0, 2.0]
-KEYS = ('samples', 'rms_e1', 'max_abs_e1', 'iae_e1', 'peak_abs_v', 'peak_abs_u',
-        'theta_hat_max', 'bounded')
+KEYS = (
+    'samples',
+    'rms_e1',
+    'max_abs_e1',
+    'iae_e1',
+    'peak_abs_v',
+    'peak_abs_u',
+    'theta_hat_max',
+    'bounded',
+)
 
 
 def first_seconds() -> list[Any]:
@@ -56,16 +64,23 @@ def first_seconds() -> list[Any]:
 def short_params() -> dict[str, Any]:
     params = yaml.safe_load(open_bag(REFERENCE).custom_data[PARAMS_KEY])
     params['/experiment']['ros__parameters'].update(
-        t_end_s=T_END_S, metric_window_start_s=WINDOW[0], metric_window_end_s=WINDOW[1])
+        t_end_s=T_END_S, metric_window_start_s=WINDOW[0], metric_window_end_s=WINDOW[1]
+    )
     return params
 
 
 @pytest.fixture(scope='module')
 def expected() -> dict[str, Any]:
     cfg = load_run_config()
-    cfg = dataclasses.replace(cfg, experiment=dataclasses.replace(
-        cfg.experiment, t_end_s=T_END_S, metric_window_start_s=WINDOW[0],
-        metric_window_end_s=WINDOW[1]))
+    cfg = dataclasses.replace(
+        cfg,
+        experiment=dataclasses.replace(
+            cfg.experiment,
+            t_end_s=T_END_S,
+            metric_window_start_s=WINDOW[0],
+            metric_window_end_s=WINDOW[1],
+        ),
+    )
     run = simulate(cfg)
     return compute_metrics(run, cfg.experiment.window_s, cfg.experiment.signal_bound, T_END_S)
 
@@ -88,8 +103,9 @@ def test_rosbags_written_rosbag2_mcap(tmp_path: Path, expected: dict[str, Any]) 
 
 def _as_dict(msg: Any) -> Any:
     if hasattr(msg, '__dataclass_fields__'):
-        return {k: _as_dict(getattr(msg, k)) for k in msg.__dataclass_fields__
-                if k != '__msgtype__'}
+        return {
+            k: _as_dict(getattr(msg, k)) for k in msg.__dataclass_fields__ if k != '__msgtype__'
+        }
     if hasattr(msg, 'tolist'):
         return msg.tolist()
     if isinstance(msg, list):
@@ -103,12 +119,16 @@ def test_mcap_ros2_support_bare_mcap(tmp_path: Path, expected: dict[str, Any]) -
     with open(path, 'wb') as stream:
         writer = Ros2McapWriter(stream)
         store = get_typestore(Stores.ROS2_JAZZY)
-        schemas = {topic: writer.register_msgdef(
-            type_name, store.generate_msgdef(type_name, ros_version=2)[0])
-            for topic, type_name in bag.topics.items()}
+        schemas = {
+            topic: writer.register_msgdef(
+                type_name, store.generate_msgdef(type_name, ros_version=2)[0]
+            )
+            for topic, type_name in bag.topics.items()
+        }
         for m in first_seconds():
-            writer.write_message(m.topic, schemas[m.topic], _as_dict(m.msg),
-                                 log_time=m.log_time_ns)
+            writer.write_message(
+                m.topic, schemas[m.topic], _as_dict(m.msg), log_time=m.log_time_ns
+            )
         writer.finish()
     override = tmp_path / 'short.yaml'
     override.write_text(yaml.safe_dump({'/experiment': short_params()['/experiment']}))

@@ -29,15 +29,23 @@ T_CUT_S = 2.0
 
 
 def hyst(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, '-m', 'hyst_lab.cli', *args], capture_output=True,
-                          text=True, timeout=240, cwd=REPO)
+    return subprocess.run(
+        [sys.executable, '-m', 'hyst_lab.cli', *args],
+        capture_output=True,
+        text=True,
+        timeout=240,
+        cwd=REPO,
+    )
 
 
 def write_first_seconds(bag_dir: Path, *, close: bool = True, custom: bool = True) -> None:
     """Copy the reference run's messages logged before T_CUT_S (its run record included)."""
     ref = open_bag(REFERENCE)
-    writer = BagWriter(bag_dir, custom_data=ref.custom_data if custom else None,
-                       flush_interval_s=1e-9 if not close else None)
+    writer = BagWriter(
+        bag_dir,
+        custom_data=ref.custom_data if custom else None,
+        flush_interval_s=1e-9 if not close else None,
+    )
     writer.add_mcap_metadata(RECORD_NAME, ref.custom_data)
     for topic, type_name in ref.topics.items():
         writer.add_topic(topic, type_name, [])
@@ -86,6 +94,7 @@ def test_bag_repair_makes_a_killed_recorders_bag_readable_everywhere(tmp_path: P
     with AnyReader([bag_dir], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
         assert reader.message_count == sum(before.values())
     from mcap.reader import make_reader
+
     with open(bag_dir / 'killed_0.mcap', 'rb') as stream:
         mcap = make_reader(stream)
         summary = mcap.get_summary()
@@ -123,19 +132,28 @@ def test_realtime_bag_recorded_by_hand_is_aligned_by_receive_time(tmp_path: Path
             recv = wall0 + k * 1_000_000 + 300_000  # received 0.3 ms after each period
             stamp = t['builtin_interfaces/msg/Time'](sec=recv // 10**9 + 7, nanosec=k)
             js = t['sensor_msgs/msg/JointState'](
-                header=t['std_msgs/msg/Header'](stamp=stamp, frame_id=''), name=['joint1'],
-                position=np.array([0.01 * k]), velocity=np.array([0.1]),
-                effort=np.array([efforts[k]]))
-            writer.write('/joint_states', bytes(store.serialize_cdr(
-                js, 'sensor_msgs/msg/JointState')), recv)
+                header=t['std_msgs/msg/Header'](stamp=stamp, frame_id=''),
+                name=['joint1'],
+                position=np.array([0.01 * k]),
+                velocity=np.array([0.1]),
+                effort=np.array([efforts[k]]),
+            )
+            writer.write(
+                '/joint_states', bytes(store.serialize_cdr(js, 'sensor_msgs/msg/JointState')), recv
+            )
             if k < n:
-                dim = t['std_msgs/msg/MultiArrayDimension'](label=','.join(fields),
-                                                            size=len(fields), stride=5)
+                dim = t['std_msgs/msg/MultiArrayDimension'](
+                    label=','.join(fields), size=len(fields), stride=5
+                )
                 row = t['std_msgs/msg/Float64MultiArray'](
                     layout=t['std_msgs/msg/MultiArrayLayout'](dim=[dim], data_offset=0),
-                    data=np.array([k * 1e-3 + 0.5e-4, 0.0, -0.01 * k, 1.0, 0.1]))
-                writer.write('/controller/controller_state', bytes(store.serialize_cdr(
-                    row, 'std_msgs/msg/Float64MultiArray')), recv + 500_000)
+                    data=np.array([k * 1e-3 + 0.5e-4, 0.0, -0.01 * k, 1.0, 0.1]),
+                )
+                writer.write(
+                    '/controller/controller_state',
+                    bytes(store.serialize_cdr(row, 'std_msgs/msg/Float64MultiArray')),
+                    recv + 500_000,
+                )
     run = read_bag_run(tmp_path / 'rt').run
     assert np.array_equal(run.state[:, 0], 0.01 * np.arange(n))
     assert np.array_equal(run.u, efforts[1:])

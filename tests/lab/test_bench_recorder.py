@@ -8,7 +8,8 @@ import pytest
 @pytest.mark.ros
 @pytest.mark.timeout(200)
 def test_measure_recorder_lossless_records_everything_sent_at_a_modest_rate(
-        ros_domain_id: int) -> None:
+    ros_domain_id: int,
+) -> None:
     from hyst_lab.bench_recorder import _one_rate, measure_recorder_lossless
 
     sent, _, recorded = _one_rate(2_000, 0.3, ros_domain_id)

@@ -12,14 +12,31 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[2]
 REFERENCE = REPO / 'bags' / 'reference'
-KEYS = {'method', 't_end_s', 'window_s', 'rms_e1', 'max_abs_e1', 'iae_e1', 'peak_abs_v',
-        'peak_abs_u', 'theta_hat_max', 'bounded'}
+KEYS = {
+    'method',
+    't_end_s',
+    'window_s',
+    'rms_e1',
+    'max_abs_e1',
+    'iae_e1',
+    'peak_abs_v',
+    'peak_abs_u',
+    'theta_hat_max',
+    'bounded',
+}
 
 
-def hyst(*args: str, env: dict[str, str] | None = None, timeout: float = 240.0
-         ) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, '-m', 'hyst_lab.cli', *args], capture_output=True,
-                          text=True, timeout=timeout, env=env, cwd=REPO)
+def hyst(
+    *args: str, env: dict[str, str] | None = None, timeout: float = 240.0
+) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, '-m', 'hyst_lab.cli', *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=env,
+        cwd=REPO,
+    )
 
 
 def test_sim_json_has_the_documented_keys() -> None:
@@ -78,21 +95,30 @@ def test_replay_check_controller_on_reference() -> None:
     out = hyst('replay', str(REFERENCE / 'dsc'), '--check-controller')
     assert out.returncode == 0, out.stderr
     assert 'all 20000 commands reproduced exactly' in out.stdout
-    numpy_ref = hyst('replay', str(REFERENCE / 'dsc'), '--check-controller', '--json',
-                     '--numpy-reference')
+    numpy_ref = hyst(
+        'replay', str(REFERENCE / 'dsc'), '--check-controller', '--json', '--numpy-reference'
+    )
     assert json.loads(numpy_ref.stdout)['max_abs_diff'] < 1e-12
-    changed = hyst('replay', str(REFERENCE / 'dsc'), '--check-controller', '--json',
-                   '--set', 'adaptation_beta=4.0')
+    changed = hyst(
+        'replay',
+        str(REFERENCE / 'dsc'),
+        '--check-controller',
+        '--json',
+        '--set',
+        'adaptation_beta=4.0',
+    )
     data = json.loads(changed.stdout)
     assert data['identical'] is False and data['max_abs_diff'] > 0.0
-    bad = hyst('replay', str(REFERENCE / 'dsc'), '--check-controller', '--set',
-               'adaptation_beta=-1')
+    bad = hyst(
+        'replay', str(REFERENCE / 'dsc'), '--check-controller', '--set', 'adaptation_beta=-1'
+    )
     assert bad.returncode == 2 and 'adaptation_beta' in bad.stderr
 
 
 @pytest.mark.timeout(200)
-def test_run_interrupted_leaves_a_closed_consistent_bag(tmp_path: Path, ros_domain_id: int
-                                                        ) -> None:
+def test_run_interrupted_leaves_a_closed_consistent_bag(
+    tmp_path: Path, ros_domain_id: int
+) -> None:
     """Ctrl-C (SIGINT to the process group) mid-run: exit 130, every node stopped, bag ok."""
     import signal
     import time
@@ -102,9 +128,14 @@ def test_run_interrupted_leaves_a_closed_consistent_bag(tmp_path: Path, ros_doma
     env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain_id))
     out_dir = tmp_path / 'run'
     log = open(tmp_path / 'hyst.log', 'w')
-    proc = subprocess.Popen([sys.executable, '-m', 'hyst_lab.cli', 'run', '--method', 'cf',
-                             '--out', str(out_dir)], cwd=REPO, env=env, stdout=log,
-                            stderr=subprocess.STDOUT, start_new_session=True)
+    proc = subprocess.Popen(
+        [sys.executable, '-m', 'hyst_lab.cli', 'run', '--method', 'cf', '--out', str(out_dir)],
+        cwd=REPO,
+        env=env,
+        stdout=log,
+        stderr=subprocess.STDOUT,
+        start_new_session=True,
+    )
     try:
         deadline = time.monotonic() + 120
         mcap = out_dir / 'command_filter' / 'command_filter_0.mcap'
@@ -131,12 +162,12 @@ def test_run_interrupted_leaves_a_closed_consistent_bag(tmp_path: Path, ros_doma
 def test_bad_run_length_rate_and_topic_are_clean_errors() -> None:
     """No traceback, no run that never ends: exit 2 and a message naming the value."""
     for args, text in (
-            (('sim', '--t-end', '0.0001'), '--t-end 0.0001 s is shorter than one control'),
-            (('run', '--t-end', '0.0004'), '--t-end 0.0004 s is shorter than one control'),
-            (('replay', str(REFERENCE / 'dsc'), '--rate', '0'), '--rate must be a finite'),
-            (('replay', str(REFERENCE / 'dsc'), '--rate', 'nan'), '--rate must be a finite'),
-            (('replay', str(REFERENCE / 'dsc'), '--topic', '/nope'),
-             '--topic /nope: no such topic')):
+        (('sim', '--t-end', '0.0001'), '--t-end 0.0001 s is shorter than one control'),
+        (('run', '--t-end', '0.0004'), '--t-end 0.0004 s is shorter than one control'),
+        (('replay', str(REFERENCE / 'dsc'), '--rate', '0'), '--rate must be a finite'),
+        (('replay', str(REFERENCE / 'dsc'), '--rate', 'nan'), '--rate must be a finite'),
+        (('replay', str(REFERENCE / 'dsc'), '--topic', '/nope'), '--topic /nope: no such topic'),
+    ):
         out = hyst(*args)
         assert out.returncode == 2, (args, out.stderr)
         assert text in out.stderr and 'Traceback' not in out.stderr, (args, out.stderr)
@@ -144,12 +175,15 @@ def test_bad_run_length_rate_and_topic_are_clean_errors() -> None:
 
 def test_model_mismatch_is_noted(tmp_path: Path) -> None:
     cfg = tmp_path / 'mismatch.yaml'
-    cfg.write_text('/controller:\n  ros__parameters:\n    control_gains_g: [1.0, 1.5]\n'
-                   '    hysteresis_gamma: 4.0\n')
+    cfg.write_text(
+        '/controller:\n  ros__parameters:\n    control_gains_g: [1.0, 1.5]\n'
+        '    hysteresis_gamma: 4.0\n'
+    )
     out = hyst('sim', '--config', str(cfg), '--t-end', '0.2')
     assert out.returncode == 0, out.stderr
-    assert 'control_gains_g = [1.0, 1.5] differs from the plant model gains [1.0, 2.0]' \
-        in out.stderr
+    assert (
+        'control_gains_g = [1.0, 1.5] differs from the plant model gains [1.0, 2.0]' in out.stderr
+    )
     assert 'hysteresis_gamma = 4.0 differs from /plant.hysteresis_gamma = 4.125' in out.stderr
     clean = hyst('sim', '--t-end', '0.2')
     assert 'note:' not in clean.stderr

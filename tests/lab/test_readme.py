@@ -12,9 +12,10 @@ README = Path(__file__).resolve().parents[2] / 'README.md'
 def test_readme_parameter_tables_are_current() -> None:
     text = README.read_text(encoding='utf-8')
     begin, end = '<!-- params:begin -->\n', '<!-- params:end -->'
-    embedded = text[text.index(begin) + len(begin):text.index(end)]
+    embedded = text[text.index(begin) + len(begin) : text.index(end)]
     assert embedded == all_params_markdown(), (
-        'README parameter tables are stale: regenerate them from `hyst params`')
+        'README parameter tables are stale: regenerate them from `hyst params`'
+    )
 
 
 def test_readme_names_the_two_commands() -> None:

@@ -27,14 +27,16 @@ def test_reference_run_reproduced(method: str) -> None:
     assert (bag / 'metadata.yaml').is_file(), f'missing reference bag {bag}'
     recorded = read_bag_run(bag)
     assert recorded.config is not None
+
     # The reference was recorded with the default configuration of the paper's example.
     # (``hyst run`` sets the start-up waits for its own recorder and monitor.)
     def controller_params(cfg: RunConfig) -> dict[str, object]:
         params = cfg.to_params()['/controller']['ros__parameters']
         return {k: v for k, v in params.items() if not k.startswith('wait_for_')}
 
-    assert controller_params(recorded.config) == \
-        controller_params(load_run_config().with_method(method))
+    assert controller_params(recorded.config) == controller_params(
+        load_run_config().with_method(method)
+    )
     fresh = simulate(recorded.config)
     ref = recorded.run
     assert ref.time_s.size == fresh.time_s.size == 20000
@@ -45,8 +47,7 @@ def test_reference_run_reproduced(method: str) -> None:
     exp = recorded.config.experiment
     expected = compute_metrics(fresh, exp.window_s, exp.signal_bound, exp.t_end_s)
     got = analyze_bag(bag)
-    for key in ('rms_e1', 'max_abs_e1', 'iae_e1', 'peak_abs_v', 'peak_abs_u',
-                'theta_hat_max'):
+    for key in ('rms_e1', 'max_abs_e1', 'iae_e1', 'peak_abs_v', 'peak_abs_u', 'theta_hat_max'):
         assert abs(got[key] - expected[key]) <= TOL, key
     assert got['bounded'] and expected['bounded']
 

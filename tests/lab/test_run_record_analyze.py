@@ -34,8 +34,12 @@ OUTCOMES: dict[str, Any] = {}
 
 def short_config(method: str) -> RunConfig:
     cfg = load_run_config().with_method(method)
-    exp = dataclasses.replace(cfg.experiment, t_end_s=T_END_S,
-                              metric_window_start_s=WINDOW[0], metric_window_end_s=WINDOW[1])
+    exp = dataclasses.replace(
+        cfg.experiment,
+        t_end_s=T_END_S,
+        metric_window_start_s=WINDOW[0],
+        metric_window_end_s=WINDOW[1],
+    )
     return dataclasses.replace(cfg, experiment=exp)
 
 
@@ -45,12 +49,14 @@ def recorded(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     import os
 
     from hyst_lab.ros_run import run_experiment
+
     out = tmp_path_factory.mktemp('runs')
     old = os.environ.get('ROS_DOMAIN_ID')
     os.environ['ROS_DOMAIN_ID'] = str(os.getpid() % 50 + 150)
     try:
-        OUTCOMES.update({m: run_experiment(short_config(m), out, timeout_s=120.0)
-                         for m in METHODS})
+        OUTCOMES.update(
+            {m: run_experiment(short_config(m), out, timeout_s=120.0) for m in METHODS}
+        )
         bags = {m: outcome.bag_dir for m, outcome in OUTCOMES.items()}
     finally:
         if old is None:
@@ -88,13 +94,17 @@ def test_every_message_recorded_exactly_once(recorded: dict[str, Path], method: 
     bag = open_bag(recorded[method])
     counts = bag.message_counts
     # States and clock for t_0 .. t_N; one command per state plus the safe command at stop.
-    assert counts == {'/joint_states': N_STEPS + 1, '/clock': N_STEPS + 1,
-                      '/controller/controller_state': N_STEPS + 1,
-                      '/effort_controller/commands': N_STEPS + 2}
+    assert counts == {
+        '/joint_states': N_STEPS + 1,
+        '/clock': N_STEPS + 1,
+        '/controller/controller_state': N_STEPS + 1,
+        '/effort_controller/commands': N_STEPS + 2,
+    }
     js = [stamp_ns(m.msg) for m in bag.messages(['/joint_states'])]
     assert js == [k * DT_NS for k in range(N_STEPS + 1)]
-    clock = [int(m.msg.clock.sec) * 10**9 + int(m.msg.clock.nanosec)
-             for m in bag.messages(['/clock'])]
+    clock = [
+        int(m.msg.clock.sec) * 10**9 + int(m.msg.clock.nanosec) for m in bag.messages(['/clock'])
+    ]
     assert clock == js
     times = [float(m.msg.data[0]) for m in bag.messages(['/controller/controller_state'])]
     assert [round(t * 1e9) for t in times] == js
@@ -110,7 +120,8 @@ def test_every_message_recorded_exactly_once(recorded: dict[str, Path], method: 
 
 @pytest.mark.timeout(300)
 def test_progress_follows_the_simulated_time_the_plant_published(
-        recorded: dict[str, Path]) -> None:
+    recorded: dict[str, Path],
+) -> None:
     """The monitor node of hyst saw the plant's last /clock (t_end), not a scraped log line."""
     assert {m: o.sim_time_s for m, o in OUTCOMES.items()} == dict.fromkeys(METHODS, T_END_S)
     assert all(o.domain_id == OUTCOMES['dsc'].domain_id for o in OUTCOMES.values())
@@ -138,8 +149,7 @@ def test_analysis_equals_offline_simulation(recorded: dict[str, Path], method: s
 
 
 @pytest.mark.timeout(300)
-def test_regression_replay_identical_and_detects_gain_change(
-        recorded: dict[str, Path]) -> None:
+def test_regression_replay_identical_and_detects_gain_change(recorded: dict[str, Path]) -> None:
     same = regression_replay(recorded['command_filter'])
     assert same.identical and same.steps == N_STEPS and same.max_abs_diff == 0.0
     changed = regression_replay(recorded['command_filter'], {'gains_k': [5.0, 5.0]})
@@ -149,8 +159,7 @@ def test_regression_replay_identical_and_detects_gain_change(
 
 
 @pytest.mark.timeout(300)
-def test_ros_replay_delivers_every_message(recorded: dict[str, Path], ros_context: object
-                                           ) -> None:
+def test_ros_replay_delivers_every_message(recorded: dict[str, Path], ros_context: object) -> None:
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
     from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -160,14 +169,23 @@ def test_ros_replay_delivers_every_message(recorded: dict[str, Path], ros_contex
 
     node = Node('replay_listener', context=ros_context)
     got: list[int] = []
-    node.create_subscription(JointState, '/joint_states', lambda m: got.append(stamp_ns(m)),
-                             QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE))
+    node.create_subscription(
+        JointState,
+        '/joint_states',
+        lambda m: got.append(stamp_ns(m)),
+        QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE),
+    )
     executor = SingleThreadedExecutor(context=ros_context)
     executor.add_node(node)
     try:
         with spinning(executor):
-            stats = replay_bag(recorded['dsc'], rate=4.0, topics=['/joint_states'],
-                               context=ros_context, wait_for_subscribers=1)
+            stats = replay_bag(
+                recorded['dsc'],
+                rate=4.0,
+                topics=['/joint_states'],
+                context=ros_context,
+                wait_for_subscribers=1,
+            )
             deadline = time.monotonic() + 10.0
             while len(got) < N_STEPS + 1 and time.monotonic() < deadline:
                 time.sleep(0.02)
@@ -194,28 +212,40 @@ def test_ros_replay_clock_from_bag(recorded: dict[str, Path], ros_context: objec
     node = Node('clock_listener', context=ros_context)
     got: list[int] = []
     node.create_subscription(
-        Clock, '/clock', lambda m: got.append(m.clock.sec * 10**9 + m.clock.nanosec),
-        QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE))
+        Clock,
+        '/clock',
+        lambda m: got.append(m.clock.sec * 10**9 + m.clock.nanosec),
+        QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE),
+    )
     node.create_subscription(  # the replay waits for a subscriber on every topic it plays
-        Float64MultiArray, '/controller/controller_state', lambda m: None,
-        QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE))
+        Float64MultiArray,
+        '/controller/controller_state',
+        lambda m: None,
+        QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE),
+    )
     executor = SingleThreadedExecutor(context=ros_context)
     executor.add_node(node)
     try:
         with spinning(executor):
-            stats = replay_bag(recorded['command_filter'], fast=True, clock=True,
-                               topics=['/controller/controller_state'], context=ros_context,
-                               wait_for_subscribers=1)
+            stats = replay_bag(
+                recorded['command_filter'],
+                fast=True,
+                clock=True,
+                topics=['/controller/controller_state'],
+                context=ros_context,
+                wait_for_subscribers=1,
+            )
             deadline = time.monotonic() + 10.0
             while len(got) < N_STEPS + 1 and time.monotonic() < deadline:
                 time.sleep(0.02)
     finally:
         executor.shutdown()
         node.destroy_node()
-    log_times = [m.log_time_ns for m in open_bag(recorded['command_filter']).messages(
-        ['/controller/controller_state'])]
-    assert stats.published == {'/controller/controller_state': N_STEPS + 1,
-                               '/clock': N_STEPS + 1}
+    log_times = [
+        m.log_time_ns
+        for m in open_bag(recorded['command_filter']).messages(['/controller/controller_state'])
+    ]
+    assert stats.published == {'/controller/controller_state': N_STEPS + 1, '/clock': N_STEPS + 1}
     assert got == log_times
     assert got == sorted(got)
 
@@ -225,7 +255,16 @@ def test_ros_replay_fails_clearly_without_its_subscribers(ros_context: object) -
     from hyst_lab.ros_replay import replay_bag, ReplayError
 
     reference = Path(__file__).resolve().parents[2] / 'bags' / 'reference' / 'dsc'
-    with pytest.raises(ReplayError, match=r'after 0.3 s, fewer than 1 subscriber\(s\) on '
-                       r'/joint_states; nothing was published'):
-        replay_bag(reference, fast=True, topics=['/joint_states'], context=ros_context,
-                   wait_for_subscribers=1, discovery_timeout_s=0.3)
+    with pytest.raises(
+        ReplayError,
+        match=r'after 0.3 s, fewer than 1 subscriber\(s\) on '
+        r'/joint_states; nothing was published',
+    ):
+        replay_bag(
+            reference,
+            fast=True,
+            topics=['/joint_states'],
+            context=ros_context,
+            wait_for_subscribers=1,
+            discovery_timeout_s=0.3,
+        )

@@ -52,8 +52,9 @@ def batch_member_metrics(cfgs: list[RunConfig], t_end: float) -> list[dict[str, 
         from hyst_lab.fastsim import simulate_batch
     except ImportError:
         return [single_run_metrics(cfg, t_end) for cfg in cfgs]
-    return [sweep.run_metrics(cfg, run, t_end)
-            for cfg, run in zip(cfgs, simulate_batch(cfgs, t_end))]
+    return [
+        sweep.run_metrics(cfg, run, t_end) for cfg, run in zip(cfgs, simulate_batch(cfgs, t_end))
+    ]
 
 
 def single_run_metrics(cfg: RunConfig, t_end: float) -> dict[str, object]:
@@ -70,8 +71,10 @@ def single_run_metrics(cfg: RunConfig, t_end: float) -> dict[str, object]:
 
 def test_grid_known_answer() -> None:
     axes = sweep.parse_grid('gains_k=[5,5]:[20,20]:4,adaptation_rho=0.1:1:3')
-    assert [a.param.qualified for a in axes] == ['/controller.gains_k',
-                                                 '/controller.adaptation_rho']
+    assert [a.param.qualified for a in axes] == [
+        '/controller.gains_k',
+        '/controller.adaptation_rho',
+    ]
     assert axes[0].values == ((5.0, 5.0), (10.0, 10.0), (15.0, 15.0), (20.0, 20.0))
     assert axes[1].values == (0.1, 0.55, 1.0)
     points = sweep.grid_points(axes)
@@ -83,8 +86,13 @@ def test_grid_known_answer() -> None:
 
 
 def test_grid_lists_single_values_and_sections() -> None:
-    axes = sweep.parse_grid(['method=cf|dsc,gains_a=[1,2]|[3,4]', 'hysteresis_gamma=4.125',
-                             '/controller.hysteresis_gamma=4|5,rbf_points_per_dim=3:7:5'])
+    axes = sweep.parse_grid(
+        [
+            'method=cf|dsc,gains_a=[1,2]|[3,4]',
+            'hysteresis_gamma=4.125',
+            '/controller.hysteresis_gamma=4|5,rbf_points_per_dim=3:7:5',
+        ]
+    )
     values = {a.param.qualified: a.values for a in axes}
     assert values == {
         '/controller.method': ('command_filter', 'dsc'),
@@ -94,8 +102,13 @@ def test_grid_lists_single_values_and_sections() -> None:
         '/controller.rbf_points_per_dim': (3, 4, 5, 6, 7),
     }
     columns = [a.param.column for a in axes]
-    assert columns == ['method', 'gains_a', 'hysteresis_gamma', 'controller.hysteresis_gamma',
-                       'rbf_points_per_dim']
+    assert columns == [
+        'method',
+        'gains_a',
+        'hysteresis_gamma',
+        'controller.hysteresis_gamma',
+        'rbf_points_per_dim',
+    ]
     assert len(sweep.grid_points(axes)) == 2 * 2 * 1 * 2 * 5
     # YAML 1.1 reads 1e-3 as a string; the grid takes it as the number it is.
     assert sweep.parse_grid('adaptation_rho=1e-3|2E1')[0].values == (0.001, 20.0)
@@ -105,25 +118,28 @@ def test_grid_lists_single_values_and_sections() -> None:
     assert plant[0].values == (0.4, 0.5, 0.6)
 
 
-@pytest.mark.parametrize(('spec', 'expected'), [
-    ('foo=1:2:3', "unknown parameter 'foo'"),
-    ('gain_k=[1,1]|[2,2]', 'did you mean gains_k'),
-    ('gains_k=5:20:4', 'gains_k is an array'),
-    ('adaptation_rho=[1,1]:[2,2]:2', 'adaptation_rho is a scalar'),
-    ('gains_k=[5]:[20,20]:4', 'LO has 1 elements and HI 2'),
-    ('adaptation_rho=1:2', 'three parts'),
-    ('adaptation_rho=1:2:x', "N = 'x' is not an integer"),
-    ('adaptation_rho=1:2:0', 'at least 1'),
-    ('adaptation_rho=-1:1:3', '/controller.adaptation_rho = -1.0 is invalid'),
-    ('adaptation_rho', 'expected NAME=LO:HI:N'),
-    ('method=pid|dsc', "/controller.method = 'pid' is invalid"),
-    ('method=1:2:3', 'a range LO:HI:N needs a number'),
-    ('rbf_points_per_dim=3:4:3', 'takes integers'),
-    ('qos_depth=1|2', 'in both /plant and /controller'),
-    ('/plant.joint_name=a|b', 'cannot be swept'),
-    ('adaptation_rho=1|1', 'repeated values'),
-    ('gains_k=[5,5]|[x,', 'not a YAML value'),
-])
+@pytest.mark.parametrize(
+    ('spec', 'expected'),
+    [
+        ('foo=1:2:3', "unknown parameter 'foo'"),
+        ('gain_k=[1,1]|[2,2]', 'did you mean gains_k'),
+        ('gains_k=5:20:4', 'gains_k is an array'),
+        ('adaptation_rho=[1,1]:[2,2]:2', 'adaptation_rho is a scalar'),
+        ('gains_k=[5]:[20,20]:4', 'LO has 1 elements and HI 2'),
+        ('adaptation_rho=1:2', 'three parts'),
+        ('adaptation_rho=1:2:x', "N = 'x' is not an integer"),
+        ('adaptation_rho=1:2:0', 'at least 1'),
+        ('adaptation_rho=-1:1:3', '/controller.adaptation_rho = -1.0 is invalid'),
+        ('adaptation_rho', 'expected NAME=LO:HI:N'),
+        ('method=pid|dsc', "/controller.method = 'pid' is invalid"),
+        ('method=1:2:3', 'a range LO:HI:N needs a number'),
+        ('rbf_points_per_dim=3:4:3', 'takes integers'),
+        ('qos_depth=1|2', 'in both /plant and /controller'),
+        ('/plant.joint_name=a|b', 'cannot be swept'),
+        ('adaptation_rho=1|1', 'repeated values'),
+        ('gains_k=[5,5]|[x,', 'not a YAML value'),
+    ],
+)
 def test_bad_axis_is_named(spec: str, expected: str) -> None:
     with pytest.raises(ConfigError) as info:
         sweep.parse_grid(spec)
@@ -134,7 +150,9 @@ def test_bad_axis_is_named(spec: str, expected: str) -> None:
 def test_grid_over_array_elements(base: RunConfig) -> None:
     axes = sweep.parse_grid('gains_k_1=5:20:4,gains_k_2=5|10')
     assert [(a.param.qualified, a.param.column) for a in axes] == [
-        ('/controller.gains_k_1', 'gains_k_1'), ('/controller.gains_k_2', 'gains_k_2')]
+        ('/controller.gains_k_1', 'gains_k_1'),
+        ('/controller.gains_k_2', 'gains_k_2'),
+    ]
     cfgs = sweep.build_configs(base, sweep.grid_points(axes))
     assert [c.controller.gains_k for c in cfgs[:3]] == [(5.0, 5.0), (5.0, 10.0), (10.0, 5.0)]
     assert sweep.base_value(base, ref('gains_k_2')) == 10.0
@@ -164,8 +182,13 @@ def test_samples_are_seeded_and_within_the_spread(base: RunConfig) -> None:
     assert a == sweep.sample_points(base, 20, seed=3, spread=0.1)
     assert a != sweep.sample_points(base, 20, seed=4, spread=0.1)
     names = {r.qualified for r in a[0]}
-    assert names == {'/plant.hysteresis_m', '/plant.hysteresis_gamma', '/plant.hysteresis_c',
-                     '/plant.inertia_kg_m2', '/plant.disturbance_amplitude'}
+    assert names == {
+        '/plant.hysteresis_m',
+        '/plant.hysteresis_gamma',
+        '/plant.hysteresis_c',
+        '/plant.inertia_kg_m2',
+        '/plant.disturbance_amplitude',
+    }
     for point in a:
         for param, value in point.items():
             x0 = sweep.base_value(base, param)
@@ -185,8 +208,9 @@ def test_samples_are_seeded_and_within_the_spread(base: RunConfig) -> None:
 
 
 def mixed_configs(base: RunConfig) -> list[RunConfig]:
-    points = sweep.grid_points(sweep.parse_grid('method=command_filter|dsc,'
-                                                'gains_k=[10,10]|[6,14]'))
+    points = sweep.grid_points(
+        sweep.parse_grid('method=command_filter|dsc,gains_k=[10,10]|[6,14]')
+    )
     points.append({ref('hysteresis_m'): 1.3, ref('gains_a'): (0.5, 2.0)})
     cfgs = sweep.build_configs(base, points)
     third = load_run_config(REPO / 'config' / 'third_order.yaml')
@@ -204,8 +228,9 @@ def test_mixed_batch_rows_equal_single_runs(base: RunConfig) -> None:
         assert got == single, cfg.controller.method
         assert got['bounded'] and got['rms_e1'] is not None
         # And the readable reference loop agrees to rounding.
-        ref = compute_metrics(simulate(cfg, T_END), cfg.experiment.window_s,
-                              cfg.experiment.signal_bound, T_END)
+        ref = compute_metrics(
+            simulate(cfg, T_END), cfg.experiment.window_s, cfg.experiment.signal_bound, T_END
+        )
         for key in ('rms_e1', 'max_abs_e1', 'iae_e1', 'peak_abs_u', 'theta_hat_max'):
             assert got[key] == pytest.approx(ref[key], rel=1e-9, abs=1e-12), key
     # One batch call for everything gives the same numbers as chunks of two, and as the
@@ -237,8 +262,11 @@ def test_csv_has_every_metric_key(base: RunConfig, tmp_path: Path) -> None:
     points = sweep.grid_points(sweep.parse_grid('gains_k=[8,8]:[12,12]:2,method=cf|dsc'))
     result = sweep.run_sweep(base, points, out_dir=tmp_path / 'out', kind='grid')
     assert result.csv_path is not None and result.plot_path is not None
-    keys = set(compute_metrics(simulate(base, 0.1), base.experiment.window_s,
-                               base.experiment.signal_bound, 0.1))
+    keys = set(
+        compute_metrics(
+            simulate(base, 0.1), base.experiment.window_s, base.experiment.signal_bound, 0.1
+        )
+    )
     with open(result.csv_path, newline='') as f:
         reader = csv.DictReader(f)
         header = reader.fieldnames or []
@@ -260,10 +288,19 @@ def test_csv_has_every_metric_key(base: RunConfig, tmp_path: Path) -> None:
 
 def test_rows_expand_arrays_and_keep_notes() -> None:
     k = ref('gains_k')
-    rows = sweep.make_rows([{k: (1.0, 2.0)}], [{'rms_e1': 0.5, 'bounded': False,
-                                               'note': 'stopped at t = 1 s'}])
-    assert rows == [{'run': 0, 'gains_k_1': 1.0, 'gains_k_2': 2.0, 'rms_e1': 0.5,
-                     'bounded': False, 'note': 'stopped at t = 1 s'}]
+    rows = sweep.make_rows(
+        [{k: (1.0, 2.0)}], [{'rms_e1': 0.5, 'bounded': False, 'note': 'stopped at t = 1 s'}]
+    )
+    assert rows == [
+        {
+            'run': 0,
+            'gains_k_1': 1.0,
+            'gains_k_2': 2.0,
+            'rms_e1': 0.5,
+            'bounded': False,
+            'note': 'stopped at t = 1 s',
+        }
+    ]
 
 
 def test_pareto_front_known_answer() -> None:
@@ -289,10 +326,12 @@ def test_pareto_front_is_the_set_of_non_dominated_points(pts: list[tuple[int, in
 
 
 def test_pareto_rows_skip_unbounded() -> None:
-    rows = [{'run': 0, 'rms_e1': 0.1, 'peak_abs_u': 1.0, 'bounded': True},
-            {'run': 1, 'rms_e1': 0.01, 'peak_abs_u': 0.5, 'bounded': False},
-            {'run': 2, 'rms_e1': 0.05, 'peak_abs_u': 2.0, 'bounded': True},
-            {'run': 3, 'rms_e1': None, 'peak_abs_u': 0.1, 'bounded': True}]
+    rows = [
+        {'run': 0, 'rms_e1': 0.1, 'peak_abs_u': 1.0, 'bounded': True},
+        {'run': 1, 'rms_e1': 0.01, 'peak_abs_u': 0.5, 'bounded': False},
+        {'run': 2, 'rms_e1': 0.05, 'peak_abs_u': 2.0, 'bounded': True},
+        {'run': 3, 'rms_e1': None, 'peak_abs_u': 0.1, 'bounded': True},
+    ]
     assert [r['run'] for r in sweep.pareto_rows(rows)] == [0, 2]
 
 
@@ -322,16 +361,25 @@ def test_dask_rows_equal_local_rows(base: RunConfig, tmp_path: Path) -> None:
     points = sweep.grid_points(sweep.parse_grid('gains_k=[6,6]:[14,14]:3,method=cf|dsc'))
     points += sweep.sample_points(base, 3, seed=7)
     local = sweep.run_sweep(base, points, kind='grid')
-    with LocalCluster(n_workers=2, processes=True, threads_per_worker=1,
-                      dashboard_address=None, host='127.0.0.1') as cluster:
-        remote = sweep.run_sweep(base, points, scheduler=cluster.scheduler_address,
-                                 chunk_size=2, kind='grid', out_dir=tmp_path / 'dask')
+    with LocalCluster(
+        n_workers=2, processes=True, threads_per_worker=1, dashboard_address=None, host='127.0.0.1'
+    ) as cluster:
+        remote = sweep.run_sweep(
+            base,
+            points,
+            scheduler=cluster.scheduler_address,
+            chunk_size=2,
+            kind='grid',
+            out_dir=tmp_path / 'dask',
+        )
         # A tiny tune on the cluster (one connection, a batch per generation) finds what the
         # local engine finds.
         from hyst_lab import tune
+
         bounds = tune.parse_bounds('gains_k=4:20', base)
-        tuned_remote = tune.tune(base, bounds, maxiter=2, popsize=2, seed=3,
-                                 scheduler=cluster.scheduler_address)
+        tuned_remote = tune.tune(
+            base, bounds, maxiter=2, popsize=2, seed=3, scheduler=cluster.scheduler_address
+        )
     assert remote.rows == local.rows
     assert remote.base_metrics == local.base_metrics
     assert len(remote.rows) == 9 and all(r['bounded'] for r in remote.rows)
@@ -341,8 +389,9 @@ def test_dask_rows_equal_local_rows(base: RunConfig, tmp_path: Path) -> None:
     assert tuned_remote.history == tuned_local.history
 
 
-def test_unreachable_scheduler_is_a_config_error(base: RunConfig,
-                                                 monkeypatch: pytest.MonkeyPatch) -> None:
+def test_unreachable_scheduler_is_a_config_error(
+    base: RunConfig, monkeypatch: pytest.MonkeyPatch
+) -> None:
     monkeypatch.setattr(sweep, 'DASK_CONNECT_TIMEOUT_S', 1.0)
     with pytest.raises(ConfigError, match='cannot connect to the Dask scheduler'):
         sweep.evaluate([base], 0.1, scheduler='tcp://127.0.0.1:9')
@@ -363,11 +412,25 @@ def run_cli(*argv: str) -> int:
     return int(args.func(args))
 
 
-def test_cli_sweep_samples(short_config: Path, tmp_path: Path,
-                           capsys: pytest.CaptureFixture[str]) -> None:
+def test_cli_sweep_samples(
+    short_config: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     out = tmp_path / 'rob'
-    code = run_cli('sweep', '--config', str(short_config), '--samples', '6', '--seed', '2',
-                   '--spread', '0.1', '--peak-torque-limit', '1000', '--out', str(out))
+    code = run_cli(
+        'sweep',
+        '--config',
+        str(short_config),
+        '--samples',
+        '6',
+        '--seed',
+        '2',
+        '--spread',
+        '0.1',
+        '--peak-torque-limit',
+        '1000',
+        '--out',
+        str(out),
+    )
     captured = capsys.readouterr()
     assert code == 0, captured.err
     assert 'robustness over the random plant draws' in captured.out
@@ -379,18 +442,21 @@ def test_cli_sweep_samples(short_config: Path, tmp_path: Path,
     assert header[1:6] == list(sweep.DEFAULT_SAMPLE_PARAMS)
 
 
-@pytest.mark.parametrize(('argv', 'expected'), [
-    (['--grid', 'gains_k=5:20:4'], "grid axis 'gains_k=5:20:4'"),
-    (['--grid', 'inertia=1|2'], "unknown parameter 'inertia'"),
-    (['--samples', '3', '--vary', 'hysteresis_m,nope'], "unknown parameter 'nope'"),
-    (['--samples', '0'], '--samples must be at least 1'),
-    (['--grid', 'adaptation_rho=1|2', '--t-end', '-1'], '--t-end'),
-    (['--grid', 'hysteresis_c=9'], 'need gamma > c'),
-    (['--grid', 'adaptation_rho=1', '--peak-torque-limit', '30'], 'go with --samples'),
-])
+@pytest.mark.parametrize(
+    ('argv', 'expected'),
+    [
+        (['--grid', 'gains_k=5:20:4'], "grid axis 'gains_k=5:20:4'"),
+        (['--grid', 'inertia=1|2'], "unknown parameter 'inertia'"),
+        (['--samples', '3', '--vary', 'hysteresis_m,nope'], "unknown parameter 'nope'"),
+        (['--samples', '0'], '--samples must be at least 1'),
+        (['--grid', 'adaptation_rho=1|2', '--t-end', '-1'], '--t-end'),
+        (['--grid', 'hysteresis_c=9'], 'need gamma > c'),
+        (['--grid', 'adaptation_rho=1', '--peak-torque-limit', '30'], 'go with --samples'),
+    ],
+)
 def test_cli_sweep_errors_exit_2_without_traceback(
-        argv: list[str], expected: str, tmp_path: Path,
-        capsys: pytest.CaptureFixture[str]) -> None:
+    argv: list[str], expected: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     code = run_cli('sweep', *argv, '--out', str(tmp_path / 'x'), '--no-progress')
     captured = capsys.readouterr()
     assert code == 2
@@ -399,8 +465,9 @@ def test_cli_sweep_errors_exit_2_without_traceback(
     assert not (tmp_path / 'x').exists()
 
 
-def test_cli_sweep_refuses_a_non_empty_output(tmp_path: Path,
-                                              capsys: pytest.CaptureFixture[str]) -> None:
+def test_cli_sweep_refuses_a_non_empty_output(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     (tmp_path / 'keep.txt').write_text('x')
     assert run_cli('sweep', '--grid', 'adaptation_rho=1', '--out', str(tmp_path)) == 2
     assert 'exists and is not empty' in capsys.readouterr().err

@@ -36,31 +36,36 @@ def base(short_config: Path) -> RunConfig:
 
 def test_parse_bounds_known_answers(base: RunConfig) -> None:
     b = tune.parse_bounds('gains_k=[2,3]:[40,41],adaptation_beta=0.5:10', base)
-    assert [x.param.qualified for x in b] == ['/controller.gains_k',
-                                              '/controller.adaptation_beta']
+    assert [x.param.qualified for x in b] == ['/controller.gains_k', '/controller.adaptation_beta']
     assert (b[0].lo, b[0].hi, b[0].array) == ((2.0, 3.0), (40.0, 41.0), True)
     assert (b[1].lo, b[1].hi, b[1].array) == ((0.5,), (10.0,), False)
     # A scalar range for an array applies to every element.
     assert tune.parse_bounds('gains_a=0.1:5', base)[0].lo == (0.1, 0.1)
     assert tune.parse_bounds('adaptation_rho=1e-2:5e0', base)[0].lo == (0.01,)
     assert [b.text() for b in tune.default_bounds(base)] == [
-        'gains_k=[2.0,2.0]:[40.0,40.0]', 'gains_a=[0.1,0.1]:[10.0,10.0]',
-        'adaptation_rho=0.05:5.0', 'adaptation_beta=0.1:20.0']
+        'gains_k=[2.0,2.0]:[40.0,40.0]',
+        'gains_a=[0.1,0.1]:[10.0,10.0]',
+        'adaptation_rho=0.05:5.0',
+        'adaptation_beta=0.1:20.0',
+    ]
 
 
-@pytest.mark.parametrize(('spec', 'expected'), [
-    ('gains_k=[2,2]', 'expected NAME=LO:HI'),
-    ('gains_k=[2,2,2]:[40,40,40]', 'has 2 elements in the configuration'),
-    ('inertia_kg_m2=0.1:1', 'is a plant parameter'),
-    ('method=1:2', 'only double (array) parameters'),
-    ('adaptation_rho=2:1', 'need LO < HI'),
-    ('adaptation_rho=[1]:[2]', 'is a scalar'),
-    ('adaptation_rho=-1:1', '/controller.adaptation_rho = -1.0 is invalid'),
-    ('gains=1:2', "unknown parameter 'gains'"),
-    ('gains_k=1:2,gains_k=3:4', 'given twice'),
-    ('gains_k=1:2,gains_k_1=3:4', 'given twice'),
-    ('gains_k_3=1:2', '/controller.gains_k has 2 elements'),
-])
+@pytest.mark.parametrize(
+    ('spec', 'expected'),
+    [
+        ('gains_k=[2,2]', 'expected NAME=LO:HI'),
+        ('gains_k=[2,2,2]:[40,40,40]', 'has 2 elements in the configuration'),
+        ('inertia_kg_m2=0.1:1', 'is a plant parameter'),
+        ('method=1:2', 'only double (array) parameters'),
+        ('adaptation_rho=2:1', 'need LO < HI'),
+        ('adaptation_rho=[1]:[2]', 'is a scalar'),
+        ('adaptation_rho=-1:1', '/controller.adaptation_rho = -1.0 is invalid'),
+        ('gains=1:2', "unknown parameter 'gains'"),
+        ('gains_k=1:2,gains_k=3:4', 'given twice'),
+        ('gains_k=1:2,gains_k_1=3:4', 'given twice'),
+        ('gains_k_3=1:2', '/controller.gains_k has 2 elements'),
+    ],
+)
 def test_bad_bounds_are_named(base: RunConfig, spec: str, expected: str) -> None:
     with pytest.raises(ConfigError) as info:
         tune.parse_bounds(spec, base)
@@ -80,7 +85,8 @@ def test_objective_orders_feasible_before_infeasible() -> None:
 
 
 def test_tiny_tune_is_deterministic_within_the_limit_and_no_worse(
-        base: RunConfig, short_config: Path, tmp_path: Path) -> None:
+    base: RunConfig, short_config: Path, tmp_path: Path
+) -> None:
     limit = 20.0  # the paper's gains give 22.17 N m: the start is over the limit
     k_only = tune.parse_bounds('gains_k=2:40', base)
     first = tune.tune(base, k_only, peak_torque_limit=limit, **TINY)
@@ -165,11 +171,24 @@ def run_cli(*argv: str) -> int:
     return int(args.func(args))
 
 
-def test_cli_tune_writes_a_loadable_file(short_config: Path, tmp_path: Path,
-                                         capsys: pytest.CaptureFixture[str]) -> None:
+def test_cli_tune_writes_a_loadable_file(
+    short_config: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     out = tmp_path / 'tuned.yaml'
-    code = run_cli('tune', '--config', str(short_config), '--maxiter', '2', '--popsize', '2',
-                   '--bounds', 'gains_k=[4,4]:[20,20]', '--out', str(out), '--no-progress')
+    code = run_cli(
+        'tune',
+        '--config',
+        str(short_config),
+        '--maxiter',
+        '2',
+        '--popsize',
+        '2',
+        '--bounds',
+        'gains_k=[4,4]:[20,20]',
+        '--out',
+        str(out),
+        '--no-progress',
+    )
     captured = capsys.readouterr()
     assert code == 0, captured.err
     assert 'within it' in captured.out and 'gains_k' in captured.out
@@ -180,13 +199,17 @@ def test_cli_tune_writes_a_loadable_file(short_config: Path, tmp_path: Path,
     assert '/experiment:\n  ros__parameters:\n    t_end_s: 2.0\n' in text  # block style
 
 
-@pytest.mark.parametrize(('argv', 'expected'), [
-    (['--bounds', 'inertia_kg_m2=1:2'], 'is a plant parameter'),
-    (['--bounds', 'gains_k=1'], 'expected NAME=LO:HI'),
-    (['--maxiter', '0'], '--maxiter'),
-])
-def test_cli_tune_errors_exit_2(argv: list[str], expected: str, tmp_path: Path,
-                                capsys: pytest.CaptureFixture[str]) -> None:
+@pytest.mark.parametrize(
+    ('argv', 'expected'),
+    [
+        (['--bounds', 'inertia_kg_m2=1:2'], 'is a plant parameter'),
+        (['--bounds', 'gains_k=1'], 'expected NAME=LO:HI'),
+        (['--maxiter', '0'], '--maxiter'),
+    ],
+)
+def test_cli_tune_errors_exit_2(
+    argv: list[str], expected: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     code = run_cli('tune', *argv, '--out', str(tmp_path / 't.yaml'))
     err = capsys.readouterr().err
     assert code == 2 and expected in err and 'Traceback' not in err

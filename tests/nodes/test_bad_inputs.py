@@ -300,8 +300,12 @@ def test_controller_ignores_bad_states(ros_context: Context) -> None:
         # drive it to overflow): rejected and counted; commands stay finite and bounded.
         n_rej = ctrl.rejected_states
         peer.send_state(0, ['joint1'], [1e308], [-1e308])
-        spin_until(executor, lambda: ctrl.rejected_states == n_rej + 1, WAIT_S,
-                   'the rejection of a state at 1e308')
+        spin_until(
+            executor,
+            lambda: ctrl.rejected_states == n_rej + 1,
+            WAIT_S,
+            'the rejection of a state at 1e308',
+        )
         assert 'state_position_limit_rad' in log.messages('warning')[-1]
         spin_sending_for(executor, lambda: peer.send_state(0, ['joint1'], [0.3], [0.1]), 0.1)
         assert ctrl.diverged_events == 0

@@ -43,25 +43,28 @@ JOINT = 'joint1'
 BIG = 1.7976931348623157e308
 
 
-def lockstep_plant_rig(context: Context, group: NodeGroup, **overrides: object
-                       ) -> tuple[Recorder, PlantNode]:
+def lockstep_plant_rig(
+    context: Context, group: NodeGroup, **overrides: object
+) -> tuple[Recorder, PlantNode]:
     """Return a stand-in controller and a lockstep plant that has published t = 0."""
-    peer = Recorder(context, joint_states=True, clock=True, publish_commands=True,
-                    name='test_controller')
-    plant = PlantNode(context=context, parameter_overrides=[
-        Parameter(k, value=v) for k, v in overrides.items()])
+    peer = Recorder(
+        context, joint_states=True, clock=True, publish_commands=True, name='test_controller'
+    )
+    plant = PlantNode(
+        context=context, parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()]
+    )
     group.add(peer, plant)
     spin_until(group.executor, lambda: len(peer.states) == 1, WAIT_S, 'the state at t = 0')
     return peer, plant
 
 
-def send_and_settle(group: NodeGroup, plant: PlantNode, peer: Recorder, data: list[float]
-                    ) -> None:
+def send_and_settle(group: NodeGroup, plant: PlantNode, peer: Recorder, data: list[float]) -> None:
     """Send one command and spin until the plant has taken it."""
     n = plant.commands_received + 1
     peer.send_command(data)
-    spin_until(group.executor, lambda: plant.commands_received >= n, WAIT_S,
-               f'the plant to take {data}')
+    spin_until(
+        group.executor, lambda: plant.commands_received >= n, WAIT_S, f'the plant to take {data}'
+    )
 
 
 # -- (1) enormous and large commands ----------------------------------------------------------
@@ -107,15 +110,21 @@ STAMPS = [
 
 @pytest.mark.parametrize('lockstep', [True, False], ids=['lockstep', 'realtime'])
 @pytest.mark.parametrize(('sec', 'nanosec', 'usable'), STAMPS)
-def test_controller_accepts_any_int_stamp(ros_context: Context, lockstep: bool, sec: int,
-                                          nanosec: int, usable: bool) -> None:
+def test_controller_accepts_any_int_stamp(
+    ros_context: Context, lockstep: bool, sec: int, nanosec: int, usable: bool
+) -> None:
     with NodeGroup(ros_context) as group:
         peer = Recorder(ros_context, commands=True, publish_states=True, name='test_plant')
-        ctrl = ControllerNode(context=ros_context, parameter_overrides=[
-            Parameter('use_sim_time', value=lockstep)])
+        ctrl = ControllerNode(
+            context=ros_context, parameter_overrides=[Parameter('use_sim_time', value=lockstep)]
+        )
         group.add(peer, ctrl)
-        spin_until(group.executor, lambda: peer.state_pub.get_subscription_count() > 0,
-                   WAIT_S, 'discovery')
+        spin_until(
+            group.executor,
+            lambda: peer.state_pub.get_subscription_count() > 0,
+            WAIT_S,
+            'discovery',
+        )
         msg = JointState(name=[JOINT], position=[0.3], velocity=[0.1])
         msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
         peer.state_pub.publish(msg)
@@ -131,20 +140,25 @@ def test_controller_accepts_any_int_stamp(ros_context: Context, lockstep: bool, 
 
 
 # -- (3) outlier states, diverged adaptive state ---------------------------------------------
-def lockstep_controller_rig(context: Context, group: NodeGroup
-                            ) -> tuple[Recorder, ControllerNode]:
+def lockstep_controller_rig(context: Context, group: NodeGroup) -> tuple[Recorder, ControllerNode]:
     """Return a stand-in plant and a ready lockstep controller."""
     peer = Recorder(context, commands=True, publish_states=True, name='test_plant')
-    ctrl = ControllerNode(context=context, parameter_overrides=[
-        Parameter('use_sim_time', value=True)])
+    ctrl = ControllerNode(
+        context=context, parameter_overrides=[Parameter('use_sim_time', value=True)]
+    )
     group.add(peer, ctrl)
-    spin_until(group.executor, lambda: ctrl.ready and peer.state_pub.get_subscription_count()
-               > 0, WAIT_S, 'discovery')
+    spin_until(
+        group.executor,
+        lambda: ctrl.ready and peer.state_pub.get_subscription_count() > 0,
+        WAIT_S,
+        'discovery',
+    )
     return peer, ctrl
 
 
-def feed(group: NodeGroup, peer: Recorder, ctrl: ControllerNode, k: int, q: float, dq: float
-         ) -> None:
+def feed(
+    group: NodeGroup, peer: Recorder, ctrl: ControllerNode, k: int, q: float, dq: float
+) -> None:
     """Publish the state of step k and spin until the controller took it."""
     n = ctrl.states_received + 1
     peer.send_state(k * DT_NS, [JOINT], [q], [dq])
@@ -152,8 +166,7 @@ def feed(group: NodeGroup, peer: Recorder, ctrl: ControllerNode, k: int, q: floa
 
 
 @pytest.mark.parametrize('outlier', [1e6, -1e6, 50.0, BIG])
-def test_controller_rejects_an_outlier_and_continues(ros_context: Context, outlier: float
-                                                     ) -> None:
+def test_controller_rejects_an_outlier_and_continues(ros_context: Context, outlier: float) -> None:
     cfg = load_run_config()
     states = simulate(cfg, 0.05).state
     with NodeGroup(ros_context) as group:
@@ -164,8 +177,9 @@ def test_controller_rejects_an_outlier_and_continues(ros_context: Context, outli
                 feed(group, peer, ctrl, k, outlier, states[k][1])
                 assert ctrl.rejected_states == 1
             feed(group, peer, ctrl, k, states[k][0], states[k][1])
-            spin_until(group.executor, lambda k=k: len(peer.commands) == k + 1, WAIT_S,
-                       f'command {k}')
+            spin_until(
+                group.executor, lambda k=k: len(peer.commands) == k + 1, WAIT_S, f'command {k}'
+            )
         got = [c[0] for c in peer.commands]
     offline = make_controller(cfg.controller)
     expected = [offline.step(k * DT_NS / 1e9, states[k], DT_NS / 1e9).v for k in range(40)]
@@ -216,8 +230,12 @@ def test_lockstep_plant_applies_one_commander(ros_context: Context) -> None:
         other = Recorder(ros_context, publish_commands=True, name='second_controller')
         group.add(other)
         log = record_logger(plant)
-        spin_until(group.executor, lambda: plant.command_sub.get_publisher_count() == 2,
-                   WAIT_S, 'the second publisher')
+        spin_until(
+            group.executor,
+            lambda: plant.command_sub.get_publisher_count() == 2,
+            WAIT_S,
+            'the second publisher',
+        )
         send_and_settle(group, plant, peer, [1.0])  # the first valid command: the commander
         assert plant.step_index == 1 and plant.commander_name == '/test_controller'
         spin_until(group.executor, lambda: len(peer.states) == 2, WAIT_S, 'state 1')
@@ -231,12 +249,15 @@ def test_lockstep_plant_applies_one_commander(ros_context: Context) -> None:
 
 def test_lockstep_plant_named_commander(ros_context: Context) -> None:
     with NodeGroup(ros_context) as group:
-        peer, plant = lockstep_plant_rig(ros_context, group,
-                                         commander_node='/second_controller')
+        peer, plant = lockstep_plant_rig(ros_context, group, commander_node='/second_controller')
         other = Recorder(ros_context, publish_commands=True, name='second_controller')
         group.add(other)
-        spin_until(group.executor, lambda: plant.command_sub.get_publisher_count() == 2,
-                   WAIT_S, 'the second publisher')
+        spin_until(
+            group.executor,
+            lambda: plant.command_sub.get_publisher_count() == 2,
+            WAIT_S,
+            'the second publisher',
+        )
         send_and_settle(group, plant, peer, [1.0])
         assert plant.step_index == 0 and plant.foreign_commands == 1
         send_and_settle(group, plant, other, [2.0])
@@ -248,8 +269,7 @@ def test_lockstep_burst_advances_one_step_per_state(ros_context: Context) -> Non
         peer, plant = lockstep_plant_rig(ros_context, group)
         for _ in range(50):  # all published before the plant takes any
             peer.send_command([0.5])
-        spin_until(group.executor, lambda: plant.commands_received >= 50, WAIT_S,
-                   'the burst')
+        spin_until(group.executor, lambda: plant.commands_received >= 50, WAIT_S, 'the burst')
         spin_for(group.executor, 0.05)
         assert plant.step_index == 1, f'a burst of 50 advanced {plant.step_index} steps'
         assert plant.stale_commands == 49
@@ -270,33 +290,52 @@ def test_plant_with_use_sim_time_steps_in_lockstep(ros_context: Context) -> None
 
 def test_plant_realtime_with_use_sim_time_is_refused(ros_context: Context) -> None:
     with pytest.raises(ConfigError, match='use_sim_time'):
-        PlantNode(context=ros_context, parameter_overrides=[
-            Parameter('use_sim_time', value=True), Parameter('mode', value='realtime')])
+        PlantNode(
+            context=ros_context,
+            parameter_overrides=[
+                Parameter('use_sim_time', value=True),
+                Parameter('mode', value='realtime'),
+            ],
+        )
 
 
 # -- (8) a restarted controller in lockstep --------------------------------------------------
 def test_lockstep_plant_resumes_with_a_restarted_controller(ros_context: Context) -> None:
     with NodeGroup(ros_context) as group:
         recorder = Recorder(ros_context, joint_states=True, name='test_recorder')
-        plant = PlantNode(context=ros_context, parameter_overrides=[
-            Parameter('lockstep_watch_period_s', value=0.05),
-            Parameter('lockstep_republish_after_s', value=0.3)])
+        plant = PlantNode(
+            context=ros_context,
+            parameter_overrides=[
+                Parameter('lockstep_watch_period_s', value=0.05),
+                Parameter('lockstep_republish_after_s', value=0.3),
+            ],
+        )
         log = record_logger(plant)
-        first = ControllerNode(context=ros_context, parameter_overrides=[
-            Parameter('use_sim_time', value=True)])
+        first = ControllerNode(
+            context=ros_context, parameter_overrides=[Parameter('use_sim_time', value=True)]
+        )
         group.add(recorder, plant, first)
         spin_until(group.executor, lambda: plant.step_index >= 50, WAIT_S, '50 steps')
         group.executor.remove_node(first)
         group.nodes.remove(first)
         first.destroy_node()  # the controller dies
-        spin_until(group.executor, lambda: any('is gone' in m for m in log.messages('warning')),
-                   WAIT_S, 'the plant to notice the controller is gone')
+        spin_until(
+            group.executor,
+            lambda: any('is gone' in m for m in log.messages('warning')),
+            WAIT_S,
+            'the plant to notice the controller is gone',
+        )
         k = plant.step_index
-        second = ControllerNode(context=ros_context, parameter_overrides=[
-            Parameter('use_sim_time', value=True)])
+        second = ControllerNode(
+            context=ros_context, parameter_overrides=[Parameter('use_sim_time', value=True)]
+        )
         group.add(second)
-        spin_until(group.executor, lambda: plant.step_index >= k + 50, WAIT_S,
-                   'the plant to step with the restarted controller')
+        spin_until(
+            group.executor,
+            lambda: plant.step_index >= k + 50,
+            WAIT_S,
+            'the plant to step with the restarted controller',
+        )
         assert plant.republished_states >= 1
         # The new controller started from the plant's state at t_k, not from t = 0.
         assert second.last_step_stamp_ns is not None and second.last_step_stamp_ns >= k * DT_NS
@@ -306,32 +345,52 @@ def test_lockstep_plant_resumes_with_a_restarted_controller(ros_context: Context
 
 
 # -- (9) parameter files, integers, live sets --------------------------------------------------
-@pytest.mark.parametrize(('text', 'needle'), [
-    pytest.param(None, 'cannot read parameter file', id='missing'),
-    pytest.param('/plant:\n  ros__parameters:\n    mode: [unclosed\n', 'not valid YAML',
-                 id='malformed'),
-    pytest.param('just text\n', 'must be a mapping', id='not-a-mapping'),
-])
+@pytest.mark.parametrize(
+    ('text', 'needle'),
+    [
+        pytest.param(None, 'cannot read parameter file', id='missing'),
+        pytest.param(
+            '/plant:\n  ros__parameters:\n    mode: [unclosed\n', 'not valid YAML', id='malformed'
+        ),
+        pytest.param('just text\n', 'must be a mapping', id='not-a-mapping'),
+    ],
+)
 @pytest.mark.parametrize('module', ['hyst_sim.plant_node', 'adaptive_ctrl.controller_node'])
-def test_bad_param_file_exits_2_cleanly(ros_domain_id: int, tmp_path: Path, module: str,
-                                        text: str | None, needle: str) -> None:
+def test_bad_param_file_exits_2_cleanly(
+    ros_domain_id: int, tmp_path: Path, module: str, text: str | None, needle: str
+) -> None:
     path = tmp_path / 'params.yaml'
     if text is not None:
         path.write_text(text)
     proc = subprocess.run(
         [sys.executable, '-m', module, '--ros-args', '--params-file', str(path)],
-        env=node_env(ros_domain_id), cwd=REPO_ROOT, stdin=subprocess.DEVNULL,
-        capture_output=True, text=True, timeout=30.0)
+        env=node_env(ros_domain_id),
+        cwd=REPO_ROOT,
+        stdin=subprocess.DEVNULL,
+        capture_output=True,
+        text=True,
+        timeout=30.0,
+    )
     assert proc.returncode == 2, proc.stderr
     assert 'error: ' in proc.stderr and needle in proc.stderr, proc.stderr
     assert 'Traceback' not in proc.stderr and 'RCLError' not in proc.stderr, proc.stderr
 
 
 def test_integers_for_doubles_are_accepted(ros_context: Context) -> None:
-    plant = PlantNode(context=ros_context, parameter_overrides=[
-        Parameter('inertia_kg_m2', value=1), Parameter('initial_state', value=[1, 0])])
-    ctrl = ControllerNode(context=ros_context, parameter_overrides=[
-        Parameter('gains_k', value=[5, 5]), Parameter('adaptation_beta', value=3)])
+    plant = PlantNode(
+        context=ros_context,
+        parameter_overrides=[
+            Parameter('inertia_kg_m2', value=1),
+            Parameter('initial_state', value=[1, 0]),
+        ],
+    )
+    ctrl = ControllerNode(
+        context=ros_context,
+        parameter_overrides=[
+            Parameter('gains_k', value=[5, 5]),
+            Parameter('adaptation_beta', value=3),
+        ],
+    )
     try:
         assert plant.config.inertia_kg_m2 == 1.0
         assert plant.config.initial_state == (1.0, 0.0)
@@ -346,20 +405,26 @@ def test_integers_for_doubles_are_accepted(ros_context: Context) -> None:
 
 
 def test_live_sets_apply_exactly_what_succeeded(ros_context: Context) -> None:
-    ctrl = ControllerNode(context=ros_context, parameter_overrides=[
-        Parameter('use_sim_time', value=True)])
+    ctrl = ControllerNode(
+        context=ros_context, parameter_overrides=[Parameter('use_sim_time', value=True)]
+    )
     try:
         # Atomic: one bad value refuses the whole set, nothing changes.
-        result = ctrl.set_parameters_atomically([
-            Parameter('gains_k', value=[20.0, 20.0]), Parameter('gains_a', value=[-1.0, 1.0])])
+        result = ctrl.set_parameters_atomically(
+            [Parameter('gains_k', value=[20.0, 20.0]), Parameter('gains_a', value=[-1.0, 1.0])]
+        )
         assert not result.successful
         assert ctrl._pending_config is None
         assert list(ctrl.get_parameter('gains_k').value) == [10.0, 10.0]
         # Non-atomic: each parameter on its own (ROS semantics); the node's effective config
         # is exactly its parameters afterwards, never a half-validated mixture.
-        results = ctrl.set_parameters([
-            Parameter('gains_k', value=[20.0, 20.0]), Parameter('gains_a', value=[-1.0, 1.0]),
-            Parameter('adaptation_rho', value=0.7)])
+        results = ctrl.set_parameters(
+            [
+                Parameter('gains_k', value=[20.0, 20.0]),
+                Parameter('gains_a', value=[-1.0, 1.0]),
+                Parameter('adaptation_rho', value=0.7),
+            ]
+        )
         assert [r.successful for r in results] == [True, False, True]
         pending = ctrl._pending_config
         assert pending is not None
@@ -375,31 +440,47 @@ def test_live_sets_apply_exactly_what_succeeded(ros_context: Context) -> None:
 
 
 def test_lockstep_resumes_after_controller_sigkill_across_processes(
-        ros_context: Context, ros_domain_id: int, tmp_path: Path) -> None:
+    ros_context: Context, ros_domain_id: int, tmp_path: Path
+) -> None:
     """SIGKILL the controller process mid-run, start a new one: the run goes on from t_k."""
     with NodeGroup(ros_context) as group:
         recorder = Recorder(ros_context, joint_states=True, name='test_recorder')
         group.add(recorder)
-        fast = ['-p', 'lockstep_watch_period_s:=0.1', '-p', 'lockstep_republish_after_s:=0.5',
-                '-p', 'wait_for_subscribers:=2']
-        plant = NodeProcess('hyst_sim.plant_node', ['--ros-args', *fast], ros_domain_id,
-                            tmp_path, 'plant')
+        fast = [
+            '-p',
+            'lockstep_watch_period_s:=0.1',
+            '-p',
+            'lockstep_republish_after_s:=0.5',
+            '-p',
+            'wait_for_subscribers:=2',
+        ]
+        plant = NodeProcess(
+            'hyst_sim.plant_node', ['--ros-args', *fast], ros_domain_id, tmp_path, 'plant'
+        )
         ctrl_args = ['--ros-args', '-p', 'use_sim_time:=true']
-        first = NodeProcess('adaptive_ctrl.controller_node', ctrl_args, ros_domain_id,
-                            tmp_path, 'controller1')
+        first = NodeProcess(
+            'adaptive_ctrl.controller_node', ctrl_args, ros_domain_id, tmp_path, 'controller1'
+        )
         second = None
         try:
-            spin_until(group.executor, lambda: len(recorder.states) >= 200, 60.0,
-                       lambda: 'steps with the first controller\n' + plant.output())
+            spin_until(
+                group.executor,
+                lambda: len(recorder.states) >= 200,
+                60.0,
+                lambda: 'steps with the first controller\n' + plant.output(),
+            )
             first.kill()
             group.executor.spin_once(timeout_sec=0.1)
             k = max(s[0] for s in recorder.states) // DT_NS
-            second = NodeProcess('adaptive_ctrl.controller_node', ctrl_args, ros_domain_id,
-                                 tmp_path, 'controller2')
-            spin_until(group.executor,
-                       lambda: max(s[0] for s in recorder.states) >= (k + 200) * DT_NS, 60.0,
-                       lambda: 'steps with the restarted controller\n' + plant.output()
-                       + second.output())
+            second = NodeProcess(
+                'adaptive_ctrl.controller_node', ctrl_args, ros_domain_id, tmp_path, 'controller2'
+            )
+            spin_until(
+                group.executor,
+                lambda: max(s[0] for s in recorder.states) >= (k + 200) * DT_NS,
+                60.0,
+                lambda: 'steps with the restarted controller\n' + plant.output() + second.output(),
+            )
         finally:
             for p in (first, second, plant):
                 if p is not None:

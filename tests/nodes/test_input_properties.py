@@ -29,14 +29,25 @@ from hyst_sim.plant_node import PlantNode
 
 WAIT_S = 10.0
 JOINT = 'joint1'
-EXAMPLES = settings(max_examples=150, deadline=None, derandomize=True, database=None,
-                    suppress_health_check=[HealthCheck.too_slow])
+EXAMPLES = settings(
+    max_examples=150,
+    deadline=None,
+    derandomize=True,
+    database=None,
+    suppress_health_check=[HealthCheck.too_slow],
+)
 
-TEXT = st.text(alphabet=st.characters(blacklist_categories=('Cs',), blacklist_characters='\x00'),
-               max_size=6)
+TEXT = st.text(
+    alphabet=st.characters(blacklist_categories=('Cs',), blacklist_characters='\x00'), max_size=6
+)
 ANY_FLOAT = st.floats(allow_nan=True, allow_infinity=True)
-VALUES = st.one_of(ANY_FLOAT, st.floats(-2.0, 2.0), st.sampled_from(
-    [0.0, -0.0, 1e6, -1e6, 1.7976931348623157e308, 5e-324, 100.0, 100.00000000000001]))
+VALUES = st.one_of(
+    ANY_FLOAT,
+    st.floats(-2.0, 2.0),
+    st.sampled_from(
+        [0.0, -0.0, 1e6, -1e6, 1.7976931348623157e308, 5e-324, 100.0, 100.00000000000001]
+    ),
+)
 INT32 = st.integers(-(2**31), 2**31 - 1)
 UINT32 = st.integers(0, 2**32 - 1)
 
@@ -66,8 +77,17 @@ def near_valid_states(draw: st.DrawFn) -> JointState:
     names = draw(st.permutations([JOINT] + draw(st.lists(TEXT, max_size=2))))
     msg.name = names
     for field in ('position', 'velocity', 'effort'):
-        setattr(msg, field, draw(st.lists(st.one_of(st.floats(-2.0, 2.0), VALUES),
-                                          min_size=len(names), max_size=len(names))))
+        setattr(
+            msg,
+            field,
+            draw(
+                st.lists(
+                    st.one_of(st.floats(-2.0, 2.0), VALUES),
+                    min_size=len(names),
+                    max_size=len(names),
+                )
+            ),
+        )
     return msg
 
 
@@ -75,13 +95,15 @@ def near_valid_states(draw: st.DrawFn) -> JointState:
 def commands(draw: st.DrawFn) -> Float64MultiArray:
     """Return a Float64MultiArray with every field drawn (one value often, not always)."""
     msg = Float64MultiArray()
-    msg.layout.dim = [MultiArrayDimension(label=draw(TEXT), size=draw(UINT32),
-                                          stride=draw(UINT32))
-                      for _ in range(draw(st.integers(0, 2)))]
+    msg.layout.dim = [
+        MultiArrayDimension(label=draw(TEXT), size=draw(UINT32), stride=draw(UINT32))
+        for _ in range(draw(st.integers(0, 2)))
+    ]
     msg.layout.data_offset = draw(UINT32)
     length = draw(st.one_of(st.just(1), st.integers(0, 3)))
-    msg.data = draw(st.lists(st.one_of(VALUES, st.floats(-50.0, 50.0)), min_size=length,
-                             max_size=length))
+    msg.data = draw(
+        st.lists(st.one_of(VALUES, st.floats(-50.0, 50.0)), min_size=length, max_size=length)
+    )
     return msg
 
 
@@ -97,8 +119,11 @@ class StateOracle:
     def accepts(self, msg: JointState) -> tuple[bool, int | None]:
         """Return (accepted, stamp ns) and update the jump reference like the node must."""
         names = list(msg.name)
-        if JOINT not in names or len(msg.position) != len(names) or \
-                len(msg.velocity) != len(names):
+        if (
+            JOINT not in names
+            or len(msg.position) != len(names)
+            or len(msg.velocity) != len(names)
+        ):
             return False, None
         i = names.index(JOINT)
         q, dq = msg.position[i], msg.velocity[i]
@@ -111,8 +136,11 @@ class StateOracle:
         if abs(q) > cfg.state_position_limit_rad or abs(dq) > cfg.state_velocity_limit_rad_s:
             return False, None
         jump = cfg.state_max_jump_rad
-        if self.accepted is not None and abs(q - self.accepted) > jump and not (
-                self.candidate is not None and abs(q - self.candidate) <= jump):
+        if (
+            self.accepted is not None
+            and abs(q - self.accepted) > jump
+            and not (self.candidate is not None and abs(q - self.candidate) <= jump)
+        ):
             self.candidate = q
             return False, None
         self.accepted, self.candidate = q, None
@@ -122,11 +150,16 @@ class StateOracle:
 def test_controller_survives_any_joint_state(ros_context: Context) -> None:
     with NodeGroup(ros_context) as group:
         peer = Recorder(ros_context, commands=True, publish_states=True, name='test_plant')
-        ctrl = ControllerNode(context=ros_context, parameter_overrides=[
-            Parameter('use_sim_time', value=True)])
+        ctrl = ControllerNode(
+            context=ros_context, parameter_overrides=[Parameter('use_sim_time', value=True)]
+        )
         group.add(peer, ctrl)
-        spin_until(group.executor, lambda: ctrl.ready and peer.state_pub.get_subscription_count()
-                   > 0, WAIT_S, 'discovery')
+        spin_until(
+            group.executor,
+            lambda: ctrl.ready and peer.state_pub.get_subscription_count() > 0,
+            WAIT_S,
+            'discovery',
+        )
         oracle = StateOracle(ctrl.config)
         expected = {'rejected': 0, 'steps': 0}
         last_stamp: list[int | None] = [None]
@@ -136,8 +169,12 @@ def test_controller_survives_any_joint_state(ros_context: Context) -> None:
         def check(msg: JointState) -> None:
             n = ctrl.states_received
             peer.state_pub.publish(msg)
-            spin_until(group.executor, lambda: ctrl.states_received == n + 1, WAIT_S,
-                       'the controller to take the state')
+            spin_until(
+                group.executor,
+                lambda: ctrl.states_received == n + 1,
+                WAIT_S,
+                'the controller to take the state',
+            )
             ok, stamp = oracle.accepts(msg)
             if not ok:
                 expected['rejected'] += 1
@@ -149,20 +186,31 @@ def test_controller_survives_any_joint_state(ros_context: Context) -> None:
             assert ctrl.commands_published == expected['steps']
 
         check()
-        spin_until(group.executor, lambda: len(peer.commands) == ctrl.commands_published,
-                   WAIT_S, 'every command')
+        spin_until(
+            group.executor,
+            lambda: len(peer.commands) == ctrl.commands_published,
+            WAIT_S,
+            'every command',
+        )
     values = [c[0] for c in peer.commands]
     assert all(len(c) == 1 for c in peer.commands)
     assert all_finite(values), 'a non-finite command left the controller'
     assert all(abs(v) <= ctrl.config.command_limit for v in values)
-    print(f'{expected["rejected"]} states rejected, {expected["steps"]} steps, '
-          f'{ctrl.controller_resets} resets')
+    print(
+        f'{expected["rejected"]} states rejected, {expected["steps"]} steps, '
+        f'{ctrl.controller_resets} resets'
+    )
 
 
 def test_plant_survives_any_command(ros_context: Context) -> None:
     with NodeGroup(ros_context) as group:
-        peer = Recorder(ros_context, joint_states=True, clock=True, publish_commands=True,
-                        name='test_controller')
+        peer = Recorder(
+            ros_context,
+            joint_states=True,
+            clock=True,
+            publish_commands=True,
+            name='test_controller',
+        )
         plant = PlantNode(context=ros_context)
         group.add(peer, plant)
         spin_until(group.executor, lambda: len(peer.states) == 1, WAIT_S, 'the state at t = 0')
@@ -182,8 +230,12 @@ def test_plant_survives_any_command(ros_context: Context) -> None:
             n = plant.commands_received
             ok = acceptable(msg.data)
             peer.command_pub.publish(msg)  # type: ignore[union-attr]
-            spin_until(group.executor, lambda: plant.commands_received == n + 1, WAIT_S,
-                       'the plant to take the command')
+            spin_until(
+                group.executor,
+                lambda: plant.commands_received == n + 1,
+                WAIT_S,
+                'the plant to take the command',
+            )
             if ok:
                 expected['steps'] += 1
             else:
@@ -193,8 +245,12 @@ def test_plant_survives_any_command(ros_context: Context) -> None:
             assert all_finite(list(plant.sim.state)) and math.isfinite(plant.sim.u)
 
         check()
-        spin_until(group.executor, lambda: len(peer.states) == expected['steps'] + 1, WAIT_S,
-                   'every state')
+        spin_until(
+            group.executor,
+            lambda: len(peer.states) == expected['steps'] + 1,
+            WAIT_S,
+            'every state',
+        )
     assert [s[0] for s in peer.states] == [k * DT_NS for k in range(len(peer.states))]
     for _, names, pos, vel, eff in peer.states:
         assert names == [cfg.joint_name]

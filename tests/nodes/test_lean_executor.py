@@ -29,10 +29,14 @@ def same(a: float, b: float) -> bool:
 
 
 @settings(max_examples=200, deadline=None, derandomize=True, database=None)
-@given(data=st.lists(FLOATS, max_size=6), offset=st.integers(0, 2**32 - 1),
-       dims=st.lists(st.tuples(st.text(max_size=4), st.integers(0, 2**32 - 1)), max_size=2))
-def test_decoder_equals_deserialize(data: list[float], offset: int,
-                                    dims: list[tuple[str, int]]) -> None:
+@given(
+    data=st.lists(FLOATS, max_size=6),
+    offset=st.integers(0, 2**32 - 1),
+    dims=st.lists(st.tuples(st.text(max_size=4), st.integers(0, 2**32 - 1)), max_size=2),
+)
+def test_decoder_equals_deserialize(
+    data: list[float], offset: int, dims: list[tuple[str, int]]
+) -> None:
     msg = Float64MultiArray(data=data)
     msg.layout.data_offset = offset
     msg.layout.dim = [MultiArrayDimension(label=label, size=n, stride=n) for label, n in dims]

@@ -39,8 +39,13 @@ class ListLogger:
 
 
 def test_plant_catches_up_with_wall_time(ros_context: Context) -> None:
-    plant = PlantNode(context=ros_context, parameter_overrides=[
-        Parameter('mode', value='realtime'), Parameter('realtime_max_catchup_steps', value=50)])
+    plant = PlantNode(
+        context=ros_context,
+        parameter_overrides=[
+            Parameter('mode', value='realtime'),
+            Parameter('realtime_max_catchup_steps', value=50),
+        ],
+    )
     try:
         log = record_logger(plant)
         plant.rt_loop = SimpleNamespace(start_ns=0)  # type: ignore[assignment]
@@ -80,7 +85,12 @@ def test_loop_thread_ticks_and_reports() -> None:
     assert all(b > a and (b - a) % DT_NS == 0 for a, b in zip(deadlines, deadlines[1:]))
     assert all(n >= d for d, n in ticks), 'a tick ran before its deadline'
     stats = loop.stats()
-    assert set(stats) >= {'period_error_p50_ms', 'period_error_p99_ms', 'period_error_max_ms',
-                          'periods_over_2ms', 'sched_fifo'}
+    assert set(stats) >= {
+        'period_error_p50_ms',
+        'period_error_p99_ms',
+        'period_error_max_ms',
+        'periods_over_2ms',
+        'sched_fifo',
+    }
     assert any('SCHED_FIFO' in line for line in log.lines)
     assert not loop.running

@@ -49,8 +49,9 @@ class SecondOrderCommandFilter:
         """Return ``(zeta_c, dzeta_c/dt) = (chi_1, omega_n chi_2)`` for a filter state."""
         return chi_1, self.omega_n * chi_2
 
-    def advanced(self, chi_1: float, chi_2: float, alpha: float, dt_s: float
-                 ) -> tuple[float, float]:
+    def advanced(
+        self, chi_1: float, chi_2: float, alpha: float, dt_s: float
+    ) -> tuple[float, float]:
         """Return the state one forward-Euler step of ``dt_s`` after ``(chi_1, chi_2)``."""
         w = self.omega_n
         d1 = w * chi_2

@@ -22,87 +22,303 @@ REFERENCE_KINDS = ('sine', 'sum_of_sines', 'step')
 
 _P = ParamSpec
 CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
-    _P('method', 'string', 'control method: command_filter (the paper) or dsc (baseline [20], '
-       'a reconstruction)', choices=METHODS),
-    _P('gains_k', 'double_array', 'backstepping gains k_i, one per state (n = length)',
-       minimum=0.0, exclusive_minimum=True, maximum=1e4, min_length=2, read_only=False),
-    _P('gains_a', 'double_array', 'RBF design constants a_i, one per state', minimum=0.0,
-       exclusive_minimum=True, maximum=1e4, min_length=2, read_only=False),
-    _P('adaptation_rho', 'double', 'sigma-modification rate rho of the adaptive law (3.29) '
-       '[1/s]', minimum=0.0, exclusive_minimum=True, maximum=1e3, read_only=False),
-    _P('adaptation_beta', 'double', 'adaptation gain beta of (3.29)', minimum=0.0,
-       exclusive_minimum=True, maximum=1e4, read_only=False),
-    _P('control_gains_g', 'double_array', 'known plant gains g_i of (2.1), one per state',
-       minimum=0.0, exclusive_minimum=True, maximum=1e6, min_length=2),
-    _P('hysteresis_gamma', 'double', 'known hysteresis slope gamma of (2.2)', minimum=0.0,
-       exclusive_minimum=True, maximum=1e6),
-    _P('filter_omega_n_rad_s', 'double', 'command filter natural frequency omega_n [rad/s]',
-       minimum=0.0, exclusive_minimum=True, maximum=1e5),
-    _P('filter_tau', 'double', 'command filter damping tau, in (0, 1]', minimum=0.0,
-       exclusive_minimum=True, maximum=1.0),
-    _P('dsc_filter_time_constant_s', 'double', 'DSC first-order filter time constant T_f [s]',
-       minimum=0.0, exclusive_minimum=True, maximum=10.0),
-    _P('rbf_grid_min', 'double', 'lower edge of the RBF centre grid, every state axis',
-       minimum=-1e3, maximum=1e3),
-    _P('rbf_grid_max', 'double', 'upper edge of the RBF centre grid, every state axis',
-       minimum=-1e3, maximum=1e3),
-    _P('rbf_points_per_dim', 'int', 'RBF centres per state axis (l = points^n)', minimum=1,
-       maximum=50),
-    _P('rbf_width', 'double', 'RBF width eta', minimum=0.0, exclusive_minimum=True,
-       maximum=1e3),
-    _P('cross_term_sign', 'string', 'sign of g_{i-1} e_{i-1} in (3.7)/(3.8): corrected '
-       '(minus, SPEC.md) or paper_printed (plus)', choices=CROSS_TERM_SIGNS),
-    _P('reference_kind', 'string', 'reference trajectory zeta_d: sine, sum_of_sines or step',
-       choices=REFERENCE_KINDS, read_only=False),
-    _P('reference_amplitudes_rad', 'double_array', 'sine amplitudes A_j [rad]',
-       minimum=-10.0, maximum=10.0, min_length=1, read_only=False),
-    _P('reference_frequencies_rad_s', 'double_array', 'sine frequencies w_j [rad/s]',
-       minimum=0.0, maximum=1e3, min_length=1, read_only=False),
-    _P('reference_phases_rad', 'double_array', 'sine phases phi_j [rad]', minimum=-1e3,
-       maximum=1e3, min_length=1, read_only=False),
-    _P('reference_offset_rad', 'double', 'constant offset of zeta_d [rad]', minimum=-10.0,
-       maximum=10.0, read_only=False),
-    _P('reference_step_height_rad', 'double', 'step height [rad] (kind step)', minimum=-10.0,
-       maximum=10.0, read_only=False),
-    _P('reference_step_start_s', 'double', 'step start time [s] (kind step)', minimum=0.0,
-       maximum=1e6, read_only=False),
-    _P('reference_step_rise_s', 'double', 'step cosine-ramp duration [s] (kind step)',
-       minimum=0.0, exclusive_minimum=True, maximum=1e3, read_only=False),
-    _P('control_period_s', 'double', "control period [s]: the same value as the plant's "
-       '(config/paper.yaml gives it to both in its /** section)', minimum=1e-5, maximum=1.0),
-    _P('output_limit', 'double', 'symmetric limit on the command v; 0 disables it',
-       minimum=0.0, maximum=1e6),
+    _P(
+        'method',
+        'string',
+        'control method: command_filter (the paper) or dsc (baseline [20], a reconstruction)',
+        choices=METHODS,
+    ),
+    _P(
+        'gains_k',
+        'double_array',
+        'backstepping gains k_i, one per state (n = length)',
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=1e4,
+        min_length=2,
+        read_only=False,
+    ),
+    _P(
+        'gains_a',
+        'double_array',
+        'RBF design constants a_i, one per state',
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=1e4,
+        min_length=2,
+        read_only=False,
+    ),
+    _P(
+        'adaptation_rho',
+        'double',
+        'sigma-modification rate rho of the adaptive law (3.29) [1/s]',
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=1e3,
+        read_only=False,
+    ),
+    _P(
+        'adaptation_beta',
+        'double',
+        'adaptation gain beta of (3.29)',
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=1e4,
+        read_only=False,
+    ),
+    _P(
+        'control_gains_g',
+        'double_array',
+        'known plant gains g_i of (2.1), one per state',
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=1e6,
+        min_length=2,
+    ),
+    _P(
+        'hysteresis_gamma',
+        'double',
+        'known hysteresis slope gamma of (2.2)',
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=1e6,
+    ),
+    _P(
+        'filter_omega_n_rad_s',
+        'double',
+        'command filter natural frequency omega_n [rad/s]',
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=1e5,
+    ),
+    _P(
+        'filter_tau',
+        'double',
+        'command filter damping tau, in (0, 1]',
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=1.0,
+    ),
+    _P(
+        'dsc_filter_time_constant_s',
+        'double',
+        'DSC first-order filter time constant T_f [s]',
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=10.0,
+    ),
+    _P(
+        'rbf_grid_min',
+        'double',
+        'lower edge of the RBF centre grid, every state axis',
+        minimum=-1e3,
+        maximum=1e3,
+    ),
+    _P(
+        'rbf_grid_max',
+        'double',
+        'upper edge of the RBF centre grid, every state axis',
+        minimum=-1e3,
+        maximum=1e3,
+    ),
+    _P(
+        'rbf_points_per_dim',
+        'int',
+        'RBF centres per state axis (l = points^n)',
+        minimum=1,
+        maximum=50,
+    ),
+    _P('rbf_width', 'double', 'RBF width eta', minimum=0.0, exclusive_minimum=True, maximum=1e3),
+    _P(
+        'cross_term_sign',
+        'string',
+        'sign of g_{i-1} e_{i-1} in (3.7)/(3.8): corrected '
+        '(minus, SPEC.md) or paper_printed (plus)',
+        choices=CROSS_TERM_SIGNS,
+    ),
+    _P(
+        'reference_kind',
+        'string',
+        'reference trajectory zeta_d: sine, sum_of_sines or step',
+        choices=REFERENCE_KINDS,
+        read_only=False,
+    ),
+    _P(
+        'reference_amplitudes_rad',
+        'double_array',
+        'sine amplitudes A_j [rad]',
+        minimum=-10.0,
+        maximum=10.0,
+        min_length=1,
+        read_only=False,
+    ),
+    _P(
+        'reference_frequencies_rad_s',
+        'double_array',
+        'sine frequencies w_j [rad/s]',
+        minimum=0.0,
+        maximum=1e3,
+        min_length=1,
+        read_only=False,
+    ),
+    _P(
+        'reference_phases_rad',
+        'double_array',
+        'sine phases phi_j [rad]',
+        minimum=-1e3,
+        maximum=1e3,
+        min_length=1,
+        read_only=False,
+    ),
+    _P(
+        'reference_offset_rad',
+        'double',
+        'constant offset of zeta_d [rad]',
+        minimum=-10.0,
+        maximum=10.0,
+        read_only=False,
+    ),
+    _P(
+        'reference_step_height_rad',
+        'double',
+        'step height [rad] (kind step)',
+        minimum=-10.0,
+        maximum=10.0,
+        read_only=False,
+    ),
+    _P(
+        'reference_step_start_s',
+        'double',
+        'step start time [s] (kind step)',
+        minimum=0.0,
+        maximum=1e6,
+        read_only=False,
+    ),
+    _P(
+        'reference_step_rise_s',
+        'double',
+        'step cosine-ramp duration [s] (kind step)',
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=1e3,
+        read_only=False,
+    ),
+    _P(
+        'control_period_s',
+        'double',
+        "control period [s]: the same value as the plant's "
+        '(config/paper.yaml gives it to both in its /** section)',
+        minimum=1e-5,
+        maximum=1.0,
+    ),
+    _P(
+        'output_limit',
+        'double',
+        'symmetric limit on the command v; 0 disables it',
+        minimum=0.0,
+        maximum=1e6,
+    ),
     _P('joint_name', 'string', 'name of the controlled joint in /joint_states'),
-    _P('state_timeout_s', 'double', 'state older than this gives the safe command [s]',
-       minimum=0.0, exclusive_minimum=True, maximum=60.0),
-    _P('safe_command', 'double', 'command v published while the state is stale or invalid',
-       minimum=-1e6, maximum=1e6),
-    _P('wait_for_subscribers', 'int', 'before the first step, wait until /effort_controller/'
-       'commands has this many matched subscribers', minimum=0, maximum=100),
-    _P('wait_for_state_subscribers', 'int', 'before the first step, wait until '
-       '~/controller_state has this many matched subscribers', minimum=0, maximum=100),
-    _P('qos_depth', 'int', 'history depth of the reliable state and command topics',
-       minimum=1, maximum=100000),
-    _P('command_limit', 'double', 'largest |v| that leaves the node; a control result beyond it '
-       'resets the adaptive state and the safe command is published instead', minimum=0.0,
-       exclusive_minimum=True, maximum=1e6),
-    _P('state_position_limit_rad', 'double', 'joint states with |position| above this are '
-       'rejected (counted) [rad]', minimum=0.0, exclusive_minimum=True, maximum=1e6),
-    _P('state_velocity_limit_rad_s', 'double', 'joint states with |velocity| above this are '
-       'rejected (counted) [rad/s]', minimum=0.0, exclusive_minimum=True, maximum=1e6),
-    _P('state_max_jump_rad', 'double', 'a joint state whose position differs from the last '
-       'accepted one by more than this is rejected (counted), unless the one before was such a '
-       'jump and this one is within the limit of it (a new level) [rad]', minimum=0.0,
-       exclusive_minimum=True, maximum=1e6),
-    _P('internal_state_limit', 'double', 'if any controller signal (filters, compensation, '
-       'theta_hat, ...) leaves +-this or is non-finite, the adaptive state is reset',
-       minimum=0.0, exclusive_minimum=True, maximum=1e12),
-    _P('realtime_thread', 'bool', 'real time: run the control loop on a dedicated thread that '
-       'sleeps to absolute monotonic deadlines (false: an rclpy wall timer)'),
-    _P('realtime_priority', 'int', 'real time: SCHED_FIFO priority of the loop thread (0: do '
-       'not ask; refused without the privilege, then logged)', minimum=0, maximum=99),
-    _P('realtime_lock_memory', 'bool', 'real time: lock the process memory (mlockall) where '
-       'permitted'),
+    _P(
+        'state_timeout_s',
+        'double',
+        'state older than this gives the safe command [s]',
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=60.0,
+    ),
+    _P(
+        'safe_command',
+        'double',
+        'command v published while the state is stale or invalid',
+        minimum=-1e6,
+        maximum=1e6,
+    ),
+    _P(
+        'wait_for_subscribers',
+        'int',
+        'before the first step, wait until /effort_controller/'
+        'commands has this many matched subscribers',
+        minimum=0,
+        maximum=100,
+    ),
+    _P(
+        'wait_for_state_subscribers',
+        'int',
+        'before the first step, wait until ~/controller_state has this many matched subscribers',
+        minimum=0,
+        maximum=100,
+    ),
+    _P(
+        'qos_depth',
+        'int',
+        'history depth of the reliable state and command topics',
+        minimum=1,
+        maximum=100000,
+    ),
+    _P(
+        'command_limit',
+        'double',
+        'largest |v| that leaves the node; a control result beyond it '
+        'resets the adaptive state and the safe command is published instead',
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=1e6,
+    ),
+    _P(
+        'state_position_limit_rad',
+        'double',
+        'joint states with |position| above this are rejected (counted) [rad]',
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=1e6,
+    ),
+    _P(
+        'state_velocity_limit_rad_s',
+        'double',
+        'joint states with |velocity| above this are rejected (counted) [rad/s]',
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=1e6,
+    ),
+    _P(
+        'state_max_jump_rad',
+        'double',
+        'a joint state whose position differs from the last '
+        'accepted one by more than this is rejected (counted), unless the one before was such a '
+        'jump and this one is within the limit of it (a new level) [rad]',
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=1e6,
+    ),
+    _P(
+        'internal_state_limit',
+        'double',
+        'if any controller signal (filters, compensation, '
+        'theta_hat, ...) leaves +-this or is non-finite, the adaptive state is reset',
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=1e12,
+    ),
+    _P(
+        'realtime_thread',
+        'bool',
+        'real time: run the control loop on a dedicated thread that '
+        'sleeps to absolute monotonic deadlines (false: an rclpy wall timer)',
+    ),
+    _P(
+        'realtime_priority',
+        'int',
+        'real time: SCHED_FIFO priority of the loop thread (0: do '
+        'not ask; refused without the privilege, then logged)',
+        minimum=0,
+        maximum=99,
+    ),
+    _P(
+        'realtime_lock_memory',
+        'bool',
+        'real time: lock the process memory (mlockall) where permitted',
+    ),
 )
 
 LIVE_PARAMS = frozenset(s.name for s in CONTROLLER_PARAMS if not s.read_only)
@@ -153,8 +369,7 @@ class ControllerConfig:
     realtime_lock_memory: bool
 
     @classmethod
-    def from_params(cls, values: Mapping[str, object], section: str = SECTION
-                    ) -> ControllerConfig:
+    def from_params(cls, values: Mapping[str, object], section: str = SECTION) -> ControllerConfig:
         """Validate a full parameter mapping and return the config, or raise ConfigError."""
         checked = validate_params(CONTROLLER_PARAMS, values, section)
         cfg = cls(**checked)  # type: ignore[arg-type]
@@ -165,8 +380,7 @@ class ControllerConfig:
         """Return the parameters as a plain mapping (arrays as lists), for YAML and ROS."""
         return config_to_params(self)
 
-    def replace(self, changes: Mapping[str, object], section: str = SECTION
-                ) -> ControllerConfig:
+    def replace(self, changes: Mapping[str, object], section: str = SECTION) -> ControllerConfig:
         """Return a validated copy with ``changes`` applied (all checks re-run)."""
         params = self.to_params()
         params.update(changes)
@@ -179,44 +393,55 @@ class ControllerConfig:
             if len(getattr(self, name)) != n:
                 raise ConfigError(
                     f'parameter {section}.{name} has {len(getattr(self, name))} elements but '
-                    f'{section}.gains_k has {n}: both need one per state')
+                    f'{section}.gains_k has {n}: both need one per state'
+                )
         if not self.rbf_grid_max > self.rbf_grid_min:
             raise ConfigError(
                 f'parameters {section}.rbf_grid_min = {self.rbf_grid_min!r} and '
-                f'rbf_grid_max = {self.rbf_grid_max!r}: need rbf_grid_max > rbf_grid_min')
+                f'rbf_grid_max = {self.rbf_grid_max!r}: need rbf_grid_max > rbf_grid_min'
+            )
         n_terms = len(self.reference_amplitudes_rad)
         for name in ('reference_frequencies_rad_s', 'reference_phases_rad'):
             if len(getattr(self, name)) != n_terms:
                 raise ConfigError(
                     f'parameter {section}.{name} has {len(getattr(self, name))} elements but '
-                    f'{section}.reference_amplitudes_rad has {n_terms}')
+                    f'{section}.reference_amplitudes_rad has {n_terms}'
+                )
         if self.reference_kind == 'sine' and n_terms != 1:
             raise ConfigError(
                 f"parameter {section}.reference_kind = 'sine' takes one term but "
-                f'{section}.reference_amplitudes_rad has {n_terms}; use sum_of_sines')
+                f'{section}.reference_amplitudes_rad has {n_terms}; use sum_of_sines'
+            )
         dt = self.control_period_s
-        stiff = max(self.filter_omega_n_rad_s, max(self.gains_k) + 1.0,
-                    1.0 / self.dsc_filter_time_constant_s)
+        stiff = max(
+            self.filter_omega_n_rad_s,
+            max(self.gains_k) + 1.0,
+            1.0 / self.dsc_filter_time_constant_s,
+        )
         if stiff * dt > 0.5:
             raise ConfigError(
                 f'controller states are integrated once per period (forward Euler): '
                 f'{section}.control_period_s = {self.control_period_s!r} is too long for '
                 f'filter_omega_n_rad_s / gains_k / dsc_filter_time_constant_s (need period <= '
-                f'{0.5 / stiff:.6g} s)')
+                f'{0.5 / stiff:.6g} s)'
+            )
         if abs(self.safe_command) > self.command_limit:
             raise ConfigError(
                 f'parameters {section}.safe_command = {self.safe_command!r} and '
                 f'{section}.command_limit = {self.command_limit!r}: need |safe_command| <= '
-                'command_limit')
+                'command_limit'
+            )
         if self.output_limit > self.command_limit:
             raise ConfigError(
                 f'parameters {section}.output_limit = {self.output_limit!r} and '
                 f'{section}.command_limit = {self.command_limit!r}: need output_limit <= '
-                'command_limit (0 disables output_limit)')
-        if self.rbf_points_per_dim ** n > 100000:
+                'command_limit (0 disables output_limit)'
+            )
+        if self.rbf_points_per_dim**n > 100000:
             raise ConfigError(
                 f'parameter {section}.rbf_points_per_dim = {self.rbf_points_per_dim} gives '
-                f'{self.rbf_points_per_dim ** n} RBF nodes for n = {n}; at most 100000')
+                f'{self.rbf_points_per_dim**n} RBF nodes for n = {n}; at most 100000'
+            )
 
     @property
     def order(self) -> int:
@@ -241,8 +466,12 @@ class ControllerConfig:
     def reference(self) -> Reference:
         """Build the reference trajectory."""
         return make_reference(
-            self.reference_kind, self.reference_amplitudes_rad,
-            self.reference_frequencies_rad_s, self.reference_phases_rad,
-            self.reference_offset_rad, self.reference_step_height_rad,
-            self.reference_step_start_s, self.reference_step_rise_s)
-
+            self.reference_kind,
+            self.reference_amplitudes_rad,
+            self.reference_frequencies_rad_s,
+            self.reference_phases_rad,
+            self.reference_offset_rad,
+            self.reference_step_height_rad,
+            self.reference_step_start_s,
+            self.reference_step_rise_s,
+        )

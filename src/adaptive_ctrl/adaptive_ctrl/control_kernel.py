@@ -56,7 +56,12 @@ FloatArray = npt.NDArray[np.float64]
 _F = TypeVar('_F', bound=Callable[..., Any])
 # numba options of every kernel (see :func:`kernel`); ``_nrt`` is not in numba's stubs.
 KERNEL_OPTIONS: dict[str, Any] = {
-    'cache': True, 'nogil': True, 'error_model': 'numpy', 'fastmath': False, '_nrt': False}
+    'cache': True,
+    'nogil': True,
+    'error_model': 'numpy',
+    'fastmath': False,
+    '_nrt': False,
+}
 
 
 def kernel(fn: _F) -> _F:
@@ -108,31 +113,31 @@ REF_STEP = 1
 
 # Status codes of controller_step.
 CTRL_OK = 0
-CTRL_LIMITED = 1        # ok, the output limit clipped v
-CTRL_BAD_V = 2          # ControllerDiverged: the law gave a non-finite v (returned)
-CTRL_BAD_STATE = 3      # ControllerDiverged: the next controller state is non-finite
-CTRL_BAD_INPUT = 4      # ValueError: the measured state is not finite
+CTRL_LIMITED = 1  # ok, the output limit clipped v
+CTRL_BAD_V = 2  # ControllerDiverged: the law gave a non-finite v (returned)
+CTRL_BAD_STATE = 3  # ControllerDiverged: the next controller state is non-finite
+CTRL_BAD_INPUT = 4  # ValueError: the measured state is not finite
 
 # Parameter vector header.
 C_METHOD = 0
 C_ORDER = 1
-C_SIGN = 2              # s of s g_{i-1} e_{i-1}: -1 corrected, +1 paper_printed
-C_GAMMA = 3             # known hysteresis slope gamma
-C_OMEGA = 4             # command filter omega_n [rad/s]
-C_TAU = 5               # command filter damping tau
-C_TF = 6                # DSC filter time constant T_f [s]
-C_RHO = 7               # sigma-modification rho of (3.29)
-C_BETA = 8              # adaptation gain beta of (3.29)
-C_LIMIT = 9             # output limit on v (0: none)
-C_INV_ETA2 = 10         # 1 / eta^2
-C_N_CENTRES = 11        # l
+C_SIGN = 2  # s of s g_{i-1} e_{i-1}: -1 corrected, +1 paper_printed
+C_GAMMA = 3  # known hysteresis slope gamma
+C_OMEGA = 4  # command filter omega_n [rad/s]
+C_TAU = 5  # command filter damping tau
+C_TF = 6  # DSC filter time constant T_f [s]
+C_RHO = 7  # sigma-modification rho of (3.29)
+C_BETA = 8  # adaptation gain beta of (3.29)
+C_LIMIT = 9  # output limit on v (0: none)
+C_INV_ETA2 = 10  # 1 / eta^2
+C_N_CENTRES = 11  # l
 C_REF_KIND = 12
 C_REF_OFFSET = 13
 C_STEP_HEIGHT = 14
 C_STEP_START = 15
 C_STEP_RISE = 16
-C_N_TERMS = 17          # m, sine terms
-C_TWO = 18              # the exponent 2.0, read at run time so z ** 2 stays a C pow call
+C_N_TERMS = 17  # m, sine terms
+C_TWO = 18  # the exponent 2.0, read at run time so z ** 2 stays a C pow call
 C_HEADER = 19
 
 
@@ -173,15 +178,15 @@ def _pack(cfg: ControllerConfig, rbf: GaussianRBF) -> FloatArray:
     cp[C_N_TERMS] = m
     cp[C_TWO] = 2.0
     o = C_HEADER
-    cp[o:o + n] = cfg.gains_k
+    cp[o : o + n] = cfg.gains_k
     # 2 a_i^2 with Python's float power, the oracle's expression (2.0 * a[i] ** 2).
-    cp[o + n:o + 2 * n] = [2.0 * a ** 2 for a in cfg.gains_a]
-    cp[o + 2 * n:o + 3 * n] = cfg.control_gains_g
+    cp[o + n : o + 2 * n] = [2.0 * a**2 for a in cfg.gains_a]
+    cp[o + 2 * n : o + 3 * n] = cfg.control_gains_g
     o += 3 * n
-    cp[o:o + m] = cfg.reference_amplitudes_rad
-    cp[o + m:o + 2 * m] = cfg.reference_frequencies_rad_s
-    cp[o + 2 * m:o + 3 * m] = cfg.reference_phases_rad
-    cp[o + 3 * m:] = centres.ravel()
+    cp[o : o + m] = cfg.reference_amplitudes_rad
+    cp[o + m : o + 2 * m] = cfg.reference_frequencies_rad_s
+    cp[o + 2 * m : o + 3 * m] = cfg.reference_phases_rad
+    cp[o + 3 * m :] = centres.ravel()
     return cp
 
 
@@ -271,9 +276,19 @@ def _finish(cp: FloatArray, v: float) -> tuple[int, float]:
 
 
 @kernel
-def _command_filter_step(cp: FloatArray, cs: FloatArray, w: FloatArray, t: float,
-                         x: FloatArray, xo: int, dt: float, out: FloatArray, oo: int,
-                         zd: float, dzd: float) -> tuple[int, float]:
+def _command_filter_step(
+    cp: FloatArray,
+    cs: FloatArray,
+    w: FloatArray,
+    t: float,
+    x: FloatArray,
+    xo: int,
+    dt: float,
+    out: FloatArray,
+    oo: int,
+    zd: float,
+    dzd: float,
+) -> tuple[int, float]:
     """Step the command-filter law (3.1)-(3.8), (3.29); see :func:`controller_step`."""
     n = int(cp[C_ORDER])
     kk = C_HEADER
@@ -298,8 +313,7 @@ def _command_filter_step(cp: FloatArray, cs: FloatArray, w: FloatArray, t: float
     # (3.3)-(3.6): e_1, z_1, alpha_1.
     e_prev = x[xo] - zd
     z_prev = e_prev - cs[2]
-    alpha_prev = (-cp[kk] * e_prev - z_prev + dzd
-                  - z_prev * theta * ptp / cp[dn]) / cp[gg]
+    alpha_prev = (-cp[kk] * e_prev - z_prev + dzd - z_prev * theta * ptp / cp[dn]) / cp[gg]
     out[o_e] = e_prev
     out[o_xi] = cs[2]
     out[o_z] = z_prev
@@ -318,8 +332,13 @@ def _command_filter_step(cp: FloatArray, cs: FloatArray, w: FloatArray, t: float
         e = x[xo + i] - zc
         xi_i = cs[2 + i]
         z = e - xi_i
-        common = (-cp[kk + i] * e - z + sign * cp[gg + i - 1] * e_prev + dzc
-                  - z * theta * ptp / cp[dn + i])
+        common = (
+            -cp[kk + i] * e
+            - z
+            + sign * cp[gg + i - 1] * e_prev
+            + dzc
+            - z * theta * ptp / cp[dn + i]
+        )
         out[o_e + i] = e
         out[o_zc + i - 1] = zc
         out[o_dzc + i - 1] = dzc
@@ -363,9 +382,19 @@ def _command_filter_step(cp: FloatArray, cs: FloatArray, w: FloatArray, t: float
 
 
 @kernel
-def _dsc_step(cp: FloatArray, cs: FloatArray, w: FloatArray, t: float, x: FloatArray,
-              xo: int, dt: float, out: FloatArray, oo: int, zd: float, dzd: float
-              ) -> tuple[int, float]:
+def _dsc_step(
+    cp: FloatArray,
+    cs: FloatArray,
+    w: FloatArray,
+    t: float,
+    x: FloatArray,
+    xo: int,
+    dt: float,
+    out: FloatArray,
+    oo: int,
+    zd: float,
+    dzd: float,
+) -> tuple[int, float]:
     """Step the DSC baseline (SPEC.md reconstruction); see :func:`controller_step`."""
     n = int(cp[C_ORDER])
     kk = C_HEADER
@@ -385,8 +414,7 @@ def _dsc_step(cp: FloatArray, cs: FloatArray, w: FloatArray, t: float, x: FloatA
     out[oo + 1] = zd
     out[oo + 2] = dzd
     s_prev = x[xo] - zd
-    alpha_prev = (-cp[kk] * s_prev - s_prev + dzd
-                  - s_prev * cs[1] * ptp / cp[dn]) / cp[gg]
+    alpha_prev = (-cp[kk] * s_prev - s_prev + dzd - s_prev * cs[1] * ptp / cp[dn]) / cp[gg]
     out[o_s] = s_prev
     out[o_al] = alpha_prev
     out[o_th] = cs[1]
@@ -397,8 +425,13 @@ def _dsc_step(cp: FloatArray, cs: FloatArray, w: FloatArray, t: float, x: FloatA
         dchi = (alpha_prev - chi) / tf
         s = x[xo + i] - chi
         th_i = cs[1 + i]
-        common = (-cp[kk + i] * s - s + sign * cp[gg + i - 1] * s_prev + dchi
-                  - s * th_i * ptp / cp[dn + i])
+        common = (
+            -cp[kk + i] * s
+            - s
+            + sign * cp[gg + i - 1] * s_prev
+            + dchi
+            - s * th_i * ptp / cp[dn + i]
+        )
         out[o_s + i] = s
         out[o_chi + i - 1] = chi
         out[o_dchi + i - 1] = dchi
@@ -417,8 +450,7 @@ def _dsc_step(cp: FloatArray, cs: FloatArray, w: FloatArray, t: float, x: FloatA
     rho = cp[C_RHO]
     for i in range(n):
         th_i = cs[1 + i]
-        w[1 + i] = th_i + dt * (beta * c_pow(out[o_s + i], two) * ptp / cp[dn + i]
-                                - rho * th_i)
+        w[1 + i] = th_i + dt * (beta * c_pow(out[o_s + i], two) * ptp / cp[dn + i] - rho * th_i)
     for j in range(1, 2 * n):
         if not math.isfinite(w[j]):
             return CTRL_BAD_STATE, v
@@ -430,9 +462,19 @@ def _dsc_step(cp: FloatArray, cs: FloatArray, w: FloatArray, t: float, x: FloatA
 
 
 @kernel
-def controller_step(cp: FloatArray, cs: FloatArray, w: FloatArray, t: float, x: FloatArray,
-                    xo: int, dt: float, out: FloatArray, oo: int, rtab: FloatArray, ro: int
-                    ) -> tuple[int, float]:
+def controller_step(
+    cp: FloatArray,
+    cs: FloatArray,
+    w: FloatArray,
+    t: float,
+    x: FloatArray,
+    xo: int,
+    dt: float,
+    out: FloatArray,
+    oo: int,
+    rtab: FloatArray,
+    ro: int,
+) -> tuple[int, float]:
     """
     One control step at ``t`` from the measured state ``x[xo:xo + n]``; advance by ``dt``.
 
@@ -477,8 +519,7 @@ def reference_key(cp: FloatArray) -> tuple[float, ...]:
     n = int(cp[C_ORDER])
     m = int(cp[C_N_TERMS])
     o = C_HEADER + 3 * n
-    return (tuple(cp[C_REF_KIND:C_N_TERMS + 1].tolist())
-            + tuple(cp[o:o + 3 * m].tolist()))
+    return tuple(cp[C_REF_KIND : C_N_TERMS + 1].tolist()) + tuple(cp[o : o + 3 * m].tolist())
 
 
 _NO_TABLE = np.zeros(0)
@@ -533,13 +574,13 @@ class FastController:
         """Return theta_hat (a float for command_filter, an array theta_hat_i for dsc)."""
         if self.method == 'command_filter':
             return float(self._cs[1])
-        return self._cs[1:1 + self.n].copy()
+        return self._cs[1 : 1 + self.n].copy()
 
     @property
     def xi(self) -> FloatArray:
         """Return the compensation signals xi_i (command_filter; zeros for dsc)."""
         if self.method == 'command_filter':
-            return self._cs[2:2 + self.n].copy()
+            return self._cs[2 : 2 + self.n].copy()
         return np.zeros(self.n)
 
     def reset(self) -> None:
@@ -575,8 +616,9 @@ class FastController:
         return np.ascontiguousarray(x)
 
     def _run(self, t_s: float, x: FloatArray, dt_s: float, out: FloatArray) -> float:
-        status, v = controller_step(self._cp, self._cs, self._w, float(t_s), x, 0,
-                                    float(dt_s), out, 0, _NO_TABLE, 0)
+        status, v = controller_step(
+            self._cp, self._cs, self._w, float(t_s), x, 0, float(dt_s), out, 0, _NO_TABLE, 0
+        )
         if status > CTRL_LIMITED:
             if status == CTRL_BAD_INPUT:
                 raise ValueError(f'state must be finite, got {x.tolist()}')
@@ -585,8 +627,7 @@ class FastController:
         self.steps += 1
         return float(v)
 
-    def step(self, t_s: float, state: Sequence[float] | FloatArray, dt_s: float
-             ) -> ControlStep:
+    def step(self, t_s: float, state: Sequence[float] | FloatArray, dt_s: float) -> ControlStep:
         """
         Compute the command at ``t_s`` from the measured ``state``; advance by ``dt_s``.
 
@@ -608,8 +649,7 @@ class FastController:
         if state.shape[0] != self.n:
             raise ValueError(f'state must have {self.n} entries, got shape {state.shape}')
         if out.shape[0] != len(self.field_names):
-            raise ValueError(f'out must have {len(self.field_names)} entries, got '
-                             f'{out.shape[0]}')
+            raise ValueError(f'out must have {len(self.field_names)} entries, got {out.shape[0]}')
         return self._run(t_s, state, dt_s, out)
 
     def lyapunov(self, t_s: float, state: Sequence[float] | FloatArray) -> float:
@@ -618,7 +658,7 @@ class FastController:
             raise ValueError('lyapunov() is defined for the command_filter method only')
         x = self._check_state(state)
         zd, _ = self._reference(t_s)
-        xi = self._cs[2:2 + self.n].copy()
+        xi = self._cs[2 : 2 + self.n].copy()
         init = self._cs[0] != 0.0
         total = 0.5 * (x[0] - zd - xi[0]) ** 2
         for i in range(1, self.n):
@@ -644,7 +684,7 @@ def warm_up(cfg: ControllerConfig | None = None) -> None:
     cp[C_N_TERMS] = 1
     cp[C_N_CENTRES] = 1
     cp[C_INV_ETA2] = 1.0
-    cp[C_HEADER:C_HEADER + 6] = 1.0
+    cp[C_HEADER : C_HEADER + 6] = 1.0
     cp[C_OMEGA] = 50.0
     cp[C_TAU] = 0.9
     cp[C_TF] = 0.02

@@ -117,8 +117,10 @@ def extract_joint(msg: JointState, joint: str) -> JointSample | str:
     if joint not in names:
         return f'joint {joint!r} not in {names[:8]}{" ..." if len(names) > 8 else ""}'
     if len(msg.position) != len(names) or len(msg.velocity) != len(names):
-        return (f'array lengths disagree: {len(names)} names, {len(msg.position)} positions, '
-                f'{len(msg.velocity)} velocities')
+        return (
+            f'array lengths disagree: {len(names)} names, {len(msg.position)} positions, '
+            f'{len(msg.velocity)} velocities'
+        )
     i = names.index(joint)
     q, dq = float(msg.position[i]), float(msg.velocity[i])
     if not (math.isfinite(q) and math.isfinite(dq)):
@@ -129,8 +131,12 @@ def extract_joint(msg: JointState, joint: str) -> JointSample | str:
     return JointSample(stamp, 0, q, dq)
 
 
-def implausible(sample: JointSample, accepted: JointSample | None,
-                candidate: JointSample | None, cfg: ControllerConfig) -> tuple[str | None, bool]:
+def implausible(
+    sample: JointSample,
+    accepted: JointSample | None,
+    candidate: JointSample | None,
+    cfg: ControllerConfig,
+) -> tuple[str | None, bool]:
     """
     Return (why a finite sample is implausible or None, whether it is a new-level candidate).
 
@@ -141,17 +147,23 @@ def implausible(sample: JointSample, accepted: JointSample | None,
     is rejected and the next valid sample accepted).
     """
     if abs(sample.position) > cfg.state_position_limit_rad:
-        return (f'position {sample.position!r} outside +-{cfg.state_position_limit_rad} rad '
-                '(state_position_limit_rad)'), False
+        return (
+            f'position {sample.position!r} outside +-{cfg.state_position_limit_rad} rad '
+            '(state_position_limit_rad)'
+        ), False
     if abs(sample.velocity) > cfg.state_velocity_limit_rad_s:
-        return (f'velocity {sample.velocity!r} outside +-{cfg.state_velocity_limit_rad_s} '
-                'rad/s (state_velocity_limit_rad_s)'), False
+        return (
+            f'velocity {sample.velocity!r} outside +-{cfg.state_velocity_limit_rad_s} '
+            'rad/s (state_velocity_limit_rad_s)'
+        ), False
     jump = cfg.state_max_jump_rad
     if accepted is not None and abs(sample.position - accepted.position) > jump:
         if candidate is not None and abs(sample.position - candidate.position) <= jump:
             return None, False  # the new level is confirmed by a second sample
-        return (f'position jumped from {accepted.position!r} to {sample.position!r} '
-                f'(more than state_max_jump_rad = {jump})'), True
+        return (
+            f'position jumped from {accepted.position!r} to {sample.position!r} '
+            f'(more than state_max_jump_rad = {jump})'
+        ), True
     return None, False
 
 
@@ -166,7 +178,8 @@ class ControllerNode(Node):
         if self.config.order != 2:
             raise ConfigError(
                 f'parameter {SECTION}.gains_k has {self.config.order} elements; the controller '
-                'node reads one joint (position, velocity) and supports order 2 only')
+                'node reads one joint (position, velocity) and supports order 2 only'
+            )
         # The compiled kernel (same floats as the readable controllers and hyst sim); a
         # throwaway copy is stepped once so that compiling or loading it never happens in the
         # loop. step_into writes into preallocated arrays (no allocation per step).
@@ -175,7 +188,8 @@ class ControllerNode(Node):
         self._out = np.zeros(len(self.controller.field_names))
         try:
             make_fast_controller(self.config).step_into(
-                0.0, self._x, self.dt_s_of(self.config), self._out)
+                0.0, self._x, self.dt_s_of(self.config), self._out
+            )
         except (ControllerDiverged, ValueError):
             pass  # compiled all the same; only the warm-up's made-up state diverged
         self._pending_config: ControllerConfig | None = None
@@ -208,11 +222,16 @@ class ControllerNode(Node):
             self.timer = self.create_timer(self.dt_s, self._on_timer)
         else:
             self.rt_loop = RealtimeLoop(
-                cfg.control_period_ns, self._on_loop_tick, self.get_logger(),
-                priority=cfg.realtime_priority, lock=cfg.realtime_lock_memory,
-                name='controller-loop')
+                cfg.control_period_ns,
+                self._on_loop_tick,
+                self.get_logger(),
+                priority=cfg.realtime_priority,
+                lock=cfg.realtime_lock_memory,
+                name='controller-loop',
+            )
         self._startup_timer = self.create_timer(
-            STARTUP_POLL_S, self._check_ready, clock=Clock(clock_type=ClockType.STEADY_TIME))
+            STARTUP_POLL_S, self._check_ready, clock=Clock(clock_type=ClockType.STEADY_TIME)
+        )
         self.add_pre_set_parameters_callback(self._pre_set_parameters)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._post_set_parameters)
@@ -221,7 +240,8 @@ class ControllerNode(Node):
         self._state_msg = Float64MultiArray()
         self.get_logger().info(
             f'controller {cfg.method} at {cfg.control_rate_hz} Hz on joint {cfg.joint_name!r} '
-            f'({"lockstep, sim time" if self.lockstep else "real time"})')
+            f'({"lockstep, sim time" if self.lockstep else "real time"})'
+        )
         if self.rt_loop is not None:
             self.rt_loop.start()
 
@@ -233,9 +253,10 @@ class ControllerNode(Node):
     # -- readiness -----------------------------------------------------------------------
     def _check_ready(self) -> None:
         need_cmd = max(self.config.wait_for_subscribers, 1 if self.lockstep else 0)
-        if (self.command_pub.get_subscription_count() >= need_cmd
-                and self.state_pub.get_subscription_count()
-                >= self.config.wait_for_state_subscribers):
+        if (
+            self.command_pub.get_subscription_count() >= need_cmd
+            and self.state_pub.get_subscription_count() >= self.config.wait_for_state_subscribers
+        ):
             self.ready = True
             self._startup_timer.cancel()
             if self.lockstep:
@@ -252,7 +273,8 @@ class ControllerNode(Node):
         others = [p.name for p in params if p.name not in LIVE_PARAMS]
         if others:
             return SetParametersResult(
-                successful=False, reason=f'parameter {others[0]} cannot change while running')
+                successful=False, reason=f'parameter {others[0]} cannot change while running'
+            )
         if not changes:
             return SetParametersResult(successful=True)
         try:
@@ -269,8 +291,10 @@ class ControllerNode(Node):
         new = self._live_config()
         with self._pending_lock:
             self._pending_config = new
-        self.get_logger().info(f'parameters changed, effective next step: '
-                               f'{ {n: plain_value(self.get_parameter(n).value) for n in names} }')
+        self.get_logger().info(
+            f'parameters changed, effective next step: '
+            f'{ {n: plain_value(self.get_parameter(n).value) for n in names} }'
+        )
 
     def _live_config(self) -> ControllerConfig:
         """Return the config with the live parameters' current values (validated)."""
@@ -282,8 +306,9 @@ class ControllerNode(Node):
         self.states_received += 1
         sample = extract_joint(msg, self.config.joint_name)
         if not isinstance(sample, str):
-            reason, candidate = implausible(sample, self._accepted, self._jump_candidate,
-                                            self.config)
+            reason, candidate = implausible(
+                sample, self._accepted, self._jump_candidate, self.config
+            )
             if reason is None:
                 self._accepted, self._jump_candidate = sample, None
             else:
@@ -294,27 +319,32 @@ class ControllerNode(Node):
             self.rejected_states += 1
             self.get_logger().warning(
                 f'ignored {STATE_TOPIC} message: {sample} ({self.rejected_states} so far)',
-                throttle_duration_sec=WARN_THROTTLE_S)
+                throttle_duration_sec=WARN_THROTTLE_S,
+            )
             return
         last = self.last_step_stamp_ns
         if self.lockstep and last is not None and sample.stamp_ns < last:
             self.get_logger().warning(
                 f'state time went back from {last / 1e9} s to {sample.stamp_ns / 1e9} s '
-                '(plant restarted?): controller reset')
+                '(plant restarted?): controller reset'
+            )
             self.controller.reset()
             self.last_step_stamp_ns = None
             self._time_origin_ns = None
         if self._sim_clock is not None:
             if sample.stamp_ns != self._sim_clock.now().nanoseconds:
                 self._sim_clock.set_ros_time_override(
-                    Time(nanoseconds=sample.stamp_ns, clock_type=ClockType.ROS_TIME))
-            self.latest = JointSample(sample.stamp_ns, sample.stamp_ns, sample.position,
-                                      sample.velocity)
+                    Time(nanoseconds=sample.stamp_ns, clock_type=ClockType.ROS_TIME)
+                )
+            self.latest = JointSample(
+                sample.stamp_ns, sample.stamp_ns, sample.position, sample.velocity
+            )
             if self.timer is None or not self.timer.is_ready():
                 self._try_lockstep_step()
             return
-        self.latest = JointSample(sample.stamp_ns, self.get_clock().now().nanoseconds,
-                                  sample.position, sample.velocity)
+        self.latest = JointSample(
+            sample.stamp_ns, self.get_clock().now().nanoseconds, sample.position, sample.velocity
+        )
 
     def _on_loop_tick(self, deadline_ns: int, now_ns: int) -> None:
         """Real-time loop thread: one control period (the same as a wall-timer tick)."""
@@ -347,12 +377,16 @@ class ControllerNode(Node):
             if not self.stale:
                 self.stale = True
                 self.stale_events += 1
-                age = 'none received' if latest is None else \
-                    f'{(now_ns - latest.received_ns) / 1e9:.3f} s old'
+                age = (
+                    'none received'
+                    if latest is None
+                    else f'{(now_ns - latest.received_ns) / 1e9:.3f} s old'
+                )
                 self.get_logger().warning(
                     f'state of {self.config.joint_name!r} stale ({age}, timeout '
                     f'{self.config.state_timeout_s} s): publishing safe command '
-                    f'{self.config.safe_command}')
+                    f'{self.config.safe_command}'
+                )
             self._publish_command(self.config.safe_command)
             return True
         if self.stale:
@@ -394,8 +428,9 @@ class ControllerNode(Node):
         self._publish_command(v)
         state = self._state_msg
         if not state.layout.dim or state.layout.dim[0].size != len(values):
-            state.layout.dim = [MultiArrayDimension(
-                label=self._layout_label, size=len(values), stride=len(values))]
+            state.layout.dim = [
+                MultiArrayDimension(label=self._layout_label, size=len(values), stride=len(values))
+            ]
         state.data = values
         self.state_pub.publish(state)
 
@@ -418,7 +453,8 @@ class ControllerNode(Node):
             f'control step at t = {t_s} s: {problem}; adaptive state reset '
             f'({self.controller_resets} resets so far), safe command '
             f'{self.config.safe_command} published, control resumes next step',
-            throttle_duration_sec=WARN_THROTTLE_S)
+            throttle_duration_sec=WARN_THROTTLE_S,
+        )
         self._publish_command(self.config.safe_command)
 
     def _publish_command(self, v: float) -> None:

@@ -57,17 +57,20 @@ class ControlStep:
 
 def _common_fields(n: int) -> tuple[str, ...]:
     """Return the diagnostic fields both controllers publish first, in data order."""
-    return (('time_s', 'zeta_d', 'dzeta_d')
-            + tuple(f'e_{i}' for i in range(1, n + 1))
-            + tuple(f'zeta_c_{i}' for i in range(2, n + 1))
-            + tuple(f'dzeta_c_{i}' for i in range(2, n + 1))
-            + tuple(f'alpha_{i}' for i in range(1, n)))
+    return (
+        ('time_s', 'zeta_d', 'dzeta_d')
+        + tuple(f'e_{i}' for i in range(1, n + 1))
+        + tuple(f'zeta_c_{i}' for i in range(2, n + 1))
+        + tuple(f'dzeta_c_{i}' for i in range(2, n + 1))
+        + tuple(f'alpha_{i}' for i in range(1, n))
+    )
 
 
 def make_rbf(cfg: ControllerConfig) -> GaussianRBF:
     """Return the RBF network over the whole state (nonstrict feedback: X = zeta)."""
-    return GaussianRBF.grid(cfg.rbf_grid_min, cfg.rbf_grid_max, cfg.rbf_points_per_dim,
-                            cfg.order, cfg.rbf_width)
+    return GaussianRBF.grid(
+        cfg.rbf_grid_min, cfg.rbf_grid_max, cfg.rbf_points_per_dim, cfg.order, cfg.rbf_width
+    )
 
 
 class _ControllerBase:
@@ -124,8 +127,10 @@ class CommandFilterController(_ControllerBase):
     def __init__(self, cfg: ControllerConfig) -> None:
         """Create the controller in its initial state (xi = 0, theta = 0)."""
         super().__init__(cfg)
-        self.filters = [SecondOrderCommandFilter(cfg.filter_omega_n_rad_s, cfg.filter_tau)
-                        for _ in range(self.n - 1)]
+        self.filters = [
+            SecondOrderCommandFilter(cfg.filter_omega_n_rad_s, cfg.filter_tau)
+            for _ in range(self.n - 1)
+        ]
         self.xi = np.zeros(self.n)
         self.theta_hat = 0.0
         n = self.n
@@ -133,7 +138,8 @@ class CommandFilterController(_ControllerBase):
             _common_fields(n)
             + tuple(f'xi_{i}' for i in range(1, n + 1))
             + tuple(f'z_{i}' for i in range(1, n + 1))
-            + ('theta_hat', 'v'))
+            + ('theta_hat', 'v')
+        )
 
     def reset(self) -> None:
         """Return to the initial state."""
@@ -143,8 +149,7 @@ class CommandFilterController(_ControllerBase):
         self.theta_hat = 0.0
         self.steps = 0
 
-    def step(self, t_s: float, state: Sequence[float] | FloatArray, dt_s: float
-             ) -> ControlStep:
+    def step(self, t_s: float, state: Sequence[float] | FloatArray, dt_s: float) -> ControlStep:
         """
         Compute the command at ``t_s`` from the measured ``state``; advance by ``dt_s``.
 
@@ -161,14 +166,13 @@ class CommandFilterController(_ControllerBase):
         xi = self.xi
         e = np.empty(n)
         z = np.empty(n)
-        zc = np.empty(n)   # zc[i] = zeta_{i+1,c} for i >= 1 (index 0 unused)
+        zc = np.empty(n)  # zc[i] = zeta_{i+1,c} for i >= 1 (index 0 unused)
         dzc = np.empty(n)
         alpha = np.empty(max(n - 1, 1))
         chi: list[tuple[float, float]] = []
         e[0] = x[0] - zd
         z[0] = e[0] - xi[0]
-        alpha[0] = (-k[0] * e[0] - z[0] + dzd
-                    - z[0] * theta * ptp / (2.0 * a[0] ** 2)) / g[0]
+        alpha[0] = (-k[0] * e[0] - z[0] + dzd - z[0] * theta * ptp / (2.0 * a[0] ** 2)) / g[0]
         v = 0.0
         for i in range(1, n):
             filt = self.filters[i - 1]
@@ -176,8 +180,13 @@ class CommandFilterController(_ControllerBase):
             zc[i], dzc[i] = filt.output(*chi[i - 1])
             e[i] = x[i] - zc[i]
             z[i] = e[i] - xi[i]
-            common = (-k[i] * e[i] - z[i] + sign * g[i - 1] * e[i - 1] + dzc[i]
-                      - z[i] * theta * ptp / (2.0 * a[i] ** 2))
+            common = (
+                -k[i] * e[i]
+                - z[i]
+                + sign * g[i - 1] * e[i - 1]
+                + dzc[i]
+                - z[i] * theta * ptp / (2.0 * a[i] ** 2)
+            )
             if i < n - 1:
                 alpha[i] = common / g[i]
             else:
@@ -192,18 +201,32 @@ class CommandFilterController(_ControllerBase):
             if i < n - 1:
                 d += g[i] * xi[i + 1] + g[i] * (zc[i + 1] - alpha[i])
             dxi[i] = d
-        dtheta = sum(cfg.adaptation_beta * z[i] ** 2 * ptp / (2.0 * a[i] ** 2)
-                     for i in range(n)) - cfg.adaptation_rho * theta
+        dtheta = (
+            sum(cfg.adaptation_beta * z[i] ** 2 * ptp / (2.0 * a[i] ** 2) for i in range(n))
+            - cfg.adaptation_rho * theta
+        )
         new_xi = xi + dt_s * dxi
         new_theta = theta + dt_s * dtheta
-        new_chi = [filt.advanced(c1, c2, float(alpha[i]), dt_s)
-                   for i, (filt, (c1, c2)) in enumerate(zip(self.filters, chi))]
-        if not (np.all(np.isfinite(new_xi)) and math.isfinite(new_theta)
-                and all(math.isfinite(c1) and math.isfinite(c2) for c1, c2 in new_chi)):
+        new_chi = [
+            filt.advanced(c1, c2, float(alpha[i]), dt_s)
+            for i, (filt, (c1, c2)) in enumerate(zip(self.filters, chi))
+        ]
+        if not (
+            np.all(np.isfinite(new_xi))
+            and math.isfinite(new_theta)
+            and all(math.isfinite(c1) and math.isfinite(c2) for c1, c2 in new_chi)
+        ):
             raise ControllerDiverged(f'controller state became non-finite at t = {t_s!r} s')
-        values = ((t_s, zd, dzd) + tuple(e.tolist()) + tuple(zc[1:].tolist())
-                  + tuple(dzc[1:].tolist()) + tuple(alpha[:n - 1].tolist())
-                  + tuple(xi.tolist()) + tuple(z.tolist()) + (theta, v_out))
+        values = (
+            (t_s, zd, dzd)
+            + tuple(e.tolist())
+            + tuple(zc[1:].tolist())
+            + tuple(dzc[1:].tolist())
+            + tuple(alpha[: n - 1].tolist())
+            + tuple(xi.tolist())
+            + tuple(z.tolist())
+            + (theta, v_out)
+        )
         # Commit.
         self.xi = new_xi
         self.theta_hat = new_theta
@@ -234,14 +257,14 @@ class DSCController(_ControllerBase):
     def __init__(self, cfg: ControllerConfig) -> None:
         """Create the controller in its initial state (theta_i = 0)."""
         super().__init__(cfg)
-        self.filters = [FirstOrderFilter(cfg.dsc_filter_time_constant_s)
-                        for _ in range(self.n - 1)]
+        self.filters = [
+            FirstOrderFilter(cfg.dsc_filter_time_constant_s) for _ in range(self.n - 1)
+        ]
         self.theta_hat = np.zeros(self.n)
         n = self.n
         self.field_names = (
-            _common_fields(n)
-            + tuple(f'theta_hat_{i}' for i in range(1, n + 1))
-            + ('v',))
+            _common_fields(n) + tuple(f'theta_hat_{i}' for i in range(1, n + 1)) + ('v',)
+        )
 
     def reset(self) -> None:
         """Return to the initial state."""
@@ -250,8 +273,7 @@ class DSCController(_ControllerBase):
         self.theta_hat = np.zeros(self.n)
         self.steps = 0
 
-    def step(self, t_s: float, state: Sequence[float] | FloatArray, dt_s: float
-             ) -> ControlStep:
+    def step(self, t_s: float, state: Sequence[float] | FloatArray, dt_s: float) -> ControlStep:
         """
         Compute the command at ``t_s`` from the measured ``state``; advance by ``dt_s``.
 
@@ -271,8 +293,7 @@ class DSCController(_ControllerBase):
         alpha = np.empty(max(n - 1, 1))
         chi_now: list[float] = []
         s[0] = x[0] - zd
-        alpha[0] = (-k[0] * s[0] - s[0] + dzd
-                    - s[0] * th[0] * ptp / (2.0 * a[0] ** 2)) / g[0]
+        alpha[0] = (-k[0] * s[0] - s[0] + dzd - s[0] * th[0] * ptp / (2.0 * a[0] ** 2)) / g[0]
         v = 0.0
         for i in range(1, n):
             filt = self.filters[i - 1]
@@ -280,22 +301,38 @@ class DSCController(_ControllerBase):
             chi[i] = chi_now[i - 1]
             dchi[i] = filt.rate(chi[i], float(alpha[i - 1]))
             s[i] = x[i] - chi[i]
-            common = (-k[i] * s[i] - s[i] + sign * g[i - 1] * s[i - 1] + dchi[i]
-                      - s[i] * th[i] * ptp / (2.0 * a[i] ** 2))
+            common = (
+                -k[i] * s[i]
+                - s[i]
+                + sign * g[i - 1] * s[i - 1]
+                + dchi[i]
+                - s[i] * th[i] * ptp / (2.0 * a[i] ** 2)
+            )
             if i < n - 1:
                 alpha[i] = common / g[i]
             else:
                 v = common / (g[i] * cfg.hysteresis_gamma)
         v_out, limited = self._finish(v)
-        dth = np.array([cfg.adaptation_beta * s[i] ** 2 * ptp / (2.0 * a[i] ** 2)
-                        - cfg.adaptation_rho * th[i] for i in range(n)])
+        dth = np.array(
+            [
+                cfg.adaptation_beta * s[i] ** 2 * ptp / (2.0 * a[i] ** 2)
+                - cfg.adaptation_rho * th[i]
+                for i in range(n)
+            ]
+        )
         new_th = th + dt_s * dth
         new_chi = [c + dt_s * float(dchi[i + 1]) for i, c in enumerate(chi_now)]
         if not (np.all(np.isfinite(new_th)) and all(math.isfinite(c) for c in new_chi)):
             raise ControllerDiverged(f'controller state became non-finite at t = {t_s!r} s')
-        values = ((t_s, zd, dzd) + tuple(s.tolist()) + tuple(chi[1:].tolist())
-                  + tuple(dchi[1:].tolist()) + tuple(alpha[:n - 1].tolist())
-                  + tuple(th.tolist()) + (v_out,))
+        values = (
+            (t_s, zd, dzd)
+            + tuple(s.tolist())
+            + tuple(chi[1:].tolist())
+            + tuple(dchi[1:].tolist())
+            + tuple(alpha[: n - 1].tolist())
+            + tuple(th.tolist())
+            + (v_out,)
+        )
         self.theta_hat = new_th
         for filt, c in zip(self.filters, new_chi):
             filt.set_state(c)

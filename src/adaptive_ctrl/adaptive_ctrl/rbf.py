@@ -37,8 +37,9 @@ class GaussianRBF:
         self._inv_eta2 = 1.0 / (self.width * self.width)
 
     @classmethod
-    def grid(cls, lower: float, upper: float, points_per_dim: int, dim: int,
-             width: float) -> GaussianRBF:
+    def grid(
+        cls, lower: float, upper: float, points_per_dim: int, dim: int, width: float
+    ) -> GaussianRBF:
         """Return a network with a regular grid of ``points_per_dim**dim`` centres."""
         if points_per_dim < 1:
             raise ValueError(f'points_per_dim must be >= 1, got {points_per_dim}')

@@ -35,7 +35,8 @@ class SumOfSines:
         if len(self.frequencies_rad_s) != n or len(self.phases_rad) != n:
             raise ValueError(
                 'reference amplitudes, frequencies and phases must have equal lengths, got '
-                f'{n}, {len(self.frequencies_rad_s)}, {len(self.phases_rad)}')
+                f'{n}, {len(self.frequencies_rad_s)}, {len(self.phases_rad)}'
+            )
 
     def __call__(self, t_s: float) -> tuple[float, float]:
         """Return the value and derivative at ``t_s``."""
@@ -78,15 +79,21 @@ class SmoothStep:
         return r, dr
 
 
-def make_reference(kind: str, amplitudes: Sequence[float], frequencies_rad_s: Sequence[float],
-                   phases_rad: Sequence[float], offset: float, step_height: float,
-                   step_start_s: float, step_rise_s: float) -> Reference:
+def make_reference(
+    kind: str,
+    amplitudes: Sequence[float],
+    frequencies_rad_s: Sequence[float],
+    phases_rad: Sequence[float],
+    offset: float,
+    step_height: float,
+    step_start_s: float,
+    step_rise_s: float,
+) -> Reference:
     """Build the reference named by ``kind`` ('sine', 'sum_of_sines' or 'step')."""
     if kind in ('sine', 'sum_of_sines'):
         if kind == 'sine' and len(amplitudes) != 1:
             raise ValueError(f"reference 'sine' takes one term, got {len(amplitudes)}")
-        return SumOfSines(tuple(amplitudes), tuple(frequencies_rad_s), tuple(phases_rad),
-                          offset)
+        return SumOfSines(tuple(amplitudes), tuple(frequencies_rad_s), tuple(phases_rad), offset)
     if kind == 'step':
         return SmoothStep(step_height, step_start_s, step_rise_s, offset)
     raise ValueError(f'unknown reference kind {kind!r} (sine, sum_of_sines, step)')

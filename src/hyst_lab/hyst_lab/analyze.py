@@ -44,15 +44,18 @@ class BagRun:
         return self.record.mode if self.record is not None else 'unknown'
 
 
-def _record(path: Path, custom: dict[str, str], meta: dict[str, dict[str, str]]
-            ) -> RunRecord | None:
+def _record(
+    path: Path, custom: dict[str, str], meta: dict[str, dict[str, str]]
+) -> RunRecord | None:
     """Return the run record from custom data, else from the MCAP record (a killed recorder)."""
-    return RunRecord.from_custom_data(custom, str(path)) or \
-        RunRecord.from_custom_data(meta.get(RECORD_NAME, {}), f'{path} (MCAP {RECORD_NAME})')
+    return RunRecord.from_custom_data(custom, str(path)) or RunRecord.from_custom_data(
+        meta.get(RECORD_NAME, {}), f'{path} (MCAP {RECORD_NAME})'
+    )
 
 
-def read_bag_run(path: Path, joint: str | None = None,
-                 fallback_config: RunConfig | None = None) -> BagRun:
+def read_bag_run(
+    path: Path, joint: str | None = None, fallback_config: RunConfig | None = None
+) -> BagRun:
     """
     Return the run recorded in the bag at ``path``.
 
@@ -94,8 +97,13 @@ def read_bag_run(path: Path, joint: str | None = None,
             i = jn.index(name)
             js_t.append(int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec))
             js_log_ns.append(m.log_time_ns)
-            js_x.append((float(msg.position[i]), float(msg.velocity[i]),
-                         float(msg.effort[i]) if len(msg.effort) > i else float('nan')))
+            js_x.append(
+                (
+                    float(msg.position[i]),
+                    float(msg.velocity[i]),
+                    float(msg.effort[i]) if len(msg.effort) > i else float('nan'),
+                )
+            )
     if names is None or not rows:
         raise BagError(f'{path}: no {CONTROLLER_STATE_TOPIC} messages')
     if 'time_s' not in names or 'v' not in names:
@@ -113,29 +121,54 @@ def read_bag_run(path: Path, joint: str | None = None,
     if not np.isin(step_ns, stamps).all():  # not the plant's clock: pair by receive time
         step_ns = np.asarray(row_log_ns, dtype=np.int64)[keep]
         stamps = np.asarray(js_log_ns, dtype=np.int64)
-    method = cfg.controller.method if cfg else (
-        'dsc' if 'theta_hat_1' in fields else 'command_filter')
+    method = (
+        cfg.controller.method if cfg else ('dsc' if 'theta_hat_1' in fields else 'command_filter')
+    )
     t_s = fields['time_s']
-    dt_s = cfg.plant.control_period_ns / 1e9 if cfg else (
-        float(np.median(np.diff(t_s))) if t_s.size > 1 else 0.0)
+    dt_s = (
+        cfg.plant.control_period_ns / 1e9
+        if cfg
+        else (float(np.median(np.diff(t_s))) if t_s.size > 1 else 0.0)
+    )
     reached = float(t_s[-1] - t_s[0]) + dt_s if t_s.size else 0.0
     completed = cfg is None or reached >= t_end - 0.5 * dt_s
     run = _align(method, dt_s, fields, step_ns, stamps, np.asarray(js_x), completed)
-    return BagRun(path, run, cfg, record, dict(bag.message_counts),
-                  t_end if cfg is not None and completed else reached)
+    return BagRun(
+        path,
+        run,
+        cfg,
+        record,
+        dict(bag.message_counts),
+        t_end if cfg is not None and completed else reached,
+    )
 
 
-def _align(method: str, dt_s: float, fields: dict[str, np.ndarray], step_ns: np.ndarray,
-           js_t: np.ndarray, js_x: np.ndarray, completed: bool) -> RunData:
+def _align(
+    method: str,
+    dt_s: float,
+    fields: dict[str, np.ndarray],
+    step_ns: np.ndarray,
+    js_t: np.ndarray,
+    js_x: np.ndarray,
+    completed: bool,
+) -> RunData:
     """Pair each step (time ``step_ns``) with the joint state at or before it, u after it."""
     order = np.argsort(js_t, kind='stable')
     js_t, js_x = js_t[order], js_x[order]
     idx = np.clip(np.searchsorted(js_t, step_ns, side='right') - 1, 0, len(js_t) - 1)
     state = js_x[idx, :2]
     u = js_x[np.clip(idx + 1, 0, len(js_t) - 1), 2]
-    return RunData(method, dt_s, fields['time_s'].copy(), state.copy(), fields['v'].copy(),
-                   u.copy(), fields, completed=completed,
-                   note='' if completed else "the bag ends before the run's t_end")
+    return RunData(
+        method,
+        dt_s,
+        fields['time_s'].copy(),
+        state.copy(),
+        fields['v'].copy(),
+        u.copy(),
+        fields,
+        completed=completed,
+        note='' if completed else "the bag ends before the run's t_end",
+    )
 
 
 def load_bag_run(path: Path, config_override: Path | None = None) -> BagRun:
@@ -150,8 +183,9 @@ def load_bag_run(path: Path, config_override: Path | None = None) -> BagRun:
     fallback = load_run_config(config_override) if config_override is not None else None
     br = read_bag_run(path, fallback_config=fallback)
     if fallback is not None and br.record is not None:
-        raise ConfigError(f'{path} carries its run parameters; --config is only for bags '
-                          'that carry none')
+        raise ConfigError(
+            f'{path} carries its run parameters; --config is only for bags that carry none'
+        )
     return br
 
 
@@ -162,8 +196,7 @@ def bag_metrics(br: BagRun) -> dict[str, Any]:
     if br.config is None:
         t = br.run.time_s
         t_end = float(t[-1] - t[0]) + br.run.dt_s if t.size else 0.0
-    metrics = compute_metrics(br.run, cfg.experiment.window_s, cfg.experiment.signal_bound,
-                              t_end)
+    metrics = compute_metrics(br.run, cfg.experiment.window_s, cfg.experiment.signal_bound, t_end)
     metrics['bag'] = str(br.path)
     metrics['mode'] = br.mode
     if br.run.note:

@@ -73,8 +73,14 @@ def _compile_in_fresh_process() -> float:
     code = 'from hyst_lab.fastsim import warm_up; print(warm_up())'
     with tempfile.TemporaryDirectory(prefix='hyst-numba-cache-') as cache:
         env = dict(os.environ, NUMBA_CACHE_DIR=cache)
-        out = subprocess.run([sys.executable, '-c', code], env=env, check=True,
-                             capture_output=True, text=True, timeout=600)
+        out = subprocess.run(
+            [sys.executable, '-c', code],
+            env=env,
+            check=True,
+            capture_output=True,
+            text=True,
+            timeout=600,
+        )
     return float(out.stdout.strip().splitlines()[-1])
 
 
@@ -119,8 +125,11 @@ def bench_batch(runs: int) -> dict[str, Any]:
     wall = time.perf_counter() - start
     if not all(m['completed'] for m in metrics):
         raise RuntimeError('a batch member did not complete')
-    return {'batch_runs': runs, 'batch_wall_s': wall,
-            'batch_rt_factor': runs * PAPER_T_END_S / wall}
+    return {
+        'batch_runs': runs,
+        'batch_wall_s': wall,
+        'batch_rt_factor': runs * PAPER_T_END_S / wall,
+    }
 
 
 def bench_pingpong(n: int) -> dict[str, Any]:
@@ -158,9 +167,23 @@ def bench_run(t_end_s: float) -> dict[str, Any]:
         out = Path(tmp) / 'run'
         start = time.perf_counter()
         proc = subprocess.run(
-            [sys.executable, '-m', 'hyst_lab.cli', 'run', '--method', 'cf', '--t-end',
-             repr(t_end_s), '--out', str(out)],
-            capture_output=True, text=True, timeout=600, check=False)
+            [
+                sys.executable,
+                '-m',
+                'hyst_lab.cli',
+                'run',
+                '--method',
+                'cf',
+                '--t-end',
+                repr(t_end_s),
+                '--out',
+                str(out),
+            ],
+            capture_output=True,
+            text=True,
+            timeout=600,
+            check=False,
+        )
         wall = time.perf_counter() - start
         if proc.returncode != 0:
             raise RuntimeError(f'hyst run failed ({proc.returncode}):\n{proc.stderr[-3000:]}')
@@ -168,8 +191,12 @@ def bench_run(t_end_s: float) -> dict[str, Any]:
         if not bags:
             raise RuntimeError(f'hyst run left no bag in {out}')
         count, rate = _joint_state_rate(bags[0])
-    return {'run_t_end_s': t_end_s, 'run_joint_states': count, 'run_steps_per_s': rate,
-            'run_wall_s': wall}
+    return {
+        'run_t_end_s': t_end_s,
+        'run_joint_states': count,
+        'run_steps_per_s': rate,
+        'run_wall_s': wall,
+    }
 
 
 def bench_realtime(duration_s: float) -> dict[str, Any]:
@@ -188,9 +215,13 @@ def bench_recorder() -> dict[str, Any]:
     return {'recorder_lossless_msgs_per_s': measure_recorder_lossless()}
 
 
-def run_bench(sections: Sequence[str], *, quick: bool = False,
-              rt_duration_s: float = 60.0,
-              log: Callable[[str], None] | None = None) -> dict[str, Any]:
+def run_bench(
+    sections: Sequence[str],
+    *,
+    quick: bool = False,
+    rt_duration_s: float = 60.0,
+    log: Callable[[str], None] | None = None,
+) -> dict[str, Any]:
     """
     Measure the chosen ``sections`` (of :data:`SECTIONS`) and return every figure.
 
@@ -216,8 +247,10 @@ def run_bench(sections: Sequence[str], *, quick: bool = False,
         say(f'hyst bench: {name} done in {time.perf_counter() - start:.1f} s')
     ping = result.get('pingpong_roundtrips_per_s')
     if ping:
-        for key, ratio in (('lockstep_steps_per_s', 'lockstep_vs_pingpong'),
-                           ('run_steps_per_s', 'run_vs_pingpong')):
+        for key, ratio in (
+            ('lockstep_steps_per_s', 'lockstep_vs_pingpong'),
+            ('run_steps_per_s', 'run_vs_pingpong'),
+        ):
             if key in result:
                 result[ratio] = result[key] / ping
     return result

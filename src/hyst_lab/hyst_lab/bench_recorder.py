@@ -26,15 +26,18 @@ from hyst_node_common.node_bench import bench_env
 from hyst_node_common.topics import CLOCK_TOPIC, COMMAND_TOPIC, CONTROLLER_STATE_TOPIC, STATE_TOPIC
 
 RATES = (8_000, 16_000, 24_000, 32_000, 48_000, 64_000, 96_000)  # aggregate msgs/s tried
-TOPICS = (f'{STATE_TOPIC}:sensor_msgs/msg/JointState',
-          f'{COMMAND_TOPIC}:std_msgs/msg/Float64MultiArray',
-          f'{CONTROLLER_STATE_TOPIC}:std_msgs/msg/Float64MultiArray',
-          f'{CLOCK_TOPIC}:rosgraph_msgs/msg/Clock')
+TOPICS = (
+    f'{STATE_TOPIC}:sensor_msgs/msg/JointState',
+    f'{COMMAND_TOPIC}:std_msgs/msg/Float64MultiArray',
+    f'{CONTROLLER_STATE_TOPIC}:std_msgs/msg/Float64MultiArray',
+    f'{CLOCK_TOPIC}:rosgraph_msgs/msg/Clock',
+)
 START_TIMEOUT_S = 30.0
 
 
-def measure_recorder_lossless(seconds: float = 2.0, rates: Sequence[int] = RATES,
-                              domain_id: int | None = None) -> float:
+def measure_recorder_lossless(
+    seconds: float = 2.0, rates: Sequence[int] = RATES, domain_id: int | None = None
+) -> float:
     """
     Return the highest aggregate rate (messages/s) the recorder recorded without loss.
 
@@ -52,23 +55,49 @@ def measure_recorder_lossless(seconds: float = 2.0, rates: Sequence[int] = RATES
     return best
 
 
-def _one_rate(rate: int, seconds: float, domain_id: int | None
-              ) -> tuple[dict[str, int], float, dict[str, int]]:
+def _one_rate(
+    rate: int, seconds: float, domain_id: int | None
+) -> tuple[dict[str, int], float, dict[str, int]]:
     """Send ``rate`` messages/s for ``seconds``; return (sent, achieved rate, recorded)."""
     env = bench_env(domain_id)
     with tempfile.TemporaryDirectory(prefix='hyst-bench-recorder-') as tmp:
         bag_dir = Path(tmp) / 'bag'
         recorder = subprocess.Popen(
-            [sys.executable, '-m', 'hyst_lab.recorder_node', '--ros-args', '-p',
-             f'output_dir:={bag_dir}', '-p', 'topics:=[' + ','.join(
-                 f'"{t}"' for t in TOPICS) + ']', '-p', 'qos_depth:=1000'],
-            env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-            stderr=subprocess.STDOUT)
+            [
+                sys.executable,
+                '-m',
+                'hyst_lab.recorder_node',
+                '--ros-args',
+                '-p',
+                f'output_dir:={bag_dir}',
+                '-p',
+                'topics:=[' + ','.join(f'"{t}"' for t in TOPICS) + ']',
+                '-p',
+                'qos_depth:=1000',
+            ],
+            env=env,
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.STDOUT,
+        )
         try:
             out = subprocess.run(
-                [sys.executable, '-m', 'hyst_lab.bench_recorder', '_publish', '--rate',
-                 str(rate), '--seconds', str(seconds)], env=env, capture_output=True,
-                text=True, timeout=START_TIMEOUT_S + 10 * seconds, check=True)
+                [
+                    sys.executable,
+                    '-m',
+                    'hyst_lab.bench_recorder',
+                    '_publish',
+                    '--rate',
+                    str(rate),
+                    '--seconds',
+                    str(seconds),
+                ],
+                env=env,
+                capture_output=True,
+                text=True,
+                timeout=START_TIMEOUT_S + 10 * seconds,
+                check=True,
+            )
         finally:
             recorder.send_signal(2)  # SIGINT: the recorder drains and closes the bag
             recorder.wait(timeout=30)
@@ -89,16 +118,17 @@ def _publish(rate: int, seconds: float) -> None:
 
     rclpy.init()
     node = rclpy.create_node('bench_recorder_publisher')
-    qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
-                     reliability=ReliabilityPolicy.RELIABLE)
+    qos = QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE
+    )
     state = JointState(name=['joint1'], position=[0.5], velocity=[0.0], effort=[1.0])
     command = Float64MultiArray(data=[1.0])
     diag = Float64MultiArray(data=[0.1] * 16)
-    diag.layout.dim = [MultiArrayDimension(label=','.join(f'f{i}' for i in range(16)),
-                                           size=16, stride=16)]
+    diag.layout.dim = [
+        MultiArrayDimension(label=','.join(f'f{i}' for i in range(16)), size=16, stride=16)
+    ]
     messages = [state, command, diag, Clock()]
-    pubs = [node.create_publisher(type(m), t.split(':')[0], qos)
-            for m, t in zip(messages, TOPICS)]
+    pubs = [node.create_publisher(type(m), t.split(':')[0], qos) for m, t in zip(messages, TOPICS)]
     deadline = time.monotonic() + START_TIMEOUT_S
     while any(p.get_subscription_count() < 1 for p in pubs):
         if time.monotonic() > deadline:
@@ -116,8 +146,9 @@ def _publish(rate: int, seconds: float) -> None:
     elapsed = time.monotonic() - start
     for p in pubs:
         p.wait_for_all_acked(Duration(seconds=10.0))
-    sent = {t.split(':')[0]: total // 4 + (1 if k < total % 4 else 0)
-            for k, t in enumerate(TOPICS)}
+    sent = {
+        t.split(':')[0]: total // 4 + (1 if k < total % 4 else 0) for k, t in enumerate(TOPICS)
+    }
     print(json.dumps({'sent': sent, 'rate': total / elapsed}))
     node.destroy_node()
     rclpy.try_shutdown()
@@ -133,8 +164,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.role == '_publish':
         _publish(args.rate, args.seconds)
         return 0
-    print(json.dumps({'recorder_lossless_msgs_per_s': round(
-        measure_recorder_lossless(args.seconds))}))
+    print(
+        json.dumps(
+            {'recorder_lossless_msgs_per_s': round(measure_recorder_lossless(args.seconds))}
+        )
+    )
     return 0
 
 

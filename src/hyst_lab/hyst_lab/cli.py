@@ -41,8 +41,9 @@ def _check_t_end(t_end: float, control_period_ns: int) -> None:
     if not (math.isfinite(t_end) and t_end > 0.0):
         raise ConfigError(f'--t-end must be a finite positive number of seconds, got {t_end}')
     if steps_for(t_end, control_period_ns) < 1:
-        raise ConfigError(f'--t-end {t_end} s is shorter than one control period '
-                          f'({control_period_ns / 1e9} s)')
+        raise ConfigError(
+            f'--t-end {t_end} s is shorter than one control period ({control_period_ns / 1e9} s)'
+        )
 
 
 def display_path(path: str | Path) -> str:
@@ -57,9 +58,9 @@ def display_path(path: str | Path) -> str:
 def format_table(results: Sequence[dict[str, Any]]) -> str:
     """Return a readable metrics table, one column per run (rows as in the report)."""
     from hyst_lab.report import format_value, method_label, METRIC_ROWS
+
     window = results[0].get('window_s') if results else None
-    suffix = f' {window}' if window and all(r.get('window_s') == window for r in results) \
-        else ''
+    suffix = f' {window}' if window and all(r.get('window_s') == window for r in results) else ''
     rows = [['metric'] + [method_label(r['method']) for r in results]]
     for key, label in METRIC_ROWS:
         rows.append([label.format(window=suffix)] + [format_value(r.get(key)) for r in results])
@@ -92,8 +93,9 @@ def cmd_sim(args: argparse.Namespace) -> int:
     for method in _methods(args.method):
         run_cfg = cfg.with_method(method)
         run = run_loop(run_cfg, t_end)
-        metrics = compute_metrics(run, run_cfg.experiment.window_s,
-                                  run_cfg.experiment.signal_bound, t_end)
+        metrics = compute_metrics(
+            run, run_cfg.experiment.window_s, run_cfg.experiment.signal_bound, t_end
+        )
         if run.note:
             metrics['note'] = run.note
         results.append(metrics)
@@ -101,8 +103,10 @@ def cmd_sim(args: argparse.Namespace) -> int:
         out: Any = results[0] if len(results) == 1 else results
         print(json.dumps(out, indent=2))
     else:
-        print(f'offline closed loop, config {display_path(cfg.source)}, t_end {t_end} s, window '
-              f'{list(cfg.experiment.window_s)} s')
+        print(
+            f'offline closed loop, config {display_path(cfg.source)}, t_end {t_end} s, window '
+            f'{list(cfg.experiment.window_s)} s'
+        )
         print(format_table(results))
         for r in results:
             if 'note' in r:
@@ -122,14 +126,20 @@ def _progress_bars(stream: Any = None) -> Any:
         bar = bars.get(method)
         if bar is None:
             bar = bars[method] = tqdm(
-                total=t_end_s, desc=f'  {method}', file=out, leave=True, dynamic_ncols=tty,
+                total=t_end_s,
+                desc=f'  {method}',
+                file=out,
+                leave=True,
+                dynamic_ncols=tty,
                 mininterval=0.2 if tty else 5.0,
                 bar_format='{desc} |{bar:30}| {n:.2f}/{total:.2f} s sim time '
-                           '[{elapsed}<{remaining}]')
+                '[{elapsed}<{remaining}]',
+            )
         bar.update(max(0.0, min(t_s, t_end_s) - bar.n))
         if t_s >= t_end_s and not bar.disable:
             bar.close()
             bar.disable = True
+
     return show
 
 
@@ -139,6 +149,7 @@ def _interrupt_on_signals() -> None:
     A background job of a non-interactive shell starts with SIGINT ignored; ``hyst run``
     still has to stop its nodes and close the bags when asked to.
     """
+
     def handler(signum: int, frame: object) -> None:
         raise KeyboardInterrupt
 
@@ -159,36 +170,54 @@ def cmd_run(args: argparse.Namespace) -> int:
     _print_notes(cfg)
     if args.t_end is not None:
         _check_t_end(args.t_end, cfg.plant.control_period_ns)
-        cfg = dataclasses.replace(cfg, experiment=dataclasses.replace(
-            cfg.experiment, t_end_s=args.t_end))
+        cfg = dataclasses.replace(
+            cfg, experiment=dataclasses.replace(cfg.experiment, t_end_s=args.t_end)
+        )
     out_dir = args.out or Path('bags') / datetime.now().strftime('run-%Y%m%d-%H%M%S')
     if out_dir.exists() and any(out_dir.iterdir()):
         raise ConfigError(f'output folder {out_dir} exists and is not empty')
     out_dir.mkdir(parents=True, exist_ok=True)
     mode = 'real time' if args.realtime else 'lockstep'
-    print(f'hyst run: {mode}, config {display_path(cfg.source)}, '
-          f't_end {cfg.experiment.t_end_s} s, output {out_dir}', file=sys.stderr)
+    print(
+        f'hyst run: {mode}, config {display_path(cfg.source)}, '
+        f't_end {cfg.experiment.t_end_s} s, output {out_dir}',
+        file=sys.stderr,
+    )
     bags = []
     for method in _methods(args.method):
         try:
-            outcome = run_experiment(cfg.with_method(method), out_dir,
-                                     realtime=args.realtime, progress=_progress_bars(),
-                                     domain_id=args.domain)
+            outcome = run_experiment(
+                cfg.with_method(method),
+                out_dir,
+                realtime=args.realtime,
+                progress=_progress_bars(),
+                domain_id=args.domain,
+            )
         except DomainBusyError as exc:
             raise ConfigError(str(exc)) from None
         except RunError as exc:
             print(f'\nhyst run: {method} failed: {exc}', file=sys.stderr)
             return 1
-        print(f'  {method}: {outcome.steps} steps in {outcome.wall_s:.1f} s wall (ROS domain '
-              f'{outcome.domain_id}), bag {outcome.bag_dir}', file=sys.stderr)
+        print(
+            f'  {method}: {outcome.steps} steps in {outcome.wall_s:.1f} s wall (ROS domain '
+            f'{outcome.domain_id}), bag {outcome.bag_dir}',
+            file=sys.stderr,
+        )
         bags.append(outcome.bag_dir)
     command = 'hyst run ' + ' '.join(args.argv_text)
-    return _analyze_and_report(bags, out_dir / 'report', args.json, command.strip(),
-                               source=display_path(cfg.source))
+    return _analyze_and_report(
+        bags, out_dir / 'report', args.json, command.strip(), source=display_path(cfg.source)
+    )
 
 
-def _analyze_and_report(bags: Sequence[Path], report_dir: Path | None, as_json: bool,
-                        command: str, config: Path | None = None, source: str = '') -> int:
+def _analyze_and_report(
+    bags: Sequence[Path],
+    report_dir: Path | None,
+    as_json: bool,
+    command: str,
+    config: Path | None = None,
+    source: str = '',
+) -> int:
     from hyst_lab.analyze import bag_metrics, load_bag_run
 
     bag_runs = [load_bag_run(b, config) for b in bags]
@@ -196,14 +225,16 @@ def _analyze_and_report(bags: Sequence[Path], report_dir: Path | None, as_json: 
     if report_dir is not None:
         from hyst_lab.figures import write_figures
         from hyst_lab.report import write_report
+
         runs = {br.run.method: br.run for br in bag_runs}
         report_dir.mkdir(parents=True, exist_ok=True)
         window = tuple(results[0]['window_s'])
         figures = write_figures(runs, report_dir, window_s=(window[0], window[1]))
         if not source:
             source = 'parameters recorded in ' + ', '.join(str(b) for b in bags)
-        report = write_report(results, figures, report_dir, title='Recorded runs',
-                              source=source, command=command)
+        report = write_report(
+            results, figures, report_dir, title='Recorded runs', source=source, command=command
+        )
     if as_json:
         print(json.dumps(results[0] if len(results) == 1 else results, indent=2))
     else:
@@ -215,12 +246,14 @@ def _analyze_and_report(bags: Sequence[Path], report_dir: Path | None, as_json: 
 
 def cmd_analyze(args: argparse.Namespace) -> int:
     """Print the metrics of bags; optionally write figures and a report."""
-    return _analyze_and_report(args.bags, args.figures, args.json,
-                               'hyst analyze ' + ' '.join(args.argv_text), args.config)
+    return _analyze_and_report(
+        args.bags, args.figures, args.json, 'hyst analyze ' + ' '.join(args.argv_text), args.config
+    )
 
 
 def _parse_set(items: Sequence[str]) -> dict[str, object]:
     import yaml
+
     changes: dict[str, object] = {}
     for item in items:
         name, sep, text = item.partition('=')
@@ -234,16 +267,18 @@ def cmd_replay(args: argparse.Namespace) -> int:
     """Publish a bag over ROS, or regression-replay its states through a fresh controller."""
     if args.check_controller:
         from hyst_lab.replay import regression_replay
-        result = regression_replay(args.bag, _parse_set(args.set),
-                                   reference=args.numpy_reference)
+
+        result = regression_replay(args.bag, _parse_set(args.set), reference=args.numpy_reference)
         if args.json:
             print(json.dumps(result.as_dict(), indent=2))
         elif result.identical:
             print(f'{args.bag}: all {result.steps} commands reproduced exactly')
         else:
-            print(f'{args.bag}: commands differ from step {result.first_diff_step} '
-                  f'(t = {result.first_diff_time_s} s); max |dv| = {result.max_abs_diff:.6g} '
-                  f'over {result.steps} steps; changes {result.changes}')
+            print(
+                f'{args.bag}: commands differ from step {result.first_diff_step} '
+                f'(t = {result.first_diff_time_s} s); max |dv| = {result.max_abs_diff:.6g} '
+                f'over {result.steps} steps; changes {result.changes}'
+            )
         return 0 if result.identical or args.set else 1
     if args.set:
         raise ConfigError('--set goes with --check-controller')
@@ -255,25 +290,37 @@ def cmd_replay(args: argparse.Namespace) -> int:
     if args.wait_for_subscribers < 0:
         raise ConfigError(f'--wait-for-subscribers must be >= 0, got {args.wait_for_subscribers}')
     from hyst_lab.bag import open_bag
+
     known = open_bag(args.bag).topics
     unknown = sorted(set(args.topic or ()) - set(known))
     if unknown:
-        raise ConfigError(f'--topic {unknown[0]}: no such topic in {args.bag} (it has '
-                          f'{", ".join(sorted(known))})')
+        raise ConfigError(
+            f'--topic {unknown[0]}: no such topic in {args.bag} (it has '
+            f'{", ".join(sorted(known))})'
+        )
     from hyst_lab.ros_run import ros_environment
+
     os.environ.update(ros_environment())
     from hyst_lab.ros_replay import replay_bag, ReplayError
+
     try:
-        stats = replay_bag(args.bag, rate=args.rate, fast=args.fast, clock=args.clock,
-                           topics=args.topic or None,
-                           wait_for_subscribers=args.wait_for_subscribers,
-                           discovery_timeout_s=args.discovery_timeout)
+        stats = replay_bag(
+            args.bag,
+            rate=args.rate,
+            fast=args.fast,
+            clock=args.clock,
+            topics=args.topic or None,
+            wait_for_subscribers=args.wait_for_subscribers,
+            discovery_timeout_s=args.discovery_timeout,
+        )
     except ReplayError as exc:
         print(f'hyst: error: {exc}', file=sys.stderr)
         return 1
     total = sum(stats.published.values())
-    print(f'published {total} messages in {stats.wall_s:.2f} s: '
-          + ', '.join(f'{t}={n}' for t, n in sorted(stats.published.items())))
+    print(
+        f'published {total} messages in {stats.wall_s:.2f} s: '
+        + ', '.join(f'{t}={n}' for t, n in sorted(stats.published.items()))
+    )
     return 0
 
 
@@ -285,15 +332,18 @@ def cmd_bag_repair(args: argparse.Namespace) -> int:
     if not result.repaired:
         print(f'{args.bag}: complete (summary and metadata.yaml present), nothing to repair')
     else:
-        print(f'{args.bag}: rebuilt the summary of {result.mcap_path.name} and metadata.yaml: '
-              f'{result.messages} messages (the damaged file is kept as '
-              f'{result.mcap_path.name}.truncated)')
+        print(
+            f'{args.bag}: rebuilt the summary of {result.mcap_path.name} and metadata.yaml: '
+            f'{result.messages} messages (the damaged file is kept as '
+            f'{result.mcap_path.name}.truncated)'
+        )
     return 0
 
 
 def cmd_params(args: argparse.Namespace) -> int:
     """Print the parameter tables generated from the schemas."""
     from hyst_lab.docs import all_params_markdown
+
     print(all_params_markdown(), end='')
     return 0
 
@@ -301,74 +351,139 @@ def cmd_params(args: argparse.Namespace) -> int:
 def build_parser() -> argparse.ArgumentParser:
     """Return the argument parser of ``hyst``."""
     parser = argparse.ArgumentParser(
-        prog='hyst', description='Adaptive command-filter control of a single-link arm with '
-        'backlash-like hysteresis: experiment tools.')
+        prog='hyst',
+        description='Adaptive command-filter control of a single-link arm with '
+        'backlash-like hysteresis: experiment tools.',
+    )
     sub = parser.add_subparsers(dest='command', required=True)
     sim = sub.add_parser('sim', help='offline closed loop (no ROS)')
-    sim.add_argument('--config', type=Path, default=None,
-                     help='ROS 2 parameter file (default: the packaged config/paper.yaml)')
-    sim.add_argument('--method', action='append', default=None,
-                     help='cf (proposed), dsc (baseline), or cf,dsc (default: both)')
+    sim.add_argument(
+        '--config',
+        type=Path,
+        default=None,
+        help='ROS 2 parameter file (default: the packaged config/paper.yaml)',
+    )
+    sim.add_argument(
+        '--method',
+        action='append',
+        default=None,
+        help='cf (proposed), dsc (baseline), or cf,dsc (default: both)',
+    )
     sim.add_argument('--t-end', type=float, default=None, help='run length [s]')
     sim.add_argument('--json', action='store_true', help='print JSON instead of a table')
-    sim.add_argument('--numpy-reference', action='store_true',
-                     help='run the readable numpy reference loop (the test oracle) instead of '
-                     'the compiled kernel the nodes run')
+    sim.add_argument(
+        '--numpy-reference',
+        action='store_true',
+        help='run the readable numpy reference loop (the test oracle) instead of '
+        'the compiled kernel the nodes run',
+    )
     sim.set_defaults(func=cmd_sim)
 
-    run = sub.add_parser('run', help='the main job: lockstep ROS runs of both methods, '
-                         'recorded to MCAP bags, then the analysis and figures')
-    run.add_argument('--config', type=Path, default=None,
-                     help='ROS 2 parameter file (default: the packaged config/paper.yaml)')
-    run.add_argument('--method', action='append', default=None,
-                     help='cf (proposed), dsc (baseline), or cf,dsc (default: both)')
+    run = sub.add_parser(
+        'run',
+        help='the main job: lockstep ROS runs of both methods, '
+        'recorded to MCAP bags, then the analysis and figures',
+    )
+    run.add_argument(
+        '--config',
+        type=Path,
+        default=None,
+        help='ROS 2 parameter file (default: the packaged config/paper.yaml)',
+    )
+    run.add_argument(
+        '--method',
+        action='append',
+        default=None,
+        help='cf (proposed), dsc (baseline), or cf,dsc (default: both)',
+    )
     run.add_argument('--t-end', type=float, default=None, help='run length [s]')
-    run.add_argument('--realtime', action='store_true',
-                     help='wall-clock timers instead of lockstep sim time')
-    run.add_argument('--out', type=Path, default=None,
-                     help='output folder (default: bags/run-YYYYmmdd-HHMMSS)')
+    run.add_argument(
+        '--realtime', action='store_true', help='wall-clock timers instead of lockstep sim time'
+    )
+    run.add_argument(
+        '--out', type=Path, default=None, help='output folder (default: bags/run-YYYYmmdd-HHMMSS)'
+    )
     run.add_argument('--json', action='store_true', help='print JSON instead of a table')
-    run.add_argument('--domain', type=int, default=None, metavar='N',
-                     help='ROS domain of the run (default: ROS_DOMAIN_ID if set, else a free '
-                     'one); refused if it has a plant, controller or recorder already')
+    run.add_argument(
+        '--domain',
+        type=int,
+        default=None,
+        metavar='N',
+        help='ROS domain of the run (default: ROS_DOMAIN_ID if set, else a free '
+        'one); refused if it has a plant, controller or recorder already',
+    )
     run.set_defaults(func=cmd_run)
 
     ana = sub.add_parser('analyze', help='metrics (and figures) from recorded bags')
     ana.add_argument('bags', type=Path, nargs='+', help='rosbag2 folders or .mcap files')
     ana.add_argument('--json', action='store_true', help='print JSON instead of a table')
-    ana.add_argument('--config', type=Path, default=None,
-                     help='parameters for bags that carry none (written by other tools)')
-    ana.add_argument('--figures', type=Path, default=None,
-                     help='write the figures and report.md into this folder')
+    ana.add_argument(
+        '--config',
+        type=Path,
+        default=None,
+        help='parameters for bags that carry none (written by other tools)',
+    )
+    ana.add_argument(
+        '--figures',
+        type=Path,
+        default=None,
+        help='write the figures and report.md into this folder',
+    )
     ana.set_defaults(func=cmd_analyze)
 
-    rep = sub.add_parser('replay', help='publish a bag with its recorded timing, or '
-                         '--check-controller: re-run a fresh controller on its states')
+    rep = sub.add_parser(
+        'replay',
+        help='publish a bag with its recorded timing, or '
+        '--check-controller: re-run a fresh controller on its states',
+    )
     rep.add_argument('bag', type=Path, help='rosbag2 folder or .mcap file')
     rep.add_argument('--rate', type=float, default=1.0, help='time factor (default 1)')
     rep.add_argument('--fast', action='store_true', help='as fast as possible')
     rep.add_argument('--clock', action='store_true', help='publish /clock from the bag')
-    rep.add_argument('--topic', action='append', default=None, help='only this topic '
-                     '(repeatable)')
-    rep.add_argument('--wait-for-subscribers', type=int, default=0, metavar='N',
-                     help='before publishing, wait until each topic has N subscribers '
-                     '(fails after --discovery-timeout)')
-    rep.add_argument('--discovery-timeout', type=float, default=10.0, metavar='S',
-                     help='how long to wait for the subscribers (default 10 s)')
-    rep.add_argument('--check-controller', action='store_true',
-                     help="regression: compare a fresh controller's commands with the bag's")
-    rep.add_argument('--set', action='append', default=[], metavar='NAME=VALUE',
-                     help='with --check-controller: change a controller parameter')
-    rep.add_argument('--numpy-reference', action='store_true',
-                     help='with --check-controller: the readable numpy controller instead of '
-                     'the compiled kernel the node runs (bags recorded before the kernel)')
+    rep.add_argument('--topic', action='append', default=None, help='only this topic (repeatable)')
+    rep.add_argument(
+        '--wait-for-subscribers',
+        type=int,
+        default=0,
+        metavar='N',
+        help='before publishing, wait until each topic has N subscribers '
+        '(fails after --discovery-timeout)',
+    )
+    rep.add_argument(
+        '--discovery-timeout',
+        type=float,
+        default=10.0,
+        metavar='S',
+        help='how long to wait for the subscribers (default 10 s)',
+    )
+    rep.add_argument(
+        '--check-controller',
+        action='store_true',
+        help="regression: compare a fresh controller's commands with the bag's",
+    )
+    rep.add_argument(
+        '--set',
+        action='append',
+        default=[],
+        metavar='NAME=VALUE',
+        help='with --check-controller: change a controller parameter',
+    )
+    rep.add_argument(
+        '--numpy-reference',
+        action='store_true',
+        help='with --check-controller: the readable numpy controller instead of '
+        'the compiled kernel the node runs (bags recorded before the kernel)',
+    )
     rep.add_argument('--json', action='store_true', help='print JSON')
     rep.set_defaults(func=cmd_replay)
 
     bag = sub.add_parser('bag', help='bag tools')
     bag_sub = bag.add_subparsers(dest='bag_command', required=True)
-    repair = bag_sub.add_parser('repair', help="rebuild a killed recorder's bag: MCAP summary "
-                                'and metadata.yaml, so that rosbags, mcap tools and hyst read it')
+    repair = bag_sub.add_parser(
+        'repair',
+        help="rebuild a killed recorder's bag: MCAP summary "
+        'and metadata.yaml, so that rosbags, mcap tools and hyst read it',
+    )
     repair.add_argument('bag', type=Path, help='rosbag2 folder')
     repair.set_defaults(func=cmd_bag_repair)
 
@@ -377,6 +492,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     from hyst_lab.cli_batch import register as register_batch
     from hyst_lab.cli_bench import register as register_bench
+
     register_batch(sub)
     register_bench(sub)
     return parser
@@ -391,14 +507,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     if getattr(args, 'method', 'unset') is None:
         args.method = ['cf,dsc']
     from hyst_lab.bag import BagError
+
     try:
         return int(args.func(args))
     except (ConfigError, BagError) as exc:
         print(f'hyst: error: {exc}', file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print('\nhyst: interrupted (bags recorded so far are closed and readable)',
-              file=sys.stderr)
+        print(
+            '\nhyst: interrupted (bags recorded so far are closed and readable)', file=sys.stderr
+        )
         return 130
     except BrokenPipeError:  # output piped into a reader that stopped early (e.g. head)
         sys.stdout = open(os.devnull, 'w')

@@ -17,15 +17,27 @@ def register(subparsers: Any) -> None:
     from hyst_lab.bench import SECTIONS
 
     bench = subparsers.add_parser(
-        'bench', help='measure the speed figures (offline kernel, batch, ping-pong, lockstep, '
-        'full run, real time, recorder) in one run on this machine')
+        'bench',
+        help='measure the speed figures (offline kernel, batch, ping-pong, lockstep, '
+        'full run, real time, recorder) in one run on this machine',
+    )
     bench.add_argument('--json', action='store_true', help='print JSON instead of a table')
-    bench.add_argument('--only', default=','.join(SECTIONS),
-                       help=f'comma-separated sections (default: all of {",".join(SECTIONS)})')
-    bench.add_argument('--rt-duration', type=float, default=60.0,
-                       help='seconds of the 1 kHz real-time measurement (default 60)')
-    bench.add_argument('--quick', action='store_true',
-                       help='tiny measurements (a smoke test; not the figures to quote)')
+    bench.add_argument(
+        '--only',
+        default=','.join(SECTIONS),
+        help=f'comma-separated sections (default: all of {",".join(SECTIONS)})',
+    )
+    bench.add_argument(
+        '--rt-duration',
+        type=float,
+        default=60.0,
+        help='seconds of the 1 kHz real-time measurement (default 60)',
+    )
+    bench.add_argument(
+        '--quick',
+        action='store_true',
+        help='tiny measurements (a smoke test; not the figures to quote)',
+    )
     bench.set_defaults(func=cmd_bench)
 
 
@@ -38,13 +50,19 @@ def cmd_bench(args: argparse.Namespace) -> int:
     unknown = [s for s in sections if s not in SECTIONS]
     if unknown or not sections:
         bad = unknown[0] if unknown else ''
-        raise ConfigError(f'--only {args.only!r}: unknown section {bad!r} '
-                          f'(sections: {", ".join(SECTIONS)})')
+        raise ConfigError(
+            f'--only {args.only!r}: unknown section {bad!r} (sections: {", ".join(SECTIONS)})'
+        )
     if not (math.isfinite(args.rt_duration) and args.rt_duration > 0.0):
-        raise ConfigError(f'--rt-duration must be a positive number of seconds, '
-                          f'got {args.rt_duration}')
+        raise ConfigError(
+            f'--rt-duration must be a positive number of seconds, got {args.rt_duration}'
+        )
     os.environ.update(ros_environment())
-    result = run_bench(sections, quick=args.quick, rt_duration_s=args.rt_duration,
-                       log=lambda text: print(text, file=sys.stderr, flush=True))
+    result = run_bench(
+        sections,
+        quick=args.quick,
+        rt_duration_s=args.rt_duration,
+        log=lambda text: print(text, file=sys.stderr, flush=True),
+    )
     print(json.dumps(result, indent=2) if args.json else format_bench(result))
     return 0

@@ -26,18 +26,26 @@ def _fmt(value: Any) -> str:
 def params_table(specs: Sequence[ParamSpec], section: str) -> str:
     """Return a markdown table: name, default, allowed, live, description."""
     defaults = node_section(load_param_file(default_param_file()), section)
-    lines = ['| parameter | default | allowed | live | description |',
-             '| --- | --- | --- | --- | --- |']
+    lines = [
+        '| parameter | default | allowed | live | description |',
+        '| --- | --- | --- | --- | --- |',
+    ]
     for s in specs:
         allowed = s.allowed().replace('|', '\\|')
         live = 'yes' if not s.read_only else 'no'
-        lines.append(f'| `{s.name}` | `{_fmt(defaults.get(s.name))}` | {allowed} | {live} | '
-                     f'{s.description} |')
+        lines.append(
+            f'| `{s.name}` | `{_fmt(defaults.get(s.name))}` | {allowed} | {live} | '
+            f'{s.description} |'
+        )
     return '\n'.join(lines)
 
 
 def all_params_markdown() -> str:
     """Return both nodes' parameter tables with headings."""
-    return ('#### Plant node (`/plant`)\n\n' + params_table(PLANT_PARAMS, '/plant')
-            + '\n\n#### Controller node (`/controller`)\n\n'
-            + params_table(CONTROLLER_PARAMS, '/controller') + '\n')
+    return (
+        '#### Plant node (`/plant`)\n\n'
+        + params_table(PLANT_PARAMS, '/plant')
+        + '\n\n#### Controller node (`/controller`)\n\n'
+        + params_table(CONTROLLER_PARAMS, '/controller')
+        + '\n'
+    )

@@ -66,8 +66,8 @@ _F = TypeVar('_F', bound=Callable[..., Any])
 
 # Run status codes (controller codes 2-4 pass through).
 RUN_OK = 0
-RUN_BOUND = 10          # a signal reached signal_bound (the sample is kept)
-RUN_PLANT_DOMAIN = 11   # the readable plant raises ValueError('math domain error')
+RUN_BOUND = 10  # a signal reached signal_bound (the sample is kept)
+RUN_PLANT_DOMAIN = 11  # the readable plant raises ValueError('math domain error')
 
 # Per-run statistics of the metrics mode.
 ST_MAX_ABS_X = 0
@@ -94,11 +94,30 @@ def _kernel(fn: _F) -> _F:
 
 
 @_kernel
-def _run_one(pp: FloatArray, ps: FloatArray, pw: FloatArray, cp: FloatArray, cs: FloatArray,
-             cw: FloatArray, scratch: FloatArray, dt_ns: int, k0: int, k1: int, bound: float,
-             full: bool, t_rec: FloatArray, x_rec: FloatArray, v_rec: FloatArray,
-             u_rec: FloatArray, f_rec: FloatArray, e1_rec: FloatArray, stats: FloatArray,
-             so: int, tab: FloatArray, rtab: FloatArray) -> tuple[int, int, float]:
+def _run_one(
+    pp: FloatArray,
+    ps: FloatArray,
+    pw: FloatArray,
+    cp: FloatArray,
+    cs: FloatArray,
+    cw: FloatArray,
+    scratch: FloatArray,
+    dt_ns: int,
+    k0: int,
+    k1: int,
+    bound: float,
+    full: bool,
+    t_rec: FloatArray,
+    x_rec: FloatArray,
+    v_rec: FloatArray,
+    u_rec: FloatArray,
+    f_rec: FloatArray,
+    e1_rec: FloatArray,
+    stats: FloatArray,
+    so: int,
+    tab: FloatArray,
+    rtab: FloatArray,
+) -> tuple[int, int, float]:
     """
     Run steps ``k0 <= k < k1`` of one closed loop; return ``(status, samples, aux)``.
 
@@ -237,7 +256,7 @@ class _Batch:
             return
 
         def part(name: str, ptr: str) -> FloatArray:
-            out: FloatArray = a[name][a[ptr][r]:a[ptr][r + 1]]
+            out: FloatArray = a[name][a[ptr][r] : a[ptr][r + 1]]
             return out
 
         full = bool(a['full'])
@@ -248,12 +267,29 @@ class _Batch:
         else:  # empty arrays: only e_1 and the statistics are kept
             t_rec, x_rec, v_rec, u_rec, f_rec = a['t'], a['x'], a['v'], a['u'], a['f']
         st, k, aux = _run_one(
-            part('pp', 'pp_ptr'), part('ps', 'ps_ptr'), part('pw', 'pw_ptr'),
-            part('cp', 'cp_ptr'), part('cs', 'cs_ptr'), part('cw', 'cs_ptr'),
-            part('sc', 'sc_ptr'), int(a['dt_ns'][r]), int(a['k_begin'][r]),
-            int(a['k_end'][r]), float(a['bound'][r]), full, t_rec, x_rec, v_rec, u_rec, f_rec,
-            a['e1'][ta:tb], a['stats'], r * ST_SIZE, a['tab'][a['tab_lo'][r]:a['tab_hi'][r]],
-            a['rtab'][a['rtab_lo'][r]:a['rtab_hi'][r]])
+            part('pp', 'pp_ptr'),
+            part('ps', 'ps_ptr'),
+            part('pw', 'pw_ptr'),
+            part('cp', 'cp_ptr'),
+            part('cs', 'cs_ptr'),
+            part('cw', 'cs_ptr'),
+            part('sc', 'sc_ptr'),
+            int(a['dt_ns'][r]),
+            int(a['k_begin'][r]),
+            int(a['k_end'][r]),
+            float(a['bound'][r]),
+            full,
+            t_rec,
+            x_rec,
+            v_rec,
+            u_rec,
+            f_rec,
+            a['e1'][ta:tb],
+            a['stats'],
+            r * ST_SIZE,
+            a['tab'][a['tab_lo'][r] : a['tab_hi'][r]],
+            a['rtab'][a['rtab_lo'][r] : a['rtab_hi'][r]],
+        )
         a['status'][r], a['samples'][r], a['aux'][r] = st, k, aux
 
     def call(self, workers: int) -> None:
@@ -358,15 +394,15 @@ def _pack(cfgs: Sequence[RunConfig], t_end_s: float | None, full: bool) -> _Batc
     return _Batch(list(cfgs), names, orders, n_steps, arrays)
 
 
-def _tables(cfgs: Sequence[RunConfig], pps: Sequence[FloatArray], n_steps: IntArray
-            ) -> tuple[FloatArray, IntArray, IntArray]:
+def _tables(
+    cfgs: Sequence[RunConfig], pps: Sequence[FloatArray], n_steps: IntArray
+) -> tuple[FloatArray, IntArray, IntArray]:
     """Return the shared disturbance tables and each member's slice of them (empty: none)."""
     groups: dict[tuple[float, int, int], list[int]] = {}
     for r, pp in enumerate(pps):
         if int(pp[pk.P_MODEL]) == pk.MODEL_INTEGRATOR_CHAIN:
             continue
-        key = (float(pp[pk.P_DIST_FREQ]), cfgs[r].plant.control_period_ns,
-               int(pp[pk.P_SUBSTEPS]))
+        key = (float(pp[pk.P_DIST_FREQ]), cfgs[r].plant.control_period_ns, int(pp[pk.P_SUBSTEPS]))
         groups.setdefault(key, []).append(r)
     lo = np.zeros(len(cfgs), dtype=np.int64)
     hi = np.zeros(len(cfgs), dtype=np.int64)
@@ -387,8 +423,9 @@ def _tables(cfgs: Sequence[RunConfig], pps: Sequence[FloatArray], n_steps: IntAr
     return (np.concatenate(parts) if parts else np.zeros(0)), lo, hi
 
 
-def _reference_tables(cfgs: Sequence[RunConfig], cps: Sequence[FloatArray],
-                      n_steps: IntArray) -> tuple[FloatArray, IntArray, IntArray]:
+def _reference_tables(
+    cfgs: Sequence[RunConfig], cps: Sequence[FloatArray], n_steps: IntArray
+) -> tuple[FloatArray, IntArray, IntArray]:
     """Return the shared reference tables and each member's slice of them (empty: none)."""
     groups: dict[tuple[float, ...], list[int]] = {}
     for r, cp in enumerate(cps):
@@ -439,7 +476,7 @@ def _note(batch: _Batch, r: int) -> tuple[bool, str]:
         if n_ctrl != batch.orders[r]:
             msg = f'state must have {n_ctrl} entries, got shape {(batch.orders[r],)}'
         else:
-            ps = a['ps'][a['ps_ptr'][r]:a['ps_ptr'][r + 1]]
+            ps = a['ps'][a['ps_ptr'][r] : a['ps_ptr'][r + 1]]
             msg = f'state must be finite, got {ps[S_X:].tolist()}'
     elif st in (CTRL_BAD_V, CTRL_BAD_STATE):
         msg = diverged_message(st, float(a['aux'][r]), t_s)
@@ -456,20 +493,31 @@ def _run_data(batch: _Batch, r: int) -> RunData:
     n, names = batch.orders[r], batch.names[r]
     ns = int(batch.n_steps[r])
     ta, tb = a['t_ptr'][r], a['t_ptr'][r + 1]
-    state = a['x'][a['x_ptr'][r]:a['x_ptr'][r + 1]].reshape(ns, n)
-    values = a['f'][a['f_ptr'][r]:a['f_ptr'][r + 1]].reshape(ns, len(names))
+    state = a['x'][a['x_ptr'][r] : a['x_ptr'][r + 1]].reshape(ns, n)
+    values = a['f'][a['f_ptr'][r] : a['f_ptr'][r + 1]].reshape(ns, len(names))
     # One transposing copy, each field a contiguous row of it (the same values as the
     # column copies simulate() makes, with one pass over memory instead of one per field).
     by_field = np.ascontiguousarray(values[:k].T)
     fields = {name: by_field[j] for j, name in enumerate(names)}
     cfg = batch.cfgs[r]
-    return RunData(cfg.controller.method, ns_to_s(cfg.plant.control_period_ns),
-                   a['t'][ta:tb][:k], state[:k], a['v'][ta:tb][:k], a['u'][ta:tb][:k],
-                   fields, completed, note)
+    return RunData(
+        cfg.controller.method,
+        ns_to_s(cfg.plant.control_period_ns),
+        a['t'][ta:tb][:k],
+        state[:k],
+        a['v'][ta:tb][:k],
+        a['u'][ta:tb][:k],
+        fields,
+        completed,
+        note,
+    )
 
 
-def simulate_fast(cfg: RunConfig, t_end_s: float | None = None,
-                  progress: Callable[[int, int], None] | None = None) -> RunData:
+def simulate_fast(
+    cfg: RunConfig,
+    t_end_s: float | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> RunData:
     """
     Run the closed loop of ``cfg`` compiled; the same RunData as :func:`simulate`.
 
@@ -484,8 +532,11 @@ def simulate_fast(cfg: RunConfig, t_end_s: float | None = None,
         n_steps = int(batch.n_steps[0])
         k = 0
         while k < n_steps:
-            stop = k + 1 if k % _PROGRESS_EVERY == 0 else min(
-                n_steps, (k // _PROGRESS_EVERY + 1) * _PROGRESS_EVERY + 1)
+            stop = (
+                k + 1
+                if k % _PROGRESS_EVERY == 0
+                else min(n_steps, (k // _PROGRESS_EVERY + 1) * _PROGRESS_EVERY + 1)
+            )
             a['k_begin'][0], a['k_end'][0] = k, stop
             batch.run_member(0)
             if a['status'][0] != RUN_OK:
@@ -498,8 +549,9 @@ def simulate_fast(cfg: RunConfig, t_end_s: float | None = None,
     return _run_data(batch, 0)
 
 
-def simulate_batch(cfgs: Sequence[RunConfig], t_end_s: float | None = None,
-                   workers: int | None = None) -> list[RunData]:
+def simulate_batch(
+    cfgs: Sequence[RunConfig], t_end_s: float | None = None, workers: int | None = None
+) -> list[RunData]:
     """
     Run every configuration of ``cfgs`` (any mix) and return their RunData, in order.
 
@@ -537,15 +589,19 @@ def _metrics(batch: _Batch, r: int, t_end_s: float | None) -> dict[str, Any]:
     window = cfg.experiment.window_s
     bound = cfg.experiment.signal_bound
     t = np.arange(k, dtype=np.int64) * dt_ns / 1e9
-    e1 = a['e1'][a['t_ptr'][r]:a['t_ptr'][r] + k]
-    st = a['stats'][r * ST_SIZE:(r + 1) * ST_SIZE]
+    e1 = a['e1'][a['t_ptr'][r] : a['t_ptr'][r] + k]
+    st = a['stats'][r * ST_SIZE : (r + 1) * ST_SIZE]
     win = e1[(t >= window[0]) & (t <= window[1])]
     nan = math.nan
     finite = bool(st[ST_NONFINITE] == 0.0 and np.all(np.isfinite(e1)))
     if k:
-        peak = max(float(st[ST_MAX_ABS_X]), float(st[ST_MAX_ABS_V]),
-                   float(st[ST_MAX_ABS_U]), float(st[ST_MAX_ABS_THETA]),
-                   float(np.max(np.abs(e1))))
+        peak = max(
+            float(st[ST_MAX_ABS_X]),
+            float(st[ST_MAX_ABS_V]),
+            float(st[ST_MAX_ABS_U]),
+            float(st[ST_MAX_ABS_THETA]),
+            float(np.max(np.abs(e1))),
+        )
     else:
         peak = 0.0
 
@@ -576,8 +632,9 @@ def _or_nan(x: float) -> float | None:
     return None if math.isnan(x) else x
 
 
-def simulate_batch_metrics(cfgs: Sequence[RunConfig], t_end_s: float | None = None,
-                           workers: int | None = None) -> list[dict[str, Any]]:
+def simulate_batch_metrics(
+    cfgs: Sequence[RunConfig], t_end_s: float | None = None, workers: int | None = None
+) -> list[dict[str, Any]]:
     """
     Run every configuration of ``cfgs`` and return the ``hyst sim --json`` metrics of each.
 

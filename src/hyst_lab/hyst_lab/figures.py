@@ -31,8 +31,10 @@ PROPOSED = 'command_filter'
 BASELINE = 'dsc'
 METHODS = (PROPOSED, BASELINE)
 
-METHOD_LABELS = {PROPOSED: 'proposed (command filter)',
-                 BASELINE: 'DSC baseline [20] (reconstruction)'}
+METHOD_LABELS = {
+    PROPOSED: 'proposed (command filter)',
+    BASELINE: 'DSC baseline [20] (reconstruction)',
+}
 SHORT_LABELS = {PROPOSED: 'proposed', BASELINE: 'DSC [20]'}
 COLORS = {PROPOSED: 'tab:blue', BASELINE: 'tab:red'}
 STYLES = {PROPOSED: '-', BASELINE: '--'}
@@ -46,19 +48,28 @@ DPI = 120
 # File name -> (paper figure number, one-line caption). The report uses the same captions.
 FIGURE_FILES: dict[str, tuple[int, str]] = {
     'fig2_tracking.png': (
-        2, 'Tracking performance: reference zeta_d and output y of the proposed method and of '
-           'the DSC baseline [20] (reconstruction).'),
+        2,
+        'Tracking performance: reference zeta_d and output y of the proposed method and of '
+        'the DSC baseline [20] (reconstruction).',
+    ),
     'fig3_tracking_error.png': (
-        3, 'Tracking error e_1 of both methods; lower panel: the steady-state metric window.'),
+        3,
+        'Tracking error e_1 of both methods; lower panel: the steady-state metric window.',
+    ),
     'fig4_zeta2.png': (
-        4, 'The state variable zeta_2 of both methods, with dzeta_d/dt for reference.'),
-    'fig5_theta_hat.png': (
-        5, 'Response of the adaptive law theta_hat of the proposed method.'),
+        4,
+        'The state variable zeta_2 of both methods, with dzeta_d/dt for reference.',
+    ),
+    'fig5_theta_hat.png': (5, 'Response of the adaptive law theta_hat of the proposed method.'),
     'fig6_theta_hat_dsc.png': (
-        6, 'Response of the adaptive laws theta_hat_1 and theta_hat_2 of the DSC baseline [20] '
-           '(reconstruction).'),
+        6,
+        'Response of the adaptive laws theta_hat_1 and theta_hat_2 of the DSC baseline [20] '
+        '(reconstruction).',
+    ),
     'fig7_v_u.png': (
-        7, 'Control signal v and hysteresis output u (upper: proposed, lower: DSC baseline).'),
+        7,
+        'Control signal v and hysteresis output u (upper: proposed, lower: DSC baseline).',
+    ),
 }
 
 # PNG metadata: no matplotlib version string, so equal figures give equal bytes across versions.
@@ -73,8 +84,9 @@ def figure_caption(path: Path | str) -> tuple[int | None, str]:
     return None, Path(path).stem.replace('_', ' ')
 
 
-def write_figures(runs: Mapping[str, RunData], out_dir: Path, *,
-                  window_s: tuple[float, float] | None = None) -> list[Path]:
+def write_figures(
+    runs: Mapping[str, RunData], out_dir: Path, *, window_s: tuple[float, float] | None = None
+) -> list[Path]:
     """
     Write the PNGs of Figures 2-7 into ``out_dir`` and return their paths (figure order).
 
@@ -153,11 +165,24 @@ def _fig2_tracking(runs: dict[str, RunData]) -> Figure:
     ax = fig.subplots()
     ref = _reference_run(runs)
     if ref is not None and 'zeta_d' in ref.fields:
-        ax.plot(ref.time_s, ref.fields['zeta_d'], color='black', ls=':', lw=1.8,
-                label='zeta_d (reference)', zorder=3)
+        ax.plot(
+            ref.time_s,
+            ref.fields['zeta_d'],
+            color='black',
+            ls=':',
+            lw=1.8,
+            label='zeta_d (reference)',
+            zorder=3,
+        )
     for method, run in _present(runs):
-        ax.plot(run.time_s, _output(run), color=COLORS[method], ls=STYLES[method], lw=1.2,
-                label=f'y, {METHOD_LABELS[method]}{_incomplete(run)}')
+        ax.plot(
+            run.time_s,
+            _output(run),
+            color=COLORS[method],
+            ls=STYLES[method],
+            lw=1.2,
+            label=f'y, {METHOD_LABELS[method]}{_incomplete(run)}',
+        )
     ax.set_xlabel('t [s]')
     ax.set_ylabel('angle [rad]')
     ax.set_title('Figure 2: tracking performance' + _missing_note(runs))
@@ -209,11 +234,24 @@ def _fig4_zeta2(runs: dict[str, RunData]) -> Figure:
     ax = fig.subplots()
     ref = _reference_run(runs)
     if ref is not None and 'dzeta_d' in ref.fields:
-        ax.plot(ref.time_s, ref.fields['dzeta_d'], color='black', ls=':', lw=1.8,
-                label='dzeta_d/dt (reference)', zorder=3)
+        ax.plot(
+            ref.time_s,
+            ref.fields['dzeta_d'],
+            color='black',
+            ls=':',
+            lw=1.8,
+            label='dzeta_d/dt (reference)',
+            zorder=3,
+        )
     for method, run in _present(runs):
-        ax.plot(run.time_s, _zeta2(run), color=COLORS[method], ls=STYLES[method], lw=1.1,
-                label=f'zeta_2, {METHOD_LABELS[method]}{_incomplete(run)}')
+        ax.plot(
+            run.time_s,
+            _zeta2(run),
+            color=COLORS[method],
+            ls=STYLES[method],
+            lw=1.1,
+            label=f'zeta_2, {METHOD_LABELS[method]}{_incomplete(run)}',
+        )
     ax.set_xlabel('t [s]')
     ax.set_ylabel('zeta_2 [rad/s]')
     ax.set_title('Figure 4: the state variable zeta_2' + _missing_note(runs))
@@ -232,8 +270,13 @@ def _fig5_theta_hat(runs: dict[str, RunData]) -> Figure:
         title += '\n(run not available: proposed (command filter))'
     else:
         for name in run.theta_columns():
-            ax.plot(run.time_s, run.fields[name], color=COLORS[PROPOSED], lw=1.4,
-                    label=f'{name}, {METHOD_LABELS[PROPOSED]}{_incomplete(run)}')
+            ax.plot(
+                run.time_s,
+                run.fields[name],
+                color=COLORS[PROPOSED],
+                lw=1.4,
+                label=f'{name}, {METHOD_LABELS[PROPOSED]}{_incomplete(run)}',
+            )
     ax.set_xlabel('t [s]')
     ax.set_ylabel('theta_hat [-]')
     ax.set_title(title)
@@ -254,8 +297,14 @@ def _fig6_theta_hat_dsc(runs: dict[str, RunData]) -> Figure:
         colors = ('tab:red', 'tab:orange', 'tab:brown', 'tab:pink')
         styles = ('-', '--', '-.', ':')
         for j, name in enumerate(run.theta_columns()):
-            ax.plot(run.time_s, run.fields[name], color=colors[j % 4], ls=styles[j % 4],
-                    lw=1.4, label=f'{name}{_incomplete(run)}')
+            ax.plot(
+                run.time_s,
+                run.fields[name],
+                color=colors[j % 4],
+                ls=styles[j % 4],
+                lw=1.4,
+                label=f'{name}{_incomplete(run)}',
+            )
     ax.set_xlabel('t [s]')
     ax.set_ylabel('theta_hat_i [-]')
     ax.set_title(title)
@@ -275,10 +324,14 @@ def _fig7_v_u(runs: dict[str, RunData], window: tuple[float, float]) -> Figure:
             _notice(ax, f'no {METHOD_LABELS[method]} run given', _t_end(runs))
             ax.set_title(f'{METHOD_LABELS[method]}: run not available', fontsize=10)
         else:
-            ax.plot(run.time_s, run.u, color='tab:orange', lw=1.0,
-                    label='u (hysteresis output, torque)')
-            ax.plot(run.time_s, run.v, color='tab:blue', lw=1.0,
-                    label='v (controller command)')
+            ax.plot(
+                run.time_s,
+                run.u,
+                color='tab:orange',
+                lw=1.0,
+                label='u (hysteresis output, torque)',
+            )
+            ax.plot(run.time_s, run.v, color='tab:blue', lw=1.0, label='v (controller command)')
             ax.set_title(METHOD_LABELS[method] + _incomplete(run), fontsize=10)
             mask = (run.time_s >= lo) & (run.time_s <= hi)
             if np.any(mask):
@@ -310,8 +363,9 @@ def _runs_by_method(runs: Mapping[str, RunData]) -> dict[str, RunData]:
     out: dict[str, RunData] = {}
     for key, run in runs.items():
         if run.method not in METHODS:
-            raise ValueError(f'run {key!r}: unknown method {run.method!r} (known: '
-                             + ', '.join(METHODS) + ')')
+            raise ValueError(
+                f'run {key!r}: unknown method {run.method!r} (known: ' + ', '.join(METHODS) + ')'
+            )
         if run.method in out:
             raise ValueError(f'run {key!r}: a second {run.method!r} run')
         out[run.method] = run
@@ -326,8 +380,7 @@ def _t_end(runs: dict[str, RunData]) -> float:
     return max(ends) if ends and max(ends) > 0.0 else 1.0
 
 
-def _window(runs: dict[str, RunData], window_s: tuple[float, float] | None
-            ) -> tuple[float, float]:
+def _window(runs: dict[str, RunData], window_s: tuple[float, float] | None) -> tuple[float, float]:
     """Return the zoom window of Figure 3: ``window_s`` if it holds samples, else a default."""
     t_end = _t_end(runs)
     if window_s is not None:
@@ -408,8 +461,9 @@ def _headroom(ax: Axes, fraction: float) -> None:
 def _notice(ax: Axes, text: str, t_end: float) -> None:
     """Write a centred notice in an otherwise empty axes spanning [0, t_end] s."""
     ax.set_xlim(0.0, t_end)
-    ax.text(0.5, 0.5, text, transform=ax.transAxes, ha='center', va='center', fontsize=11,
-            color='0.35')
+    ax.text(
+        0.5, 0.5, text, transform=ax.transAxes, ha='center', va='center', fontsize=11, color='0.35'
+    )
 
 
 def _save(fig: Figure, path: Path) -> None:
@@ -421,5 +475,4 @@ def _save(fig: Figure, path: Path) -> None:
     fig.clear()
 
 
-__all__: Sequence[str] = ('FIGURE_FILES', 'figure_caption', 'plot_run_overview',
-                          'write_figures')
+__all__: Sequence[str] = ('FIGURE_FILES', 'figure_caption', 'plot_run_overview', 'write_figures')

@@ -58,15 +58,19 @@ class RunData:
         return [k for k in self.fields if k.startswith('theta_hat')]
 
 
-def compute_metrics(run: RunData, window_s: tuple[float, float], bound: float,
-                    t_end_s: float) -> dict[str, Any]:
+def compute_metrics(
+    run: RunData, window_s: tuple[float, float], bound: float, t_end_s: float
+) -> dict[str, Any]:
     """Return the metrics dictionary (keys as in the module docstring)."""
     t = run.time_s
     e1 = run.e1
     mask = (t >= window_s[0]) & (t <= window_s[1])
     win = e1[mask]
-    theta = np.concatenate([run.fields[c] for c in run.theta_columns()]) if \
-        run.theta_columns() else np.zeros(0)
+    theta = (
+        np.concatenate([run.fields[c] for c in run.theta_columns()])
+        if run.theta_columns()
+        else np.zeros(0)
+    )
     signals = [run.state.ravel(), run.v, run.u, theta, e1]
     finite = all(bool(np.all(np.isfinite(s))) for s in signals)
     peak = max((float(np.max(np.abs(s))) for s in signals if s.size), default=0.0)

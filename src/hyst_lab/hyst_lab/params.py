@@ -21,14 +21,31 @@ EXPERIMENT_SECTION = '/experiment'
 KNOWN_SECTIONS = ('/plant', '/controller', EXPERIMENT_SECTION)
 
 EXPERIMENT_PARAMS: tuple[ParamSpec, ...] = (
-    ParamSpec('t_end_s', 'double', 'run length [s]', minimum=0.0, exclusive_minimum=True,
-              maximum=1e5),
-    ParamSpec('metric_window_start_s', 'double', 'start of the steady-state metric window [s]',
-              minimum=0.0, maximum=1e5),
-    ParamSpec('metric_window_end_s', 'double', 'end of the steady-state metric window [s]',
-              minimum=0.0, maximum=1e5),
-    ParamSpec('signal_bound', 'double', 'a run is bounded if every signal stays below this',
-              minimum=0.0, exclusive_minimum=True, maximum=1e300),
+    ParamSpec(
+        't_end_s', 'double', 'run length [s]', minimum=0.0, exclusive_minimum=True, maximum=1e5
+    ),
+    ParamSpec(
+        'metric_window_start_s',
+        'double',
+        'start of the steady-state metric window [s]',
+        minimum=0.0,
+        maximum=1e5,
+    ),
+    ParamSpec(
+        'metric_window_end_s',
+        'double',
+        'end of the steady-state metric window [s]',
+        minimum=0.0,
+        maximum=1e5,
+    ),
+    ParamSpec(
+        'signal_bound',
+        'double',
+        'a run is bounded if every signal stays below this',
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=1e300,
+    ),
 )
 
 
@@ -50,7 +67,8 @@ class ExperimentConfig:
             raise ConfigError(
                 f'parameters {EXPERIMENT_SECTION}.metric_window_start_s = '
                 f'{cfg.metric_window_start_s!r} and metric_window_end_s = '
-                f'{cfg.metric_window_end_s!r}: need end > start')
+                f'{cfg.metric_window_end_s!r}: need end > start'
+            )
         return cfg
 
     @property
@@ -70,8 +88,9 @@ class RunConfig:
 
     def with_method(self, method: str) -> RunConfig:
         """Return a copy with the controller method replaced (validated)."""
-        return RunConfig(self.plant, self.controller.replace({'method': method}),
-                         self.experiment, self.source)
+        return RunConfig(
+            self.plant, self.controller.replace({'method': method}), self.experiment, self.source
+        )
 
     def notes(self) -> list[str]:
         """Return remarks on a run whose controller's model differs from the plant's.
@@ -82,11 +101,15 @@ class RunConfig:
         out = []
         plant_g = self.plant.build_model().control_gains
         if tuple(self.controller.control_gains_g) != tuple(plant_g):
-            out.append(f'/controller.control_gains_g = {list(self.controller.control_gains_g)} '
-                       f'differs from the plant model gains {list(plant_g)}')
+            out.append(
+                f'/controller.control_gains_g = {list(self.controller.control_gains_g)} '
+                f'differs from the plant model gains {list(plant_g)}'
+            )
         if self.controller.hysteresis_gamma != self.plant.hysteresis_gamma:
-            out.append(f'/controller.hysteresis_gamma = {self.controller.hysteresis_gamma} '
-                       f'differs from /plant.hysteresis_gamma = {self.plant.hysteresis_gamma}')
+            out.append(
+                f'/controller.hysteresis_gamma = {self.controller.hysteresis_gamma} '
+                f'differs from /plant.hysteresis_gamma = {self.plant.hysteresis_gamma}'
+            )
         return out
 
     def to_params(self) -> dict[str, dict[str, Any]]:
@@ -94,22 +117,24 @@ class RunConfig:
         return {
             '/plant': {'ros__parameters': self.plant.to_params()},
             '/controller': {'ros__parameters': self.controller.to_params()},
-            EXPERIMENT_SECTION: {'ros__parameters': {
-                't_end_s': self.experiment.t_end_s,
-                'metric_window_start_s': self.experiment.metric_window_start_s,
-                'metric_window_end_s': self.experiment.metric_window_end_s,
-                'signal_bound': self.experiment.signal_bound,
-            }},
+            EXPERIMENT_SECTION: {
+                'ros__parameters': {
+                    't_end_s': self.experiment.t_end_s,
+                    'metric_window_start_s': self.experiment.metric_window_start_s,
+                    'metric_window_end_s': self.experiment.metric_window_end_s,
+                    'signal_bound': self.experiment.signal_bound,
+                }
+            },
         }
 
 
-def run_config_from_sections(sections: Mapping[str, Mapping[str, Any]], source: str
-                             ) -> RunConfig:
+def run_config_from_sections(sections: Mapping[str, Mapping[str, Any]], source: str) -> RunConfig:
     """Validate the sections (already merged with defaults) and check their agreement."""
     unknown = sorted(set(sections) - set(KNOWN_SECTIONS))
     if unknown:
-        raise ConfigError(f'{source}: unknown section {unknown[0]} (known: '
-                          + ', '.join(KNOWN_SECTIONS) + ')')
+        raise ConfigError(
+            f'{source}: unknown section {unknown[0]} (known: ' + ', '.join(KNOWN_SECTIONS) + ')'
+        )
     plant = PlantConfig.from_params(sections.get('/plant', {}))
     ctrl = ControllerConfig.from_params(sections.get('/controller', {}))
     exp = ExperimentConfig.from_params(sections.get(EXPERIMENT_SECTION, {}))
@@ -117,15 +142,18 @@ def run_config_from_sections(sections: Mapping[str, Mapping[str, Any]], source: 
     if ctrl.order != n_plant:
         raise ConfigError(
             f'{source}: /controller.gains_k has {ctrl.order} elements but the plant model '
-            f'{plant.model!r} has {n_plant} states')
+            f'{plant.model!r} has {n_plant} states'
+        )
     if ctrl.control_period_ns != plant.control_period_ns:
         raise ConfigError(
             f'{source}: /controller.control_period_s = {ctrl.control_period_s!r} does not match '
-            f'/plant.control_period_s = {plant.control_period_s!r}')
+            f'/plant.control_period_s = {plant.control_period_s!r}'
+        )
     if ctrl.joint_name != plant.joint_name:
         raise ConfigError(
             f'{source}: /controller.joint_name = {ctrl.joint_name!r} differs from '
-            f'/plant.joint_name = {plant.joint_name!r}')
+            f'/plant.joint_name = {plant.joint_name!r}'
+        )
     return RunConfig(plant, ctrl, exp, source)
 
 
@@ -145,8 +173,9 @@ def load_run_config(path: Path | None = None) -> RunConfig:
     return run_config_from_sections(sections, str(path or default_param_file()))
 
 
-def _merge_file(sections: dict[str, dict[str, Any]],
-                loaded: Mapping[str, Mapping[str, Any]], source: str) -> None:
+def _merge_file(
+    sections: dict[str, dict[str, Any]], loaded: Mapping[str, Mapping[str, Any]], source: str
+) -> None:
     """
     Update ``sections`` with one parameter file's sections, its ``/**`` section first.
 
@@ -156,16 +185,19 @@ def _merge_file(sections: dict[str, dict[str, Any]],
     """
     wildcard = dict(loaded.get(WILDCARD, {}))
     wildcard.pop('use_sim_time', None)
-    declared = {'/plant': {s.name for s in PLANT_PARAMS},
-                '/controller': {s.name for s in CONTROLLER_PARAMS}}
+    declared = {
+        '/plant': {s.name for s in PLANT_PARAMS},
+        '/controller': {s.name for s in CONTROLLER_PARAMS},
+    }
     unused = sorted(k for k in wildcard if not any(k in names for names in declared.values()))
     if unused:
-        raise ConfigError(f'{source}: {WILDCARD}.{unused[0]} is declared by no node '
-                          f'(plant, controller)')
+        raise ConfigError(
+            f'{source}: {WILDCARD}.{unused[0]} is declared by no node (plant, controller)'
+        )
     for node, names in declared.items():
-        sections.setdefault(node, {}).update(
-            {k: v for k, v in wildcard.items() if k in names})
+        sections.setdefault(node, {}).update({k: v for k, v in wildcard.items() if k in names})
     for key, values in loaded.items():
         if key != WILDCARD:
             sections.setdefault(key, {}).update(
-                {k: v for k, v in values.items() if k != 'use_sim_time'})
+                {k: v for k, v in values.items() if k != 'use_sim_time'}
+            )

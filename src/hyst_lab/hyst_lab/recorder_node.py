@@ -57,9 +57,25 @@ from hyst_node_common.run_record import MODES, RECORD_NAME, RunRecord
 _TYPE_RE = re.compile(r'^[A-Za-z0-9_]+/msg/[A-Za-z0-9_]+$')
 # rosbag2_cpp local_message_definition_source.cpp: field types of a .msg definition.
 _FIELD_TYPE = re.compile(r'(?:^|\n)\s*([a-zA-Z0-9_/]+)(?:\[[^\]]*\])?\s+')
-_PRIMITIVES = frozenset({
-    'bool', 'byte', 'char', 'float32', 'float64', 'int8', 'uint8', 'int16', 'uint16', 'int32',
-    'uint32', 'int64', 'uint64', 'string', 'wstring'})
+_PRIMITIVES = frozenset(
+    {
+        'bool',
+        'byte',
+        'char',
+        'float32',
+        'float64',
+        'int8',
+        'uint8',
+        'int16',
+        'uint16',
+        'int32',
+        'uint32',
+        'int64',
+        'uint64',
+        'string',
+        'wstring',
+    }
+)
 _TYPE_NAME = re.compile(r'^([A-Za-z0-9_]+)/(?:msg/)?([A-Za-z0-9_]+)$')
 _POLL_PERIOD_S = 0.1
 _DRAIN_LIMIT_S = 0.5  # after a stop signal, at most this long taking pending messages
@@ -135,6 +151,7 @@ def build_msgdef(type_name: str, load: Callable[[str], str]) -> str:
     main text depth-first, sorted by name, each after a line of 80 ``=`` and ``MSG: <name as
     written>``, as rosbag2's LocalMessageDefinitionSource does.
     """
+
     def full_name(name: str) -> str:
         match = _TYPE_NAME.match(name)
         if match is None:
@@ -148,8 +165,11 @@ def build_msgdef(type_name: str, load: Callable[[str], str]) -> str:
             raise BagError(f'definition of {type_name} nests too deeply')
         package = full_name(name).split('/')[0]
         text = load(full_name(name))
-        deps = {found if '/' in found else f'{package}/{found}'
-                for found in _FIELD_TYPE.findall(text) if found not in _PRIMITIVES}
+        deps = {
+            found if '/' in found else f'{package}/{found}'
+            for found in _FIELD_TYPE.findall(text)
+            if found not in _PRIMITIVES
+        }
         for dep in sorted(deps):
             if full_name(dep) not in seen:
                 seen.add(full_name(dep))
@@ -167,16 +187,22 @@ def _qos_time(nanoseconds: int) -> QosTime:
 
 def qos_to_rosbag2(qos: QoSProfile) -> Qos:
     """Convert an rclpy QoSProfile (e.g. from get_publishers_info_by_topic) for the bag."""
+
     def member(enum: Any, policy: Any) -> Any:
         name = str(getattr(policy, 'name', '')).upper()
         return enum[name] if name in enum.__members__ else enum.UNKNOWN
 
-    return Qos(member(QosHistory, qos.history), int(qos.depth),
-               member(QosReliability, qos.reliability), member(QosDurability, qos.durability),
-               _qos_time(qos.deadline.nanoseconds), _qos_time(qos.lifespan.nanoseconds),
-               member(QosLiveliness, qos.liveliness),
-               _qos_time(qos.liveliness_lease_duration.nanoseconds),
-               bool(qos.avoid_ros_namespace_conventions))
+    return Qos(
+        member(QosHistory, qos.history),
+        int(qos.depth),
+        member(QosReliability, qos.reliability),
+        member(QosDurability, qos.durability),
+        _qos_time(qos.deadline.nanoseconds),
+        _qos_time(qos.lifespan.nanoseconds),
+        member(QosLiveliness, qos.liveliness),
+        _qos_time(qos.liveliness_lease_duration.nanoseconds),
+        bool(qos.avoid_ros_namespace_conventions),
+    )
 
 
 def _descriptor(description: str, **kwargs: Any) -> ParameterDescriptor:
@@ -211,8 +237,7 @@ class RecorderNode(Node):
         self._stopping = False
         self._subs_changed = True
         self._wake = _rclpy.GuardCondition(self.context.handle)
-        self._thread = threading.Thread(target=self._take_loop, name='recorder-take',
-                                        daemon=True)
+        self._thread = threading.Thread(target=self._take_loop, name='recorder-take', daemon=True)
         self._read_parameters()
         self._clock_handle = self.get_clock().handle
         for state in self._topics.values():
@@ -226,8 +251,11 @@ class RecorderNode(Node):
 
     def _open_bag(self) -> None:
         """Create the bag and subscribe to the topics whose type is given."""
-        self._bag = BagWriter(Path(self._output_dir), custom_data=self._custom_data,
-                              flush_interval_s=self._flush_interval)
+        self._bag = BagWriter(
+            Path(self._output_dir),
+            custom_data=self._custom_data,
+            flush_interval_s=self._flush_interval,
+        )
         try:
             self._bag.add_mcap_metadata(RECORD_NAME, self._custom_data)
             for state in self._topics.values():
@@ -269,13 +297,20 @@ class RecorderNode(Node):
             'best_effort_topics', string_array, 'topics subscribed best effort, not reliable'
         )
         custom = self._declare(
-            'custom_data', string_array,
-            "'key=value' entries of rosbag2 custom_data and of the MCAP record 'hyst_run'")
-        run_file = str(self._declare(
-            'run_params_file', '',
-            "the run's ROS 2 parameter file: its run record goes into the bag's custom_data"))
-        run_mode = str(self._declare('run_mode', 'lockstep', 'mode of the run: '
-                                     + ' or '.join(MODES)))
+            'custom_data',
+            string_array,
+            "'key=value' entries of rosbag2 custom_data and of the MCAP record 'hyst_run'",
+        )
+        run_file = str(
+            self._declare(
+                'run_params_file',
+                '',
+                "the run's ROS 2 parameter file: its run record goes into the bag's custom_data",
+            )
+        )
+        run_mode = str(
+            self._declare('run_mode', 'lockstep', 'mode of the run: ' + ' or '.join(MODES))
+        )
         self._custom_data = self._parse_custom_data(list(custom or []))
         if run_file:
             record = RunRecord.from_param_file(Path(run_file), run_mode, __version__)
@@ -359,8 +394,9 @@ class RecorderNode(Node):
         msg_class = message_class(state.type_name)
         check_is_valid_msg_type(msg_class)  # also loads the type support
         with self.handle:
-            handle = _rclpy.Subscription(self.handle, msg_class, state.name,
-                                         qos.get_c_qos_profile())
+            handle = _rclpy.Subscription(
+                self.handle, msg_class, state.name, qos.get_c_qos_profile()
+            )
         state.msg_class = msg_class
         with self._lock:
             state.subscription = handle
@@ -402,8 +438,7 @@ class RecorderNode(Node):
             with self._lock:
                 if self._subs_changed or wait_set is None:
                     states = [s for s in self._topics.values() if s.subscription is not None]
-                    wait_set = _rclpy.WaitSet(len(states), 1, 0, 0, 0, 0,
-                                              self.context.handle)
+                    wait_set = _rclpy.WaitSet(len(states), 1, 0, 0, 0, 0, self.context.handle)
                     self._subs_changed = False
             wait_set.clear_entities()
             for state in states:
@@ -443,8 +478,9 @@ class RecorderNode(Node):
         idle_since = time.monotonic()
         while time.monotonic() < deadline and time.monotonic() - idle_since < idle_s:
             with self._lock:
-                taken = sum(self._drain(s) for s in self._topics.values()
-                            if s.subscription is not None)
+                taken = sum(
+                    self._drain(s) for s in self._topics.values() if s.subscription is not None
+                )
             if taken:
                 idle_since = time.monotonic()
             else:
@@ -608,8 +644,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     Both signals stop the spin loop (rclpy's own handlers are not installed, see
     ``hyst_node_common.ros_runtime``); pending messages are written, then the bag is closed.
     """
-    return run_node(RecorderNode, argv, on_stop=drain_and_close,
-                    config_errors=(ConfigError, ValueError, BagError))
+    return run_node(
+        RecorderNode,
+        argv,
+        on_stop=drain_and_close,
+        config_errors=(ConfigError, ValueError, BagError),
+    )
 
 
 if __name__ == '__main__':

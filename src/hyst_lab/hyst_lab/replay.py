@@ -43,13 +43,20 @@ class RegressionResult:
 
     def as_dict(self) -> dict[str, Any]:
         """Return a JSON-ready summary."""
-        return {'bag': self.bag, 'steps': self.steps, 'identical': self.identical,
-                'max_abs_diff': self.max_abs_diff, 'first_diff_step': self.first_diff_step,
-                'first_diff_time_s': self.first_diff_time_s, 'changes': self.changes}
+        return {
+            'bag': self.bag,
+            'steps': self.steps,
+            'identical': self.identical,
+            'max_abs_diff': self.max_abs_diff,
+            'first_diff_step': self.first_diff_step,
+            'first_diff_time_s': self.first_diff_time_s,
+            'changes': self.changes,
+        }
 
 
-def regression_replay(path: Path, changes: Mapping[str, object] | None = None,
-                      reference: bool = False) -> RegressionResult:
+def regression_replay(
+    path: Path, changes: Mapping[str, object] | None = None, reference: bool = False
+) -> RegressionResult:
     """
     Replay the bag's joint states through a fresh controller and compare the commands.
 
@@ -59,8 +66,10 @@ def regression_replay(path: Path, changes: Mapping[str, object] | None = None,
     """
     br = read_bag_run(path)
     if br.config is None:
-        raise ConfigError(f'{path}: the bag carries no run record (custom data or MCAP '
-                          "metadata 'hyst_run'); regression replay needs its parameters")
+        raise ConfigError(
+            f'{path}: the bag carries no run record (custom data or MCAP '
+            "metadata 'hyst_run'); regression replay needs its parameters"
+        )
     cfg = br.config.controller
     if changes:
         cfg = cfg.replace(dict(changes))
@@ -74,5 +83,10 @@ def regression_replay(path: Path, changes: Mapping[str, object] | None = None,
     bad = np.nonzero(replayed != run.v)[0]
     first = int(bad[0]) if bad.size else None
     return RegressionResult(
-        str(path), int(run.time_s.size), float(diff.max()) if diff.size else 0.0, first,
-        float(run.time_s[first]) if first is not None else None, dict(changes or {}))
+        str(path),
+        int(run.time_s.size),
+        float(diff.max()) if diff.size else 0.0,
+        first,
+        float(run.time_s[first]) if first is not None else None,
+        dict(changes or {}),
+    )

@@ -88,20 +88,27 @@ def comparison_sentence(metrics: Sequence[Mapping[str, Any]]) -> str:
         return 'No run has an rms e_1 value, so the methods cannot be compared.'
     if len(ranked) == 1:
         rms, m = ranked[0]
-        return (f'Only {method_label(str(m.get("method")))} has an rms e_1 value '
-                f'({rms:.6g} rad), so there is no comparison.')
+        return (
+            f'Only {method_label(str(m.get("method")))} has an rms e_1 value '
+            f'({rms:.6g} rad), so there is no comparison.'
+        )
     best_rms, best = ranked[0]
     if best_rms == ranked[1][0]:
-        return (f'{method_label(str(best.get("method")))} and '
-                f'{method_label(str(ranked[1][1].get("method")))} have the same rms e_1 in the '
-                f'window ({best_rms:.6g} rad).')
-    others = ', '.join(f'{rms:.6g} rad for {method_label(str(m.get("method")))}'
-                       for rms, m in ranked[1:])
+        return (
+            f'{method_label(str(best.get("method")))} and '
+            f'{method_label(str(ranked[1][1].get("method")))} have the same rms e_1 in the '
+            f'window ({best_rms:.6g} rad).'
+        )
+    others = ', '.join(
+        f'{rms:.6g} rad for {method_label(str(m.get("method")))}' for rms, m in ranked[1:]
+    )
     runner_up = ranked[1][0]
     lower = 100.0 * (runner_up - best_rms) / runner_up if runner_up > 0.0 else math.nan
     which = 'lower' if len(ranked) == 2 else 'lowest'
-    text = (f'**{method_label(str(best.get("method")))}** has the {which} rms e_1 in the metric '
-            f'window: {best_rms:.6g} rad against {others} ({lower:.1f} % lower).')
+    text = (
+        f'**{method_label(str(best.get("method")))}** has the {which} rms e_1 in the metric '
+        f'window: {best_rms:.6g} rad against {others} ({lower:.1f} % lower).'
+    )
     if best.get('bounded') is False:
         text += ' Note that this run is not bounded.'
     methods = {str(m.get('method')) for _, m in ranked}
@@ -109,12 +116,20 @@ def comparison_sentence(metrics: Sequence[Mapping[str, Any]]) -> str:
         agrees = best.get('method') == PROPOSED
         text += (' This agrees with' if agrees else ' This does not reproduce') + (
             " the paper's claim that the proposed method tracks slightly better than the "
-            'existing method [20].')
+            'existing method [20].'
+        )
     return text
 
 
-def write_report(metrics: Sequence[Mapping[str, Any]], figures: Sequence[Path], out_dir: Path,
-                 *, title: str, source: str, command: str) -> Path:
+def write_report(
+    metrics: Sequence[Mapping[str, Any]],
+    figures: Sequence[Path],
+    out_dir: Path,
+    *,
+    title: str,
+    source: str,
+    command: str,
+) -> Path:
     """
     Write ``out_dir/report.md`` and return its path.
 
@@ -129,13 +144,29 @@ def write_report(metrics: Sequence[Mapping[str, Any]], figures: Sequence[Path], 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     fence = '~~~~' if '```' in command else '```'
-    lines = [f'# {title}', '', '## What was run', '',
-             f'- source config: `{source}`',
-             f'- methods: {", ".join(method_label(str(m.get("method"))) for m in metrics)}']
+    lines = [
+        f'# {title}',
+        '',
+        '## What was run',
+        '',
+        f'- source config: `{source}`',
+        f'- methods: {", ".join(method_label(str(m.get("method"))) for m in metrics)}',
+    ]
     lines += _run_lines(metrics)
-    lines += ['- command line:', '', f'  {fence}sh', f'  {command}', f'  {fence}', '',
-              '## Metrics', '', metrics_table_markdown(metrics), '', comparison_sentence(metrics),
-              '']
+    lines += [
+        '- command line:',
+        '',
+        f'  {fence}sh',
+        f'  {command}',
+        f'  {fence}',
+        '',
+        '## Metrics',
+        '',
+        metrics_table_markdown(metrics),
+        '',
+        comparison_sentence(metrics),
+        '',
+    ]
     notes = [(m.get('method'), m.get('note')) for m in metrics if m.get('note')]
     for method, note in notes:
         lines += [f'- {method_label(str(method))}: {note}']
@@ -148,8 +179,7 @@ def write_report(metrics: Sequence[Mapping[str, Any]], figures: Sequence[Path], 
         name = f'Figure {number}' if number is not None else Path(fig).name
         link = _relative_link(Path(fig), out_dir)
         missing = '' if Path(fig).is_file() else ' (file missing)'
-        lines += [f'### {name}', '', f'![{name}]({link})', '',
-                  f'*{name}. {caption}*{missing}', '']
+        lines += [f'### {name}', '', f'![{name}]({link})', '', f'*{name}. {caption}*{missing}', '']
     path = out_dir / REPORT_NAME
     path.write_text('\n'.join(lines).rstrip('\n') + '\n', encoding='utf-8')
     return path
@@ -176,8 +206,11 @@ def _column_labels(metrics: Sequence[Mapping[str, Any]]) -> list[str]:
 
 def _common_window(metrics: Sequence[Mapping[str, Any]]) -> tuple[float, float] | None:
     """Return the metric window if every run has the same one, else None."""
-    windows = {tuple(float(x) for x in m['window_s']) for m in metrics
-               if m.get('window_s') is not None and len(m['window_s']) == 2}
+    windows = {
+        tuple(float(x) for x in m['window_s'])
+        for m in metrics
+        if m.get('window_s') is not None and len(m['window_s']) == 2
+    }
     if len(windows) != 1 or any(m.get('window_s') is None for m in metrics):
         return None
     lo, hi = windows.pop()
@@ -200,9 +233,11 @@ def _ranked(metrics: Sequence[Mapping[str, Any]]) -> list[tuple[float, Mapping[s
 def _run_lines(metrics: Sequence[Mapping[str, Any]]) -> list[str]:
     """Return bullet lines with run length, metric window and samples (per run if they differ)."""
     lines = []
-    for key, label, fmt in (('t_end_s', 'run length', '{:g} s'),
-                            ('window_s', 'metric window', '[{0:g}, {1:g}] s'),
-                            ('samples', 'samples', '{}')):
+    for key, label, fmt in (
+        ('t_end_s', 'run length', '{:g} s'),
+        ('window_s', 'metric window', '[{0:g}, {1:g}] s'),
+        ('samples', 'samples', '{}'),
+    ):
         values = []
         for m in metrics:
             value = m.get(key)
@@ -217,8 +252,12 @@ def _run_lines(metrics: Sequence[Mapping[str, Any]]) -> list[str]:
         if len(set(values)) == 1:
             lines.append(f'- {label}: {values[0]}')
         else:
-            lines.append(f'- {label}: ' + ', '.join(
-                f'{v} ({method_label(str(m.get("method")))})' for v, m in zip(values, metrics)))
+            lines.append(
+                f'- {label}: '
+                + ', '.join(
+                    f'{v} ({method_label(str(m.get("method")))})' for v, m in zip(values, metrics)
+                )
+            )
     return lines
 
 

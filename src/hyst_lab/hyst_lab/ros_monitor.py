@@ -45,8 +45,7 @@ class RunMonitor:
         self.domain_id = domain_id
         self.context = Context()
         rclpy.init(context=self.context, domain_id=domain_id)
-        self.node = Node(MONITOR_NODE_NAME, context=self.context,
-                         start_parameter_services=False)
+        self.node = Node(MONITOR_NODE_NAME, context=self.context, start_parameter_services=False)
         self.sim_time_s = 0.0
         self._first_ns: int | None = None
         self._relative = False
@@ -60,8 +59,9 @@ class RunMonitor:
         while not self._stop.is_set() and self.context.ok():
             self._executor.spin_once(timeout_sec=0.05)
 
-    def other_nodes(self, wait_s: float = DISCOVERY_S,
-                    stop_at: Iterable[str] | None = ()) -> list[str]:
+    def other_nodes(
+        self, wait_s: float = DISCOVERY_S, stop_at: Iterable[str] | None = ()
+    ) -> list[str]:
         """
         Return the other nodes discovered within ``wait_s`` as '/namespace/name'.
 
@@ -70,8 +70,11 @@ class RunMonitor:
         wanted = None if stop_at is None else set(stop_at)
         deadline = time.monotonic() + wait_s
         while True:
-            found = [(ns, name) for name, ns in self.node.get_node_names_and_namespaces()
-                     if name != MONITOR_NODE_NAME]
+            found = [
+                (ns, name)
+                for name, ns in self.node.get_node_names_and_namespaces()
+                if name != MONITOR_NODE_NAME
+            ]
             early = bool(found) if wanted is None else any(name in wanted for _, name in found)
             if early or time.monotonic() >= deadline:
                 return sorted(f'{ns.rstrip("/")}/{name}' for ns, name in found)
@@ -79,8 +82,9 @@ class RunMonitor:
 
     def follow(self, realtime: bool) -> None:
         """Follow the run's time: /clock (lockstep) or the joint-state stamps (real time)."""
-        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                         reliability=ReliabilityPolicy.RELIABLE)
+        qos = QoSProfile(
+            history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE
+        )
         self._relative = realtime
         msg_type, topic = (JointState, STATE_TOPIC) if realtime else (Clock, CLOCK_TOPIC)
         self.node.create_subscription(msg_type, topic, self._on_stamp, qos, raw=True)

@@ -50,10 +50,18 @@ def message_type(type_name: str) -> Any:
     return getattr(importlib.import_module(f'{pkg}.msg'), name)
 
 
-def replay_bag(path: Path, *, rate: float = 1.0, fast: bool = False, clock: bool = False,
-               topics: Iterable[str] | None = None, context: Context | None = None,
-               wait_for_subscribers: int = 0, qos_depth: int = 1000,
-               discovery_timeout_s: float = 10.0) -> ReplayStats:
+def replay_bag(
+    path: Path,
+    *,
+    rate: float = 1.0,
+    fast: bool = False,
+    clock: bool = False,
+    topics: Iterable[str] | None = None,
+    context: Context | None = None,
+    wait_for_subscribers: int = 0,
+    qos_depth: int = 1000,
+    discovery_timeout_s: float = 10.0,
+) -> ReplayStats:
     """
     Publish the bag at ``path``; return counts per topic.
 
@@ -86,12 +94,14 @@ def replay_bag(path: Path, *, rate: float = 1.0, fast: bool = False, clock: bool
     try:
         deadline = time.monotonic() + discovery_timeout_s
         everyone = list(pubs.values()) + ([clock_pub] if clock_pub is not None else [])
-        while short := [p.topic_name for p in everyone
-                        if p.get_subscription_count() < wait_for_subscribers]:
+        while short := [
+            p.topic_name for p in everyone if p.get_subscription_count() < wait_for_subscribers
+        ]:
             if time.monotonic() > deadline:
                 raise ReplayError(
                     f'after {discovery_timeout_s} s, fewer than {wait_for_subscribers} '
-                    f'subscriber(s) on {", ".join(sorted(short))}; nothing was published')
+                    f'subscriber(s) on {", ".join(sorted(short))}; nothing was published'
+                )
             time.sleep(0.01)
         start_wall = time.monotonic()
         first_ns: int | None = None

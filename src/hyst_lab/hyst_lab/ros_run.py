@@ -91,8 +91,7 @@ def ros_environment(base: Mapping[str, str] | None = None) -> dict[str, str]:
 LOCKSTEP_QOS_DEPTH = 10000
 
 
-def run_params(cfg: RunConfig, bag_dir: Path, params_file: Path, realtime: bool
-               ) -> dict[str, Any]:
+def run_params(cfg: RunConfig, bag_dir: Path, params_file: Path, realtime: bool) -> dict[str, Any]:
     """Return the parameter file of one run: plant, controller, recorder, experiment."""
     params = cfg.to_params()
     n_steps = steps_for(cfg.experiment.t_end_s, cfg.plant.control_period_ns)
@@ -100,12 +99,14 @@ def run_params(cfg: RunConfig, bag_dir: Path, params_file: Path, realtime: bool
     # Subscribers the plant waits for: /joint_states: controller and recorder (and hyst's
     # monitor in real time); /clock in lockstep: the recorder's time source, its recording
     # subscription and hyst's monitor (the controller takes sim time from the state stamps).
-    plant.update(mode='realtime' if realtime else 'lockstep', stop_after_steps=n_steps,
-                 wait_for_subscribers=3 if realtime else 2,
-                 wait_for_clock_subscribers=0 if realtime else 3)
+    plant.update(
+        mode='realtime' if realtime else 'lockstep',
+        stop_after_steps=n_steps,
+        wait_for_subscribers=3 if realtime else 2,
+        wait_for_clock_subscribers=0 if realtime else 3,
+    )
     ctrl = params['/controller']['ros__parameters']
-    ctrl.update(wait_for_subscribers=2, wait_for_state_subscribers=1,
-                use_sim_time=not realtime)
+    ctrl.update(wait_for_subscribers=2, wait_for_state_subscribers=1, use_sim_time=not realtime)
     depth = max(1000, cfg.plant.qos_depth)
     if not realtime:
         # Lockstep runs as fast as the loop allows; the recorder, a third process on two
@@ -114,25 +115,32 @@ def run_params(cfg: RunConfig, bag_dir: Path, params_file: Path, realtime: bool
         # on every recorded publisher keeps the bag complete (soak: complete, RSS flat).
         depth = max(LOCKSTEP_QOS_DEPTH, depth)
         plant['qos_depth'] = ctrl['qos_depth'] = depth
-    params['/recorder'] = {'ros__parameters': {
-        'output_dir': str(bag_dir),
-        'topics': list(RECORDED_TOPICS),
-        'run_params_file': str(params_file),  # the recorder takes its run record from here
-        'run_mode': 'realtime' if realtime else 'lockstep',
-        'qos_depth': depth,
-        'use_sim_time': not realtime,
-    }}
+    params['/recorder'] = {
+        'ros__parameters': {
+            'output_dir': str(bag_dir),
+            'topics': list(RECORDED_TOPICS),
+            'run_params_file': str(params_file),  # the recorder takes its run record from here
+            'run_mode': 'realtime' if realtime else 'lockstep',
+            'qos_depth': depth,
+            'use_sim_time': not realtime,
+        }
+    }
     return params
 
 
-def _start(module: str, params_file: Path, log: IO[bytes], env: Mapping[str, str]
-           ) -> subprocess.Popen[bytes]:
+def _start(
+    module: str, params_file: Path, log: IO[bytes], env: Mapping[str, str]
+) -> subprocess.Popen[bytes]:
     # A session of its own: a Ctrl-C at the terminal reaches only hyst, which then stops the
     # nodes in order (recorder last, so the controller's final safe command is recorded).
     return subprocess.Popen(
         [sys.executable, '-m', module, '--ros-args', '--params-file', str(params_file)],
-        stdout=log, stderr=subprocess.STDOUT, env=dict(env), stdin=subprocess.DEVNULL,
-        start_new_session=True)
+        stdout=log,
+        stderr=subprocess.STDOUT,
+        env=dict(env),
+        stdin=subprocess.DEVNULL,
+        start_new_session=True,
+    )
 
 
 def _tail(path: Path, lines: int = 15) -> str:
@@ -158,8 +166,9 @@ def _interrupt(proc: subprocess.Popen[bytes]) -> bool:
 def _stop(proc: subprocess.Popen[bytes], name: str, log: Path) -> int:
     """Stop a node that should still run; return its exit code or raise RunError."""
     if proc.poll() is None and not _interrupt(proc):
-        raise RunError(f'{name} did not stop within {STOP_TIMEOUT_S} s after SIGINT; '
-                       f'log {log}:\n{_tail(log)}')
+        raise RunError(
+            f'{name} did not stop within {STOP_TIMEOUT_S} s after SIGINT; log {log}:\n{_tail(log)}'
+        )
     return int(proc.returncode)
 
 
@@ -177,8 +186,11 @@ def open_monitor(domain_id: int | None = None) -> RunMonitor:
     from hyst_lab.ros_monitor import DISCOVERY_S, RUN_NODE_NAMES, RunMonitor
 
     env = ros_environment()
-    for key in ('FASTRTPS_DEFAULT_PROFILES_FILE', 'ROS_AUTOMATIC_DISCOVERY_RANGE',
-                'RMW_IMPLEMENTATION'):  # hyst's own node stays on loopback too
+    for key in (
+        'FASTRTPS_DEFAULT_PROFILES_FILE',
+        'ROS_AUTOMATIC_DISCOVERY_RANGE',
+        'RMW_IMPLEMENTATION',
+    ):  # hyst's own node stays on loopback too
         os.environ[key] = env[key]
     given = os.environ.get('ROS_DOMAIN_ID', '').strip() if domain_id is None else str(domain_id)
     first = os.getpid() % (len(DOMAIN_IDS) - 1) + 1
@@ -195,7 +207,8 @@ def open_monitor(domain_id: int | None = None) -> RunMonitor:
             monitor.close()
             raise DomainBusyError(
                 f'ROS domain {given} already has {", ".join(busy)} of another run; stop it or '
-                'choose another domain (--domain N, or unset ROS_DOMAIN_ID to pick a free one)')
+                'choose another domain (--domain N, or unset ROS_DOMAIN_ID to pick a free one)'
+            )
         return monitor
     tried: list[int] = []
     for domain in [d for d in DOMAIN_IDS if d >= first] + [d for d in DOMAIN_IDS if d < first]:
@@ -209,9 +222,15 @@ def open_monitor(domain_id: int | None = None) -> RunMonitor:
     raise DomainBusyError(f'no free ROS domain: every one of {tried} has nodes; pass --domain')
 
 
-def run_experiment(cfg: RunConfig, out_dir: Path, *, realtime: bool = False,
-                   progress: Callable[[str, float, float], None] | None = None,
-                   timeout_s: float | None = None, domain_id: int | None = None) -> RunOutcome:
+def run_experiment(
+    cfg: RunConfig,
+    out_dir: Path,
+    *,
+    realtime: bool = False,
+    progress: Callable[[str, float, float], None] | None = None,
+    timeout_s: float | None = None,
+    domain_id: int | None = None,
+) -> RunOutcome:
     """
     Run ``cfg`` (its method, its t_end) as separate ROS processes and record a bag.
 
@@ -227,12 +246,14 @@ def run_experiment(cfg: RunConfig, out_dir: Path, *, realtime: bool = False,
     log_dir = out_dir / 'logs'
     log_dir.mkdir(parents=True, exist_ok=True)
     params_file = out_dir / f'{method}_params.yaml'
-    params_file.write_text(yaml.safe_dump(run_params(cfg, bag_dir, params_file, realtime),
-                                          sort_keys=False))
+    params_file.write_text(
+        yaml.safe_dump(run_params(cfg, bag_dir, params_file, realtime), sort_keys=False)
+    )
     t_end = cfg.experiment.t_end_s
     n_steps = steps_for(t_end, cfg.plant.control_period_ns)
-    limit = timeout_s if timeout_s is not None else (
-        t_end + 60.0 if realtime else 60.0 + 10.0 * t_end)
+    limit = (
+        timeout_s if timeout_s is not None else (t_end + 60.0 if realtime else 60.0 + 10.0 * t_end)
+    )
     monitor = open_monitor(domain_id)
     env = ros_environment()
     env['ROS_DOMAIN_ID'] = str(monitor.domain_id)
@@ -240,9 +261,11 @@ def run_experiment(cfg: RunConfig, out_dir: Path, *, realtime: bool = False,
     started = time.monotonic()
     try:
         monitor.follow(realtime)
-        for name, module in (('recorder', 'hyst_lab.recorder_node'),
-                             ('controller', 'adaptive_ctrl.controller_node'),
-                             ('plant', 'hyst_sim.plant_node')):
+        for name, module in (
+            ('recorder', 'hyst_lab.recorder_node'),
+            ('controller', 'adaptive_ctrl.controller_node'),
+            ('plant', 'hyst_sim.plant_node'),
+        ):
             log_path = log_dir / f'{method}_{name}.log'
             with open(log_path, 'wb') as log:
                 procs[name] = (_start(module, params_file, log, env), log_path)
@@ -250,24 +273,30 @@ def run_experiment(cfg: RunConfig, out_dir: Path, *, realtime: bool = False,
         while plant.poll() is None:
             for name, (proc, log_path) in procs.items():
                 if name != 'plant' and proc.poll() is not None:
-                    raise RunError(f'{name} exited early with code {proc.returncode}; log '
-                                   f'{log_path}:\n{_tail(log_path)}')
+                    raise RunError(
+                        f'{name} exited early with code {proc.returncode}; log '
+                        f'{log_path}:\n{_tail(log_path)}'
+                    )
             elapsed = time.monotonic() - started
             if elapsed > limit:
-                raise RunError(f'run of {method} did not finish within {limit:.0f} s; plant '
-                               f'log {plant_log}:\n{_tail(plant_log)}')
+                raise RunError(
+                    f'run of {method} did not finish within {limit:.0f} s; plant '
+                    f'log {plant_log}:\n{_tail(plant_log)}'
+                )
             if progress is not None:
                 progress(method, min(monitor.sim_time_s, t_end), t_end)
             time.sleep(POLL_S)
         if plant.returncode != 0:
-            raise RunError(f'plant exited with code {plant.returncode}; log {plant_log}:\n'
-                           f'{_tail(plant_log)}')
+            raise RunError(
+                f'plant exited with code {plant.returncode}; log {plant_log}:\n{_tail(plant_log)}'
+            )
         for name in ('controller', 'recorder'):
             proc, log_path = procs[name]
             code = _stop(proc, name, log_path)
             if code != 0:
-                raise RunError(f'{name} exited with code {code}; log {log_path}:\n'
-                               f'{_tail(log_path)}')
+                raise RunError(
+                    f'{name} exited with code {code}; log {log_path}:\n{_tail(log_path)}'
+                )
     finally:
         # On an error or Ctrl-C: stop what still runs with SIGINT (the recorder last, so that
         # it closes its bag with everything the others sent), SIGKILL only if that fails.
@@ -277,6 +306,13 @@ def run_experiment(cfg: RunConfig, out_dir: Path, *, realtime: bool = False,
         monitor.close()
     if progress is not None:
         progress(method, min(monitor.sim_time_s, t_end), t_end)
-    return RunOutcome(method, bag_dir, log_dir, params_file, time.monotonic() - started,
-                      n_steps, monitor.domain_id, monitor.sim_time_s)
-
+    return RunOutcome(
+        method,
+        bag_dir,
+        log_dir,
+        params_file,
+        time.monotonic() - started,
+        n_steps,
+        monitor.domain_id,
+        monitor.sim_time_s,
+    )

@@ -27,8 +27,11 @@ def steps_for(t_end_s: float, dt_ns: int) -> int:
     return int(round(t_end_s * 1e9 / dt_ns))
 
 
-def simulate(cfg: RunConfig, t_end_s: float | None = None,
-             progress: Callable[[int, int], None] | None = None) -> RunData:
+def simulate(
+    cfg: RunConfig,
+    t_end_s: float | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> RunData:
     """
     Run the closed loop of ``cfg`` for ``t_end_s`` (default: the experiment's) and return it.
 
@@ -70,5 +73,14 @@ def simulate(cfg: RunConfig, t_end_s: float | None = None,
     else:
         k = n_steps
     fields = {name: values[:k, j].copy() for j, name in enumerate(names)}
-    return RunData(cfg.controller.method, dt_s, time_s[:k], state[:k], v_arr[:k], u_arr[:k],
-                   fields, completed, note)
+    return RunData(
+        cfg.controller.method,
+        dt_s,
+        time_s[:k],
+        state[:k],
+        v_arr[:k],
+        u_arr[:k],
+        fields,
+        completed,
+        note,
+    )

@@ -53,12 +53,19 @@ if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
 SECTIONS: dict[str, tuple[ParamSpec, ...]] = {
-    '/plant': PLANT_PARAMS, '/controller': CONTROLLER_PARAMS}
+    '/plant': PLANT_PARAMS,
+    '/controller': CONTROLLER_PARAMS,
+}
 # Names in both schemas that mean the same physical quantity: unqualified, the plant's.
 PREFERRED_SECTION = {'hysteresis_gamma': '/plant'}
 # The plant parameters varied by default in a robustness study (--samples).
-DEFAULT_SAMPLE_PARAMS = ('hysteresis_m', 'hysteresis_gamma', 'hysteresis_c', 'inertia_kg_m2',
-                         'disturbance_amplitude')
+DEFAULT_SAMPLE_PARAMS = (
+    'hysteresis_m',
+    'hysteresis_gamma',
+    'hysteresis_c',
+    'inertia_kg_m2',
+    'disturbance_amplitude',
+)
 METHOD_ALIASES = {'cf': 'command_filter'}
 # How long to wait for a Dask scheduler to answer, and for it to have a worker.
 DASK_CONNECT_TIMEOUT_S = 20.0
@@ -114,27 +121,35 @@ class ParamRef:
         """Return ``value`` validated against the schema, or raise ConfigError naming it."""
         if self.element is None:
             return self.spec.check(value, self.section)
-        element_spec = dataclasses.replace(self.spec, name=self.label, kind='double',
-                                           min_length=0)
+        element_spec = dataclasses.replace(self.spec, name=self.label, kind='double', min_length=0)
         return element_spec.check(value, self.section)
 
     def overlaps(self, other: ParamRef) -> bool:
         """Return True if both refer to the same value (an array and one of its elements)."""
         return (self.section, self.name) == (other.section, other.name) and (
-            self.element is None or other.element is None or self.element == other.element)
+            self.element is None or other.element is None or self.element == other.element
+        )
 
 
 def _lookup(name: str, section: str | None) -> list[ParamRef]:
-    found = [ParamRef(sec, spec) for sec, specs in SECTIONS.items() for spec in specs
-             if spec.name == name and (section is None or sec == section)]
+    found = [
+        ParamRef(sec, spec)
+        for sec, specs in SECTIONS.items()
+        for spec in specs
+        if spec.name == name and (section is None or sec == section)
+    ]
     if found:
         return found
     match = re.fullmatch(r'(.+)_([0-9]+)', name)
     if match and int(match.group(2)) >= 1:
-        return [ParamRef(sec, spec, int(match.group(2)) - 1)
-                for sec, specs in SECTIONS.items() for spec in specs
-                if spec.name == match.group(1) and spec.kind == 'double_array'
-                and (section is None or sec == section)]
+        return [
+            ParamRef(sec, spec, int(match.group(2)) - 1)
+            for sec, specs in SECTIONS.items()
+            for spec in specs
+            if spec.name == match.group(1)
+            and spec.kind == 'double_array'
+            and (section is None or sec == section)
+        ]
     return []
 
 
@@ -151,7 +166,7 @@ def resolve_param(text: str, *, strict: bool = True) -> ParamRef | None:
     for sec in SECTIONS:
         for prefix in (sec + '.', sec[1:] + '.'):
             if name.startswith(prefix):
-                section, name = sec, name[len(prefix):]
+                section, name = sec, name[len(prefix) :]
     found = _lookup(name, section)
     if len(found) > 1:
         preferred = PREFERRED_SECTION.get(found[0].name)
@@ -159,17 +174,22 @@ def resolve_param(text: str, *, strict: bool = True) -> ParamRef | None:
         if not found:
             if not strict:
                 return None
-            raise ConfigError(f'parameter {text!r} is in both /plant and /controller: write '
-                              f'/plant.{name} or /controller.{name}')
+            raise ConfigError(
+                f'parameter {text!r} is in both /plant and /controller: write '
+                f'/plant.{name} or /controller.{name}'
+            )
     if not found:
         if not strict:
             return None
         import difflib
+
         known = sorted({s.name for specs in SECTIONS.values() for s in specs})
         close = difflib.get_close_matches(name, known, n=3)
         hint = f'; did you mean {" or ".join(close)}?' if close else ''
-        raise ConfigError(f'unknown parameter {text!r}: not a /plant or /controller parameter '
-                          f'(`hyst params` lists them){hint}')
+        raise ConfigError(
+            f'unknown parameter {text!r}: not a /plant or /controller parameter '
+            f'(`hyst params` lists them){hint}'
+        )
     ref = found[0]
     if ref.kind not in SWEEPABLE_KINDS or (ref.kind == 'string' and ref.spec.choices is None):
         if not strict:
@@ -208,6 +228,7 @@ def split_top_level(text: str, sep: str) -> list[str]:
 
 def _yaml_value(text: str, where: str) -> object:
     import yaml
+
     try:
         value = yaml.safe_load(text)
     except yaml.YAMLError:
@@ -231,8 +252,9 @@ def floatish(value: object) -> object:
 
 def _numbers(value: object, where: str) -> tuple[float, ...] | float:
     if isinstance(value, list):
-        if not value or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
-                                for v in value):
+        if not value or not all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) for v in value
+        ):
             raise ConfigError(f'{where}: {value!r} is not a number or a list of numbers')
         return tuple(float(v) for v in value)
     if isinstance(value, bool) or not isinstance(value, (int, float)):
@@ -240,40 +262,46 @@ def _numbers(value: object, where: str) -> tuple[float, ...] | float:
     return float(value)
 
 
-def _linspace(param: ParamRef, lo_text: str, hi_text: str, n_text: str, where: str
-              ) -> list[object]:
+def _linspace(
+    param: ParamRef, lo_text: str, hi_text: str, n_text: str, where: str
+) -> list[object]:
     kind = param.kind
     if kind not in ('double', 'int', 'double_array'):
-        raise ConfigError(f'{where}: {param.qualified} is a {kind} parameter; a range '
-                          'LO:HI:N needs a number (use A|B|C for a list)')
+        raise ConfigError(
+            f'{where}: {param.qualified} is a {kind} parameter; a range '
+            'LO:HI:N needs a number (use A|B|C for a list)'
+        )
     lo = _numbers(_yaml_value(lo_text, where), where)
     hi = _numbers(_yaml_value(hi_text, where), where)
     try:
         n = int(n_text.strip())
     except ValueError:
-        raise ConfigError(f'{where}: the number of values N = {n_text.strip()!r} is not an '
-                          'integer') from None
+        raise ConfigError(
+            f'{where}: the number of values N = {n_text.strip()!r} is not an integer'
+        ) from None
     if n < 1:
         raise ConfigError(f'{where}: the number of values N = {n} must be at least 1')
     if isinstance(lo, tuple) != isinstance(hi, tuple):
         raise ConfigError(f'{where}: LO and HI must both be numbers or both be lists')
     if isinstance(lo, tuple) and isinstance(hi, tuple):
         if kind != 'double_array':
-            raise ConfigError(f'{where}: {param.qualified} is a scalar; LO and HI must be '
-                              'numbers')
+            raise ConfigError(f'{where}: {param.qualified} is a scalar; LO and HI must be numbers')
         if len(lo) != len(hi):
             raise ConfigError(f'{where}: LO has {len(lo)} elements and HI {len(hi)}')
         grid = np.linspace(np.array(lo), np.array(hi), n)
         return [[float(x) for x in row] for row in grid]
     assert isinstance(lo, float) and isinstance(hi, float)
     if kind == 'double_array':
-        raise ConfigError(f'{where}: {param.qualified} is an array; LO and HI must be lists '
-                          'such as [5,5]:[20,20]:4')
+        raise ConfigError(
+            f'{where}: {param.qualified} is an array; LO and HI must be lists '
+            'such as [5,5]:[20,20]:4'
+        )
     values = [float(x) for x in np.linspace(lo, hi, n)]
     if kind == 'int':
         if any(v != round(v) for v in values):
-            raise ConfigError(f'{where}: {param.qualified} takes integers; {lo}:{hi}:{n} '
-                              'gives fractions')
+            raise ConfigError(
+                f'{where}: {param.qualified} takes integers; {lo}:{hi}:{n} gives fractions'
+            )
         return [int(round(v)) for v in values]
     return list(values)
 
@@ -293,8 +321,10 @@ def parse_axis(text: str) -> Axis:
     except ConfigError as exc:
         raise ConfigError(f'{where}: {exc}') from None
     assert param is not None
-    alternatives = [METHOD_ALIASES.get(a.strip(), a) if param.name == 'method' else a
-                    for a in split_top_level(spec, '|')]
+    alternatives = [
+        METHOD_ALIASES.get(a.strip(), a) if param.name == 'method' else a
+        for a in split_top_level(spec, '|')
+    ]
     colon = split_top_level(spec, ':')
     raw: list[object]
     if len(alternatives) > 1:
@@ -329,9 +359,10 @@ def parse_grid(specs: str | Sequence[str]) -> list[Axis]:
             axis = parse_axis(part)
             for a in axes:
                 if a.param.overlaps(axis.param):
-                    raise ConfigError(f'grid: parameter {axis.param.qualified} given twice'
-                                      + ('' if a.param == axis.param else
-                                         f' (as {a.param.qualified})'))
+                    raise ConfigError(
+                        f'grid: parameter {axis.param.qualified} given twice'
+                        + ('' if a.param == axis.param else f' (as {a.param.qualified})')
+                    )
             axes.append(axis)
     if not axes:
         raise ConfigError('grid: no axes')
@@ -340,8 +371,10 @@ def parse_grid(specs: str | Sequence[str]) -> list[Axis]:
 
 def grid_points(axes: Sequence[Axis]) -> list[Point]:
     """Return the Cartesian product of the axes (the last axis varies fastest)."""
-    return [dict(zip((a.param for a in axes), combo))
-            for combo in itertools.product(*(a.values for a in axes))]
+    return [
+        dict(zip((a.param for a in axes), combo))
+        for combo in itertools.product(*(a.values for a in axes))
+    ]
 
 
 def base_value(base: RunConfig, param: ParamRef) -> ParamValue:
@@ -352,14 +385,20 @@ def base_value(base: RunConfig, param: ParamRef) -> ParamValue:
         return value
     assert isinstance(value, tuple)
     if param.element >= len(value):
-        raise ConfigError(f'parameter {param.qualified}: {param.section}.{param.name} has '
-                          f'{len(value)} elements')
+        raise ConfigError(
+            f'parameter {param.qualified}: {param.section}.{param.name} has {len(value)} elements'
+        )
     element: float = value[param.element]  # type: ignore[assignment]
     return element
 
 
-def sample_points(base: RunConfig, n: int, seed: int, spread: float = 0.2,
-                  names: Sequence[str] = DEFAULT_SAMPLE_PARAMS) -> list[Point]:
+def sample_points(
+    base: RunConfig,
+    n: int,
+    seed: int,
+    spread: float = 0.2,
+    names: Sequence[str] = DEFAULT_SAMPLE_PARAMS,
+) -> list[Point]:
     """
     Return ``n`` random draws of the parameters ``names`` around their ``base`` values.
 
@@ -377,8 +416,10 @@ def sample_points(base: RunConfig, n: int, seed: int, spread: float = 0.2,
         ref = resolve_param(name)
         assert ref is not None
         if ref.kind not in ('double', 'double_array'):
-            raise ConfigError(f'parameter {ref.qualified} ({ref.kind}) cannot be drawn '
-                              'at random; only double parameters')
+            raise ConfigError(
+                f'parameter {ref.qualified} ({ref.kind}) cannot be drawn '
+                'at random; only double parameters'
+            )
         if any(ref.overlaps(r) for r in refs):
             raise ConfigError(f'parameter {ref.qualified} given twice')
         refs.append(ref)
@@ -393,7 +434,7 @@ def sample_points(base: RunConfig, n: int, seed: int, spread: float = 0.2,
             x0 = base_value(base, ref)
             if isinstance(x0, tuple):
                 xs = cast('tuple[float, ...]', x0)
-                point[ref] = tuple(x * (1.0 + float(d)) for x, d in zip(xs, row[j:j + size]))
+                point[ref] = tuple(x * (1.0 + float(d)) for x, d in zip(xs, row[j : j + size]))
             else:
                 assert isinstance(x0, float)
                 point[ref] = x0 * (1.0 + float(row[j]))
@@ -412,8 +453,9 @@ def describe_point(point: Mapping[ParamRef, ParamValue]) -> str:
     return ', '.join(f'{r.column}={_plain(v)}' for r, v in point.items())
 
 
-def build_configs(base: RunConfig, points: Sequence[Mapping[ParamRef, ParamValue]]
-                  ) -> list[RunConfig]:
+def build_configs(
+    base: RunConfig, points: Sequence[Mapping[ParamRef, ParamValue]]
+) -> list[RunConfig]:
     """
     Return one validated configuration per point (the base with the point's values).
 
@@ -430,8 +472,10 @@ def build_configs(base: RunConfig, points: Sequence[Mapping[ParamRef, ParamValue
                     continue
                 array = list(run_sections[ref.section][ref.name])
                 if ref.element >= len(array):
-                    raise ConfigError(f'parameter {ref.qualified}: {ref.section}.{ref.name} '
-                                      f'has {len(array)} elements')
+                    raise ConfigError(
+                        f'parameter {ref.qualified}: {ref.section}.{ref.name} '
+                        f'has {len(array)} elements'
+                    )
                 array[ref.element] = value
                 run_sections[ref.section][ref.name] = array
             out.append(run_config_from_sections(run_sections, base.source))
@@ -450,6 +494,7 @@ def _run_batch(cfgs: Sequence[RunConfig], t_end_s: float) -> list[RunData]:
         from hyst_lab.fastsim import simulate_batch
     except ImportError:  # pragma: no cover - the kernel is part of the package
         from hyst_lab.simulate import simulate
+
         return [simulate(cfg, t_end_s) for cfg in cfgs]
     return list(simulate_batch(list(cfgs), t_end_s))
 
@@ -465,8 +510,7 @@ def warm_up() -> float:
 
 def run_metrics(cfg: RunConfig, run: RunData, t_end_s: float) -> Metrics:
     """Return the metrics of ``hyst sim --json`` for one run (with ``note`` if it stopped)."""
-    metrics = compute_metrics(run, cfg.experiment.window_s, cfg.experiment.signal_bound,
-                              t_end_s)
+    metrics = compute_metrics(run, cfg.experiment.window_s, cfg.experiment.signal_bound, t_end_s)
     metrics['note'] = run.note
     return metrics
 
@@ -482,8 +526,9 @@ def run_chunk(cfgs: Sequence[RunConfig], t_end_s: float) -> list[Metrics]:
     try:
         from hyst_lab.fastsim import simulate_batch_metrics
     except ImportError:  # pragma: no cover - the kernel is part of the package
-        return [run_metrics(cfg, run, t_end_s)
-                for cfg, run in zip(cfgs, _run_batch(cfgs, t_end_s))]
+        return [
+            run_metrics(cfg, run, t_end_s) for cfg, run in zip(cfgs, _run_batch(cfgs, t_end_s))
+        ]
     out = simulate_batch_metrics(list(cfgs), t_end_s)
     for m in out:
         m.setdefault('note', '')
@@ -502,9 +547,14 @@ def default_chunk_size(n_runs: int, n_slots: int) -> int:
     return max(1, min(64, math.ceil(n_runs / (4 * max(n_slots, 1)))))
 
 
-def evaluate(cfgs: Sequence[RunConfig], t_end_s: float, *, chunk_size: int | None = None,
-             scheduler: str | Any | None = None, progress: Progress | None = None
-             ) -> list[Metrics]:
+def evaluate(
+    cfgs: Sequence[RunConfig],
+    t_end_s: float,
+    *,
+    chunk_size: int | None = None,
+    scheduler: str | Any | None = None,
+    progress: Progress | None = None,
+) -> list[Metrics]:
     """
     Return the metrics of every configuration, in order.
 
@@ -541,8 +591,7 @@ def dask_client(address: str) -> Iterator[Any]:
 
     dd: Any = distributed  # its API is only partly typed
     try:
-        client = dd.Client(address, timeout=f'{DASK_CONNECT_TIMEOUT_S}s',
-                           set_as_default=False)
+        client = dd.Client(address, timeout=f'{DASK_CONNECT_TIMEOUT_S}s', set_as_default=False)
     except (OSError, TimeoutError, ValueError) as exc:
         raise ConfigError(f'cannot connect to the Dask scheduler {address}: {exc}') from None
     with client:
@@ -553,8 +602,13 @@ def dask_client(address: str) -> Iterator[Any]:
         yield client
 
 
-def _evaluate_dask(cfgs: Sequence[RunConfig], t_end_s: float, scheduler: Any,
-                   chunk_size: int | None, progress: Progress | None) -> list[Metrics]:
+def _evaluate_dask(
+    cfgs: Sequence[RunConfig],
+    t_end_s: float,
+    scheduler: Any,
+    chunk_size: int | None,
+    progress: Progress | None,
+) -> list[Metrics]:
     """Run the chunks as tasks on a Dask cluster (address or client); gather them in order."""
     if isinstance(scheduler, str):
         with dask_client(scheduler) as client:
@@ -566,8 +620,7 @@ def _evaluate_dask(cfgs: Sequence[RunConfig], t_end_s: float, scheduler: Any,
     slots = sum(client.nthreads().values()) or 1
     size = chunk_size or default_chunk_size(len(cfgs), slots)
     bounds = chunk_bounds(len(cfgs), size)
-    futures = [client.submit(run_chunk, list(cfgs[a:b]), t_end_s, pure=False)
-               for a, b in bounds]
+    futures = [client.submit(run_chunk, list(cfgs[a:b]), t_end_s, pure=False) for a, b in bounds]
     sizes = {f.key: b - a for f, (a, b) in zip(futures, bounds)}
     for fut in dd.as_completed(futures, loop=client.loop):
         if progress is not None:
@@ -601,8 +654,9 @@ def param_columns(points: Sequence[Mapping[ParamRef, ParamValue]]) -> list[tuple
     return cols
 
 
-def make_rows(points: Sequence[Mapping[ParamRef, ParamValue]], metrics: Sequence[Metrics]
-              ) -> list[Row]:
+def make_rows(
+    points: Sequence[Mapping[ParamRef, ParamValue]], metrics: Sequence[Metrics]
+) -> list[Row]:
     """
     Return one row per run: ``run`` (index), the swept parameters, every metric, ``note``.
 
@@ -636,6 +690,7 @@ def _cell(value: object) -> str:
 def write_csv(path: Path, rows: Sequence[Row]) -> Path:
     """Write the rows (columns of the first row) to ``path``; floats round-trip exactly."""
     import csv
+
     path.parent.mkdir(parents=True, exist_ok=True)
     columns = list(rows[0]) if rows else ['run']
     with open(path, 'w', newline='', encoding='utf-8') as f:
@@ -657,8 +712,11 @@ def pareto_front(x: Sequence[float | None], y: Sequence[float | None]) -> list[i
     A point is dominated if another is no worse in both and better in one; equal points are
     all kept. Points with a None or non-finite coordinate are ignored. Sorted by ``x``.
     """
-    pts = [(float(a), float(b), i) for i, (a, b) in enumerate(zip(x, y))
-           if a is not None and b is not None and math.isfinite(a) and math.isfinite(b)]
+    pts = [
+        (float(a), float(b), i)
+        for i, (a, b) in enumerate(zip(x, y))
+        if a is not None and b is not None and math.isfinite(a) and math.isfinite(b)
+    ]
     pts.sort()
     front: list[int] = []
     best_y = math.inf
@@ -672,8 +730,11 @@ def pareto_front(x: Sequence[float | None], y: Sequence[float | None]) -> list[i
 
 def feasible(row: Mapping[str, Any]) -> bool:
     """Return True for a bounded run with both plotted metrics defined."""
-    return bool(row.get('bounded')) and row.get('rms_e1') is not None and \
-        row.get('peak_abs_u') is not None
+    return (
+        bool(row.get('bounded'))
+        and row.get('rms_e1') is not None
+        and row.get('peak_abs_u') is not None
+    )
 
 
 def pareto_rows(rows: Sequence[Row]) -> list[Row]:
@@ -683,8 +744,9 @@ def pareto_rows(rows: Sequence[Row]) -> list[Row]:
     return [ok[i] for i in front]
 
 
-def plot_pareto(rows: Sequence[Row], path: Path, *, title: str = '',
-                highlight: Mapping[str, Any] | None = None) -> Path:
+def plot_pareto(
+    rows: Sequence[Row], path: Path, *, title: str = '', highlight: Mapping[str, Any] | None = None
+) -> Path:
     """
     Draw rms e_1 (window) against peak |u| for every bounded run, the Pareto front marked.
 
@@ -703,27 +765,52 @@ def plot_pareto(rows: Sequence[Row], path: Path, *, title: str = '',
     colors = ['0.55', 'tab:green', 'tab:purple', 'tab:orange']
     for j, method in enumerate(methods):
         group = [r for r in ok if str(r.get('method')) == method] if len(methods) > 1 else ok
-        label = f'{method} runs ({len(group)})' if len(methods) > 1 else \
-            f'bounded runs ({len(ok)})'
-        ax.scatter([r['peak_abs_u'] for r in group], [r['rms_e1'] for r in group], s=14,
-                   color=colors[j % len(colors)], label=label, zorder=2)
-    ax.plot([r['peak_abs_u'] for r in front], [r['rms_e1'] for r in front], '-o', ms=5,
-            color='tab:red', label=f'Pareto front ({len(front)})', zorder=3,
-            drawstyle='steps-post')
+        label = (
+            f'{method} runs ({len(group)})' if len(methods) > 1 else f'bounded runs ({len(ok)})'
+        )
+        ax.scatter(
+            [r['peak_abs_u'] for r in group],
+            [r['rms_e1'] for r in group],
+            s=14,
+            color=colors[j % len(colors)],
+            label=label,
+            zorder=2,
+        )
+    ax.plot(
+        [r['peak_abs_u'] for r in front],
+        [r['rms_e1'] for r in front],
+        '-o',
+        ms=5,
+        color='tab:red',
+        label=f'Pareto front ({len(front)})',
+        zorder=3,
+        drawstyle='steps-post',
+    )
     if highlight is not None and highlight.get('rms_e1') is not None:
-        ax.scatter([highlight['peak_abs_u']], [highlight['rms_e1']], marker='*', s=160,
-                   color='tab:blue', label=str(highlight.get('label', 'base')), zorder=4)
+        ax.scatter(
+            [highlight['peak_abs_u']],
+            [highlight['rms_e1']],
+            marker='*',
+            s=160,
+            color='tab:blue',
+            label=str(highlight.get('label', 'base')),
+            zorder=4,
+        )
     values = [r['rms_e1'] for r in ok]
     if values and min(values) > 0 and max(values) / min(values) > 30:
         ax.set_yscale('log')
     ax.set_xlabel('peak |u| [N m]')
     ax.set_ylabel('rms e_1 in the metric window [rad]')
     unbounded = len(rows) - len(ok)
-    text = title + (f' ({unbounded} run(s) unbounded or without a window, not shown)'
-                    if unbounded else '')
+    text = title + (
+        f' ({unbounded} run(s) unbounded or without a window, not shown)' if unbounded else ''
+    )
     import textwrap
-    ax.set_title('\n'.join(textwrap.fill(line, 110, break_on_hyphens=False)
-                           for line in text.splitlines()), fontsize=8)
+
+    ax.set_title(
+        '\n'.join(textwrap.fill(line, 110, break_on_hyphens=False) for line in text.splitlines()),
+        fontsize=8,
+    )
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
@@ -750,8 +837,14 @@ class Stats:
         if a.size == 0:
             return cls(0, math.nan, math.nan, math.nan, math.nan, math.nan)
         std = float(np.std(a, ddof=1)) if a.size > 1 else math.nan
-        return cls(int(a.size), float(np.mean(a)), std, float(np.min(a)), float(np.max(a)),
-                   float(np.percentile(a, 95)))
+        return cls(
+            int(a.size),
+            float(np.mean(a)),
+            std,
+            float(np.min(a)),
+            float(np.max(a)),
+            float(np.percentile(a, 95)),
+        )
 
 
 def robustness_stats(rows: Sequence[Row]) -> dict[str, Any]:
@@ -760,8 +853,9 @@ def robustness_stats(rows: Sequence[Row]) -> dict[str, Any]:
     return {
         'runs': len(rows),
         'bounded': sum(1 for r in rows if r.get('bounded')),
-        'bounded_fraction': (sum(1 for r in rows if r.get('bounded')) / len(rows)
-                             if rows else math.nan),
+        'bounded_fraction': (
+            sum(1 for r in rows if r.get('bounded')) / len(rows) if rows else math.nan
+        ),
         'rms_e1': Stats.of([r['rms_e1'] for r in ok]),
         'peak_abs_u': Stats.of([r['peak_abs_u'] for r in ok]),
     }
@@ -771,8 +865,9 @@ def _fmt(x: float) -> str:
     return 'n/a' if not math.isfinite(x) else f'{x:.6g}'
 
 
-def robustness_table(rows: Sequence[Row], heading: str = '',
-                     peak_torque_limit: float | None = None) -> str:
+def robustness_table(
+    rows: Sequence[Row], heading: str = '', peak_torque_limit: float | None = None
+) -> str:
     """
     Return the robustness table: bounded fraction; rms e_1 and peak |u| statistics.
 
@@ -780,17 +875,21 @@ def robustness_table(rows: Sequence[Row], heading: str = '',
     """
     s = robustness_stats(rows)
     lines = [heading] if heading else []
-    lines.append(f'bounded: {s["bounded"]} / {s["runs"]} runs '
-                 f'({100.0 * s["bounded_fraction"]:.1f} %)')
+    lines.append(
+        f'bounded: {s["bounded"]} / {s["runs"]} runs ({100.0 * s["bounded_fraction"]:.1f} %)'
+    )
     if peak_torque_limit is not None:
         within = sum(1 for r in rows if feasible(r) and r['peak_abs_u'] <= peak_torque_limit)
-        lines.append(f'bounded and peak |u| <= {peak_torque_limit:g} N m: {within} / '
-                     f'{len(rows)} runs ({100.0 * within / max(len(rows), 1):.1f} %)')
+        lines.append(
+            f'bounded and peak |u| <= {peak_torque_limit:g} N m: {within} / '
+            f'{len(rows)} runs ({100.0 * within / max(len(rows), 1):.1f} %)'
+        )
     table = [['metric (bounded runs)', 'n', 'mean', 'std', 'min', 'max', 'p95']]
     for key, label in (('rms_e1', 'rms e_1 [rad]'), ('peak_abs_u', 'peak |u| [N m]')):
         st: Stats = s[key]
-        table.append([label, str(st.n)] + [_fmt(v) for v in
-                                             (st.mean, st.std, st.min, st.max, st.p95)])
+        table.append(
+            [label, str(st.n)] + [_fmt(v) for v in (st.mean, st.std, st.min, st.max, st.p95)]
+        )
     lines.extend(_format_table(table))
     return '\n'.join(lines)
 
@@ -799,16 +898,22 @@ def pareto_table(rows: Sequence[Row], param_cols: Sequence[str]) -> str:
     """Return the Pareto-front runs as a table: run, swept parameters, rms e_1, peak |u|."""
     table = [['run', *param_cols, 'rms e_1 [rad]', 'peak |u| [N m]']]
     for r in pareto_rows(rows):
-        table.append([str(r['run'])] + [_fmt(r[c]) if isinstance(r[c], float) else str(r[c])
-                                        for c in param_cols]
-                     + [_fmt(r['rms_e1']), _fmt(r['peak_abs_u'])])
+        table.append(
+            [str(r['run'])]
+            + [_fmt(r[c]) if isinstance(r[c], float) else str(r[c]) for c in param_cols]
+            + [_fmt(r['rms_e1']), _fmt(r['peak_abs_u'])]
+        )
     return '\n'.join(_format_table(table))
 
 
 def _format_table(table: Sequence[Sequence[str]]) -> list[str]:
     widths = [max(len(row[i]) for row in table) for i in range(len(table[0]))]
-    out = ['  '.join(c.rjust(w) if i else c.ljust(w) for i, (c, w) in
-                     enumerate(zip(row, widths))).rstrip() for row in table]
+    out = [
+        '  '.join(
+            c.rjust(w) if i else c.ljust(w) for i, (c, w) in enumerate(zip(row, widths))
+        ).rstrip()
+        for row in table
+    ]
     out.insert(1, '  '.join('-' * w for w in widths))
     return out
 
@@ -823,8 +928,9 @@ def progress_bar(total: int, desc: str, enabled: bool = True) -> Iterator[Progre
 
     from tqdm import tqdm
 
-    bar = tqdm(total=total, desc=desc, unit='run', file=sys.stderr, dynamic_ncols=True,
-               mininterval=0.5)
+    bar = tqdm(
+        total=total, desc=desc, unit='run', file=sys.stderr, dynamic_ncols=True, mininterval=0.5
+    )
     try:
         yield lambda n: bar.update(n)
     finally:
@@ -847,11 +953,20 @@ class SweepResult:
     wall_s: float
 
 
-def run_sweep(base: RunConfig, points: Sequence[Point], *, t_end_s: float | None = None,
-              out_dir: Path | None = None, scheduler: str | None = None,
-              chunk_size: int | None = None, progress: bool = False, kind: str = 'grid',
-              description: str = '', configs: Sequence[RunConfig] | None = None,
-              peak_torque_limit: float | None = None) -> SweepResult:
+def run_sweep(
+    base: RunConfig,
+    points: Sequence[Point],
+    *,
+    t_end_s: float | None = None,
+    out_dir: Path | None = None,
+    scheduler: str | None = None,
+    chunk_size: int | None = None,
+    progress: bool = False,
+    kind: str = 'grid',
+    description: str = '',
+    configs: Sequence[RunConfig] | None = None,
+    peak_torque_limit: float | None = None,
+) -> SweepResult:
     """
     Run every point over ``base``, write ``sweep.csv``, ``pareto.png`` and ``summary.txt``.
 
@@ -872,29 +987,40 @@ def run_sweep(base: RunConfig, points: Sequence[Point], *, t_end_s: float | None
     compile_s = warm_up() if scheduler is None else None
     start = time.perf_counter()
     with progress_bar(len(cfgs) + 1, 'hyst sweep', progress) as tick:
-        metrics = evaluate([*cfgs, base], t_end, chunk_size=chunk_size, scheduler=scheduler,
-                           progress=tick)
+        metrics = evaluate(
+            [*cfgs, base], t_end, chunk_size=chunk_size, scheduler=scheduler, progress=tick
+        )
     wall = time.perf_counter() - start
     base_metrics = metrics.pop()
     rows = make_rows(points, metrics)
     cols = [c for c, _ in param_columns(points)]
     lines = [description] if description else []
     where = f'Dask scheduler {scheduler}' if scheduler else f'local, {os.cpu_count()} cores'
-    lines.append(f'{len(rows)} runs + the base configuration, {t_end:g} s each, window '
-                 f'{list(base.experiment.window_s)} s; {wall:.1f} s wall ({where}; '
-                 f'{(len(rows) + 1) * t_end / wall:.0f} simulated s per wall s; '
-                 + (f'kernel compile or cache load {compile_s:.1f} s before, not included)'
-                    if compile_s is not None else 'worker start-up and compile included)'))
-    lines.append(f'base ({base.source}): rms e_1 {_fmt_opt(base_metrics["rms_e1"])} rad, '
-                 f'peak |u| {_fmt_opt(base_metrics["peak_abs_u"])} N m, bounded '
-                 f'{base_metrics["bounded"]}')
+    lines.append(
+        f'{len(rows)} runs + the base configuration, {t_end:g} s each, window '
+        f'{list(base.experiment.window_s)} s; {wall:.1f} s wall ({where}; '
+        f'{(len(rows) + 1) * t_end / wall:.0f} simulated s per wall s; '
+        + (
+            f'kernel compile or cache load {compile_s:.1f} s before, not included)'
+            if compile_s is not None
+            else 'worker start-up and compile included)'
+        )
+    )
+    lines.append(
+        f'base ({base.source}): rms e_1 {_fmt_opt(base_metrics["rms_e1"])} rad, '
+        f'peak |u| {_fmt_opt(base_metrics["peak_abs_u"])} N m, bounded '
+        f'{base_metrics["bounded"]}'
+    )
     if base_metrics['rms_e1'] is None:
-        lines.append(f'note: the metric window {list(base.experiment.window_s)} s is not '
-                     f'reached in {t_end:g} s: rms e_1 is undefined')
+        lines.append(
+            f'note: the metric window {list(base.experiment.window_s)} s is not '
+            f'reached in {t_end:g} s: rms e_1 is undefined'
+        )
     if kind == 'samples':
         lines.append('')
-        lines.append(robustness_table(rows, 'robustness over the random plant draws:',
-                                      peak_torque_limit))
+        lines.append(
+            robustness_table(rows, 'robustness over the random plant draws:', peak_torque_limit)
+        )
     else:
         bounded = sum(1 for r in rows if r['bounded'])
         lines.append(f'bounded: {bounded} / {len(rows)}')
@@ -906,9 +1032,11 @@ def run_sweep(base: RunConfig, points: Sequence[Point], *, t_end_s: float | None
         out_dir.mkdir(parents=True, exist_ok=True)
         csv_path = write_csv(out_dir / 'sweep.csv', rows)
         plot_path = plot_pareto(
-            rows, out_dir / 'pareto.png',
+            rows,
+            out_dir / 'pareto.png',
             title=description or f'{len(rows)} runs over {base.source}',
-            highlight=dict(base_metrics, label='base configuration'))
+            highlight=dict(base_metrics, label='base configuration'),
+        )
         lines.append('')
         lines.append(f'csv: {csv_path}')
         lines.append(f'plot: {plot_path}')

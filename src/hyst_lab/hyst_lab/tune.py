@@ -95,13 +95,17 @@ def default_bounds(base: RunConfig) -> list[Bound]:
 
 def _num_list(text: str, where: str) -> tuple[float, ...] | float:
     import yaml
+
     try:
         value = yaml.safe_load(text)
     except yaml.YAMLError:
         raise ConfigError(f'{where}: {text!r} is not a YAML value') from None
     value = floatish(value)
-    if isinstance(value, list) and value and all(
-            isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+    if (
+        isinstance(value, list)
+        and value
+        and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
+    ):
         return tuple(float(v) for v in value)
     if isinstance(value, (int, float)) and not isinstance(value, bool):
         return float(value)
@@ -131,11 +135,15 @@ def parse_bounds(specs: str | Sequence[str], base: RunConfig) -> list[Bound]:
                 raise ConfigError(f'{where}: {exc}') from None
             assert ref is not None
             if ref.section != '/controller':
-                raise ConfigError(f'{where}: {ref.qualified} is a plant parameter; hyst tune '
-                                  'searches controller parameters')
+                raise ConfigError(
+                    f'{where}: {ref.qualified} is a plant parameter; hyst tune '
+                    'searches controller parameters'
+                )
             if ref.kind not in ('double', 'double_array'):
-                raise ConfigError(f'{where}: {ref.qualified} is a {ref.kind} parameter; '
-                                  'only double (array) parameters can be tuned')
+                raise ConfigError(
+                    f'{where}: {ref.qualified} is a {ref.kind} parameter; '
+                    'only double (array) parameters can be tuned'
+                )
             if any(b.param.overlaps(ref) for b in out):
                 raise ConfigError(f'{where}: {ref.qualified} given twice')
             lo, hi = (_num_list(e, where) for e in ends)
@@ -147,12 +155,15 @@ def parse_bounds(specs: str | Sequence[str], base: RunConfig) -> list[Bound]:
                 lo_t = lo if isinstance(lo, tuple) else (lo,) * n
                 hi_t = hi if isinstance(hi, tuple) else (hi,) * n
                 if len(lo_t) != n or len(hi_t) != n:
-                    raise ConfigError(f'{where}: {ref.qualified} has {n} elements in the '
-                                      f'configuration; LO and HI need {n} too')
+                    raise ConfigError(
+                        f'{where}: {ref.qualified} has {n} elements in the '
+                        f'configuration; LO and HI need {n} too'
+                    )
             else:
                 if isinstance(lo, tuple) or isinstance(hi, tuple):
-                    raise ConfigError(f'{where}: {ref.qualified} is a scalar; LO and HI must '
-                                      'be numbers')
+                    raise ConfigError(
+                        f'{where}: {ref.qualified} is a scalar; LO and HI must be numbers'
+                    )
                 lo_t, hi_t = (lo,), (hi,)
             for a, b in zip(lo_t, hi_t):
                 if not a < b:
@@ -188,7 +199,7 @@ def _point(bounds: Sequence[Bound], x: Sequence[float]) -> Point:
     point: Point = {}
     j = 0
     for b in bounds:
-        values = tuple(float(v) for v in x[j:j + b.size])
+        values = tuple(float(v) for v in x[j : j + b.size])
         point[b.param] = values if b.array else values[0]
         j += b.size
     return point
@@ -250,10 +261,19 @@ class TuneResult:
         return dict(self.params)
 
 
-def tune(base: RunConfig, bounds: Sequence[Bound] | None = None, *,
-         peak_torque_limit: float = DEFAULT_LIMIT_N_M, maxiter: int = 60, popsize: int = 10,
-         seed: int = 0, t_end_s: float | None = None, scheduler: str | None = None,
-         tol: float = 0.01, progress: bool = False) -> TuneResult:
+def tune(
+    base: RunConfig,
+    bounds: Sequence[Bound] | None = None,
+    *,
+    peak_torque_limit: float = DEFAULT_LIMIT_N_M,
+    maxiter: int = 60,
+    popsize: int = 10,
+    seed: int = 0,
+    t_end_s: float | None = None,
+    scheduler: str | None = None,
+    tol: float = 0.01,
+    progress: bool = False,
+) -> TuneResult:
     """
     Search the controller parameters of ``bounds`` (default :data:`DEFAULT_BOUNDS`).
 
@@ -274,13 +294,16 @@ def tune(base: RunConfig, bounds: Sequence[Bound] | None = None, *,
     if not (math.isfinite(t_end) and t_end > 0.0):
         raise ConfigError(f'--t-end must be a finite positive number of seconds, got {t_end}')
     if not base.experiment.metric_window_start_s < t_end:
-        raise ConfigError(f'the metric window {list(base.experiment.window_s)} s starts after '
-                          f'--t-end {t_end:g} s: rms e_1 would be undefined')
+        raise ConfigError(
+            f'the metric window {list(base.experiment.window_s)} s starts after '
+            f'--t-end {t_end:g} s: rms e_1 would be undefined'
+        )
     if not (math.isfinite(peak_torque_limit) and peak_torque_limit > 0.0):
         raise ConfigError(f'--peak-torque-limit must be positive, got {peak_torque_limit}')
     if maxiter < 1 or popsize < 1:
-        raise ConfigError(f'--maxiter and --popsize must be at least 1, got {maxiter} and '
-                          f'{popsize}')
+        raise ConfigError(
+            f'--maxiter and --popsize must be at least 1, got {maxiter} and {popsize}'
+        )
     if not (math.isfinite(tol) and tol >= 0.0):
         raise ConfigError(f'tol must be non-negative, got {tol}')
     n_vars = sum(b.size for b in bounds)
@@ -317,7 +340,8 @@ def tune(base: RunConfig, bounds: Sequence[Bound] | None = None, *,
         if scheduler is not None:  # one connection for every generation
             runner = stack.enter_context(dask_client(scheduler))
         tick = stack.enter_context(
-            progress_bar(population * (maxiter + 1) + 3, 'hyst tune', progress))
+            progress_bar(population * (maxiter + 1) + 3, 'hyst tune', progress)
+        )
 
         def func(X: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
             pts = [_point(bounds, [float(v) for v in X[:, s]]) for s in range(X.shape[1])]
@@ -328,17 +352,29 @@ def tune(base: RunConfig, bounds: Sequence[Bound] | None = None, *,
             # penalties (about PENALTY each) would look converged to a relative tolerance.
             history.append(float(intermediate_result.fun))
             energies = np.asarray(intermediate_result.population_energies, dtype=float)
-            if np.all(energies < PENALTY) and \
-                    float(np.std(energies)) <= tol * abs(float(np.mean(energies))):
+            if np.all(energies < PENALTY) and float(np.std(energies)) <= tol * abs(
+                float(np.mean(energies))
+            ):
                 converged.append(True)
                 return True
             return False
 
         res = differential_evolution(
-            func, [(lo, hi) for b in bounds for lo, hi in zip(b.lo, b.hi)],
-            maxiter=maxiter, popsize=popsize, rng=seed, tol=0.0, atol=0.0, polish=False,
-            updating='deferred', vectorized=True, workers=1, x0=np.array(x0),
-            init='latinhypercube', callback=callback)
+            func,
+            [(lo, hi) for b in bounds for lo, hi in zip(b.lo, b.hi)],
+            maxiter=maxiter,
+            popsize=popsize,
+            rng=seed,
+            tol=0.0,
+            atol=0.0,
+            polish=False,
+            updating='deferred',
+            vectorized=True,
+            workers=1,
+            x0=np.array(x0),
+            init='latinhypercube',
+            callback=callback,
+        )
         best_exact = _point(bounds, [float(v) for v in res.x])
         best_round = _point(bounds, [_round(float(v)) for v in res.x])
         start_point = _point(bounds, x0)
@@ -347,15 +383,18 @@ def tune(base: RunConfig, bounds: Sequence[Bound] | None = None, *,
     # The rounded winner (a readable parameter file) unless rounding made it worse by more
     # than a relative 1e-6, or worse than the start.
     exact, rounded = score(m_exact), score(m_round)
-    if (rounded < PENALTY) == (exact < PENALTY) and \
-            rounded <= min(exact + 1e-6 * abs(exact), score(m_start)):
+    if (rounded < PENALTY) == (exact < PENALTY) and rounded <= min(
+        exact + 1e-6 * abs(exact), score(m_start)
+    ):
         values, metrics = best_round, m_round
     else:
         values, metrics = best_exact, m_exact
     assert metrics is not None and m_start is not None
     if converged:
-        message = (f'converged: the spread of rms e_1 over the population is within tol = '
-                   f'{tol:g} of its mean')
+        message = (
+            f'converged: the spread of rms e_1 over the population is within tol = '
+            f'{tol:g} of its mean'
+        )
     elif int(res.nit) >= maxiter:
         message = f'stopped after maxiter = {maxiter} generations (not converged to tol)'
     else:
@@ -363,17 +402,36 @@ def tune(base: RunConfig, bounds: Sequence[Bound] | None = None, *,
     winner = build_configs(base, [values])[0].controller.to_params()
     params = {name: winner[name] for name in dict.fromkeys(b.param.name for b in bounds)}
     return TuneResult(
-        bounds, values, metrics, score(metrics), start_point, m_start, score(m_start), clipped,
-        peak_torque_limit, t_end, seed, maxiter, popsize, int(res.nit), runs, wall,
-        message, history, params, compile_s)
+        bounds,
+        values,
+        metrics,
+        score(metrics),
+        start_point,
+        m_start,
+        score(m_start),
+        clipped,
+        peak_torque_limit,
+        t_end,
+        seed,
+        maxiter,
+        popsize,
+        int(res.nit),
+        runs,
+        wall,
+        message,
+        history,
+        params,
+        compile_s,
+    )
 
 
 def _yaml_values(values: Mapping[str, ParamValue | list[float]]) -> dict[str, Any]:
     return {k: list(v) if isinstance(v, tuple) else v for k, v in values.items()}
 
 
-def write_tuned_file(path: Path, result: TuneResult, base_file: Path | None = None,
-                     command: str = '') -> Path:
+def write_tuned_file(
+    path: Path, result: TuneResult, base_file: Path | None = None, command: str = ''
+) -> Path:
     """
     Write the winning values as a ROS 2 parameter file over ``config/paper.yaml``.
 
@@ -404,9 +462,12 @@ def write_tuned_file(path: Path, result: TuneResult, base_file: Path | None = No
         f'(bounded {m.get("bounded")}); start ({start_text}): rms e_1 {_g(s.get("rms_e1"))} '
         f'rad, peak |u| {_g(s.get("peak_abs_u"))} N m. '
         f'Overrides config/paper.yaml{with_base}: '
-        '`hyst sim --config FILE`, `hyst run --config FILE`.')
-    header = ['# ' + line for line in textwrap.wrap(text, 96, break_on_hyphens=False,
-                                                     break_long_words=False)]
+        '`hyst sim --config FILE`, `hyst run --config FILE`.'
+    )
+    header = [
+        '# ' + line
+        for line in textwrap.wrap(text, 96, break_on_hyphens=False, break_long_words=False)
+    ]
 
     class Dumper(yaml.SafeDumper):
         """Block mappings, flow lists: the layout of config/*.yaml."""
@@ -435,25 +496,38 @@ def format_result(result: TuneResult) -> str:
     m, s = result.metrics, result.start_metrics
     rows = [['', 'tuned', 'start']]
     for ref in result.values:
-        rows.append([ref.label, str(_plain(result.values[ref])),
-                     str(_plain(result.start_values[ref]))])
-    for key, label in (('rms_e1', 'rms e_1 [rad]'), ('max_abs_e1', 'max |e_1| [rad]'),
-                       ('peak_abs_u', 'peak |u| [N m]'), ('peak_abs_v', 'peak |v|'),
-                       ('bounded', 'bounded')):
-        rows.append([label, _g(m.get(key)) if key != 'bounded' else str(m.get(key)),
-                     _g(s.get(key)) if key != 'bounded' else str(s.get(key))])
+        rows.append(
+            [ref.label, str(_plain(result.values[ref])), str(_plain(result.start_values[ref]))]
+        )
+    for key, label in (
+        ('rms_e1', 'rms e_1 [rad]'),
+        ('max_abs_e1', 'max |e_1| [rad]'),
+        ('peak_abs_u', 'peak |u| [N m]'),
+        ('peak_abs_v', 'peak |v|'),
+        ('bounded', 'bounded'),
+    ):
+        rows.append(
+            [
+                label,
+                _g(m.get(key)) if key != 'bounded' else str(m.get(key)),
+                _g(s.get(key)) if key != 'bounded' else str(s.get(key)),
+            ]
+        )
     widths = [max(len(r[i]) for r in rows) for i in range(3)]
     lines = ['  '.join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in rows]
     lines.insert(1, '  '.join('-' * w for w in widths))
     status = 'within' if result.feasible else 'NOT within'
     lines.append('')
-    lines.append(f'peak |u| limit {result.peak_torque_limit:g} N m: the tuned gains are '
-                 f'{status} it')
+    lines.append(
+        f'peak |u| limit {result.peak_torque_limit:g} N m: the tuned gains are {status} it'
+    )
     if result.start_clipped:
         lines.append('note: the starting values lay outside the bounds and were clipped')
-    lines.append(f'{result.generations} generations, {result.runs} runs of '
-                 f'{result.t_end_s:g} s in {result.wall_s:.1f} s wall '
-                 f'({result.runs * result.t_end_s / max(result.wall_s, 1e-9):.0f} simulated s '
-                 f'per wall s; kernel compile or cache load {result.compile_s:.1f} s before, '
-                 f'not included); {result.message}')
+    lines.append(
+        f'{result.generations} generations, {result.runs} runs of '
+        f'{result.t_end_s:g} s in {result.wall_s:.1f} s wall '
+        f'({result.runs * result.t_end_s / max(result.wall_s, 1e-9):.0f} simulated s '
+        f'per wall s; kernel compile or cache load {result.compile_s:.1f} s before, '
+        f'not included); {result.message}'
+    )
     return '\n'.join(lines)

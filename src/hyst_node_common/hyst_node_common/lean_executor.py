@@ -56,26 +56,40 @@ WAITABLE_POLL_S = 0.1
 
 # -- taking a message with its publisher's GID (rcl through ctypes) ----------------------------
 class _Allocator(ctypes.Structure):
-    _fields_ = [('allocate', ctypes.c_void_p), ('deallocate', ctypes.c_void_p),
-                ('reallocate', ctypes.c_void_p), ('zero_allocate', ctypes.c_void_p),
-                ('state', ctypes.c_void_p)]
+    _fields_ = [
+        ('allocate', ctypes.c_void_p),
+        ('deallocate', ctypes.c_void_p),
+        ('reallocate', ctypes.c_void_p),
+        ('zero_allocate', ctypes.c_void_p),
+        ('state', ctypes.c_void_p),
+    ]
 
 
 class _Uint8Array(ctypes.Structure):
-    _fields_ = [('buffer', ctypes.POINTER(ctypes.c_uint8)), ('buffer_length', ctypes.c_size_t),
-                ('buffer_capacity', ctypes.c_size_t), ('allocator', _Allocator)]
+    _fields_ = [
+        ('buffer', ctypes.POINTER(ctypes.c_uint8)),
+        ('buffer_length', ctypes.c_size_t),
+        ('buffer_capacity', ctypes.c_size_t),
+        ('allocator', _Allocator),
+    ]
 
 
 class _Gid(ctypes.Structure):
-    _fields_ = [('implementation_identifier', ctypes.c_char_p),
-                ('data', ctypes.c_uint8 * GID_SIZE)]
+    _fields_ = [
+        ('implementation_identifier', ctypes.c_char_p),
+        ('data', ctypes.c_uint8 * GID_SIZE),
+    ]
 
 
 class _MessageInfo(ctypes.Structure):
-    _fields_ = [('source_timestamp', ctypes.c_int64), ('received_timestamp', ctypes.c_int64),
-                ('publication_sequence_number', ctypes.c_uint64),
-                ('reception_sequence_number', ctypes.c_uint64),
-                ('publisher_gid', _Gid), ('from_intra_process', ctypes.c_bool)]
+    _fields_ = [
+        ('source_timestamp', ctypes.c_int64),
+        ('received_timestamp', ctypes.c_int64),
+        ('publication_sequence_number', ctypes.c_uint64),
+        ('reception_sequence_number', ctypes.c_uint64),
+        ('publisher_gid', _Gid),
+        ('from_intra_process', ctypes.c_bool),
+    ]
 
 
 def _load(name: str) -> ctypes.CDLL:
@@ -99,14 +113,21 @@ class _Rcl:
         rcl, rcutils = _load('rcl'), _load('rcutils')
         self.take = rcl.rcl_take_serialized_message
         self.take.restype = ctypes.c_int32
-        self.take.argtypes = [ctypes.c_void_p, ctypes.POINTER(_Uint8Array),
-                              ctypes.POINTER(_MessageInfo), ctypes.c_void_p]
+        self.take.argtypes = [
+            ctypes.c_void_p,
+            ctypes.POINTER(_Uint8Array),
+            ctypes.POINTER(_MessageInfo),
+            ctypes.c_void_p,
+        ]
         self.default_allocator = rcutils.rcutils_get_default_allocator
         self.default_allocator.restype = _Allocator
         self.array_init = rcutils.rcutils_uint8_array_init
         self.array_init.restype = ctypes.c_int32
-        self.array_init.argtypes = [ctypes.POINTER(_Uint8Array), ctypes.c_size_t,
-                                    ctypes.POINTER(_Allocator)]
+        self.array_init.argtypes = [
+            ctypes.POINTER(_Uint8Array),
+            ctypes.c_size_t,
+            ctypes.POINTER(_Allocator),
+        ]
         self.reset_error = rcutils.rcutils_reset_error
         self.reset_error.restype = None
 
@@ -128,16 +149,21 @@ class GidTaker:
         self.buffer = _Uint8Array()
         self.info = _MessageInfo()
         allocator = self.rcl.default_allocator()
-        if self.rcl.array_init(ctypes.byref(self.buffer), SERIALIZED_CAPACITY,
-                               ctypes.byref(allocator)) != RCL_RET_OK:
+        if (
+            self.rcl.array_init(
+                ctypes.byref(self.buffer), SERIALIZED_CAPACITY, ctypes.byref(allocator)
+            )
+            != RCL_RET_OK
+        ):
             raise MemoryError('rcutils_uint8_array_init failed')
 
     def take(self) -> tuple[Any, dict[str, Any]] | None:
         """Return ``(message, info)`` with ``info['publisher_gid']``, or None if none waits."""
         sub = self.sub
         with sub.handle:
-            ret = self.rcl.take(sub.handle.pointer, ctypes.byref(self.buffer),
-                                ctypes.byref(self.info), None)
+            ret = self.rcl.take(
+                sub.handle.pointer, ctypes.byref(self.buffer), ctypes.byref(self.info), None
+            )
         if ret != RCL_RET_OK:
             self.rcl.reset_error()
             if ret == RCL_RET_SUBSCRIPTION_TAKE_FAILED:
@@ -178,7 +204,7 @@ def decode_float64_multi_array(cdr: bytes) -> Float64MultiArray | None:
     msg.layout.data_offset = data_offset
     values = array('d')
     if count:
-        values.frombytes(cdr[start:start + 8 * count])
+        values.frombytes(cdr[start : start + 8 * count])
     msg.data = values
     return msg
 
@@ -223,16 +249,25 @@ class LeanExecutor(SingleThreadedExecutor):
 
     # -- wait set --------------------------------------------------------------------------
     def _entity_signature(self, nodes: list[Node]) -> tuple[int, ...]:
-        return tuple(map(id, chain.from_iterable(
-            chain(n.subscriptions, n.timers, n.services, n.clients, n.guards, n.waitables)
-            for n in nodes)))
+        return tuple(
+            map(
+                id,
+                chain.from_iterable(
+                    chain(n.subscriptions, n.timers, n.services, n.clients, n.guards, n.waitables)
+                    for n in nodes
+                ),
+            )
+        )
 
     def _rebuild(self, nodes: list[Node], signature: tuple[int, ...]) -> None:
         self._signature = signature
         self._subs = [s for n in nodes for s in n.subscriptions]
         self._sub_by_ptr = {s.handle.pointer: s for s in self._subs}
-        self._with_info = {id(s) for s in self._subs
-                           if s._callback_type is Subscription.CallbackType.WithMessageInfo}
+        self._with_info = {
+            id(s)
+            for s in self._subs
+            if s._callback_type is Subscription.CallbackType.WithMessageInfo
+        }
         self._timers = [t for n in nodes for t in n.timers]
         guards = [g for n in nodes for g in n.guards] + [self._guard, self._sigint_gc]
         self._gc_handles = [g.handle for g in guards]
@@ -250,9 +285,14 @@ class LeanExecutor(SingleThreadedExecutor):
             n_services += count.num_services
             n_events += count.num_events
         self._wait_set = _rclpy.WaitSet(
-            len(self._subs) + n_subs, len(self._gc_handles) + n_gcs,
-            len(self._timers) + n_timers, len(self._cli_handles) + n_clients,
-            len(self._srv_handles) + n_services, n_events, self._context.handle)
+            len(self._subs) + n_subs,
+            len(self._gc_handles) + n_gcs,
+            len(self._timers) + n_timers,
+            len(self._cli_handles) + n_clients,
+            len(self._srv_handles) + n_services,
+            n_events,
+            self._context.handle,
+        )
 
     # -- spinning --------------------------------------------------------------------------
     def spin_once(self, timeout_sec: float | None = None) -> None:
@@ -297,9 +337,13 @@ class LeanExecutor(SingleThreadedExecutor):
         timers_ready = ws.get_ready_entities('timer')
         subs_ready = ws.get_ready_entities('subscription')
         guards_ready = set(ws.get_ready_entities('guard_condition'))
-        other_ready = bool(guards_ready or self._tasks or ws.get_ready_entities('service')
-                           or ws.get_ready_entities('client')
-                           or (poll_waitables and any(w.is_ready(ws) for w in self._waitables)))
+        other_ready = bool(
+            guards_ready
+            or self._tasks
+            or ws.get_ready_entities('service')
+            or ws.get_ready_entities('client')
+            or (poll_waitables and any(w.is_ready(ws) for w in self._waitables))
+        )
         for node in nodes:
             for gc in node.guards:
                 if gc.handle.pointer in guards_ready:
@@ -343,8 +387,7 @@ class LeanExecutor(SingleThreadedExecutor):
             except (OSError, AttributeError, MemoryError) as exc:
                 # rcl not reachable through ctypes here: rclpy's take, info without the GID.
                 self._no_gid.add(id(sub))
-                sys.stderr.write(f'lean executor: no publisher GID for {sub.topic_name}: '
-                                 f'{exc}\n')
+                sys.stderr.write(f'lean executor: no publisher GID for {sub.topic_name}: {exc}\n')
             else:
                 if taken is not None:
                     sub.callback(taken[0], taken[1])

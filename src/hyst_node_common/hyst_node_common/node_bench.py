@@ -75,8 +75,13 @@ def bench_env(domain_id: int | None = None) -> dict[str, str]:
 
 def _start(args: Sequence[str], env: dict[str, str], log: Path) -> subprocess.Popen[bytes]:
     out = log.open('wb')
-    return subprocess.Popen([sys.executable, *args], env=env, stdin=subprocess.DEVNULL,
-                            stdout=out, stderr=subprocess.STDOUT)
+    return subprocess.Popen(
+        [sys.executable, *args],
+        env=env,
+        stdin=subprocess.DEVNULL,
+        stdout=out,
+        stderr=subprocess.STDOUT,
+    )
 
 
 def _stop(proc: subprocess.Popen[bytes], timeout_s: float = 10.0) -> None:
@@ -93,7 +98,7 @@ def _stop(proc: subprocess.Popen[bytes], timeout_s: float = 10.0) -> None:
 def _result(log: Path) -> dict[str, Any]:
     for line in log.read_text(errors='replace').splitlines():
         if line.startswith(RESULT_PREFIX):
-            return dict(json.loads(line[len(RESULT_PREFIX):]))
+            return dict(json.loads(line[len(RESULT_PREFIX) :]))
     raise RuntimeError(f'no result in {log}:\n{log.read_text(errors="replace")[-3000:]}')
 
 
@@ -115,8 +120,9 @@ def measure_pingpong(n: int, executor: str = 'single') -> float:
         logs = Path(tmp)
         module = 'hyst_node_common.node_bench'
         pong = _start(['-m', module, '_pong', '--executor', executor], env, logs / 'pong')
-        ping = _start(['-m', module, '_ping', '--executor', executor, '--n', str(n)], env,
-                      logs / 'ping')
+        ping = _start(
+            ['-m', module, '_ping', '--executor', executor, '--n', str(n)], env, logs / 'ping'
+        )
         try:
             ping.wait(timeout=MATCH_TIMEOUT_S + n / 100.0)
         finally:
@@ -129,8 +135,12 @@ def _make_executor(kind: str, context: Any) -> Any:
     from rclpy.executors import SingleThreadedExecutor
 
     from hyst_node_common.lean_executor import LeanExecutor
-    return LeanExecutor(context=context) if kind == 'lean' else SingleThreadedExecutor(
-        context=context)
+
+    return (
+        LeanExecutor(context=context)
+        if kind == 'lean'
+        else SingleThreadedExecutor(context=context)
+    )
 
 
 def _ping_main(n: int, kind: str) -> int:
@@ -148,8 +158,9 @@ def _ping_main(n: int, kind: str) -> int:
     node = rclpy.create_node('bench_ping', context=context)
     qos = reliable_qos(_qos_depth())
     got = [0]
-    node.create_subscription(Float64MultiArray, COMMAND_TOPIC,
-                             lambda m: got.__setitem__(0, got[0] + 1), qos)
+    node.create_subscription(
+        Float64MultiArray, COMMAND_TOPIC, lambda m: got.__setitem__(0, got[0] + 1), qos
+    )
     pub = node.create_publisher(JointState, STATE_TOPIC, qos)
     ex = _make_executor(kind, context)
     ex.add_node(node)
@@ -225,11 +236,34 @@ def measure_lockstep(n_steps: int, config_path: str | Path | None = None) -> flo
     path = str(default_param_file() if config_path is None else config_path)
     with tempfile.TemporaryDirectory(prefix='hyst-lockstep-') as tmp:
         logs = Path(tmp)
-        ctrl = _start(['-m', 'adaptive_ctrl.controller_node', '--ros-args', '--params-file',
-                       path, '-p', 'use_sim_time:=true'], env, logs / 'controller')
-        plant = _start(['-m', 'hyst_sim.plant_node', '--ros-args', '--params-file', path,
-                        '-p', 'mode:=lockstep', '-p', f'stop_after_steps:={n_steps}'],
-                       env, logs / 'plant')
+        ctrl = _start(
+            [
+                '-m',
+                'adaptive_ctrl.controller_node',
+                '--ros-args',
+                '--params-file',
+                path,
+                '-p',
+                'use_sim_time:=true',
+            ],
+            env,
+            logs / 'controller',
+        )
+        plant = _start(
+            [
+                '-m',
+                'hyst_sim.plant_node',
+                '--ros-args',
+                '--params-file',
+                path,
+                '-p',
+                'mode:=lockstep',
+                '-p',
+                f'stop_after_steps:={n_steps}',
+            ],
+            env,
+            logs / 'plant',
+        )
         try:
             plant.wait(timeout=MATCH_TIMEOUT_S + n_steps / 50.0)
         finally:
@@ -238,14 +272,17 @@ def measure_lockstep(n_steps: int, config_path: str | Path | None = None) -> flo
         text = (logs / 'plant').read_text(errors='replace')
         match = STEPS_RE.search(text)
         if match is None:
-            raise RuntimeError(f'plant reported no step rate:\n{text[-3000:]}\n'
-                               + (logs / 'controller').read_text(errors='replace')[-3000:])
+            raise RuntimeError(
+                f'plant reported no step rate:\n{text[-3000:]}\n'
+                + (logs / 'controller').read_text(errors='replace')[-3000:]
+            )
         return int(match.group(1)) / float(match.group(2))
 
 
 # -- real time ---------------------------------------------------------------------------------
-def measure_realtime(duration_s: float, rate_hz: float, priority: int | None = None
-                     ) -> dict[str, Any]:
+def measure_realtime(
+    duration_s: float, rate_hz: float, priority: int | None = None
+) -> dict[str, Any]:
     """
     Return the period statistics of the controller's real-time loop and of a bare rclpy timer.
 
@@ -263,13 +300,37 @@ def measure_realtime(duration_s: float, rate_hz: float, priority: int | None = N
     prio = [] if priority is None else ['-p', f'realtime_priority:={priority}']
     with tempfile.TemporaryDirectory(prefix='hyst-realtime-') as tmp:
         logs = Path(tmp)
-        plant = _start(['-m', 'hyst_sim.plant_node', '--ros-args', '-p', 'mode:=realtime',
-                        '-p', f'control_period_s:={period_s!r}', *prio], env, logs / 'plant')
-        ctrl = _start(['-m', 'adaptive_ctrl.controller_node', '--ros-args',
-                       '-p', f'control_period_s:={period_s!r}', *prio], env,
-                      logs / 'controller')
-        bare = _start(['-m', 'hyst_node_common.node_bench', '_rclpy_timer', '--rate',
-                       str(rate_hz)], env, logs / 'timer')
+        plant = _start(
+            [
+                '-m',
+                'hyst_sim.plant_node',
+                '--ros-args',
+                '-p',
+                'mode:=realtime',
+                '-p',
+                f'control_period_s:={period_s!r}',
+                *prio,
+            ],
+            env,
+            logs / 'plant',
+        )
+        ctrl = _start(
+            [
+                '-m',
+                'adaptive_ctrl.controller_node',
+                '--ros-args',
+                '-p',
+                f'control_period_s:={period_s!r}',
+                *prio,
+            ],
+            env,
+            logs / 'controller',
+        )
+        bare = _start(
+            ['-m', 'hyst_node_common.node_bench', '_rclpy_timer', '--rate', str(rate_hz)],
+            env,
+            logs / 'timer',
+        )
         try:
             time.sleep(duration_s)
         finally:
@@ -280,15 +341,22 @@ def measure_realtime(duration_s: float, rate_hz: float, priority: int | None = N
         plant_stats = _loop_stats(logs / 'plant')
         timer_stats = _result(logs / 'timer')
     out: dict[str, Any] = {}
-    for key in ('period_error_p50_ms', 'period_error_p99_ms', 'period_error_max_ms',
-                'periods_over_2ms', 'sched_fifo', 'periods'):
+    for key in (
+        'period_error_p50_ms',
+        'period_error_p99_ms',
+        'period_error_max_ms',
+        'periods_over_2ms',
+        'sched_fifo',
+        'periods',
+    ):
         out[f'rt_{key}'] = ctrl_stats.get(key)
         out[f'rclpy_timer_{key}'] = timer_stats.get(key)
     out['plant_late_periods'] = plant_stats.get('late_periods')
     # The watchdog holds zero until the first command; trips after that one are spurious.
     released = plant_text.split('watchdog released', 1)
     out['plant_watchdog_trips_after_start'] = (
-        released[1].count('commanding zero (watchdog)') if len(released) == 2 else None)
+        released[1].count('commanding zero (watchdog)') if len(released) == 2 else None
+    )
     return out
 
 
@@ -333,8 +401,9 @@ def _rclpy_timer_main(rate_hz: float) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run one measurement (or a child role) and print JSON."""
     parser = argparse.ArgumentParser(prog='python -m hyst_node_common.node_bench')
-    parser.add_argument('what', choices=['pingpong', 'lockstep', 'realtime', '_ping', '_pong',
-                                         '_rclpy_timer'])
+    parser.add_argument(
+        'what', choices=['pingpong', 'lockstep', 'realtime', '_ping', '_pong', '_rclpy_timer']
+    )
     parser.add_argument('--n', type=int, default=5000)
     parser.add_argument('--executor', default='single', choices=['single', 'lean'])
     parser.add_argument('--config', default=None)
@@ -349,8 +418,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.what == '_rclpy_timer':
         return _rclpy_timer_main(args.rate)
     if args.what == 'pingpong':
-        result: dict[str, Any] = {'pingpong_roundtrips_per_s': measure_pingpong(
-            args.n, args.executor), 'executor': args.executor}
+        result: dict[str, Any] = {
+            'pingpong_roundtrips_per_s': measure_pingpong(args.n, args.executor),
+            'executor': args.executor,
+        }
     elif args.what == 'lockstep':
         result = {'lockstep_steps_per_s': measure_lockstep(args.n, args.config)}
     else:

@@ -75,6 +75,7 @@ def default_param_file() -> Path:
     candidates: list[Path] = []
     try:
         from ament_index_python.packages import get_package_share_directory
+
         candidates.append(Path(get_package_share_directory(PACKAGE)) / 'config')
     except Exception:  # noqa: BLE001 - ament index absent or package not registered
         pass
@@ -89,5 +90,5 @@ def default_param_file() -> Path:
             return path
     raise ConfigError(
         f'default parameter file {DEFAULT_FILE_NAME} not found in: '
-        + ', '.join(str(c) for c in candidates))
-
+        + ', '.join(str(c) for c in candidates)
+    )

@@ -122,8 +122,9 @@ def _as_float(value: object) -> float:
     return float(value)
 
 
-def validate_params(specs: Sequence[ParamSpec], values: Mapping[str, object],
-                    section: str) -> dict[str, ParamValue]:
+def validate_params(
+    specs: Sequence[ParamSpec], values: Mapping[str, object], section: str
+) -> dict[str, ParamValue]:
     """
     Check every value against its spec; unknown or missing names are errors.
 
@@ -137,7 +138,8 @@ def validate_params(specs: Sequence[ParamSpec], values: Mapping[str, object],
     unknown = sorted(set(values) - set(by_name))
     if unknown:
         raise ConfigError(
-            f'unknown parameter {section}.{unknown[0]} (known: {", ".join(sorted(by_name))})')
+            f'unknown parameter {section}.{unknown[0]} (known: {", ".join(sorted(by_name))})'
+        )
     missing = [s.name for s in specs if s.name not in values]
     if missing:
         raise ConfigError(f'missing parameter {section}.{missing[0]}')

@@ -63,8 +63,12 @@ class _Timespec(ctypes.Structure):
 _libc = ctypes.CDLL(ctypes.util.find_library('c') or 'libc.so.6', use_errno=True)
 _clock_nanosleep = _libc.clock_nanosleep
 _clock_nanosleep.restype = ctypes.c_int
-_clock_nanosleep.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.POINTER(_Timespec),
-                             ctypes.c_void_p]
+_clock_nanosleep.argtypes = [
+    ctypes.c_int,
+    ctypes.c_int,
+    ctypes.POINTER(_Timespec),
+    ctypes.c_void_p,
+]
 
 
 def lock_memory(logger: Logger) -> bool:
@@ -73,8 +77,10 @@ def lock_memory(logger: Logger) -> bool:
         logger.info('real time: memory locked (mlockall)')
         return True
     err = ctypes.get_errno()
-    logger.warning(f'real time: mlockall refused ({os.strerror(err)}); memory not locked, '
-                   'page faults may delay the loop')
+    logger.warning(
+        f'real time: mlockall refused ({os.strerror(err)}); memory not locked, '
+        'page faults may delay the loop'
+    )
     return False
 
 
@@ -86,8 +92,10 @@ def request_fifo(priority: int, logger: Logger, who: str = 'loop thread') -> boo
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
     except (OSError, AttributeError) as exc:
-        logger.warning(f'real time: SCHED_FIFO priority {priority} refused for the {who} '
-                       f'({exc}); it runs with default scheduling')
+        logger.warning(
+            f'real time: SCHED_FIFO priority {priority} refused for the {who} '
+            f'({exc}); it runs with default scheduling'
+        )
         return False
     logger.info(f'real time: SCHED_FIFO priority {priority} granted to the {who}')
     return True
@@ -112,8 +120,7 @@ def raise_other_threads(priority: int, logger: Logger) -> list[int]:
         except OSError as exc:
             logger.warning(f'real time: SCHED_FIFO refused for middleware thread {tid} ({exc})')
             return raised
-    logger.info(f'real time: {len(raised)} middleware thread(s) at SCHED_FIFO priority '
-                f'{priority}')
+    logger.info(f'real time: {len(raised)} middleware thread(s) at SCHED_FIFO priority {priority}')
     return raised
 
 
@@ -137,8 +144,15 @@ class RealtimeLoop:
     like the plant, compute what is due from ``now_ns``).
     """
 
-    def __init__(self, period_ns: int, tick: Callable[[int, int], None], logger: Logger,
-                 priority: int = 0, lock: bool = False, name: str = 'rt-loop') -> None:
+    def __init__(
+        self,
+        period_ns: int,
+        tick: Callable[[int, int], None],
+        logger: Logger,
+        priority: int = 0,
+        lock: bool = False,
+        name: str = 'rt-loop',
+    ) -> None:
         """Prepare the loop (not started); ``priority`` 0 means no SCHED_FIFO request."""
         if period_ns <= 0:
             raise ValueError(f'period_ns must be positive, got {period_ns}')
@@ -185,8 +199,9 @@ class RealtimeLoop:
         self._old_switch = sys.getswitchinterval()
         sys.setswitchinterval(SWITCH_INTERVAL_S)
         ready = threading.Event()
-        self._thread = threading.Thread(target=self._run, args=(ready,), name=self._name,
-                                        daemon=True)
+        self._thread = threading.Thread(
+            target=self._run, args=(ready,), name=self._name, daemon=True
+        )
         self._thread.start()
         ready.wait()
 
@@ -248,8 +263,13 @@ class RealtimeLoop:
 
     def stats(self) -> dict[str, Any]:
         """Return period error p50/p99/max [ms], periods over 2 ms, ticks, SCHED_FIFO."""
-        return period_stats(self._wakeups, self._count, self.period_ns,
-                            sched_fifo=self.sched_fifo, missed=self.missed)
+        return period_stats(
+            self._wakeups,
+            self._count,
+            self.period_ns,
+            sched_fifo=self.sched_fifo,
+            missed=self.missed,
+        )
 
 
 def period_stats(wakeups: Any, count: int, period_ns: int, **extra: Any) -> dict[str, Any]:

@@ -37,14 +37,22 @@ _TYPES = {
 def descriptor(spec: ParamSpec) -> ParameterDescriptor:
     """Return the ROS parameter descriptor of ``spec``."""
     desc = ParameterDescriptor(
-        name=spec.name, type=_TYPES[spec.kind], description=spec.description,
-        read_only=spec.read_only, additional_constraints=spec.allowed())
+        name=spec.name,
+        type=_TYPES[spec.kind],
+        description=spec.description,
+        read_only=spec.read_only,
+        additional_constraints=spec.allowed(),
+    )
     if spec.kind == 'double' and spec.minimum is not None and spec.maximum is not None:
-        desc.floating_point_range = [FloatingPointRange(
-            from_value=float(spec.minimum), to_value=float(spec.maximum), step=0.0)]
+        desc.floating_point_range = [
+            FloatingPointRange(
+                from_value=float(spec.minimum), to_value=float(spec.maximum), step=0.0
+            )
+        ]
     if spec.kind == 'int' and spec.minimum is not None and spec.maximum is not None:
-        desc.integer_range = [IntegerRange(
-            from_value=int(spec.minimum), to_value=int(spec.maximum), step=1)]
+        desc.integer_range = [
+            IntegerRange(from_value=int(spec.minimum), to_value=int(spec.maximum), step=1)
+        ]
     return desc
 
 
@@ -53,8 +61,9 @@ def packaged_defaults(section: str) -> dict[str, Any]:
     return node_section(load_param_file(default_param_file()), section)
 
 
-def declare_and_read(node: Node, specs: Sequence[ParamSpec], section: str,
-                     defaults: Mapping[str, Any] | None = None) -> dict[str, Any]:
+def declare_and_read(
+    node: Node, specs: Sequence[ParamSpec], section: str, defaults: Mapping[str, Any] | None = None
+) -> dict[str, Any]:
     """
     Declare every parameter of ``specs`` on ``node`` and return their values.
 
@@ -65,19 +74,25 @@ def declare_and_read(node: Node, specs: Sequence[ParamSpec], section: str,
     values = dict(packaged_defaults(section) if defaults is None else defaults)
     known = {s.name for s in specs}
     overrides = getattr(node, '_parameter_overrides', {})
-    unknown = sorted(k for k in overrides if k not in known and k != 'use_sim_time'
-                     and not k.startswith('qos_overrides.'))
+    unknown = sorted(
+        k
+        for k in overrides
+        if k not in known and k != 'use_sim_time' and not k.startswith('qos_overrides.')
+    )
     if unknown:
-        raise ConfigError(f'unknown parameter {section}.{unknown[0]} = '
-                          f'{overrides[unknown[0]].value!r} (known: {", ".join(sorted(known))})')
+        raise ConfigError(
+            f'unknown parameter {section}.{unknown[0]} = '
+            f'{overrides[unknown[0]].value!r} (known: {", ".join(sorted(known))})'
+        )
     for spec in specs:
         if spec.name in overrides and spec.kind in ('double', 'double_array'):
             # An integer where a double is expected (``-p x:=1``, ``x: [10, 10]``) is accepted,
             # as the project's tools accept it.
             overrides[spec.name] = as_declared_type(overrides[spec.name], spec.kind)
         if spec.name not in values:
-            raise ConfigError(f'no default for parameter {section}.{spec.name} in '
-                              f'{default_param_file()}')
+            raise ConfigError(
+                f'no default for parameter {section}.{spec.name} in {default_param_file()}'
+            )
         default = values[spec.name]
         if spec.kind == 'double_array':
             default = [float(x) for x in default]
@@ -85,11 +100,16 @@ def declare_and_read(node: Node, specs: Sequence[ParamSpec], section: str,
             default = float(default)
         try:
             node.declare_parameter(spec.name, default, descriptor(spec))
-        except (InvalidParameterTypeException, InvalidParameterValueException,
-                ParameterException) as exc:
+        except (
+            InvalidParameterTypeException,
+            InvalidParameterValueException,
+            ParameterException,
+        ) as exc:
             given = overrides[spec.name].value if spec.name in overrides else default
-            raise ConfigError(f'parameter {section}.{spec.name} = {given!r} is invalid: {exc}; '
-                              f'allowed: {spec.allowed()}') from None
+            raise ConfigError(
+                f'parameter {section}.{spec.name} = {given!r} is invalid: {exc}; '
+                f'allowed: {spec.allowed()}'
+            ) from None
     return {s.name: plain_value(node.get_parameter(s.name).value) for s in specs}
 
 
@@ -107,8 +127,7 @@ def as_declared_type(param: Parameter, kind: str | None) -> Parameter:
     if kind == 'double' and param.type_ == Parameter.Type.INTEGER:
         return Parameter(param.name, Parameter.Type.DOUBLE, float(param.value))
     if kind == 'double_array' and param.type_ == Parameter.Type.INTEGER_ARRAY:
-        return Parameter(param.name, Parameter.Type.DOUBLE_ARRAY,
-                         [float(x) for x in param.value])
+        return Parameter(param.name, Parameter.Type.DOUBLE_ARRAY, [float(x) for x in param.value])
     return param
 
 

@@ -44,9 +44,12 @@ class _Stop:
     signum = 0
 
 
-def run_node(factory: Callable[..., Node], argv: Sequence[str] | None = None,
-             on_stop: Callable[[Node, Executor], None] | None = None,
-             config_errors: tuple[type[Exception], ...] = (ConfigError,)) -> int:
+def run_node(
+    factory: Callable[..., Node],
+    argv: Sequence[str] | None = None,
+    on_stop: Callable[[Node, Executor], None] | None = None,
+    config_errors: tuple[type[Exception], ...] = (ConfigError,),
+) -> int:
     """
     Create the node with ``factory(**kwargs)``, spin until a signal, then shut down.
 

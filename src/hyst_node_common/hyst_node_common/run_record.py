@@ -81,8 +81,12 @@ class RunRecord:
     def to_custom_data(self) -> dict[str, str]:
         """Return the record as bag custom data (str -> str)."""
         doc = {s: {'ros__parameters': dict(self.params[s])} for s in SECTIONS}
-        return {PARAMS_KEY: yaml.safe_dump(doc, sort_keys=False), MODE_KEY: self.mode,
-                VERSION_KEY: self.version, METHOD_KEY: self.method}
+        return {
+            PARAMS_KEY: yaml.safe_dump(doc, sort_keys=False),
+            MODE_KEY: self.mode,
+            VERSION_KEY: self.version,
+            METHOD_KEY: self.method,
+        }
 
     @classmethod
     def from_custom_data(cls, data: Mapping[str, str], where: str) -> RunRecord | None:
@@ -97,9 +101,12 @@ class RunRecord:
         if not isinstance(doc, dict):
             raise ConfigError(f'{where}: {PARAMS_KEY} is not a parameter-file mapping')
         params: dict[str, Mapping[str, Any]] = {
-            key: upgraded(key, body['ros__parameters']) for key, body in doc.items()
-            if key in SECTIONS and isinstance(body, dict)
-            and isinstance(body.get('ros__parameters'), dict)}
+            key: upgraded(key, body['ros__parameters'])
+            for key, body in doc.items()
+            if key in SECTIONS
+            and isinstance(body, dict)
+            and isinstance(body.get('ros__parameters'), dict)
+        }
         try:
             return cls(params, data.get(MODE_KEY, 'unknown'), data.get(VERSION_KEY, 'unknown'))
         except ConfigError as exc:
@@ -109,5 +116,12 @@ class RunRecord:
     def from_param_file(cls, path: Path, mode: str, version: str) -> RunRecord:
         """Return the record of the run whose parameter file is ``path`` (ROS's own dropped)."""
         sections = load_param_file(Path(path))
-        return cls({s: {k: v for k, v in sections[s].items() if k not in ROS_PARAMETERS}
-                    for s in SECTIONS if s in sections}, mode, version)
+        return cls(
+            {
+                s: {k: v for k, v in sections[s].items() if k not in ROS_PARAMETERS}
+                for s in SECTIONS
+                if s in sections
+            },
+            mode,
+            version,
+        )

@@ -22,80 +22,236 @@ MODES = ('lockstep', 'realtime')
 
 _P = ParamSpec
 PLANT_PARAMS: tuple[ParamSpec, ...] = (
-    _P('model', 'string', 'plant model: single_link_arm (paper, n = 2) or arm_with_motor '
-       '(n = 3)', choices=MODELS),
-    _P('inertia_kg_m2', 'double', 'link moment of inertia M [kg m^2]', minimum=0.0,
-       exclusive_minimum=True, maximum=1e4),
+    _P(
+        'model',
+        'string',
+        'plant model: single_link_arm (paper, n = 2) or arm_with_motor (n = 3)',
+        choices=MODELS,
+    ),
+    _P(
+        'inertia_kg_m2',
+        'double',
+        'link moment of inertia M [kg m^2]',
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=1e4,
+    ),
     _P('link_mass_kg', 'double', 'link mass m_1 [kg]', minimum=0.0, maximum=1e4),
     _P('link_length_m', 'double', 'link length l [m]', minimum=0.0, maximum=1e3),
-    _P('gravity_m_s2', 'double', 'gravitational acceleration g [m/s^2]', minimum=0.0,
-       maximum=100.0),
-    _P('motor_inductance_h', 'double', 'motor inductance L [H] (arm_with_motor only)',
-       minimum=0.0, exclusive_minimum=True, maximum=1e3),
-    _P('motor_resistance_ohm', 'double', 'motor resistance R [ohm] (arm_with_motor only)',
-       minimum=0.0, maximum=1e4),
-    _P('motor_back_emf_n_m_s', 'double', 'back-EMF coefficient K_b [N m s] (arm_with_motor '
-       'only)', minimum=0.0, maximum=1e4),
-    _P('disturbance_amplitude', 'double', 'amplitude of d(t) = A sin(w t) on the '
-       'acceleration [rad/s^2]', minimum=-1e4, maximum=1e4),
-    _P('disturbance_frequency_rad_s', 'double', 'frequency w of d(t) [rad/s]', minimum=0.0,
-       maximum=1e4),
-    _P('hysteresis_m', 'double', 'hysteresis constant m of (2.2)', minimum=0.0,
-       exclusive_minimum=True, maximum=1e6),
-    _P('hysteresis_gamma', 'double', 'hysteresis slope gamma of (2.2), > c', minimum=0.0,
-       exclusive_minimum=True, maximum=1e6),
-    _P('hysteresis_c', 'double', 'hysteresis constant c of (2.2), 0 < c < gamma', minimum=0.0,
-       exclusive_minimum=True, maximum=1e6),
-    _P('hysteresis_u0', 'double', 'initial hysteresis output u(0) [N m]', minimum=-1e6,
-       maximum=1e6),
-    _P('hysteresis_v0', 'double', 'initial hysteresis input v(0)', minimum=-1e6,
-       maximum=1e6),
-    _P('initial_state', 'double_array', 'initial state zeta(0): [q rad, dq rad/s (, tau N m)]',
-       minimum=-1e6, maximum=1e6, min_length=2),
+    _P(
+        'gravity_m_s2',
+        'double',
+        'gravitational acceleration g [m/s^2]',
+        minimum=0.0,
+        maximum=100.0,
+    ),
+    _P(
+        'motor_inductance_h',
+        'double',
+        'motor inductance L [H] (arm_with_motor only)',
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=1e3,
+    ),
+    _P(
+        'motor_resistance_ohm',
+        'double',
+        'motor resistance R [ohm] (arm_with_motor only)',
+        minimum=0.0,
+        maximum=1e4,
+    ),
+    _P(
+        'motor_back_emf_n_m_s',
+        'double',
+        'back-EMF coefficient K_b [N m s] (arm_with_motor only)',
+        minimum=0.0,
+        maximum=1e4,
+    ),
+    _P(
+        'disturbance_amplitude',
+        'double',
+        'amplitude of d(t) = A sin(w t) on the acceleration [rad/s^2]',
+        minimum=-1e4,
+        maximum=1e4,
+    ),
+    _P(
+        'disturbance_frequency_rad_s',
+        'double',
+        'frequency w of d(t) [rad/s]',
+        minimum=0.0,
+        maximum=1e4,
+    ),
+    _P(
+        'hysteresis_m',
+        'double',
+        'hysteresis constant m of (2.2)',
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=1e6,
+    ),
+    _P(
+        'hysteresis_gamma',
+        'double',
+        'hysteresis slope gamma of (2.2), > c',
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=1e6,
+    ),
+    _P(
+        'hysteresis_c',
+        'double',
+        'hysteresis constant c of (2.2), 0 < c < gamma',
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=1e6,
+    ),
+    _P(
+        'hysteresis_u0',
+        'double',
+        'initial hysteresis output u(0) [N m]',
+        minimum=-1e6,
+        maximum=1e6,
+    ),
+    _P('hysteresis_v0', 'double', 'initial hysteresis input v(0)', minimum=-1e6, maximum=1e6),
+    _P(
+        'initial_state',
+        'double_array',
+        'initial state zeta(0): [q rad, dq rad/s (, tau N m)]',
+        minimum=-1e6,
+        maximum=1e6,
+        min_length=2,
+    ),
     _P('joint_name', 'string', 'joint name published in /joint_states'),
-    _P('physics_substeps', 'int', 'RK4 substeps per control period', minimum=1,
-       maximum=10000),
-    _P('control_period_s', 'double', 'control (command hold) period [s]', minimum=1e-6,
-       maximum=10.0),
-    _P('mode', 'string', 'lockstep: advance one period per command, publish /clock; '
-       'realtime: integrate on a wall-clock timer', choices=MODES),
-    _P('command_timeout_s', 'double', 'realtime watchdog: hold the last command this long, '
-       'then command zero [s]', minimum=0.0, exclusive_minimum=True, maximum=60.0),
-    _P('wait_for_subscribers', 'int', 'before the first state, wait until '
-       '/joint_states has this many matched subscribers', minimum=0, maximum=100),
-    _P('wait_for_clock_subscribers', 'int', 'lockstep: before the first state, wait until '
-       '/clock has this many matched subscribers (a node with use_sim_time has one)',
-       minimum=0, maximum=100),
-    _P('qos_depth', 'int', 'history depth of the reliable state and command topics',
-       minimum=1, maximum=100000),
-    _P('stop_after_steps', 'int', 'after this many steps publish the final state, wait for '
-       'its acknowledgement and exit (0: run until stopped)', minimum=0, maximum=10**12),
-    _P('progress_log_period_s', 'double', 'log "sim time t s" every this much simulated time '
-       '(0: off)', minimum=0.0, maximum=1e6),
-    _P('command_limit', 'double', 'commands with |v| above this are rejected (counted, the last '
-       'valid command held)', minimum=0.0, exclusive_minimum=True, maximum=1e6),
-    _P('torque_limit_n_m', 'double', 'commands whose hysteresis output |u| would exceed this are '
-       'rejected (counted, the last valid command held) [N m]', minimum=0.0,
-       exclusive_minimum=True, maximum=1e9),
-    _P('commander_node', 'string', "lockstep: fully qualified name of the one node whose "
-       "commands are applied (e.g. '/controller'); empty: the publisher of the first valid "
-       'command after t = 0'),
-    _P('lockstep_watch_period_s', 'double', 'lockstep: how often the plant checks its peers '
-       '(matched subscribers and publishers) while running [s]', minimum=0.0,
-       exclusive_minimum=True, maximum=60.0),
-    _P('lockstep_republish_after_s', 'double', 'lockstep: waiting this long for a command, the '
-       'plant says so, and if a peer came or went since the last command it publishes its '
-       'current state again (a restarted controller resumes from it) [s]', minimum=0.0,
-       exclusive_minimum=True, maximum=3600.0),
-    _P('realtime_thread', 'bool', 'realtime: integrate on a dedicated thread that sleeps to '
-       'absolute monotonic deadlines (false: an rclpy wall timer)'),
-    _P('realtime_priority', 'int', 'realtime: SCHED_FIFO priority of the loop thread (0: do not '
-       'ask; refused without the privilege, then logged)', minimum=0, maximum=99),
-    _P('realtime_lock_memory', 'bool', 'realtime: lock the process memory (mlockall) where '
-       'permitted'),
-    _P('realtime_max_catchup_steps', 'int', 'realtime: at most this many periods integrated in '
-       'one tick to catch up with wall time (the rest on the next ticks; all counted)',
-       minimum=1, maximum=100000),
+    _P('physics_substeps', 'int', 'RK4 substeps per control period', minimum=1, maximum=10000),
+    _P(
+        'control_period_s',
+        'double',
+        'control (command hold) period [s]',
+        minimum=1e-6,
+        maximum=10.0,
+    ),
+    _P(
+        'mode',
+        'string',
+        'lockstep: advance one period per command, publish /clock; '
+        'realtime: integrate on a wall-clock timer',
+        choices=MODES,
+    ),
+    _P(
+        'command_timeout_s',
+        'double',
+        'realtime watchdog: hold the last command this long, then command zero [s]',
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=60.0,
+    ),
+    _P(
+        'wait_for_subscribers',
+        'int',
+        'before the first state, wait until /joint_states has this many matched subscribers',
+        minimum=0,
+        maximum=100,
+    ),
+    _P(
+        'wait_for_clock_subscribers',
+        'int',
+        'lockstep: before the first state, wait until '
+        '/clock has this many matched subscribers (a node with use_sim_time has one)',
+        minimum=0,
+        maximum=100,
+    ),
+    _P(
+        'qos_depth',
+        'int',
+        'history depth of the reliable state and command topics',
+        minimum=1,
+        maximum=100000,
+    ),
+    _P(
+        'stop_after_steps',
+        'int',
+        'after this many steps publish the final state, wait for '
+        'its acknowledgement and exit (0: run until stopped)',
+        minimum=0,
+        maximum=10**12,
+    ),
+    _P(
+        'progress_log_period_s',
+        'double',
+        'log "sim time t s" every this much simulated time (0: off)',
+        minimum=0.0,
+        maximum=1e6,
+    ),
+    _P(
+        'command_limit',
+        'double',
+        'commands with |v| above this are rejected (counted, the last valid command held)',
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=1e6,
+    ),
+    _P(
+        'torque_limit_n_m',
+        'double',
+        'commands whose hysteresis output |u| would exceed this are '
+        'rejected (counted, the last valid command held) [N m]',
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=1e9,
+    ),
+    _P(
+        'commander_node',
+        'string',
+        'lockstep: fully qualified name of the one node whose '
+        "commands are applied (e.g. '/controller'); empty: the publisher of the first valid "
+        'command after t = 0',
+    ),
+    _P(
+        'lockstep_watch_period_s',
+        'double',
+        'lockstep: how often the plant checks its peers '
+        '(matched subscribers and publishers) while running [s]',
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=60.0,
+    ),
+    _P(
+        'lockstep_republish_after_s',
+        'double',
+        'lockstep: waiting this long for a command, the '
+        'plant says so, and if a peer came or went since the last command it publishes its '
+        'current state again (a restarted controller resumes from it) [s]',
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=3600.0,
+    ),
+    _P(
+        'realtime_thread',
+        'bool',
+        'realtime: integrate on a dedicated thread that sleeps to '
+        'absolute monotonic deadlines (false: an rclpy wall timer)',
+    ),
+    _P(
+        'realtime_priority',
+        'int',
+        'realtime: SCHED_FIFO priority of the loop thread (0: do not '
+        'ask; refused without the privilege, then logged)',
+        minimum=0,
+        maximum=99,
+    ),
+    _P(
+        'realtime_lock_memory',
+        'bool',
+        'realtime: lock the process memory (mlockall) where permitted',
+    ),
+    _P(
+        'realtime_max_catchup_steps',
+        'int',
+        'realtime: at most this many periods integrated in '
+        'one tick to catch up with wall time (the rest on the next ticks; all counted)',
+        minimum=1,
+        maximum=100000,
+    ),
 )
 
 
@@ -156,16 +312,19 @@ class PlantConfig:
         if not self.hysteresis_gamma > self.hysteresis_c:
             raise ConfigError(
                 f'parameters {section}.hysteresis_gamma = {self.hysteresis_gamma!r} and '
-                f'{section}.hysteresis_c = {self.hysteresis_c!r}: need gamma > c')
+                f'{section}.hysteresis_c = {self.hysteresis_c!r}: need gamma > c'
+            )
         n = self.build_model().order
         if len(self.initial_state) != n:
             raise ConfigError(
                 f'parameter {section}.initial_state = {list(self.initial_state)!r} has '
-                f'{len(self.initial_state)} elements; model {self.model!r} has {n} states')
+                f'{len(self.initial_state)} elements; model {self.model!r} has {n} states'
+            )
         if abs(self.control_period_ns * 1e-9 - self.control_period_s) > 1e-15:
             raise ConfigError(
                 f'parameter {section}.control_period_s = {self.control_period_s!r} is not a '
-                'whole number of nanoseconds (ROS time resolution)')
+                'whole number of nanoseconds (ROS time resolution)'
+            )
 
     @property
     def control_period_ns(self) -> int:
@@ -176,18 +335,35 @@ class PlantConfig:
         """Return the plant model."""
         dist = Disturbance(self.disturbance_amplitude, self.disturbance_frequency_rad_s)
         if self.model == 'single_link_arm':
-            return SingleLinkArm(self.inertia_kg_m2, self.link_mass_kg, self.link_length_m,
-                                 self.gravity_m_s2, dist)
-        return ArmWithMotor(self.inertia_kg_m2, self.link_mass_kg, self.link_length_m,
-                            self.gravity_m_s2, self.motor_inductance_h,
-                            self.motor_resistance_ohm, self.motor_back_emf_n_m_s, dist)
+            return SingleLinkArm(
+                self.inertia_kg_m2, self.link_mass_kg, self.link_length_m, self.gravity_m_s2, dist
+            )
+        return ArmWithMotor(
+            self.inertia_kg_m2,
+            self.link_mass_kg,
+            self.link_length_m,
+            self.gravity_m_s2,
+            self.motor_inductance_h,
+            self.motor_resistance_ohm,
+            self.motor_back_emf_n_m_s,
+            dist,
+        )
 
     def hysteresis_params(self) -> HysteresisParams:
         """Return the hysteresis constants."""
-        return HysteresisParams(self.hysteresis_m, self.hysteresis_gamma, self.hysteresis_c,
-                                self.hysteresis_u0, self.hysteresis_v0)
+        return HysteresisParams(
+            self.hysteresis_m,
+            self.hysteresis_gamma,
+            self.hysteresis_c,
+            self.hysteresis_u0,
+            self.hysteresis_v0,
+        )
 
     def build_simulator(self) -> PlantSimulator:
         """Return a plant simulator (model + hysteresis) in its initial state."""
-        return PlantSimulator(self.build_model(), BacklashHysteresis(self.hysteresis_params()),
-                              self.initial_state, self.physics_substeps)
+        return PlantSimulator(
+            self.build_model(),
+            BacklashHysteresis(self.hysteresis_params()),
+            self.initial_state,
+            self.physics_substeps,
+        )

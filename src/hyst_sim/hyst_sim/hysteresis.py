@@ -49,8 +49,7 @@ class HysteresisParams:
         if self.c <= 0.0:
             raise ValueError(f'hysteresis c must be > 0, got {self.c!r}')
         if self.gamma <= self.c:
-            raise ValueError(
-                f'hysteresis gamma must be > c (gamma={self.gamma!r}, c={self.c!r})')
+            raise ValueError(f'hysteresis gamma must be > c (gamma={self.gamma!r}, c={self.c!r})')
 
     @property
     def offset_bound(self) -> float:

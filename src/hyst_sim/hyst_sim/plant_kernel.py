@@ -61,7 +61,12 @@ FloatArray = npt.NDArray[np.float64]
 _F = TypeVar('_F', bound=Callable[..., Any])
 # numba options of every kernel (see :func:`kernel`); ``_nrt`` is not in numba's stubs.
 KERNEL_OPTIONS: dict[str, Any] = {
-    'cache': True, 'nogil': True, 'error_model': 'numpy', 'fastmath': False, '_nrt': False}
+    'cache': True,
+    'nogil': True,
+    'error_model': 'numpy',
+    'fastmath': False,
+    '_nrt': False,
+}
 # np.int64 for compiled code: makes a run-time int64 of a constant (typed int for mypy).
 as_int64 = cast(Callable[[object], int], np.int64)
 
@@ -122,18 +127,18 @@ P_MODEL = 0
 P_ORDER = 1
 P_SUBSTEPS = 2
 P_ACTUATOR = 3
-P_HYST_M = 4          # m of (2.2)
-P_HYST_GAMMA = 5      # gamma of (2.2)
-P_HYST_C = 6          # c of (2.2)
-P_HYST_U0 = 7         # u(0)
-P_HYST_V0 = 8         # v(0)
-P_INERTIA = 9         # M [kg m^2]
-P_GRAV_COEF = 10      # m_1 g l / (2 M) [1/s^2]
-P_DIST_AMP = 11       # A of d(t) = A sin(w t)
-P_DIST_FREQ = 12      # w [rad/s]
-P_INDUCTANCE = 13     # L [H]
-P_RESISTANCE = 14     # R [ohm]
-P_BACK_EMF = 15       # K_b [N m s]
+P_HYST_M = 4  # m of (2.2)
+P_HYST_GAMMA = 5  # gamma of (2.2)
+P_HYST_C = 6  # c of (2.2)
+P_HYST_U0 = 7  # u(0)
+P_HYST_V0 = 8  # v(0)
+P_INERTIA = 9  # M [kg m^2]
+P_GRAV_COEF = 10  # m_1 g l / (2 M) [1/s^2]
+P_DIST_AMP = 11  # A of d(t) = A sin(w t)
+P_DIST_FREQ = 12  # w [rad/s]
+P_INDUCTANCE = 13  # L [H]
+P_RESISTANCE = 14  # R [ohm]
+P_BACK_EMF = 15  # K_b [N m s]
 P_HEADER = 16
 
 # State vector.
@@ -152,8 +157,9 @@ def work_size(order: int) -> int:
     return 5 * order
 
 
-def pack_model(model: PlantModel, actuator: object, initial_state: Sequence[float] | FloatArray,
-               substeps: int) -> FloatArray:
+def pack_model(
+    model: PlantModel, actuator: object, initial_state: Sequence[float] | FloatArray, substeps: int
+) -> FloatArray:
     """
     Return the parameter vector of a model, an actuator, an initial state and a substep count.
 
@@ -185,8 +191,12 @@ def pack_model(model: PlantModel, actuator: object, initial_state: Sequence[floa
         p[P_MODEL] = MODEL_ARM_WITH_MOTOR
         p[P_INERTIA] = model.inertia_kg_m2
         # The same expression as ArmWithMotor.derivative: m_1 g l / (2 M).
-        p[P_GRAV_COEF] = model.link_mass_kg * model.gravity_m_s2 * model.link_length_m / (
-            2.0 * model.inertia_kg_m2)
+        p[P_GRAV_COEF] = (
+            model.link_mass_kg
+            * model.gravity_m_s2
+            * model.link_length_m
+            / (2.0 * model.inertia_kg_m2)
+        )
         p[P_DIST_AMP] = model.disturbance.amplitude
         p[P_DIST_FREQ] = model.disturbance.frequency_rad_s
         p[P_INDUCTANCE] = model.inductance_h
@@ -196,8 +206,8 @@ def pack_model(model: PlantModel, actuator: object, initial_state: Sequence[floa
         p[P_MODEL] = MODEL_INTEGRATOR_CHAIN
     else:
         raise ValueError(f'no compiled kernel for plant model {type(model).__name__}')
-    p[P_HEADER + n:P_HEADER + 2 * n] = model.control_gains
-    p[P_HEADER:P_HEADER + n] = init
+    p[P_HEADER + n : P_HEADER + 2 * n] = model.control_gains
+    p[P_HEADER : P_HEADER + n] = init
     if isinstance(actuator, BacklashHysteresis):
         actuator = actuator.params
     if isinstance(actuator, HysteresisParams):
@@ -217,8 +227,9 @@ def pack_model(model: PlantModel, actuator: object, initial_state: Sequence[floa
 
 def pack_plant(cfg: PlantConfig) -> FloatArray:
     """Return the parameter vector of the plant (model + hysteresis) of a plant config."""
-    return pack_model(cfg.build_model(), cfg.hysteresis_params(), cfg.initial_state,
-                      cfg.physics_substeps)
+    return pack_model(
+        cfg.build_model(), cfg.hysteresis_params(), cfg.initial_state, cfg.physics_substeps
+    )
 
 
 def initial_state(p: FloatArray) -> FloatArray:
@@ -272,8 +283,9 @@ def actuator_apply(p: FloatArray, s: FloatArray, v: float) -> float:
 
 
 @kernel
-def _chain_derivative(p: FloatArray, n: int, x: FloatArray, xo: int, u: float,
-                      out: FloatArray, oo: int) -> None:
+def _chain_derivative(
+    p: FloatArray, n: int, x: FloatArray, xo: int, u: float, out: FloatArray, oo: int
+) -> None:
     """Write ``g_i x_{i+1}`` and ``g_n u`` (integrator chain) to ``out[oo:oo + n]``."""
     g0 = P_HEADER + n
     for i in range(n - 1):
@@ -282,8 +294,7 @@ def _chain_derivative(p: FloatArray, n: int, x: FloatArray, xo: int, u: float,
 
 
 @kernel
-def _integrate_chain(p: FloatArray, s: FloatArray, u: float, dt_s: float,
-                     w: FloatArray) -> None:
+def _integrate_chain(p: FloatArray, s: FloatArray, u: float, dt_s: float, w: FloatArray) -> None:
     """RK4 substeps of the integrator chain, the array path of :func:`plants.rk4_step`."""
     n = int(p[P_ORDER])
     substeps = int(p[P_SUBSTEPS])
@@ -305,12 +316,14 @@ def _integrate_chain(p: FloatArray, s: FloatArray, u: float, dt_s: float,
         _chain_derivative(p, n, w, tmp, u, w, k4)
         for i in range(n):
             s[S_X + i] = s[S_X + i] + (h / 6.0) * (
-                w[k1 + i] + 2.0 * w[k2 + i] + 2.0 * w[k3 + i] + w[k4 + i])
+                w[k1 + i] + 2.0 * w[k2 + i] + 2.0 * w[k3 + i] + w[k4 + i]
+            )
 
 
 @kernel
-def disturbance_table(freq: float, dt_ns: int, substeps: int, k0: int, k1: int,
-                      out: FloatArray) -> None:
+def disturbance_table(
+    freq: float, dt_ns: int, substeps: int, k0: int, k1: int, out: FloatArray
+) -> None:
     """
     Write ``sin(w t)`` at the RK4 stage times of steps ``k0 <= k < k1`` to ``out``.
 
@@ -331,8 +344,16 @@ def disturbance_table(freq: float, dt_ns: int, substeps: int, k0: int, k1: int,
 
 
 @kernel
-def plant_integrate(p: FloatArray, s: FloatArray, u: float, t_s: float, dt_s: float,
-                    w: FloatArray, tab: FloatArray, to: int) -> int:
+def plant_integrate(
+    p: FloatArray,
+    s: FloatArray,
+    u: float,
+    t_s: float,
+    dt_s: float,
+    w: FloatArray,
+    tab: FloatArray,
+    to: int,
+) -> int:
     """
     Integrate the model from ``t_s`` over ``dt_s`` with ``u`` held; return a status code.
 
@@ -427,8 +448,16 @@ def plant_integrate(p: FloatArray, s: FloatArray, u: float, t_s: float, dt_s: fl
 
 
 @kernel
-def plant_step(p: FloatArray, s: FloatArray, v: float, t_s: float, dt_s: float,
-               w: FloatArray, tab: FloatArray, to: int) -> int:
+def plant_step(
+    p: FloatArray,
+    s: FloatArray,
+    v: float,
+    t_s: float,
+    dt_s: float,
+    w: FloatArray,
+    tab: FloatArray,
+    to: int,
+) -> int:
     """
     Apply the held command ``v`` at ``t_s`` through the actuator, integrate over ``dt_s``.
 
@@ -448,8 +477,13 @@ class FastPlant:
     ``reset()`` as in the simulator. ``model`` (the readable model) is kept for its metadata.
     """
 
-    def __init__(self, model: PlantModel, actuator: BacklashHysteresis | LinearActuator,
-                 initial_state: FloatArray | tuple[float, ...], substeps: int) -> None:
+    def __init__(
+        self,
+        model: PlantModel,
+        actuator: BacklashHysteresis | LinearActuator,
+        initial_state: FloatArray | tuple[float, ...],
+        substeps: int,
+    ) -> None:
         """Create the plant in its initial state (arguments as for ``PlantSimulator``)."""
         self.params = pack_model(model, actuator, initial_state, substeps)
         self.model = model
@@ -465,8 +499,12 @@ class FastPlant:
     @classmethod
     def from_config(cls, cfg: PlantConfig) -> FastPlant:
         """Return the plant of a plant config (as ``cfg.build_simulator()``)."""
-        return cls(cfg.build_model(), BacklashHysteresis(cfg.hysteresis_params()),
-                   cfg.initial_state, cfg.physics_substeps)
+        return cls(
+            cfg.build_model(),
+            BacklashHysteresis(cfg.hysteresis_params()),
+            cfg.initial_state,
+            cfg.physics_substeps,
+        )
 
     @property
     def state(self) -> FloatArray:
@@ -511,8 +549,9 @@ class FastPlant:
         if not math.isfinite(v):
             what = 'actuator' if self._linear else 'hysteresis'
             raise ValueError(f'{what} input must be finite, got {v!r}')
-        status = plant_step(self.params, self._s, float(v), float(t_s), float(dt_s), self._w,
-                            self._no_table, 0)
+        status = plant_step(
+            self.params, self._s, float(v), float(t_s), float(dt_s), self._w, self._no_table, 0
+        )
         if status != PLANT_OK:
             raise ValueError('math domain error')
         return float(self._s[S_U])
@@ -521,8 +560,7 @@ class FastPlant:
 def warm_up() -> None:
     """Compile (or load from the on-disk cache) every plant kernel for its one signature."""
     for model in (SingleLinkArm(), ArmWithMotor(), IntegratorChain()):
-        for act in (BacklashHysteresis(HysteresisParams(1.0, 4.125, 0.432)),
-                    LinearActuator(1.0)):
+        for act in (BacklashHysteresis(HysteresisParams(1.0, 4.125, 0.432)), LinearActuator(1.0)):
             plant = FastPlant(model, act, np.full(model.order, 0.1), 2)
             plant.step(0.5, 0.0, 1e-3)
             plant.reset()

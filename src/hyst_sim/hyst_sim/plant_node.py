@@ -93,7 +93,8 @@ class PlantNode(Node):
             raise ConfigError(
                 f'parameter {SECTION}.model = {self.config.model!r} has '
                 f'{self.sim.model.order} states; the plant node publishes one joint '
-                '(position, velocity) and supports order-2 models only')
+                '(position, velocity) and supports order-2 models only'
+            )
         cfg = self.config
         self.dt_ns = cfg.control_period_ns
         self.dt_s = self.dt_ns / 1e9
@@ -128,18 +129,25 @@ class PlantNode(Node):
                 raise ConfigError(
                     f'parameter use_sim_time = True: the plant is the time source; in '
                     f'{SECTION}.mode = {cfg.mode!r} it runs on wall time (set use_sim_time '
-                    'false for the plant)')
+                    'false for the plant)'
+                )
             drop_clock_subscription(self)
-            self.get_logger().info('use_sim_time is true: ignored, the plant is the time '
-                                   'source (it publishes /clock)')
+            self.get_logger().info(
+                'use_sim_time is true: ignored, the plant is the time source (it publishes /clock)'
+            )
         qos = reliable_qos(cfg.qos_depth)
         self.state_pub = self.create_publisher(JointState, STATE_TOPIC, qos)
-        self.clock_pub = (self.create_publisher(Clock, CLOCK_TOPIC, qos)
-                          if cfg.mode == 'lockstep' else None)
+        self.clock_pub = (
+            self.create_publisher(Clock, CLOCK_TOPIC, qos) if cfg.mode == 'lockstep' else None
+        )
         # (msg, info) callback: the publisher GID picks the one commander (rclpy 7.1 supports
         # the form; its type hint names only (msg)).
         self.command_sub = self.create_subscription(
-            Float64MultiArray, COMMAND_TOPIC, self._on_command, qos)  # type: ignore[arg-type]
+            Float64MultiArray,
+            COMMAND_TOPIC,
+            self._on_command,  # type: ignore[arg-type]
+            qos,
+        )
         self._state_msg = JointState(name=[cfg.joint_name])
         self._clock_msg = Clock()
         self._tick_timer: Timer | None = None
@@ -148,13 +156,15 @@ class PlantNode(Node):
         self.missed_ticks = 0
         self._command_timeout_ns = int(round(cfg.command_timeout_s * 1e9))
         self._steady = RosClock(clock_type=ClockType.STEADY_TIME)
-        self._startup_timer = self.create_timer(STARTUP_POLL_S, self._try_start,
-                                                clock=self._steady)
+        self._startup_timer = self.create_timer(
+            STARTUP_POLL_S, self._try_start, clock=self._steady
+        )
         self._watch_timer: Timer | None = None
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.get_logger().info(
             f'plant {cfg.model} ({cfg.mode}), joint {cfg.joint_name!r}, period '
-            f'{cfg.control_period_s} s, {cfg.physics_substeps} RK4 substeps')
+            f'{cfg.control_period_s} s, {cfg.physics_substeps} RK4 substeps'
+        )
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         """Refuse a live change of use_sim_time (the plant is the time source)."""
@@ -163,7 +173,8 @@ class PlantNode(Node):
                 return SetParametersResult(
                     successful=False,
                     reason='use_sim_time cannot change while running: the plant is the time '
-                           'source')
+                    'source',
+                )
         return SetParametersResult(successful=True)
 
     # -- helpers -------------------------------------------------------------------------
@@ -184,14 +195,17 @@ class PlantNode(Node):
         else:
             u = backlash_map(self._hyst_params, self.sim.u, self.sim.v, float(data[0]))
             if not (math.isfinite(u) and abs(u) <= self.config.torque_limit_n_m):
-                reason = (f'v = {data[0]!r} would give torque u = {u!r}, above '
-                          f'torque_limit_n_m {self.config.torque_limit_n_m}')
+                reason = (
+                    f'v = {data[0]!r} would give torque u = {u!r}, above '
+                    f'torque_limit_n_m {self.config.torque_limit_n_m}'
+                )
         if reason:
             self.rejected_commands += 1
             self.get_logger().warning(
                 f'rejected command on {COMMAND_TOPIC}: {reason} '
                 f'({self.rejected_commands} rejected so far); holding {self.held_command}',
-                throttle_duration_sec=WARN_THROTTLE_S)
+                throttle_duration_sec=WARN_THROTTLE_S,
+            )
             return None
         return float(data[0])
 
@@ -224,8 +238,9 @@ class PlantNode(Node):
         need = max(self.config.wait_for_subscribers, 1 if lockstep else 0)
         if self.state_pub.get_subscription_count() < need:
             return False
-        if self.clock_pub is not None and (self.clock_pub.get_subscription_count()
-                                           < self.config.wait_for_clock_subscribers):
+        if self.clock_pub is not None and (
+            self.clock_pub.get_subscription_count() < self.config.wait_for_clock_subscribers
+        ):
             return False
         return not lockstep or self.command_sub.get_publisher_count() >= 1
 
@@ -238,19 +253,26 @@ class PlantNode(Node):
         if self.config.mode == 'lockstep':
             self.get_logger().info('lockstep: subscribers matched, publishing t = 0')
             self._waiting_for_command = True
-            self._peer_counts = (self.state_pub.get_subscription_count(),
-                                 self.command_sub.get_publisher_count())
+            self._peer_counts = (
+                self.state_pub.get_subscription_count(),
+                self.command_sub.get_publisher_count(),
+            )
             self._publish_new_state()
             self._watch_timer = self.create_timer(
-                self.config.lockstep_watch_period_s, self._on_watch, clock=self._steady)
+                self.config.lockstep_watch_period_s, self._on_watch, clock=self._steady
+            )
         else:
             self.get_logger().info('realtime: integrating on a wall-clock timer')
             self._publish_state(self.get_clock().now().nanoseconds)
             if self.config.realtime_thread:
                 self.rt_loop = RealtimeLoop(
-                    self.dt_ns, self._on_loop_tick, self.get_logger(),
+                    self.dt_ns,
+                    self._on_loop_tick,
+                    self.get_logger(),
                     priority=self.config.realtime_priority,
-                    lock=self.config.realtime_lock_memory, name='plant-loop')
+                    lock=self.config.realtime_lock_memory,
+                    name='plant-loop',
+                )
                 self.rt_loop.start()
             else:
                 self._tick_timer = self.create_timer(self.dt_s, self._on_realtime_tick)
@@ -273,8 +295,10 @@ class PlantNode(Node):
                 self.commands_after_end += 1
                 return
             # A command before t = 0 was published: the controller cannot have seen a state.
-            self.get_logger().warning('lockstep: command before the first state ignored',
-                                      throttle_duration_sec=WARN_THROTTLE_S)
+            self.get_logger().warning(
+                'lockstep: command before the first state ignored',
+                throttle_duration_sec=WARN_THROTTLE_S,
+            )
             return
         if not self._from_commander(info):
             return
@@ -285,7 +309,8 @@ class PlantNode(Node):
             self.get_logger().warning(
                 f'lockstep: command published before the state at t = {self.time_ns / 1e9} s '
                 f'ignored ({self.stale_commands} so far): one command per state',
-                throttle_duration_sec=WARN_THROTTLE_S)
+                throttle_duration_sec=WARN_THROTTLE_S,
+            )
             return
         self.held_command = v
         self._advance(v)
@@ -311,7 +336,8 @@ class PlantNode(Node):
                 self._gid_warned = True
                 self.get_logger().warning(
                     "lockstep: no publisher GID in the message info (not run by run_node's "
-                    'executor): commands from any publisher are applied')
+                    'executor): commands from any publisher are applied'
+                )
             return True
         if gid == self.commander_gid:
             return True
@@ -320,24 +346,27 @@ class PlantNode(Node):
         wanted = self.config.commander_node
         silent_s = time.monotonic() - self._state_sent_mono
         if (not wanted or name == wanted) and (
-                self.commander_gid is None
-                or silent_s >= self.config.lockstep_republish_after_s):
+            self.commander_gid is None or silent_s >= self.config.lockstep_republish_after_s
+        ):
             if self.commander_gid is not None:
                 # The commander has not answered the current state for this long (killed: its
                 # endpoints linger in discovery until their lease ends): another takes over.
                 self.get_logger().warning(
                     f'lockstep: commander {self.commander_name} silent for {silent_s:.1f} s at '
-                    f't = {self.time_ns / 1e9} s: applying commands from {name} now')
+                    f't = {self.time_ns / 1e9} s: applying commands from {name} now'
+                )
             self.commander_gid, self.commander_name = gid, name
             self.get_logger().info(
                 f'lockstep: applying commands from {name} only '
-                f'({len(names)} publisher(s) on {COMMAND_TOPIC})')
+                f'({len(names)} publisher(s) on {COMMAND_TOPIC})'
+            )
             return True
         self.foreign_commands += 1
         self.get_logger().warning(
             f'lockstep: command from {name} ignored: the plant applies commands of '
             f'{self.commander_name or wanted} only ({self.foreign_commands} ignored so far)',
-            throttle_duration_sec=WARN_THROTTLE_S)
+            throttle_duration_sec=WARN_THROTTLE_S,
+        )
         return False
 
     def _on_watch(self) -> None:
@@ -352,13 +381,17 @@ class PlantNode(Node):
             self._peers_changed = True
             self.get_logger().info(
                 f'lockstep: {STATE_TOPIC} subscribers {old_subs} -> {subs}, {COMMAND_TOPIC} '
-                f'publishers {old_pubs} -> {pubs}')
-            if self.commander_gid is not None and \
-                    self.commander_gid not in self._publishers_by_gid():
+                f'publishers {old_pubs} -> {pubs}'
+            )
+            if (
+                self.commander_gid is not None
+                and self.commander_gid not in self._publishers_by_gid()
+            ):
                 self.get_logger().warning(
                     f'lockstep: commander {self.commander_name} is gone; waiting at t = '
                     f'{self.time_ns / 1e9} s for a controller (the next one to command is '
-                    'applied)')
+                    'applied)'
+                )
                 self.commander_gid, self.commander_name = None, ''
             if subs > old_subs and self._waiting_for_command:
                 self._republish('a new subscriber matched')
@@ -373,13 +406,15 @@ class PlantNode(Node):
             elif not self._wait_warned:
                 self._wait_warned = True
                 self.get_logger().warning(
-                    f'lockstep: waiting for the command of t = {self.time_ns / 1e9} s: {why}')
+                    f'lockstep: waiting for the command of t = {self.time_ns / 1e9} s: {why}'
+                )
 
     def _republish(self, why: str) -> None:
         self.republished_states += 1
         self.get_logger().warning(
             f'lockstep: waiting for the command of t = {self.time_ns / 1e9} s: {why}; '
-            'publishing the current state again')
+            'publishing the current state again'
+        )
         self._last_publish_mono = time.monotonic()
         self._publish_state(self.time_ns)
 
@@ -401,9 +436,11 @@ class PlantNode(Node):
             if pub is not None:
                 pub.wait_for_all_acked(Duration(seconds=FINAL_ACK_TIMEOUT_S))
         wall_s = time.perf_counter() - self._run_start_wall
-        self.get_logger().info(f'run complete after {self.step_index} steps '
-                               f'(t = {self.time_ns / 1e9} s): {self.step_index} steps in '
-                               f'{wall_s:.6f} s of wall time')
+        self.get_logger().info(
+            f'run complete after {self.step_index} steps '
+            f'(t = {self.time_ns / 1e9} s): {self.step_index} steps in '
+            f'{wall_s:.6f} s of wall time'
+        )
         self.finished = True
 
     def _on_loop_tick(self, deadline_ns: int, now_mono_ns: int) -> None:
@@ -427,7 +464,8 @@ class PlantNode(Node):
             self.get_logger().warning(
                 f'realtime: {due - 1} period(s) late, integrating {n} now '
                 f'({self.missed_ticks} late periods so far)',
-                throttle_duration_sec=WARN_THROTTLE_S)
+                throttle_duration_sec=WARN_THROTTLE_S,
+            )
         for _ in range(n):
             self._rt_steps += 1
             self._realtime_step()
@@ -447,7 +485,8 @@ class PlantNode(Node):
                 self.watchdog_trips += 1
                 self.get_logger().warning(
                     f'no valid command for {self.config.command_timeout_s} s: '
-                    'commanding zero (watchdog)')
+                    'commanding zero (watchdog)'
+                )
             v = 0.0
         else:
             v = self.held_command
@@ -486,8 +525,7 @@ def _on_stop(node: Node, executor: Executor) -> None:
         for pub in (node.state_pub, node.clock_pub):
             if pub is not None:
                 pub.wait_for_all_acked(Duration(seconds=STOP_ACK_TIMEOUT_S))
-        node.get_logger().info(f'stopped at t = {node.time_ns / 1e9} s '
-                               f'({node.step_index} steps)')
+        node.get_logger().info(f'stopped at t = {node.time_ns / 1e9} s ({node.step_index} steps)')
 
 
 def main(args: Sequence[str] | None = None) -> int:

@@ -103,21 +103,24 @@ class SingleLinkArm:
     @property
     def gravity_coefficient(self) -> float:
         """Return m_1 g l / (2 M) [1/s^2]."""
-        return self.link_mass_kg * self.gravity_m_s2 * self.link_length_m / (
-            2.0 * self.inertia_kg_m2)
+        return (
+            self.link_mass_kg * self.gravity_m_s2 * self.link_length_m / (2.0 * self.inertia_kg_m2)
+        )
 
     def derivative(self, t_s: float, state: FloatArray, u: float) -> FloatArray:
         """Return (dzeta_1, dzeta_2) of (4.2)."""
         q, dq = float(state[0]), float(state[1])
-        ddq = (u / self.inertia_kg_m2 - self.gravity_coefficient * math.sin(q)
-               + self.disturbance(t_s))
+        ddq = (
+            u / self.inertia_kg_m2 - self.gravity_coefficient * math.sin(q) + self.disturbance(t_s)
+        )
         return np.array((dq, ddq))
 
     def energy_j(self, state: FloatArray) -> float:
         """Return the mechanical energy 1/2 M dq^2 - 1/2 m_1 g l cos q [J] (no input)."""
         q, dq = float(state[0]), float(state[1])
         return 0.5 * self.inertia_kg_m2 * dq * dq - 0.5 * (
-            self.link_mass_kg * self.gravity_m_s2 * self.link_length_m * math.cos(q))
+            self.link_mass_kg * self.gravity_m_s2 * self.link_length_m * math.cos(q)
+        )
 
 
 @dataclass(frozen=True)
@@ -157,8 +160,9 @@ class ArmWithMotor:
     def derivative(self, t_s: float, state: FloatArray, u: float) -> FloatArray:
         """Return the state derivative."""
         q, dq, tau = float(state[0]), float(state[1]), float(state[2])
-        grav = self.link_mass_kg * self.gravity_m_s2 * self.link_length_m / (
-            2.0 * self.inertia_kg_m2)
+        grav = (
+            self.link_mass_kg * self.gravity_m_s2 * self.link_length_m / (2.0 * self.inertia_kg_m2)
+        )
         ddq = tau / self.inertia_kg_m2 - grav * math.sin(q) + self.disturbance(t_s)
         dtau = (-self.resistance_ohm * tau - self.back_emf_n_m_s * dq + u) / self.inductance_h
         return np.array((dq, ddq, dtau))
@@ -218,8 +222,7 @@ class LinearActuator:
         self._u = 0.0
 
 
-def rk4_step(model: PlantModel, t_s: float, state: FloatArray, u: float,
-             h_s: float) -> FloatArray:
+def rk4_step(model: PlantModel, t_s: float, state: FloatArray, u: float, h_s: float) -> FloatArray:
     """Return the state after one classical RK4 step of length ``h_s`` with ``u`` held."""
     k1 = model.derivative(t_s, state, u)
     k2 = model.derivative(t_s + 0.5 * h_s, state + (0.5 * h_s) * k1, u)
@@ -239,13 +242,17 @@ class PlantSimulator:
     same floats.
     """
 
-    def __init__(self, model: PlantModel, actuator: Actuator | BacklashHysteresis,
-                 initial_state: FloatArray | tuple[float, ...], substeps: int) -> None:
+    def __init__(
+        self,
+        model: PlantModel,
+        actuator: Actuator | BacklashHysteresis,
+        initial_state: FloatArray | tuple[float, ...],
+        substeps: int,
+    ) -> None:
         """Create the simulator; ``initial_state`` must have ``model.order`` entries."""
         init = np.asarray(initial_state, dtype=np.float64).copy()
         if init.shape != (model.order,):
-            raise ValueError(
-                f'initial_state must have {model.order} entries, got {init.shape[0]}')
+            raise ValueError(f'initial_state must have {model.order} entries, got {init.shape[0]}')
         if not np.all(np.isfinite(init)):
             raise ValueError(f'initial_state must be finite, got {init.tolist()}')
         if substeps < 1:

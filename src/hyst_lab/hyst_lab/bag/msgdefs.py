@@ -37,8 +37,10 @@ def msgdef_and_hash(type_name: str, msgdef: str | None, where: str) -> tuple[str
         if msgdef is not None:
             store.register(get_types_from_msg(msgdef, type_name))
         elif not has_builtin_definition(type_name):
-            raise BagError(f'{where}: unknown message type {type_name!r} (not a ROS 2 Jazzy '
-                           'type known to rosbags); pass msgdef= with its full .msg definition')
+            raise BagError(
+                f'{where}: unknown message type {type_name!r} (not a ROS 2 Jazzy '
+                'type known to rosbags); pass msgdef= with its full .msg definition'
+            )
         text = msgdef or store.generate_msgdef(type_name, ros_version=2)[0]
         return text, store.hash_rihs01(type_name)
     except TYPE_ERRORS as exc:

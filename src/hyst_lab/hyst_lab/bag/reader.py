@@ -74,16 +74,22 @@ def _decoder(path: Path, topic: Topic) -> Callable[[bytes], object]:
             return store.deserialize_cdr(cdr, name)
         except TYPE_ERRORS as exc:
             raise BagError(f'{path}: cannot deserialize {name}: {exc}') from None
+
     return decode
 
 
 class Bag:
     """A bag opened for reading (see :func:`open_bag`)."""
 
-    def __init__(self, path: Path, topics: dict[str, Topic],
-                 mcap_metadata: dict[str, dict[str, str]], custom_data: dict[str, str] | None,
-                 truncated: bool,
-                 iterate: Callable[[set[str] | None], _Source]) -> None:
+    def __init__(
+        self,
+        path: Path,
+        topics: dict[str, Topic],
+        mcap_metadata: dict[str, dict[str, str]],
+        custom_data: dict[str, str] | None,
+        truncated: bool,
+        iterate: Callable[[set[str] | None], _Source],
+    ) -> None:
         """Use open_bag() instead."""
         self.path, self._topics, self._iterate = path, topics, iterate
         self.topics = {name: t.type_name for name, t in topics.items()}
@@ -91,8 +97,9 @@ class Bag:
         self.mcap_metadata = mcap_metadata
         if custom_data is None:  # a bare rosbag2 storage file: its 'rosbag2' record
             try:
-                info = yaml.safe_load(mcap_metadata.get(ROSBAG2_RECORD, {}).get(
-                    'serialized_metadata', '') or 'null')
+                info = yaml.safe_load(
+                    mcap_metadata.get(ROSBAG2_RECORD, {}).get('serialized_metadata', '') or 'null'
+                )
             except yaml.YAMLError:
                 info = None
             data = info.get('custom_data') if isinstance(info, dict) else None
@@ -105,11 +112,17 @@ class Bag:
         wanted = None if topics is None else set(topics)
         if wanted is not None and (unknown := sorted(wanted - set(self.topics))):
             raise BagError(f'{self.path}: no such topic(s) in bag: {", ".join(unknown)}')
-        decoders = {name: _decoder(self.path, t)
-                    for name, t in self._topics.items() if wanted is None or name in wanted}
+        decoders = {
+            name: _decoder(self.path, t)
+            for name, t in self._topics.items()
+            if wanted is None or name in wanted
+        }
         raw, keys = self._iterate(wanted)
-        by_key = {key: (name, self.topics[name], decoders[name])
-                  for key, name in keys.items() if name in decoders}
+        by_key = {
+            key: (name, self.topics[name], decoders[name])
+            for key, name in keys.items()
+            if name in decoders
+        }
         make = BagMessage._make  # tuple.__new__: the cheapest way to build one per message
         try:
             for key, log_time, data in raw:
@@ -122,12 +135,14 @@ class Bag:
 def _add(path: Path, topics: dict[str, Topic], name: str, encoding: str, topic: Topic) -> Topic:
     """Add ``topic`` (CDR messages only) unless known; refuse a second type."""
     if encoding != 'cdr':
-        raise BagError(f"{path}: topic {name}: unknown message encoding {encoding!r}, "
-                       "expected 'cdr'")
+        raise BagError(
+            f"{path}: topic {name}: unknown message encoding {encoding!r}, expected 'cdr'"
+        )
     known = topics.setdefault(name, topic)
     if known.type_name != topic.type_name:
-        raise BagError(f'{path}: topic {name} has two types: {known.type_name} and '
-                       f'{topic.type_name}')
+        raise BagError(
+            f'{path}: topic {name} has two types: {known.type_name} and {topic.type_name}'
+        )
     return known
 
 
@@ -151,8 +166,9 @@ def _with_rosbags(path: Path) -> Bag:
         meta: dict[str, dict[str, str]] = {}
         for file in sorted(path.glob('*.mcap')) if path.is_dir() else [path]:
             with _open(file) as stream:
-                meta.update({r.name: dict(r.metadata)
-                             for r in make_reader(stream).iter_metadata()})
+                meta.update(
+                    {r.name: dict(r.metadata) for r in make_reader(stream).iter_metadata()}
+                )
         custom = reader.storage.metadata.custom if path.is_dir() else None
     except BaseException:
         reader.close()
@@ -185,9 +201,11 @@ def scan_mcap(path: Path) -> Scan:
     """Read every complete record of ``path`` in file order (a killed writer's file too)."""
     scan, header = Scan(Path(path)), None
     add: dict[type, Callable[[Any], None]] = {
-        Message: scan.messages.append, Channel: lambda r: scan.channels.update({r.id: r}),
+        Message: scan.messages.append,
+        Channel: lambda r: scan.channels.update({r.id: r}),
         Schema: lambda r: scan.schemas.update({r.id: r}),
-        Metadata: lambda r: scan.metadata.update({r.name: dict(r.metadata)})}
+        Metadata: lambda r: scan.metadata.update({r.name: dict(r.metadata)}),
+    }
     with _open(path) as stream:
         try:
             for rec in StreamReader(stream, record_size_limit=1 << 32).records:
@@ -198,8 +216,9 @@ def scan_mcap(path: Path) -> Scan:
             if header is None:
                 raise BagError(f'{path}: not an MCAP file: {describe(exc)}') from None
     if header is None or header.profile != 'ros2':
-        raise BagError(f"{path}: MCAP profile is {getattr(header, 'profile', None)!r}, "
-                       "expected 'ros2'")
+        raise BagError(
+            f"{path}: MCAP profile is {getattr(header, 'profile', None)!r}, expected 'ros2'"
+        )
     return scan
 
 
@@ -217,11 +236,21 @@ def _by_scan(path: Path, files: list[Path]) -> Bag:
             schema = scan.schemas.get(channel.schema_id)
             if schema is None:
                 raise BagError(f'{scan.path}: topic {channel.topic}: channel has no schema')
-            of[cid] = channel.topic, _add(path, topics, channel.topic, channel.message_encoding,
-                                          Topic(schema.name, schema.encoding,
-                                                schema.data.decode('utf-8', 'replace')))
-        rows = sorted((m.log_time, index, pos, (of[m.channel_id][0], m.log_time, m.data))
-                      for pos, m in enumerate(scan.messages) if m.channel_id in of)
+            of[cid] = (
+                channel.topic,
+                _add(
+                    path,
+                    topics,
+                    channel.topic,
+                    channel.message_encoding,
+                    Topic(schema.name, schema.encoding, schema.data.decode('utf-8', 'replace')),
+                ),
+            )
+        rows = sorted(
+            (m.log_time, index, pos, (of[m.channel_id][0], m.log_time, m.data))
+            for pos, m in enumerate(scan.messages)
+            if m.channel_id in of
+        )
         keys.update({id(topic): topic for topic, _ in of.values()})
         for row in rows:
             topics[row[3][0]].count += 1

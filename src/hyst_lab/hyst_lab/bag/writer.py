@@ -28,8 +28,11 @@ from hyst_lab.bag.msgdefs import msgdef_and_hash
 
 METADATA_FILENAME: Final = 'metadata.yaml'
 ROSBAG2_RECORD: Final = 'rosbag2'  # the MCAP metadata record rosbag2 writes at close
-_COMPRESSION: Final = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4,
-                       'none': CompressionType.NONE}
+_COMPRESSION: Final = {
+    'zstd': CompressionType.ZSTD,
+    'lz4': CompressionType.LZ4,
+    'none': CompressionType.NONE,
+}
 
 
 def _version(dist: str) -> str:
@@ -47,7 +50,8 @@ def dump_yaml(data: object) -> str:
 def str_mapping(data: Mapping[str, str] | None, what: str) -> dict[str, str]:
     """Return ``data`` as a plain str->str dict or raise BagError naming ``what``."""
     if not isinstance(data, Mapping | None) or any(
-            not isinstance(k, str) or not isinstance(v, str) for k, v in (data or {}).items()):
+        not isinstance(k, str) or not isinstance(v, str) for k, v in (data or {}).items()
+    ):
         raise BagError(f'{what} must be a mapping of str to str, got {data!r}')
     return dict(data or {})
 
@@ -55,9 +59,16 @@ def str_mapping(data: Mapping[str, str] | None, what: str) -> dict[str, str]:
 class BagWriter:
     """Write a rosbag2 bag ``<bag_dir>/<name>_0.mcap`` + ``metadata.yaml``; from one thread."""
 
-    def __init__(self, bag_dir: Path, *, custom_data: Mapping[str, str] | None = None,
-                 compression: str = 'zstd', chunk_size: int = 1024 * 1024,
-                 flush_interval_s: float | None = None, file_name: str | None = None) -> None:
+    def __init__(
+        self,
+        bag_dir: Path,
+        *,
+        custom_data: Mapping[str, str] | None = None,
+        compression: str = 'zstd',
+        chunk_size: int = 1024 * 1024,
+        flush_interval_s: float | None = None,
+        file_name: str | None = None,
+    ) -> None:
         """
         Create ``bag_dir`` (absent or empty) and start its MCAP file.
 
@@ -78,14 +89,16 @@ class BagWriter:
             path.mkdir(parents=True, exist_ok=True)
             self.mcap_path = path / (file_name or f'{path.resolve().name}_0.mcap')
             self._file = open(self.mcap_path, 'xb')  # noqa: SIM115 - closed in close()
-            self._mcap = McapWriter(self._file, chunk_size=chunk_size,
-                                    compression=_COMPRESSION[compression])
+            self._mcap = McapWriter(
+                self._file, chunk_size=chunk_size, compression=_COMPRESSION[compression]
+            )
         except (OSError, McapError) as exc:
             raise BagError(f'{path}: cannot create the bag: {exc}') from None
         # mcap 1.6 closes the open chunk only inside finish(); this is that private step.
         self._finish_chunk = self._mcap._Writer__finalize_chunk  # type: ignore[attr-defined]
-        self._mcap.start('ros2', f'hyst_lab.bag/{_version("hyst_lab")} '
-                         f'(mcap-python/{_version("mcap")})')
+        self._mcap.start(
+            'ros2', f'hyst_lab.bag/{_version("hyst_lab")} (mcap-python/{_version("mcap")})'
+        )
         self._topics: dict[str, list[Any]] = {}  # name -> [channel, type, qos, hash, count]
         self._schemas: dict[str, int] = {}
         self._start_ns: int | None = None
@@ -97,8 +110,12 @@ class BagWriter:
         """Return self."""
         return self
 
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
         """Close the bag, also on error, so that what was written stays readable."""
         self.close()
 
@@ -106,8 +123,14 @@ class BagWriter:
         if self.closed:
             raise BagError(f'{self.mcap_path}: cannot {what}: bag is closed')
 
-    def add_topic(self, name: str, type_name: str, offered_qos_profiles: Sequence[Qos], *,
-                  msgdef: str | None = None) -> None:
+    def add_topic(
+        self,
+        name: str,
+        type_name: str,
+        offered_qos_profiles: Sequence[Qos],
+        *,
+        msgdef: str | None = None,
+    ) -> None:
         """
         Register topic ``name`` of ``type_name`` (e.g. 'sensor_msgs/msg/JointState').
 
@@ -117,25 +140,41 @@ class BagWriter:
         if not all(isinstance(q, Qos) for q in offered_qos_profiles):
             raise BagError(f'{where}: offered QoS profiles must be rosbags Qos values')
         text, rihs01 = msgdef_and_hash(type_name, msgdef, where)
-        self.add_channel(name, type_name, text,
-                         [dict(q) for q in dump_qos_v9(list(offered_qos_profiles))], rihs01)
+        self.add_channel(
+            name,
+            type_name,
+            text,
+            [dict(q) for q in dump_qos_v9(list(offered_qos_profiles))],
+            rihs01,
+        )
 
-    def add_channel(self, name: str, type_name: str, msgdef: str,
-                    qos: Sequence[Mapping[str, Any]], rihs01: str) -> None:
+    def add_channel(
+        self, name: str, type_name: str, msgdef: str, qos: Sequence[Mapping[str, Any]], rihs01: str
+    ) -> None:
         """Register a topic as given: definition text, QoS (rosbag2 v9 mappings), hash."""
         self._check_open('add topic')
         if name in self._topics:
             raise BagError(f'{self.mcap_path}: topic {name}: topic already added')
         if type_name not in self._schemas:
             self._schemas[type_name] = self._mcap.register_schema(
-                type_name, 'ros2msg', msgdef.encode())
+                type_name, 'ros2msg', msgdef.encode()
+            )
         channel = self._mcap.register_channel(
-            name, 'cdr', self._schemas[type_name],
-            {'offered_qos_profiles': dump_yaml(list(qos)), 'topic_type_hash': rihs01})
+            name,
+            'cdr',
+            self._schemas[type_name],
+            {'offered_qos_profiles': dump_yaml(list(qos)), 'topic_type_hash': rihs01},
+        )
         self._topics[name] = [channel, type_name, list(qos), rihs01, 0]
 
-    def write(self, topic: str, cdr: bytes, log_time_ns: int,
-              publish_time_ns: int | None = None, sequence: int | None = None) -> None:
+    def write(
+        self,
+        topic: str,
+        cdr: bytes,
+        log_time_ns: int,
+        publish_time_ns: int | None = None,
+        sequence: int | None = None,
+    ) -> None:
         """
         Append one CDR-serialized message of ``topic``.
 
@@ -147,13 +186,24 @@ class BagWriter:
         if entry is None:
             raise BagError(f'{self.mcap_path}: write to unknown topic {topic!r}; add_topic first')
         publish = log_time_ns if publish_time_ns is None else publish_time_ns
-        if not (isinstance(log_time_ns, int) and isinstance(publish, int)
-                and 0 <= log_time_ns < 2**64 and 0 <= publish < 2**64):
-            raise BagError(f'{self.mcap_path}: topic {topic}: bad log_time_ns {log_time_ns!r} '
-                           f'or publish_time_ns {publish!r}')
+        if not (
+            isinstance(log_time_ns, int)
+            and isinstance(publish, int)
+            and 0 <= log_time_ns < 2**64
+            and 0 <= publish < 2**64
+        ):
+            raise BagError(
+                f'{self.mcap_path}: topic {topic}: bad log_time_ns {log_time_ns!r} '
+                f'or publish_time_ns {publish!r}'
+            )
         entry[4] += 1
-        self._mcap.add_message(entry[0], log_time=log_time_ns, data=cdr, publish_time=publish,
-                               sequence=(entry[4] if sequence is None else sequence) % 2**32)
+        self._mcap.add_message(
+            entry[0],
+            log_time=log_time_ns,
+            data=cdr,
+            publish_time=publish,
+            sequence=(entry[4] if sequence is None else sequence) % 2**32,
+        )
         if self._start_ns is None or log_time_ns < self._start_ns:
             self._start_ns = log_time_ns
         if log_time_ns > self._end_ns:
@@ -212,16 +262,33 @@ class BagWriter:
         count = sum(t[4] for t in self._topics.values())
 
         def span() -> dict[str, Any]:
-            return {'duration': {'nanoseconds': self._end_ns - start if count else 0},
-                    'starting_time': {'nanoseconds_since_epoch': start}}
+            return {
+                'duration': {'nanoseconds': self._end_ns - start if count else 0},
+                'starting_time': {'nanoseconds_since_epoch': start},
+            }
+
         return {
-            'version': 9, 'storage_identifier': 'mcap', **span(), 'message_count': count,
+            'version': 9,
+            'storage_identifier': 'mcap',
+            **span(),
+            'message_count': count,
             'topics_with_message_count': [
-                {'topic_metadata': {'name': name, 'type': type_name,
-                                    'serialization_format': 'cdr', 'offered_qos_profiles': qos,
-                                    'type_description_hash': rihs01}, 'message_count': n}
-                for name, (_, type_name, qos, rihs01, n) in self._topics.items()],
-            'compression_format': '', 'compression_mode': '',
+                {
+                    'topic_metadata': {
+                        'name': name,
+                        'type': type_name,
+                        'serialization_format': 'cdr',
+                        'offered_qos_profiles': qos,
+                        'type_description_hash': rihs01,
+                    },
+                    'message_count': n,
+                }
+                for name, (_, type_name, qos, rihs01, n) in self._topics.items()
+            ],
+            'compression_format': '',
+            'compression_mode': '',
             'relative_file_paths': [self.mcap_path.name],
             'files': [{'path': self.mcap_path.name, **span(), 'message_count': count}],
-            'custom_data': dict(self.custom_data), 'ros_distro': 'jazzy'}
+            'custom_data': dict(self.custom_data),
+            'ros_distro': 'jazzy',
+        }
