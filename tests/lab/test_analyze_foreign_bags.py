@@ -21,9 +21,9 @@ import yaml
 
 from hyst_lab.analyze import analyze_bag
 from hyst_lab.bag import open_bag
+from hyst_lab.fastsim import simulate_fast
 from hyst_lab.metrics import compute_metrics
 from hyst_lab.params import load_run_config
-from hyst_lab.simulate import simulate
 from hyst_node_common.run_record import PARAMS_KEY
 
 REFERENCE = Path(__file__).resolve().parents[2] / 'bags' / 'reference' / 'command_filter'
@@ -81,7 +81,7 @@ def expected() -> dict[str, Any]:
             metric_window_end_s=WINDOW[1],
         ),
     )
-    run = simulate(cfg)
+    run = simulate_fast(cfg)  # the reference bags come from the nodes running the kernel
     return compute_metrics(run, cfg.experiment.window_s, cfg.experiment.signal_bound, T_END_S)
 
 
