@@ -2,12 +2,6 @@
 # ROS 2 parameter-file form: `--ros-args --params-file config/paper.yaml` on a Jazzy machine;
 # read directly by `hyst`. This file is the single source of default values: the nodes and
 # tools take every default from here (other files in config/ override parts of it).
-# Given to every node (ROS 2 wildcard section): the one control period of plant and controller
-# (the plant's command hold and integration step, the controller's timer), 1 kHz.
-/**:
-  ros__parameters:
-    control_period_s: 0.001
-
 /plant:
   ros__parameters:
     model: single_link_arm
@@ -28,6 +22,7 @@
     initial_state: [0.5, 0.0]   # zeta_1(0) rad, zeta_2(0) rad/s
     joint_name: joint1
     physics_substeps: 10
+    control_period_s: 0.001     # the one control period: /controller states the same
     mode: lockstep
     command_timeout_s: 0.05
     wait_for_subscribers: 0
@@ -70,6 +65,7 @@
     reference_step_height_rad: 0.5
     reference_step_start_s: 1.0
     reference_step_rise_s: 0.5
+    control_period_s: 0.001     # = /plant.control_period_s (hyst checks they agree)
     output_limit: 0.0             # 0: no limit
     joint_name: joint1
     state_timeout_s: 0.1

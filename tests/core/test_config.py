@@ -198,13 +198,14 @@ def test_default_param_file_is_config_paper_yaml() -> None:
         or path.read_bytes() == (REPO / 'config' / 'paper.yaml').read_bytes()
     )
     sections = load_param_file(path)
-    assert set(sections) == {'/**', '/plant', '/controller', '/experiment'}
-    # One control period, given to both nodes by the wildcard section.
-    assert sections['/**'] == {'control_period_s': 0.001}
+    # No /** section: with one in the file, rcl merges `-p` overrides into it and the node's
+    # own section then overrides them (measured: `-p stop_after_steps:=N` was ignored).
+    assert set(sections) == {'/plant', '/controller', '/experiment'}
+    # One control period: the same parameter, the same value, in both node sections.
+    assert sections['/plant']['control_period_s'] == sections['/controller']['control_period_s']
     # The file holds every schema parameter (it is the single source of defaults).
     assert set(node_section(sections, '/plant')) == {s.name for s in PLANT_PARAMS}
     assert set(node_section(sections, '/controller')) == {s.name for s in CONTROLLER_PARAMS}
-    assert 'control_period_s' not in sections['/plant'] | sections['/controller']
 
 
 def test_paper_defaults_match_spec_table() -> None:

@@ -206,8 +206,7 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
     _P(
         'control_period_s',
         'double',
-        "control period [s]: the same value as the plant's "
-        '(config/paper.yaml gives it to both in its /** section)',
+        "control period [s]: the same value as the plant's control_period_s",
         minimum=1e-5,
         maximum=1.0,
     ),
