@@ -146,23 +146,24 @@ def bench_lockstep(n_steps: int) -> dict[str, Any]:
     return {'lockstep_steps_per_s': measure_lockstep(n_steps)}
 
 
-def _joint_state_rate(bag_dir: Path) -> tuple[int, float]:
-    """Return (joint states, their rate per second of recorder receive time) of a bag."""
-    from rosbags.highlevel import AnyReader
-    from rosbags.typesys import get_typestore, Stores
+def _plant_step_rate(log: Path) -> tuple[int, float]:
+    """Return (steps, steps per wall second) the plant reported from its t = 0 to its last step."""
+    from hyst_node_common.node_bench import STEPS_RE
 
-    from hyst_node_common.topics import STATE_TOPIC
-
-    with AnyReader([bag_dir], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
-        conns = [c for c in reader.connections if c.topic == STATE_TOPIC]
-        times = [t for _, t, _ in reader.messages(connections=conns)]
-    if len(times) < 2 or times[-1] <= times[0]:
-        raise RuntimeError(f'{bag_dir}: too few joint states to measure a rate')
-    return len(times), (len(times) - 1) / ((times[-1] - times[0]) / 1e9)
+    match = STEPS_RE.search(log.read_text(errors='replace'))
+    if match is None:
+        raise RuntimeError(f'{log}: the plant reported no step rate')
+    steps, wall_s = int(match.group(1)), float(match.group(2))
+    return steps, steps / wall_s
 
 
 def bench_run(t_end_s: float) -> dict[str, Any]:
-    """Return the step rate of a full recorded ``hyst run`` (command-filter method)."""
+    """
+    Return the step rate of a full recorded ``hyst run`` (command-filter method).
+
+    The rate is the plant's own report (steps over the wall time from its t = 0 state to its
+    last step, with controller and recorder running); ``run_wall_s`` is the whole command.
+    """
     with tempfile.TemporaryDirectory(prefix='hyst-bench-run-') as tmp:
         out = Path(tmp) / 'run'
         start = time.perf_counter()
@@ -187,13 +188,13 @@ def bench_run(t_end_s: float) -> dict[str, Any]:
         wall = time.perf_counter() - start
         if proc.returncode != 0:
             raise RuntimeError(f'hyst run failed ({proc.returncode}):\n{proc.stderr[-3000:]}')
-        bags = sorted(p.parent for p in out.rglob('metadata.yaml'))
-        if not bags:
-            raise RuntimeError(f'hyst run left no bag in {out}')
-        count, rate = _joint_state_rate(bags[0])
+        logs = sorted(out.rglob('*_plant.log'))
+        if not logs:
+            raise RuntimeError(f'hyst run left no plant log in {out}')
+        steps, rate = _plant_step_rate(logs[0])
     return {
         'run_t_end_s': t_end_s,
-        'run_joint_states': count,
+        'run_steps': steps,
         'run_steps_per_s': rate,
         'run_wall_s': wall,
     }

@@ -1,0 +1,56 @@
+"""``hyst bench``: every section runs and reports its figures (no timing is asserted)."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+
+import pytest
+
+from hyst_lab.bench import run_bench
+
+
+def test_offline_and_batch_sections_report_positive_rates() -> None:
+    result = run_bench(['batch'], quick=True)
+    assert result['batch_runs'] == 20
+    assert result['batch_rt_factor'] > 0.0 and math.isfinite(result['batch_rt_factor'])
+    assert result['machine']['cpu_count'] >= 1
+
+
+@pytest.mark.ros
+def test_cli_json_has_ratios_from_one_run(ros_domain_id: int) -> None:
+    out = subprocess.run(
+        [
+            sys.executable,
+            '-m',
+            'hyst_lab.cli',
+            'bench',
+            '--quick',
+            '--json',
+            '--only',
+            'pingpong,lockstep',
+        ],
+        capture_output=True,
+        text=True,
+        timeout=240,
+        check=False,
+    )
+    assert out.returncode == 0, out.stderr
+    data = json.loads(out.stdout)
+    assert data['quick'] is True
+    ratio = data['lockstep_steps_per_s'] / data['pingpong_roundtrips_per_s']
+    assert data['lockstep_vs_pingpong'] == pytest.approx(ratio)
+
+
+def test_unknown_section_is_a_clean_error() -> None:
+    out = subprocess.run(
+        [sys.executable, '-m', 'hyst_lab.cli', 'bench', '--only', 'warp'],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+    assert out.returncode == 2
+    assert "unknown section 'warp'" in out.stderr and 'Traceback' not in out.stderr
