@@ -341,10 +341,10 @@ def test_colcon_test_runs_every_package(colcon_venv: Path, installs: dict[str, I
         assert LINT_TESTS <= cases.keys(), (pkg, sorted(cases))
         for name in LINT_TESTS:
             assert cases[name].find('skipped') is None, f'{pkg}: {name} was skipped'
-        # The package's own tests run and pass (the linters' findings: see DEVELOPING.md).
+        # Every test passes, the ament linters included, and the package has tests of its own.
         own = {name: case for name, case in cases.items() if name not in LINT_TESTS}
         assert own, f'{pkg}: colcon test ran no test of its own'
-        for name, case in own.items():
+        for name, case in cases.items():
             problems = [case.find(tag) for tag in ('failure', 'error', 'skipped')]
             details = [p.get('message', '') for p in problems if p is not None]
             assert not details, f'{pkg}: {name}: {details}'

@@ -341,7 +341,7 @@ def test_robustness_table_known_answer() -> None:
     stats = sweep.robustness_stats(rows)
     assert stats['runs'] == 5 and stats['bounded'] == 4 and stats['bounded_fraction'] == 0.8
     rms = stats['rms_e1']
-    assert (rms.n, rms.mean, rms.min, rms.max) == (4, 2.5, 1.0, 4.0)
+    assert (rms.n, rms.mean, rms.minimum, rms.maximum) == (4, 2.5, 1.0, 4.0)
     assert rms.std == pytest.approx(math.sqrt(5.0 / 3.0))
     assert rms.p95 == pytest.approx(3.85)
     text = sweep.robustness_table(rows)

@@ -571,7 +571,7 @@ class FastController:
 
     @property
     def theta_hat(self) -> float | FloatArray:
-        """Return theta_hat (a float for command_filter, an array theta_hat_i for dsc)."""
+        """Return the adaptive estimate: a float (command_filter), theta_hat_i (dsc)."""
         if self.method == 'command_filter':
             return float(self._cs[1])
         return self._cs[1 : 1 + self.n].copy()

@@ -144,7 +144,8 @@ def _progress_bars(stream: Any = None) -> Any:
 
 
 def _interrupt_on_signals() -> None:
-    """Make SIGINT and SIGTERM raise KeyboardInterrupt, even if SIGINT came in ignored.
+    """
+    Make SIGINT and SIGTERM raise KeyboardInterrupt, even if SIGINT came in ignored.
 
     A background job of a non-interactive shell starts with SIGINT ignored; ``hyst run``
     still has to stop its nodes and close the bags when asked to.

@@ -93,7 +93,8 @@ class RunConfig:
         )
 
     def notes(self) -> list[str]:
-        """Return remarks on a run whose controller's model differs from the plant's.
+        """
+        Return remarks on a run whose controller's model differs from the plant's.
 
         Allowed (robustness studies), but worth saying: the known gains g_i and the slope
         gamma of the controller should match the plant's.

@@ -580,7 +580,7 @@ class RecorderNode(Node):
 
     @property
     def bag_path(self) -> Path:
-        """The bag directory."""
+        """Return the bag directory."""
         return Path(self._output_dir)
 
     def close(self) -> None:

@@ -39,7 +39,7 @@ import math
 import os
 from pathlib import Path
 import re
-from typing import Any, cast, TYPE_CHECKING
+from typing import Any, cast
 
 import numpy as np
 
@@ -48,9 +48,6 @@ from hyst_lab.metrics import compute_metrics, RunData
 from hyst_lab.params import run_config_from_sections, RunConfig
 from hyst_node_common.paramspec import ConfigError, ParamSpec, ParamValue
 from hyst_sim.config import PLANT_PARAMS
-
-if TYPE_CHECKING:
-    from matplotlib.figure import Figure
 
 SECTIONS: dict[str, tuple[ParamSpec, ...]] = {
     '/plant': PLANT_PARAMS,
@@ -826,8 +823,8 @@ class Stats:
     n: int
     mean: float
     std: float
-    min: float
-    max: float
+    minimum: float
+    maximum: float
     p95: float
 
     @classmethod
@@ -888,7 +885,8 @@ def robustness_table(
     for key, label in (('rms_e1', 'rms e_1 [rad]'), ('peak_abs_u', 'peak |u| [N m]')):
         st: Stats = s[key]
         table.append(
-            [label, str(st.n)] + [_fmt(v) for v in (st.mean, st.std, st.min, st.max, st.p95)]
+            [label, str(st.n)]
+            + [_fmt(v) for v in (st.mean, st.std, st.minimum, st.maximum, st.p95)]
         )
     lines.extend(_format_table(table))
     return '\n'.join(lines)

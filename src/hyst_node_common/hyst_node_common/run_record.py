@@ -75,7 +75,7 @@ class RunRecord:
 
     @property
     def method(self) -> str:
-        """The controller's method."""
+        """Return the controller's method."""
         return str(self.params['/controller'].get('method', ''))
 
     def to_custom_data(self) -> dict[str, str]:

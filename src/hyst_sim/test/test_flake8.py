@@ -19,6 +19,10 @@ def test_flake8(tmp_path: Path) -> None:
     config = configparser.ConfigParser()
     config.read(Path(main.__file__).parent / 'configuration' / 'ament_flake8.ini')
     config['flake8']['application-import-names'] = FIRST_PARTY
+    # ruff format (enforced by the test command) spaces complex slices as PEP 8 asks
+    # (``a[i + 1 : j]``), which pycodestyle's E203 flags: the known formatter conflict.
+    ignored = config['flake8'].get('extend-ignore', '')
+    config['flake8']['extend-ignore'] = ','.join(c for c in (ignored, 'E203') if c)
     config_file = tmp_path / 'flake8.ini'
     with config_file.open('w') as f:
         config.write(f)

@@ -43,7 +43,7 @@ class BagMessage(NamedTuple):
 
     @property
     def msg(self) -> Any:
-        """The message, deserialized with the bag's definition of its type."""
+        """Return the message, deserialized with the bag's definition of its type."""
         return self.decode(self.cdr)
 
 
