@@ -442,6 +442,21 @@ class ControllerConfig:
                 f'{self.rbf_points_per_dim**n} RBF nodes for n = {n}; at most 100000'
             )
 
+    def check_live_change(self, new: ControllerConfig) -> None:
+        """
+        Check that a running controller may switch from this config to ``new``.
+
+        Only the live parameters (gains k_i, a_i, rho, beta, reference) may differ, and the
+        order n stays.
+        :raises ValueError: if a read-only parameter differs or ``gains_k`` changes length.
+        """
+        old_params, new_params = self.to_params(), new.to_params()
+        fixed = [k for k in old_params if k not in LIVE_PARAMS and old_params[k] != new_params[k]]
+        if fixed:
+            raise ValueError(f'parameter {fixed[0]} cannot change while running')
+        if len(new.gains_k) != self.order:
+            raise ValueError(f'gains_k must keep {self.order} elements, got {len(new.gains_k)}')
+
     @property
     def order(self) -> int:
         """Return the plant order n (number of states)."""

@@ -47,7 +47,7 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
-from adaptive_ctrl.config import ControllerConfig, LIVE_PARAMS
+from adaptive_ctrl.config import ControllerConfig
 from adaptive_ctrl.controllers import ControllerDiverged, ControlStep, make_controller
 from adaptive_ctrl.rbf import GaussianRBF
 from adaptive_ctrl.reference import Reference
@@ -596,12 +596,7 @@ class FastController:
         Only the live parameters (gains k_i, a_i, rho, beta, reference) may differ.
         :raises ValueError: if a read-only parameter differs.
         """
-        old, new = self._cfg.to_params(), cfg.to_params()
-        fixed = [k for k in old if k not in LIVE_PARAMS and old[k] != new[k]]
-        if fixed:
-            raise ValueError(f'parameter {fixed[0]} cannot change while running')
-        if len(cfg.gains_k) != self.n:
-            raise ValueError(f'gains_k must keep {self.n} elements, got {len(cfg.gains_k)}')
+        self._cfg.check_live_change(cfg)
         reference = cfg.reference()
         self._cp = _pack(cfg, self.rbf)
         self._cfg = cfg

@@ -30,7 +30,7 @@ import numpy as np
 import numpy.typing as npt
 
 from adaptive_ctrl.command_filter import FirstOrderFilter, SecondOrderCommandFilter
-from adaptive_ctrl.config import ControllerConfig, LIVE_PARAMS
+from adaptive_ctrl.config import ControllerConfig
 from adaptive_ctrl.rbf import GaussianRBF
 
 FloatArray = npt.NDArray[np.float64]
@@ -95,12 +95,7 @@ class _ControllerBase:
         Only the live parameters (gains k_i, a_i, rho, beta, reference) may differ.
         :raises ValueError: if a read-only parameter differs.
         """
-        old, new = self._cfg.to_params(), cfg.to_params()
-        fixed = [k for k in old if k not in LIVE_PARAMS and old[k] != new[k]]
-        if fixed:
-            raise ValueError(f'parameter {fixed[0]} cannot change while running')
-        if len(cfg.gains_k) != self.n:
-            raise ValueError(f'gains_k must keep {self.n} elements, got {len(cfg.gains_k)}')
+        self._cfg.check_live_change(cfg)
         self._cfg = cfg
         self._reference = cfg.reference()
 
