@@ -69,6 +69,7 @@
     output_limit: 0.0             # 0: no limit
     joint_name: joint1
     state_timeout_s: 0.1
+    state_age_from: stamp         # real time: age = now - header stamp (receipt: since arrival)
     safe_command: 0.0
     wait_for_subscribers: 0
     wait_for_state_subscribers: 0

@@ -204,14 +204,20 @@ class Recorder(Node):
 
     def send_state(
         self,
-        stamp_ns: int,
+        stamp_ns: int | None,
         names: Sequence[str],
         position: Sequence[float],
         velocity: Sequence[float],
         clock: bool = False,
     ) -> None:
-        """Publish a joint state (and first /clock at the same time if ``clock``)."""
+        """
+        Publish a joint state (and first /clock at the same time if ``clock``).
+
+        ``stamp_ns`` None stamps it with this node's ROS time now, as a real-time plant does.
+        """
         assert self.state_pub is not None
+        if stamp_ns is None:
+            stamp_ns = self.get_clock().now().nanoseconds
         msg = JointState()
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
         msg.name = list(names)

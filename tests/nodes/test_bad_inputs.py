@@ -273,12 +273,12 @@ def test_controller_ignores_bad_states(ros_context: Context) -> None:
         assert not ctrl.lockstep
         log = record_logger(ctrl)
         group.add(peer, ctrl)
-        peer.send_state(0, ['joint1'], [0.3], [0.1])
+        peer.send_state(None, ['joint1'], [0.3], [0.1])
         spin_until(executor, lambda: ctrl.latest is not None, WAIT_S, 'the first valid state')
         good = ctrl.latest
         assert good is not None and (good.position, good.velocity) == (0.3, 0.1)
         for i, (names, pos, vel, reason) in enumerate(BAD_STATE_VALUES):
-            peer.send_state(0, names, pos, vel)
+            peer.send_state(None, names, pos, vel)
             spin_until(
                 executor,
                 lambda i=i: ctrl.rejected_states == i + 1,  # type: ignore[misc]
@@ -290,7 +290,7 @@ def test_controller_ignores_bad_states(ros_context: Context) -> None:
             assert 'ignored /joint_states' in last_warning and reason in last_warning, last_warning
 
         # Other joints, other order: accepted by name; other joints may even be NaN.
-        peer.send_state(0, ['wrist', 'joint1', 'elbow'], [NAN, 0.25, 5.0], [1.0, -0.2, INF])
+        peer.send_state(None, ['wrist', 'joint1', 'elbow'], [NAN, 0.25, 5.0], [1.0, -0.2, INF])
         spin_until(executor, lambda: ctrl.latest is not good, WAIT_S, 'the named joint state')
         assert ctrl.latest is not None
         assert (ctrl.latest.position, ctrl.latest.velocity) == (0.25, -0.2)
@@ -299,7 +299,7 @@ def test_controller_ignores_bad_states(ros_context: Context) -> None:
         # A finite state far beyond the bounds never reaches the control law (it used to
         # drive it to overflow): rejected and counted; commands stay finite and bounded.
         n_rej = ctrl.rejected_states
-        peer.send_state(0, ['joint1'], [1e308], [-1e308])
+        peer.send_state(None, ['joint1'], [1e308], [-1e308])
         spin_until(
             executor,
             lambda: ctrl.rejected_states == n_rej + 1,
@@ -307,7 +307,7 @@ def test_controller_ignores_bad_states(ros_context: Context) -> None:
             'the rejection of a state at 1e308',
         )
         assert 'state_position_limit_rad' in log.messages('warning')[-1]
-        spin_sending_for(executor, lambda: peer.send_state(0, ['joint1'], [0.3], [0.1]), 0.1)
+        spin_sending_for(executor, lambda: peer.send_state(None, ['joint1'], [0.3], [0.1]), 0.1)
         assert ctrl.diverged_events == 0
         assert ctrl.commands_published > 0
         assert len(peer.commands) > 0
@@ -370,7 +370,7 @@ def test_controller_state_timeout_and_resume(ros_context: Context) -> None:
             return [c[0] for c in peer.commands]
 
         def feed() -> None:
-            peer.send_state(0, ['joint1'], [0.3], [0.1])
+            peer.send_state(None, ['joint1'], [0.3], [0.1])
 
         # No state at all: the safe command, and a warning saying so.
         spin_until(executor, lambda: len(peer.commands) >= 10, WAIT_S, '10 commands')
@@ -431,6 +431,84 @@ def test_controller_state_timeout_and_resume(ros_context: Context) -> None:
         assert ctrl.stale_events >= 2
         assert all_finite(commands())
         assert ctrl.rejected_states == 0
+
+
+@pytest.mark.parametrize('age_from', ['stamp', 'receipt'])
+def test_controller_realtime_states_held_up_on_the_way(
+    ros_context: Context, age_from: str
+) -> None:
+    """
+    A burst of old states after a cut (reliable QoS delivering what a link held up).
+
+    ``state_age_from: stamp`` (the default) judges a state by its header stamp: the burst is
+    late, counted, not used, and the safe command holds until fresh state; so is a state
+    stamped ahead of the node's clock. ``receipt`` judges by arrival and takes the burst as
+    fresh, which is why it is not the default.
+    """
+    safe = -0.25
+    timeout_s = 0.1
+    with NodeGroup(ros_context) as group:
+        executor = group.executor
+        peer = Recorder(ros_context, commands=True, publish_states=True, name='test_plant')
+        ctrl = ControllerNode(
+            context=ros_context,
+            parameter_overrides=[
+                Parameter('state_timeout_s', value=timeout_s),
+                Parameter('safe_command', value=safe),
+                Parameter('state_age_from', value=age_from),
+            ],
+        )
+        log = record_logger(ctrl)
+        group.add(peer, ctrl)
+
+        def feed() -> None:
+            peer.send_state(None, ['joint1'], [0.3], [0.1])
+
+        def commands() -> list[float]:
+            return [c[0] for c in peer.commands]
+
+        spin_sending(
+            executor,
+            feed,
+            lambda: not ctrl.stale and ctrl.latest is not None,
+            WAIT_S,
+            'control to start',
+        )
+        # The "cut": no state; the controller goes stale.
+        cut_ns = peer.get_clock().now().nanoseconds
+        events = ctrl.stale_events
+        spin_until(executor, lambda: ctrl.stale_events == events + 1, WAIT_S, 'the timeout')
+        spin_for(executor, 0.6 - (peer.get_clock().now().nanoseconds - cut_ns) / 1e9)
+        # The link returns: the 30 states published during the cut arrive at once, stamped
+        # 0.3-0.6 s before now (all older than the timeout).
+        n_before = len(peer.commands)
+        for k in range(30):
+            stamp = cut_ns + k * 10_000_000
+            peer.send_state(stamp, ['joint1'], [0.3 + 0.001 * k], [0.1])
+        spin_for(executor, 0.1)
+        burst_commands = commands()[n_before:]
+        assert burst_commands, 'no command published around the burst'
+        if age_from == 'receipt':
+            assert ctrl.late_states == 0
+            assert any(v != safe for v in burst_commands), 'receipt mode took no state'
+            return
+        assert ctrl.late_states == 30, ctrl.late_states
+        assert ctrl.rejected_states == 0
+        assert ctrl.stale, 'the burst of old states ended the timeout'
+        assert set(burst_commands) == {safe}, 'control ran on states held up on the way'
+        assert any('late so far' in w and 'old on arrival' in w for w in log.messages('warning'))
+        # A state stamped 1 s ahead of the node's clock: not used either.
+        ahead = peer.get_clock().now().nanoseconds + 1_000_000_000
+        peer.send_state(ahead, ['joint1'], [0.3], [0.1])
+        spin_until(executor, lambda: ctrl.late_states == 31, WAIT_S, 'the state from the future')
+        assert ctrl.stale
+        # Fresh state: control resumes by itself.
+        n = len(peer.commands)
+        spin_sending(executor, feed, lambda: not ctrl.stale, WAIT_S, 'control to resume')
+        spin_sending(executor, feed, lambda: len(peer.commands) >= n + 20, WAIT_S, '20 commands')
+        assert any(v != safe for v in commands()[n:])
+        assert ctrl.late_states == 31
+        assert all_finite(commands())
 
 
 def test_controller_lockstep_resets_when_time_goes_back(ros_context: Context) -> None:

@@ -130,9 +130,14 @@ def test_controller_accepts_any_int_stamp(
         peer.state_pub.publish(msg)
         spin_until(group.executor, lambda: ctrl.states_received == 1, WAIT_S, 'the state')
         assert ctrl.rejected_states == (0 if usable else 1)
-        assert (ctrl.latest is not None) == usable
-        # Still alive: a valid state is taken and controlled.
-        peer.send_state(5 * DT_NS if not usable else 0, [JOINT], [0.3], [0.1])
+        # In real time the usable stamps here (1970, 2038) are far from the node's clock: late
+        # (state_age_from: stamp), counted apart from bad input, and not used.
+        late = usable and not lockstep
+        assert ctrl.late_states == (1 if late else 0)
+        assert (ctrl.latest is not None) == (usable and not late)
+        # Still alive: a valid state is taken and controlled (real time: stamped now).
+        stamp = (5 * DT_NS if not usable else 0) if lockstep else None
+        peer.send_state(stamp, [JOINT], [0.3], [0.1])
         spin_until(group.executor, lambda: ctrl.states_received == 2, WAIT_S, 'a valid state')
         assert ctrl.latest is not None
         spin_for(group.executor, 0.05)

@@ -44,7 +44,7 @@ def spin_feeding(
                 f'timed out after {timeout_s} s waiting for {what}\n' + proc.output()
             )
         if now >= next_send:
-            peer.send_state(0, ['joint1'], [0.3], [0.1])
+            peer.send_state(None, ['joint1'], [0.3], [0.1])
             next_send = now + 0.01
         executor.spin_once(timeout_sec=0.002)
 

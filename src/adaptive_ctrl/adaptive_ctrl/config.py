@@ -19,6 +19,7 @@ SECTION = '/controller'
 METHODS = ('command_filter', 'dsc')
 CROSS_TERM_SIGNS = ('corrected', 'paper_printed')
 REFERENCE_KINDS = ('sine', 'sum_of_sines', 'step')
+STATE_AGE_FROM = ('stamp', 'receipt')
 
 _P = ParamSpec
 CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
@@ -227,6 +228,14 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
         maximum=60.0,
     ),
     _P(
+        'state_age_from',
+        'string',
+        "real time: a state's age is this node's ROS time minus its header stamp (stamp: "
+        "states held up longer than state_timeout_s are not used; needs the hosts' clocks "
+        'synchronized) or the time since it arrived (receipt)',
+        choices=STATE_AGE_FROM,
+    ),
+    _P(
         'safe_command',
         'double',
         'command v published while the state is stale or invalid',
@@ -354,6 +363,7 @@ class ControllerConfig:
     output_limit: float
     joint_name: str
     state_timeout_s: float
+    state_age_from: str
     safe_command: float
     wait_for_subscribers: int
     wait_for_state_subscribers: int
@@ -471,6 +481,11 @@ class ControllerConfig:
     def control_period_ns(self) -> int:
         """Return the control period in integer nanoseconds (ROS time resolution)."""
         return int(round(self.control_period_s * 1e9))
+
+    @property
+    def state_timeout_ns(self) -> int:
+        """Return the state timeout in integer nanoseconds."""
+        return int(round(self.state_timeout_s * 1e9))
 
     @property
     def cross_sign(self) -> float:

@@ -29,11 +29,18 @@ rejected), |position| above ``state_position_limit_rad``, |velocity| above
 ``state_velocity_limit_rad_s``, or a position more than ``state_max_jump_rad`` from the last
 accepted one (unless the sample before made the same jump: a new level). When the newest valid
 state is older than ``state_timeout_s`` (ROS time), the node publishes ``safe_command`` instead
-and says so; it resumes by itself when fresh state returns. If the controller's own state
-becomes non-finite or leaves ``internal_state_limit``, or v leaves ``command_limit``, its
-adaptive state is reset, the safe command is published for that step, it says so and control
-resumes at the next step (``controller_resets``). No NaN, Inf or |v| above ``command_limit``
-is ever published. On SIGINT or SIGTERM the last command published is the safe command.
+and says so; it resumes by itself when fresh state returns. In real time a state's age is, by
+default (``state_age_from: stamp``, as ros2_control's timeouts judge commands), this node's ROS
+time minus the state's header stamp: a state that arrives already older than the timeout (a
+burst of states that a cut link held up and reliable QoS delivers late) or stamped more than
+the timeout ahead of this node's clock is not used, counted in ``late_states`` and reported
+(throttled); this needs the hosts' clocks synchronized. With ``state_age_from: receipt`` the
+age is the time since the state arrived (stamps need not be on this node's clock). If the
+controller's own state becomes non-finite or leaves ``internal_state_limit``, or v leaves
+``command_limit``, its adaptive state is reset, the safe command is published for that step, it
+says so and control resumes at the next step (``controller_resets``). No NaN, Inf or |v| above
+``command_limit`` is ever published. On SIGINT or SIGTERM the last command published is the
+safe command.
 
 Parameters. Integers are accepted for doubles; a live set is validated as a whole in the
 on-set callback (range, finite, consistency; nothing changes there) and applied in the
@@ -207,6 +214,8 @@ class ControllerNode(Node):
         self._accepted: JointSample | None = None
         self._jump_candidate: JointSample | None = None
         self.stale_events = 0
+        self.late_states = 0
+        self._age_from_stamp = not self.lockstep and self.config.state_age_from == 'stamp'
         self.diverged_events = 0
         self.commands_published = 0
         self.stale = False
@@ -342,9 +351,20 @@ class ControllerNode(Node):
             if self.timer is None or not self.timer.is_ready():
                 self._try_lockstep_step()
             return
-        self.latest = JointSample(
-            sample.stamp_ns, self.get_clock().now().nanoseconds, sample.position, sample.velocity
-        )
+        now_ns = self.get_clock().now().nanoseconds
+        if self._age_from_stamp:
+            age_ns = now_ns - sample.stamp_ns
+            if abs(age_ns) > self.config.state_timeout_ns:
+                self.late_states += 1
+                self.get_logger().warning(
+                    f'state stamped {sample.stamp_ns / 1e9:.6f} s is {age_ns / 1e9:+.3f} s old '
+                    f'on arrival (beyond state_timeout_s = {self.config.state_timeout_s}): not '
+                    f'used ({self.late_states} late so far; held up on the way, or clocks not '
+                    'synchronized, see state_age_from)',
+                    throttle_duration_sec=WARN_THROTTLE_S,
+                )
+                return
+        self.latest = JointSample(sample.stamp_ns, now_ns, sample.position, sample.velocity)
 
     def _on_loop_tick(self, deadline_ns: int, now_ns: int) -> None:
         """Real-time loop thread: one control period (the same as a wall-timer tick)."""
@@ -368,9 +388,12 @@ class ControllerNode(Node):
     # -- stepping ------------------------------------------------------------------------
     def _check_stale(self, now_ns: int) -> bool:
         """Publish the safe command and return True if the state is missing or too old."""
-        timeout_ns = int(self.config.state_timeout_s * 1e9)
+        timeout_ns = self.config.state_timeout_ns
         latest = self.latest
-        stale = latest is None or now_ns - latest.received_ns > timeout_ns
+        since_ns = 0 if latest is None else latest.received_ns
+        if latest is not None and self._age_from_stamp:
+            since_ns = latest.stamp_ns
+        stale = latest is None or now_ns - since_ns > timeout_ns
         if self.lockstep and latest is None:
             return True  # nothing to control yet; sim time has not started
         if stale:
@@ -378,9 +401,7 @@ class ControllerNode(Node):
                 self.stale = True
                 self.stale_events += 1
                 age = (
-                    'none received'
-                    if latest is None
-                    else f'{(now_ns - latest.received_ns) / 1e9:.3f} s old'
+                    'none received' if latest is None else f'{(now_ns - since_ns) / 1e9:.3f} s old'
                 )
                 self.get_logger().warning(
                     f'state of {self.config.joint_name!r} stale ({age}, timeout '
