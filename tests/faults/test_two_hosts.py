@@ -669,6 +669,15 @@ def test_realtime_link_cut(pair: VethPair, tmp_path: Path, ros_domain_id: int) -
     resumed = [te for te, on in stale if not on and t.restore_begin <= te]
     assert released and released[0] <= t.restore + RESUME_S, f'watchdog not released: {trips}'
     assert resumed and resumed[0] <= t.restore + RESUME_S, f'controller not resumed: {stale}'
+    # What the cut held up arrives in a burst once the link is back: judged by its stamps
+    # (state_age_from: stamp), the controller reports it late and does not control on it.
+    late_lines = [
+        ln
+        for ln in res.logs['controller']
+        if 'old on arrival' in ln.message and ln.t >= t.restore_begin - SLACK_S
+    ]
+    assert late_lines, 'the controller did not report the states held up by the cut as late'
+    late_reported_s = late_lines[0].t - t.restore
     first_trip = min((te for te, on in trips if on and te >= t.cut - SLACK_S), default=math.nan)
     first_stale = min((te for te, on in stale if on and te >= t.cut - SLACK_S), default=math.nan)
 
@@ -784,6 +793,7 @@ def test_realtime_link_cut(pair: VethPair, tmp_path: Path, ros_domain_id: int) -
                 'stale_after_cut_s': round(first_stale - t.cut, 3),
                 'watchdog_released_after_restore_s': round(released[0] - t.restore, 3),
                 'controller_resumed_after_restore_s': round(resumed[0] - t.restore, 3),
+                'late_states_reported_after_restore_s': round(late_reported_s, 3),
                 'joint_states': len(a.state_stamp),
                 'commands': n_cmd,
                 'controller_states': n_ctrl,
