@@ -3,8 +3,9 @@ Two network namespaces joined by a veth pair: two "hosts" on one machine, for fa
 
 Everything here stays off the real network: the namespaces have only their loopback and their
 end of the veth pair (created directly inside them, never in the caller's namespace), with
-addresses of a private /30 that exists only there. Fast DDS in each namespace gets a profile
-that whitelists only that namespace's veth address and lists static peers (no multicast).
+addresses of a private /30 that exists only there. Fast DDS in each namespace gets the profile
+``hyst dds-profile`` makes for a host: only that namespace's veth address, static peers, no
+multicast, no shared memory.
 
 The link is cut with ``ip link set ... down`` on one end (the other end loses carrier, so both
 directions stop; local traffic on the address keeps working) and, where the kernel has it,
@@ -26,12 +27,13 @@ import sys
 import time
 from typing import IO
 
+from hyst_lab.dds_profile import multi_host_profile
+
 PREFIX = 'hystft'  # every namespace made here is named PREFIX<pid>x<n><a|b>
 SUBNET_A = '10.231.77.1'
 SUBNET_B = '10.231.77.2'
 PREFIX_LEN = 30
 CMD_TIMEOUT_S = 10.0
-HEARTBEAT_NS = 50_000_000  # reliable writers' heartbeat, as in config/fastdds_loopback.xml
 
 
 class NetnsError(RuntimeError):
@@ -98,53 +100,12 @@ class Host:
 
     def fastdds_profile(self, non_blocking_send: bool = True) -> str:
         """
-        Return a Fast DDS XML profile for participants in this namespace.
+        Return the Fast DDS profile for participants in this namespace.
 
-        UDPv4 only, on this namespace's veth address (interface whitelist, unicast
-        metatraffic locator), no builtin transports (no shared memory, no multicast), and
-        static initial peers: this address (the other participants of the same host) and the
-        peer's.
-
-        ``non_blocking_send``: with the default blocking sockets, a publisher whose peer is
-        unreachable (link without carrier, neighbour entry INCOMPLETE) blocks in ``sendto``
-        once the kernel's queue of packets awaiting ARP fills the socket's send buffer, for
-        up to the ARP timeout (~3 s); rclpy holds the GIL meanwhile, so the whole node
-        stalls. Non-blocking sends drop the datagram instead (reliable QoS repairs it).
+        The profile ``hyst dds-profile`` makes for a host (this veth address, the peer's as
+        the static peer); ``non_blocking_send`` False only to show why it is on by default.
         """
-        heartbeat = f'<sec>0</sec><nanosec>{HEARTBEAT_NS}</nanosec>'
-        return f"""<?xml version="1.0" encoding="UTF-8" ?>
-<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
-  <transport_descriptors>
-    <transport_descriptor>
-      <transport_id>veth_udp</transport_id>
-      <type>UDPv4</type>
-      <interfaceWhiteList><address>{self.address}</address></interfaceWhiteList>
-      <non_blocking_send>{'true' if non_blocking_send else 'false'}</non_blocking_send>
-    </transport_descriptor>
-  </transport_descriptors>
-  <participant profile_name="veth_only" is_default_profile="true">
-    <rtps>
-      <userTransports><transport_id>veth_udp</transport_id></userTransports>
-      <useBuiltinTransports>false</useBuiltinTransports>
-      <builtin>
-        <metatrafficUnicastLocatorList>
-          <locator><udpv4><address>{self.address}</address></udpv4></locator>
-        </metatrafficUnicastLocatorList>
-        <initialPeersList>
-          <locator><udpv4><address>{self.address}</address></udpv4></locator>
-          <locator><udpv4><address>{self.peer_address}</address></udpv4></locator>
-        </initialPeersList>
-      </builtin>
-      <defaultUnicastLocatorList>
-        <locator><udpv4><address>{self.address}</address></udpv4></locator>
-      </defaultUnicastLocatorList>
-    </rtps>
-  </participant>
-  <data_writer profile_name="default_writer" is_default_profile="true">
-    <times><heartbeatPeriod>{heartbeat}</heartbeatPeriod></times>
-  </data_writer>
-</profiles>
-"""
+        return multi_host_profile(self.address, [self.peer_address], non_blocking_send)
 
 
 class VethPair:
