@@ -28,8 +28,7 @@ from rosbags.typesys.store import Typestore
 import yaml
 
 from hyst_lab import bag as bagmod
-from hyst_lab.bag import BagError, BagWriter, has_builtin_definition, open_bag
-from hyst_lab.bag.repair import repair_bag
+from hyst_lab.bag import BagError, BagWriter, has_builtin_definition, open_bag, repair_bag
 from hyst_lab.recorder_node import build_msgdef
 
 JOINT_STATE = 'sensor_msgs/msg/JointState'

@@ -526,7 +526,7 @@ def test_sigkilled_recorder_loses_at_most_one_flush_interval_and_repairs(
     """Everything received more than flush_interval_s before a SIGKILL is in the file."""
     from rosbags.highlevel import AnyReader
 
-    from hyst_lab.bag.repair import repair_bag
+    from hyst_lab.bag import repair_bag
 
     bag_dir = tmp_path / 'killed'
     env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain_id), PYTHONUNBUFFERED='1')

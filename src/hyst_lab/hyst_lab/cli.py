@@ -327,7 +327,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
 def cmd_bag_repair(args: argparse.Namespace) -> int:
     """Rebuild the MCAP summary and metadata.yaml of a bag whose recorder was killed."""
-    from hyst_lab.bag.repair import repair_bag
+    from hyst_lab.bag import repair_bag
 
     result = repair_bag(args.bag)
     if not result.repaired:

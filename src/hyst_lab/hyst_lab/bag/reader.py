@@ -1,35 +1,48 @@
 """
-Reading rosbag2 MCAP bags through rosbags; mcap's stream reader for files without a summary.
+Reading rosbag2 MCAP bags through rosbags, and repairing a killed recorder's bag.
 
-``open_bag`` takes a rosbag2 directory (metadata.yaml + storage files: rosbags' ``Reader``), a
-bare ``.mcap`` file of any ros2-profile writer, or what a killed recorder leaves (no
-metadata.yaml, an MCAP file without summary, cut anywhere): such files are read linearly with
-mcap's ``StreamReader`` up to their last complete record.
+Files without a summary (a killed recorder's, cut anywhere) are read with mcap's StreamReader
+up to their last complete record.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
-import heapq
+import os
 from pathlib import Path
-from typing import Any, BinaryIO, NamedTuple
+import shutil
+from typing import Any, Final, NamedTuple
 import weakref
 
+from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.records import Channel, DataEnd, Header, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from rosbags.interfaces import MessageDefinitionFormat
-from rosbags.rosbag2 import Reader
+from rosbags.rosbag2 import Reader, ReaderError
+from rosbags.rosbag2.metadata import parse_qos
 import yaml
 
-from hyst_lab.bag.errors import BagError, describe, READ_ERRORS, TYPE_ERRORS
-from hyst_lab.bag.msgdefs import typestore_for
-from hyst_lab.bag.writer import METADATA_FILENAME, ROSBAG2_RECORD
+from hyst_lab.bag.writer import (
+    BagError,
+    BagWriter,
+    METADATA_FILENAME,
+    ROSBAG2_RECORD,
+    TYPE_ERRORS,
+    typestore_for,
+)
 
+# What mcap, its decompressors and rosbags raise for damaged files.
+READ_ERRORS: Final = (McapError, ReaderError, EOFError, OSError, RuntimeError, *TYPE_ERRORS)
 # What a source yields: messages (a key object, log time, CDR bytes) and id(key) -> topic.
 _Source = tuple[Iterator[tuple[Any, int, bytes]], dict[int, str]]
 _FORMATS = {MessageDefinitionFormat.MSG: 'ros2msg', MessageDefinitionFormat.IDL: 'ros2idl'}
+
+
+def describe(exc: BaseException) -> str:
+    """Return ``'ExcType: message'`` (some library errors have an empty message)."""
+    return f'{type(exc).__name__}: {exc}' if str(exc) else type(exc).__name__
 
 
 class BagMessage(NamedTuple):
@@ -95,16 +108,13 @@ class Bag:
         self.topics = {name: t.type_name for name, t in topics.items()}
         self.message_counts = {name: t.count for name, t in topics.items()}
         self.mcap_metadata = mcap_metadata
-        if custom_data is None:  # a bare rosbag2 storage file: its 'rosbag2' record
+        if custom_data is None:  # a bare rosbag2 storage file: its 'rosbag2' record, if any
             try:
-                info = yaml.safe_load(
-                    mcap_metadata.get(ROSBAG2_RECORD, {}).get('serialized_metadata', '') or 'null'
-                )
-            except yaml.YAMLError:
-                info = None
-            data = info.get('custom_data') if isinstance(info, dict) else None
-            custom_data = {str(k): str(v or '') for k, v in (data or {}).items()}
-        self.custom_data = custom_data
+                info = yaml.safe_load(mcap_metadata[ROSBAG2_RECORD]['serialized_metadata'])
+                custom_data = {str(k): str(v or '') for k, v in info['custom_data'].items()}
+            except (KeyError, TypeError, AttributeError, yaml.YAMLError):
+                custom_data = {}
+        self.custom_data = dict(custom_data)
         self.truncated = truncated  # a storage file ended before its summary
 
     def messages(self, topics: Iterable[str] | None = None) -> Iterator[BagMessage]:
@@ -112,17 +122,9 @@ class Bag:
         wanted = None if topics is None else set(topics)
         if wanted is not None and (unknown := sorted(wanted - set(self.topics))):
             raise BagError(f'{self.path}: no such topic(s) in bag: {", ".join(unknown)}')
-        decoders = {
-            name: _decoder(self.path, t)
-            for name, t in self._topics.items()
-            if wanted is None or name in wanted
-        }
-        raw, keys = self._iterate(wanted)
-        by_key = {
-            key: (name, self.topics[name], decoders[name])
-            for key, name in keys.items()
-            if name in decoders
-        }
+        raw, keys = self._iterate(wanted)  # the keys of the wanted topics only
+        decoders = {name: _decoder(self.path, self._topics[name]) for name in set(keys.values())}
+        by_key = {key: (name, self.topics[name], decoders[name]) for key, name in keys.items()}
         make = BagMessage._make  # tuple.__new__: the cheapest way to build one per message
         try:
             for key, log_time, data in raw:
@@ -135,22 +137,13 @@ class Bag:
 def _add(path: Path, topics: dict[str, Topic], name: str, encoding: str, topic: Topic) -> Topic:
     """Add ``topic`` (CDR messages only) unless known; refuse a second type."""
     if encoding != 'cdr':
-        raise BagError(
-            f"{path}: topic {name}: unknown message encoding {encoding!r}, expected 'cdr'"
-        )
+        raise BagError(f'{path}: topic {name}: unknown message encoding {encoding!r}, not cdr')
     known = topics.setdefault(name, topic)
     if known.type_name != topic.type_name:
         raise BagError(
             f'{path}: topic {name} has two types: {known.type_name} and {topic.type_name}'
         )
     return known
-
-
-def _open(path: Path) -> BinaryIO:
-    try:
-        return open(path, 'rb')  # noqa: SIM115 - the callers close it
-    except OSError as exc:
-        raise BagError(f'{path}: cannot open: {exc.strerror}') from None
 
 
 def _with_rosbags(path: Path) -> Bag:
@@ -165,10 +158,8 @@ def _with_rosbags(path: Path) -> Bag:
             _add(path, topics, conn.topic, fmt, topic).count += conn.msgcount
         meta: dict[str, dict[str, str]] = {}
         for file in sorted(path.glob('*.mcap')) if path.is_dir() else [path]:
-            with _open(file) as stream:
-                meta.update(
-                    {r.name: dict(r.metadata) for r in make_reader(stream).iter_metadata()}
-                )
+            with open(file, 'rb') as stream:
+                meta.update({r.name: r.metadata for r in make_reader(stream).iter_metadata()})
         custom = reader.storage.metadata.custom if path.is_dir() else None
     except BaseException:
         reader.close()
@@ -180,7 +171,7 @@ def _with_rosbags(path: Path) -> Bag:
         # rosbags yields the connection objects it was given: they are the keys.
         return reader.messages(chosen) if chosen else iter(()), {id(c): c.topic for c in chosen}
 
-    bag = Bag(path, topics, meta, None if custom is None else dict(custom), False, iterate)
+    bag = Bag(path, topics, meta, custom, False, iterate)
     weakref.finalize(bag, reader.close)  # the storage files stay open while the bag lives
     return bag
 
@@ -189,36 +180,41 @@ def _with_rosbags(path: Path) -> Bag:
 class Scan:
     """What a linear scan of one MCAP file found, up to its last complete record."""
 
-    path: Path
     schemas: dict[int, Schema] = field(default_factory=dict)
     channels: dict[int, Channel] = field(default_factory=dict)
-    messages: list[Message] = field(default_factory=list)
+    messages: list[Message] = field(default_factory=list)  # those of known channels
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
     truncated: bool = True  # no DataEnd record: the writer never finished
 
 
 def scan_mcap(path: Path) -> Scan:
     """Read every complete record of ``path`` in file order (a killed writer's file too)."""
-    scan, header = Scan(Path(path)), None
-    add: dict[type, Callable[[Any], None]] = {
-        Message: scan.messages.append,
-        Channel: lambda r: scan.channels.update({r.id: r}),
-        Schema: lambda r: scan.schemas.update({r.id: r}),
-        Metadata: lambda r: scan.metadata.update({r.name: dict(r.metadata)}),
-    }
-    with _open(path) as stream:
+    scan, header = Scan(), None
+    try:
+        stream = open(path, 'rb')  # noqa: SIM115 - closed below
+    except OSError as exc:
+        raise BagError(f'{path}: cannot open: {exc.strerror}') from None
+    with stream:
         try:
             for rec in StreamReader(stream, record_size_limit=1 << 32).records:
-                add.get(type(rec), lambda r: None)(rec)
+                if isinstance(rec, Message) and rec.channel_id in scan.channels:
+                    scan.messages.append(rec)
+                elif isinstance(rec, Channel):
+                    if rec.schema_id not in scan.schemas:
+                        raise BagError(f'{path}: topic {rec.topic}: channel has no schema')
+                    scan.channels[rec.id] = rec
+                elif isinstance(rec, Schema):
+                    scan.schemas[rec.id] = rec
+                elif isinstance(rec, Metadata):
+                    scan.metadata[rec.name] = rec.metadata
                 header = rec if isinstance(rec, Header) else header
                 scan.truncated &= not isinstance(rec, DataEnd)
         except READ_ERRORS as exc:
             if header is None:
                 raise BagError(f'{path}: not an MCAP file: {describe(exc)}') from None
     if header is None or header.profile != 'ros2':
-        raise BagError(
-            f"{path}: MCAP profile is {getattr(header, 'profile', None)!r}, expected 'ros2'"
-        )
+        profile = getattr(header, 'profile', None)
+        raise BagError(f"{path}: MCAP profile is {profile!r}, expected 'ros2'")
     return scan
 
 
@@ -227,45 +223,37 @@ def _by_scan(path: Path, files: list[Path]) -> Bag:
     topics: dict[str, Topic] = {}
     meta: dict[str, dict[str, str]] = {}
     keys: dict[int, str] = {}  # the topic strings of the channels are the keys
-    streams, truncated = [], False
+    rows, truncated = [], False
     for index, scan in enumerate(scan_mcap(file) for file in files):
         meta.update(scan.metadata)
         truncated |= scan.truncated
-        of: dict[int, tuple[str, Topic]] = {}
-        for cid, channel in scan.channels.items():
-            schema = scan.schemas.get(channel.schema_id)
-            if schema is None:
-                raise BagError(f'{scan.path}: topic {channel.topic}: channel has no schema')
-            of[cid] = (
-                channel.topic,
-                _add(
-                    path,
-                    topics,
-                    channel.topic,
-                    channel.message_encoding,
-                    Topic(schema.name, schema.encoding, schema.data.decode('utf-8', 'replace')),
-                ),
+        for ch in scan.channels.values():
+            schema = scan.schemas[ch.schema_id]
+            text = schema.data.decode('utf-8', 'replace')
+            _add(
+                path,
+                topics,
+                ch.topic,
+                ch.message_encoding,
+                Topic(schema.name, schema.encoding, text),
             )
-        rows = sorted(
-            (m.log_time, index, pos, (of[m.channel_id][0], m.log_time, m.data))
-            for pos, m in enumerate(scan.messages)
-            if m.channel_id in of
-        )
-        keys.update({id(topic): topic for topic, _ in of.values()})
-        for row in rows:
-            topics[row[3][0]].count += 1
-        streams.append(rows)
+            keys[id(ch.topic)] = ch.topic
+        for pos, m in enumerate(scan.messages):
+            topic = scan.channels[m.channel_id].topic
+            topics[topic].count += 1
+            rows.append((m.log_time, index, pos, topic, m.data))
+    rows.sort()
 
     def iterate(wanted: set[str] | None) -> _Source:
-        merged = (row[3] for row in heapq.merge(*streams))
-        return (r for r in merged if wanted is None or r[0] in wanted), keys
+        chosen = {k: t for k, t in keys.items() if wanted is None or t in wanted}
+        return ((r[3], r[0], r[4]) for r in rows if wanted is None or r[3] in wanted), chosen
 
     return Bag(path, topics, meta, None, truncated, iterate)
 
 
 def open_bag(path: Path) -> Bag:
     """
-    Open a rosbag2 bag directory or a bare ros2 ``.mcap`` file for reading.
+    Open a rosbag2 bag directory or a bare ros2 ``.mcap`` file (any writer's) for reading.
 
     A directory without metadata.yaml, or a file rosbags cannot open (no summary, cut short),
     is read by a linear scan. Raises BagError naming the path and the problem.
@@ -284,3 +272,50 @@ def open_bag(path: Path) -> Bag:
         if path.is_dir():
             raise BagError(f'{path}: {describe(exc)}') from None
     return _by_scan(path, files)
+
+
+class RepairResult(NamedTuple):
+    """What a repair found and wrote (``repaired`` False: the bag was complete)."""
+
+    mcap_path: Path
+    messages: int
+    repaired: bool
+
+
+def repair_bag(bag_dir: Path, custom_data_record: str = 'hyst_run') -> RepairResult:
+    """
+    Rebuild the MCAP summary and metadata.yaml of ``bag_dir`` after its writer was killed.
+
+    The file's complete records (the recorder's last flush) are rewritten by BagWriter, with
+    custom_data from the MCAP record ``custom_data_record`` (the recorder's run record); the
+    original is kept as ``<file>.truncated``. Raises BagError naming the problem.
+    """
+    bag_dir = Path(bag_dir)
+    files = sorted(bag_dir.glob('*.mcap')) if bag_dir.is_dir() else []
+    if len(files) != 1:
+        raise BagError(
+            f'{bag_dir}: repair needs a bag directory with one .mcap file, found {len(files)}'
+        )
+    file, scan = files[0], scan_mcap(files[0])
+    if not scan.truncated and (bag_dir / METADATA_FILENAME).is_file():
+        return RepairResult(file, len(scan.messages), repaired=False)
+    tmp = bag_dir.parent / f'.{bag_dir.name}.repairing'
+    shutil.rmtree(tmp, ignore_errors=True)
+    custom = scan.metadata.get(custom_data_record)
+    with BagWriter(tmp, custom_data=custom, file_name=file.name) as writer:
+        for name, data in scan.metadata.items():
+            if name != ROSBAG2_RECORD:
+                writer.add_mcap_metadata(name, data)
+        for ch in scan.channels.values():
+            qos = parse_qos(yaml.safe_load(ch.metadata.get('offered_qos_profiles') or '[]') or [])
+            text = scan.schemas[ch.schema_id].data.decode()
+            writer.add_topic(ch.topic, scan.schemas[ch.schema_id].name, qos, msgdef=text)
+        for m in scan.messages:
+            topic = scan.channels[m.channel_id].topic
+            writer.write(topic, m.data, m.log_time, m.publish_time, m.sequence)
+    if scan.truncated:
+        os.replace(file, file.with_name(file.name + '.truncated'))
+    for name in (file.name, METADATA_FILENAME):
+        os.replace(tmp / name, bag_dir / name)
+    tmp.rmdir()
+    return RepairResult(file, len(scan.messages), repaired=True)

@@ -1,45 +1,83 @@
 """
-A rosbag2 Jazzy bag writer on the ``mcap`` library's writer.
+BagError, message definitions (typestores) and BagWriter, a rosbag2 writer on ``mcap``'s.
 
-What rosbags' writer lacks and the project needs: publish time and sequence number of every
-message, offered QoS and RIHS01 hash per channel, MCAP metadata records, and the open chunk
-flushed and fsync'd every ``flush_interval_s`` (a killed recorder loses at most that much).
+It writes what rosbags' writer lacks: publish times, sequence numbers, offered QoS and RIHS01
+hashes, MCAP metadata records, and a flush + fsync every ``flush_interval_s``.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from importlib import metadata
+import functools
 import os
 from pathlib import Path
+import struct
 import time
-from types import TracebackType
 from typing import Any, Final, Self
 
+import mcap
 from mcap.exceptions import McapError
-from mcap.writer import CompressionType
-from mcap.writer import Writer as McapWriter
+from mcap.writer import CompressionType, Writer
 from rosbags.interfaces import Qos
 from rosbags.rosbag2.metadata import dump_qos_v9
+from rosbags.serde import SerdeError
+from rosbags.typesys import get_typestore, Stores, TypesysError
+from rosbags.typesys.idl import get_types_from_idl
+from rosbags.typesys.msg import get_types_from_msg
+from rosbags.typesys.store import Typestore
 import yaml
 
-from hyst_lab.bag.errors import BagError
-from hyst_lab.bag.msgdefs import msgdef_and_hash
+from hyst_lab import __version__
 
 METADATA_FILENAME: Final = 'metadata.yaml'
 ROSBAG2_RECORD: Final = 'rosbag2'  # the MCAP metadata record rosbag2 writes at close
-_COMPRESSION: Final = {
-    'zstd': CompressionType.ZSTD,
-    'lz4': CompressionType.LZ4,
-    'none': CompressionType.NONE,
-}
+# What rosbags raises for bad definitions or data (the last four: mcap and struct too).
+TYPE_ERRORS: Final = (TypesysError, SerdeError, ValueError, KeyError, IndexError, struct.error)
+# rosbag2's topic_metadata keys, in its order: what BagWriter keeps per topic after the channel.
+_TOPIC_KEYS: Final = (
+    'name type serialization_format offered_qos_profiles type_description_hash'.split()
+)
 
 
-def _version(dist: str) -> str:
+class BagError(Exception):
+    """A bag could not be written or read; the message names the path and the problem."""
+
+
+@functools.cache
+def jazzy_typestore() -> Typestore:
+    """Return the shared ROS 2 Jazzy typestore (never register into it)."""
+    return get_typestore(Stores.ROS2_JAZZY)
+
+
+def has_builtin_definition(type_name: str) -> bool:
+    """Whether ``type_name`` is a ROS 2 Jazzy type that rosbags knows (no msgdef needed)."""
+    return type_name in jazzy_typestore().fielddefs
+
+
+@functools.lru_cache(maxsize=32)
+def typestore_for(type_name: str, encoding: str, text: str) -> Typestore:
+    """Return a typestore of ``type_name`` as the full ros2msg or ros2idl ``text`` defines it."""
+    if not text.strip():
+        if not has_builtin_definition(type_name):
+            raise BagError(
+                f'unknown message type {type_name!r}: no definition (msgdef) and not a ROS 2 '
+                'Jazzy type known to rosbags'
+            )
+        return jazzy_typestore()
     try:
-        return metadata.version(dist)
-    except metadata.PackageNotFoundError:
-        return 'unknown'
+        if encoding == 'ros2msg':
+            typs = dict(get_types_from_msg(text, type_name))
+        else:  # ros2idl: one IDL, or blocks of '=' * 80 / 'IDL: name' / text
+            sep = '=' * 80 + '\n'
+            blocks = text.split(sep)[1:] if text.startswith(sep + 'IDL: ') else ['\n' + text]
+            typs = {}
+            for block in blocks:
+                typs.update(get_types_from_idl(block.split('\n', 1)[1]))
+        store = get_typestore(Stores.EMPTY)
+        store.register(typs)
+    except TYPE_ERRORS as exc:
+        raise BagError(f'cannot parse the {encoding} schema of {type_name}: {exc}') from None
+    return store
 
 
 def dump_yaml(data: object) -> str:
@@ -49,8 +87,8 @@ def dump_yaml(data: object) -> str:
 
 def str_mapping(data: Mapping[str, str] | None, what: str) -> dict[str, str]:
     """Return ``data`` as a plain str->str dict or raise BagError naming ``what``."""
-    if not isinstance(data, Mapping | None) or any(
-        not isinstance(k, str) or not isinstance(v, str) for k, v in (data or {}).items()
+    if not isinstance(data, Mapping | None) or not all(
+        isinstance(s, str) for item in (data or {}).items() for s in item
     ):
         raise BagError(f'{what} must be a mapping of str to str, got {data!r}')
     return dict(data or {})
@@ -73,49 +111,39 @@ class BagWriter:
         Create ``bag_dir`` (absent or empty) and start its MCAP file.
 
         ``compression``: 'zstd', 'lz4' or 'none'. With ``flush_interval_s`` the open chunk is
-        written and fsync'd once that long has passed since the last flush (checked by every
-        write and by :meth:`flush_if_due`).
+        written and fsync'd by the first write (or :meth:`flush_if_due`) after that long.
         """
         self.bag_dir = path = Path(bag_dir)
         self.custom_data = str_mapping(custom_data, f'{path}: custom_data')
-        if compression not in _COMPRESSION:
+        if compression not in ('zstd', 'lz4', 'none'):
             raise BagError(f'unknown compression {compression!r}; use zstd, lz4 or none')
         if flush_interval_s is not None and not flush_interval_s > 0.0:
             raise BagError(f'flush_interval_s must be > 0 s, got {flush_interval_s!r}')
-        self.flush_interval_s = flush_interval_s
         if path.exists() and (not path.is_dir() or any(path.iterdir())):
             raise BagError(f'{path}: exists and is not an empty directory')
         try:
             path.mkdir(parents=True, exist_ok=True)
             self.mcap_path = path / (file_name or f'{path.resolve().name}_0.mcap')
             self._file = open(self.mcap_path, 'xb')  # noqa: SIM115 - closed in close()
-            self._mcap = McapWriter(
-                self._file, chunk_size=chunk_size, compression=_COMPRESSION[compression]
-            )
+            self._mcap = Writer(self._file, chunk_size, CompressionType[compression.upper()])
         except (OSError, McapError) as exc:
             raise BagError(f'{path}: cannot create the bag: {exc}') from None
-        # mcap 1.6 closes the open chunk only inside finish(); this is that private step.
+        # mcap 1.6 closes the open chunk only in finish() and keeps the Statistics (message
+        # counts, first and last log time) to itself: these are those private members.
         self._finish_chunk = self._mcap._Writer__finalize_chunk  # type: ignore[attr-defined]
-        self._mcap.start(
-            'ros2', f'hyst_lab.bag/{_version("hyst_lab")} (mcap-python/{_version("mcap")})'
-        )
-        self._topics: dict[str, list[Any]] = {}  # name -> [channel, type, qos, hash, count]
-        self._schemas: dict[str, int] = {}
-        self._start_ns: int | None = None
-        self._end_ns = 0
-        self._flush_at = None if flush_interval_s is None else time.monotonic() + flush_interval_s
+        self._stats = self._mcap._Writer__statistics  # type: ignore[attr-defined]
+        self._mcap.start('ros2', f'hyst_lab.bag/{__version__} (mcap-python/{mcap.__version__})')
+        self._topics: dict[str, tuple[Any, ...]] = {}  # name -> channel id, _TOPIC_KEYS values
+        self._sids: dict[str, int] = {}  # schema id per type
+        self.flush_interval_s = flush_interval_s
+        self._flush_at = time.monotonic() + (flush_interval_s or 0.0)
         self.closed = False
 
     def __enter__(self) -> Self:
         """Return self."""
         return self
 
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
+    def __exit__(self, *exc_info: object) -> None:
         """Close the bag, also on error, so that what was written stays readable."""
         self.close()
 
@@ -134,38 +162,29 @@ class BagWriter:
         """
         Register topic ``name`` of ``type_name`` (e.g. 'sensor_msgs/msg/JointState').
 
-        ``msgdef`` (the full ros2msg text) is needed only for types rosbags does not know.
+        ``msgdef``, needed only for types rosbags does not know, is the full ros2msg text as
+        rosbag2 writes it: the type's, then each dependency's after 80 ``=`` and ``MSG: p/T``.
         """
         where = f'{self.mcap_path}: topic {name}'
-        if not all(isinstance(q, Qos) for q in offered_qos_profiles):
-            raise BagError(f'{where}: offered QoS profiles must be rosbags Qos values')
-        text, rihs01 = msgdef_and_hash(type_name, msgdef, where)
-        self.add_channel(
-            name,
-            type_name,
-            text,
-            [dict(q) for q in dump_qos_v9(list(offered_qos_profiles))],
-            rihs01,
-        )
-
-    def add_channel(
-        self, name: str, type_name: str, msgdef: str, qos: Sequence[Mapping[str, Any]], rihs01: str
-    ) -> None:
-        """Register a topic as given: definition text, QoS (rosbag2 v9 mappings), hash."""
         self._check_open('add topic')
         if name in self._topics:
-            raise BagError(f'{self.mcap_path}: topic {name}: topic already added')
-        if type_name not in self._schemas:
-            self._schemas[type_name] = self._mcap.register_schema(
-                type_name, 'ros2msg', msgdef.encode()
-            )
-        channel = self._mcap.register_channel(
-            name,
-            'cdr',
-            self._schemas[type_name],
-            {'offered_qos_profiles': dump_yaml(list(qos)), 'topic_type_hash': rihs01},
-        )
-        self._topics[name] = [channel, type_name, list(qos), rihs01, 0]
+            raise BagError(f'{where}: topic already added')
+        if not all(isinstance(q, Qos) for q in offered_qos_profiles):
+            raise BagError(f'{where}: offered QoS profiles must be rosbags Qos values')
+        try:
+            store = typestore_for(type_name, 'ros2msg', msgdef or '')
+            text = msgdef or store.generate_msgdef(type_name, ros_version=2)[0]
+            rihs01 = store.hash_rihs01(type_name)
+        except BagError as exc:
+            raise BagError(f'{where}: {exc}') from None
+        except TYPE_ERRORS as exc:
+            raise BagError(f'{where}: invalid msgdef for {type_name}: {exc}') from None
+        if type_name not in self._sids:
+            self._sids[type_name] = self._mcap.register_schema(type_name, 'ros2msg', text.encode())
+        qos = [dict(q) for q in dump_qos_v9(list(offered_qos_profiles))]
+        meta = {'offered_qos_profiles': dump_yaml(qos), 'topic_type_hash': rihs01}
+        channel = self._mcap.register_channel(name, 'cdr', self._sids[type_name], meta)
+        self._topics[name] = (channel, name, type_name, 'cdr', qos, rihs01)
 
     def write(
         self,
@@ -176,39 +195,27 @@ class BagWriter:
         sequence: int | None = None,
     ) -> None:
         """
-        Append one CDR-serialized message of ``topic``.
+        Append one CDR-serialized message of ``topic``, received at ``log_time_ns``.
 
-        ``log_time_ns`` is the receive time, ``publish_time_ns`` the send time (default: the
-        log time), ``sequence`` by default a per-topic count from 1 in write order.
+        The send time ``publish_time_ns`` defaults to the log time, ``sequence`` to a count per
+        topic from 1.
         """
         self._check_open('write')
-        entry = self._topics.get(topic)
-        if entry is None:
+        if topic not in self._topics:
             raise BagError(f'{self.mcap_path}: write to unknown topic {topic!r}; add_topic first')
         publish = log_time_ns if publish_time_ns is None else publish_time_ns
-        if not (
-            isinstance(log_time_ns, int)
-            and isinstance(publish, int)
-            and 0 <= log_time_ns < 2**64
-            and 0 <= publish < 2**64
+        if not (isinstance(log_time_ns, int) and isinstance(publish, int)) or not (
+            0 <= log_time_ns < 2**64 and 0 <= publish < 2**64
         ):
             raise BagError(
                 f'{self.mcap_path}: topic {topic}: bad log_time_ns {log_time_ns!r} '
                 f'or publish_time_ns {publish!r}'
             )
-        entry[4] += 1
-        self._mcap.add_message(
-            entry[0],
-            log_time=log_time_ns,
-            data=cdr,
-            publish_time=publish,
-            sequence=(entry[4] if sequence is None else sequence) % 2**32,
-        )
-        if self._start_ns is None or log_time_ns < self._start_ns:
-            self._start_ns = log_time_ns
-        if log_time_ns > self._end_ns:
-            self._end_ns = log_time_ns
-        if self._flush_at is not None and time.monotonic() >= self._flush_at:
+        channel = self._topics[topic][0]
+        if sequence is None:
+            sequence = self._stats.channel_message_counts[channel] + 1
+        self._mcap.add_message(channel, log_time_ns, cdr, publish, sequence % 2**32)
+        if self.flush_interval_s and time.monotonic() >= self._flush_at:
             self.flush()
 
     def add_mcap_metadata(self, name: str, data: Mapping[str, str]) -> None:
@@ -229,12 +236,11 @@ class BagWriter:
         self._check_open('flush')
         self._finish_chunk()
         self._sync()
-        if self.flush_interval_s is not None:
-            self._flush_at = time.monotonic() + self.flush_interval_s
+        self._flush_at = time.monotonic() + (self.flush_interval_s or 0.0)
 
     def flush_if_due(self) -> None:
         """Flush if ``flush_interval_s`` has passed since the last flush."""
-        if self._flush_at is not None and not self.closed and time.monotonic() >= self._flush_at:
+        if self.flush_interval_s and not self.closed and time.monotonic() >= self._flush_at:
             self.flush()
 
     def close(self) -> None:
@@ -242,7 +248,30 @@ class BagWriter:
         if self.closed:
             return
         self.closed = True
-        info = self.bagfile_information()
+        stats, path = self._stats, self.mcap_path.name
+        span = {
+            'duration': {'nanoseconds': stats.message_end_time - stats.message_start_time},
+            'starting_time': {'nanoseconds_since_epoch': stats.message_start_time},
+        }
+        info = {  # rosbag2 Jazzy metadata, version 9 (rosbag2_storage/yaml.hpp)
+            'version': 9,
+            'storage_identifier': 'mcap',
+            **span,
+            'message_count': stats.message_count,
+            'topics_with_message_count': [
+                {
+                    'topic_metadata': dict(zip(_TOPIC_KEYS, t[1:], strict=True)),
+                    'message_count': stats.channel_message_counts.get(t[0], 0),
+                }
+                for t in self._topics.values()
+            ],
+            'compression_format': '',
+            'compression_mode': '',
+            'relative_file_paths': [path],
+            'files': [{'path': path, **span, 'message_count': stats.message_count}],
+            'custom_data': self.custom_data,
+            'ros_distro': 'jazzy',
+        }
         try:
             self._mcap.add_metadata(ROSBAG2_RECORD, {'serialized_metadata': dump_yaml(info)})
             self._mcap.finish()  # type: ignore[no-untyped-call]
@@ -255,40 +284,3 @@ class BagWriter:
             stream.flush()
             os.fsync(stream.fileno())
         os.replace(tmp, self.bag_dir / METADATA_FILENAME)
-
-    def bagfile_information(self) -> dict[str, Any]:
-        """Return the bag's rosbag2 Jazzy metadata (version 9, rosbag2_storage/yaml.hpp)."""
-        start = self._start_ns or 0
-        count = sum(t[4] for t in self._topics.values())
-
-        def span() -> dict[str, Any]:
-            return {
-                'duration': {'nanoseconds': self._end_ns - start if count else 0},
-                'starting_time': {'nanoseconds_since_epoch': start},
-            }
-
-        return {
-            'version': 9,
-            'storage_identifier': 'mcap',
-            **span(),
-            'message_count': count,
-            'topics_with_message_count': [
-                {
-                    'topic_metadata': {
-                        'name': name,
-                        'type': type_name,
-                        'serialization_format': 'cdr',
-                        'offered_qos_profiles': qos,
-                        'type_description_hash': rihs01,
-                    },
-                    'message_count': n,
-                }
-                for name, (_, type_name, qos, rihs01, n) in self._topics.items()
-            ],
-            'compression_format': '',
-            'compression_mode': '',
-            'relative_file_paths': [self.mcap_path.name],
-            'files': [{'path': self.mcap_path.name, **span(), 'message_count': count}],
-            'custom_data': dict(self.custom_data),
-            'ros_distro': 'jazzy',
-        }
