@@ -70,6 +70,7 @@
     joint_name: joint1
     state_timeout_s: 0.1
     state_age_from: stamp         # real time: age = now - header stamp (receipt: since arrival)
+    lockstep_state_timeout_s: 1.0 # lockstep: no state for this long (wall time): said
     safe_command: 0.0
     wait_for_subscribers: 0
     wait_for_state_subscribers: 0

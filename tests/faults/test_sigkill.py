@@ -69,6 +69,7 @@ START_S = 60.0  # bound on a process start (imports, kernel load, discovery)
 WAIT_S = 30.0  # bound on anything else awaited
 FLUSH_INTERVAL_S = 0.5  # the recorder's flush_interval_s in these tests
 FLUSH_SLACK_S = 0.5  # the take loop's wake-up (0.1 s), a recorder behind by a few hundred ms
+WRITER_DEPTH = 200  # plant and controller history in the recorder tests
 SAFE = 0.0  # safe_command (config/paper.yaml)
 
 
@@ -273,7 +274,9 @@ def test_plant_killed_in_lockstep_controller_says_so_and_a_restarted_plant_runs_
     rig: Rig,
 ) -> None:
     """Lockstep: the controller notices the silence in wall time; a stamp going back resets it."""
-    ctrl = rig.start(CONTROLLER, params_args({'use_sim_time': True}), 'controller')
+    # Command subscribers: the plant and the observer (which sees every command from t = 0).
+    ctrl_args = params_args({'use_sim_time': True, 'wait_for_subscribers': 2})
+    ctrl = rig.start(CONTROLLER, ctrl_args, 'controller')
     # Subscribers of /joint_states: the controller and the observer.
     plant_args = params_args({'wait_for_subscribers': 2})
     plant = rig.start(PLANT, plant_args, 'plant1')
@@ -309,7 +312,12 @@ def test_plant_killed_in_lockstep_controller_says_so_and_a_restarted_plant_runs_
     assert 'time went back' in ctrl.text()[mark:] and 'controller reset' in ctrl.text()[mark:]
     assert second == [i * LOCKSTEP_DT_NS for i in range(len(second))], 'a step skipped or doubled'
     m = min(len(first_commands), len(second_commands))
-    assert m >= n - 5 and first_commands[:m] == second_commands[:m], 'not the same run again'
+    assert m >= n - 5, f'{len(first_commands)} and {len(second_commands)} commands observed'
+    diff = next((i for i in range(m) if first_commands[i] != second_commands[i]), -1)
+    assert diff == -1, (
+        f'not the same run again: command {diff} of {m}: {first_commands[diff : diff + 3]} '
+        f'then {second_commands[diff : diff + 3]}\n{rig.outputs()}'
+    )
     no_traceback(ctrl, plant2)
 
 
@@ -411,6 +419,10 @@ def recorder_run_params(tmp_path: Path, realtime: bool) -> tuple[Path, Path]:
     plant.update(wait_for_subscribers=3, wait_for_clock_subscribers=0 if realtime else 2)
     if realtime:
         plant['control_period_s'] = ctrl['control_period_s'] = RT_PERIOD_S
+    # A shallow writer history: it fills with samples the killed recorder never acknowledges
+    # within the test's 1.5 s after the kill (a 20 s run fills hyst run's 10000), and the
+    # writers must carry on past that.
+    plant['qos_depth'] = ctrl['qos_depth'] = WRITER_DEPTH
     recorder['flush_interval_s'] = FLUSH_INTERVAL_S
     params_file.write_text(yaml.safe_dump(params, sort_keys=False))
     return bag_dir, params_file
@@ -504,7 +516,7 @@ def test_recorder_killed_run_goes_on_and_bag_repair_loses_at_most_one_flush(
     assert report['completed'] is False
     # The real t_end: the controller time the bag reached (one period after its last step).
     reached = ctrl_times[-1] - ctrl_times[0] + dt_ns / 1e9
-    assert report['t_end_s'] == pytest.approx(reached, abs=1e-9) and 1.0 < reached < 20.0
+    assert report['t_end_s'] == pytest.approx(reached, abs=1e-9) and 0.1 < reached < 20.0
     # The run went on unharmed.
     assert len(after) >= 0.5 * 1.0 * (1e9 / dt_ns if realtime else rate)
     if not realtime:

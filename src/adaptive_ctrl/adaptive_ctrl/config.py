@@ -236,6 +236,16 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
         choices=STATE_AGE_FROM,
     ),
     _P(
+        'lockstep_state_timeout_s',
+        'double',
+        'lockstep: no new state for this long of wall time after a step, the controller says '
+        'so (the plant stopped, finished or was killed; it commands nothing until a new state '
+        'comes, and says when one does) [s]',
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=3600.0,
+    ),
+    _P(
         'safe_command',
         'double',
         'command v published while the state is stale or invalid',
@@ -364,6 +374,7 @@ class ControllerConfig:
     joint_name: str
     state_timeout_s: float
     state_age_from: str
+    lockstep_state_timeout_s: float
     safe_command: float
     wait_for_subscribers: int
     wait_for_state_subscribers: int

@@ -29,7 +29,12 @@ rejected), |position| above ``state_position_limit_rad``, |velocity| above
 ``state_velocity_limit_rad_s``, or a position more than ``state_max_jump_rad`` from the last
 accepted one (unless the sample before made the same jump: a new level). When the newest valid
 state is older than ``state_timeout_s`` (ROS time), the node publishes ``safe_command`` instead
-and says so; it resumes by itself when fresh state returns. In real time a state's age is, by
+and says so; it resumes by itself when fresh state returns. In lockstep sim time stops with the
+plant, so a plant that stopped or was killed is noticed on wall time: no new state for
+``lockstep_state_timeout_s`` and the node says so, once; it commands nothing meanwhile (a
+lockstep command answers a state; one sent into the silence could be taken as the answer to a
+state still on its way), and says when a state comes again (a restarted plant's t = 0 resets
+the controller: time went back). In real time a state's age is, by
 default (``state_age_from: stamp``, as ros2_control's timeouts judge commands), this node's ROS
 time minus the state's header stamp: a state that arrives already older than the timeout (a
 burst of states that a cut link held up and reliable QoS delivers late) or stamped more than
@@ -57,6 +62,7 @@ from dataclasses import dataclass
 import json
 import math
 import threading
+import time
 
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
@@ -87,6 +93,7 @@ from hyst_node_common.ros_runtime import drive_sim_time_from_messages, run_node
 from hyst_node_common.topics import COMMAND_TOPIC, CONTROLLER_STATE_RELATIVE, STATE_TOPIC
 
 STARTUP_POLL_S = 0.01
+LOCKSTEP_WATCH_PERIOD_S = 0.1  # lockstep: how often the wall-time silence of the plant is checked
 WARN_THROTTLE_S = 1.0
 FINAL_ACK_TIMEOUT_S = 0.3
 LOOP_STATS_TAG = 'real-time loop stats:'
@@ -238,8 +245,20 @@ class ControllerNode(Node):
                 lock=cfg.realtime_lock_memory,
                 name='controller-loop',
             )
-        self._startup_timer = self.create_timer(
-            STARTUP_POLL_S, self._check_ready, clock=Clock(clock_type=ClockType.STEADY_TIME)
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._startup_timer = self.create_timer(STARTUP_POLL_S, self._check_ready, clock=steady)
+        # Lockstep: sim time stops with the plant, so its silence is judged on wall time.
+        self._last_state_mono = 0.0
+        self.plant_silent = False
+        self.silent_events = 0
+        self._watch_timer = (
+            self.create_timer(
+                min(LOCKSTEP_WATCH_PERIOD_S, cfg.lockstep_state_timeout_s / 2),
+                self._watch_lockstep,
+                clock=steady,
+            )
+            if self.lockstep
+            else None
         )
         self.add_pre_set_parameters_callback(self._pre_set_parameters)
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -341,6 +360,12 @@ class ControllerNode(Node):
             self.last_step_stamp_ns = None
             self._time_origin_ns = None
         if self._sim_clock is not None:
+            self._last_state_mono = time.monotonic()
+            if self.plant_silent:
+                self.plant_silent = False
+                self.get_logger().info(
+                    f'lockstep: state again (t = {sample.stamp_ns / 1e9} s): control resumed'
+                )
             if sample.stamp_ns != self._sim_clock.now().nanoseconds:
                 self._sim_clock.set_ros_time_override(
                     Time(nanoseconds=sample.stamp_ns, clock_type=ClockType.ROS_TIME)
@@ -365,6 +390,24 @@ class ControllerNode(Node):
                 )
                 return
         self.latest = JointSample(sample.stamp_ns, now_ns, sample.position, sample.velocity)
+
+    def _watch_lockstep(self) -> None:
+        """Lockstep, steady timer: say once when no state came for lockstep_state_timeout_s."""
+        if self.latest is None or self.plant_silent:
+            return
+        silent_s = time.monotonic() - self._last_state_mono
+        if silent_s < self.config.lockstep_state_timeout_s:
+            return
+        self.plant_silent = True
+        self.silent_events += 1
+        step = self.last_step_stamp_ns
+        after = 'no step yet' if step is None else f'the command of t = {step / 1e9} s'
+        self.get_logger().warning(
+            f'lockstep: no new state for {silent_s:.1f} s of wall time after {after} '
+            f'(lockstep_state_timeout_s {self.config.lockstep_state_timeout_s}): the plant '
+            f'stopped, finished or was killed ({self.state_sub.get_publisher_count()} '
+            f'publisher(s) still matched on {STATE_TOPIC}); commanding nothing until a new state'
+        )
 
     def _on_loop_tick(self, deadline_ns: int, now_ns: int) -> None:
         """Real-time loop thread: one control period (the same as a wall-timer tick)."""
