@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 import xml.etree.ElementTree as ET
 
 import pytest
 
+from hyst_lab.cli import main
 from hyst_lab.dds_profile import multi_host_profile, ProfileError
 
 NS = {'f': 'http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles'}
@@ -59,3 +61,15 @@ def test_blocking_sends_only_when_asked() -> None:
 def test_bad_addresses_are_named(address: str, peers: list[str], message: str) -> None:
     with pytest.raises(ProfileError, match=message.replace('.', r'\.')):
         multi_host_profile(address, peers)
+
+
+def test_cli_writes_the_profile_or_names_the_bad_address(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / 'host_a.xml'
+    argv = ['dds-profile', '--address', '10.1.2.3', '--peer', '10.1.2.4', '--out', str(out)]
+    assert main(argv) == 0
+    assert out.read_text() == multi_host_profile('10.1.2.3', ['10.1.2.4'])
+    assert 'FASTRTPS_DEFAULT_PROFILES_FILE=' in capsys.readouterr().out
+    assert main(['dds-profile', '--address', '10.1.2.3', '--peer', 'nohost']) == 2
+    assert "peer 'nohost' is not an IPv4 address" in capsys.readouterr().err

@@ -325,6 +325,23 @@ def cmd_replay(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_dds_profile(args: argparse.Namespace) -> int:
+    """Print or write the multi-host Fast DDS profile of one host."""
+    from hyst_lab.dds_profile import multi_host_profile, ProfileError
+
+    try:
+        text = multi_host_profile(args.address, args.peer)
+    except ProfileError as exc:
+        print(f'hyst dds-profile: error: {exc}', file=sys.stderr)
+        return 2
+    if args.out is None:
+        sys.stdout.write(text)
+    else:
+        args.out.write_text(text)
+        print(f'wrote {args.out}: export FASTRTPS_DEFAULT_PROFILES_FILE={args.out.resolve()}')
+    return 0
+
+
 def cmd_bag_repair(args: argparse.Namespace) -> int:
     """Rebuild the MCAP summary and metadata.yaml of a bag whose recorder was killed."""
     from hyst_lab.bag import repair_bag
@@ -487,6 +504,18 @@ def build_parser() -> argparse.ArgumentParser:
     )
     repair.add_argument('bag', type=Path, help='rosbag2 folder')
     repair.set_defaults(func=cmd_bag_repair)
+
+    dds = sub.add_parser(
+        'dds-profile',
+        help='write the Fast DDS profile for one host of a multi-host run '
+        '(export FASTRTPS_DEFAULT_PROFILES_FILE to it on that host)',
+    )
+    dds.add_argument('--address', required=True, help="this host's IPv4 address")
+    dds.add_argument(
+        '--peer', action='append', required=True, help="another host's IPv4 address (repeatable)"
+    )
+    dds.add_argument('--out', type=Path, help='write to this file (default: standard output)')
+    dds.set_defaults(func=cmd_dds_profile)
 
     par = sub.add_parser('params', help="print the nodes' parameter tables (markdown)")
     par.set_defaults(func=cmd_params)
