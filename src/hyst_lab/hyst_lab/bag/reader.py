@@ -1,14 +1,10 @@
-"""
-Reading rosbag2 MCAP bags through rosbags, and repairing a killed recorder's bag.
-
-Files without a summary (a killed recorder's, cut anywhere) are read with mcap's StreamReader
-up to their last complete record.
-"""
+"""Reading rosbag2 MCAP bags with rosbags (files cut short: mcap's StreamReader), and repair."""
 
 from __future__ import annotations
 
+from collections import Counter
 from collections.abc import Callable, Iterable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, replace
 import os
 from pathlib import Path
 import shutil
@@ -19,7 +15,6 @@ from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.records import Channel, DataEnd, Header, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
-from rosbags.interfaces import MessageDefinitionFormat
 from rosbags.rosbag2 import Reader, ReaderError
 from rosbags.rosbag2.metadata import parse_qos
 import yaml
@@ -35,9 +30,8 @@ from hyst_lab.bag.writer import (
 
 # What mcap, its decompressors and rosbags raise for damaged files.
 READ_ERRORS: Final = (McapError, ReaderError, EOFError, OSError, RuntimeError, *TYPE_ERRORS)
-# What a source yields: messages (a key object, log time, CDR bytes) and id(key) -> topic.
-_Source = tuple[Iterator[tuple[Any, int, bytes]], dict[int, str]]
-_FORMATS = {MessageDefinitionFormat.MSG: 'ros2msg', MessageDefinitionFormat.IDL: 'ros2idl'}
+# A bag's messages (key, log time, CDR bytes) of some keys (rosbags connections, mcap channels).
+_Stream = Callable[[list[Any]], Iterator[tuple[Any, int, bytes]]]
 
 
 def describe(exc: BaseException) -> str:
@@ -67,7 +61,7 @@ class Topic:
     type_name: str
     encoding: str
     schema: str
-    count: int = 0
+    count: int
 
 
 def _decoder(path: Path, topic: Topic) -> Callable[[bytes], object]:
@@ -97,16 +91,27 @@ class Bag:
     def __init__(
         self,
         path: Path,
-        topics: dict[str, Topic],
+        conns: list[tuple[Any, str, Topic]],
+        stream: _Stream,
         mcap_metadata: dict[str, dict[str, str]],
         custom_data: dict[str, str] | None,
         truncated: bool,
-        iterate: Callable[[set[str] | None], _Source],
     ) -> None:
-        """Use open_bag() instead."""
-        self.path, self._topics, self._iterate = path, topics, iterate
-        self.topics = {name: t.type_name for name, t in topics.items()}
-        self.message_counts = {name: t.count for name, t in topics.items()}
+        """Use open_bag(); ``conns``: (key with .topic, message encoding, Topic) of ``stream``."""
+        self.path, self._conns, self._stream = path, conns, stream
+        self._topics: dict[str, Topic] = {}
+        for key, encoding, topic in conns:
+            name = key.topic
+            if encoding != 'cdr':
+                raise BagError(f'{path}: topic {name}: unknown message encoding {encoding!r}')
+            known = self._topics.setdefault(name, replace(topic, count=0))
+            if known.type_name != topic.type_name:
+                raise BagError(
+                    f'{path}: topic {name} has two types: {known.type_name} and {topic.type_name}'
+                )
+            known.count += topic.count
+        self.topics = {name: t.type_name for name, t in self._topics.items()}
+        self.message_counts = {name: t.count for name, t in self._topics.items()}
         self.mcap_metadata = mcap_metadata
         if custom_data is None:  # a bare rosbag2 storage file: its 'rosbag2' record, if any
             try:
@@ -122,28 +127,16 @@ class Bag:
         wanted = None if topics is None else set(topics)
         if wanted is not None and (unknown := sorted(wanted - set(self.topics))):
             raise BagError(f'{self.path}: no such topic(s) in bag: {", ".join(unknown)}')
-        raw, keys = self._iterate(wanted)  # the keys of the wanted topics only
-        decoders = {name: _decoder(self.path, self._topics[name]) for name in set(keys.values())}
-        by_key = {key: (name, self.topics[name], decoders[name]) for key, name in keys.items()}
+        keys = [key for key, _, _ in self._conns if wanted is None or key.topic in wanted]
+        decoders = {k.topic: _decoder(self.path, self._topics[k.topic]) for k in keys}
+        by_key = {id(k): (k.topic, self.topics[k.topic], decoders[k.topic]) for k in keys}
         make = BagMessage._make  # tuple.__new__: the cheapest way to build one per message
         try:
-            for key, log_time, data in raw:
+            for key, log_time, data in self._stream(keys) if keys else ():
                 name, type_name, decode = by_key[id(key)]
                 yield make((name, type_name, log_time, data, decode))
         except READ_ERRORS as exc:
             raise BagError(f'{self.path}: damaged bag: {describe(exc)}') from None
-
-
-def _add(path: Path, topics: dict[str, Topic], name: str, encoding: str, topic: Topic) -> Topic:
-    """Add ``topic`` (CDR messages only) unless known; refuse a second type."""
-    if encoding != 'cdr':
-        raise BagError(f'{path}: topic {name}: unknown message encoding {encoding!r}, not cdr')
-    known = topics.setdefault(name, topic)
-    if known.type_name != topic.type_name:
-        raise BagError(
-            f'{path}: topic {name} has two types: {known.type_name} and {topic.type_name}'
-        )
-    return known
 
 
 def _with_rosbags(path: Path) -> Bag:
@@ -151,104 +144,84 @@ def _with_rosbags(path: Path) -> Bag:
     reader = Reader(path)
     reader.open()
     try:
-        topics: dict[str, Topic] = {}
-        for conn in reader.connections:
-            topic = Topic(conn.msgtype, _FORMATS.get(conn.msgdef.format, ''), conn.msgdef.data)
-            fmt = getattr(conn.ext, 'serialization_format', '')
-            _add(path, topics, conn.topic, fmt, topic).count += conn.msgcount
+        conns: list[tuple[Any, str, Topic]] = []
+        for c in reader.connections:
+            encoding = 'ros2' + c.msgdef.format.name.lower()  # MSG, IDL: MCAP's ros2msg, ros2idl
+            topic = Topic(c.msgtype, encoding, c.msgdef.data, c.msgcount)
+            conns.append((c, getattr(c.ext, 'serialization_format', ''), topic))
         meta: dict[str, dict[str, str]] = {}
         for file in sorted(path.glob('*.mcap')) if path.is_dir() else [path]:
             with open(file, 'rb') as stream:
                 meta.update({r.name: r.metadata for r in make_reader(stream).iter_metadata()})
         custom = reader.storage.metadata.custom if path.is_dir() else None
+        bag = Bag(path, conns, reader.messages, meta, custom, False)
     except BaseException:
         reader.close()
         raise
-    conns = list(reader.connections)
-
-    def iterate(wanted: set[str] | None) -> _Source:
-        chosen = [c for c in conns if wanted is None or c.topic in wanted]
-        # rosbags yields the connection objects it was given: they are the keys.
-        return reader.messages(chosen) if chosen else iter(()), {id(c): c.topic for c in chosen}
-
-    bag = Bag(path, topics, meta, custom, False, iterate)
     weakref.finalize(bag, reader.close)  # the storage files stay open while the bag lives
     return bag
 
 
-@dataclass
 class Scan:
-    """What a linear scan of one MCAP file found, up to its last complete record."""
+    """The complete records of an MCAP file (a killed writer's too), read in file order."""
 
-    schemas: dict[int, Schema] = field(default_factory=dict)
-    channels: dict[int, Channel] = field(default_factory=dict)
-    messages: list[Message] = field(default_factory=list)  # those of known channels
-    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
-    truncated: bool = True  # no DataEnd record: the writer never finished
-
-
-def scan_mcap(path: Path) -> Scan:
-    """Read every complete record of ``path`` in file order (a killed writer's file too)."""
-    scan, header = Scan(), None
-    try:
-        stream = open(path, 'rb')  # noqa: SIM115 - closed below
-    except OSError as exc:
-        raise BagError(f'{path}: cannot open: {exc.strerror}') from None
-    with stream:
+    def __init__(self, path: Path) -> None:
+        """Read ``path`` up to its last complete record; raise BagError if it is no ros2 MCAP."""
+        self.schemas: dict[int, Schema] = {}
+        self.channels: dict[int, Channel] = {}
+        self.messages: list[Message] = []  # those of known channels
+        self.metadata: dict[str, dict[str, str]] = {}
+        self.truncated = True  # no DataEnd record: the writer never finished
+        header = None
         try:
-            for rec in StreamReader(stream, record_size_limit=1 << 32).records:
-                if isinstance(rec, Message) and rec.channel_id in scan.channels:
-                    scan.messages.append(rec)
-                elif isinstance(rec, Channel):
-                    if rec.schema_id not in scan.schemas:
-                        raise BagError(f'{path}: topic {rec.topic}: channel has no schema')
-                    scan.channels[rec.id] = rec
-                elif isinstance(rec, Schema):
-                    scan.schemas[rec.id] = rec
-                elif isinstance(rec, Metadata):
-                    scan.metadata[rec.name] = rec.metadata
-                header = rec if isinstance(rec, Header) else header
-                scan.truncated &= not isinstance(rec, DataEnd)
-        except READ_ERRORS as exc:
-            if header is None:
-                raise BagError(f'{path}: not an MCAP file: {describe(exc)}') from None
-    if header is None or header.profile != 'ros2':
-        profile = getattr(header, 'profile', None)
-        raise BagError(f"{path}: MCAP profile is {profile!r}, expected 'ros2'")
-    return scan
+            stream = open(path, 'rb')  # noqa: SIM115 - closed below
+        except OSError as exc:
+            raise BagError(f'{path}: cannot open: {exc.strerror}') from None
+        with stream:
+            try:
+                for rec in StreamReader(stream, record_size_limit=1 << 32).records:
+                    if isinstance(rec, Message) and rec.channel_id in self.channels:
+                        self.messages.append(rec)
+                    elif isinstance(rec, Channel):
+                        if rec.schema_id not in self.schemas:
+                            raise BagError(f'{path}: topic {rec.topic}: channel has no schema')
+                        self.channels[rec.id] = rec
+                    elif isinstance(rec, Schema):
+                        self.schemas[rec.id] = rec
+                    elif isinstance(rec, Metadata):
+                        self.metadata[rec.name] = rec.metadata
+                    header = rec if isinstance(rec, Header) else header
+                    self.truncated &= not isinstance(rec, DataEnd)
+            except READ_ERRORS as exc:
+                if header is None:
+                    raise BagError(f'{path}: not an MCAP file: {describe(exc)}') from None
+        if header is None or header.profile != 'ros2':
+            profile = getattr(header, 'profile', None)
+            raise BagError(f"{path}: MCAP profile is {profile!r}, expected 'ros2'")
 
 
 def _by_scan(path: Path, files: list[Path]) -> Bag:
     """Open MCAP files without a summary (a killed recorder's) by a linear scan of each."""
-    topics: dict[str, Topic] = {}
+    conns: list[tuple[Any, str, Topic]] = []
     meta: dict[str, dict[str, str]] = {}
-    keys: dict[int, str] = {}  # the topic strings of the channels are the keys
     rows, truncated = [], False
-    for index, scan in enumerate(scan_mcap(file) for file in files):
+    for index, scan in enumerate(Scan(file) for file in files):
         meta.update(scan.metadata)
         truncated |= scan.truncated
+        counts = Counter(m.channel_id for m in scan.messages)
         for ch in scan.channels.values():
-            schema = scan.schemas[ch.schema_id]
-            text = schema.data.decode('utf-8', 'replace')
-            _add(
-                path,
-                topics,
-                ch.topic,
-                ch.message_encoding,
-                Topic(schema.name, schema.encoding, text),
-            )
-            keys[id(ch.topic)] = ch.topic
+            s = scan.schemas[ch.schema_id]
+            topic = Topic(s.name, s.encoding, s.data.decode('utf-8', 'replace'), counts[ch.id])
+            conns.append((ch, ch.message_encoding, topic))
         for pos, m in enumerate(scan.messages):
-            topic = scan.channels[m.channel_id].topic
-            topics[topic].count += 1
-            rows.append((m.log_time, index, pos, topic, m.data))
-    rows.sort()
+            rows.append((m.log_time, index, pos, scan.channels[m.channel_id], m.data))
+    rows.sort()  # by log time, then file and position: write order
 
-    def iterate(wanted: set[str] | None) -> _Source:
-        chosen = {k: t for k, t in keys.items() if wanted is None or t in wanted}
-        return ((r[3], r[0], r[4]) for r in rows if wanted is None or r[3] in wanted), chosen
+    def stream(keys: list[Any]) -> Iterator[tuple[Any, int, bytes]]:
+        ids = {id(key) for key in keys}
+        return ((r[3], r[0], r[4]) for r in rows if id(r[3]) in ids)
 
-    return Bag(path, topics, meta, None, truncated, iterate)
+    return Bag(path, conns, stream, meta, None, truncated)
 
 
 def open_bag(path: Path) -> Bag:
@@ -296,7 +269,7 @@ def repair_bag(bag_dir: Path, custom_data_record: str = 'hyst_run') -> RepairRes
         raise BagError(
             f'{bag_dir}: repair needs a bag directory with one .mcap file, found {len(files)}'
         )
-    file, scan = files[0], scan_mcap(files[0])
+    file, scan = files[0], Scan(files[0])
     if not scan.truncated and (bag_dir / METADATA_FILENAME).is_file():
         return RepairResult(file, len(scan.messages), repaired=False)
     tmp = bag_dir.parent / f'.{bag_dir.name}.repairing'

@@ -1,19 +1,15 @@
-"""
-BagError, message definitions (typestores) and BagWriter, a rosbag2 writer on ``mcap``'s.
-
-It writes what rosbags' writer lacks: publish times, sequence numbers, offered QoS and RIHS01
-hashes, MCAP metadata records, and a flush + fsync every ``flush_interval_s``.
-"""
+"""BagError, typestores of message definitions, and BagWriter: rosbag2 bags on mcap's writer."""
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from contextlib import AbstractContextManager
 import functools
 import os
 from pathlib import Path
 import struct
 import time
-from typing import Any, Final, Self
+from typing import Any, Final
 
 import mcap
 from mcap.exceptions import McapError
@@ -70,9 +66,7 @@ def typestore_for(type_name: str, encoding: str, text: str) -> Typestore:
         else:  # ros2idl: one IDL, or blocks of '=' * 80 / 'IDL: name' / text
             sep = '=' * 80 + '\n'
             blocks = text.split(sep)[1:] if text.startswith(sep + 'IDL: ') else ['\n' + text]
-            typs = {}
-            for block in blocks:
-                typs.update(get_types_from_idl(block.split('\n', 1)[1]))
+            typs = dict(t for b in blocks for t in get_types_from_idl(b.split('\n', 1)[1]).items())
         store = get_typestore(Stores.EMPTY)
         store.register(typs)
     except TYPE_ERRORS as exc:
@@ -80,13 +74,10 @@ def typestore_for(type_name: str, encoding: str, text: str) -> Typestore:
     return store
 
 
-def dump_yaml(data: object) -> str:
-    """Dump YAML in block style, keeping key order."""
-    return str(yaml.safe_dump(data, sort_keys=False, allow_unicode=True))
+_dump_yaml: Final = functools.partial(yaml.safe_dump, sort_keys=False, allow_unicode=True)
 
 
-def str_mapping(data: Mapping[str, str] | None, what: str) -> dict[str, str]:
-    """Return ``data`` as a plain str->str dict or raise BagError naming ``what``."""
+def _str_mapping(data: Mapping[str, str] | None, what: str) -> dict[str, str]:
     if not isinstance(data, Mapping | None) or not all(
         isinstance(s, str) for item in (data or {}).items() for s in item
     ):
@@ -94,8 +85,12 @@ def str_mapping(data: Mapping[str, str] | None, what: str) -> dict[str, str]:
     return dict(data or {})
 
 
-class BagWriter:
-    """Write a rosbag2 bag ``<bag_dir>/<name>_0.mcap`` + ``metadata.yaml``; from one thread."""
+class BagWriter(AbstractContextManager['BagWriter']):
+    """
+    Write a rosbag2 bag ``<bag_dir>/<name>_0.mcap`` + ``metadata.yaml``, from one thread.
+
+    Beyond rosbags' writer: publish times, sequence numbers, QoS, RIHS01, fsync'd flushes.
+    """
 
     def __init__(
         self,
@@ -107,14 +102,9 @@ class BagWriter:
         flush_interval_s: float | None = None,
         file_name: str | None = None,
     ) -> None:
-        """
-        Create ``bag_dir`` (absent or empty) and start its MCAP file.
-
-        ``compression``: 'zstd', 'lz4' or 'none'. With ``flush_interval_s`` the open chunk is
-        written and fsync'd by the first write (or :meth:`flush_if_due`) after that long.
-        """
+        """Create ``bag_dir`` (absent or empty), start its MCAP file (zstd, lz4 or none)."""
         self.bag_dir = path = Path(bag_dir)
-        self.custom_data = str_mapping(custom_data, f'{path}: custom_data')
+        self.custom_data = _str_mapping(custom_data, f'{path}: custom_data')
         if compression not in ('zstd', 'lz4', 'none'):
             raise BagError(f'unknown compression {compression!r}; use zstd, lz4 or none')
         if flush_interval_s is not None and not flush_interval_s > 0.0:
@@ -139,10 +129,6 @@ class BagWriter:
         self._flush_at = time.monotonic() + (flush_interval_s or 0.0)
         self.closed = False
 
-    def __enter__(self) -> Self:
-        """Return self."""
-        return self
-
     def __exit__(self, *exc_info: object) -> None:
         """Close the bag, also on error, so that what was written stays readable."""
         self.close()
@@ -162,8 +148,7 @@ class BagWriter:
         """
         Register topic ``name`` of ``type_name`` (e.g. 'sensor_msgs/msg/JointState').
 
-        ``msgdef``, needed only for types rosbags does not know, is the full ros2msg text as
-        rosbag2 writes it: the type's, then each dependency's after 80 ``=`` and ``MSG: p/T``.
+        ``msgdef``, for types rosbags lacks: the full ros2msg text in rosbag2's layout.
         """
         where = f'{self.mcap_path}: topic {name}'
         self._check_open('add topic')
@@ -182,7 +167,7 @@ class BagWriter:
         if type_name not in self._sids:
             self._sids[type_name] = self._mcap.register_schema(type_name, 'ros2msg', text.encode())
         qos = [dict(q) for q in dump_qos_v9(list(offered_qos_profiles))]
-        meta = {'offered_qos_profiles': dump_yaml(qos), 'topic_type_hash': rihs01}
+        meta = {'offered_qos_profiles': str(_dump_yaml(qos)), 'topic_type_hash': rihs01}
         channel = self._mcap.register_channel(name, 'cdr', self._sids[type_name], meta)
         self._topics[name] = (channel, name, type_name, 'cdr', qos, rihs01)
 
@@ -194,12 +179,7 @@ class BagWriter:
         publish_time_ns: int | None = None,
         sequence: int | None = None,
     ) -> None:
-        """
-        Append one CDR-serialized message of ``topic``, received at ``log_time_ns``.
-
-        The send time ``publish_time_ns`` defaults to the log time, ``sequence`` to a count per
-        topic from 1.
-        """
+        """Append a CDR message received at ``log_time_ns``; sequence default: per-topic count."""
         self._check_open('write')
         if topic not in self._topics:
             raise BagError(f'{self.mcap_path}: write to unknown topic {topic!r}; add_topic first')
@@ -215,8 +195,7 @@ class BagWriter:
         if sequence is None:
             sequence = self._stats.channel_message_counts[channel] + 1
         self._mcap.add_message(channel, log_time_ns, cdr, publish, sequence % 2**32)
-        if self.flush_interval_s and time.monotonic() >= self._flush_at:
-            self.flush()
+        self.flush_if_due()
 
     def add_mcap_metadata(self, name: str, data: Mapping[str, str]) -> None:
         """Add the MCAP Metadata record ``name``, written and fsync'd at once (not in a chunk)."""
@@ -224,7 +203,7 @@ class BagWriter:
         where = f'{self.mcap_path}: metadata {name!r}'
         if not name or name == ROSBAG2_RECORD:
             raise BagError(f'{where}: name is empty or reserved for the rosbag2 storage record')
-        self._mcap.add_metadata(name, str_mapping(data, where))
+        self._mcap.add_metadata(name, _str_mapping(data, where))
         self._sync()
 
     def _sync(self) -> None:
@@ -239,7 +218,7 @@ class BagWriter:
         self._flush_at = time.monotonic() + (self.flush_interval_s or 0.0)
 
     def flush_if_due(self) -> None:
-        """Flush if ``flush_interval_s`` has passed since the last flush."""
+        """Flush (the open chunk, fsync'd) if ``flush_interval_s`` passed since the last flush."""
         if self.flush_interval_s and not self.closed and time.monotonic() >= self._flush_at:
             self.flush()
 
@@ -273,14 +252,14 @@ class BagWriter:
             'ros_distro': 'jazzy',
         }
         try:
-            self._mcap.add_metadata(ROSBAG2_RECORD, {'serialized_metadata': dump_yaml(info)})
+            self._mcap.add_metadata(ROSBAG2_RECORD, {'serialized_metadata': str(_dump_yaml(info))})
             self._mcap.finish()  # type: ignore[no-untyped-call]
             self._sync()
         finally:
             self._file.close()
         tmp = self.bag_dir / (METADATA_FILENAME + '.tmp')  # atomic: write, fsync, rename
         with open(tmp, 'w', encoding='utf-8') as stream:
-            stream.write(dump_yaml({'rosbag2_bagfile_information': info}))
+            _dump_yaml({'rosbag2_bagfile_information': info}, stream)
             stream.flush()
             os.fsync(stream.fileno())
         os.replace(tmp, self.bag_dir / METADATA_FILENAME)
