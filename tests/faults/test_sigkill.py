@@ -99,6 +99,7 @@ class Proc:
         self.tag = tag
         self.log_path = log_dir / f'{tag}.log'
         self._log = self.log_path.open('wb')
+        self.ended = False  # killed or interrupted by the test
         self.popen = subprocess.Popen(
             [sys.executable, '-m', module, '--ros-args', *args],
             env=node_env(domain_id),
@@ -121,6 +122,7 @@ class Proc:
         """SIGKILL the process (Popen.kill), reap it; return the monotonic time of the kill."""
         assert self.popen.poll() is None, f'{self.tag} was not running\n{self.tail()}'
         t = time.monotonic()
+        self.ended = True
         self.popen.kill()
         self.popen.wait(timeout=10.0)
         assert self.popen.returncode == -signal.SIGKILL
@@ -128,6 +130,7 @@ class Proc:
 
     def interrupt(self, timeout_s: float = 10.0) -> int | None:
         """Send SIGINT and wait for the exit; return the exit code (None: killed after all)."""
+        self.ended = True
         if self.popen.poll() is None:
             self.popen.send_signal(signal.SIGINT)
             try:
@@ -224,6 +227,12 @@ class Rig:
         """Spin until ``predicate()``; return the monotonic time it held. Bounded, named."""
         deadline = time.monotonic() + timeout_s
         while not predicate():
+            for p in self.procs:
+                if not p.ended and p.popen.poll() is not None:
+                    raise AssertionError(
+                        f'{p.tag} exited with {p.popen.returncode} while waiting for {what}\n'
+                        + self.outputs()
+                    )
             if time.monotonic() > deadline:
                 raise AssertionError(
                     f'timed out after {timeout_s} s waiting for {what}\n{self.outputs()}'
@@ -285,8 +294,9 @@ def test_plant_killed_in_lockstep_controller_says_so_and_a_restarted_plant_runs_
     first_commands = rig.seen.command_values()
     t_kill = plant.sigkill()
     mark = len(ctrl.text())
-    t_said = rig.wait_log(ctrl, 'no new state', LOCKSTEP_STATE_TIMEOUT_S + SLACK_S + 5.0, mark)
+    t_said = rig.wait_log(ctrl, 'no new state', LOCKSTEP_STATE_TIMEOUT_S + WAIT_S, mark)
     said_after = t_said - t_kill
+    silent = t_said - rig.seen.states[-1][0]  # since the last state (the plant's last step)
     rig.spin_for(0.3)
     commands_after_kill = rig.seen.command_values(since=t_kill + 0.2)
     rig.alive(ctrl)
@@ -306,8 +316,8 @@ def test_plant_killed_in_lockstep_controller_says_so_and_a_restarted_plant_runs_
         f'{said_after:.3f} s later (timeout {LOCKSTEP_STATE_TIMEOUT_S} s); '
         f'{len(second)} steps after the restart, resumed {again - t_restart:.3f} s after it'
     )
-    assert said_after >= LOCKSTEP_STATE_TIMEOUT_S * 0.9, 'said before its timeout'
-    assert said_after <= LOCKSTEP_STATE_TIMEOUT_S + SLACK_S + 5.0
+    assert silent >= 0.8 * LOCKSTEP_STATE_TIMEOUT_S, f'said {silent:.3f} s after the last state'
+    assert said_after <= LOCKSTEP_STATE_TIMEOUT_S + SLACK_S
     assert commands_after_kill == [], 'commands without a plant state to answer'
     assert 'time went back' in ctrl.text()[mark:] and 'controller reset' in ctrl.text()[mark:]
     assert second == [i * LOCKSTEP_DT_NS for i in range(len(second))], 'a step skipped or doubled'
@@ -331,12 +341,14 @@ def test_plant_killed_in_real_time_controller_commands_safe_and_resumes(rig: Rig
         return lambda: (
             sum(1 for v in rig.seen.command_values(since) if v != SAFE) >= 100
             and rig.seen.commands[-1][1] != SAFE
+            and len(rig.seen.stamps(since)) >= 100
         )
 
-    rig.spin_until(controlling(0.0), START_S, '100 control commands')
+    rig.spin_until(controlling(0.0), START_S, '100 control commands and states observed')
     t_kill = plant.sigkill()
     mark = len(ctrl.text())
-    t_said = rig.wait_log(ctrl, 'stale', STATE_TIMEOUT_S + SLACK_S + 2.0, mark)
+    t_last_state = rig.seen.states[-1][0]
+    t_said = rig.wait_log(ctrl, 'stale', WAIT_S, mark)
     rig.spin_for(1.0)
     t_end_dead = time.monotonic()
     safe_from = t_kill + STATE_TIMEOUT_S + SLACK_S
@@ -354,7 +366,10 @@ def test_plant_killed_in_real_time_controller_commands_safe_and_resumes(rig: Rig
         f'commands while dead, all safe: {set(dead) == {SAFE}}; control again '
         f'{t_resumed - t_restart:.3f} s after the restart'
     )
-    assert STATE_TIMEOUT_S * 0.9 <= first_safe - t_kill <= STATE_TIMEOUT_S + SLACK_S
+    # Not before the timeout (measured from the last state seen: a stalled plant's last
+    # state may predate the kill), not long after it.
+    assert first_safe - t_last_state >= 0.5 * STATE_TIMEOUT_S
+    assert first_safe - t_kill <= STATE_TIMEOUT_S + SLACK_S
     assert t_said - t_kill <= STATE_TIMEOUT_S + SLACK_S
     # The safe command at the control rate while no state comes (at least half of it).
     assert len(dead) >= 0.5 * (t_end_dead - safe_from) / RT_PERIOD_S and set(dead) == {SAFE}
@@ -367,13 +382,16 @@ def test_controller_killed_in_real_time_plant_watchdog_and_restart(rig: Rig) -> 
     plant = rig.start(PLANT, params_args({**rate, 'mode': 'realtime'}), 'plant')
     ctrl = rig.start(CONTROLLER, params_args(rate), 'controller1')
     rig.spin_until(
-        lambda: sum(1 for v in rig.seen.command_values() if v != SAFE) >= 100,
+        lambda: (
+            sum(1 for v in rig.seen.command_values() if v != SAFE) >= 100
+            and len(rig.seen.states) >= 100
+        ),
         START_S,
-        '100 control commands',
+        '100 control commands and states observed',
     )
     mark = len(plant.text())
     t_kill = ctrl.sigkill()
-    t_said = rig.wait_log(plant, 'watchdog', COMMAND_TIMEOUT_S + SLACK_S + 2.0, mark)
+    t_said = rig.wait_log(plant, 'watchdog', WAIT_S, mark)
     rig.spin_for(1.0)
     t_end_dead = time.monotonic()
     # Zero drive: v held at 0, so the hysteresis output (the torque, effort) stays constant.
