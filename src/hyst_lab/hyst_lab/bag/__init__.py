@@ -1,7 +1,5 @@
 """rosbag2 Jazzy bags in MCAP storage without ROS: written with mcap, read with rosbags."""
 
-from __future__ import annotations
-
 from hyst_lab.bag.reader import open_bag, repair_bag
 from hyst_lab.bag.writer import BagError, BagWriter, has_builtin_definition
 

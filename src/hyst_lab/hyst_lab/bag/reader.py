@@ -30,8 +30,6 @@ from hyst_lab.bag.writer import (
 
 # What mcap, its decompressors and rosbags raise for damaged files.
 READ_ERRORS: Final = (McapError, ReaderError, EOFError, OSError, RuntimeError, *TYPE_ERRORS)
-# A bag's messages (key, log time, CDR bytes) of some keys (rosbags connections, mcap channels).
-_Stream = Callable[[list[Any]], Iterator[tuple[Any, int, bytes]]]
 
 
 def describe(exc: BaseException) -> str:
@@ -63,26 +61,25 @@ class Topic:
     schema: str
     count: int
 
-
-def _decoder(path: Path, topic: Topic) -> Callable[[bytes], object]:
-    """Return a function that deserializes the CDR bytes of the topic's type."""
-    name = topic.type_name
-    try:
-        store = typestore_for(name, topic.encoding, topic.schema)
-    except BagError as exc:
-        raise BagError(f'{path}: {exc}') from None
-    msgdef = store.get_msgdef(name)
-    little, cls = msgdef.deserialize_cdr_le, msgdef.cls
-
-    def decode(cdr: bytes) -> object:
+    def decoder(self, path: Path) -> Callable[[bytes], object]:
+        """Return a function that deserializes the CDR bytes of the topic's type."""
+        name = self.type_name
         try:
-            if cdr[:2] == b'\x00\x01':  # little-endian CDR: rosbags' own step, minus the checks
-                return little(cdr[4:], 0, cls, store)[0]
-            return store.deserialize_cdr(cdr, name)
-        except TYPE_ERRORS as exc:
-            raise BagError(f'{path}: cannot deserialize {name}: {exc}') from None
+            store = typestore_for(name, self.encoding, self.schema)
+        except BagError as exc:
+            raise BagError(f'{path}: {exc}') from None
+        msgdef = store.get_msgdef(name)
+        little, cls = msgdef.deserialize_cdr_le, msgdef.cls
 
-    return decode
+        def decode(cdr: bytes) -> object:
+            try:
+                if cdr[:2] == b'\x00\x01':  # little-endian: rosbags' own step, no checks
+                    return little(cdr[4:], 0, cls, store)[0]
+                return store.deserialize_cdr(cdr, name)
+            except TYPE_ERRORS as exc:
+                raise BagError(f'{path}: cannot deserialize {name}: {exc}') from None
+
+        return decode
 
 
 class Bag:
@@ -92,12 +89,12 @@ class Bag:
         self,
         path: Path,
         conns: list[tuple[Any, str, Topic]],
-        stream: _Stream,
+        stream: Callable[[list[Any]], Iterator[tuple[Any, int, bytes]]],
         mcap_metadata: dict[str, dict[str, str]],
         custom_data: dict[str, str] | None,
         truncated: bool,
     ) -> None:
-        """Use open_bag(); ``conns``: (key with .topic, message encoding, Topic) of ``stream``."""
+        """Use open_bag(); ``stream`` yields (key, log time, CDR) of ``conns``' keys (.topic)."""
         self.path, self._conns, self._stream = path, conns, stream
         self._topics: dict[str, Topic] = {}
         for key, encoding, topic in conns:
@@ -128,7 +125,7 @@ class Bag:
         if wanted is not None and (unknown := sorted(wanted - set(self.topics))):
             raise BagError(f'{self.path}: no such topic(s) in bag: {", ".join(unknown)}')
         keys = [key for key, _, _ in self._conns if wanted is None or key.topic in wanted]
-        decoders = {k.topic: _decoder(self.path, self._topics[k.topic]) for k in keys}
+        decoders = {k.topic: self._topics[k.topic].decoder(self.path) for k in keys}
         by_key = {id(k): (k.topic, self.topics[k.topic], decoders[k.topic]) for k in keys}
         make = BagMessage._make  # tuple.__new__: the cheapest way to build one per message
         try:
@@ -226,10 +223,9 @@ def _by_scan(path: Path, files: list[Path]) -> Bag:
 
 def open_bag(path: Path) -> Bag:
     """
-    Open a rosbag2 bag directory or a bare ros2 ``.mcap`` file (any writer's) for reading.
+    Open a rosbag2 bag directory or a bare ros2 ``.mcap`` file (any writer's); raise BagError.
 
-    A directory without metadata.yaml, or a file rosbags cannot open (no summary, cut short),
-    is read by a linear scan. Raises BagError naming the path and the problem.
+    A directory without metadata.yaml, or a file rosbags cannot open, is read by a Scan.
     """
     path = Path(path)
     if not path.exists():
@@ -257,18 +253,15 @@ class RepairResult(NamedTuple):
 
 def repair_bag(bag_dir: Path, custom_data_record: str = 'hyst_run') -> RepairResult:
     """
-    Rebuild the MCAP summary and metadata.yaml of ``bag_dir`` after its writer was killed.
+    Rebuild the summary and metadata.yaml of ``bag_dir`` after its writer was killed.
 
-    The file's complete records (the recorder's last flush) are rewritten by BagWriter, with
-    custom_data from the MCAP record ``custom_data_record`` (the recorder's run record); the
-    original is kept as ``<file>.truncated``. Raises BagError naming the problem.
+    The complete records are rewritten by BagWriter (custom_data: the MCAP record
+    ``custom_data_record``); the original file is kept as ``<file>.truncated``.
     """
     bag_dir = Path(bag_dir)
     files = sorted(bag_dir.glob('*.mcap')) if bag_dir.is_dir() else []
     if len(files) != 1:
-        raise BagError(
-            f'{bag_dir}: repair needs a bag directory with one .mcap file, found {len(files)}'
-        )
+        raise BagError(f'{bag_dir}: repair needs a directory of one .mcap file, has {len(files)}')
     file, scan = files[0], Scan(files[0])
     if not scan.truncated and (bag_dir / METADATA_FILENAME).is_file():
         return RepairResult(file, len(scan.messages), repaired=False)

@@ -30,19 +30,14 @@ ROSBAG2_RECORD: Final = 'rosbag2'  # the MCAP metadata record rosbag2 writes at 
 # What rosbags raises for bad definitions or data (the last four: mcap and struct too).
 TYPE_ERRORS: Final = (TypesysError, SerdeError, ValueError, KeyError, IndexError, struct.error)
 # rosbag2's topic_metadata keys, in its order: what BagWriter keeps per topic after the channel.
-_TOPIC_KEYS: Final = (
-    'name type serialization_format offered_qos_profiles type_description_hash'.split()
-)
+_TOPIC_KEYS = 'name type serialization_format offered_qos_profiles type_description_hash'.split()
+_dump_yaml: Final = functools.partial(yaml.safe_dump, sort_keys=False, allow_unicode=True)
+# The shared ROS 2 Jazzy typestore, made on first use (never register into it).
+jazzy_typestore: Final = functools.cache(lambda: get_typestore(Stores.ROS2_JAZZY))
 
 
 class BagError(Exception):
     """A bag could not be written or read; the message names the path and the problem."""
-
-
-@functools.cache
-def jazzy_typestore() -> Typestore:
-    """Return the shared ROS 2 Jazzy typestore (never register into it)."""
-    return get_typestore(Stores.ROS2_JAZZY)
 
 
 def has_builtin_definition(type_name: str) -> bool:
@@ -55,10 +50,7 @@ def typestore_for(type_name: str, encoding: str, text: str) -> Typestore:
     """Return a typestore of ``type_name`` as the full ros2msg or ros2idl ``text`` defines it."""
     if not text.strip():
         if not has_builtin_definition(type_name):
-            raise BagError(
-                f'unknown message type {type_name!r}: no definition (msgdef) and not a ROS 2 '
-                'Jazzy type known to rosbags'
-            )
+            raise BagError(f'unknown message type {type_name!r}: no msgdef, not a Jazzy type')
         return jazzy_typestore()
     try:
         if encoding == 'ros2msg':
@@ -72,9 +64,6 @@ def typestore_for(type_name: str, encoding: str, text: str) -> Typestore:
     except TYPE_ERRORS as exc:
         raise BagError(f'cannot parse the {encoding} schema of {type_name}: {exc}') from None
     return store
-
-
-_dump_yaml: Final = functools.partial(yaml.safe_dump, sort_keys=False, allow_unicode=True)
 
 
 def _str_mapping(data: Mapping[str, str] | None, what: str) -> dict[str, str]:
@@ -192,9 +181,8 @@ class BagWriter(AbstractContextManager['BagWriter']):
                 f'or publish_time_ns {publish!r}'
             )
         channel = self._topics[topic][0]
-        if sequence is None:
-            sequence = self._stats.channel_message_counts[channel] + 1
-        self._mcap.add_message(channel, log_time_ns, cdr, publish, sequence % 2**32)
+        seq = self._stats.channel_message_counts[channel] + 1 if sequence is None else sequence
+        self._mcap.add_message(channel, log_time_ns, cdr, publish, seq % 2**32)
         self.flush_if_due()
 
     def add_mcap_metadata(self, name: str, data: Mapping[str, str]) -> None:
