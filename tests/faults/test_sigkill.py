@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 import json
 import os
 from pathlib import Path
+import re
 import signal
 import subprocess
 import sys
@@ -68,7 +69,13 @@ SLACK_S = 0.5  # on top of a timeout: scheduling on a loaded 2-core machine
 START_S = 60.0  # bound on a process start (imports, kernel load, discovery)
 WAIT_S = 30.0  # bound on anything else awaited
 FLUSH_INTERVAL_S = 0.5  # the recorder's flush_interval_s in these tests
-FLUSH_SLACK_S = 0.5  # the take loop's wake-up (0.1 s), a recorder behind by a few hundred ms
+# What the observer received but the bag lacks may exceed one flush interval by how far the
+# recorder is behind the observer (a few hundred ms on a loaded 2-core machine):
+FLUSH_SLACK_S = 1.0
+# The recorder's own promise, from its progress lines: what it had written this long before
+# the kill is on disk (the flush interval, its take loop's 0.1 s wake-up, log and fsync time).
+FLUSH_DUE_S = FLUSH_INTERVAL_S + 0.1 + 0.1
+PROGRESS_RE = re.compile(r'\[(\d+\.\d+)\] \[recorder\]: recorder progress: (\d+) messages')
 WRITER_DEPTH = 200  # plant and controller history in the recorder tests
 SAFE = 0.0  # safe_command (config/paper.yaml)
 
@@ -123,6 +130,7 @@ class Proc:
         assert self.popen.poll() is None, f'{self.tag} was not running\n{self.tail()}'
         t = time.monotonic()
         self.ended = True
+        self.killed_wall_s = time.time()
         self.popen.kill()
         self.popen.wait(timeout=10.0)
         assert self.popen.returncode == -signal.SIGKILL
@@ -442,6 +450,7 @@ def recorder_run_params(tmp_path: Path, realtime: bool) -> tuple[Path, Path]:
     # writers must carry on past that.
     plant['qos_depth'] = ctrl['qos_depth'] = WRITER_DEPTH
     recorder['flush_interval_s'] = FLUSH_INTERVAL_S
+    recorder['progress_period'] = 0.05  # 'recorder progress: N messages' lines
     params_file.write_text(yaml.safe_dump(params, sort_keys=False))
     return bag_dir, params_file
 
@@ -531,15 +540,27 @@ def test_recorder_killed_run_goes_on_and_bag_repair_loses_at_most_one_flush(
     )
     assert gap_s <= FLUSH_INTERVAL_S + FLUSH_SLACK_S
     assert lost <= bound
+    # The recorder's promise: all it had written FLUSH_DUE_S before the kill is in the bag.
+    progress = [(float(t), int(n)) for t, n in PROGRESS_RE.findall(recorder.text())]
+    due = [n for t, n in progress if t <= recorder.killed_wall_s - FLUSH_DUE_S]
+    assert due and rb_count >= due[-1], (rb_count, progress[-30:])
+    written_at_kill = progress[-1][1]
+    print(
+        f'{mode}: the recorder had written {written_at_kill} messages (last progress line '
+        f'{recorder.killed_wall_s - progress[-1][0]:.3f} s before the kill), the bag has '
+        f'{rb_count}; {due[-1]} written {FLUSH_DUE_S} s before the kill'
+    )
     assert report['completed'] is False
     # The real t_end: the controller time the bag reached (one period after its last step).
     reached = ctrl_times[-1] - ctrl_times[0] + dt_ns / 1e9
     assert report['t_end_s'] == pytest.approx(reached, abs=1e-9) and 0.1 < reached < 20.0
     # The run went on unharmed.
-    assert len(after) >= 0.5 * 1.0 * (1e9 / dt_ns if realtime else rate)
+    assert len(after) >= 0.5 * 1.0 * (1e9 / dt_ns if realtime else rate), rig.outputs()
     if not realtime:
         stamps = sorted(set(rig.seen.stamps()))
         assert stamps == [i * dt_ns for i in range(len(stamps))], 'a step skipped or doubled'
-    # Neither survivor had anything to say about it (no watchdog, no stale state, no error).
-    for text in (plant_after, ctrl_after):
-        assert 'WARN' not in text and 'ERROR' not in text, text[-3000:]
+    # Neither survivor noticed a thing: no watchdog, no stale state, no silent plant, no
+    # error (a loaded machine may still make the real-time plant catch up a late period).
+    assert 'watchdog' not in plant_after and 'ERROR' not in plant_after, plant_after[-3000:]
+    for word in ('stale', 'no new state', 'ERROR'):
+        assert word not in ctrl_after, ctrl_after[-3000:]

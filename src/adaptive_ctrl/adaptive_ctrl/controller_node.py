@@ -393,8 +393,8 @@ class ControllerNode(Node):
 
     def _watch_lockstep(self) -> None:
         """Lockstep, steady timer: say once when no state came for lockstep_state_timeout_s."""
-        if self.latest is None or self.plant_silent:
-            return
+        if not self.ready or self.latest is None or self.plant_silent:
+            return  # not started (waiting for its subscribers), or said already
         silent_s = time.monotonic() - self._last_state_mono
         if silent_s < self.config.lockstep_state_timeout_s:
             return
@@ -405,8 +405,9 @@ class ControllerNode(Node):
         self.get_logger().warning(
             f'lockstep: no new state for {silent_s:.1f} s of wall time after {after} '
             f'(lockstep_state_timeout_s {self.config.lockstep_state_timeout_s}): the plant '
-            f'stopped, finished or was killed ({self.state_sub.get_publisher_count()} '
-            f'publisher(s) still matched on {STATE_TOPIC}); commanding nothing until a new state'
+            'stopped, finished or was killed, or the command has not reached it '
+            f'({self.state_sub.get_publisher_count()} publisher(s) still matched on '
+            f'{STATE_TOPIC}); commanding nothing until a new state'
         )
 
     def _on_loop_tick(self, deadline_ns: int, now_ns: int) -> None:
