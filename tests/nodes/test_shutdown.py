@@ -18,7 +18,9 @@ import pytest
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 
-EXIT_BOUND_S = 1.0
+# A clean exit, not a fast one: the bound only catches a hang (measured 0.1-0.3 s idle, 1.1 s
+# with the machine at load 5 on its 2 cores).
+EXIT_BOUND_S = 5.0
 START_TIMEOUT_S = 30.0
 SIGNALS = [pytest.param(signal.SIGINT, id='SIGINT'), pytest.param(signal.SIGTERM, id='SIGTERM')]
 
