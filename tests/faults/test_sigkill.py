@@ -13,14 +13,17 @@ any peer and keeps what it received with the (monotonic) time it arrived.
   the safe command; a restarted plant is picked up and control resumes;
 - controller killed, real time: the plant's watchdog commands zero drive (torque constant), says
   so; a restarted controller is picked up, the watchdog released, control resumes;
-- recorder killed, both modes: plant and controller run on unharmed; ``hyst bag repair`` makes
-  the bag readable by rosbags' AnyReader, mcap's reader (with summary) and ``hyst analyze``
-  (``completed: false``, the real t_end), and the bag lost at most one flush interval of what
-  the observer received before the kill.
+- recorder killed, both modes (a ``hyst run`` parameter file): plant and controller run on
+  unharmed, with writer histories that fill with samples the dead recorder never acknowledges;
+  ``hyst bag repair`` (the CLI) makes the bag readable by rosbags' AnyReader, mcap's reader
+  (with summary) and ``hyst analyze`` (``completed: false``, the t_end the bag reached); the
+  bag lost at most one flush interval: everything the recorder had written (its progress lines)
+  ``FLUSH_DUE_S`` before the kill is in it, and the last state in it was received by the
+  observer at most ``FLUSH_INTERVAL_S + FLUSH_SLACK_S`` before the kill.
 
 Real time runs at 200 Hz (``RT_PERIOD_S``) so that four processes keep their rate on a loaded
 2-core machine; lockstep at the paper's 1 kHz (its speed is not the point). Reaction bounds are
-the timeouts plus ``SLACK_S``; nothing else is timed.
+the timeouts plus ``SLACK_S``; the measured figures are printed (``pytest -s``).
 """
 
 from __future__ import annotations
