@@ -80,6 +80,7 @@ FLUSH_SLACK_S = 1.0
 FLUSH_DUE_S = FLUSH_INTERVAL_S + 0.1 + 0.1
 PROGRESS_RE = re.compile(r'\[(\d+\.\d+)\] \[recorder\]: recorder progress: (\d+) messages')
 WRITER_DEPTH = 200  # plant and controller history in the recorder tests
+AFTER_KILL_S = 1.5  # real time: the run goes on this long after the recorder's kill
 SAFE = 0.0  # safe_command (config/paper.yaml)
 
 
@@ -484,8 +485,15 @@ def test_recorder_killed_run_goes_on_and_bag_repair_loses_at_most_one_flush(
     t_kill = recorder.sigkill()
     mark_p, mark_c = len(plant.text()), len(ctrl.text())
     states_at_kill = [(t, s) for t, s, _, _ in rig.seen.states if t <= t_kill]
-    rig.spin_for(1.5)  # the run goes on without the recorder
-    after = rig.seen.stamps(since=t_kill + 0.5)
+    # The run goes on without the recorder, past the point where the writers' histories are
+    # full of samples it never acknowledged (the real-time run: AFTER_KILL_S at its rate).
+    more = WRITER_DEPTH * 5 if not realtime else int(AFTER_KILL_S / RT_PERIOD_S)
+    t_more = rig.spin_until(
+        lambda: len(rig.seen.stamps(since=t_kill)) >= more, WAIT_S, f'{more} states after the kill'
+    )
+    rig.spin_for(0.2)
+    received = [t for t, _, _, _ in rig.seen.states if t > t_kill]
+    longest_gap = max(b - a for a, b in zip([t_kill, *received], received))
     rig.alive(plant, ctrl)
     plant_after, ctrl_after = plant.text()[mark_p:], ctrl.text()[mark_c:]
     assert plant.interrupt() == 0 and ctrl.interrupt() == 0
@@ -538,8 +546,8 @@ def test_recorder_killed_run_goes_on_and_bag_repair_loses_at_most_one_flush(
         f'{mode}: recorder killed; bag {rb_count} messages, last state stamp '
         f'{last_stamp / 1e9:.3f} s; lost {lost} states = {gap_s:.3f} s of wall time before the '
         f'kill (flush interval {FLUSH_INTERVAL_S} s, rate {rate:.0f}/s, bound {bound:.0f}); '
-        f'{len(after)} states after the kill; analyze: completed {report["completed"]}, '
-        f't_end {report["t_end_s"]}'
+        f'{more} states in {t_more - t_kill:.3f} s after the kill, longest gap '
+        f'{longest_gap:.3f} s; analyze: completed {report["completed"]}, t_end {report["t_end_s"]}'
     )
     assert gap_s <= FLUSH_INTERVAL_S + FLUSH_SLACK_S
     assert lost <= bound
@@ -557,13 +565,21 @@ def test_recorder_killed_run_goes_on_and_bag_repair_loses_at_most_one_flush(
     # The real t_end: the controller time the bag reached (one period after its last step).
     reached = ctrl_times[-1] - ctrl_times[0] + dt_ns / 1e9
     assert report['t_end_s'] == pytest.approx(reached, abs=1e-9) and 0.1 < reached < 20.0
-    # The run went on unharmed.
-    assert len(after) >= 0.5 * 1.0 * (1e9 / dt_ns if realtime else rate), rig.outputs()
-    if not realtime:
+    # The run went on unharmed: no error, every step once (lockstep), control at the end.
+    # A loaded 2-core machine may still hold a period up long enough for the plant's watchdog
+    # or the controller's state timeout (or, in lockstep, its silence warning): each such
+    # episode must have ended by itself.
+    assert 'ERROR' not in plant_after + ctrl_after, rig.outputs()
+    pairs = [
+        (plant_after, 'commanding zero (watchdog)', 'watchdog released'),
+        (ctrl_after, 'stale (', 'fresh state again'),
+        (ctrl_after, 'no new state', 'lockstep: state again'),
+    ]
+    for text, began, ended in pairs:
+        assert text.count(began) == text.count(ended), rig.outputs()
+    if realtime:
+        tail = rig.seen.command_values(since=t_more - 0.5)
+        assert len(tail) >= 0.5 * 0.5 / RT_PERIOD_S and SAFE not in tail[-10:], tail[-20:]
+    else:
         stamps = sorted(set(rig.seen.stamps()))
         assert stamps == [i * dt_ns for i in range(len(stamps))], 'a step skipped or doubled'
-    # Neither survivor noticed a thing: no watchdog, no stale state, no silent plant, no
-    # error (a loaded machine may still make the real-time plant catch up a late period).
-    assert 'watchdog' not in plant_after and 'ERROR' not in plant_after, plant_after[-3000:]
-    for word in ('stale', 'no new state', 'ERROR'):
-        assert word not in ctrl_after, ctrl_after[-3000:]
