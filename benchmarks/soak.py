@@ -43,6 +43,8 @@ from typing import Any, IO
 import numpy as np
 import yaml
 
+from hyst_node_common.dds_env import dds_env
+
 REPO_ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_PARAMS = REPO_ROOT / 'config' / 'paper.yaml'
 LOOPBACK_PROFILE = REPO_ROOT / 'config' / 'fastdds_loopback.xml'
@@ -108,12 +110,7 @@ def control_period_s(params: dict[str, Any]) -> float:
 
 def node_env(domain_id: int) -> dict[str, str]:
     """Return the nodes' environment: DDS on loopback, the soak's domain, the source tree."""
-    env = dict(os.environ)
-    env['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(LOOPBACK_PROFILE)
-    env['FASTDDS_DEFAULT_PROFILES_FILE'] = str(LOOPBACK_PROFILE)
-    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    env['RMW_IMPLEMENTATION'] = 'rmw_fastrtps_cpp'
-    env['ROS_DOMAIN_ID'] = str(domain_id)
+    env = dds_env(LOOPBACK_PROFILE, domain_id)
     env['PYTHONUNBUFFERED'] = '1'
     src = [str(REPO_ROOT / 'src' / p) for p in PACKAGES]
     old = env.get('PYTHONPATH', '')

@@ -13,6 +13,8 @@ from typing import TYPE_CHECKING
 
 import pytest
 
+from hyst_node_common.dds_env import BEYOND_PROFILE, dds_env
+
 if TYPE_CHECKING:
     from rclpy.context import Context
 
@@ -25,8 +27,9 @@ os.environ.setdefault('FASTRTPS_DEFAULT_PROFILES_FILE', str(LOOPBACK_PROFILE))
 os.environ.setdefault(
     'FASTDDS_DEFAULT_PROFILES_FILE', os.environ['FASTRTPS_DEFAULT_PROFILES_FILE']
 )
-os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-os.environ.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
+os.environ.update(dds_env(Path(os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'])))
+for _name in BEYOND_PROFILE:
+    os.environ.pop(_name, None)
 os.environ.setdefault('MPLBACKEND', 'Agg')
 
 # Domain ids handed to tests: 1..101 (valid for Fast DDS on Linux; 0 is everyone's default),

@@ -27,6 +27,8 @@ import xml.etree.ElementTree as ET
 
 import pytest
 
+from hyst_node_common.dds_env import dds_env
+
 REPO_ROOT = Path(__file__).resolve().parent.parent
 COLCON_VENV_SCRIPT = REPO_ROOT / 'scripts' / 'colcon_venv.sh'
 LOOPBACK_PROFILE = REPO_ROOT / 'config' / 'fastdds_loopback.xml'
@@ -74,15 +76,11 @@ def base_env(extra: Mapping[str, str] | None = None) -> dict[str, str]:
         'HOME': os.environ.get('HOME', '/root'),
         'PATH': '/usr/local/bin:/usr/bin:/bin',
         'LANG': 'C.UTF-8',
-        'RMW_IMPLEMENTATION': 'rmw_fastrtps_cpp',
-        'FASTRTPS_DEFAULT_PROFILES_FILE': str(LOOPBACK_PROFILE),
-        'FASTDDS_DEFAULT_PROFILES_FILE': str(LOOPBACK_PROFILE),
-        'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
         'PYTHONUNBUFFERED': '1',
         'RCUTILS_LOGGING_BUFFERED_STREAM': '0',
     }
     env.update(extra or {})
-    return env
+    return dds_env(LOOPBACK_PROFILE, base=env)
 
 
 @pytest.fixture(scope='module')

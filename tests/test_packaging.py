@@ -176,7 +176,7 @@ def test_env_sh_exports() -> None:
     exported = dict(line.split('=', 1) for line in out.splitlines() if '=' in line)
     profile = REPO_ROOT / 'config' / 'fastdds_loopback.xml'
     assert Path(exported['FASTRTPS_DEFAULT_PROFILES_FILE']) == profile
-    assert exported['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
+    assert exported['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'SUBNET'  # see hyst_node_common.dds_env
     assert exported['RMW_IMPLEMENTATION'] == 'rmw_fastrtps_cpp'
     assert exported['MPLBACKEND'] == 'Agg'
     assert 1 <= int(exported['ROS_DOMAIN_ID']) <= 100

@@ -28,6 +28,7 @@ import time
 from typing import IO
 
 from hyst_lab.dds_profile import multi_host_profile
+from hyst_node_common.dds_env import dds_env
 
 PREFIX = 'hystft'  # every namespace made here is named PREFIX<pid>x<n><a|b>
 SUBNET_A = '10.231.77.1'
@@ -303,20 +304,7 @@ def host_env(
     is (LOCALHOST would replace its transport by a loopback one); the namespace's only
     non-loopback interface is the veth end, and the profile allows only its address.
     """
-    env = dict(base)
-    for name in (
-        'ROS_STATIC_PEERS',
-        'ROS_LOCALHOST_ONLY',
-        'ROS_DISCOVERY_SERVER',
-        'FASTDDS_BUILTIN_TRANSPORTS',
-        'ROS_SUPER_CLIENT',
-    ):
-        env.pop(name, None)
-    env['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(profile)
-    env['FASTDDS_DEFAULT_PROFILES_FILE'] = str(profile)
-    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'SUBNET'
-    env['RMW_IMPLEMENTATION'] = 'rmw_fastrtps_cpp'
-    env['ROS_DOMAIN_ID'] = str(domain_id)
+    env = dds_env(profile, domain_id, base)
     env['PYTHONUNBUFFERED'] = '1'
     env['RCUTILS_LOGGING_BUFFERED_STREAM'] = '0'
     # wall-clock log stamps with the logger name, so that the tests can time the log lines

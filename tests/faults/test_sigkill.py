@@ -50,6 +50,7 @@ import yaml
 
 from hyst_lab.params import load_run_config
 from hyst_lab.ros_run import run_params
+from hyst_node_common.dds_env import dds_env
 from hyst_node_common.lean_executor import LeanExecutor
 from hyst_node_common.topics import COMMAND_TOPIC, CONTROLLER_STATE_TOPIC, STATE_TOPIC
 
@@ -87,16 +88,8 @@ SAFE = 0.0  # safe_command (config/paper.yaml)
 # -- processes -----------------------------------------------------------------------------
 def node_env(domain_id: int) -> dict[str, str]:
     """Return the environment of a node process: the test's domain, DDS on loopback."""
-    env = dict(os.environ)
-    env.update(
-        ROS_DOMAIN_ID=str(domain_id),
-        FASTRTPS_DEFAULT_PROFILES_FILE=str(LOOPBACK_PROFILE),
-        FASTDDS_DEFAULT_PROFILES_FILE=str(LOOPBACK_PROFILE),
-        ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
-        RMW_IMPLEMENTATION='rmw_fastrtps_cpp',
-        PYTHONUNBUFFERED='1',
-        RCUTILS_LOGGING_BUFFERED_STREAM='0',
-    )
+    env = dds_env(LOOPBACK_PROFILE, domain_id)
+    env.update(PYTHONUNBUFFERED='1', RCUTILS_LOGGING_BUFFERED_STREAM='0')
     old = env.get('PYTHONPATH', '')
     env['PYTHONPATH'] = os.pathsep.join([str(p) for p in SRC_DIRS] + ([old] if old else []))
     return env

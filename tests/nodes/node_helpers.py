@@ -27,6 +27,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
+from hyst_node_common.dds_env import dds_env
 from hyst_node_common.lean_executor import LeanExecutor
 from hyst_node_common.topics import (  # noqa: F401 - re-exported for the node tests
     CLOCK_TOPIC,
@@ -280,12 +281,7 @@ def all_finite(values: Sequence[float]) -> bool:
 # -- processes -----------------------------------------------------------------------------
 def node_env(domain_id: int) -> dict[str, str]:
     """Return the environment for a node process: the test's domain, DDS on loopback."""
-    env = dict(os.environ)
-    env['ROS_DOMAIN_ID'] = str(domain_id)
-    env['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(LOOPBACK_PROFILE)
-    env['FASTDDS_DEFAULT_PROFILES_FILE'] = str(LOOPBACK_PROFILE)
-    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    env['RMW_IMPLEMENTATION'] = 'rmw_fastrtps_cpp'
+    env = dds_env(LOOPBACK_PROFILE, domain_id)
     env['PYTHONUNBUFFERED'] = '1'
     env['RCUTILS_LOGGING_BUFFERED_STREAM'] = '0'
     old = env.get('PYTHONPATH', '')

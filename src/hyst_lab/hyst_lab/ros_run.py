@@ -29,7 +29,7 @@ import yaml
 
 from hyst_lab.params import RunConfig
 from hyst_lab.simulate import steps_for
-from hyst_node_common.param_file import default_param_file
+from hyst_node_common.dds_env import BEYOND_PROFILE, dds_env, loopback_profile
 from hyst_node_common.topics import (
     CLOCK_TOPIC,
     COMMAND_TOPIC,
@@ -77,12 +77,7 @@ class RunOutcome:
 
 def ros_environment(base: Mapping[str, str] | None = None) -> dict[str, str]:
     """Return an environment that keeps DDS on loopback, with a ROS domain of its own."""
-    env = dict(os.environ if base is None else base)
-    profile = default_param_file().parent / 'fastdds_loopback.xml'
-    if not env.get('FASTRTPS_DEFAULT_PROFILES_FILE'):
-        env['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(profile)
-    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    env.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
+    env = dds_env(loopback_profile(), base=os.environ if base is None else base)
     if not env.get('ROS_DOMAIN_ID'):
         env['ROS_DOMAIN_ID'] = str(os.getpid() % 100 + 1)
     return env
@@ -186,11 +181,14 @@ def open_monitor(domain_id: int | None = None) -> RunMonitor:
     from hyst_lab.ros_monitor import DISCOVERY_S, RUN_NODE_NAMES, RunMonitor
 
     env = ros_environment()
+    for key in BEYOND_PROFILE:  # hyst's own node stays on loopback too
+        os.environ.pop(key, None)
     for key in (
         'FASTRTPS_DEFAULT_PROFILES_FILE',
+        'FASTDDS_DEFAULT_PROFILES_FILE',
         'ROS_AUTOMATIC_DISCOVERY_RANGE',
         'RMW_IMPLEMENTATION',
-    ):  # hyst's own node stays on loopback too
+    ):
         os.environ[key] = env[key]
     given = os.environ.get('ROS_DOMAIN_ID', '').strip() if domain_id is None else str(domain_id)
     first = os.getpid() % (len(DOMAIN_IDS) - 1) + 1

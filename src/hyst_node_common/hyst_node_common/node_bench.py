@@ -35,9 +35,9 @@ import tempfile
 import time
 from typing import Any
 
+from hyst_node_common.dds_env import dds_env, loopback_profile
 from hyst_node_common.param_file import default_param_file, load_param_file
 
-PROFILE_NAME = 'fastdds_loopback.xml'
 BENCH_DOMAINS = range(102, 233)
 WARMUP = 200
 MATCH_TIMEOUT_S = 20.0
@@ -46,14 +46,6 @@ STEPS_RE = re.compile(r'(\d+) steps in ([0-9.eE+-]+) s of wall time')
 
 
 # -- environment ------------------------------------------------------------------------------
-def loopback_profile() -> Path:
-    """Return the Fast DDS loopback profile beside the default parameter file."""
-    path = default_param_file().parent / PROFILE_NAME
-    if not path.is_file():
-        raise FileNotFoundError(f'Fast DDS loopback profile {path} not found')
-    return path
-
-
 def bench_domain_id() -> int:
     """Return a ROS domain id for this caller's measurements (102..232)."""
     return BENCH_DOMAINS[os.getpid() % len(BENCH_DOMAINS)]
@@ -61,13 +53,7 @@ def bench_domain_id() -> int:
 
 def bench_env(domain_id: int | None = None) -> dict[str, str]:
     """Return the environment for a measured process: loopback DDS, own domain."""
-    env = dict(os.environ)
-    profile = str(loopback_profile())
-    env['FASTRTPS_DEFAULT_PROFILES_FILE'] = profile
-    env['FASTDDS_DEFAULT_PROFILES_FILE'] = profile
-    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    env['RMW_IMPLEMENTATION'] = 'rmw_fastrtps_cpp'
-    env['ROS_DOMAIN_ID'] = str(bench_domain_id() if domain_id is None else domain_id)
+    env = dds_env(loopback_profile(), bench_domain_id() if domain_id is None else domain_id)
     env['PYTHONUNBUFFERED'] = '1'
     env['RCUTILS_LOGGING_BUFFERED_STREAM'] = '0'
     return env
