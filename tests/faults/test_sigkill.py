@@ -40,6 +40,7 @@ import sys
 import time
 from typing import Any
 
+from hyst_cli import hyst
 import pytest
 from rclpy.context import Context
 from rclpy.node import Node
@@ -450,16 +451,6 @@ def recorder_run_params(tmp_path: Path, realtime: bool) -> tuple[Path, Path]:
     recorder['progress_period'] = 0.05  # 'recorder progress: N messages' lines
     params_file.write_text(yaml.safe_dump(params, sort_keys=False))
     return bag_dir, params_file
-
-
-def hyst(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, '-m', 'hyst_lab.cli', *args],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        cwd=REPO_ROOT,
-    )
 
 
 @pytest.mark.parametrize('mode', ['lockstep', 'realtime'])

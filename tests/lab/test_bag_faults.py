@@ -9,9 +9,8 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-import subprocess
-import sys
 
+from hyst_cli import hyst
 import numpy as np
 import pytest
 from rosbags.highlevel import AnyReader
@@ -26,16 +25,6 @@ from hyst_node_common.run_record import RECORD_NAME
 REPO = Path(__file__).resolve().parents[2]
 REFERENCE = REPO / 'bags' / 'reference' / 'command_filter'
 T_CUT_S = 2.0
-
-
-def hyst(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, '-m', 'hyst_lab.cli', *args],
-        capture_output=True,
-        text=True,
-        timeout=240,
-        cwd=REPO,
-    )
 
 
 def write_first_seconds(bag_dir: Path, *, close: bool = True, custom: bool = True) -> None:

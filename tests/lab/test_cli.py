@@ -8,6 +8,7 @@ from pathlib import Path
 import subprocess
 import sys
 
+from hyst_cli import hyst
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
@@ -24,19 +25,6 @@ KEYS = {
     'theta_hat_max',
     'bounded',
 }
-
-
-def hyst(
-    *args: str, env: dict[str, str] | None = None, timeout: float = 240.0
-) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, '-m', 'hyst_lab.cli', *args],
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        env=env,
-        cwd=REPO,
-    )
 
 
 def test_sim_json_has_the_documented_keys() -> None:
