@@ -344,6 +344,32 @@ def disturbance_table(
 
 
 @kernel
+def _arm_rates(
+    q: float,
+    dq: float,
+    tau: float,
+    d: float,
+    u: float,
+    u_m: float,
+    motor: bool,
+    inertia: float,
+    gc: float,
+    res: float,
+    kb: float,
+    ind: float,
+) -> tuple[float, float, float]:
+    """
+    Return the rates (dq, ddq, dtau) of the arm (4.2) at one RK4 stage.
+
+    ddq = u / M - gc sin q + d (``u_m`` = u / M); with the motor ddq = tau / M - gc sin q + d
+    and dtau = (-R tau - K_b dq + u) / L, else dtau = 0.
+    """
+    if motor:
+        return dq, tau / inertia - gc * c_sin(q) + d, (-res * tau - kb * dq + u) / ind
+    return dq, u_m - gc * c_sin(q) + d, 0.0
+
+
+@kernel
 def plant_integrate(
     p: FloatArray,
     s: FloatArray,
@@ -383,7 +409,6 @@ def plant_integrate(
     # motor, ddq = tau / M - gc sin q + d(t) and dtau = (-R tau - K_b dq + u) / L.
     tau = s[S_X + 2] if motor else 0.0
     u_m = u / inertia
-    c1 = c2 = c3 = c4 = 0.0
     for j in range(substeps):
         t = t_s + j * h
         if use_tab:
@@ -397,45 +422,25 @@ def plant_integrate(
             d1 = amp * c_sin(freq * (t + h))
         if math.isinf(q):
             return PLANT_DOMAIN_ERROR
-        a1 = dq
-        if motor:
-            b1 = tau / inertia - gc * c_sin(q) + d0
-            c1 = (-res * tau - kb * dq + u) / ind
-        else:
-            b1 = u_m - gc * c_sin(q) + d0
+        a1, b1, c1 = _arm_rates(q, dq, tau, d0, u, u_m, motor, inertia, gc, res, kb, ind)
         q2 = q + (0.5 * h) * a1
         dq2 = dq + (0.5 * h) * b1
         tau2 = tau + (0.5 * h) * c1
         if math.isinf(q2):
             return PLANT_DOMAIN_ERROR
-        a2 = dq2
-        if motor:
-            b2 = tau2 / inertia - gc * c_sin(q2) + d_half
-            c2 = (-res * tau2 - kb * dq2 + u) / ind
-        else:
-            b2 = u_m - gc * c_sin(q2) + d_half
+        a2, b2, c2 = _arm_rates(q2, dq2, tau2, d_half, u, u_m, motor, inertia, gc, res, kb, ind)
         q3 = q + (0.5 * h) * a2
         dq3 = dq + (0.5 * h) * b2
         tau3 = tau + (0.5 * h) * c2
         if math.isinf(q3):
             return PLANT_DOMAIN_ERROR
-        a3 = dq3
-        if motor:
-            b3 = tau3 / inertia - gc * c_sin(q3) + d_half
-            c3 = (-res * tau3 - kb * dq3 + u) / ind
-        else:
-            b3 = u_m - gc * c_sin(q3) + d_half
+        a3, b3, c3 = _arm_rates(q3, dq3, tau3, d_half, u, u_m, motor, inertia, gc, res, kb, ind)
         q4 = q + h * a3
         dq4 = dq + h * b3
         tau4 = tau + h * c3
         if math.isinf(q4):
             return PLANT_DOMAIN_ERROR
-        a4 = dq4
-        if motor:
-            b4 = tau4 / inertia - gc * c_sin(q4) + d1
-            c4 = (-res * tau4 - kb * dq4 + u) / ind
-        else:
-            b4 = u_m - gc * c_sin(q4) + d1
+        a4, b4, c4 = _arm_rates(q4, dq4, tau4, d1, u, u_m, motor, inertia, gc, res, kb, ind)
         q = q + (h / 6.0) * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
         dq = dq + (h / 6.0) * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
         if motor:
