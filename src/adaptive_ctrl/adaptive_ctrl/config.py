@@ -14,6 +14,7 @@ from typing import Any
 
 from adaptive_ctrl.reference import make_reference, Reference
 from hyst_node_common.paramspec import config_to_params, ConfigError, ParamSpec, validate_params
+from hyst_node_common.topics import QOS_DEPTH_PARAM
 
 SECTION = '/controller'
 METHODS = ('command_filter', 'dsc')
@@ -267,13 +268,7 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
         minimum=0,
         maximum=100,
     ),
-    _P(
-        'qos_depth',
-        'int',
-        'history depth of the reliable state and command topics',
-        minimum=1,
-        maximum=100000,
-    ),
+    QOS_DEPTH_PARAM,
     _P(
         'command_limit',
         'double',

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 from typing import Final
 
+from hyst_node_common.paramspec import ParamSpec
+
 COMMAND_TOPIC: Final = '/effort_controller/commands'
 STATE_TOPIC: Final = '/joint_states'
 CLOCK_TOPIC: Final = '/clock'
@@ -23,3 +25,12 @@ CONTROLLER_STATE_RELATIVE: Final = '~/controller_state'
 CONTROLLER_STATE_TOPIC: Final = f'/{CONTROLLER_NODE_NAME}/controller_state'
 # Every topic a run records, in the order the tools list them.
 RUN_TOPICS: Final = (STATE_TOPIC, COMMAND_TOPIC, CONTROLLER_STATE_TOPIC, CLOCK_TOPIC)
+# The history depth of the reliable state and command topics: one parameter of plant and
+# controller alike (its default is in config/paper.yaml).
+QOS_DEPTH_PARAM: Final = ParamSpec(
+    'qos_depth',
+    'int',
+    'history depth of the reliable state and command topics',
+    minimum=1,
+    maximum=100000,
+)

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from hyst_node_common.paramspec import config_to_params, ConfigError, ParamSpec, validate_params
+from hyst_node_common.topics import QOS_DEPTH_PARAM
 from hyst_sim.hysteresis import BacklashHysteresis, HysteresisParams
 from hyst_sim.plants import ArmWithMotor, Disturbance, PlantModel, PlantSimulator, SingleLinkArm
 
@@ -160,13 +161,7 @@ PLANT_PARAMS: tuple[ParamSpec, ...] = (
         minimum=0,
         maximum=100,
     ),
-    _P(
-        'qos_depth',
-        'int',
-        'history depth of the reliable state and command topics',
-        minimum=1,
-        maximum=100000,
-    ),
+    QOS_DEPTH_PARAM,
     _P(
         'stop_after_steps',
         'int',
