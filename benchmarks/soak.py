@@ -44,6 +44,7 @@ import numpy as np
 import yaml
 
 from hyst_node_common.dds_env import dds_env
+from hyst_node_common.param_file import node_section
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_PARAMS = REPO_ROOT / 'config' / 'paper.yaml'
@@ -101,11 +102,8 @@ def soak_params(
 
 def control_period_s(params: dict[str, Any]) -> float:
     """Return the control period of a parameter file (the plant's, or the shared ``/**``)."""
-    for section in ('/plant', '/**'):
-        value = params.get(section, {}).get('ros__parameters', {}).get('control_period_s')
-        if value is not None:
-            return float(value)
-    raise KeyError('control_period_s is in neither /plant nor /**')
+    sections = {name: body.get('ros__parameters', {}) for name, body in params.items()}
+    return float(node_section(sections, '/plant')['control_period_s'])
 
 
 def node_env(domain_id: int) -> dict[str, str]:

@@ -49,15 +49,15 @@ import numpy as np
 import pytest
 import yaml
 
+from hyst_node_common.param_file import node_section
+from hyst_node_common.topics import CLOCK_TOPIC, COMMAND_TOPIC, STATE_TOPIC
+from hyst_node_common.topics import CONTROLLER_STATE_TOPIC as CTRL_STATE_TOPIC
+
 REPO_ROOT = Path(__file__).resolve().parents[2]
 PACKAGES = ('hyst_node_common', 'hyst_sim', 'adaptive_ctrl', 'hyst_lab')
 SRC_DIRS = [REPO_ROOT / 'src' / p for p in PACKAGES]
 DEFAULT_PARAMS = REPO_ROOT / 'config' / 'paper.yaml'
 
-STATE_TOPIC = '/joint_states'
-COMMAND_TOPIC = '/effort_controller/commands'
-CTRL_STATE_TOPIC = '/controller/controller_state'
-CLOCK_TOPIC = '/clock'
 TOPIC_TYPES = {
     STATE_TOPIC: 'sensor_msgs/msg/JointState',
     COMMAND_TOPIC: 'std_msgs/msg/Float64MultiArray',
@@ -306,11 +306,8 @@ SECTIONS_WITH_PERIOD = ('/**', '/plant', '/controller')
 
 def control_period_s(params: dict[str, Any]) -> float:
     """Return the control period of a parameter file (the plant's, or the shared one)."""
-    for section in ('/plant', '/**'):
-        value = params.get(section, {}).get('ros__parameters', {}).get('control_period_s')
-        if value is not None:
-            return float(value)
-    raise KeyError('control_period_s is in neither /plant nor /**')
+    sections = {name: body.get('ros__parameters', {}) for name, body in params.items()}
+    return float(node_section(sections, '/plant')['control_period_s'])
 
 
 def set_control_period(params: dict[str, Any], period_s: float) -> None:
