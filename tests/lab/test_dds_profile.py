@@ -73,3 +73,13 @@ def test_cli_writes_the_profile_or_names_the_bad_address(
     assert 'FASTRTPS_DEFAULT_PROFILES_FILE=' in capsys.readouterr().out
     assert main(['dds-profile', '--address', '10.1.2.3', '--peer', 'nohost']) == 2
     assert "peer 'nohost' is not an IPv4 address" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize('where', ['missing_dir/host.xml', '.'])
+def test_cli_names_an_out_path_it_cannot_write(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], where: str
+) -> None:
+    out = tmp_path / where
+    argv = ['dds-profile', '--address', '10.1.2.3', '--peer', '10.1.2.4', '--out', str(out)]
+    assert main(argv) == 2
+    assert f'cannot write {out}' in capsys.readouterr().err

@@ -337,7 +337,11 @@ def cmd_dds_profile(args: argparse.Namespace) -> int:
     if args.out is None:
         sys.stdout.write(text)
     else:
-        args.out.write_text(text)
+        try:
+            args.out.write_text(text)
+        except OSError as exc:
+            print(f'hyst dds-profile: error: cannot write {args.out}: {exc}', file=sys.stderr)
+            return 2
         print(f'wrote {args.out}: export FASTRTPS_DEFAULT_PROFILES_FILE={args.out.resolve()}')
     return 0
 
