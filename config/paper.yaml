@@ -39,6 +39,7 @@
     realtime_priority: 40       # SCHED_FIFO priority (0: do not ask); below the controller's
     realtime_lock_memory: true  # mlockall where permitted
     realtime_max_catchup_steps: 50
+    realtime_input_depth: 10    # realtime: commands drained to the newest on every tick
 
 /controller:
   ros__parameters:
@@ -76,6 +77,7 @@
     wait_for_state_subscribers: 0
     qos_depth: 1000
     command_limit: 100.0          # |v| published never exceeds this
+    reset_stop_count: 3           # resets within 1 s that stop control (0: never)
     state_position_limit_rad: 100.0
     state_velocity_limit_rad_s: 1000.0
     state_max_jump_rad: 1.0       # per sample
@@ -83,6 +85,7 @@
     realtime_thread: true         # real time: loop thread on absolute monotonic deadlines
     realtime_priority: 50         # SCHED_FIFO priority (0: do not ask)
     realtime_lock_memory: true    # mlockall where permitted
+    realtime_input_depth: 10      # realtime: joint states drained to the newest on every tick
 
 /experiment:
   ros__parameters:

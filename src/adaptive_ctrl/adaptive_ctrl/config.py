@@ -14,7 +14,7 @@ from typing import Any
 
 from adaptive_ctrl.reference import make_reference, Reference
 from hyst_node_common.paramspec import config_to_params, ConfigError, ParamSpec, validate_params
-from hyst_node_common.topics import QOS_DEPTH_PARAM
+from hyst_node_common.topics import QOS_DEPTH_PARAM, REALTIME_INPUT_DEPTH_PARAM
 
 SECTION = '/controller'
 METHODS = ('command_filter', 'dsc')
@@ -272,11 +272,21 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
     _P(
         'command_limit',
         'double',
-        'largest |v| that leaves the node; a control result beyond it '
-        'resets the adaptive state and the safe command is published instead',
+        'largest |v| that leaves the node; a control result beyond it is '
+        'clipped to it (saturated: counted, flagged in ~/controller_state), the adaptive law '
+        'goes on',
         minimum=0.0,
         exclusive_minimum=True,
         maximum=1e6,
+    ),
+    _P(
+        'reset_stop_count',
+        'int',
+        'this many adaptive-state resets (non-finite or beyond '
+        'internal_state_limit) within 1 s stop control: the safe command from then on, and an '
+        'error (0: never stop)',
+        minimum=0,
+        maximum=1000000,
     ),
     _P(
         'state_position_limit_rad',
@@ -332,6 +342,7 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
         'bool',
         'real time: lock the process memory (mlockall) where permitted',
     ),
+    REALTIME_INPUT_DEPTH_PARAM,
 )
 
 LIVE_PARAMS = frozenset(s.name for s in CONTROLLER_PARAMS if not s.read_only)
@@ -375,6 +386,7 @@ class ControllerConfig:
     wait_for_state_subscribers: int
     qos_depth: int
     command_limit: float
+    reset_stop_count: int
     state_position_limit_rad: float
     state_velocity_limit_rad_s: float
     state_max_jump_rad: float
@@ -382,6 +394,7 @@ class ControllerConfig:
     realtime_thread: bool
     realtime_priority: int
     realtime_lock_memory: bool
+    realtime_input_depth: int
 
     @classmethod
     def from_params(cls, values: Mapping[str, object], section: str = SECTION) -> ControllerConfig:

@@ -17,10 +17,15 @@ so a step is taken exactly once for each new state stamp, whatever order clock a
 messages arrive in. In real time the loop runs on a dedicated thread
 (:class:`~hyst_node_common.realtime.RealtimeLoop`, ``realtime_thread``) that sleeps to absolute
 monotonic deadlines, with SCHED_FIFO (``realtime_priority``) and locked memory
-(``realtime_lock_memory``) where permitted; each tick steps with the newest state at the current
-ROS time (``realtime_thread: false``: an rclpy wall timer does the same). The control law's time
-(reference, ``time_s`` of ``~/controller_state``) is sim time in lockstep and the time since the
-first step in real time. On stop the loop's period statistics are logged.
+(``realtime_lock_memory``) where permitted; each tick takes the joint states waiting on its
+shallow subscription itself (``realtime_input_depth``: drained to the newest, never a backlog),
+steps with the newest valid state at the current ROS time and publishes
+(``realtime_thread: false``: an rclpy wall timer, the executor delivering the states). The
+control law's time (reference, ``time_s`` of ``~/controller_state``) is sim time in lockstep
+and the time since the first step in real time (the simulated plant holds x(0) until the first
+command, so both start from the initial state). The loop's deadlines are judged every second
+(:class:`~hyst_node_common.realtime.LoopMonitor`): a controller that cannot hold its rate says
+so, with the figures and the rate it can hold. On stop the loop's statistics are logged.
 
 Safety. Bad state input is ignored and counted in ``rejected_states``: the joint missing,
 position/velocity lengths that disagree with the names, NaN/Inf, a stamp that is no ROS time
@@ -41,11 +46,15 @@ burst of states that a cut link held up and reliable QoS delivers late) or stamp
 the timeout ahead of this node's clock is not used, counted in ``late_states`` and reported
 (throttled); this needs the hosts' clocks synchronized. With ``state_age_from: receipt`` the
 age is the time since the state arrived (stamps need not be on this node's clock). If the
-controller's own state becomes non-finite or leaves ``internal_state_limit``, or v leaves
-``command_limit``, its adaptive state is reset, the safe command is published for that step, it
-says so and control resumes at the next step (``controller_resets``). No NaN, Inf or |v| above
-``command_limit`` is ever published. On SIGINT or SIGTERM the last command published is the
-safe command.
+controller's own state becomes non-finite or leaves ``internal_state_limit``, its adaptive
+state is reset, the safe command is published for that step, it says so and control resumes at
+the next step (``controller_resets``); ``reset_stop_count`` resets within one second stop control
+instead (the safe command from then on, an error: ``control_stopped``). A finite v beyond
+``command_limit`` is saturated, not reset: the command is clipped to the limit, counted in
+``saturated_steps``, flagged in the ``saturated`` field of ``~/controller_state`` (whose ``v``
+is the command published) and reported (throttled); the adaptive law goes on. No NaN, Inf or
+|v| above ``command_limit`` is ever published. On SIGINT or SIGTERM the last command published
+is the safe command.
 
 Parameters. Integers are accepted for doubles; a live set is validated as a whole in the
 on-set callback (range, finite, consistency; nothing changes there) and applied in the
@@ -57,6 +66,7 @@ post-set callback, from the next step (``set_parameters_atomically``: all or not
 # (rclpy 7.1 and the ROS message packages ship no complete type information)
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
 import json
@@ -72,14 +82,17 @@ from rclpy.duration import Duration
 from rclpy.executors import Executor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.serialization import deserialize_message
 from rclpy.time import Time
 from rclpy.timer import Timer
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from std_msgs.msg import Float64MultiArray
 
 from adaptive_ctrl.config import CONTROLLER_PARAMS, ControllerConfig, LIVE_PARAMS, SECTION
 from adaptive_ctrl.control_kernel import make_fast_controller
 from adaptive_ctrl.controllers import ControllerDiverged
+from hyst_node_common.cdr import ArrayPrefix, decode_joint_state, JointStateFields
+from hyst_node_common.lean_executor import drain_serialized, gid_taker, poll_in_loop
 from hyst_node_common.paramspec import ConfigError
 from hyst_node_common.qos import reliable_qos
 from hyst_node_common.realtime import RealtimeLoop
@@ -90,6 +103,7 @@ from hyst_node_common.ros_params import (
     plain_value,
 )
 from hyst_node_common.ros_runtime import drive_sim_time_from_messages, run_node
+from hyst_node_common.throttle import Throttle
 from hyst_node_common.topics import COMMAND_TOPIC, CONTROLLER_STATE_RELATIVE, STATE_TOPIC
 
 STARTUP_POLL_S = 0.01
@@ -99,6 +113,8 @@ FINAL_ACK_TIMEOUT_S = 0.3
 LOOP_STATS_TAG = 'real-time loop stats:'
 DOUBLE_KINDS = double_kinds(CONTROLLER_PARAMS)
 NS_PER_S = 1_000_000_000
+RESET_WINDOW_S = 1.0  # reset_stop_count resets within this long stop control
+SATURATED_FIELD = 'saturated'
 
 
 @dataclass(frozen=True)
@@ -127,7 +143,16 @@ def stamp_ns_of(sec: int, nanosec: int) -> int | str:
 
 def extract_joint(msg: JointState, joint: str) -> JointSample | str:
     """Return the joint's sample from ``msg``, or a reason string why it is unusable."""
-    names = list(msg.name)
+    stamp = msg.header.stamp
+    return extract_fields(
+        JointStateFields(stamp.sec, stamp.nanosec, list(msg.name), msg.position, msg.velocity, ()),
+        joint,
+    )
+
+
+def extract_fields(msg: JointStateFields, joint: str) -> JointSample | str:
+    """Return the joint's sample from decoded JointState fields, or why it is unusable."""
+    names = msg.names
     if joint not in names:
         return f'joint {joint!r} not in {names[:8]}{" ..." if len(names) > 8 else ""}'
     if len(msg.position) != len(names) or len(msg.velocity) != len(names):
@@ -139,7 +164,7 @@ def extract_joint(msg: JointState, joint: str) -> JointSample | str:
     q, dq = float(msg.position[i]), float(msg.velocity[i])
     if not (math.isfinite(q) and math.isfinite(dq)):
         return f'non-finite state position={q!r} velocity={dq!r}'
-    stamp = stamp_ns_of(msg.header.stamp.sec, msg.header.stamp.nanosec)
+    stamp = stamp_ns_of(msg.sec, msg.nanosec)
     if isinstance(stamp, str):
         return stamp
     return JointSample(stamp, 0, q, dq)
@@ -187,6 +212,7 @@ class ControllerNode(Node):
     def __init__(self, **kwargs: object) -> None:
         """Declare parameters, build the controller, create topics (kwargs go to Node)."""
         super().__init__('controller', **kwargs)  # type: ignore[arg-type]
+        self._throttle = Throttle(WARN_THROTTLE_S)  # hot-path log lines, cheaply throttled
         values = declare_and_read(self, CONTROLLER_PARAMS, SECTION)
         self.config = ControllerConfig.from_params(values, SECTION)
         if self.config.order != 2:
@@ -231,7 +257,21 @@ class ControllerNode(Node):
         qos = reliable_qos(cfg.qos_depth)
         self.command_pub = self.create_publisher(Float64MultiArray, COMMAND_TOPIC, qos)
         self.state_pub = self.create_publisher(Float64MultiArray, CONTROLLER_STATE_RELATIVE, qos)
-        self.state_sub = self.create_subscription(JointState, STATE_TOPIC, self._on_state, qos)
+        realtime = not self.lockstep
+        self.state_sub = self.create_subscription(
+            JointState,
+            STATE_TOPIC,
+            self._on_state,
+            reliable_qos(cfg.realtime_input_depth) if realtime else qos,
+        )
+        # Real time with the loop thread: the loop takes the states itself (no hand-over).
+        self._polled = realtime and cfg.realtime_thread
+        if self._polled:
+            poll_in_loop(self.state_sub)
+            gid_taker(self.state_sub)  # binds rcl once (0.2 s), not in the loop
+        self.saturated_steps = 0
+        self.control_stopped = False
+        self._reset_times: deque[float] = deque()
         self.timer: Timer | None = None
         self.rt_loop: RealtimeLoop | None = None
         if self.lockstep or not cfg.realtime_thread:
@@ -263,9 +303,12 @@ class ControllerNode(Node):
         self.add_pre_set_parameters_callback(self._pre_set_parameters)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._post_set_parameters)
-        self._layout_label = ','.join(self.controller.field_names)
-        self._command_msg = Float64MultiArray()
-        self._state_msg = Float64MultiArray()
+        self._layout_label = ','.join((*self.controller.field_names, SATURATED_FIELD))
+        self._v_index = self.controller.field_names.index('v')
+        # Commands and controller states are published as CDR bytes packed from preallocated
+        # layouts (hyst_node_common.cdr): no message conversion per step.
+        self._command_cdr = ArrayPrefix(1)
+        self._state_cdr = ArrayPrefix(len(self.controller.field_names) + 1, self._layout_label)
         self.get_logger().info(
             f'controller {cfg.method} at {cfg.control_rate_hz} Hz on joint {cfg.joint_name!r} '
             f'({"lockstep, sim time" if self.lockstep else "real time"})'
@@ -331,8 +374,15 @@ class ControllerNode(Node):
 
     # -- inputs --------------------------------------------------------------------------
     def _on_state(self, msg: JointState) -> None:
+        stamp = msg.header.stamp
+        fields = JointStateFields(
+            stamp.sec, stamp.nanosec, list(msg.name), msg.position, msg.velocity, ()
+        )
+        self._on_state_fields(fields)
+
+    def _on_state_fields(self, msg: JointStateFields) -> None:
         self.states_received += 1
-        sample = extract_joint(msg, self.config.joint_name)
+        sample = extract_fields(msg, self.config.joint_name)
         if not isinstance(sample, str):
             reason, candidate = implausible(
                 sample, self._accepted, self._jump_candidate, self.config
@@ -345,10 +395,10 @@ class ControllerNode(Node):
                 sample = reason
         if isinstance(sample, str):
             self.rejected_states += 1
-            self.get_logger().warning(
-                f'ignored {STATE_TOPIC} message: {sample} ({self.rejected_states} so far)',
-                throttle_duration_sec=WARN_THROTTLE_S,
-            )
+            if self._throttle.due('rejected'):
+                self.get_logger().warning(
+                    f'ignored {STATE_TOPIC} message: {sample} ({self.rejected_states} so far)',
+                )
             return
         last = self.last_step_stamp_ns
         if self.lockstep and last is not None and sample.stamp_ns < last:
@@ -381,13 +431,14 @@ class ControllerNode(Node):
             age_ns = now_ns - sample.stamp_ns
             if abs(age_ns) > self.config.state_timeout_ns:
                 self.late_states += 1
-                self.get_logger().warning(
-                    f'state stamped {sample.stamp_ns / 1e9:.6f} s is {age_ns / 1e9:+.3f} s old '
-                    f'on arrival (beyond state_timeout_s = {self.config.state_timeout_s}): not '
-                    f'used ({self.late_states} late so far; held up on the way, or clocks not '
-                    'synchronized, see state_age_from)',
-                    throttle_duration_sec=WARN_THROTTLE_S,
-                )
+                if self._throttle.due('late'):
+                    self.get_logger().warning(
+                        f'state stamped {sample.stamp_ns / 1e9:.6f} s is {age_ns / 1e9:+.3f} s '
+                        f'old on arrival (beyond state_timeout_s = '
+                        f'{self.config.state_timeout_s}): '
+                        f'not used ({self.late_states} late so far; held up on the way, or clocks '
+                        'not synchronized, see state_age_from)',
+                    )
                 return
         self.latest = JointSample(sample.stamp_ns, now_ns, sample.position, sample.velocity)
 
@@ -411,7 +462,14 @@ class ControllerNode(Node):
         )
 
     def _on_loop_tick(self, deadline_ns: int, now_ns: int) -> None:
-        """Real-time loop thread: one control period (the same as a wall-timer tick)."""
+        """Real-time loop thread: take the new states, then one control period."""
+        if self._polled:
+            for data in drain_serialized(self.state_sub, self.config.realtime_input_depth):
+                fields = decode_joint_state(data)
+                if fields is None:  # not plain little-endian CDR: rclpy's general path
+                    self._on_state(deserialize_message(data, JointState))
+                else:
+                    self._on_state_fields(fields)
         self._on_timer()
 
     def _on_timer(self) -> None:
@@ -427,6 +485,9 @@ class ControllerNode(Node):
         assert self.latest is not None
         if self._time_origin_ns is None and self.rt_loop is not None:
             self.rt_loop.reset_stats()  # period statistics of the control phase only
+        if self.control_stopped:
+            self._publish_command(self.config.safe_command)
+            return
         self._step(now_ns, self.latest)
 
     # -- stepping ------------------------------------------------------------------------
@@ -465,6 +526,10 @@ class ControllerNode(Node):
             return
         if self.last_step_stamp_ns is not None and latest.stamp_ns <= self.last_step_stamp_ns:
             return
+        if self.control_stopped:
+            self.last_step_stamp_ns = latest.stamp_ns
+            self._publish_command(self.config.safe_command)
+            return
         self._step(latest.stamp_ns, latest)
 
     def _step(self, t_ns: int, sample: JointSample) -> None:
@@ -484,51 +549,73 @@ class ControllerNode(Node):
             x[0], x[1] = sample.position, sample.velocity
             v = self.controller.step_into(t_s, x, self.dt_s, out)
             values = out.tolist()
-            problem = self._out_of_bounds(values, v)
+            problem = self._out_of_bounds(values)
         except (ControllerDiverged, ValueError, OverflowError) as exc:
             problem = str(exc)
         if problem is not None:
             self._reset_after(problem, t_s)
             return
+        limit = self.config.command_limit
+        saturated = abs(v) > limit
+        if saturated:
+            v = math.copysign(limit, v)
+            values[self._v_index] = v
+            self._say_saturated(t_s, values)
+        values.append(1.0 if saturated else 0.0)
         self._publish_command(v)
-        state = self._state_msg
-        if not state.layout.dim or state.layout.dim[0].size != len(values):
-            state.layout.dim = [
-                MultiArrayDimension(label=self._layout_label, size=len(values), stride=len(values))
-            ]
-        state.data = values
-        self.state_pub.publish(state)
+        self.state_pub.publish(self._state_cdr.encode(values))
 
-    def _out_of_bounds(self, values: Sequence[float], v: float) -> str | None:
-        """Return why the controller's own state or output left its bounds, or None."""
+    def _out_of_bounds(self, values: Sequence[float]) -> str | None:
+        """Return why the controller's own state (v included) is non-finite or too large."""
         limit = self.config.internal_state_limit
         for name, x in zip(self.controller.field_names, values):
             if not (math.isfinite(x) and abs(x) <= limit):
                 return f'{name} = {x!r} outside +-{limit} (internal_state_limit)'
-        if not abs(v) <= self.config.command_limit:
-            return f'command v = {v!r} outside +-{self.config.command_limit} (command_limit)'
         return None
+
+    def _say_saturated(self, t_s: float, values: Sequence[float]) -> None:
+        """Count a saturated step and report it (throttled)."""
+        self.saturated_steps += 1
+        if self._throttle.due('saturated'):
+            self.get_logger().warning(
+                f'control step at t = {t_s:.3f} s: command saturated at '
+                f'+-{self.config.command_limit} (command_limit; {self.saturated_steps} saturated '
+                'steps so far); the adaptive law goes on',
+            )
 
     def _reset_after(self, problem: str, t_s: float) -> None:
         """Reset the adaptive state after a divergence, publish the safe command, resume."""
         self.diverged_events += 1
         self.controller_resets += 1
         self.controller.reset()
-        self.get_logger().error(
-            f'control step at t = {t_s} s: {problem}; adaptive state reset '
-            f'({self.controller_resets} resets so far), safe command '
-            f'{self.config.safe_command} published, control resumes next step',
-            throttle_duration_sec=WARN_THROTTLE_S,
-        )
+        now = time.monotonic()
+        times = self._reset_times
+        times.append(now)
+        while times and now - times[0] > RESET_WINDOW_S:
+            times.popleft()
+        stop_count = self.config.reset_stop_count
+        if stop_count and len(times) >= stop_count:
+            self.control_stopped = True
+            self.get_logger().error(
+                f'control step at t = {t_s} s: {problem}; {len(times)} adaptive-state resets '
+                f'within {RESET_WINDOW_S:g} s (reset_stop_count {stop_count}): control '
+                f'STOPPED, publishing the safe command {self.config.safe_command} until the '
+                'node is restarted'
+            )
+        else:
+            if self._throttle.due('reset'):
+                self.get_logger().error(
+                    f'control step at t = {t_s} s: {problem}; adaptive state reset '
+                    f'({self.controller_resets} resets so far), safe command '
+                    f'{self.config.safe_command} published, control resumes next step',
+                )
         self._publish_command(self.config.safe_command)
 
     def _publish_command(self, v: float) -> None:
         if not (math.isfinite(v) and abs(v) <= self.config.command_limit):
             self.rejected_outputs += 1  # defence in depth: _step already checked
             v = self.config.safe_command
-        msg = self._command_msg
-        msg.data = [float(v)]
-        self.command_pub.publish(msg)
+        self.command_pub.publish(self._command_cdr.encode((float(v),)))
         self.commands_published += 1
 
     def stop_loop(self) -> None:
@@ -536,7 +623,15 @@ class ControllerNode(Node):
         loop, self.rt_loop = self.rt_loop, None
         if loop is not None:
             loop.stop()
-            self.get_logger().info(f'{LOOP_STATS_TAG} {json.dumps(loop.stats())}')
+            stats = loop.stats()
+            stats.update(
+                saturated_steps=self.saturated_steps,
+                controller_resets=self.controller_resets,
+                control_stopped=self.control_stopped,
+                late_states=self.late_states,
+                stale_events=self.stale_events,
+            )
+            self.get_logger().info(f'{LOOP_STATS_TAG} {json.dumps(stats)}')
 
     def destroy_node(self) -> None:
         """Stop the real-time loop, then destroy the node."""

@@ -15,6 +15,10 @@ parameter services and events keep working unchanged.
 
 Subscriptions whose callback takes ``(msg, info)`` get ``info['publisher_gid']`` (bytes) too,
 taken with :func:`take_with_publisher_gid`: rclpy's own message info lacks the publisher GID.
+
+A subscription marked with :func:`poll_in_loop` is left out of the wait set: its owner takes
+its messages itself, on a real-time loop thread (:func:`drain`), so that the loop does not wait
+for the executor's thread to deliver them.
 """
 
 # mypy: allow-untyped-calls, implicit-reexport, disable-error-code="import-untyped"
@@ -157,8 +161,8 @@ class GidTaker:
         ):
             raise MemoryError('rcutils_uint8_array_init failed')
 
-    def take(self) -> tuple[Any, dict[str, Any]] | None:
-        """Return ``(message, info)`` with ``info['publisher_gid']``, or None if none waits."""
+    def take_serialized(self) -> bytes | None:
+        """Return the next message's CDR bytes (info in ``self.info``), or None if none waits."""
         sub = self.sub
         with sub.handle:
             ret = self.rcl.take(
@@ -169,7 +173,14 @@ class GidTaker:
             if ret == RCL_RET_SUBSCRIPTION_TAKE_FAILED:
                 return None
             raise RuntimeError(f'rcl_take_serialized_message failed ({ret})')
-        data = ctypes.string_at(self.buffer.buffer, self.buffer.buffer_length)
+        return ctypes.string_at(self.buffer.buffer, self.buffer.buffer_length)
+
+    def take(self) -> tuple[Any, dict[str, Any]] | None:
+        """Return ``(message, info)`` with ``info['publisher_gid']``, or None if none waits."""
+        sub = self.sub
+        data = self.take_serialized()
+        if data is None:
+            return None
         info = self.info
         msg = None
         if sub.msg_type is Float64MultiArray:
@@ -209,13 +220,63 @@ def decode_float64_multi_array(cdr: bytes) -> Float64MultiArray | None:
     return msg
 
 
-def take_with_publisher_gid(sub: Subscription) -> tuple[Any, dict[str, Any]] | None:
-    """Take one message of ``sub`` with its message info, ``publisher_gid`` included."""
+def gid_taker(sub: Subscription) -> GidTaker:
+    """Return the GidTaker of ``sub`` (made on first use: binding rcl takes about 0.2 s)."""
     taker = getattr(sub, '_hyst_gid_taker', None)
     if taker is None:
         taker = GidTaker(sub)
         sub._hyst_gid_taker = taker  # type: ignore[attr-defined]
-    return taker.take()
+    return taker
+
+
+def take_with_publisher_gid(sub: Subscription) -> tuple[Any, dict[str, Any]] | None:
+    """Take one message of ``sub`` with its message info, ``publisher_gid`` included."""
+    return gid_taker(sub).take()
+
+
+def drain_serialized(sub: Subscription, limit: int = 1000) -> list[bytes]:
+    """Take the CDR bytes of every message waiting on ``sub`` (at most ``limit``), oldest first."""
+    taker = gid_taker(sub)
+    out: list[bytes] = []
+    while len(out) < limit:
+        data = taker.take_serialized()
+        if data is None:
+            break
+        out.append(data)
+    return out
+
+
+POLLED_ATTR = '_hyst_polled_in_loop'
+
+
+def poll_in_loop(sub: Subscription) -> None:
+    """Mark ``sub`` as taken by its owner's loop (:func:`drain`): LeanExecutor skips it."""
+    setattr(sub, POLLED_ATTR, True)
+
+
+def is_polled_in_loop(sub: Subscription) -> bool:
+    """Return True if ``sub`` was marked with :func:`poll_in_loop`."""
+    return bool(getattr(sub, POLLED_ATTR, False))
+
+
+def drain(sub: Subscription, with_gid: bool = False, limit: int = 1000) -> list[Any]:
+    """
+    Take every message waiting on ``sub`` (at most ``limit``), oldest first.
+
+    With ``with_gid`` each item is ``(message, info)`` with ``info['publisher_gid']``
+    (:func:`take_with_publisher_gid`), else ``(message, info)`` from rclpy's own take.
+    """
+    out: list[Any] = []
+    while len(out) < limit:
+        if with_gid:
+            got = take_with_publisher_gid(sub)
+        else:
+            with sub.handle:
+                got = sub.handle.take_message(sub.msg_type, sub.raw)
+        if got is None:
+            break
+        out.append(got)
+    return out
 
 
 def gid_bytes(endpoint_gid: Any) -> bytes:
@@ -261,7 +322,7 @@ class LeanExecutor(SingleThreadedExecutor):
 
     def _rebuild(self, nodes: list[Node], signature: tuple[int, ...]) -> None:
         self._signature = signature
-        self._subs = [s for n in nodes for s in n.subscriptions]
+        self._subs = [s for n in nodes for s in n.subscriptions if not is_polled_in_loop(s)]
         self._sub_by_ptr = {s.handle.pointer: s for s in self._subs}
         self._with_info = {
             id(s)

@@ -5,18 +5,25 @@ Used by the real-time modes of the plant and the controller. The thread sleeps w
 ``clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME)`` (libc through ctypes, which releases the
 GIL), so the deadlines never drift; it asks for ``SCHED_FIFO`` at the configured priority and
 the process's memory is locked with ``mlockall`` where the OS permits, and says clearly when
-either is refused (the loop runs anyway). The hot path allocates nothing that Python lets it
-avoid: the timespec and the ring buffer of wake-up times are preallocated, the callback gets
-the tick's deadline and wake-up time as ints. While a loop runs, the interpreter's thread switch
-interval is shortened so that the loop thread gets the GIL quickly from the executor thread,
-and the thread that starts the loop (the executor's) runs at the next lower FIFO priority, so
-that it is never preempted by ordinary processes while it holds the GIL the loop needs; the
-process's other threads (the middleware's: DDS reception, events) get the priority below that,
-so that message delivery is not starved by ordinary load either.
+either is refused (the loop runs anyway). The nodes take their inputs and publish their outputs
+on the loop thread itself (the hot path needs no other thread of the process), so only the loop
+thread and, one step below it, the nearly idle executor thread that shares its GIL run at
+SCHED_FIFO; the middleware's threads stay at ordinary priority and other processes (the
+recorder, a restarted node, the ros2 CLI) keep getting CPU.
+The hot path allocates nothing that Python lets it avoid: the timespec and the ring buffers are
+preallocated, the callback gets the tick's deadline and wake-up time as ints. While a loop runs,
+the interpreter's thread switch interval is shortened so that the loop thread gets the GIL
+quickly from the executor thread.
 
-The loop keeps the last ``STATS_WINDOW`` wake-up times; :meth:`RealtimeLoop.stats` gives the
-period error (|actual period - nominal|) p50/p99/max in ms, the periods over
-``LONG_PERIOD_MS`` and whether SCHED_FIFO was granted.
+Every tick is timed (wake-up to end of the callback). A period whose tick ends after the next
+deadline is missed: the loop skips to the next deadline still ahead and counts the skipped ones.
+:class:`LoopMonitor` judges each second of deadlines: more than ``OVERLOAD_MISS_FRACTION`` of
+them missed means the loop cannot hold its rate, and the owner is told once per overload episode,
+with the figures and the rate that the tick time allows (:func:`holdable_rate_hz`).
+
+The loop keeps the last ``STATS_WINDOW`` wake-up and tick times; :meth:`RealtimeLoop.stats`
+gives the period error (|actual period - nominal|) p50/p99/max in ms, the periods over
+``LONG_PERIOD_MS``, the tick time p50/p99/max, the deadlines missed and the overload verdict.
 """
 
 # mypy: allow-untyped-calls, implicit-reexport, disable-error-code="import-untyped"
@@ -44,6 +51,13 @@ NS_PER_S = 1_000_000_000
 STATS_WINDOW = 120_000
 LONG_PERIOD_MS = 2.0
 SWITCH_INTERVAL_S = 5e-5
+# Overload: more than this fraction of the deadlines of one judged window missed.
+OVERLOAD_MISS_FRACTION = 0.01
+OVERLOAD_WINDOW_S = 1.0
+# A rate is holdable when its period is at least this many p99 tick times (the rest of the
+# period is left to the middleware, the executor and the other processes of the loop).
+HOLDABLE_HEADROOM = 2.0
+STANDARD_RATES_HZ = (5000.0, 2000.0, 1000.0, 500.0, 250.0, 200.0, 100.0, 50.0, 20.0, 10.0)
 
 
 class Logger(Protocol):
@@ -101,36 +115,145 @@ def request_fifo(priority: int, logger: Logger, who: str = 'loop thread') -> boo
     return True
 
 
-def raise_other_threads(priority: int, logger: Logger) -> list[int]:
-    """Give SCHED_FIFO ``priority`` to this process's other threads still at SCHED_OTHER."""
-    me = threading.get_native_id()
-    raised: list[int] = []
-    try:
-        tids = [int(t) for t in os.listdir('/proc/self/task')]
-    except OSError:
-        return raised
-    for tid in tids:
-        if tid == me:
-            continue
-        try:
-            if os.sched_getscheduler(tid) != os.SCHED_OTHER:
-                continue
-            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
-            raised.append(tid)
-        except OSError as exc:
-            logger.warning(f'real time: SCHED_FIFO refused for middleware thread {tid} ({exc})')
-            return raised
-    logger.info(f'real time: {len(raised)} middleware thread(s) at SCHED_FIFO priority {priority}')
-    return raised
+def holdable_rate_hz(tick_ns: float, rates_hz: tuple[float, ...] = STANDARD_RATES_HZ) -> float:
+    """
+    Return the highest of ``rates_hz`` whose period is at least HOLDABLE_HEADROOM tick times.
+
+    ``tick_ns`` is a high percentile of the loop's tick time; the lowest rate is returned when
+    none qualifies.
+    """
+    for rate in sorted(rates_hz, reverse=True):
+        if 1e9 / rate >= HOLDABLE_HEADROOM * tick_ns:
+            return rate
+    return min(rates_hz)
 
 
-def restore_default(tids: list[int]) -> None:
-    """Return the threads ``tids`` (those still alive) to SCHED_OTHER."""
-    for tid in tids:
-        try:
-            os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
-        except OSError:
-            pass  # gone, or not permitted: nothing to undo
+def _percentile(sorted_values: list[float], q: float) -> float:
+    if not sorted_values:
+        return float('nan')
+    return sorted_values[min(len(sorted_values) - 1, int(q * (len(sorted_values) - 1) + 0.5))]
+
+
+class LoopMonitor:
+    """
+    Judge a periodic loop, one window of deadlines (``window_s``) at a time.
+
+    Fed once per tick with :meth:`record` (deadline, wake-up and end times, and the deadlines
+    missed since the last tick). At the end of each window the fraction of its deadlines missed
+    is compared with ``miss_fraction``: above it, the loop cannot hold its rate. ROS-free and
+    allocation-free per tick, so that it runs in the loop thread and in tests alike.
+    """
+
+    def __init__(
+        self,
+        period_ns: int,
+        window_s: float = OVERLOAD_WINDOW_S,
+        miss_fraction: float = OVERLOAD_MISS_FRACTION,
+    ) -> None:
+        """Prepare an empty monitor for a loop of ``period_ns``."""
+        if period_ns <= 0:
+            raise ValueError(f'period_ns must be positive, got {period_ns}')
+        self.period_ns = period_ns
+        self.miss_fraction = miss_fraction
+        self.window_deadlines = max(1, int(round(window_s * 1e9 / period_ns)))
+        self._window_ticks = array('q', bytes(8 * self.window_deadlines))
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget everything recorded so far."""
+        self._n_ticks = 0
+        self._deadlines = 0
+        self._missed = 0
+        self.total_deadlines = 0
+        self.total_missed = 0
+        self.windows = 0
+        self.overloaded_windows = 0
+        self.overloaded = False  # the last judged window was over the limit
+        self.episodes = 0
+        self.worst_fraction = 0.0
+        self.worst_window: dict[str, Any] | None = None
+
+    def record(self, wake_ns: int, end_ns: int, missed: int) -> dict[str, Any] | None:
+        """
+        Record one tick; return the window's report when a window ends with a change of verdict.
+
+        ``missed`` counts the deadlines skipped after this tick (it ended after them). The
+        report of a window that starts an overload episode has ``overloaded`` True; the first
+        window back under the limit after an episode reports ``overloaded`` False. Other
+        windows return None.
+        """
+        if self._n_ticks < self.window_deadlines:
+            self._window_ticks[self._n_ticks] = end_ns - wake_ns
+        self._n_ticks += 1
+        self._deadlines += 1 + missed
+        self._missed += missed
+        if self._deadlines < self.window_deadlines:
+            return None
+        return self._judge()
+
+    def _judge(self) -> dict[str, Any] | None:
+        n_ticks = min(self._n_ticks, self.window_deadlines)
+        ticks = sorted(self._window_ticks[i] / 1e6 for i in range(n_ticks))
+        fraction = self._missed / self._deadlines
+        window = {
+            'deadlines': self._deadlines,
+            'missed': self._missed,
+            'miss_fraction': fraction,
+            'tick_p50_ms': _percentile(ticks, 0.5),
+            'tick_p99_ms': _percentile(ticks, 0.99),
+            'tick_max_ms': ticks[-1] if ticks else float('nan'),
+        }
+        window['holdable_hz'] = holdable_rate_hz(window['tick_p99_ms'] * 1e6)
+        self.total_deadlines += self._deadlines
+        self.total_missed += self._missed
+        self.windows += 1
+        self._n_ticks = self._deadlines = self._missed = 0
+        over = fraction > self.miss_fraction
+        if over:
+            self.overloaded_windows += 1
+        if fraction >= self.worst_fraction:
+            self.worst_fraction, self.worst_window = fraction, window
+        changed = over != self.overloaded
+        self.overloaded = over
+        if over and changed:
+            self.episodes += 1
+        if not changed:
+            return None
+        return dict(window, overloaded=over)
+
+    def summary(self) -> dict[str, Any]:
+        """Return the verdict over every judged window (for the loop's final statistics)."""
+        worst = self.worst_window or {}
+        return {
+            'rate_hz': 1e9 / self.period_ns,
+            'windows': self.windows,
+            'deadlines': self.total_deadlines,
+            'deadlines_missed': self.total_missed,
+            'overloaded': self.overloaded_windows > 0,
+            'overloaded_windows': self.overloaded_windows,
+            'overload_episodes': self.episodes,
+            'worst_window_miss_fraction': self.worst_fraction,
+            'holdable_hz': worst.get('holdable_hz', holdable_rate_hz(0.0)),
+        }
+
+
+def overload_message(who: str, period_ns: int, report: dict[str, Any]) -> str:
+    """Return the one-line warning (or all-clear) for a window ``report`` of LoopMonitor."""
+    rate = 1e9 / period_ns
+    if not report['overloaded']:
+        return (
+            f'{who}: holding {rate:g} Hz again ({report["missed"]} of {report["deadlines"]} '
+            'deadlines missed in the last window)'
+        )
+    return (
+        f'{who}: cannot hold {rate:g} Hz: {report["missed"]} of {report["deadlines"]} deadlines '
+        f'missed in the last {OVERLOAD_WINDOW_S:g} s ({100 * report["miss_fraction"]:.1f} %, '
+        f'limit {100 * OVERLOAD_MISS_FRACTION:g} %); tick time p50 {report["tick_p50_ms"]:.3f} '
+        f'ms, p99 {report["tick_p99_ms"]:.3f} ms, max {report["tick_max_ms"]:.3f} ms per '
+        f'{period_ns / 1e6:g} ms period; it can hold about {report["holdable_hz"]:g} Hz by its '
+        'tick time (control_period_s '
+        f'{1.0 / report["holdable_hz"]:g}); results of this run are not a real-time result'
+    )
 
 
 class RealtimeLoop:
@@ -138,10 +261,11 @@ class RealtimeLoop:
     Call ``tick(deadline_ns, now_ns)`` every ``period_ns`` on a dedicated thread.
 
     ``deadline_ns`` is the tick's absolute CLOCK_MONOTONIC deadline (start + k period) and
-    ``now_ns`` the time the thread woke. A tick that overruns does not shift later deadlines;
-    when the loop wakes after more than one deadline has passed, the deadlines in between are
-    counted in ``missed`` and the callback runs once (callers that must integrate every period,
-    like the plant, compute what is due from ``now_ns``).
+    ``now_ns`` the time the thread woke. A tick that overruns does not shift later deadlines:
+    when a tick ends after the next deadline, the deadlines passed are counted in ``missed`` and
+    skipped (callers that must integrate every period, like the plant, compute what is due from
+    ``now_ns``). ``on_overload(report)`` is called from the loop thread when the loop starts or
+    stops holding its rate (:class:`LoopMonitor`); the default logs :func:`overload_message`.
     """
 
     def __init__(
@@ -152,6 +276,7 @@ class RealtimeLoop:
         priority: int = 0,
         lock: bool = False,
         name: str = 'rt-loop',
+        on_overload: Callable[[dict[str, Any]], None] | None = None,
     ) -> None:
         """Prepare the loop (not started); ``priority`` 0 means no SCHED_FIFO request."""
         if period_ns <= 0:
@@ -165,16 +290,27 @@ class RealtimeLoop:
         self._running = False
         self._thread: threading.Thread | None = None
         self._wakeups = array('q', bytes(8 * STATS_WINDOW))
+        self._ticks = array('q', bytes(8 * STATS_WINDOW))
         self._count = 0
         self.missed = 0
+        self.monitor = LoopMonitor(period_ns)
+        self._on_overload = on_overload or self._log_overload
+        self.overload_reports: list[dict[str, Any]] = []
         self.sched_fifo = False
         self.caller_fifo = False
-        self.middleware_threads = 0
-        self._raised: list[int] = []
+        self._caller_tid: int | None = None
         self.memory_locked = False
         self.start_ns = 0
+        self._cpu0_s = time.process_time()
         self._old_switch = sys.getswitchinterval()
         self.error: BaseException | None = None
+
+    def _log_overload(self, report: dict[str, Any]) -> None:
+        message = overload_message(self._name, self.period_ns, report)
+        if report['overloaded']:
+            self._logger.warning(message)
+        else:
+            self._logger.info(message)
 
     def start(self) -> None:
         """Start the thread; the first deadline is one period from now."""
@@ -183,17 +319,13 @@ class RealtimeLoop:
         if self._lock:
             self.memory_locked = lock_memory(self._logger)
         if self._priority > 1:
-            # The starting thread (the executor's) holds the GIL that the loop needs: at a lower
-            # FIFO priority it is not preempted by ordinary processes while holding it.
+            # The starting thread (the executor's) holds the GIL now and then (parameter
+            # services, timers): at ordinary priority, preempted while holding it, it would keep
+            # the loop waiting for the GIL (priority inversion). It is nearly idle (the loop
+            # takes and publishes itself), so one FIFO step below the loop costs others nothing.
             self.caller_fifo = request_fifo(self._priority - 1, self._logger, 'executor thread')
             if self.caller_fifo:
-                self._raised.append(threading.get_native_id())
-        if self._priority > 2:
-            # The middleware's threads (DDS reception, events) deliver the messages the loop
-            # uses: one step lower again, so that ordinary load does not delay them.
-            others = raise_other_threads(self._priority - 2, self._logger)
-            self.middleware_threads = len(others)
-            self._raised.extend(others)
+                self._caller_tid = threading.get_native_id()
         gc.freeze()  # objects of start-up are never scanned again: short collections
         self._running = True
         self._old_switch = sys.getswitchinterval()
@@ -212,8 +344,13 @@ class RealtimeLoop:
         if thread is not None:
             thread.join()
             sys.setswitchinterval(self._old_switch)
-            restore_default(self._raised)  # the process may go on (tests, other nodes)
-            self._raised = []
+            if self._caller_tid is not None:  # the process may go on (tests, other nodes)
+                try:
+                    os.sched_setscheduler(self._caller_tid, os.SCHED_OTHER, os.sched_param(0))
+                except OSError:
+                    pass  # gone, or not permitted: nothing to undo
+                self._caller_tid = None
+                self.caller_fifo = False
             if self.memory_locked:
                 _libc.munlockall()
                 self.memory_locked = False
@@ -230,13 +367,15 @@ class RealtimeLoop:
         _libc.prctl(PR_SET_TIMERSLACK, 1, 0, 0, 0)
         period = self.period_ns
         ts = _Timespec()
-        wakeups = self._wakeups
+        wakeups, ticks = self._wakeups, self._ticks
         window = STATS_WINDOW
         tick = self._tick
+        monitor = self.monitor
         clock = time.clock_gettime_ns
         mono = time.CLOCK_MONOTONIC
         deadline = clock(mono) + period
         self.start_ns = deadline - period
+        self._cpu0_s = time.process_time()
         ready.set()
         try:
             while self._running:
@@ -244,32 +383,56 @@ class RealtimeLoop:
                 while _clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, ts, None) == EINTR:
                     pass
                 now = clock(mono)
-                wakeups[self._count % window] = now
-                self._count += 1
                 tick(deadline, now)
+                end = clock(mono)
+                slot = self._count % window
+                wakeups[slot] = now
+                ticks[slot] = end - now
+                self._count += 1
                 deadline += period
-                if now >= deadline:  # woke after the next deadline: skip, count, stay aligned
-                    late = (now - deadline) // period + 1
+                late = 0
+                if end >= deadline:  # ended after the next deadline: skip, count, stay aligned
+                    late = (end - deadline) // period + 1
                     self.missed += late
                     deadline += late * period
+                report = monitor.record(now, end, late)
+                if report is not None:
+                    self.overload_reports.append(report)
+                    self._on_overload(report)
         except BaseException as exc:  # noqa: BLE001 - reported by the owner, loop ends
             self.error = exc
             self._logger.warning(f'real time loop {self._name} stopped: {exc!r}')
 
     def reset_stats(self) -> None:
-        """Forget the wake-ups so far (e.g. those of start-up and discovery)."""
+        """Forget the wake-ups, tick times and verdicts so far (e.g. those of start-up)."""
         self._count = 0
         self.missed = 0
+        self.monitor.reset()
+        self._cpu0_s = time.process_time()
 
     def stats(self) -> dict[str, Any]:
-        """Return period error p50/p99/max [ms], periods over 2 ms, ticks, SCHED_FIFO."""
-        return period_stats(
+        """Return period error and tick time p50/p99/max [ms], misses and the overload verdict."""
+        n = min(self._count, STATS_WINDOW)
+        start = self._count - n
+        ticks = sorted(self._ticks[(start + i) % STATS_WINDOW] / 1e6 for i in range(n))
+        out = period_stats(
             self._wakeups,
             self._count,
             self.period_ns,
             sched_fifo=self.sched_fifo,
             missed=self.missed,
         )
+        out.update(
+            tick_p50_ms=_percentile(ticks, 0.5),
+            tick_p99_ms=_percentile(ticks, 0.99),
+            tick_max_ms=ticks[-1] if ticks else float('nan'),
+        )
+        out.update(self.monitor.summary())
+        cpu_s = time.process_time() - self._cpu0_s
+        periods = max(1, out['deadlines'] or self._count)
+        # The whole process's CPU time (every thread: loop, executor, middleware) per period.
+        out.update(process_cpu_s=cpu_s, cpu_per_period_ms=1e3 * cpu_s / periods)
+        return out
 
 
 def period_stats(wakeups: Any, count: int, period_ns: int, **extra: Any) -> dict[str, Any]:
@@ -279,16 +442,10 @@ def period_stats(wakeups: Any, count: int, period_ns: int, **extra: Any) -> dict
     times = [wakeups[(start + i) % len(wakeups)] for i in range(n)]
     periods = [b - a for a, b in zip(times, times[1:])]
     errors = sorted(abs(p - period_ns) / 1e6 for p in periods)
-
-    def pct(q: float) -> float:
-        if not errors:
-            return float('nan')
-        return float(errors[min(len(errors) - 1, int(q * (len(errors) - 1) + 0.5))])
-
     out: dict[str, Any] = {
         'periods': len(periods),
-        'period_error_p50_ms': pct(0.5),
-        'period_error_p99_ms': pct(0.99),
+        'period_error_p50_ms': _percentile(errors, 0.5),
+        'period_error_p99_ms': _percentile(errors, 0.99),
         'period_error_max_ms': errors[-1] if errors else float('nan'),
         'periods_over_2ms': sum(1 for p in periods if p > LONG_PERIOD_MS * 1e6),
     }

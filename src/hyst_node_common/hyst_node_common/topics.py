@@ -34,3 +34,15 @@ QOS_DEPTH_PARAM: Final = ParamSpec(
     minimum=1,
     maximum=100000,
 )
+# Real time: the history depth of the plant's command and the controller's state subscription.
+# Shallow, and drained to the newest sample on every tick of the loop (as ros2_control's
+# real-time buffers hand the newest command over): a consumer that fell behind acts on the
+# newest sample, never on a backlog; the recorder keeps its own deep, lossless subscription.
+REALTIME_INPUT_DEPTH_PARAM: Final = ParamSpec(
+    'realtime_input_depth',
+    'int',
+    'realtime: history depth of the input subscription (commands for the plant, joint states '
+    'for the controller), drained to the newest on every tick',
+    minimum=1,
+    maximum=1000,
+)

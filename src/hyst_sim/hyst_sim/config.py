@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from hyst_node_common.paramspec import config_to_params, ConfigError, ParamSpec, validate_params
-from hyst_node_common.topics import QOS_DEPTH_PARAM
+from hyst_node_common.topics import QOS_DEPTH_PARAM, REALTIME_INPUT_DEPTH_PARAM
 from hyst_sim.hysteresis import BacklashHysteresis, HysteresisParams
 from hyst_sim.plants import ArmWithMotor, Disturbance, PlantModel, PlantSimulator, SingleLinkArm
 
@@ -247,6 +247,7 @@ PLANT_PARAMS: tuple[ParamSpec, ...] = (
         minimum=1,
         maximum=100000,
     ),
+    REALTIME_INPUT_DEPTH_PARAM,
 )
 
 
@@ -289,6 +290,7 @@ class PlantConfig:
     realtime_priority: int
     realtime_lock_memory: bool
     realtime_max_catchup_steps: int
+    realtime_input_depth: int
 
     @classmethod
     def from_params(cls, values: Mapping[str, object], section: str = SECTION) -> PlantConfig:

@@ -8,23 +8,30 @@ velocity, effort = the torque u applied) and, in lockstep mode, ``/clock``.
 - ``lockstep``: the plant owns the time. It publishes the state at t_k (and /clock t_k), waits
   for one valid command, integrates one control period and publishes t_{k+1}. Each valid
   command advances exactly one step; the run is deterministic.
-- ``realtime``: integration locked to wall time with the last valid command: a dedicated loop
-  thread (:class:`~hyst_node_common.realtime.RealtimeLoop`; SCHED_FIFO and mlockall where
-  permitted) wakes at absolute CLOCK_MONOTONIC deadlines and integrates every period due since
-  the start, so a late wake-up catches up (counted in ``missed_ticks``, logged) instead of
-  slowing physics (``realtime_thread: false``: an rclpy wall timer, one period per tick).
-  Watchdog: the last command is held for ``command_timeout_s``, then the drive is commanded
-  zero until a valid command arrives again.
+- ``realtime``: integration locked to wall time with the newest valid command: a dedicated
+  loop thread (:class:`~hyst_node_common.realtime.RealtimeLoop`; SCHED_FIFO and mlockall where
+  permitted) wakes at absolute CLOCK_MONOTONIC deadlines, takes the commands waiting on its
+  shallow subscription itself (``realtime_input_depth``, drained to the newest on every tick:
+  never a backlog), integrates every period due since t = 0 and publishes the state, so a late
+  wake-up catches up (counted in ``missed_ticks``, logged) instead of slowing physics
+  (``realtime_thread: false``: an rclpy wall timer, the executor delivering the commands).
+  Common start: the plant holds and publishes its initial state x(0) until the first valid
+  command; that tick is t = 0, from which it integrates. Watchdog: the last command is held for
+  ``command_timeout_s``, then the drive is commanded zero until a valid command arrives again.
+  The loop's deadlines are judged every second (:class:`~hyst_node_common.realtime.LoopMonitor`):
+  a plant that cannot hold its rate says so, with the figures and the rate it can hold.
 
 Bad commands (NaN, Inf, wrong length, empty, |v| above ``command_limit``, or a v whose
 hysteresis output |u| would exceed ``torque_limit_n_m``) are rejected with a throttled warning,
 counted in ``rejected_commands`` and never reach the hysteresis; the last valid command is
 held. The layout of a command is ignored.
 
-Lockstep, one commander: commands are applied from one publisher only, told apart by the
+One commander, in both modes: commands are applied from one publisher only, told apart by the
 publisher GID of the message info (:mod:`hyst_node_common.lean_executor`): the one named by
-``commander_node``, else the publisher of the first valid command after t = 0; others are
-ignored, counted in ``foreign_commands`` and warned about. A commander silent for
+``commander_node``, else the publisher of the first valid command; others are ignored, counted
+in ``foreign_commands`` and warned about, naming both. In real time a commander whose commands
+stopped for ``command_timeout_s`` (the watchdog) is released: the next one to command is applied
+(a restarted controller takes over). A commander silent for
 ``lockstep_republish_after_s`` while the plant waits is replaced by the next one to command.
 At most one command is applied per published state: a command published before the current
 state went out (a burst, a duplicate) is ignored and counted in ``stale_commands``. The plant
@@ -43,6 +50,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 import json
 import math
+import threading
 import time
 from typing import Any
 
@@ -58,18 +66,26 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from hyst_node_common.lean_executor import gid_bytes
+from hyst_node_common.cdr import JointStatePrefix
+from hyst_node_common.lean_executor import (
+    drain,
+    gid_bytes,
+    poll_in_loop,
+    take_with_publisher_gid,
+)
 from hyst_node_common.paramspec import ConfigError
 from hyst_node_common.qos import reliable_qos
 from hyst_node_common.realtime import RealtimeLoop
 from hyst_node_common.ros_params import declare_and_read
 from hyst_node_common.ros_runtime import drop_clock_subscription, run_node
+from hyst_node_common.throttle import Throttle
 from hyst_node_common.topics import CLOCK_TOPIC, COMMAND_TOPIC, STATE_TOPIC
 from hyst_sim.config import PLANT_PARAMS, PlantConfig, SECTION
 from hyst_sim.hysteresis import backlash_map
 from hyst_sim.plant_kernel import FastPlant
 
 STARTUP_POLL_S = 0.01
+REALTIME_WATCH_PERIOD_S = 0.05  # realtime: names of command publishers, the end of the run
 WARN_THROTTLE_S = 1.0
 FINAL_ACK_TIMEOUT_S = 2.0
 STOP_ACK_TIMEOUT_S = 0.3
@@ -83,6 +99,7 @@ class PlantNode(Node):
     def __init__(self, **kwargs: object) -> None:
         """Declare parameters, build the simulator, create topics (kwargs go to Node)."""
         super().__init__('plant', **kwargs)  # type: ignore[arg-type]
+        self._throttle = Throttle(WARN_THROTTLE_S)  # hot-path log lines, cheaply throttled
         values = declare_and_read(self, PLANT_PARAMS, SECTION)
         self.config = PlantConfig.from_params(values, SECTION)
         # The compiled kernel (same floats as PlantSimulator and hyst sim); a throwaway copy is
@@ -104,7 +121,6 @@ class PlantNode(Node):
         self.rejected_commands = 0
         self.watchdog_trips = 0
         self.watchdog_active = False
-        self._last_command_wall_ns: int | None = None
         self._waiting_for_command = False
         self._started = False
         self._run_start_wall = 0.0
@@ -142,13 +158,30 @@ class PlantNode(Node):
         )
         # (msg, info) callback: the publisher GID picks the one commander (rclpy 7.1 supports
         # the form; its type hint names only (msg)).
+        realtime = cfg.mode == 'realtime'
         self.command_sub = self.create_subscription(
             Float64MultiArray,
             COMMAND_TOPIC,
             self._on_command,  # type: ignore[arg-type]
-            qos,
+            reliable_qos(cfg.realtime_input_depth) if realtime else qos,
         )
-        self._state_msg = JointState(name=[cfg.joint_name])
+        # Real time with the loop thread: the loop takes the commands itself (no hand-over).
+        self._polled = realtime and cfg.realtime_thread
+        if self._polled:
+            poll_in_loop(self.command_sub)
+            take_with_publisher_gid(self.command_sub)  # binds rcl once (0.2 s), not in the loop
+        self._rt_lock = threading.Lock()  # commands may come from the loop or the executor
+        self._rt_origin_ns: int | None = None  # CLOCK_MONOTONIC time of t = 0 (real time)
+        self._last_command_mono_ns: int | None = None
+        self._gid_names: dict[bytes, str] = {}
+        self.watchdog_trips_after_start = 0
+        self._created_mono = time.monotonic()
+        self._rt_done = False
+        self._announced_commander: bytes | None = None
+        self._foreign_said = 0
+        self._foreign_gids: set[bytes] = set()
+        self._start_wait_warned = False
+        self._state_cdr = JointStatePrefix(cfg.joint_name)
         self._clock_msg = Clock()
         self._tick_timer: Timer | None = None
         self.rt_loop: RealtimeLoop | None = None
@@ -201,27 +234,25 @@ class PlantNode(Node):
                 )
         if reason:
             self.rejected_commands += 1
-            self.get_logger().warning(
-                f'rejected command on {COMMAND_TOPIC}: {reason} '
-                f'({self.rejected_commands} rejected so far); holding {self.held_command}',
-                throttle_duration_sec=WARN_THROTTLE_S,
-            )
+            if self._throttle.due('rejected'):
+                self.get_logger().warning(
+                    f'rejected command on {COMMAND_TOPIC}: {reason} '
+                    f'({self.rejected_commands} rejected so far); holding {self.held_command}',
+                )
             return None
         return float(data[0])
 
     def _publish_state(self, stamp_ns: int) -> None:
         """Publish the state (and, in lockstep, /clock) stamped ``stamp_ns``; messages reused."""
-        msg = self._state_msg
-        stamp = msg.header.stamp
-        stamp.sec, stamp.nanosec = divmod(stamp_ns, NS_PER_S)
         x = self.sim.state_view
-        msg.position = [float(x[0])]
-        msg.velocity = [float(x[1])]
-        msg.effort = [float(self.sim.u)]
         if self.clock_pub is not None:
-            self._clock_msg.clock = stamp
+            clock = self._clock_msg.clock
+            clock.sec, clock.nanosec = divmod(stamp_ns, NS_PER_S)
             self.clock_pub.publish(self._clock_msg)
-        self.state_pub.publish(msg)
+        # CDR bytes packed from a preallocated layout (hyst_node_common.cdr): no conversion.
+        self.state_pub.publish(
+            self._state_cdr.encode(stamp_ns, float(x[0]), float(x[1]), float(self.sim.u))
+        )
 
     def _advance(self, v: float) -> None:
         t_s = self.time_ns / 1e9
@@ -245,7 +276,10 @@ class PlantNode(Node):
         return not lockstep or self.command_sub.get_publisher_count() >= 1
 
     def _try_start(self) -> None:
-        if self._started or not self._subscribers_ready():
+        if self._started:
+            return
+        if not self._subscribers_ready():
+            self._say_what_start_waits_for()
             return
         self._started = True
         self._run_start_wall = time.perf_counter()
@@ -262,8 +296,14 @@ class PlantNode(Node):
                 self.config.lockstep_watch_period_s, self._on_watch, clock=self._steady
             )
         else:
-            self.get_logger().info('realtime: integrating on a wall-clock timer')
+            self.get_logger().info(
+                'realtime: holding the initial state x(0) until the first valid command '
+                f'(then t = 0), publishing it every {self.dt_s} s'
+            )
             self._publish_state(self.get_clock().now().nanoseconds)
+            self._watch_timer = self.create_timer(
+                REALTIME_WATCH_PERIOD_S, self._on_rt_watch, clock=self._steady
+            )
             if self.config.realtime_thread:
                 self.rt_loop = RealtimeLoop(
                     self.dt_ns,
@@ -277,6 +317,33 @@ class PlantNode(Node):
             else:
                 self._tick_timer = self.create_timer(self.dt_s, self._on_realtime_tick)
 
+    def _say_what_start_waits_for(self) -> None:
+        """Say once, after a while, which peers the plant still waits for before t = 0."""
+        waited = time.monotonic() - self._created_mono
+        if self._start_wait_warned or waited < self.config.lockstep_republish_after_s:
+            return
+        self._start_wait_warned = True
+        lockstep = self.config.mode == 'lockstep'
+        need = max(self.config.wait_for_subscribers, 1 if lockstep else 0)
+        parts = [
+            f'{STATE_TOPIC} has {self.state_pub.get_subscription_count()} of {need} '
+            'subscriber(s) (wait_for_subscribers)'
+        ]
+        if self.clock_pub is not None:
+            parts.append(
+                f'{CLOCK_TOPIC} has {self.clock_pub.get_subscription_count()} of '
+                f'{self.config.wait_for_clock_subscribers} (wait_for_clock_subscribers)'
+            )
+        if lockstep:
+            parts.append(
+                f'{COMMAND_TOPIC} has {self.command_sub.get_publisher_count()} of 1 publisher '
+                '(a controller)'
+            )
+        self.get_logger().warning(
+            f'{self.config.mode}: not started after {waited:.1f} s, waiting for its peers: '
+            + '; '.join(parts)
+        )
+
     # -- callbacks -----------------------------------------------------------------------
     def _on_command(self, msg: Float64MultiArray, info: dict[str, Any] | None) -> None:
         self.commands_received += 1
@@ -284,21 +351,18 @@ class PlantNode(Node):
         if v is None:
             return
         if self.config.mode != 'lockstep':
-            self.held_command = v
-            self._last_command_wall_ns = self.get_clock().now().nanoseconds
-            if self.watchdog_active:
-                self.watchdog_active = False
-                self.get_logger().info('valid command again: watchdog released')
+            with self._rt_lock:
+                self._realtime_command(v, info)
             return
         if not self._waiting_for_command:
             if self.finished or self._done():
                 self.commands_after_end += 1
                 return
             # A command before t = 0 was published: the controller cannot have seen a state.
-            self.get_logger().warning(
-                'lockstep: command before the first state ignored',
-                throttle_duration_sec=WARN_THROTTLE_S,
-            )
+            if self._throttle.due('early'):
+                self.get_logger().warning(
+                    'lockstep: command before the first state ignored',
+                )
             return
         if not self._from_commander(info):
             return
@@ -306,11 +370,11 @@ class PlantNode(Node):
             # Published before the current state went out: it answers an older state (a
             # burst, a duplicate). At most one command is applied per published state.
             self.stale_commands += 1
-            self.get_logger().warning(
-                f'lockstep: command published before the state at t = {self.time_ns / 1e9} s '
-                f'ignored ({self.stale_commands} so far): one command per state',
-                throttle_duration_sec=WARN_THROTTLE_S,
-            )
+            if self._throttle.due('stale'):
+                self.get_logger().warning(
+                    f'lockstep: command published before the state at t = {self.time_ns / 1e9} s '
+                    f'ignored ({self.stale_commands} so far): one command per state',
+                )
             return
         self.held_command = v
         self._advance(v)
@@ -318,6 +382,56 @@ class PlantNode(Node):
         self._publish_new_state()
         if self._done():
             self._finish()
+
+    def _realtime_command(self, v: float, info: dict[str, Any] | None) -> None:
+        """Real time: hold ``v`` if it comes from the commander (chosen on first use)."""
+        gid = None if info is None else info.get('publisher_gid')
+        if gid is not None and gid != self.commander_gid:
+            wanted = self.config.commander_node
+            name = self._gid_names.get(gid, '')  # no graph look-up here: the watch timer's
+            if self.commander_gid is None and (not wanted or name == wanted):
+                self.commander_gid, self.commander_name = gid, name
+            else:
+                self.foreign_commands += 1
+                self._foreign_gids.add(gid)
+                return
+        self.held_command = v
+        self._last_command_mono_ns = time.monotonic_ns()
+        if self.watchdog_active:
+            self.watchdog_active = False
+            self.get_logger().info('valid command again: watchdog released')
+
+    def _on_rt_watch(self) -> None:
+        """
+        Real time, executor thread: say who commands and who is ignored; end a finished run.
+
+        The loop only records GIDs (a graph look-up takes milliseconds); names are looked up
+        here and the commander's, once known, is kept for the loop.
+        """
+        if self._rt_done and not self.finished:
+            self._finish()
+            return
+        gid = self.commander_gid
+        unknown = [g for g in (gid, *self._foreign_gids) if g is not None]
+        if any(g not in self._gid_names for g in unknown):
+            self._gid_names = {**self._gid_names, **self._publishers_by_gid()}
+        if gid is not None and gid != self._announced_commander:
+            self._announced_commander = gid
+            name = self._gid_names.get(gid, '?')
+            self.commander_name = name
+            self.get_logger().info(
+                f'realtime: applying commands from {name} only '
+                f'({self.command_sub.get_publisher_count()} publisher(s) on {COMMAND_TOPIC})'
+            )
+        if self.foreign_commands > self._foreign_said:
+            self._foreign_said = self.foreign_commands
+            names = sorted(self._gid_names.get(g, '?') for g in self._foreign_gids)
+            if self._throttle.due('foreign_rt'):
+                self.get_logger().warning(
+                    f'realtime: commands from {", ".join(names)} ignored: the plant applies '
+                    f'commands of {self.commander_name or self.config.commander_node or "?"} only '
+                    f'({self.foreign_commands} ignored so far)',
+                )
 
     # -- one commander (lockstep) ----------------------------------------------------------
     def _publishers_by_gid(self) -> dict[bytes, str]:
@@ -362,11 +476,11 @@ class PlantNode(Node):
             )
             return True
         self.foreign_commands += 1
-        self.get_logger().warning(
-            f'lockstep: command from {name} ignored: the plant applies commands of '
-            f'{self.commander_name or wanted} only ({self.foreign_commands} ignored so far)',
-            throttle_duration_sec=WARN_THROTTLE_S,
-        )
+        if self._throttle.due('foreign'):
+            self.get_logger().warning(
+                f'lockstep: command from {name} ignored: the plant applies commands of '
+                f'{self.commander_name or wanted} only ({self.foreign_commands} ignored so far)',
+            )
         return False
 
     def _on_watch(self) -> None:
@@ -445,48 +559,71 @@ class PlantNode(Node):
 
     def _on_loop_tick(self, deadline_ns: int, now_mono_ns: int) -> None:
         """
-        Real-time loop thread: integrate every period due by now, locked to wall time.
+        Real-time loop thread: take the new commands, integrate every period due by now.
 
-        The periods due are counted from the loop's start on CLOCK_MONOTONIC, so a late tick
-        integrates the periods it missed (at most ``realtime_max_catchup_steps`` per tick, the
-        rest on the next ticks); each catch-up is counted in ``missed_ticks`` and logged.
-        Physics never slows down silently.
+        Until the first valid command the plant holds x(0) and publishes it; the tick that
+        finds the first command is t = 0. The periods due are counted from t = 0 on
+        CLOCK_MONOTONIC, so a late tick integrates the periods it missed (at most
+        ``realtime_max_catchup_steps`` per tick, the rest on the next ticks); each catch-up is
+        counted in ``missed_ticks`` and logged. Physics never slows down silently.
         """
-        loop = self.rt_loop
-        if loop is None or self.finished:
+        if self.finished or self._rt_done:
             return
-        due = (now_mono_ns - loop.start_ns) // self.dt_ns - self._rt_steps
+        if self._polled:
+            for msg, info in drain(self.command_sub, with_gid=True):
+                self._on_command(msg, info)
+        if self._rt_origin_ns is None:
+            if self._last_command_mono_ns is None:
+                self._publish_state(self.get_clock().now().nanoseconds)  # holding x(0)
+                return
+            # The first valid command: its period [0, dt] is integrated in this tick.
+            self._rt_origin_ns = deadline_ns - self.dt_ns
+            self.get_logger().info(
+                f'realtime: first valid command from {self.commander_name or "?"}: t = 0, '
+                'integrating'
+            )
+        due = (now_mono_ns - self._rt_origin_ns) // self.dt_ns - self._rt_steps
         if due <= 0:
             return
         n = min(due, self.config.realtime_max_catchup_steps)
         if due > 1:
             self.missed_ticks += due - 1
-            self.get_logger().warning(
-                f'realtime: {due - 1} period(s) late, integrating {n} now '
-                f'({self.missed_ticks} late periods so far)',
-                throttle_duration_sec=WARN_THROTTLE_S,
-            )
+            if self._throttle.due('late'):
+                self.get_logger().warning(
+                    f'realtime: {due - 1} period(s) late, integrating {n} now '
+                    f'({self.missed_ticks} late periods so far)',
+                )
         for _ in range(n):
             self._rt_steps += 1
-            self._realtime_step()
+            self._realtime_step(now_mono_ns)
             if self._done():
                 break
         self._publish_state(self.get_clock().now().nanoseconds)
         if self._done():
-            self._finish()
+            self._rt_done = True  # finished by the executor (_on_rt_watch): no waiting here
 
-    def _realtime_step(self) -> None:
+    def _realtime_step(self, now_mono_ns: int) -> None:
         """Integrate one period with the held command, or zero when the watchdog has tripped."""
-        now_ns = self.get_clock().now().nanoseconds
-        last = self._last_command_wall_ns
-        if last is None or now_ns - last > self._command_timeout_ns:
-            if not self.watchdog_active:
+        with self._rt_lock:
+            last = self._last_command_mono_ns
+            timed_out = last is None or now_mono_ns - last > self._command_timeout_ns
+            if timed_out and not self.watchdog_active:
                 self.watchdog_active = True
                 self.watchdog_trips += 1
+                if self._rt_origin_ns is not None:
+                    self.watchdog_trips_after_start += 1
+                released = self.commander_name
+                self.commander_gid, self.commander_name = None, ''
                 self.get_logger().warning(
-                    f'no valid command for {self.config.command_timeout_s} s: '
-                    'commanding zero (watchdog)'
+                    f'no valid command for {self.config.command_timeout_s} s at t = '
+                    f'{self.time_ns / 1e9} s: commanding zero (watchdog)'
+                    + (
+                        f'; {released} released, the next to command is applied'
+                        if released
+                        else ''
+                    )
                 )
+        if timed_out:
             v = 0.0
         else:
             v = self.held_command
@@ -494,13 +631,12 @@ class PlantNode(Node):
         self._advance(v)
 
     def _on_realtime_tick(self) -> None:
-        """Wall timer (``realtime_thread: false``): one period per tick."""
-        now_ns = self.get_clock().now().nanoseconds
-        self._realtime_step()
-        self._publish_state(now_ns)
-        if self._done():
-            if self._tick_timer is not None:
-                self._tick_timer.cancel()
+        """Wall timer (``realtime_thread: false``): what is due, as the loop thread does."""
+        now = time.monotonic_ns()
+        self._on_loop_tick(now, now)
+        if self._rt_done and self._tick_timer is not None:
+            self._tick_timer.cancel()
+            self._tick_timer = None
             self._finish()
 
     def stop_loop(self) -> None:
@@ -509,7 +645,12 @@ class PlantNode(Node):
         if loop is not None:
             loop.stop()
             stats = loop.stats()
-            stats['late_periods'] = self.missed_ticks
+            stats.update(
+                late_periods=self.missed_ticks,
+                watchdog_trips_after_start=self.watchdog_trips_after_start,
+                foreign_commands=self.foreign_commands,
+                started=self._rt_origin_ns is not None,
+            )
             self.get_logger().info(f'{LOOP_STATS_TAG} {json.dumps(stats)}')
 
     def destroy_node(self) -> None:
