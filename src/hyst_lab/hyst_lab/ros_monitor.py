@@ -15,6 +15,7 @@ from collections.abc import Iterable
 import struct
 import threading
 import time
+from typing import TYPE_CHECKING
 
 import rclpy
 from rclpy.context import Context
@@ -32,6 +33,9 @@ from hyst_node_common.topics import (
     STATE_TOPIC,
 )
 
+if TYPE_CHECKING:
+    from hyst_lab.domain_lock import DomainLock
+
 RUN_NODE_NAMES = (PLANT_NODE_NAME, CONTROLLER_NODE_NAME, RECORDER_NODE_NAME)
 MONITOR_NODE_NAME = 'hyst_run_monitor'
 DISCOVERY_S = 3.0  # a domain watched this long without a node is free (graph: 0.2-2.8 s here)
@@ -40,9 +44,14 @@ DISCOVERY_S = 3.0  # a domain watched this long without a node is free (graph: 0
 class RunMonitor:
     """A private context and node on one domain, spun in a background thread."""
 
-    def __init__(self, domain_id: int) -> None:
-        """Join ``domain_id`` (DDS settings from the environment: keep it on loopback)."""
+    def __init__(self, domain_id: int, lock: DomainLock | None = None) -> None:
+        """
+        Join ``domain_id`` (DDS settings from the environment: keep it on loopback).
+
+        :param lock: the domain's lock (:mod:`hyst_lab.domain_lock`), released by :meth:`close`.
+        """
         self.domain_id = domain_id
+        self.lock = lock
         self.context = Context()
         rclpy.init(context=self.context, domain_id=domain_id)
         self.node = Node(MONITOR_NODE_NAME, context=self.context, start_parameter_services=False)
@@ -98,9 +107,13 @@ class RunMonitor:
         self.sim_time_s = (stamp - (self._first_ns if self._relative else 0)) / 1e9
 
     def close(self) -> None:
-        """Stop the thread, destroy the node, shut the context down."""
-        self._stop.set()
-        self._thread.join(timeout=5.0)
-        self._executor.shutdown(timeout_sec=1.0)
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
+        """Stop the thread, destroy the node, shut the context down, release the domain lock."""
+        try:
+            self._stop.set()
+            self._thread.join(timeout=5.0)
+            self._executor.shutdown(timeout_sec=1.0)
+            self.node.destroy_node()
+            rclpy.try_shutdown(context=self.context)
+        finally:
+            if self.lock is not None:
+                self.lock.release()

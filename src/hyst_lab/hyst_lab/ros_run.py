@@ -8,9 +8,13 @@ stopped with SIGINT (its last command is the safe one, recorded too) and finally
 which closes the bag. Real time: the same processes on wall-clock timers.
 
 DDS stays on loopback: the packaged Fast DDS profile is set when the caller did not set one.
-The run's domain is ROS_DOMAIN_ID (or ``domain_id``) if given, else a free one (no node
-discovered); a domain that already has a plant, controller or recorder is refused. A node of
-hyst's own (:mod:`hyst_lab.ros_monitor`) follows the run's simulated time for the progress bar.
+The run's domain is ROS_DOMAIN_ID (or ``domain_id``) if given, else a free one (not locked, no
+node discovered). The run holds the domain's machine-wide lock (:mod:`hyst_lab.domain_lock`)
+from before it looks at the domain until its nodes have stopped: a domain locked by another run
+is refused at once (two runs started together each see no node of the other), and so is one that
+already has a plant, controller or recorder (a run on another host or outside the lock). A node
+of hyst's own (:mod:`hyst_lab.ros_monitor`) follows the run's simulated time for the progress
+bar.
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ from typing import Any, IO, TYPE_CHECKING
 
 import yaml
 
+from hyst_lab.domain_lock import DomainLock, holder, lock_dir, LOCK_DIR_ENV, try_lock
 from hyst_lab.params import RunConfig
 from hyst_lab.simulate import steps_for
 from hyst_node_common.dds_env import BEYOND_PROFILE, dds_env, loopback_profile
@@ -58,7 +63,11 @@ class RunError(RuntimeError):
 
 
 class DomainBusyError(RunError):
-    """The run's ROS domain already has nodes of another run (or no free domain was found)."""
+    """
+    The run's ROS domain is in use by another run (or no free domain was found).
+
+    In use: locked by another run on this machine, or with nodes of another run.
+    """
 
 
 @dataclass
@@ -167,19 +176,37 @@ def _stop(proc: subprocess.Popen[bytes], name: str, log: Path) -> int:
     return int(proc.returncode)
 
 
+def _lock(domain: int) -> DomainLock | None:
+    """Take the lock of ``domain`` without waiting (None: another run holds it)."""
+    try:
+        return try_lock(domain)
+    except OSError as exc:
+        raise DomainBusyError(
+            f'cannot lock ROS domain {domain} in {lock_dir()} ({exc}); set {LOCK_DIR_ENV} to a '
+            'folder that every run of this machine can write'
+        ) from None
+
+
+def _locked_message(domain: int) -> str:
+    return (
+        f'ROS domain {domain} is in use by another hyst run on this machine ({holder(domain)}); '
+        'stop it or choose another domain (--domain N, or unset ROS_DOMAIN_ID to pick a free one)'
+    )
+
+
 def open_monitor(domain_id: int | None = None) -> RunMonitor:
     """
-    Return hyst's monitor node on the run's domain.
+    Return hyst's monitor node on the run's domain, holding the domain's lock until it closes.
 
-    The domain is ``domain_id``, else ROS_DOMAIN_ID if set, else the first free domain (no
-    node discovered) from one derived from the PID. A ROS_DOMAIN_ID that a shell set up only as
-    a default (``HYST_DOMAIN_DEFAULTED=1`` beside it) is where the search for a free one starts.
+    The domain is ``domain_id``, else ROS_DOMAIN_ID if set, else the first free domain (not
+    locked, then no node discovered) from one derived from the PID. A ROS_DOMAIN_ID that a shell
+    set up only as a default (``HYST_DOMAIN_DEFAULTED=1`` beside it) is where the search for a
+    free one starts. The lock is taken before the domain is looked at, so that two runs started
+    together never take the same domain.
 
-    :raises DomainBusyError: if the given domain has a plant, controller or recorder, or no
-        free domain was found.
+    :raises DomainBusyError: if the given domain is locked by another run (at once) or has a
+        plant, controller or recorder, or no free domain was found.
     """
-    from hyst_lab.ros_monitor import DISCOVERY_S, RUN_NODE_NAMES, RunMonitor
-
     env = ros_environment()
     for key in BEYOND_PROFILE:  # hyst's own node stays on loopback too
         os.environ.pop(key, None)
@@ -198,8 +225,17 @@ def open_monitor(domain_id: int | None = None) -> RunMonitor:
     if given:
         if not given.isdigit() or int(given) > MAX_DOMAIN_ID:
             raise DomainBusyError(f'ROS domain {given!r} is not an integer in 0..{MAX_DOMAIN_ID}')
-        monitor = RunMonitor(int(given))
-        others = monitor.other_nodes(stop_at=RUN_NODE_NAMES)
+        lock = _lock(int(given))
+        if lock is None:
+            raise DomainBusyError(_locked_message(int(given)))
+        from hyst_lab.ros_monitor import RUN_NODE_NAMES
+
+        monitor = _monitor(int(given), lock)
+        try:
+            others = monitor.other_nodes(stop_at=RUN_NODE_NAMES)
+        except BaseException:
+            monitor.close()
+            raise
         busy = [n for n in others if n.rsplit('/', 1)[-1] in RUN_NODE_NAMES]
         if busy:
             monitor.close()
@@ -208,16 +244,49 @@ def open_monitor(domain_id: int | None = None) -> RunMonitor:
                 'choose another domain (--domain N, or unset ROS_DOMAIN_ID to pick a free one)'
             )
         return monitor
+    from hyst_lab.ros_monitor import DISCOVERY_S
+
     tried: list[int] = []
+    locked: list[int] = []
     for domain in [d for d in DOMAIN_IDS if d >= first] + [d for d in DOMAIN_IDS if d < first]:
         if len(tried) == FREE_DOMAIN_TRIES:
             break
+        lock = _lock(domain)
+        if lock is None:  # another run's: skipped at once, not counted as a try
+            locked.append(domain)
+            continue
         tried.append(domain)
-        monitor = RunMonitor(domain)
-        if not monitor.other_nodes(DISCOVERY_S, stop_at=None):
+        monitor = _monitor(domain, lock)
+        try:
+            found = monitor.other_nodes(DISCOVERY_S, stop_at=None)
+        except BaseException:
+            monitor.close()
+            raise
+        if not found:
             return monitor
         monitor.close()
-    raise DomainBusyError(f'no free ROS domain: every one of {tried} has nodes; pass --domain')
+    if not tried:
+        raise DomainBusyError(
+            f'no free ROS domain: every one of {DOMAIN_IDS.start}..{DOMAIN_IDS.stop - 1} is in '
+            'use by another hyst run on this machine; pass --domain'
+        )
+    also = (
+        f' and {len(locked)} more are in use by other hyst runs on this machine' if locked else ''
+    )
+    raise DomainBusyError(
+        f'no free ROS domain: every one of {tried} has nodes{also}; pass --domain'
+    )
+
+
+def _monitor(domain: int, lock: DomainLock) -> RunMonitor:
+    """Start the monitor on ``domain``; it releases ``lock`` when it closes (or fails to start)."""
+    from hyst_lab.ros_monitor import RunMonitor
+
+    try:
+        return RunMonitor(domain, lock)
+    except BaseException:
+        lock.release()
+        raise
 
 
 def run_experiment(
@@ -236,7 +305,7 @@ def run_experiment(
     :param progress: called with (method, t_s, t_end_s) about every 0.2 s; t_s is the
         simulated time the plant published last.
     :param domain_id: the ROS domain (default: ROS_DOMAIN_ID if set, else a free one).
-    :raises DomainBusyError: if the domain has nodes of another run.
+    :raises DomainBusyError: if the domain is locked by or has nodes of another run.
     :raises RunError: if a process fails or the run does not finish in time.
     """
     method = cfg.controller.method
