@@ -7,8 +7,8 @@ import pytest
 from hyst_node_common.realtime import (
     holdable_rate_hz,
     LoopMonitor,
-    OVERLOAD_MISS_FRACTION,
     overload_message,
+    OVERLOAD_MISS_FRACTION,
 )
 from hyst_node_common.throttle import Throttle
 
