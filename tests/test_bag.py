@@ -652,3 +652,61 @@ def test_repair_rebuilds_summary_and_metadata(tmp_path: Path, store: Typestore) 
     }
     assert topics['/clock']['offered_qos_profiles'][0]['reliability'] == 'best_effort'
     assert not repair_bag(bag_dir).repaired  # a complete bag is left alone
+
+
+def damage_chunk(mcap: Path, index: int = 1) -> int:
+    """Overwrite the first 16 data bytes of chunk ``index`` of ``mcap``; return its offset."""
+    with open(mcap, 'rb') as stream:
+        summary = make_reader(stream).get_summary()
+    assert summary is not None and len(summary.chunk_indexes) > index
+    chunk = summary.chunk_indexes[index]
+    # opcode, length, start and end time, uncompressed size and crc, compression, data length
+    at = chunk.chunk_start_offset + 9 + 8 + 8 + 8 + 4 + 4 + len(chunk.compression) + 8
+    data = bytearray(mcap.read_bytes())
+    data[at : at + 16] = b'\xff' * 16
+    mcap.write_bytes(bytes(data))
+    return int(chunk.chunk_start_offset)
+
+
+@pytest.mark.parametrize('compression', ['zstd', 'lz4', 'none'])
+@pytest.mark.parametrize('metadata', [True, False], ids=['rosbags', 'scan'])
+def test_damaged_chunk_is_a_bag_error(
+    tmp_path: Path, store: Typestore, compression: str, metadata: bool
+) -> None:
+    """A chunk that cannot be decompressed, or whose checksum fails, names file and offset."""
+    bag_dir = tmp_path / 'damaged'
+    write_sample_bag(bag_dir, store, n=40, compression=compression, chunk_size=512)
+    if not metadata:
+        (bag_dir / 'metadata.yaml').unlink()
+    mcap = bag_dir / 'damaged_0.mcap'
+    offset = damage_chunk(mcap)
+    what = 'does not match its checksum' if compression == 'none' else 'cannot be decompressed'
+    pattern = re.escape(f'{mcap}: damaged bag: chunk at offset {offset} {what} (')
+    with pytest.raises(BagError, match=pattern):
+        list(open_bag(bag_dir).messages())
+    with pytest.raises(BagError, match=pattern):
+        list(open_bag(mcap).messages())
+
+
+@pytest.mark.parametrize('text', ['', ' \n\n\t\n'], ids=['zero_bytes', 'whitespace'])
+def test_empty_metadata_yaml_is_read_like_a_missing_one(
+    tmp_path: Path, store: Typestore, text: str
+) -> None:
+    full = tmp_path / 'full'
+    write_sample_bag(full, store, n=20, chunk_size=512)
+    bag_dir = killed_copy(full, tmp_path / 'empty_meta')  # a complete file, no metadata.yaml
+    missing = open_bag(bag_dir)
+    (bag_dir / 'metadata.yaml').write_text(text)
+    empty = open_bag(bag_dir)
+    assert not empty.truncated
+    assert empty.topics == missing.topics
+    assert empty.message_counts == missing.message_counts == dict.fromkeys(missing.topics, 20)
+    assert empty.custom_data == missing.custom_data == {'run': 'r1', 'params': '{"k": 2}'}
+    assert empty.mcap_metadata == missing.mcap_metadata
+    rows = [(m.topic, m.log_time_ns, m.cdr) for m in empty.messages()]
+    assert rows == [(m.topic, m.log_time_ns, m.cdr) for m in missing.messages()]
+    result = repair_bag(bag_dir)  # as without metadata.yaml: a metadata.yaml is written
+    assert result.repaired and result.messages == 60
+    info = yaml.safe_load((bag_dir / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert info['message_count'] == 60
+    assert [m.cdr for m in open_bag(bag_dir).messages()] == [r[2] for r in rows]

@@ -2,20 +2,22 @@
 
 from __future__ import annotations
 
-from collections import Counter
-from collections.abc import Callable, Iterable, Iterator
+from collections import Counter, deque
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, replace
 import os
 from pathlib import Path
 import shutil
-from typing import Any, Final, NamedTuple
+from typing import Any, BinaryIO, Final, NamedTuple
 import weakref
 
-from mcap.exceptions import McapError
+from mcap import stream_reader as mcap_stream_reader
+from mcap.exceptions import McapError, UnsupportedCompressionError
 from mcap.reader import make_reader
-from mcap.records import Channel, DataEnd, Header, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
+from mcap.records import Channel, Chunk, DataEnd, Header, McapRecord, Message, Metadata, Schema
+from mcap.stream_reader import breakup_chunk, CRCValidationError, StreamReader
 from rosbags.rosbag2 import Reader, ReaderError
+from rosbags.rosbag2 import storage_mcap as rosbags_mcap
 from rosbags.rosbag2.metadata import parse_qos
 import yaml
 
@@ -28,13 +30,106 @@ from hyst_lab.bag.writer import (
     typestore_for,
 )
 
+_Errors = tuple[type[Exception], ...]
+
+
+def _zstd_errors() -> _Errors:
+    """Return the ZstdError classes of the zstd modules that mcap and rosbags decompress with."""
+    # mcap uses zstandard, rosbags backports.zstd (compression.zstd on Python 3.14): the
+    # project imports neither itself, so their errors are taken from where they are used.
+    found: list[type[Exception]] = []
+    for module in (
+        getattr(mcap_stream_reader, 'zstandard', None),
+        getattr(rosbags_mcap, 'zstd', None),
+    ):
+        cls = getattr(module, 'ZstdError', None)
+        if isinstance(cls, type) and issubclass(cls, Exception) and cls not in found:
+            found.append(cls)
+    return tuple(found)
+
+
+# What the chunk decompressors raise for damaged data (lz4.frame: RuntimeError).
+DECOMPRESS_ERRORS: Final[_Errors] = (*_zstd_errors(), RuntimeError, UnsupportedCompressionError)
 # What mcap, its decompressors and rosbags raise for damaged files.
-READ_ERRORS: Final = (McapError, ReaderError, EOFError, OSError, RuntimeError, *TYPE_ERRORS)
+READ_ERRORS: Final[_Errors] = (
+    McapError,
+    ReaderError,
+    EOFError,
+    OSError,
+    OverflowError,
+    *DECOMPRESS_ERRORS,
+    *TYPE_ERRORS,
+)
+_MAGIC_SIZE: Final = 8  # the MCAP magic before the first record
 
 
 def describe(exc: BaseException) -> str:
     """Return ``'ExcType: message'`` (some library errors have an empty message)."""
     return f'{type(exc).__name__}: {exc}' if str(exc) else type(exc).__name__
+
+
+def _chunk_records(file: Path, offset: int, chunk: Chunk) -> list[McapRecord]:
+    """Return the records of the chunk at ``offset`` of ``file``; BagError if it is damaged."""
+    try:
+        return breakup_chunk(chunk, validate_crc=True)
+    except READ_ERRORS as exc:
+        if isinstance(exc, CRCValidationError):
+            what = 'does not match its checksum'
+        elif isinstance(exc, DECOMPRESS_ERRORS):
+            what = 'cannot be decompressed'
+        else:  # decompressed without a checksum to check, but its records are garbage
+            what = 'cannot be read'
+        raise BagError(
+            f'{file}: damaged bag: chunk at offset {offset} {what} ({describe(exc)})'
+        ) from None
+
+
+def _file_records(file: Path, stream: BinaryIO) -> Iterator[McapRecord]:
+    """
+    Yield the records of the MCAP ``stream`` (of ``file``) in file order, chunks broken up.
+
+    A chunk that cannot be decompressed or fails its checksum raises BagError; a file cut
+    short raises what mcap raises (a chunk is yielded only when all its bytes are there).
+    """
+    offset = _MAGIC_SIZE
+    for rec in StreamReader(stream, emit_chunks=True, record_size_limit=1 << 32).records:
+        if isinstance(rec, Chunk):
+            yield from _chunk_records(file, offset, rec)
+        else:
+            yield rec
+        offset = stream.tell()  # the reader stops after each record: the next one's offset
+
+
+def _damaged_chunk(files: Iterable[Path]) -> BagError | None:
+    """Return the BagError of the first chunk of ``files`` that is damaged, if one is."""
+    for file in files:
+        try:
+            with open(file, 'rb') as stream:
+                summary = make_reader(stream).get_summary()
+                if summary is None or not summary.chunk_indexes:
+                    stream.seek(0)
+                    deque(_file_records(file, stream), maxlen=0)
+                    continue
+                for index in summary.chunk_indexes:
+                    stream.seek(index.chunk_start_offset)
+                    reader = StreamReader(stream, skip_magic=True, emit_chunks=True)
+                    rec = next(iter(reader.records))
+                    if isinstance(rec, Chunk):
+                        _chunk_records(file, index.chunk_start_offset, rec)
+        except BagError as exc:
+            return exc
+        except READ_ERRORS:  # damaged elsewhere (its summary): not a chunk to name
+            continue
+    return None
+
+
+def _has_metadata(bag_dir: Path) -> bool:
+    """Whether ``bag_dir`` has a metadata.yaml with content (an empty one counts as none)."""
+    file = bag_dir / METADATA_FILENAME
+    try:
+        return file.is_file() and bool(file.read_bytes().strip())
+    except OSError:  # unreadable: rosbags reports it
+        return True
 
 
 class BagMessage(NamedTuple):
@@ -93,9 +188,15 @@ class Bag:
         mcap_metadata: dict[str, dict[str, str]],
         custom_data: dict[str, str] | None,
         truncated: bool,
+        files: Sequence[Path] = (),
     ) -> None:
-        """Use open_bag(); ``stream`` yields (key, log time, CDR) of ``conns``' keys (.topic)."""
+        """
+        Use open_bag(); ``stream`` yields (key, log time, CDR) of ``conns``' keys (.topic).
+
+        ``files``: the storage files that ``stream`` reads (to name a damaged one).
+        """
         self.path, self._conns, self._stream = path, conns, stream
+        self._files = tuple(files)
         self._topics: dict[str, Topic] = {}
         for key, encoding, topic in conns:
             name = key.topic
@@ -133,7 +234,8 @@ class Bag:
                 name, type_name, decode = by_key[id(key)]
                 yield make((name, type_name, log_time, data, decode))
         except READ_ERRORS as exc:
-            raise BagError(f'{self.path}: damaged bag: {describe(exc)}') from None
+            damaged = _damaged_chunk(self._files)  # name the file and the chunk, if it is one
+            raise damaged or BagError(f'{self.path}: damaged bag: {describe(exc)}') from None
 
 
 def _with_rosbags(path: Path) -> Bag:
@@ -147,11 +249,12 @@ def _with_rosbags(path: Path) -> Bag:
             topic = Topic(c.msgtype, encoding, c.msgdef.data, c.msgcount)
             conns.append((c, getattr(c.ext, 'serialization_format', ''), topic))
         meta: dict[str, dict[str, str]] = {}
-        for file in sorted(path.glob('*.mcap')) if path.is_dir() else [path]:
+        files = sorted(path.glob('*.mcap')) if path.is_dir() else [path]
+        for file in files:
             with open(file, 'rb') as stream:
                 meta.update({r.name: r.metadata for r in make_reader(stream).iter_metadata()})
         custom = reader.storage.metadata.custom if path.is_dir() else None
-        bag = Bag(path, conns, reader.messages, meta, custom, False)
+        bag = Bag(path, conns, reader.messages, meta, custom, False, files)
     except BaseException:
         reader.close()
         raise
@@ -176,7 +279,7 @@ class Scan:
             raise BagError(f'{path}: cannot open: {exc.strerror}') from None
         with stream:
             try:
-                for rec in StreamReader(stream, record_size_limit=1 << 32).records:
+                for rec in _file_records(path, stream):
                     if isinstance(rec, Message) and rec.channel_id in self.channels:
                         self.messages.append(rec)
                     elif isinstance(rec, Channel):
@@ -225,13 +328,15 @@ def open_bag(path: Path) -> Bag:
     """
     Open a rosbag2 bag directory or a bare ros2 ``.mcap`` file (any writer's); raise BagError.
 
-    A directory without metadata.yaml, or a file rosbags cannot open, is read by a Scan.
+    A directory without metadata.yaml (or with an empty one), or a file rosbags cannot open,
+    is read by a Scan. A chunk that cannot be decompressed or fails its checksum is reported
+    as ``<file>: damaged bag: chunk at offset N ...``, here or while reading the messages.
     """
     path = Path(path)
     if not path.exists():
         raise BagError(f'{path}: no such bag file or directory')
     files = sorted(path.glob('*.mcap')) if path.is_dir() else [path]
-    if path.is_dir() and not (path / METADATA_FILENAME).is_file():
+    if path.is_dir() and not _has_metadata(path):
         if not files:
             raise BagError(f'{path}: not a rosbag2 bag: no {METADATA_FILENAME} and no .mcap files')
         return _by_scan(path, files)
@@ -239,7 +344,10 @@ def open_bag(path: Path) -> Bag:
         return _with_rosbags(path)
     except READ_ERRORS as exc:
         if path.is_dir():
-            raise BagError(f'{path}: {describe(exc)}') from None
+            # rosbags reads chunks on opening a file without chunk index (its errors: 'Chunk ...')
+            chunk = isinstance(exc, DECOMPRESS_ERRORS) or 'chunk' in str(exc).lower()
+            damaged = _damaged_chunk(files) if chunk else None
+            raise damaged or BagError(f'{path}: {describe(exc)}') from None
     return _by_scan(path, files)
 
 
@@ -263,7 +371,7 @@ def repair_bag(bag_dir: Path, custom_data_record: str = 'hyst_run') -> RepairRes
     if len(files) != 1:
         raise BagError(f'{bag_dir}: repair needs a directory of one .mcap file, has {len(files)}')
     file, scan = files[0], Scan(files[0])
-    if not scan.truncated and (bag_dir / METADATA_FILENAME).is_file():
+    if not scan.truncated and _has_metadata(bag_dir):
         return RepairResult(file, len(scan.messages), repaired=False)
     tmp = bag_dir.parent / f'.{bag_dir.name}.repairing'
     shutil.rmtree(tmp, ignore_errors=True)
