@@ -124,3 +124,20 @@ def test_empty_window_gives_none() -> None:
     m = compute_metrics(make_run(np.full(100, 0.5)), (5.0, 6.0), 10.0, 0.1)
     assert m['rms_e1'] is None and m['max_abs_e1'] is None
     assert m['iae_e1'] == pytest.approx(0.05)
+
+
+def test_window_used_and_reported_is_clipped_at_t_end() -> None:
+    """A run shorter than the window's end: window_s is [start, t_end], as the samples allow."""
+    t = np.arange(10000) * DT  # a 10 s run, window [5, 20]
+    e1 = np.where(t < 5.0, 9.0, 0.1 + 0.1 * t)
+    m = compute_metrics(make_run(e1), (5.0, 20.0), 1000.0, 10.0)
+    assert m['window_s'] == [5.0, 10.0] and m['t_end_s'] == 10.0
+    win = e1[t >= 5.0]
+    assert m['rms_e1'] == pytest.approx(math.sqrt(np.mean(win * win)), rel=1e-12)
+    assert m['max_abs_e1'] == pytest.approx(0.1 + 0.1 * 9.999, rel=1e-12)
+    # A run that ends before the window starts: an empty window, no rms.
+    short = compute_metrics(make_run(e1[:3000]), (5.0, 20.0), 1000.0, 3.0)
+    assert short['window_s'] == [5.0, 3.0]
+    assert short['rms_e1'] is None and short['max_abs_e1'] is None
+    # A window inside the run is reported as configured.
+    assert compute_metrics(make_run(e1), (2.0, 4.0), 1000.0, 10.0)['window_s'] == [2.0, 4.0]

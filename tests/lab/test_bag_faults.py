@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+import shutil
 
 from hyst_cli import hyst
 import numpy as np
@@ -27,8 +28,10 @@ REFERENCE = REPO / 'bags' / 'reference' / 'command_filter'
 T_CUT_S = 2.0
 
 
-def write_first_seconds(bag_dir: Path, *, close: bool = True, custom: bool = True) -> None:
-    """Copy the reference run's messages logged before T_CUT_S (its run record included)."""
+def write_first_seconds(
+    bag_dir: Path, *, close: bool = True, custom: bool = True, t_cut_s: float = T_CUT_S
+) -> None:
+    """Copy the reference run's messages logged before ``t_cut_s`` (its run record included)."""
     ref = open_bag(REFERENCE)
     writer = BagWriter(
         bag_dir,
@@ -39,7 +42,7 @@ def write_first_seconds(bag_dir: Path, *, close: bool = True, custom: bool = Tru
     for topic, type_name in ref.topics.items():
         writer.add_topic(topic, type_name, [])
     for m in ref.messages():
-        if m.log_time_ns < T_CUT_S * 1e9:
+        if m.log_time_ns < t_cut_s * 1e9:
             writer.write(m.topic, m.cdr, m.log_time_ns)
     if close:
         writer.close()
@@ -56,6 +59,49 @@ def test_short_bag_is_reported_incomplete_with_its_real_end(tmp_path: Path) -> N
     assert 'before' in got['note']
     full = analyze_bag(REFERENCE)
     assert full['completed'] is True and full['t_end_s'] == 20.0
+    assert full['window_s'] == [5.0, 20.0]
+
+
+def test_metric_window_of_a_short_bag_is_the_one_used(tmp_path: Path) -> None:
+    """
+    The reference's first 10 s (window [5, 20] s): window [5, 10], the metrics of a 10 s sim.
+
+    The label of the table and ``window_s`` name the window the metrics were computed over,
+    for ``hyst analyze`` of the bag and for ``hyst sim --t-end 10`` alike.
+    """
+    write_first_seconds(tmp_path / 'ten', t_cut_s=10.0)
+    out = hyst('analyze', str(tmp_path / 'ten'), '--json')
+    assert out.returncode == 1, out.stderr  # not completed, so not bounded
+    got = json.loads(out.stdout)
+    assert got['t_end_s'] == 10.0 and got['window_s'] == [5.0, 10.0]
+    sim = hyst('sim', '--method', 'cf', '--t-end', '10', '--json')
+    assert sim.returncode == 0, sim.stderr
+    expected = json.loads(sim.stdout)
+    assert expected['window_s'] == [5.0, 10.0]
+    for key in ('rms_e1', 'max_abs_e1', 'iae_e1'):
+        assert got[key] == pytest.approx(expected[key], rel=1e-12, abs=1e-15), key
+    label = 'rms e_1 in window [5.0, 10.0] [rad]'
+    assert label in hyst('analyze', str(tmp_path / 'ten')).stdout
+    assert label in hyst('sim', '--method', 'cf', '--t-end', '10').stdout
+    # The 2 s bag ends before the window starts: an empty window, no rms.
+    write_first_seconds(tmp_path / 'short')
+    short = analyze_bag(tmp_path / 'short')
+    assert short['window_s'] == [5.0, pytest.approx(T_CUT_S, abs=0.0025)]
+    assert short['rms_e1'] is None
+
+
+@pytest.mark.parametrize('text', ['', '\n  \n'], ids=['zero_bytes', 'whitespace'])
+def test_empty_metadata_yaml_is_read_from_the_mcap(tmp_path: Path, text: str) -> None:
+    bag_dir = tmp_path / 'empty_metadata'
+    shutil.copytree(REFERENCE, bag_dir)
+    (bag_dir / 'metadata.yaml').write_text(text)
+    out = hyst('analyze', str(bag_dir), '--json')
+    assert out.returncode == 0, out.stderr
+    got = json.loads(out.stdout)
+    assert got.pop('bag') == str(bag_dir)
+    expected = analyze_bag(REFERENCE)
+    expected.pop('bag')
+    assert got == expected
 
 
 def test_killed_recorder_bag_carries_its_run_record_in_the_mcap_metadata(tmp_path: Path) -> None:

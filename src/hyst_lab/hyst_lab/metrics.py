@@ -3,6 +3,8 @@ Closed-loop run data and the metrics reported by ``hyst sim`` and ``hyst analyze
 
 Definitions (samples k = 0..N-1 at the control instants t_k, e_1 = zeta_1 - zeta_d):
 
+- ``window_s``: the metric window used, ``[start, min(end, t_end_s)]`` of the configured
+  ``[start, end]`` (:func:`metric_window`; empty, end < start, if the run ends before start);
 - ``rms_e1``, ``max_abs_e1``: over samples with ``window_s[0] <= t_k <= window_s[1]``;
 - ``iae_e1`` = sum_k |e_1(t_k)| dt over the whole run (rectangle rule, dt = control period);
 - ``peak_abs_v``, ``peak_abs_u``: max |v_k|, max |u_k| (u_k = torque applied on [t_k, t_k+1));
@@ -58,12 +60,29 @@ class RunData:
         return [k for k in self.fields if k.startswith('theta_hat')]
 
 
+def metric_window(window_s: tuple[float, float], t_end_s: float) -> tuple[float, float]:
+    """
+    Return the part of the metric window ``window_s`` that a run of ``t_end_s`` covers.
+
+    ``(start, min(end, t_end_s))``: a run shorter than the window's end has samples up to
+    ``t_end_s`` only; the result is empty (end < start) if the run ends before ``start``.
+    """
+    return float(window_s[0]), min(float(window_s[1]), float(t_end_s))
+
+
 def compute_metrics(
     run: RunData, window_s: tuple[float, float], bound: float, t_end_s: float
 ) -> dict[str, Any]:
-    """Return the metrics dictionary (keys as in the module docstring)."""
+    """
+    Return the metrics dictionary (keys as in the module docstring).
+
+    :param window_s: the configured metric window; the one used and reported is
+        ``metric_window(window_s, t_end_s)``.
+    :param t_end_s: the run's length (planned, or reached when a bag ends early).
+    """
     t = run.time_s
     e1 = run.e1
+    window_s = metric_window(window_s, t_end_s)
     mask = (t >= window_s[0]) & (t <= window_s[1])
     win = e1[mask]
     theta = (
