@@ -29,6 +29,7 @@ from std_msgs.msg import Float64MultiArray
 
 from hyst_node_common.dds_env import dds_env
 from hyst_node_common.lean_executor import LeanExecutor
+from hyst_node_common.throttle import Throttle
 from hyst_node_common.topics import (  # noqa: F401 - re-exported for the node tests
     CLOCK_TOPIC,
     COMMAND_TOPIC,
@@ -267,9 +268,16 @@ class RecordingLogger:
 
 
 def record_logger(node: Node) -> RecordingLogger:
-    """Make ``node.get_logger()`` return a recording wrapper (instance attribute)."""
+    """
+    Make ``node.get_logger()`` return a recording wrapper (instance attribute).
+
+    The node's own hot-path throttle (``_throttle``, a :class:`Throttle`) is replaced by one
+    that lets every line through, so that the recorded lines are all the node would say.
+    """
     logger = RecordingLogger(node.get_logger())
     node.get_logger = lambda: logger  # type: ignore[method-assign]
+    if isinstance(getattr(node, '_throttle', None), Throttle):
+        node._throttle = Throttle(0.0)  # type: ignore[attr-defined]
     return logger
 
 

@@ -170,12 +170,12 @@ def test_plant_realtime_rejects_bad_commands_and_watchdog(ros_context: Context) 
         seen = watch_actuator(plant)
         group.add(peer, plant)
 
-        # No command yet: the watchdog commands zero from the first tick on.
-        spin_until(executor, lambda: len(seen) >= 20, WAIT_S, '20 realtime ticks')
-        assert plant.watchdog_active and plant.watchdog_trips == 1
-        assert set(seen) == {0.0}
+        # No command yet: the plant holds and publishes its initial state, integrating nothing.
+        spin_until(executor, lambda: len(peer.states) >= 20, WAIT_S, '20 held states')
+        assert seen == [] and plant.step_index == 0
+        assert {s[2][0] for s in peer.states} == {plant.config.initial_state[0]}
 
-        # Bad commands: rejected, counted; they neither release the watchdog nor drive.
+        # Bad commands: rejected, counted; they neither start the plant nor drive it.
         for data in BAD_COMMAND_VALUES:
             n = plant.rejected_commands + 1
             peer.send_command(data)
@@ -185,18 +185,19 @@ def test_plant_realtime_rejects_bad_commands_and_watchdog(ros_context: Context) 
                 WAIT_S,
                 f'the rejection of {data}',
             )
-            assert plant.watchdog_active and plant.held_command == 0.0
-        assert set(seen) == {0.0}
+            assert plant.held_command == 0.0
+        assert seen == [] and plant.step_index == 0
         assert_plant_finite(plant, seen)
 
-        # Valid commands: the watchdog releases and the command drives the plant.
+        # Valid commands: t = 0, the command drives the plant.
         spin_sending(
             executor,
             lambda: peer.send_command([0.4]),
             lambda: not plant.watchdog_active and 0.4 in seen,
             WAIT_S,
-            'the watchdog release by valid commands',
+            'the start by valid commands',
         )
+        assert plant.watchdog_trips == 0
         assert plant.held_command == 0.4
         # Bad commands among valid ones: rejected, the valid ones keep driving.
         for data in BAD_COMMAND_VALUES:
@@ -492,7 +493,11 @@ def test_controller_realtime_states_held_up_on_the_way(
             assert ctrl.late_states == 0
             assert any(v != safe for v in burst_commands), 'receipt mode took no state'
             return
-        assert ctrl.late_states == 30, ctrl.late_states
+        # A shallow history (realtime_input_depth): the newest of the burst arrive, the loop
+        # drains them every period; never a backlog deeper than the history.
+        depth = ctrl.config.realtime_input_depth
+        late = ctrl.late_states
+        assert depth <= late <= 30, late
         assert ctrl.rejected_states == 0
         assert ctrl.stale, 'the burst of old states ended the timeout'
         assert set(burst_commands) == {safe}, 'control ran on states held up on the way'
@@ -500,14 +505,16 @@ def test_controller_realtime_states_held_up_on_the_way(
         # A state stamped 1 s ahead of the node's clock: not used either.
         ahead = peer.get_clock().now().nanoseconds + 1_000_000_000
         peer.send_state(ahead, ['joint1'], [0.3], [0.1])
-        spin_until(executor, lambda: ctrl.late_states == 31, WAIT_S, 'the state from the future')
+        spin_until(
+            executor, lambda: ctrl.late_states == late + 1, WAIT_S, 'the state from the future'
+        )
         assert ctrl.stale
         # Fresh state: control resumes by itself.
         n = len(peer.commands)
         spin_sending(executor, feed, lambda: not ctrl.stale, WAIT_S, 'control to resume')
         spin_sending(executor, feed, lambda: len(peer.commands) >= n + 20, WAIT_S, '20 commands')
         assert any(v != safe for v in commands()[n:])
-        assert ctrl.late_states == 31
+        assert ctrl.late_states == late + 1
         assert all_finite(commands())
 
 
