@@ -10,7 +10,7 @@ Subcommands: ``run`` (the main job: recorded ROS runs of both methods, then the 
 from __future__ import annotations
 
 import argparse
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 import json
 import math
 import os
@@ -185,6 +185,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         file=sys.stderr,
     )
     bags = []
+    verdicts: dict[str, dict[str, Any]] = {}
     for method in _methods(args.method):
         try:
             outcome = run_experiment(
@@ -205,10 +206,49 @@ def cmd_run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         bags.append(outcome.bag_dir)
+        if outcome.realtime_verdict is not None:
+            verdicts[method] = outcome.realtime_verdict
     command = 'hyst run ' + ' '.join(args.argv_text)
-    return _analyze_and_report(
+    code = _analyze_and_report(
         bags, out_dir / 'report', args.json, command.strip(), source=display_path(cfg.source)
     )
+    return _realtime_exit(code, verdicts, cfg.plant.control_period_s)
+
+
+def _realtime_exit(code: int, verdicts: Mapping[str, Mapping[str, Any]], period_s: float) -> int:
+    """
+    Say why a real-time run is no result; return the exit code.
+
+    3 when a loop could not hold its rate (or control stopped, or the watchdog zeroed the drive),
+    else the analysis code (1 when a run did not track: bounded false).
+    """
+    held = True
+    for method, judged in verdicts.items():
+        if judged.get('held', False):
+            continue
+        held = False
+        print(
+            f'hyst run: {method}: the real-time loop at {1.0 / period_s:g} Hz did not hold '
+            'its rate; the figures above are not a real-time result:',
+            file=sys.stderr,
+        )
+        for problem in judged.get('problems', []):
+            print(f'  - {problem}', file=sys.stderr)
+    if not held:
+        print(
+            "hyst run: run at a rate this machine holds (both nodes' control_period_s; "
+            '`hyst bench --only realtime` measures it)',
+            file=sys.stderr,
+        )
+        return 3
+    if code != 0 and verdicts:
+        print(
+            'hyst run: the real-time run did not track (bounded: false): a signal left '
+            '/experiment.signal_bound or the bag ends before t_end, although the loops held '
+            "their rate; see the report and the nodes' logs",
+            file=sys.stderr,
+        )
+    return code
 
 
 def _analyze_and_report(

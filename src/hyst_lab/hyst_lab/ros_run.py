@@ -33,6 +33,7 @@ import yaml
 
 from hyst_lab.domain_lock import DomainLock, holder, lock_dir, LOCK_DIR_ENV, try_lock
 from hyst_lab.params import RunConfig
+from hyst_lab.realtime_verdict import mark_bag, process_cpu_s, verdict
 from hyst_lab.simulate import steps_for
 from hyst_node_common.dds_env import BEYOND_PROFILE, dds_env, loopback_profile
 from hyst_node_common.topics import (
@@ -82,6 +83,8 @@ class RunOutcome:
     steps: int
     domain_id: int
     sim_time_s: float  # the last simulated time the run itself published
+    # Real time: whether the loops held their rate (hyst_lab.realtime_verdict.verdict).
+    realtime_verdict: dict[str, Any] | None = None
 
 
 def ros_environment(base: Mapping[str, str] | None = None) -> dict[str, str]:
@@ -326,6 +329,8 @@ def run_experiment(
     env['ROS_DOMAIN_ID'] = str(monitor.domain_id)
     procs: dict[str, tuple[subprocess.Popen[bytes], Path]] = {}
     started = time.monotonic()
+    recorder_cpu0: float | None = None  # the recorder's CPU time at t = 0 (real time)
+    recorder_cpu_s: float | None = None
     try:
         monitor.follow(realtime)
         for name, module in (
@@ -352,11 +357,16 @@ def run_experiment(
                 )
             if progress is not None:
                 progress(method, min(monitor.sim_time_s, t_end), t_end)
+            if realtime and recorder_cpu0 is None and monitor.sim_time_s > 0.0:
+                recorder_cpu0 = process_cpu_s(procs['recorder'][0].pid)
             time.sleep(POLL_S)
         if plant.returncode != 0:
             raise RunError(
                 f'plant exited with code {plant.returncode}; log {plant_log}:\n{_tail(plant_log)}'
             )
+        cpu = process_cpu_s(procs['recorder'][0].pid)
+        if cpu is not None and recorder_cpu0 is not None:
+            recorder_cpu_s = cpu - recorder_cpu0
         for name in ('controller', 'recorder'):
             proc, log_path = procs[name]
             code = _stop(proc, name, log_path)
@@ -373,6 +383,16 @@ def run_experiment(
         monitor.close()
     if progress is not None:
         progress(method, min(monitor.sim_time_s, t_end), t_end)
+    judged = None
+    if realtime:
+        extra = {}
+        if recorder_cpu_s is not None:
+            extra['recorder'] = {
+                'process_cpu_s': recorder_cpu_s,
+                'cpu_per_period_ms': 1e3 * recorder_cpu_s / max(1, n_steps),
+            }
+        judged = verdict({n: procs[n][1] for n in ('plant', 'controller')}, extra)
+        mark_bag(bag_dir, judged)
     return RunOutcome(
         method,
         bag_dir,
@@ -382,4 +402,5 @@ def run_experiment(
         n_steps,
         monitor.domain_id,
         monitor.sim_time_s,
+        judged,
     )

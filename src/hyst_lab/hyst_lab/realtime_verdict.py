@@ -1,0 +1,164 @@
+"""
+Whether a real-time run held its rate: the nodes' loop statistics turned into a verdict.
+
+Each real-time node logs its loop statistics at stop (``real-time loop stats: {json}``, see
+:class:`hyst_node_common.realtime.RealtimeLoop` and :class:`~hyst_node_common.realtime.
+LoopMonitor`). :func:`verdict` reads them from the run's logs and says what makes the run no
+real-time result: a loop that could not hold its rate (more than 1 % of the deadlines of some
+second missed), control stopped after repeated resets, the plant's watchdog zeroing the drive
+after t = 0 (commands came late), or statistics missing. The verdict goes into the bag's
+``metadata.yaml`` as custom data (:data:`VERDICT_KEY`, JSON), so that ``hyst analyze`` marks the
+run later too. ROS-free.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+LOOP_STATS_TAG = 'real-time loop stats:'
+VERDICT_KEY = 'hyst.realtime_verdict'
+METADATA_FILENAME = 'metadata.yaml'
+LOOP_NODES = ('plant', 'controller')
+# By CPU, a rate is holdable when the run's processes together need at most this share of the
+# machine's cores at that rate (the rest is left to the middleware's wake-ups, the kernel and
+# other processes; measured: see the README's real-time section).
+CPU_SHARE_HOLDABLE = 0.5
+STANDARD_RATES_HZ = (5000.0, 2000.0, 1000.0, 500.0, 250.0, 200.0, 100.0, 50.0, 20.0, 10.0)
+
+
+def loop_stats(log_path: Path) -> dict[str, Any] | None:
+    """Return the last loop-statistics record in a node's log, or None if it has none."""
+    try:
+        lines = log_path.read_text(errors='replace').splitlines()
+    except OSError:
+        return None
+    for line in reversed(lines):
+        _, tag, rest = line.partition(LOOP_STATS_TAG)
+        if tag:
+            try:
+                stats = json.loads(rest)
+            except json.JSONDecodeError:
+                return None
+            return stats if isinstance(stats, dict) else None
+    return None
+
+
+def _problems(node: str, stats: Mapping[str, Any] | None) -> list[str]:
+    if stats is None:
+        return [f'no loop statistics from the {node} (its log has no "{LOOP_STATS_TAG}" line)']
+    out: list[str] = []
+    if stats.get('overloaded'):
+        rate = float(stats.get('rate_hz', 0.0))
+        worst = 100.0 * float(stats.get('worst_window_miss_fraction', 0.0))
+        out.append(
+            f'the {node} could not hold {rate:g} Hz: up to {worst:.1f} % of the deadlines of a '
+            f'second missed ({stats.get("deadlines_missed")} of {stats.get("deadlines")} in the '
+            f'run, {stats.get("overloaded_windows")} overloaded seconds); it can hold about '
+            f'{float(stats.get("holdable_hz", 0.0)):g} Hz by its tick time (p99 '
+            f'{float(stats.get("tick_p99_ms", float("nan"))):.3f} ms)'
+        )
+    if stats.get('control_stopped'):
+        out.append('the controller stopped control after repeated resets (reset_stop_count)')
+    trips = int(stats.get('watchdog_trips_after_start', 0) or 0)
+    if trips:
+        out.append(
+            f"the plant's watchdog zeroed the drive {trips} time(s) after t = 0 (no valid "
+            'command for command_timeout_s)'
+        )
+    return out
+
+
+def verdict(
+    logs: Mapping[str, Path], extra: Mapping[str, Mapping[str, Any]] | None = None
+) -> dict[str, Any]:
+    """
+    Return the verdict of a real-time run from the logs of its loop nodes.
+
+    :param logs: node name (``plant``, ``controller``) -> its log file.
+    :param extra: more figures per process (the recorder's CPU time per period), kept as given.
+    :returns: ``held`` (no problem), ``problems`` (sentences), ``nodes`` (the statistics).
+    """
+    nodes: dict[str, Any] = {}
+    problems: list[str] = []
+    for node in LOOP_NODES:
+        stats = loop_stats(logs[node]) if node in logs else None
+        nodes[node] = stats
+        problems += _problems(node, stats)
+    for name, figures in (extra or {}).items():
+        nodes.setdefault(name, {}).update(figures)
+    out: dict[str, Any] = {'held': not problems, 'problems': problems, 'nodes': nodes}
+    cpu = {n: s.get('cpu_per_period_ms') for n, s in nodes.items() if s}
+    rate = next((float(s['rate_hz']) for s in nodes.values() if s and 'rate_hz' in s), 0.0)
+    if rate > 0 and cpu and all(isinstance(v, (int, float)) for v in cpu.values()):
+        cores = sum(float(v) for v in cpu.values()) * rate / 1e3
+        n_cpu = os.cpu_count() or 1
+        holdable = cpu_holdable_rate_hz(cores, rate, n_cpu)
+        out.update(cores_used=cores, cpu_count=n_cpu, holdable_hz=holdable)
+        if problems:
+            shares = ', '.join(f'{n} {float(v):.3f}' for n, v in cpu.items())
+            problems.append(
+                f'the run needed {cores:.2f} of {n_cpu} cores at {rate:g} Hz (CPU ms per '
+                f'period: {shares}); by CPU this machine holds about {holdable:g} Hz '
+                f'(control_period_s {1.0 / holdable:g})'
+            )
+    return out
+
+
+def cpu_holdable_rate_hz(cores_used: float, rate_hz: float, cpu_count: int) -> float:
+    """
+    Return the highest standard rate, at most ``rate_hz``, that the CPU time allows.
+
+    The processes needed ``cores_used`` cores at ``rate_hz``; their need scales with the rate,
+    and a rate is holdable when it is at most CPU_SHARE_HOLDABLE of ``cpu_count`` cores.
+    """
+    budget = CPU_SHARE_HOLDABLE * cpu_count
+    for rate in STANDARD_RATES_HZ:
+        if rate <= rate_hz and cores_used * rate / rate_hz <= budget:
+            return rate
+    return STANDARD_RATES_HZ[-1]
+
+
+def mark_bag(bag_dir: Path, record: Mapping[str, Any]) -> bool:
+    """Add the verdict to the custom data of the bag's metadata.yaml; False if it has none."""
+    path = Path(bag_dir) / METADATA_FILENAME
+    try:
+        doc = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError):
+        return False
+    info = doc.get('rosbag2_bagfile_information') if isinstance(doc, dict) else None
+    if not isinstance(info, dict):
+        return False
+    custom = info.get('custom_data') or {}
+    custom[VERDICT_KEY] = json.dumps(record, sort_keys=True)
+    info['custom_data'] = custom
+    tmp = path.with_name(path.name + '.tmp')
+    tmp.write_text(yaml.safe_dump(doc, sort_keys=False))
+    tmp.replace(path)
+    return True
+
+
+def read_mark(custom_data: Mapping[str, str]) -> dict[str, Any] | None:
+    """Return the verdict stored in a bag's custom data, or None if it carries none."""
+    text = custom_data.get(VERDICT_KEY)
+    if text is None:
+        return None
+    try:
+        record = json.loads(text)
+    except json.JSONDecodeError:
+        return {'held': False, 'problems': [f'{VERDICT_KEY} is not valid JSON'], 'nodes': {}}
+    return record if isinstance(record, dict) else None
+
+
+def process_cpu_s(pid: int) -> float | None:
+    """Return the CPU time (user + system, every thread) of a running process, or None."""
+    try:
+        fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
+    except (OSError, IndexError):
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
