@@ -33,7 +33,7 @@ def test_sim_json_has_the_documented_keys() -> None:
     data = json.loads(out.stdout)
     assert KEYS <= set(data)
     assert data['method'] == 'command_filter' and data['t_end_s'] == 6.0
-    assert data['window_s'] == [5.0, 20.0] and data['bounded'] is True
+    assert data['window_s'] == [5.0, 6.0] and data['bounded'] is True
 
 
 def test_sim_table_lists_both_methods() -> None:

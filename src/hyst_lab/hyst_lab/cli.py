@@ -77,7 +77,7 @@ def _print_notes(cfg: Any) -> None:
 
 def cmd_sim(args: argparse.Namespace) -> int:
     """Run the offline closed loop for each method and print metrics."""
-    from hyst_lab.metrics import compute_metrics
+    from hyst_lab.metrics import compute_metrics, metric_window
     from hyst_lab.params import load_run_config
 
     if args.numpy_reference:
@@ -105,7 +105,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
     else:
         print(
             f'offline closed loop, config {display_path(cfg.source)}, t_end {t_end} s, window '
-            f'{list(cfg.experiment.window_s)} s'
+            f'{list(metric_window(cfg.experiment.window_s, t_end))} s'
         )
         print(format_table(results))
         for r in results:

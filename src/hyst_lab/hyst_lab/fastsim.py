@@ -54,7 +54,7 @@ from adaptive_ctrl.control_kernel import (
     CTRL_LIMITED,
     diverged_message,
 )
-from hyst_lab.metrics import RunData
+from hyst_lab.metrics import metric_window, RunData
 from hyst_lab.params import load_run_config, RunConfig
 from hyst_lab.simulate import ns_to_s, steps_for
 from hyst_sim import plant_kernel as pk
@@ -586,7 +586,7 @@ def _metrics(batch: _Batch, r: int, t_end_s: float | None) -> dict[str, Any]:
     k = int(a['samples'][r])
     dt_ns = cfg.plant.control_period_ns
     t_end = cfg.experiment.t_end_s if t_end_s is None else t_end_s
-    window = cfg.experiment.window_s
+    window = metric_window(cfg.experiment.window_s, t_end)
     bound = cfg.experiment.signal_bound
     t = np.arange(k, dtype=np.int64) * dt_ns / 1e9
     e1 = a['e1'][a['t_ptr'][r] : a['t_ptr'][r] + k]
