@@ -54,3 +54,15 @@ def test_unknown_section_is_a_clean_error() -> None:
     )
     assert out.returncode == 2
     assert "unknown section 'warp'" in out.stderr and 'Traceback' not in out.stderr
+
+
+@pytest.mark.ros
+def test_rt_run_section_reports_the_real_time_paper_run(ros_domain_id: int) -> None:
+    result = run_bench(['rt_run'], quick=True)
+    assert result['rt_rate_hz'] == 200.0 and result['rt_t_end_s'] == 6.0
+    assert result['rt_bounded'] is True and math.isfinite(result['rt_rms_e1'])
+    assert set(result['rt_cpu_per_period_ms']) == {'plant', 'controller', 'recorder'}
+    assert all(v > 0.0 for v in result['rt_cpu_per_period_ms'].values())
+    (tried,) = result['rt_rates']
+    assert tried['lockstep_rms_e1'] > 0.0
+    assert result['rt_max_rate_hz'] in (200.0, None)

@@ -22,6 +22,14 @@ under the same load. Keys (JSON with ``--json``):
   controller's real-time loop at 1 kHz; the same with ``rclpy_timer_`` for a bare rclpy timer
   measured beside it.
 - ``recorder_lossless_msgs_per_s``: the highest message rate the recorder took without loss.
+- ``rt_rms_e1``, ``rt_bounded``, ``rt_held``: a 20 s real-time paper run at 1 kHz with recording,
+  through ``hyst run --realtime`` (``rt_held``: its loops held the rate, exit 0 rather than 3);
+  ``rt_cpu_per_period_ms``: CPU time per control period of the plant, controller and recorder
+  processes in that run (every thread); ``rt_cores_used``: their sum as cores;
+  ``rt_max_rate_hz``: the highest of 1000, 500, 250, 200 Hz at which the paper run tracks
+  (bounded, rms e_1 within 1.5x the lockstep run at that rate, which equals ``hyst sim``);
+  ``rt_max_held_rate_hz``: the highest at which it also held its rate; ``rt_rates``: each
+  rate tried, with its rms e_1, the lockstep rms and the verdict.
 """
 
 from __future__ import annotations
@@ -38,7 +46,9 @@ import time
 from typing import Any
 
 PAPER_T_END_S = 20.0
-SECTIONS = ('offline', 'batch', 'pingpong', 'lockstep', 'run', 'realtime', 'recorder')
+SECTIONS = ('offline', 'batch', 'pingpong', 'lockstep', 'run', 'realtime', 'recorder', 'rt_run')
+RT_RATES_HZ = (1000.0, 500.0, 250.0, 200.0)
+RT_TRACK_FACTOR = 1.5  # tracks: rms e_1 within this factor of the lockstep run at that rate
 
 
 def machine_facts() -> dict[str, Any]:
@@ -209,6 +219,105 @@ def bench_realtime(duration_s: float) -> dict[str, Any]:
     return result
 
 
+def _period_config(path: Path, rate_hz: float) -> Path:
+    period = 1.0 / rate_hz
+    path.write_text(
+        ''.join(
+            f'{section}:\n  ros__parameters:\n    control_period_s: {period!r}\n'
+            for section in ('/plant', '/controller')
+        )
+    )
+    return path
+
+
+def _hyst_json(args: Sequence[str], timeout_s: float) -> tuple[int, dict[str, Any], str]:
+    proc = subprocess.run(
+        [sys.executable, '-m', 'hyst_lab.cli', *args, '--json'],
+        capture_output=True,
+        text=True,
+        timeout=timeout_s,
+        check=False,
+    )
+    try:
+        data = json.loads(proc.stdout)
+    except json.JSONDecodeError:
+        data = {}
+    if isinstance(data, list):
+        data = data[0]
+    return proc.returncode, data, proc.stderr
+
+
+def _rt_paper_run(tmp: Path, rate_hz: float, t_end_s: float) -> dict[str, Any]:
+    """Run the paper's example in real time at ``rate_hz`` and the lockstep reference."""
+    from hyst_lab.bag import open_bag
+    from hyst_lab.realtime_verdict import read_mark
+
+    config = _period_config(tmp / f'rate_{rate_hz:g}.yaml', rate_hz)
+    common = ['--config', str(config), '--method', 'cf', '--t-end', repr(t_end_s)]
+    code, lockstep, err = _hyst_json(['sim', *common], 600.0)
+    if code != 0:
+        raise RuntimeError(f'hyst sim failed ({code}):\n{err[-3000:]}')
+    out = tmp / f'rt_{rate_hz:g}'
+    code, result, err = _hyst_json(
+        ['run', '--realtime', *common, '--out', str(out)], t_end_s + 300.0
+    )
+    if code not in (0, 1, 3):
+        raise RuntimeError(f'hyst run --realtime failed ({code}):\n{err[-3000:]}')
+    mark = read_mark(open_bag(out / 'command_filter').custom_data) or {}
+    rms, ref = result.get('rms_e1'), lockstep.get('rms_e1')
+    tracks = bool(
+        result.get('bounded')
+        and rms is not None
+        and ref is not None
+        and rms <= RT_TRACK_FACTOR * ref
+    )
+    return {
+        'rate_hz': rate_hz,
+        'rms_e1': rms,
+        'lockstep_rms_e1': ref,
+        'bounded': bool(result.get('bounded')),
+        'tracks': tracks,
+        'held': code != 3 and bool(mark.get('held', False)),
+        'exit_code': code,
+        'cpu_per_period_ms': {
+            name: (stats or {}).get('cpu_per_period_ms')
+            for name, stats in (mark.get('nodes') or {}).items()
+        },
+        'cores_used': mark.get('cores_used'),
+        'problems': mark.get('problems', []),
+    }
+
+
+def bench_rt_run(t_end_s: float, rates_hz: Sequence[float] = RT_RATES_HZ) -> dict[str, Any]:
+    """
+    Return the real-time paper run at 1 kHz and the highest rate at which it tracks.
+
+    The rates are tried from the highest down until one tracks and holds its rate; the first
+    (1 kHz) gives the ``rt_*`` figures of the paper's example.
+    """
+    tried: list[dict[str, Any]] = []
+    with tempfile.TemporaryDirectory(prefix='hyst-bench-rt-') as tmp:
+        for rate in sorted(rates_hz, reverse=True):
+            tried.append(_rt_paper_run(Path(tmp), rate, t_end_s))
+            if tried[-1]['tracks'] and tried[-1]['held']:
+                break
+    first = tried[0]
+    return {
+        'rt_t_end_s': t_end_s,
+        'rt_rate_hz': first['rate_hz'],
+        'rt_rms_e1': first['rms_e1'],
+        'rt_bounded': first['bounded'],
+        'rt_held': first['held'],
+        'rt_cpu_per_period_ms': first['cpu_per_period_ms'],
+        'rt_cores_used': first['cores_used'],
+        'rt_max_rate_hz': next((t['rate_hz'] for t in tried if t['tracks']), None),
+        'rt_max_held_rate_hz': next(
+            (t['rate_hz'] for t in tried if t['tracks'] and t['held']), None
+        ),
+        'rt_rates': tried,
+    }
+
+
 def bench_recorder() -> dict[str, Any]:
     """Return the highest message rate the recorder takes without losing a message."""
     from hyst_lab.bench_recorder import measure_recorder_lossless
@@ -230,7 +339,7 @@ def run_bench(
     """
     say = log or (lambda text: None)
     result: dict[str, Any] = {'machine': machine_facts(), 'quick': quick}
-    steps = {
+    steps: dict[str, Callable[[], dict[str, Any]]] = {
         'offline': bench_offline,
         'batch': lambda: bench_batch(20 if quick else 1000),
         'pingpong': lambda: bench_pingpong(500 if quick else 5000),
@@ -238,6 +347,9 @@ def run_bench(
         'run': lambda: bench_run(0.5 if quick else PAPER_T_END_S),
         'realtime': lambda: bench_realtime(2.0 if quick else rt_duration_s),
         'recorder': bench_recorder,
+        'rt_run': lambda: bench_rt_run(
+            6.0 if quick else PAPER_T_END_S, (200.0,) if quick else RT_RATES_HZ
+        ),
     }
     for name in sections:
         if name not in steps:
