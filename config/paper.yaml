@@ -2,7 +2,9 @@
 # ROS 2 parameter-file form: `--ros-args --params-file config/paper.yaml` on a Jazzy machine;
 # read directly by `hyst`. This file is the single source of default values: the nodes and
 # tools take every default from here (other files in config/ override parts of it).
-/plant:
+# Sections are keyed /**/plant, /**/controller: the node of that name in any namespace (a
+# namespaced arm, `-r __ns:=/arm1`, gets them too), and `-p name:=value` still wins over them.
+/**/plant:
   ros__parameters:
     model: single_link_arm
     inertia_kg_m2: 0.5          # M
@@ -41,7 +43,7 @@
     realtime_max_catchup_steps: 50
     realtime_input_depth: 10    # realtime: commands drained to the newest on every tick
 
-/controller:
+/**/controller:
   ros__parameters:
     method: command_filter
     gains_k: [10.0, 10.0]

@@ -1,10 +1,10 @@
 # A third-order plant of the class (2.1): the single-link arm driven through a motor with
 # electrical dynamics (model arm_with_motor). Overrides config/paper.yaml where it differs.
-/plant:
+/**/plant:
   ros__parameters:
     model: arm_with_motor
     initial_state: [0.5, 0.0, 0.0]
-/controller:
+/**/controller:
   ros__parameters:
     gains_k: [10.0, 10.0, 10.0]
     gains_a: [1.0, 1.0, 1.0]

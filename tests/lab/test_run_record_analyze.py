@@ -128,7 +128,7 @@ def test_progress_follows_the_simulated_time_the_plant_published(
     import yaml
 
     params = yaml.safe_load((recorded['dsc'].parent / 'dsc_params.yaml').read_text())
-    assert params['/plant']['ros__parameters'].get('progress_log_period_s', 0.0) == 0.0
+    assert params['/**/plant']['ros__parameters'].get('progress_log_period_s', 0.0) == 0.0
 
 
 @pytest.mark.timeout(300)

@@ -110,7 +110,7 @@ def test_tiny_tune_is_deterministic_within_the_limit_and_no_worse(
 
     out = tune.write_tuned_file(tmp_path / 'tuned.yaml', loose, short_config, 'hyst tune x')
     data = yaml.safe_load(out.read_text())
-    assert data['/controller']['ros__parameters'] == loose.params
+    assert data['/**/controller']['ros__parameters'] == loose.params
     assert loose.params['gains_k'] == list(k)
     assert data['/experiment']['ros__parameters']['t_end_s'] == 2.0  # the base file's sections
     cfg = load_run_config(out)

@@ -1,9 +1,10 @@
 """
 Adaptive controller node: command filters, compensation signals and the RBF adaptive law.
 
-Reads the controlled joint from ``/joint_states`` by name (any order, other joints ignored),
-publishes the command v on ``/effort_controller/commands`` (std_msgs/Float64MultiArray, as
-ros2_control's effort controller takes it) and one ``~/controller_state`` message per step
+Reads the controlled joint from ``joint_states`` by name (any order, other joints ignored),
+publishes the command v on ``effort_controller/commands`` (std_msgs/Float64MultiArray, as
+ros2_control's effort controller takes it), both relative to the node's namespace, and one
+``~/controller_state`` message per step
 (std_msgs/Float64MultiArray whose ``layout.dim[0].label`` lists the field names, comma
 separated, in data order).
 
@@ -104,7 +105,11 @@ from hyst_node_common.ros_params import (
 )
 from hyst_node_common.ros_runtime import drive_sim_time_from_messages, run_node
 from hyst_node_common.throttle import Throttle
-from hyst_node_common.topics import COMMAND_TOPIC, CONTROLLER_STATE_RELATIVE, STATE_TOPIC
+from hyst_node_common.topics import (
+    COMMAND_TOPIC_NAME,
+    CONTROLLER_STATE_RELATIVE,
+    STATE_TOPIC_NAME,
+)
 
 STARTUP_POLL_S = 0.01
 LOCKSTEP_WATCH_PERIOD_S = 0.1  # lockstep: how often the wall-time silence of the plant is checked
@@ -255,15 +260,16 @@ class ControllerNode(Node):
         self.ready = False
         cfg = self.config
         qos = reliable_qos(cfg.qos_depth)
-        self.command_pub = self.create_publisher(Float64MultiArray, COMMAND_TOPIC, qos)
+        self.command_pub = self.create_publisher(Float64MultiArray, COMMAND_TOPIC_NAME, qos)
         self.state_pub = self.create_publisher(Float64MultiArray, CONTROLLER_STATE_RELATIVE, qos)
         realtime = not self.lockstep
         self.state_sub = self.create_subscription(
             JointState,
-            STATE_TOPIC,
+            STATE_TOPIC_NAME,
             self._on_state,
             reliable_qos(cfg.realtime_input_depth) if realtime else qos,
         )
+        self._state_topic = self.state_sub.topic_name  # resolved in the node's namespace
         # Real time with the loop thread: the loop takes the states itself (no hand-over).
         self._polled = realtime and cfg.realtime_thread
         if self._polled:
@@ -397,7 +403,8 @@ class ControllerNode(Node):
             self.rejected_states += 1
             if self._throttle.due('rejected'):
                 self.get_logger().warning(
-                    f'ignored {STATE_TOPIC} message: {sample} ({self.rejected_states} so far)',
+                    f'ignored {self._state_topic} message: {sample} '
+                    f'({self.rejected_states} so far)',
                 )
             return
         last = self.last_step_stamp_ns
@@ -458,7 +465,7 @@ class ControllerNode(Node):
             f'(lockstep_state_timeout_s {self.config.lockstep_state_timeout_s}): the plant '
             'stopped, finished or was killed, or the command has not reached it '
             f'({self.state_sub.get_publisher_count()} publisher(s) still matched on '
-            f'{STATE_TOPIC}); commanding nothing until a new state'
+            f'{self._state_topic}); commanding nothing until a new state'
         )
 
     def _on_loop_tick(self, deadline_ns: int, now_ns: int) -> None:

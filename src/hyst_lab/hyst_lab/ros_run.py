@@ -36,6 +36,7 @@ from hyst_lab.params import RunConfig
 from hyst_lab.realtime_verdict import mark_bag, process_cpu_s, verdict
 from hyst_lab.simulate import steps_for
 from hyst_node_common.dds_env import BEYOND_PROFILE, dds_env, loopback_profile
+from hyst_node_common.param_file import file_key
 from hyst_node_common.topics import (
     CLOCK_TOPIC,
     COMMAND_TOPIC,
@@ -316,8 +317,9 @@ def run_experiment(
     log_dir = out_dir / 'logs'
     log_dir.mkdir(parents=True, exist_ok=True)
     params_file = out_dir / f'{method}_params.yaml'
+    params = run_params(cfg, bag_dir, params_file, realtime)
     params_file.write_text(
-        yaml.safe_dump(run_params(cfg, bag_dir, params_file, realtime), sort_keys=False)
+        yaml.safe_dump({file_key(k): v for k, v in params.items()}, sort_keys=False)
     )
     t_end = cfg.experiment.t_end_s
     n_steps = steps_for(t_end, cfg.plant.control_period_ns)

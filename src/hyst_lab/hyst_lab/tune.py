@@ -54,7 +54,7 @@ from hyst_lab.sweep import (
     split_top_level,
     warm_up,
 )
-from hyst_node_common.param_file import load_param_file
+from hyst_node_common.param_file import file_key, load_param_file
 from hyst_node_common.paramspec import ConfigError, ParamValue
 
 PENALTY = 1e6
@@ -448,7 +448,7 @@ def write_tuned_file(
         sections = {k: dict(v) for k, v in load_param_file(base_file).items()}
     ctrl = sections.setdefault('/controller', {})
     ctrl.update(_yaml_values(result.tuned_params()))
-    data = {key: {'ros__parameters': values} for key, values in sections.items()}
+    data = {file_key(key): {'ros__parameters': values} for key, values in sections.items()}
     m, s = result.metrics, result.start_metrics
     start_text = ', '.join(f'{r.label} = {_plain(v)}' for r, v in result.start_values.items())
     with_base = f' (with the sections of {base_file.name})' if base_file else ''

@@ -4,6 +4,12 @@ Reading ROS 2 parameter files (``/node: ros__parameters: ...``) without ROS.
 The same YAML files are passed to the nodes with ``--ros-args --params-file`` on a Jazzy
 machine and read here by the project's tools. :func:`default_param_file` finds the installed
 or source copy of ``config/paper.yaml``, the single source of default values.
+
+The project's files key each node's section ``/**/plant`` (the node named ``plant`` in any
+namespace, as rcl matches it), so that they apply to namespaced nodes too and ``-p`` overrides
+on the command line still win (measured with rclpy: a ``/**/plant`` value is overridden by
+``-p``, at the root and in ``/arm1``; a plain ``/plant`` section does not reach ``/arm1/plant``).
+The tools read ``/**/plant``, ``/plant`` and ``plant`` alike as the plant's section.
 """
 
 from __future__ import annotations
@@ -15,10 +21,33 @@ from typing import Any
 import yaml
 
 from hyst_node_common.paramspec import ConfigError
+from hyst_node_common.topics import CONTROLLER_NODE_NAME, PLANT_NODE_NAME, RECORDER_NODE_NAME
 
 DEFAULT_FILE_NAME = 'paper.yaml'
 PACKAGE = 'hyst_node_common'
 WILDCARD = '/**'
+ANY_NAMESPACE = '/**/'
+NODE_SECTIONS = tuple(f'/{n}' for n in (PLANT_NODE_NAME, CONTROLLER_NODE_NAME, RECORDER_NODE_NAME))
+
+
+def section_key(key: object) -> str:
+    """Return a file's node key as the tools name the section: ``/**/plant`` -> ``/plant``."""
+    text = str(key)
+    if text.startswith(ANY_NAMESPACE) and '/' not in text[len(ANY_NAMESPACE) :]:
+        return '/' + text[len(ANY_NAMESPACE) :]
+    return text if text.startswith('/') else '/' + text
+
+
+def file_key(section: str) -> str:
+    """
+    Return the key a file written by the tools gives a section: ``/plant`` -> ``/**/plant``.
+
+    Only the project's nodes get the any-namespace form; other sections (``/experiment``, read
+    by hyst only) and explicit keys keep theirs.
+    """
+    if section in NODE_SECTIONS:
+        return ANY_NAMESPACE + section.lstrip('/')
+    return section
 
 
 def load_param_file(path: Path) -> dict[str, dict[str, Any]]:
@@ -42,13 +71,13 @@ def load_param_file(path: Path) -> dict[str, dict[str, Any]]:
         raise ConfigError(f'parameter file {path} must be a mapping of node names')
     out: dict[str, dict[str, Any]] = {}
     for node, body in data.items():
-        key = str(node) if str(node).startswith('/') else '/' + str(node)
+        key = section_key(node)
         if not isinstance(body, dict) or 'ros__parameters' not in body:
             raise ConfigError(f'parameter file {path}: section {key} has no ros__parameters')
         params = body['ros__parameters']
         if not isinstance(params, dict):
             raise ConfigError(f'parameter file {path}: {key}.ros__parameters is not a mapping')
-        out[key] = dict(params)
+        out[key] = {**out.get(key, {}), **params}
     return out
 
 

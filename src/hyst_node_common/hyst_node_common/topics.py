@@ -1,30 +1,85 @@
 """
 Topic names and QoS of the hyst nodes: the one place each is defined.
 
-The names follow ros2_control where it has one: the joint state on ``/joint_states``
-(sensor_msgs/JointState), effort commands on ``/effort_controller/commands``
-(std_msgs/Float64MultiArray), sim time on ``/clock`` (rosgraph_msgs/Clock). This module does
-not import ROS, so the tools that read bags can use the names without rclpy.
+The names follow ros2_control where it has one: the joint state on ``joint_states``
+(sensor_msgs/JointState), effort commands on ``effort_controller/commands``
+(std_msgs/Float64MultiArray), sim time on ``/clock`` (rosgraph_msgs/Clock). The nodes create
+their topics with the relative names (``*_NAME``), so that a namespace (``-r __ns:=/arm1``, a
+launch file's ``namespace``) moves them: ``/arm1/joint_states``. ``/clock`` stays absolute, as
+ROS 2 defines it. The tools that record and read bags use the resolved names of a namespace
+(:func:`run_topics`; ``*_TOPIC`` are those of the root namespace). This module does not import
+ROS, so the tools that read bags can use the names without rclpy.
 """
 
 from __future__ import annotations
 
-from typing import Final
+from typing import Final, NamedTuple
 
 from hyst_node_common.paramspec import ParamSpec
 
-COMMAND_TOPIC: Final = '/effort_controller/commands'
-STATE_TOPIC: Final = '/joint_states'
+STATE_TOPIC_NAME: Final = 'joint_states'
+COMMAND_TOPIC_NAME: Final = 'effort_controller/commands'
 CLOCK_TOPIC: Final = '/clock'
 CONTROLLER_NODE_NAME: Final = 'controller'
 PLANT_NODE_NAME: Final = 'plant'
 RECORDER_NODE_NAME: Final = 'recorder'
-# The controller publishes its labelled diagnostics on its private topic ``~/controller_state``;
-# resolved with the default node name this is CONTROLLER_STATE_TOPIC.
+# The controller publishes its labelled diagnostics on its private topic ``~/controller_state``.
 CONTROLLER_STATE_RELATIVE: Final = '~/controller_state'
-CONTROLLER_STATE_TOPIC: Final = f'/{CONTROLLER_NODE_NAME}/controller_state'
+
+
+def normalize_namespace(namespace: str) -> str:
+    """
+    Return ``namespace`` as ROS 2 writes it: ``/`` or ``/a/b`` (leading slash, none trailing).
+
+    :raises ValueError: for a name ROS 2 refuses (empty tokens, characters other than
+        letters, digits and ``_``, a token starting with a digit).
+    """
+    text = namespace.strip()
+    tokens = text.strip('/').split('/') if text.strip('/') else []
+    for token in tokens:
+        if (
+            not token
+            or not (token[0].isalpha() or token[0] == '_')
+            or not all(c.isalnum() or c == '_' for c in token)
+        ):
+            raise ValueError(
+                f'namespace {namespace!r} is not a ROS 2 namespace (tokens of letters, digits '
+                'and _, not starting with a digit, separated by /)'
+            )
+    return '/' + '/'.join(tokens)
+
+
+def in_namespace(name: str, namespace: str = '/') -> str:
+    """Return the absolute name of a relative topic ``name`` in ``namespace``."""
+    ns = normalize_namespace(namespace).rstrip('/')
+    return name if name.startswith('/') else f'{ns}/{name}'
+
+
+class RunTopics(NamedTuple):
+    """The absolute names of one arm's topics (one namespace)."""
+
+    state: str
+    command: str
+    controller_state: str
+    clock: str
+
+
+def run_topics(namespace: str = '/') -> RunTopics:
+    """Return the topics a run records, resolved in ``namespace`` (``/clock`` is global)."""
+    return RunTopics(
+        in_namespace(STATE_TOPIC_NAME, namespace),
+        in_namespace(COMMAND_TOPIC_NAME, namespace),
+        in_namespace(f'{CONTROLLER_NODE_NAME}/controller_state', namespace),
+        CLOCK_TOPIC,
+    )
+
+
+# The topics of the root namespace (nodes started without one).
+STATE_TOPIC: Final = run_topics().state
+COMMAND_TOPIC: Final = run_topics().command
+CONTROLLER_STATE_TOPIC: Final = run_topics().controller_state
 # Every topic a run records, in the order the tools list them.
-RUN_TOPICS: Final = (STATE_TOPIC, COMMAND_TOPIC, CONTROLLER_STATE_TOPIC, CLOCK_TOPIC)
+RUN_TOPICS: Final = tuple(run_topics())
 # The history depth of the reliable state and command topics: one parameter of plant and
 # controller alike (its default is in config/paper.yaml).
 QOS_DEPTH_PARAM: Final = ParamSpec(

@@ -1,9 +1,10 @@
 """
 Plant-simulator node: the single-link arm behind backlash-like hysteresis.
 
-Subscribes ``/effort_controller/commands`` (std_msgs/Float64MultiArray, one value per joint:
-the hysteresis input v), publishes ``/joint_states`` (sensor_msgs/JointState: position,
-velocity, effort = the torque u applied) and, in lockstep mode, ``/clock``.
+Subscribes ``effort_controller/commands`` (std_msgs/Float64MultiArray, one value per joint:
+the hysteresis input v), publishes ``joint_states`` (sensor_msgs/JointState: position,
+velocity, effort = the torque u applied), both relative to the node's namespace, and, in
+lockstep mode, ``/clock``.
 
 - ``lockstep``: the plant owns the time. It publishes the state at t_k (and /clock t_k), waits
   for one valid command, integrates one control period and publishes t_{k+1}. Each valid
@@ -79,7 +80,7 @@ from hyst_node_common.realtime import RealtimeLoop
 from hyst_node_common.ros_params import declare_and_read
 from hyst_node_common.ros_runtime import drop_clock_subscription, run_node
 from hyst_node_common.throttle import Throttle
-from hyst_node_common.topics import CLOCK_TOPIC, COMMAND_TOPIC, STATE_TOPIC
+from hyst_node_common.topics import CLOCK_TOPIC, COMMAND_TOPIC_NAME, STATE_TOPIC_NAME
 from hyst_sim.config import PLANT_PARAMS, PlantConfig, SECTION
 from hyst_sim.hysteresis import backlash_map
 from hyst_sim.plant_kernel import FastPlant
@@ -152,7 +153,7 @@ class PlantNode(Node):
                 'use_sim_time is true: ignored, the plant is the time source (it publishes /clock)'
             )
         qos = reliable_qos(cfg.qos_depth)
-        self.state_pub = self.create_publisher(JointState, STATE_TOPIC, qos)
+        self.state_pub = self.create_publisher(JointState, STATE_TOPIC_NAME, qos)
         self.clock_pub = (
             self.create_publisher(Clock, CLOCK_TOPIC, qos) if cfg.mode == 'lockstep' else None
         )
@@ -161,10 +162,12 @@ class PlantNode(Node):
         realtime = cfg.mode == 'realtime'
         self.command_sub = self.create_subscription(
             Float64MultiArray,
-            COMMAND_TOPIC,
+            COMMAND_TOPIC_NAME,
             self._on_command,  # type: ignore[arg-type]
             reliable_qos(cfg.realtime_input_depth) if realtime else qos,
         )
+        self._state_topic = self.state_pub.topic_name  # resolved in the node's namespace
+        self._command_topic = self.command_sub.topic_name
         # Real time with the loop thread: the loop takes the commands itself (no hand-over).
         self._polled = realtime and cfg.realtime_thread
         if self._polled:
@@ -236,7 +239,7 @@ class PlantNode(Node):
             self.rejected_commands += 1
             if self._throttle.due('rejected'):
                 self.get_logger().warning(
-                    f'rejected command on {COMMAND_TOPIC}: {reason} '
+                    f'rejected command on {self._command_topic}: {reason} '
                     f'({self.rejected_commands} rejected so far); holding {self.held_command}',
                 )
             return None
@@ -326,7 +329,7 @@ class PlantNode(Node):
         lockstep = self.config.mode == 'lockstep'
         need = max(self.config.wait_for_subscribers, 1 if lockstep else 0)
         parts = [
-            f'{STATE_TOPIC} has {self.state_pub.get_subscription_count()} of {need} '
+            f'{self._state_topic} has {self.state_pub.get_subscription_count()} of {need} '
             'subscriber(s) (wait_for_subscribers)'
         ]
         if self.clock_pub is not None:
@@ -336,8 +339,8 @@ class PlantNode(Node):
             )
         if lockstep:
             parts.append(
-                f'{COMMAND_TOPIC} has {self.command_sub.get_publisher_count()} of 1 publisher '
-                '(a controller)'
+                f'{self._command_topic} has {self.command_sub.get_publisher_count()} of 1 '
+                'publisher (a controller)'
             )
         self.get_logger().warning(
             f'{self.config.mode}: not started after {waited:.1f} s, waiting for its peers: '
@@ -421,7 +424,7 @@ class PlantNode(Node):
             self.commander_name = name
             self.get_logger().info(
                 f'realtime: applying commands from {name} only '
-                f'({self.command_sub.get_publisher_count()} publisher(s) on {COMMAND_TOPIC})'
+                f'({self.command_sub.get_publisher_count()} publisher(s) on {self._command_topic})'
             )
         if self.foreign_commands > self._foreign_said:
             self._foreign_said = self.foreign_commands
@@ -437,7 +440,7 @@ class PlantNode(Node):
     def _publishers_by_gid(self) -> dict[bytes, str]:
         """Return publisher GID -> fully qualified node name of the command topic."""
         out: dict[bytes, str] = {}
-        for ep in self.get_publishers_info_by_topic(COMMAND_TOPIC):
+        for ep in self.get_publishers_info_by_topic(self._command_topic):
             ns = ep.node_namespace.rstrip('/')
             out[gid_bytes(ep.endpoint_gid)] = f'{ns}/{ep.node_name}'
         return out
@@ -472,7 +475,7 @@ class PlantNode(Node):
             self.commander_gid, self.commander_name = gid, name
             self.get_logger().info(
                 f'lockstep: applying commands from {name} only '
-                f'({len(names)} publisher(s) on {COMMAND_TOPIC})'
+                f'({len(names)} publisher(s) on {self._command_topic})'
             )
             return True
         self.foreign_commands += 1
@@ -494,8 +497,8 @@ class PlantNode(Node):
             self._peer_counts = (subs, pubs)
             self._peers_changed = True
             self.get_logger().info(
-                f'lockstep: {STATE_TOPIC} subscribers {old_subs} -> {subs}, {COMMAND_TOPIC} '
-                f'publishers {old_pubs} -> {pubs}'
+                f'lockstep: {self._state_topic} subscribers {old_subs} -> {subs}, '
+                f'{self._command_topic} publishers {old_pubs} -> {pubs}'
             )
             if (
                 self.commander_gid is not None
@@ -512,7 +515,7 @@ class PlantNode(Node):
                 return
         waited = time.monotonic() - self._last_publish_mono
         if self._waiting_for_command and waited >= self.config.lockstep_republish_after_s:
-            why = f'no command for {waited:.1f} s ({pubs} publisher(s) on {COMMAND_TOPIC})'
+            why = f'no command for {waited:.1f} s ({pubs} publisher(s) on {self._command_topic})'
             if self._peers_changed:
                 # A peer came or went since the last command: a new controller may have missed
                 # the state (volatile QoS), so it goes out again.
