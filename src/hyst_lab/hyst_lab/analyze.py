@@ -13,6 +13,7 @@ ends before its run's t_end (a killed run) is reported ``completed: false`` with
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -22,9 +23,10 @@ import numpy as np
 from hyst_lab.bag import BagError, open_bag
 from hyst_lab.metrics import compute_metrics, RunData
 from hyst_lab.params import default_sections, load_run_config, run_config_from_sections, RunConfig
+from hyst_lab.realtime_verdict import read_mark
 from hyst_node_common.paramspec import ConfigError
 from hyst_node_common.run_record import RECORD_NAME, RunRecord
-from hyst_node_common.topics import CONTROLLER_STATE_TOPIC, STATE_TOPIC
+from hyst_node_common.topics import CONTROLLER_NODE_NAME, normalize_namespace, run_topics
 
 
 @dataclass
@@ -37,6 +39,9 @@ class BagRun:
     record: RunRecord | None
     message_counts: dict[str, int]
     t_end_s: float  # the run's t_end if it completed, else the time it reached
+    # hyst run --realtime: whether the loops held their rate (hyst_lab.realtime_verdict)
+    realtime_verdict: dict[str, Any] | None = None
+    namespace: str = '/'
 
     @property
     def mode(self) -> str:
@@ -53,17 +58,54 @@ def _record(
     )
 
 
+CONTROLLER_STATE_SUFFIX = f'/{CONTROLLER_NODE_NAME}/controller_state'
+
+
+def bag_namespace(topics: Iterable[str], namespace: str | None, where: object) -> str:
+    """
+    Return the namespace of the arm whose run a bag holds (``namespace`` if given).
+
+    Found from the controller-state topic (``<ns>/controller/controller_state``); a bag of
+    several arms needs ``namespace``.
+    :raises BagError: if ``namespace`` is no namespace, or several arms and none was chosen.
+    """
+    found = sorted(
+        t[: -len(CONTROLLER_STATE_SUFFIX)] or '/'
+        for t in topics
+        if t.endswith(CONTROLLER_STATE_SUFFIX)
+    )
+    if namespace is not None:
+        try:
+            return normalize_namespace(namespace)
+        except ValueError as exc:
+            raise BagError(f'{where}: {exc}') from None
+    if len(found) > 1:
+        raise BagError(
+            f'{where}: the bag holds the runs of the namespaces {", ".join(found)}: choose one '
+            '(--namespace)'
+        )
+    return found[0] if found else '/'
+
+
 def read_bag_run(
-    path: Path, joint: str | None = None, fallback_config: RunConfig | None = None
+    path: Path,
+    joint: str | None = None,
+    fallback_config: RunConfig | None = None,
+    namespace: str | None = None,
 ) -> BagRun:
     """
     Return the run recorded in the bag at ``path``.
 
     :param fallback_config: used when the bag carries no run parameters (another writer).
+    :param namespace: the arm's namespace (default: the one the bag holds, see
+        :func:`bag_namespace`).
     :raises BagError: if the bag lacks the controller state or joint states.
     """
     path = Path(path)
     bag = open_bag(path)
+    arm = bag_namespace(bag.topics, namespace, path)
+    topics = run_topics(arm)
+    ctrl_topic, state_topic = topics.controller_state, topics.state
     record = _record(path, bag.custom_data, bag.mcap_metadata)
     cfg = fallback_config
     if record is not None:  # parameters added since the bag was recorded: today's defaults
@@ -78,9 +120,9 @@ def read_bag_run(
     js_t: list[int] = []
     js_log_ns: list[int] = []
     js_x: list[tuple[float, float, float]] = []
-    for m in bag.messages([CONTROLLER_STATE_TOPIC, STATE_TOPIC]):
+    for m in bag.messages([ctrl_topic, state_topic]):
         msg = m.msg
-        if m.topic == CONTROLLER_STATE_TOPIC:
+        if m.topic == ctrl_topic:
             label = str(msg.layout.dim[0].label) if len(msg.layout.dim) else ''
             these = tuple(label.split(','))
             if names is None:
@@ -105,11 +147,11 @@ def read_bag_run(
                 )
             )
     if names is None or not rows:
-        raise BagError(f'{path}: no {CONTROLLER_STATE_TOPIC} messages')
+        raise BagError(f'{path}: no {ctrl_topic} messages')
     if 'time_s' not in names or 'v' not in names:
-        raise BagError(f'{path}: {CONTROLLER_STATE_TOPIC} lacks the fields time_s and v')
+        raise BagError(f'{path}: {ctrl_topic} lacks the fields time_s and v')
     if not js_t:
-        raise BagError(f'{path}: no {STATE_TOPIC} messages for the controlled joint')
+        raise BagError(f'{path}: no {state_topic} messages for the controlled joint')
     values = np.vstack(rows)
     t_col = names.index('time_s')
     t_end = cfg.experiment.t_end_s if cfg else float('inf')
@@ -140,6 +182,8 @@ def read_bag_run(
         record,
         dict(bag.message_counts),
         t_end if cfg is not None and completed else reached,
+        read_mark(bag.custom_data),
+        arm,
     )
 
 
@@ -171,7 +215,9 @@ def _align(
     )
 
 
-def load_bag_run(path: Path, config_override: Path | None = None) -> BagRun:
+def load_bag_run(
+    path: Path, config_override: Path | None = None, namespace: str | None = None
+) -> BagRun:
     """
     Read the run in ``path`` once, with the parameters it should be analysed with.
 
@@ -181,7 +227,7 @@ def load_bag_run(path: Path, config_override: Path | None = None) -> BagRun:
     :raises ConfigError: if an override is given for a bag that carries its parameters.
     """
     fallback = load_run_config(config_override) if config_override is not None else None
-    br = read_bag_run(path, fallback_config=fallback)
+    br = read_bag_run(path, fallback_config=fallback, namespace=namespace)
     if fallback is not None and br.record is not None:
         raise ConfigError(
             f'{path} carries its run parameters; --config is only for bags that carry none'
@@ -199,11 +245,24 @@ def bag_metrics(br: BagRun) -> dict[str, Any]:
     metrics = compute_metrics(br.run, cfg.experiment.window_s, cfg.experiment.signal_bound, t_end)
     metrics['bag'] = str(br.path)
     metrics['mode'] = br.mode
-    if br.run.note:
-        metrics['note'] = br.run.note
+    if br.namespace != '/':
+        metrics['namespace'] = br.namespace
+    notes = [br.run.note] if br.run.note else []
+    if br.realtime_verdict is not None:
+        held = bool(br.realtime_verdict.get('held', False))
+        metrics['realtime_held'] = held
+        if not held:
+            notes.append(
+                'NOT a real-time result: '
+                + '; '.join(str(p) for p in br.realtime_verdict.get('problems', []))
+            )
+    if notes:
+        metrics['note'] = '; '.join(notes)
     return metrics
 
 
-def analyze_bag(path: Path, config_override: Path | None = None) -> dict[str, Any]:
+def analyze_bag(
+    path: Path, config_override: Path | None = None, namespace: str | None = None
+) -> dict[str, Any]:
     """Return the metrics of the run in ``path`` (see :func:`load_bag_run`)."""
-    return bag_metrics(load_bag_run(path, config_override))
+    return bag_metrics(load_bag_run(path, config_override, namespace))

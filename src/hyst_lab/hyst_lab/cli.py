@@ -174,6 +174,12 @@ def cmd_run(args: argparse.Namespace) -> int:
         cfg = dataclasses.replace(
             cfg, experiment=dataclasses.replace(cfg.experiment, t_end_s=args.t_end)
         )
+    from hyst_node_common.topics import normalize_namespace
+
+    try:
+        args.namespace = normalize_namespace(args.namespace)
+    except ValueError as exc:
+        raise ConfigError(f'--namespace: {exc}') from None
     out_dir = args.out or Path('bags') / datetime.now().strftime('run-%Y%m%d-%H%M%S')
     if out_dir.exists() and any(out_dir.iterdir()):
         raise ConfigError(f'output folder {out_dir} exists and is not empty')
@@ -194,6 +200,7 @@ def cmd_run(args: argparse.Namespace) -> int:
                 realtime=args.realtime,
                 progress=_progress_bars(),
                 domain_id=args.domain,
+                namespace=args.namespace,
             )
         except DomainBusyError as exc:
             raise ConfigError(str(exc)) from None
@@ -258,10 +265,11 @@ def _analyze_and_report(
     command: str,
     config: Path | None = None,
     source: str = '',
+    namespace: str | None = None,
 ) -> int:
     from hyst_lab.analyze import bag_metrics, load_bag_run
 
-    bag_runs = [load_bag_run(b, config) for b in bags]
+    bag_runs = [load_bag_run(b, config, namespace) for b in bags]
     results = [bag_metrics(br) for br in bag_runs]
     if report_dir is not None:
         from hyst_lab.figures import write_figures
@@ -288,7 +296,12 @@ def _analyze_and_report(
 def cmd_analyze(args: argparse.Namespace) -> int:
     """Print the metrics of bags; optionally write figures and a report."""
     return _analyze_and_report(
-        args.bags, args.figures, args.json, 'hyst analyze ' + ' '.join(args.argv_text), args.config
+        args.bags,
+        args.figures,
+        args.json,
+        'hyst analyze ' + ' '.join(args.argv_text),
+        args.config,
+        namespace=args.namespace,
     )
 
 
@@ -309,7 +322,12 @@ def cmd_replay(args: argparse.Namespace) -> int:
     if args.check_controller:
         from hyst_lab.replay import regression_replay
 
-        result = regression_replay(args.bag, _parse_set(args.set), reference=args.numpy_reference)
+        result = regression_replay(
+            args.bag,
+            _parse_set(args.set),
+            reference=args.numpy_reference,
+            namespace=args.namespace,
+        )
         if args.json:
             print(json.dumps(result.as_dict(), indent=2))
         elif result.identical:
@@ -474,6 +492,13 @@ def build_parser() -> argparse.ArgumentParser:
         help='ROS domain of the run (default: ROS_DOMAIN_ID if set, else a free '
         'one); refused if it has a plant, controller or recorder already',
     )
+    run.add_argument(
+        '--namespace',
+        default='/',
+        metavar='NS',
+        help="the arm's ROS namespace: the nodes and topics run in it, with its own clock in "
+        'lockstep; arms in other namespaces may share the domain (default /)',
+    )
     run.set_defaults(func=cmd_run)
 
     ana = sub.add_parser('analyze', help='metrics (and figures) from recorded bags')
@@ -490,6 +515,12 @@ def build_parser() -> argparse.ArgumentParser:
         type=Path,
         default=None,
         help='write the figures and report.md into this folder',
+    )
+    ana.add_argument(
+        '--namespace',
+        default=None,
+        metavar='NS',
+        help="the arm to analyse in a bag of several (default: the bag's only one)",
     )
     ana.set_defaults(func=cmd_analyze)
 
@@ -535,6 +566,13 @@ def build_parser() -> argparse.ArgumentParser:
         action='store_true',
         help='with --check-controller: the readable numpy controller instead of '
         'the compiled kernel the node runs (bags recorded before the kernel)',
+    )
+    rep.add_argument(
+        '--namespace',
+        default=None,
+        metavar='NS',
+        help='with --check-controller: the arm to replay in a bag of several (default: the '
+        "bag's only one)",
     )
     rep.add_argument('--json', action='store_true', help='print JSON')
     rep.set_defaults(func=cmd_replay)

@@ -34,9 +34,11 @@ def lock_dir() -> Path:
     return Path(value) if value else SHARED_LOCK_DIR
 
 
-def lock_path(domain_id: int, folder: Path | None = None) -> Path:
-    """Return the lock file of ``domain_id``."""
-    return (lock_dir() if folder is None else folder) / f'domain-{domain_id}.lock'
+def lock_path(domain_id: int, folder: Path | None = None, namespace: str = '/') -> Path:
+    """Return the lock file of ``domain_id`` (of one arm's ``namespace`` in it, if not ``/``)."""
+    arm = namespace.strip('/').replace('/', '.')
+    name = f'domain-{domain_id}.{arm}.lock' if arm else f'domain-{domain_id}.lock'
+    return (lock_dir() if folder is None else folder) / name
 
 
 @dataclass
@@ -121,7 +123,9 @@ def _command() -> str:
     return text if len(text) <= MAX_COMMAND_CHARS else text[: MAX_COMMAND_CHARS - 3] + '...'
 
 
-def try_lock(domain_id: int, folder: Path | None = None) -> DomainLock | None:
+def try_lock(
+    domain_id: int, folder: Path | None = None, namespace: str = '/'
+) -> DomainLock | None:
     """
     Take the lock of ``domain_id`` without waiting; return None if another holder has it.
 
@@ -130,7 +134,7 @@ def try_lock(domain_id: int, folder: Path | None = None) -> DomainLock | None:
 
     :raises OSError: if the folder or the file cannot be made or opened.
     """
-    path = lock_path(domain_id, folder)
+    path = lock_path(domain_id, folder, namespace)
     _make_folder(path.parent)
     fd, writable = _open(path)
     try:
@@ -149,13 +153,13 @@ def try_lock(domain_id: int, folder: Path | None = None) -> DomainLock | None:
     return DomainLock(domain_id, path, fd, writable)
 
 
-def holder(domain_id: int, folder: Path | None = None) -> str:
+def holder(domain_id: int, folder: Path | None = None, namespace: str = '/') -> str:
     """
     Return who holds the lock of ``domain_id`` as 'PID <pid>: <command>', as far as known.
 
     Waits up to HOLDER_WAIT_S for a holder that has locked but not yet written its record.
     """
-    path = lock_path(domain_id, folder)
+    path = lock_path(domain_id, folder, namespace)
     deadline = time.monotonic() + HOLDER_WAIT_S
     while True:
         try:

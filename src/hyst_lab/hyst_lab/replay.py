@@ -55,16 +55,20 @@ class RegressionResult:
 
 
 def regression_replay(
-    path: Path, changes: Mapping[str, object] | None = None, reference: bool = False
+    path: Path,
+    changes: Mapping[str, object] | None = None,
+    reference: bool = False,
+    namespace: str | None = None,
 ) -> RegressionResult:
     """
     Replay the bag's joint states through a fresh controller and compare the commands.
 
     :param changes: controller parameters to change before the replay (validated).
     :param reference: use the readable numpy controller instead of the compiled kernel.
+    :param namespace: the arm whose run is replayed (default: the bag's only one).
     :raises ConfigError: if the bag carries no run parameters or a change is invalid.
     """
-    br = read_bag_run(path)
+    br = read_bag_run(path, namespace=namespace)
     if br.config is None:
         raise ConfigError(
             f'{path}: the bag carries no run record (custom data or MCAP '

@@ -26,11 +26,11 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from hyst_node_common.topics import (
-    CLOCK_TOPIC,
+    arm_clock_topic,
     CONTROLLER_NODE_NAME,
     PLANT_NODE_NAME,
     RECORDER_NODE_NAME,
-    STATE_TOPIC,
+    run_topics,
 )
 
 if TYPE_CHECKING:
@@ -89,13 +89,15 @@ class RunMonitor:
                 return sorted(f'{ns.rstrip("/")}/{name}' for ns, name in found)
             time.sleep(0.05)
 
-    def follow(self, realtime: bool) -> None:
-        """Follow the run's time: /clock (lockstep) or the joint-state stamps (real time)."""
+    def follow(self, realtime: bool, namespace: str = '/') -> None:
+        """Follow the run's time: its clock (lockstep) or the joint-state stamps (real time)."""
         qos = QoSProfile(
             history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE
         )
         self._relative = realtime
-        msg_type, topic = (JointState, STATE_TOPIC) if realtime else (Clock, CLOCK_TOPIC)
+        topics = run_topics(namespace)
+        clock = arm_clock_topic(namespace)
+        msg_type, topic = (JointState, topics.state) if realtime else (Clock, clock)
         self.node.create_subscription(msg_type, topic, self._on_stamp, qos, raw=True)
 
     def _on_stamp(self, data: bytes) -> None:

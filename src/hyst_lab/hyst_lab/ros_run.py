@@ -38,19 +38,23 @@ from hyst_lab.simulate import steps_for
 from hyst_node_common.dds_env import BEYOND_PROFILE, dds_env, loopback_profile
 from hyst_node_common.param_file import file_key
 from hyst_node_common.topics import (
+    arm_ros_args,
     CLOCK_TOPIC,
-    COMMAND_TOPIC,
-    CONTROLLER_STATE_TOPIC,
-    STATE_TOPIC,
+    COMMAND_TOPIC_NAME,
+    CONTROLLER_NODE_NAME,
+    normalize_namespace,
+    STATE_TOPIC_NAME,
 )
 
 if TYPE_CHECKING:
     from hyst_lab.ros_monitor import RunMonitor
 
+# Relative names: the recorder resolves them in its (the arm's) namespace; /clock is remapped
+# to the arm's clock there (topics.arm_ros_args).
 RECORDED_TOPICS = (
-    f'{STATE_TOPIC}:sensor_msgs/msg/JointState',
-    f'{COMMAND_TOPIC}:std_msgs/msg/Float64MultiArray',
-    f'{CONTROLLER_STATE_TOPIC}:std_msgs/msg/Float64MultiArray',
+    f'{STATE_TOPIC_NAME}:sensor_msgs/msg/JointState',
+    f'{COMMAND_TOPIC_NAME}:std_msgs/msg/Float64MultiArray',
+    f'{CONTROLLER_NODE_NAME}/controller_state:std_msgs/msg/Float64MultiArray',
     f'{CLOCK_TOPIC}:rosgraph_msgs/msg/Clock',
 )
 STOP_TIMEOUT_S = 10.0
@@ -137,12 +141,17 @@ def run_params(cfg: RunConfig, bag_dir: Path, params_file: Path, realtime: bool)
 
 
 def _start(
-    module: str, params_file: Path, log: IO[bytes], env: Mapping[str, str]
+    module: str,
+    params_file: Path,
+    log: IO[bytes],
+    env: Mapping[str, str],
+    namespace: str = '/',
 ) -> subprocess.Popen[bytes]:
     # A session of its own: a Ctrl-C at the terminal reaches only hyst, which then stops the
     # nodes in order (recorder last, so the controller's final safe command is recorded).
+    ros_args = ['--ros-args', '--params-file', str(params_file), *arm_ros_args(namespace)]
     return subprocess.Popen(
-        [sys.executable, '-m', module, '--ros-args', '--params-file', str(params_file)],
+        [sys.executable, '-m', module, *ros_args],
         stdout=log,
         stderr=subprocess.STDOUT,
         env=dict(env),
@@ -180,10 +189,10 @@ def _stop(proc: subprocess.Popen[bytes], name: str, log: Path) -> int:
     return int(proc.returncode)
 
 
-def _lock(domain: int) -> DomainLock | None:
-    """Take the lock of ``domain`` without waiting (None: another run holds it)."""
+def _lock(domain: int, namespace: str = '/') -> DomainLock | None:
+    """Take the lock of ``domain`` (one arm's, in a namespace) without waiting (None: taken)."""
     try:
-        return try_lock(domain)
+        return try_lock(domain, namespace=namespace)
     except OSError as exc:
         raise DomainBusyError(
             f'cannot lock ROS domain {domain} in {lock_dir()} ({exc}); set {LOCK_DIR_ENV} to a '
@@ -191,14 +200,16 @@ def _lock(domain: int) -> DomainLock | None:
         ) from None
 
 
-def _locked_message(domain: int) -> str:
+def _locked_message(domain: int, namespace: str = '/') -> str:
+    where = f'ROS domain {domain}' + (f' namespace {namespace}' if namespace != '/' else '')
     return (
-        f'ROS domain {domain} is in use by another hyst run on this machine ({holder(domain)}); '
-        'stop it or choose another domain (--domain N, or unset ROS_DOMAIN_ID to pick a free one)'
+        f'{where} is in use by another hyst run on this machine '
+        f'({holder(domain, namespace=namespace)}); stop it or choose another domain (--domain '
+        'N, or unset ROS_DOMAIN_ID to pick a free one)'
     )
 
 
-def open_monitor(domain_id: int | None = None) -> RunMonitor:
+def open_monitor(domain_id: int | None = None, namespace: str = '/') -> RunMonitor:
     """
     Return hyst's monitor node on the run's domain, holding the domain's lock until it closes.
 
@@ -208,9 +219,14 @@ def open_monitor(domain_id: int | None = None) -> RunMonitor:
     free one starts. The lock is taken before the domain is looked at, so that two runs started
     together never take the same domain.
 
+    With a ``namespace`` other than ``/``, the run is one arm of several on a given domain:
+    the lock and the check for a plant, controller or recorder of another run are those of
+    that namespace only (two arms in two namespaces share a domain).
+
     :raises DomainBusyError: if the given domain is locked by another run (at once) or has a
         plant, controller or recorder, or no free domain was found.
     """
+    namespace = normalize_namespace(namespace)
     env = ros_environment()
     for key in BEYOND_PROFILE:  # hyst's own node stays on loopback too
         os.environ.pop(key, None)
@@ -229,9 +245,9 @@ def open_monitor(domain_id: int | None = None) -> RunMonitor:
     if given:
         if not given.isdigit() or int(given) > MAX_DOMAIN_ID:
             raise DomainBusyError(f'ROS domain {given!r} is not an integer in 0..{MAX_DOMAIN_ID}')
-        lock = _lock(int(given))
+        lock = _lock(int(given), namespace)
         if lock is None:
-            raise DomainBusyError(_locked_message(int(given)))
+            raise DomainBusyError(_locked_message(int(given), namespace))
         from hyst_lab.ros_monitor import RUN_NODE_NAMES
 
         monitor = _monitor(int(given), lock)
@@ -240,7 +256,12 @@ def open_monitor(domain_id: int | None = None) -> RunMonitor:
         except BaseException:
             monitor.close()
             raise
-        busy = [n for n in others if n.rsplit('/', 1)[-1] in RUN_NODE_NAMES]
+        busy = [
+            n
+            for n in others
+            if n.rsplit('/', 1)[-1] in RUN_NODE_NAMES
+            and (namespace == '/' or (n.rsplit('/', 1)[0] or '/') == namespace)
+        ]
         if busy:
             monitor.close()
             raise DomainBusyError(
@@ -255,7 +276,7 @@ def open_monitor(domain_id: int | None = None) -> RunMonitor:
     for domain in [d for d in DOMAIN_IDS if d >= first] + [d for d in DOMAIN_IDS if d < first]:
         if len(tried) == FREE_DOMAIN_TRIES:
             break
-        lock = _lock(domain)
+        lock = _lock(domain, namespace)
         if lock is None:  # another run's: skipped at once, not counted as a try
             locked.append(domain)
             continue
@@ -301,6 +322,7 @@ def run_experiment(
     progress: Callable[[str, float, float], None] | None = None,
     timeout_s: float | None = None,
     domain_id: int | None = None,
+    namespace: str = '/',
 ) -> RunOutcome:
     """
     Run ``cfg`` (its method, its t_end) as separate ROS processes and record a bag.
@@ -309,6 +331,8 @@ def run_experiment(
     :param progress: called with (method, t_s, t_end_s) about every 0.2 s; t_s is the
         simulated time the plant published last.
     :param domain_id: the ROS domain (default: ROS_DOMAIN_ID if set, else a free one).
+    :param namespace: the arm's namespace: every node runs in it, with its own clock in
+        lockstep (``<ns>/clock``), and the bag's topics are the namespace's.
     :raises DomainBusyError: if the domain is locked by or has nodes of another run.
     :raises RunError: if a process fails or the run does not finish in time.
     """
@@ -326,7 +350,8 @@ def run_experiment(
     limit = (
         timeout_s if timeout_s is not None else (t_end + 60.0 if realtime else 60.0 + 10.0 * t_end)
     )
-    monitor = open_monitor(domain_id)
+    namespace = normalize_namespace(namespace)
+    monitor = open_monitor(domain_id, namespace)
     env = ros_environment()
     env['ROS_DOMAIN_ID'] = str(monitor.domain_id)
     procs: dict[str, tuple[subprocess.Popen[bytes], Path]] = {}
@@ -334,7 +359,7 @@ def run_experiment(
     recorder_cpu0: float | None = None  # the recorder's CPU time at t = 0 (real time)
     recorder_cpu_s: float | None = None
     try:
-        monitor.follow(realtime)
+        monitor.follow(realtime, namespace)
         for name, module in (
             ('recorder', 'hyst_lab.recorder_node'),
             ('controller', 'adaptive_ctrl.controller_node'),
@@ -342,7 +367,7 @@ def run_experiment(
         ):
             log_path = log_dir / f'{method}_{name}.log'
             with open(log_path, 'wb') as log:
-                procs[name] = (_start(module, params_file, log, env), log_path)
+                procs[name] = (_start(module, params_file, log, env, namespace), log_path)
         plant, plant_log = procs['plant']
         while plant.poll() is None:
             for name, (proc, log_path) in procs.items():

@@ -74,6 +74,25 @@ def run_topics(namespace: str = '/') -> RunTopics:
     )
 
 
+def arm_clock_topic(namespace: str = '/') -> str:
+    """
+    Return the clock topic of a lockstep arm in ``namespace``: ``/clock``, or ``<ns>/clock``.
+
+    Two lockstep arms on one domain must not share ``/clock``: each arm's nodes remap it
+    (``-r /clock:=<ns>/clock``; rclpy's time source follows the remap).
+    """
+    ns = normalize_namespace(namespace)
+    return CLOCK_TOPIC if ns == '/' else f'{ns}{CLOCK_TOPIC}'
+
+
+def arm_ros_args(namespace: str = '/') -> list[str]:
+    """Return the ``--ros-args`` that put a node into an arm's namespace, with its clock."""
+    ns = normalize_namespace(namespace)
+    if ns == '/':
+        return []
+    return ['-r', f'__ns:={ns}', '-r', f'{CLOCK_TOPIC}:={arm_clock_topic(ns)}']
+
+
 # The topics of the root namespace (nodes started without one).
 STATE_TOPIC: Final = run_topics().state
 COMMAND_TOPIC: Final = run_topics().command
