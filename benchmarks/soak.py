@@ -44,7 +44,7 @@ import numpy as np
 import yaml
 
 from hyst_node_common.dds_env import dds_env
-from hyst_node_common.param_file import node_section
+from hyst_node_common.param_file import node_section, section_key
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_PARAMS = REPO_ROOT / 'config' / 'paper.yaml'
@@ -74,7 +74,9 @@ def soak_params(
     ``qos_depth``: history depth of every node's publishers and subscriptions (default: the
     file's, at least 1000 for the recorder, as ``hyst run``).
     """
-    params: dict[str, Any] = yaml.safe_load(DEFAULT_PARAMS.read_text())
+    params: dict[str, Any] = {
+        section_key(k): v for k, v in yaml.safe_load(DEFAULT_PARAMS.read_text()).items()
+    }
     plant = params['/plant']['ros__parameters']
     ctrl = params['/controller']['ros__parameters']
     if qos_depth is not None:

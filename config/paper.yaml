@@ -72,6 +72,7 @@
     output_limit: 0.0             # 0: no limit
     joint_name: joint1
     state_timeout_s: 0.1
+    time_source: realtime         # realtime | lockstep (hyst's lockstep plant) | ros_timer (/clock)
     state_age_from: stamp         # real time: age = now - header stamp (receipt: since arrival)
     lockstep_state_timeout_s: 1.0 # lockstep: no state for this long (wall time): said
     safe_command: 0.0

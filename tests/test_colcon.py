@@ -279,6 +279,8 @@ def test_installed_plant_and_controller_lockstep(
                 '--ros-args',
                 '-p',
                 'use_sim_time:=true',
+                '-p',
+                'time_source:=lockstep',
             ],
         ),
         env,

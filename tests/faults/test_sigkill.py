@@ -290,7 +290,9 @@ def test_plant_killed_in_lockstep_controller_says_so_and_a_restarted_plant_runs_
 ) -> None:
     """Lockstep: the controller notices the silence in wall time; a stamp going back resets it."""
     # Command subscribers: the plant and the observer (which sees every command from t = 0).
-    ctrl_args = params_args({'use_sim_time': True, 'wait_for_subscribers': 2})
+    ctrl_args = params_args(
+        {'use_sim_time': True, 'time_source': 'lockstep', 'wait_for_subscribers': 2}
+    )
     ctrl = rig.start(CONTROLLER, ctrl_args, 'controller')
     # Subscribers of /joint_states: the controller and the observer.
     plant_args = params_args({'wait_for_subscribers': 2})

@@ -49,7 +49,7 @@ import numpy as np
 import pytest
 import yaml
 
-from hyst_node_common.param_file import node_section
+from hyst_node_common.param_file import node_section, section_key
 from hyst_node_common.topics import CLOCK_TOPIC, COMMAND_TOPIC, STATE_TOPIC
 from hyst_node_common.topics import CONTROLLER_STATE_TOPIC as CTRL_STATE_TOPIC
 
@@ -328,7 +328,9 @@ def run_params(
     mode: str, steps: int, rate_hz: float | None, realtime_b_recorder: bool
 ) -> dict[str, Any]:
     """Return config/paper.yaml with the overrides of one run (and no recorder section)."""
-    params: dict[str, Any] = yaml.safe_load(DEFAULT_PARAMS.read_text())
+    params: dict[str, Any] = {
+        section_key(k): v for k, v in yaml.safe_load(DEFAULT_PARAMS.read_text()).items()
+    }
     plant = params['/plant']['ros__parameters']
     ctrl = params['/controller']['ros__parameters']
     realtime = mode == 'realtime'
@@ -347,6 +349,7 @@ def run_params(
     )
     ctrl.update(
         use_sim_time=not realtime,
+        time_source='realtime' if realtime else 'lockstep',
         wait_for_subscribers=1 + recorders,
         wait_for_state_subscribers=recorders,
     )
@@ -603,7 +606,7 @@ def offline_commands(params: dict[str, Any], steps: int, tmp: Path) -> np.ndarra
     config = {
         k: v
         for k, v in json.loads(json.dumps(params)).items()
-        if k in ('/**', '/plant', '/controller', '/experiment')
+        if k in ('/**', '/plant', '/controller', '/experiment', '/**/plant', '/**/controller')
     }
     for section in config.values():
         section['ros__parameters'].pop('use_sim_time', None)  # the node's, not the config's

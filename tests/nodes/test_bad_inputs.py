@@ -326,7 +326,11 @@ def test_controller_lockstep_bad_state_takes_no_step(ros_context: Context) -> No
             ros_context, commands=True, publish_states=True, publish_clock=True, name='test_plant'
         )
         ctrl = ControllerNode(
-            context=ros_context, parameter_overrides=[Parameter('use_sim_time', value=True)]
+            context=ros_context,
+            parameter_overrides=[
+                Parameter('use_sim_time', value=True),
+                Parameter('time_source', value='lockstep'),
+            ],
         )
         group.add(peer, ctrl)
         spin_until(executor, lambda: ctrl.ready, WAIT_S, 'the controller to be ready')
@@ -526,7 +530,11 @@ def test_controller_lockstep_resets_when_time_goes_back(ros_context: Context) ->
             ros_context, commands=True, publish_states=True, publish_clock=True, name='test_plant'
         )
         ctrl = ControllerNode(
-            context=ros_context, parameter_overrides=[Parameter('use_sim_time', value=True)]
+            context=ros_context,
+            parameter_overrides=[
+                Parameter('use_sim_time', value=True),
+                Parameter('time_source', value='lockstep'),
+            ],
         )
         log = record_logger(ctrl)
         group.add(peer, ctrl)

@@ -116,7 +116,11 @@ def test_controller_accepts_any_int_stamp(
     with NodeGroup(ros_context) as group:
         peer = Recorder(ros_context, commands=True, publish_states=True, name='test_plant')
         ctrl = ControllerNode(
-            context=ros_context, parameter_overrides=[Parameter('use_sim_time', value=lockstep)]
+            context=ros_context,
+            parameter_overrides=[
+                Parameter('use_sim_time', value=lockstep),
+                Parameter('time_source', value='lockstep' if lockstep else 'realtime'),
+            ],
         )
         group.add(peer, ctrl)
         spin_until(
@@ -149,7 +153,11 @@ def lockstep_controller_rig(context: Context, group: NodeGroup) -> tuple[Recorde
     """Return a stand-in plant and a ready lockstep controller."""
     peer = Recorder(context, commands=True, publish_states=True, name='test_plant')
     ctrl = ControllerNode(
-        context=context, parameter_overrides=[Parameter('use_sim_time', value=True)]
+        context=context,
+        parameter_overrides=[
+            Parameter('use_sim_time', value=True),
+            Parameter('time_source', value='lockstep'),
+        ],
     )
     group.add(peer, ctrl)
     spin_until(
@@ -317,7 +325,11 @@ def test_lockstep_plant_resumes_with_a_restarted_controller(ros_context: Context
         )
         log = record_logger(plant)
         first = ControllerNode(
-            context=ros_context, parameter_overrides=[Parameter('use_sim_time', value=True)]
+            context=ros_context,
+            parameter_overrides=[
+                Parameter('use_sim_time', value=True),
+                Parameter('time_source', value='lockstep'),
+            ],
         )
         group.add(recorder, plant, first)
         spin_until(group.executor, lambda: plant.step_index >= 50, WAIT_S, '50 steps')
@@ -332,7 +344,11 @@ def test_lockstep_plant_resumes_with_a_restarted_controller(ros_context: Context
         )
         k = plant.step_index
         second = ControllerNode(
-            context=ros_context, parameter_overrides=[Parameter('use_sim_time', value=True)]
+            context=ros_context,
+            parameter_overrides=[
+                Parameter('use_sim_time', value=True),
+                Parameter('time_source', value='lockstep'),
+            ],
         )
         group.add(second)
         spin_until(
@@ -411,7 +427,11 @@ def test_integers_for_doubles_are_accepted(ros_context: Context) -> None:
 
 def test_live_sets_apply_exactly_what_succeeded(ros_context: Context) -> None:
     ctrl = ControllerNode(
-        context=ros_context, parameter_overrides=[Parameter('use_sim_time', value=True)]
+        context=ros_context,
+        parameter_overrides=[
+            Parameter('use_sim_time', value=True),
+            Parameter('time_source', value='lockstep'),
+        ],
     )
     try:
         # Atomic: one bad value refuses the whole set, nothing changes.
@@ -462,7 +482,7 @@ def test_lockstep_resumes_after_controller_sigkill_across_processes(
         plant = NodeProcess(
             'hyst_sim.plant_node', ['--ros-args', *fast], ros_domain_id, tmp_path, 'plant'
         )
-        ctrl_args = ['--ros-args', '-p', 'use_sim_time:=true']
+        ctrl_args = ['--ros-args', '-p', 'use_sim_time:=true', '-p', 'time_source:=lockstep']
         first = NodeProcess(
             'adaptive_ctrl.controller_node', ctrl_args, ros_domain_id, tmp_path, 'controller1'
         )

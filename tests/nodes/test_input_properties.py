@@ -151,7 +151,11 @@ def test_controller_survives_any_joint_state(ros_context: Context) -> None:
     with NodeGroup(ros_context) as group:
         peer = Recorder(ros_context, commands=True, publish_states=True, name='test_plant')
         ctrl = ControllerNode(
-            context=ros_context, parameter_overrides=[Parameter('use_sim_time', value=True)]
+            context=ros_context,
+            parameter_overrides=[
+                Parameter('use_sim_time', value=True),
+                Parameter('time_source', value='lockstep'),
+            ],
         )
         group.add(peer, ctrl)
         spin_until(

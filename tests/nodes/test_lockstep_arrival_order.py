@@ -40,7 +40,11 @@ def test_one_command_per_stamp_in_any_arrival_order(ros_context: Context) -> Non
             name='scripted_plant',
         )
         ctrl = ControllerNode(
-            context=ros_context, parameter_overrides=[Parameter('use_sim_time', value=True)]
+            context=ros_context,
+            parameter_overrides=[
+                Parameter('use_sim_time', value=True),
+                Parameter('time_source', value='lockstep'),
+            ],
         )
         group.add(peer, ctrl)
         spin_until(

@@ -38,6 +38,7 @@ def test_lockstep_matches_offline_simulation(ros_context: Context, method: str) 
             context=ros_context,
             parameter_overrides=[
                 Parameter('use_sim_time', value=True),
+                Parameter('time_source', value='lockstep'),
                 Parameter('method', value=method),
                 Parameter('wait_for_state_subscribers', value=1),
             ],

@@ -56,7 +56,15 @@ def run_once(
         )
         controller = NodeProcess(
             'adaptive_ctrl.controller_node',
-            ['--ros-args', '-p', 'use_sim_time:=true', '-p', 'wait_for_state_subscribers:=1'],
+            [
+                '--ros-args',
+                '-p',
+                'use_sim_time:=true',
+                '-p',
+                'time_source:=lockstep',
+                '-p',
+                'wait_for_state_subscribers:=1',
+            ],
             domain_id,
             log_dir,
             f'controller_{tag}',

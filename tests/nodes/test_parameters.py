@@ -234,7 +234,11 @@ class LiveRig:
         self.executor.add_node(self.peer)
         try:
             self.controller = ControllerNode(
-                context=context, parameter_overrides=[Parameter('use_sim_time', value=True)]
+                context=context,
+                parameter_overrides=[
+                    Parameter('use_sim_time', value=True),
+                    Parameter('time_source', value='lockstep'),
+                ],
             )
             self.executor.add_node(self.controller)
             self.client = AsyncParameterClient(self.peer, 'controller')

@@ -21,6 +21,7 @@ METHODS = ('command_filter', 'dsc')
 CROSS_TERM_SIGNS = ('corrected', 'paper_printed')
 REFERENCE_KINDS = ('sine', 'sum_of_sines', 'step')
 STATE_AGE_FROM = ('stamp', 'receipt')
+TIME_SOURCES = ('realtime', 'lockstep', 'ros_timer')
 
 _P = ParamSpec
 CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
@@ -229,6 +230,16 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
         maximum=60.0,
     ),
     _P(
+        'time_source',
+        'string',
+        'what drives the control law: realtime (a loop on wall time, use_sim_time false), '
+        "lockstep (the project's lockstep plant: one step per new joint-state stamp, "
+        'use_sim_time true), ros_timer (a ROS timer at control_period_s on the node clock: with '
+        'use_sim_time the /clock of an external simulator or a bag, the newest state and the '
+        'true elapsed time)',
+        choices=TIME_SOURCES,
+    ),
+    _P(
         'state_age_from',
         'string',
         "real time: a state's age is this node's ROS time minus its header stamp (stamp: "
@@ -379,6 +390,7 @@ class ControllerConfig:
     output_limit: float
     joint_name: str
     state_timeout_s: float
+    time_source: str
     state_age_from: str
     lockstep_state_timeout_s: float
     safe_command: float

@@ -239,7 +239,22 @@ class ControllerNode(Node):
             pass  # compiled all the same; only the warm-up's made-up state diverged
         self._pending_config: ControllerConfig | None = None
         self._pending_lock = threading.Lock()  # the real-time loop thread takes it over
-        self.lockstep = bool(self.get_parameter('use_sim_time').value)
+        use_sim_time = bool(self.get_parameter('use_sim_time').value)
+        source = self.config.time_source
+        if source == 'lockstep' and not use_sim_time:
+            raise ConfigError(
+                f"parameter {SECTION}.time_source = 'lockstep' is the project's lockstep "
+                'protocol (one step per new joint-state stamp, which is the time): it needs '
+                'use_sim_time true'
+            )
+        if source == 'realtime' and use_sim_time:
+            raise ConfigError(
+                f"parameter use_sim_time = True with {SECTION}.time_source = 'realtime' (wall "
+                "time): choose time_source 'ros_timer' for a /clock that an external simulator "
+                "or a bag publishes, or 'lockstep' for the project's lockstep plant"
+            )
+        self.lockstep = source == 'lockstep'
+        self.ros_timer = source == 'ros_timer'
         self._sim_clock = drive_sim_time_from_messages(self) if self.lockstep else None
         self.dt_s = self.config.control_period_ns / 1e9
         self.latest: JointSample | None = None
@@ -271,7 +286,7 @@ class ControllerNode(Node):
         )
         self._state_topic = self.state_sub.topic_name  # resolved in the node's namespace
         # Real time with the loop thread: the loop takes the states itself (no hand-over).
-        self._polled = realtime and cfg.realtime_thread
+        self._polled = cfg.time_source == 'realtime' and cfg.realtime_thread
         if self._polled:
             poll_in_loop(self.state_sub)
             gid_taker(self.state_sub)  # binds rcl once (0.2 s), not in the loop
@@ -280,7 +295,9 @@ class ControllerNode(Node):
         self._reset_times: deque[float] = deque()
         self.timer: Timer | None = None
         self.rt_loop: RealtimeLoop | None = None
-        if self.lockstep or not cfg.realtime_thread:
+        if self.lockstep or self.ros_timer or not cfg.realtime_thread:
+            # On the node's clock: sim time in lockstep (set from the state stamps) and with
+            # ros_timer and use_sim_time (the external /clock), else wall time.
             self.timer = self.create_timer(self.dt_s, self._on_timer)
         else:
             self.rt_loop = RealtimeLoop(
@@ -317,7 +334,7 @@ class ControllerNode(Node):
         self._state_cdr = ArrayPrefix(len(self.controller.field_names) + 1, self._layout_label)
         self.get_logger().info(
             f'controller {cfg.method} at {cfg.control_rate_hz} Hz on joint {cfg.joint_name!r} '
-            f'({"lockstep, sim time" if self.lockstep else "real time"})'
+            f'(time_source {cfg.time_source}, use_sim_time {use_sim_time})'
         )
         if self.rt_loop is not None:
             self.rt_loop.start()
@@ -495,7 +512,21 @@ class ControllerNode(Node):
         if self.control_stopped:
             self._publish_command(self.config.safe_command)
             return
-        self._step(now_ns, self.latest)
+        dt_s = self.dt_s
+        last = self.last_step_stamp_ns
+        if self.ros_timer and last is not None:
+            if now_ns < last:
+                self.get_logger().warning(
+                    f'clock went back from {last / 1e9} s to {now_ns / 1e9} s (a simulator '
+                    'reset, a bag replayed again): controller reset'
+                )
+                self.controller.reset()
+                self.last_step_stamp_ns = self._time_origin_ns = None
+            elif now_ns == last:
+                return  # the timer fired twice at one time (a clock that stands still)
+            else:
+                dt_s = (now_ns - last) / 1e9  # the true elapsed time, not the nominal period
+        self._step(now_ns, self.latest, dt_s)
 
     # -- stepping ------------------------------------------------------------------------
     def _check_stale(self, now_ns: int) -> bool:
@@ -539,7 +570,7 @@ class ControllerNode(Node):
             return
         self._step(latest.stamp_ns, latest)
 
-    def _step(self, t_ns: int, sample: JointSample) -> None:
+    def _step(self, t_ns: int, sample: JointSample, dt_s: float | None = None) -> None:
         if self._pending_config is not None:
             with self._pending_lock:
                 pending, self._pending_config = self._pending_config, None
@@ -554,7 +585,7 @@ class ControllerNode(Node):
         try:
             x, out = self._x, self._out
             x[0], x[1] = sample.position, sample.velocity
-            v = self.controller.step_into(t_s, x, self.dt_s, out)
+            v = self.controller.step_into(t_s, x, self.dt_s if dt_s is None else dt_s, out)
             values = out.tolist()
             problem = self._out_of_bounds(values)
         except (ControllerDiverged, ValueError, OverflowError) as exc:

@@ -118,7 +118,12 @@ def run_params(cfg: RunConfig, bag_dir: Path, params_file: Path, realtime: bool)
         wait_for_clock_subscribers=0 if realtime else 3,
     )
     ctrl = params['/controller']['ros__parameters']
-    ctrl.update(wait_for_subscribers=2, wait_for_state_subscribers=1, use_sim_time=not realtime)
+    ctrl.update(
+        wait_for_subscribers=2,
+        wait_for_state_subscribers=1,
+        use_sim_time=not realtime,
+        time_source='realtime' if realtime else 'lockstep',
+    )
     depth = max(1000, cfg.plant.qos_depth)
     if not realtime:
         # Lockstep runs as fast as the loop allows; the recorder, a third process on two

@@ -231,6 +231,8 @@ def measure_lockstep(n_steps: int, config_path: str | Path | None = None) -> flo
                 path,
                 '-p',
                 'use_sim_time:=true',
+                '-p',
+                'time_source:=lockstep',
             ],
             env,
             logs / 'controller',
