@@ -42,6 +42,7 @@
     realtime_lock_memory: true  # mlockall where permitted
     realtime_max_catchup_steps: 50
     realtime_input_depth: 10    # realtime: commands drained to the newest on every tick
+    diagnostics_period_s: 1.0   # health on /diagnostics (0: none)
 
 /**/controller:
   ros__parameters:
@@ -89,6 +90,7 @@
     realtime_priority: 50         # SCHED_FIFO priority (0: do not ask)
     realtime_lock_memory: true    # mlockall where permitted
     realtime_input_depth: 10      # realtime: joint states drained to the newest on every tick
+    diagnostics_period_s: 1.0     # health on /diagnostics (0: none)
 
 /experiment:
   ros__parameters:

@@ -75,6 +75,27 @@ def spin_until(
     return time.monotonic() - start
 
 
+def spin_sending(
+    executor: Executor,
+    send: Callable[[], None],
+    until: Callable[[], bool],
+    timeout_s: float,
+    what: str,
+    period_s: float = 0.01,
+) -> None:
+    """Spin, calling ``send()`` every ``period_s``, until ``until()``; bounded."""
+    deadline = time.monotonic() + timeout_s
+    next_send = time.monotonic()
+    while not until():
+        now = time.monotonic()
+        if now > deadline:
+            raise AssertionError(f'timed out after {timeout_s} s waiting for {what}')
+        if now >= next_send:
+            send()
+            next_send = now + period_s
+        executor.spin_once(timeout_sec=0.002)
+
+
 def spin_for(executor: Executor, duration_s: float, poll_s: float = 0.005) -> None:
     """Spin ``executor`` for ``duration_s`` of wall time."""
     deadline = time.monotonic() + duration_s

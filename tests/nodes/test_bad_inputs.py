@@ -21,6 +21,7 @@ from node_helpers import (
     record_logger,
     Recorder,
     spin_for,
+    spin_sending,
     spin_until,
 )
 import pytest
@@ -113,27 +114,6 @@ def test_plant_lockstep_rejects_bad_commands(ros_context: Context) -> None:
         for _, _, pos, vel, eff in peer.states:
             assert all_finite(pos + vel + eff)
         assert_plant_finite(plant, seen)
-
-
-def spin_sending(
-    executor: SingleThreadedExecutor,
-    send: Callable[[], None],
-    until: Callable[[], bool],
-    timeout_s: float,
-    what: str,
-    period_s: float = 0.01,
-) -> None:
-    """Spin, calling ``send()`` every ``period_s``, until ``until()``; bounded."""
-    deadline = time.monotonic() + timeout_s
-    next_send = time.monotonic()
-    while not until():
-        now = time.monotonic()
-        if now > deadline:
-            raise AssertionError(f'timed out after {timeout_s} s waiting for {what}')
-        if now >= next_send:
-            send()
-            next_send = now + period_s
-        executor.spin_once(timeout_sec=0.002)
 
 
 def spin_sending_for(

@@ -14,7 +14,11 @@ from typing import Any
 
 from adaptive_ctrl.reference import make_reference, Reference
 from hyst_node_common.paramspec import config_to_params, ConfigError, ParamSpec, validate_params
-from hyst_node_common.topics import QOS_DEPTH_PARAM, REALTIME_INPUT_DEPTH_PARAM
+from hyst_node_common.topics import (
+    DIAGNOSTICS_PERIOD_PARAM,
+    QOS_DEPTH_PARAM,
+    REALTIME_INPUT_DEPTH_PARAM,
+)
 
 SECTION = '/controller'
 METHODS = ('command_filter', 'dsc')
@@ -354,6 +358,7 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
         'real time: lock the process memory (mlockall) where permitted',
     ),
     REALTIME_INPUT_DEPTH_PARAM,
+    DIAGNOSTICS_PERIOD_PARAM,
 )
 
 LIVE_PARAMS = frozenset(s.name for s in CONTROLLER_PARAMS if not s.read_only)
@@ -407,6 +412,7 @@ class ControllerConfig:
     realtime_priority: int
     realtime_lock_memory: bool
     realtime_input_depth: int
+    diagnostics_period_s: float
 
     @classmethod
     def from_params(cls, values: Mapping[str, object], section: str = SECTION) -> ControllerConfig:

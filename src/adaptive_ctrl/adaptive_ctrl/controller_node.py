@@ -93,6 +93,8 @@ from adaptive_ctrl.config import CONTROLLER_PARAMS, ControllerConfig, LIVE_PARAM
 from adaptive_ctrl.control_kernel import make_fast_controller
 from adaptive_ctrl.controllers import ControllerDiverged
 from hyst_node_common.cdr import ArrayPrefix, decode_joint_state, JointStateFields
+from hyst_node_common.diagnostics import DiagnosticsPublisher
+from hyst_node_common.health import Counters, Status
 from hyst_node_common.lean_executor import drain_serialized, gid_taker, poll_in_loop
 from hyst_node_common.paramspec import ConfigError
 from hyst_node_common.qos import reliable_qos
@@ -323,6 +325,8 @@ class ControllerNode(Node):
             if self.lockstep
             else None
         )
+        self._health = Counters()
+        self.diagnostics = DiagnosticsPublisher(self, cfg.diagnostics_period_s, self.statuses)
         self.add_pre_set_parameters_callback(self._pre_set_parameters)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._post_set_parameters)
@@ -655,6 +659,75 @@ class ControllerNode(Node):
             v = self.config.safe_command
         self.command_pub.publish(self._command_cdr.encode((float(v),)))
         self.commands_published += 1
+
+    def statuses(self) -> list[Status]:
+        """
+        Return the controller's health: the control loop and the joint-state input.
+
+        WARN for what happened since the last report (deadlines missed over the 1 % limit,
+        saturated steps, resets, rejected or late states) and for a stale state or a silent
+        lockstep plant; ERROR when control stopped after repeated resets.
+        """
+        name = self.get_fully_qualified_name()
+        joint = self.config.joint_name
+        loop = self.rt_loop
+        monitor = loop.monitor if loop is not None else None
+        d = self._health.delta(
+            {
+                'steps': self.commands_published,
+                'saturated': self.saturated_steps,
+                'resets': self.controller_resets,
+                'received': self.states_received,
+                'rejected': self.rejected_states,
+                'late': self.late_states,
+                'missed': monitor.total_missed if monitor is not None else 0,
+            }
+        )
+        control = Status(f'{name}: control loop', joint)
+        control.add('time_source', self.config.time_source)
+        control.add('rate_hz', self.config.control_rate_hz)
+        control.add('method', self.config.method)
+        control.add('commands_published', self.commands_published)
+        control.add('commands_in_period', d['steps'])
+        control.add('saturated_steps', self.saturated_steps)
+        control.add('controller_resets', self.controller_resets)
+        control.add('control_stopped', self.control_stopped)
+        if monitor is not None:
+            summary = monitor.summary()
+            control.add('deadlines_missed', summary['deadlines_missed'])
+            control.add('deadlines_missed_in_period', d['missed'])
+            control.add('overloaded_windows', summary['overloaded_windows'])
+            control.add('holdable_hz', summary['holdable_hz'])
+            if monitor.overloaded:
+                control.warn(
+                    f'cannot hold {self.config.control_rate_hz:g} Hz (over '
+                    f'{100 * monitor.miss_fraction:g} % of the deadlines missed)'
+                )
+        if self.control_stopped:
+            control.error('control stopped after repeated resets: safe command')
+        if d['resets']:
+            control.warn(f'{d["resets"]} adaptive-state reset(s)')
+        if d['saturated']:
+            control.warn(f'command saturated in {d["saturated"]} step(s) (command_limit)')
+        state = Status(f'{name}: joint state input', joint)
+        state.add('topic', self._state_topic)
+        state.add('states_received', self.states_received)
+        state.add('states_in_period', d['received'])
+        state.add('rejected_states', self.rejected_states)
+        state.add('late_states', self.late_states)
+        state.add('stale', self.stale)
+        state.add('stale_events', self.stale_events)
+        if self.latest is None:
+            state.warn('no valid joint state yet')
+        if self.stale:
+            state.warn(f'state stale: safe command {self.config.safe_command} published')
+        if self.plant_silent:
+            state.warn('lockstep: no new state (plant stopped, finished or killed)')
+        if d['rejected']:
+            state.warn(f'{d["rejected"]} state(s) rejected')
+        if d['late']:
+            state.warn(f'{d["late"]} state(s) late on arrival (not used)')
+        return [control, state]
 
     def stop_loop(self) -> None:
         """Stop the real-time loop thread (if any) and log its period statistics."""

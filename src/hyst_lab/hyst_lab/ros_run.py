@@ -42,6 +42,7 @@ from hyst_node_common.topics import (
     CLOCK_TOPIC,
     COMMAND_TOPIC_NAME,
     CONTROLLER_NODE_NAME,
+    DIAGNOSTICS_TOPIC,
     normalize_namespace,
     STATE_TOPIC_NAME,
 )
@@ -56,6 +57,7 @@ RECORDED_TOPICS = (
     f'{COMMAND_TOPIC_NAME}:std_msgs/msg/Float64MultiArray',
     f'{CONTROLLER_NODE_NAME}/controller_state:std_msgs/msg/Float64MultiArray',
     f'{CLOCK_TOPIC}:rosgraph_msgs/msg/Clock',
+    f'{DIAGNOSTICS_TOPIC}:diagnostic_msgs/msg/DiagnosticArray',
 )
 STOP_TIMEOUT_S = 10.0
 POLL_S = 0.2

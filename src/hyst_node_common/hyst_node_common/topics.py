@@ -20,6 +20,8 @@ from hyst_node_common.paramspec import ParamSpec
 STATE_TOPIC_NAME: Final = 'joint_states'
 COMMAND_TOPIC_NAME: Final = 'effort_controller/commands'
 CLOCK_TOPIC: Final = '/clock'
+# diagnostic_updater's topic: absolute, one for every arm (status names carry the node).
+DIAGNOSTICS_TOPIC: Final = '/diagnostics'
 CONTROLLER_NODE_NAME: Final = 'controller'
 PLANT_NODE_NAME: Final = 'plant'
 RECORDER_NODE_NAME: Final = 'recorder'
@@ -119,4 +121,13 @@ REALTIME_INPUT_DEPTH_PARAM: Final = ParamSpec(
     'for the controller), drained to the newest on every tick',
     minimum=1,
     maximum=1000,
+)
+# The period of the /diagnostics statuses of plant and controller (0: none).
+DIAGNOSTICS_PERIOD_PARAM: Final = ParamSpec(
+    'diagnostics_period_s',
+    'double',
+    'period of the health statuses on /diagnostics (diagnostic_msgs/DiagnosticArray, wall '
+    'time; 0: none)',
+    minimum=0.0,
+    maximum=3600.0,
 )

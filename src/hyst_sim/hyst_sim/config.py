@@ -13,7 +13,11 @@ from dataclasses import dataclass
 from typing import Any
 
 from hyst_node_common.paramspec import config_to_params, ConfigError, ParamSpec, validate_params
-from hyst_node_common.topics import QOS_DEPTH_PARAM, REALTIME_INPUT_DEPTH_PARAM
+from hyst_node_common.topics import (
+    DIAGNOSTICS_PERIOD_PARAM,
+    QOS_DEPTH_PARAM,
+    REALTIME_INPUT_DEPTH_PARAM,
+)
 from hyst_sim.hysteresis import BacklashHysteresis, HysteresisParams
 from hyst_sim.plants import ArmWithMotor, Disturbance, PlantModel, PlantSimulator, SingleLinkArm
 
@@ -248,6 +252,7 @@ PLANT_PARAMS: tuple[ParamSpec, ...] = (
         maximum=100000,
     ),
     REALTIME_INPUT_DEPTH_PARAM,
+    DIAGNOSTICS_PERIOD_PARAM,
 )
 
 
@@ -291,6 +296,7 @@ class PlantConfig:
     realtime_lock_memory: bool
     realtime_max_catchup_steps: int
     realtime_input_depth: int
+    diagnostics_period_s: float
 
     @classmethod
     def from_params(cls, values: Mapping[str, object], section: str = SECTION) -> PlantConfig:

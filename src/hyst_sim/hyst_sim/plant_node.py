@@ -68,6 +68,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from hyst_node_common.cdr import JointStatePrefix
+from hyst_node_common.diagnostics import DiagnosticsPublisher
+from hyst_node_common.health import Counters, Status
 from hyst_node_common.lean_executor import (
     drain,
     gid_bytes,
@@ -196,6 +198,8 @@ class PlantNode(Node):
             STARTUP_POLL_S, self._try_start, clock=self._steady
         )
         self._watch_timer: Timer | None = None
+        self._health = Counters()
+        self.diagnostics = DiagnosticsPublisher(self, cfg.diagnostics_period_s, self.statuses)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.get_logger().info(
             f'plant {cfg.model} ({cfg.mode}), joint {cfg.joint_name!r}, period '
@@ -655,6 +659,72 @@ class PlantNode(Node):
                 started=self._rt_origin_ns is not None,
             )
             self.get_logger().info(f'{LOOP_STATS_TAG} {json.dumps(stats)}')
+
+    def statuses(self) -> list[Status]:
+        """
+        Return the plant's health: the simulation loop and the command input.
+
+        WARN for what happened since the last report (late periods, deadlines over the 1 %
+        limit, rejected or foreign commands) and while the watchdog commands zero after t = 0.
+        """
+        name = self.get_fully_qualified_name()
+        joint = self.config.joint_name
+        monitor = self.rt_loop.monitor if self.rt_loop is not None else None
+        d = self._health.delta(
+            {
+                'steps': self.step_index,
+                'late': self.missed_ticks,
+                'rejected': self.rejected_commands,
+                'foreign': self.foreign_commands,
+                'stale': self.stale_commands,
+            }
+        )
+        sim = Status(f'{name}: simulation loop', joint)
+        sim.add('mode', self.config.mode)
+        sim.add('rate_hz', 1.0 / self.dt_s)
+        sim.add('sim_time_s', self.time_ns / 1e9)
+        sim.add('steps', self.step_index)
+        sim.add('steps_in_period', d['steps'])
+        sim.add('late_periods', self.missed_ticks)
+        started = (
+            self._rt_origin_ns is not None if self.config.mode == 'realtime' else self._started
+        )
+        sim.add('started', started)
+        if monitor is not None:
+            summary = monitor.summary()
+            sim.add('deadlines_missed', summary['deadlines_missed'])
+            sim.add('overloaded_windows', summary['overloaded_windows'])
+            sim.add('holdable_hz', summary['holdable_hz'])
+            if monitor.overloaded:
+                sim.warn(f'cannot hold {1.0 / self.dt_s:g} Hz')
+        if d['late']:
+            sim.warn(f'{d["late"]} period(s) integrated late (caught up)')
+        if self.finished:
+            sim.add('finished', True)
+        elif not started:
+            sim.warn(
+                'holding x(0) until the first valid command'
+                if self.config.mode == 'realtime'
+                else 'waiting for its peers to start'
+            )
+        cmd = Status(f'{name}: command input', joint)
+        cmd.add('topic', self._command_topic)
+        cmd.add('commander', self.commander_name or '')
+        cmd.add('commands_received', self.commands_received)
+        cmd.add('commands_applied', self.commands_applied)
+        cmd.add('rejected_commands', self.rejected_commands)
+        cmd.add('foreign_commands', self.foreign_commands)
+        cmd.add('stale_commands', self.stale_commands)
+        cmd.add('held_command', self.held_command)
+        cmd.add('watchdog_active', self.watchdog_active)
+        cmd.add('watchdog_trips', self.watchdog_trips)
+        if self.watchdog_active and started:
+            cmd.warn(f'watchdog: no valid command for {self.config.command_timeout_s} s, drive 0')
+        if d['rejected']:
+            cmd.warn(f'{d["rejected"]} command(s) rejected')
+        if d['foreign']:
+            cmd.warn(f'{d["foreign"]} command(s) of another publisher ignored')
+        return [sim, cmd]
 
     def destroy_node(self) -> None:
         """Stop the real-time loop, then destroy the node."""
