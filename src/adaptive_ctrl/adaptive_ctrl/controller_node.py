@@ -97,7 +97,7 @@ from hyst_node_common.diagnostics import DiagnosticsPublisher
 from hyst_node_common.health import Counters, Status
 from hyst_node_common.lean_executor import drain_serialized, gid_taker, poll_in_loop
 from hyst_node_common.paramspec import ConfigError
-from hyst_node_common.qos import reliable_qos
+from hyst_node_common.qos import check_qos_overrides, overridable, reliable_qos
 from hyst_node_common.realtime import RealtimeLoop
 from hyst_node_common.ros_params import (
     as_declared_type,
@@ -277,15 +277,21 @@ class ControllerNode(Node):
         self.ready = False
         cfg = self.config
         qos = reliable_qos(cfg.qos_depth)
-        self.command_pub = self.create_publisher(Float64MultiArray, COMMAND_TOPIC_NAME, qos)
-        self.state_pub = self.create_publisher(Float64MultiArray, CONTROLLER_STATE_RELATIVE, qos)
+        self.command_pub = self.create_publisher(
+            Float64MultiArray, COMMAND_TOPIC_NAME, qos, qos_overriding_options=overridable()
+        )
+        self.state_pub = self.create_publisher(
+            Float64MultiArray, CONTROLLER_STATE_RELATIVE, qos, qos_overriding_options=overridable()
+        )
         realtime = not self.lockstep
         self.state_sub = self.create_subscription(
             JointState,
             STATE_TOPIC_NAME,
             self._on_state,
             reliable_qos(cfg.realtime_input_depth) if realtime else qos,
+            qos_overriding_options=overridable(),
         )
+        check_qos_overrides(self)
         self._state_topic = self.state_sub.topic_name  # resolved in the node's namespace
         # Real time with the loop thread: the loop takes the states itself (no hand-over).
         self._polled = cfg.time_source == 'realtime' and cfg.realtime_thread

@@ -77,7 +77,7 @@ from hyst_node_common.lean_executor import (
     take_with_publisher_gid,
 )
 from hyst_node_common.paramspec import ConfigError
-from hyst_node_common.qos import reliable_qos
+from hyst_node_common.qos import check_qos_overrides, overridable, reliable_qos
 from hyst_node_common.realtime import RealtimeLoop
 from hyst_node_common.ros_params import declare_and_read
 from hyst_node_common.ros_runtime import drop_clock_subscription, run_node
@@ -155,9 +155,13 @@ class PlantNode(Node):
                 'use_sim_time is true: ignored, the plant is the time source (it publishes /clock)'
             )
         qos = reliable_qos(cfg.qos_depth)
-        self.state_pub = self.create_publisher(JointState, STATE_TOPIC_NAME, qos)
+        self.state_pub = self.create_publisher(
+            JointState, STATE_TOPIC_NAME, qos, qos_overriding_options=overridable()
+        )
         self.clock_pub = (
-            self.create_publisher(Clock, CLOCK_TOPIC, qos) if cfg.mode == 'lockstep' else None
+            self.create_publisher(Clock, CLOCK_TOPIC, qos, qos_overriding_options=overridable())
+            if cfg.mode == 'lockstep'
+            else None
         )
         # (msg, info) callback: the publisher GID picks the one commander (rclpy 7.1 supports
         # the form; its type hint names only (msg)).
@@ -167,7 +171,9 @@ class PlantNode(Node):
             COMMAND_TOPIC_NAME,
             self._on_command,  # type: ignore[arg-type]
             reliable_qos(cfg.realtime_input_depth) if realtime else qos,
+            qos_overriding_options=overridable(),
         )
+        check_qos_overrides(self)
         self._state_topic = self.state_pub.topic_name  # resolved in the node's namespace
         self._command_topic = self.command_sub.topic_name
         # Real time with the loop thread: the loop takes the commands itself (no hand-over).
