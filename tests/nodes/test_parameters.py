@@ -9,6 +9,7 @@ refused change (out of range, NaN, wrong type, read-only) says why and changes n
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 import subprocess
@@ -323,7 +324,7 @@ def test_live_gains_k_apply_on_next_step(ros_context: Context) -> None:
     rig = LiveRig(ros_context)
     try:
         assert rig.controller is not None
-        base = rig.cfg.controller
+        base = dataclasses.replace(rig.cfg.controller, time_source='lockstep')  # the node's
         new_k = [20.0, 15.0]
         j = 40
         got = [rig.step() for _ in range(j)]
@@ -379,7 +380,7 @@ def test_refused_live_change_changes_nothing(
     rig = LiveRig(ros_context)
     try:
         assert rig.controller is not None
-        base = rig.cfg.controller
+        base = dataclasses.replace(rig.cfg.controller, time_source='lockstep')  # the node's
         j = 10
         got = [rig.step() for _ in range(j)]
         before = rig.get(param.name)
