@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # The project's test command: bootstrap, then lint (ruff check), formatting (ruff format --check),
-# type-check (mypy --strict on every module of the four packages) and the pytest suite in
-# tests/. Extra arguments go to pytest. Every step runs; the exit status is non-zero if any failed.
+# type-check (mypy --strict on every module of the four packages), the pytest suite in tests/
+# and the ROS-free core on CPython 3.12 (scripts/core312.sh: its own venv .venv312/, skipped
+# with a SKIPPED line where there is no python3.12). Extra arguments go to the suite's pytest.
+# Every step runs; the exit status is non-zero if any failed.
 set -uo pipefail
 
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -36,8 +38,11 @@ if [ "$rc" -eq 5 ]; then
 fi
 [ "$rc" -eq 0 ] || failed+=("pytest(exit $rc)")
 
+echo '==> ROS-free core on CPython 3.12 (scripts/core312.sh)'
+bash scripts/core312.sh || failed+=(core312)
+
 if [ "${#failed[@]}" -gt 0 ]; then
     echo "test.sh: FAILED: ${failed[*]}"
     exit 1
 fi
-echo 'test.sh: OK (ruff check, ruff format, mypy, pytest)'
+echo 'test.sh: OK (ruff check, ruff format, mypy, pytest, core312)'

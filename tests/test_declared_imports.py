@@ -18,7 +18,9 @@ PYTHON_KEYS = {
     'matplotlib': 'python3-matplotlib',
     'numba': 'python3-numba',
     # llvmlite is numba's own compiler backend (a hard requirement of numba on PyPI and of the
-    # Debian/Ubuntu python3-numba package): the kernels bind the C math library through it.
+    # Debian/Ubuntu python3-numba package): the kernels bind the C math library through it. In
+    # the venv it is a direct pin of its own (requirements/core.in; tests/test_packaging.py
+    # checks every import against the locks).
     'llvmlite': 'python3-numba',
     'scipy': 'python3-scipy',
     'tqdm': 'python3-tqdm',
