@@ -41,6 +41,7 @@
     realtime_priority: 40       # SCHED_FIFO priority (0: do not ask); below the controller's
     realtime_lock_memory: true  # mlockall where permitted
     realtime_max_catchup_steps: 50
+    realtime_commander_release_s: 0.5  # realtime: a silent commander is released after this
     realtime_input_depth: 10    # realtime: commands drained to the newest on every tick
     diagnostics_period_s: 1.0   # health on /diagnostics (0: none)
 

@@ -353,8 +353,10 @@ def test_plant_killed_in_real_time_controller_commands_safe_and_resumes(rig: Rig
         )
 
     rig.spin_until(controlling(0.0), START_S, '100 control commands and states observed')
-    t_kill = plant.sigkill()
+    # The mark before the kill: on a loaded machine this process may get the CPU back only
+    # after the controller has already said 'stale' (the old order failed 1 run in 3 at load 5).
     mark = len(ctrl.text())
+    t_kill = plant.sigkill()
     t_last_state = rig.seen.states[-1][0]
     t_said = rig.wait_log(ctrl, 'stale', WAIT_S, mark)
     rig.spin_for(1.0)

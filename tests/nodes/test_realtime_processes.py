@@ -526,8 +526,17 @@ def test_restarted_controller_takes_over(
         # one more timeout).
         trips = [(t, m) for t, m in lines if 'commanding zero (watchdog)' in m and t < t_restart]
         assert trips, plant.output()
-        t_trip, trip_line = trips[-1]
-        assert f'/{CONTROLLER_NODE_NAME} released' in trip_line, plant.output()
+        t_trip, _ = trips[-1]
+        # The silent commander is released after realtime_commander_release_s (0.5 s), later
+        # than the watchdog, so that a short stall does not hand the arm to another publisher.
+        releases = [
+            m
+            for t, m in lines
+            if f'commander /{CONTROLLER_NODE_NAME} silent' in m
+            and 'released' in m
+            and t < t_restart
+        ]
+        assert releases, plant.output()
         # B's first command is the first the plant received after B's start (the watchdog
         # released): when the observer sees B's commands depends on its own discovery of B,
         # which may come seconds earlier or later than the plant's.

@@ -62,7 +62,7 @@ class _Buffer:
             self.align(8)
             self.raw(struct.pack(f'<{len(values)}d', *values))
 
-    def bytes(self) -> bytes:
+    def data(self) -> bytes:
         return b''.join(self.parts)
 
 
@@ -85,7 +85,7 @@ def encode_joint_state(
     buf.doubles(position)
     buf.doubles(velocity)
     buf.doubles(effort)
-    return buf.bytes()
+    return buf.data()
 
 
 class JointStatePrefix:
@@ -146,7 +146,7 @@ def encode_float64_multi_array(
         buf.u32(0)
     buf.u32(0)  # data_offset
     buf.doubles(values)
-    return buf.bytes()
+    return buf.data()
 
 
 class ArrayPrefix:

@@ -140,6 +140,7 @@ def drive_sim_time_from_messages(node: Node) -> ROSClock:
 
 def drop_clock_subscription(node: Node) -> None:
     """Destroy the ``/clock`` subscription that rclpy's time source made for ``use_sim_time``."""
+    clock = node.resolve_topic_name(CLOCK_TOPIC)  # remapped in an arm's namespace
     for sub in list(node.subscriptions):
-        if sub.topic_name == CLOCK_TOPIC:
+        if sub.topic_name == clock:
             node.destroy_subscription(sub)

@@ -251,6 +251,17 @@ PLANT_PARAMS: tuple[ParamSpec, ...] = (
         minimum=1,
         maximum=100000,
     ),
+    _P(
+        'realtime_commander_release_s',
+        'double',
+        'realtime: a commander silent this long is released and the next publisher to command '
+        'is applied (a restarted controller takes over); longer than command_timeout_s, so '
+        'that a short stall of the commander zeroes the drive without handing the arm to '
+        'another publisher',
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=3600.0,
+    ),
     REALTIME_INPUT_DEPTH_PARAM,
     DIAGNOSTICS_PERIOD_PARAM,
 )
@@ -295,6 +306,7 @@ class PlantConfig:
     realtime_priority: int
     realtime_lock_memory: bool
     realtime_max_catchup_steps: int
+    realtime_commander_release_s: float
     realtime_input_depth: int
     diagnostics_period_s: float
 

@@ -191,6 +191,7 @@ class PlantNode(Node):
         self._announced_commander: bytes | None = None
         self._foreign_said = 0
         self._foreign_gids: set[bytes] = set()
+        self._released_at_ns = 0  # wall time of the last commander release (real time)
         self._start_wait_warned = False
         self._state_cdr = JointStatePrefix(cfg.joint_name)
         self._clock_msg = Clock()
@@ -313,7 +314,9 @@ class PlantNode(Node):
                 'realtime: holding the initial state x(0) until the first valid command '
                 f'(then t = 0), publishing it every {self.dt_s} s'
             )
-            self._publish_state(self.get_clock().now().nanoseconds)
+            # x(0) is published from the loop's first tick on (not before: starting the loop
+            # can take a second under load, and a state published before it would start a
+            # controller's clock that long before the plant's).
             self._watch_timer = self.create_timer(
                 REALTIME_WATCH_PERIOD_S, self._on_rt_watch, clock=self._steady
             )
@@ -360,12 +363,18 @@ class PlantNode(Node):
     # -- callbacks -----------------------------------------------------------------------
     def _on_command(self, msg: Float64MultiArray, info: dict[str, Any] | None) -> None:
         self.commands_received += 1
-        v = self._validate(msg.data)
-        if v is None:
-            return
         if self.config.mode != 'lockstep':
             with self._rt_lock:
-                self._realtime_command(v, info)
+                # Who sent it first: another publisher's commands are foreign, whatever their
+                # values (not counted as rejected), and never reach the validation.
+                if not self._realtime_commander(info):
+                    return
+                v = self._validate(msg.data)
+                if v is not None:
+                    self._realtime_command(v)
+            return
+        v = self._validate(msg.data)
+        if v is None:
             return
         if not self._waiting_for_command:
             if self.finished or self._done():
@@ -396,18 +405,35 @@ class PlantNode(Node):
         if self._done():
             self._finish()
 
-    def _realtime_command(self, v: float, info: dict[str, Any] | None) -> None:
-        """Real time: hold ``v`` if it comes from the commander (chosen on first use)."""
+    def _realtime_commander(self, info: dict[str, Any] | None) -> bool:
+        """
+        Real time: return True if a command comes from the commander (chosen on first use).
+
+        A command published before the last release of a commander (a killed controller's
+        last commands, delivered late) is stale; a publisher whose name is not known yet while
+        ``commander_node`` is set is neither chosen nor counted (its name comes next watch).
+        """
         gid = None if info is None else info.get('publisher_gid')
-        if gid is not None and gid != self.commander_gid:
-            wanted = self.config.commander_node
-            name = self._gid_names.get(gid, '')  # no graph look-up here: the watch timer's
-            if self.commander_gid is None and (not wanted or name == wanted):
-                self.commander_gid, self.commander_name = gid, name
-            else:
-                self.foreign_commands += 1
-                self._foreign_gids.add(gid)
-                return
+        if gid is None or gid == self.commander_gid:
+            return True
+        if info is not None and info.get('source_timestamp', 0) < self._released_at_ns:
+            self.stale_commands += 1
+            return False
+        wanted = self.config.commander_node
+        name = self._gid_names.get(gid, '')  # no graph look-up here: the watch timer's
+        if wanted and not name:
+            self._foreign_gids.add(gid)  # looked up by the watch timer
+            return False
+        if self.commander_gid is None and (not wanted or name == wanted):
+            self.commander_gid, self.commander_name = gid, name
+            self._foreign_gids.discard(gid)
+            return True
+        self.foreign_commands += 1
+        self._foreign_gids.add(gid)
+        return False
+
+    def _realtime_command(self, v: float) -> None:
+        """Real time: hold the commander's valid ``v``; release the watchdog."""
         self.held_command = v
         self._last_command_mono_ns = time.monotonic_ns()
         if self.watchdog_active:
@@ -428,18 +454,21 @@ class PlantNode(Node):
         unknown = [g for g in (gid, *self._foreign_gids) if g is not None]
         if any(g not in self._gid_names for g in unknown):
             self._gid_names = {**self._gid_names, **self._publishers_by_gid()}
-        if gid is not None and gid != self._announced_commander:
+        if gid is not None and gid != self._announced_commander and gid in self._gid_names:
             self._announced_commander = gid
-            name = self._gid_names.get(gid, '?')
+            name = self._gid_names[gid]
             self.commander_name = name
             self.get_logger().info(
                 f'realtime: applying commands from {name} only '
                 f'({self.command_sub.get_publisher_count()} publisher(s) on {self._command_topic})'
             )
-        if self.foreign_commands > self._foreign_said:
+        if self.foreign_commands > self._foreign_said and self._throttle.due('foreign_rt'):
             self._foreign_said = self.foreign_commands
-            names = sorted(self._gid_names.get(g, '?') for g in self._foreign_gids)
-            if self._throttle.due('foreign_rt'):
+            names = sorted(
+                self._gid_names.get(g, '?') for g in self._foreign_gids if g != self.commander_gid
+            )
+            self._foreign_gids = {g for g in self._foreign_gids if g not in self._gid_names}
+            if names:
                 self.get_logger().warning(
                     f'realtime: commands from {", ".join(names)} ignored: the plant applies '
                     f'commands of {self.commander_name or self.config.commander_node or "?"} only '
@@ -451,6 +480,8 @@ class PlantNode(Node):
         """Return publisher GID -> fully qualified node name of the command topic."""
         out: dict[bytes, str] = {}
         for ep in self.get_publishers_info_by_topic(self._command_topic):
+            if ep.node_name.startswith('_NODE_NAME_UNKNOWN'):
+                continue  # discovered, its node not yet: looked up again on the next watch
             ns = ep.node_namespace.rstrip('/')
             out[gid_bytes(ep.endpoint_gid)] = f'{ns}/{ep.node_name}'
         return out
@@ -625,16 +656,24 @@ class PlantNode(Node):
                 self.watchdog_trips += 1
                 if self._rt_origin_ns is not None:
                     self.watchdog_trips_after_start += 1
-                released = self.commander_name
-                self.commander_gid, self.commander_name = None, ''
                 self.get_logger().warning(
                     f'no valid command for {self.config.command_timeout_s} s at t = '
                     f'{self.time_ns / 1e9} s: commanding zero (watchdog)'
-                    + (
-                        f'; {released} released, the next to command is applied'
-                        if released
-                        else ''
-                    )
+                )
+            release_ns = int(self.config.realtime_commander_release_s * 1e9)
+            if (
+                self.commander_gid is not None
+                and last is not None
+                and now_mono_ns - last > release_ns
+            ):
+                released = self.commander_name or '?'
+                self.commander_gid, self.commander_name = None, ''
+                self._announced_commander = None
+                self._released_at_ns = time.time_ns()  # commands published before: stale
+                self.get_logger().warning(
+                    f'realtime: commander {released} silent for '
+                    f'{self.config.realtime_commander_release_s} s: released, the next publisher '
+                    'to command is applied'
                 )
         if timed_out:
             v = 0.0
