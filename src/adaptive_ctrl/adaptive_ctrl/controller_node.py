@@ -414,7 +414,14 @@ class ControllerNode(Node):
         self._on_state_fields(fields)
 
     def _on_state_fields(self, msg: JointStateFields) -> None:
-        self.states_received += 1
+        # Counted once the state is taken in (or refused): in real time the loop thread takes
+        # states, and a reader of the count then sees what the state did.
+        try:
+            self._take_state(msg)
+        finally:
+            self.states_received += 1
+
+    def _take_state(self, msg: JointStateFields) -> None:
         sample = extract_fields(msg, self.config.joint_name)
         if not isinstance(sample, str):
             reason, candidate = implausible(

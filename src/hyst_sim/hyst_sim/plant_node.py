@@ -83,6 +83,7 @@ from hyst_node_common.ros_params import declare_and_read
 from hyst_node_common.ros_runtime import drop_clock_subscription, run_node
 from hyst_node_common.throttle import Throttle
 from hyst_node_common.topics import CLOCK_TOPIC, COMMAND_TOPIC_NAME, STATE_TOPIC_NAME
+from hyst_sim.command_gate import CommandGate, periods_due
 from hyst_sim.config import PLANT_PARAMS, PlantConfig, SECTION
 from hyst_sim.hysteresis import backlash_map
 from hyst_sim.plant_kernel import FastPlant
@@ -116,25 +117,26 @@ class PlantNode(Node):
                 '(position, velocity) and supports order-2 models only'
             )
         cfg = self.config
+        # The commander, the watchdog and the release (real time; lockstep shares the commander
+        # fields): a plain class the node binds (hyst_sim.command_gate).
+        self.gate = CommandGate(
+            int(round(cfg.command_timeout_s * 1e9)),
+            int(round(cfg.realtime_commander_release_s * 1e9)),
+            cfg.commander_node,
+        )
         self.dt_ns = cfg.control_period_ns
         self.dt_s = self.dt_ns / 1e9
         self.step_index = 0
         self.held_command = 0.0
         self.commands_applied = 0
         self.rejected_commands = 0
-        self.watchdog_trips = 0
-        self.watchdog_active = False
         self._waiting_for_command = False
         self._started = False
         self._run_start_wall = 0.0
         self.finished = False
         self.commands_after_end = 0
         self.commands_received = 0
-        self.foreign_commands = 0
-        self.stale_commands = 0
         self.republished_states = 0
-        self.commander_gid: bytes | None = None
-        self.commander_name = ''
         self._gid_warned = False
         self._state_sent_ns = 0
         self._last_publish_mono = 0.0
@@ -183,15 +185,12 @@ class PlantNode(Node):
             take_with_publisher_gid(self.command_sub)  # binds rcl once (0.2 s), not in the loop
         self._rt_lock = threading.Lock()  # commands may come from the loop or the executor
         self._rt_origin_ns: int | None = None  # CLOCK_MONOTONIC time of t = 0 (real time)
-        self._last_command_mono_ns: int | None = None
         self._gid_names: dict[bytes, str] = {}
         self.watchdog_trips_after_start = 0
         self._created_mono = time.monotonic()
         self._rt_done = False
         self._announced_commander: bytes | None = None
         self._foreign_said = 0
-        self._foreign_gids: set[bytes] = set()
-        self._released_at_ns = 0  # wall time of the last commander release (real time)
         self._start_wait_warned = False
         self._state_cdr = JointStatePrefix(cfg.joint_name)
         self._clock_msg = Clock()
@@ -199,7 +198,6 @@ class PlantNode(Node):
         self.rt_loop: RealtimeLoop | None = None
         self._rt_steps = 0
         self.missed_ticks = 0
-        self._command_timeout_ns = int(round(cfg.command_timeout_s * 1e9))
         self._steady = RosClock(clock_type=ClockType.STEADY_TIME)
         self._startup_timer = self.create_timer(
             STARTUP_POLL_S, self._try_start, clock=self._steady
@@ -212,6 +210,53 @@ class PlantNode(Node):
             f'plant {cfg.model} ({cfg.mode}), joint {cfg.joint_name!r}, period '
             f'{cfg.control_period_s} s, {cfg.physics_substeps} RK4 substeps'
         )
+
+    # -- the gate's fields, as the node's (tests and the lockstep commander use them) --------
+    @property
+    def commander_gid(self) -> bytes | None:
+        """Return the GID of the publisher whose commands are applied (None: not chosen)."""
+        return self.gate.commander_gid
+
+    @commander_gid.setter
+    def commander_gid(self, gid: bytes | None) -> None:
+        self.gate.commander_gid = gid
+
+    @property
+    def commander_name(self) -> str:
+        """Return the node name of the commander ('' while unknown)."""
+        return self.gate.commander_name
+
+    @commander_name.setter
+    def commander_name(self, name: str) -> None:
+        self.gate.commander_name = name
+
+    @property
+    def foreign_commands(self) -> int:
+        """Return the count of commands of other publishers, ignored."""
+        return self.gate.foreign
+
+    @foreign_commands.setter
+    def foreign_commands(self, n: int) -> None:
+        self.gate.foreign = n
+
+    @property
+    def stale_commands(self) -> int:
+        """Return the count of commands that answered an older state or a released commander."""
+        return self.gate.stale
+
+    @stale_commands.setter
+    def stale_commands(self, n: int) -> None:
+        self.gate.stale = n
+
+    @property
+    def watchdog_active(self) -> bool:
+        """Return True while the watchdog commands zero (real time)."""
+        return self.gate.watchdog_active
+
+    @property
+    def watchdog_trips(self) -> int:
+        """Return how often the watchdog tripped (real time)."""
+        return self.gate.trips
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         """Refuse a live change of use_sim_time (the plant is the time source)."""
@@ -406,38 +451,17 @@ class PlantNode(Node):
             self._finish()
 
     def _realtime_commander(self, info: dict[str, Any] | None) -> bool:
-        """
-        Real time: return True if a command comes from the commander (chosen on first use).
-
-        A command published before the last release of a commander (a killed controller's
-        last commands, delivered late) is stale; a publisher whose name is not known yet while
-        ``commander_node`` is set is neither chosen nor counted (its name comes next watch).
-        """
-        gid = None if info is None else info.get('publisher_gid')
-        if gid is None or gid == self.commander_gid:
+        """Real time: return True if a command comes from the commander (CommandGate.admit)."""
+        if info is None:
             return True
-        if info is not None and info.get('source_timestamp', 0) < self._released_at_ns:
-            self.stale_commands += 1
-            return False
-        wanted = self.config.commander_node
-        name = self._gid_names.get(gid, '')  # no graph look-up here: the watch timer's
-        if wanted and not name:
-            self._foreign_gids.add(gid)  # looked up by the watch timer
-            return False
-        if self.commander_gid is None and (not wanted or name == wanted):
-            self.commander_gid, self.commander_name = gid, name
-            self._foreign_gids.discard(gid)
-            return True
-        self.foreign_commands += 1
-        self._foreign_gids.add(gid)
-        return False
+        return self.gate.admit(
+            info.get('publisher_gid'), int(info.get('source_timestamp', 0)), self._gid_names
+        )
 
     def _realtime_command(self, v: float) -> None:
         """Real time: hold the commander's valid ``v``; release the watchdog."""
         self.held_command = v
-        self._last_command_mono_ns = time.monotonic_ns()
-        if self.watchdog_active:
-            self.watchdog_active = False
+        if self.gate.accepted(time.monotonic_ns()):
             self.get_logger().info('valid command again: watchdog released')
 
     def _on_rt_watch(self) -> None:
@@ -451,7 +475,7 @@ class PlantNode(Node):
             self._finish()
             return
         gid = self.commander_gid
-        unknown = [g for g in (gid, *self._foreign_gids) if g is not None]
+        unknown = [g for g in (gid, *self.gate.foreign_gids) if g is not None]
         if any(g not in self._gid_names for g in unknown):
             self._gid_names = {**self._gid_names, **self._publishers_by_gid()}
         if gid is not None and gid != self._announced_commander and gid in self._gid_names:
@@ -465,9 +489,13 @@ class PlantNode(Node):
         if self.foreign_commands > self._foreign_said and self._throttle.due('foreign_rt'):
             self._foreign_said = self.foreign_commands
             names = sorted(
-                self._gid_names.get(g, '?') for g in self._foreign_gids if g != self.commander_gid
+                self._gid_names.get(g, '?')
+                for g in self.gate.foreign_gids
+                if g != self.commander_gid
             )
-            self._foreign_gids = {g for g in self._foreign_gids if g not in self._gid_names}
+            self.gate.foreign_gids = {
+                g for g in self.gate.foreign_gids if g not in self._gid_names
+            }
             if names:
                 self.get_logger().warning(
                     f'realtime: commands from {", ".join(names)} ignored: the plant applies '
@@ -617,7 +645,7 @@ class PlantNode(Node):
             for msg, info in drain(self.command_sub, with_gid=True):
                 self._on_command(msg, info)
         if self._rt_origin_ns is None:
-            if self._last_command_mono_ns is None:
+            if self.gate.last_command_ns is None:
                 self._publish_state(self.get_clock().now().nanoseconds)  # holding x(0)
                 return
             # The first valid command: its period [0, dt] is integrated in this tick.
@@ -626,10 +654,15 @@ class PlantNode(Node):
                 f'realtime: first valid command from {self.commander_name or "?"}: t = 0, '
                 'integrating'
             )
-        due = (now_mono_ns - self._rt_origin_ns) // self.dt_ns - self._rt_steps
+        due, n = periods_due(
+            now_mono_ns,
+            self._rt_origin_ns,
+            self.dt_ns,
+            self._rt_steps,
+            self.config.realtime_max_catchup_steps,
+        )
         if due <= 0:
             return
-        n = min(due, self.config.realtime_max_catchup_steps)
         if due > 1:
             self.missed_ticks += due - 1
             if self._throttle.due('late'):
@@ -649,33 +682,22 @@ class PlantNode(Node):
     def _realtime_step(self, now_mono_ns: int) -> None:
         """Integrate one period with the held command, or zero when the watchdog has tripped."""
         with self._rt_lock:
-            last = self._last_command_mono_ns
-            timed_out = last is None or now_mono_ns - last > self._command_timeout_ns
-            if timed_out and not self.watchdog_active:
-                self.watchdog_active = True
-                self.watchdog_trips += 1
-                if self._rt_origin_ns is not None:
-                    self.watchdog_trips_after_start += 1
-                self.get_logger().warning(
-                    f'no valid command for {self.config.command_timeout_s} s at t = '
-                    f'{self.time_ns / 1e9} s: commanding zero (watchdog)'
-                )
-            release_ns = int(self.config.realtime_commander_release_s * 1e9)
-            if (
-                self.commander_gid is not None
-                and last is not None
-                and now_mono_ns - last > release_ns
-            ):
-                released = self.commander_name or '?'
-                self.commander_gid, self.commander_name = None, ''
-                self._announced_commander = None
-                self._released_at_ns = time.time_ns()  # commands published before: stale
-                self.get_logger().warning(
-                    f'realtime: commander {released} silent for '
-                    f'{self.config.realtime_commander_release_s} s: released, the next publisher '
-                    'to command is applied'
-                )
-        if timed_out:
+            judged = self.gate.tick(now_mono_ns, time.time_ns())
+        if judged.tripped:
+            if self._rt_origin_ns is not None:
+                self.watchdog_trips_after_start += 1
+            self.get_logger().warning(
+                f'no valid command for {self.config.command_timeout_s} s at t = '
+                f'{self.time_ns / 1e9} s: commanding zero (watchdog)'
+            )
+        if judged.released is not None:
+            self._announced_commander = None
+            self.get_logger().warning(
+                f'realtime: commander {judged.released} silent for '
+                f'{self.config.realtime_commander_release_s} s: released, the next publisher '
+                'to command is applied'
+            )
+        if judged.timed_out:
             v = 0.0
         else:
             v = self.held_command
