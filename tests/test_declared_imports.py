@@ -40,6 +40,9 @@ ROS_PACKAGES = {
     'std_msgs',
     'sensor_msgs',
     'rosgraph_msgs',
+    'diagnostic_msgs',
+    'launch',
+    'launch_ros',
     'ament_flake8',
     'ament_pep257',
     'ament_copyright',
@@ -73,8 +76,15 @@ def _unknown(found: dict[str, list[ImportSite]]) -> list[str]:
 
 
 def required_imports(pkg: str) -> dict[str, list[ImportSite]]:
-    """Return the imports of ``src/<pkg>/<pkg>`` less the optional ones (checked lazy)."""
+    """
+    Return the imports of ``src/<pkg>/<pkg>`` and ``src/<pkg>/launch`` less the optional ones.
+
+    The launch files are installed to ``share/<pkg>/launch`` and run by ``ros2 launch``: their
+    imports are the package's run-time dependencies too. The optional ones are checked lazy.
+    """
     found = third_party_imports(pkg, pkg)
+    for module, sites in third_party_imports(pkg, 'launch').items():
+        found.setdefault(module, []).extend(sites)
     for module in OPTIONAL_IMPORTS.get(pkg, {}).keys() & found.keys():
         eager = [s.where() for s in found.pop(module) if not s.lazy]
         assert not eager, f'optional import {module} runs at module import: {eager}'
