@@ -1,7 +1,8 @@
 """
 Markdown tables of the nodes' parameters, generated from the schemas and the defaults.
 
-``hyst params`` prints them; the README embeds the same text and a test keeps the two equal.
+``hyst params`` prints them; docs/parameters.md embeds the same text (linked from the README)
+and tests/lab/test_readme.py keeps the two equal.
 """
 
 from __future__ import annotations
