@@ -17,7 +17,8 @@ cd "$root"
 venv="$root/ros2_ws/.venv-colcon"
 stamp="$venv/.colcon-venv-stamp"
 inputs=(ros2_ws/colcon-requirements.txt requirements.txt scripts/colcon_venv.sh)
-# The lines of requirements.txt the nodes need at run time (and colcon's setuptools < 80).
+# The lines of requirements.txt (the lock) the nodes need at run time (and colcon's
+# setuptools < 80); the lock writes names in lower case (pyyaml), so the match ignores case.
 runtime_pins='^(ros-jazzy-[a-z0-9-]+(\[[a-z0-9,]+\])?|numpy|PyYAML|numba|setuptools|pytest|pytest-timeout)=='
 
 die() {
@@ -61,7 +62,7 @@ fi
 log="$(mktemp)"
 runtime="$(mktemp)"
 trap 'rm -f "$log" "$runtime"' EXIT
-grep -E "$runtime_pins" requirements.txt >"$runtime" || die 'no runtime pins in requirements.txt'
+grep -iE "$runtime_pins" requirements.txt >"$runtime" || die 'no runtime pins in requirements.txt'
 echo 'colcon_venv: installing colcon and the runtime pins into ros2_ws/.venv-colcon' >&2
 rm -f "$stamp"
 if ! "$venv/bin/python" -m pip --disable-pip-version-check -q install \

@@ -9,6 +9,7 @@ package_name = 'hyst_node_common'
 # config/ folder; they are installed into share/<package>/config/, where
 # hyst_node_common.param_file.default_param_file() finds paper.yaml.
 CONFIG_FILES = sorted(glob('../../config/*.yaml')) + ['../../config/fastdds_loopback.xml']
+ROS2_CONTROL_FILES = sorted(glob('../../config/ros2_control/*'))
 
 setup(
     name=package_name,
@@ -18,6 +19,11 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/config', CONFIG_FILES),
+        # The ros2_control example: controller-manager configuration and robot description.
+        (
+            'share/' + package_name + '/config/ros2_control',
+            sorted(glob('../../config/ros2_control/*')),
+        ),
     ],
     install_requires=['setuptools'],
     zip_safe=True,
