@@ -465,7 +465,7 @@ class TwoHostRun:
                 )
             self._start(b, 'controller', 'adaptive_ctrl.controller_node', params)
             self._start(a, 'plant', 'hyst_sim.plant_node', params)
-            started = 'integrating on a wall' if realtime else 'publishing t = 0'
+            started = 'first valid command from' if realtime else 'publishing t = 0'  # t = 0
             self._wait_log(
                 'plant',
                 lambda text: started in text,

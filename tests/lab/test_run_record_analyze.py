@@ -92,7 +92,12 @@ def stamp_ns(msg: object) -> int:
 @pytest.mark.parametrize('method', METHODS)
 def test_every_message_recorded_exactly_once(recorded: dict[str, Path], method: str) -> None:
     bag = open_bag(recorded[method])
-    counts = bag.message_counts
+    counts = dict(bag.message_counts)
+    # /diagnostics: once a second of wall time from each node, so as many as the run lasted.
+    diagnostics = counts.pop('/diagnostics', 0)
+    assert diagnostics >= 2, 'the health of plant and controller was not recorded'
+    for m in bag.messages(['/diagnostics']):
+        assert {s.name.split(': ')[0] for s in m.msg.status} <= {'/plant', '/controller'}
     # States and clock for t_0 .. t_N; one command per state plus the safe command at stop.
     assert counts == {
         '/joint_states': N_STEPS + 1,
