@@ -57,7 +57,7 @@ TOPICS = {
     '/clock': 'rosgraph_msgs/msg/Clock',
 }
 NODES = (
-    ('recorder', 'hyst_lab.recorder_node'),
+    ('recorder', 'hyst_lab.ros.recorder_node'),
     ('controller', 'adaptive_ctrl.controller_node'),
     ('plant', 'hyst_sim.plant_node'),
 )

@@ -1,4 +1,8 @@
-"""Tests of hyst_lab.figures (PNG Figures 2-7) and hyst_lab.report (report.md), no ROS needed."""
+"""
+Tests of hyst_lab.analysis.figures (PNG Figures 2-7) and hyst_lab.analysis.report (report.md).
+
+No ROS needed.
+"""
 
 from __future__ import annotations
 
@@ -13,17 +17,23 @@ from typing import Any
 import numpy as np
 import pytest
 
-from hyst_lab.figures import DPI, FIGSIZE, FIGSIZE_TWO_PANELS, plot_run_overview, write_figures
-from hyst_lab.metrics import compute_metrics, RunData
-from hyst_lab.params import load_run_config
-from hyst_lab.report import (
+from hyst_lab.analysis.figures import (
+    DPI,
+    FIGSIZE,
+    FIGSIZE_TWO_PANELS,
+    plot_run_overview,
+    write_figures,
+)
+from hyst_lab.analysis.report import (
     better_method,
     comparison_sentence,
     METRIC_ROWS,
     metrics_table_markdown,
     write_report,
 )
-from hyst_lab.simulate import simulate
+from hyst_lab.offline.metrics import compute_metrics, RunData
+from hyst_lab.offline.params import load_run_config
+from hyst_lab.offline.simulate import simulate
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 T_SHORT_S = 2.0
@@ -265,7 +275,7 @@ def test_write_report_with_figures(
 
 def test_modules_do_not_load_ros_or_pyplot() -> None:
     code = (
-        'import sys, hyst_lab.figures, hyst_lab.report\n'
+        'import sys, hyst_lab.analysis.figures, hyst_lab.analysis.report\n'
         "bad = [m for m in sys.modules if m.split('.')[0] == 'rclpy' "
         "or m in ('matplotlib.pyplot',)]\n"
         'sys.exit(repr(bad) if bad else 0)\n'

@@ -22,7 +22,7 @@ from rosbags.highlevel import AnyReader
 from rosbags.typesys import get_typestore, Stores
 
 from adaptive_ctrl.controllers import make_controller
-from hyst_lab.params import load_run_config
+from hyst_lab.offline.params import load_run_config
 from hyst_node_common.topics import (
     COMMAND_TOPIC,
     CONTROLLER_STATE_TOPIC,

@@ -1,7 +1,7 @@
 """
 The launch files of hyst_lab: paper.launch.py (plant, controller, recorder) and arm.launch.py.
 
-Their logic (``hyst_lab.launch_args``) is ROS-free and tested everywhere: the arguments, their
+Their logic (``hyst_lab.ros.launch_args``) is ROS-free and tested everywhere: the arguments, their
 checks, the parameters of one arm against those ``hyst run`` gives its nodes, the namespace
 and its clock remapping, the parameter file written. Where ``launch`` and ``launch_ros`` are
 importable (a ROS 2 Jazzy installation; they have no wheels on PyPI, so not in the project venv
@@ -27,10 +27,10 @@ import xml.etree.ElementTree as ET
 
 import pytest
 
-from hyst_lab import launch_args
-from hyst_lab.launch_args import ARGUMENTS, Settings
-from hyst_lab.params import load_run_config
-from hyst_lab.ros_run import RECORDED_TOPICS, run_params
+from hyst_lab.offline.params import load_run_config
+from hyst_lab.ros import launch_args
+from hyst_lab.ros.launch_args import ARGUMENTS, Settings
+from hyst_lab.ros.run import RECORDED_TOPICS, run_params
 from hyst_node_common.param_file import file_key, load_param_file
 from hyst_node_common.paramspec import ConfigError
 from hyst_node_common.run_record import RunRecord
@@ -342,7 +342,7 @@ def test_launch_files_are_installed_and_their_dependencies_declared(
 
 def test_launch_args_imports_no_ros() -> None:
     code = (
-        'import sys, hyst_lab.launch_args;'
+        'import sys, hyst_lab.ros.launch_args;'
         " roots = {m.split('.')[0] for m in sys.modules};"
         " print(sorted(roots & {'rclpy', 'launch', 'launch_ros', 'rosidl_runtime_py',"
         " 'ament_index_python', 'std_msgs', 'sensor_msgs', 'rosgraph_msgs'}))"
@@ -367,7 +367,7 @@ def launch_modules() -> tuple[ModuleType, ModuleType]:
 EXECUTABLES = {
     ('hyst_sim', 'plant'): 'hyst_sim.plant_node',
     ('adaptive_ctrl', 'controller'): 'adaptive_ctrl.controller_node',
-    ('hyst_lab', 'recorder'): 'hyst_lab.recorder_node',
+    ('hyst_lab', 'recorder'): 'hyst_lab.ros.recorder_node',
 }
 
 

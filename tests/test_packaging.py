@@ -23,7 +23,7 @@ ENTRY_POINTS = {
     'hyst_node_common': {},
     'hyst_sim': {'plant': 'hyst_sim.plant_node:main'},
     'adaptive_ctrl': {'controller': 'adaptive_ctrl.controller_node:main'},
-    'hyst_lab': {'hyst': 'hyst_lab.cli:main', 'recorder': 'hyst_lab.recorder_node:main'},
+    'hyst_lab': {'hyst': 'hyst_lab.cli:main', 'recorder': 'hyst_lab.ros.recorder_node:main'},
 }
 PACKAGES = tuple(ENTRY_POINTS)
 SCRIPTS = sorted(name for eps in ENTRY_POINTS.values() for name in eps)

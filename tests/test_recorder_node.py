@@ -1,4 +1,4 @@
-"""Tests of hyst_lab.recorder_node: the rosbag2 recorder node, in-process and as a process."""
+"""Tests of hyst_lab.ros.recorder_node: the rosbag2 recorder node, in-process and as a process."""
 
 from __future__ import annotations
 
@@ -26,7 +26,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 import yaml
 
 from hyst_lab.bag import open_bag
-from hyst_lab.recorder_node import parse_topic_spec, qos_to_rosbag2, RecorderNode
+from hyst_lab.ros.recorder_node import parse_topic_spec, qos_to_rosbag2, RecorderNode
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 JOINT_STATE = 'sensor_msgs/msg/JointState'
@@ -282,7 +282,7 @@ def test_main_process_closes_bag_on_signal(
     cmd = [
         sys.executable,
         '-m',
-        'hyst_lab.recorder_node',
+        'hyst_lab.ros.recorder_node',
         '--ros-args',
         '-p',
         f'output_dir:={bag_dir}',
@@ -420,7 +420,7 @@ def test_log_time_is_sim_time_with_use_sim_time(
 
 def test_run_record_from_the_run_parameter_file(ros_context: Context, tmp_path: Path) -> None:
     """The recorder reads the run's parameter file itself: no JSON inside the YAML."""
-    from hyst_lab.params import load_run_config
+    from hyst_lab.offline.params import load_run_config
     from hyst_node_common.run_record import RunRecord
 
     params = load_run_config().to_params()
@@ -451,7 +451,7 @@ def test_run_record_from_the_run_parameter_file(ros_context: Context, tmp_path: 
 def test_custom_type_definition_from_share_dirs(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from hyst_lab.recorder_node import build_msgdef, load_local_msg
+    from hyst_lab.ros.recorder_node import build_msgdef, load_local_msg
 
     prefix = tmp_path / 'install'
     (prefix / 'share' / 'hyst_fake' / 'msg').mkdir(parents=True)
@@ -534,7 +534,7 @@ def test_sigkilled_recorder_loses_at_most_one_flush_interval_and_repairs(
         [
             sys.executable,
             '-m',
-            'hyst_lab.recorder_node',
+            'hyst_lab.ros.recorder_node',
             '--ros-args',
             '-p',
             f'output_dir:={bag_dir}',

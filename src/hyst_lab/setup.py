@@ -29,7 +29,7 @@ setup(
     entry_points={
         'console_scripts': [
             'hyst = hyst_lab.cli:main',
-            'recorder = hyst_lab.recorder_node:main',
+            'recorder = hyst_lab.ros.recorder_node:main',
         ],
     },
 )

@@ -9,7 +9,7 @@ import pytest
 import yaml
 
 from adaptive_ctrl.config import CONTROLLER_PARAMS, ControllerConfig, LIVE_PARAMS
-from hyst_lab.params import load_run_config
+from hyst_lab.offline.params import load_run_config
 from hyst_node_common.param_file import default_param_file, load_param_file, node_section
 from hyst_node_common.paramspec import ConfigError
 from hyst_sim.config import PLANT_PARAMS

@@ -23,9 +23,9 @@ from adaptive_ctrl.controllers import (
     DSCController,
     make_controller,
 )
-from hyst_lab.metrics import compute_metrics, RunData
-from hyst_lab.params import load_run_config, RunConfig
-from hyst_lab.simulate import simulate
+from hyst_lab.offline.metrics import compute_metrics, RunData
+from hyst_lab.offline.params import load_run_config, RunConfig
+from hyst_lab.offline.simulate import simulate
 from hyst_sim.hysteresis import BacklashHysteresis, HysteresisParams
 from hyst_sim.plants import IntegratorChain, LinearActuator, PlantSimulator
 

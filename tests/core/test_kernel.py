@@ -31,11 +31,11 @@ from adaptive_ctrl.config import ControllerConfig
 from adaptive_ctrl.control_kernel import FastController, make_fast_controller
 from adaptive_ctrl.controllers import ControllerDiverged, make_controller
 from adaptive_ctrl.rbf import GaussianRBF
-from hyst_lab import fastsim
-from hyst_lab.fastsim import simulate_batch, simulate_batch_metrics, simulate_fast
-from hyst_lab.metrics import compute_metrics, RunData
-from hyst_lab.params import load_run_config, run_config_from_sections, RunConfig
-from hyst_lab.simulate import simulate
+from hyst_lab.offline import fastsim
+from hyst_lab.offline.fastsim import simulate_batch, simulate_batch_metrics, simulate_fast
+from hyst_lab.offline.metrics import compute_metrics, RunData
+from hyst_lab.offline.params import load_run_config, run_config_from_sections, RunConfig
+from hyst_lab.offline.simulate import simulate
 from hyst_sim import plant_kernel as pk
 from hyst_sim.hysteresis import backlash_map, BacklashHysteresis, HysteresisParams
 from hyst_sim.plant_kernel import FastPlant

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from hyst_lab.metrics import compute_metrics, RunData
+from hyst_lab.offline.metrics import compute_metrics, RunData
 
 DT = 1e-3
 

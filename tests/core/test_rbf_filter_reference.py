@@ -11,7 +11,7 @@ from adaptive_ctrl.command_filter import FirstOrderFilter, SecondOrderCommandFil
 from adaptive_ctrl.controllers import make_rbf
 from adaptive_ctrl.rbf import GaussianRBF
 from adaptive_ctrl.reference import make_reference, SmoothStep, SumOfSines
-from hyst_lab.params import load_run_config
+from hyst_lab.offline.params import load_run_config
 
 # ---------------------------------------------------------------- RBF
 

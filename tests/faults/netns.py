@@ -27,7 +27,7 @@ import sys
 import time
 from typing import IO
 
-from hyst_lab.dds_profile import multi_host_profile
+from hyst_lab.ros.dds_profile import multi_host_profile
 from hyst_node_common.dds_env import dds_env
 
 PREFIX = 'hystft'  # every namespace made here is named PREFIX<pid>x<n><a|b>

@@ -49,8 +49,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 import yaml
 
-from hyst_lab.params import load_run_config
-from hyst_lab.ros_run import run_params
+from hyst_lab.offline.params import load_run_config
+from hyst_lab.ros.run import run_params
 from hyst_node_common.dds_env import dds_env
 from hyst_node_common.lean_executor import LeanExecutor
 from hyst_node_common.topics import COMMAND_TOPIC, CONTROLLER_STATE_TOPIC, STATE_TOPIC
@@ -62,7 +62,7 @@ PACKAGES = ('hyst_node_common', 'hyst_sim', 'adaptive_ctrl', 'hyst_lab')
 SRC_DIRS = [REPO_ROOT / 'src' / p for p in PACKAGES]
 PLANT = 'hyst_sim.plant_node'
 CONTROLLER = 'adaptive_ctrl.controller_node'
-RECORDER = 'hyst_lab.recorder_node'
+RECORDER = 'hyst_lab.ros.recorder_node'
 
 LOCKSTEP_DT_NS = 1_000_000  # config/paper.yaml
 RT_PERIOD_S = 0.005  # 200 Hz in real time

@@ -451,14 +451,14 @@ class TwoHostRun:
             self._start(
                 a,
                 'recorder_a',
-                'hyst_lab.recorder_node',
+                'hyst_lab.ros.recorder_node',
                 recorder_params(params, self.dir / 'bag_a', topics_a),
             )
             if realtime:
                 self._start(
                     b,
                     'recorder_b',
-                    'hyst_lab.recorder_node',
+                    'hyst_lab.ros.recorder_node',
                     recorder_params(
                         params, self.dir / 'bag_b', [STATE_TOPIC, COMMAND_TOPIC, CTRL_STATE_TOPIC]
                     ),
@@ -600,8 +600,8 @@ def assert_lockstep_complete(
 
 def offline_commands(params: dict[str, Any], steps: int, tmp: Path) -> np.ndarray:
     """Return the offline closed loop's commands v for the run's parameters (no ROS)."""
-    from hyst_lab.params import load_run_config
-    from hyst_lab.simulate import simulate
+    from hyst_lab.offline.params import load_run_config
+    from hyst_lab.offline.simulate import simulate
 
     config = {
         k: v

@@ -19,11 +19,11 @@ from rosbags.rosbag2 import Writer as RosbagsWriter
 from rosbags.typesys import get_typestore, Stores
 import yaml
 
-from hyst_lab.analyze import analyze_bag
+from hyst_lab.analysis.analyze import analyze_bag
 from hyst_lab.bag import open_bag
-from hyst_lab.fastsim import simulate_fast
-from hyst_lab.metrics import compute_metrics
-from hyst_lab.params import load_run_config
+from hyst_lab.offline.fastsim import simulate_fast
+from hyst_lab.offline.metrics import compute_metrics
+from hyst_lab.offline.params import load_run_config
 from hyst_node_common.run_record import PARAMS_KEY
 
 REFERENCE = Path(__file__).resolve().parents[2] / 'bags' / 'reference' / 'command_filter'

@@ -18,9 +18,9 @@ from rosbags.highlevel import AnyReader
 from rosbags.interfaces import Qos
 from rosbags.typesys import get_typestore, Stores
 
-from hyst_lab.analyze import analyze_bag, read_bag_run
+from hyst_lab.analysis.analyze import analyze_bag, read_bag_run
+from hyst_lab.analysis.replay import regression_replay
 from hyst_lab.bag import BagWriter, open_bag
-from hyst_lab.replay import regression_replay
 from hyst_node_common.run_record import RECORD_NAME
 
 REPO = Path(__file__).resolve().parents[2]

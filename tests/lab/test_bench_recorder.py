@@ -10,7 +10,7 @@ import pytest
 def test_measure_recorder_lossless_records_everything_sent_at_a_modest_rate(
     ros_domain_id: int,
 ) -> None:
-    from hyst_lab.bench_recorder import _one_rate, measure_recorder_lossless
+    from hyst_lab.bench.recorder import _one_rate, measure_recorder_lossless
 
     sent, _, recorded = _one_rate(2_000, 0.3, ros_domain_id)
     assert sum(sent.values()) == 600 and recorded == sent

@@ -8,7 +8,7 @@ import xml.etree.ElementTree as ET
 import pytest
 
 from hyst_lab.cli import main
-from hyst_lab.dds_profile import multi_host_profile, ProfileError
+from hyst_lab.ros.dds_profile import multi_host_profile, ProfileError
 
 NS = {'f': 'http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles'}
 

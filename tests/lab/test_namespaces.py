@@ -118,7 +118,7 @@ def test_two_arms_in_two_namespaces_share_a_domain(ros_domain_id: int, tmp_path:
 
 
 def test_a_bag_of_two_arms_needs_a_namespace(tmp_path: Path) -> None:
-    from hyst_lab.analyze import bag_namespace
+    from hyst_lab.analysis.analyze import bag_namespace
     from hyst_lab.bag import BagError
 
     topics = ['/arm1/controller/controller_state', '/arm2/controller/controller_state']

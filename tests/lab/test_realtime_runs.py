@@ -16,7 +16,7 @@ from typing import Any
 from hyst_cli import hyst
 import pytest
 
-from hyst_lab.realtime_verdict import loop_stats, read_mark, VERDICT_KEY
+from hyst_lab.analysis.realtime_verdict import loop_stats, read_mark, VERDICT_KEY
 
 pytestmark = pytest.mark.ros  # starts ROS node processes (conftest: own domain, loopback)
 

@@ -17,12 +17,12 @@ from typing import Any
 import numpy as np
 import pytest
 
-from hyst_lab.analyze import analyze_bag, read_bag_run
+from hyst_lab.analysis.analyze import analyze_bag, read_bag_run
+from hyst_lab.analysis.replay import regression_replay
 from hyst_lab.bag import open_bag
-from hyst_lab.fastsim import simulate_fast as simulate  # what the nodes run, bit for bit
-from hyst_lab.metrics import compute_metrics
-from hyst_lab.params import load_run_config, RunConfig
-from hyst_lab.replay import regression_replay
+from hyst_lab.offline.fastsim import simulate_fast as simulate  # what the nodes run, bit for bit
+from hyst_lab.offline.metrics import compute_metrics
+from hyst_lab.offline.params import load_run_config, RunConfig
 
 T_END_S = 1.0
 WINDOW = (0.5, 1.0)
@@ -48,7 +48,7 @@ def recorded(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     """Record one short lockstep run per method (DDS on loopback, own domain)."""
     import os
 
-    from hyst_lab.ros_run import run_experiment
+    from hyst_lab.ros.run import run_experiment
 
     out = tmp_path_factory.mktemp('runs')
     old = os.environ.get('ROS_DOMAIN_ID')
@@ -170,7 +170,7 @@ def test_ros_replay_delivers_every_message(recorded: dict[str, Path], ros_contex
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
 
-    from hyst_lab.ros_replay import replay_bag
+    from hyst_lab.ros.replay import replay_bag
 
     node = Node('replay_listener', context=ros_context)
     got: list[int] = []
@@ -212,7 +212,7 @@ def test_ros_replay_clock_from_bag(recorded: dict[str, Path], ros_context: objec
     from rosgraph_msgs.msg import Clock
     from std_msgs.msg import Float64MultiArray
 
-    from hyst_lab.ros_replay import replay_bag
+    from hyst_lab.ros.replay import replay_bag
 
     node = Node('clock_listener', context=ros_context)
     got: list[int] = []
@@ -257,7 +257,7 @@ def test_ros_replay_clock_from_bag(recorded: dict[str, Path], ros_context: objec
 
 def test_ros_replay_fails_clearly_without_its_subscribers(ros_context: object) -> None:
     """Instead of publishing into the void after a silent wait, the replay names the topics."""
-    from hyst_lab.ros_replay import replay_bag, ReplayError
+    from hyst_lab.ros.replay import replay_bag, ReplayError
 
     reference = Path(__file__).resolve().parents[2] / 'bags' / 'reference' / 'dsc'
     with pytest.raises(

@@ -11,10 +11,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 import pytest
 
-from hyst_lab import cli_batch, sweep
-from hyst_lab.metrics import compute_metrics
-from hyst_lab.params import load_run_config, RunConfig
-from hyst_lab.simulate import simulate
+from hyst_lab.cli import batch as cli_batch
+from hyst_lab.offline.metrics import compute_metrics
+from hyst_lab.offline.params import load_run_config, RunConfig
+from hyst_lab.offline.simulate import simulate
+from hyst_lab.studies import sweep
 from hyst_node_common.paramspec import ConfigError
 
 REPO = Path(__file__).resolve().parents[2]
@@ -49,7 +50,7 @@ def ref(name: str) -> sweep.ParamRef:
 def batch_member_metrics(cfgs: list[RunConfig], t_end: float) -> list[dict[str, object]]:
     """Return compute_metrics of each member of one simulate_batch call (full signals)."""
     try:
-        from hyst_lab.fastsim import simulate_batch
+        from hyst_lab.offline.fastsim import simulate_batch
     except ImportError:
         return [single_run_metrics(cfg, t_end) for cfg in cfgs]
     return [
@@ -60,7 +61,7 @@ def batch_member_metrics(cfgs: list[RunConfig], t_end: float) -> list[dict[str, 
 def single_run_metrics(cfg: RunConfig, t_end: float) -> dict[str, object]:
     """Return one run's metrics on its own: the kernel's single run, else the reference loop."""
     try:
-        from hyst_lab.fastsim import simulate_fast
+        from hyst_lab.offline.fastsim import simulate_fast
     except ImportError:
         return sweep.run_metrics(cfg, simulate(cfg, t_end), t_end)
     return sweep.run_metrics(cfg, simulate_fast(cfg, t_end), t_end)
@@ -374,7 +375,7 @@ def test_dask_rows_equal_local_rows(base: RunConfig, tmp_path: Path) -> None:
         )
         # A tiny tune on the cluster (one connection, a batch per generation) finds what the
         # local engine finds.
-        from hyst_lab import tune
+        from hyst_lab.studies import tune
 
         bounds = tune.parse_bounds('gains_k=4:20', base)
         tuned_remote = tune.tune(

@@ -8,8 +8,9 @@ from pathlib import Path
 import pytest
 import yaml
 
-from hyst_lab import cli_batch, sweep, tune
-from hyst_lab.params import load_run_config, RunConfig
+from hyst_lab.cli import batch as cli_batch
+from hyst_lab.offline.params import load_run_config, RunConfig
+from hyst_lab.studies import sweep, tune
 from hyst_node_common.paramspec import ConfigError
 
 SHORT = """\

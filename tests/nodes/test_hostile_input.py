@@ -33,8 +33,8 @@ from sensor_msgs.msg import JointState
 
 from adaptive_ctrl.control_kernel import make_fast_controller as make_controller
 from adaptive_ctrl.controller_node import ControllerNode
-from hyst_lab.params import load_run_config
-from hyst_lab.simulate import simulate
+from hyst_lab.offline.params import load_run_config
+from hyst_lab.offline.simulate import simulate
 from hyst_node_common.paramspec import ConfigError
 from hyst_sim.plant_node import PlantNode
 

@@ -18,7 +18,7 @@ from rosgraph_msgs.msg import Clock
 
 from adaptive_ctrl.control_kernel import make_fast_controller as make_controller
 from adaptive_ctrl.controller_node import ControllerNode
-from hyst_lab.params import load_run_config
+from hyst_lab.offline.params import load_run_config
 
 WAIT_S = 20.0
 JOINT = 'joint1'

@@ -2,8 +2,8 @@
 Lockstep plant + controller in one executor reproduce the offline closed loop exactly.
 
 The nodes run the compiled kernel: their numbers equal the kernel's offline closed loop
-(``hyst_lab.fastsim.simulate_fast``) bit for bit, and the readable numpy reference
-(``hyst_lab.simulate.simulate``) to 1e-9.
+(``hyst_lab.offline.fastsim.simulate_fast``) bit for bit, and the readable numpy reference
+(``hyst_lab.offline.simulate.simulate``) to 1e-9.
 """
 
 from __future__ import annotations
@@ -15,9 +15,9 @@ from rclpy.context import Context
 from rclpy.parameter import Parameter
 
 from adaptive_ctrl.controller_node import ControllerNode
-from hyst_lab.fastsim import simulate_fast
-from hyst_lab.params import load_run_config
-from hyst_lab.simulate import simulate
+from hyst_lab.offline.fastsim import simulate_fast
+from hyst_lab.offline.params import load_run_config
+from hyst_lab.offline.simulate import simulate
 from hyst_sim.plant_node import PlantNode
 
 N_STEPS = 1500

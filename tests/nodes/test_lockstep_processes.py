@@ -19,9 +19,9 @@ import pytest
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 
-from hyst_lab.fastsim import simulate_fast
-from hyst_lab.params import load_run_config
-from hyst_lab.simulate import simulate, steps_for
+from hyst_lab.offline.fastsim import simulate_fast
+from hyst_lab.offline.params import load_run_config
+from hyst_lab.offline.simulate import simulate, steps_for
 
 TOL = 1e-9
 # Two runs of 20 000 lockstep steps across processes: ~1-3 min on 2 cores. pytest-timeout

@@ -4,7 +4,7 @@ One arm: the plant and the controller, lockstep (default) or real time, in a nam
     ros2 launch hyst_lab arm.launch.py [namespace:=arm1] [method:=dsc] [mode:=realtime]
         [t_end:=20] [params_file:=my.yaml]
 
-The logic is in ``hyst_lab.launch_args`` (ROS-free, unit-tested): the params file is read as
+The logic is in ``hyst_lab.ros.launch_args`` (ROS-free, unit-tested): the params file is read as
 ``hyst run`` reads it, method, mode and run length come from the arguments, and every node
 gets the one parameter file written for the arm (in the launch's log folder). In a namespace,
 ``/clock`` is the arm's own ``/<namespace>/clock``. When the plant stops (``t_end`` > 0) the
@@ -36,7 +36,7 @@ from launch.logging import launch_config
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-from hyst_lab import launch_args
+from hyst_lab.ros import launch_args
 
 # After the plant's exit: how long the controller has to stop before the launch shuts down.
 CONTROLLER_STOP_TIMEOUT_S = 10.0

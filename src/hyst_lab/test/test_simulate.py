@@ -2,8 +2,8 @@
 
 import math
 
-from hyst_lab.params import load_run_config
-from hyst_lab.simulate import simulate
+from hyst_lab.offline.params import load_run_config
+from hyst_lab.offline.simulate import simulate
 
 
 def test_paper_example_first_steps() -> None:

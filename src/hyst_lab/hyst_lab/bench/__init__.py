@@ -9,7 +9,7 @@ under the same load. Keys (JSON with ``--json``):
   ``offline_cache_load_s``: loading them from the on-disk cache (what a second run pays).
 - ``offline_rt_factor``: one 20 s paper run through the compiled kernel, simulated seconds per
   wall second, compile excluded; ``reference_rt_factor``: the same run through the readable
-  numpy reference (``hyst_lab.simulate``); ``offline_vs_reference``: their ratio.
+  numpy reference (``hyst_lab.offline.simulate``); ``offline_vs_reference``: their ratio.
 - ``batch_rt_factor``: ``batch_runs`` runs of 20 s in one parallel batch call (metrics mode),
   aggregate simulated seconds per wall second.
 - ``pingpong_roundtrips_per_s``: a bare rclpy two-process ping-pong with the lockstep loop's
@@ -80,7 +80,7 @@ def machine_facts() -> dict[str, Any]:
 
 def _compile_in_fresh_process() -> float:
     """Return the seconds a fresh interpreter with an empty numba cache takes to compile."""
-    code = 'from hyst_lab.fastsim import warm_up; print(warm_up())'
+    code = 'from hyst_lab.offline.fastsim import warm_up; print(warm_up())'
     with tempfile.TemporaryDirectory(prefix='hyst-numba-cache-') as cache:
         env = dict(os.environ, NUMBA_CACHE_DIR=cache)
         out = subprocess.run(
@@ -96,9 +96,9 @@ def _compile_in_fresh_process() -> float:
 
 def bench_offline() -> dict[str, Any]:
     """Return compile time, kernel and reference real-time factors of the 20 s paper run."""
-    from hyst_lab.fastsim import simulate_fast, warm_up
-    from hyst_lab.params import load_run_config
-    from hyst_lab.simulate import simulate
+    from hyst_lab.offline.fastsim import simulate_fast, warm_up
+    from hyst_lab.offline.params import load_run_config
+    from hyst_lab.offline.simulate import simulate
 
     compile_s = _compile_in_fresh_process()
     cache_s = warm_up()
@@ -124,8 +124,8 @@ def bench_offline() -> dict[str, Any]:
 
 def bench_batch(runs: int) -> dict[str, Any]:
     """Return the aggregate real-time factor of ``runs`` 20 s runs in one batch call."""
-    from hyst_lab.fastsim import simulate_batch_metrics, warm_up
-    from hyst_lab.params import load_run_config
+    from hyst_lab.offline.fastsim import simulate_batch_metrics, warm_up
+    from hyst_lab.offline.params import load_run_config
 
     warm_up()
     cfg = load_run_config()
@@ -249,8 +249,8 @@ def _hyst_json(args: Sequence[str], timeout_s: float) -> tuple[int, dict[str, An
 
 def _rt_paper_run(tmp: Path, rate_hz: float, t_end_s: float) -> dict[str, Any]:
     """Run the paper's example in real time at ``rate_hz`` and the lockstep reference."""
+    from hyst_lab.analysis.realtime_verdict import read_mark
     from hyst_lab.bag import open_bag
-    from hyst_lab.realtime_verdict import read_mark
 
     config = _period_config(tmp / f'rate_{rate_hz:g}.yaml', rate_hz)
     common = ['--config', str(config), '--method', 'cf', '--t-end', repr(t_end_s)]
@@ -320,7 +320,7 @@ def bench_rt_run(t_end_s: float, rates_hz: Sequence[float] = RT_RATES_HZ) -> dic
 
 def bench_recorder() -> dict[str, Any]:
     """Return the highest message rate the recorder takes without losing a message."""
-    from hyst_lab.bench_recorder import measure_recorder_lossless
+    from hyst_lab.bench.recorder import measure_recorder_lossless
 
     return {'recorder_lossless_msgs_per_s': measure_recorder_lossless()}
 

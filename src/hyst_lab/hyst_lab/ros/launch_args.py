@@ -10,7 +10,7 @@ is written (sections ``/**/plant``, ``/**/controller``, ``/**/recorder`` and ``/
 the recorder stores it in the bag as the run record). Every node gets that file only, so no
 precedence between parameter files and overrides is involved.
 
-The parameters are those ``hyst run`` gives its nodes (:func:`hyst_lab.ros_run.run_params`:
+The parameters are those ``hyst run`` gives its nodes (:func:`hyst_lab.ros.run.run_params`:
 lockstep histories as deep, the controller's time source, the recorder's topics, relative
 names it resolves in its namespace), with the subscribers to wait for counted for a launch,
 which has no monitor node of hyst's own, and without the recorder when there is none: lockstep
@@ -32,9 +32,9 @@ from typing import Any
 
 import yaml
 
-from hyst_lab.params import load_run_config, RunConfig
-from hyst_lab.ros_run import run_params
-from hyst_lab.simulate import steps_for
+from hyst_lab.offline.params import load_run_config, RunConfig
+from hyst_lab.offline.simulate import steps_for
+from hyst_lab.ros.run import run_params
 from hyst_node_common.param_file import file_key
 from hyst_node_common.paramspec import ConfigError
 from hyst_node_common.topics import (
@@ -257,7 +257,7 @@ def run_parameters(
     """
     Return the parameter sections of one arm: those ``hyst run`` gives its nodes, for a launch.
 
-    :func:`hyst_lab.ros_run.run_params` less hyst's monitor (and the recorder without one)
+    :func:`hyst_lab.ros.run.run_params` less hyst's monitor (and the recorder without one)
     among the subscribers to wait for, ``stop_after_steps`` from ``t_end`` (0: until stopped)
     and no ``/recorder`` section without recording. ``params_file`` is where they will be
     written (the recorder's run record).

@@ -2,8 +2,8 @@
 ROS 2 adapter: record topics to a rosbag2 (Jazzy, MCAP) bag with hyst_lab.bag.
 
 Run it as ``recorder --ros-args -p output_dir:=bags/run1 -p topics:=[/joint_states,/clock]``
-or ``python -m hyst_lab.recorder_node ...``.  Entries with an explicit type contain ':' and must
-be quoted for the YAML parser: ``-p 'topics:=["/theta:std_msgs/msg/Float64MultiArray"]'``.
+or ``python -m hyst_lab.ros.recorder_node ...``.  Entries with an explicit type contain ':' and
+must be quoted for the YAML parser: ``-p 'topics:=["/theta:std_msgs/msg/Float64MultiArray"]'``.
 
 Messages are taken by a thread of the node's own that waits on the raw subscriptions in one
 reused wait set and drains each ready one (the subscriptions are not in the executor: see

@@ -17,7 +17,7 @@ from urllib.parse import quote
 
 import numpy as np
 
-from hyst_lab.figures import figure_caption, METHOD_LABELS
+from hyst_lab.analysis.figures import figure_caption, METHOD_LABELS
 
 REPORT_NAME = 'report.md'
 
@@ -133,9 +133,9 @@ def write_report(
     """
     Write ``out_dir/report.md`` and return its path.
 
-    :param metrics: one metrics dict per run (``hyst_lab.metrics.compute_metrics``).
+    :param metrics: one metrics dict per run (``hyst_lab.offline.metrics.compute_metrics``).
     :param figures: PNG files to embed, linked relative to ``out_dir`` (paper captions for
-        the files written by ``hyst_lab.figures.write_figures``).
+        the files written by ``hyst_lab.analysis.figures.write_figures``).
     :param out_dir: directory of the report (created if missing), normally the figures' one.
     :param title: report title.
     :param source: the parameter file the runs were configured from.

@@ -21,7 +21,7 @@ import numpy as np
 
 from adaptive_ctrl.control_kernel import make_fast_controller
 from adaptive_ctrl.controllers import make_controller
-from hyst_lab.analyze import read_bag_run
+from hyst_lab.analysis.analyze import read_bag_run
 from hyst_node_common.paramspec import ConfigError
 
 

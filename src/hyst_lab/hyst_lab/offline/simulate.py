@@ -13,8 +13,8 @@ from collections.abc import Callable
 import numpy as np
 
 from adaptive_ctrl.controllers import ControllerDiverged, make_controller
-from hyst_lab.metrics import RunData
-from hyst_lab.params import RunConfig
+from hyst_lab.offline.metrics import RunData
+from hyst_lab.offline.params import RunConfig
 
 
 def ns_to_s(t_ns: int) -> float:

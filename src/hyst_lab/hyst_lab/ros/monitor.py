@@ -34,7 +34,7 @@ from hyst_node_common.topics import (
 )
 
 if TYPE_CHECKING:
-    from hyst_lab.domain_lock import DomainLock
+    from hyst_lab.ros.domain_lock import DomainLock
 
 RUN_NODE_NAMES = (PLANT_NODE_NAME, CONTROLLER_NODE_NAME, RECORDER_NODE_NAME)
 MONITOR_NODE_NAME = 'hyst_run_monitor'
@@ -48,7 +48,8 @@ class RunMonitor:
         """
         Join ``domain_id`` (DDS settings from the environment: keep it on loopback).
 
-        :param lock: the domain's lock (:mod:`hyst_lab.domain_lock`), released by :meth:`close`.
+        :param lock: the domain's lock (:mod:`hyst_lab.ros.domain_lock`), released by
+            :meth:`close`.
         """
         self.domain_id = domain_id
         self.lock = lock

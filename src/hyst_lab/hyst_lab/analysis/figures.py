@@ -21,7 +21,7 @@ from typing import Literal, TYPE_CHECKING
 
 import numpy as np
 
-from hyst_lab.metrics import FloatArray, RunData
+from hyst_lab.offline.metrics import FloatArray, RunData
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes

@@ -19,12 +19,13 @@ sections: unqualified it is the plant's (the real hysteresis; the controller kee
 value unless ``/controller.hysteresis_gamma`` is swept as well).
 
 :func:`evaluate` runs configurations in chunks, each chunk one call of the compiled batch
-kernel (:func:`hyst_lab.fastsim.simulate_batch_metrics`: :func:`~hyst_lab.fastsim.simulate_batch`
-keeping only what the metrics need, parallel over the cores), either here or on a
-Dask distributed cluster (one chunk per task), and returns the metrics of ``hyst sim --json``
-for every run, in order. Each run's numbers do not depend on the chunking nor on where the
-chunk ran. :func:`make_rows` and :func:`write_csv` give one CSV row per run;
-:func:`pareto_front`, :func:`plot_pareto` and :func:`robustness_table` summarise them.
+kernel (:func:`hyst_lab.offline.fastsim.simulate_batch_metrics`:
+:func:`~hyst_lab.offline.fastsim.simulate_batch` keeping only what the metrics need, parallel
+over the cores), either here or on a Dask distributed cluster (one chunk per task), and
+returns the metrics of ``hyst sim --json`` for every run, in order. Each run's numbers do not
+depend on the chunking nor on where the chunk ran. :func:`make_rows` and :func:`write_csv` give
+one CSV row per run; :func:`pareto_front`, :func:`plot_pareto` and :func:`robustness_table`
+summarise them.
 """
 
 from __future__ import annotations
@@ -44,8 +45,8 @@ from typing import Any, cast
 import numpy as np
 
 from adaptive_ctrl.config import CONTROLLER_PARAMS
-from hyst_lab.metrics import compute_metrics, RunData
-from hyst_lab.params import run_config_from_sections, RunConfig
+from hyst_lab.offline.metrics import compute_metrics, RunData
+from hyst_lab.offline.params import run_config_from_sections, RunConfig
 from hyst_node_common.paramspec import ConfigError, ParamSpec, ParamValue
 from hyst_sim.config import PLANT_PARAMS
 
@@ -488,9 +489,9 @@ def build_configs(
 def _run_batch(cfgs: Sequence[RunConfig], t_end_s: float) -> list[RunData]:
     """Run the configurations with the compiled batch kernel (the reference loop if absent)."""
     try:
-        from hyst_lab.fastsim import simulate_batch
+        from hyst_lab.offline.fastsim import simulate_batch
     except ImportError:  # pragma: no cover - the kernel is part of the package
-        from hyst_lab.simulate import simulate
+        from hyst_lab.offline.simulate import simulate
 
         return [simulate(cfg, t_end_s) for cfg in cfgs]
     return list(simulate_batch(list(cfgs), t_end_s))
@@ -499,7 +500,7 @@ def _run_batch(cfgs: Sequence[RunConfig], t_end_s: float) -> list[RunData]:
 def warm_up() -> float:
     """Compile or load the batch kernel here; return the seconds it took (0 without it)."""
     try:
-        from hyst_lab.fastsim import warm_up as kernel_warm_up
+        from hyst_lab.offline.fastsim import warm_up as kernel_warm_up
     except ImportError:  # pragma: no cover - the kernel is part of the package
         return 0.0
     return float(kernel_warm_up())
@@ -516,12 +517,12 @@ def run_chunk(cfgs: Sequence[RunConfig], t_end_s: float) -> list[Metrics]:
     """
     Return the metrics of one chunk, run as one batch call (also a Dask task on a worker).
 
-    Uses :func:`hyst_lab.fastsim.simulate_batch_metrics` (the batch kernel keeping only what
-    the metrics need, so long runs of big chunks fit in memory); each entry equals
+    Uses :func:`hyst_lab.offline.fastsim.simulate_batch_metrics` (the batch kernel keeping only
+    what the metrics need, so long runs of big chunks fit in memory); each entry equals
     :func:`run_metrics` of the member's single run.
     """
     try:
-        from hyst_lab.fastsim import simulate_batch_metrics
+        from hyst_lab.offline.fastsim import simulate_batch_metrics
     except ImportError:  # pragma: no cover - the kernel is part of the package
         return [
             run_metrics(cfg, run, t_end_s) for cfg, run in zip(cfgs, _run_batch(cfgs, t_end_s))

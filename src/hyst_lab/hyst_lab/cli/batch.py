@@ -180,8 +180,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def _sweep(args: argparse.Namespace) -> int:
-    from hyst_lab import sweep
-    from hyst_lab.params import load_run_config
+    from hyst_lab.offline.params import load_run_config
+    from hyst_lab.studies import sweep
 
     t_end = _t_end(args.t_end)
     if args.chunk_size is not None and args.chunk_size < 1:
@@ -246,8 +246,8 @@ def cmd_tune(args: argparse.Namespace) -> int:
 
 
 def _tune(args: argparse.Namespace) -> int:
-    from hyst_lab import tune
-    from hyst_lab.params import load_run_config
+    from hyst_lab.offline.params import load_run_config
+    from hyst_lab.studies import tune
 
     t_end = _t_end(args.t_end)
     if args.out.suffix not in ('.yaml', '.yml'):

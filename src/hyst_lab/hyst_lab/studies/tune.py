@@ -4,7 +4,7 @@ Gain tuning: the lowest rms e_1 under a peak-torque limit, by differential evolu
 The paper chose its gains "by trial and error"; :func:`tune` searches them with
 ``scipy.optimize.differential_evolution(vectorized=True, updating='deferred')``, so that each
 generation (the whole population) is one call of the batch engine
-(:func:`hyst_lab.sweep.evaluate`: the compiled batch kernel over the cores, or a Dask
+(:func:`hyst_lab.studies.sweep.evaluate`: the compiled batch kernel over the cores, or a Dask
 cluster). The search is deterministic for a seed: the optimiser's draws come from
 ``numpy.random.default_rng(seed)`` and every run is deterministic.
 
@@ -39,8 +39,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from hyst_lab.params import load_run_config, RunConfig
-from hyst_lab.sweep import (
+from hyst_lab.offline.params import load_run_config, RunConfig
+from hyst_lab.studies.sweep import (
     base_value,
     build_configs,
     dask_client,

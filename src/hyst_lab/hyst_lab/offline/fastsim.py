@@ -2,7 +2,7 @@
 Compiled offline closed loop: :func:`simulate_fast` and the parallel batch engine.
 
 One numba loop (``@njit(cache=True)``, IEEE arithmetic, no ``fastmath``) runs what
-:func:`hyst_lab.simulate.simulate` runs, in the same order: at ``t_k = k dt_ns / 1e9`` the
+:func:`hyst_lab.offline.simulate.simulate` runs, in the same order: at ``t_k = k dt_ns / 1e9`` the
 controller kernel (:mod:`adaptive_ctrl.control_kernel`) computes ``v`` from the measured
 state, the plant kernel (:mod:`hyst_sim.plant_kernel`) applies it through the hysteresis
 (zero-order hold) and integrates the model over the period in RK4 substeps; the run stops at
@@ -16,7 +16,8 @@ in one call, one run per core at a time: the compiled loop releases the GIL, so 
 threads (one per core) runs the members side by side, longest first. (numba's ``prange``
 would do the same but costs a second, parallel compilation of the whole loop, about as long
 as the first.) :func:`simulate_batch_metrics` does the same but keeps only what
-:func:`hyst_lab.metrics.compute_metrics` needs, so that thousands of long runs fit in memory.
+:func:`hyst_lab.offline.metrics.compute_metrics` needs, so that thousands of long runs fit in
+memory.
 A batch member equals its single run exactly: both go through the same compiled loop
 :func:`_run_one`; members of a batch with the same disturbance frequency and period share one
 table of ``sin(w t)`` at the RK4 stage times, and members with the same reference one table
@@ -54,9 +55,9 @@ from adaptive_ctrl.control_kernel import (
     CTRL_LIMITED,
     diverged_message,
 )
-from hyst_lab.metrics import metric_window, RunData
-from hyst_lab.params import load_run_config, RunConfig
-from hyst_lab.simulate import ns_to_s, steps_for
+from hyst_lab.offline.metrics import metric_window, RunData
+from hyst_lab.offline.params import load_run_config, RunConfig
+from hyst_lab.offline.simulate import ns_to_s, steps_for
 from hyst_sim import plant_kernel as pk
 from hyst_sim.plant_kernel import actuator_apply, as_int64, pack_plant, plant_integrate, S_X
 
@@ -121,7 +122,7 @@ def _run_one(
     """
     Run steps ``k0 <= k < k1`` of one closed loop; return ``(status, samples, aux)``.
 
-    The loop body of :func:`hyst_lab.simulate.simulate`. ``full``: record time, state, v, u
+    The loop body of :func:`hyst_lab.offline.simulate.simulate`. ``full``: record time, state, v, u
     and the diagnostics of step k at row k of the ``*_rec`` arrays (flat, row-major);
     otherwise only ``e_1`` and the running statistics ``stats[so:so + ST_SIZE]``. ``aux`` is
     the controller's ``v`` for ``CTRL_BAD_V``. ``tab``, ``rtab``: the run's disturbance and

@@ -20,10 +20,15 @@ from typing import Any
 
 import numpy as np
 
+from hyst_lab.analysis.realtime_verdict import read_mark
 from hyst_lab.bag import BagError, open_bag
-from hyst_lab.metrics import compute_metrics, RunData
-from hyst_lab.params import default_sections, load_run_config, run_config_from_sections, RunConfig
-from hyst_lab.realtime_verdict import read_mark
+from hyst_lab.offline.metrics import compute_metrics, RunData
+from hyst_lab.offline.params import (
+    default_sections,
+    load_run_config,
+    run_config_from_sections,
+    RunConfig,
+)
 from hyst_node_common.paramspec import ConfigError
 from hyst_node_common.run_record import RECORD_NAME, RunRecord
 from hyst_node_common.topics import CONTROLLER_NODE_NAME, normalize_namespace, run_topics
@@ -39,7 +44,7 @@ class BagRun:
     record: RunRecord | None
     message_counts: dict[str, int]
     t_end_s: float  # the run's t_end if it completed, else the time it reached
-    # hyst run --realtime: whether the loops held their rate (hyst_lab.realtime_verdict)
+    # hyst run --realtime: whether the loops held their rate (hyst_lab.analysis.realtime_verdict)
     realtime_verdict: dict[str, Any] | None = None
     namespace: str = '/'
 

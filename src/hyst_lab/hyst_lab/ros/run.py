@@ -9,11 +9,11 @@ which closes the bag. Real time: the same processes on wall-clock timers.
 
 DDS stays on loopback: the packaged Fast DDS profile is set when the caller did not set one.
 The run's domain is ROS_DOMAIN_ID (or ``domain_id``) if given, else a free one (not locked, no
-node discovered). The run holds the domain's machine-wide lock (:mod:`hyst_lab.domain_lock`)
+node discovered). The run holds the domain's machine-wide lock (:mod:`hyst_lab.ros.domain_lock`)
 from before it looks at the domain until its nodes have stopped: a domain locked by another run
 is refused at once (two runs started together each see no node of the other), and so is one that
 already has a plant, controller or recorder (a run on another host or outside the lock). A node
-of hyst's own (:mod:`hyst_lab.ros_monitor`) follows the run's simulated time for the progress
+of hyst's own (:mod:`hyst_lab.ros.monitor`) follows the run's simulated time for the progress
 bar.
 """
 
@@ -31,10 +31,10 @@ from typing import Any, IO, TYPE_CHECKING
 
 import yaml
 
-from hyst_lab.domain_lock import DomainLock, holder, lock_dir, LOCK_DIR_ENV, try_lock
-from hyst_lab.params import RunConfig
-from hyst_lab.realtime_verdict import mark_bag, process_cpu_s, verdict
-from hyst_lab.simulate import steps_for
+from hyst_lab.analysis.realtime_verdict import mark_bag, process_cpu_s, verdict
+from hyst_lab.offline.params import RunConfig
+from hyst_lab.offline.simulate import steps_for
+from hyst_lab.ros.domain_lock import DomainLock, holder, lock_dir, LOCK_DIR_ENV, try_lock
 from hyst_node_common.dds_env import BEYOND_PROFILE, dds_env, loopback_profile
 from hyst_node_common.param_file import file_key
 from hyst_node_common.topics import (
@@ -48,7 +48,7 @@ from hyst_node_common.topics import (
 )
 
 if TYPE_CHECKING:
-    from hyst_lab.ros_monitor import RunMonitor
+    from hyst_lab.ros.monitor import RunMonitor
 
 # Relative names: the recorder resolves them in its (the arm's) namespace; /clock is remapped
 # to the arm's clock there (topics.arm_ros_args).
@@ -90,7 +90,7 @@ class RunOutcome:
     steps: int
     domain_id: int
     sim_time_s: float  # the last simulated time the run itself published
-    # Real time: whether the loops held their rate (hyst_lab.realtime_verdict.verdict).
+    # Real time: whether the loops held their rate (hyst_lab.analysis.realtime_verdict.verdict).
     realtime_verdict: dict[str, Any] | None = None
 
 
@@ -255,7 +255,7 @@ def open_monitor(domain_id: int | None = None, namespace: str = '/') -> RunMonit
         lock = _lock(int(given), namespace)
         if lock is None:
             raise DomainBusyError(_locked_message(int(given), namespace))
-        from hyst_lab.ros_monitor import RUN_NODE_NAMES
+        from hyst_lab.ros.monitor import RUN_NODE_NAMES
 
         monitor = _monitor(int(given), lock)
         try:
@@ -276,7 +276,7 @@ def open_monitor(domain_id: int | None = None, namespace: str = '/') -> RunMonit
                 'choose another domain (--domain N, or unset ROS_DOMAIN_ID to pick a free one)'
             )
         return monitor
-    from hyst_lab.ros_monitor import DISCOVERY_S
+    from hyst_lab.ros.monitor import DISCOVERY_S
 
     tried: list[int] = []
     locked: list[int] = []
@@ -312,7 +312,7 @@ def open_monitor(domain_id: int | None = None, namespace: str = '/') -> RunMonit
 
 def _monitor(domain: int, lock: DomainLock) -> RunMonitor:
     """Start the monitor on ``domain``; it releases ``lock`` when it closes (or fails to start)."""
-    from hyst_lab.ros_monitor import RunMonitor
+    from hyst_lab.ros.monitor import RunMonitor
 
     try:
         return RunMonitor(domain, lock)
@@ -368,7 +368,7 @@ def run_experiment(
     try:
         monitor.follow(realtime, namespace)
         for name, module in (
-            ('recorder', 'hyst_lab.recorder_node'),
+            ('recorder', 'hyst_lab.ros.recorder_node'),
             ('controller', 'adaptive_ctrl.controller_node'),
             ('plant', 'hyst_sim.plant_node'),
         ):

@@ -7,7 +7,7 @@ process; the run is lossless when the bag holds every message sent. Rates step u
 first loss (or until the publisher cannot keep the rate); the result is the highest lossless
 rate achieved. Both processes keep DDS on loopback, on a ROS domain of their own
 (``hyst_node_common.node_bench.bench_env``). A 1 kHz run sends 4 000 messages/s.
-Run alone: ``python -m hyst_lab.bench_recorder``.
+Run alone: ``python -m hyst_lab.bench.recorder``.
 """
 
 from __future__ import annotations
@@ -66,7 +66,7 @@ def _one_rate(
             [
                 sys.executable,
                 '-m',
-                'hyst_lab.recorder_node',
+                'hyst_lab.ros.recorder_node',
                 '--ros-args',
                 '-p',
                 f'output_dir:={bag_dir}',
@@ -85,7 +85,7 @@ def _one_rate(
                 [
                     sys.executable,
                     '-m',
-                    'hyst_lab.bench_recorder',
+                    'hyst_lab.bench.recorder',
                     '_publish',
                     '--rate',
                     str(rate),

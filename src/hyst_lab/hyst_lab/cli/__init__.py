@@ -36,7 +36,7 @@ def _methods(values: Sequence[str]) -> list[str]:
 
 def _check_t_end(t_end: float, control_period_ns: int) -> None:
     """Refuse a run length that is not finite or shorter than one control period."""
-    from hyst_lab.simulate import steps_for
+    from hyst_lab.offline.simulate import steps_for
 
     if not (math.isfinite(t_end) and t_end > 0.0):
         raise ConfigError(f'--t-end must be a finite positive number of seconds, got {t_end}')
@@ -57,7 +57,7 @@ def display_path(path: str | Path) -> str:
 
 def format_table(results: Sequence[dict[str, Any]]) -> str:
     """Return a readable metrics table, one column per run (rows as in the report)."""
-    from hyst_lab.report import format_value, method_label, METRIC_ROWS
+    from hyst_lab.analysis.report import format_value, method_label, METRIC_ROWS
 
     window = results[0].get('window_s') if results else None
     suffix = f' {window}' if window and all(r.get('window_s') == window for r in results) else ''
@@ -77,13 +77,13 @@ def _print_notes(cfg: Any) -> None:
 
 def cmd_sim(args: argparse.Namespace) -> int:
     """Run the offline closed loop for each method and print metrics."""
-    from hyst_lab.metrics import compute_metrics, metric_window
-    from hyst_lab.params import load_run_config
+    from hyst_lab.offline.metrics import compute_metrics, metric_window
+    from hyst_lab.offline.params import load_run_config
 
     if args.numpy_reference:
-        from hyst_lab.simulate import simulate as run_loop
+        from hyst_lab.offline.simulate import simulate as run_loop
     else:
-        from hyst_lab.fastsim import simulate_fast as run_loop
+        from hyst_lab.offline.fastsim import simulate_fast as run_loop
 
     cfg = load_run_config(args.config)
     _print_notes(cfg)
@@ -164,8 +164,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     import dataclasses
     from datetime import datetime
 
-    from hyst_lab.params import load_run_config
-    from hyst_lab.ros_run import DomainBusyError, run_experiment, RunError
+    from hyst_lab.offline.params import load_run_config
+    from hyst_lab.ros.run import DomainBusyError, run_experiment, RunError
 
     cfg = load_run_config(args.config)
     _print_notes(cfg)
@@ -267,13 +267,13 @@ def _analyze_and_report(
     source: str = '',
     namespace: str | None = None,
 ) -> int:
-    from hyst_lab.analyze import bag_metrics, load_bag_run
+    from hyst_lab.analysis.analyze import bag_metrics, load_bag_run
 
     bag_runs = [load_bag_run(b, config, namespace) for b in bags]
     results = [bag_metrics(br) for br in bag_runs]
     if report_dir is not None:
-        from hyst_lab.figures import write_figures
-        from hyst_lab.report import write_report
+        from hyst_lab.analysis.figures import write_figures
+        from hyst_lab.analysis.report import write_report
 
         runs = {br.run.method: br.run for br in bag_runs}
         report_dir.mkdir(parents=True, exist_ok=True)
@@ -320,7 +320,7 @@ def _parse_set(items: Sequence[str]) -> dict[str, object]:
 def cmd_replay(args: argparse.Namespace) -> int:
     """Publish a bag over ROS, or regression-replay its states through a fresh controller."""
     if args.check_controller:
-        from hyst_lab.replay import regression_replay
+        from hyst_lab.analysis.replay import regression_replay
 
         result = regression_replay(
             args.bag,
@@ -357,10 +357,10 @@ def cmd_replay(args: argparse.Namespace) -> int:
             f'--topic {unknown[0]}: no such topic in {args.bag} (it has '
             f'{", ".join(sorted(known))})'
         )
-    from hyst_lab.ros_run import ros_environment
+    from hyst_lab.ros.run import ros_environment
 
     os.environ.update(ros_environment())
-    from hyst_lab.ros_replay import replay_bag, ReplayError
+    from hyst_lab.ros.replay import replay_bag, ReplayError
 
     try:
         stats = replay_bag(
@@ -385,7 +385,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
 def cmd_dds_profile(args: argparse.Namespace) -> int:
     """Print or write the multi-host Fast DDS profile of one host."""
-    from hyst_lab.dds_profile import multi_host_profile, ProfileError
+    from hyst_lab.ros.dds_profile import multi_host_profile, ProfileError
 
     try:
         text = multi_host_profile(args.address, args.peer)
@@ -602,8 +602,8 @@ def build_parser() -> argparse.ArgumentParser:
     par = sub.add_parser('params', help="print the nodes' parameter tables (markdown)")
     par.set_defaults(func=cmd_params)
 
-    from hyst_lab.cli_batch import register as register_batch
-    from hyst_lab.cli_bench import register as register_bench
+    from hyst_lab.cli.batch import register as register_batch
+    from hyst_lab.cli.bench import register as register_bench
 
     register_batch(sub)
     register_bench(sub)
@@ -633,7 +633,3 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BrokenPipeError:  # output piped into a reader that stopped early (e.g. head)
         sys.stdout = open(os.devnull, 'w')
         return 0
-
-
-if __name__ == '__main__':
-    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Analysis of recorded runs, no ROS: metrics from bags, regression replay, figures, report."""

@@ -1,0 +1,1 @@
+"""Parameter studies on the offline loop: sweeps (dask) and tuning."""
