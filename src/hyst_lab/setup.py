@@ -13,8 +13,12 @@ setup(
         ('share/' + package_name, ['package.xml']),
         # The Foxglove layout for the recorded bags (repository folder config/foxglove/).
         ('share/' + package_name + '/foxglove', ['../../config/foxglove/hyst_layout.json']),
-        # The launch files (ros2 launch hyst_lab paper.launch.py / arm.launch.py).
-        ('share/' + package_name + '/launch', ['launch/arm.launch.py', 'launch/paper.launch.py']),
+        # The launch files (ros2 launch hyst_lab paper.launch.py / arm.launch.py /
+        # ros2_control.launch.py).
+        (
+            'share/' + package_name + '/launch',
+            ['launch/arm.launch.py', 'launch/paper.launch.py', 'launch/ros2_control.launch.py'],
+        ),
     ],
     install_requires=['setuptools'],
     zip_safe=True,
