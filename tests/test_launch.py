@@ -333,7 +333,11 @@ def test_launch_files_are_installed_and_their_dependencies_declared(
     assert sorted(installed) == sorted(
         str(p.relative_to(LAB)) for p in LAUNCH_DIR.glob('*.launch.py')
     )
-    assert {Path(f).name for f in installed} == {'paper.launch.py', 'arm.launch.py'}
+    assert {Path(f).name for f in installed} == {
+        'paper.launch.py',
+        'arm.launch.py',
+        'ros2_control.launch.py',
+    }
     assert all((LAB / f).is_file() for f in installed)
     xml = ET.parse(LAB / 'package.xml').getroot()
     exec_depends = {e.text for e in xml.iter('exec_depend')}

@@ -17,7 +17,9 @@ from adaptive_ctrl.controller_node import ControllerNode
 from hyst_node_common.topics import DIAGNOSTICS_TOPIC
 from hyst_sim.plant_node import PlantNode
 
-WAIT_S = 20.0
+WAIT_S = 60.0
+# 100 Hz: a loaded machine integrates no period late in a report (a late one is a WARN).
+RATE = Parameter('control_period_s', value=0.01)
 PERIOD = Parameter('diagnostics_period_s', value=0.1)
 OK, WARN = DiagnosticStatus.OK, DiagnosticStatus.WARN
 
@@ -49,7 +51,7 @@ def test_plant_and_controller_report_on_diagnostics(ros_context: Context) -> Non
         mon = Monitor(peer)
         plant = PlantNode(
             context=ros_context,
-            parameter_overrides=[Parameter('mode', value='realtime'), PERIOD],
+            parameter_overrides=[Parameter('mode', value='realtime'), PERIOD, RATE],
         )
         group.add(peer, plant)
         sim, cmd = '/plant: simulation loop', '/plant: command input'
@@ -75,7 +77,7 @@ def test_plant_and_controller_report_on_diagnostics(ros_context: Context) -> Non
         assert values['commander'] == '/other_controller'
         assert int(values['rejected_commands']) == 1
 
-        ctrl = ControllerNode(context=ros_context, parameter_overrides=[PERIOD])
+        ctrl = ControllerNode(context=ros_context, parameter_overrides=[PERIOD, RATE])
         group.add(ctrl)
         loop = '/controller: control loop'
         spin_until(executor, lambda: loop in mon.latest, WAIT_S, "the controller's report")

@@ -434,12 +434,14 @@ class ControllerNode(Node):
                     self._jump_candidate = sample
                 sample = reason
         if isinstance(sample, str):
-            self.rejected_states += 1
+            # Said, then counted: a reader of the count (the loop thread takes states in real
+            # time) then finds the line too.
             if self._throttle.due('rejected'):
                 self.get_logger().warning(
                     f'ignored {self._state_topic} message: {sample} '
-                    f'({self.rejected_states} so far)',
+                    f'({self.rejected_states + 1} so far)',
                 )
+            self.rejected_states += 1
             return
         last = self.last_step_stamp_ns
         if self.lockstep and last is not None and sample.stamp_ns < last:
