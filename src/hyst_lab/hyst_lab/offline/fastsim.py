@@ -57,7 +57,8 @@ from adaptive_ctrl.control_kernel import (
 )
 from hyst_lab.offline.metrics import metric_window, RunData
 from hyst_lab.offline.params import load_run_config, RunConfig
-from hyst_lab.offline.simulate import ns_to_s, steps_for
+from hyst_lab.offline.simulate import steps_for
+from hyst_node_common.timeconv import ns_to_s
 from hyst_sim import plant_kernel as pk
 from hyst_sim.plant_kernel import actuator_apply, as_int64, pack_plant, plant_integrate, S_X
 

@@ -15,11 +15,7 @@ import numpy as np
 from adaptive_ctrl.controllers import ControllerDiverged, make_controller
 from hyst_lab.offline.metrics import RunData
 from hyst_lab.offline.params import RunConfig
-
-
-def ns_to_s(t_ns: int) -> float:
-    """Return seconds from integer nanoseconds (the one conversion used everywhere)."""
-    return t_ns / 1e9
+from hyst_node_common.timeconv import ns_to_s
 
 
 def steps_for(t_end_s: float, dt_ns: int) -> int:
