@@ -40,15 +40,28 @@ LAB = REPO_ROOT / 'src' / 'hyst_lab' / 'hyst_lab'
 # key a sub-package. part -> (the parts it may import besides itself, whether it may load ROS:
 # 'no', 'lazy' (only inside functions, so that e.g. `hyst sim` runs where rclpy is missing) or
 # 'yes').
-ALL = {'hyst_lab', 'bag', 'offline', 'studies', 'analysis', 'ros', 'bench', 'cli'}
+ALL = {
+    'hyst_lab',
+    'bag',
+    'offline',
+    'studies',
+    'analysis',
+    'identify',
+    'live',
+    'ros',
+    'bench',
+    'cli',
+}
 HYST_LAB_LAYERS: dict[str, tuple[set[str], str]] = {
     'hyst_lab': (set(), 'no'),
     'bag': ({'hyst_lab'}, 'no'),
     'offline': ({'hyst_lab'}, 'no'),
     'studies': ({'hyst_lab', 'offline'}, 'no'),
     'analysis': ({'hyst_lab', 'offline', 'bag'}, 'no'),
-    'ros': ({'hyst_lab', 'offline', 'bag', 'analysis'}, 'yes'),
-    'bench': ({'hyst_lab', 'offline', 'bag', 'analysis', 'ros'}, 'yes'),
+    'identify': ({'hyst_lab', 'offline', 'bag', 'analysis'}, 'no'),
+    'live': ({'hyst_lab', 'bag'}, 'no'),
+    'ros': ({'hyst_lab', 'offline', 'bag', 'analysis', 'live'}, 'yes'),
+    'bench': ({'hyst_lab', 'offline', 'bag', 'analysis', 'live', 'ros'}, 'yes'),
     'cli': (ALL - {'cli'}, 'lazy'),
 }
 # Top-level modules that are ROS itself.

@@ -1,0 +1,1 @@
+"""Identification of the plant (hysteresis and arm) from recorded bags; no ROS."""

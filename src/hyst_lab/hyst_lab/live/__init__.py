@@ -1,0 +1,1 @@
+"""Live view of a run: a Foxglove WebSocket server fed with the run's messages; no ROS."""
