@@ -8,17 +8,17 @@ Defaults live only in ``config/paper.yaml`` (section ``/controller``).
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
 
 from adaptive_ctrl.reference import make_reference, Reference
-from hyst_node_common.paramspec import config_to_params, ConfigError, ParamSpec, validate_params
-from hyst_node_common.topics import (
+from hyst_node_common.node_params import (
     DIAGNOSTICS_PERIOD_PARAM,
     QOS_DEPTH_PARAM,
     REALTIME_INPUT_DEPTH_PARAM,
+    realtime_loop_params,
 )
+from hyst_node_common.paramspec import ConfigError, NodeConfig, ParamSpec
+from hyst_node_common.timeconv import s_to_ns
 
 SECTION = '/controller'
 METHODS = ('command_filter', 'dsc')
@@ -28,6 +28,23 @@ STATE_AGE_FROM = ('stamp', 'receipt')
 TIME_SOURCES = ('realtime', 'lockstep', 'ros_timer')
 
 _P = ParamSpec
+MAX_DESIGN_GAIN = 1e4
+
+
+def _design_gains(name: str, description: str) -> ParamSpec:
+    """Return the spec of a live array of positive design constants, one per state."""
+    return _P(
+        name,
+        'double_array',
+        description,
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=MAX_DESIGN_GAIN,
+        min_length=2,
+        read_only=False,
+    )
+
+
 CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
     _P(
         'method',
@@ -35,26 +52,8 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
         'control method: command_filter (the paper) or dsc (baseline [20], a reconstruction)',
         choices=METHODS,
     ),
-    _P(
-        'gains_k',
-        'double_array',
-        'backstepping gains k_i, one per state (n = length)',
-        minimum=0.0,
-        exclusive_minimum=True,
-        maximum=1e4,
-        min_length=2,
-        read_only=False,
-    ),
-    _P(
-        'gains_a',
-        'double_array',
-        'RBF design constants a_i, one per state',
-        minimum=0.0,
-        exclusive_minimum=True,
-        maximum=1e4,
-        min_length=2,
-        read_only=False,
-    ),
+    _design_gains('gains_k', 'backstepping gains k_i, one per state (n = length)'),
+    _design_gains('gains_a', 'RBF design constants a_i, one per state'),
     _P(
         'adaptation_rho',
         'double',
@@ -338,25 +337,7 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
         exclusive_minimum=True,
         maximum=1e12,
     ),
-    _P(
-        'realtime_thread',
-        'bool',
-        'real time: run the control loop on a dedicated thread that '
-        'sleeps to absolute monotonic deadlines (false: an rclpy wall timer)',
-    ),
-    _P(
-        'realtime_priority',
-        'int',
-        'real time: SCHED_FIFO priority of the loop thread (0: do '
-        'not ask; refused without the privilege, then logged)',
-        minimum=0,
-        maximum=99,
-    ),
-    _P(
-        'realtime_lock_memory',
-        'bool',
-        'real time: lock the process memory (mlockall) where permitted',
-    ),
+    *realtime_loop_params('real time', 'run the control loop'),
     REALTIME_INPUT_DEPTH_PARAM,
     DIAGNOSTICS_PERIOD_PARAM,
 )
@@ -365,8 +346,11 @@ LIVE_PARAMS = frozenset(s.name for s in CONTROLLER_PARAMS if not s.read_only)
 
 
 @dataclass(frozen=True)
-class ControllerConfig:
+class ControllerConfig(NodeConfig):
     """Validated controller parameters (see :data:`CONTROLLER_PARAMS` for meanings)."""
+
+    PARAMS = CONTROLLER_PARAMS
+    SECTION = SECTION
 
     method: str
     gains_k: tuple[float, ...]
@@ -413,24 +397,6 @@ class ControllerConfig:
     realtime_lock_memory: bool
     realtime_input_depth: int
     diagnostics_period_s: float
-
-    @classmethod
-    def from_params(cls, values: Mapping[str, object], section: str = SECTION) -> ControllerConfig:
-        """Validate a full parameter mapping and return the config, or raise ConfigError."""
-        checked = validate_params(CONTROLLER_PARAMS, values, section)
-        cfg = cls(**checked)  # type: ignore[arg-type]
-        cfg.check_consistency(section)
-        return cfg
-
-    def to_params(self) -> dict[str, Any]:
-        """Return the parameters as a plain mapping (arrays as lists), for YAML and ROS."""
-        return config_to_params(self)
-
-    def replace(self, changes: Mapping[str, object], section: str = SECTION) -> ControllerConfig:
-        """Return a validated copy with ``changes`` applied (all checks re-run)."""
-        params = self.to_params()
-        params.update(changes)
-        return ControllerConfig.from_params(params, section)
 
     def check_consistency(self, section: str = SECTION) -> None:
         """Check the relations between parameters; raise ConfigError naming them."""
@@ -517,12 +483,12 @@ class ControllerConfig:
     @property
     def control_period_ns(self) -> int:
         """Return the control period in integer nanoseconds (ROS time resolution)."""
-        return int(round(self.control_period_s * 1e9))
+        return s_to_ns(self.control_period_s)
 
     @property
     def state_timeout_ns(self) -> int:
         """Return the state timeout in integer nanoseconds."""
-        return int(round(self.state_timeout_s * 1e9))
+        return s_to_ns(self.state_timeout_s)
 
     @property
     def cross_sign(self) -> float:

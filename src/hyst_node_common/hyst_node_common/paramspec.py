@@ -4,7 +4,9 @@ Declarative parameter schemas and their validation, shared by the nodes and the 
 A :class:`ParamSpec` describes one ROS 2 parameter (type, unit, range, choices, whether it may
 change at run time). :func:`validate_params` checks a mapping of values against a schema and
 raises :class:`ConfigError` with a message that names the parameter, the value and what is
-allowed. Default values are not kept here: they live in ``config/paper.yaml`` only.
+allowed. :class:`NodeConfig` is the base of a node's frozen config dataclass (built from its
+schema, back to a parameter mapping). Default values are not kept here: they live in
+``config/paper.yaml`` only.
 """
 
 from __future__ import annotations
@@ -12,7 +14,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, fields, is_dataclass
 import math
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal, Self
 
 ParamKind = Literal['double', 'int', 'bool', 'string', 'double_array', 'string_array']
 ParamValue = float | int | bool | str | tuple[float, ...] | tuple[str, ...]
@@ -155,3 +157,38 @@ def config_to_params(config: object) -> dict[str, Any]:
         value = getattr(config, f.name)
         out[f.name] = list(value) if isinstance(value, tuple) else value
     return out
+
+
+class NodeConfig:
+    """
+    Base of a node's frozen config dataclass: built from its schema, back to parameters.
+
+    A subclass (a ``@dataclass(frozen=True)`` with one field per parameter) sets ``PARAMS``, its
+    schema, and ``SECTION``, its parameter-file section, and overrides
+    :meth:`check_consistency` for the relations between parameters.
+    """
+
+    PARAMS: ClassVar[tuple[ParamSpec, ...]]
+    SECTION: ClassVar[str]
+
+    @classmethod
+    def from_params(cls, values: Mapping[str, object], section: str | None = None) -> Self:
+        """Validate a full parameter mapping and return the config, or raise ConfigError."""
+        where = cls.SECTION if section is None else section
+        checked = validate_params(cls.PARAMS, values, where)
+        cfg = cls(**checked)
+        cfg.check_consistency(where)
+        return cfg
+
+    def to_params(self) -> dict[str, Any]:
+        """Return the parameters as a plain mapping (arrays as lists), for YAML and ROS."""
+        return config_to_params(self)
+
+    def replace(self, changes: Mapping[str, object], section: str | None = None) -> Self:
+        """Return a validated copy with ``changes`` applied (all checks re-run)."""
+        params = self.to_params()
+        params.update(changes)
+        return self.from_params(params, section)
+
+    def check_consistency(self, section: str) -> None:
+        """Check the relations between parameters; raise ConfigError naming them."""

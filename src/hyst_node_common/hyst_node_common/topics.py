@@ -1,5 +1,5 @@
 """
-Topic names and QoS of the hyst nodes: the one place each is defined.
+Topic names of the hyst nodes: the one place each is defined.
 
 The names follow ros2_control where it has one: the joint state on ``joint_states``
 (sensor_msgs/JointState), effort commands on ``effort_controller/commands``
@@ -8,14 +8,13 @@ their topics with the relative names (``*_NAME``), so that a namespace (``-r __n
 launch file's ``namespace``) moves them: ``/arm1/joint_states``. ``/clock`` stays absolute, as
 ROS 2 defines it. The tools that record and read bags use the resolved names of a namespace
 (:func:`run_topics`; ``*_TOPIC`` are those of the root namespace). This module does not import
-ROS, so the tools that read bags can use the names without rclpy.
+ROS, so the tools that read bags can use the names without rclpy. The parameters that plant and
+controller share (``qos_depth`` ...) are in :mod:`hyst_node_common.node_params`.
 """
 
 from __future__ import annotations
 
 from typing import Final, NamedTuple
-
-from hyst_node_common.paramspec import ParamSpec
 
 STATE_TOPIC_NAME: Final = 'joint_states'
 COMMAND_TOPIC_NAME: Final = 'effort_controller/commands'
@@ -101,33 +100,3 @@ COMMAND_TOPIC: Final = run_topics().command
 CONTROLLER_STATE_TOPIC: Final = run_topics().controller_state
 # Every topic a run records, in the order the tools list them.
 RUN_TOPICS: Final = tuple(run_topics())
-# The history depth of the reliable state and command topics: one parameter of plant and
-# controller alike (its default is in config/paper.yaml).
-QOS_DEPTH_PARAM: Final = ParamSpec(
-    'qos_depth',
-    'int',
-    'history depth of the reliable state and command topics',
-    minimum=1,
-    maximum=100000,
-)
-# Real time: the history depth of the plant's command and the controller's state subscription.
-# Shallow, and drained to the newest sample on every tick of the loop (as ros2_control's
-# real-time buffers hand the newest command over): a consumer that fell behind acts on the
-# newest sample, never on a backlog; the recorder keeps its own deep, lossless subscription.
-REALTIME_INPUT_DEPTH_PARAM: Final = ParamSpec(
-    'realtime_input_depth',
-    'int',
-    'realtime: history depth of the input subscription (commands for the plant, joint states '
-    'for the controller), drained to the newest on every tick',
-    minimum=1,
-    maximum=1000,
-)
-# The period of the /diagnostics statuses of plant and controller (0: none).
-DIAGNOSTICS_PERIOD_PARAM: Final = ParamSpec(
-    'diagnostics_period_s',
-    'double',
-    'period of the health statuses on /diagnostics (diagnostic_msgs/DiagnosticArray, wall '
-    'time; 0: none)',
-    minimum=0.0,
-    maximum=3600.0,
-)

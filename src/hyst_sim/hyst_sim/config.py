@@ -8,16 +8,16 @@ ROS 2 parameters and to validate parameter files offline. Defaults live only in
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
 
-from hyst_node_common.paramspec import config_to_params, ConfigError, ParamSpec, validate_params
-from hyst_node_common.topics import (
+from hyst_node_common.node_params import (
     DIAGNOSTICS_PERIOD_PARAM,
     QOS_DEPTH_PARAM,
     REALTIME_INPUT_DEPTH_PARAM,
+    realtime_loop_params,
 )
+from hyst_node_common.paramspec import ConfigError, NodeConfig, ParamSpec
+from hyst_node_common.timeconv import s_to_ns
 from hyst_sim.hysteresis import BacklashHysteresis, HysteresisParams
 from hyst_sim.plants import ArmWithMotor, Disturbance, PlantModel, PlantSimulator, SingleLinkArm
 
@@ -224,25 +224,7 @@ PLANT_PARAMS: tuple[ParamSpec, ...] = (
         exclusive_minimum=True,
         maximum=3600.0,
     ),
-    _P(
-        'realtime_thread',
-        'bool',
-        'realtime: integrate on a dedicated thread that sleeps to '
-        'absolute monotonic deadlines (false: an rclpy wall timer)',
-    ),
-    _P(
-        'realtime_priority',
-        'int',
-        'realtime: SCHED_FIFO priority of the loop thread (0: do not '
-        'ask; refused without the privilege, then logged)',
-        minimum=0,
-        maximum=99,
-    ),
-    _P(
-        'realtime_lock_memory',
-        'bool',
-        'realtime: lock the process memory (mlockall) where permitted',
-    ),
+    *realtime_loop_params('realtime', 'integrate'),
     _P(
         'realtime_max_catchup_steps',
         'int',
@@ -268,8 +250,11 @@ PLANT_PARAMS: tuple[ParamSpec, ...] = (
 
 
 @dataclass(frozen=True)
-class PlantConfig:
+class PlantConfig(NodeConfig):
     """Validated plant parameters (see :data:`PLANT_PARAMS` for meanings)."""
+
+    PARAMS = PLANT_PARAMS
+    SECTION = SECTION
 
     model: str
     inertia_kg_m2: float
@@ -310,18 +295,6 @@ class PlantConfig:
     realtime_input_depth: int
     diagnostics_period_s: float
 
-    @classmethod
-    def from_params(cls, values: Mapping[str, object], section: str = SECTION) -> PlantConfig:
-        """Validate a full parameter mapping and return the config, or raise ConfigError."""
-        checked = validate_params(PLANT_PARAMS, values, section)
-        cfg = cls(**checked)  # type: ignore[arg-type]
-        cfg.check_consistency(section)
-        return cfg
-
-    def to_params(self) -> dict[str, Any]:
-        """Return the parameters as a plain mapping (arrays as lists)."""
-        return config_to_params(self)
-
     def check_consistency(self, section: str = SECTION) -> None:
         """Check relations between parameters; raise ConfigError naming them."""
         if not self.hysteresis_gamma > self.hysteresis_c:
@@ -344,7 +317,7 @@ class PlantConfig:
     @property
     def control_period_ns(self) -> int:
         """Return the control period in integer nanoseconds."""
-        return int(round(self.control_period_s * 1e9))
+        return s_to_ns(self.control_period_s)
 
     def build_model(self) -> PlantModel:
         """Return the plant model."""
@@ -367,11 +340,11 @@ class PlantConfig:
     def hysteresis_params(self) -> HysteresisParams:
         """Return the hysteresis constants."""
         return HysteresisParams(
-            self.hysteresis_m,
-            self.hysteresis_gamma,
-            self.hysteresis_c,
-            self.hysteresis_u0,
-            self.hysteresis_v0,
+            m=self.hysteresis_m,
+            gamma=self.hysteresis_gamma,
+            c=self.hysteresis_c,
+            u0=self.hysteresis_u0,
+            v0=self.hysteresis_v0,
         )
 
     def build_simulator(self) -> PlantSimulator:
