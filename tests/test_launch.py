@@ -27,13 +27,13 @@ import xml.etree.ElementTree as ET
 
 import pytest
 
+from hyst_lab.bag.run_record import RunRecord
 from hyst_lab.offline.params import load_run_config
 from hyst_lab.ros import launch_args
 from hyst_lab.ros.launch_args import ARGUMENTS, Settings
 from hyst_lab.ros.run import RECORDED_TOPICS, run_params
 from hyst_node_common.param_file import file_key, load_param_file
 from hyst_node_common.paramspec import ConfigError
-from hyst_node_common.run_record import RunRecord
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 LAB = REPO_ROOT / 'src' / 'hyst_lab'

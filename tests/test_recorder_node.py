@@ -420,8 +420,8 @@ def test_log_time_is_sim_time_with_use_sim_time(
 
 def test_run_record_from_the_run_parameter_file(ros_context: Context, tmp_path: Path) -> None:
     """The recorder reads the run's parameter file itself: no JSON inside the YAML."""
+    from hyst_lab.bag.run_record import RunRecord
     from hyst_lab.offline.params import load_run_config
-    from hyst_node_common.run_record import RunRecord
 
     params = load_run_config().to_params()
     run_file = tmp_path / 'run_params.yaml'

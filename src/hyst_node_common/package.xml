@@ -11,9 +11,9 @@
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
-  <!-- node_bench: the node-layer measurements publish the lockstep loop's message types. -->
+  <!-- lean_executor reads the commands (Float64MultiArray) itself; diagnostics publishes
+       the health statuses on /diagnostics. -->
   <exec_depend>std_msgs</exec_depend>
-  <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
 
   <test_depend>ament_flake8</test_depend>

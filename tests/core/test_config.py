@@ -311,7 +311,7 @@ def test_wildcard_parameter_no_node_declares_is_an_error(tmp_path: Path) -> None
 
 
 def test_recorded_control_rate_becomes_the_one_control_period() -> None:
-    from hyst_node_common.run_record import upgraded
+    from hyst_lab.bag.run_record import upgraded
 
     assert upgraded('/controller', {'control_rate_hz': 1000.0, 'gains_k': [1.0]}) == {
         'control_period_s': 0.001,

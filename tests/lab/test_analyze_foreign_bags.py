@@ -21,10 +21,10 @@ import yaml
 
 from hyst_lab.analysis.analyze import analyze_bag
 from hyst_lab.bag import open_bag
+from hyst_lab.bag.run_record import PARAMS_KEY
 from hyst_lab.offline.fastsim import simulate_fast
 from hyst_lab.offline.metrics import compute_metrics
 from hyst_lab.offline.params import load_run_config
-from hyst_node_common.run_record import PARAMS_KEY
 
 REFERENCE = Path(__file__).resolve().parents[2] / 'bags' / 'reference' / 'command_filter'
 T_END_S = 2.0

@@ -21,7 +21,7 @@ from rosbags.typesys import get_typestore, Stores
 from hyst_lab.analysis.analyze import analyze_bag, read_bag_run
 from hyst_lab.analysis.replay import regression_replay
 from hyst_lab.bag import BagWriter, open_bag
-from hyst_node_common.run_record import RECORD_NAME
+from hyst_lab.bag.run_record import RECORD_NAME
 
 REPO = Path(__file__).resolve().parents[2]
 REFERENCE = REPO / 'bags' / 'reference' / 'command_filter'

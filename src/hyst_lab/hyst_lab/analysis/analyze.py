@@ -22,6 +22,7 @@ import numpy as np
 
 from hyst_lab.analysis.realtime_verdict import read_mark
 from hyst_lab.bag import BagError, open_bag
+from hyst_lab.bag.run_record import RECORD_NAME, RunRecord
 from hyst_lab.offline.metrics import compute_metrics, RunData
 from hyst_lab.offline.params import (
     default_sections,
@@ -30,7 +31,6 @@ from hyst_lab.offline.params import (
     RunConfig,
 )
 from hyst_node_common.paramspec import ConfigError
-from hyst_node_common.run_record import RECORD_NAME, RunRecord
 from hyst_node_common.topics import CONTROLLER_NODE_NAME, normalize_namespace, run_topics
 
 

@@ -144,21 +144,21 @@ def bench_batch(runs: int) -> dict[str, Any]:
 
 def bench_pingpong(n: int) -> dict[str, Any]:
     """Return the bare rclpy ping-pong round trips per second."""
-    from hyst_node_common.node_bench import measure_pingpong
+    from hyst_lab.bench.nodes import measure_pingpong
 
     return {'pingpong_roundtrips_per_s': measure_pingpong(n)}
 
 
 def bench_lockstep(n_steps: int) -> dict[str, Any]:
     """Return plant + controller lockstep steps per second (separate processes)."""
-    from hyst_node_common.node_bench import measure_lockstep
+    from hyst_lab.bench.nodes import measure_lockstep
 
     return {'lockstep_steps_per_s': measure_lockstep(n_steps)}
 
 
 def _plant_step_rate(log: Path) -> tuple[int, float]:
     """Return (steps, steps per wall second) the plant reported from its t = 0 to its last step."""
-    from hyst_node_common.node_bench import STEPS_RE
+    from hyst_lab.bench.nodes import STEPS_RE
 
     match = STEPS_RE.search(log.read_text(errors='replace'))
     if match is None:
@@ -212,7 +212,7 @@ def bench_run(t_end_s: float) -> dict[str, Any]:
 
 def bench_realtime(duration_s: float) -> dict[str, Any]:
     """Return the 1 kHz real-time loop's period statistics and a bare rclpy timer's."""
-    from hyst_node_common.node_bench import measure_realtime
+    from hyst_lab.bench.nodes import measure_realtime
 
     result = measure_realtime(duration_s, 1000.0)
     result['rt_duration_s'] = duration_s

@@ -6,7 +6,7 @@ clock; reliable, keep last 1000, as in a run) round-robin at a set aggregate rat
 process; the run is lossless when the bag holds every message sent. Rates step up until the
 first loss (or until the publisher cannot keep the rate); the result is the highest lossless
 rate achieved. Both processes keep DDS on loopback, on a ROS domain of their own
-(``hyst_node_common.node_bench.bench_env``). A 1 kHz run sends 4 000 messages/s.
+(``hyst_lab.bench.nodes.bench_env``). A 1 kHz run sends 4 000 messages/s.
 Run alone: ``python -m hyst_lab.bench.recorder``.
 """
 
@@ -22,7 +22,7 @@ import tempfile
 import time
 
 from hyst_lab.bag import open_bag
-from hyst_node_common.node_bench import bench_env
+from hyst_lab.bench.nodes import bench_env
 from hyst_node_common.topics import CLOCK_TOPIC, COMMAND_TOPIC, CONTROLLER_STATE_TOPIC, STATE_TOPIC
 
 RATES = (8_000, 16_000, 24_000, 32_000, 48_000, 64_000, 96_000)  # aggregate msgs/s tried

@@ -50,9 +50,9 @@ from rosbags.interfaces import (
 
 from hyst_lab import __version__
 from hyst_lab.bag import BagError, BagWriter, has_builtin_definition
+from hyst_lab.bag.run_record import MODES, RECORD_NAME, RunRecord
 from hyst_node_common.paramspec import ConfigError
 from hyst_node_common.ros_runtime import run_node
-from hyst_node_common.run_record import MODES, RECORD_NAME, RunRecord
 
 _TYPE_RE = re.compile(r'^[A-Za-z0-9_]+/msg/[A-Za-z0-9_]+$')
 # rosbag2_cpp local_message_definition_source.cpp: field types of a .msg definition.

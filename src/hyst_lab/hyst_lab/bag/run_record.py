@@ -11,8 +11,9 @@ A bag of ``hyst run`` carries, as rosbag2 ``custom_data`` (metadata.yaml and the
   controller's method;
 - ``hyst.version``: the version of hyst_lab that recorded it.
 
-The recorder builds it from the run's parameter file (``RunRecord.from_param_file``); the
-analysis reads it back (``RunRecord.from_custom_data``). No ROS imports.
+The recorder (``hyst_lab.ros.recorder_node``) builds it from the run's parameter file
+(``RunRecord.from_param_file``); the analysis reads it back (``RunRecord.from_custom_data``).
+No ROS imports.
 """
 
 from __future__ import annotations
@@ -98,11 +99,11 @@ class RunRecord:
             doc = yaml.safe_load(text)
         except yaml.YAMLError as exc:
             raise ConfigError(f'{where}: {PARAMS_KEY} is not valid YAML: {exc}') from None
-        if not isinstance(doc, dict):
-            raise ConfigError(f'{where}: {PARAMS_KEY} is not a parameter-file mapping')
+        # Only the run's sections count; a text that holds none of them (not even a mapping)
+        # is reported below as a record whose first section is missing.
         params: dict[str, Mapping[str, Any]] = {
             key: upgraded(key, body['ros__parameters'])
-            for key, body in doc.items()
+            for key, body in (doc.items() if isinstance(doc, dict) else ())
             if key in SECTIONS
             and isinstance(body, dict)
             and isinstance(body.get('ros__parameters'), dict)

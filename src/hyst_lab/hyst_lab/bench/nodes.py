@@ -14,7 +14,7 @@ numbers, so that a ``hyst bench`` can call them:
 - :func:`measure_realtime`: period error of the controller's real-time loop and, beside it, of a
   bare rclpy timer at the same rate.
 
-``python -m hyst_node_common.node_bench [pingpong|lockstep|realtime] ...`` prints JSON; the
+``python -m hyst_lab.bench.nodes [pingpong|lockstep|realtime] ...`` prints JSON; the
 ``_ping``/``_pong``/``_rclpy_timer`` roles are the child processes.
 """
 
@@ -23,7 +23,8 @@ numbers, so that a ``hyst bench`` can call them:
 from __future__ import annotations
 
 import argparse
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 import json
 import os
 from pathlib import Path
@@ -37,11 +38,13 @@ from typing import Any
 
 from hyst_node_common.dds_env import dds_env, loopback_profile
 from hyst_node_common.param_file import default_param_file, load_param_file
+from hyst_node_common.timeconv import NS_PER_S, s_to_ns
 
 BENCH_DOMAINS = range(102, 233)
 WARMUP = 200
 MATCH_TIMEOUT_S = 20.0
 RESULT_PREFIX = 'RESULT '
+PING_PERIOD_NS = 1_000_000  # the ping's header stamps advance 1 ms per message
 STEPS_RE = re.compile(r'(\d+) steps in ([0-9.eE+-]+) s of wall time')
 
 
@@ -104,7 +107,7 @@ def measure_pingpong(n: int, executor: str = 'single') -> float:
     env = bench_env()
     with tempfile.TemporaryDirectory(prefix='hyst-pingpong-') as tmp:
         logs = Path(tmp)
-        module = 'hyst_node_common.node_bench'
+        module = 'hyst_lab.bench.nodes'
         pong = _start(['-m', module, '_pong', '--executor', executor], env, logs / 'pong')
         ping = _start(
             ['-m', module, '_ping', '--executor', executor, '--n', str(n)], env, logs / 'ping'
@@ -117,96 +120,107 @@ def measure_pingpong(n: int, executor: str = 'single') -> float:
         return float(_result(logs / 'ping')['roundtrips_per_s'])
 
 
-def _make_executor(kind: str, context: Any) -> Any:
+@contextmanager
+def _child_node(
+    name: str, kind: str = 'single', *, stop_on_sigint: bool = True
+) -> Iterator[tuple[Any, Any, list[bool]]]:
+    """
+    Yield ``(node, executor, stop)`` of a child role: its own context, node and executor.
+
+    With ``stop_on_sigint`` SIGINT sets ``stop[0]`` (rclpy's signal handlers are not installed)
+    instead of raising; the executor, node and context are shut down on the way out.
+    :param kind: the executor, ``single`` (rclpy's SingleThreadedExecutor) or ``lean``.
+    """
+    import rclpy
+    from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
+    from rclpy.utilities import try_shutdown
 
     from hyst_node_common.lean_executor import LeanExecutor
 
-    return (
+    stop = [False]
+    options: dict[str, Any] = {}
+    if stop_on_sigint:
+        signal.signal(signal.SIGINT, lambda s, f: stop.__setitem__(0, True))
+        options['signal_handler_options'] = SignalHandlerOptions.NO
+    context = Context()
+    rclpy.init(context=context, **options)
+    node = rclpy.create_node(name, context=context)
+    ex = (
         LeanExecutor(context=context)
         if kind == 'lean'
         else SingleThreadedExecutor(context=context)
     )
+    try:
+        yield node, ex, stop
+    finally:
+        ex.shutdown()
+        node.destroy_node()
+        try_shutdown(context=context)
+
+
+def _spin_until_stopped(ex: Any, stop: list[bool]) -> None:
+    while not stop[0]:
+        ex.spin_once(timeout_sec=0.05)
 
 
 def _ping_main(n: int, kind: str) -> int:
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.utilities import try_shutdown
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
     from hyst_node_common.qos import reliable_qos
     from hyst_node_common.topics import COMMAND_TOPIC, STATE_TOPIC
 
-    context = Context()
-    rclpy.init(context=context)
-    node = rclpy.create_node('bench_ping', context=context)
-    qos = reliable_qos(_qos_depth())
-    got = [0]
-    node.create_subscription(
-        Float64MultiArray, COMMAND_TOPIC, lambda m: got.__setitem__(0, got[0] + 1), qos
-    )
-    pub = node.create_publisher(JointState, STATE_TOPIC, qos)
-    ex = _make_executor(kind, context)
-    ex.add_node(node)
-    deadline = time.monotonic() + MATCH_TIMEOUT_S
-    while pub.get_subscription_count() < 1 or node.count_publishers(COMMAND_TOPIC) < 1:
-        if time.monotonic() > deadline:
-            raise RuntimeError('ping: no pong matched')
-        ex.spin_once(timeout_sec=0.01)
-    time.sleep(0.2)
-    msg = JointState(name=['joint1'], position=[0.0], velocity=[0.0], effort=[0.0])
-    t0 = 0.0
-    for k in range(n + WARMUP):
-        if k == WARMUP:
-            t0 = time.perf_counter()
-        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(k * 1_000_000, 1_000_000_000)
-        msg.position[0] = float(k)
-        want = got[0] + 1
-        pub.publish(msg)
-        while got[0] < want:
-            ex.spin_once(timeout_sec=1.0)
-    elapsed = time.perf_counter() - t0
-    print(RESULT_PREFIX + json.dumps({'roundtrips_per_s': n / elapsed, 'n': n}), flush=True)
-    ex.shutdown()
-    node.destroy_node()
-    try_shutdown(context=context)
+    with _child_node('bench_ping', kind, stop_on_sigint=False) as (node, ex, _):
+        qos = reliable_qos(_qos_depth())
+        got = [0]
+        node.create_subscription(
+            Float64MultiArray, COMMAND_TOPIC, lambda m: got.__setitem__(0, got[0] + 1), qos
+        )
+        pub = node.create_publisher(JointState, STATE_TOPIC, qos)
+        ex.add_node(node)
+        deadline = time.monotonic() + MATCH_TIMEOUT_S
+        while pub.get_subscription_count() < 1 or node.count_publishers(COMMAND_TOPIC) < 1:
+            if time.monotonic() > deadline:
+                raise RuntimeError('ping: no pong matched')
+            ex.spin_once(timeout_sec=0.01)
+        time.sleep(0.2)
+        msg = JointState(name=['joint1'], position=[0.0], velocity=[0.0], effort=[0.0])
+        t0 = 0.0
+        for k in range(n + WARMUP):
+            if k == WARMUP:
+                t0 = time.perf_counter()
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(k * PING_PERIOD_NS, NS_PER_S)
+            msg.position[0] = float(k)
+            want = got[0] + 1
+            pub.publish(msg)
+            while got[0] < want:
+                ex.spin_once(timeout_sec=1.0)
+        elapsed = time.perf_counter() - t0
+        print(RESULT_PREFIX + json.dumps({'roundtrips_per_s': n / elapsed, 'n': n}), flush=True)
     return 0
 
 
 def _pong_main(kind: str) -> int:
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.signals import SignalHandlerOptions
-    from rclpy.utilities import try_shutdown
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
     from hyst_node_common.qos import reliable_qos
     from hyst_node_common.topics import COMMAND_TOPIC, STATE_TOPIC
 
-    stop = [False]
-    signal.signal(signal.SIGINT, lambda s, f: stop.__setitem__(0, True))
-    context = Context()
-    rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
-    node = rclpy.create_node('bench_pong', context=context)
-    qos = reliable_qos(_qos_depth())
-    pub = node.create_publisher(Float64MultiArray, COMMAND_TOPIC, qos)
-    reply = Float64MultiArray(data=[0.0])
+    with _child_node('bench_pong', kind) as (node, ex, stop):
+        qos = reliable_qos(_qos_depth())
+        pub = node.create_publisher(Float64MultiArray, COMMAND_TOPIC, qos)
+        reply = Float64MultiArray(data=[0.0])
 
-    def on_state(msg: Any) -> None:
-        reply.data = [msg.position[0]]
-        pub.publish(reply)
+        def on_state(msg: Any) -> None:
+            reply.data = [msg.position[0]]
+            pub.publish(reply)
 
-    node.create_subscription(JointState, STATE_TOPIC, on_state, qos)
-    ex = _make_executor(kind, context)
-    ex.add_node(node)
-    while not stop[0]:
-        ex.spin_once(timeout_sec=0.05)
-    ex.shutdown()
-    node.destroy_node()
-    try_shutdown(context=context)
+        node.create_subscription(JointState, STATE_TOPIC, on_state, qos)
+        ex.add_node(node)
+        _spin_until_stopped(ex, stop)
     return 0
 
 
@@ -315,7 +329,7 @@ def measure_realtime(
             logs / 'controller',
         )
         bare = _start(
-            ['-m', 'hyst_node_common.node_bench', '_rclpy_timer', '--rate', str(rate_hz)],
+            ['-m', 'hyst_lab.bench.nodes', '_rclpy_timer', '--rate', str(rate_hz)],
             env,
             logs / 'timer',
         )
@@ -358,37 +372,22 @@ def _loop_stats(log: Path) -> dict[str, Any]:
 
 
 def _rclpy_timer_main(rate_hz: float) -> int:
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.signals import SignalHandlerOptions
-    from rclpy.utilities import try_shutdown
-
     from hyst_node_common.realtime import period_stats
 
-    stop = [False]
-    signal.signal(signal.SIGINT, lambda s, f: stop.__setitem__(0, True))
-    context = Context()
-    rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
-    node = rclpy.create_node('bench_rclpy_timer', context=context)
-    stamps: list[int] = []
-    node.create_timer(1.0 / rate_hz, lambda: stamps.append(time.monotonic_ns()))
-    ex = SingleThreadedExecutor(context=context)
-    ex.add_node(node)
-    while not stop[0]:
-        ex.spin_once(timeout_sec=0.05)
-    stats = period_stats(stamps, len(stamps), int(round(1e9 / rate_hz)), sched_fifo=False)
-    print(RESULT_PREFIX + json.dumps(stats), flush=True)
-    ex.shutdown()
-    node.destroy_node()
-    try_shutdown(context=context)
+    with _child_node('bench_rclpy_timer') as (node, ex, stop):
+        stamps: list[int] = []
+        node.create_timer(1.0 / rate_hz, lambda: stamps.append(time.monotonic_ns()))
+        ex.add_node(node)
+        _spin_until_stopped(ex, stop)
+        stats = period_stats(stamps, len(stamps), s_to_ns(1.0 / rate_hz), sched_fifo=False)
+        print(RESULT_PREFIX + json.dumps(stats), flush=True)
     return 0
 
 
 # -- command line ------------------------------------------------------------------------------
 def main(argv: Sequence[str] | None = None) -> int:
     """Run one measurement (or a child role) and print JSON."""
-    parser = argparse.ArgumentParser(prog='python -m hyst_node_common.node_bench')
+    parser = argparse.ArgumentParser(prog='python -m hyst_lab.bench.nodes')
     parser.add_argument(
         'what', choices=['pingpong', 'lockstep', 'realtime', '_ping', '_pong', '_rclpy_timer']
     )
