@@ -29,7 +29,7 @@ import yaml
 
 from hyst_lab import bag as bagmod
 from hyst_lab.bag import BagError, BagWriter, has_builtin_definition, open_bag, repair_bag
-from hyst_lab.ros.recorder_node import build_msgdef
+from hyst_lab.bag.msgdefs import build_msgdef
 
 JOINT_STATE = 'sensor_msgs/msg/JointState'
 MULTI_ARRAY = 'std_msgs/msg/Float64MultiArray'

@@ -451,7 +451,7 @@ def test_run_record_from_the_run_parameter_file(ros_context: Context, tmp_path: 
 def test_custom_type_definition_from_share_dirs(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from hyst_lab.ros.recorder_node import build_msgdef, load_local_msg
+    from hyst_lab.bag.msgdefs import build_msgdef, load_local_msg
 
     prefix = tmp_path / 'install'
     (prefix / 'share' / 'hyst_fake' / 'msg').mkdir(parents=True)

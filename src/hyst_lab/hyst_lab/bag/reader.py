@@ -21,14 +21,9 @@ from rosbags.rosbag2 import storage_mcap as rosbags_mcap
 from rosbags.rosbag2.metadata import parse_qos
 import yaml
 
-from hyst_lab.bag.writer import (
-    BagError,
-    BagWriter,
-    METADATA_FILENAME,
-    ROSBAG2_RECORD,
-    TYPE_ERRORS,
-    typestore_for,
-)
+from hyst_lab.bag.errors import BagError
+from hyst_lab.bag.msgdefs import TYPE_ERRORS, typestore_for
+from hyst_lab.bag.writer import BagWriter, METADATA_FILENAME, ROSBAG2_RECORD
 
 _Errors = tuple[type[Exception], ...]
 

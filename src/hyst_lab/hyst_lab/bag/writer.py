@@ -1,4 +1,4 @@
-"""BagError, typestores of message definitions, and BagWriter: rosbag2 bags on mcap's writer."""
+"""BagWriter: rosbag2 Jazzy bags (MCAP storage and metadata.yaml) on mcap's writer."""
 
 from __future__ import annotations
 
@@ -7,7 +7,6 @@ from contextlib import AbstractContextManager
 import functools
 import os
 from pathlib import Path
-import struct
 import time
 from typing import Any, Final
 
@@ -16,54 +15,17 @@ from mcap.exceptions import McapError
 from mcap.writer import CompressionType, Writer
 from rosbags.interfaces import Qos
 from rosbags.rosbag2.metadata import dump_qos_v9
-from rosbags.serde import SerdeError
-from rosbags.typesys import get_typestore, Stores, TypesysError
-from rosbags.typesys.idl import get_types_from_idl
-from rosbags.typesys.msg import get_types_from_msg
-from rosbags.typesys.store import Typestore
 import yaml
 
 from hyst_lab import __version__
+from hyst_lab.bag.errors import BagError
+from hyst_lab.bag.msgdefs import TYPE_ERRORS, typestore_for
 
 METADATA_FILENAME: Final = 'metadata.yaml'
 ROSBAG2_RECORD: Final = 'rosbag2'  # the MCAP metadata record rosbag2 writes at close
-# What rosbags raises for bad definitions or data (the last four: mcap and struct too).
-TYPE_ERRORS: Final = (TypesysError, SerdeError, ValueError, KeyError, IndexError, struct.error)
 # rosbag2's topic_metadata keys, in its order: what BagWriter keeps per topic after the channel.
 _TOPIC_KEYS = 'name type serialization_format offered_qos_profiles type_description_hash'.split()
 _dump_yaml: Final = functools.partial(yaml.safe_dump, sort_keys=False, allow_unicode=True)
-# The shared ROS 2 Jazzy typestore, made on first use (never register into it).
-jazzy_typestore: Final = functools.cache(lambda: get_typestore(Stores.ROS2_JAZZY))
-
-
-class BagError(Exception):
-    """A bag could not be written or read; the message names the path and the problem."""
-
-
-def has_builtin_definition(type_name: str) -> bool:
-    """Whether ``type_name`` is a ROS 2 Jazzy type that rosbags knows (no msgdef needed)."""
-    return type_name in jazzy_typestore().fielddefs
-
-
-@functools.lru_cache(maxsize=32)
-def typestore_for(type_name: str, encoding: str, text: str) -> Typestore:
-    """Return a typestore of ``type_name`` as the full ros2msg or ros2idl ``text`` defines it."""
-    if not text.strip():
-        if not has_builtin_definition(type_name):
-            raise BagError(f'unknown message type {type_name!r}: no msgdef, not a Jazzy type')
-        return jazzy_typestore()
-    try:
-        if encoding == 'ros2msg':
-            typs = dict(get_types_from_msg(text, type_name))
-        else:  # ros2idl: one IDL, or blocks of '=' * 80 / 'IDL: name' / text
-            sep = '=' * 80 + '\n'
-            blocks = text.split(sep)[1:] if text.startswith(sep + 'IDL: ') else ['\n' + text]
-            typs = dict(t for b in blocks for t in get_types_from_idl(b.split('\n', 1)[1]).items())
-        store = get_typestore(Stores.EMPTY)
-        store.register(typs)
-    except TYPE_ERRORS as exc:
-        raise BagError(f'cannot parse the {encoding} schema of {type_name}: {exc}') from None
-    return store
 
 
 def _str_mapping(data: Mapping[str, str] | None, what: str) -> dict[str, str]:

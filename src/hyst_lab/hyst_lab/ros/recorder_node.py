@@ -19,10 +19,9 @@ written (at most 0.5 s), and the bag is closed.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 import importlib
-import os
 from pathlib import Path
 import re
 import sys
@@ -50,33 +49,12 @@ from rosbags.interfaces import (
 
 from hyst_lab import __version__
 from hyst_lab.bag import BagError, BagWriter, has_builtin_definition
+from hyst_lab.bag.msgdefs import msgdef_for
 from hyst_lab.bag.run_record import MODES, RECORD_NAME, RunRecord
 from hyst_node_common.paramspec import ConfigError
 from hyst_node_common.ros_runtime import run_node
 
 _TYPE_RE = re.compile(r'^[A-Za-z0-9_]+/msg/[A-Za-z0-9_]+$')
-# rosbag2_cpp local_message_definition_source.cpp: field types of a .msg definition.
-_FIELD_TYPE = re.compile(r'(?:^|\n)\s*([a-zA-Z0-9_/]+)(?:\[[^\]]*\])?\s+')
-_PRIMITIVES = frozenset(
-    {
-        'bool',
-        'byte',
-        'char',
-        'float32',
-        'float64',
-        'int8',
-        'uint8',
-        'int16',
-        'uint16',
-        'int32',
-        'uint32',
-        'int64',
-        'uint64',
-        'string',
-        'wstring',
-    }
-)
-_TYPE_NAME = re.compile(r'^([A-Za-z0-9_]+)/(?:msg/)?([A-Za-z0-9_]+)$')
 _POLL_PERIOD_S = 0.1
 _DRAIN_LIMIT_S = 0.5  # after a stop signal, at most this long taking pending messages
 _DRAIN_IDLE_S = 0.05  # ... and stop as soon as none arrived for this long
@@ -122,61 +100,6 @@ def message_class(type_name: str) -> Any:
         return getattr(module, name)
     except (ImportError, AttributeError) as exc:
         raise ValueError(f'message type {type_name} is not importable: {exc}') from None
-
-
-def interface_share_dirs() -> list[Path]:
-    """Return the share directories searched for .msg files: AMENT_PREFIX_PATH, then the venv."""
-    prefixes = [p for p in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
-    dirs = [Path(p) / 'share' for p in prefixes]
-    dirs.append(Path(sys.prefix) / 'share')  # the ROS 2 wheels install their share/ here
-    return dirs
-
-
-def load_local_msg(type_name: str) -> str:
-    """Return the text of ``share/<pkg>/msg/<Type>.msg`` of an installed interface package."""
-    package, _, name = type_name.split('/')
-    searched = [d / package / 'msg' / f'{name}.msg' for d in interface_share_dirs()]
-    for path in searched:
-        if path.is_file():
-            return path.read_text(encoding='utf-8')
-    where = ', '.join(str(p) for p in searched)
-    raise BagError(f'no definition for {type_name}: none of {where} exists')
-
-
-def build_msgdef(type_name: str, load: Callable[[str], str]) -> str:
-    """
-    Assemble the full ros2msg definition of ``type_name`` from ``.msg`` sources.
-
-    ``load('pkg/msg/Type')`` returns the text of that ``.msg`` file. Dependencies follow the
-    main text depth-first, sorted by name, each after a line of 80 ``=`` and ``MSG: <name as
-    written>``, as rosbag2's LocalMessageDefinitionSource does.
-    """
-
-    def full_name(name: str) -> str:
-        match = _TYPE_NAME.match(name)
-        if match is None:
-            raise BagError(f'message type name {name!r} not understood')
-        return f'{match.group(1)}/msg/{match.group(2)}'
-
-    seen = {full_name(type_name)}
-
-    def append(name: str, depth: int) -> str:
-        if depth <= 0:
-            raise BagError(f'definition of {type_name} nests too deeply')
-        package = full_name(name).split('/')[0]
-        text = load(full_name(name))
-        deps = {
-            found if '/' in found else f'{package}/{found}'
-            for found in _FIELD_TYPE.findall(text)
-            if found not in _PRIMITIVES
-        }
-        for dep in sorted(deps):
-            if full_name(dep) not in seen:
-                seen.add(full_name(dep))
-                text += f'\n{"=" * 80}\nMSG: {dep}\n' + append(dep, depth - 1)
-        return text
-
-    return append(type_name, 50)
 
 
 def _qos_time(nanoseconds: int) -> QosTime:
@@ -523,9 +446,7 @@ class RecorderNode(Node):
         assert state.type_name is not None
         if refresh:
             self._refresh_offered_qos(state)
-        msgdef = None
-        if not has_builtin_definition(state.type_name):
-            msgdef = build_msgdef(state.type_name, load_local_msg)
+        msgdef = msgdef_for(state.type_name)
         bag.add_topic(state.name, state.type_name, state.offered_qos or [], msgdef=msgdef)
         state.registered = True
 
