@@ -1,0 +1,226 @@
+"""
+The arm fit: inertia, gravity term m_1 g l, disturbance (and the motor) by output error.
+
+The plant's own integrator (:func:`hyst_sim.plant_kernel.plant_integrate`, the compiled RK4
+substeps of :class:`~hyst_sim.plants.PlantSimulator`, same floats) is driven by the torque u_k
+held on [t_k, t_k+1) from an initial state, and the simulated q and dq are compared with the
+measured ones, each weighted by its noise estimate: a simulation error, no derivative of the
+data is taken. The models are those of :mod:`hyst_sim.plants`:
+
+- ``single_link_arm``: M ddq = u - 1/2 m_1 g l sin q + M A sin(w t); fitted M, m_1 g l, A, w;
+- ``arm_with_motor``: the same with the motor torque tau, L dtau = -R tau - K_b dq + u; fitted
+  also L, R, K_b. With tau unmeasured, (M, m_1 g l, L, R, tau) scaled by k, 1/k... give the
+  same q: only their ratios are determined unless one of them is held (``--fix``).
+
+Each segment has its initial state (q, dq [, tau]) as initial conditions. The fit runs first on
+shorter horizons (1/8, 1/4, 1/2 of each segment), each from the previous answer, so that a
+start far from the answer does not drift into a local minimum of the long simulation.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+
+import numpy as np
+import numpy.typing as npt
+
+from hyst_lab.identify.data import Segment
+from hyst_lab.identify.fitting import fit, FitResult, FreeParam
+from hyst_lab.identify.schema import free_param, GRAVITY_TERM, noise_std
+from hyst_sim.config import PlantConfig
+from hyst_sim.plant_kernel import (
+    as_int64,
+    kernel,
+    P_ORDER,
+    pack_model,
+    plant_integrate,
+    PLANT_OK,
+    plant_reset,
+    S_X,
+    state_size,
+    work_size,
+)
+from hyst_sim.plants import ArmWithMotor, Disturbance, LinearActuator, SingleLinkArm
+
+FloatArray = npt.NDArray[np.float64]
+ARM_PARAMS: dict[str, tuple[tuple[str, str], ...]] = {
+    'single_link_arm': (
+        ('inertia_kg_m2', 'kg m^2'),
+        (GRAVITY_TERM, 'N m'),
+        ('disturbance_amplitude', 'rad/s^2'),
+        ('disturbance_frequency_rad_s', 'rad/s'),
+    ),
+}
+ARM_PARAMS['arm_with_motor'] = ARM_PARAMS['single_link_arm'] + (
+    ('motor_inductance_h', 'H'),
+    ('motor_resistance_ohm', 'ohm'),
+    ('motor_back_emf_n_m_s', 'N m s'),
+)
+INITIAL_NAMES = (('q_init', 'rad'), ('dq_init', 'rad/s'), ('tau_init', 'N m'))
+WARM_FRACTIONS = (0.125, 0.25, 0.5)
+MIN_WARM_SAMPLES = 50
+# Residual of a diverged or failed simulation sample: far worse than any real one.
+DIVERGED_RESIDUAL = 1e8
+
+
+@kernel
+def _integrate_run(
+    p: FloatArray,
+    s: FloatArray,
+    w: FloatArray,
+    tab: FloatArray,
+    u: FloatArray,
+    t_s: FloatArray,
+    dt_s: FloatArray,
+    out: FloatArray,
+) -> int:
+    """Write the states of ``p`` driven by ``u`` to ``out`` (rows); return the rows written."""
+    plant_reset(p, s)
+    n = int(p[P_ORDER])
+    steps: int = u.shape[0]
+    for i in range(n):
+        out[0, i] = s[S_X + i]
+    for k in range(steps - 1):
+        if plant_integrate(p, s, u[k], t_s[k], dt_s[k], w, tab, as_int64(0)) != PLANT_OK:
+            return k + 1
+        for i in range(n):
+            out[k + 1, i] = s[S_X + i]
+    return steps
+
+
+def build_model(
+    model: str, values: Mapping[str, float], base: PlantConfig
+) -> SingleLinkArm | ArmWithMotor:
+    """Return the plant model of the fitted ``values`` (g and l: the base configuration's)."""
+    g, length = base.gravity_m_s2, base.link_length_m
+    mass = values[GRAVITY_TERM] / (g * length)
+    dist = Disturbance(values['disturbance_amplitude'], values['disturbance_frequency_rad_s'])
+    if model == 'single_link_arm':
+        return SingleLinkArm(values['inertia_kg_m2'], mass, length, g, dist)
+    return ArmWithMotor(
+        values['inertia_kg_m2'],
+        mass,
+        length,
+        g,
+        values['motor_inductance_h'],
+        values['motor_resistance_ohm'],
+        values['motor_back_emf_n_m_s'],
+        dist,
+    )
+
+
+def simulate_arm(
+    arm: SingleLinkArm | ArmWithMotor,
+    x0: Sequence[float] | FloatArray,
+    u: FloatArray,
+    time_s: FloatArray,
+    dt_s: FloatArray,
+    substeps: int,
+) -> FloatArray:
+    """
+    Return the (N, n) states from ``x0`` under the torques ``u``; NaN after a failure.
+
+    Step k integrates from ``time_s[k]`` over ``dt_s[k]`` (as the plant does).
+    """
+    p = pack_model(arm, LinearActuator(1.0), np.asarray(x0, float), substeps)
+    n = arm.order
+    out = np.full((u.shape[0], n), np.nan)
+    s = np.empty(state_size(n))
+    w = np.zeros(work_size(n))
+    n_u = u.shape[0]
+    _integrate_run(
+        p,
+        s,
+        w,
+        np.zeros(0),
+        np.ascontiguousarray(u, dtype=np.float64),
+        np.ascontiguousarray(time_s[:n_u], dtype=np.float64),
+        np.ascontiguousarray(dt_s[:n_u], dtype=np.float64),
+        out,
+    )
+    return out
+
+
+def gravity_term(base: PlantConfig) -> float:
+    """Return m_1 g l of a plant configuration [N m]."""
+    return base.link_mass_kg * base.gravity_m_s2 * base.link_length_m
+
+
+def arm_params(
+    model: str, segments: Sequence[Segment], inputs: Sequence[FloatArray], base: PlantConfig
+) -> list[FreeParam]:
+    """Return the free parameters: the model's, then the initial state of each segment."""
+    starts = {
+        'inertia_kg_m2': base.inertia_kg_m2,
+        GRAVITY_TERM: gravity_term(base),
+        'disturbance_amplitude': base.disturbance_amplitude,
+        'disturbance_frequency_rad_s': base.disturbance_frequency_rad_s,
+        'motor_inductance_h': base.motor_inductance_h,
+        'motor_resistance_ohm': base.motor_resistance_ohm,
+        'motor_back_emf_n_m_s': base.motor_back_emf_n_m_s,
+    }
+    out = [free_param(name, unit, starts[name]) for name, unit in ARM_PARAMS[model]]
+    order = 3 if model == 'arm_with_motor' else 2
+    for i, (seg, u) in enumerate(zip(segments, inputs)):
+        # tau at rest under u: (u - K_b dq) / R (the base's motor constants)
+        r = base.motor_resistance_ohm
+        tau = (u[0] - base.motor_back_emf_n_m_s * seg.dq[0]) / r if r > 0.0 else 0.0
+        first = (float(seg.q[0]), float(seg.dq[0]), float(tau))
+        signals = (seg.q, seg.dq, u)
+        for j in range(order):
+            name, unit = INITIAL_NAMES[j]
+            scale = max(float(np.std(signals[j])), noise_std(signals[j]))
+            out.append(free_param(f'{name}[{i}]', unit, first[j], scale, nuisance=True))
+    return out
+
+
+def split_values(
+    model: str, x: FloatArray, segments: int
+) -> tuple[dict[str, float], list[FloatArray]]:
+    """Return the model values and the initial state of each segment from a parameter vector."""
+    names = [name for name, _ in ARM_PARAMS[model]]
+    k = len(names)
+    order = 3 if model == 'arm_with_motor' else 2
+    values = {name: float(x[i]) for i, name in enumerate(names)}
+    return values, [x[k + order * i : k + order * (i + 1)] for i in range(segments)]
+
+
+def fit_arm(
+    model: str,
+    segments: Sequence[Segment],
+    inputs: Sequence[FloatArray],
+    base: PlantConfig,
+    substeps: int,
+    held: Sequence[str] = (),
+) -> FitResult:
+    """
+    Fit the arm of ``model`` to the segments driven by ``inputs`` (the torque of each).
+
+    ``held``: names kept at their starting value (the base configuration's).
+    """
+    params = arm_params(model, segments, inputs, base)
+    weights = [(1.0 / noise_std(seg.q), 1.0 / noise_std(seg.dq)) for seg in segments]
+
+    def residuals_for(horizons: Sequence[int]) -> Callable[[FloatArray], FloatArray]:
+        def residuals(x: FloatArray) -> FloatArray:
+            values, inits = split_values(model, x, len(segments))
+            parts = []
+            try:
+                arm = build_model(model, values, base)
+            except ValueError:
+                return np.full(2 * sum(horizons), DIVERGED_RESIDUAL)
+            for seg, u, x0, (wq, wdq), h in zip(segments, inputs, inits, weights, horizons):
+                sim = simulate_arm(arm, x0, u[:h], seg.time_s, seg.dt_s, substeps)
+                r = np.concatenate(((sim[:, 0] - seg.q[:h]) * wq, (sim[:, 1] - seg.dq[:h]) * wdq))
+                parts.append(np.where(np.isfinite(r), r, DIVERGED_RESIDUAL))
+            return np.concatenate(parts)
+
+        return residuals
+
+    full = [seg.samples for seg in segments]
+    warm = [
+        residuals_for([max(MIN_WARM_SAMPLES, int(f * n)) for n in full])
+        for f in WARM_FRACTIONS
+        if all(int(f * n) >= MIN_WARM_SAMPLES for n in full)
+    ]
+    return fit(residuals_for(full), params, warm=warm, held=held)
