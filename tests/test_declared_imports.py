@@ -30,6 +30,10 @@ PYTHON_KEYS = {
     'rosbags': 'python3-rosbags-pip',
     'mcap': 'mcap-ros2-support',
     'mcap_ros2': 'mcap-ros2-support',
+    # foxglove (PyPI foxglove-sdk, the live view) has no key in ros/rosdistro (checked at its
+    # commit 8468e88 of 2026-08-22: Jazzy has foxglove_bridge and foxglove_msgs, not the Python
+    # SDK); package.xml declares this pip key, named as rosbags' is, and says so.
+    'foxglove': 'python3-foxglove-sdk-pip',
 }
 # ROS 2 packages (rosdep resolves them from the distribution); the module is the package.
 ROS_PACKAGES = {

@@ -32,6 +32,11 @@
        mcap-ros2-support, which requires mcap (the module hyst_lab imports). -->
   <exec_depend>python3-rosbags-pip</exec_depend>
   <exec_depend>mcap-ros2-support</exec_depend>
+  <!-- The live view (hyst_lab.live) imports foxglove, of the PyPI package foxglove-sdk
+       (pip install foxglove-sdk==0.30.3). ros/rosdistro has no key for it (Jazzy releases
+       foxglove_bridge and foxglove_msgs from that repository, not the Python SDK): this
+       pip key, named as python3-rosbags-pip is, needs a rosdep source that defines it. -->
+  <exec_depend>python3-foxglove-sdk-pip</exec_depend>
   <!-- PyPI only, no rosdep key: dask[distributed] (parameter sweeps on a dask cluster;
        pip install 'dask[distributed]', pinned in the repository's requirements.txt). -->
 

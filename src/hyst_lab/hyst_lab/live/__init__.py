@@ -1,1 +1,19 @@
-"""Live view of a run: a Foxglove WebSocket server fed with the run's messages; no ROS."""
+"""
+Live view of a run: a Foxglove WebSocket server fed with the run's messages; no ROS.
+
+:class:`LiveView` (view) serves what it is offered as ``(topic, log_time_ns, CDR)``, with the
+controller's signals by name (signals) and the run's parameters (parameters);
+:func:`feed_bag` (replay) feeds one from a recorded bag.
+"""
+
+from hyst_lab.live.replay import feed_bag, live_view_for_bag
+from hyst_lab.live.view import ensure_port_free, LiveStats, LiveView, LiveViewError
+
+__all__ = [
+    'LiveStats',
+    'LiveView',
+    'LiveViewError',
+    'ensure_port_free',
+    'feed_bag',
+    'live_view_for_bag',
+]

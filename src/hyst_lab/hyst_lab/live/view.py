@@ -1,0 +1,480 @@
+"""
+LiveView: a Foxglove WebSocket server (foxglove-sdk) fed with a run's messages, off the run.
+
+Whoever taps the run (the recorder's take thread, or :func:`hyst_lab.live.replay.feed_bag`)
+calls :meth:`LiveView.offer` with ``(topic, log_time_ns, CDR bytes)``: the bytes the bag gets.
+``offer`` appends to a bounded queue and returns; it never blocks and never raises. A thread of
+the view's own takes the messages from the queue and logs them to the SDK's channels, and the
+SDK's own threads serve the WebSocket clients (each client has a bounded backlog there, whose
+oldest data messages the SDK drops for a client that does not read).
+
+Channels, on ``127.0.0.1:<port>`` (subprotocol ``foxglove.sdk.v1``):
+
+- every topic given, as in the bag: message encoding ``cdr``, schema ``ros2msg`` with the full
+  definition text (for a Jazzy type the one the bag writer generates, rosbags'), so one layout
+  works on the bag, on this view and on foxglove_bridge;
+- for each controller state (``.../controller/controller_state``, a Float64MultiArray labelled
+  in ``layout.dim[0].label``) its twin ``.../controller/controller_signals``: JSON, one field per
+  label (``e_1``, ``v``, ``theta_hat``, ...);
+- ``/hyst/live_view`` (JSON): the view's counters, every ``stats_period_s``.
+
+The run's parameters (its run record, :mod:`hyst_lab.live.parameters`) are served as Foxglove
+parameters. A full queue drops the newest message: the drops are counted
+(:attr:`LiveView.stats`), published on ``/hyst/live_view`` and said to the clients as a
+warning status; the recording itself never sees the view. No ROS.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass
+import errno
+import functools
+import json
+import socket
+import threading
+import time
+from types import TracebackType
+from typing import Final
+
+import foxglove
+from foxglove import Channel, Context, Schema
+from foxglove.websocket import (
+    AnyInnerParameterValue,
+    AnyNativeParameterValue,
+    Capability,
+    Client,
+    Parameter,
+    ServerListener,
+    StatusLevel,
+    WebSocketServer,
+)
+from rosbags.typesys import get_typestore, Stores, TypesysError
+
+from hyst_lab.bag import has_builtin_definition
+from hyst_lab.live.parameters import ParamValue, run_parameters
+from hyst_lab.live.signals import (
+    is_controller_state,
+    LabelledArrayError,
+    SignalDecoder,
+    signals_json,
+    signals_json_schema,
+    signals_topic,
+)
+
+DEFAULT_HOST: Final = '127.0.0.1'
+STATS_TOPIC: Final = '/hyst/live_view'
+SERVER_NAME: Final = 'hyst live view'
+# What the view holds back at most, in messages (about 1 s of a lockstep run at full speed)
+# and, per client, in the SDK's backlog; how often it publishes its counters; how long its
+# thread sleeps when the queue is empty (the latency it adds at most).
+DEFAULT_QUEUE_SIZE: Final = 10_000
+DEFAULT_CLIENT_BACKLOG: Final = 4096
+DEFAULT_STATS_PERIOD_S: Final = 1.0
+DEFAULT_IDLE_SLEEP_S: Final = 0.005
+_DROP_STATUS_ID: Final = 'hyst.live_view.dropped'
+_ERROR_STATUS_ID: Final = 'hyst.live_view.errors'
+_PORT_POLL_S: Final = 0.01
+_CHECK_EVERY: Final = 256  # messages between two looks at the clock while the queue is full
+
+
+class LiveViewError(Exception):
+    """The live view cannot start (a port in use, a bad topic or parameter); says which."""
+
+
+@dataclass(frozen=True)
+class LiveStats:
+    """
+    The counters of a live view.
+
+    ``offered``: calls of offer; ``dropped``: of those, not queued (the queue was full or the
+    view closed); ``published``: messages logged to the server; ``unknown``: offered on a topic
+    the view has no channel for; ``errors``: messages that could not be published (e.g. a
+    controller state without labels); ``queued``: waiting now.
+    """
+
+    offered: int
+    dropped: int
+    published: int
+    unknown: int
+    errors: int
+    queued: int
+
+
+@functools.cache
+def ros2msg_definition(type_name: str) -> str:
+    """
+    Return the full ros2msg text of a ROS 2 Jazzy type that rosbags knows; raise LiveViewError.
+
+    It is the text the bag writer stores for such a type (rosbags' ``generate_msgdef``).
+    """
+    if not has_builtin_definition(type_name):
+        raise LiveViewError(
+            f'live view: {type_name} is not a ROS 2 Jazzy type rosbags knows; give its ros2msg '
+            'definition (definitions=...)'
+        )
+    try:
+        return str(get_typestore(Stores.ROS2_JAZZY).generate_msgdef(type_name, ros_version=2)[0])
+    except (TypesysError, KeyError) as exc:
+        raise LiveViewError(f'live view: no definition of {type_name}: {exc}') from None
+
+
+def ensure_port_free(port: int, host: str = DEFAULT_HOST) -> None:
+    """Raise LiveViewError naming ``host:port`` if a server listens there (a pre-check)."""
+    _check_port_number(port)
+    try:
+        _bind_probe(host, port)
+    except OSError as exc:
+        raise LiveViewError(_port_message(host, port, exc.strerror or str(exc))) from None
+
+
+def _bind_probe(host: str, port: int) -> None:
+    """Bind a socket to ``host:port`` and close it; raise OSError if one listens there."""
+    probe = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    try:
+        # As a server binds: connections of a past server (TIME_WAIT) do not count, a listener
+        # does (Linux refuses the bind then, SO_REUSEADDR or not).
+        probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        probe.bind((host, port))
+    finally:
+        probe.close()
+
+
+def _port_is_free(host: str, port: int) -> bool:
+    try:
+        _bind_probe(host, port)
+    except OSError:
+        return False
+    return True
+
+
+def _check_port_number(port: int) -> None:
+    if not isinstance(port, int) or isinstance(port, bool) or not 0 <= port <= 65535:
+        raise LiveViewError(f'live view: port must be an integer 0..65535, got {port!r}')
+
+
+def _port_message(host: str, port: int, why: str) -> str:
+    return (
+        f'live view: cannot listen on {host}:{port}: {why} (is another live view or '
+        f'foxglove_bridge running? choose another port)'
+    )
+
+
+class _Listener(ServerListener):
+    """Answer the clients' parameter requests with the run's parameters (read-only)."""
+
+    def __init__(self, parameters: Mapping[str, ParamValue]) -> None:
+        self._values: dict[str, AnyNativeParameterValue] = {}
+        for name, value in parameters.items():
+            if isinstance(value, list):
+                items: list[AnyInnerParameterValue] = list(value)
+                self._values[name] = items
+            else:
+                self._values[name] = value
+
+    def _params(self, names: list[str]) -> list[Parameter]:
+        wanted = names or list(self._values)
+        return [Parameter(n, value=self._values[n]) for n in wanted if n in self._values]
+
+    def on_get_parameters(
+        self, client: Client, param_names: list[str], request_id: str | None = None
+    ) -> list[Parameter]:
+        """Return the requested parameters (all of them for an empty list)."""
+        return self._params(param_names)
+
+    def on_set_parameters(
+        self, client: Client, parameters: list[Parameter], request_id: str | None = None
+    ) -> list[Parameter]:
+        """Refuse changes: answer with the run's values (a run's parameters are fixed)."""
+        return self._params([p.name for p in parameters])
+
+
+class _Route:
+    """Where the messages of one topic go: its channel, and the named twin of a state."""
+
+    __slots__ = ('channel', 'decoder', 'signals')
+
+    def __init__(
+        self, channel: Channel, signals: Channel | None, decoder: SignalDecoder | None
+    ) -> None:
+        self.channel = channel
+        self.signals = signals
+        self.decoder = decoder
+
+
+class LiveView:
+    """
+    A Foxglove WebSocket server on ``host:port`` that streams what :meth:`offer` is given.
+
+    ``topics``: topic -> ROS 2 type name (``sensor_msgs/msg/JointState``); ``definitions``:
+    type -> full ros2msg text for types that rosbags' Jazzy store lacks (what the bag has for
+    them). ``parameters``: the run record (``custom_data`` of the bag). ``signal_fields``: the
+    controller's field names, if known before the first message (they go into the schema of
+    the named channel). Port 0 picks a free port (:attr:`port`). Raises LiveViewError.
+    """
+
+    def __init__(
+        self,
+        topics: Mapping[str, str],
+        *,
+        port: int,
+        host: str = DEFAULT_HOST,
+        definitions: Mapping[str, str] | None = None,
+        parameters: Mapping[str, str] | None = None,
+        signal_fields: tuple[str, ...] = (),
+        queue_size: int = DEFAULT_QUEUE_SIZE,
+        client_backlog: int = DEFAULT_CLIENT_BACKLOG,
+        stats_period_s: float = DEFAULT_STATS_PERIOD_S,
+        idle_sleep_s: float = DEFAULT_IDLE_SLEEP_S,
+    ) -> None:
+        """Create the channels, start the server and the view's thread."""
+        _check_port_number(port)
+        for name, value, low in (
+            ('queue_size', queue_size, 1),
+            ('client_backlog', client_backlog, 1),
+        ):
+            if not isinstance(value, int) or isinstance(value, bool) or value < low:
+                raise LiveViewError(
+                    f'live view: {name} must be an integer >= {low}, got {value!r}'
+                )
+        for name, seconds in (('stats_period_s', stats_period_s), ('idle_sleep_s', idle_sleep_s)):
+            if not isinstance(seconds, int | float) or not 0.0 < seconds < 3600.0:
+                raise LiveViewError(f'live view: {name} must be in (0, 3600) s, got {seconds!r}')
+        try:
+            params = run_parameters(parameters or {})
+        except ValueError as exc:
+            raise LiveViewError(f'live view: {exc}') from None
+        self._definitions = dict(definitions or {})
+        self._signal_fields = tuple(signal_fields)
+        self._queue: deque[tuple[str, int, bytes]] = deque()
+        self._queue_size = queue_size
+        self._stats_period_s = float(stats_period_s)
+        self._idle_sleep_s = float(idle_sleep_s)
+        self._offered = self._dropped = self._published = self._unknown = self._errors = 0
+        self._last_error = ''
+        self._last_log_time_ns = 0
+        self._closed = False
+        self._stopping = False
+        self._context = Context()
+        self._routes: dict[str, _Route] = {}
+        self._stats_channel = Channel(
+            STATS_TOPIC, schema=self._stats_schema(), context=self._context
+        )
+        for topic, type_name in topics.items():
+            self.add_topic(topic, type_name)
+        self._server = self._start_server(host, port, client_backlog, params)
+        self.host = host
+        self._thread = threading.Thread(target=self._run, name='hyst-live-view', daemon=True)
+        self._thread.start()
+
+    @staticmethod
+    def _stats_schema() -> dict[str, object]:
+        fields = LiveStats.__dataclass_fields__
+        return {
+            'title': 'hyst_lab/LiveViewStats',
+            'type': 'object',
+            'properties': {name: {'type': 'integer'} for name in fields},
+        }
+
+    def _start_server(
+        self, host: str, port: int, backlog: int, params: Mapping[str, ParamValue]
+    ) -> WebSocketServer:
+        try:
+            return foxglove.start_server(
+                name=SERVER_NAME,
+                host=host,
+                port=port,
+                capabilities=[Capability.Parameters],
+                server_listener=_Listener(params),
+                context=self._context,
+                message_backlog_size=backlog,
+            )
+        except RuntimeError as exc:
+            text = str(exc)
+            if 'in use' in text or f'os error {errno.EADDRINUSE}' in text:
+                raise LiveViewError(_port_message(host, port, 'address already in use')) from None
+            raise LiveViewError(f'live view: cannot start on {host}:{port}: {text}') from None
+
+    # -- channels ------------------------------------------------------------------------------
+
+    def add_topic(self, topic: str, type_name: str) -> None:
+        """
+        Advertise ``topic`` of ``type_name`` (CDR, ros2msg schema); raise LiveViewError.
+
+        Topics may be added while the view runs (a recorder learns some types from the graph).
+        A controller state gets its named twin too.
+        """
+        if not isinstance(topic, str) or not topic.startswith('/'):
+            raise LiveViewError(f'live view: topic {topic!r} is not an absolute topic name')
+        if topic in self._routes:
+            raise LiveViewError(f'live view: topic {topic} added twice')
+        text = self._definitions.get(type_name) or ros2msg_definition(type_name)
+        schema = Schema(name=type_name, encoding='ros2msg', data=text.encode())
+        channel = Channel(topic, schema=schema, message_encoding='cdr', context=self._context)
+        signals = decoder = None
+        if is_controller_state(topic, type_name):
+            signals = Channel(
+                signals_topic(topic),
+                schema=signals_json_schema(self._signal_fields),
+                context=self._context,
+            )
+            decoder = SignalDecoder()
+        self._routes[topic] = _Route(channel, signals, decoder)
+
+    @property
+    def topics(self) -> dict[str, str]:
+        """Return every advertised topic -> its schema name (ROS type, or the JSON schema's)."""
+        out: dict[str, str] = {}
+        for route in self._routes.values():
+            for channel in (route.channel, route.signals):
+                if channel is not None:
+                    out[channel.topic()] = channel.schema_name() or ''
+        out[STATS_TOPIC] = self._stats_channel.schema_name() or ''
+        return out
+
+    @property
+    def port(self) -> int:
+        """Return the port the server listens on."""
+        return int(self._server.port)
+
+    # -- the producer's side -------------------------------------------------------------------
+
+    def offer(self, topic: str, log_time_ns: int, cdr: bytes) -> None:
+        """
+        Queue one message for the clients; never blocks, never raises.
+
+        Meant for one producer thread; from several, the bound may be passed by as many
+        messages as there are producers. A full queue (or a closed view) drops the message,
+        counted in ``dropped``.
+        """
+        try:
+            self._offered += 1
+            if self._closed or len(self._queue) >= self._queue_size:
+                self._dropped += 1
+                return
+            self._queue.append((topic, log_time_ns, cdr))
+        except Exception:  # noqa: BLE001 - the run must never see the view fail
+            self._dropped += 1
+
+    @property
+    def stats(self) -> LiveStats:
+        """Return the counters now."""
+        return LiveStats(
+            offered=self._offered,
+            dropped=self._dropped,
+            published=self._published,
+            unknown=self._unknown,
+            errors=self._errors,
+            queued=len(self._queue),
+        )
+
+    # -- the view's thread ---------------------------------------------------------------------
+
+    def _run(self) -> None:
+        """Publish queued messages; counters and statuses every ``stats_period_s``."""
+        pop = self._queue.popleft
+        next_stats = time.monotonic() + self._stats_period_s
+        said = (0, 0)
+        n = 0
+        while True:
+            try:
+                item = pop()
+            except IndexError:
+                if self._stopping:
+                    break
+                item = None
+            if item is not None:
+                self._publish(*item)
+                n += 1
+                if n % _CHECK_EVERY:
+                    continue
+            now = time.monotonic()
+            if now >= next_stats:
+                next_stats = now + self._stats_period_s
+                said = self._say(said)
+            if item is None:
+                time.sleep(self._idle_sleep_s)
+        self._say(said)
+
+    def _publish(self, topic: str, log_time_ns: int, cdr: bytes) -> None:
+        """Log one message to its channel (and its named twin); count what fails."""
+        route = self._routes.get(topic)
+        if route is None:
+            self._unknown += 1
+            return
+        try:
+            route.channel.log(cdr, log_time=log_time_ns)
+            self._published += 1
+            self._last_log_time_ns = log_time_ns
+            if route.signals is not None and route.decoder is not None:
+                if route.signals.has_sinks():
+                    fields = route.decoder.decode(cdr)
+                    route.signals.log(signals_json(fields), log_time=log_time_ns)
+        except (LabelledArrayError, TypeError, ValueError, OverflowError, RuntimeError) as exc:
+            self._errors += 1
+            self._last_error = f'{topic}: {type(exc).__name__}: {exc}'
+
+    def _say(self, said: tuple[int, int]) -> tuple[int, int]:
+        """Publish the counters; tell the clients of new drops and errors (warning status)."""
+        stats = self.stats
+        try:
+            self._stats_channel.log(
+                json.dumps(asdict(stats)).encode(), log_time=self._last_log_time_ns
+            )
+            if stats.dropped != said[0]:
+                self._server.publish_status(
+                    f'live view dropped {stats.dropped} of {stats.offered} messages (its queue '
+                    f'of {self._queue_size} was full); the recording is not affected',
+                    StatusLevel.Warning,
+                    _DROP_STATUS_ID,
+                )
+            if stats.errors != said[1]:
+                self._server.publish_status(
+                    f'live view could not publish {stats.errors} messages; last: '
+                    f'{self._last_error}',
+                    StatusLevel.Warning,
+                    _ERROR_STATUS_ID,
+                )
+        except (TypeError, ValueError, OverflowError, RuntimeError) as exc:
+            self._errors += 1
+            self._last_error = f'{STATS_TOPIC}: {type(exc).__name__}: {exc}'
+        return stats.dropped, stats.errors
+
+    # -- closing -------------------------------------------------------------------------------
+
+    def close(self, timeout_s: float = 5.0) -> None:
+        """
+        Publish what is queued, stop the server and wait until its port is free (idempotent).
+
+        The queue and the port get ``timeout_s`` each at most (the SDK stops its server
+        asynchronously: the port is released a moment after ``stop``).
+        """
+        if self._closed:
+            return
+        self._closed = True
+        self._stopping = True
+        self._thread.join(timeout=timeout_s)
+        port = self.port
+        self._server.stop()
+        for route in self._routes.values():
+            route.channel.close()
+            if route.signals is not None:
+                route.signals.close()
+        self._stats_channel.close()
+        deadline = time.monotonic() + timeout_s
+        while not _port_is_free(self.host, port) and time.monotonic() < deadline:
+            time.sleep(_PORT_POLL_S)
+
+    def __enter__(self) -> LiveView:
+        """Return the view (closed on leaving the block)."""
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        """Close the view."""
+        self.close()
