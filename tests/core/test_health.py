@@ -32,3 +32,15 @@ def test_warn_keeps_a_higher_level() -> None:
     s.warn('w')
     assert s.level == ERROR and s.message == 'e; w'
     assert WARN < ERROR
+
+
+def test_warn_counts_warns_for_the_counts_that_moved_in_order() -> None:
+    s = Status('n: t', 'j')
+    s.warn_counts(
+        {'late': 0, 'rejected': 2, 'foreign': 1},
+        {'foreign': '{n} foreign', 'late': '{n} late', 'rejected': '{n} rejected'},
+    )
+    assert s.level == WARN and s.message == '1 foreign; 2 rejected'
+    quiet = Status('n: t', 'j')
+    quiet.warn_counts({'late': 0}, {'late': '{n} late'})
+    assert (quiet.level, quiet.message) == (OK, 'OK')

@@ -49,7 +49,7 @@ def test_plant_catches_up_with_wall_time(ros_context: Context) -> None:
     try:
         log = record_logger(plant)
         plant.rt_loop = SimpleNamespace(start_ns=0)  # type: ignore[assignment]
-        plant._rt_origin_ns = 0  # started: t = 0 at monotonic time 0
+        plant.catchup.start(DT_NS)  # started: t = 0 at monotonic time 0
         plant._on_loop_tick(DT_NS, DT_NS)  # on time: one period
         assert plant.step_index == 1 and plant.missed_ticks == 0
         plant._on_loop_tick(2 * DT_NS, 6 * DT_NS)  # woke 4 periods late: integrates all 5

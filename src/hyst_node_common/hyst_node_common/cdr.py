@@ -23,6 +23,8 @@ from collections.abc import Sequence
 import struct
 from typing import NamedTuple
 
+from hyst_node_common.timeconv import NS_PER_S
+
 CDR_LE_HEADER = b'\x00\x01\x00\x00'
 _U32 = struct.Struct('<I')
 _I32U32 = struct.Struct('<iI')
@@ -76,7 +78,7 @@ def encode_joint_state(
 ) -> bytes:
     """Return a serialized sensor_msgs/JointState stamped ``stamp_ns`` (>= 0)."""
     buf = _Buffer()
-    sec, nanosec = divmod(stamp_ns, 1_000_000_000)
+    sec, nanosec = divmod(stamp_ns, NS_PER_S)
     buf.raw(_I32U32.pack(sec, nanosec))
     buf.string(frame_id)
     buf.u32(len(names))
@@ -121,7 +123,7 @@ class JointStatePrefix:
 
     def encode(self, stamp_ns: int, position: float, velocity: float, effort: float) -> bytes:
         """Return the serialized JointState of one joint."""
-        sec, nanosec = divmod(stamp_ns, 1_000_000_000)
+        sec, nanosec = divmod(stamp_ns, NS_PER_S)
         return b''.join(
             (
                 CDR_LE_HEADER,

@@ -21,6 +21,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 
 from hyst_node_common.health import Status
+from hyst_node_common.timeconv import NS_PER_S
 from hyst_node_common.topics import DIAGNOSTICS_TOPIC
 
 DIAGNOSTICS_DEPTH = 10
@@ -29,7 +30,7 @@ DIAGNOSTICS_DEPTH = 10
 def to_message(statuses: Sequence[Status], stamp_ns: int) -> DiagnosticArray:
     """Return ``statuses`` as a DiagnosticArray stamped ``stamp_ns``."""
     msg = DiagnosticArray()
-    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(max(0, stamp_ns), 1_000_000_000)
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(max(0, stamp_ns), NS_PER_S)
     for s in statuses:
         msg.status.append(
             DiagnosticStatus(

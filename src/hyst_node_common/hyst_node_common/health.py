@@ -53,6 +53,17 @@ class Status:
         """Raise the level to ERROR with ``message``."""
         self._raise(ERROR, message)
 
+    def warn_counts(self, counts: Mapping[str, int], messages: Mapping[str, str]) -> None:
+        """
+        Warn with ``messages[key]`` for each key whose count in ``counts`` is not zero.
+
+        In the order of ``messages``; ``{n}`` in a message is replaced by the count.
+        """
+        for key, text in messages.items():
+            n = counts[key]
+            if n:
+                self.warn(text.format(n=n))
+
     def _raise(self, level: int, message: str) -> None:
         if level > self.level:
             self.level = level

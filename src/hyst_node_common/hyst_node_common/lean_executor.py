@@ -60,12 +60,10 @@ WAITABLE_POLL_S = 0.1
 
 # -- taking a message with its publisher's GID (rcl through ctypes) ----------------------------
 class _Allocator(ctypes.Structure):
+    # rcutils_allocator_t: four function pointers and the state, all pointers here.
     _fields_ = [
-        ('allocate', ctypes.c_void_p),
-        ('deallocate', ctypes.c_void_p),
-        ('reallocate', ctypes.c_void_p),
-        ('zero_allocate', ctypes.c_void_p),
-        ('state', ctypes.c_void_p),
+        (name, ctypes.c_void_p)
+        for name in ('allocate', 'deallocate', 'reallocate', 'zero_allocate', 'state')
     ]
 
 
@@ -282,6 +280,22 @@ def drain(sub: Subscription, with_gid: bool = False, limit: int = 1000) -> list[
 def gid_bytes(endpoint_gid: Any) -> bytes:
     """Return a TopicEndpointInfo ``endpoint_gid`` as the bytes of a message's publisher GID."""
     return bytes(list(endpoint_gid)[:GID_SIZE])
+
+
+def publisher_names(node: Node, topic: str) -> dict[bytes, str]:
+    """
+    Return publisher GID -> fully qualified node name of the publishers of ``topic``.
+
+    A publisher discovered before its node (``_NODE_NAME_UNKNOWN_``) is left out: look it up
+    again later.
+    """
+    out: dict[bytes, str] = {}
+    for ep in node.get_publishers_info_by_topic(topic):
+        if ep.node_name.startswith('_NODE_NAME_UNKNOWN'):
+            continue
+        ns = ep.node_namespace.rstrip('/')
+        out[gid_bytes(ep.endpoint_gid)] = f'{ns}/{ep.node_name}'
+    return out
 
 
 # -- the executor -----------------------------------------------------------------------------

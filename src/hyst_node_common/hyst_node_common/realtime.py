@@ -23,7 +23,8 @@ with the figures and the rate that the tick time allows (:func:`holdable_rate_hz
 
 The loop keeps the last ``STATS_WINDOW`` wake-up and tick times; :meth:`RealtimeLoop.stats`
 gives the period error (|actual period - nominal|) p50/p99/max in ms, the periods over
-``LONG_PERIOD_MS``, the tick time p50/p99/max, the deadlines missed and the overload verdict.
+``LONG_PERIOD_MS``, the tick time p50/p99/max, the deadlines missed and the overload verdict;
+:func:`stop_and_report` stops a node's loop and logs them with the node's own counters.
 """
 
 # mypy: allow-untyped-calls, implicit-reexport, disable-error-code="import-untyped"
@@ -35,11 +36,14 @@ from collections.abc import Callable
 import ctypes
 import ctypes.util
 import gc
+import json
 import os
 import sys
 import threading
 import time
 from typing import Any, Protocol
+
+from hyst_node_common.timeconv import NS_PER_S
 
 CLOCK_MONOTONIC = 1
 TIMER_ABSTIME = 1
@@ -47,7 +51,6 @@ MCL_CURRENT = 1
 MCL_FUTURE = 2
 EINTR = 4
 PR_SET_TIMERSLACK = 29
-NS_PER_S = 1_000_000_000
 STATS_WINDOW = 120_000
 LONG_PERIOD_MS = 2.0
 SWITCH_INTERVAL_S = 5e-5
@@ -58,6 +61,8 @@ OVERLOAD_WINDOW_S = 1.0
 # period is left to the middleware, the executor and the other processes of the loop).
 HOLDABLE_HEADROOM = 2.0
 STANDARD_RATES_HZ = (5000.0, 2000.0, 1000.0, 500.0, 250.0, 200.0, 100.0, 50.0, 20.0, 10.0)
+# The log line of a node's loop statistics when its loop stops (read by hyst run's verdict).
+LOOP_STATS_TAG = 'real-time loop stats:'
 
 
 class Logger(Protocol):
@@ -451,3 +456,46 @@ def period_stats(wakeups: Any, count: int, period_ns: int, **extra: Any) -> dict
     }
     out.update(extra)
     return out
+
+
+class LoopParams(Protocol):
+    """A node config with the parameters of ``node_params.realtime_loop_params``."""
+
+    @property
+    def realtime_priority(self) -> int:
+        """Return the SCHED_FIFO priority of the loop thread (0: do not ask)."""
+
+    @property
+    def realtime_lock_memory(self) -> bool:
+        """Return True to lock the process memory."""
+
+
+def node_loop(
+    cfg: LoopParams, period_ns: int, tick: Callable[[int, int], None], logger: Logger, name: str
+) -> RealtimeLoop:
+    """Return a node's loop (not started) with the priority and memory lock of its ``cfg``."""
+    return RealtimeLoop(
+        period_ns,
+        tick,
+        logger,
+        priority=cfg.realtime_priority,
+        lock=cfg.realtime_lock_memory,
+        name=name,
+    )
+
+
+def stop_and_report(
+    loop: RealtimeLoop | None, logger: Logger, counters: Callable[[], dict[str, Any]]
+) -> None:
+    """
+    Stop ``loop`` (if any) and log its statistics with the owner's ``counters()``, as JSON.
+
+    ``counters`` is called once the loop thread has ended, so that its last tick is counted;
+    the line is ``LOOP_STATS_TAG`` followed by the JSON object.
+    """
+    if loop is None:
+        return
+    loop.stop()
+    stats = loop.stats()
+    stats.update(counters())
+    logger.info(f'{LOOP_STATS_TAG} {json.dumps(stats)}')

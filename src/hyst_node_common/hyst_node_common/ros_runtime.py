@@ -3,7 +3,9 @@ The Jazzy ``main()`` pattern shared by the project's nodes, with a clean signal 
 
 SIGINT and SIGTERM stop the spin loop from Python (rclpy's own handlers are not installed),
 so that a node can still publish its final message (the controller's safe command) before
-the context is shut down. The loop wakes at least every ``POLL_S`` to notice a signal.
+the context is shut down. The loop wakes at least every ``POLL_S`` to notice a signal. A node
+says what it does then by being a :class:`StoppableNode`: ``main()`` of each node is one call
+of :func:`run_node`.
 
 The hot loop runs on :class:`~hyst_node_common.lean_executor.LeanExecutor` (one reused wait
 set, direct takes); :func:`drive_sim_time_from_messages` lets a node set its sim time from the
@@ -37,6 +39,28 @@ POLL_S = 0.05
 RCLError = _rclpy.RCLError
 
 
+class StoppableNode(Node):
+    """
+    A node that :func:`run_node` stops in two steps, both its own.
+
+    :meth:`on_stop` runs after a stop signal while the context is still valid (publish a last
+    message, wait for its acknowledgement, write what was received); :meth:`release` runs
+    first in :meth:`destroy_node` (stop a loop thread, close a bag), so that a node destroyed
+    without a signal (a test, a finished run) releases what it holds too.
+    """
+
+    def on_stop(self) -> None:
+        """Do what must happen after a stop signal, before the node is destroyed."""
+
+    def release(self) -> None:
+        """Release what the node holds; called first by :meth:`destroy_node`."""
+
+    def destroy_node(self) -> None:
+        """Release what the node holds, then destroy the node."""
+        self.release()
+        super().destroy_node()
+
+
 class _Stop:
     """Set by the signal handler."""
 
@@ -56,8 +80,9 @@ def run_node(
     :param factory: node class or function; called with no arguments.
     :param argv: command-line arguments (``--ros-args`` ...); default ``sys.argv``.
     :param on_stop: called with the node and its executor before the node is destroyed
-        (context still valid): the controller publishes its safe command, the recorder
-        writes the messages already received.
+        (context still valid), after the node's own :meth:`StoppableNode.on_stop`: for a
+        node that is not a :class:`StoppableNode` (the recorder writes the messages already
+        received).
     :param config_errors: exceptions from the factory reported as configuration errors.
 
     The loop also ends when the node sets an attribute ``finished`` to True.
@@ -97,8 +122,11 @@ def run_node(
         pass
     finally:
         if node is not None:
-            if on_stop is not None and ok():
-                on_stop(node, executor)
+            if ok():
+                if isinstance(node, StoppableNode):
+                    node.on_stop()
+                if on_stop is not None:
+                    on_stop(node, executor)
             executor.remove_node(node)
             node.destroy_node()
         try_shutdown()

@@ -314,6 +314,26 @@ class PlantConfig(NodeConfig):
                 'whole number of nanoseconds (ROS time resolution)'
             )
 
+    def check_node(self, use_sim_time: bool, section: str = SECTION) -> None:
+        """
+        Check what the plant node supports; raise ConfigError naming the parameter.
+
+        The node publishes one joint (position, velocity): order-2 models only. It is the time
+        source: ``use_sim_time`` true is accepted in lockstep (ignored) only.
+        """
+        order = self.build_model().order
+        if order != 2:
+            raise ConfigError(
+                f'parameter {section}.model = {self.model!r} has {order} states; the plant '
+                'node publishes one joint (position, velocity) and supports order-2 models only'
+            )
+        if use_sim_time and self.mode != 'lockstep':
+            raise ConfigError(
+                f'parameter use_sim_time = True: the plant is the time source; in '
+                f'{section}.mode = {self.mode!r} it runs on wall time (set use_sim_time '
+                'false for the plant)'
+            )
+
     @property
     def control_period_ns(self) -> int:
         """Return the control period in integer nanoseconds."""

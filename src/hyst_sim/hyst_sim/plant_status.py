@@ -1,0 +1,121 @@
+"""
+The plant's health as diagnostic statuses, from what the node counts (ROS-free).
+
+:func:`plant_statuses` reads a :class:`PlantView` (the plant node is one) and gives two
+statuses by diagnostic_updater's conventions (:mod:`hyst_node_common.health`): the simulation
+loop and the command input, WARN for what happened since the last report and while the
+watchdog commands zero after t = 0.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Protocol
+
+from hyst_node_common.health import Counters, Status
+from hyst_sim.config import PlantConfig
+
+
+class LoopHealth(Protocol):
+    """The part of a real-time loop's monitor read here."""
+
+    @property
+    def overloaded(self) -> bool:
+        """Return True while the loop cannot hold its rate."""
+
+    def summary(self) -> dict[str, Any]:
+        """Return the deadlines missed, the overloaded windows and the holdable rate."""
+
+
+class PlantView(Protocol):
+    """What the plant's statuses read (the plant node has these; counters are cumulative)."""
+
+    config: PlantConfig
+    command_topic: str
+    finished: bool
+    dt_s: float
+    step_index: int
+    missed_ticks: int  # periods integrated late
+    commander_name: str  # '' while unknown
+    commands_received: int
+    commands_applied: int
+    rejected_commands: int
+    foreign_commands: int
+    stale_commands: int
+    held_command: float
+    watchdog_active: bool
+    watchdog_trips: int
+
+    @property
+    def started(self) -> bool:
+        """Return True after t = 0 (real time) or the start (lockstep)."""
+
+    @property
+    def time_s(self) -> float:
+        """Return the simulated time of the current state [s]."""
+
+
+def plant_statuses(
+    plant: PlantView, name: str, health: Counters, monitor: LoopHealth | None
+) -> list[Status]:
+    """
+    Return the statuses of the plant node ``name``: the simulation loop and the command input.
+
+    ``health`` keeps the counters of the previous report; ``monitor`` is the real-time loop's
+    (None without a loop thread).
+    """
+    cfg = plant.config
+    d = health.delta(
+        {
+            'steps': plant.step_index,
+            'late': plant.missed_ticks,
+            'rejected': plant.rejected_commands,
+            'foreign': plant.foreign_commands,
+            'stale': plant.stale_commands,
+        }
+    )
+    sim = Status(f'{name}: simulation loop', cfg.joint_name)
+    sim.add('mode', cfg.mode)
+    sim.add('rate_hz', 1.0 / plant.dt_s)
+    sim.add('sim_time_s', plant.time_s)
+    sim.add('steps', plant.step_index)
+    sim.add('steps_in_period', d['steps'])
+    sim.add('late_periods', plant.missed_ticks)
+    started = plant.started
+    sim.add('started', started)
+    if monitor is not None:
+        summary = monitor.summary()
+        sim.add('deadlines_missed', summary['deadlines_missed'])
+        sim.add('overloaded_windows', summary['overloaded_windows'])
+        sim.add('holdable_hz', summary['holdable_hz'])
+        if monitor.overloaded:
+            sim.warn(f'cannot hold {1.0 / plant.dt_s:g} Hz')
+    sim.warn_counts(d, {'late': '{n} period(s) integrated late (caught up)'})
+    if plant.finished:
+        sim.add('finished', True)
+    elif not started:
+        sim.warn(
+            'holding x(0) until the first valid command'
+            if cfg.mode == 'realtime'
+            else 'waiting for its peers to start'
+        )
+    cmd = Status(f'{name}: command input', cfg.joint_name)
+    cmd.add('topic', plant.command_topic)
+    cmd.add('commander', plant.commander_name or '')
+    cmd.add('commands_received', plant.commands_received)
+    cmd.add('commands_applied', plant.commands_applied)
+    cmd.add('rejected_commands', plant.rejected_commands)
+    cmd.add('foreign_commands', plant.foreign_commands)
+    cmd.add('stale_commands', plant.stale_commands)
+    cmd.add('held_command', plant.held_command)
+    cmd.add('watchdog_active', plant.watchdog_active)
+    cmd.add('watchdog_trips', plant.watchdog_trips)
+    if plant.watchdog_active and started:
+        cmd.warn(f'watchdog: no valid command for {cfg.command_timeout_s} s, drive 0')
+    cmd.warn_counts(
+        d,
+        {
+            'rejected': '{n} command(s) rejected',
+            'foreign': '{n} command(s) of another publisher ignored',
+        },
+    )
+    return [sim, cmd]
