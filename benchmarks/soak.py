@@ -45,6 +45,7 @@ import yaml
 
 from hyst_node_common.dds_env import dds_env
 from hyst_node_common.param_file import node_section, section_key
+from hyst_node_common.timeconv import NS_PER_S, ns_to_s, s_to_ns
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_PARAMS = REPO_ROOT / 'config' / 'paper.yaml'
@@ -220,7 +221,7 @@ def cdr_stamp_ns(raw: bytes) -> int | None:
     if len(raw) < 12 or raw[1] != 1:
         return None
     sec, nanosec = struct.unpack_from('<iI', raw, 4)
-    return sec * 1_000_000_000 + nanosec
+    return sec * NS_PER_S + nanosec
 
 
 def stamp_ranges(stamps: np.ndarray, dt_ns: int) -> list[list[float]]:
@@ -228,7 +229,7 @@ def stamp_ranges(stamps: np.ndarray, dt_ns: int) -> list[list[float]]:
     if len(stamps) == 0:
         return []
     breaks = np.nonzero(np.diff(stamps) != dt_ns)[0] + 1
-    return [[float(r[0]) / 1e9, float(r[-1]) / 1e9] for r in np.split(stamps, breaks)]
+    return [[ns_to_s(int(r[0])), ns_to_s(int(r[-1]))] for r in np.split(stamps, breaks)]
 
 
 def check_bag(bag_dir: Path, steps: int, dt_ns: int) -> dict[str, Any]:
@@ -260,7 +261,7 @@ def check_bag(bag_dir: Path, steps: int, dt_ns: int) -> dict[str, Any]:
                 if stamp is None:
                     msg = reader.deserialize(raw, con.msgtype)
                     t = msg.header.stamp if topic == '/joint_states' else msg.clock
-                    stamp = t.sec * 1_000_000_000 + t.nanosec
+                    stamp = t.sec * NS_PER_S + t.nanosec
                 stamps[topic].append(stamp)
                 seen = first_raw[topic].setdefault(stamp, bytes(raw))
                 if seen != bytes(raw):
@@ -296,7 +297,7 @@ def check_bag(bag_dir: Path, steps: int, dt_ns: int) -> dict[str, Any]:
             complete and missing == 0 and conflicting[topic] == 0 and unexpected == 0 and in_order
         )
     t_ctrl = np.array(ctrl_times)
-    expected_ctrl = np.arange(len(t_ctrl), dtype=np.int64) * dt_ns / 1e9
+    expected_ctrl = np.arange(len(t_ctrl), dtype=np.int64) * dt_ns / NS_PER_S
     ctrl_ok = len(t_ctrl) >= steps and bool(np.array_equal(t_ctrl, expected_ctrl))
     out['controller_state'] = {'messages': len(t_ctrl), 'consecutive': ctrl_ok}
     out['complete'] = bool(complete and ctrl_ok)
@@ -417,7 +418,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     bag_dir = out / 'bag'
     params = soak_params(args.steps, bag_dir, progress_s=10.0, qos_depth=args.qos_depth)
-    dt_ns = int(round(control_period_s(params) * 1e9))
+    dt_ns = s_to_ns(control_period_s(params))
     params_file = out / 'soak_params.yaml'
     params_file.write_text(yaml.safe_dump(params, sort_keys=False))
     start_at = os.getpid() % 131
@@ -473,7 +474,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 sim_s = sim_time_reached(plant)
                 if sim_s >= last_progress + 60.0 or (sim_s and not last_progress):
                     last_progress = sim_s
-                    rate = sim_s * 1e9 / dt_ns / max(now - (loop_start or now), 1e-9)
+                    rate = sim_s * NS_PER_S / dt_ns / max(now - (loop_start or now), 1e-9)
                     print(
                         f'soak: sim {sim_s:.0f} s, {rate:.0f} steps/s, load {load[-1]:.1f}, '
                         'RSS MiB '
@@ -501,7 +502,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     wall_s = (loop_end or time.monotonic()) - (loop_start or started)
     summary: dict[str, Any] = {
         'steps': args.steps,
-        'sim_s': args.steps * dt_ns / 1e9,
+        'sim_s': ns_to_s(args.steps * dt_ns),
         'wall_s': round(wall_s, 1),
         'steps_per_s': round(args.steps / wall_s, 1) if wall_s > 0 else None,
         'qos_depth': int(params['/plant']['ros__parameters']['qos_depth']),

@@ -31,6 +31,7 @@ from hyst_lab.offline.params import (
     RunConfig,
 )
 from hyst_node_common.paramspec import ConfigError
+from hyst_node_common.timeconv import NS_PER_S, ns_to_s
 from hyst_node_common.topics import CONTROLLER_NODE_NAME, normalize_namespace, run_topics
 
 
@@ -142,7 +143,7 @@ def read_bag_run(
             if name not in jn:
                 continue
             i = jn.index(name)
-            js_t.append(int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec))
+            js_t.append(int(msg.header.stamp.sec) * NS_PER_S + int(msg.header.stamp.nanosec))
             js_log_ns.append(m.log_time_ns)
             js_x.append(
                 (
@@ -163,7 +164,7 @@ def read_bag_run(
     keep = values[:, t_col] < t_end - 1e-12
     values = values[keep]
     fields = {name: values[:, j].copy() for j, name in enumerate(names)}
-    step_ns = np.rint(fields['time_s'] * 1e9).astype(np.int64)
+    step_ns = np.rint(fields['time_s'] * NS_PER_S).astype(np.int64)
     stamps = np.asarray(js_t, dtype=np.int64)
     if not np.isin(step_ns, stamps).all():  # not the plant's clock: pair by receive time
         step_ns = np.asarray(row_log_ns, dtype=np.int64)[keep]
@@ -173,7 +174,7 @@ def read_bag_run(
     )
     t_s = fields['time_s']
     dt_s = (
-        cfg.plant.control_period_ns / 1e9
+        ns_to_s(cfg.plant.control_period_ns)
         if cfg
         else (float(np.median(np.diff(t_s))) if t_s.size > 1 else 0.0)
     )

@@ -23,6 +23,7 @@ from adaptive_ctrl.control_kernel import make_fast_controller
 from adaptive_ctrl.controllers import make_controller
 from hyst_lab.analysis.analyze import read_bag_run
 from hyst_node_common.paramspec import ConfigError
+from hyst_node_common.timeconv import ns_to_s
 
 
 @dataclass(frozen=True)
@@ -79,7 +80,7 @@ def regression_replay(
         cfg = cfg.replace(dict(changes))
     ctrl = make_controller(cfg) if reference else make_fast_controller(cfg)
     run = br.run
-    dt_s = cfg.control_period_ns / 1e9
+    dt_s = ns_to_s(cfg.control_period_ns)
     replayed = np.empty(run.time_s.size)
     for k in range(run.time_s.size):
         replayed[k] = ctrl.step(float(run.time_s[k]), run.state[k], dt_s).v

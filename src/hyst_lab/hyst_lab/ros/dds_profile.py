@@ -22,6 +22,8 @@ from collections.abc import Sequence
 import ipaddress
 from typing import Final
 
+from hyst_node_common.timeconv import NS_PER_S
+
 HEARTBEAT_NS: Final = 50_000_000  # as in config/fastdds_loopback.xml
 
 
@@ -67,7 +69,7 @@ def multi_host_profile(
         raise ProfileError('at least one peer address is needed')
     if own in others or len(set(others)) != len(others):
         raise ProfileError(f'addresses repeat: address {own}, peers {others}')
-    if not 0 < heartbeat_ns < 1_000_000_000:
+    if not 0 < heartbeat_ns < NS_PER_S:
         raise ProfileError(f'heartbeat_ns = {heartbeat_ns} outside (0, 1e9)')
     initial_peers = ''.join(_locator(a) for a in [own, *others])
     return f"""<?xml version="1.0" encoding="UTF-8" ?>

@@ -37,6 +37,7 @@ from hyst_lab.offline.simulate import steps_for
 from hyst_lab.ros.run import run_params
 from hyst_node_common.param_file import file_key
 from hyst_node_common.paramspec import ConfigError
+from hyst_node_common.timeconv import ns_to_s
 from hyst_node_common.topics import (
     arm_clock_topic,
     CLOCK_TOPIC,
@@ -239,7 +240,7 @@ def load_config(settings: Settings) -> RunConfig:
         if steps_for(settings.t_end_s, cfg.plant.control_period_ns) < 1:
             raise ConfigError(
                 f'launch argument t_end = {settings.t_end_s} s is shorter than one control '
-                f'period ({cfg.plant.control_period_ns / 1e9} s)'
+                f'period ({ns_to_s(cfg.plant.control_period_ns)} s)'
             )
         cfg = replace(cfg, experiment=replace(cfg.experiment, t_end_s=settings.t_end_s))
     return cfg

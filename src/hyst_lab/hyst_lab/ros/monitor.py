@@ -25,6 +25,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
+from hyst_node_common.timeconv import NS_PER_S, ns_to_s
 from hyst_node_common.topics import (
     arm_clock_topic,
     CONTROLLER_NODE_NAME,
@@ -104,10 +105,10 @@ class RunMonitor:
     def _on_stamp(self, data: bytes) -> None:
         # Both types start with a builtin_interfaces/Time (after the 4-byte CDR header).
         sec, nsec = struct.unpack_from('<iI' if data[1:2] == b'\x01' else '>iI', data, 4)
-        stamp = sec * 1_000_000_000 + nsec
+        stamp = sec * NS_PER_S + nsec
         if self._first_ns is None:
             self._first_ns = stamp
-        self.sim_time_s = (stamp - (self._first_ns if self._relative else 0)) / 1e9
+        self.sim_time_s = ns_to_s(stamp - (self._first_ns if self._relative else 0))
 
     def close(self) -> None:
         """Stop the thread, destroy the node, shut the context down, release the domain lock."""

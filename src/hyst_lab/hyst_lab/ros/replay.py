@@ -27,6 +27,7 @@ from rosgraph_msgs.msg import Clock
 
 from hyst_lab.bag import open_bag
 from hyst_node_common.paramspec import ConfigError
+from hyst_node_common.timeconv import ns_to_s
 from hyst_node_common.topics import CLOCK_TOPIC
 
 FINAL_ACK_TIMEOUT_S = 2.0
@@ -109,7 +110,7 @@ def replay_bag(
             if first_ns is None:
                 first_ns = m.log_time_ns
             if not fast:
-                due = start_wall + (m.log_time_ns - first_ns) / 1e9 / rate
+                due = start_wall + ns_to_s(m.log_time_ns - first_ns) / rate
                 delay = due - time.monotonic()
                 if delay > 0:
                     time.sleep(delay)
