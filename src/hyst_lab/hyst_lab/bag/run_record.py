@@ -27,6 +27,7 @@ import yaml
 
 from hyst_node_common.param_file import load_param_file
 from hyst_node_common.paramspec import ConfigError
+from hyst_node_common.recorder_config import RUN_MODES
 
 RECORD_NAME: Final = 'hyst_run'
 PARAMS_KEY: Final = 'hyst.params_yaml'
@@ -34,7 +35,7 @@ MODE_KEY: Final = 'hyst.mode'
 METHOD_KEY: Final = 'hyst.method'
 VERSION_KEY: Final = 'hyst.version'
 SECTIONS: Final = ('/plant', '/controller', '/experiment')
-MODES: Final = ('lockstep', 'realtime', 'unknown')
+MODES: Final = RUN_MODES  # the recorder's run_mode parameter states one of these
 # Parameters every rclpy node has; not part of a node's schema, so not of the record.
 ROS_PARAMETERS: Final = frozenset({'use_sim_time', 'start_type_description_service'})
 

@@ -1,0 +1,145 @@
+"""
+Recorder configuration: the parameter schema of the recorder node and its frozen config.
+
+The schema (:data:`RECORDER_PARAMS`) is the one list of the parameters of hyst_lab's
+``recorder`` node (``hyst_lab.ros.recorder_node``), used to declare its ROS 2 parameters with
+descriptors and by ``hyst params``; it lives here, ROS-free, beside the recorder's node name
+and parameter-file section, so that every tool that reads the nodes' schemas finds it.
+Defaults live only in ``config/paper.yaml`` (section ``/recorder``). ``output_dir`` and
+``topics`` must be given; the string arrays may be left empty.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+import re
+from typing import Final
+
+from hyst_node_common.paramspec import ConfigError, NodeConfig, ParamSpec
+from hyst_node_common.topics import RECORDER_NODE_NAME
+
+SECTION: Final = '/' + RECORDER_NODE_NAME
+# The mode a run record states: that of the plant, or unknown (a bag that does not say).
+RUN_MODES: Final = ('lockstep', 'realtime', 'unknown')
+_TYPE_RE: Final = re.compile(r'^[A-Za-z0-9_]+/msg/[A-Za-z0-9_]+$')
+
+_P = ParamSpec
+RECORDER_PARAMS: tuple[ParamSpec, ...] = (
+    _P('output_dir', 'string', 'bag directory to create (absent or empty); required'),
+    _P(
+        'topics',
+        'string_array',
+        "topics: 'name' (type from the graph) or 'name:pkg/msg/Type'; required",
+    ),
+    _P('best_effort_topics', 'string_array', 'topics subscribed best effort, not reliable'),
+    _P(
+        'custom_data',
+        'string_array',
+        "'key=value' entries of rosbag2 custom_data and of the MCAP record 'hyst_run'",
+    ),
+    _P(
+        'run_params_file',
+        'string',
+        "the run's ROS 2 parameter file: its run record goes into the bag's custom_data",
+    ),
+    _P('run_mode', 'string', 'mode of the run, stated in its run record', choices=RUN_MODES),
+    _P(
+        'qos_depth',
+        'int',
+        'KEEP_LAST depth of the subscriptions',
+        minimum=1,
+        maximum=100000,
+    ),
+    _P(
+        'expected_publishers',
+        'int',
+        'ready when every subscription has at least this many matched publishers',
+        minimum=0,
+        maximum=1000,
+    ),
+    _P(
+        'progress_period',
+        'double',
+        "seconds between 'recorder progress' log lines with the counters (0: off)",
+        minimum=0.0,
+        maximum=3600.0,
+    ),
+    _P(
+        'flush_interval_s',
+        'double',
+        'write the open chunk to the bag file and fsync it at least this often [s]: '
+        'what a killed recorder loses at most',
+        minimum=0.01,
+        maximum=3600.0,
+    ),
+)
+
+
+def parse_topic_spec(spec: str) -> tuple[str, str | None]:
+    """
+    Split a ``topics`` entry 'name' or 'name:pkg/msg/Type' into (name, type or None).
+
+    :raises ConfigError: on an empty name or a malformed type.
+    """
+    name, sep, type_name = spec.strip().partition(':')
+    name = name.strip()
+    if not name:
+        raise ConfigError(f'topics entry {spec!r}: empty topic name')
+    if not sep:
+        return name, None
+    type_name = type_name.strip()
+    if not _TYPE_RE.match(type_name):
+        raise ConfigError(f'topics entry {spec!r}: type must look like pkg/msg/Type')
+    return name, type_name
+
+
+def parse_custom_data(entries: Sequence[str]) -> dict[str, str]:
+    """
+    Parse ``custom_data`` entries 'key=value' into a dict (a later key wins).
+
+    :raises ConfigError: naming an entry without '=' or with an empty key.
+    """
+    data: dict[str, str] = {}
+    for entry in entries:
+        key, sep, value = entry.partition('=')
+        if not sep or not key:
+            raise ConfigError(f'parameter custom_data: entry {entry!r} is not key=value')
+        data[key] = value
+    return data
+
+
+@dataclass(frozen=True)
+class RecorderConfig(NodeConfig):
+    """Validated recorder parameters (see :data:`RECORDER_PARAMS` for meanings)."""
+
+    PARAMS = RECORDER_PARAMS
+    SECTION = SECTION
+
+    output_dir: str
+    topics: tuple[str, ...]
+    best_effort_topics: tuple[str, ...]
+    custom_data: tuple[str, ...]
+    run_params_file: str
+    run_mode: str
+    qos_depth: int
+    expected_publishers: int
+    progress_period: float
+    flush_interval_s: float
+
+    def check_consistency(self, section: str = SECTION) -> None:
+        """Check the required parameters and the entries' syntax; raise ConfigError."""
+        if not self.output_dir:
+            raise ConfigError('parameter output_dir is required (a bag directory path)')
+        if not self.topics:
+            raise ConfigError('parameter topics is required (a non-empty string array)')
+        self.custom_data_mapping()
+        self.topic_specs()
+
+    def custom_data_mapping(self) -> dict[str, str]:
+        """Return ``custom_data`` as a mapping."""
+        return parse_custom_data(self.custom_data)
+
+    def topic_specs(self) -> list[tuple[str, str | None]]:
+        """Return (name as given, type or None) of every ``topics`` entry."""
+        return [parse_topic_spec(spec) for spec in self.topics]
