@@ -160,7 +160,8 @@ def _settled(live: LiveView, timeout_s: float = 30.0) -> None:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         s = live.stats
-        if s.queued == 0 and s.published + s.dropped + s.unknown + s.errors == s.offered:
+        done = s.published + s.decimated + s.dropped + s.unknown + s.errors
+        if s.queued == 0 and done == s.offered:
             return
         time.sleep(0.05)
     raise AssertionError(f'the view did not settle: {live.stats}')
@@ -254,3 +255,44 @@ def _schema_text(bag_dir: Path, topic: str) -> str:
     assert summary is not None
     channel = next(c for c in summary.channels.values() if c.topic == topic)
     return summary.schemas[channel.schema_id].data.decode()
+
+
+def _thinned(times: list[int], rate_hz: float) -> list[int]:
+    """Return the indices of the messages a rate limit passes (LiveView's rule)."""
+    gap, last, kept = round(1e9 / rate_hz), None, []
+    for i, t in enumerate(times):
+        if last is None or not 0 <= t - last < gap:
+            kept.append(i)
+            last = t
+    return kept
+
+
+def test_rate_limits_thin_the_stream_as_said(js: JsClient, run_bag: Path) -> None:
+    limits = {'/joint_states': 50.0, STATE: 20.0, '/clock': 10.0}
+    live, bag = live_view_for_bag(
+        run_bag, port=0, stats_period_s=STATS_PERIOD_S, rate_limits_hz=limits
+    )
+    recorded = messages_by_topic(run_bag)
+    times = {t: [m.log_time_ns for m in bag.messages([t])] for t in bag.topics}
+    kept = {
+        t: _thinned(times[t], limits[t]) if t in limits else list(range(len(times[t])))
+        for t in bag.topics
+    }
+    expect = {t: len(k) for t, k in kept.items()} | {SIGNALS: len(kept[STATE])}
+    with live:
+        proc = js.start('collect', collect_config(live, expect))
+        with running(proc):
+            js.wait_event(proc, 'ready')
+            feed_bag(live, bag, speed=math.inf)
+            result = js.wait_event(proc, 'result')
+        _settled(live)
+        stats = live.stats
+    assert result['complete'], result['counts']
+    assert stats.dropped == 0
+    assert stats.decimated == sum(len(times[t]) - len(kept[t]) for t in limits) > 0
+    for topic, indices in kept.items():
+        got = result['messages'][topic]
+        assert [int(g['logTime']) for g in got] == [times[topic][i] for i in indices], topic
+        assert [g['message'] for g in got] == [plain(recorded[topic][i]) for i in indices]
+    named = [labelled(recorded[STATE][i]) for i in kept[STATE]]
+    assert [g['message'] for g in result['messages'][SIGNALS]] == named

@@ -260,3 +260,22 @@ def test_live_view_for_bag_refuses_a_topic_it_lacks(tmp_path: Path) -> None:
     live, bag = live_view_for_bag(REFERENCE_BAGS / 'dsc', port=0, topics=[STATE])
     with live:
         assert set(live.topics) == {STATE, '/controller/controller_signals', '/hyst/live_view'}
+
+
+def test_a_rate_limit_thins_a_topic_by_log_time() -> None:
+    limits = {'/joint_states': 100.0}  # one message per 10 ms of log time at most
+    with LiveView(TOPICS, port=0, rate_limits_hz=limits) as live:
+        for t_ms in [*range(50), 0, 5, 10]:  # then the log time goes back: it starts over
+            live.offer('/joint_states', t_ms * 1_000_000, b'\x00\x01\x00\x00')
+        for t_ms in range(3):  # a topic without a limit passes everything
+            live.offer(STATE, t_ms * 1_000_000, encode_float64_multi_array([1.0], 'a', 1, 1))
+        for _ in range(250):
+            if live.stats.published == 5 + 2 + 3:
+                break
+            time.sleep(0.02)
+        stats = live.stats
+    # passed: 0, 10, 20, 30, 40 ms; after going back: 0 and 10 ms
+    assert (stats.published, stats.decimated, stats.offered) == (10, 46, 56)
+    for rate in (0.0, -1.0, math.inf, math.nan):
+        with pytest.raises(LiveViewError, match='rate limit of /joint_states must be > 0 Hz'):
+            LiveView(TOPICS, port=0, rate_limits_hz={'/joint_states': rate})

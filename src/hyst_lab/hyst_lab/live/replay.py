@@ -8,7 +8,7 @@ field names; :func:`feed_bag` offers the bag's messages to a view in (scaled) re
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
 import math
 from pathlib import Path
 import threading
@@ -72,6 +72,7 @@ def live_view_for_bag(
     port: int,
     host: str = DEFAULT_HOST,
     topics: Iterable[str] | None = None,
+    rate_limits_hz: Mapping[str, float] | None = None,
     queue_size: int = DEFAULT_QUEUE_SIZE,
     client_backlog: int = DEFAULT_CLIENT_BACKLOG,
     stats_period_s: float = DEFAULT_STATS_PERIOD_S,
@@ -91,6 +92,7 @@ def live_view_for_bag(
         definitions=definitions,
         parameters=bag.custom_data,
         signal_fields=controller_fields(bag),
+        rate_limits_hz=rate_limits_hz,
         queue_size=queue_size,
         client_backlog=client_backlog,
         stats_period_s=stats_period_s,

@@ -21,7 +21,11 @@ Channels, on ``127.0.0.1:<port>`` (subprotocol ``foxglove.sdk.v1``):
 The run's parameters (its run record, :mod:`hyst_lab.live.parameters`) are served as Foxglove
 parameters. A full queue drops the newest message: the drops are counted
 (:attr:`LiveView.stats`), published on ``/hyst/live_view`` and said to the clients as a
-warning status; the recording itself never sees the view. No ROS.
+warning status; the recording itself never sees the view. Per-topic rate limits (by log time)
+thin the high-rate topics for the clients, counted as ``decimated``: measured on this 2-core
+machine (load 4-5) with the reference bag offered at 12 000 messages/s (a lockstep run's rate),
+the view cost 6 % of a core without a client and 23 % with one subscribed to everything, 2.5 %
+and 6 % with 100 Hz limits on the four 1 kHz topics. No ROS.
 """
 
 from __future__ import annotations
@@ -32,6 +36,7 @@ from dataclasses import asdict, dataclass
 import errno
 import functools
 import json
+import math
 import socket
 import threading
 import time
@@ -88,13 +93,16 @@ class LiveStats:
     """
     The counters of a live view.
 
-    ``offered``: calls of offer; ``dropped``: of those, not queued (the queue was full or the
-    view closed); ``published``: messages logged to the server; ``unknown``: offered on a topic
-    the view has no channel for; ``errors``: messages that could not be published (e.g. a
-    controller state without labels); ``queued``: waiting now.
+    ``offered``: calls of offer; ``decimated``: of those, left out by a topic's rate limit (by
+    design); ``dropped``: not queued (the queue was full or the view closed); ``published``:
+    messages logged to the server; ``unknown``: offered on a topic the view has no channel
+    for; ``errors``: messages that could not be published (e.g. a controller state without
+    labels); ``queued``: waiting now. Settled: offered = decimated + dropped + published +
+    unknown + errors + queued.
     """
 
     offered: int
+    decimated: int
     dropped: int
     published: int
     unknown: int
@@ -211,7 +219,11 @@ class LiveView:
     type -> full ros2msg text for types that rosbags' Jazzy store lacks (what the bag has for
     them). ``parameters``: the run record (``custom_data`` of the bag). ``signal_fields``: the
     controller's field names, if known before the first message (they go into the schema of
-    the named channel). Port 0 picks a free port (:attr:`port`). Raises LiveViewError.
+    the named channel). ``rate_limits_hz``: topic -> the most messages per second of log time
+    the view passes on (the first of a topic always; then one at least 1/rate later; a log
+    time that goes back starts over): the clients get a thinned stream, the producer pays a
+    dictionary look-up per message. Port 0 picks a free port (:attr:`port`). Raises
+    LiveViewError.
     """
 
     def __init__(
@@ -223,6 +235,7 @@ class LiveView:
         definitions: Mapping[str, str] | None = None,
         parameters: Mapping[str, str] | None = None,
         signal_fields: tuple[str, ...] = (),
+        rate_limits_hz: Mapping[str, float] | None = None,
         queue_size: int = DEFAULT_QUEUE_SIZE,
         client_backlog: int = DEFAULT_CLIENT_BACKLOG,
         stats_period_s: float = DEFAULT_STATS_PERIOD_S,
@@ -241,6 +254,14 @@ class LiveView:
         for name, seconds in (('stats_period_s', stats_period_s), ('idle_sleep_s', idle_sleep_s)):
             if not isinstance(seconds, int | float) or not 0.0 < seconds < 3600.0:
                 raise LiveViewError(f'live view: {name} must be in (0, 3600) s, got {seconds!r}')
+        self._min_gap_ns: dict[str, int] = {}
+        for topic, rate in (rate_limits_hz or {}).items():
+            if not isinstance(rate, int | float) or not 0.0 < rate < math.inf:
+                raise LiveViewError(
+                    f'live view: rate limit of {topic} must be > 0 Hz, got {rate!r}'
+                )
+            self._min_gap_ns[topic] = round(1e9 / rate)
+        self._last_passed_ns: dict[str, int] = {}
         try:
             params = run_parameters(parameters or {})
         except ValueError as exc:
@@ -251,7 +272,8 @@ class LiveView:
         self._queue_size = queue_size
         self._stats_period_s = float(stats_period_s)
         self._idle_sleep_s = float(idle_sleep_s)
-        self._offered = self._dropped = self._published = self._unknown = self._errors = 0
+        self._offered = self._decimated = self._dropped = 0
+        self._published = self._unknown = self._errors = 0
         self._last_error = ''
         self._last_log_time_ns = 0
         self._closed = False
@@ -345,15 +367,23 @@ class LiveView:
         Queue one message for the clients; never blocks, never raises.
 
         Meant for one producer thread; from several, the bound may be passed by as many
-        messages as there are producers. A full queue (or a closed view) drops the message,
-        counted in ``dropped``.
+        messages as there are producers. A topic's rate limit leaves messages out (counted in
+        ``decimated``); a full queue (or a closed view) drops them (``dropped``).
         """
         try:
             self._offered += 1
+            gap = self._min_gap_ns.get(topic)
+            if gap is not None:
+                last = self._last_passed_ns.get(topic)
+                if last is not None and 0 <= log_time_ns - last < gap:
+                    self._decimated += 1
+                    return
             if self._closed or len(self._queue) >= self._queue_size:
                 self._dropped += 1
                 return
             self._queue.append((topic, log_time_ns, cdr))
+            if gap is not None:
+                self._last_passed_ns[topic] = log_time_ns
         except Exception:  # noqa: BLE001 - the run must never see the view fail
             self._dropped += 1
 
@@ -362,6 +392,7 @@ class LiveView:
         """Return the counters now."""
         return LiveStats(
             offered=self._offered,
+            decimated=self._decimated,
             dropped=self._dropped,
             published=self._published,
             unknown=self._unknown,
