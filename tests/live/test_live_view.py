@@ -96,6 +96,10 @@ def test_a_type_without_definition_or_a_relative_topic_is_refused() -> None:
         {'/thing': 'my_msgs/msg/Thing'}, port=0, definitions={'my_msgs/msg/Thing': definition}
     ) as live:
         assert live.topics['/thing'] == 'my_msgs/msg/Thing'
+        live.add_topic('/other', 'my_msgs/msg/Other', 'int32 n\n')  # while it runs
+        assert live.topics['/other'] == 'my_msgs/msg/Other'
+        with pytest.raises(LiveViewError, match='topic /other added twice'):
+            live.add_topic('/other', 'my_msgs/msg/Other', 'int32 n\n')
 
 
 def test_bad_parameters_are_refused() -> None:

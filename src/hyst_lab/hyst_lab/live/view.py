@@ -320,18 +320,20 @@ class LiveView:
 
     # -- channels ------------------------------------------------------------------------------
 
-    def add_topic(self, topic: str, type_name: str) -> None:
+    def add_topic(self, topic: str, type_name: str, definition: str | None = None) -> None:
         """
         Advertise ``topic`` of ``type_name`` (CDR, ros2msg schema); raise LiveViewError.
 
-        Topics may be added while the view runs (a recorder learns some types from the graph).
-        A controller state gets its named twin too.
+        ``definition``: the full ros2msg text (what the bag stores for the topic), needed for a
+        type rosbags' Jazzy store lacks (else the constructor's ``definitions`` or Jazzy's).
+        Topics may be added while the view runs (a recorder learns some types from the graph;
+        call it from any one thread). A controller state gets its named twin too.
         """
         if not isinstance(topic, str) or not topic.startswith('/'):
             raise LiveViewError(f'live view: topic {topic!r} is not an absolute topic name')
         if topic in self._routes:
             raise LiveViewError(f'live view: topic {topic} added twice')
-        text = self._definitions.get(type_name) or ros2msg_definition(type_name)
+        text = definition or self._definitions.get(type_name) or ros2msg_definition(type_name)
         schema = Schema(name=type_name, encoding='ros2msg', data=text.encode())
         channel = Channel(topic, schema=schema, message_encoding='cdr', context=self._context)
         signals = decoder = None
@@ -348,7 +350,7 @@ class LiveView:
     def topics(self) -> dict[str, str]:
         """Return every advertised topic -> its schema name (ROS type, or the JSON schema's)."""
         out: dict[str, str] = {}
-        for route in self._routes.values():
+        for route in list(self._routes.values()):  # add_topic may run meanwhile
             for channel in (route.channel, route.signals):
                 if channel is not None:
                     out[channel.topic()] = channel.schema_name() or ''
@@ -488,7 +490,7 @@ class LiveView:
         self._thread.join(timeout=timeout_s)
         port = self.port
         self._server.stop()
-        for route in self._routes.values():
+        for route in list(self._routes.values()):
             route.channel.close()
             if route.signals is not None:
                 route.signals.close()
