@@ -14,13 +14,17 @@ data is taken. The models are those of :mod:`hyst_sim.plants`:
 
 Each segment has its initial state (q, dq [, tau]) as initial conditions. The fit runs first on
 shorter horizons (1/8, 1/4, 1/2 of each segment), each from the previous answer, so that a
-start far from the answer does not drift into a local minimum of the long simulation.
+start far from the answer does not drift into a local minimum of the long simulation; the
+disturbance is held there (over a short horizon A sin(w t) is A w t: A and w would wander
+along A w = const, far from the answer).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
+from typing import Any, cast, TypeVar
 
+import numba
 import numpy as np
 import numpy.typing as npt
 
@@ -30,7 +34,6 @@ from hyst_lab.identify.schema import free_param, GRAVITY_TERM, noise_std
 from hyst_sim.config import PlantConfig
 from hyst_sim.plant_kernel import (
     as_int64,
-    kernel,
     P_ORDER,
     pack_model,
     plant_integrate,
@@ -58,12 +61,28 @@ ARM_PARAMS['arm_with_motor'] = ARM_PARAMS['single_link_arm'] + (
 )
 INITIAL_NAMES = (('q_init', 'rad'), ('dq_init', 'rad/s'), ('tau_init', 'N m'))
 WARM_FRACTIONS = (0.125, 0.25, 0.5)
+# Held in the short horizons: a slow disturbance looks there like A w t, any A w alike.
+WARM_HELD = ('disturbance_amplitude', 'disturbance_frequency_rad_s')
 MIN_WARM_SAMPLES = 50
 # Residual of a diverged or failed simulation sample: far worse than any real one.
 DIVERGED_RESIDUAL = 1e8
 
 
-@kernel
+_F = TypeVar('_F', bound=Callable[..., Any])
+
+
+def _compiled(fn: _F) -> _F:
+    """
+    Compile ``fn`` with numba as the plant's kernels are (IEEE floats, never fastmath).
+
+    Not cached on disk: numba would keep the plant integrator the cached code was compiled
+    with when only :mod:`hyst_sim.plant_kernel` changes (it checks this file alone), so the
+    loop compiles once per process (a few seconds).
+    """
+    return cast(_F, numba.njit(cache=False, nogil=True, error_model='numpy', fastmath=False)(fn))
+
+
+@_compiled
 def _integrate_run(
     p: FloatArray,
     s: FloatArray,
@@ -185,6 +204,46 @@ def split_values(
     return values, [x[k + order * i : k + order * (i + 1)] for i in range(segments)]
 
 
+class ArmProblem:
+    """The weighted output errors of the arm ``model`` on some segments."""
+
+    def __init__(
+        self, model: str, segments: Sequence[Segment], base: PlantConfig, substeps: int
+    ) -> None:
+        """Weigh each segment's q and dq by their noise estimates."""
+        self.model = model
+        self.segments = list(segments)
+        self.base = base
+        self.substeps = substeps
+        self.weights = [(1.0 / noise_std(s.q), 1.0 / noise_std(s.dq)) for s in self.segments]
+        self.full = [seg.samples for seg in self.segments]
+
+    def residuals(
+        self, x: FloatArray, inputs: Sequence[FloatArray], horizons: Sequence[int] | None = None
+    ) -> FloatArray:
+        """Return the weighted errors of q and dq over the first ``horizons`` samples."""
+        horizons = self.full if horizons is None else horizons
+        values, inits = split_values(self.model, x, len(self.segments))
+        try:
+            arm = build_model(self.model, values, self.base)
+        except ValueError:
+            return np.full(2 * sum(horizons), DIVERGED_RESIDUAL)
+        parts = []
+        for seg, u, x0, (wq, wdq), h in zip(self.segments, inputs, inits, self.weights, horizons):
+            sim = simulate_arm(arm, x0, u[:h], seg.time_s, seg.dt_s, self.substeps)
+            r = np.concatenate(((sim[:, 0] - seg.q[:h]) * wq, (sim[:, 1] - seg.dq[:h]) * wdq))
+            parts.append(np.where(np.isfinite(r), r, DIVERGED_RESIDUAL))
+        return np.concatenate(parts)
+
+    def warm_horizons(self) -> list[list[int]]:
+        """Return the horizons of the warm-up fits (see the module docstring)."""
+        return [
+            [int(f * n) for n in self.full]
+            for f in WARM_FRACTIONS
+            if all(int(f * n) >= MIN_WARM_SAMPLES for n in self.full)
+        ]
+
+
 def fit_arm(
     model: str,
     segments: Sequence[Segment],
@@ -198,29 +257,11 @@ def fit_arm(
 
     ``held``: names kept at their starting value (the base configuration's).
     """
+    problem = ArmProblem(model, segments, base, substeps)
+
+    def residuals_for(horizons: Sequence[int] | None) -> Callable[[FloatArray], FloatArray]:
+        return lambda x: problem.residuals(x, inputs, horizons)
+
+    warm = [residuals_for(h) for h in problem.warm_horizons()]
     params = arm_params(model, segments, inputs, base)
-    weights = [(1.0 / noise_std(seg.q), 1.0 / noise_std(seg.dq)) for seg in segments]
-
-    def residuals_for(horizons: Sequence[int]) -> Callable[[FloatArray], FloatArray]:
-        def residuals(x: FloatArray) -> FloatArray:
-            values, inits = split_values(model, x, len(segments))
-            parts = []
-            try:
-                arm = build_model(model, values, base)
-            except ValueError:
-                return np.full(2 * sum(horizons), DIVERGED_RESIDUAL)
-            for seg, u, x0, (wq, wdq), h in zip(segments, inputs, inits, weights, horizons):
-                sim = simulate_arm(arm, x0, u[:h], seg.time_s, seg.dt_s, substeps)
-                r = np.concatenate(((sim[:, 0] - seg.q[:h]) * wq, (sim[:, 1] - seg.dq[:h]) * wdq))
-                parts.append(np.where(np.isfinite(r), r, DIVERGED_RESIDUAL))
-            return np.concatenate(parts)
-
-        return residuals
-
-    full = [seg.samples for seg in segments]
-    warm = [
-        residuals_for([max(MIN_WARM_SAMPLES, int(f * n)) for n in full])
-        for f in WARM_FRACTIONS
-        if all(int(f * n) >= MIN_WARM_SAMPLES for n in full)
-    ]
-    return fit(residuals_for(full), params, warm=warm, held=held)
+    return fit(residuals_for(None), params, warm=warm, held=held, warm_held=WARM_HELD)

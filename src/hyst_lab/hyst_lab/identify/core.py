@@ -4,10 +4,11 @@ Identification of a plant from bags: the hysteresis fit, the arm fit, and their 
 :func:`identify` reads the bags, fits the hysteresis (m, gamma, c, u0) to v and u, then the
 arm to q and dq driven by the hysteresis model's torque (``arm_input='model'``: the exact
 commands through the identified hysteresis, free of the effort's measurement noise, whose
-integral would otherwise wander through the simulated q; ``'measured'``: the recorded effort,
-used as well when the hysteresis is not determined), and re-simulates the identified model on
-held-out data: the last bag if there are several (the others are fitted), else the second half
-of the one bag (the first half is fitted). Starting values, the gravity g and the link length l
+integral would otherwise wander through the simulated q; then both are refined together,
+:mod:`hyst_lab.identify.joint_fit`; ``'measured'``: the recorded effort, used as well when the
+hysteresis is not determined), and re-simulates the identified model on held-out data: the
+last bag if there are several (the others are fitted), else the second half of the one bag
+(the first half is fitted). Starting values, the gravity g and the link length l
 come from the base configuration, never from the bag; a bag's run record gives only the run's
 settings (model, RK4 substeps, the hysteresis input v(0) before the first sample).
 """
@@ -31,6 +32,7 @@ from hyst_lab.identify.hysteresis_fit import (
     simulate_segments,
     U0_NAME,
 )
+from hyst_lab.identify.joint_fit import fit_joint
 from hyst_lab.identify.schema import GRAVITY_TERM
 from hyst_lab.offline.params import load_run_config, RunConfig
 from hyst_node_common.paramspec import ConfigError
@@ -59,8 +61,9 @@ class IdentifyResult:
     fit_sources: tuple[str, ...]
     fit_samples: int
     base_source: str
-    hysteresis: FitResult
+    hysteresis: FitResult  # (the part of the joint fit, if there is one)
     arm: FitResult
+    joint: FitResult | None  # hysteresis and arm together (arm_input 'model')
     arm_input: str
     validation: Validation
     plant: PlantConfig  # the base plant with the identified values (held ones at the start)
@@ -219,6 +222,11 @@ def identify_data(
         simulate_segments(hyst.x, fit_segments) if use == 'model' else [s.u for s in fit_segments]
     )
     arm = fit_arm(model, fit_segments, inputs, base.plant, substeps, held=held)
+    joint = None
+    if use == 'model':
+        joint = fit_joint(model, fit_segments, base.plant, substeps, hyst, arm, held=held)
+        hyst = joint.subset([e.name for e in hyst.estimates])
+        arm = joint.subset([e.name for e in arm.estimates])
     plant, more = _identified_plant(base.plant, model, hyst, arm, fit_segments[0].v_before)
     notes.extend(more)
     undetermined = [
@@ -239,6 +247,7 @@ def identify_data(
         base.source,
         hyst,
         arm,
+        joint,
         use,
         validation,
         plant,

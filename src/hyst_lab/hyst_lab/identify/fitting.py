@@ -19,7 +19,7 @@ value and interval are reported, flagged.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, replace
 import math
 from typing import Any
 
@@ -113,7 +113,6 @@ class FitResult:
     nfev: int
     message: str
     success: bool
-    notes: tuple[str, ...] = field(default=())
 
     def get(self, name: str) -> Estimate:
         """Return the estimate of ``name``."""
@@ -121,6 +120,18 @@ class FitResult:
             if e.name == name:
                 return e
         raise KeyError(name)
+
+    def subset(self, names: Sequence[str]) -> FitResult:
+        """Return the part of the fit of the parameters ``names`` (correlations among them)."""
+        keep = [i for i, e in enumerate(self.estimates) if e.name in names]
+        corr = [i for i, n in enumerate(self.correlation_names) if n in names]
+        return replace(
+            self,
+            estimates=tuple(self.estimates[i] for i in keep),
+            x=self.x[keep].copy(),
+            correlation_names=tuple(self.correlation_names[i] for i in corr),
+            correlation=self.correlation[np.ix_(corr, corr)].copy(),
+        )
 
     def value(self, name: str) -> float:
         """Return the value used for ``name`` (the start value if it is undetermined)."""
@@ -182,14 +193,19 @@ def fit(
     params: Sequence[FreeParam],
     warm: Sequence[Residuals] = (),
     held: Sequence[str] = (),
+    warm_held: Sequence[str] = (),
+    x_init: FloatArray | None = None,
 ) -> FitResult:
     """
     Fit ``params`` to the residual function ``fun`` (of the full parameter vector).
 
     ``warm``: residual functions solved first, in order, each from the previous solution
     (shorter horizons of an output-error fit, so that a start far from the answer does not
-    end in a local minimum). ``held``: names kept at their start values (the user's choice,
-    status ``held``). See the module docstring for the undetermined parameters.
+    end in a local minimum); ``warm_held``: names kept at their start values in those (what
+    short horizons cannot tell apart). ``held``: names kept at their start values (the user's
+    choice, status ``held``). ``x_init``: where the solver starts (default: the start
+    values, which are also the values of held and undetermined parameters). See the module
+    docstring for the undetermined parameters.
     """
     n = len(params)
     start = np.array([p.start for p in params])
@@ -197,9 +213,10 @@ def fit(
     hi = np.array([p.upper for p in params])
     scale = np.array([p.scale for p in params])
     fixed = {j: HELD_REASON for j, p in enumerate(params) if p.name in held}
-    x = start.copy()
+    x = start.copy() if x_init is None else np.array(x_init, dtype=np.float64)
+    x[list(fixed)] = start[list(fixed)]
     for stage in warm:
-        free = [j for j in range(n) if j not in fixed]
+        free = [j for j in range(n) if j not in fixed and params[j].name not in warm_held]
         x[free] = _solve(_restricted(stage, x, free), x[free], lo[free], hi[free], scale[free]).x
     held_at: dict[int, str] = dict(fixed)
     nfev = 0

@@ -74,6 +74,31 @@ def simulate_segments(x: FloatArray, segments: Sequence[Segment]) -> list[FloatA
     ]
 
 
+class HysteresisProblem:
+    """The weighted output errors of the hysteresis on some segments."""
+
+    def __init__(self, segments: Sequence[Segment]) -> None:
+        """Weigh each segment's effort by its noise estimate."""
+        self.segments = list(segments)
+        self.weights = [1.0 / noise_std(seg.u) for seg in self.segments]
+        self.size = sum(seg.samples for seg in self.segments)
+
+    def simulate(self, x: FloatArray) -> list[FloatArray] | None:
+        """Return each segment's simulated u, None for infeasible constants (gamma <= c)."""
+        try:
+            return simulate_segments(x, self.segments)
+        except ValueError:
+            return None
+
+    def residuals(self, x: FloatArray, sims: list[FloatArray] | None) -> FloatArray:
+        """Return the weighted errors of the simulated ``sims`` (of ``x``)."""
+        if sims is None:
+            return np.full(self.size, INFEASIBLE_RESIDUAL)
+        return np.concatenate(
+            [(s - seg.u) * w for s, seg, w in zip(sims, self.segments, self.weights)]
+        )
+
+
 def fit_hysteresis(
     segments: Sequence[Segment], base: PlantConfig, held: Sequence[str] = ()
 ) -> FitResult:
@@ -82,15 +107,9 @@ def fit_hysteresis(
 
     ``held``: names kept at their starting value (the base configuration's).
     """
-    params = hysteresis_params(segments, base)
-    weights = [1.0 / noise_std(seg.u) for seg in segments]
-    total = sum(seg.samples for seg in segments)
+    problem = HysteresisProblem(segments)
 
     def residuals(x: FloatArray) -> FloatArray:
-        try:
-            sims = simulate_segments(x, segments)
-        except ValueError:
-            return np.full(total, INFEASIBLE_RESIDUAL)
-        return np.concatenate([(s - seg.u) * w for s, seg, w in zip(sims, segments, weights)])
+        return problem.residuals(x, problem.simulate(x))
 
-    return fit(residuals, params, held=held)
+    return fit(residuals, hysteresis_params(segments, base), held=held)
