@@ -8,6 +8,7 @@ Defaults live only in ``config/paper.yaml`` (section ``/controller``).
 
 from __future__ import annotations
 
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 from adaptive_ctrl.reference import make_reference, Reference
@@ -345,6 +346,27 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
 LIVE_PARAMS = frozenset(s.name for s in CONTROLLER_PARAMS if not s.read_only)
 
 
+def refused_live_change(
+    changes: Mapping[str, object], current: Callable[[], ControllerConfig], section: str = SECTION
+) -> str | None:
+    """
+    Return why a running controller refuses a set of parameter ``changes``, or None.
+
+    Only the live parameters may change, and the set is validated as a whole against the
+    ``current()`` config (range, finite, consistency); nothing is changed here.
+    """
+    others = [name for name in changes if name not in LIVE_PARAMS]
+    if others:
+        return f'parameter {others[0]} cannot change while running'
+    if not changes:
+        return None
+    try:
+        current().replace(changes, section)
+    except ConfigError as exc:
+        return str(exc)
+    return None
+
+
 @dataclass(frozen=True)
 class ControllerConfig(NodeConfig):
     """Validated controller parameters (see :data:`CONTROLLER_PARAMS` for meanings)."""
@@ -453,6 +475,31 @@ class ControllerConfig(NodeConfig):
             raise ConfigError(
                 f'parameter {section}.rbf_points_per_dim = {self.rbf_points_per_dim} gives '
                 f'{self.rbf_points_per_dim**n} RBF nodes for n = {n}; at most 100000'
+            )
+
+    def check_node(self, use_sim_time: bool, section: str = SECTION) -> None:
+        """
+        Check what the controller node supports; raise ConfigError naming the parameter.
+
+        The node reads one joint (position, velocity): order 2 only. ``time_source`` lockstep
+        needs ``use_sim_time`` true, realtime (wall time) needs it false.
+        """
+        if self.order != 2:
+            raise ConfigError(
+                f'parameter {section}.gains_k has {self.order} elements; the controller '
+                'node reads one joint (position, velocity) and supports order 2 only'
+            )
+        if self.time_source == 'lockstep' and not use_sim_time:
+            raise ConfigError(
+                f"parameter {section}.time_source = 'lockstep' is the project's lockstep "
+                'protocol (one step per new joint-state stamp, which is the time): it needs '
+                'use_sim_time true'
+            )
+        if self.time_source == 'realtime' and use_sim_time:
+            raise ConfigError(
+                f"parameter use_sim_time = True with {section}.time_source = 'realtime' (wall "
+                "time): choose time_source 'ros_timer' for a /clock that an external simulator "
+                "or a bag publishes, or 'lockstep' for the project's lockstep plant"
             )
 
     def check_live_change(self, new: ControllerConfig) -> None:

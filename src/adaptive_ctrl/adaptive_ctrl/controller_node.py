@@ -67,21 +67,16 @@ post-set callback, from the next step (``set_parameters_atomically``: all or not
 # (rclpy 7.1 and the ROS message packages ship no complete type information)
 from __future__ import annotations
 
-from collections import deque
 from collections.abc import Sequence
-from dataclasses import dataclass
-import json
-import math
 import threading
 import time
+from typing import Any
 
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock
 from rclpy.clock_type import ClockType
 from rclpy.duration import Duration
-from rclpy.executors import Executor
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message
 from rclpy.time import Time
@@ -89,24 +84,44 @@ from rclpy.timer import Timer
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from adaptive_ctrl.config import CONTROLLER_PARAMS, ControllerConfig, LIVE_PARAMS, SECTION
+from adaptive_ctrl.config import (
+    CONTROLLER_PARAMS,
+    ControllerConfig,
+    LIVE_PARAMS,
+    refused_live_change,
+    SECTION,
+)
 from adaptive_ctrl.control_kernel import make_fast_controller
+from adaptive_ctrl.controller_status import controller_statuses
 from adaptive_ctrl.controllers import ControllerDiverged
+from adaptive_ctrl.supervisor import (
+    fields_of,
+    Fresh,
+    Freshness,
+    JointSample,
+    late_by,
+    out_of_bounds,
+    publishable,
+    RESET_WINDOW_S,
+    ResetGuard,
+    saturate,
+    Silence,
+    StateFilter,
+)
 from hyst_node_common.cdr import ArrayPrefix, decode_joint_state, JointStateFields
 from hyst_node_common.diagnostics import DiagnosticsPublisher
+from hyst_node_common.forward import Forward
 from hyst_node_common.health import Counters, Status
 from hyst_node_common.lean_executor import drain_serialized, gid_taker, poll_in_loop
-from hyst_node_common.paramspec import ConfigError
 from hyst_node_common.qos import check_qos_overrides, overridable, reliable_qos
-from hyst_node_common.realtime import RealtimeLoop
+from hyst_node_common.realtime import node_loop
 from hyst_node_common.ros_params import (
     as_declared_type,
-    declare_and_read,
     double_kinds,
     plain_value,
 )
-from hyst_node_common.ros_runtime import drive_sim_time_from_messages, run_node
-from hyst_node_common.throttle import Throttle
+from hyst_node_common.ros_runtime import ConfiguredNode, drive_sim_time_from_messages, run_node
+from hyst_node_common.timeconv import ns_to_s
 from hyst_node_common.topics import (
     COMMAND_TOPIC_NAME,
     CONTROLLER_STATE_RELATIVE,
@@ -115,118 +130,29 @@ from hyst_node_common.topics import (
 
 STARTUP_POLL_S = 0.01
 LOCKSTEP_WATCH_PERIOD_S = 0.1  # lockstep: how often the wall-time silence of the plant is checked
-WARN_THROTTLE_S = 1.0
 FINAL_ACK_TIMEOUT_S = 0.3
-LOOP_STATS_TAG = 'real-time loop stats:'
 DOUBLE_KINDS = double_kinds(CONTROLLER_PARAMS)
-NS_PER_S = 1_000_000_000
-RESET_WINDOW_S = 1.0  # reset_stop_count resets within this long stop control
 SATURATED_FIELD = 'saturated'
+LOOP_NAME = 'controller-loop'
 
 
-@dataclass(frozen=True)
-class JointSample:
-    """One valid measurement of the controlled joint."""
-
-    stamp_ns: int
-    received_ns: int
-    position: float
-    velocity: float
-
-
-def stamp_ns_of(sec: int, nanosec: int) -> int | str:
-    """
-    Return a header stamp as integer nanoseconds, or why it is not a usable ROS time.
-
-    Any int32 ``sec`` and uint32 ``nanosec`` is accepted without raising; usable are
-    ``sec >= 0`` and ``nanosec < 1e9`` (rclpy's Time refuses the others).
-    """
-    if sec < 0:
-        return f'stamp sec = {sec} is negative (not a ROS time)'
-    if nanosec >= NS_PER_S:
-        return f'stamp nanosec = {nanosec} is not below 1e9 (not a ROS time)'
-    return sec * NS_PER_S + nanosec
-
-
-def extract_joint(msg: JointState, joint: str) -> JointSample | str:
-    """Return the joint's sample from ``msg``, or a reason string why it is unusable."""
-    stamp = msg.header.stamp
-    return extract_fields(
-        JointStateFields(stamp.sec, stamp.nanosec, list(msg.name), msg.position, msg.velocity, ()),
-        joint,
-    )
-
-
-def extract_fields(msg: JointStateFields, joint: str) -> JointSample | str:
-    """Return the joint's sample from decoded JointState fields, or why it is unusable."""
-    names = msg.names
-    if joint not in names:
-        return f'joint {joint!r} not in {names[:8]}{" ..." if len(names) > 8 else ""}'
-    if len(msg.position) != len(names) or len(msg.velocity) != len(names):
-        return (
-            f'array lengths disagree: {len(names)} names, {len(msg.position)} positions, '
-            f'{len(msg.velocity)} velocities'
-        )
-    i = names.index(joint)
-    q, dq = float(msg.position[i]), float(msg.velocity[i])
-    if not (math.isfinite(q) and math.isfinite(dq)):
-        return f'non-finite state position={q!r} velocity={dq!r}'
-    stamp = stamp_ns_of(msg.sec, msg.nanosec)
-    if isinstance(stamp, str):
-        return stamp
-    return JointSample(stamp, 0, q, dq)
-
-
-def implausible(
-    sample: JointSample,
-    accepted: JointSample | None,
-    candidate: JointSample | None,
-    cfg: ControllerConfig,
-) -> tuple[str | None, bool]:
-    """
-    Return (why a finite sample is implausible or None, whether it is a new-level candidate).
-
-    Bounds: ``|q| <= state_position_limit_rad``, ``|dq| <= state_velocity_limit_rad_s``. Rate
-    of change: ``|q - q_accepted| <= state_max_jump_rad`` against the last accepted sample. A
-    sample that jumps is rejected and kept as a candidate; the next sample is accepted if it is
-    within the jump of that candidate (a real change of level costs one sample, a single glitch
-    is rejected and the next valid sample accepted).
-    """
-    if abs(sample.position) > cfg.state_position_limit_rad:
-        return (
-            f'position {sample.position!r} outside +-{cfg.state_position_limit_rad} rad '
-            '(state_position_limit_rad)'
-        ), False
-    if abs(sample.velocity) > cfg.state_velocity_limit_rad_s:
-        return (
-            f'velocity {sample.velocity!r} outside +-{cfg.state_velocity_limit_rad_s} '
-            'rad/s (state_velocity_limit_rad_s)'
-        ), False
-    jump = cfg.state_max_jump_rad
-    if accepted is not None and abs(sample.position - accepted.position) > jump:
-        if candidate is not None and abs(sample.position - candidate.position) <= jump:
-            return None, False  # the new level is confirmed by a second sample
-        return (
-            f'position jumped from {accepted.position!r} to {sample.position!r} '
-            f'(more than state_max_jump_rad = {jump})'
-        ), True
-    return None, False
-
-
-class ControllerNode(Node):
+class ControllerNode(ConfiguredNode[ControllerConfig]):
     """The adaptive controller as a ROS 2 node (see the module docstring)."""
+
+    # The rules' state, under the node's names (tests and diagnostics read them): the plain
+    # classes of adaptive_ctrl.supervisor hold it.
+    stale = Forward[bool]('freshness', 'stale')
+    stale_events = Forward[int]('freshness', 'events')
+    controller_resets = Forward[int]('resets', 'resets')
+    control_stopped = Forward[bool]('resets', 'stopped')
+    plant_silent = Forward[bool]('silence', 'silent')
+    silent_events = Forward[int]('silence', 'events')
 
     def __init__(self, **kwargs: object) -> None:
         """Declare parameters, build the controller, create topics (kwargs go to Node)."""
-        super().__init__('controller', **kwargs)  # type: ignore[arg-type]
-        self._throttle = Throttle(WARN_THROTTLE_S)  # hot-path log lines, cheaply throttled
-        values = declare_and_read(self, CONTROLLER_PARAMS, SECTION)
-        self.config = ControllerConfig.from_params(values, SECTION)
-        if self.config.order != 2:
-            raise ConfigError(
-                f'parameter {SECTION}.gains_k has {self.config.order} elements; the controller '
-                'node reads one joint (position, velocity) and supports order 2 only'
-            )
+        super().__init__('controller', ControllerConfig, **kwargs)
+        use_sim_time = bool(self.get_parameter('use_sim_time').value)
+        self.config.check_node(use_sim_time)
         # The compiled kernel (same floats as the readable controllers and hyst sim); a
         # throwaway copy is stepped once so that compiling or loading it never happens in the
         # loop. step_into writes into preallocated arrays (no allocation per step).
@@ -241,41 +167,30 @@ class ControllerNode(Node):
             pass  # compiled all the same; only the warm-up's made-up state diverged
         self._pending_config: ControllerConfig | None = None
         self._pending_lock = threading.Lock()  # the real-time loop thread takes it over
-        use_sim_time = bool(self.get_parameter('use_sim_time').value)
         source = self.config.time_source
-        if source == 'lockstep' and not use_sim_time:
-            raise ConfigError(
-                f"parameter {SECTION}.time_source = 'lockstep' is the project's lockstep "
-                'protocol (one step per new joint-state stamp, which is the time): it needs '
-                'use_sim_time true'
-            )
-        if source == 'realtime' and use_sim_time:
-            raise ConfigError(
-                f"parameter use_sim_time = True with {SECTION}.time_source = 'realtime' (wall "
-                "time): choose time_source 'ros_timer' for a /clock that an external simulator "
-                "or a bag publishes, or 'lockstep' for the project's lockstep plant"
-            )
         self.lockstep = source == 'lockstep'
         self.ros_timer = source == 'ros_timer'
         self._sim_clock = drive_sim_time_from_messages(self) if self.lockstep else None
-        self.dt_s = self.config.control_period_ns / 1e9
+        self.dt_s = self.dt_s_of(self.config)
         self.latest: JointSample | None = None
         self.last_step_stamp_ns: int | None = None
         self._time_origin_ns: int | None = None
         self.rejected_states = 0
         self.states_received = 0
-        self.controller_resets = 0
         self.rejected_outputs = 0
-        self._accepted: JointSample | None = None
-        self._jump_candidate: JointSample | None = None
-        self.stale_events = 0
+        cfg = self.config
+        # The rules, in plain classes the node binds (adaptive_ctrl.supervisor): input
+        # validation, stale input, the lockstep plant's silence, the reset accounting.
+        self.filter = StateFilter(cfg.joint_name)
+        self.freshness = Freshness(
+            cfg.state_timeout_ns, not self.lockstep and cfg.state_age_from == 'stamp'
+        )
+        self.silence = Silence(cfg.lockstep_state_timeout_s)
+        self.resets = ResetGuard(cfg.reset_stop_count)
         self.late_states = 0
-        self._age_from_stamp = not self.lockstep and self.config.state_age_from == 'stamp'
         self.diverged_events = 0
         self.commands_published = 0
-        self.stale = False
         self.ready = False
-        cfg = self.config
         qos = reliable_qos(cfg.qos_depth)
         self.command_pub = self.create_publisher(
             Float64MultiArray, COMMAND_TOPIC_NAME, qos, qos_overriding_options=overridable()
@@ -283,45 +198,33 @@ class ControllerNode(Node):
         self.state_pub = self.create_publisher(
             Float64MultiArray, CONTROLLER_STATE_RELATIVE, qos, qos_overriding_options=overridable()
         )
-        realtime = not self.lockstep
         self.state_sub = self.create_subscription(
             JointState,
             STATE_TOPIC_NAME,
             self._on_state,
-            reliable_qos(cfg.realtime_input_depth) if realtime else qos,
+            qos if self.lockstep else reliable_qos(cfg.realtime_input_depth),
             qos_overriding_options=overridable(),
         )
         check_qos_overrides(self)
-        self._state_topic = self.state_sub.topic_name  # resolved in the node's namespace
+        self.state_topic = self.state_sub.topic_name  # resolved in the node's namespace
         # Real time with the loop thread: the loop takes the states itself (no hand-over).
         self._polled = cfg.time_source == 'realtime' and cfg.realtime_thread
         if self._polled:
             poll_in_loop(self.state_sub)
             gid_taker(self.state_sub)  # binds rcl once (0.2 s), not in the loop
         self.saturated_steps = 0
-        self.control_stopped = False
-        self._reset_times: deque[float] = deque()
         self.timer: Timer | None = None
-        self.rt_loop: RealtimeLoop | None = None
         if self.lockstep or self.ros_timer or not cfg.realtime_thread:
             # On the node's clock: sim time in lockstep (set from the state stamps) and with
             # ros_timer and use_sim_time (the external /clock), else wall time.
             self.timer = self.create_timer(self.dt_s, self._on_timer)
         else:
-            self.rt_loop = RealtimeLoop(
-                cfg.control_period_ns,
-                self._on_loop_tick,
-                self.get_logger(),
-                priority=cfg.realtime_priority,
-                lock=cfg.realtime_lock_memory,
-                name='controller-loop',
+            self.rt_loop = node_loop(
+                cfg, cfg.control_period_ns, self._on_loop_tick, self.get_logger(), LOOP_NAME
             )
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._startup_timer = self.create_timer(STARTUP_POLL_S, self._check_ready, clock=steady)
         # Lockstep: sim time stops with the plant, so its silence is judged on wall time.
-        self._last_state_mono = 0.0
-        self.plant_silent = False
-        self.silent_events = 0
         self._watch_timer = (
             self.create_timer(
                 min(LOCKSTEP_WATCH_PERIOD_S, cfg.lockstep_state_timeout_s / 2),
@@ -352,7 +255,7 @@ class ControllerNode(Node):
     @staticmethod
     def dt_s_of(cfg: ControllerConfig) -> float:
         """Return the control period of ``cfg`` [s] as the node steps it."""
-        return cfg.control_period_ns / 1e9
+        return ns_to_s(cfg.control_period_ns)
 
     # -- readiness -----------------------------------------------------------------------
     def _check_ready(self) -> None:
@@ -373,18 +276,10 @@ class ControllerNode(Node):
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         """Validate a set as a whole (range, finite, consistency); change nothing."""
-        changes = {p.name: plain_value(p.value) for p in params if p.name in LIVE_PARAMS}
-        others = [p.name for p in params if p.name not in LIVE_PARAMS]
-        if others:
-            return SetParametersResult(
-                successful=False, reason=f'parameter {others[0]} cannot change while running'
-            )
-        if not changes:
-            return SetParametersResult(successful=True)
-        try:
-            self._live_config().replace(changes, SECTION)
-        except ConfigError as exc:
-            return SetParametersResult(successful=False, reason=str(exc))
+        changes = {p.name: plain_value(p.value) for p in params}
+        reason = refused_live_change(changes, self._live_config)
+        if reason is not None:
+            return SetParametersResult(successful=False, reason=reason)
         return SetParametersResult(successful=True)
 
     def _post_set_parameters(self, params: list[Parameter]) -> None:
@@ -407,11 +302,7 @@ class ControllerNode(Node):
 
     # -- inputs --------------------------------------------------------------------------
     def _on_state(self, msg: JointState) -> None:
-        stamp = msg.header.stamp
-        fields = JointStateFields(
-            stamp.sec, stamp.nanosec, list(msg.name), msg.position, msg.velocity, ()
-        )
-        self._on_state_fields(fields)
+        self._on_state_fields(fields_of(msg))
 
     def _on_state_fields(self, msg: JointStateFields) -> None:
         # Counted once the state is taken in (or refused): in real time the loop thread takes
@@ -422,23 +313,13 @@ class ControllerNode(Node):
             self.states_received += 1
 
     def _take_state(self, msg: JointStateFields) -> None:
-        sample = extract_fields(msg, self.config.joint_name)
-        if not isinstance(sample, str):
-            reason, candidate = implausible(
-                sample, self._accepted, self._jump_candidate, self.config
-            )
-            if reason is None:
-                self._accepted, self._jump_candidate = sample, None
-            else:
-                if candidate:
-                    self._jump_candidate = sample
-                sample = reason
+        sample = self.filter.take(msg, self.config)
         if isinstance(sample, str):
             # Said, then counted: a reader of the count (the loop thread takes states in real
             # time) then finds the line too.
             if self._throttle.due('rejected'):
                 self.get_logger().warning(
-                    f'ignored {self._state_topic} message: {sample} '
+                    f'ignored {self.state_topic} message: {sample} '
                     f'({self.rejected_states + 1} so far)',
                 )
             self.rejected_states += 1
@@ -446,18 +327,16 @@ class ControllerNode(Node):
         last = self.last_step_stamp_ns
         if self.lockstep and last is not None and sample.stamp_ns < last:
             self.get_logger().warning(
-                f'state time went back from {last / 1e9} s to {sample.stamp_ns / 1e9} s '
+                f'state time went back from {ns_to_s(last)} s to {ns_to_s(sample.stamp_ns)} s '
                 '(plant restarted?): controller reset'
             )
             self.controller.reset()
             self.last_step_stamp_ns = None
             self._time_origin_ns = None
         if self._sim_clock is not None:
-            self._last_state_mono = time.monotonic()
-            if self.plant_silent:
-                self.plant_silent = False
+            if self.silence.heard(time.monotonic()):
                 self.get_logger().info(
-                    f'lockstep: state again (t = {sample.stamp_ns / 1e9} s): control resumed'
+                    f'lockstep: state again (t = {ns_to_s(sample.stamp_ns)} s): control resumed'
                 )
             if sample.stamp_ns != self._sim_clock.now().nanoseconds:
                 self._sim_clock.set_ros_time_override(
@@ -470,38 +349,38 @@ class ControllerNode(Node):
                 self._try_lockstep_step()
             return
         now_ns = self.get_clock().now().nanoseconds
-        if self._age_from_stamp:
-            age_ns = now_ns - sample.stamp_ns
-            if abs(age_ns) > self.config.state_timeout_ns:
-                self.late_states += 1
-                if self._throttle.due('late'):
-                    self.get_logger().warning(
-                        f'state stamped {sample.stamp_ns / 1e9:.6f} s is {age_ns / 1e9:+.3f} s '
-                        f'old on arrival (beyond state_timeout_s = '
-                        f'{self.config.state_timeout_s}): '
-                        f'not used ({self.late_states} late so far; held up on the way, or clocks '
-                        'not synchronized, see state_age_from)',
-                    )
-                return
+        age_ns = (
+            late_by(now_ns, sample.stamp_ns, self.config.state_timeout_ns)
+            if self.freshness.from_stamp
+            else None
+        )
+        if age_ns is not None:
+            self.late_states += 1
+            if self._throttle.due('late'):
+                self.get_logger().warning(
+                    f'state stamped {ns_to_s(sample.stamp_ns):.6f} s is {ns_to_s(age_ns):+.3f} s '
+                    f'old on arrival (beyond state_timeout_s = {self.config.state_timeout_s}): '
+                    f'not used ({self.late_states} late so far; held up on the way, or clocks '
+                    'not synchronized, see state_age_from)',
+                )
+            return
         self.latest = JointSample(sample.stamp_ns, now_ns, sample.position, sample.velocity)
 
     def _watch_lockstep(self) -> None:
         """Lockstep, steady timer: say once when no state came for lockstep_state_timeout_s."""
-        if not self.ready or self.latest is None or self.plant_silent:
-            return  # not started (waiting for its subscribers), or said already
-        silent_s = time.monotonic() - self._last_state_mono
-        if silent_s < self.config.lockstep_state_timeout_s:
-            return
-        self.plant_silent = True
-        self.silent_events += 1
+        if not self.ready or self.latest is None:
+            return  # not started (waiting for its subscribers)
+        silent_s = self.silence.check(time.monotonic())
+        if silent_s is None:
+            return  # not long enough, or said already
         step = self.last_step_stamp_ns
-        after = 'no step yet' if step is None else f'the command of t = {step / 1e9} s'
+        after = 'no step yet' if step is None else f'the command of t = {ns_to_s(step)} s'
         self.get_logger().warning(
             f'lockstep: no new state for {silent_s:.1f} s of wall time after {after} '
             f'(lockstep_state_timeout_s {self.config.lockstep_state_timeout_s}): the plant '
             'stopped, finished or was killed, or the command has not reached it '
             f'({self.state_sub.get_publisher_count()} publisher(s) still matched on '
-            f'{self._state_topic}); commanding nothing until a new state'
+            f'{self.state_topic}); commanding nothing until a new state'
         )
 
     def _on_loop_tick(self, deadline_ns: int, now_ns: int) -> None:
@@ -536,44 +415,34 @@ class ControllerNode(Node):
         if self.ros_timer and last is not None:
             if now_ns < last:
                 self.get_logger().warning(
-                    f'clock went back from {last / 1e9} s to {now_ns / 1e9} s (a simulator '
-                    'reset, a bag replayed again): controller reset'
+                    f'clock went back from {ns_to_s(last)} s to {ns_to_s(now_ns)} s (a '
+                    'simulator reset, a bag replayed again): controller reset'
                 )
                 self.controller.reset()
                 self.last_step_stamp_ns = self._time_origin_ns = None
             elif now_ns == last:
                 return  # the timer fired twice at one time (a clock that stands still)
             else:
-                dt_s = (now_ns - last) / 1e9  # the true elapsed time, not the nominal period
+                dt_s = ns_to_s(now_ns - last)  # the true elapsed time, not the nominal period
         self._step(now_ns, self.latest, dt_s)
 
     # -- stepping ------------------------------------------------------------------------
     def _check_stale(self, now_ns: int) -> bool:
         """Publish the safe command and return True if the state is missing or too old."""
-        timeout_ns = self.config.state_timeout_ns
-        latest = self.latest
-        since_ns = 0 if latest is None else latest.received_ns
-        if latest is not None and self._age_from_stamp:
-            since_ns = latest.stamp_ns
-        stale = latest is None or now_ns - since_ns > timeout_ns
-        if self.lockstep and latest is None:
+        if self.lockstep and self.latest is None:
             return True  # nothing to control yet; sim time has not started
-        if stale:
-            if not self.stale:
-                self.stale = True
-                self.stale_events += 1
-                age = (
-                    'none received' if latest is None else f'{(now_ns - since_ns) / 1e9:.3f} s old'
-                )
-                self.get_logger().warning(
-                    f'state of {self.config.joint_name!r} stale ({age}, timeout '
-                    f'{self.config.state_timeout_s} s): publishing safe command '
-                    f'{self.config.safe_command}'
-                )
+        fresh, age_ns = self.freshness.judge(now_ns, self.latest)
+        if fresh is Fresh.NEWLY_STALE:
+            age = 'none received' if age_ns is None else f'{ns_to_s(age_ns):.3f} s old'
+            self.get_logger().warning(
+                f'state of {self.config.joint_name!r} stale ({age}, timeout '
+                f'{self.config.state_timeout_s} s): publishing safe command '
+                f'{self.config.safe_command}'
+            )
+        if fresh in (Fresh.STALE, Fresh.NEWLY_STALE):
             self._publish_command(self.config.safe_command)
             return True
-        if self.stale:
-            self.stale = False
+        if fresh is Fresh.RESUMED:
             self.get_logger().info('fresh state again: control resumed')
         return False
 
@@ -600,37 +469,29 @@ class ControllerNode(Node):
         if self._time_origin_ns is None:
             # Lockstep: sim time starts at 0. Real time: the run starts at the first step.
             self._time_origin_ns = 0 if self.lockstep else t_ns
-        t_s = (t_ns - self._time_origin_ns) / 1e9
+        t_s = ns_to_s(t_ns - self._time_origin_ns)
         try:
             x, out = self._x, self._out
             x[0], x[1] = sample.position, sample.velocity
             v = self.controller.step_into(t_s, x, self.dt_s if dt_s is None else dt_s, out)
             values = out.tolist()
-            problem = self._out_of_bounds(values)
+            problem = out_of_bounds(
+                self.controller.field_names, values, self.config.internal_state_limit
+            )
         except (ControllerDiverged, ValueError, OverflowError) as exc:
             problem = str(exc)
         if problem is not None:
             self._reset_after(problem, t_s)
             return
-        limit = self.config.command_limit
-        saturated = abs(v) > limit
+        v, saturated = saturate(v, self.config.command_limit)
         if saturated:
-            v = math.copysign(limit, v)
             values[self._v_index] = v
-            self._say_saturated(t_s, values)
+            self._say_saturated(t_s)
         values.append(1.0 if saturated else 0.0)
         self._publish_command(v)
         self.state_pub.publish(self._state_cdr.encode(values))
 
-    def _out_of_bounds(self, values: Sequence[float]) -> str | None:
-        """Return why the controller's own state (v included) is non-finite or too large."""
-        limit = self.config.internal_state_limit
-        for name, x in zip(self.controller.field_names, values):
-            if not (math.isfinite(x) and abs(x) <= limit):
-                return f'{name} = {x!r} outside +-{limit} (internal_state_limit)'
-        return None
-
-    def _say_saturated(self, t_s: float, values: Sequence[float]) -> None:
+    def _say_saturated(self, t_s: float) -> None:
         """Count a saturated step and report it (throttled)."""
         self.saturated_steps += 1
         if self._throttle.due('saturated'):
@@ -643,126 +504,45 @@ class ControllerNode(Node):
     def _reset_after(self, problem: str, t_s: float) -> None:
         """Reset the adaptive state after a divergence, publish the safe command, resume."""
         self.diverged_events += 1
-        self.controller_resets += 1
         self.controller.reset()
-        now = time.monotonic()
-        times = self._reset_times
-        times.append(now)
-        while times and now - times[0] > RESET_WINDOW_S:
-            times.popleft()
-        stop_count = self.config.reset_stop_count
-        if stop_count and len(times) >= stop_count:
-            self.control_stopped = True
+        within = self.resets.reset(time.monotonic())
+        if self.resets.stopped:
             self.get_logger().error(
-                f'control step at t = {t_s} s: {problem}; {len(times)} adaptive-state resets '
-                f'within {RESET_WINDOW_S:g} s (reset_stop_count {stop_count}): control '
-                f'STOPPED, publishing the safe command {self.config.safe_command} until the '
-                'node is restarted'
+                f'control step at t = {t_s} s: {problem}; {within} adaptive-state resets '
+                f'within {RESET_WINDOW_S:g} s (reset_stop_count {self.resets.stop_count}): '
+                f'control STOPPED, publishing the safe command {self.config.safe_command} until '
+                'the node is restarted'
             )
-        else:
-            if self._throttle.due('reset'):
-                self.get_logger().error(
-                    f'control step at t = {t_s} s: {problem}; adaptive state reset '
-                    f'({self.controller_resets} resets so far), safe command '
-                    f'{self.config.safe_command} published, control resumes next step',
-                )
+        elif self._throttle.due('reset'):
+            self.get_logger().error(
+                f'control step at t = {t_s} s: {problem}; adaptive state reset '
+                f'({self.controller_resets} resets so far), safe command '
+                f'{self.config.safe_command} published, control resumes next step',
+            )
         self._publish_command(self.config.safe_command)
 
     def _publish_command(self, v: float) -> None:
-        if not (math.isfinite(v) and abs(v) <= self.config.command_limit):
+        if not publishable(v, self.config.command_limit):
             self.rejected_outputs += 1  # defence in depth: _step already checked
             v = self.config.safe_command
         self.command_pub.publish(self._command_cdr.encode((float(v),)))
         self.commands_published += 1
 
+    # -- health and stop -------------------------------------------------------------------
     def statuses(self) -> list[Status]:
-        """
-        Return the controller's health: the control loop and the joint-state input.
+        """Return the controller's health: the control loop and the joint-state input."""
+        monitor = self.rt_loop.monitor if self.rt_loop is not None else None
+        return controller_statuses(self, self.get_fully_qualified_name(), self._health, monitor)
 
-        WARN for what happened since the last report (deadlines missed over the 1 % limit,
-        saturated steps, resets, rejected or late states) and for a stale state or a silent
-        lockstep plant; ERROR when control stopped after repeated resets.
-        """
-        name = self.get_fully_qualified_name()
-        joint = self.config.joint_name
-        loop = self.rt_loop
-        monitor = loop.monitor if loop is not None else None
-        d = self._health.delta(
-            {
-                'steps': self.commands_published,
-                'saturated': self.saturated_steps,
-                'resets': self.controller_resets,
-                'received': self.states_received,
-                'rejected': self.rejected_states,
-                'late': self.late_states,
-                'missed': monitor.total_missed if monitor is not None else 0,
-            }
-        )
-        control = Status(f'{name}: control loop', joint)
-        control.add('time_source', self.config.time_source)
-        control.add('rate_hz', self.config.control_rate_hz)
-        control.add('method', self.config.method)
-        control.add('commands_published', self.commands_published)
-        control.add('commands_in_period', d['steps'])
-        control.add('saturated_steps', self.saturated_steps)
-        control.add('controller_resets', self.controller_resets)
-        control.add('control_stopped', self.control_stopped)
-        if monitor is not None:
-            summary = monitor.summary()
-            control.add('deadlines_missed', summary['deadlines_missed'])
-            control.add('deadlines_missed_in_period', d['missed'])
-            control.add('overloaded_windows', summary['overloaded_windows'])
-            control.add('holdable_hz', summary['holdable_hz'])
-            if monitor.overloaded:
-                control.warn(
-                    f'cannot hold {self.config.control_rate_hz:g} Hz (over '
-                    f'{100 * monitor.miss_fraction:g} % of the deadlines missed)'
-                )
-        if self.control_stopped:
-            control.error('control stopped after repeated resets: safe command')
-        if d['resets']:
-            control.warn(f'{d["resets"]} adaptive-state reset(s)')
-        if d['saturated']:
-            control.warn(f'command saturated in {d["saturated"]} step(s) (command_limit)')
-        state = Status(f'{name}: joint state input', joint)
-        state.add('topic', self._state_topic)
-        state.add('states_received', self.states_received)
-        state.add('states_in_period', d['received'])
-        state.add('rejected_states', self.rejected_states)
-        state.add('late_states', self.late_states)
-        state.add('stale', self.stale)
-        state.add('stale_events', self.stale_events)
-        if self.latest is None:
-            state.warn('no valid joint state yet')
-        if self.stale:
-            state.warn(f'state stale: safe command {self.config.safe_command} published')
-        if self.plant_silent:
-            state.warn('lockstep: no new state (plant stopped, finished or killed)')
-        if d['rejected']:
-            state.warn(f'{d["rejected"]} state(s) rejected')
-        if d['late']:
-            state.warn(f'{d["late"]} state(s) late on arrival (not used)')
-        return [control, state]
-
-    def stop_loop(self) -> None:
-        """Stop the real-time loop thread (if any) and log its period statistics."""
-        loop, self.rt_loop = self.rt_loop, None
-        if loop is not None:
-            loop.stop()
-            stats = loop.stats()
-            stats.update(
-                saturated_steps=self.saturated_steps,
-                controller_resets=self.controller_resets,
-                control_stopped=self.control_stopped,
-                late_states=self.late_states,
-                stale_events=self.stale_events,
-            )
-            self.get_logger().info(f'{LOOP_STATS_TAG} {json.dumps(stats)}')
-
-    def destroy_node(self) -> None:
-        """Stop the real-time loop, then destroy the node."""
-        self.stop_loop()
-        super().destroy_node()
+    def loop_counters(self) -> dict[str, Any]:
+        """Return the controller's counters logged with its loop statistics."""
+        return {
+            'saturated_steps': self.saturated_steps,
+            'controller_resets': self.controller_resets,
+            'control_stopped': self.control_stopped,
+            'late_states': self.late_states,
+            'stale_events': self.stale_events,
+        }
 
     def publish_safe_and_flush(self) -> None:
         """Stop the loop, publish the safe command, wait briefly for its acknowledgement."""
@@ -770,16 +550,15 @@ class ControllerNode(Node):
         self._publish_command(self.config.safe_command)
         self.command_pub.wait_for_all_acked(Duration(seconds=FINAL_ACK_TIMEOUT_S))
 
-
-def _on_stop(node: Node, executor: Executor) -> None:
-    if isinstance(node, ControllerNode):
-        node.publish_safe_and_flush()
-        node.get_logger().info('stopped: safe command published')
+    def on_stop(self) -> None:
+        """On SIGINT/SIGTERM: the last command published is the safe command."""
+        self.publish_safe_and_flush()
+        self.get_logger().info('stopped: safe command published')
 
 
 def main(args: Sequence[str] | None = None) -> int:
     """Run the controller node (``ros2 run adaptive_ctrl controller``)."""
-    return run_node(ControllerNode, args, on_stop=_on_stop)
+    return run_node(ControllerNode, args)
 
 
 if __name__ == '__main__':

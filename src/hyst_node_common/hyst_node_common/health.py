@@ -45,6 +45,11 @@ class Status:
             text = str(value)
         self.values[key] = text
 
+    def add_all(self, values: Mapping[str, object]) -> None:
+        """Add each key/value pair of ``values``, in order (as :meth:`add`)."""
+        for key, value in values.items():
+            self.add(key, value)
+
     def warn(self, message: str) -> None:
         """Raise the level to WARN (at least) with ``message``."""
         self._raise(WARN, message)

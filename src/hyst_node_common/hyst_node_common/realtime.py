@@ -43,6 +43,7 @@ import threading
 import time
 from typing import Any, Protocol
 
+from hyst_node_common.health import Status
 from hyst_node_common.timeconv import NS_PER_S
 
 CLOCK_MONOTONIC = 1
@@ -240,6 +241,24 @@ class LoopMonitor:
             'worst_window_miss_fraction': self.worst_fraction,
             'holdable_hz': worst.get('holdable_hz', holdable_rate_hz(0.0)),
         }
+
+    def add_figures(
+        self, status: Status, overloaded: str, missed_in_period: int | None = None
+    ) -> None:
+        """
+        Add the verdict's figures to a node's ``status``; warn ``overloaded`` while overloaded.
+
+        The deadlines missed (and, if given, those missed in the status's period), the
+        overloaded windows and the holdable rate, as :meth:`summary` gives them.
+        """
+        summary = self.summary()
+        status.add('deadlines_missed', summary['deadlines_missed'])
+        if missed_in_period is not None:
+            status.add('deadlines_missed_in_period', missed_in_period)
+        status.add('overloaded_windows', summary['overloaded_windows'])
+        status.add('holdable_hz', summary['holdable_hz'])
+        if self.overloaded:
+            status.warn(overloaded)
 
 
 def overload_message(who: str, period_ns: int, report: dict[str, Any]) -> str:

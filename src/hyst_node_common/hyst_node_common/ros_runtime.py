@@ -21,6 +21,7 @@ from pathlib import Path
 import signal
 import sys
 from types import FrameType
+from typing import Any, Generic, TypeVar
 
 import rclpy
 from rclpy.clock import ROSClock
@@ -32,10 +33,15 @@ from rclpy.utilities import ok, try_shutdown
 
 from hyst_node_common.lean_executor import LeanExecutor
 from hyst_node_common.param_file import load_param_file
-from hyst_node_common.paramspec import ConfigError
+from hyst_node_common.paramspec import ConfigError, NodeConfig
+from hyst_node_common.realtime import RealtimeLoop, stop_and_report
+from hyst_node_common.ros_params import declare_and_read
+from hyst_node_common.throttle import Throttle
 from hyst_node_common.topics import CLOCK_TOPIC
 
 POLL_S = 0.05
+WARN_THROTTLE_S = 1.0  # hot-path warnings of a node: at most one per key this often
+ConfigT = TypeVar('ConfigT', bound=NodeConfig)
 RCLError = _rclpy.RCLError
 
 
@@ -59,6 +65,38 @@ class StoppableNode(Node):
         """Release what the node holds, then destroy the node."""
         self.release()
         super().destroy_node()
+
+
+class ConfiguredNode(StoppableNode, Generic[ConfigT]):
+    """
+    A plant or controller node: its config, throttled hot-path lines, its real-time loop.
+
+    The config is validated from the node's declared parameters (the schema and section of
+    ``config_type``); ``_throttle`` lets a hot-path warning through once per key and
+    ``WARN_THROTTLE_S``; ``rt_loop``, if the node starts one, is stopped on release and its
+    statistics logged with :meth:`loop_counters`.
+    """
+
+    def __init__(self, name: str, config_type: type[ConfigT], **kwargs: object) -> None:
+        """Create the node ``name`` and read its config (kwargs go to Node)."""
+        super().__init__(name, **kwargs)  # type: ignore[arg-type]
+        self._throttle = Throttle(WARN_THROTTLE_S)  # hot-path log lines, cheaply throttled
+        values = declare_and_read(self, config_type.PARAMS, config_type.SECTION)
+        self.config: ConfigT = config_type.from_params(values, config_type.SECTION)
+        self.rt_loop: RealtimeLoop | None = None
+
+    def loop_counters(self) -> dict[str, Any]:
+        """Return the node's counters logged with its loop statistics (none here)."""
+        return {}
+
+    def stop_loop(self) -> None:
+        """Stop the real-time loop thread (if any) and log its period statistics."""
+        loop, self.rt_loop = self.rt_loop, None
+        stop_and_report(loop, self.get_logger(), self.loop_counters)
+
+    def release(self) -> None:
+        """Stop the real-time loop (before the node is destroyed)."""
+        self.stop_loop()
 
 
 class _Stop:

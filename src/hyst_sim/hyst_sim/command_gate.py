@@ -215,10 +215,8 @@ class CommandGate:
     def accepted(self, now_ns: int) -> bool:
         """Record a valid command of the commander at ``now_ns``; True if it ends a watchdog."""
         self.last_command_ns = now_ns
-        if self.watchdog_active:
-            self.watchdog_active = False
-            return True
-        return False
+        ended, self.watchdog_active = self.watchdog_active, False
+        return ended
 
     def tick(self, now_ns: int, wall_ns: int) -> GateTick:
         """Judge one period at ``now_ns`` (monotonic); ``wall_ns`` stamps a release."""

@@ -71,14 +71,12 @@ from hyst_node_common.lean_executor import (
     take_with_publisher_gid,
 )
 from hyst_node_common.qos import check_qos_overrides, overridable, reliable_qos
-from hyst_node_common.realtime import node_loop, RealtimeLoop, stop_and_report
-from hyst_node_common.ros_params import declare_and_read
-from hyst_node_common.ros_runtime import drop_clock_subscription, run_node, StoppableNode
-from hyst_node_common.throttle import Throttle
+from hyst_node_common.realtime import node_loop
+from hyst_node_common.ros_runtime import ConfiguredNode, drop_clock_subscription, run_node
 from hyst_node_common.timeconv import NS_PER_S, ns_to_s
 from hyst_node_common.topics import CLOCK_TOPIC, COMMAND_TOPIC_NAME, STATE_TOPIC_NAME
 from hyst_sim.command_gate import Choice, CommandGate, CommandLimits
-from hyst_sim.config import PLANT_PARAMS, PlantConfig, SECTION
+from hyst_sim.config import PlantConfig
 from hyst_sim.peer_watch import LockstepWatch, StartWait, Waiting
 from hyst_sim.plant_kernel import FastPlant
 from hyst_sim.plant_status import plant_statuses
@@ -86,12 +84,11 @@ from hyst_sim.sim_steps import CatchUp, SimSteps
 
 STARTUP_POLL_S = 0.01
 REALTIME_WATCH_PERIOD_S = 0.05  # realtime: names of command publishers, the end of the run
-WARN_THROTTLE_S = 1.0
 FINAL_ACK_TIMEOUT_S = 2.0
 STOP_ACK_TIMEOUT_S = 0.3
 
 
-class PlantNode(StoppableNode):
+class PlantNode(ConfiguredNode[PlantConfig]):
     """The plant simulator as a ROS 2 node (see the module docstring)."""
 
     # The rules' state, under the node's names (tests and diagnostics read them): the gate
@@ -111,10 +108,7 @@ class PlantNode(StoppableNode):
 
     def __init__(self, **kwargs: object) -> None:
         """Declare parameters, build the simulator, create topics (kwargs go to Node)."""
-        super().__init__('plant', **kwargs)  # type: ignore[arg-type]
-        self._throttle = Throttle(WARN_THROTTLE_S)  # hot-path log lines, cheaply throttled
-        values = declare_and_read(self, PLANT_PARAMS, SECTION)
-        self.config = PlantConfig.from_params(values, SECTION)
+        super().__init__('plant', PlantConfig, **kwargs)
         # The compiled kernel (same floats as PlantSimulator and hyst sim); a throwaway copy is
         # stepped once so that compiling or loading it never happens inside the loop.
         self.sim = FastPlant.from_config(self.config)
@@ -182,7 +176,6 @@ class PlantNode(StoppableNode):
         self._state_cdr = JointStatePrefix(cfg.joint_name)
         self._clock_msg = Clock()
         self._tick_timer: Timer | None = None
-        self.rt_loop: RealtimeLoop | None = None
         self._steady = RosClock(clock_type=ClockType.STEADY_TIME)
         self._startup_timer = self.create_timer(
             STARTUP_POLL_S, self._try_start, clock=self._steady
@@ -552,19 +545,14 @@ class PlantNode(StoppableNode):
             self._tick_timer = None
             self._finish()
 
-    def stop_loop(self) -> None:
-        """Stop the real-time loop thread (if any) and log its period statistics."""
-        loop, self.rt_loop = self.rt_loop, None
-        stop_and_report(
-            loop,
-            self.get_logger(),
-            lambda: {
-                'late_periods': self.missed_ticks,
-                'watchdog_trips_after_start': self.watchdog_trips_after_start,
-                'foreign_commands': self.foreign_commands,
-                'started': self.catchup.started,
-            },
-        )
+    def loop_counters(self) -> dict[str, Any]:
+        """Return the plant's counters logged with its loop statistics."""
+        return {
+            'late_periods': self.missed_ticks,
+            'watchdog_trips_after_start': self.watchdog_trips_after_start,
+            'foreign_commands': self.foreign_commands,
+            'started': self.catchup.started,
+        }
 
     # -- health and stop -------------------------------------------------------------------
     @property
@@ -576,10 +564,6 @@ class PlantNode(StoppableNode):
         """Return the plant's health: the simulation loop and the command input."""
         monitor = self.rt_loop.monitor if self.rt_loop is not None else None
         return plant_statuses(self, self.get_fully_qualified_name(), self._health, monitor)
-
-    def release(self) -> None:
-        """Stop the real-time loop (before the node is destroyed)."""
-        self.stop_loop()
 
     def on_stop(self) -> None:
         """On SIGINT/SIGTERM: stop the loop, let subscribers acknowledge the last states."""

@@ -9,21 +9,11 @@ watchdog commands zero after t = 0.
 
 from __future__ import annotations
 
-from typing import Any, Protocol
+from typing import Protocol
 
 from hyst_node_common.health import Counters, Status
+from hyst_node_common.realtime import LoopMonitor
 from hyst_sim.config import PlantConfig
-
-
-class LoopHealth(Protocol):
-    """The part of a real-time loop's monitor read here."""
-
-    @property
-    def overloaded(self) -> bool:
-        """Return True while the loop cannot hold its rate."""
-
-    def summary(self) -> dict[str, Any]:
-        """Return the deadlines missed, the overloaded windows and the holdable rate."""
 
 
 class PlantView(Protocol):
@@ -55,13 +45,13 @@ class PlantView(Protocol):
 
 
 def plant_statuses(
-    plant: PlantView, name: str, health: Counters, monitor: LoopHealth | None
+    plant: PlantView, name: str, health: Counters, monitor: LoopMonitor | None
 ) -> list[Status]:
     """
     Return the statuses of the plant node ``name``: the simulation loop and the command input.
 
-    ``health`` keeps the counters of the previous report; ``monitor`` is the real-time loop's
-    (None without a loop thread).
+    ``health`` holds the counts of the last report, for what happened since; ``monitor`` judges
+    the loop thread's deadlines (None in lockstep and with ``realtime_thread`` false).
     """
     cfg = plant.config
     d = health.delta(
@@ -73,22 +63,21 @@ def plant_statuses(
             'stale': plant.stale_commands,
         }
     )
-    sim = Status(f'{name}: simulation loop', cfg.joint_name)
-    sim.add('mode', cfg.mode)
-    sim.add('rate_hz', 1.0 / plant.dt_s)
-    sim.add('sim_time_s', plant.time_s)
-    sim.add('steps', plant.step_index)
-    sim.add('steps_in_period', d['steps'])
-    sim.add('late_periods', plant.missed_ticks)
     started = plant.started
-    sim.add('started', started)
+    sim = Status(f'{name}: simulation loop', cfg.joint_name)
+    sim.add_all(
+        {
+            'mode': cfg.mode,
+            'rate_hz': 1.0 / plant.dt_s,
+            'sim_time_s': plant.time_s,
+            'steps': plant.step_index,
+            'steps_in_period': d['steps'],
+            'late_periods': plant.missed_ticks,
+            'started': started,
+        }
+    )
     if monitor is not None:
-        summary = monitor.summary()
-        sim.add('deadlines_missed', summary['deadlines_missed'])
-        sim.add('overloaded_windows', summary['overloaded_windows'])
-        sim.add('holdable_hz', summary['holdable_hz'])
-        if monitor.overloaded:
-            sim.warn(f'cannot hold {1.0 / plant.dt_s:g} Hz')
+        monitor.add_figures(sim, f'cannot hold {1.0 / plant.dt_s:g} Hz')
     sim.warn_counts(d, {'late': '{n} period(s) integrated late (caught up)'})
     if plant.finished:
         sim.add('finished', True)
@@ -99,16 +88,20 @@ def plant_statuses(
             else 'waiting for its peers to start'
         )
     cmd = Status(f'{name}: command input', cfg.joint_name)
-    cmd.add('topic', plant.command_topic)
-    cmd.add('commander', plant.commander_name or '')
-    cmd.add('commands_received', plant.commands_received)
-    cmd.add('commands_applied', plant.commands_applied)
-    cmd.add('rejected_commands', plant.rejected_commands)
-    cmd.add('foreign_commands', plant.foreign_commands)
-    cmd.add('stale_commands', plant.stale_commands)
-    cmd.add('held_command', plant.held_command)
-    cmd.add('watchdog_active', plant.watchdog_active)
-    cmd.add('watchdog_trips', plant.watchdog_trips)
+    cmd.add_all(
+        {
+            'topic': plant.command_topic,
+            'commander': plant.commander_name or '',
+            'commands_received': plant.commands_received,
+            'commands_applied': plant.commands_applied,
+            'rejected_commands': plant.rejected_commands,
+            'foreign_commands': plant.foreign_commands,
+            'stale_commands': plant.stale_commands,
+            'held_command': plant.held_command,
+            'watchdog_active': plant.watchdog_active,
+            'watchdog_trips': plant.watchdog_trips,
+        }
+    )
     if plant.watchdog_active and started:
         cmd.warn(f'watchdog: no valid command for {cfg.command_timeout_s} s, drive 0')
     cmd.warn_counts(
