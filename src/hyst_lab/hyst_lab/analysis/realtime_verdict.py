@@ -21,9 +21,10 @@ from typing import Any
 
 import yaml
 
-LOOP_STATS_TAG = 'real-time loop stats:'
+from hyst_lab.bag.writer import METADATA_FILENAME
+from hyst_node_common.realtime import LOOP_STATS_TAG
+
 VERDICT_KEY = 'hyst.realtime_verdict'
-METADATA_FILENAME = 'metadata.yaml'
 LOOP_NODES = ('plant', 'controller')
 # By CPU, a rate is holdable when the run's processes together need at most this share of the
 # machine's cores at that rate (the rest is left to the middleware's wake-ups, the kernel and

@@ -363,12 +363,13 @@ def measure_realtime(
 
 
 def _loop_stats(log: Path) -> dict[str, Any]:
-    tag = 'real-time loop stats: '
-    text = log.read_text(errors='replace')
-    for line in text.splitlines():
-        if tag in line:
-            return dict(json.loads(line.split(tag, 1)[1]))
-    raise RuntimeError(f'no loop statistics in {log}:\n{text[-3000:]}')
+    from hyst_lab.analysis.realtime_verdict import loop_stats
+
+    stats = loop_stats(log)
+    if stats is None:
+        text = log.read_text(errors='replace')
+        raise RuntimeError(f'no loop statistics in {log}:\n{text[-3000:]}')
+    return stats
 
 
 def _rclpy_timer_main(rate_hz: float) -> int:
