@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import csv
 import math
 from pathlib import Path
@@ -11,11 +10,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 import pytest
 
-from hyst_lab.cli import batch as cli_batch
+from hyst_lab.analysis.figures import plot_pareto
+from hyst_lab.cli import main
+from hyst_lab.offline.fastsim import simulate_batch, simulate_fast
 from hyst_lab.offline.metrics import compute_metrics
 from hyst_lab.offline.params import load_run_config, RunConfig
 from hyst_lab.offline.simulate import simulate
-from hyst_lab.studies import sweep
+from hyst_lab.studies import engine, points, refs, results, sweep
 from hyst_node_common.paramspec import ConfigError
 
 REPO = Path(__file__).resolve().parents[2]
@@ -41,53 +42,45 @@ def base(short_config: Path) -> RunConfig:
     return load_run_config(short_config)
 
 
-def ref(name: str) -> sweep.ParamRef:
-    found = sweep.resolve_param(name)
+def ref(name: str) -> refs.ParamRef:
+    found = refs.resolve_param(name)
     assert found is not None
     return found
 
 
 def batch_member_metrics(cfgs: list[RunConfig], t_end: float) -> list[dict[str, object]]:
     """Return compute_metrics of each member of one simulate_batch call (full signals)."""
-    try:
-        from hyst_lab.offline.fastsim import simulate_batch
-    except ImportError:
-        return [single_run_metrics(cfg, t_end) for cfg in cfgs]
     return [
-        sweep.run_metrics(cfg, run, t_end) for cfg, run in zip(cfgs, simulate_batch(cfgs, t_end))
+        engine.run_metrics(cfg, run, t_end) for cfg, run in zip(cfgs, simulate_batch(cfgs, t_end))
     ]
 
 
 def single_run_metrics(cfg: RunConfig, t_end: float) -> dict[str, object]:
-    """Return one run's metrics on its own: the kernel's single run, else the reference loop."""
-    try:
-        from hyst_lab.offline.fastsim import simulate_fast
-    except ImportError:
-        return sweep.run_metrics(cfg, simulate(cfg, t_end), t_end)
-    return sweep.run_metrics(cfg, simulate_fast(cfg, t_end), t_end)
+    """Return one run's metrics on its own: the kernel's single run."""
+    return engine.run_metrics(cfg, simulate_fast(cfg, t_end), t_end)
 
 
 # --- parsing -------------------------------------------------------------------------------
 
 
 def test_grid_known_answer() -> None:
-    axes = sweep.parse_grid('gains_k=[5,5]:[20,20]:4,adaptation_rho=0.1:1:3')
+    axes = points.parse_grid('gains_k=[5,5]:[20,20]:4,adaptation_rho=0.1:1:3')
     assert [a.param.qualified for a in axes] == [
         '/controller.gains_k',
         '/controller.adaptation_rho',
     ]
     assert axes[0].values == ((5.0, 5.0), (10.0, 10.0), (15.0, 15.0), (20.0, 20.0))
     assert axes[1].values == (0.1, 0.55, 1.0)
-    points = sweep.grid_points(axes)
-    assert len(points) == 12
+    pts = points.grid_points(axes)
+    assert len(pts) == 12
     k, rho = axes[0].param, axes[1].param
-    assert points[0] == {k: (5.0, 5.0), rho: 0.1}
-    assert points[1] == {k: (5.0, 5.0), rho: 0.55}  # the last axis varies fastest
-    assert points[11] == {k: (20.0, 20.0), rho: 1.0}
+    assert pts[0] == {k: (5.0, 5.0), rho: 0.1}
+    assert pts[1] == {k: (5.0, 5.0), rho: 0.55}  # the last axis varies fastest
+    assert pts[11] == {k: (20.0, 20.0), rho: 1.0}
 
 
 def test_grid_lists_single_values_and_sections() -> None:
-    axes = sweep.parse_grid(
+    axes = points.parse_grid(
         [
             'method=cf|dsc,gains_a=[1,2]|[3,4]',
             'hysteresis_gamma=4.125',
@@ -110,11 +103,11 @@ def test_grid_lists_single_values_and_sections() -> None:
         'controller.hysteresis_gamma',
         'rbf_points_per_dim',
     ]
-    assert len(sweep.grid_points(axes)) == 2 * 2 * 1 * 2 * 5
+    assert len(points.grid_points(axes)) == 2 * 2 * 1 * 2 * 5
     # YAML 1.1 reads 1e-3 as a string; the grid takes it as the number it is.
-    assert sweep.parse_grid('adaptation_rho=1e-3|2E1')[0].values == (0.001, 20.0)
-    assert sweep.parse_grid('gains_a=[1e-1,1]:[1e1,1]:2')[0].values == ((0.1, 1.0), (10.0, 1.0))
-    plant = sweep.parse_grid('inertia_kg_m2=0.4:0.6:3,hysteresis_m=1|2')
+    assert points.parse_grid('adaptation_rho=1e-3|2E1')[0].values == (0.001, 20.0)
+    assert points.parse_grid('gains_a=[1e-1,1]:[1e1,1]:2')[0].values == ((0.1, 1.0), (10.0, 1.0))
+    plant = points.parse_grid('inertia_kg_m2=0.4:0.6:3,hysteresis_m=1|2')
     assert [a.param.section for a in plant] == ['/plant', '/plant']
     assert plant[0].values == (0.4, 0.5, 0.6)
 
@@ -143,45 +136,45 @@ def test_grid_lists_single_values_and_sections() -> None:
 )
 def test_bad_axis_is_named(spec: str, expected: str) -> None:
     with pytest.raises(ConfigError) as info:
-        sweep.parse_grid(spec)
+        points.parse_grid(spec)
     assert expected in str(info.value)
     assert 'grid axis' in str(info.value)
 
 
 def test_grid_over_array_elements(base: RunConfig) -> None:
-    axes = sweep.parse_grid('gains_k_1=5:20:4,gains_k_2=5|10')
+    axes = points.parse_grid('gains_k_1=5:20:4,gains_k_2=5|10')
     assert [(a.param.qualified, a.param.column) for a in axes] == [
         ('/controller.gains_k_1', 'gains_k_1'),
         ('/controller.gains_k_2', 'gains_k_2'),
     ]
-    cfgs = sweep.build_configs(base, sweep.grid_points(axes))
+    cfgs = points.build_configs(base, points.grid_points(axes))
     assert [c.controller.gains_k for c in cfgs[:3]] == [(5.0, 5.0), (5.0, 10.0), (10.0, 5.0)]
-    assert sweep.base_value(base, ref('gains_k_2')) == 10.0
+    assert refs.base_value(base, ref('gains_k_2')) == 10.0
     with pytest.raises(ConfigError, match=r'/controller.gains_k_1 = -1 is invalid'):
-        sweep.parse_grid('gains_k_1=-1|2')
+        points.parse_grid('gains_k_1=-1|2')
     with pytest.raises(ConfigError, match=r'given twice \(as /controller.gains_k\)'):
-        sweep.parse_grid('gains_k=[1,1]|[2,2],gains_k_1=3')
+        points.parse_grid('gains_k=[1,1]|[2,2],gains_k_1=3')
     with pytest.raises(ConfigError, match='/controller.gains_k has 2 elements'):
-        sweep.build_configs(base, sweep.grid_points(sweep.parse_grid('gains_k_3=1')))
+        points.build_configs(base, points.grid_points(points.parse_grid('gains_k_3=1')))
 
 
 def test_grid_rejects_repeats_and_empty_axes() -> None:
     with pytest.raises(ConfigError, match='given twice'):
-        sweep.parse_grid('adaptation_rho=1|2,adaptation_rho=3')
+        points.parse_grid('adaptation_rho=1|2,adaptation_rho=3')
     with pytest.raises(ConfigError, match='empty axis'):
-        sweep.parse_grid('adaptation_rho=1|2,')
+        points.parse_grid('adaptation_rho=1|2,')
 
 
 def test_invalid_combination_names_the_run(base: RunConfig) -> None:
-    points = sweep.grid_points(sweep.parse_grid('hysteresis_c=0.4|5'))
+    pts = points.grid_points(points.parse_grid('hysteresis_c=0.4|5'))
     with pytest.raises(ConfigError, match=r'run 1 \(hysteresis_c=5.0\).*need gamma > c'):
-        sweep.build_configs(base, points)
+        points.build_configs(base, pts)
 
 
 def test_samples_are_seeded_and_within_the_spread(base: RunConfig) -> None:
-    a = sweep.sample_points(base, 20, seed=3, spread=0.1)
-    assert a == sweep.sample_points(base, 20, seed=3, spread=0.1)
-    assert a != sweep.sample_points(base, 20, seed=4, spread=0.1)
+    a = points.sample_points(base, 20, seed=3, spread=0.1)
+    assert a == points.sample_points(base, 20, seed=3, spread=0.1)
+    assert a != points.sample_points(base, 20, seed=4, spread=0.1)
     names = {r.qualified for r in a[0]}
     assert names == {
         '/plant.hysteresis_m',
@@ -192,28 +185,26 @@ def test_samples_are_seeded_and_within_the_spread(base: RunConfig) -> None:
     }
     for point in a:
         for param, value in point.items():
-            x0 = sweep.base_value(base, param)
+            x0 = refs.base_value(base, param)
             assert isinstance(value, float) and isinstance(x0, float)
             assert abs(value - x0) <= 0.1 * abs(x0) + 1e-15
-    cfgs = sweep.build_configs(base, a)
+    cfgs = points.build_configs(base, a)
     assert cfgs[0].plant.hysteresis_m == a[0][ref('hysteresis_m')]
     # The controller keeps its known slope; only the plant's is drawn.
     assert all(c.controller.hysteresis_gamma == base.controller.hysteresis_gamma for c in cfgs)
     with pytest.raises(ConfigError, match='--spread'):
-        sweep.sample_points(base, 2, 0, spread=1.5)
+        points.sample_points(base, 2, 0, spread=1.5)
     with pytest.raises(ConfigError, match='method'):
-        sweep.sample_points(base, 2, 0, names=['method'])
+        points.sample_points(base, 2, 0, names=['method'])
 
 
 # --- engine ----------------------------------------------------------------------------------
 
 
 def mixed_configs(base: RunConfig) -> list[RunConfig]:
-    points = sweep.grid_points(
-        sweep.parse_grid('method=command_filter|dsc,gains_k=[10,10]|[6,14]')
-    )
-    points.append({ref('hysteresis_m'): 1.3, ref('gains_a'): (0.5, 2.0)})
-    cfgs = sweep.build_configs(base, points)
+    pts = points.grid_points(points.parse_grid('method=command_filter|dsc,gains_k=[10,10]|[6,14]'))
+    pts.append({ref('hysteresis_m'): 1.3, ref('gains_a'): (0.5, 2.0)})
+    cfgs = points.build_configs(base, pts)
     third = load_run_config(REPO / 'config' / 'third_order.yaml')
     cfgs.append(RunConfig(third.plant, third.controller, base.experiment, third.source))
     return cfgs
@@ -222,7 +213,7 @@ def mixed_configs(base: RunConfig) -> list[RunConfig]:
 def test_mixed_batch_rows_equal_single_runs(base: RunConfig) -> None:
     cfgs = mixed_configs(base)
     assert {c.controller.method for c in cfgs} == {'command_filter', 'dsc'}
-    batch = sweep.evaluate(cfgs, T_END, chunk_size=2)  # chunks mix methods and orders
+    batch = engine.evaluate(cfgs, T_END, chunk_size=2)  # chunks mix methods and orders
     assert len(batch) == len(cfgs)
     for cfg, got in zip(cfgs, batch):
         single = single_run_metrics(cfg, T_END)
@@ -236,32 +227,34 @@ def test_mixed_batch_rows_equal_single_runs(base: RunConfig) -> None:
             assert got[key] == pytest.approx(ref[key], rel=1e-9, abs=1e-12), key
     # One batch call for everything gives the same numbers as chunks of two, and as the
     # metrics of the full signals of one simulate_batch call.
-    assert sweep.evaluate(cfgs, T_END, chunk_size=len(cfgs)) == batch
+    assert engine.evaluate(cfgs, T_END, chunk_size=len(cfgs)) == batch
     assert batch_member_metrics(cfgs, T_END) == batch
 
 
 def test_progress_counts_every_run(base: RunConfig) -> None:
-    cfgs = sweep.build_configs(base, sweep.grid_points(sweep.parse_grid('adaptation_rho=0.1:1:5')))
+    cfgs = points.build_configs(
+        base, points.grid_points(points.parse_grid('adaptation_rho=0.1:1:5'))
+    )
     seen: list[int] = []
-    sweep.evaluate(cfgs, 0.2, chunk_size=2, progress=seen.append)
+    engine.evaluate(cfgs, 0.2, chunk_size=2, progress=seen.append)
     assert seen == [2, 2, 1]
 
 
 def test_chunking() -> None:
-    assert sweep.chunk_bounds(5, 2) == [(0, 2), (2, 4), (4, 5)]
-    assert sweep.chunk_bounds(0, 3) == []
+    assert engine.chunk_bounds(5, 2) == [(0, 2), (2, 4), (4, 5)]
+    assert engine.chunk_bounds(0, 3) == []
     with pytest.raises(ConfigError):
-        sweep.chunk_bounds(3, 0)
-    assert sweep.default_chunk_size(1000, 4) == 63
-    assert sweep.default_chunk_size(3, 8) == 1
+        engine.chunk_bounds(3, 0)
+    assert engine.default_chunk_size(1000, 4) == 63
+    assert engine.default_chunk_size(3, 8) == 1
 
 
 # --- rows, CSV, Pareto, robustness ---------------------------------------------------------
 
 
 def test_csv_has_every_metric_key(base: RunConfig, tmp_path: Path) -> None:
-    points = sweep.grid_points(sweep.parse_grid('gains_k=[8,8]:[12,12]:2,method=cf|dsc'))
-    result = sweep.run_sweep(base, points, out_dir=tmp_path / 'out', kind='grid')
+    pts = points.grid_points(points.parse_grid('gains_k=[8,8]:[12,12]:2,method=cf|dsc'))
+    result = sweep.run_sweep(base, pts, out_dir=tmp_path / 'out', kind='grid', plot=plot_pareto)
     assert result.csv_path is not None and result.plot_path is not None
     keys = set(
         compute_metrics(
@@ -275,7 +268,7 @@ def test_csv_has_every_metric_key(base: RunConfig, tmp_path: Path) -> None:
     assert keys <= set(header)
     assert header[:4] == ['run', 'gains_k_1', 'gains_k_2', 'method']
     assert {'completed', 'bounded', 'note'} <= set(header)
-    assert len(read) == len(points) == len(result.rows)
+    assert len(read) == len(pts) == len(result.rows)
     for row, rec in zip(result.rows, read):
         assert int(rec['run']) == row['run']
         assert float(rec['rms_e1']) == row['rms_e1']  # floats round-trip exactly
@@ -285,11 +278,21 @@ def test_csv_has_every_metric_key(base: RunConfig, tmp_path: Path) -> None:
     assert result.plot_path.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
     summary = (tmp_path / 'out' / 'summary.txt').read_text()
     assert 'Pareto front' in summary and 'bounded: 4 / 4' in summary
+    assert summary.endswith(f'csv: {result.csv_path}\nplot: {result.plot_path}\n')
+
+
+def test_sweep_without_a_plot_function_writes_no_plot(base: RunConfig, tmp_path: Path) -> None:
+    # The studies do not import the analysis: the CLI passes the figure function.
+    pts = points.grid_points(points.parse_grid('adaptation_rho=0.5|1'))
+    result = sweep.run_sweep(base, pts, t_end_s=0.6, out_dir=tmp_path / 'out')
+    assert result.plot_path is None and result.csv_path is not None
+    assert {p.name for p in (tmp_path / 'out').iterdir()} == {'sweep.csv', 'summary.txt'}
+    assert result.summary.endswith(f'csv: {result.csv_path}')
 
 
 def test_rows_expand_arrays_and_keep_notes() -> None:
     k = ref('gains_k')
-    rows = sweep.make_rows(
+    rows = results.make_rows(
         [{k: (1.0, 2.0)}], [{'rms_e1': 0.5, 'bounded': False, 'note': 'stopped at t = 1 s'}]
     )
     assert rows == [
@@ -309,8 +312,8 @@ def test_pareto_front_known_answer() -> None:
     y = [5.0, 3.0, 1.0, 4.0, 5.0, 0.0, 1.0, 5.0, 0.5, 0.1]
     # (1, 5) twice (equal points are both kept), (2, 3), (3, 0.5); (3, 1), (4, 1), (2, 4),
     # (1.5, 5) are dominated; None and NaN are ignored.
-    assert sweep.pareto_front(x, y) == [0, 7, 1, 8]
-    assert sweep.pareto_front([], []) == []
+    assert results.pareto_front(x, y) == [0, 7, 1, 8]
+    assert results.pareto_front([], []) == []
 
 
 def _dominated(i: int, pts: list[tuple[float, float]]) -> bool:
@@ -322,7 +325,7 @@ def _dominated(i: int, pts: list[tuple[float, float]]) -> bool:
 @given(st.lists(st.tuples(st.integers(0, 6), st.integers(0, 6)), max_size=25))
 def test_pareto_front_is_the_set_of_non_dominated_points(pts: list[tuple[int, int]]) -> None:
     fpts = [(float(a), float(b)) for a, b in pts]
-    front = sweep.pareto_front([p[0] for p in fpts], [p[1] for p in fpts])
+    front = results.pareto_front([p[0] for p in fpts], [p[1] for p in fpts])
     assert sorted(front) == [i for i in range(len(fpts)) if not _dominated(i, fpts)]
 
 
@@ -333,22 +336,22 @@ def test_pareto_rows_skip_unbounded() -> None:
         {'run': 2, 'rms_e1': 0.05, 'peak_abs_u': 2.0, 'bounded': True},
         {'run': 3, 'rms_e1': None, 'peak_abs_u': 0.1, 'bounded': True},
     ]
-    assert [r['run'] for r in sweep.pareto_rows(rows)] == [0, 2]
+    assert [r['run'] for r in results.pareto_rows(rows)] == [0, 2]
 
 
 def test_robustness_table_known_answer() -> None:
     rows = [{'rms_e1': v, 'peak_abs_u': 10.0 * v, 'bounded': True} for v in (1.0, 2.0, 3.0, 4.0)]
     rows.append({'rms_e1': 100.0, 'peak_abs_u': 1e3, 'bounded': False})
-    stats = sweep.robustness_stats(rows)
+    stats = results.robustness_stats(rows)
     assert stats['runs'] == 5 and stats['bounded'] == 4 and stats['bounded_fraction'] == 0.8
     rms = stats['rms_e1']
     assert (rms.n, rms.mean, rms.minimum, rms.maximum) == (4, 2.5, 1.0, 4.0)
     assert rms.std == pytest.approx(math.sqrt(5.0 / 3.0))
     assert rms.p95 == pytest.approx(3.85)
-    text = sweep.robustness_table(rows)
+    text = results.robustness_table(rows)
     assert 'bounded: 4 / 5 runs (80.0 %)' in text
     assert 'rms e_1 [rad]' in text and '3.85' in text and '1.29099' in text
-    limited = sweep.robustness_table(rows, peak_torque_limit=25.0)
+    limited = results.robustness_table(rows, peak_torque_limit=25.0)
     assert 'bounded and peak |u| <= 25 N m: 2 / 5 runs (40.0 %)' in limited
 
 
@@ -359,15 +362,15 @@ def test_robustness_table_known_answer() -> None:
 def test_dask_rows_equal_local_rows(base: RunConfig, tmp_path: Path) -> None:
     from distributed import LocalCluster
 
-    points = sweep.grid_points(sweep.parse_grid('gains_k=[6,6]:[14,14]:3,method=cf|dsc'))
-    points += sweep.sample_points(base, 3, seed=7)
-    local = sweep.run_sweep(base, points, kind='grid')
+    pts = points.grid_points(points.parse_grid('gains_k=[6,6]:[14,14]:3,method=cf|dsc'))
+    pts += points.sample_points(base, 3, seed=7)
+    local = sweep.run_sweep(base, pts, kind='grid')
     with LocalCluster(
         n_workers=2, processes=True, threads_per_worker=1, dashboard_address=None, host='127.0.0.1'
     ) as cluster:
         remote = sweep.run_sweep(
             base,
-            points,
+            pts,
             scheduler=cluster.scheduler_address,
             chunk_size=2,
             kind='grid',
@@ -393,24 +396,16 @@ def test_dask_rows_equal_local_rows(base: RunConfig, tmp_path: Path) -> None:
 def test_unreachable_scheduler_is_a_config_error(
     base: RunConfig, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    monkeypatch.setattr(sweep, 'DASK_CONNECT_TIMEOUT_S', 1.0)
+    monkeypatch.setattr(engine, 'DASK_CONNECT_TIMEOUT_S', 1.0)
     with pytest.raises(ConfigError, match='cannot connect to the Dask scheduler'):
-        sweep.evaluate([base], 0.1, scheduler='tcp://127.0.0.1:9')
+        engine.evaluate([base], 0.1, scheduler='tcp://127.0.0.1:9')
 
 
 # --- CLI -------------------------------------------------------------------------------------
 
 
-def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog='hyst')
-    cli_batch.register(p.add_subparsers(dest='command', required=True))
-    return p
-
-
 def run_cli(*argv: str) -> int:
-    args = parser().parse_args(list(argv))
-    args.argv_text = list(argv[1:])
-    return int(args.func(args))
+    return main(list(argv))
 
 
 def test_cli_sweep_samples(
@@ -440,7 +435,7 @@ def test_cli_sweep_samples(
     assert 'hyst sweep' in captured.err  # the progress bar
     assert {p.name for p in out.iterdir()} == {'sweep.csv', 'pareto.png', 'summary.txt'}
     header = (out / 'sweep.csv').read_text().splitlines()[0].split(',')
-    assert header[1:6] == list(sweep.DEFAULT_SAMPLE_PARAMS)
+    assert header[1:6] == list(points.DEFAULT_SAMPLE_PARAMS)
 
 
 @pytest.mark.parametrize(

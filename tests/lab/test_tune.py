@@ -2,15 +2,14 @@
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
 import pytest
 import yaml
 
-from hyst_lab.cli import batch as cli_batch
+from hyst_lab.cli import main
 from hyst_lab.offline.params import load_run_config, RunConfig
-from hyst_lab.studies import sweep, tune
+from hyst_lab.studies import engine, points, tune
 from hyst_node_common.paramspec import ConfigError
 
 SHORT = """\
@@ -36,13 +35,13 @@ def base(short_config: Path) -> RunConfig:
 
 
 def test_parse_bounds_known_answers(base: RunConfig) -> None:
-    b = tune.parse_bounds('gains_k=[2,3]:[40,41],adaptation_beta=0.5:10', base)
+    b = points.parse_bounds('gains_k=[2,3]:[40,41],adaptation_beta=0.5:10', base)
     assert [x.param.qualified for x in b] == ['/controller.gains_k', '/controller.adaptation_beta']
     assert (b[0].lo, b[0].hi, b[0].array) == ((2.0, 3.0), (40.0, 41.0), True)
     assert (b[1].lo, b[1].hi, b[1].array) == ((0.5,), (10.0,), False)
     # A scalar range for an array applies to every element.
-    assert tune.parse_bounds('gains_a=0.1:5', base)[0].lo == (0.1, 0.1)
-    assert tune.parse_bounds('adaptation_rho=1e-2:5e0', base)[0].lo == (0.01,)
+    assert points.parse_bounds('gains_a=0.1:5', base)[0].lo == (0.1, 0.1)
+    assert points.parse_bounds('adaptation_rho=1e-2:5e0', base)[0].lo == (0.01,)
     assert [b.text() for b in tune.default_bounds(base)] == [
         'gains_k=[2.0,2.0]:[40.0,40.0]',
         'gains_a=[0.1,0.1]:[10.0,10.0]',
@@ -69,7 +68,7 @@ def test_parse_bounds_known_answers(base: RunConfig) -> None:
 )
 def test_bad_bounds_are_named(base: RunConfig, spec: str, expected: str) -> None:
     with pytest.raises(ConfigError) as info:
-        tune.parse_bounds(spec, base)
+        points.parse_bounds(spec, base)
     assert expected in str(info.value)
 
 
@@ -89,7 +88,7 @@ def test_tiny_tune_is_deterministic_within_the_limit_and_no_worse(
     base: RunConfig, short_config: Path, tmp_path: Path
 ) -> None:
     limit = 20.0  # the paper's gains give 22.17 N m: the start is over the limit
-    k_only = tune.parse_bounds('gains_k=2:40', base)
+    k_only = points.parse_bounds('gains_k=2:40', base)
     first = tune.tune(base, k_only, peak_torque_limit=limit, **TINY)
     second = tune.tune(base, k_only, peak_torque_limit=limit, **TINY)
     assert first.values == second.values and first.metrics == second.metrics
@@ -119,12 +118,12 @@ def test_tiny_tune_is_deterministic_within_the_limit_and_no_worse(
     assert cfg.controller.adaptation_beta == loose.params['adaptation_beta']
     assert cfg.controller.control_gains_g == base.controller.control_gains_g
     # The file reproduces the reported metrics.
-    assert sweep.evaluate([cfg], 2.0) == [loose.metrics]
+    assert engine.evaluate([cfg], 2.0) == [loose.metrics]
     assert out.read_text().startswith('# Controller tuned by `hyst tune x`')
 
 
 def test_tune_more_parameters(base: RunConfig) -> None:
-    bounds = tune.parse_bounds('gains_k=[5,5]:[15,15],adaptation_beta=0.5:4', base)
+    bounds = points.parse_bounds('gains_k=[5,5]:[15,15],adaptation_beta=0.5:4', base)
     result = tune.tune(base, bounds, maxiter=2, popsize=2, seed=1)
     assert set(result.tuned_params()) == {'gains_k', 'adaptation_beta'}
     assert 0.5 <= result.tuned_params()['adaptation_beta'] <= 4.0
@@ -132,7 +131,7 @@ def test_tune_more_parameters(base: RunConfig) -> None:
 
 
 def test_tune_one_element_keeps_the_others(base: RunConfig) -> None:
-    bounds = tune.parse_bounds('gains_k_2=4:16', base)
+    bounds = points.parse_bounds('gains_k_2=4:16', base)
     assert (bounds[0].lo, bounds[0].hi, bounds[0].array) == ((4.0,), (16.0,), False)
     result = tune.tune(base, bounds, maxiter=2, popsize=3, seed=2)
     k = result.tuned_params()['gains_k']
@@ -142,7 +141,7 @@ def test_tune_one_element_keeps_the_others(base: RunConfig) -> None:
 
 def test_infeasible_population_is_not_taken_for_converged(base: RunConfig) -> None:
     # No gains reach 1 N m: every member is penalised, and the search runs all generations.
-    bounds = tune.parse_bounds('gains_k=5:20', base)
+    bounds = points.parse_bounds('gains_k=5:20', base)
     result = tune.tune(base, bounds, peak_torque_limit=1.0, maxiter=4, popsize=2, seed=0)
     assert not result.feasible and result.generations == 4
     assert 'not converged' in result.message
@@ -151,7 +150,7 @@ def test_infeasible_population_is_not_taken_for_converged(base: RunConfig) -> No
 
 
 def test_tune_stops_when_converged(base: RunConfig) -> None:
-    bounds = tune.parse_bounds('gains_k=2:40', base)
+    bounds = points.parse_bounds('gains_k=2:40', base)
     result = tune.tune(base, bounds, maxiter=200, popsize=4, seed=0, tol=0.05)
     assert result.generations < 200 and result.message.startswith('converged')
     assert result.feasible
@@ -165,11 +164,7 @@ def test_tune_rejects_a_window_beyond_the_run(base: RunConfig) -> None:
 
 
 def run_cli(*argv: str) -> int:
-    p = argparse.ArgumentParser(prog='hyst')
-    cli_batch.register(p.add_subparsers(dest='command', required=True))
-    args = p.parse_args(list(argv))
-    args.argv_text = list(argv[1:])
-    return int(args.func(args))
+    return main(list(argv))
 
 
 def test_cli_tune_writes_a_loadable_file(

@@ -1,5 +1,5 @@
 """
-PNG figures reproducing Figures 2-7 of the paper from closed-loop runs.
+PNG figures reproducing Figures 2-7 of the paper from closed-loop runs, and a sweep's Pareto plot.
 
 ``write_figures(runs, out_dir)`` writes one PNG per paper figure (names in ``FIGURE_FILES``);
 the proposed method is the ``command_filter`` run, the existing method [20] is the ``dsc`` run
@@ -7,6 +7,7 @@ the proposed method is the ``command_filter`` run, the existing method [20] is t
 a figure that needs only the missing run shows a notice instead of curves. Figure 3 has a
 second panel and Figure 7 insets zoomed on the steady-state window (``window_s``), where the
 small difference between the methods and the backlash in u are visible.
+``plot_pareto`` draws rms e_1 against peak |u| of the runs of a ``hyst sweep``.
 
 matplotlib is imported inside the functions and only ``matplotlib.figure.Figure`` is used
 (no pyplot): rendering goes through the Agg canvas whatever the session's backend, no global
@@ -15,9 +16,9 @@ figure state is kept, and the same runs give the same PNG bytes.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import Literal, TYPE_CHECKING
+from typing import Any, Literal, TYPE_CHECKING
 
 import numpy as np
 
@@ -156,34 +157,90 @@ def plot_run_overview(run: RunData, path: Path) -> Path:
     return path
 
 
+def plot_pareto(
+    runs: Sequence[Mapping[str, Any]],
+    front: Sequence[Mapping[str, Any]],
+    path: Path,
+    title: str = '',
+    highlight: Mapping[str, Any] | None = None,
+) -> Path:
+    """
+    Draw rms e_1 (window) against peak |u| of a sweep's bounded runs, the Pareto front marked.
+
+    :param runs: the bounded runs, each with ``peak_abs_u``, ``rms_e1`` and ``method`` (one
+        colour per method when there are several).
+    :param front: the runs on the Pareto front (:func:`hyst_lab.studies.results.pareto_rows`),
+        sorted by peak |u|.
+    :param title: the title, wrapped at 110 characters (its own line breaks are kept).
+    :param highlight: an optional extra point (e.g. the base configuration) with keys
+        ``peak_abs_u``, ``rms_e1`` and ``label``.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(7.0, 4.8))
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(1, 1, 1)
+    methods = sorted({str(r.get('method')) for r in runs})
+    colors = ['0.55', 'tab:green', 'tab:purple', 'tab:orange']
+    for j, method in enumerate(methods):
+        group = [r for r in runs if str(r.get('method')) == method] if len(methods) > 1 else runs
+        label = (
+            f'{method} runs ({len(group)})' if len(methods) > 1 else f'bounded runs ({len(runs)})'
+        )
+        ax.scatter(
+            [r['peak_abs_u'] for r in group],
+            [r['rms_e1'] for r in group],
+            s=14,
+            color=colors[j % len(colors)],
+            label=label,
+            zorder=2,
+        )
+    ax.plot(
+        [r['peak_abs_u'] for r in front],
+        [r['rms_e1'] for r in front],
+        '-o',
+        ms=5,
+        color='tab:red',
+        label=f'Pareto front ({len(front)})',
+        zorder=3,
+        drawstyle='steps-post',
+    )
+    if highlight is not None and highlight.get('rms_e1') is not None:
+        ax.scatter(
+            [highlight['peak_abs_u']],
+            [highlight['rms_e1']],
+            marker='*',
+            s=160,
+            color='tab:blue',
+            label=str(highlight.get('label', 'base')),
+            zorder=4,
+        )
+    values = [r['rms_e1'] for r in runs]
+    if values and min(values) > 0 and max(values) / min(values) > 30:
+        ax.set_yscale('log')
+    ax.set_xlabel('peak |u| [N m]')
+    ax.set_ylabel('rms e_1 in the metric window [rad]')
+    import textwrap
+
+    ax.set_title(
+        '\n'.join(textwrap.fill(line, 110, break_on_hyphens=False) for line in title.splitlines()),
+        fontsize=8,
+    )
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, format='png', dpi=DPI, metadata=_PNG_METADATA)
+    return path
+
+
 # --- the figures ---------------------------------------------------------------------------
 
 
 def _fig2_tracking(runs: dict[str, RunData]) -> Figure:
     """Return Figure 2: zeta_d and y of both methods."""
-    fig = _new_figure(FIGSIZE)
-    ax = fig.subplots()
-    ref = _reference_run(runs)
-    if ref is not None and 'zeta_d' in ref.fields:
-        ax.plot(
-            ref.time_s,
-            ref.fields['zeta_d'],
-            color='black',
-            ls=':',
-            lw=1.8,
-            label='zeta_d (reference)',
-            zorder=3,
-        )
-    for method, run in _present(runs):
-        ax.plot(
-            run.time_s,
-            _output(run),
-            color=COLORS[method],
-            ls=STYLES[method],
-            lw=1.2,
-            label=f'y, {METHOD_LABELS[method]}{_incomplete(run)}',
-        )
-    ax.set_xlabel('t [s]')
+    fig, ax = _reference_figure(runs, ('zeta_d', 'zeta_d'), ('y', _output, 1.2))
     ax.set_ylabel('angle [rad]')
     ax.set_title('Figure 2: tracking performance' + _missing_note(runs))
     _headroom(ax, 0.3)
@@ -230,29 +287,7 @@ def _fig3_tracking_error(runs: dict[str, RunData], window: tuple[float, float]) 
 
 def _fig4_zeta2(runs: dict[str, RunData]) -> Figure:
     """Return Figure 4: zeta_2 of both methods with dzeta_d for reference."""
-    fig = _new_figure(FIGSIZE)
-    ax = fig.subplots()
-    ref = _reference_run(runs)
-    if ref is not None and 'dzeta_d' in ref.fields:
-        ax.plot(
-            ref.time_s,
-            ref.fields['dzeta_d'],
-            color='black',
-            ls=':',
-            lw=1.8,
-            label='dzeta_d/dt (reference)',
-            zorder=3,
-        )
-    for method, run in _present(runs):
-        ax.plot(
-            run.time_s,
-            _zeta2(run),
-            color=COLORS[method],
-            ls=STYLES[method],
-            lw=1.1,
-            label=f'zeta_2, {METHOD_LABELS[method]}{_incomplete(run)}',
-        )
-    ax.set_xlabel('t [s]')
+    fig, ax = _reference_figure(runs, ('dzeta_d', 'dzeta_d/dt'), ('zeta_2', _zeta2, 1.1))
     ax.set_ylabel('zeta_2 [rad/s]')
     ax.set_title('Figure 4: the state variable zeta_2' + _missing_note(runs))
     _finish_axes(ax, legend_loc='lower right')
@@ -261,55 +296,28 @@ def _fig4_zeta2(runs: dict[str, RunData]) -> Figure:
 
 def _fig5_theta_hat(runs: dict[str, RunData]) -> Figure:
     """Return Figure 5: theta_hat of the proposed method."""
-    fig = _new_figure(FIGSIZE)
-    ax = fig.subplots()
-    title = 'Figure 5: adaptive law theta_hat, proposed method'
-    run = runs.get(PROPOSED)
-    if run is None:
-        _notice(ax, 'no proposed (command filter) run given', _t_end(runs))
-        title += '\n(run not available: proposed (command filter))'
-    else:
-        for name in run.theta_columns():
-            ax.plot(
-                run.time_s,
-                run.fields[name],
-                color=COLORS[PROPOSED],
-                lw=1.4,
-                label=f'{name}, {METHOD_LABELS[PROPOSED]}{_incomplete(run)}',
-            )
-    ax.set_xlabel('t [s]')
-    ax.set_ylabel('theta_hat [-]')
-    ax.set_title(title)
-    _finish_axes(ax, legend_loc='lower right')
-    return fig
+    label = METHOD_LABELS[PROPOSED]
+    return _theta_figure(
+        runs,
+        (PROPOSED, 'proposed (command filter)'),
+        ('Figure 5: adaptive law theta_hat, proposed method', 'theta_hat [-]'),
+        lambda j, name, run: {
+            'color': COLORS[PROPOSED],
+            'label': f'{name}, {label}{_incomplete(run)}',
+        },
+    )
 
 
 def _fig6_theta_hat_dsc(runs: dict[str, RunData]) -> Figure:
     """Return Figure 6: theta_hat_1 and theta_hat_2 of the DSC baseline."""
-    fig = _new_figure(FIGSIZE)
-    ax = fig.subplots()
+    colors = ('tab:red', 'tab:orange', 'tab:brown', 'tab:pink')
+    styles = ('-', '--', '-.', ':')
+
+    def style(j: int, name: str, run: RunData) -> dict[str, Any]:
+        return {'color': colors[j % 4], 'ls': styles[j % 4], 'label': f'{name}{_incomplete(run)}'}
+
     title = 'Figure 6: theta_hat_1, theta_hat_2, DSC baseline [20] (reconstruction)'
-    run = runs.get(BASELINE)
-    if run is None:
-        _notice(ax, 'no DSC baseline run given', _t_end(runs))
-        title += '\n(run not available: DSC baseline)'
-    else:
-        colors = ('tab:red', 'tab:orange', 'tab:brown', 'tab:pink')
-        styles = ('-', '--', '-.', ':')
-        for j, name in enumerate(run.theta_columns()):
-            ax.plot(
-                run.time_s,
-                run.fields[name],
-                color=colors[j % 4],
-                ls=styles[j % 4],
-                lw=1.4,
-                label=f'{name}{_incomplete(run)}',
-            )
-    ax.set_xlabel('t [s]')
-    ax.set_ylabel('theta_hat_i [-]')
-    ax.set_title(title)
-    _finish_axes(ax, legend_loc='lower right')
-    return fig
+    return _theta_figure(runs, (BASELINE, 'DSC baseline'), (title, 'theta_hat_i [-]'), style)
 
 
 def _fig7_v_u(runs: dict[str, RunData], window: tuple[float, float]) -> Figure:
@@ -356,6 +364,76 @@ def _fig7_v_u(runs: dict[str, RunData], window: tuple[float, float]) -> Figure:
 
 
 # --- helpers -------------------------------------------------------------------------------
+
+
+def _reference_figure(
+    runs: dict[str, RunData],
+    reference: tuple[str, str],
+    signal: tuple[str, Callable[[RunData], FloatArray], float],
+) -> tuple[Figure, Axes]:
+    """
+    Return a figure of one signal of every run over t, a reference signal dotted; its axes.
+
+    :param reference: (field of ``RunData.fields`` drawn from the longest run, its name in the
+        legend); left out if that run has no such field.
+    :param signal: (name in the legend, the signal of a run, line width).
+    """
+    field, field_name = reference
+    name, of_run, width = signal
+    fig = _new_figure(FIGSIZE)
+    ax = fig.subplots()
+    ref = _reference_run(runs)
+    if ref is not None and field in ref.fields:
+        ax.plot(
+            ref.time_s,
+            ref.fields[field],
+            color='black',
+            ls=':',
+            lw=1.8,
+            label=f'{field_name} (reference)',
+            zorder=3,
+        )
+    for method, run in _present(runs):
+        ax.plot(
+            run.time_s,
+            of_run(run),
+            color=COLORS[method],
+            ls=STYLES[method],
+            lw=width,
+            label=f'{name}, {METHOD_LABELS[method]}{_incomplete(run)}',
+        )
+    ax.set_xlabel('t [s]')
+    return fig, ax
+
+
+def _theta_figure(
+    runs: dict[str, RunData],
+    method: tuple[str, str],
+    text: tuple[str, str],
+    style: Callable[[int, str, RunData], dict[str, Any]],
+) -> Figure:
+    """
+    Return a figure of the adaptive parameters of one method's run (a notice without it).
+
+    :param method: (the method, its name in the notice of a missing run).
+    :param text: (title, y-axis label).
+    :param style: the line style of column j, named name, of the run: plot keywords.
+    """
+    fig = _new_figure(FIGSIZE)
+    ax = fig.subplots()
+    title, ylabel = text
+    run = runs.get(method[0])
+    if run is None:
+        _notice(ax, f'no {method[1]} run given', _t_end(runs))
+        title += f'\n(run not available: {method[1]})'
+    else:
+        for j, name in enumerate(run.theta_columns()):
+            ax.plot(run.time_s, run.fields[name], lw=1.4, **style(j, name, run))
+    ax.set_xlabel('t [s]')
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    _finish_axes(ax, legend_loc='lower right')
+    return fig
 
 
 def _runs_by_method(runs: Mapping[str, RunData]) -> dict[str, RunData]:
@@ -475,4 +553,10 @@ def _save(fig: Figure, path: Path) -> None:
     fig.clear()
 
 
-__all__: Sequence[str] = ('FIGURE_FILES', 'figure_caption', 'plot_run_overview', 'write_figures')
+__all__: Sequence[str] = (
+    'FIGURE_FILES',
+    'figure_caption',
+    'plot_pareto',
+    'plot_run_overview',
+    'write_figures',
+)

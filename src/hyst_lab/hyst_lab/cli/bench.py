@@ -1,4 +1,4 @@
-"""The ``hyst bench`` subcommand: argument parsing and output of :mod:`hyst_lab.bench`."""
+"""``hyst bench``: argument parsing and output of :mod:`hyst_lab.bench`."""
 
 from __future__ import annotations
 
@@ -7,41 +7,35 @@ import json
 import math
 import os
 import sys
-from typing import Any
 
+from hyst_lab.cli import options
 from hyst_node_common.paramspec import ConfigError
 
 
-def register(subparsers: Any) -> None:
-    """Add ``bench`` to the ``hyst`` subcommands."""
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add the options of ``hyst bench``."""
     from hyst_lab.bench import SECTIONS
 
-    bench = subparsers.add_parser(
-        'bench',
-        help='measure the speed figures (offline kernel, batch, ping-pong, lockstep, '
-        'full run, real time, recorder) in one run on this machine',
-    )
-    bench.add_argument('--json', action='store_true', help='print JSON instead of a table')
-    bench.add_argument(
+    options.add_json(parser)
+    parser.add_argument(
         '--only',
         default=','.join(SECTIONS),
         help=f'comma-separated sections (default: all of {",".join(SECTIONS)})',
     )
-    bench.add_argument(
+    parser.add_argument(
         '--rt-duration',
         type=float,
         default=60.0,
         help='seconds of the 1 kHz real-time measurement (default 60)',
     )
-    bench.add_argument(
+    parser.add_argument(
         '--quick',
         action='store_true',
         help='tiny measurements (a smoke test; not the figures to quote)',
     )
-    bench.set_defaults(func=cmd_bench)
 
 
-def cmd_bench(args: argparse.Namespace) -> int:
+def run(args: argparse.Namespace) -> int:
     """Run the benchmark sections and print their figures."""
     from hyst_lab.bench import format_bench, run_bench, SECTIONS
     from hyst_lab.ros.run import ros_environment
@@ -66,3 +60,12 @@ def cmd_bench(args: argparse.Namespace) -> int:
     )
     print(json.dumps(result, indent=2) if args.json else format_bench(result))
     return 0
+
+
+COMMAND = options.Command(
+    'bench',
+    'measure the speed figures (offline kernel, batch, ping-pong, lockstep, '
+    'full run, real time, recorder) in one run on this machine',
+    add_arguments,
+    run,
+)

@@ -4,7 +4,7 @@ Gain tuning: the lowest rms e_1 under a peak-torque limit, by differential evolu
 The paper chose its gains "by trial and error"; :func:`tune` searches them with
 ``scipy.optimize.differential_evolution(vectorized=True, updating='deferred')``, so that each
 generation (the whole population) is one call of the batch engine
-(:func:`hyst_lab.studies.sweep.evaluate`: the compiled batch kernel over the cores, or a Dask
+(:func:`hyst_lab.studies.engine.evaluate`: the compiled batch kernel over the cores, or a Dask
 cluster). The search is deterministic for a seed: the optimiser's draws come from
 ``numpy.random.default_rng(seed)`` and every run is deterministic.
 
@@ -40,22 +40,19 @@ import numpy as np
 import numpy.typing as npt
 
 from hyst_lab.offline.params import load_run_config, RunConfig
-from hyst_lab.studies.sweep import (
-    base_value,
-    build_configs,
+from hyst_lab.studies.engine import (
+    check_t_end,
     dask_client,
     evaluate,
-    floatish,
     Metrics,
-    ParamRef,
-    Point,
     progress_bar,
-    resolve_param,
-    split_top_level,
     warm_up,
 )
+from hyst_lab.studies.points import Bound, build_configs, parse_bounds, Point
+from hyst_lab.studies.refs import base_value, plain
+from hyst_lab.studies.results import fmt_optional, format_table
 from hyst_node_common.param_file import file_key, load_param_file
-from hyst_node_common.paramspec import ConfigError, ParamValue
+from hyst_node_common.paramspec import ConfigError
 
 PENALTY = 1e6
 UNBOUNDED = 1e9
@@ -67,117 +64,9 @@ DEFAULT_BOUNDS = 'gains_k=2:40,gains_a=0.1:10,adaptation_rho=0.05:5,adaptation_b
 SIGNIFICANT_DIGITS = 6
 
 
-@dataclass(frozen=True)
-class Bound:
-    """Search range of one controller parameter (arrays element-wise)."""
-
-    param: ParamRef
-    lo: tuple[float, ...]
-    hi: tuple[float, ...]
-    array: bool
-
-    @property
-    def size(self) -> int:
-        """Return the number of decision variables."""
-        return len(self.lo)
-
-    def text(self) -> str:
-        """Return the bound as ``NAME=LO:HI``."""
-        if self.array:
-            return f'{self.param.label}={list(self.lo)}:{list(self.hi)}'.replace(' ', '')
-        return f'{self.param.label}={self.lo[0]}:{self.hi[0]}'
-
-
 def default_bounds(base: RunConfig) -> list[Bound]:
     """Return the default search space :data:`DEFAULT_BOUNDS` (every design constant)."""
     return parse_bounds(DEFAULT_BOUNDS, base)
-
-
-def _num_list(text: str, where: str) -> tuple[float, ...] | float:
-    import yaml
-
-    try:
-        value = yaml.safe_load(text)
-    except yaml.YAMLError:
-        raise ConfigError(f'{where}: {text!r} is not a YAML value') from None
-    value = floatish(value)
-    if (
-        isinstance(value, list)
-        and value
-        and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
-    ):
-        return tuple(float(v) for v in value)
-    if isinstance(value, (int, float)) and not isinstance(value, bool):
-        return float(value)
-    raise ConfigError(f'{where}: {text!r} is not a number or a list of numbers')
-
-
-def parse_bounds(specs: str | Sequence[str], base: RunConfig) -> list[Bound]:
-    """
-    Return the bounds of ``'gains_k=[2,2]:[40,40],adaptation_beta=0.5:10'``.
-
-    Only ``/controller`` parameters of type double or double array can be tuned; an array
-    bound may be given by numbers (the same for every element) or by lists of the array's
-    length. :raises ConfigError: naming the bad bound.
-    """
-    texts = [specs] if isinstance(specs, str) else list(specs)
-    out: list[Bound] = []
-    for text in texts:
-        for part in split_top_level(text, ','):
-            where = f'bound {part.strip()!r}'
-            name, sep, spec = part.partition('=')
-            ends = split_top_level(spec, ':')
-            if not sep or not name.strip() or len(ends) != 2:
-                raise ConfigError(f'{where}: expected NAME=LO:HI, e.g. gains_k=[2,2]:[40,40]')
-            try:
-                ref = resolve_param(name)
-            except ConfigError as exc:
-                raise ConfigError(f'{where}: {exc}') from None
-            assert ref is not None
-            if ref.section != '/controller':
-                raise ConfigError(
-                    f'{where}: {ref.qualified} is a plant parameter; hyst tune '
-                    'searches controller parameters'
-                )
-            if ref.kind not in ('double', 'double_array'):
-                raise ConfigError(
-                    f'{where}: {ref.qualified} is a {ref.kind} parameter; '
-                    'only double (array) parameters can be tuned'
-                )
-            if any(b.param.overlaps(ref) for b in out):
-                raise ConfigError(f'{where}: {ref.qualified} given twice')
-            lo, hi = (_num_list(e, where) for e in ends)
-            array = ref.kind == 'double_array'
-            if array:
-                current = base_value(base, ref)
-                assert isinstance(current, tuple)
-                n = len(current)
-                lo_t = lo if isinstance(lo, tuple) else (lo,) * n
-                hi_t = hi if isinstance(hi, tuple) else (hi,) * n
-                if len(lo_t) != n or len(hi_t) != n:
-                    raise ConfigError(
-                        f'{where}: {ref.qualified} has {n} elements in the '
-                        f'configuration; LO and HI need {n} too'
-                    )
-            else:
-                if isinstance(lo, tuple) or isinstance(hi, tuple):
-                    raise ConfigError(
-                        f'{where}: {ref.qualified} is a scalar; LO and HI must be numbers'
-                    )
-                lo_t, hi_t = (lo,), (hi,)
-            for a, b in zip(lo_t, hi_t):
-                if not a < b:
-                    raise ConfigError(f'{where}: need LO < HI, got {a} and {b}')
-            try:
-                for end in (lo_t, hi_t):
-                    ref.check(list(end) if array else end[0])
-                base_value(base, ref)  # an element beyond the array's length
-            except ConfigError as exc:
-                raise ConfigError(f'{where}: {exc}') from None
-            out.append(Bound(ref, lo_t, hi_t, array))
-    if not out:
-        raise ConfigError('--bounds: no parameters')
-    return out
 
 
 def objective(m: Mapping[str, Any], limit: float) -> float:
@@ -290,9 +179,7 @@ def tune(
     from scipy.optimize import differential_evolution  # type: ignore[import-untyped]
 
     bounds = list(bounds) if bounds is not None else default_bounds(base)
-    t_end = base.experiment.t_end_s if t_end_s is None else float(t_end_s)
-    if not (math.isfinite(t_end) and t_end > 0.0):
-        raise ConfigError(f'--t-end must be a finite positive number of seconds, got {t_end}')
+    t_end = check_t_end(base.experiment.t_end_s if t_end_s is None else float(t_end_s))
     if not base.experiment.metric_window_start_s < t_end:
         raise ConfigError(
             f'the metric window {list(base.experiment.window_s)} s starts after '
@@ -425,10 +312,6 @@ def tune(
     )
 
 
-def _yaml_values(values: Mapping[str, ParamValue | list[float]]) -> dict[str, Any]:
-    return {k: list(v) if isinstance(v, tuple) else v for k, v in values.items()}
-
-
 def write_tuned_file(
     path: Path, result: TuneResult, base_file: Path | None = None, command: str = ''
 ) -> Path:
@@ -447,10 +330,10 @@ def write_tuned_file(
     if base_file is not None:
         sections = {k: dict(v) for k, v in load_param_file(base_file).items()}
     ctrl = sections.setdefault('/controller', {})
-    ctrl.update(_yaml_values(result.tuned_params()))
+    ctrl.update({k: plain(v) for k, v in result.tuned_params().items()})
     data = {file_key(key): {'ros__parameters': values} for key, values in sections.items()}
     m, s = result.metrics, result.start_metrics
-    start_text = ', '.join(f'{r.label} = {_plain(v)}' for r, v in result.start_values.items())
+    start_text = ', '.join(f'{r.label} = {plain(v)}' for r, v in result.start_values.items())
     with_base = f' (with the sections of {base_file.name})' if base_file else ''
     text = (
         f'Controller tuned by `{command or "hyst tune"}`: differential evolution (seed '
@@ -458,9 +341,10 @@ def write_tuned_file(
         f'{result.generations} generations, {result.runs} runs of {result.t_end_s:g} s) over '
         + ', '.join(b.text() for b in result.bounds)
         + f' with peak |u| <= {result.peak_torque_limit:g} N m. '
-        f'Result: rms e_1 {_g(m.get("rms_e1"))} rad, peak |u| {_g(m.get("peak_abs_u"))} N m '
-        f'(bounded {m.get("bounded")}); start ({start_text}): rms e_1 {_g(s.get("rms_e1"))} '
-        f'rad, peak |u| {_g(s.get("peak_abs_u"))} N m. '
+        f'Result: rms e_1 {fmt_optional(m.get("rms_e1"))} rad, '
+        f'peak |u| {fmt_optional(m.get("peak_abs_u"))} N m (bounded {m.get("bounded")}); '
+        f'start ({start_text}): rms e_1 {fmt_optional(s.get("rms_e1"))} rad, '
+        f'peak |u| {fmt_optional(s.get("peak_abs_u"))} N m. '
         f'Overrides config/paper.yaml{with_base}: '
         '`hyst sim --config FILE`, `hyst run --config FILE`.'
     )
@@ -483,21 +367,13 @@ def write_tuned_file(
     return path
 
 
-def _plain(v: object) -> object:
-    return list(v) if isinstance(v, tuple) else v
-
-
-def _g(x: object) -> str:
-    return 'n/a' if x is None else f'{x:.6g}'
-
-
 def format_result(result: TuneResult) -> str:
     """Return a readable summary: winner, start, feasibility, cost."""
     m, s = result.metrics, result.start_metrics
     rows = [['', 'tuned', 'start']]
     for ref in result.values:
         rows.append(
-            [ref.label, str(_plain(result.values[ref])), str(_plain(result.start_values[ref]))]
+            [ref.label, str(plain(result.values[ref])), str(plain(result.start_values[ref]))]
         )
     for key, label in (
         ('rms_e1', 'rms e_1 [rad]'),
@@ -509,13 +385,11 @@ def format_result(result: TuneResult) -> str:
         rows.append(
             [
                 label,
-                _g(m.get(key)) if key != 'bounded' else str(m.get(key)),
-                _g(s.get(key)) if key != 'bounded' else str(s.get(key)),
+                fmt_optional(m.get(key)) if key != 'bounded' else str(m.get(key)),
+                fmt_optional(s.get(key)) if key != 'bounded' else str(s.get(key)),
             ]
         )
-    widths = [max(len(r[i]) for r in rows) for i in range(3)]
-    lines = ['  '.join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in rows]
-    lines.insert(1, '  '.join('-' * w for w in widths))
+    lines = [format_table(rows)]
     status = 'within' if result.feasible else 'NOT within'
     lines.append('')
     lines.append(

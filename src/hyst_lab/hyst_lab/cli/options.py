@@ -1,0 +1,165 @@
+"""
+What the ``hyst`` subcommands share: the command record, common options and their checks, output.
+
+A subcommand is a module of :mod:`hyst_lab.cli` with a :class:`Command` named ``COMMAND``: its
+name, help, a function adding its arguments to its parser and the function running it (it
+returns the exit code; a ``ConfigError`` it raises becomes ``hyst: error: ...`` and exit code
+2 in :func:`hyst_lab.cli.main`). The options several commands take are added here, once:
+``--config`` (:func:`add_config`), ``--method`` (:func:`add_method`, read by :func:`methods`),
+``--t-end`` (:func:`add_t_end`, checked by :func:`check_t_end`) and ``--json``
+(:func:`add_json`).
+
+Heavy modules are imported inside the functions: ``hyst --help`` loads neither numpy nor ROS.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+import shlex
+import sys
+from typing import Any
+
+from hyst_node_common.paramspec import ConfigError
+
+CONFIG_HELP = 'ROS 2 parameter file (default: the packaged config/paper.yaml)'
+JSON_HELP = 'print JSON instead of a table'
+# --method when not given: both methods, the proposed one first.
+DEFAULT_METHODS = ('cf,dsc',)
+
+
+@dataclass(frozen=True)
+class Command:
+    """One ``hyst`` subcommand (see the module docstring)."""
+
+    name: str
+    help: str
+    add_arguments: Callable[[argparse.ArgumentParser], None]
+    run: Callable[[argparse.Namespace], int]
+    description: str | None = None
+
+
+def add_config(parser: argparse.ArgumentParser, help_text: str = CONFIG_HELP) -> None:
+    """Add ``--config FILE`` (a ROS 2 parameter file; default None)."""
+    parser.add_argument('--config', type=Path, default=None, help=help_text)
+
+
+def add_method(parser: argparse.ArgumentParser) -> None:
+    """Add ``--method`` (repeatable, comma-separated; read it with :func:`methods`)."""
+    parser.add_argument(
+        '--method',
+        action='append',
+        default=None,
+        help='cf (proposed), dsc (baseline), or cf,dsc (default: both)',
+    )
+
+
+def add_t_end(parser: argparse.ArgumentParser) -> None:
+    """Add ``--t-end SECONDS`` (default None: the configuration's; check it with check_t_end)."""
+    parser.add_argument('--t-end', type=float, default=None, help='run length [s]')
+
+
+def add_out_dir(parser: argparse.ArgumentParser, default: str) -> None:
+    """Add ``--out FOLDER``; ``default`` is the stem of a time-stamped folder (see out_dir)."""
+    parser.add_argument(
+        '--out',
+        type=Path,
+        default=None,
+        help=f'output folder (default: {default}-YYYYmmdd-HHMMSS)',
+    )
+
+
+def out_dir(given: Path | None, default: str) -> Path:
+    """Return ``--out`` if given, else ``default`` + the local time (``-%Y%m%d-%H%M%S``)."""
+    from datetime import datetime
+
+    return given or Path(datetime.now().strftime(f'{default}-%Y%m%d-%H%M%S'))
+
+
+def add_json(parser: argparse.ArgumentParser, help_text: str = JSON_HELP) -> None:
+    """Add ``--json``."""
+    parser.add_argument('--json', action='store_true', help=help_text)
+
+
+def methods(values: Sequence[str] | None) -> list[str]:
+    """
+    Return the control methods of ``--method`` values (None: both), by their full names.
+
+    :raises ConfigError: naming an unknown method.
+    """
+    from hyst_lab.studies.refs import METHOD_ALIASES
+
+    out = []
+    for v in DEFAULT_METHODS if values is None else values:
+        for part in v.split(','):
+            if part not in METHOD_ALIASES:
+                raise ConfigError(f'unknown method {part!r} (cf, dsc)')
+            out.append(METHOD_ALIASES[part])
+    return out
+
+
+def check_t_end(t_end_s: float | None, control_period_ns: int | None = None) -> float | None:
+    """
+    Return the run length ``t_end_s`` (None: not given) if it is a finite positive number.
+
+    With ``control_period_ns``, it must also hold one control period at least.
+    :raises ConfigError: naming ``--t-end`` and the value.
+    """
+    if t_end_s is None:
+        return None
+    from hyst_lab.studies.engine import check_t_end as check_run_length
+
+    check_run_length(t_end_s)
+    if control_period_ns is not None:
+        from hyst_lab.offline.simulate import steps_for
+        from hyst_node_common.timeconv import ns_to_s
+
+        if steps_for(t_end_s, control_period_ns) < 1:
+            raise ConfigError(
+                f'--t-end {t_end_s} s is shorter than one control period '
+                f'({ns_to_s(control_period_ns)} s)'
+            )
+    return t_end_s
+
+
+def display_path(path: str | Path) -> str:
+    """Return ``path`` relative to the working directory when it lies below it."""
+    p = Path(path).resolve()
+    try:
+        return str(p.relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(p)
+
+
+def command_line(name: str, args: argparse.Namespace, *, quote: bool = True) -> str:
+    """
+    Return the command line that ran ``hyst NAME`` (for reports and file headers).
+
+    :param quote: quote the arguments for a shell (:func:`shlex.join`); else join them with
+        spaces (``hyst run``'s and ``hyst analyze``'s reports).
+    """
+    argv: list[str] = getattr(args, 'argv_text', None) or []
+    if not quote:
+        return f'hyst {name} ' + ' '.join(argv)
+    return f'hyst {name} ' + shlex.join(argv) if argv else f'hyst {name}'
+
+
+def print_notes(cfg: Any) -> None:
+    """Print the notes of a run configuration (``RunConfig.notes``) on stderr."""
+    for note in cfg.notes():
+        print(f'hyst: note: {note}', file=sys.stderr)
+
+
+def metrics_table(results: Sequence[dict[str, Any]]) -> str:
+    """Return a readable metrics table, one column per run (rows as in the report)."""
+    from hyst_lab.analysis.report import format_value, method_label, METRIC_ROWS
+    from hyst_lab.studies.results import format_table
+
+    window = results[0].get('window_s') if results else None
+    suffix = f' {window}' if window and all(r.get('window_s') == window for r in results) else ''
+    rows = [['metric'] + [method_label(r['method']) for r in results]]
+    for key, label in METRIC_ROWS:
+        rows.append([label.format(window=suffix)] + [format_value(r.get(key)) for r in results])
+    return format_table(rows)

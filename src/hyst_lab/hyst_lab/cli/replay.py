@@ -1,0 +1,158 @@
+"""``hyst replay``: publish a bag over ROS, or re-run a fresh controller on its states."""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Sequence
+import json
+import math
+import os
+from pathlib import Path
+import sys
+
+from hyst_lab.cli import options
+from hyst_node_common.paramspec import ConfigError
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add the arguments of ``hyst replay``."""
+    parser.add_argument('bag', type=Path, help='rosbag2 folder or .mcap file')
+    parser.add_argument('--rate', type=float, default=1.0, help='time factor (default 1)')
+    parser.add_argument('--fast', action='store_true', help='as fast as possible')
+    parser.add_argument('--clock', action='store_true', help='publish /clock from the bag')
+    parser.add_argument(
+        '--topic', action='append', default=None, help='only this topic (repeatable)'
+    )
+    parser.add_argument(
+        '--wait-for-subscribers',
+        type=int,
+        default=0,
+        metavar='N',
+        help='before publishing, wait until each topic has N subscribers '
+        '(fails after --discovery-timeout)',
+    )
+    parser.add_argument(
+        '--discovery-timeout',
+        type=float,
+        default=10.0,
+        metavar='S',
+        help='how long to wait for the subscribers (default 10 s)',
+    )
+    parser.add_argument(
+        '--check-controller',
+        action='store_true',
+        help="regression: compare a fresh controller's commands with the bag's",
+    )
+    parser.add_argument(
+        '--set',
+        action='append',
+        default=[],
+        metavar='NAME=VALUE',
+        help='with --check-controller: change a controller parameter',
+    )
+    parser.add_argument(
+        '--numpy-reference',
+        action='store_true',
+        help='with --check-controller: the readable numpy controller instead of '
+        'the compiled kernel the node runs (bags recorded before the kernel)',
+    )
+    parser.add_argument(
+        '--namespace',
+        default=None,
+        metavar='NS',
+        help='with --check-controller: the arm to replay in a bag of several (default: the '
+        "bag's only one)",
+    )
+    options.add_json(parser, 'print JSON')
+
+
+def _parse_set(items: Sequence[str]) -> dict[str, object]:
+    import yaml
+
+    changes: dict[str, object] = {}
+    for item in items:
+        name, sep, text = item.partition('=')
+        if not sep or not name:
+            raise ConfigError(f'--set takes NAME=VALUE (YAML value), got {item!r}')
+        changes[name] = yaml.safe_load(text)
+    return changes
+
+
+def run(args: argparse.Namespace) -> int:
+    """Publish a bag over ROS, or regression-replay its states through a fresh controller."""
+    if args.check_controller:
+        return _check_controller(args)
+    if args.set:
+        raise ConfigError('--set goes with --check-controller')
+
+    if not (math.isfinite(args.rate) and args.rate > 0.0):
+        raise ConfigError(f'--rate must be a finite number > 0, got {args.rate}')
+    if not (math.isfinite(args.discovery_timeout) and args.discovery_timeout > 0.0):
+        raise ConfigError(f'--discovery-timeout must be > 0 s, got {args.discovery_timeout}')
+    if args.wait_for_subscribers < 0:
+        raise ConfigError(f'--wait-for-subscribers must be >= 0, got {args.wait_for_subscribers}')
+    from hyst_lab.bag import open_bag
+
+    known = open_bag(args.bag).topics
+    unknown = sorted(set(args.topic or ()) - set(known))
+    if unknown:
+        raise ConfigError(
+            f'--topic {unknown[0]}: no such topic in {args.bag} (it has '
+            f'{", ".join(sorted(known))})'
+        )
+    from hyst_lab.ros.run import ros_environment
+
+    os.environ.update(ros_environment())
+    from hyst_lab.ros.replay import replay_bag, ReplayError
+
+    try:
+        stats = replay_bag(
+            args.bag,
+            rate=args.rate,
+            fast=args.fast,
+            clock=args.clock,
+            topics=args.topic or None,
+            wait_for_subscribers=args.wait_for_subscribers,
+            discovery_timeout_s=args.discovery_timeout,
+        )
+    except ReplayError as exc:
+        print(f'hyst: error: {exc}', file=sys.stderr)
+        return 1
+    total = sum(stats.published.values())
+    print(
+        f'published {total} messages in {stats.wall_s:.2f} s: '
+        + ', '.join(f'{t}={n}' for t, n in sorted(stats.published.items()))
+    )
+    return 0
+
+
+def _check_controller(args: argparse.Namespace) -> int:
+    """Re-run a fresh controller on the bag's states; 0 if it reproduces the commands."""
+    from hyst_lab.analysis.replay import regression_replay
+
+    result = regression_replay(
+        args.bag,
+        _parse_set(args.set),
+        reference=args.numpy_reference,
+        namespace=args.namespace,
+    )
+    if args.json:
+        print(json.dumps(result.as_dict(), indent=2))
+    elif result.identical:
+        print(f'{args.bag}: all {result.steps} commands reproduced exactly')
+    else:
+        print(
+            f'{args.bag}: commands differ from step {result.first_diff_step} '
+            f'(t = {result.first_diff_time_s} s); max |dv| = {result.max_abs_diff:.6g} '
+            f'over {result.steps} steps; changes {result.changes}'
+        )
+    return 0 if result.identical or args.set else 1
+
+
+COMMAND = options.Command(
+    'replay',
+    'publish a bag with its recorded timing, or '
+    '--check-controller: re-run a fresh controller on its states',
+    add_arguments,
+    run,
+)

@@ -1,0 +1,204 @@
+"""
+``hyst run``: the main job: one recorded ROS run per method, then the analysis and figures.
+
+Exit codes: 0 done and tracked, 1 a run failed or did not track (bounded false), 2 a bad
+configuration, 3 a real-time run whose loops did not hold their rate (no result).
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Mapping
+import signal
+import sys
+from typing import Any
+
+from hyst_lab.cli import options
+from hyst_lab.cli.analyze import analyze_and_report
+from hyst_node_common.paramspec import ConfigError
+
+# The output folder without --out: bags/run-YYYYmmdd-HHMMSS.
+OUT_DEFAULT = 'bags/run'
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add the options of ``hyst run``."""
+    options.add_config(parser)
+    options.add_method(parser)
+    options.add_t_end(parser)
+    parser.add_argument(
+        '--realtime', action='store_true', help='wall-clock timers instead of lockstep sim time'
+    )
+    options.add_out_dir(parser, OUT_DEFAULT)
+    options.add_json(parser)
+    parser.add_argument(
+        '--domain',
+        type=int,
+        default=None,
+        metavar='N',
+        help='ROS domain of the run (default: ROS_DOMAIN_ID if set, else a free '
+        'one); refused if it has a plant, controller or recorder already',
+    )
+    parser.add_argument(
+        '--namespace',
+        default='/',
+        metavar='NS',
+        help="the arm's ROS namespace: the nodes and topics run in it, with its own clock in "
+        'lockstep; arms in other namespaces may share the domain (default /)',
+    )
+
+
+def _progress_bars(stream: Any = None) -> Any:
+    """Return a progress callback that draws one tqdm bar per method (simulated seconds)."""
+    from tqdm import tqdm
+
+    out = sys.stderr if stream is None else stream
+    tty = out.isatty()
+    bars: dict[str, Any] = {}
+
+    def show(method: str, t_s: float, t_end_s: float) -> None:
+        bar = bars.get(method)
+        if bar is None:
+            bar = bars[method] = tqdm(
+                total=t_end_s,
+                desc=f'  {method}',
+                file=out,
+                leave=True,
+                dynamic_ncols=tty,
+                mininterval=0.2 if tty else 5.0,
+                bar_format='{desc} |{bar:30}| {n:.2f}/{total:.2f} s sim time '
+                '[{elapsed}<{remaining}]',
+            )
+        bar.update(max(0.0, min(t_s, t_end_s) - bar.n))
+        if t_s >= t_end_s and not bar.disable:
+            bar.close()
+            bar.disable = True
+
+    return show
+
+
+def _interrupt_on_signals() -> None:
+    """
+    Make SIGINT and SIGTERM raise KeyboardInterrupt, even if SIGINT came in ignored.
+
+    A background job of a non-interactive shell starts with SIGINT ignored; ``hyst run``
+    still has to stop its nodes and close the bags when asked to.
+    """
+
+    def handler(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, handler)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Record one ROS run per method, analyse the bags, write figures and a report."""
+    _interrupt_on_signals()
+    import dataclasses
+
+    from hyst_lab.offline.params import load_run_config
+    from hyst_lab.ros.run import DomainBusyError, run_experiment, RunError
+
+    cfg = load_run_config(args.config)
+    options.print_notes(cfg)
+    if args.t_end is not None:
+        options.check_t_end(args.t_end, cfg.plant.control_period_ns)
+        cfg = dataclasses.replace(
+            cfg, experiment=dataclasses.replace(cfg.experiment, t_end_s=args.t_end)
+        )
+    from hyst_node_common.topics import normalize_namespace
+
+    try:
+        args.namespace = normalize_namespace(args.namespace)
+    except ValueError as exc:
+        raise ConfigError(f'--namespace: {exc}') from None
+    out_dir = options.out_dir(args.out, OUT_DEFAULT)
+    if out_dir.exists() and any(out_dir.iterdir()):
+        raise ConfigError(f'output folder {out_dir} exists and is not empty')
+    out_dir.mkdir(parents=True, exist_ok=True)
+    mode = 'real time' if args.realtime else 'lockstep'
+    print(
+        f'hyst run: {mode}, config {options.display_path(cfg.source)}, '
+        f't_end {cfg.experiment.t_end_s} s, output {out_dir}',
+        file=sys.stderr,
+    )
+    bags = []
+    verdicts: dict[str, dict[str, Any]] = {}
+    for method in options.methods(args.method):
+        try:
+            outcome = run_experiment(
+                cfg.with_method(method),
+                out_dir,
+                realtime=args.realtime,
+                progress=_progress_bars(),
+                domain_id=args.domain,
+                namespace=args.namespace,
+            )
+        except DomainBusyError as exc:
+            raise ConfigError(str(exc)) from None
+        except RunError as exc:
+            print(f'\nhyst run: {method} failed: {exc}', file=sys.stderr)
+            return 1
+        print(
+            f'  {method}: {outcome.steps} steps in {outcome.wall_s:.1f} s wall (ROS domain '
+            f'{outcome.domain_id}), bag {outcome.bag_dir}',
+            file=sys.stderr,
+        )
+        bags.append(outcome.bag_dir)
+        if outcome.realtime_verdict is not None:
+            verdicts[method] = outcome.realtime_verdict
+    command = options.command_line('run', args, quote=False)
+    code = analyze_and_report(
+        bags,
+        out_dir / 'report',
+        args.json,
+        command.strip(),
+        source=options.display_path(cfg.source),
+    )
+    return _realtime_exit(code, verdicts, cfg.plant.control_period_s)
+
+
+def _realtime_exit(code: int, verdicts: Mapping[str, Mapping[str, Any]], period_s: float) -> int:
+    """
+    Say why a real-time run is no result; return the exit code.
+
+    3 when a loop could not hold its rate (or control stopped, or the watchdog zeroed the drive),
+    else the analysis code (1 when a run did not track: bounded false).
+    """
+    held = True
+    for method, judged in verdicts.items():
+        if judged.get('held', False):
+            continue
+        held = False
+        print(
+            f'hyst run: {method}: the real-time loop at {1.0 / period_s:g} Hz did not hold '
+            'its rate; the figures above are not a real-time result:',
+            file=sys.stderr,
+        )
+        for problem in judged.get('problems', []):
+            print(f'  - {problem}', file=sys.stderr)
+    if not held:
+        print(
+            "hyst run: run at a rate this machine holds (both nodes' control_period_s; "
+            '`hyst bench --only realtime` measures it)',
+            file=sys.stderr,
+        )
+        return 3
+    if code != 0 and verdicts:
+        print(
+            'hyst run: the real-time run did not track (bounded: false): a signal left '
+            '/experiment.signal_bound or the bag ends before t_end, although the loops held '
+            "their rate; see the report and the nodes' logs",
+            file=sys.stderr,
+        )
+    return code
+
+
+COMMAND = options.Command(
+    'run',
+    'the main job: lockstep ROS runs of both methods, '
+    'recorded to MCAP bags, then the analysis and figures',
+    add_arguments,
+    run,
+)
