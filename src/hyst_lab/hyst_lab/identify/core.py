@@ -25,7 +25,7 @@ import numpy.typing as npt
 
 from hyst_lab.identify.arm_fit import ARM_PARAMS, build_model, fit_arm, simulate_arm, split_values
 from hyst_lab.identify.data import BagData, check_segment, IdentifyInputError, read_bag, Segment
-from hyst_lab.identify.fitting import DETERMINED, FitResult, POORLY_DETERMINED
+from hyst_lab.identify.fitting import DETERMINED, FitResult, POORLY_DETERMINED, UNDETERMINED
 from hyst_lab.identify.hysteresis_fit import (
     fit_hysteresis,
     HYSTERESIS_NAMES,
@@ -229,16 +229,11 @@ def identify_data(
         arm = joint.subset([e.name for e in arm.estimates])
     plant, more = _identified_plant(base.plant, model, hyst, arm, fit_segments[0].v_before)
     notes.extend(more)
-    undetermined = [
-        e.name
-        for f in (hyst, arm)
-        for e in f.estimates
-        if e.status not in (DETERMINED, POORLY_DETERMINED, 'held') and not e.nuisance
-    ]
-    if undetermined:
-        notes.append(
-            'not determined by the data, held at the starting value: ' + ', '.join(undetermined)
-        )
+    for f in (hyst, arm):
+        for e in f.estimates:
+            if e.status == UNDETERMINED and not e.nuisance:
+                kept = 'kept at its starting value' if e.name in f.held else 'written as fitted'
+                notes.append(f'{e.name} not determined by the data ({e.reason}): {kept}')
     validation = _validate(model, plant, held_out, use, substeps)
     return IdentifyResult(
         model,

@@ -18,7 +18,7 @@ value and interval are reported, flagged.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 import math
 from typing import Any
@@ -44,7 +44,9 @@ HELD = 'held'
 HELD_REASON = 'held at its starting value on request'
 # least_squares tolerances: the fits are smooth and cheap, so iterate to the last digits.
 TOLERANCE = 1e-12
-MAX_NFEV = 400
+MAX_NFEV = 200
+# Relative step of the forward differences of the symmetry check (about sqrt(eps)).
+JACOBIAN_STEP = 1.5e-8
 
 
 @dataclass(frozen=True)
@@ -113,6 +115,11 @@ class FitResult:
     nfev: int
     message: str
     success: bool
+    held: tuple[str, ...] = ()  # kept at their start values (on request, or undetermined)
+
+    def marks(self) -> dict[str, str]:
+        """Return name -> reason of the held and undetermined parameters (for a later fit)."""
+        return {e.name: e.reason for e in self.estimates if e.status in (HELD, UNDETERMINED)}
 
     def get(self, name: str) -> Estimate:
         """Return the estimate of ``name``."""
@@ -127,6 +134,7 @@ class FitResult:
         corr = [i for i, n in enumerate(self.correlation_names) if n in names]
         return replace(
             self,
+            held=tuple(n for n in self.held if n in names),
             estimates=tuple(self.estimates[i] for i in keep),
             x=self.x[keep].copy(),
             correlation_names=tuple(self.correlation_names[i] for i in corr),
@@ -158,34 +166,56 @@ def _solve(
     )
 
 
-def _undetermined(jac: FloatArray, x: FloatArray, params: Sequence[FreeParam]) -> dict[int, str]:
-    """Return index -> reason for the free parameters the data do not determine."""
-    out: dict[int, str] = {}
-    scales = np.array([p.scale for p in params])
-    js = jac * scales
+def _undetermined(
+    jac: FloatArray, x: FloatArray, params: Sequence[FreeParam], at_start: bool = False
+) -> tuple[dict[int, str], dict[int, str]]:
+    """
+    Return what the data do not determine among the free ``params``: (held, relative).
+
+    ``held``: index -> reason for the parameters to hold at their start: no effect, at a bound,
+    and one per null direction of the column-scaled Jacobian (its largest component);
+    ``relative``: the other parameters of a null direction, which follow the held one.
+    ``at_start``: only the null directions of several parameters (a symmetry of the model,
+    such as a scale that only a ratio sees, holds everywhere; whether a parameter has an
+    effect or ends at a bound is known only at the solution).
+    """
+    held: dict[int, str] = {}
+    relative: dict[int, str] = {}
+    js = jac * np.array([p.scale for p in params])
     norms = np.linalg.norm(js, axis=0)
     top = float(norms.max()) if norms.size else 0.0
     for j, p in enumerate(params):
         if not norms[j] > RANK_RTOL * top:
-            out[j] = 'no effect on the fit (its Jacobian column is zero)'
+            held[j] = 'no effect on the fit (its Jacobian column is zero)'
         elif min(x[j] - p.lower, p.upper - x[j]) <= AT_BOUND_RTOL * p.scale:
-            out[j] = 'ends at its bound'
-    keep = [j for j in range(len(params)) if j not in out]
-    if keep:
-        sub = js[:, keep] / norms[keep]
-        _, sv, vt = np.linalg.svd(sub, full_matrices=False)
-        null = vt[sv < RANK_RTOL * sv[0]]
-        if null.size:
-            share = np.sum(null**2, axis=0)
-            names = [params[keep[i]].name for i in range(len(keep)) if share[i] > NULL_SHARE]
-            for i, j in enumerate(keep):
-                if share[i] > NULL_SHARE:
-                    out[j] = (
-                        'rank-deficient Jacobian: only a combination of '
-                        + ', '.join(names)
-                        + ' is determined'
-                    )
-    return out
+            held[j] = 'ends at its bound'
+    keep = [j for j in range(len(params)) if j not in held]
+    if at_start:
+        held = {}
+    if not keep:
+        return held, relative
+    _, sv, vt = np.linalg.svd(js[:, keep] / norms[keep], full_matrices=False)
+    for null in vt[sv < RANK_RTOL * sv[0]]:
+        # the direction in the scaled parameters (the columns were normalised for the rank)
+        vec = null / norms[keep]
+        vec /= np.linalg.norm(vec)
+        members = [keep[i] for i in np.flatnonzero(vec**2 > NULL_SHARE)]
+        if at_start and len(members) < 2:
+            continue
+        names = ', '.join(params[j].name for j in members)
+        # hold a plant parameter rather than an initial condition, the largest component
+        pick = max(
+            (j for j in members if j not in held),
+            key=lambda j: (not params[j].nuisance, abs(vec[keep.index(j)])),
+        )
+        held[pick] = f'only a combination of {names} is determined: held at its start value'
+        for j in members:
+            if j != pick and j not in held:
+                relative[j] = (
+                    f'only a combination of {names} is determined: follows the held '
+                    f'{params[pick].name}'
+                )
+    return held, relative
 
 
 def fit(
@@ -195,6 +225,7 @@ def fit(
     held: Sequence[str] = (),
     warm_held: Sequence[str] = (),
     x_init: FloatArray | None = None,
+    marks: Mapping[str, str] | None = None,
 ) -> FitResult:
     """
     Fit ``params`` to the residual function ``fun`` (of the full parameter vector).
@@ -202,40 +233,69 @@ def fit(
     ``warm``: residual functions solved first, in order, each from the previous solution
     (shorter horizons of an output-error fit, so that a start far from the answer does not
     end in a local minimum); ``warm_held``: names kept at their start values in those (what
-    short horizons cannot tell apart). ``held``: names kept at their start values (the user's
-    choice, status ``held``). ``x_init``: where the solver starts (default: the start
-    values, which are also the values of held and undetermined parameters). See the module
-    docstring for the undetermined parameters.
+    short horizons cannot tell apart). ``held``: names kept at their start values (the
+    user's choice, status ``held``, or what an earlier fit found undetermined: their reasons
+    in ``marks``). ``marks`` also names parameters that are fitted but undetermined (they
+    follow a held one). ``x_init``: where the solver starts (default: the start values, which
+    are also the values of held and undetermined parameters). See the module docstring.
     """
     n = len(params)
+    marks = dict(marks or {})
     start = np.array([p.start for p in params])
     lo = np.array([p.lower for p in params])
     hi = np.array([p.upper for p in params])
     scale = np.array([p.scale for p in params])
-    fixed = {j: HELD_REASON for j, p in enumerate(params) if p.name in held}
+    hold = {j: marks.get(p.name, HELD_REASON) for j, p in enumerate(params) if p.name in held}
+    relative = {
+        j: marks[p.name] for j, p in enumerate(params) if p.name in marks and j not in hold
+    }
     x = start.copy() if x_init is None else np.array(x_init, dtype=np.float64)
-    x[list(fixed)] = start[list(fixed)]
+    x[list(hold)] = start[list(hold)]
+    # A symmetry of the model is held before any solve: the solver would wander along it.
+    free = [j for j in range(n) if j not in hold]
+    if free:
+        jac = _jacobian(_restricted(fun, x, free), x[free], scale[free])
+        found, follow = _undetermined(jac, x[free], [params[j] for j in free], at_start=True)
+        hold.update({free[i]: reason for i, reason in found.items()})
+        relative.update({free[i]: reason for i, reason in follow.items()})
     for stage in warm:
-        free = [j for j in range(n) if j not in fixed and params[j].name not in warm_held]
+        free = [j for j in range(n) if j not in hold and params[j].name not in warm_held]
         x[free] = _solve(_restricted(stage, x, free), x[free], lo[free], hi[free], scale[free]).x
-    held_at: dict[int, str] = dict(fixed)
     nfev = 0
     res = None
     while True:
-        free = [j for j in range(n) if j not in held_at]
+        free = [j for j in range(n) if j not in hold]
         if not free:
             res = None
             break
+        before = x.copy()
         res = _solve(_restricted(fun, x, free), x[free], lo[free], hi[free], scale[free])
         nfev += int(res.nfev)
         x[free] = res.x
-        found = _undetermined(np.asarray(res.jac), x[free], [params[j] for j in free])
+        found, follow = _undetermined(np.asarray(res.jac), x[free], [params[j] for j in free])
         if not found:
             break
+        # Again from where this solve started: along a null direction it may have wandered
+        # far, and the others would have to come back along a curved valley.
+        x = before
         for i, reason in found.items():
-            held_at[free[i]] = reason
+            hold[free[i]] = reason
+            relative.pop(free[i], None)
             x[free[i]] = start[free[i]]
-    return _statistics(fun, params, x, held_at, res, nfev)
+        relative.update({free[i]: reason for i, reason in follow.items()})
+    return _statistics(fun, params, x, hold, relative, res, nfev)
+
+
+def _jacobian(fun: Residuals, x: FloatArray, scale: FloatArray) -> FloatArray:
+    """Return the forward-difference Jacobian of ``fun`` at ``x`` (steps relative to scale)."""
+    r0 = fun(x)
+    jac = np.empty((r0.size, x.size))
+    for j in range(x.size):
+        step = JACOBIAN_STEP * max(abs(float(x[j])), float(scale[j]))
+        xj = x.copy()
+        xj[j] += step
+        jac[:, j] = (fun(xj) - r0) / (xj[j] - x[j])
+    return jac
 
 
 def _restricted(fun: Residuals, x: FloatArray, free: list[int]) -> Residuals:
@@ -254,55 +314,69 @@ def _statistics(
     fun: Residuals,
     params: Sequence[FreeParam],
     x: FloatArray,
-    held: dict[int, str],
+    hold: dict[int, str],
+    relative: dict[int, str],
     res: Any,
     nfev: int,
 ) -> FitResult:
     """Return the FitResult of the final solution (see the module docstring)."""
-    free = [j for j in range(len(params)) if j not in held]
+    free = [j for j in range(len(params)) if j not in hold]
     r = fun(x)
     m = int(r.size)
     dof = max(m - len(free), 1)
     s2 = float(r @ r) / dof
     cov = np.zeros((len(free), len(free)))
     if res is not None and free:
-        jac = np.asarray(res.jac)
         scales = np.array([params[j].scale for j in free])
-        u, sv, vt = np.linalg.svd(jac * scales, full_matrices=False)
-        inv = (vt.T / sv**2) @ vt  # (J_s^T J_s)^-1, the Jacobian of the scaled parameters
+        _, sv, vt = np.linalg.svd(np.asarray(res.jac) * scales, full_matrices=False)
+        inv = (vt.T / sv**2) @ vt  # (J_s^T J_s)^-1, J_s the Jacobian of the scaled parameters
         cov = s2 * inv * np.outer(scales, scales)
     t95 = float(stats.t.ppf(0.5 + CONFIDENCE / 2.0, dof))
     estimates = []
     for j, p in enumerate(params):
-        if j in held:
+        if j in hold or j in relative:
             # held on request: the value is the user's, not the data's; undetermined: none
-            value = p.start if held[j] == HELD_REASON else None
-            status = HELD if held[j] == HELD_REASON else UNDETERMINED
+            requested = hold.get(j) == HELD_REASON
+            status = HELD if requested else UNDETERMINED
+            value = p.start if requested else None
+            reason = hold[j] if j in hold else relative[j]
             estimates.append(
-                Estimate(p.name, p.unit, p.start, value, None, None, status, held[j], p.nuisance)
+                Estimate(p.name, p.unit, p.start, value, None, None, status, reason, p.nuisance)
             )
             continue
         i = free.index(j)
         se = math.sqrt(max(float(cov[i, i]), 0.0))
         half = t95 * se
-        status = POORLY_DETERMINED if half > p.scale else DETERMINED
-        reason = f'the 95 % half-width exceeds the scale {p.scale:.3g}' if half > p.scale else ''
+        poor = half > p.scale
+        reason = f'the 95 % half-width exceeds the scale {p.scale:.3g}' if poor else ''
         ci = (float(x[j] - half), float(x[j] + half))
         estimates.append(
-            Estimate(p.name, p.unit, p.start, float(x[j]), se, ci, status, reason, p.nuisance)
+            Estimate(
+                p.name,
+                p.unit,
+                p.start,
+                float(x[j]),
+                se,
+                ci,
+                POORLY_DETERMINED if poor else DETERMINED,
+                reason,
+                p.nuisance,
+            )
         )
+    shown = [i for i, j in enumerate(free) if j not in relative]
     se_free = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     with np.errstate(divide='ignore', invalid='ignore'):
         corr = cov / np.outer(se_free, se_free)
-    corr = np.where(np.isfinite(corr), corr, 0.0)
+    corr = np.where(np.isfinite(corr), corr, 0.0)[np.ix_(shown, shown)]
     return FitResult(
         tuple(estimates),
         x.copy(),
-        tuple(params[j].name for j in free),
+        tuple(params[free[i]].name for i in shown),
         corr,
         math.sqrt(s2),
         m,
         nfev,
         str(res.message) if res is not None else 'every parameter undetermined',
         bool(res.success) if res is not None else False,
+        tuple(params[j].name for j in sorted(hold)),
     )

@@ -36,7 +36,8 @@ def fit_joint(
     """
     Fit every parameter of both fits to u, q and dq, from the separate fits' answers.
 
-    The start values (what held and undetermined parameters keep) stay the base's.
+    The start values (what held and undetermined parameters keep) stay the base's; what the
+    separate fits held or found undetermined stays so.
     """
     hyst = HysteresisProblem(segments)
     arm_problem = ArmProblem(model, segments, base, substeps)
@@ -55,4 +56,7 @@ def fit_joint(
         return np.concatenate((r_u, arm_problem.residuals(x[k:], sims)))
 
     x0 = np.concatenate((hysteresis.x, arm.x))
-    return fit(residuals, params, held=held, x_init=x0)
+    marks = {**hysteresis.marks(), **arm.marks()}
+    return fit(
+        residuals, params, held=[*held, *hysteresis.held, *arm.held], x_init=x0, marks=marks
+    )
