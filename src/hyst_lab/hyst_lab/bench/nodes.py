@@ -44,6 +44,8 @@ BENCH_DOMAINS = range(102, 233)
 WARMUP = 200
 MATCH_TIMEOUT_S = 20.0
 RESULT_PREFIX = 'RESULT '
+PLANT_MODULE = 'hyst_sim.plant_node'
+CONTROLLER_MODULE = 'adaptive_ctrl.controller_node'
 PING_PERIOD_NS = 1_000_000  # the ping's header stamps advance 1 ms per message
 STEPS_RE = re.compile(r'(\d+) steps in ([0-9.eE+-]+) s of wall time')
 
@@ -71,6 +73,20 @@ def _start(args: Sequence[str], env: dict[str, str], log: Path) -> subprocess.Po
         stdout=out,
         stderr=subprocess.STDOUT,
     )
+
+
+def _start_node(
+    module: str,
+    params: dict[str, str],
+    env: dict[str, str],
+    log: Path,
+    params_file: str | None = None,
+) -> subprocess.Popen[bytes]:
+    """Start ``python -m module --ros-args [--params-file F] -p name:=value ...``."""
+    ros_args = ['--params-file', params_file] if params_file is not None else []
+    for name, value in params.items():
+        ros_args += ['-p', f'{name}:={value}']
+    return _start(['-m', module, '--ros-args', *ros_args], env, log)
 
 
 def _stop(proc: subprocess.Popen[bytes], timeout_s: float = 10.0) -> None:
@@ -236,35 +252,19 @@ def measure_lockstep(n_steps: int, config_path: str | Path | None = None) -> flo
     path = str(default_param_file() if config_path is None else config_path)
     with tempfile.TemporaryDirectory(prefix='hyst-lockstep-') as tmp:
         logs = Path(tmp)
-        ctrl = _start(
-            [
-                '-m',
-                'adaptive_ctrl.controller_node',
-                '--ros-args',
-                '--params-file',
-                path,
-                '-p',
-                'use_sim_time:=true',
-                '-p',
-                'time_source:=lockstep',
-            ],
+        ctrl = _start_node(
+            CONTROLLER_MODULE,
+            {'use_sim_time': 'true', 'time_source': 'lockstep'},
             env,
             logs / 'controller',
+            params_file=path,
         )
-        plant = _start(
-            [
-                '-m',
-                'hyst_sim.plant_node',
-                '--ros-args',
-                '--params-file',
-                path,
-                '-p',
-                'mode:=lockstep',
-                '-p',
-                f'stop_after_steps:={n_steps}',
-            ],
+        plant = _start_node(
+            PLANT_MODULE,
+            {'mode': 'lockstep', 'stop_after_steps': str(n_steps)},
             env,
             logs / 'plant',
+            params_file=path,
         )
         try:
             plant.wait(timeout=MATCH_TIMEOUT_S + n_steps / 50.0)
@@ -299,35 +299,13 @@ def measure_realtime(
     """
     env = bench_env()
     period_s = 1.0 / rate_hz
-    prio = [] if priority is None else ['-p', f'realtime_priority:={priority}']
+    common = {'control_period_s': repr(period_s)}
+    if priority is not None:
+        common['realtime_priority'] = str(priority)
     with tempfile.TemporaryDirectory(prefix='hyst-realtime-') as tmp:
         logs = Path(tmp)
-        plant = _start(
-            [
-                '-m',
-                'hyst_sim.plant_node',
-                '--ros-args',
-                '-p',
-                'mode:=realtime',
-                '-p',
-                f'control_period_s:={period_s!r}',
-                *prio,
-            ],
-            env,
-            logs / 'plant',
-        )
-        ctrl = _start(
-            [
-                '-m',
-                'adaptive_ctrl.controller_node',
-                '--ros-args',
-                '-p',
-                f'control_period_s:={period_s!r}',
-                *prio,
-            ],
-            env,
-            logs / 'controller',
-        )
+        plant = _start_node(PLANT_MODULE, {'mode': 'realtime', **common}, env, logs / 'plant')
+        ctrl = _start_node(CONTROLLER_MODULE, common, env, logs / 'controller')
         bare = _start(
             ['-m', 'hyst_lab.bench.nodes', '_rclpy_timer', '--rate', str(rate_hz)],
             env,
