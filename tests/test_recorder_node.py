@@ -26,7 +26,8 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 import yaml
 
 from hyst_lab.bag import open_bag
-from hyst_lab.ros.recorder_node import parse_topic_spec, qos_to_rosbag2, RecorderNode
+from hyst_lab.ros.recorder_node import qos_to_rosbag2, RecorderNode
+from hyst_node_common.recorder_config import parse_topic_spec
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 JOINT_STATE = 'sensor_msgs/msg/JointState'
@@ -230,6 +231,40 @@ def test_bad_parameters_fail_before_creating_the_bag(ros_context: Context, tmp_p
         with pytest.raises(ValueError, match=message):
             RecorderNode(context=ros_context, parameter_overrides=overrides)
     assert not (tmp_path / 'b').exists()
+
+
+def test_parameters_are_declared_from_the_schema(ros_context: Context, tmp_path: Path) -> None:
+    from hyst_node_common.paramspec import ConfigError
+    from hyst_node_common.recorder_config import RECORDER_PARAMS
+
+    base = [
+        Parameter('output_dir', value=str(tmp_path / 'schema')),
+        Parameter('topics', value=['/quiet:rosgraph_msgs/msg/Clock']),
+    ]
+    recorder = RecorderNode(
+        context=ros_context, parameter_overrides=[*base, Parameter('progress_period', value=2)]
+    )
+    try:
+        assert recorder.config.progress_period == 2.0  # an integer where a double is expected
+        assert recorder.config.best_effort_topics == () and recorder.config.custom_data == ()
+        for spec in RECORDER_PARAMS:
+            (desc,) = recorder.describe_parameters([spec.name])
+            assert desc.read_only and desc.description == spec.description
+        (depth,) = recorder.describe_parameters(['qos_depth'])
+        assert (depth.integer_range[0].from_value, depth.integer_range[0].to_value) == (1, 100000)
+    finally:
+        recorder.destroy_node()
+    cases = [
+        (Parameter('topics', value='/a'), 'topics = .* is invalid'),
+        (Parameter('run_mode', value='fast'), 'run_mode'),
+        (Parameter('qos_depth', value=0), 'qos_depth = 0 is invalid'),
+        (Parameter('qos_dpeth', value=5), 'unknown parameter /recorder.qos_dpeth'),
+    ]
+    bad = [Parameter('output_dir', value=str(tmp_path / 'bad')), base[1]]
+    for override, message in cases:
+        with pytest.raises(ConfigError, match=message):
+            RecorderNode(context=ros_context, parameter_overrides=[*bad, override])
+    assert not (tmp_path / 'bad').exists()
 
 
 class _Lines:

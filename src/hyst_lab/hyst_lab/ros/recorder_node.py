@@ -10,8 +10,12 @@ reused wait set and drains each ready one (the subscriptions are not in the exec
 ``RecorderNode._take_messages``); the executor runs only the graph poll, the progress timer
 and the parameter services. Every ``flush_interval_s`` (default 1 s) the open chunk goes to the
 file and is fsync'd, so a killed recorder loses at most that much (``hyst bag repair`` rebuilds
-the summary and metadata.yaml). With ``run_params_file`` the run record (``hyst_node_common.
+the summary and metadata.yaml). With ``run_params_file`` the run record (``hyst_lab.bag.
 run_record``) goes into the bag's custom_data and, at start, into the MCAP record ``hyst_run``.
+
+The parameters are those of ``hyst_node_common.recorder_config`` (declared with their
+descriptors, defaults from ``config/paper.yaml``); what to record and the counts are the plain
+classes of :mod:`hyst_lab.ros.recording`, which this node binds to its subscriptions.
 
 SIGINT and SIGTERM both stop the spin loop; the messages DDS already delivered are then taken and
 written (at most 0.5 s), and the bag is closed.
@@ -23,15 +27,14 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 import importlib
 from pathlib import Path
-import re
 import sys
 import threading
 import time
-from typing import Any
+from typing import Any, Final
 
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.clock import Clock
 from rclpy.clock_type import ClockType
+from rclpy.exceptions import InvalidParameterTypeException
 from rclpy.executors import Executor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
@@ -50,11 +53,27 @@ from rosbags.interfaces import (
 from hyst_lab import __version__
 from hyst_lab.bag import BagError, BagWriter, has_builtin_definition
 from hyst_lab.bag.msgdefs import msgdef_for
-from hyst_lab.bag.run_record import MODES, RECORD_NAME, RunRecord
+from hyst_lab.bag.run_record import RECORD_NAME, RunRecord
+from hyst_lab.ros.recording import plan_topics, publish_time_ns, Tally
+from hyst_node_common.forward import Forward
 from hyst_node_common.paramspec import ConfigError
+from hyst_node_common.recorder_config import RECORDER_PARAMS, RecorderConfig, SECTION
+from hyst_node_common.ros_params import declare_and_read, descriptor, plain_value
 from hyst_node_common.ros_runtime import run_node
+from hyst_node_common.timeconv import NS_PER_S, s_to_ns
+from hyst_node_common.topics import RECORDER_NODE_NAME
 
-_TYPE_RE = re.compile(r'^[A-Za-z0-9_]+/msg/[A-Za-z0-9_]+$')
+# The defaults the recorder has always declared, kept here only until config/paper.yaml has
+# a /recorder section with them (issue #15); then this goes and the defaults come from there.
+_INTERIM_DEFAULTS: Final = {
+    'output_dir': '',
+    'run_params_file': '',
+    'run_mode': 'lockstep',
+    'qos_depth': 1000,
+    'expected_publishers': 0,
+    'progress_period': 0.0,
+    'flush_interval_s': 1.0,
+}
 _POLL_PERIOD_S = 0.1
 _DRAIN_LIMIT_S = 0.5  # after a stop signal, at most this long taking pending messages
 _DRAIN_IDLE_S = 0.05  # ... and stop as soon as none arrived for this long
@@ -71,25 +90,6 @@ class _TopicState:
     msg_class: Any = None
     offered_qos: list[Qos] | None = None
     registered: bool = False
-    last_sequence: int | None = None
-
-
-def parse_topic_spec(spec: str) -> tuple[str, str | None]:
-    """
-    Split a ``topics`` entry 'name' or 'name:pkg/msg/Type' into (name, type or None).
-
-    Raises ValueError on an empty name or a malformed type.
-    """
-    name, sep, type_name = spec.strip().partition(':')
-    name = name.strip()
-    if not name:
-        raise ValueError(f'topics entry {spec!r}: empty topic name')
-    if not sep:
-        return name, None
-    type_name = type_name.strip()
-    if not _TYPE_RE.match(type_name):
-        raise ValueError(f'topics entry {spec!r}: type must look like pkg/msg/Type')
-    return name, type_name
 
 
 def message_class(type_name: str) -> Any:
@@ -104,7 +104,7 @@ def message_class(type_name: str) -> Any:
 
 def _qos_time(nanoseconds: int) -> QosTime:
     """Return rosbag2's {sec, nsec} of a duration (2**63 - 1 and above: infinite)."""
-    sec, nsec = divmod(min(int(nanoseconds), 9223372036854775807), 1_000_000_000)
+    sec, nsec = divmod(min(int(nanoseconds), 9223372036854775807), NS_PER_S)
     return QosTime(sec, nsec)
 
 
@@ -128,11 +128,6 @@ def qos_to_rosbag2(qos: QoSProfile) -> Qos:
     )
 
 
-def _descriptor(description: str, **kwargs: Any) -> ParameterDescriptor:
-    """Return a read-only ParameterDescriptor."""
-    return ParameterDescriptor(description=description, read_only=True, **kwargs)
-
-
 class RecorderNode(Node):
     """
     Subscribe raw to the requested topics and write every message to a rosbag2 MCAP bag.
@@ -143,25 +138,35 @@ class RecorderNode(Node):
     publishers' sequence numbers (exact for one publisher per topic).
     """
 
+    # The counters, kept by the tally: messages taken and written per topic, lost before
+    # recording per topic (only topics with gaps), taken in all (the global receive order).
+    received = Forward[dict[str, int]]('tally', 'received')
+    written = Forward[dict[str, int]]('tally', 'written')
+    lost = Forward[dict[str, int]]('tally', 'lost')
+    receive_count = Forward[int]('tally', 'receive_count')
+
     def __init__(self, **kwargs: Any) -> None:
         """Declare parameters, open the bag and subscribe (kwargs go to ``Node``)."""
-        super().__init__('recorder', **kwargs)
+        super().__init__(RECORDER_NODE_NAME, **kwargs)
         self._closed = False
         self._announced = False
         self._bag: BagWriter | None = None
-        self.received: dict[str, int] = {}
-        self.written: dict[str, int] = {}
-        self.lost: dict[str, int] = {}
-        self.receive_count = 0
+        self.tally = Tally()
         self._write_error_logged = False
-        self._last_progress = 0
         self.finished = False  # run_node stops spinning when True
         self._lock = threading.Lock()  # the bag, the counters and the subscription list
         self._stopping = False
         self._subs_changed = True
         self._wake = _rclpy.GuardCondition(self.context.handle)
         self._thread = threading.Thread(target=self._take_loop, name='recorder-take', daemon=True)
-        self._read_parameters()
+        self.config = self._read_config()
+        self._custom_data = self._run_custom_data()
+        self._topics = {
+            name: _TopicState(name, request.type_name, request.best_effort)
+            for name, request in plan_topics(
+                self.config.topic_specs(), self.config.best_effort_topics, self.resolve_topic_name
+            ).items()
+        }
         self._clock_handle = self.get_clock().handle
         for state in self._topics.values():
             if state.type_name is not None:
@@ -170,14 +175,14 @@ class RecorderNode(Node):
         self._open_bag()
         self._start_timers()
         self._thread.start()
-        self.get_logger().info(f'recording {", ".join(self._topics)} to {self._output_dir}')
+        self.get_logger().info(f'recording {", ".join(self._topics)} to {self.config.output_dir}')
 
     def _open_bag(self) -> None:
         """Create the bag and subscribe to the topics whose type is given."""
         self._bag = BagWriter(
-            Path(self._output_dir),
+            self.bag_path,
             custom_data=self._custom_data,
-            flush_interval_s=self._flush_interval,
+            flush_interval_s=self.config.flush_interval_s,
         )
         try:
             self._bag.add_mcap_metadata(RECORD_NAME, self._custom_data)
@@ -192,112 +197,51 @@ class RecorderNode(Node):
         """Start the graph poll and progress timers (steady clock, also with use_sim_time)."""
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._poll_timer = self.create_timer(_POLL_PERIOD_S, self._poll, clock=steady)
-        if self._progress_period > 0.0:
+        if self.config.progress_period > 0.0:
             self._progress_timer = self.create_timer(
-                self._progress_period, self._log_progress, clock=steady
+                self.config.progress_period, self._log_progress, clock=steady
             )
 
     # -- parameters ----------------------------------------------------------------------------
 
-    def _declare(self, name: str, default: Any, description: str, **descriptor: Any) -> Any:
-        """Declare a read-only parameter and return its value (None if an unset array)."""
-        return self.declare_parameter(name, default, _descriptor(description, **descriptor)).value
+    def _read_config(self) -> RecorderConfig:
+        """
+        Declare the parameters of the schema with their descriptors and return them validated.
 
-    def _read_parameters(self) -> None:
-        """Declare and validate all parameters."""
-        string_array = Parameter.Type.STRING_ARRAY
-        self._output_dir = str(
-            self._declare('output_dir', '', 'bag directory to create (absent or empty)')
-        )
-        if not self._output_dir:
-            raise ValueError('parameter output_dir is required (a bag directory path)')
-        specs = self._declare(
-            'topics', string_array, "topics: 'name' (type from the graph) or 'name:pkg/msg/Type'"
-        )
-        if not specs:
-            raise ValueError('parameter topics is required (a non-empty string array)')
-        best_effort = self._declare(
-            'best_effort_topics', string_array, 'topics subscribed best effort, not reliable'
-        )
-        custom = self._declare(
-            'custom_data',
-            string_array,
-            "'key=value' entries of rosbag2 custom_data and of the MCAP record 'hyst_run'",
-        )
-        run_file = str(
-            self._declare(
-                'run_params_file',
-                '',
-                "the run's ROS 2 parameter file: its run record goes into the bag's custom_data",
-            )
-        )
-        run_mode = str(
-            self._declare('run_mode', 'lockstep', 'mode of the run: ' + ' or '.join(MODES))
-        )
-        self._custom_data = self._parse_custom_data(list(custom or []))
-        if run_file:
-            record = RunRecord.from_param_file(Path(run_file), run_mode, __version__)
-            self._custom_data.update(record.to_custom_data())
-        self._qos_depth = int(
-            self._declare(
-                'qos_depth',
-                1000,
-                'KEEP_LAST depth of the subscriptions',
-                integer_range=[IntegerRange(from_value=1, to_value=100000, step=1)],
-            )
-        )
-        self._expected_publishers = int(
-            self._declare(
-                'expected_publishers',
-                0,
-                'ready when every subscription has at least this many matched publishers',
-                integer_range=[IntegerRange(from_value=0, to_value=1000, step=1)],
-            )
-        )
-        self._progress_period = float(
-            self._declare(
-                'progress_period',
-                0.0,
-                "seconds between 'recorder progress' log lines with the counters (0: off)",
-                floating_point_range=[FloatingPointRange(from_value=0.0, to_value=3600.0)],
-            )
-        )
-        self._flush_interval = float(
-            self._declare(
-                'flush_interval_s',
-                1.0,
-                'write the open chunk to the bag file and fsync it at least this often [s]: '
-                'what a killed recorder loses at most',
-                floating_point_range=[FloatingPointRange(from_value=0.01, to_value=3600.0)],
-            )
-        )
-        self._topics = self._parse_topics(list(specs), list(best_effort or []))
+        The string arrays have no default (rclpy types an empty list as a byte array): they are
+        declared as string arrays, unset (empty) unless given, and their overrides then count
+        as consumed; ``declare_and_read`` declares the others with their defaults and refuses
+        names the node lacks. The defaults are still the node's own (:data:`_INTERIM_DEFAULTS`)
+        until ``config/paper.yaml`` has a ``/recorder`` section; then ``declare_and_read`` reads
+        them from there (issue #15).
+        """
+        overrides = getattr(self, '_parameter_overrides', {})
+        values: dict[str, Any] = {}
+        for spec in (s for s in RECORDER_PARAMS if s.kind == 'string_array'):
+            try:
+                param = self.declare_parameter(
+                    spec.name, Parameter.Type.STRING_ARRAY, descriptor(spec)
+                )
+            except InvalidParameterTypeException as exc:
+                raise ConfigError(
+                    f'parameter {SECTION}.{spec.name} = {overrides[spec.name].value!r} is '
+                    f'invalid: {exc}; allowed: {spec.allowed()}'
+                ) from None
+            values[spec.name] = [] if param.value is None else plain_value(param.value)
+            overrides.pop(spec.name, None)
+        others = [s for s in RECORDER_PARAMS if s.kind != 'string_array']
+        values.update(declare_and_read(self, others, SECTION, _INTERIM_DEFAULTS))
+        return RecorderConfig.from_params(values)
 
-    def _parse_custom_data(self, entries: list[str]) -> dict[str, str]:
-        """Parse 'key=value' entries into a dict."""
-        data: dict[str, str] = {}
-        for entry in entries:
-            key, sep, value = entry.partition('=')
-            if not sep or not key:
-                raise ValueError(f'parameter custom_data: entry {entry!r} is not key=value')
-            data[key] = value
+    def _run_custom_data(self) -> dict[str, str]:
+        """Return the bag's custom data: ``custom_data``, and the run record if a file is given."""
+        data = self.config.custom_data_mapping()
+        if self.config.run_params_file:
+            record = RunRecord.from_param_file(
+                Path(self.config.run_params_file), self.config.run_mode, __version__
+            )
+            data.update(record.to_custom_data())
         return data
-
-    def _parse_topics(self, specs: list[str], best_effort: list[str]) -> dict[str, _TopicState]:
-        """Resolve topic names and pair them with types and reliability."""
-        topics: dict[str, _TopicState] = {}
-        for spec in specs:
-            name, type_name = parse_topic_spec(spec)
-            name = self.resolve_topic_name(name)
-            if name in topics:
-                raise ValueError(f'parameter topics lists {name} twice')
-            topics[name] = _TopicState(name, type_name, best_effort=False)
-        for entry in best_effort:
-            name = self.resolve_topic_name(entry.strip())
-            if name not in topics:
-                raise ValueError(f'best_effort_topics entry {entry!r} is not in topics')
-            topics[name].best_effort = True
-        return topics
 
     # -- subscriptions -------------------------------------------------------------------------
 
@@ -306,14 +250,13 @@ class RecorderNode(Node):
         assert state.type_name is not None
         qos = QoSProfile(
             history=HistoryPolicy.KEEP_LAST,
-            depth=self._qos_depth,
+            depth=self.config.qos_depth,
             reliability=(
                 ReliabilityPolicy.BEST_EFFORT if state.best_effort else ReliabilityPolicy.RELIABLE
             ),
             durability=DurabilityPolicy.VOLATILE,
         )
-        self.received.setdefault(state.name, 0)
-        self.written.setdefault(state.name, 0)
+        self.tally.track(state.name)
         msg_class = message_class(state.type_name)
         check_is_valid_msg_type(msg_class)  # also loads the type support
         with self.handle:
@@ -367,7 +310,7 @@ class RecorderNode(Node):
             for state in states:
                 wait_set.add_subscription(state.subscription)
             wait_set.add_guard_condition(self._wake)
-            wait_set.wait(int(_POLL_PERIOD_S * 1e9))
+            wait_set.wait(s_to_ns(_POLL_PERIOD_S))
             ready = set(wait_set.get_ready_entities('subscription'))
             with self._lock:
                 for state in states:
@@ -420,16 +363,10 @@ class RecorderNode(Node):
         clock = self._clock_handle  # the node clock's C handle: Clock.now() costs 4x more
         with clock:
             log_time = clock.get_now().nanoseconds
-        self.receive_count += 1
-        self.received[state.name] += 1
-        seq = info['publication_sequence_number']
-        last, state.last_sequence = state.last_sequence, seq
-        if last is not None and seq > last + 1:  # messages DDS or a queue dropped
-            self.lost[state.name] = self.lost.get(state.name, 0) + seq - last - 1
+        self.tally.receive(state.name, info['publication_sequence_number'])
         if self._closed or self._bag is None:
             return
-        source = info['source_timestamp']
-        publish_time = source if source > 0 else log_time
+        publish_time = publish_time_ns(info['source_timestamp'], log_time)
         try:
             if not state.registered:
                 self._register(self._bag, state, refresh=True)
@@ -439,7 +376,7 @@ class RecorderNode(Node):
                 self.get_logger().error(f'cannot record {state.name}: {exc}')
                 self._write_error_logged = True
             return
-        self.written[state.name] += 1
+        self.tally.wrote(state.name)
 
     def _register(self, bag: BagWriter, state: _TopicState, *, refresh: bool) -> None:
         """Add the topic to the bag, with the publishers' offered QoS as far as known."""
@@ -490,7 +427,7 @@ class RecorderNode(Node):
                 return False
             with state.subscription:
                 publishers = state.subscription.get_publisher_count()
-            if publishers < self._expected_publishers:
+            if publishers < self.config.expected_publishers:
                 return False
         if not self._announced:
             self._announced = True
@@ -502,7 +439,7 @@ class RecorderNode(Node):
     @property
     def bag_path(self) -> Path:
         """Return the bag directory."""
-        return Path(self._output_dir)
+        return Path(self.config.output_dir)
 
     def close(self) -> None:
         """Register topics without messages, close the bag and log the counts (idempotent)."""
@@ -526,24 +463,17 @@ class RecorderNode(Node):
                         self.get_logger().error(f'cannot add {state.name} to the bag: {exc}')
         finally:
             bag.close()
-        self.get_logger().info(f'recorded {self._counts_text()}')
-        if any(self.lost.values()):
-            gaps = ', '.join(f'{name}={n}' for name, n in self.lost.items() if n)
+        self.get_logger().info(f'recorded {self.tally.counts_text(self._topics)}')
+        gaps = self.tally.gaps_text()
+        if gaps is not None:
             self.get_logger().warning(
                 f'publisher sequence gaps (messages lost before recording): {gaps}'
             )
 
-    def _counts_text(self) -> str:
-        """Return 'N messages: /a=n, /b=m' from the written counters."""
-        counts = ', '.join(f'{name}={self.written.get(name, 0)}' for name in self._topics)
-        return f'{sum(self.written.values())} messages: {counts}'
-
     def _log_progress(self) -> None:
         """Log the counters if they changed since the last progress line."""
-        total = sum(self.written.values())
-        if total != self._last_progress:
-            self._last_progress = total
-            self.get_logger().info(f'recorder progress: {self._counts_text()}')
+        if self.tally.progressed():
+            self.get_logger().info(f'recorder progress: {self.tally.counts_text(self._topics)}')
 
     def destroy_node(self) -> None:
         """Close the bag, then destroy the node."""
