@@ -258,7 +258,7 @@ def test_arm_with_motor_scale_is_undetermined_unless_one_is_held(
     assert code == 2 and 'third_order.yaml' in err and not out.exists()
 
 
-BAD_INPUT = {
+BAD_INPUT: dict[str, tuple[dict[str, Any], str]] = {
     'no joint states': ({'joint_states': False}, 'no /joint_states messages'),
     'no commands': ({'commands': False}, 'no commands'),
     'effort missing': ({'effort': False}, 'effort missing in'),

@@ -39,6 +39,7 @@ def result_dict(result: IdentifyResult) -> dict[str, Any]:
         'base_config': result.base_source,
         'hysteresis': fit_dict(result.hysteresis),
         'arm': fit_dict(result.arm),
+        'joint': fit_dict(result.joint) if result.joint is not None else None,
         'arm_input': result.arm_input,
         'validation': {
             'bag': val.source,
@@ -100,11 +101,8 @@ def _table(rows: list[list[str]]) -> list[str]:
     return out
 
 
-def fit_text(title: str, fit: FitResult) -> list[str]:
-    """Return the lines of one fit: estimates, strong correlations, the solver's facts."""
-    head = ['parameter', 'value', 'std error', 'rel', '95 % interval', 'unit', 'start', 'status']
-    lines = [title]
-    lines += _table([head] + [_estimate_row(e) for e in fit.estimates])
+def correlation_text(fit: FitResult) -> str:
+    """Return the line naming the strong correlations of ``fit``."""
     names = fit.correlation_names
     strong = [
         f'{names[i]} ~ {names[j]}: {fit.correlation[i, j]:+.3f}'
@@ -112,13 +110,24 @@ def fit_text(title: str, fit: FitResult) -> list[str]:
         for j in range(i + 1, len(names))
         if abs(fit.correlation[i, j]) >= STRONG_CORRELATION
     ]
-    lines.append(
-        f'  correlation |r| >= {STRONG_CORRELATION}: ' + ('; '.join(strong) if strong else 'none')
-    )
-    lines.append(
+    return f'  correlation |r| >= {STRONG_CORRELATION}: ' + ('; '.join(strong) or 'none')
+
+
+def solver_text(fit: FitResult) -> str:
+    """Return the line of the solver's facts of ``fit``."""
+    return (
         f'  {fit.samples} residuals, weighted rms {fit.residual_rms:.4g} (1: the noise '
-        f'estimate held), {fit.nfev} evaluations: {fit.message}'
+        f'estimates held), {fit.nfev} evaluations: {fit.message}'
     )
+
+
+def fit_text(title: str, fit: FitResult, facts: bool = True) -> list[str]:
+    """Return the lines of one fit: estimates and (``facts``) correlations and the solver."""
+    head = ['parameter', 'value', 'std error', 'rel', '95 % interval', 'unit', 'start', 'status']
+    lines = [title]
+    lines += _table([head] + [_estimate_row(e) for e in fit.estimates])
+    if facts:
+        lines += [correlation_text(fit), solver_text(fit)]
     return lines
 
 
@@ -131,11 +140,14 @@ def result_text(result: IdentifyResult) -> str:
         f'  starting values and bounds: {result.base_source} and the /plant parameter schema',
         '',
     ]
-    lines += fit_text('hysteresis (2.2): u from v', result.hysteresis)
+    joint = result.joint
+    lines += fit_text('hysteresis (2.2): u from v', result.hysteresis, joint is None)
     lines.append('')
     drive = 'the hysteresis model' if result.arm_input == 'model' else 'the measured effort'
-    lines += fit_text(f'arm: q, dq from u ({drive})', result.arm)
-    lines.append(f'  m_1 g l = {result.gravity_term_n_m:.6g} N m')
+    lines += fit_text(f'arm: q, dq from u ({drive})', result.arm, joint is None)
+    if joint is not None:
+        lines += ['', 'hysteresis and arm fitted together (u, q, dq):']
+        lines += [correlation_text(joint), solver_text(joint)]
     lines.append('')
     lines.append(f'validation on {val.source} ({val.time_s.shape[0]} samples):')
     lines.append(
