@@ -25,7 +25,13 @@ import numpy.typing as npt
 
 from hyst_lab.identify.arm_fit import ARM_PARAMS, build_model, fit_arm, simulate_arm, split_values
 from hyst_lab.identify.data import BagData, check_segment, IdentifyInputError, read_bag, Segment
-from hyst_lab.identify.fitting import DETERMINED, FitResult, POORLY_DETERMINED, UNDETERMINED
+from hyst_lab.identify.fitting import (
+    DETERMINED,
+    FitResult,
+    HELD,
+    POORLY_DETERMINED,
+    UNDETERMINED,
+)
 from hyst_lab.identify.hysteresis_fit import (
     fit_hysteresis,
     HYSTERESIS_NAMES,
@@ -162,6 +168,47 @@ def _validate(
     )
 
 
+def kept_and_relative(fits: Sequence[FitResult]) -> tuple[list[str], list[str]]:
+    """
+    Return the plant parameters the data did not determine: (kept, relative).
+
+    ``kept``: held at their starting values (on request or undetermined); ``relative``:
+    undetermined but fitted relative to a held one (a combination is determined).
+    """
+    kept: list[str] = []
+    relative: list[str] = []
+    for f in fits:
+        for e in f.estimates:
+            if not e.nuisance and e.status in (UNDETERMINED, HELD):
+                (kept if e.name in f.held else relative).append(e.name)
+    return kept, relative
+
+
+def _undetermined_notes(*fits: FitResult) -> list[str]:
+    """Return a note per undetermined plant parameter held, one per group that follows it."""
+    notes = []
+    follows: dict[str, list[str]] = {}
+    for f in fits:
+        for e in f.estimates:
+            if e.nuisance or e.status != UNDETERMINED:
+                continue
+            if e.name in f.held:
+                notes.append(
+                    f'{e.name} not determined by the data ({e.reason}): kept at its starting '
+                    f'value {e.start:g}'
+                )
+            else:
+                leader = e.reason.rsplit('follows the held ', 1)[-1]
+                follows.setdefault(leader, []).append(e.name)
+    for leader, names in follows.items():
+        notes.append(
+            ', '.join(names)
+            + f' not determined by the data (only their combination with {leader} is): '
+            f'written as fitted with {leader} at its starting value, valid only together'
+        )
+    return notes
+
+
 def _held_names(model: str, held: Sequence[str]) -> tuple[str, ...]:
     """Check the names of ``--fix``; return them."""
     known = [*HYSTERESIS_NAMES, U0_NAME, *(name for name, _ in ARM_PARAMS[model])]
@@ -229,11 +276,7 @@ def identify_data(
         arm = joint.subset([e.name for e in arm.estimates])
     plant, more = _identified_plant(base.plant, model, hyst, arm, fit_segments[0].v_before)
     notes.extend(more)
-    for f in (hyst, arm):
-        for e in f.estimates:
-            if e.status == UNDETERMINED and not e.nuisance:
-                kept = 'kept at its starting value' if e.name in f.held else 'written as fitted'
-                notes.append(f'{e.name} not determined by the data ({e.reason}): {kept}')
+    notes.extend(_undetermined_notes(hyst, arm))
     validation = _validate(model, plant, held_out, use, substeps)
     return IdentifyResult(
         model,

@@ -16,8 +16,7 @@ from typing import Any
 
 import yaml
 
-from hyst_lab.identify.core import IdentifyResult
-from hyst_lab.identify.fitting import DETERMINED, POORLY_DETERMINED
+from hyst_lab.identify.core import IdentifyResult, kept_and_relative
 from hyst_lab.identify.result import plant_values
 from hyst_lab.offline.params import load_run_config
 from hyst_node_common.param_file import file_key, load_param_file
@@ -38,12 +37,7 @@ _Dumper.add_representer(list, _flow_list)
 
 
 def _header(result: IdentifyResult, base_file: Path | None, command: str) -> list[str]:
-    held = [
-        e.name
-        for f in (result.hysteresis, result.arm)
-        for e in f.estimates
-        if not e.nuisance and e.status not in (DETERMINED, POORLY_DETERMINED)
-    ]
+    kept, relative = kept_and_relative((result.hysteresis, result.arm))
     nrmse = result.validation.nrmse
     with_base = f' (with the sections of {base_file.name})' if base_file else ''
     text = (
@@ -51,11 +45,10 @@ def _header(result: IdentifyResult, base_file: Path | None, command: str) -> lis
         + ', '.join(result.fit_sources)
         + f'; validated on {result.validation.source}: NRMSE q {nrmse["q"]:.3g}, '
         f'dq {nrmse["dq"]:.3g}, u {nrmse["u"]:.3g}. '
+        + (f'Kept at the starting value: {", ".join(kept)}. ' if kept else '')
         + (
-            'Kept at the starting value (not determined by the data, or held): '
-            + ', '.join(held)
-            + '. '
-            if held
+            f'Not determined by the data, fitted relative to those: {", ".join(relative)}. '
+            if relative
             else ''
         )
         + f'Overrides config/paper.yaml{with_base}: '
