@@ -49,8 +49,10 @@ class Segment:
     :param u: (N,) measured effort (hysteresis output, the applied torque) [N m].
     :param q: (N,) measured position [rad].
     :param dq: (N,) measured velocity [rad/s].
-    :param v_before: the hysteresis input before the first sample (the plant's v(0) at a bag's
-        start, else the command of the sample before).
+    :param v_before: the hysteresis input before the first sample: at a bag's start the
+        plant's v(0) of its run record, or the first command for a bag without one (the
+        hysteresis then starts at rest there, its u0 the output at the first sample); else the
+        command of the sample before.
     :param u_before: the measured effort before the first sample, None at a bag's start.
     :param at_start: whether the segment starts at the bag's first sample.
     """
@@ -78,7 +80,9 @@ class Segment:
 
     def with_signals(self, u: FloatArray, q: FloatArray, dq: FloatArray) -> Segment:
         """Return a copy with other measured signals (e.g. with noise added)."""
-        return replace(self, u=np.asarray(u, float), q=np.asarray(q, float), dq=np.asarray(dq))
+        return replace(
+            self, u=np.asarray(u, float), q=np.asarray(q, float), dq=np.asarray(dq, float)
+        )
 
     def halves(self) -> tuple[Segment, Segment]:
         """Return the first and the second half (the second continues the first's hysteresis)."""
@@ -274,4 +278,7 @@ def check_segment(seg: Segment, min_samples: int = MIN_SEGMENT_SAMPLES) -> None:
     if not (np.ptp(seg.q) > 0.0 or np.ptp(seg.dq) > 0.0):
         raise IdentifyInputError(f'{where}: not excited enough: the joint does not move')
     if not np.ptp(seg.u) > 0.0:
-        raise IdentifyInputError(f'{where}: not excited enough: the effort u is constant')
+        raise IdentifyInputError(
+            f'{where}: not excited enough: the effort u is constant ({seg.u[0]!r}) while the '
+            'command varies (is the applied torque recorded in the joint states?)'
+        )

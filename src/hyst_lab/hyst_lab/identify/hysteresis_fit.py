@@ -6,7 +6,8 @@ Output error: the element of :mod:`hyst_sim.hysteresis` (its exact rate-independ
 exact, from its state before the first sample, and its output is compared with the measured
 effort, weighted by the effort's noise estimate. Each segment has its own initial output: the
 plant's ``hysteresis_u0`` for the first segment if it starts at its bag's start (the input before
-it is the plant's ``hysteresis_v0``), an initial condition otherwise.
+it is the ``hysteresis_v0`` of the bag's run record; a bag without one starts at rest at its
+first command, see :class:`~hyst_lab.identify.data.Segment`), an initial condition otherwise.
 """
 
 from __future__ import annotations
