@@ -95,9 +95,10 @@ class HysteresisProblem:
         """Return the weighted errors of the simulated ``sims`` (of ``x``)."""
         if sims is None:
             return np.full(self.size, INFEASIBLE_RESIDUAL)
-        return np.concatenate(
+        r = np.concatenate(
             [(s - seg.u) * w for s, seg, w in zip(sims, self.segments, self.weights)]
         )
+        return np.where(np.isfinite(r), r, INFEASIBLE_RESIDUAL)  # exp overflow of a wild trial
 
 
 def fit_hysteresis(
