@@ -24,6 +24,7 @@ from hyst_lab.cli import (
     bag,
     bench,
     dds_profile,
+    identify,
     params,
     replay,
     run,
@@ -44,6 +45,7 @@ COMMANDS: tuple[Command, ...] = (
     params.COMMAND,
     sweep.COMMAND,
     tune.COMMAND,
+    identify.COMMAND,
     bench.COMMAND,
 )
 

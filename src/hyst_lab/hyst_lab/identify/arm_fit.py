@@ -30,7 +30,8 @@ import numpy.typing as npt
 
 from hyst_lab.identify.data import Segment
 from hyst_lab.identify.fitting import fit, FitResult, FreeParam
-from hyst_lab.identify.schema import free_param, GRAVITY_TERM, noise_std
+from hyst_lab.identify.names import ARM_PARAMS, GRAVITY_TERM
+from hyst_lab.identify.schema import free_param, noise_std
 from hyst_sim.config import PlantConfig
 from hyst_sim.plant_kernel import (
     as_int64,
@@ -46,19 +47,6 @@ from hyst_sim.plant_kernel import (
 from hyst_sim.plants import ArmWithMotor, Disturbance, LinearActuator, SingleLinkArm
 
 FloatArray = npt.NDArray[np.float64]
-ARM_PARAMS: dict[str, tuple[tuple[str, str], ...]] = {
-    'single_link_arm': (
-        ('inertia_kg_m2', 'kg m^2'),
-        (GRAVITY_TERM, 'N m'),
-        ('disturbance_amplitude', 'rad/s^2'),
-        ('disturbance_frequency_rad_s', 'rad/s'),
-    ),
-}
-ARM_PARAMS['arm_with_motor'] = ARM_PARAMS['single_link_arm'] + (
-    ('motor_inductance_h', 'H'),
-    ('motor_resistance_ohm', 'ohm'),
-    ('motor_back_emf_n_m_s', 'N m s'),
-)
 INITIAL_NAMES = (('q_init', 'rad'), ('dq_init', 'rad/s'), ('tau_init', 'N m'))
 WARM_FRACTIONS = (0.125, 0.25, 0.5)
 # Held in the short horizons: a slow disturbance looks there like A w t, any A w alike.

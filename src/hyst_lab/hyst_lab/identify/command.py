@@ -14,22 +14,14 @@ from pathlib import Path
 import sys
 from typing import Any
 
-from hyst_lab.bag import BagError
-from hyst_lab.identify.arm_fit import ARM_PARAMS
-from hyst_lab.identify.core import ARM_INPUTS, identify
-from hyst_lab.identify.data import IdentifyInputError
-from hyst_lab.identify.figure import plot_validation
-from hyst_lab.identify.hysteresis_fit import HYSTERESIS_NAMES, U0_NAME
-from hyst_lab.identify.output import write_param_file
-from hyst_lab.identify.result import result_dict, result_text
-from hyst_node_common.paramspec import ConfigError
+from hyst_lab.identify.names import ARM_INPUTS, ARM_PARAMS, HYSTERESIS_NAMES, U0_NAME
 from hyst_sim.config import MODELS
 
 DESCRIPTION = (
     'Identify the plant from recorded bags: the hysteresis (m, gamma, c, u0 of (2.2)) from the '
     'command v and the effort u, the arm (inertia, m_1 g l, disturbance; the motor for '
     'arm_with_motor) from u, q, dq by output-error least squares on the plant integrator, with '
-    'standard errors, 95 %% intervals and correlations; validated on the last bag (several '
+    'standard errors, 95 % intervals and correlations; validated on the last bag (several '
     'bags: the others are fitted) or on the second half of one bag.'
 )
 _FIXABLE = sorted({*HYSTERESIS_NAMES, U0_NAME, *(n for p in ARM_PARAMS.values() for n, _ in p)})
@@ -90,6 +82,8 @@ def _finite(value: Any) -> Any:
 
 
 def _check_paths(args: argparse.Namespace) -> None:
+    from hyst_lab.identify.data import IdentifyInputError
+
     if args.out is not None and args.out.suffix not in ('.yaml', '.yml'):
         raise IdentifyInputError(f'--out {args.out}: expected a .yaml file')
     if args.figure is not None and args.figure.suffix != '.png':
@@ -98,6 +92,14 @@ def _check_paths(args: argparse.Namespace) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``hyst identify``; return the exit code (0 done, 2 bad input)."""
+    from hyst_lab.bag import BagError
+    from hyst_lab.identify.core import identify
+    from hyst_lab.identify.data import IdentifyInputError
+    from hyst_lab.identify.figure import plot_validation
+    from hyst_lab.identify.output import write_param_file
+    from hyst_lab.identify.result import result_dict, result_text
+    from hyst_node_common.paramspec import ConfigError
+
     held = [name.strip() for name in args.fix.split(',') if name.strip()]
     argv = getattr(args, 'argv_text', None)
     command = 'hyst identify' + (' ' + ' '.join(argv) if argv else '')

@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from hyst_lab.identify.arm_fit import ARM_PARAMS, build_model, fit_arm, simulate_arm, split_values
+from hyst_lab.identify.arm_fit import build_model, fit_arm, simulate_arm, split_values
 from hyst_lab.identify.data import BagData, check_segment, IdentifyInputError, read_bag, Segment
 from hyst_lab.identify.fitting import (
     DETERMINED,
@@ -32,20 +32,14 @@ from hyst_lab.identify.fitting import (
     POORLY_DETERMINED,
     UNDETERMINED,
 )
-from hyst_lab.identify.hysteresis_fit import (
-    fit_hysteresis,
-    HYSTERESIS_NAMES,
-    simulate_segments,
-    U0_NAME,
-)
+from hyst_lab.identify.hysteresis_fit import fit_hysteresis, simulate_segments
 from hyst_lab.identify.joint_fit import fit_joint
-from hyst_lab.identify.schema import GRAVITY_TERM
+from hyst_lab.identify.names import ARM_INPUTS, ARM_PARAMS, GRAVITY_TERM, HYSTERESIS_NAMES, U0_NAME
 from hyst_lab.offline.params import load_run_config, RunConfig
 from hyst_node_common.paramspec import ConfigError
 from hyst_sim.config import MODELS, PlantConfig
 
 FloatArray = npt.NDArray[np.float64]
-ARM_INPUTS = ('model', 'measured')
 
 
 @dataclass(frozen=True)

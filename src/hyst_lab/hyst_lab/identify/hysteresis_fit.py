@@ -19,13 +19,12 @@ import numpy.typing as npt
 
 from hyst_lab.identify.data import Segment
 from hyst_lab.identify.fitting import fit, FitResult, FreeParam
+from hyst_lab.identify.names import U0_NAME
 from hyst_lab.identify.schema import free_param, noise_std, plant_bounds
 from hyst_sim.config import PlantConfig
 from hyst_sim.hysteresis import BacklashHysteresis, HysteresisParams
 
 FloatArray = npt.NDArray[np.float64]
-HYSTERESIS_NAMES = ('hysteresis_m', 'hysteresis_gamma', 'hysteresis_c')
-U0_NAME = 'hysteresis_u0'
 # Residual of an infeasible trial (gamma <= c): far worse than any feasible one.
 INFEASIBLE_RESIDUAL = 1e8
 

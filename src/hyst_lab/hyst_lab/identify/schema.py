@@ -16,11 +16,11 @@ import numpy as np
 import numpy.typing as npt
 
 from hyst_lab.identify.fitting import FreeParam
+from hyst_lab.identify.names import GRAVITY_TERM
 from hyst_node_common.paramspec import ParamSpec
 from hyst_sim.config import PLANT_PARAMS
 
 FloatArray = npt.NDArray[np.float64]
-GRAVITY_TERM = 'gravity_term_n_m'  # m_1 g l [N m], the product the data determine
 _BY_NAME = {spec.name: spec for spec in PLANT_PARAMS}
 # Robust noise estimate: the MAD of a white sequence's second differences is
 # MAD_TO_STD^-1 sqrt(6) sigma (a second difference of white noise has variance 6 sigma^2).
