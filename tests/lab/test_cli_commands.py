@@ -133,3 +133,22 @@ def test_format_table_known_answer() -> None:
     assert format_table(table, numbers_right=True) == (
         'name        n  value\n---------  --  -----\na          10    1.5\nlong name   2      x'
     )
+
+
+def test_building_the_parser_imports_no_heavy_library() -> None:
+    """Every ``hyst`` command builds the whole parser: it must not load numba, scipy, rclpy."""
+    import subprocess
+    import sys
+
+    code = (
+        'import sys\n'
+        'from hyst_lab.cli import build_parser\n'
+        'build_parser()\n'
+        "heavy = sorted({m.split('.')[0] for m in sys.modules} & "
+        "{'numba', 'scipy', 'matplotlib', 'rclpy', 'dask', 'foxglove'})\n"
+        "print(','.join(heavy))\n"
+    )
+    result = subprocess.run(
+        [sys.executable, '-c', code], capture_output=True, text=True, timeout=120, check=True
+    )
+    assert result.stdout.strip() == '', f'building the hyst parser imports {result.stdout}'
