@@ -14,7 +14,6 @@ from adaptive_ctrl.controller_status import controller_statuses
 from adaptive_ctrl.supervisor import (
     extract_fields,
     extract_joint,
-    Fresh,
     Freshness,
     JointSample,
     late_by,
@@ -98,14 +97,17 @@ def test_a_state_is_late_beyond_the_timeout_either_way() -> None:
 
 def test_a_stale_state_is_said_once_and_fresh_state_resumes() -> None:
     fresh = Freshness(timeout_ns=100 * MS, from_stamp=True)
-    assert fresh.judge(0, None) == (Fresh.NEWLY_STALE, None) and fresh.events == 1
+    assert fresh.check(0, None) and fresh.changed and fresh.age_ns is None
+    assert fresh.events == 1
     sample = JointSample(stamp_ns=1000 * MS, received_ns=1050 * MS, position=0.0, velocity=0.0)
-    assert fresh.judge(1100 * MS, sample) == (Fresh.RESUMED, 100 * MS)
-    assert fresh.judge(1100 * MS, sample) == (Fresh.FRESH, 100 * MS)
-    assert fresh.judge(1100 * MS + 1, sample) == (Fresh.NEWLY_STALE, 100 * MS + 1)
-    assert fresh.judge(2000 * MS, sample)[0] is Fresh.STALE and fresh.events == 2
+    assert not fresh.check(1100 * MS, sample) and fresh.changed, 'fresh again: resumed'
+    assert (fresh.age_ns, fresh.stale) == (100 * MS, False), 'exactly the timeout is fresh'
+    assert not fresh.check(1100 * MS, sample) and not fresh.changed
+    assert fresh.check(1100 * MS + 1, sample) and fresh.changed and fresh.age_ns == 100 * MS + 1
+    assert fresh.check(2000 * MS, sample) and not fresh.changed, 'said once'
+    assert fresh.events == 2
     by_receipt = Freshness(timeout_ns=100 * MS, from_stamp=False)
-    assert by_receipt.judge(1150 * MS, sample) == (Fresh.FRESH, 100 * MS)
+    assert not by_receipt.check(1150 * MS, sample) and by_receipt.age_ns == 100 * MS
 
 
 def test_a_silent_lockstep_plant_is_said_once() -> None:

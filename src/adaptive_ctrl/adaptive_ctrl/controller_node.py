@@ -96,7 +96,6 @@ from adaptive_ctrl.controller_status import controller_statuses
 from adaptive_ctrl.controllers import ControllerDiverged
 from adaptive_ctrl.supervisor import (
     fields_of,
-    Fresh,
     Freshness,
     JointSample,
     late_by,
@@ -407,7 +406,7 @@ class ControllerNode(ConfiguredNode[ControllerConfig]):
         assert self.latest is not None
         if self._time_origin_ns is None and self.rt_loop is not None:
             self.rt_loop.reset_stats()  # period statistics of the control phase only
-        if self.control_stopped:
+        if self.resets.stopped:
             self._publish_command(self.config.safe_command)
             return
         dt_s = self.dt_s
@@ -431,20 +430,21 @@ class ControllerNode(ConfiguredNode[ControllerConfig]):
         """Publish the safe command and return True if the state is missing or too old."""
         if self.lockstep and self.latest is None:
             return True  # nothing to control yet; sim time has not started
-        fresh, age_ns = self.freshness.judge(now_ns, self.latest)
-        if fresh is Fresh.NEWLY_STALE:
+        freshness = self.freshness
+        if not freshness.check(now_ns, self.latest):
+            if freshness.changed:
+                self.get_logger().info('fresh state again: control resumed')
+            return False
+        if freshness.changed:
+            age_ns = freshness.age_ns
             age = 'none received' if age_ns is None else f'{ns_to_s(age_ns):.3f} s old'
             self.get_logger().warning(
                 f'state of {self.config.joint_name!r} stale ({age}, timeout '
                 f'{self.config.state_timeout_s} s): publishing safe command '
                 f'{self.config.safe_command}'
             )
-        if fresh in (Fresh.STALE, Fresh.NEWLY_STALE):
-            self._publish_command(self.config.safe_command)
-            return True
-        if fresh is Fresh.RESUMED:
-            self.get_logger().info('fresh state again: control resumed')
-        return False
+        self._publish_command(self.config.safe_command)
+        return True
 
     def _try_lockstep_step(self) -> None:
         latest = self.latest
@@ -452,7 +452,7 @@ class ControllerNode(ConfiguredNode[ControllerConfig]):
             return
         if self.last_step_stamp_ns is not None and latest.stamp_ns <= self.last_step_stamp_ns:
             return
-        if self.control_stopped:
+        if self.resets.stopped:
             self.last_step_stamp_ns = latest.stamp_ns
             self._publish_command(self.config.safe_command)
             return

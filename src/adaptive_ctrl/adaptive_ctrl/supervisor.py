@@ -11,8 +11,9 @@ wiring (messages, clocks, timers, log lines).
   together in :class:`StateFilter`.
 - Late (real time): :func:`late_by`, a state whose age on arrival is beyond the timeout, either
   way, is not used. Stale: :class:`Freshness`, no valid state newer than ``state_timeout_s``
-  gives the safe command until fresh state returns. Lockstep silence: :class:`Silence`, no new
-  state for ``lockstep_state_timeout_s`` of wall time is said once.
+  gives the safe command until fresh state returns (each change said once). Lockstep
+  silence: :class:`Silence`, no new state for ``lockstep_state_timeout_s`` of wall time is
+  said once.
 - Output: :func:`saturate` clips a finite command to ``command_limit`` (counted by the node);
   :func:`out_of_bounds` finds a controller signal that is non-finite or beyond
   ``internal_state_limit``, which resets the adaptive state; :class:`ResetGuard` counts the
@@ -25,7 +26,6 @@ from __future__ import annotations
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-import enum
 import math
 from typing import Any
 
@@ -157,42 +157,37 @@ def late_by(now_ns: int, stamp_ns: int, timeout_ns: int) -> int | None:
     return age_ns if abs(age_ns) > timeout_ns else None
 
 
-class Fresh(enum.Enum):
-    """What the newest valid state is at a control step."""
-
-    FRESH = 'fresh'
-    RESUMED = 'fresh again after being stale'
-    STALE = 'stale (said already)'
-    NEWLY_STALE = 'stale from now on'
-
-
 @dataclass
 class Freshness:
-    """Stale input: no valid state newer than ``timeout_ns`` (by stamp or by receipt)."""
+    """
+    Stale input: no valid state newer than ``timeout_ns`` (by stamp or by receipt).
+
+    :meth:`check` runs at every control step (cheap: no allocation); after it, ``changed``
+    says whether the input just became stale or fresh again, ``age_ns`` the newest state's age
+    (None: no state yet).
+    """
 
     timeout_ns: int
     from_stamp: bool  # a state's age from its stamp (else from its receipt)
     stale: bool = False
     events: int = 0  # how often the input became stale
+    changed: bool = False
+    age_ns: int | None = None
 
-    def judge(self, now_ns: int, latest: JointSample | None) -> tuple[Fresh, int | None]:
-        """Return what ``latest`` is at ``now_ns`` and its age [ns] (None: no state yet)."""
+    def check(self, now_ns: int, latest: JointSample | None) -> bool:
+        """Return True if ``latest`` is missing or too old at ``now_ns`` (stale)."""
         if latest is None:
-            age_ns = None
+            self.age_ns = None
             stale = True
         else:
-            age_ns = now_ns - (latest.stamp_ns if self.from_stamp else latest.received_ns)
-            stale = age_ns > self.timeout_ns
-        if stale:
-            if self.stale:
-                return Fresh.STALE, age_ns
-            self.stale = True
-            self.events += 1
-            return Fresh.NEWLY_STALE, age_ns
-        if self.stale:
-            self.stale = False
-            return Fresh.RESUMED, age_ns
-        return Fresh.FRESH, age_ns
+            self.age_ns = now_ns - (latest.stamp_ns if self.from_stamp else latest.received_ns)
+            stale = self.age_ns > self.timeout_ns
+        self.changed = stale != self.stale
+        if self.changed:
+            self.stale = stale
+            if stale:
+                self.events += 1
+        return stale
 
 
 @dataclass

@@ -227,9 +227,10 @@ class PlantNode(ConfiguredNode[PlantConfig]):
         )
 
     def _advance(self, v: float) -> None:
-        self.sim.step(v, self.time_s, self.dt_s)
-        if self.timeline.advance():
-            self.get_logger().info(f'sim time {self.time_s:.3f} s')
+        timeline = self.timeline
+        self.sim.step(v, timeline.time_s, self.dt_s)
+        if timeline.advance():
+            self.get_logger().info(f'sim time {timeline.time_s:.3f} s')
 
     def _wait_acked(self, timeout_s: float) -> None:
         """Wait (at most ``timeout_s`` each) until the subscribers acknowledged the outputs."""
@@ -377,7 +378,7 @@ class PlantNode(ConfiguredNode[PlantConfig]):
                     'executor): commands from any publisher are applied'
                 )
             return True
-        if gid == self.commander_gid:
+        if gid == self.gate.commander_gid:  # (the gate's field: the hot path, each step)
             return True
         names = self._publishers_by_gid()
         name = names.get(gid, '?')
@@ -453,12 +454,12 @@ class PlantNode(ConfiguredNode[PlantConfig]):
             'publishing the current state again'
         )
         self.watch.republish(time.monotonic())
-        self._publish_state(self.time_ns)
+        self._publish_state(self.timeline.time_ns)
 
     def _publish_new_state(self) -> None:
         """Lockstep: publish the state of a new step (commands must be published after it)."""
         self.watch.new_state(time.time_ns(), time.monotonic())
-        self._publish_state(self.time_ns)
+        self._publish_state(self.timeline.time_ns)
 
     def _finish(self) -> None:
         """Stop stepping after ``stop_after_steps``: flush the last state, then end."""
@@ -485,7 +486,7 @@ class PlantNode(ConfiguredNode[PlantConfig]):
         if self._polled:
             for msg, info in drain(self.command_sub, with_gid=True):
                 self._on_command(msg, info)
-        if not self.catchup.started:
+        if self.catchup.origin_ns is None:  # not started
             if self.gate.last_command_ns is None:
                 self._publish_state(self.get_clock().now().nanoseconds)  # holding x(0)
                 return

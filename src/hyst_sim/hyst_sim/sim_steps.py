@@ -38,7 +38,7 @@ class SimSteps:
     @property
     def time_s(self) -> float:
         """Return the simulated time of the current state [s]."""
-        return ns_to_s(self.time_ns)
+        return ns_to_s(self.steps * self.period_ns)
 
     @property
     def done(self) -> bool:
