@@ -93,6 +93,19 @@
     realtime_input_depth: 10      # realtime: joint states drained to the newest on every tick
     diagnostics_period_s: 1.0     # health on /diagnostics (0: none)
 
+/**/recorder:
+  ros__parameters:
+    output_dir: ''                # required: the bag directory to create (hyst run gives it)
+    topics: []                    # required: 'name' or 'name:pkg/msg/Type' (hyst run gives them)
+    best_effort_topics: []
+    custom_data: []               # 'key=value' entries
+    run_params_file: ''           # the run's parameter file: its run record goes into the bag
+    run_mode: lockstep
+    qos_depth: 1000
+    expected_publishers: 0
+    progress_period: 0.0          # 0: no progress log lines
+    flush_interval_s: 1.0         # what a killed recorder loses at most
+
 /experiment:
   ros__parameters:
     t_end_s: 20.0

@@ -11,7 +11,6 @@
   <exec_depend>hyst_sim</exec_depend>
   <exec_depend>adaptive_ctrl</exec_depend>
   <exec_depend>rclpy</exec_depend>
-  <exec_depend>rcl_interfaces</exec_depend>
   <!-- The recorder and hyst replay import the recorded message types by name
        (std_msgs, sensor_msgs, rosgraph_msgs) and read their .msg definitions. -->
   <exec_depend>std_msgs</exec_depend>

@@ -200,7 +200,7 @@ def test_default_param_file_is_config_paper_yaml() -> None:
     sections = load_param_file(path)
     # No /** section: with one in the file, rcl merges `-p` overrides into it and the node's
     # own section then overrides them (measured: `-p stop_after_steps:=N` was ignored).
-    assert set(sections) == {'/plant', '/controller', '/experiment'}
+    assert set(sections) == {'/plant', '/controller', '/recorder', '/experiment'}
     # One control period: the same parameter, the same value, in both node sections.
     assert sections['/plant']['control_period_s'] == sections['/controller']['control_period_s']
     # The file holds every schema parameter (it is the single source of defaults).

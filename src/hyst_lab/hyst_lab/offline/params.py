@@ -19,6 +19,8 @@ from hyst_sim.config import PLANT_PARAMS, PlantConfig
 
 EXPERIMENT_SECTION = '/experiment'
 KNOWN_SECTIONS = ('/plant', '/controller', EXPERIMENT_SECTION)
+# Node sections a parameter file may hold that are not part of a run's configuration.
+OTHER_NODE_SECTIONS = ('/recorder',)
 
 EXPERIMENT_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec(
@@ -131,7 +133,7 @@ class RunConfig:
 
 def run_config_from_sections(sections: Mapping[str, Mapping[str, Any]], source: str) -> RunConfig:
     """Validate the sections (already merged with defaults) and check their agreement."""
-    unknown = sorted(set(sections) - set(KNOWN_SECTIONS))
+    unknown = sorted(set(sections) - set(KNOWN_SECTIONS) - set(OTHER_NODE_SECTIONS))
     if unknown:
         raise ConfigError(
             f'{source}: unknown section {unknown[0]} (known: ' + ', '.join(KNOWN_SECTIONS) + ')'

@@ -30,7 +30,7 @@ from pathlib import Path
 import sys
 import threading
 import time
-from typing import Any, Final
+from typing import Any
 
 from rclpy.clock import Clock
 from rclpy.clock_type import ClockType
@@ -63,17 +63,6 @@ from hyst_node_common.ros_runtime import run_node
 from hyst_node_common.timeconv import NS_PER_S, s_to_ns
 from hyst_node_common.topics import RECORDER_NODE_NAME
 
-# The defaults the recorder has always declared, kept here only until config/paper.yaml has
-# a /recorder section with them (issue #15); then this goes and the defaults come from there.
-_INTERIM_DEFAULTS: Final = {
-    'output_dir': '',
-    'run_params_file': '',
-    'run_mode': 'lockstep',
-    'qos_depth': 1000,
-    'expected_publishers': 0,
-    'progress_period': 0.0,
-    'flush_interval_s': 1.0,
-}
 _POLL_PERIOD_S = 0.1
 _DRAIN_LIMIT_S = 0.5  # after a stop signal, at most this long taking pending messages
 _DRAIN_IDLE_S = 0.05  # ... and stop as soon as none arrived for this long
@@ -210,10 +199,8 @@ class RecorderNode(Node):
 
         The string arrays have no default (rclpy types an empty list as a byte array): they are
         declared as string arrays, unset (empty) unless given, and their overrides then count
-        as consumed; ``declare_and_read`` declares the others with their defaults and refuses
-        names the node lacks. The defaults are still the node's own (:data:`_INTERIM_DEFAULTS`)
-        until ``config/paper.yaml`` has a ``/recorder`` section; then ``declare_and_read`` reads
-        them from there (issue #15).
+        as consumed; ``declare_and_read`` declares the others with their defaults from the
+        packaged ``paper.yaml`` (section ``/recorder``) and refuses names the node lacks.
         """
         overrides = getattr(self, '_parameter_overrides', {})
         values: dict[str, Any] = {}
@@ -230,7 +217,7 @@ class RecorderNode(Node):
             values[spec.name] = [] if param.value is None else plain_value(param.value)
             overrides.pop(spec.name, None)
         others = [s for s in RECORDER_PARAMS if s.kind != 'string_array']
-        values.update(declare_and_read(self, others, SECTION, _INTERIM_DEFAULTS))
+        values.update(declare_and_read(self, others, SECTION))
         return RecorderConfig.from_params(values)
 
     def _run_custom_data(self) -> dict[str, str]:
