@@ -48,8 +48,8 @@ def error_of(tmp_path: Path, sections: dict) -> str:
         ),
         ({'/controller': {'gains_k': 10.0}}, ['/controller.gains_k', '10.0', 'expected an array']),
         (
-            {'/controller': {'method': 'pid'}},
-            ['/controller.method', "'pid'", "'command_filter', 'dsc'"],
+            {'/controller': {'method': 'lqr'}},
+            ['/controller.method', "'lqr'", "'command_filter', 'dsc', 'pid'"],
         ),
         (
             {'/controller': {'cross_term_sign': 'plus'}},
@@ -73,6 +73,14 @@ def error_of(tmp_path: Path, sections: dict) -> str:
             ['/plant.hysteresis_m', '-1.0', 'below the minimum', '(0.0, 1000000.0]'],
         ),
         ({'/experiment': {'t_end_s': -5.0}}, ['/experiment.t_end_s', '-5.0', 'below the minimum']),
+        # the PID baseline's gains
+        ({'/controller': {'pid_kp': -1.0}}, ['/controller.pid_kp', '-1.0', 'below the minimum']),
+        ({'/controller': {'pid_ki': 1e5}}, ['/controller.pid_ki', 'above the maximum']),
+        ({'/controller': {'pid_kd': math.nan}}, ['/controller.pid_kd', 'nan', 'not finite']),
+        (
+            {'/controller': {'pid_kp': 'high'}},
+            ['/controller.pid_kp', "'high'", 'expected a number'],
+        ),
         # non-finite
         ({'/plant': {'hysteresis_c': math.nan}}, ['/plant.hysteresis_c', 'nan', 'not finite']),
         (

@@ -22,7 +22,7 @@ from hyst_node_common.paramspec import ConfigError, NodeConfig, ParamSpec
 from hyst_node_common.timeconv import s_to_ns
 
 SECTION = '/controller'
-METHODS = ('command_filter', 'dsc')
+METHODS = ('command_filter', 'dsc', 'pid')
 CROSS_TERM_SIGNS = ('corrected', 'paper_printed')
 REFERENCE_KINDS = ('sine', 'sum_of_sines', 'step')
 STATE_AGE_FROM = ('stamp', 'receipt')
@@ -30,6 +30,7 @@ TIME_SOURCES = ('realtime', 'lockstep', 'ros_timer')
 
 _P = ParamSpec
 MAX_DESIGN_GAIN = 1e4
+MAX_PID_GAIN = 1e4
 
 
 def _design_gains(name: str, description: str) -> ParamSpec:
@@ -46,11 +47,17 @@ def _design_gains(name: str, description: str) -> ParamSpec:
     )
 
 
+def _pid_gain(name: str, description: str) -> ParamSpec:
+    """Return the spec of a live non-negative PID gain (0 switches its term off)."""
+    return _P(name, 'double', description, minimum=0.0, maximum=MAX_PID_GAIN, read_only=False)
+
+
 CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
     _P(
         'method',
         'string',
-        'control method: command_filter (the paper) or dsc (baseline [20], a reconstruction)',
+        'control method: command_filter (the paper), dsc (baseline [20], a reconstruction) or '
+        'pid (baseline: PID on e_1 with conditional-integration anti-windup)',
         choices=METHODS,
     ),
     _design_gains('gains_k', 'backstepping gains k_i, one per state (n = length)'),
@@ -113,6 +120,22 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
         minimum=0.0,
         exclusive_minimum=True,
         maximum=10.0,
+    ),
+    _pid_gain(
+        'pid_kp',
+        'PID proportional gain K_p on e_1 = zeta_1 - zeta_d (method pid) [1/rad]: '
+        'v = -(K_p e_1 + K_i int e_1 dt + K_d de_1/dt)',
+    ),
+    _pid_gain(
+        'pid_ki',
+        'PID integral gain K_i (method pid) [1/(rad s)]; the integral is held while the '
+        'command is clipped (by output_limit, else command_limit) and integrating would push '
+        'it further into the limit (conditional-integration anti-windup)',
+    ),
+    _pid_gain(
+        'pid_kd',
+        'PID derivative gain K_d (method pid) [s/rad], on de_1/dt = g_1 zeta_2 - dzeta_d: '
+        'the measured velocity and the reference rate, no differentiation of data',
     ),
     _P(
         'rbf_grid_min',
@@ -384,6 +407,9 @@ class ControllerConfig(NodeConfig):
     filter_omega_n_rad_s: float
     filter_tau: float
     dsc_filter_time_constant_s: float
+    pid_kp: float
+    pid_ki: float
+    pid_kd: float
     rbf_grid_min: float
     rbf_grid_max: float
     rbf_points_per_dim: int
