@@ -48,6 +48,13 @@ def test_parse_bounds_known_answers(base: RunConfig) -> None:
         'adaptation_rho=0.05:5.0',
         'adaptation_beta=0.1:20.0',
     ]
+    # The PID baseline has a bound table of its own: its three gains.
+    pid = base.with_method('pid')
+    assert [b.text() for b in tune.default_bounds(pid)] == [
+        'pid_kp=0.0:300.0',
+        'pid_ki=0.0:1000.0',
+        'pid_kd=0.0:30.0',
+    ]
 
 
 @pytest.mark.parametrize(

@@ -52,7 +52,8 @@ def add_method(parser: argparse.ArgumentParser) -> None:
         '--method',
         action='append',
         default=None,
-        help='cf (proposed), dsc (baseline), or cf,dsc (default: both)',
+        help='cf (proposed), dsc or pid (baselines), comma-separated, e.g. cf,dsc,pid '
+        '(default: cf,dsc)',
     )
 
 
@@ -95,7 +96,7 @@ def methods(values: Sequence[str] | None) -> list[str]:
     for v in DEFAULT_METHODS if values is None else values:
         for part in v.split(','):
             if part not in METHOD_ALIASES:
-                raise ConfigError(f'unknown method {part!r} (cf, dsc)')
+                raise ConfigError(f'unknown method {part!r} (cf, dsc, pid)')
             out.append(METHOD_ALIASES[part])
     return out
 

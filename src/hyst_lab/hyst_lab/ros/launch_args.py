@@ -47,7 +47,12 @@ from hyst_node_common.topics import (
     RECORDER_NODE_NAME,
 )
 
-METHODS = {'cf': 'command_filter', 'command_filter': 'command_filter', 'dsc': 'dsc'}
+METHODS = {
+    'cf': 'command_filter',
+    'command_filter': 'command_filter',
+    'dsc': 'dsc',
+    'pid': 'pid',
+}
 MODES = ('lockstep', 'realtime')
 BOOLEANS = ('true', 'false')
 TIME_PLACEHOLDER = '<time>'
@@ -75,7 +80,7 @@ ARGUMENTS: tuple[Argument, ...] = (
     Argument(
         'method',
         'cf',
-        'controller method: cf (= command_filter, the proposed one) or dsc (the baseline)',
+        'controller method: cf (= command_filter, the proposed one), dsc or pid (the baselines)',
         tuple(METHODS),
     ),
     Argument(
@@ -119,7 +124,7 @@ class Settings:
     """The launch arguments, checked."""
 
     params_file: Path
-    method: str  # command_filter or dsc
+    method: str  # command_filter, dsc or pid
     realtime: bool
     namespace: str  # absolute, normalised: / or /arm1
     record: bool

@@ -58,15 +58,24 @@ PENALTY = 1e6
 UNBOUNDED = 1e9
 INVALID = 2e9
 DEFAULT_LIMIT_N_M = 30.0
-# The design constants the paper chose by trial and error: k_i, a_i (every element in the
-# range), rho and beta.
-DEFAULT_BOUNDS = 'gains_k=2:40,gains_a=0.1:10,adaptation_rho=0.05:5,adaptation_beta=0.1:20'
+# The default search space of each method. The adaptive ones: the design constants the paper
+# chose by trial and error, k_i, a_i (every element in the range), rho and beta. The PID
+# baseline: its three gains, from 0 (term off) to about 8x the hand-chosen ones of paper.yaml.
+_ADAPTIVE_BOUNDS = 'gains_k=2:40,gains_a=0.1:10,adaptation_rho=0.05:5,adaptation_beta=0.1:20'
+DEFAULT_BOUNDS = {
+    'command_filter': _ADAPTIVE_BOUNDS,
+    'dsc': _ADAPTIVE_BOUNDS,
+    'pid': 'pid_kp=0:300,pid_ki=0:1000,pid_kd=0:30',
+}
 SIGNIFICANT_DIGITS = 6
 
 
 def default_bounds(base: RunConfig) -> list[Bound]:
-    """Return the default search space :data:`DEFAULT_BOUNDS` (every design constant)."""
-    return parse_bounds(DEFAULT_BOUNDS, base)
+    """Return the default search space of the configuration's method (:data:`DEFAULT_BOUNDS`)."""
+    method = base.controller.method
+    if method not in DEFAULT_BOUNDS:
+        raise ConfigError(f'no default tuning bounds for method {method!r}: give --bounds')
+    return parse_bounds(DEFAULT_BOUNDS[method], base)
 
 
 def objective(m: Mapping[str, Any], limit: float) -> float:
@@ -164,7 +173,7 @@ def tune(
     progress: bool = False,
 ) -> TuneResult:
     """
-    Search the controller parameters of ``bounds`` (default :data:`DEFAULT_BOUNDS`).
+    Search the controller parameters of ``bounds`` (default: the method's :data:`DEFAULT_BOUNDS`).
 
     :param peak_torque_limit: the largest allowed peak |u| [N m].
     :param maxiter: generations of differential evolution after the initial population.
