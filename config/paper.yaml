@@ -108,6 +108,14 @@
     expected_publishers: 0
     progress_period: 0.0          # 0: no progress log lines
     flush_interval_s: 1.0         # what a killed recorder loses at most
+    live_port: 0                  # the live view's port (hyst run --live gives it); 0: none
+    # What the live view passes on at most (messages per second of log time); the bag gets all.
+    live_rate_limits:
+      - joint_states=100
+      - effort_controller/commands=100
+      - controller/controller_state=100
+      - /clock=10
+    live_wait_client_s: 0.0       # wait this long for a live client before recording
 
 /experiment:
   ros__parameters:

@@ -6,7 +6,9 @@ The schema (:data:`RECORDER_PARAMS`) is the one list of the parameters of hyst_l
 descriptors and by ``hyst params``; it lives here, ROS-free, beside the recorder's node name
 and parameter-file section, so that every tool that reads the nodes' schemas finds it.
 Defaults live only in ``config/paper.yaml`` (section ``/recorder``). ``output_dir`` and
-``topics`` must be given; the string arrays may be left empty.
+``topics`` must be given; the string arrays may be left empty. The ``live_*`` parameters are
+the live view's (``hyst_lab.live``: a Foxglove WebSocket server fed with what is recorded;
+``live_port`` 0 = none).
 """
 
 from __future__ import annotations
@@ -23,6 +25,9 @@ SECTION: Final = '/' + RECORDER_NODE_NAME
 # The mode a run record states: that of the plant, or unknown (a bag that does not say).
 RUN_MODES: Final = ('lockstep', 'realtime', 'unknown')
 _TYPE_RE: Final = re.compile(r'^[A-Za-z0-9_]+/msg/[A-Za-z0-9_]+$')
+# A live rate limit: messages per second of log time (above a recorded topic's rate: no limit).
+LIVE_RATE_MIN_HZ: Final = 0.001
+LIVE_RATE_MAX_HZ: Final = 1e6
 
 _P = ParamSpec
 RECORDER_PARAMS: tuple[ParamSpec, ...] = (
@@ -73,6 +78,30 @@ RECORDER_PARAMS: tuple[ParamSpec, ...] = (
         minimum=0.01,
         maximum=3600.0,
     ),
+    _P(
+        'live_port',
+        'int',
+        'TCP port of the live view, a Foxglove WebSocket server on 127.0.0.1 fed with what is '
+        'recorded (0: no live view)',
+        minimum=0,
+        maximum=65535,
+    ),
+    _P(
+        'live_rate_limits',
+        'string_array',
+        "'topic=hz' entries: the live view passes on at most hz messages per second of log "
+        f'time of that recorded topic (hz in [{LIVE_RATE_MIN_HZ:g}, {LIVE_RATE_MAX_HZ:g}]; '
+        'names as in topics, entries of topics not recorded ignored); the bag gets every '
+        'message',
+    ),
+    _P(
+        'live_wait_client_s',
+        'double',
+        'with a live view: before subscribing to the topics, wait up to this long for a '
+        'client to subscribe, so that it sees the run from its start [s] (0: do not wait)',
+        minimum=0.0,
+        maximum=3600.0,
+    ),
 )
 
 
@@ -109,6 +138,34 @@ def parse_custom_data(entries: Sequence[str]) -> dict[str, str]:
     return data
 
 
+def parse_rate_limits(entries: Sequence[str]) -> list[tuple[str, float]]:
+    """
+    Parse ``live_rate_limits`` entries 'topic=hz' into (topic as given, hz).
+
+    :raises ConfigError: naming an entry without '=', with an empty topic, a topic given twice
+        or a rate that is not a number in [LIVE_RATE_MIN_HZ, LIVE_RATE_MAX_HZ].
+    """
+    out: list[tuple[str, float]] = []
+    for entry in entries:
+        name, sep, text = entry.partition('=')
+        name = name.strip()
+        where = f'parameter live_rate_limits: entry {entry!r}'
+        if not sep or not name:
+            raise ConfigError(f'{where} is not topic=hz')
+        try:
+            rate = float(text)
+        except ValueError:
+            raise ConfigError(f'{where}: {text.strip()!r} is not a number of Hz') from None
+        if not LIVE_RATE_MIN_HZ <= rate <= LIVE_RATE_MAX_HZ:  # NaN fails too
+            raise ConfigError(
+                f'{where}: the rate must be in [{LIVE_RATE_MIN_HZ:g}, {LIVE_RATE_MAX_HZ:g}] Hz'
+            )
+        if any(name == seen for seen, _ in out):
+            raise ConfigError(f'{where}: {name} has a rate limit already')
+        out.append((name, rate))
+    return out
+
+
 @dataclass(frozen=True)
 class RecorderConfig(NodeConfig):
     """Validated recorder parameters (see :data:`RECORDER_PARAMS` for meanings)."""
@@ -126,6 +183,9 @@ class RecorderConfig(NodeConfig):
     expected_publishers: int
     progress_period: float
     flush_interval_s: float
+    live_port: int
+    live_rate_limits: tuple[str, ...]
+    live_wait_client_s: float
 
     def check_consistency(self, section: str = SECTION) -> None:
         """Check the required parameters and the entries' syntax; raise ConfigError."""
@@ -135,10 +195,20 @@ class RecorderConfig(NodeConfig):
             raise ConfigError('parameter topics is required (a non-empty string array)')
         self.custom_data_mapping()
         self.topic_specs()
+        self.rate_limits()
+        if self.live_wait_client_s > 0.0 and not self.live_port:
+            raise ConfigError(
+                f'parameter {section}.live_wait_client_s = {self.live_wait_client_s!r} needs a '
+                'live view (live_port > 0)'
+            )
 
     def custom_data_mapping(self) -> dict[str, str]:
         """Return ``custom_data`` as a mapping."""
         return parse_custom_data(self.custom_data)
+
+    def rate_limits(self) -> list[tuple[str, float]]:
+        """Return (topic as given, hz) of every ``live_rate_limits`` entry."""
+        return parse_rate_limits(self.live_rate_limits)
 
     def topic_specs(self) -> list[tuple[str, str | None]]:
         """Return (name as given, type or None) of every ``topics`` entry."""

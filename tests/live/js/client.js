@@ -16,7 +16,11 @@
 //               until [expect] (topic -> count; null: none) is met or [timeoutMs] passes;
 //               with [layout], run its scripts on what arrives. Status messages, and the
 //               messages of the topics in [stream], are also printed as they come.
-//   stall       subscribe to everything, say ready, then never read again (socket paused).
+//               [readyOnSubscribe]: ready as soon as it subscribed (for a server that waits
+//               for its client before it has anything to send: hyst run --live-wait-client);
+//               [untilClose]: the result when the server ends the connection.
+//   stall       subscribe to everything, say ready, then never read again (socket paused)
+//               from the first message on; says {"event": "stalled"}.
 //   disconnect  subscribe to everything, say ready, drop the connection after
 //               [disconnectAfter] messages.
 //   scripts     no server: decode [messages] (base64 CDR of type [schemaName], definition
@@ -251,6 +255,13 @@ function connect(config) {
       const id = client.subscribe(channel.id);
       state.subscriptions.set(id, { channel, decode });
     }
+    if (config.readyOnSubscribe && !state.ready) {
+      // Subscribed (the server sends nothing on a channel before it has the subscription):
+      // every message from now on counts; the parameters are asked for at once.
+      state.ready = true;
+      client.getParameters([], "all");
+      emit({ event: "ready", protocol: state.protocol });
+    }
   });
   client.on("parameterValues", (event) => {
     state.parameters = event.parameters;
@@ -293,6 +304,13 @@ function collectMode(config) {
     });
   };
   const timer = setTimeout(() => finish(false), config.timeoutMs);
+  if (config.untilClose) {
+    // The server ends the connection when its run ends: what came until then is the result.
+    state.client.on("close", () => {
+      clearTimeout(timer);
+      finish(true);
+    });
+  }
   state.client.on("message", ({ subscriptionId, timestamp, data }) => {
     const sub = state.subscriptions.get(subscriptionId);
     if (sub === undefined) {

@@ -1,4 +1,10 @@
-"""``hyst replay``: publish a bag over ROS, or re-run a fresh controller on its states."""
+"""
+``hyst replay``: publish a bag over ROS, or re-run a fresh controller on its states.
+
+With ``--live`` the bag is served to Foxglove instead (no ROS): a Foxglove WebSocket server on
+127.0.0.1 streams it with its recorded timing (``--rate``, ``--fast``), the controller's signals
+by name and the run's parameters, thinned by the recorder's default ``live_rate_limits``.
+"""
 
 from __future__ import annotations
 
@@ -11,6 +17,7 @@ from pathlib import Path
 import sys
 
 from hyst_lab.cli import options
+from hyst_lab.cli.run import add_live_arguments, live_options, say_where_to_connect
 from hyst_node_common.paramspec import ConfigError
 
 
@@ -63,6 +70,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help='with --check-controller: the arm to replay in a bag of several (default: the '
         "bag's only one)",
     )
+    add_live_arguments(parser, 'bag')
     options.add_json(parser, 'print JSON')
 
 
@@ -80,6 +88,8 @@ def _parse_set(items: Sequence[str]) -> dict[str, object]:
 
 def run(args: argparse.Namespace) -> int:
     """Publish a bag over ROS, or regression-replay its states through a fresh controller."""
+    if args.live or args.live_port is not None or args.live_wait_client is not None:
+        return _live(args)
     if args.check_controller:
         return _check_controller(args)
     if args.set:
@@ -124,6 +134,69 @@ def run(args: argparse.Namespace) -> int:
         + ', '.join(f'{t}={n}' for t, n in sorted(stats.published.items()))
     )
     return 0
+
+
+def _live(args: argparse.Namespace) -> int:
+    """Serve the bag to Foxglove clients with its recorded timing; 130 if interrupted."""
+    for flag, given in (
+        ('--check-controller', args.check_controller),
+        ('--clock', args.clock),
+        ('--wait-for-subscribers', args.wait_for_subscribers),
+        ('--set', args.set),
+        ('--numpy-reference', args.numpy_reference),
+    ):
+        if given:
+            raise ConfigError(f'{flag} does not go with --live (it serves the bag, no ROS)')
+    if not (math.isfinite(args.rate) and args.rate > 0.0):
+        raise ConfigError(f'--rate must be a finite number > 0, got {args.rate}')
+    chosen = live_options(args)
+    if chosen is None:
+        raise ConfigError('--live-port and --live-wait-client go with --live')
+    port, wait_s = chosen
+    import signal
+    import threading
+
+    from hyst_lab.bag import BagError, open_bag
+    from hyst_lab.live import feed_bag, live_view_for_bag, LiveViewError, rate_limits_for
+    from hyst_node_common.param_file import default_param_file, load_param_file, node_section
+    from hyst_node_common.recorder_config import parse_rate_limits, SECTION
+
+    recorder = node_section(load_param_file(default_param_file()), SECTION)
+    limits = parse_rate_limits(recorder.get('live_rate_limits') or [])
+    try:
+        topics = open_bag(args.bag).topics
+        view, bag = live_view_for_bag(
+            args.bag, port=port, topics=args.topic, rate_limits_hz=rate_limits_for(limits, topics)
+        )
+    except (BagError, LiveViewError) as exc:
+        raise ConfigError(str(exc)) from None
+    stop = threading.Event()
+    with view:
+        say_where_to_connect(view.port, 'bag')
+        if wait_s > 0.0:
+            print(f'hyst replay: waiting up to {wait_s:g} s for a live client', file=sys.stderr)
+            found = view.wait_for_subscriber(wait_s)  # Ctrl-C here: exit 130
+            print(
+                f'hyst replay: {"a client subscribed" if found else "no client"}', file=sys.stderr
+            )
+        previous = {
+            sig: signal.signal(sig, lambda *_: stop.set())
+            for sig in (signal.SIGINT, signal.SIGTERM)
+        }
+        try:
+            speed = math.inf if args.fast else args.rate
+            fed = feed_bag(view, bag, speed=speed, topics=args.topic, stop=stop)
+        finally:
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
+    stats = view.stats
+    total = sum(bag.message_counts.get(t, 0) for t in (args.topic or bag.topics))
+    print(
+        f'{"stopped after" if stop.is_set() else "served"} {fed} of {total} messages live: '
+        f'{stats.published} passed on, {stats.decimated} thinned by the rate limits, '
+        f'{stats.dropped} dropped'
+    )
+    return 130 if stop.is_set() else 0
 
 
 def _check_controller(args: argparse.Namespace) -> int:

@@ -2,7 +2,12 @@
 ``hyst run``: the main job: one recorded ROS run per method, then the analysis and figures.
 
 Exit codes: 0 done and tracked, 1 a run failed or did not track (bounded false), 2 a bad
-configuration, 3 a real-time run whose loops did not hold their rate (no result).
+configuration (a live port in use included), 3 a real-time run whose loops did not hold their
+rate (no result).
+
+``--live`` serves each run as it goes on ws://127.0.0.1:PORT (the recorder's live view, a
+Foxglove WebSocket server); ``--live-wait-client S`` makes each run wait up to S s for a
+client before it starts, so that the client sees it from t = 0.
 """
 
 from __future__ import annotations
@@ -19,6 +24,75 @@ from hyst_node_common.paramspec import ConfigError
 
 # The output folder without --out: bags/run-YYYYmmdd-HHMMSS.
 OUT_DEFAULT = 'bags/run'
+# The live view's port without --live-port: Foxglove's (and foxglove_bridge's) usual one.
+LIVE_PORT_DEFAULT = 8765
+LAYOUT_FILE = 'config/foxglove/hyst_layout.json'
+
+
+def add_live_arguments(parser: argparse.ArgumentParser, what: str) -> None:
+    """Add ``--live``, ``--live-port`` and ``--live-wait-client`` (``what``: run or bag)."""
+    parser.add_argument(
+        '--live',
+        action='store_true',
+        help=f'serve the {what} live to Foxglove (a Foxglove WebSocket server on 127.0.0.1)',
+    )
+    parser.add_argument(
+        '--live-port',
+        type=int,
+        default=None,
+        metavar='PORT',
+        help=f'with --live: its port (default {LIVE_PORT_DEFAULT}); in use: exit 2',
+    )
+    parser.add_argument(
+        '--live-wait-client',
+        type=float,
+        default=None,
+        metavar='S',
+        help=f'with --live: wait up to S s for a client to subscribe before the {what} starts, '
+        'so that it sees it from the start (default: do not wait)',
+    )
+
+
+def live_options(args: argparse.Namespace) -> tuple[int, float] | None:
+    """
+    Return (port, client wait [s]) of ``--live`` (None without it); check the port is free.
+
+    :raises ConfigError: a live option without ``--live``, a bad wait, a port in use (named).
+    """
+    if not args.live:
+        for flag, value in (
+            ('--live-port', args.live_port),
+            ('--live-wait-client', args.live_wait_client),
+        ):
+            if value is not None:
+                raise ConfigError(f'{flag} goes with --live')
+        return None
+    import math
+
+    wait_s = 0.0 if args.live_wait_client is None else float(args.live_wait_client)
+    if not (math.isfinite(wait_s) and 0.0 <= wait_s <= 3600.0):
+        raise ConfigError(
+            f'--live-wait-client must be in [0, 3600] s, got {args.live_wait_client}'
+        )
+    port = LIVE_PORT_DEFAULT if args.live_port is None else args.live_port
+    if not 1 <= port <= 65535:
+        raise ConfigError(f'--live-port must be in 1..65535, got {port}')
+    from hyst_lab.live import ensure_port_free, LiveViewError
+
+    try:
+        ensure_port_free(port)
+    except LiveViewError as exc:
+        raise ConfigError(f'--live-port {port}: {exc}') from None
+    return port, wait_s
+
+
+def say_where_to_connect(port: int, what: str) -> None:
+    """Print the live view's address and how to open it in Foxglove."""
+    print(
+        f'hyst: live view of the {what} on ws://127.0.0.1:{port}: in Foxglove, Open connection '
+        f'-> Foxglove WebSocket, that URL; layout {LAYOUT_FILE} (Layouts -> Import from file)',
+        file=sys.stderr,
+    )
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -31,6 +105,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     options.add_out_dir(parser, OUT_DEFAULT)
     options.add_json(parser)
+    add_live_arguments(parser, 'run')
     parser.add_argument(
         '--domain',
         type=int,
@@ -98,7 +173,7 @@ def run(args: argparse.Namespace) -> int:
     import dataclasses
 
     from hyst_lab.offline.params import load_run_config
-    from hyst_lab.ros.run import DomainBusyError, run_experiment, RunError
+    from hyst_lab.ros.run import DomainBusyError, LiveOptions, run_experiment, RunError
 
     cfg = load_run_config(args.config)
     options.print_notes(cfg)
@@ -116,6 +191,8 @@ def run(args: argparse.Namespace) -> int:
     out_dir = options.out_dir(args.out, OUT_DEFAULT)
     if out_dir.exists() and any(out_dir.iterdir()):
         raise ConfigError(f'output folder {out_dir} exists and is not empty')
+    chosen = live_options(args)  # before any node starts: a port in use is exit 2
+    live = None if chosen is None else LiveOptions(*chosen)
     out_dir.mkdir(parents=True, exist_ok=True)
     mode = 'real time' if args.realtime else 'lockstep'
     print(
@@ -123,6 +200,13 @@ def run(args: argparse.Namespace) -> int:
         f't_end {cfg.experiment.t_end_s} s, output {out_dir}',
         file=sys.stderr,
     )
+    if live is not None:
+        say_where_to_connect(live.port, 'run')
+        if live.wait_client_s > 0.0:
+            print(
+                f'hyst run: each run waits up to {live.wait_client_s:g} s for a live client',
+                file=sys.stderr,
+            )
     bags = []
     verdicts: dict[str, dict[str, Any]] = {}
     for method in options.methods(args.method):
@@ -134,6 +218,7 @@ def run(args: argparse.Namespace) -> int:
                 progress=_progress_bars(),
                 domain_id=args.domain,
                 namespace=args.namespace,
+                live=live,
             )
         except DomainBusyError as exc:
             raise ConfigError(str(exc)) from None

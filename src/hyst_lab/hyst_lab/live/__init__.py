@@ -6,7 +6,7 @@ controller's signals by name (signals) and the run's parameters (parameters);
 :func:`feed_bag` (replay) feeds one from a recorded bag.
 """
 
-from hyst_lab.live.replay import feed_bag, live_view_for_bag
+from hyst_lab.live.replay import feed_bag, live_view_for_bag, rate_limits_for
 from hyst_lab.live.view import ensure_port_free, LiveStats, LiveView, LiveViewError
 
 __all__ = [
@@ -16,4 +16,5 @@ __all__ = [
     'ensure_port_free',
     'feed_bag',
     'live_view_for_bag',
+    'rate_limits_for',
 ]

@@ -3,7 +3,9 @@ A recorded bag into a live view, paced by its log times (``hyst replay BAG --liv
 
 :func:`live_view_for_bag` makes a :class:`~hyst_lab.live.view.LiveView` with the bag's topics,
 their definitions as the bag stores them, its run record (parameters) and the controller's
-field names; :func:`feed_bag` offers the bag's messages to a view in (scaled) real time. No ROS.
+field names; :func:`feed_bag` offers the bag's messages to a view in (scaled) real time;
+:func:`rate_limits_for` applies rate limits named as the recorder's (``live_rate_limits``) to a
+bag's topics. No ROS.
 """
 
 from __future__ import annotations
@@ -98,6 +100,26 @@ def live_view_for_bag(
         stats_period_s=stats_period_s,
     )
     return view, bag
+
+
+def rate_limits_for(
+    limits: Iterable[tuple[str, float]], topics: Iterable[str]
+) -> dict[str, float]:
+    """
+    Return topic -> rate of the ``topics`` that ``limits`` (name, hz) name.
+
+    An absolute name names that topic; a relative one (``joint_states``) the topics that end
+    in it (``/joint_states``, ``/arm1/joint_states``), as the recorder resolves it in its
+    namespace. A topic named by several entries takes the first.
+    """
+    out: dict[str, float] = {}
+    entries = list(limits)
+    for topic in topics:
+        for name, rate_hz in entries:
+            if topic == name or (not name.startswith('/') and topic.endswith(f'/{name}')):
+                out[topic] = rate_hz
+                break
+    return out
 
 
 def _known(bag: Bag, topics: Iterable[str]) -> list[str]:

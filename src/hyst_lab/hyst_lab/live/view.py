@@ -49,6 +49,7 @@ from foxglove.websocket import (
     AnyInnerParameterValue,
     AnyNativeParameterValue,
     Capability,
+    ChannelView,
     Client,
     Parameter,
     ServerListener,
@@ -78,6 +79,10 @@ DEFAULT_QUEUE_SIZE: Final = 10_000
 DEFAULT_CLIENT_BACKLOG: Final = 4096
 DEFAULT_STATS_PERIOD_S: Final = 1.0
 DEFAULT_IDLE_SLEEP_S: Final = 0.005
+# wait_for_subscriber: a client that subscribed to some channels only (the Foxglove app
+# subscribes to what its panels show) is taken as done when no new subscription came for this
+# long; the app sends its subscriptions within a fraction of a second of connecting.
+DEFAULT_SUBSCRIBE_SETTLE_S: Final = 1.0
 _DROP_STATUS_ID: Final = 'hyst.live_view.dropped'
 _ERROR_STATUS_ID: Final = 'hyst.live_view.errors'
 _PORT_POLL_S: Final = 0.01
@@ -169,10 +174,45 @@ def _port_message(host: str, port: int, why: str) -> str:
     )
 
 
-class _Listener(ServerListener):
-    """Answer the clients' parameter requests with the run's parameters (read-only)."""
+class _Subscriptions:
+    """The clients' subscriptions by topic (the SDK's threads report them), waited on."""
 
-    def __init__(self, parameters: Mapping[str, ParamValue]) -> None:
+    def __init__(self) -> None:
+        self._changed = threading.Condition()
+        self._by_topic: dict[str, set[int]] = {}
+        self.count = 0  # subscriptions made in all (unsubscribing does not lower it)
+        self.last_s = 0.0  # monotonic time of the last one
+
+    def subscribed(self, client_id: int, topic: str) -> None:
+        with self._changed:
+            self._by_topic.setdefault(topic, set()).add(client_id)
+            self.count += 1
+            self.last_s = time.monotonic()
+            self._changed.notify_all()
+
+    def unsubscribed(self, client_id: int, topic: str) -> None:
+        with self._changed:
+            self._by_topic.get(topic, set()).discard(client_id)
+            self._changed.notify_all()
+
+    def topics(self) -> set[str]:
+        """Return the topics that have a subscriber now."""
+        with self._changed:
+            return {t for t, clients in self._by_topic.items() if clients}
+
+    def wait(self, timeout_s: float) -> None:
+        """Wait until a subscription changes or ``timeout_s`` passes."""
+        with self._changed:
+            self._changed.wait(timeout_s)
+
+
+class _Listener(ServerListener):
+    """Answer the parameter requests with the run's parameters (read-only); note subscriptions."""
+
+    def __init__(
+        self, parameters: Mapping[str, ParamValue], subscriptions: _Subscriptions
+    ) -> None:
+        self._subscriptions = subscriptions
         self._values: dict[str, AnyNativeParameterValue] = {}
         for name, value in parameters.items():
             if isinstance(value, list):
@@ -180,6 +220,14 @@ class _Listener(ServerListener):
                 self._values[name] = items
             else:
                 self._values[name] = value
+
+    def on_subscribe(self, client: Client, channel: ChannelView) -> None:
+        """Note that ``client`` subscribed to ``channel``."""
+        self._subscriptions.subscribed(client.id, channel.topic)
+
+    def on_unsubscribe(self, client: Client, channel: ChannelView) -> None:
+        """Note that ``client`` left ``channel`` (or disconnected)."""
+        self._subscriptions.unsubscribed(client.id, channel.topic)
 
     def _params(self, names: list[str]) -> list[Parameter]:
         wanted = names or list(self._values)
@@ -279,6 +327,7 @@ class LiveView:
         self._closed = False
         self._stopping = False
         self._context = Context()
+        self._subscriptions = _Subscriptions()
         self._routes: dict[str, _Route] = {}
         self._stats_channel = Channel(
             STATS_TOPIC, schema=self._stats_schema(), context=self._context
@@ -308,7 +357,7 @@ class LiveView:
                 host=host,
                 port=port,
                 capabilities=[Capability.Parameters],
-                server_listener=_Listener(params),
+                server_listener=_Listener(params, self._subscriptions),
                 context=self._context,
                 message_backlog_size=backlog,
             )
@@ -361,6 +410,39 @@ class LiveView:
     def port(self) -> int:
         """Return the port the server listens on."""
         return int(self._server.port)
+
+    @property
+    def subscribed_topics(self) -> set[str]:
+        """Return the channels (topics) that a client subscribes to now."""
+        return self._subscriptions.topics()
+
+    def wait_for_subscriber(
+        self, timeout_s: float, settle_s: float = DEFAULT_SUBSCRIBE_SETTLE_S
+    ) -> bool:
+        """
+        Wait until a client has subscribed; return False if none did within ``timeout_s``.
+
+        Done when every channel has a subscriber, or, for a client that takes some channels
+        only (the Foxglove app takes those its panels show), when ``settle_s`` passed without a
+        new subscription; at most ``timeout_s`` in all. Meant for before the run starts, so
+        that a client sees it from its first message.
+        """
+        for name, seconds in (('timeout_s', timeout_s), ('settle_s', settle_s)):
+            if not isinstance(seconds, int | float) or not 0.0 <= seconds < math.inf:
+                raise LiveViewError(f'live view: {name} must be >= 0 s, got {seconds!r}')
+        deadline = time.monotonic() + timeout_s
+        subs = self._subscriptions
+        while True:
+            now = time.monotonic()
+            if subs.count:
+                if set(self.topics) <= subs.topics() or now - subs.last_s >= settle_s:
+                    return True
+                wake = min(deadline, subs.last_s + settle_s)
+            else:
+                wake = deadline
+            if now >= deadline:
+                return subs.count > 0
+            subs.wait(max(0.0, wake - now))
 
     # -- the producer's side -------------------------------------------------------------------
 

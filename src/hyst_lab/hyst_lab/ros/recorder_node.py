@@ -17,6 +17,14 @@ The parameters are those of ``hyst_node_common.recorder_config`` (declared with 
 descriptors, defaults from ``config/paper.yaml``); what to record and the counts are the plain
 classes of :mod:`hyst_lab.ros.recording`, which this node binds to its subscriptions.
 
+With ``live_port`` > 0 the recorder also serves what it records live, as a Foxglove WebSocket
+server on 127.0.0.1 (:class:`hyst_lab.live.LiveView`, imported only then): the take thread
+offers each message, right after the bag has it, with the same bytes and log time; the view
+queues it (bounded, never blocking) and a thread of its own serves the clients, thinned by
+``live_rate_limits``. A port in use is a configuration error (exit 2) before any bag is made;
+``live_wait_client_s`` waits for a client before subscribing. What the view drops is counted
+on the live side (its ``/hyst/live_view`` channel and this node's log), never in the bag.
+
 SIGINT and SIGTERM both stop the spin loop; the messages DDS already delivered are then taken and
 written (at most 0.5 s), and the bag is closed.
 """
@@ -30,7 +38,7 @@ from pathlib import Path
 import sys
 import threading
 import time
-from typing import Any
+from typing import Any, TYPE_CHECKING
 
 from rclpy.clock import Clock
 from rclpy.clock_type import ClockType
@@ -58,10 +66,18 @@ from hyst_lab.ros.recording import plan_topics, publish_time_ns, Tally
 from hyst_node_common.forward import Forward
 from hyst_node_common.paramspec import ConfigError
 from hyst_node_common.recorder_config import RECORDER_PARAMS, RecorderConfig, SECTION
-from hyst_node_common.ros_params import declare_and_read, descriptor, plain_value
+from hyst_node_common.ros_params import (
+    declare_and_read,
+    descriptor,
+    packaged_defaults,
+    plain_value,
+)
 from hyst_node_common.ros_runtime import run_node
 from hyst_node_common.timeconv import NS_PER_S, s_to_ns
 from hyst_node_common.topics import RECORDER_NODE_NAME
+
+if TYPE_CHECKING:
+    from hyst_lab.live import LiveView
 
 _POLL_PERIOD_S = 0.1
 _DRAIN_LIMIT_S = 0.5  # after a stop signal, at most this long taking pending messages
@@ -140,6 +156,7 @@ class RecorderNode(Node):
         self._closed = False
         self._announced = False
         self._bag: BagWriter | None = None
+        self.live: LiveView | None = None
         self.tally = Tally()
         self._write_error_logged = False
         self.finished = False  # run_node stops spinning when True
@@ -161,10 +178,91 @@ class RecorderNode(Node):
             if state.type_name is not None:
                 message_class(state.type_name)  # fail before creating the bag
         has_builtin_definition('std_msgs/msg/Header')  # load the typestore now, not on 1st msg
-        self._open_bag()
+        self.live = self._open_live_view()  # a busy port fails here, before the bag is made
+        try:
+            self._wait_for_live_client()
+            self._open_bag()
+        except BaseException:
+            self._close_live_view()
+            raise
         self._start_timers()
         self._thread.start()
         self.get_logger().info(f'recording {", ".join(self._topics)} to {self.config.output_dir}')
+
+    def _open_live_view(self) -> LiveView | None:
+        """
+        Start the live view on ``live_port`` with the topics whose type is given (0: none).
+
+        Its channels are added as the topics become known; its rate limits are the entries of
+        ``live_rate_limits`` that name a recorded topic. A port in use is a ConfigError.
+        """
+        if not self.config.live_port:
+            return None
+        from hyst_lab.live import LiveView, LiveViewError
+
+        limits = {}
+        for given, rate_hz in self.config.rate_limits():
+            name = self.resolve_topic_name(given)
+            if name in self._topics:
+                limits[name] = rate_hz
+        try:
+            live = LiveView(
+                {},
+                port=self.config.live_port,
+                parameters=self._custom_data,
+                rate_limits_hz=limits,
+            )
+        except LiveViewError as exc:
+            raise ConfigError(f'parameter {SECTION}.live_port: {exc}') from None
+        self.live = live
+        for state in self._topics.values():
+            if state.type_name is not None:
+                self._add_live_topic(state.name, state.type_name)
+        self.get_logger().info(
+            f'live view on ws://{live.host}:{live.port} (Foxglove: Open connection -> '
+            f'Foxglove WebSocket); rate limits {limits or "none"}'
+        )
+        return live
+
+    def _add_live_topic(self, name: str, type_name: str) -> None:
+        """Give the live view a channel of ``name``; a type it cannot describe is left out."""
+        if self.live is None:
+            return
+        from hyst_lab.live import LiveViewError
+
+        try:
+            self.live.add_topic(name, type_name, msgdef_for(type_name))
+        except (LiveViewError, BagError, OSError, ValueError) as exc:
+            self.get_logger().warning(f'live view: {name} left out (recorded all the same): {exc}')
+
+    def _wait_for_live_client(self) -> None:
+        """Wait up to ``live_wait_client_s`` for a client of the live view to subscribe."""
+        wait_s = self.config.live_wait_client_s
+        if self.live is None or wait_s <= 0.0:
+            return
+        self.get_logger().info(f'live view: waiting up to {wait_s:g} s for a client')
+        if self.live.wait_for_subscriber(wait_s):
+            taken, offered = len(self.live.subscribed_topics), len(self.live.topics)
+            self.get_logger().info(
+                f'live view: a client subscribed to {taken} of {offered} channels'
+            )
+        else:
+            self.get_logger().warning(
+                f'live view: no client within {wait_s:g} s; recording without one'
+            )
+
+    def _close_live_view(self) -> None:
+        """Close the live view (after the bag) and log its counters (idempotent)."""
+        live, self.live = self.live, None
+        if live is None:
+            return
+        live.close()
+        s = live.stats
+        self.get_logger().info(
+            f'live view: {s.offered} messages offered, {s.published} passed on, {s.decimated} '
+            f'thinned by the rate limits, {s.dropped} dropped (queue full), {s.errors} not '
+            'publishable; the bag has every message'
+        )
 
     def _open_bag(self) -> None:
         """Create the bag and subscribe to the topics whose type is given."""
@@ -197,17 +295,24 @@ class RecorderNode(Node):
         """
         Declare the parameters of the schema with their descriptors and return them validated.
 
-        The string arrays have no default (rclpy types an empty list as a byte array): they are
-        declared as string arrays, unset (empty) unless given, and their overrides then count
-        as consumed; ``declare_and_read`` declares the others with their defaults from the
+        rclpy types an empty list as a byte array: the string arrays whose default is empty are
+        declared by type, unset (empty) unless given, the others with their default; an empty
+        list given is taken as an empty string array, and their overrides then count as
+        consumed. ``declare_and_read`` declares the others with their defaults from the
         packaged ``paper.yaml`` (section ``/recorder``) and refuses names the node lacks.
         """
         overrides = getattr(self, '_parameter_overrides', {})
+        defaults = packaged_defaults(SECTION)
         values: dict[str, Any] = {}
         for spec in (s for s in RECORDER_PARAMS if s.kind == 'string_array'):
+            given = overrides.get(spec.name)
+            if given is not None and given.type_ == Parameter.Type.BYTE_ARRAY and not given.value:
+                # An empty list ([] in a parameter file or -p x:=[]) comes typed as bytes.
+                overrides[spec.name] = Parameter(spec.name, Parameter.Type.STRING_ARRAY, [])
+            default = [str(v) for v in defaults.get(spec.name) or []]
             try:
                 param = self.declare_parameter(
-                    spec.name, Parameter.Type.STRING_ARRAY, descriptor(spec)
+                    spec.name, default or Parameter.Type.STRING_ARRAY, descriptor(spec)
                 )
             except InvalidParameterTypeException as exc:
                 raise ConfigError(
@@ -261,6 +366,12 @@ class RecorderNode(Node):
         if state.type_name == type_name:
             return  # already failed for this type
         state.type_name = type_name
+        try:
+            message_class(type_name)
+        except ValueError as exc:
+            self.get_logger().error(f'cannot subscribe to {state.name}: {exc}')
+            return
+        self._add_live_topic(state.name, type_name)  # its channel before its first message
         try:
             self._subscribe(state)
         except ValueError as exc:
@@ -364,6 +475,8 @@ class RecorderNode(Node):
                 self._write_error_logged = True
             return
         self.tally.wrote(state.name)
+        if self.live is not None:
+            self.live.offer(state.name, log_time, data)  # what the bag got; never blocks
 
     def _register(self, bag: BagWriter, state: _TopicState, *, refresh: bool) -> None:
         """Add the topic to the bag, with the publishers' offered QoS as far as known."""
@@ -440,6 +553,7 @@ class RecorderNode(Node):
             if state.subscription is not None:
                 state.subscription.destroy_when_not_in_use()
         if bag is None:
+            self._close_live_view()
             return
         try:
             for state in self._topics.values():
@@ -450,6 +564,7 @@ class RecorderNode(Node):
                         self.get_logger().error(f'cannot add {state.name} to the bag: {exc}')
         finally:
             bag.close()
+            self._close_live_view()
         self.get_logger().info(f'recorded {self.tally.counts_text(self._topics)}')
         gaps = self.tally.gaps_text()
         if gaps is not None:

@@ -15,6 +15,11 @@ is refused at once (two runs started together each see no node of the other), an
 already has a plant, controller or recorder (a run on another host or outside the lock). A node
 of hyst's own (:mod:`hyst_lab.ros.monitor`) follows the run's simulated time for the progress
 bar.
+
+With a live port (``hyst run --live``) the recorder serves what it records as a Foxglove
+WebSocket server on 127.0.0.1 (its ``live_*`` parameters); with a client wait it waits for a
+client before subscribing, and the plant, which waits for the recorder's subscriptions, starts
+only then. The bag is the same with or without it.
 """
 
 from __future__ import annotations
@@ -105,7 +110,25 @@ def ros_environment(base: Mapping[str, str] | None = None) -> dict[str, str]:
 LOCKSTEP_QOS_DEPTH = 10000
 
 
-def run_params(cfg: RunConfig, bag_dir: Path, params_file: Path, realtime: bool) -> dict[str, Any]:
+@dataclass(frozen=True)
+class LiveOptions:
+    """The recorder's live view in a run: its port and how long it waits for a client."""
+
+    port: int
+    wait_client_s: float = 0.0
+
+    def recorder_params(self) -> dict[str, Any]:
+        """Return the recorder's ``live_*`` parameters."""
+        return {'live_port': self.port, 'live_wait_client_s': float(self.wait_client_s)}
+
+
+def run_params(
+    cfg: RunConfig,
+    bag_dir: Path,
+    params_file: Path,
+    realtime: bool,
+    live: LiveOptions | None = None,
+) -> dict[str, Any]:
     """Return the parameter file of one run: plant, controller, recorder, experiment."""
     params = cfg.to_params()
     n_steps = steps_for(cfg.experiment.t_end_s, cfg.plant.control_period_ns)
@@ -142,6 +165,7 @@ def run_params(cfg: RunConfig, bag_dir: Path, params_file: Path, realtime: bool)
             'run_mode': 'realtime' if realtime else 'lockstep',
             'qos_depth': depth,
             'use_sim_time': not realtime,
+            **(live.recorder_params() if live is not None else {}),
         }
     }
     return params
@@ -330,6 +354,7 @@ def run_experiment(
     timeout_s: float | None = None,
     domain_id: int | None = None,
     namespace: str = '/',
+    live: LiveOptions | None = None,
 ) -> RunOutcome:
     """
     Run ``cfg`` (its method, its t_end) as separate ROS processes and record a bag.
@@ -340,6 +365,7 @@ def run_experiment(
     :param domain_id: the ROS domain (default: ROS_DOMAIN_ID if set, else a free one).
     :param namespace: the arm's namespace: every node runs in it, with its own clock in
         lockstep (``<ns>/clock``), and the bag's topics are the namespace's.
+    :param live: the recorder's live view (None: none); its client wait adds to the time limit.
     :raises DomainBusyError: if the domain is locked by or has nodes of another run.
     :raises RunError: if a process fails or the run does not finish in time.
     """
@@ -348,7 +374,7 @@ def run_experiment(
     log_dir = out_dir / 'logs'
     log_dir.mkdir(parents=True, exist_ok=True)
     params_file = out_dir / f'{method}_params.yaml'
-    params = run_params(cfg, bag_dir, params_file, realtime)
+    params = run_params(cfg, bag_dir, params_file, realtime, live)
     params_file.write_text(
         yaml.safe_dump({file_key(k): v for k, v in params.items()}, sort_keys=False)
     )
@@ -356,7 +382,7 @@ def run_experiment(
     n_steps = steps_for(t_end, cfg.plant.control_period_ns)
     limit = (
         timeout_s if timeout_s is not None else (t_end + 60.0 if realtime else 60.0 + 10.0 * t_end)
-    )
+    ) + (live.wait_client_s if live is not None else 0.0)
     namespace = normalize_namespace(namespace)
     monitor = open_monitor(domain_id, namespace)
     env = ros_environment()
