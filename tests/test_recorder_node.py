@@ -619,3 +619,181 @@ def test_sigkilled_recorder_loses_at_most_one_flush_interval_and_repairs(
     with AnyReader([bag_dir]) as reader:
         assert reader.message_count == N
     assert open_bag(bag_dir).custom_data == {'run': 'killed'}
+
+
+# -- the live view -------------------------------------------------------------------------------
+
+
+def free_port() -> int:
+    """Return a TCP port of 127.0.0.1 that nothing listens on now."""
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.bind(('127.0.0.1', 0))
+        return int(sock.getsockname()[1])
+
+
+def test_the_live_view_is_offered_what_the_bag_gets(
+    ros_context: Context, executor: SingleThreadedExecutor, tmp_path: Path
+) -> None:
+    """Every message written goes to the live view at once: same topic, log time and bytes."""
+    from hyst_lab.live import ensure_port_free, LiveViewError
+
+    bag_dir = tmp_path / 'live'
+    port = free_port()
+    recorder = RecorderNode(
+        context=ros_context,
+        namespace=NS,
+        parameter_overrides=[
+            Parameter('output_dir', value=str(bag_dir)),
+            Parameter('topics', value=[f'{JS_TOPIC}:{JOINT_STATE}', 'theta']),
+            Parameter('custom_data', value=['run=live']),
+            Parameter('expected_publishers', value=1),
+            Parameter('live_port', value=port),
+            Parameter('live_rate_limits', value=['theta=10', 'joint_states=5']),
+        ],
+    )
+    live = recorder.live
+    assert live is not None and live.port == port
+    with pytest.raises(LiveViewError, match=f'127.0.0.1:{port}'):
+        ensure_port_free(port)  # the view listens from the start
+    offered: list[tuple[str, int, bytes]] = []
+    original = live.offer
+
+    def tap(topic: str, log_time_ns: int, cdr: bytes) -> None:
+        offered.append((topic, log_time_ns, cdr))
+        original(topic, log_time_ns, cdr)
+
+    live.offer = tap  # type: ignore[method-assign]
+    talker = Node('live_talker', context=ros_context)
+    try:
+        js_pub = talker.create_publisher(JointState, JS_TOPIC, reliable_qos(N))
+        th_pub = talker.create_publisher(Float64MultiArray, TH_TOPIC, reliable_qos(N))
+        executor.add_node(recorder)
+        executor.add_node(talker)
+        spin_until(
+            executor,
+            lambda: (
+                recorder.is_ready()
+                and js_pub.get_subscription_count() >= 1
+                and th_pub.get_subscription_count() >= 1
+            ),
+            5.0,
+            'recorder readiness',
+        )
+        # /theta's type came from the graph: its channel was added when it was subscribed.
+        assert live.topics[JS_TOPIC] == JOINT_STATE and live.topics[TH_TOPIC] == MULTI_ARRAY
+        for i in range(N):
+            js_pub.publish(joint_state(i))
+            th_pub.publish(multi_array(i))
+        spin_until(
+            executor,
+            lambda: recorder.written == {JS_TOPIC: N, TH_TOPIC: N},
+            8.0,
+            f'{N} messages per topic (have {recorder.written})',
+        )
+        recorder.close()
+    finally:
+        executor.remove_node(recorder)
+        executor.remove_node(talker)
+        recorder.destroy_node()
+        talker.destroy_node()
+    assert recorder.live is None  # closed with the bag
+    ensure_port_free(port)  # and its port released
+    stats = live.stats
+    assert stats.offered == 2 * N and stats.dropped == stats.errors == stats.unknown == 0
+    assert stats.decimated > 0  # the rate limits, resolved in the namespace, applied
+    assert stats.published + stats.decimated == 2 * N
+    stored = stored_messages(bag_dir)  # in the order written
+    assert [(t, m.log_time, m.data) for t, m in stored] == offered
+
+
+def test_a_live_port_in_use_fails_before_the_bag(ros_context: Context, tmp_path: Path) -> None:
+    import socket
+
+    from hyst_node_common.paramspec import ConfigError
+
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.bind(('127.0.0.1', 0))
+        sock.listen()
+        port = int(sock.getsockname()[1])
+        with pytest.raises(ConfigError, match=f'live_port: .*127.0.0.1:{port}: .*in use'):
+            RecorderNode(
+                context=ros_context,
+                parameter_overrides=[
+                    Parameter('output_dir', value=str(tmp_path / 'busy')),
+                    Parameter('topics', value=['/quiet:rosgraph_msgs/msg/Clock']),
+                    Parameter('live_port', value=port),
+                ],
+            )
+    assert not (tmp_path / 'busy').exists()
+
+
+def test_live_parameters_are_checked_and_an_empty_list_means_none(
+    ros_context: Context, tmp_path: Path
+) -> None:
+    from hyst_node_common.paramspec import ConfigError
+
+    base = [Parameter('topics', value=['/quiet:rosgraph_msgs/msg/Clock'])]
+    cases = [
+        (Parameter('live_wait_client_s', value=1.0), 'live_wait_client_s = 1.0 needs a live'),
+        (Parameter('live_rate_limits', value=['quiet']), "'quiet' is not topic=hz"),
+        (Parameter('live_port', value=-1), 'live_port = -1 is invalid'),
+    ]
+    for override, message in cases:
+        with pytest.raises(ConfigError, match=message):
+            RecorderNode(
+                context=ros_context,
+                parameter_overrides=[
+                    Parameter('output_dir', value=str(tmp_path / 'bad')),
+                    *base,
+                    override,
+                ],
+            )
+    assert not (tmp_path / 'bad').exists()
+    recorder = RecorderNode(
+        context=ros_context,
+        parameter_overrides=[
+            Parameter('output_dir', value=str(tmp_path / 'none')),
+            *base,
+            Parameter('live_rate_limits', value=[]),  # typed as a byte array by rclpy
+        ],
+    )
+    try:
+        assert recorder.config.live_rate_limits == () and recorder.live is None
+        (limits,) = recorder.describe_parameters(['live_rate_limits'])
+        assert limits.type == Parameter.Type.STRING_ARRAY.value
+    finally:
+        recorder.destroy_node()
+    default = RecorderNode(
+        context=ros_context,
+        parameter_overrides=[Parameter('output_dir', value=str(tmp_path / 'default')), *base],
+    )
+    try:  # the packaged defaults (config/paper.yaml)
+        assert default.config.rate_limits()[0] == ('joint_states', 100.0)
+        assert default.config.live_port == 0 and default.live is None
+    finally:
+        default.destroy_node()
+
+
+def test_the_recorder_waits_for_a_live_client_at_most_as_long_as_asked(
+    ros_context: Context, tmp_path: Path
+) -> None:
+    wait_s = 0.5
+    start = time.monotonic()
+    recorder = RecorderNode(
+        context=ros_context,
+        parameter_overrides=[
+            Parameter('output_dir', value=str(tmp_path / 'waited')),
+            Parameter('topics', value=['/quiet:rosgraph_msgs/msg/Clock']),
+            Parameter('live_port', value=free_port()),
+            Parameter('live_wait_client_s', value=wait_s),
+        ],
+    )
+    waited = time.monotonic() - start
+    try:
+        assert recorder.live is not None and recorder.live.subscribed_topics == set()
+        assert waited >= wait_s
+    finally:
+        recorder.destroy_node()
+    assert open_bag(tmp_path / 'waited').message_counts == {'/quiet': 0}

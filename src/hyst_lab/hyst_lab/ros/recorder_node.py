@@ -295,10 +295,10 @@ class RecorderNode(Node):
         """
         Declare the parameters of the schema with their descriptors and return them validated.
 
-        rclpy types an empty list as a byte array: the string arrays whose default is empty are
-        declared by type, unset (empty) unless given, the others with their default; an empty
-        list given is taken as an empty string array, and their overrides then count as
-        consumed. ``declare_and_read`` declares the others with their defaults from the
+        rclpy types an empty list as a byte array: the string arrays whose default is empty, or
+        that are given as an empty list, are declared by type, unset (empty) unless given; the
+        others with their default; their overrides then count as consumed.
+        ``declare_and_read`` declares the other parameters with their defaults from the
         packaged ``paper.yaml`` (section ``/recorder``) and refuses names the node lacks.
         """
         overrides = getattr(self, '_parameter_overrides', {})
@@ -306,10 +306,12 @@ class RecorderNode(Node):
         values: dict[str, Any] = {}
         for spec in (s for s in RECORDER_PARAMS if s.kind == 'string_array'):
             given = overrides.get(spec.name)
-            if given is not None and given.type_ == Parameter.Type.BYTE_ARRAY and not given.value:
-                # An empty list ([] in a parameter file or -p x:=[]) comes typed as bytes.
-                overrides[spec.name] = Parameter(spec.name, Parameter.Type.STRING_ARRAY, [])
             default = [str(v) for v in defaults.get(spec.name) or []]
+            if given is not None and given.type_ == Parameter.Type.BYTE_ARRAY and not given.value:
+                # An empty list ([] in a parameter file, -p x:=[]) comes typed as bytes, and
+                # rclpy types it so again from an override: declared unset, it reads as empty.
+                del overrides[spec.name]
+                default = []
             try:
                 param = self.declare_parameter(
                     spec.name, default or Parameter.Type.STRING_ARRAY, descriptor(spec)
