@@ -57,9 +57,9 @@
     filter_omega_n_rad_s: 50.0
     filter_tau: 0.9
     dsc_filter_time_constant_s: 0.02
-    pid_kp: 36.0                  # method pid, hand-chosen: closed-loop poles near -10 rad/s
-    pid_ki: 120.0                 #   (triple) for the nominal v -> acceleration gain
-    pid_kd: 3.6                   #   g_2 gamma = 8.25; the tuned PID is in docs/results
+    pid_kp: 18.0                  # method pid, hand-chosen: closed-loop poles near -7 rad/s
+    pid_ki: 40.0                  #   (triple) for the nominal v -> acceleration gain
+    pid_kd: 2.5                   #   g_2 gamma = 8.25, peak |u| 24 N m; tuned: docs/results
     rbf_grid_min: -2.0
     rbf_grid_max: 2.0
     rbf_points_per_dim: 5

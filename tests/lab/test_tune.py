@@ -51,9 +51,9 @@ def test_parse_bounds_known_answers(base: RunConfig) -> None:
     # The PID baseline has a bound table of its own: its three gains.
     pid = base.with_method('pid')
     assert [b.text() for b in tune.default_bounds(pid)] == [
-        'pid_kp=0.0:300.0',
-        'pid_ki=0.0:1000.0',
-        'pid_kd=0.0:30.0',
+        'pid_kp=0.0:500.0',
+        'pid_ki=0.0:5000.0',
+        'pid_kd=0.0:100.0',
     ]
 
 

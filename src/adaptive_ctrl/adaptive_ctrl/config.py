@@ -3,7 +3,8 @@ Controller configuration: the parameter schema of the controller node and its fr
 
 The schema (:data:`CONTROLLER_PARAMS`) is the one list of the controller's parameters, used
 to declare ROS 2 parameters (with descriptors) and to validate parameter files offline.
-Defaults live only in ``config/paper.yaml`` (section ``/controller``).
+Defaults live only in ``config/paper.yaml`` (section ``/controller``), those of the PID
+baseline (``pid_*``) too: hand-chosen there, tuned in docs/results.
 """
 
 from __future__ import annotations

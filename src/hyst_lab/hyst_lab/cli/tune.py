@@ -35,7 +35,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         '(a number for every element of an array; NAME_i for element i alone); '
         '/controller double parameters (default for cf and dsc: gains_k=2:40, '
         'gains_a=0.1:10, adaptation_rho=0.05:5, adaptation_beta=0.1:20; for pid: '
-        'pid_kp=0:300, pid_ki=0:1000, pid_kd=0:30)',
+        'pid_kp=0:500, pid_ki=0:5000, pid_kd=0:100)',
     )
     parser.add_argument('--maxiter', type=int, default=60, help='generations (default 60)')
     parser.add_argument(

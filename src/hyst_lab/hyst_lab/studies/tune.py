@@ -60,12 +60,12 @@ INVALID = 2e9
 DEFAULT_LIMIT_N_M = 30.0
 # The default search space of each method. The adaptive ones: the design constants the paper
 # chose by trial and error, k_i, a_i (every element in the range), rho and beta. The PID
-# baseline: its three gains, from 0 (term off) to about 8x the hand-chosen ones of paper.yaml.
+# baseline: its three gains, from 0 (term off) to 25-125 times the hand-chosen ones.
 _ADAPTIVE_BOUNDS = 'gains_k=2:40,gains_a=0.1:10,adaptation_rho=0.05:5,adaptation_beta=0.1:20'
 DEFAULT_BOUNDS = {
     'command_filter': _ADAPTIVE_BOUNDS,
     'dsc': _ADAPTIVE_BOUNDS,
-    'pid': 'pid_kp=0:300,pid_ki=0:1000,pid_kd=0:30',
+    'pid': 'pid_kp=0:500,pid_ki=0:5000,pid_kd=0:100',
 }
 SIGNIFICANT_DIGITS = 6
 

@@ -1,0 +1,3 @@
+/controller:
+  ros__parameters:
+    method: pid
