@@ -157,6 +157,39 @@ def plot_run_overview(run: RunData, path: Path) -> Path:
     return path
 
 
+def plot_tracking_errors(
+    runs: Mapping[str, RunData], path: Path, title: str, window_s: tuple[float, float]
+) -> Path:
+    """
+    Draw e_1 of several runs on one axis (upper: whole run, lower: the metric window).
+
+    :param runs: label -> run, e.g. the three tuned controllers on the nominal plant; each
+        label is followed by the run's rms e_1 over ``window_s`` in the legend.
+    :param title: the figure title.
+    :param window_s: the metric window [s] shown below.
+    """
+    fig = _new_figure((8.0, 5.6))
+    top, bottom = fig.subplots(2, 1)
+    lo, hi = window_s
+    for label, run in runs.items():
+        e1 = _e1(run)
+        inside = (run.time_s >= lo) & (run.time_s <= hi)
+        rms = float(np.sqrt(np.mean(e1[inside] ** 2))) if np.any(inside) else float('nan')
+        top.plot(run.time_s, e1, lw=0.9, label=f'{label} (rms in window {rms:.3g} rad)')
+        bottom.plot(run.time_s[inside], e1[inside], lw=0.9, label=label)
+    top.set_title(title, fontsize=10)
+    for ax, text in (
+        (top, 'e_1 [rad], whole run'),
+        (bottom, f'e_1 [rad], t in [{lo:g}, {hi:g}] s'),
+    ):
+        ax.set_ylabel(text)
+        ax.set_xlabel('t [s]')
+        _finish_axes(ax, legend_loc='upper right')
+    path = Path(path)
+    _save(fig, path)
+    return path
+
+
 def plot_pareto(
     runs: Sequence[Mapping[str, Any]],
     front: Sequence[Mapping[str, Any]],
@@ -557,6 +590,7 @@ __all__: Sequence[str] = (
     'FIGURE_FILES',
     'figure_caption',
     'plot_pareto',
+    'plot_tracking_errors',
     'plot_run_overview',
     'write_figures',
 )
