@@ -66,3 +66,20 @@ def test_rt_run_section_reports_the_real_time_paper_run(ros_domain_id: int) -> N
     (tried,) = result['rt_rates']
     assert tried['lockstep_rms_e1'] > 0.0
     assert result['rt_max_rate_hz'] in (200.0, None)
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(400)
+def test_live_section_reports_the_run_with_and_without_the_live_view(ros_domain_id: int) -> None:
+    result = run_bench(['live'], quick=True)
+    assert result['live_t_end_s'] == 0.5 and result['live_repeats'] == 1
+    off, on, client = (result[f'live_{k}_steps_per_s'] for k in ('off', 'on', 'client'))
+    assert all(math.isfinite(r) and r > 0.0 for r in (off, on, client))
+    assert result['live_on_vs_off'] == pytest.approx(on / off)
+    assert result['live_client_vs_off'] == pytest.approx(client / off)
+    assert result['live_dropped'] == 0
+    # The client subscribed to every channel (the run's 5 topics, the named signals, the
+    # view's counters) and got at least what the rate limits passed on.
+    assert result['live_client_channels'] == 7
+    assert result['live_client_messages'] >= result['live_passed_on'] > 0
+    assert result['live_offered'] > result['live_passed_on']

@@ -22,6 +22,14 @@ under the same load. Keys (JSON with ``--json``):
   controller's real-time loop at 1 kHz; the same with ``rclpy_timer_`` for a bare rclpy timer
   measured beside it.
 - ``recorder_lossless_msgs_per_s``: the highest message rate the recorder took without loss.
+- ``live_off_steps_per_s``, ``live_on_steps_per_s``, ``live_client_steps_per_s``: the plant's
+  step rate in a lockstep ``hyst run`` (command filter, ``live_t_end_s``) without the live view,
+  with ``--live`` and no client, and with a client subscribed to every channel from the start
+  (:mod:`hyst_lab.bench.live`), interleaved, medians of ``live_repeats`` rounds;
+  ``live_on_vs_off``, ``live_client_vs_off``: their ratios to the run without; ``live_dropped``:
+  messages the view dropped in those runs; ``live_client_messages``: what the client received
+  in the last one (``live_passed_on`` of ``live_offered`` after the rate limits, plus the
+  named signals and the view's counters).
 - ``rt_rms_e1``, ``rt_bounded``, ``rt_held``: a 20 s real-time paper run at 1 kHz with recording,
   through ``hyst run --realtime`` (``rt_held``: its loops held the rate, exit 0 rather than 3);
   ``rt_cpu_per_period_ms``: CPU time per control period of the plant, controller and recorder
@@ -46,7 +54,17 @@ import time
 from typing import Any
 
 PAPER_T_END_S = 20.0
-SECTIONS = ('offline', 'batch', 'pingpong', 'lockstep', 'run', 'realtime', 'recorder', 'rt_run')
+SECTIONS = (
+    'offline',
+    'batch',
+    'pingpong',
+    'lockstep',
+    'run',
+    'realtime',
+    'recorder',
+    'rt_run',
+    'live',
+)
 RT_RATES_HZ = (1000.0, 500.0, 250.0, 200.0)
 RT_TRACK_FACTOR = 1.5  # tracks: rms e_1 within this factor of the lockstep run at that rate
 
@@ -325,6 +343,13 @@ def bench_recorder() -> dict[str, Any]:
     return {'recorder_lossless_msgs_per_s': measure_recorder_lossless()}
 
 
+def bench_live(t_end_s: float, repeats: int) -> dict[str, Any]:
+    """Return the lockstep run's step rate without and with the live view (and a client)."""
+    from hyst_lab.bench.live import measure_live
+
+    return measure_live(t_end_s, repeats)
+
+
 def run_bench(
     sections: Sequence[str],
     *,
@@ -350,6 +375,7 @@ def run_bench(
         'rt_run': lambda: bench_rt_run(
             6.0 if quick else PAPER_T_END_S, (200.0,) if quick else RT_RATES_HZ
         ),
+        'live': lambda: bench_live(0.5 if quick else PAPER_T_END_S, 1 if quick else 3),
     }
     for name in sections:
         if name not in steps:

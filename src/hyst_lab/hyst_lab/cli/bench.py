@@ -65,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
 COMMAND = options.Command(
     'bench',
     'measure the speed figures (offline kernel, batch, ping-pong, lockstep, '
-    'full run, real time, recorder) in one run on this machine',
+    'full run, real time, recorder, live view) in one run on this machine',
     add_arguments,
     run,
 )
