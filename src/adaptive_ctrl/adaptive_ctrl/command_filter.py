@@ -58,6 +58,14 @@ class SecondOrderCommandFilter:
         d2 = -2.0 * self.tau * w * chi_2 - w * (chi_1 - alpha)
         return chi_1 + dt_s * d1, chi_2 + dt_s * d2
 
+    def outputs(self, alpha: float) -> tuple[float, float]:
+        """Return ``(zeta_c, dzeta_c/dt)`` now (of the initial state for ``alpha`` if unset)."""
+        return self.output(*self.state_or_initial(alpha))
+
+    def next_state(self, alpha: float, dt_s: float) -> tuple[float, float]:
+        """Return the state one forward-Euler step of ``dt_s`` on, with input ``alpha``."""
+        return self.advanced(*self.state_or_initial(alpha), alpha, dt_s)
+
     def set_state(self, chi_1: float, chi_2: float) -> None:
         """Set the state (marks the filter initialised)."""
         self.chi_1, self.chi_2, self.initialised = chi_1, chi_2, True
@@ -90,6 +98,16 @@ class FirstOrderFilter:
     def rate(self, chi: float, alpha: float) -> float:
         """Return ``dchi/dt = (alpha - chi) / T_f`` for a filter state ``chi``."""
         return (alpha - chi) / self.time_constant_s
+
+    def outputs(self, alpha: float) -> tuple[float, float]:
+        """Return ``(chi, dchi/dt)`` now (of the initial state for ``alpha`` if unset)."""
+        chi = self.state_or_initial(alpha)
+        return chi, self.rate(chi, alpha)
+
+    def next_state(self, alpha: float, dt_s: float) -> tuple[float]:
+        """Return the state one forward-Euler step of ``dt_s`` on, with input ``alpha``."""
+        chi = self.state_or_initial(alpha)
+        return (chi + dt_s * self.rate(chi, alpha),)
 
     def set_state(self, chi: float) -> None:
         """Set the state (marks the filter initialised)."""

@@ -1,110 +1,56 @@
 """
 Compiled controllers: RBF norm, references and both control laws on flat float64 arrays.
 
-The readable classes (:mod:`adaptive_ctrl.controllers`, :mod:`adaptive_ctrl.rbf`,
-:mod:`adaptive_ctrl.reference`, :mod:`adaptive_ctrl.command_filter`) stay the oracle; the
-numba kernels here (``@njit(cache=True)``, IEEE arithmetic, never ``fastmath``) repeat their
+The readable classes (:mod:`adaptive_ctrl.controllers`, ``rbf``, ``reference``,
+``command_filter``) stay the oracle and do the configuration, its checks and the layout of the
+diagnostics; the numba kernels here (:func:`hyst_node_common.numba_jit.kernel`) repeat their
 operations in the same order. Two places cannot be bit-identical: numpy's SIMD ``exp`` and the
 BLAS dot product in ``P^T P`` round differently from the C library's ``exp`` and a sequential
 sum (1 ulp of ``P^T P``); everything else is the same float operation for operation
-(``z_i ** 2`` calls the C ``pow``, as numpy's scalar power does, see :func:`_bind_libm`;
-LLVM may merge the reference's ``sin`` and ``cos`` of one angle into one ``sincos`` call,
-which in glibc returns the same two floats).
+(``z_i ** 2`` calls the C ``pow``, as numpy's scalar power does, see
+:mod:`hyst_node_common.numba_jit`; LLVM may merge the reference's ``sin`` and ``cos`` of one
+angle into one ``sincos`` call, which in glibc returns the same two floats).
 
-Symbols (SPEC.md; ``z_i = e_i - xi_i`` is the paper's compensated error v_i):
-
-- RBF (2.4)-(2.5): ``P^T P = sum_j exp(-||X - kappa_j||^2 / eta^2)^2`` with X = zeta;
-- reference (Assumption 1): sum of sines ``offset + sum_j A_j sin(w_j t + phi_j)`` or the
-  cosine-ramp step of :class:`~adaptive_ctrl.reference.SmoothStep`;
-- command filters (3.1)-(3.2): ``dchi_1 = omega_n chi_2``,
-  ``dchi_2 = -2 tau omega_n chi_2 - omega_n (chi_1 - alpha_i)``, ``zeta_{i+1,c} = chi_1``,
-  ``dzeta_{i+1,c} = omega_n chi_2``;
-- compensation (3.3)-(3.5), virtual controls and law (3.6)-(3.8), adaptive law (3.29) with
-  ``S_i = P^T P / (2 a_i^2)`` and the cross-term sign s (-1 corrected, +1 as printed);
-- DSC baseline (reconstruction): ``T_f dchi/dt + chi = alpha_i``, surfaces s_i, one
-  theta_i per step.
+Symbols as in :mod:`adaptive_ctrl.controllers` (SPEC.md): RBF (2.4)-(2.5)
+``P^T P = sum_j exp(-||X - kappa_j||^2 / eta^2)^2`` with X = zeta; the references of
+:mod:`adaptive_ctrl.reference`; command filters (3.1)-(3.2) with ``zeta_{i+1,c} = chi_1``,
+``dzeta_{i+1,c} = omega_n chi_2``; compensation (3.3)-(3.5), virtual controls and law
+(3.6)-(3.8), adaptive law (3.29); the DSC baseline's recursion with ``z_i = e_i = s_i``.
 
 Layouts: controller parameters ``cp`` (:func:`pack_controller`): the header ``C_*``, then
 ``k_i`` (n), ``2 a_i^2`` (n, computed in Python exactly as the oracle does), ``g_i`` (n), the
-sine amplitudes, frequencies and phases (m each), the RBF centres (l rows of n). Controller
-state ``cs`` (:func:`state_size`): ``cs[0]`` = filters initialised (0/1); command filter:
-``cs[1] = theta_hat``, ``cs[2:2+n] = xi``, then ``(chi_1, chi_2)`` per filter; DSC:
-``cs[1:1+n] = theta_hat_i``, then ``chi`` per filter. Diagnostics are written in the order
-of the controllers' ``field_names``.
+sine amplitudes, frequencies and phases (m each), the RBF centres (l rows of n). Its layout
+slots (:func:`_set_layout`) say where the sines and centres are, the parts of the controller
+state ``cs`` (:func:`_state_layout`) and each block of the diagnostics, whose order is the
+one declaration :data:`adaptive_ctrl.controllers.FIELD_LAYOUTS`.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
-import ctypes
-import ctypes.util
+from collections.abc import Sequence
 from dataclasses import dataclass
 import math
-from typing import Any, cast, TypeVar
+import sys
 
-from llvmlite import binding as llvm_binding  # type: ignore[import-untyped]
-import numba
 import numpy as np
 import numpy.typing as npt
 
 from adaptive_ctrl.config import ControllerConfig
-from adaptive_ctrl.controllers import ControllerDiverged, ControlStep, make_controller
+from adaptive_ctrl.controllers import (
+    controller_class,
+    ControllerBase,
+    ControllerDiverged,
+    ControlStep,
+    FIELD_LAYOUTS,
+    field_names,
+    field_offsets,
+    make_controller,
+)
 from adaptive_ctrl.rbf import GaussianRBF
-from adaptive_ctrl.reference import Reference
+from hyst_node_common import numba_jit
+from hyst_node_common.numba_jit import c_exp, c_pow, guard_cache, kernel
 
 FloatArray = npt.NDArray[np.float64]
-_F = TypeVar('_F', bound=Callable[..., Any])
-# numba options of every kernel (see :func:`kernel`); ``_nrt`` is not in numba's stubs.
-KERNEL_OPTIONS: dict[str, Any] = {
-    'cache': True,
-    'nogil': True,
-    'error_model': 'numpy',
-    'fastmath': False,
-    '_nrt': False,
-}
-
-
-def kernel(fn: _F) -> _F:
-    """
-    Compile ``fn`` with numba: nopython, cached on disk, IEEE (numpy) float semantics.
-
-    Never ``fastmath``. Without reference counting (``_nrt=False``): the kernels allocate
-    nothing and only borrow the caller's arrays, and the atomic reference-count updates of
-    every array argument would otherwise cost about a fifth of a closed-loop step.
-    """
-    return cast(_F, numba.njit(**KERNEL_OPTIONS)(fn))
-
-
-def _bind_libm(name: str, nargs: int, fallback: Callable[..., float]) -> Callable[..., float]:
-    """
-    Return the C library's ``name`` as a function compiled code calls directly.
-
-    numba routes ``math.exp`` and ``**`` through wrappers of its own helper library, which
-    bind the oldest glibc symbol versions (``exp@GLIBC_2.2.5`` and ``pow@GLIBC_2.2.5`` still
-    go through the SVID error wrapper). The same C functions, called directly, return the
-    same floats as CPython's ``math`` module and numpy's scalar power (the oracle) and save
-    those hops, a few percent of a step. The binding is a named symbol
-    (``hyst_libm_<name>``) so that cached kernels stay valid in every process; without a C
-    math library (not glibc) ``fallback`` (``math.<name>``) is used.
-    """
-    path = ctypes.util.find_library('m')
-    try:
-        lib = ctypes.CDLL(path)
-        address = ctypes.cast(getattr(lib, name), ctypes.c_void_p).value
-    except (OSError, AttributeError, TypeError):
-        return fallback
-    if not address:
-        return fallback
-    symbol = f'hyst_libm_{name}'
-    llvm_binding.add_symbol(symbol, address)
-    sig = numba.float64(*([numba.float64] * nargs))
-    return cast(Callable[..., float], numba.types.ExternalFunction(symbol, sig))
-
-
-# The C functions the kernels call (same floats as CPython's math module).
-c_exp = _bind_libm('exp', 1, math.exp)
-c_pow = _bind_libm('pow', 2, math.pow)
-
 
 METHOD_COMMAND_FILTER = 0
 METHOD_DSC = 1
@@ -138,7 +84,27 @@ C_STEP_START = 15
 C_STEP_RISE = 16
 C_N_TERMS = 17  # m, sine terms
 C_TWO = 18  # the exponent 2.0, read at run time so z ** 2 stays a C pow call
-C_HEADER = 19
+# Layout slots (indices into cp and cs, exact floats), written by _set_layout.
+C_O_SINES = 19  # cp index of the first sine amplitude
+C_O_CENTRES = 20  # cp index of the first RBF centre
+C_S_XI = 21  # cs index of xi_1 (-1: none)
+C_S_FILTERS = 22  # cs index of the first filter's state
+C_S_WIDTH = 23  # values per filter state
+C_S_USED = 24  # cs[1:C_S_USED] is the controller state
+C_N_THETA = 25  # theta estimates at cs[1:1 + C_N_THETA]
+# The offset of each block of the diagnostics (-1: the method has none).
+FIELD_SLOTS: tuple[str, ...] = ('time_s', 'zeta_d', 'dzeta_d', 'e', 'zeta_c', 'dzeta_c', 'alpha')
+FIELD_SLOTS += ('xi', 'z', 'theta_hat', 'v')
+(C_F_TIME, C_F_ZD, C_F_DZD, C_F_E, C_F_ZC, C_F_DZC, C_F_ALPHA, C_F_XI, C_F_Z, C_F_THETA, C_F_V) = (
+    range(26, 26 + len(FIELD_SLOTS))
+)
+C_HEADER = 26 + len(FIELD_SLOTS)
+if {b.name for layout in FIELD_LAYOUTS.values() for b in layout} != set(FIELD_SLOTS):
+    raise AssertionError('FIELD_SLOTS must name every block of controllers.FIELD_LAYOUTS')
+
+# The controller state vector.
+S_INIT = 0
+S_THETA = 1
 
 
 def state_size(order: int) -> int:
@@ -148,7 +114,29 @@ def state_size(order: int) -> int:
 
 def n_fields(method: str, order: int) -> int:
     """Return the number of diagnostic values of ``method`` for ``order`` states."""
-    return 6 * order + 2 if method == 'command_filter' else 5 * order + 1
+    return len(field_names(method, order))
+
+
+def _state_layout(method: str, n: int) -> tuple[int, int, int, int, int]:
+    """
+    Return the cs slots of ``method``: (xi_1, first filter, width, used, thetas).
+
+    ``cs[0]``: filters initialised (0/1); the theta estimates from ``cs[1]``; command filter:
+    ``xi`` at ``cs[2:2+n]``, then ``(chi_1, chi_2)`` per filter; DSC: ``chi`` per filter.
+    """
+    if method == 'command_filter':
+        return 2, 2 + n, 2, 3 * n, 1
+    return -1, 1 + n, 1, 2 * n, n
+
+
+def _set_layout(cp: FloatArray, method: str, n: int, m: int) -> None:
+    """Write the layout slots of ``method`` for ``n`` states and ``m`` sine terms into ``cp``."""
+    cp[C_O_SINES] = C_HEADER + 3 * n
+    cp[C_O_CENTRES] = C_HEADER + 3 * n + 3 * m
+    cp[C_S_XI : C_N_THETA + 1] = _state_layout(method, n)
+    offsets = field_offsets(method, n)
+    for slot, name in enumerate(FIELD_SLOTS):
+        cp[C_F_TIME + slot] = offsets[name][0] if name in offsets else -1
 
 
 def _pack(cfg: ControllerConfig, rbf: GaussianRBF) -> FloatArray:
@@ -177,16 +165,17 @@ def _pack(cfg: ControllerConfig, rbf: GaussianRBF) -> FloatArray:
     cp[C_STEP_RISE] = cfg.reference_step_rise_s
     cp[C_N_TERMS] = m
     cp[C_TWO] = 2.0
+    _set_layout(cp, cfg.method, n, m)
     o = C_HEADER
     cp[o : o + n] = cfg.gains_k
     # 2 a_i^2 with Python's float power, the oracle's expression (2.0 * a[i] ** 2).
     cp[o + n : o + 2 * n] = [2.0 * a**2 for a in cfg.gains_a]
     cp[o + 2 * n : o + 3 * n] = cfg.control_gains_g
-    o += 3 * n
+    o = int(cp[C_O_SINES])
     cp[o : o + m] = cfg.reference_amplitudes_rad
     cp[o + m : o + 2 * m] = cfg.reference_frequencies_rad_s
     cp[o + 2 * m : o + 3 * m] = cfg.reference_phases_rad
-    cp[o + 3 * m :] = centres.ravel()
+    cp[int(cp[C_O_CENTRES]) :] = centres.ravel()
     return cp
 
 
@@ -206,10 +195,7 @@ def controller_layout(cfg: ControllerConfig) -> ControllerLayout:
     :raises ValueError: where :func:`~adaptive_ctrl.controllers.make_controller` raises.
     """
     ref = make_controller(cfg)
-    names = tuple(ref.field_names)
-    if len(names) != n_fields(cfg.method, cfg.order):
-        raise AssertionError(f'field layout of {cfg.method!r} changed: {names}')
-    return ControllerLayout(_pack(cfg, ref.rbf), names, ref.rbf)
+    return ControllerLayout(_pack(cfg, ref.rbf), ref.field_names, ref.rbf)
 
 
 def pack_controller(cfg: ControllerConfig) -> FloatArray:
@@ -223,7 +209,7 @@ def reference_eval(cp: FloatArray, t: float) -> tuple[float, float]:
     offset = cp[C_REF_OFFSET]
     if int(cp[C_REF_KIND]) == REF_SINES:
         m = int(cp[C_N_TERMS])
-        o = C_HEADER + 3 * int(cp[C_ORDER])
+        o = int(cp[C_O_SINES])
         r = offset
         dr = 0.0
         for j in range(m):
@@ -249,10 +235,9 @@ def reference_eval(cp: FloatArray, t: float) -> tuple[float, float]:
 def rbf_squared_norm(cp: FloatArray, x: FloatArray, xo: int) -> float:
     """Return ``P(X)^T P(X)`` over the packed centres for ``X = x[xo:xo + n]`` (2.4)-(2.5)."""
     n = int(cp[C_ORDER])
-    m = int(cp[C_N_TERMS])
     n_c = int(cp[C_N_CENTRES])
     inv_eta2 = cp[C_INV_ETA2]
-    base = C_HEADER + 3 * n + 3 * m
+    base = int(cp[C_O_CENTRES])
     total = 0.0
     for j in range(n_c):
         cb = base + j * n
@@ -267,20 +252,32 @@ def rbf_squared_norm(cp: FloatArray, x: FloatArray, xo: int) -> float:
 
 
 @kernel
-def _finish(cp: FloatArray, v: float) -> tuple[int, float]:
-    """Return (status, v after the output limit) for a finite ``v``."""
-    lim = cp[C_LIMIT]
-    if lim > 0.0 and abs(v) > lim:
-        return CTRL_LIMITED, math.copysign(lim, v)
-    return CTRL_OK, v
+def _filter_step(
+    cp: FloatArray, cs: FloatArray, w: FloatArray, ci: int, init: bool, alpha: float, dt: float
+) -> tuple[float, float]:
+    """
+    Return ``(zeta_c, dzeta_c)`` of the filter at ``cs[ci]`` (unset: it starts at ``alpha``).
+
+    Writes its state one forward-Euler step on to ``w[ci]``: (3.1)-(3.2), DSC its first order.
+    """
+    if int(cp[C_METHOD]) == METHOD_COMMAND_FILTER:
+        c1 = cs[ci] if init else alpha
+        c2 = cs[ci + 1] if init else 0.0
+        omega = cp[C_OMEGA]
+        w[ci] = c1 + dt * (omega * c2)
+        w[ci + 1] = c2 + dt * (-2.0 * cp[C_TAU] * omega * c2 - omega * (c1 - alpha))
+        return c1, omega * c2
+    chi = cs[ci] if init else alpha
+    dchi = (alpha - chi) / cp[C_TF]
+    w[ci] = chi + dt * dchi
+    return chi, dchi
 
 
 @kernel
-def _command_filter_step(
+def _virtual_controls(
     cp: FloatArray,
     cs: FloatArray,
     w: FloatArray,
-    t: float,
     x: FloatArray,
     xo: int,
     dt: float,
@@ -288,177 +285,100 @@ def _command_filter_step(
     oo: int,
     zd: float,
     dzd: float,
-) -> tuple[int, float]:
-    """Step the command-filter law (3.1)-(3.8), (3.29); see :func:`controller_step`."""
+    ptp: float,
+) -> float:
+    """
+    Return ``v`` of the recursion (3.3)-(3.8) (DSC: with ``z_i = e_i``, theta_i per step).
+
+    Writes e_i, zeta_c, dzeta_c, alpha_i (command filter also xi_i, z_i) to ``out`` and the
+    filters' next states to ``w``, as the readable controllers' ``_virtual_controls``.
+    """
     n = int(cp[C_ORDER])
+    cf = int(cp[C_METHOD]) == METHOD_COMMAND_FILTER
+    init = cs[S_INIT] != 0.0
+    sign = cp[C_SIGN]
     kk = C_HEADER
     dn = kk + n
     gg = kk + 2 * n
-    ptp = rbf_squared_norm(cp, x, xo)
-    theta = cs[1]
-    init = cs[0] != 0.0
-    omega = cp[C_OMEGA]
-    tau = cp[C_TAU]
-    sign = cp[C_SIGN]
-    two = cp[C_TWO]
-    o_e = oo + 3
-    o_zc = o_e + n
-    o_dzc = o_zc + n - 1
-    o_al = o_dzc + n - 1
-    o_xi = o_al + n - 1
-    o_z = o_xi + n
-    out[oo] = t
-    out[oo + 1] = zd
-    out[oo + 2] = dzd
-    # (3.3)-(3.6): e_1, z_1, alpha_1.
-    e_prev = x[xo] - zd
-    z_prev = e_prev - cs[2]
-    alpha_prev = (-cp[kk] * e_prev - z_prev + dzd - z_prev * theta * ptp / cp[dn]) / cp[gg]
-    out[o_e] = e_prev
-    out[o_xi] = cs[2]
-    out[o_z] = z_prev
-    out[o_al] = alpha_prev
+    s_xi = int(cp[C_S_XI])
+    s_f = int(cp[C_S_FILTERS])
+    s_w = int(cp[C_S_WIDTH])
+    o_e = oo + int(cp[C_F_E])
+    o_zc = oo + int(cp[C_F_ZC])
+    o_dzc = oo + int(cp[C_F_DZC])
+    o_al = oo + int(cp[C_F_ALPHA])
+    o_xi = oo + int(cp[C_F_XI])
+    o_z = oo + int(cp[C_F_Z])
+    zc = zd
+    dzc = dzd
+    e_prev = 0.0
+    alpha = 0.0
     v = 0.0
-    for i in range(1, n):
-        ci = 2 + n + 2 * (i - 1)
-        if init:
-            c1 = cs[ci]
-            c2 = cs[ci + 1]
-        else:
-            c1 = alpha_prev
-            c2 = 0.0
-        zc = c1
-        dzc = omega * c2
+    for i in range(n):
+        if i > 0:
+            zc, dzc = _filter_step(cp, cs, w, s_f + s_w * (i - 1), init, alpha, dt)
+            out[o_zc + i - 1] = zc
+            out[o_dzc + i - 1] = dzc
         e = x[xo + i] - zc
-        xi_i = cs[2 + i]
-        z = e - xi_i
-        common = (
-            -cp[kk + i] * e
-            - z
-            + sign * cp[gg + i - 1] * e_prev
-            + dzc
-            - z * theta * ptp / cp[dn + i]
-        )
         out[o_e + i] = e
-        out[o_zc + i - 1] = zc
-        out[o_dzc + i - 1] = dzc
-        out[o_xi + i] = xi_i
-        out[o_z + i] = z
-        # Filter i (of alpha_i) advanced one forward-Euler step, (3.1)-(3.2).
-        w[ci] = c1 + dt * (omega * c2)
-        w[ci + 1] = c2 + dt * (-2.0 * tau * omega * c2 - omega * (c1 - alpha_prev))
+        if cf:
+            xi_i = cs[s_xi + i]
+            z = e - xi_i
+            out[o_xi + i] = xi_i
+            out[o_z + i] = z
+            theta = cs[S_THETA]
+        else:
+            z = e
+            theta = cs[S_THETA + i]
+        common = -cp[kk + i] * e - z
+        if i > 0:
+            common = common + sign * cp[gg + i - 1] * e_prev
+        common = common + dzc - z * theta * ptp / cp[dn + i]
         if i < n - 1:
-            alpha_prev = common / cp[gg + i]
-            out[o_al + i] = alpha_prev
+            alpha = common / cp[gg + i]
+            out[o_al + i] = alpha
         else:
             v = common / (cp[gg + i] * cp[C_GAMMA])
         e_prev = e
-    if not math.isfinite(v):
-        return CTRL_BAD_V, v
-    status, v_out = _finish(cp, v)
-    # Compensation signals (3.3)-(3.5) and the adaptive law (3.29), forward Euler.
-    for i in range(n):
-        xi_i = cs[2 + i]
-        d = -cp[kk + i] * xi_i
-        if i > 0:
-            d -= cp[gg + i - 1] * cs[1 + i]
-        if i < n - 1:
-            d += cp[gg + i] * cs[3 + i] + cp[gg + i] * (out[o_zc + i] - out[o_al + i])
-        w[2 + i] = xi_i + dt * d
-    acc = 0.0
-    beta = cp[C_BETA]
-    for i in range(n):
-        acc += beta * c_pow(out[o_z + i], two) * ptp / cp[dn + i]
-    w[1] = theta + dt * (acc - cp[C_RHO] * theta)
-    for j in range(1, 3 * n):
-        if not math.isfinite(w[j]):
-            return CTRL_BAD_STATE, v
-    out[o_z + n] = theta
-    out[o_z + n + 1] = v_out
-    cs[0] = 1.0
-    for j in range(1, 3 * n):
-        cs[j] = w[j]
-    return status, v_out
+    return v
 
 
 @kernel
-def _dsc_step(
-    cp: FloatArray,
-    cs: FloatArray,
-    w: FloatArray,
-    t: float,
-    x: FloatArray,
-    xo: int,
-    dt: float,
-    out: FloatArray,
-    oo: int,
-    zd: float,
-    dzd: float,
-) -> tuple[int, float]:
-    """Step the DSC baseline (SPEC.md reconstruction); see :func:`controller_step`."""
+def _adapt(
+    cp: FloatArray, cs: FloatArray, w: FloatArray, dt: float, out: FloatArray, oo: int, ptp: float
+) -> None:
+    """Write xi (3.3)-(3.5) and theta (3.29) one Euler step on to ``w`` (DSC: theta_i)."""
     n = int(cp[C_ORDER])
-    kk = C_HEADER
-    dn = kk + n
-    gg = kk + 2 * n
-    ptp = rbf_squared_norm(cp, x, xo)
-    init = cs[0] != 0.0
-    tf = cp[C_TF]
-    sign = cp[C_SIGN]
-    two = cp[C_TWO]
-    o_s = oo + 3
-    o_chi = o_s + n
-    o_dchi = o_chi + n - 1
-    o_al = o_dchi + n - 1
-    o_th = o_al + n - 1
-    out[oo] = t
-    out[oo + 1] = zd
-    out[oo + 2] = dzd
-    s_prev = x[xo] - zd
-    alpha_prev = (-cp[kk] * s_prev - s_prev + dzd - s_prev * cs[1] * ptp / cp[dn]) / cp[gg]
-    out[o_s] = s_prev
-    out[o_al] = alpha_prev
-    out[o_th] = cs[1]
-    v = 0.0
-    for i in range(1, n):
-        ci = 1 + n + i - 1
-        chi = cs[ci] if init else alpha_prev
-        dchi = (alpha_prev - chi) / tf
-        s = x[xo + i] - chi
-        th_i = cs[1 + i]
-        common = (
-            -cp[kk + i] * s
-            - s
-            + sign * cp[gg + i - 1] * s_prev
-            + dchi
-            - s * th_i * ptp / cp[dn + i]
-        )
-        out[o_s + i] = s
-        out[o_chi + i - 1] = chi
-        out[o_dchi + i - 1] = dchi
-        out[o_th + i] = th_i
-        w[ci] = chi + dt * dchi
-        if i < n - 1:
-            alpha_prev = common / cp[gg + i]
-            out[o_al + i] = alpha_prev
-        else:
-            v = common / (cp[gg + i] * cp[C_GAMMA])
-        s_prev = s
-    if not math.isfinite(v):
-        return CTRL_BAD_V, v
-    status, v_out = _finish(cp, v)
+    dn = C_HEADER + n
+    gg = C_HEADER + 2 * n
     beta = cp[C_BETA]
     rho = cp[C_RHO]
+    two = cp[C_TWO]
+    if int(cp[C_METHOD]) != METHOD_COMMAND_FILTER:
+        o_e = oo + int(cp[C_F_E])
+        for i in range(n):
+            th_i = cs[S_THETA + i]
+            w[S_THETA + i] = th_i + dt * (
+                beta * c_pow(out[o_e + i], two) * ptp / cp[dn + i] - rho * th_i
+            )
+        return
+    sx = int(cp[C_S_XI])
+    o_zc = oo + int(cp[C_F_ZC])
+    o_al = oo + int(cp[C_F_ALPHA])
+    o_z = oo + int(cp[C_F_Z])
     for i in range(n):
-        th_i = cs[1 + i]
-        w[1 + i] = th_i + dt * (beta * c_pow(out[o_s + i], two) * ptp / cp[dn + i] - rho * th_i)
-    for j in range(1, 2 * n):
-        if not math.isfinite(w[j]):
-            return CTRL_BAD_STATE, v
-    out[o_th + n] = v_out
-    cs[0] = 1.0
-    for j in range(1, 2 * n):
-        cs[j] = w[j]
-    return status, v_out
+        xi_i = cs[sx + i]
+        d = -cp[C_HEADER + i] * xi_i
+        if i > 0:
+            d -= cp[gg + i - 1] * cs[sx + i - 1]
+        if i < n - 1:
+            d += cp[gg + i] * cs[sx + i + 1] + cp[gg + i] * (out[o_zc + i] - out[o_al + i])
+        w[sx + i] = xi_i + dt * d
+    acc = 0.0
+    for i in range(n):
+        acc += beta * c_pow(out[o_z + i], two) * ptp / cp[dn + i]
+    theta = cs[S_THETA]
+    w[S_THETA] = theta + dt * (acc - rho * theta)
 
 
 @kernel
@@ -495,9 +415,29 @@ def controller_step(
         dzd = rtab[ro + 1]
     else:
         zd, dzd = reference_eval(cp, t)
-    if int(cp[C_METHOD]) == METHOD_COMMAND_FILTER:
-        return _command_filter_step(cp, cs, w, t, x, xo, dt, out, oo, zd, dzd)
-    return _dsc_step(cp, cs, w, t, x, xo, dt, out, oo, zd, dzd)
+    ptp = rbf_squared_norm(cp, x, xo)
+    out[oo + int(cp[C_F_TIME])] = t
+    out[oo + int(cp[C_F_ZD])] = zd
+    out[oo + int(cp[C_F_DZD])] = dzd
+    v = _virtual_controls(cp, cs, w, x, xo, dt, out, oo, zd, dzd, ptp)
+    if not math.isfinite(v):
+        return CTRL_BAD_V, v
+    status, v_out, lim = CTRL_OK, v, cp[C_LIMIT]
+    if lim > 0.0 and abs(v) > lim:  # the output limit
+        status, v_out = CTRL_LIMITED, math.copysign(lim, v)
+    _adapt(cp, cs, w, dt, out, oo, ptp)
+    used = int(cp[C_S_USED])
+    for j in range(1, used):
+        if not math.isfinite(w[j]):
+            return CTRL_BAD_STATE, v
+    o_th = oo + int(cp[C_F_THETA])
+    for j in range(int(cp[C_N_THETA])):
+        out[o_th + j] = cs[S_THETA + j]
+    out[oo + int(cp[C_F_V])] = v_out
+    cs[S_INIT] = 1.0
+    for j in range(1, used):
+        cs[j] = w[j]
+    return status, v_out
 
 
 @kernel
@@ -516,9 +456,8 @@ def reference_table(cp: FloatArray, dt_ns: int, k0: int, k1: int, out: FloatArra
 
 def reference_key(cp: FloatArray) -> tuple[float, ...]:
     """Return the packed reference of ``cp`` (kind, offset, step, sine terms) as a key."""
-    n = int(cp[C_ORDER])
     m = int(cp[C_N_TERMS])
-    o = C_HEADER + 3 * n
+    o = int(cp[C_O_SINES])
     return tuple(cp[C_REF_KIND : C_N_TERMS + 1].tolist()) + tuple(cp[o : o + 3 * m].tolist())
 
 
@@ -533,36 +472,26 @@ def diverged_message(status: int, v: float, t_s: object) -> str:
     return f'controller state became non-finite at t = {t_s!r} s'
 
 
-class FastController:
+class FastController(ControllerBase):
     """
-    Compiled drop-in for the readable controllers (the method of the config).
+    Compiled drop-in for the readable controller of the config's method.
 
-    Replaces :class:`~adaptive_ctrl.controllers.CommandFilterController` or
-    :class:`~adaptive_ctrl.controllers.DSCController`: same interface (``step``, ``reset``,
-    ``reconfigure``, ``field_names``, ``theta_hat``, ``steps``, ``config``), same floats and
-    same exceptions; ``step_into`` is the allocation-free variant for hot loops.
+    Same interface, floats and exceptions; ``step_into`` is the allocation-free variant for
+    hot loops. Config, checks and Lyapunov function are the readable ones (ControllerBase).
     """
 
     def __init__(self, cfg: ControllerConfig) -> None:
         """Create the controller in its initial state (xi = 0, theta = 0, filters unset)."""
-        layout = controller_layout(cfg)
-        self._cfg = cfg
-        self._reference: Reference = cfg.reference()
-        self.rbf = layout.rbf
-        self.n = cfg.order
+        readable = controller_class(cfg.method)
+        super().__init__(cfg)
+        readable.make_filters(cfg)  # their parameters checked as the readable one does
         self.method = cfg.method
-        self.field_names: tuple[str, ...] = layout.field_names
-        self._cp = layout.params
+        self.field_names = field_names(cfg.method, self.n)
+        self._cp = _pack(cfg, self.rbf)
         self._cs = np.zeros(state_size(self.n))
         self._w = np.zeros(state_size(self.n))
         self._out = np.zeros(len(self.field_names))
-        self.steps = 0
         self.limited = False
-
-    @property
-    def config(self) -> ControllerConfig:
-        """Return the active configuration."""
-        return self._cfg
 
     @property
     def params(self) -> FloatArray:
@@ -573,15 +502,16 @@ class FastController:
     def theta_hat(self) -> float | FloatArray:
         """Return the adaptive estimate: a float (command_filter), theta_hat_i (dsc)."""
         if self.method == 'command_filter':
-            return float(self._cs[1])
-        return self._cs[1 : 1 + self.n].copy()
+            return float(self._cs[S_THETA])
+        return self._cs[S_THETA : S_THETA + self.n].copy()
 
     @property
     def xi(self) -> FloatArray:
         """Return the compensation signals xi_i (command_filter; zeros for dsc)."""
-        if self.method == 'command_filter':
-            return self._cs[2 : 2 + self.n].copy()
-        return np.zeros(self.n)
+        s_xi = int(self._cp[C_S_XI])
+        if s_xi < 0:
+            return np.zeros(self.n)
+        return self._cs[s_xi : s_xi + self.n].copy()
 
     def reset(self) -> None:
         """Return to the initial state."""
@@ -590,25 +520,9 @@ class FastController:
         self.limited = False
 
     def reconfigure(self, cfg: ControllerConfig) -> None:
-        """
-        Switch to ``cfg`` from the next step on, keeping the controller state.
-
-        Only the live parameters (gains k_i, a_i, rho, beta, reference) may differ.
-        :raises ValueError: if a read-only parameter differs.
-        """
-        self._cfg.check_live_change(cfg)
-        reference = cfg.reference()
+        """Switch to ``cfg`` as the readable controller does; the parameters are packed anew."""
+        super().reconfigure(cfg)
         self._cp = _pack(cfg, self.rbf)
-        self._cfg = cfg
-        self._reference = reference
-
-    def _check_state(self, state: Sequence[float] | FloatArray) -> FloatArray:
-        x = np.asarray(state, dtype=np.float64)
-        if x.shape != (self.n,):
-            raise ValueError(f'state must have {self.n} entries, got shape {x.shape}')
-        if not np.all(np.isfinite(x)):
-            raise ValueError(f'state must be finite, got {x.tolist()}')
-        return np.ascontiguousarray(x)
 
     def _run(self, t_s: float, x: FloatArray, dt_s: float, out: FloatArray) -> float:
         status, v = controller_step(
@@ -623,12 +537,7 @@ class FastController:
         return float(v)
 
     def step(self, t_s: float, state: Sequence[float] | FloatArray, dt_s: float) -> ControlStep:
-        """
-        Compute the command at ``t_s`` from the measured ``state``; advance by ``dt_s``.
-
-        :raises ValueError: bad state (wrong length, non-finite); nothing changes.
-        :raises ControllerDiverged: non-finite result; nothing changes.
-        """
+        """Return the readable controller's step (same floats, same errors), compiled."""
         x = self._check_state(state)
         v = self._run(t_s, x, dt_s, self._out)
         return ControlStep(v, tuple(self._out.tolist()), self.limited)
@@ -637,9 +546,8 @@ class FastController:
         """
         Like :meth:`step` without allocations: return ``v``, write the diagnostics to ``out``.
 
-        ``state`` must be a contiguous float64 array of n entries and ``out`` a float64 array
-        of ``len(field_names)``; ``limited`` tells whether the limit clipped ``v``. Same
-        exceptions as :meth:`step` (``out`` is then undefined, the controller unchanged).
+        ``state``: contiguous float64, n entries; ``out``: float64, ``len(field_names)``
+        (undefined after an exception, as :meth:`step` raises). ``limited``: v was clipped.
         """
         if state.shape[0] != self.n:
             raise ValueError(f'state must have {self.n} entries, got shape {state.shape}')
@@ -651,15 +559,10 @@ class FastController:
         """Return V_n = 1/2 sum z_i^2 for the current controller state (command_filter)."""
         if self.method != 'command_filter':
             raise ValueError('lyapunov() is defined for the command_filter method only')
-        x = self._check_state(state)
-        zd, _ = self._reference(t_s)
-        xi = self._cs[2 : 2 + self.n].copy()
-        init = self._cs[0] != 0.0
-        total = 0.5 * (x[0] - zd - xi[0]) ** 2
-        for i in range(1, self.n):
-            zc = float(self._cs[2 + self.n + 2 * (i - 1)]) if init else 0.0
-            total += 0.5 * (x[i] - zc - xi[i]) ** 2
-        return float(total)
+        init = self._cs[S_INIT] != 0.0
+        s_f, s_w = int(self._cp[C_S_FILTERS]), int(self._cp[C_S_WIDTH])
+        zeta_c = [float(self._cs[s_f + s_w * j]) if init else 0.0 for j in range(self.n - 1)]
+        return self._lyapunov(t_s, state, self.xi, zeta_c)
 
 
 def make_fast_controller(cfg: ControllerConfig) -> FastController:
@@ -671,28 +574,25 @@ def warm_up(cfg: ControllerConfig | None = None) -> None:
     """
     Compile (or load from the on-disk cache) the controller kernels for their one signature.
 
-    ``cfg`` is any valid controller config (both methods are stepped); without it the
-    kernels are compiled on a small built-in configuration.
+    On ``cfg`` (any valid config, both methods stepped) or a small built-in one.
     """
-    cp = np.zeros(C_HEADER + 3 * 2 + 3 + 2)
-    cp[C_ORDER] = 2
-    cp[C_N_TERMS] = 1
-    cp[C_N_CENTRES] = 1
-    cp[C_INV_ETA2] = 1.0
-    cp[C_HEADER : C_HEADER + 6] = 1.0
-    cp[C_OMEGA] = 50.0
-    cp[C_TAU] = 0.9
-    cp[C_TF] = 0.02
-    cp[C_TWO] = 2.0
-    if cfg is not None:
+    if cfg is None:  # one centre, all values 0: the kernels compile all the same
+        n, m = 2, 1
+        cp = np.zeros(C_HEADER + 3 * n + 3 * m + n)
+        cp[C_ORDER], cp[C_N_TERMS], cp[C_N_CENTRES] = n, m, 1
+    else:
+        n, m = cfg.order, len(cfg.reference_amplitudes_rad)
         cp = pack_controller(cfg)
-    for method in (METHOD_COMMAND_FILTER, METHOD_DSC):
+    for code, method in ((METHOD_COMMAND_FILTER, 'command_filter'), (METHOD_DSC, 'dsc')):
         cp = cp.copy()
-        cp[C_METHOD] = method
-        n = int(cp[C_ORDER])
+        cp[C_METHOD] = code
+        _set_layout(cp, method, n, m)
         cs = np.zeros(state_size(n))
         w = np.zeros(state_size(n))
-        out = np.zeros(6 * n + 2)
-        x = np.full(n, 0.1)
-        controller_step(cp, cs, w, 0.0, x, 0, 1e-3, out, 0, _NO_TABLE, 0)
+        out = np.zeros(n_fields(method, n))
+        controller_step(cp, cs, w, 0.0, np.full(n, 0.1), 0, 1e-3, out, 0, _NO_TABLE, 0)
     reference_table(cp, 1000000, 0, 2, np.zeros(4))
+
+
+# Last, once every kernel is defined: they compile with numba_jit's options and C functions.
+guard_cache(sys.modules[__name__], (numba_jit,))

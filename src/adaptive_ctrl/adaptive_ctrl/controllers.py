@@ -17,14 +17,20 @@ command ``v``:
     dtheta  = sum_i beta z_i^2 S_i - rho theta,    S_i = P^T P / (2 a_i^2)
 
 with s = -1 (corrected, default) or +1 (as printed). DSC baseline: first-order filters, no
-compensation, one adaptive parameter per step (SPEC.md reconstruction).
+compensation, one adaptive parameter per step (SPEC.md reconstruction); its recursion is the
+same with e_i = zeta_i - chi_i, z_i = e_i and theta_i in place of theta.
+
+The diagnostic values of a step follow :data:`FIELD_LAYOUTS`, the one declaration of their
+order, which the compiled kernels (:mod:`adaptive_ctrl.control_kernel`) lay out by as well.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from itertools import chain
 import math
+from typing import NamedTuple, Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -55,15 +61,70 @@ class ControlStep:
     limited: bool
 
 
-def _common_fields(n: int) -> tuple[str, ...]:
-    """Return the diagnostic fields both controllers publish first, in data order."""
-    return (
-        ('time_s', 'zeta_d', 'dzeta_d')
-        + tuple(f'e_{i}' for i in range(1, n + 1))
-        + tuple(f'zeta_c_{i}' for i in range(2, n + 1))
-        + tuple(f'dzeta_c_{i}' for i in range(2, n + 1))
-        + tuple(f'alpha_{i}' for i in range(1, n))
-    )
+@dataclass(frozen=True)
+class FieldBlock:
+    """
+    A block of diagnostic fields: the scalar ``name``, or ``name_i`` for ``i = first..n + last``.
+
+    :param name: the field, or the prefix of the indexed fields.
+    :param first: the first index i; 0 for a scalar.
+    :param last: the last index relative to n (0: n, -1: n - 1).
+    """
+
+    name: str
+    first: int = 0
+    last: int = 0
+
+    def names(self, n: int) -> tuple[str, ...]:
+        """Return the field names of the block for ``n`` states."""
+        if not self.first:
+            return (self.name,)
+        return tuple(f'{self.name}_{i}' for i in range(self.first, n + self.last + 1))
+
+
+_COMMON_FIELDS = (
+    FieldBlock('time_s'),
+    FieldBlock('zeta_d'),
+    FieldBlock('dzeta_d'),
+    FieldBlock('e', 1),
+    FieldBlock('zeta_c', 2),
+    FieldBlock('dzeta_c', 2),
+    FieldBlock('alpha', 1, -1),
+)
+# The diagnostic fields of each method in data order (DSC: e_i are its surfaces s_i, zeta_c_i
+# and dzeta_c_i its filter outputs chi and dchi/dt).
+FIELD_LAYOUTS: dict[str, tuple[FieldBlock, ...]] = {
+    'command_filter': _COMMON_FIELDS
+    + (FieldBlock('xi', 1), FieldBlock('z', 1), FieldBlock('theta_hat'), FieldBlock('v')),
+    'dsc': _COMMON_FIELDS + (FieldBlock('theta_hat', 1), FieldBlock('v')),
+}
+
+
+_BLOCKS = {method: tuple(b.name for b in layout) for method, layout in FIELD_LAYOUTS.items()}
+
+
+def _layout(method: str) -> tuple[FieldBlock, ...]:
+    """Return the field layout of ``method``; ValueError for an unknown method."""
+    try:
+        return FIELD_LAYOUTS[method]
+    except KeyError:
+        raise ValueError(f'unknown method {method!r}') from None
+
+
+def field_names(method: str, n: int) -> tuple[str, ...]:
+    """Return the diagnostic field names of ``method`` for ``n`` states, in data order."""
+    return tuple(name for block in _layout(method) for name in block.names(n))
+
+
+def field_offsets(method: str, n: int) -> dict[str, tuple[int, int]]:
+    """Return block name -> (index of its first value, number of values) for ``n`` states."""
+    offsets: dict[str, tuple[int, int]] = {}
+    start = 0
+    for block in _layout(method):
+        size = len(block.names(n))
+        offsets[block.name] = (start, size)
+        start += size
+    return offsets
 
 
 def make_rbf(cfg: ControllerConfig) -> GaussianRBF:
@@ -73,10 +134,19 @@ def make_rbf(cfg: ControllerConfig) -> GaussianRBF:
     )
 
 
-class _ControllerBase:
-    """Shared parts: config, reference, RBF network, state checks, output limit."""
+class ControllerBase:
+    """
+    What every controller of a config shares, readable or compiled.
+
+    The config and its live change, the reference, the RBF network, the state check and the
+    Lyapunov function of the compensated errors.
+    """
+
+    method: str
+    field_names: tuple[str, ...]
 
     def __init__(self, cfg: ControllerConfig) -> None:
+        """Take ``cfg``: build its reference and RBF network (ValueError where they fail)."""
         self._cfg = cfg
         self._reference = cfg.reference()
         self.rbf = make_rbf(cfg)
@@ -96,16 +166,169 @@ class _ControllerBase:
         :raises ValueError: if a read-only parameter differs.
         """
         self._cfg.check_live_change(cfg)
+        reference = cfg.reference()
         self._cfg = cfg
-        self._reference = cfg.reference()
+        self._reference = reference
 
     def _check_state(self, state: Sequence[float] | FloatArray) -> FloatArray:
+        """Return ``state`` as a contiguous float64 array; ValueError if bad (shape, finite)."""
         x = np.asarray(state, dtype=np.float64)
         if x.shape != (self.n,):
             raise ValueError(f'state must have {self.n} entries, got shape {x.shape}')
         if not np.all(np.isfinite(x)):
             raise ValueError(f'state must be finite, got {x.tolist()}')
-        return x
+        return np.ascontiguousarray(x)
+
+    def _lyapunov(
+        self,
+        t_s: float,
+        state: Sequence[float] | FloatArray,
+        xi: FloatArray,
+        zeta_c: Sequence[float],
+    ) -> float:
+        """Return V_n = 1/2 sum z_i^2, z_i = x_i - zeta_{i,c} - xi_i (zeta_{1,c} = zeta_d)."""
+        x = self._check_state(state)
+        zd, _ = self._reference(t_s)
+        total = 0.5 * (x[0] - zd - xi[0]) ** 2
+        for i in range(1, self.n):
+            total += 0.5 * (x[i] - zeta_c[i - 1] - xi[i]) ** 2
+        return float(total)
+
+
+class CommandFilter(Protocol):
+    """What the recursion needs of a filter: its outputs for the virtual control it filters."""
+
+    def reset(self) -> None:
+        """Forget the state."""
+        ...
+
+    def outputs(self, alpha: float) -> tuple[float, float]:
+        """Return ``(zeta_c, dzeta_c/dt)`` (of the initial state for ``alpha`` if unset)."""
+        ...
+
+
+class VirtualControls(NamedTuple):
+    """
+    The recursion of one step (index i = 0..n-1 for step i + 1).
+
+    ``zc[0]``, ``dzc[0]`` are zeta_d and its rate, ``zc[i]`` the filter output zeta_{i+1,c};
+    ``alpha`` holds alpha_1..alpha_{n-1}; ``v`` is the law's output before the limit.
+    """
+
+    e: FloatArray
+    z: FloatArray
+    zc: FloatArray
+    dzc: FloatArray
+    alpha: FloatArray
+    v: float
+
+
+# The method's own diagnostic blocks and the commit of its next state (None: not finite).
+Advance = tuple[dict[str, Sequence[float]], Callable[[], None] | None]
+
+
+class _RecursiveController(ControllerBase):
+    """The readable step: the virtual-control recursion, then the method's own update."""
+
+    filters: Sequence[CommandFilter]
+
+    def __init__(self, cfg: ControllerConfig) -> None:
+        """Create the controller in its initial state (estimates 0, filters unset)."""
+        super().__init__(cfg)
+        self.filters = self.make_filters(cfg)
+        self.field_names = field_names(self.method, self.n)
+        self._clear_estimates()
+
+    @staticmethod
+    def make_filters(cfg: ControllerConfig) -> Sequence[CommandFilter]:
+        """Return the n - 1 filters of the method (ValueError for bad filter parameters)."""
+        raise NotImplementedError
+
+    def reset(self) -> None:
+        """Return to the initial state."""
+        for f in self.filters:
+            f.reset()
+        self._clear_estimates()
+        self.steps = 0
+
+    def _clear_estimates(self) -> None:
+        """Set the method's own state (compensation, estimates) to its initial value."""
+        raise NotImplementedError
+
+    def step(self, t_s: float, state: Sequence[float] | FloatArray, dt_s: float) -> ControlStep:
+        """
+        Compute the command at ``t_s`` from the measured ``state``; advance by ``dt_s``.
+
+        :raises ValueError: bad state (wrong length, non-finite); nothing changes.
+        :raises ControllerDiverged: non-finite result; nothing changes.
+        """
+        x = self._check_state(state)
+        zd, dzd = self._reference(t_s)
+        ptp = self.rbf.squared_norm(x)
+        law = self._virtual_controls(x, zd, dzd, ptp)
+        v_out, limited = self._finish(law.v)
+        own, commit = self._advance(law, ptp, dt_s)
+        if commit is None:
+            raise ControllerDiverged(f'controller state became non-finite at t = {t_s!r} s')
+        blocks: dict[str, Sequence[float]] = {
+            'time_s': (t_s,),
+            'zeta_d': (zd,),
+            'dzeta_d': (dzd,),
+            'e': law.e.tolist(),
+            'zeta_c': law.zc[1:].tolist(),
+            'dzeta_c': law.dzc[1:].tolist(),
+            'alpha': law.alpha[: self.n - 1].tolist(),
+            'v': (v_out,),
+        }
+        blocks.update(own)
+        values = tuple(chain.from_iterable(map(blocks.__getitem__, _BLOCKS[self.method])))
+        commit()
+        self.steps += 1
+        return ControlStep(v_out, values, limited)
+
+    def _estimates(self) -> tuple[FloatArray | None, Sequence[float] | FloatArray]:
+        """Return the compensation signals xi_i (None: none) and theta of each step i."""
+        raise NotImplementedError
+
+    def _advance(self, law: VirtualControls, ptp: float, dt_s: float) -> Advance:
+        """Return the method's own diagnostic blocks and the commit of its next state."""
+        raise NotImplementedError
+
+    def _virtual_controls(
+        self, x: FloatArray, zd: float, dzd: float, ptp: float
+    ) -> VirtualControls:
+        """
+        Return the recursion (3.3)-(3.8) of one step; the filters' states stay as they are.
+
+        ``alpha_i = (-k_i e_i - z_i + s g_{i-1} e_{i-1} + dzeta_{i,c} - z_i theta_i S_i) / g_i``
+        (no cross term for i = 1, ``zeta_{1,c} = zeta_d``), the last one divided by
+        ``g_n gamma`` instead: ``v``.
+        """
+        cfg = self._cfg
+        n, g, k, a = self.n, cfg.control_gains_g, cfg.gains_k, cfg.gains_a
+        sign = cfg.cross_sign
+        xi, theta = self._estimates()
+        e = np.empty(n)
+        z = np.empty(n)
+        zc = np.empty(n)
+        dzc = np.empty(n)
+        alpha = np.empty(max(n - 1, 1))
+        zc[0], dzc[0] = zd, dzd
+        v = 0.0
+        for i in range(n):
+            if i > 0:
+                zc[i], dzc[i] = self.filters[i - 1].outputs(float(alpha[i - 1]))
+            e[i] = x[i] - zc[i]
+            z[i] = e[i] if xi is None else e[i] - xi[i]
+            common = -k[i] * e[i] - z[i]
+            if i > 0:
+                common = common + sign * g[i - 1] * e[i - 1]
+            common = common + dzc[i] - z[i] * theta[i] * ptp / (2.0 * a[i] ** 2)
+            if i < n - 1:
+                alpha[i] = common / g[i]
+            else:
+                v = common / (g[i] * cfg.hysteresis_gamma)
+        return VirtualControls(e, z, zc, dzc, alpha, v)
 
     def _finish(self, v: float) -> tuple[float, bool]:
         if not math.isfinite(v):
@@ -116,78 +339,34 @@ class _ControllerBase:
         return v, False
 
 
-class CommandFilterController(_ControllerBase):
-    """The paper's adaptive NN command-filter controller with error compensation."""
+class CommandFilterController(_RecursiveController):
+    """The paper's adaptive NN command-filter controller with error compensation (xi, theta)."""
 
-    def __init__(self, cfg: ControllerConfig) -> None:
-        """Create the controller in its initial state (xi = 0, theta = 0)."""
-        super().__init__(cfg)
-        self.filters = [
+    method = 'command_filter'
+    filters: list[SecondOrderCommandFilter]
+    xi: FloatArray
+    theta_hat: float
+
+    @staticmethod
+    def make_filters(cfg: ControllerConfig) -> list[SecondOrderCommandFilter]:
+        """Return the n - 1 command filters (3.1)-(3.2) of ``cfg`` (ValueError: bad values)."""
+        return [
             SecondOrderCommandFilter(cfg.filter_omega_n_rad_s, cfg.filter_tau)
-            for _ in range(self.n - 1)
+            for _ in range(cfg.order - 1)
         ]
+
+    def _clear_estimates(self) -> None:
         self.xi = np.zeros(self.n)
         self.theta_hat = 0.0
-        n = self.n
-        self.field_names: tuple[str, ...] = (
-            _common_fields(n)
-            + tuple(f'xi_{i}' for i in range(1, n + 1))
-            + tuple(f'z_{i}' for i in range(1, n + 1))
-            + ('theta_hat', 'v')
-        )
 
-    def reset(self) -> None:
-        """Return to the initial state."""
-        for f in self.filters:
-            f.reset()
-        self.xi = np.zeros(self.n)
-        self.theta_hat = 0.0
-        self.steps = 0
+    def _estimates(self) -> tuple[FloatArray | None, Sequence[float] | FloatArray]:
+        return self.xi, (self.theta_hat,) * self.n
 
-    def step(self, t_s: float, state: Sequence[float] | FloatArray, dt_s: float) -> ControlStep:
-        """
-        Compute the command at ``t_s`` from the measured ``state``; advance by ``dt_s``.
-
-        :raises ValueError: bad state (wrong length, non-finite); nothing changes.
-        :raises ControllerDiverged: non-finite result; nothing changes.
-        """
-        x = self._check_state(state)
+    def _advance(self, law: VirtualControls, ptp: float, dt_s: float) -> Advance:
+        """Return the blocks and the commit of xi (3.3)-(3.5), theta (3.29) and the filters."""
         cfg = self._cfg
         n, g, k, a = self.n, cfg.control_gains_g, cfg.gains_k, cfg.gains_a
-        sign = cfg.cross_sign
-        zd, dzd = self._reference(t_s)
-        ptp = self.rbf.squared_norm(x)
-        theta = self.theta_hat
-        xi = self.xi
-        e = np.empty(n)
-        z = np.empty(n)
-        zc = np.empty(n)  # zc[i] = zeta_{i+1,c} for i >= 1 (index 0 unused)
-        dzc = np.empty(n)
-        alpha = np.empty(max(n - 1, 1))
-        chi: list[tuple[float, float]] = []
-        e[0] = x[0] - zd
-        z[0] = e[0] - xi[0]
-        alpha[0] = (-k[0] * e[0] - z[0] + dzd - z[0] * theta * ptp / (2.0 * a[0] ** 2)) / g[0]
-        v = 0.0
-        for i in range(1, n):
-            filt = self.filters[i - 1]
-            chi.append(filt.state_or_initial(float(alpha[i - 1])))
-            zc[i], dzc[i] = filt.output(*chi[i - 1])
-            e[i] = x[i] - zc[i]
-            z[i] = e[i] - xi[i]
-            common = (
-                -k[i] * e[i]
-                - z[i]
-                + sign * g[i - 1] * e[i - 1]
-                + dzc[i]
-                - z[i] * theta * ptp / (2.0 * a[i] ** 2)
-            )
-            if i < n - 1:
-                alpha[i] = common / g[i]
-            else:
-                v = common / (g[i] * cfg.hysteresis_gamma)
-        v_out, limited = self._finish(v)
-        # Compensation signals (3.3)-(3.5).
+        xi, theta, z, zc, alpha = self.xi, self.theta_hat, law.z, law.zc, law.alpha
         dxi = np.empty(n)
         for i in range(n):
             d = -k[i] * xi[i]
@@ -202,46 +381,33 @@ class CommandFilterController(_ControllerBase):
         )
         new_xi = xi + dt_s * dxi
         new_theta = theta + dt_s * dtheta
-        new_chi = [
-            filt.advanced(c1, c2, float(alpha[i]), dt_s)
-            for i, (filt, (c1, c2)) in enumerate(zip(self.filters, chi))
-        ]
+        new_chi = [f.next_state(float(alpha[i]), dt_s) for i, f in enumerate(self.filters)]
+        own: dict[str, Sequence[float]] = {
+            'xi': xi.tolist(),
+            'z': z.tolist(),
+            'theta_hat': (theta,),
+        }
         if not (
             np.all(np.isfinite(new_xi))
             and math.isfinite(new_theta)
             and all(math.isfinite(c1) and math.isfinite(c2) for c1, c2 in new_chi)
         ):
-            raise ControllerDiverged(f'controller state became non-finite at t = {t_s!r} s')
-        values = (
-            (t_s, zd, dzd)
-            + tuple(e.tolist())
-            + tuple(zc[1:].tolist())
-            + tuple(dzc[1:].tolist())
-            + tuple(alpha[: n - 1].tolist())
-            + tuple(xi.tolist())
-            + tuple(z.tolist())
-            + (theta, v_out)
-        )
-        # Commit.
-        self.xi = new_xi
-        self.theta_hat = new_theta
-        for filt, (c1, c2) in zip(self.filters, new_chi):
-            filt.set_state(c1, c2)
-        self.steps += 1
-        return ControlStep(v_out, values, limited)
+            return own, None
+
+        def commit() -> None:
+            self.xi = new_xi
+            self.theta_hat = new_theta
+            for f, (c1, c2) in zip(self.filters, new_chi):
+                f.set_state(c1, c2)
+
+        return own, commit
 
     def lyapunov(self, t_s: float, state: Sequence[float] | FloatArray) -> float:
         """Return V_n = 1/2 sum z_i^2 for the current controller state (no side effects)."""
-        x = self._check_state(state)
-        zd, _ = self._reference(t_s)
-        total = 0.5 * (x[0] - zd - self.xi[0]) ** 2
-        for i in range(1, self.n):
-            zc = self.filters[i - 1].chi_1
-            total += 0.5 * (x[i] - zc - self.xi[i]) ** 2
-        return float(total)
+        return self._lyapunov(t_s, state, self.xi, [f.chi_1 for f in self.filters])
 
 
-class DSCController(_ControllerBase):
+class DSCController(_RecursiveController):
     """
     Dynamic-surface baseline ("existing method [20]"): a reconstruction, see SPEC.md.
 
@@ -249,99 +415,58 @@ class DSCController(_ControllerBase):
     ``s_i = zeta_i - chi^(i-1)``, one adaptive parameter per step.
     """
 
-    def __init__(self, cfg: ControllerConfig) -> None:
-        """Create the controller in its initial state (theta_i = 0)."""
-        super().__init__(cfg)
-        self.filters = [
-            FirstOrderFilter(cfg.dsc_filter_time_constant_s) for _ in range(self.n - 1)
-        ]
+    method = 'dsc'
+    filters: list[FirstOrderFilter]
+    theta_hat: FloatArray
+
+    @staticmethod
+    def make_filters(cfg: ControllerConfig) -> list[FirstOrderFilter]:
+        """Return the n - 1 first-order filters of ``cfg`` (ValueError: bad time constant)."""
+        return [FirstOrderFilter(cfg.dsc_filter_time_constant_s) for _ in range(cfg.order - 1)]
+
+    def _clear_estimates(self) -> None:
         self.theta_hat = np.zeros(self.n)
-        n = self.n
-        self.field_names = (
-            _common_fields(n) + tuple(f'theta_hat_{i}' for i in range(1, n + 1)) + ('v',)
-        )
 
-    def reset(self) -> None:
-        """Return to the initial state."""
-        for f in self.filters:
-            f.reset()
-        self.theta_hat = np.zeros(self.n)
-        self.steps = 0
+    def _estimates(self) -> tuple[FloatArray | None, Sequence[float] | FloatArray]:
+        return None, self.theta_hat
 
-    def step(self, t_s: float, state: Sequence[float] | FloatArray, dt_s: float) -> ControlStep:
-        """
-        Compute the command at ``t_s`` from the measured ``state``; advance by ``dt_s``.
-
-        :raises ValueError: bad state (wrong length, non-finite); nothing changes.
-        :raises ControllerDiverged: non-finite result; nothing changes.
-        """
-        x = self._check_state(state)
+    def _advance(self, law: VirtualControls, ptp: float, dt_s: float) -> Advance:
+        """Return the blocks and the commit of theta_i and the filters (forward Euler)."""
         cfg = self._cfg
-        n, g, k, a = self.n, cfg.control_gains_g, cfg.gains_k, cfg.gains_a
-        sign = cfg.cross_sign
-        zd, dzd = self._reference(t_s)
-        ptp = self.rbf.squared_norm(x)
-        th = self.theta_hat
-        s = np.empty(n)
-        chi = np.empty(n)
-        dchi = np.empty(n)
-        alpha = np.empty(max(n - 1, 1))
-        chi_now: list[float] = []
-        s[0] = x[0] - zd
-        alpha[0] = (-k[0] * s[0] - s[0] + dzd - s[0] * th[0] * ptp / (2.0 * a[0] ** 2)) / g[0]
-        v = 0.0
-        for i in range(1, n):
-            filt = self.filters[i - 1]
-            chi_now.append(filt.state_or_initial(float(alpha[i - 1])))
-            chi[i] = chi_now[i - 1]
-            dchi[i] = filt.rate(chi[i], float(alpha[i - 1]))
-            s[i] = x[i] - chi[i]
-            common = (
-                -k[i] * s[i]
-                - s[i]
-                + sign * g[i - 1] * s[i - 1]
-                + dchi[i]
-                - s[i] * th[i] * ptp / (2.0 * a[i] ** 2)
-            )
-            if i < n - 1:
-                alpha[i] = common / g[i]
-            else:
-                v = common / (g[i] * cfg.hysteresis_gamma)
-        v_out, limited = self._finish(v)
+        a, th, s, alpha = cfg.gains_a, self.theta_hat, law.e, law.alpha
         dth = np.array(
             [
                 cfg.adaptation_beta * s[i] ** 2 * ptp / (2.0 * a[i] ** 2)
                 - cfg.adaptation_rho * th[i]
-                for i in range(n)
+                for i in range(self.n)
             ]
         )
         new_th = th + dt_s * dth
-        new_chi = [c + dt_s * float(dchi[i + 1]) for i, c in enumerate(chi_now)]
+        new_chi = [f.next_state(float(alpha[i]), dt_s)[0] for i, f in enumerate(self.filters)]
+        own: dict[str, Sequence[float]] = {'theta_hat': th.tolist()}
         if not (np.all(np.isfinite(new_th)) and all(math.isfinite(c) for c in new_chi)):
-            raise ControllerDiverged(f'controller state became non-finite at t = {t_s!r} s')
-        values = (
-            (t_s, zd, dzd)
-            + tuple(s.tolist())
-            + tuple(chi[1:].tolist())
-            + tuple(dchi[1:].tolist())
-            + tuple(alpha[: n - 1].tolist())
-            + tuple(th.tolist())
-            + (v_out,)
-        )
-        self.theta_hat = new_th
-        for filt, c in zip(self.filters, new_chi):
-            filt.set_state(c)
-        self.steps += 1
-        return ControlStep(v_out, values, limited)
+            return own, None
+
+        def commit() -> None:
+            self.theta_hat = new_th
+            for f, c in zip(self.filters, new_chi):
+                f.set_state(c)
+
+        return own, commit
 
 
 Controller = CommandFilterController | DSCController
 
 
+def controller_class(method: str) -> type[CommandFilterController] | type[DSCController]:
+    """Return the readable controller class of ``method``; ValueError for another."""
+    if method == 'command_filter':
+        return CommandFilterController
+    if method == 'dsc':
+        return DSCController
+    raise ValueError(f'unknown method {method!r}')
+
+
 def make_controller(cfg: ControllerConfig) -> Controller:
     """Return the controller selected by ``cfg.method``."""
-    if cfg.method == 'command_filter':
-        return CommandFilterController(cfg)
-    if cfg.method == 'dsc':
-        return DSCController(cfg)
-    raise ValueError(f'unknown method {cfg.method!r}')
+    return controller_class(cfg.method)(cfg)
