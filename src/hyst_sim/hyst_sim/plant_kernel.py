@@ -35,19 +35,19 @@ Python model raises ``ValueError('math domain error')`` (``math.sin`` of an infi
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-import ctypes
-import ctypes.util
 import math
-from typing import Any, cast, TYPE_CHECKING, TypeVar
+import sys
+from typing import Any, cast, TYPE_CHECKING
 
-from llvmlite import binding as llvm_binding  # type: ignore[import-untyped]
-import numba
 import numpy as np
 import numpy.typing as npt
 
+from hyst_node_common import numba_jit
+from hyst_node_common.numba_jit import c_exp, c_sin, guard_cache, kernel
 from hyst_sim.hysteresis import BacklashHysteresis, HysteresisParams
 from hyst_sim.plants import (
     ArmWithMotor,
+    checked_initial_state,
     IntegratorChain,
     LinearActuator,
     PlantModel,
@@ -58,60 +58,8 @@ if TYPE_CHECKING:
     from hyst_sim.config import PlantConfig
 
 FloatArray = npt.NDArray[np.float64]
-_F = TypeVar('_F', bound=Callable[..., Any])
-# numba options of every kernel (see :func:`kernel`); ``_nrt`` is not in numba's stubs.
-KERNEL_OPTIONS: dict[str, Any] = {
-    'cache': True,
-    'nogil': True,
-    'error_model': 'numpy',
-    'fastmath': False,
-    '_nrt': False,
-}
 # np.int64 for compiled code: makes a run-time int64 of a constant (typed int for mypy).
 as_int64 = cast(Callable[[object], int], np.int64)
-
-
-def kernel(fn: _F) -> _F:
-    """
-    Compile ``fn`` with numba: nopython, cached on disk, IEEE (numpy) float semantics.
-
-    Never ``fastmath``. Without reference counting (``_nrt=False``): the kernels allocate
-    nothing and only borrow the caller's arrays, and the atomic reference-count updates of
-    every array argument would otherwise cost about a fifth of a closed-loop step.
-    """
-    return cast(_F, numba.njit(**KERNEL_OPTIONS)(fn))
-
-
-def _bind_libm(name: str, nargs: int, fallback: Callable[..., float]) -> Callable[..., float]:
-    """
-    Return the C library's ``name`` as a function compiled code calls directly.
-
-    numba routes ``math.sin`` and ``math.exp`` through wrappers of its own helper library,
-    which bind the oldest glibc symbol versions (``exp@GLIBC_2.2.5`` still goes through the
-    SVID error wrapper). The same C functions, called directly, return the same floats as
-    CPython's ``math`` module (the oracle) and save those hops, a few percent of a step. The
-    binding is a named symbol (``hyst_libm_<name>``) so that cached kernels stay valid in
-    every process; without a C math library (not glibc) ``fallback`` (``math.<name>``) is
-    used.
-    """
-    path = ctypes.util.find_library('m')
-    try:
-        lib = ctypes.CDLL(path)
-        address = ctypes.cast(getattr(lib, name), ctypes.c_void_p).value
-    except (OSError, AttributeError, TypeError):
-        return fallback
-    if not address:
-        return fallback
-    symbol = f'hyst_libm_{name}'
-    llvm_binding.add_symbol(symbol, address)
-    sig = numba.float64(*([numba.float64] * nargs))
-    return cast(Callable[..., float], numba.types.ExternalFunction(symbol, sig))
-
-
-# The C functions the kernels call (same floats as CPython's math module).
-c_sin = _bind_libm('sin', 1, math.sin)
-c_exp = _bind_libm('exp', 1, math.exp)
-
 
 MODEL_SINGLE_LINK_ARM = 0
 MODEL_ARM_WITH_MOTOR = 1
@@ -157,72 +105,80 @@ def work_size(order: int) -> int:
     return 5 * order
 
 
+def _arm_fields(model: Any) -> dict[int, float]:
+    """Return the header values of an arm (the motor's too for :class:`ArmWithMotor`)."""
+    fields = {
+        P_INERTIA: model.inertia_kg_m2,
+        P_GRAV_COEF: model.gravity_coefficient,
+        P_DIST_AMP: model.disturbance.amplitude,
+        P_DIST_FREQ: model.disturbance.frequency_rad_s,
+    }
+    if isinstance(model, ArmWithMotor):
+        fields[P_INDUCTANCE] = model.inductance_h
+        fields[P_RESISTANCE] = model.resistance_ohm
+        fields[P_BACK_EMF] = model.back_emf_n_m_s
+    return fields
+
+
+# The models the kernels integrate: readable class -> (P_MODEL code, its header values).
+# A new model: its class in hyst_sim.plants, a code and a row here, its branch of
+# plant_integrate (warm_up and the batch engine take it from this table).
+KERNEL_MODELS: dict[type, tuple[int, Callable[[Any], dict[int, float]]]] = {
+    SingleLinkArm: (MODEL_SINGLE_LINK_ARM, _arm_fields),
+    ArmWithMotor: (MODEL_ARM_WITH_MOTOR, _arm_fields),
+    IntegratorChain: (MODEL_INTEGRATOR_CHAIN, lambda model: {}),
+}
+
+
 def pack_model(
     model: PlantModel, actuator: object, initial_state: Sequence[float] | FloatArray, substeps: int
 ) -> FloatArray:
     """
     Return the parameter vector of a model, an actuator, an initial state and a substep count.
 
-    ``model`` is a :class:`SingleLinkArm`, :class:`ArmWithMotor` or :class:`IntegratorChain`;
-    ``actuator`` a :class:`BacklashHysteresis` (or its :class:`HysteresisParams`) or a
-    :class:`LinearActuator`.
+    ``model`` is one of :data:`KERNEL_MODELS` (:class:`SingleLinkArm`, :class:`ArmWithMotor`,
+    :class:`IntegratorChain`); ``actuator`` a :class:`BacklashHysteresis` (or its
+    :class:`HysteresisParams`) or a :class:`LinearActuator`.
 
     :raises ValueError: for another model or actuator type, or as
         :class:`~hyst_sim.plants.PlantSimulator` does for a bad initial state or substep count.
     """
-    init = np.asarray(initial_state, dtype=np.float64).copy()
+    init = checked_initial_state(model, initial_state, substeps)
     n = model.order
-    if init.shape != (n,):
-        raise ValueError(f'initial_state must have {n} entries, got {init.shape[0]}')
-    if not np.all(np.isfinite(init)):
-        raise ValueError(f'initial_state must be finite, got {init.tolist()}')
-    if substeps < 1:
-        raise ValueError(f'substeps must be >= 1, got {substeps}')
     p = np.zeros(P_HEADER + 2 * n)
     p[P_ORDER] = n
     p[P_SUBSTEPS] = substeps
-    if isinstance(model, SingleLinkArm):
-        p[P_MODEL] = MODEL_SINGLE_LINK_ARM
-        p[P_INERTIA] = model.inertia_kg_m2
-        p[P_GRAV_COEF] = model.gravity_coefficient
-        p[P_DIST_AMP] = model.disturbance.amplitude
-        p[P_DIST_FREQ] = model.disturbance.frequency_rad_s
-    elif isinstance(model, ArmWithMotor):
-        p[P_MODEL] = MODEL_ARM_WITH_MOTOR
-        p[P_INERTIA] = model.inertia_kg_m2
-        # The same expression as ArmWithMotor.derivative: m_1 g l / (2 M).
-        p[P_GRAV_COEF] = (
-            model.link_mass_kg
-            * model.gravity_m_s2
-            * model.link_length_m
-            / (2.0 * model.inertia_kg_m2)
-        )
-        p[P_DIST_AMP] = model.disturbance.amplitude
-        p[P_DIST_FREQ] = model.disturbance.frequency_rad_s
-        p[P_INDUCTANCE] = model.inductance_h
-        p[P_RESISTANCE] = model.resistance_ohm
-        p[P_BACK_EMF] = model.back_emf_n_m_s
-    elif isinstance(model, IntegratorChain):
-        p[P_MODEL] = MODEL_INTEGRATOR_CHAIN
+    for cls, (code, fields) in KERNEL_MODELS.items():
+        if isinstance(model, cls):
+            p[P_MODEL] = code
+            for index, value in fields(model).items():
+                p[index] = value
+            break
     else:
         raise ValueError(f'no compiled kernel for plant model {type(model).__name__}')
+    for index, value in _actuator_fields(actuator).items():
+        p[index] = value
     p[P_HEADER + n : P_HEADER + 2 * n] = model.control_gains
     p[P_HEADER : P_HEADER + n] = init
+    return p
+
+
+def _actuator_fields(actuator: object) -> dict[int, float]:
+    """Return the header values of an actuator (ValueError: no kernel for its type)."""
     if isinstance(actuator, BacklashHysteresis):
         actuator = actuator.params
     if isinstance(actuator, HysteresisParams):
-        p[P_ACTUATOR] = ACT_BACKLASH
-        p[P_HYST_M] = actuator.m
-        p[P_HYST_GAMMA] = actuator.gamma
-        p[P_HYST_C] = actuator.c
-        p[P_HYST_U0] = actuator.u0
-        p[P_HYST_V0] = actuator.v0
-    elif isinstance(actuator, LinearActuator):
-        p[P_ACTUATOR] = ACT_LINEAR
-        p[P_HYST_GAMMA] = actuator.gamma
-    else:
-        raise ValueError(f'no compiled kernel for actuator {type(actuator).__name__}')
-    return p
+        return {
+            P_ACTUATOR: ACT_BACKLASH,
+            P_HYST_M: actuator.m,
+            P_HYST_GAMMA: actuator.gamma,
+            P_HYST_C: actuator.c,
+            P_HYST_U0: actuator.u0,
+            P_HYST_V0: actuator.v0,
+        }
+    if isinstance(actuator, LinearActuator):
+        return {P_ACTUATOR: ACT_LINEAR, P_HYST_GAMMA: actuator.gamma}
+    raise ValueError(f'no compiled kernel for actuator {type(actuator).__name__}')
 
 
 def pack_plant(cfg: PlantConfig) -> FloatArray:
@@ -321,6 +277,12 @@ def _integrate_chain(p: FloatArray, s: FloatArray, u: float, dt_s: float, w: Flo
 
 
 @kernel
+def _sines(freq: float, t: float, h: float) -> tuple[float, float, float]:
+    """Return ``sin(w t)`` at the RK4 stage times ``t``, ``t + h / 2``, ``t + h``."""
+    return c_sin(freq * t), c_sin(freq * (t + 0.5 * h)), c_sin(freq * (t + h))
+
+
+@kernel
 def disturbance_table(
     freq: float, dt_ns: int, substeps: int, k0: int, k1: int, out: FloatArray
 ) -> None:
@@ -336,37 +298,40 @@ def disturbance_table(
     for k in range(k0, k1):
         t_s = (k * dt_ns) / 1e9
         for j in range(substeps):
-            t = t_s + j * h
             o = 3 * ((k - k0) * substeps + j)
-            out[o] = c_sin(freq * t)
-            out[o + 1] = c_sin(freq * (t + 0.5 * h))
-            out[o + 2] = c_sin(freq * (t + h))
+            out[o], out[o + 1], out[o + 2] = _sines(freq, t_s + j * h, h)
 
 
 @kernel
 def _arm_rates(
-    q: float,
-    dq: float,
-    tau: float,
-    d: float,
-    u: float,
-    u_m: float,
-    motor: bool,
-    inertia: float,
-    gc: float,
-    res: float,
-    kb: float,
-    ind: float,
+    q: float, dq: float, tau: float, d: float, motor: bool, con: tuple[float, ...]
 ) -> tuple[float, float, float]:
     """
     Return the rates (dq, ddq, dtau) of the arm (4.2) at one RK4 stage.
 
-    ddq = u / M - gc sin q + d (``u_m`` = u / M); with the motor ddq = tau / M - gc sin q + d
-    and dtau = (-R tau - K_b dq + u) / L, else dtau = 0.
+    ``con = (u, u / M, M, m_1 g l / (2 M), R, K_b, L)``. ddq = u / M - gc sin q + d; with the
+    motor ddq = tau / M - gc sin q + d and dtau = (-R tau - K_b dq + u) / L, else dtau = 0.
     """
+    u, u_m, inertia, gc, res, kb, ind = con
     if motor:
         return dq, tau / inertia - gc * c_sin(q) + d, (-res * tau - kb * dq + u) / ind
     return dq, u_m - gc * c_sin(q) + d, 0.0
+
+
+@kernel
+def _arm_stage(
+    q: float,
+    dq: float,
+    tau: float,
+    step: float,
+    rate: tuple[float, float, float],
+    d: float,
+    motor: bool,
+    con: tuple[float, ...],
+) -> tuple[float, tuple[float, float, float]]:
+    """Return the angle of the RK4 stage ``(q, dq, tau) + step * rate`` and the rates there."""
+    q1 = q + step * rate[0]
+    return q1, _arm_rates(q1, dq + step * rate[1], tau + step * rate[2], d, motor, con)
 
 
 @kernel
@@ -385,8 +350,9 @@ def plant_integrate(
 
     ``substeps`` classical RK4 steps of ``h = dt_s / substeps`` starting at ``t_s + j h``,
     the operations of :func:`hyst_sim.plants.rk4_step` and the models' ``derivative``. On
-    ``PLANT_DOMAIN_ERROR`` the model state in ``s`` is left unchanged. ``tab`` (empty: not
-    used) holds ``sin(w t)`` of this step from offset ``to``, see :func:`disturbance_table`.
+    ``PLANT_DOMAIN_ERROR`` (a stage at an infinite angle, whose ``math.sin`` raises in the
+    readable model) the model state in ``s`` is left unchanged. ``tab`` (empty: not used)
+    holds ``sin(w t)`` of this step from offset ``to``, see :func:`disturbance_table`.
     """
     model = int(p[P_MODEL])
     substeps = int(p[P_SUBSTEPS])
@@ -395,56 +361,39 @@ def plant_integrate(
         _integrate_chain(p, s, u, dt_s, w)
         return PLANT_OK
     use_tab = tab.shape[0] > 0
-    inertia = p[P_INERTIA]
-    gc = p[P_GRAV_COEF]
     amp = p[P_DIST_AMP]
     freq = p[P_DIST_FREQ]
     motor = model == MODEL_ARM_WITH_MOTOR
-    ind = p[P_INDUCTANCE]
-    res = p[P_RESISTANCE]
-    kb = p[P_BACK_EMF]
+    # u / M is the same float in every stage.
+    inertia = p[P_INERTIA]
+    con = (
+        u,
+        u / inertia,
+        inertia,
+        p[P_GRAV_COEF],
+        p[P_RESISTANCE],
+        p[P_BACK_EMF],
+        p[P_INDUCTANCE],
+    )
     q = s[S_X]
     dq = s[S_X + 1]
-    # (4.2): ddq = u / M - gc sin q + d(t) (u / M is the same float in every stage); with the
-    # motor, ddq = tau / M - gc sin q + d(t) and dtau = (-R tau - K_b dq + u) / L.
     tau = s[S_X + 2] if motor else 0.0
-    u_m = u / inertia
     for j in range(substeps):
-        t = t_s + j * h
         if use_tab:
             o = to + 3 * j
-            d0 = amp * tab[o]
-            d_half = amp * tab[o + 1]
-            d1 = amp * tab[o + 2]
+            sin0, sin_half, sin1 = tab[o], tab[o + 1], tab[o + 2]
         else:
-            d0 = amp * c_sin(freq * t)
-            d_half = amp * c_sin(freq * (t + 0.5 * h))
-            d1 = amp * c_sin(freq * (t + h))
-        if math.isinf(q):
+            sin0, sin_half, sin1 = _sines(freq, t_s + j * h, h)
+        r1 = _arm_rates(q, dq, tau, amp * sin0, motor, con)
+        q2, r2 = _arm_stage(q, dq, tau, 0.5 * h, r1, amp * sin_half, motor, con)
+        q3, r3 = _arm_stage(q, dq, tau, 0.5 * h, r2, amp * sin_half, motor, con)
+        q4, r4 = _arm_stage(q, dq, tau, h, r3, amp * sin1, motor, con)
+        if math.isinf(q) or math.isinf(q2) or math.isinf(q3) or math.isinf(q4):
             return PLANT_DOMAIN_ERROR
-        a1, b1, c1 = _arm_rates(q, dq, tau, d0, u, u_m, motor, inertia, gc, res, kb, ind)
-        q2 = q + (0.5 * h) * a1
-        dq2 = dq + (0.5 * h) * b1
-        tau2 = tau + (0.5 * h) * c1
-        if math.isinf(q2):
-            return PLANT_DOMAIN_ERROR
-        a2, b2, c2 = _arm_rates(q2, dq2, tau2, d_half, u, u_m, motor, inertia, gc, res, kb, ind)
-        q3 = q + (0.5 * h) * a2
-        dq3 = dq + (0.5 * h) * b2
-        tau3 = tau + (0.5 * h) * c2
-        if math.isinf(q3):
-            return PLANT_DOMAIN_ERROR
-        a3, b3, c3 = _arm_rates(q3, dq3, tau3, d_half, u, u_m, motor, inertia, gc, res, kb, ind)
-        q4 = q + h * a3
-        dq4 = dq + h * b3
-        tau4 = tau + h * c3
-        if math.isinf(q4):
-            return PLANT_DOMAIN_ERROR
-        a4, b4, c4 = _arm_rates(q4, dq4, tau4, d1, u, u_m, motor, inertia, gc, res, kb, ind)
-        q = q + (h / 6.0) * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
-        dq = dq + (h / 6.0) * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
+        q = q + (h / 6.0) * (r1[0] + 2.0 * r2[0] + 2.0 * r3[0] + r4[0])
+        dq = dq + (h / 6.0) * (r1[1] + 2.0 * r2[1] + 2.0 * r3[1] + r4[1])
         if motor:
-            tau = tau + (h / 6.0) * (c1 + 2.0 * c2 + 2.0 * c3 + c4)
+            tau = tau + (h / 6.0) * (r1[2] + 2.0 * r2[2] + 2.0 * r3[2] + r4[2])
     s[S_X] = q
     s[S_X + 1] = dq
     if motor:
@@ -454,23 +403,17 @@ def plant_integrate(
 
 @kernel
 def plant_step(
-    p: FloatArray,
-    s: FloatArray,
-    v: float,
-    t_s: float,
-    dt_s: float,
-    w: FloatArray,
-    tab: FloatArray,
-    to: int,
+    p: FloatArray, s: FloatArray, v: float, t_s: float, dt_s: float, w: FloatArray
 ) -> int:
     """
     Apply the held command ``v`` at ``t_s`` through the actuator, integrate over ``dt_s``.
 
-    Returns the :func:`plant_integrate` status; the applied ``u`` is ``s[S_U]`` afterwards.
-    (:meth:`~hyst_sim.plants.PlantSimulator.step` without its argument checks.)
+    Returns the :func:`plant_integrate` status (no disturbance table); the applied ``u`` is
+    ``s[S_U]`` afterwards. (:meth:`~hyst_sim.plants.PlantSimulator.step` without its
+    argument checks.)
     """
     u = actuator_apply(p, s, v)
-    return plant_integrate(p, s, u, t_s, dt_s, w, tab, to)
+    return plant_integrate(p, s, u, t_s, dt_s, w, w[:0], as_int64(0))
 
 
 class FastPlant:
@@ -498,7 +441,6 @@ class FastPlant:
         self._linear = isinstance(actuator, LinearActuator)
         self._s = np.empty(state_size(self.order))
         self._w = np.zeros(work_size(self.order))
-        self._no_table = np.zeros(0)
         plant_reset(self.params, self._s)
 
     @classmethod
@@ -554,9 +496,7 @@ class FastPlant:
         if not math.isfinite(v):
             what = 'actuator' if self._linear else 'hysteresis'
             raise ValueError(f'{what} input must be finite, got {v!r}')
-        status = plant_step(
-            self.params, self._s, float(v), float(t_s), float(dt_s), self._w, self._no_table, 0
-        )
+        status = plant_step(self.params, self._s, float(v), float(t_s), float(dt_s), self._w)
         if status != PLANT_OK:
             raise ValueError('math domain error')
         return float(self._s[S_U])
@@ -564,9 +504,13 @@ class FastPlant:
 
 def warm_up() -> None:
     """Compile (or load from the on-disk cache) every plant kernel for its one signature."""
-    for model in (SingleLinkArm(), ArmWithMotor(), IntegratorChain()):
+    for model in (cls() for cls in KERNEL_MODELS):
         for act in (BacklashHysteresis(HysteresisParams(1.0, 4.125, 0.432)), LinearActuator(1.0)):
             plant = FastPlant(model, act, np.full(model.order, 0.1), 2)
             plant.step(0.5, 0.0, 1e-3)
             plant.reset()
     disturbance_table(1.0, 1000000, 2, 0, 1, np.zeros(6))
+
+
+# Last, once every kernel is defined: they compile with numba_jit's options and C functions.
+guard_cache(sys.modules[__name__], (numba_jit,))

@@ -12,6 +12,7 @@ can be checked against the plant). Time is explicit: ``derivative(t_s, state, u)
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 import math
 from typing import Protocol
@@ -76,29 +77,27 @@ class Disturbance:
 
 
 @dataclass(frozen=True)
-class SingleLinkArm:
+class _Link:
     """
-    Single-link manipulator (4.1)-(4.2): ``M q'' + 1/2 m_1 g l sin q = u`` plus d(t).
+    The link of the arms (4.1): inertia M [kg m^2], mass m_1 [kg], length l [m], gravity g.
 
-    State ``(zeta_1, zeta_2) = (q [rad], dq/dt [rad/s])``; ``u`` is the joint torque [N m].
-    ``g_1 = 1``, ``g_2 = 1/M``, ``f_2 = -(m_1 g l / (2 M)) sin zeta_1``, ``d_2`` = disturbance.
+    The order is the number of known gains, which each arm defines.
     """
 
     inertia_kg_m2: float = 0.5
     link_mass_kg: float = 1.0
     link_length_m: float = 1.0
     gravity_m_s2: float = 9.8
-    disturbance: Disturbance = Disturbance()
-
-    @property
-    def order(self) -> int:
-        """Return 2."""
-        return 2
 
     @property
     def control_gains(self) -> tuple[float, ...]:
-        """Return (1, 1/M)."""
-        return (1.0, 1.0 / self.inertia_kg_m2)
+        """Return the known gains (g_1, ..., g_n)."""
+        raise NotImplementedError
+
+    @property
+    def order(self) -> int:
+        """Return the state dimension n (the number of known gains)."""
+        return len(self.control_gains)
 
     @property
     def gravity_coefficient(self) -> float:
@@ -107,13 +106,31 @@ class SingleLinkArm:
             self.link_mass_kg * self.gravity_m_s2 * self.link_length_m / (2.0 * self.inertia_kg_m2)
         )
 
+    def acceleration(self, q: float, torque: float, d: float) -> float:
+        """Return ddq = torque / M - (m_1 g l / (2 M)) sin q + d of the link (4.2)."""
+        return torque / self.inertia_kg_m2 - self.gravity_coefficient * math.sin(q) + d
+
+
+@dataclass(frozen=True)
+class SingleLinkArm(_Link):
+    """
+    Single-link manipulator (4.1)-(4.2): ``M q'' + 1/2 m_1 g l sin q = u`` plus d(t).
+
+    State ``(zeta_1, zeta_2) = (q [rad], dq/dt [rad/s])``; ``u`` is the joint torque [N m].
+    ``g_1 = 1``, ``g_2 = 1/M``, ``f_2 = -(m_1 g l / (2 M)) sin zeta_1``, ``d_2`` = disturbance.
+    """
+
+    disturbance: Disturbance = Disturbance()
+
+    @property
+    def control_gains(self) -> tuple[float, ...]:
+        """Return (1, 1/M)."""
+        return (1.0, 1.0 / self.inertia_kg_m2)
+
     def derivative(self, t_s: float, state: FloatArray, u: float) -> FloatArray:
         """Return (dzeta_1, dzeta_2) of (4.2)."""
         q, dq = float(state[0]), float(state[1])
-        ddq = (
-            u / self.inertia_kg_m2 - self.gravity_coefficient * math.sin(q) + self.disturbance(t_s)
-        )
-        return np.array((dq, ddq))
+        return np.array((dq, self.acceleration(q, u, self.disturbance(t_s))))
 
     def energy_j(self, state: FloatArray) -> float:
         """Return the mechanical energy 1/2 M dq^2 - 1/2 m_1 g l cos q [J] (no input)."""
@@ -124,7 +141,7 @@ class SingleLinkArm:
 
 
 @dataclass(frozen=True)
-class ArmWithMotor:
+class ArmWithMotor(_Link):
     """
     Single-link arm driven through a motor with electrical dynamics: a third-order plant.
 
@@ -138,19 +155,10 @@ class ArmWithMotor:
     ``g = (1, 1/M, 1/L)``; ``f_3 = -(R tau + K_b dq) / L`` is unknown to the controller.
     """
 
-    inertia_kg_m2: float = 0.5
-    link_mass_kg: float = 1.0
-    link_length_m: float = 1.0
-    gravity_m_s2: float = 9.8
     inductance_h: float = 0.5
     resistance_ohm: float = 1.0
     back_emf_n_m_s: float = 0.2
     disturbance: Disturbance = Disturbance()
-
-    @property
-    def order(self) -> int:
-        """Return 3."""
-        return 3
 
     @property
     def control_gains(self) -> tuple[float, ...]:
@@ -160,10 +168,7 @@ class ArmWithMotor:
     def derivative(self, t_s: float, state: FloatArray, u: float) -> FloatArray:
         """Return the state derivative."""
         q, dq, tau = float(state[0]), float(state[1]), float(state[2])
-        grav = (
-            self.link_mass_kg * self.gravity_m_s2 * self.link_length_m / (2.0 * self.inertia_kg_m2)
-        )
-        ddq = tau / self.inertia_kg_m2 - grav * math.sin(q) + self.disturbance(t_s)
+        ddq = self.acceleration(q, tau, self.disturbance(t_s))
         dtau = (-self.resistance_ohm * tau - self.back_emf_n_m_s * dq + u) / self.inductance_h
         return np.array((dq, ddq, dtau))
 
@@ -232,6 +237,25 @@ def rk4_step(model: PlantModel, t_s: float, state: FloatArray, u: float, h_s: fl
     return result
 
 
+def checked_initial_state(
+    model: PlantModel, initial_state: Sequence[float] | FloatArray, substeps: int
+) -> FloatArray:
+    """
+    Return a copy of ``initial_state`` as a float array for ``model``, integrated in ``substeps``.
+
+    :raises ValueError: if it has not ``model.order`` entries or is not finite, or if
+        ``substeps`` < 1.
+    """
+    init = np.asarray(initial_state, dtype=np.float64).copy()
+    if init.shape != (model.order,):
+        raise ValueError(f'initial_state must have {model.order} entries, got {init.shape[0]}')
+    if not np.all(np.isfinite(init)):
+        raise ValueError(f'initial_state must be finite, got {init.tolist()}')
+    if substeps < 1:
+        raise ValueError(f'substeps must be >= 1, got {substeps}')
+    return init
+
+
 class PlantSimulator:
     """
     Zero-order-hold plant: actuator (hysteresis) followed by the model, RK4 substeps.
@@ -250,13 +274,7 @@ class PlantSimulator:
         substeps: int,
     ) -> None:
         """Create the simulator; ``initial_state`` must have ``model.order`` entries."""
-        init = np.asarray(initial_state, dtype=np.float64).copy()
-        if init.shape != (model.order,):
-            raise ValueError(f'initial_state must have {model.order} entries, got {init.shape[0]}')
-        if not np.all(np.isfinite(init)):
-            raise ValueError(f'initial_state must be finite, got {init.tolist()}')
-        if substeps < 1:
-            raise ValueError(f'substeps must be >= 1, got {substeps}')
+        init = checked_initial_state(model, initial_state, substeps)
         self.model = model
         self.actuator = actuator
         self.substeps = substeps

@@ -21,12 +21,13 @@ memory.
 A batch member equals its single run exactly: both go through the same compiled loop
 :func:`_run_one`; members of a batch with the same disturbance frequency and period share one
 table of ``sin(w t)`` at the RK4 stage times, and members with the same reference one table
-of ``(zeta_d, dzeta_d)`` at the control instants (the floats the kernels would compute).
+of ``(zeta_d, dzeta_d)`` at the control instants (the floats the kernels would compute,
+:mod:`hyst_lab.offline.tables`).
 
 Compilation: the loop compiles once per process for its one signature (or loads from the
 on-disk cache); :func:`warm_up` triggers it. numba re-validates a cached function only
-against its own file, so this module keeps a fingerprint of the two kernel files next to the
-cache and drops its cached loop when they change (:func:`_guard_cache`).
+against its own file, so the loop's cache is dropped when a kernel file it is compiled from
+changes (:func:`hyst_node_common.numba_jit.guard_cache`).
 """
 
 from __future__ import annotations
@@ -34,14 +35,12 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-import hashlib
 import math
 import os
-from pathlib import Path
+import sys
 import time
-from typing import Any, cast, TypeVar
+from typing import Any, TypeVar
 
-import numba
 import numpy as np
 import numpy.typing as npt
 
@@ -55,16 +54,18 @@ from adaptive_ctrl.control_kernel import (
     CTRL_LIMITED,
     diverged_message,
 )
-from hyst_lab.offline.metrics import metric_window, RunData
+from hyst_lab.offline.metrics import metric_window, metrics_dict, RunData
 from hyst_lab.offline.params import load_run_config, RunConfig
 from hyst_lab.offline.simulate import steps_for
+from hyst_lab.offline.tables import disturbance_tables, reference_tables
+from hyst_node_common import numba_jit
+from hyst_node_common.numba_jit import guard_cache, kernel
 from hyst_node_common.timeconv import ns_to_s
 from hyst_sim import plant_kernel as pk
 from hyst_sim.plant_kernel import actuator_apply, as_int64, pack_plant, plant_integrate, S_X
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
-_F = TypeVar('_F', bound=Callable[..., Any])
 
 # Run status codes (controller codes 2-4 pass through).
 RUN_OK = 0
@@ -84,18 +85,9 @@ ST_NAN_THETA = 8
 ST_SIZE = 9
 
 _PROGRESS_EVERY = 1000
-# A disturbance table (sin(w t) at the RK4 stage times) is shared by the batch members with
-# the same w, period and substeps when at least two share it; the tables of one batch hold
-# at most this many values (256 MB), the most shared ones first.
-TABLE_BUDGET_VALUES = 1 << 25
 
 
-def _kernel(fn: _F) -> _F:
-    """Compile ``fn`` as the kernels of plant and controller (no fastmath, no refcounts)."""
-    return cast(_F, numba.njit(**pk.KERNEL_OPTIONS)(fn))
-
-
-@_kernel
+@kernel
 def _run_one(
     pp: FloatArray,
     ps: FloatArray,
@@ -133,9 +125,9 @@ def _run_one(
     n = int(pp[pk.P_ORDER])
     stride = 3 * int(pp[pk.P_SUBSTEPS])
     nf = scratch.shape[0]
-    cf = int(cp[ck.C_METHOD]) == ck.METHOD_COMMAND_FILTER
-    th0 = 6 * n if cf else 4 * n
-    th1 = th0 + 1 if cf else th0 + n
+    o_e1 = int(cp[ck.C_F_E])
+    th0 = int(cp[ck.C_F_THETA])
+    th1 = th0 + int(cp[ck.C_N_THETA])
     dt_s = dt_ns / 1e9
     xo = as_int64(S_X)  # run-time int: a literal argument would specialise the callee again
     out = f_rec if full else scratch
@@ -158,7 +150,7 @@ def _run_one(
             status, samples, aux = st, k, v
             break
         inside = abs(v) < bound
-        e1_rec[k] = out[oo + 3]
+        e1_rec[k] = out[oo + o_e1]
         for i in range(n):
             xi = ps[S_X + i]
             if not abs(xi) < bound:
@@ -211,34 +203,8 @@ def _run_one(
     return status, samples, aux
 
 
-def _guard_cache() -> None:
-    """
-    Drop this module's cached loops if the plant or controller kernel source changed.
-
-    numba invalidates a cached function only when its own file changes; the loops here
-    compile the kernels of two other files into themselves, so a fingerprint of those files
-    is kept next to the cache and a mismatch flushes the loops' cache index.
-    """
-    digest = hashlib.sha256()
-    for mod in (pk, ck):
-        digest.update(Path(cast(str, mod.__file__)).read_bytes())
-    stamp = digest.hexdigest()
-    for fn in (_run_one,):
-        cache = getattr(fn, '_cache', None)
-        path = getattr(cache, 'cache_path', None)
-        if cache is None or not path:
-            continue
-        stamp_file = Path(path) / f'fastsim.{fn.__name__}.deps'
-        try:
-            if stamp_file.is_file() and stamp_file.read_text() == stamp:
-                continue
-            cache.flush()
-            stamp_file.write_text(stamp)
-        except OSError:
-            cache.disable()
-
-
-_guard_cache()
+# The loop is compiled with the kernels of plant and controller and their binding.
+guard_cache(sys.modules[__name__], (pk, ck, numba_jit))
 
 
 @dataclass
@@ -352,8 +318,8 @@ def _pack(cfgs: Sequence[RunConfig], t_end_s: float | None, full: bool) -> _Batc
     for r, cfg in enumerate(cfgs):
         if cfg.controller.order != orders[r]:
             status[r] = CTRL_BAD_INPUT  # the readable loop fails its first step
-    tab, tab_lo, tab_hi = _tables(cfgs, pps, n_steps)
-    rtab, rtab_lo, rtab_hi = _reference_tables(cfgs, cps, n_steps)
+    tab, tab_lo, tab_hi = disturbance_tables(cfgs, pps, n_steps)
+    rtab, rtab_lo, rtab_hi = reference_tables(cfgs, cps, n_steps)
     arrays: dict[str, Any] = {
         'tab': tab,
         'tab_lo': tab_lo,
@@ -394,62 +360,6 @@ def _pack(cfgs: Sequence[RunConfig], t_end_s: float | None, full: bool) -> _Batc
         'aux': np.zeros(len(cfgs)),
     }
     return _Batch(list(cfgs), names, orders, n_steps, arrays)
-
-
-def _tables(
-    cfgs: Sequence[RunConfig], pps: Sequence[FloatArray], n_steps: IntArray
-) -> tuple[FloatArray, IntArray, IntArray]:
-    """Return the shared disturbance tables and each member's slice of them (empty: none)."""
-    groups: dict[tuple[float, int, int], list[int]] = {}
-    for r, pp in enumerate(pps):
-        if int(pp[pk.P_MODEL]) == pk.MODEL_INTEGRATOR_CHAIN:
-            continue
-        key = (float(pp[pk.P_DIST_FREQ]), cfgs[r].plant.control_period_ns, int(pp[pk.P_SUBSTEPS]))
-        groups.setdefault(key, []).append(r)
-    lo = np.zeros(len(cfgs), dtype=np.int64)
-    hi = np.zeros(len(cfgs), dtype=np.int64)
-    parts: list[FloatArray] = []
-    used = 0
-    for (freq, dt_ns, substeps), members in sorted(groups.items(), key=lambda g: -len(g[1])):
-        longest = int(max(n_steps[r] for r in members))
-        size = 3 * substeps * longest
-        if len(members) < 2 or used + size > TABLE_BUDGET_VALUES:
-            continue
-        table = np.empty(size)
-        pk.disturbance_table(freq, dt_ns, substeps, 0, longest, table)
-        parts.append(table)
-        for r in members:
-            lo[r] = used
-            hi[r] = used + 3 * substeps * int(n_steps[r])
-        used += size
-    return (np.concatenate(parts) if parts else np.zeros(0)), lo, hi
-
-
-def _reference_tables(
-    cfgs: Sequence[RunConfig], cps: Sequence[FloatArray], n_steps: IntArray
-) -> tuple[FloatArray, IntArray, IntArray]:
-    """Return the shared reference tables and each member's slice of them (empty: none)."""
-    groups: dict[tuple[float, ...], list[int]] = {}
-    for r, cp in enumerate(cps):
-        key = ck.reference_key(cp) + (float(cfgs[r].plant.control_period_ns),)
-        groups.setdefault(key, []).append(r)
-    lo = np.zeros(len(cfgs), dtype=np.int64)
-    hi = np.zeros(len(cfgs), dtype=np.int64)
-    parts: list[FloatArray] = []
-    used = 0
-    for members in sorted(groups.values(), key=lambda g: -len(g)):
-        longest = int(max(n_steps[r] for r in members))
-        if len(members) < 2 or used + 2 * longest > TABLE_BUDGET_VALUES:
-            continue
-        table = np.empty(2 * longest)
-        first = members[0]
-        ck.reference_table(cps[first], cfgs[first].plant.control_period_ns, 0, longest, table)
-        parts.append(table)
-        for r in members:
-            lo[r] = used
-            hi[r] = used + 2 * int(n_steps[r])
-        used += 2 * longest
-    return (np.concatenate(parts) if parts else np.zeros(0)), lo, hi
 
 
 def _initial_stats(runs: int) -> FloatArray:
@@ -610,28 +520,25 @@ def _metrics(batch: _Batch, r: int, t_end_s: float | None) -> dict[str, Any]:
     def peak_of(idx: int, nan_idx: int) -> float:
         return nan if not k or st[nan_idx] else float(st[idx])
 
-    out: dict[str, Any] = {
-        'method': cfg.controller.method,
-        't_end_s': float(t_end),
-        'window_s': [float(window[0]), float(window[1])],
-        'samples': k,
-        'rms_e1': _or_nan(float(np.sqrt(np.mean(win * win))) if win.size else nan),
-        'max_abs_e1': _or_nan(float(np.max(np.abs(win))) if win.size else nan),
-        'iae_e1': _or_nan(float(np.sum(np.abs(e1)) * ns_to_s(dt_ns))),
-        'peak_abs_v': _or_nan(peak_of(ST_MAX_ABS_V, ST_NAN_V)),
-        'peak_abs_u': _or_nan(peak_of(ST_MAX_ABS_U, ST_NAN_U)),
-        'theta_hat_max': _or_nan(peak_of(ST_MAX_THETA, ST_NAN_THETA)),
-        'bounded': bool(completed and finite and peak < bound),
-        'completed': completed,
-    }
+    out = metrics_dict(
+        cfg.controller.method,
+        t_end,
+        window,
+        k,
+        e1,
+        win,
+        ns_to_s(dt_ns),
+        (
+            peak_of(ST_MAX_ABS_V, ST_NAN_V),
+            peak_of(ST_MAX_ABS_U, ST_NAN_U),
+            peak_of(ST_MAX_THETA, ST_NAN_THETA),
+        ),
+        bool(completed and finite and peak < bound),
+        completed,
+    )
     if note:
         out['note'] = note
     return out
-
-
-def _or_nan(x: float) -> float | None:
-    """Return ``x``, or None for NaN (as ``compute_metrics``)."""
-    return None if math.isnan(x) else x
 
 
 def simulate_batch_metrics(

@@ -93,20 +93,56 @@ def compute_metrics(
     signals = [run.state.ravel(), run.v, run.u, theta, e1]
     finite = all(bool(np.all(np.isfinite(s))) for s in signals)
     peak = max((float(np.max(np.abs(s))) for s in signals if s.size), default=0.0)
-    bounded = bool(run.completed and finite and peak < bound)
+    return metrics_dict(
+        run.method,
+        t_end_s,
+        window_s,
+        int(t.size),
+        e1,
+        win,
+        run.dt_s,
+        (
+            float(np.max(np.abs(run.v))) if run.v.size else math.nan,
+            float(np.max(np.abs(run.u))) if run.u.size else math.nan,
+            float(np.max(theta)) if theta.size else math.nan,
+        ),
+        bool(run.completed and finite and peak < bound),
+        bool(run.completed),
+    )
+
+
+def metrics_dict(
+    method: str,
+    t_end_s: float,
+    window_s: tuple[float, float],
+    samples: int,
+    e1: FloatArray,
+    win: FloatArray,
+    dt_s: float,
+    peaks: tuple[float, float, float],
+    bounded: bool,
+    completed: bool,
+) -> dict[str, Any]:
+    """
+    Return the metrics dictionary of a run from its figures (NaN becomes None).
+
+    ``window_s`` is the window used, ``samples`` the run's, ``e1`` the whole run's e_1,
+    ``win`` its samples in the window, ``peaks`` ``(peak_abs_v, peak_abs_u, theta_hat_max)``
+    (NaN: no samples, or NaN among them).
+    """
     return {
-        'method': run.method,
+        'method': method,
         't_end_s': float(t_end_s),
         'window_s': [float(window_s[0]), float(window_s[1])],
-        'samples': int(t.size),
+        'samples': samples,
         'rms_e1': _or_nan(float(np.sqrt(np.mean(win * win))) if win.size else math.nan),
         'max_abs_e1': _or_nan(float(np.max(np.abs(win))) if win.size else math.nan),
-        'iae_e1': _or_nan(float(np.sum(np.abs(e1)) * run.dt_s)),
-        'peak_abs_v': _or_nan(float(np.max(np.abs(run.v))) if run.v.size else math.nan),
-        'peak_abs_u': _or_nan(float(np.max(np.abs(run.u))) if run.u.size else math.nan),
-        'theta_hat_max': _or_nan(float(np.max(theta)) if theta.size else math.nan),
+        'iae_e1': _or_nan(float(np.sum(np.abs(e1)) * dt_s)),
+        'peak_abs_v': _or_nan(peaks[0]),
+        'peak_abs_u': _or_nan(peaks[1]),
+        'theta_hat_max': _or_nan(peaks[2]),
         'bounded': bounded,
-        'completed': bool(run.completed),
+        'completed': completed,
     }
 
 

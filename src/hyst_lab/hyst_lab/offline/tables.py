@@ -1,0 +1,94 @@
+"""
+The input tables that the members of a batch share (:mod:`hyst_lab.offline.fastsim`).
+
+Members with the same disturbance frequency, period and substeps share one table of
+``sin(w t)`` at the RK4 stage times (:func:`hyst_sim.plant_kernel.disturbance_table`);
+members with the same reference and period one table of ``(zeta_d, dzeta_d)`` at the control
+instants (:func:`adaptive_ctrl.control_kernel.reference_table`). Each holds the floats the
+kernels would compute themselves, so a member with a table equals its run without one. The
+tables of a group are made when at least two members share them, the most shared first.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from adaptive_ctrl import control_kernel as ck
+from hyst_lab.offline.params import RunConfig
+from hyst_sim import plant_kernel as pk
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+
+# The tables of one batch hold at most this many values (256 MB).
+TABLE_BUDGET_VALUES = 1 << 25
+
+
+def disturbance_tables(
+    cfgs: Sequence[RunConfig], pps: Sequence[FloatArray], n_steps: IntArray
+) -> tuple[FloatArray, IntArray, IntArray]:
+    """Return the shared disturbance tables and each member's slice of them (empty: none)."""
+    groups: dict[Any, list[int]] = {}
+    for r, pp in enumerate(pps):
+        if int(pp[pk.P_MODEL]) == pk.MODEL_INTEGRATOR_CHAIN:
+            continue
+        key = (float(pp[pk.P_DIST_FREQ]), cfgs[r].plant.control_period_ns, int(pp[pk.P_SUBSTEPS]))
+        groups.setdefault(key, []).append(r)
+
+    def fill(key: Any, first: int, steps: int, table: FloatArray) -> None:
+        pk.disturbance_table(key[0], key[1], key[2], 0, steps, table)
+
+    return _shared_tables(len(cfgs), groups, n_steps, lambda key: 3 * key[2], fill)
+
+
+def reference_tables(
+    cfgs: Sequence[RunConfig], cps: Sequence[FloatArray], n_steps: IntArray
+) -> tuple[FloatArray, IntArray, IntArray]:
+    """Return the shared reference tables and each member's slice of them (empty: none)."""
+    groups: dict[Any, list[int]] = {}
+    for r, cp in enumerate(cps):
+        key = ck.reference_key(cp) + (float(cfgs[r].plant.control_period_ns),)
+        groups.setdefault(key, []).append(r)
+
+    def fill(key: Any, first: int, steps: int, table: FloatArray) -> None:
+        ck.reference_table(cps[first], cfgs[first].plant.control_period_ns, 0, steps, table)
+
+    return _shared_tables(len(cfgs), groups, n_steps, lambda key: 2, fill)
+
+
+def _shared_tables(
+    runs: int,
+    groups: dict[Any, list[int]],
+    n_steps: IntArray,
+    per_step: Callable[[Any], int],
+    fill: Callable[[Any, int, int, FloatArray], None],
+) -> tuple[FloatArray, IntArray, IntArray]:
+    """
+    Return the tables of the groups (key -> members) and each member's slice of them.
+
+    A group of two or more members gets one table of ``per_step(key)`` values per step of its
+    longest member, written by ``fill(key, first member, steps, table)``; the most shared
+    first, at most :data:`TABLE_BUDGET_VALUES` values in all. A member without one: empty.
+    """
+    lo = np.zeros(runs, dtype=np.int64)
+    hi = np.zeros(runs, dtype=np.int64)
+    parts: list[FloatArray] = []
+    used = 0
+    for key, members in sorted(groups.items(), key=lambda g: -len(g[1])):
+        width = per_step(key)
+        longest = int(max(n_steps[r] for r in members))
+        size = width * longest
+        if len(members) < 2 or used + size > TABLE_BUDGET_VALUES:
+            continue
+        table = np.empty(size)
+        fill(key, members[0], longest, table)
+        parts.append(table)
+        for r in members:
+            lo[r] = used
+            hi[r] = used + width * int(n_steps[r])
+        used += size
+    return (np.concatenate(parts) if parts else np.zeros(0)), lo, hi
