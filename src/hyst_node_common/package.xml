@@ -11,6 +11,8 @@
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <!-- numba_jit: the kernels of hyst_sim and adaptive_ctrl compile through it (llvmlite comes with numba) -->
+  <exec_depend>python3-numba</exec_depend>
   <!-- lean_executor reads the commands (Float64MultiArray) itself; diagnostics publishes
        the health statuses on /diagnostics. -->
   <exec_depend>std_msgs</exec_depend>
