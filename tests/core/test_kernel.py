@@ -502,7 +502,7 @@ def test_fast_controller_reconfigures_like_the_readable_one(paper: RunConfig) ->
 
 
 def test_fast_controller_rejects_unknown_method(paper: RunConfig) -> None:
-    cfg = dataclasses.replace(paper.controller, method='pid')
+    cfg = dataclasses.replace(paper.controller, method='lqr')
     with pytest.raises(ValueError) as ref_exc:
         make_controller(cfg)
     with pytest.raises(ValueError) as fast_exc:
@@ -514,7 +514,7 @@ def test_fast_controller_rejects_unknown_method(paper: RunConfig) -> None:
 
 
 @pytest.mark.usefixtures('libm_rbf')
-@pytest.mark.parametrize('method', ['command_filter', 'dsc'])
+@pytest.mark.parametrize('method', ['command_filter', 'dsc', 'pid'])
 def test_paper_example_20s(method: str, paper: RunConfig) -> None:
     cfg = paper.with_method(method)
     ref = simulate(cfg)
@@ -523,7 +523,7 @@ def test_paper_example_20s(method: str, paper: RunConfig) -> None:
     assert run_diff(ref, fast) <= TOL
 
 
-@pytest.mark.parametrize('method', ['command_filter', 'dsc'])
+@pytest.mark.parametrize('method', ['command_filter', 'dsc', 'pid'])
 def test_paper_example_20s_against_numpy_rounding(method: str, paper: RunConfig) -> None:
     cfg = paper.with_method(method)
     ref = simulate(cfg)
@@ -540,7 +540,7 @@ def test_paper_example_20s_against_numpy_rounding(method: str, paper: RunConfig)
 
 
 @pytest.mark.usefixtures('libm_rbf')
-@pytest.mark.parametrize('method', ['command_filter', 'dsc'])
+@pytest.mark.parametrize('method', ['command_filter', 'dsc', 'pid'])
 def test_third_order_plant(method: str, third: RunConfig) -> None:
     cfg = third.with_method(method)
     ref = simulate(cfg, 5.0)

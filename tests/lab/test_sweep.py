@@ -125,7 +125,7 @@ def test_grid_lists_single_values_and_sections() -> None:
         ('adaptation_rho=1:2:0', 'at least 1'),
         ('adaptation_rho=-1:1:3', '/controller.adaptation_rho = -1.0 is invalid'),
         ('adaptation_rho', 'expected NAME=LO:HI:N'),
-        ('method=pid|dsc', "/controller.method = 'pid' is invalid"),
+        ('method=lqr|dsc', "/controller.method = 'lqr' is invalid"),
         ('method=1:2:3', 'a range LO:HI:N needs a number'),
         ('rbf_points_per_dim=3:4:3', 'takes integers'),
         ('qos_depth=1|2', 'in both /plant and /controller'),
@@ -202,7 +202,10 @@ def test_samples_are_seeded_and_within_the_spread(base: RunConfig) -> None:
 
 
 def mixed_configs(base: RunConfig) -> list[RunConfig]:
-    pts = points.grid_points(points.parse_grid('method=command_filter|dsc,gains_k=[10,10]|[6,14]'))
+    pts = points.grid_points(
+        points.parse_grid('method=command_filter|dsc|pid,gains_k=[10,10]|[6,14]')
+    )
+    pts.append({ref('method'): 'pid', ref('pid_kp'): 20.0, ref('pid_ki'): 0.0})
     pts.append({ref('hysteresis_m'): 1.3, ref('gains_a'): (0.5, 2.0)})
     cfgs = points.build_configs(base, pts)
     third = load_run_config(REPO / 'config' / 'third_order.yaml')
@@ -212,7 +215,7 @@ def mixed_configs(base: RunConfig) -> list[RunConfig]:
 
 def test_mixed_batch_rows_equal_single_runs(base: RunConfig) -> None:
     cfgs = mixed_configs(base)
-    assert {c.controller.method for c in cfgs} == {'command_filter', 'dsc'}
+    assert {c.controller.method for c in cfgs} == {'command_filter', 'dsc', 'pid'}
     batch = engine.evaluate(cfgs, T_END, chunk_size=2)  # chunks mix methods and orders
     assert len(batch) == len(cfgs)
     for cfg, got in zip(cfgs, batch):
@@ -224,6 +227,9 @@ def test_mixed_batch_rows_equal_single_runs(base: RunConfig) -> None:
             simulate(cfg, T_END), cfg.experiment.window_s, cfg.experiment.signal_bound, T_END
         )
         for key in ('rms_e1', 'max_abs_e1', 'iae_e1', 'peak_abs_u', 'theta_hat_max'):
+            if ref[key] is None:  # theta_hat_max of the PID, which adapts nothing
+                assert got[key] is None and key == 'theta_hat_max', key
+                continue
             assert got[key] == pytest.approx(ref[key], rel=1e-9, abs=1e-12), key
     # One batch call for everything gives the same numbers as chunks of two, and as the
     # metrics of the full signals of one simulate_batch call.

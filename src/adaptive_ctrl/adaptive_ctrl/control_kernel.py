@@ -45,6 +45,7 @@ from adaptive_ctrl.controllers import (
     field_names,
     field_offsets,
     make_controller,
+    pid_limit,
 )
 from adaptive_ctrl.rbf import GaussianRBF
 from hyst_node_common import numba_jit
@@ -54,6 +55,8 @@ FloatArray = npt.NDArray[np.float64]
 
 METHOD_COMMAND_FILTER = 0
 METHOD_DSC = 1
+METHOD_PID = 2
+METHOD_CODES = {'command_filter': METHOD_COMMAND_FILTER, 'dsc': METHOD_DSC, 'pid': METHOD_PID}
 REF_SINES = 0
 REF_STEP = 1
 
@@ -92,19 +95,27 @@ C_S_FILTERS = 22  # cs index of the first filter's state
 C_S_WIDTH = 23  # values per filter state
 C_S_USED = 24  # cs[1:C_S_USED] is the controller state
 C_N_THETA = 25  # theta estimates at cs[1:1 + C_N_THETA]
+# PID baseline.
+C_KP = 26  # K_p
+C_KI = 27  # K_i
+C_KD = 28  # K_d
+C_PID_LIMIT = 29  # the clip on v: output_limit if set, else command_limit
 # The offset of each block of the diagnostics (-1: the method has none).
 FIELD_SLOTS: tuple[str, ...] = ('time_s', 'zeta_d', 'dzeta_d', 'e', 'zeta_c', 'dzeta_c', 'alpha')
 FIELD_SLOTS += ('xi', 'z', 'theta_hat', 'v')
+FIELD_SLOTS += ('e_1', 'de_1', 'int_e_1', 'p_term', 'i_term', 'd_term')
 (C_F_TIME, C_F_ZD, C_F_DZD, C_F_E, C_F_ZC, C_F_DZC, C_F_ALPHA, C_F_XI, C_F_Z, C_F_THETA, C_F_V) = (
-    range(26, 26 + len(FIELD_SLOTS))
+    range(30, 41)
 )
-C_HEADER = 26 + len(FIELD_SLOTS)
+(C_F_E1, C_F_DE1, C_F_INT, C_F_P, C_F_I, C_F_D) = range(41, 30 + len(FIELD_SLOTS))
+C_HEADER = 30 + len(FIELD_SLOTS)
 if {b.name for layout in FIELD_LAYOUTS.values() for b in layout} != set(FIELD_SLOTS):
     raise AssertionError('FIELD_SLOTS must name every block of controllers.FIELD_LAYOUTS')
 
 # The controller state vector.
 S_INIT = 0
 S_THETA = 1
+S_INTEGRAL = 1  # PID: the integral of e_1
 
 
 def state_size(order: int) -> int:
@@ -126,6 +137,8 @@ def _state_layout(method: str, n: int) -> tuple[int, int, int, int, int]:
     """
     if method == 'command_filter':
         return 2, 2 + n, 2, 3 * n, 1
+    if method == 'pid':
+        return -1, 2, 0, 2, 0
     return -1, 1 + n, 1, 2 * n, n
 
 
@@ -137,6 +150,9 @@ def _set_layout(cp: FloatArray, method: str, n: int, m: int) -> None:
     offsets = field_offsets(method, n)
     for slot, name in enumerate(FIELD_SLOTS):
         cp[C_F_TIME + slot] = offsets[name][0] if name in offsets else -1
+    if method == 'pid':
+        # C_F_E is where every method's e_1 is (the batch engine reads it there).
+        cp[C_F_E] = cp[C_F_E1]
 
 
 def _pack(cfg: ControllerConfig, rbf: GaussianRBF) -> FloatArray:
@@ -146,7 +162,7 @@ def _pack(cfg: ControllerConfig, rbf: GaussianRBF) -> FloatArray:
     centres = np.ascontiguousarray(rbf.centres, dtype=np.float64)
     n_c = int(centres.shape[0])
     cp = np.zeros(C_HEADER + 3 * n + 3 * m + n_c * n)
-    cp[C_METHOD] = METHOD_COMMAND_FILTER if cfg.method == 'command_filter' else METHOD_DSC
+    cp[C_METHOD] = METHOD_CODES[cfg.method]
     cp[C_ORDER] = n
     cp[C_SIGN] = cfg.cross_sign
     cp[C_GAMMA] = cfg.hysteresis_gamma
@@ -156,6 +172,10 @@ def _pack(cfg: ControllerConfig, rbf: GaussianRBF) -> FloatArray:
     cp[C_RHO] = cfg.adaptation_rho
     cp[C_BETA] = cfg.adaptation_beta
     cp[C_LIMIT] = cfg.output_limit
+    cp[C_KP] = cfg.pid_kp
+    cp[C_KI] = cfg.pid_ki
+    cp[C_KD] = cfg.pid_kd
+    cp[C_PID_LIMIT] = pid_limit(cfg)
     cp[C_INV_ETA2] = 1.0 / (rbf.width * rbf.width)
     cp[C_N_CENTRES] = n_c
     cp[C_REF_KIND] = REF_STEP if cfg.reference_kind == 'step' else REF_SINES
@@ -382,6 +402,59 @@ def _adapt(
 
 
 @kernel
+def _pid_step(
+    cp: FloatArray,
+    cs: FloatArray,
+    x: FloatArray,
+    xo: int,
+    dt: float,
+    out: FloatArray,
+    oo: int,
+    zd: float,
+    dzd: float,
+) -> tuple[int, float]:
+    """
+    Step the PID baseline: :class:`adaptive_ctrl.controllers.PIDController`, compiled.
+
+    ``v = -K_p e_1 - K_i I - K_d de_1``, ``de_1 = g_1 zeta_2 - dzeta_d``, clipped to
+    ``C_PID_LIMIT``; the integral I is held while clipped where ``e_1 v < 0`` (anti-windup).
+    Commits into ``cs`` only on success; returns ``(status, v)`` as :func:`controller_step`.
+    """
+    n = int(cp[C_ORDER])
+    e1 = x[xo] - zd
+    de1 = cp[C_HEADER + 2 * n] * x[xo + 1] - dzd
+    integral = cs[S_INTEGRAL]
+    p_term = -cp[C_KP] * e1
+    i_term = -cp[C_KI] * integral
+    d_term = -cp[C_KD] * de1
+    v = p_term + i_term + d_term
+    if not math.isfinite(v):
+        return CTRL_BAD_V, v
+    lim = cp[C_PID_LIMIT]
+    status = CTRL_OK
+    v_out = v
+    if abs(v) > lim:
+        status = CTRL_LIMITED
+        v_out = math.copysign(lim, v)
+    if status == CTRL_LIMITED and e1 * v < 0.0:
+        new_integral = integral
+    else:
+        new_integral = integral + dt * e1
+    if not math.isfinite(new_integral):
+        return CTRL_BAD_STATE, v
+    out[oo + int(cp[C_F_E1])] = e1
+    out[oo + int(cp[C_F_DE1])] = de1
+    out[oo + int(cp[C_F_INT])] = integral
+    out[oo + int(cp[C_F_P])] = p_term
+    out[oo + int(cp[C_F_I])] = i_term
+    out[oo + int(cp[C_F_D])] = d_term
+    out[oo + int(cp[C_F_V])] = v_out
+    cs[S_INIT] = 1.0
+    cs[S_INTEGRAL] = new_integral
+    return status, v_out
+
+
+@kernel
 def controller_step(
     cp: FloatArray,
     cs: FloatArray,
@@ -415,10 +488,12 @@ def controller_step(
         dzd = rtab[ro + 1]
     else:
         zd, dzd = reference_eval(cp, t)
-    ptp = rbf_squared_norm(cp, x, xo)
     out[oo + int(cp[C_F_TIME])] = t
     out[oo + int(cp[C_F_ZD])] = zd
     out[oo + int(cp[C_F_DZD])] = dzd
+    if int(cp[C_METHOD]) == METHOD_PID:
+        return _pid_step(cp, cs, x, xo, dt, out, oo, zd, dzd)
+    ptp = rbf_squared_norm(cp, x, xo)
     v = _virtual_controls(cp, cs, w, x, xo, dt, out, oo, zd, dzd, ptp)
     if not math.isfinite(v):
         return CTRL_BAD_V, v
@@ -500,10 +575,15 @@ class FastController(ControllerBase):
 
     @property
     def theta_hat(self) -> float | FloatArray:
-        """Return the adaptive estimate: a float (command_filter), theta_hat_i (dsc)."""
+        """Return the adaptive estimate: a float (command_filter), theta_hat_i (dsc; pid none)."""
         if self.method == 'command_filter':
             return float(self._cs[S_THETA])
-        return self._cs[S_THETA : S_THETA + self.n].copy()
+        return self._cs[S_THETA : S_THETA + int(self._cp[C_N_THETA])].copy()
+
+    @property
+    def integral(self) -> float:
+        """Return the PID's integral of e_1 [rad s] (0 for the other methods)."""
+        return float(self._cs[S_INTEGRAL]) if self.method == 'pid' else 0.0
 
     @property
     def xi(self) -> FloatArray:
@@ -583,7 +663,7 @@ def warm_up(cfg: ControllerConfig | None = None) -> None:
     else:
         n, m = cfg.order, len(cfg.reference_amplitudes_rad)
         cp = pack_controller(cfg)
-    for code, method in ((METHOD_COMMAND_FILTER, 'command_filter'), (METHOD_DSC, 'dsc')):
+    for method, code in METHOD_CODES.items():
         cp = cp.copy()
         cp[C_METHOD] = code
         _set_layout(cp, method, n, m)

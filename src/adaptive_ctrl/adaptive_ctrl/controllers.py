@@ -1,10 +1,10 @@
 """
-The adaptive controllers: the paper's command-filter controller and the DSC baseline.
+The controllers: the paper's command-filter controller and the baselines DSC and PID.
 
-Both work for any plant order n >= 2 of the class (2.1) with known constant gains g_i and
-hysteresis slope gamma. They hold explicit state, are advanced once per control period by
-``step(t_s, state, dt_s)`` (forward Euler on the controller states) and are cleared by
-``reset()``. Neither imports ROS.
+The two adaptive ones work for any plant order n >= 2 of the class (2.1) with known constant
+gains g_i and hysteresis slope gamma; the PID uses zeta_1, zeta_2 and g_1 only. They hold
+explicit state, are advanced once per control period by ``step(t_s, state, dt_s)``
+(forward Euler on the controller states) and are cleared by ``reset()``. None imports ROS.
 
 Proposed method (SPEC.md, eqs. (3.1)-(3.8), (3.29)); symbols as in the paper, with the
 compensated errors named ``z_i = e_i - xi_i`` (the paper's v_i) to keep them apart from the
@@ -19,6 +19,10 @@ command ``v``:
 with s = -1 (corrected, default) or +1 (as printed). DSC baseline: first-order filters, no
 compensation, one adaptive parameter per step (SPEC.md reconstruction); its recursion is the
 same with e_i = zeta_i - chi_i, z_i = e_i and theta_i in place of theta.
+
+PID baseline (:class:`PIDController`): ``v = -K_p e_1 - K_i int e_1 dt - K_d de_1`` with
+``de_1 = g_1 zeta_2 - dzeta_d`` (measured velocity, reference rate), clipped to the same limit
+as the others, conditional-integration anti-windup.
 
 The diagnostic values of a step follow :data:`FIELD_LAYOUTS`, the one declaration of their
 order, which the compiled kernels (:mod:`adaptive_ctrl.control_kernel`) lay out by as well.
@@ -97,6 +101,23 @@ FIELD_LAYOUTS: dict[str, tuple[FieldBlock, ...]] = {
     'command_filter': _COMMON_FIELDS
     + (FieldBlock('xi', 1), FieldBlock('z', 1), FieldBlock('theta_hat'), FieldBlock('v')),
     'dsc': _COMMON_FIELDS + (FieldBlock('theta_hat', 1), FieldBlock('v')),
+    # PID: e_1 and its rate de_1 = g_1 zeta_2 - dzeta_d, the integral of e_1 used in this
+    # step [rad s], the three terms of v and v.
+    'pid': tuple(
+        FieldBlock(name)
+        for name in (
+            'time_s',
+            'zeta_d',
+            'dzeta_d',
+            'e_1',
+            'de_1',
+            'int_e_1',
+            'p_term',
+            'i_term',
+            'd_term',
+            'v',
+        )
+    ),
 }
 
 
@@ -455,15 +476,89 @@ class DSCController(_RecursiveController):
         return own, commit
 
 
-Controller = CommandFilterController | DSCController
+def pid_limit(cfg: ControllerConfig) -> float:
+    """Return the PID's clip on ``v``: ``output_limit`` if set (> 0), else ``command_limit``."""
+    return cfg.output_limit if cfg.output_limit > 0.0 else cfg.command_limit
 
 
-def controller_class(method: str) -> type[CommandFilterController] | type[DSCController]:
+class PIDController(ControllerBase):
+    """
+    PID baseline on the tracking error, with conditional-integration anti-windup.
+
+    ``e_1 = zeta_1 - zeta_d``, ``de_1 = g_1 zeta_2 - dzeta_d`` (the measured velocity and the
+    reference generator's rate: no differentiation of data) and
+    ``v = -K_p e_1 - K_i I - K_d de_1`` with ``I`` the integral of e_1 (forward Euler). ``v``
+    is clipped to :func:`pid_limit`, the limit the other methods are held to (``output_limit``
+    if set, else the node's ``command_limit``). Anti-windup by conditional integration: while
+    ``v`` is clipped, the integral is held wherever ``e_1`` would drive it further into the
+    limit (``e_1 v < 0``) and integrates where it unwinds it; it never grows in the clipped
+    direction. No model, no RBF network (built by the base class, not used).
+    """
+
+    method = 'pid'
+
+    def __init__(self, cfg: ControllerConfig) -> None:
+        """Create the controller in its initial state (integral 0)."""
+        super().__init__(cfg)
+        self.integral = 0.0
+        self.field_names = field_names(self.method, self.n)
+
+    @staticmethod
+    def make_filters(cfg: ControllerConfig) -> list[FirstOrderFilter]:
+        """Return no filters: the PID has none (the same interface as the other methods)."""
+        return []
+
+    def reset(self) -> None:
+        """Return to the initial state."""
+        self.integral = 0.0
+        self.steps = 0
+
+    def step(self, t_s: float, state: Sequence[float] | FloatArray, dt_s: float) -> ControlStep:
+        """
+        Compute the command at ``t_s`` from the measured ``state``; advance by ``dt_s``.
+
+        :raises ValueError: bad state (wrong length, non-finite); nothing changes.
+        :raises ControllerDiverged: non-finite result; nothing changes.
+        """
+        cfg = self._cfg
+        x = self._check_state(state)
+        zd, dzd = self._reference(t_s)
+        # Python floats: an overflow gives inf (ControllerDiverged below), not a warning.
+        e1 = float(x[0]) - zd
+        de1 = cfg.control_gains_g[0] * float(x[1]) - dzd
+        integral = self.integral
+        p_term = -cfg.pid_kp * e1
+        i_term = -cfg.pid_ki * integral
+        d_term = -cfg.pid_kd * de1
+        v = p_term + i_term + d_term
+        if not math.isfinite(v):
+            raise ControllerDiverged(f'control law gave v = {v!r}')
+        lim = pid_limit(cfg)
+        limited = abs(v) > lim
+        v_out = math.copysign(lim, v) if limited else v
+        # Conditional integration: held while clipped and e_1 would push v further out.
+        new_integral = integral if limited and e1 * v < 0.0 else integral + dt_s * e1
+        if not math.isfinite(new_integral):
+            raise ControllerDiverged(f'controller state became non-finite at t = {t_s!r} s')
+        values = (t_s, zd, dzd, e1, de1, integral, p_term, i_term, d_term, v_out)
+        self.integral = new_integral
+        self.steps += 1
+        return ControlStep(v_out, values, limited)
+
+
+Controller = CommandFilterController | DSCController | PIDController
+
+
+def controller_class(
+    method: str,
+) -> type[CommandFilterController] | type[DSCController] | type[PIDController]:
     """Return the readable controller class of ``method``; ValueError for another."""
     if method == 'command_filter':
         return CommandFilterController
     if method == 'dsc':
         return DSCController
+    if method == 'pid':
+        return PIDController
     raise ValueError(f'unknown method {method!r}')
 
 

@@ -505,6 +505,7 @@ def _metrics(batch: _Batch, r: int, t_end_s: float | None) -> dict[str, Any]:
     st = a['stats'][r * ST_SIZE : (r + 1) * ST_SIZE]
     win = e1[(t >= window[0]) & (t <= window[1])]
     nan = math.nan
+    has_theta = any(name.startswith('theta_hat') for name in batch.names[r])
     finite = bool(st[ST_NONFINITE] == 0.0 and np.all(np.isfinite(e1)))
     if k:
         peak = max(
@@ -531,7 +532,8 @@ def _metrics(batch: _Batch, r: int, t_end_s: float | None) -> dict[str, Any]:
         (
             peak_of(ST_MAX_ABS_V, ST_NAN_V),
             peak_of(ST_MAX_ABS_U, ST_NAN_U),
-            peak_of(ST_MAX_THETA, ST_NAN_THETA),
+            # No adaptive parameter (pid): NaN, as compute_metrics gives.
+            peak_of(ST_MAX_THETA, ST_NAN_THETA) if has_theta else nan,
         ),
         bool(completed and finite and peak < bound),
         completed,
