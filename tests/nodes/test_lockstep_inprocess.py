@@ -24,7 +24,7 @@ N_STEPS = 1500
 TOL = 1e-9
 
 
-@pytest.mark.parametrize('method', ['command_filter', 'dsc'])
+@pytest.mark.parametrize('method', ['command_filter', 'dsc', 'pid'])
 def test_lockstep_matches_offline_simulation(ros_context: Context, method: str) -> None:
     with NodeGroup(ros_context) as group:
         executor = group.executor
