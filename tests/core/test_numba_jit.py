@@ -87,12 +87,20 @@ def test_kernel_layout_slots_follow_the_field_declaration(method: str, n: int) -
     ck._set_layout(cp, method, n, 1)
     for slot, block in enumerate(ck.FIELD_SLOTS):
         start = int(cp[ck.C_F_TIME + slot])
+        if block == 'e' and method == 'pid':
+            # The PID has e_1 alone; C_F_E is where the batch engine reads every method's e_1.
+            assert names[start] == 'e_1'
+            continue
         if block not in offsets:
             assert start == -1
             continue
         assert start == offsets[block][0]
         first = names[start]
         assert first == block or first.startswith(f'{block}_'), (block, first)
+    assert names[int(cp[ck.C_F_E])] == 'e_1'
+    if 'theta_hat' not in offsets:  # the PID adapts nothing
+        assert int(cp[ck.C_N_THETA]) == 0
+        return
     th_start, th_size = offsets['theta_hat']
     assert int(cp[ck.C_N_THETA]) == th_size
     assert all(name.startswith('theta_hat') for name in names[th_start : th_start + th_size])
