@@ -78,6 +78,9 @@ def test_live_section_reports_the_run_with_and_without_the_live_view(ros_domain_
     assert result['live_on_vs_off'] == pytest.approx(on / off)
     assert result['live_client_vs_off'] == pytest.approx(client / off)
     assert result['live_dropped'] == 0
+    assert [r['mode'] for r in result['live_rounds']] == ['off', 'on', 'client']
+    for mode in ('off', 'on', 'client'):
+        assert result[f'live_{mode}_recorder_cpu_s'] > 0.0
     # The client subscribed to every channel (the run's 5 topics, the named signals, the
     # view's counters) and got at least what the rate limits passed on.
     assert result['live_client_channels'] == 7

@@ -26,10 +26,12 @@ under the same load. Keys (JSON with ``--json``):
   step rate in a lockstep ``hyst run`` (command filter, ``live_t_end_s``) without the live view,
   with ``--live`` and no client, and with a client subscribed to every channel from the start
   (:mod:`hyst_lab.bench.live`), interleaved, medians of ``live_repeats`` rounds;
-  ``live_on_vs_off``, ``live_client_vs_off``: their ratios to the run without; ``live_dropped``:
-  messages the view dropped in those runs; ``live_client_messages``: what the client received
-  in the last one (``live_passed_on`` of ``live_offered`` after the rate limits, plus the
-  named signals and the view's counters).
+  ``live_on_vs_off``, ``live_client_vs_off``: their ratios to the run without;
+  ``live_{off,on,client}_recorder_cpu_s``: the recorder process's CPU time in those runs (its
+  every thread, the view's included); ``live_rounds``: each run; ``live_dropped``: messages the
+  view dropped in those runs; ``live_client_messages``: what the client received in the last
+  one (``live_passed_on`` of ``live_offered`` after the rate limits, plus the named signals and
+  the view's counters).
 - ``rt_rms_e1``, ``rt_bounded``, ``rt_held``: a 20 s real-time paper run at 1 kHz with recording,
   through ``hyst run --realtime`` (``rt_held``: its loops held the rate, exit 0 rather than 3);
   ``rt_cpu_per_period_ms``: CPU time per control period of the plant, controller and recorder

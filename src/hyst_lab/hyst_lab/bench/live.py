@@ -4,7 +4,9 @@ What the live view costs a run: ``hyst run`` with and without ``--live``, in one
 :func:`measure_live` runs the paper's command-filter run in lockstep, interleaved: without the
 live view, with it and no client, and with it and a client subscribed to every channel from
 the start (``--live-wait-client``); each figure is the plant's own step rate (steps over the
-wall time from its t = 0 state to its last step, start-up and the client wait excluded).
+wall time from its t = 0 state to its last step, start-up and the client wait excluded), and
+the recorder process's CPU time (every thread: the view's and the WebSocket server's too),
+which the machine's load disturbs less than a rate.
 
 The client (:class:`DrainingClient`) is a minimal Foxglove WebSocket client on the standard
 library: it offers the ``foxglove.sdk.v1`` subprotocol, subscribes to every channel the server
@@ -35,6 +37,7 @@ CONNECT_TIMEOUT_S: Final = 120.0  # the recorder starts listening a few seconds 
 WAIT_CLIENT_S: Final = 120.0
 RUN_TIMEOUT_S: Final = 900.0
 _OP_TEXT, _OP_BINARY, _OP_CLOSE, _OP_PING, _OP_PONG = 1, 2, 8, 9, 10
+_CPU_LINE: Final = re.compile(r'recorder process CPU time ([0-9.]+) s')
 _LIVE_LINE: Final = re.compile(
     r'live view: (\d+) messages offered, (\d+) passed on, (\d+) thinned by the rate limits, '
     r'(\d+) dropped'
@@ -226,10 +229,16 @@ def _run_once(out: Path, t_end_s: float, live: str) -> dict[str, Any]:
     match = STEPS_RE.search((logs / 'command_filter_plant.log').read_text(errors='replace'))
     if match is None:
         raise RuntimeError(f'{logs}: the plant reported no step rate')
-    result: dict[str, Any] = {'steps_per_s': int(match.group(1)) / float(match.group(2))}
-    counters = _LIVE_LINE.search(
-        (logs / 'command_filter_recorder.log').read_text('utf-8', 'replace')
-    )
+    result: dict[str, Any] = {
+        'mode': live,
+        'steps_per_s': int(match.group(1)) / float(match.group(2)),
+    }
+    recorder_log = (logs / 'command_filter_recorder.log').read_text('utf-8', 'replace')
+    cpu = _CPU_LINE.search(recorder_log)
+    if cpu is None:
+        raise RuntimeError(f'{logs}: the recorder reported no CPU time')
+    result['recorder_cpu_s'] = float(cpu.group(1))
+    counters = _LIVE_LINE.search(recorder_log)
     if counters is not None:
         result['offered'], result['passed_on'], result['thinned'], result['dropped'] = (
             int(g) for g in counters.groups()
@@ -249,9 +258,12 @@ def measure_live(
     Return the plant step rates of ``hyst run`` without and with the live view, and ratios.
 
     Each of ``repeats`` rounds runs every mode once, in turn; a figure is the median over the
-    rounds. ``live_dropped``: messages the view dropped (queue full) in all live runs.
+    rounds (``live_rounds``: every run). ``live_dropped``: messages the view dropped (queue
+    full) in all live runs.
     """
     rates: dict[str, list[float]] = {m: [] for m in modes}
+    cpu: dict[str, list[float]] = {m: [] for m in modes}
+    rounds: list[dict[str, Any]] = []
     last: dict[str, dict[str, Any]] = {}
     dropped = 0
     with tempfile.TemporaryDirectory(prefix='hyst-bench-live-') as tmp:
@@ -259,6 +271,8 @@ def measure_live(
             for mode in modes:
                 got = _run_once(Path(tmp) / f'{mode}_{r}', t_end_s, mode)
                 rates[mode].append(got['steps_per_s'])
+                cpu[mode].append(got['recorder_cpu_s'])
+                rounds.append(got)
                 dropped += int(got.get('dropped', 0))
                 last[mode] = got
     off = statistics.median(rates['off'])
@@ -266,14 +280,16 @@ def measure_live(
         'live_t_end_s': t_end_s,
         'live_repeats': repeats,
         'live_off_steps_per_s': off,
+        'live_off_recorder_cpu_s': statistics.median(cpu['off']),
         'live_dropped': dropped,
+        'live_rounds': rounds,
     }
-    if 'on' in rates:
-        out['live_on_steps_per_s'] = statistics.median(rates['on'])
-        out['live_on_vs_off'] = out['live_on_steps_per_s'] / off
+    for mode in ('on', 'client'):
+        if mode in rates:
+            out[f'live_{mode}_steps_per_s'] = statistics.median(rates[mode])
+            out[f'live_{mode}_vs_off'] = out[f'live_{mode}_steps_per_s'] / off
+            out[f'live_{mode}_recorder_cpu_s'] = statistics.median(cpu[mode])
     if 'client' in rates:
-        out['live_client_steps_per_s'] = statistics.median(rates['client'])
-        out['live_client_vs_off'] = out['live_client_steps_per_s'] / off
         out['live_client_messages'] = last['client']['client_messages']
         out['live_client_channels'] = last['client']['client_channels']
         out['live_passed_on'] = last['client'].get('passed_on')

@@ -568,6 +568,10 @@ class RecorderNode(Node):
             bag.close()
             self._close_live_view()
         self.get_logger().info(f'recorded {self.tally.counts_text(self._topics)}')
+        self.get_logger().info(
+            f'recorder process CPU time {time.process_time():.3f} s (every thread, the live '
+            "view's included)"
+        )
         gaps = self.tally.gaps_text()
         if gaps is not None:
             self.get_logger().warning(
