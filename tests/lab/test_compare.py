@@ -41,3 +41,21 @@ def test_compare_names_a_bad_file(tmp_path: Path, capsys: pytest.CaptureFixture[
         compare.main(['--out', str(tmp_path / 'x.png'), str(bad)])
     assert info.value.code == 2
     assert '/controller.method' in capsys.readouterr().err
+
+
+def test_report_figures_of_a_pid_run(tmp_path: Path) -> None:
+    from dataclasses import replace
+
+    from hyst_lab.analysis.figures import write_figures
+    from hyst_lab.offline.fastsim import simulate_fast
+    from hyst_lab.offline.params import load_run_config
+
+    path = tmp_path / 'pid.yaml'
+    path.write_text(SHORT.format(method='pid'))
+    run = simulate_fast(load_run_config(path))
+    # The paper's figures have no PID: a PID run alone gets its run overview.
+    assert write_figures({'pid': run}, tmp_path / 'a') == [tmp_path / 'a' / 'overview_pid.png']
+    with pytest.raises(ValueError, match="a second 'pid' run"):
+        write_figures({'x': run, 'y': run}, tmp_path / 'b')
+    with pytest.raises(ValueError, match="unknown method 'lqr'"):
+        write_figures({'x': replace(run, method='lqr')}, tmp_path / 'c')

@@ -31,13 +31,17 @@ if TYPE_CHECKING:
 PROPOSED = 'command_filter'
 BASELINE = 'dsc'
 METHODS = (PROPOSED, BASELINE)
+# Methods outside the paper's figures: a run of one gets its run overview instead.
+PID = 'pid'
+OVERVIEW_METHODS = (PID,)
 
 METHOD_LABELS = {
     PROPOSED: 'proposed (command filter)',
     BASELINE: 'DSC baseline [20] (reconstruction)',
+    PID: 'PID baseline',
 }
-SHORT_LABELS = {PROPOSED: 'proposed', BASELINE: 'DSC [20]'}
-COLORS = {PROPOSED: 'tab:blue', BASELINE: 'tab:red'}
+SHORT_LABELS = {PROPOSED: 'proposed', BASELINE: 'DSC [20]', PID: 'PID'}
+COLORS = {PROPOSED: 'tab:blue', BASELINE: 'tab:red', PID: 'tab:green'}
 STYLES = {PROPOSED: '-', BASELINE: '--'}
 
 LegendLoc = Literal['best', 'upper right', 'upper center', 'lower right', 'lower left']
@@ -92,15 +96,27 @@ def write_figures(
     Write the PNGs of Figures 2-7 into ``out_dir`` and return their paths (figure order).
 
     :param runs: runs by method; each run is placed by its own ``method``
-        ('command_filter' = proposed, 'dsc' = baseline), at most one of each.
+        ('command_filter' = proposed, 'dsc' = baseline), at most one of each. A run of a
+        method the paper does not have (:data:`OVERVIEW_METHODS`: pid) gets its run overview
+        ``overview_<method>.png`` instead (after the paper's figures, if there are any).
     :param out_dir: directory for the PNG files (created if missing).
     :param window_s: steady-state window zoomed in Figure 3 (default: the last three quarters
         of the longest run, which is [5, 20] s for the paper's 20 s run).
     :raises ValueError: no run, an unknown method, or two runs of the same method.
     """
-    by_method = _runs_by_method(runs)
+    extra: dict[str, RunData] = {}
+    for key, run in runs.items():
+        if run.method in OVERVIEW_METHODS:
+            if run.method in extra:
+                raise ValueError(f'run {key!r}: a second {run.method!r} run')
+            extra[run.method] = run
+    paper = {key: run for key, run in runs.items() if run.method not in OVERVIEW_METHODS}
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    overviews = [plot_run_overview(r, out_dir / f'overview_{m}.png') for m, r in extra.items()]
+    if extra and not paper:
+        return overviews
+    by_method = _runs_by_method(paper)
     window = _window(by_method, window_s)
     writers = (
         ('fig2_tracking.png', _fig2_tracking),
@@ -115,7 +131,7 @@ def write_figures(
         path = out_dir / name
         _save(build(by_method), path)
         paths.append(path)
-    return paths
+    return paths + overviews
 
 
 def plot_run_overview(run: RunData, path: Path) -> Path:
