@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from adaptive_ctrl import control_kernel as ck
+from adaptive_ctrl import control_layout as cl
 from adaptive_ctrl.controllers import FIELD_LAYOUTS, field_names, field_offsets
 from hyst_lab.offline.params import load_run_config
 from hyst_node_common import numba_jit
@@ -82,11 +83,11 @@ def test_one_binding_for_every_kernel_module() -> None:
 def test_kernel_layout_slots_follow_the_field_declaration(method: str, n: int) -> None:
     names = field_names(method, n)
     offsets = field_offsets(method, n)
-    assert ck.n_fields(method, n) == len(names) == sum(size for _, size in offsets.values())
-    cp = np.zeros(ck.C_HEADER)
-    ck._set_layout(cp, method, n, 1)
-    for slot, block in enumerate(ck.FIELD_SLOTS):
-        start = int(cp[ck.C_F_TIME + slot])
+    assert cl.n_fields(method, n) == len(names) == sum(size for _, size in offsets.values())
+    cp = np.zeros(cl.C_HEADER)
+    cl.set_layout(cp, method, n, 1)
+    for slot, block in enumerate(cl.FIELD_SLOTS):
+        start = int(cp[cl.C_F_TIME + slot])
         if block == 'e' and method == 'pid':
             # The PID has e_1 alone; C_F_E is where the batch engine reads every method's e_1.
             assert names[start] == 'e_1'
@@ -97,12 +98,12 @@ def test_kernel_layout_slots_follow_the_field_declaration(method: str, n: int) -
         assert start == offsets[block][0]
         first = names[start]
         assert first == block or first.startswith(f'{block}_'), (block, first)
-    assert names[int(cp[ck.C_F_E])] == 'e_1'
+    assert names[int(cp[cl.C_F_E])] == 'e_1'
     if 'theta_hat' not in offsets:  # the PID adapts nothing
-        assert int(cp[ck.C_N_THETA]) == 0
+        assert int(cp[cl.C_N_THETA]) == 0
         return
     th_start, th_size = offsets['theta_hat']
-    assert int(cp[ck.C_N_THETA]) == th_size
+    assert int(cp[cl.C_N_THETA]) == th_size
     assert all(name.startswith('theta_hat') for name in names[th_start : th_start + th_size])
 
 

@@ -45,6 +45,7 @@ import numpy as np
 import numpy.typing as npt
 
 from adaptive_ctrl import control_kernel as ck
+from adaptive_ctrl import control_layout as cl
 from adaptive_ctrl.control_kernel import (
     controller_layout,
     controller_step,
@@ -125,9 +126,9 @@ def _run_one(
     n = int(pp[pk.P_ORDER])
     stride = 3 * int(pp[pk.P_SUBSTEPS])
     nf = scratch.shape[0]
-    o_e1 = int(cp[ck.C_F_E])
-    th0 = int(cp[ck.C_F_THETA])
-    th1 = th0 + int(cp[ck.C_N_THETA])
+    o_e1 = int(cp[cl.C_F_E])
+    th0 = int(cp[cl.C_F_THETA])
+    th1 = th0 + int(cp[cl.C_N_THETA])
     dt_s = dt_ns / 1e9
     xo = as_int64(S_X)  # run-time int: a literal argument would specialise the callee again
     out = f_rec if full else scratch
@@ -204,7 +205,7 @@ def _run_one(
 
 
 # The loop is compiled with the kernels of plant and controller and their binding.
-guard_cache(sys.modules[__name__], (pk, ck, numba_jit))
+guard_cache(sys.modules[__name__], (pk, ck, cl, numba_jit))
 
 
 @dataclass
@@ -313,7 +314,7 @@ def _pack(cfgs: Sequence[RunConfig], t_end_s: float | None, full: bool) -> _Batc
     t_ptr = _ptr(n_steps)
     x_ptr = _ptr(n_steps * n_arr) if full else np.zeros(len(cfgs) + 1, dtype=np.int64)
     f_ptr = _ptr(n_steps * nf) if full else np.zeros(len(cfgs) + 1, dtype=np.int64)
-    cs_sizes = [ck.state_size(n) for n in orders]
+    cs_sizes = [cl.state_size(n) for n in orders]
     status = np.zeros(len(cfgs), dtype=np.int64)
     for r, cfg in enumerate(cfgs):
         if cfg.controller.order != orders[r]:

@@ -18,6 +18,7 @@ import numpy as np
 import numpy.typing as npt
 
 from adaptive_ctrl import control_kernel as ck
+from adaptive_ctrl import control_layout as cl
 from hyst_lab.offline.params import RunConfig
 from hyst_sim import plant_kernel as pk
 
@@ -51,7 +52,7 @@ def reference_tables(
     """Return the shared reference tables and each member's slice of them (empty: none)."""
     groups: dict[Any, list[int]] = {}
     for r, cp in enumerate(cps):
-        key = ck.reference_key(cp) + (float(cfgs[r].plant.control_period_ns),)
+        key = cl.reference_key(cp) + (float(cfgs[r].plant.control_period_ns),)
         groups.setdefault(key, []).append(r)
 
     def fill(key: Any, first: int, steps: int, table: FloatArray) -> None:
