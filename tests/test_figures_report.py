@@ -134,7 +134,7 @@ def test_write_figures_incomplete_run_and_bad_input(
     with pytest.raises(ValueError, match='second'):
         write_figures({'a': run, 'b': run}, tmp_path)
     with pytest.raises(ValueError, match='unknown method'):
-        write_figures({'x': replace(run, method='pid')}, tmp_path)
+        write_figures({'x': replace(run, method='lqr')}, tmp_path)
 
 
 def test_plot_run_overview(short_runs: dict[str, RunData], tmp_path: Path) -> None:

@@ -107,8 +107,8 @@ def test_methods() -> None:
         'command_filter',
         'command_filter',
     ]
-    with pytest.raises(ConfigError, match=r"unknown method 'pid' \(cf, dsc\)"):
-        options.methods(['cf,pid'])
+    with pytest.raises(ConfigError, match=r"unknown method 'lqr' \(cf, dsc, pid\)"):
+        options.methods(['cf,lqr'])
 
 
 def test_command_line_quotes_only_when_asked() -> None:

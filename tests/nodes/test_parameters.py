@@ -81,8 +81,8 @@ BAD_START = [
     ),
     pytest.param(
         ControllerNode,
-        [Parameter('method', value='pid')],
-        ['method', "'pid'", "'command_filter'"],
+        [Parameter('method', value='lqr')],
+        ['method', "'lqr'", "'command_filter'"],
         id='controller-method-choice',
     ),
     pytest.param(

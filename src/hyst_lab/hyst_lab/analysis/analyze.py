@@ -67,6 +67,13 @@ def _record(
 CONTROLLER_STATE_SUFFIX = f'/{CONTROLLER_NODE_NAME}/controller_state'
 
 
+def _method_of_fields(fields: dict[str, Any]) -> str:
+    """Return the method whose diagnostic fields a bag without a run record carries."""
+    if 'int_e_1' in fields:
+        return 'pid'
+    return 'dsc' if 'theta_hat_1' in fields else 'command_filter'
+
+
 def bag_namespace(topics: Iterable[str], namespace: str | None, where: object) -> str:
     """
     Return the namespace of the arm whose run a bag holds (``namespace`` if given).
@@ -169,9 +176,7 @@ def read_bag_run(
     if not np.isin(step_ns, stamps).all():  # not the plant's clock: pair by receive time
         step_ns = np.asarray(row_log_ns, dtype=np.int64)[keep]
         stamps = np.asarray(js_log_ns, dtype=np.int64)
-    method = (
-        cfg.controller.method if cfg else ('dsc' if 'theta_hat_1' in fields else 'command_filter')
-    )
+    method = cfg.controller.method if cfg else _method_of_fields(fields)
     t_s = fields['time_s']
     dt_s = (
         ns_to_s(cfg.plant.control_period_ns)
