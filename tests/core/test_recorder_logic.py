@@ -30,6 +30,9 @@ def valid_params(**changes: Any) -> dict[str, Any]:
         'expected_publishers': 0,
         'progress_period': 0.0,
         'flush_interval_s': 1.0,
+        'live_port': 0,
+        'live_rate_limits': ['joint_states=100'],
+        'live_wait_client_s': 0.0,
     }
     params.update(changes)
     return params
