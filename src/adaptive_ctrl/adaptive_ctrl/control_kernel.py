@@ -297,15 +297,7 @@ def _adapt(
 
 @kernel
 def _pid_step(
-    cp: FloatArray,
-    cs: FloatArray,
-    x: FloatArray,
-    xo: int,
-    dt: float,
-    out: FloatArray,
-    oo: int,
-    zd: float,
-    dzd: float,
+    cp: FloatArray, cs: FloatArray, x: FloatArray, xo: int, dt: float, out: FloatArray, oo: int
 ) -> tuple[int, float]:
     """
     Step the PID baseline: :class:`adaptive_ctrl.controllers.PIDController`, compiled.
@@ -313,8 +305,11 @@ def _pid_step(
     ``v = -K_p e_1 - K_i I - K_d de_1``, ``de_1 = g_1 zeta_2 - dzeta_d``, clipped to
     ``C_PID_LIMIT``; the integral I is held while clipped where ``e_1 v < 0`` (anti-windup).
     Commits into ``cs`` only on success; returns ``(status, v)`` as :func:`controller_step`.
+    The reference ``(zeta_d, dzeta_d)`` is read from ``out``, where controller_step put it.
     """
     n = int(cp[C_ORDER])
+    zd = out[oo + int(cp[C_F_ZD])]
+    dzd = out[oo + int(cp[C_F_DZD])]
     e1 = x[xo] - zd
     de1 = cp[C_HEADER + 2 * n] * x[xo + 1] - dzd
     integral = cs[S_INTEGRAL]
@@ -386,7 +381,7 @@ def controller_step(
     out[oo + int(cp[C_F_ZD])] = zd
     out[oo + int(cp[C_F_DZD])] = dzd
     if int(cp[C_METHOD]) == METHOD_PID:
-        return _pid_step(cp, cs, x, xo, dt, out, oo, zd, dzd)
+        return _pid_step(cp, cs, x, xo, dt, out, oo)
     ptp = rbf_squared_norm(cp, x, xo)
     v = _virtual_controls(cp, cs, w, x, xo, dt, out, oo, zd, dzd, ptp)
     if not math.isfinite(v):
