@@ -125,7 +125,7 @@ class DrainingClient:
         reader = _FrameReader(sock, buffer)
         next_id = 0
         while not self._stop.is_set():
-            frame = reader.next()
+            frame = reader.read()
             if frame is None:
                 return
             opcode, payload = frame
@@ -164,7 +164,7 @@ class _FrameReader:
         del self._buffer[:n]
         return out
 
-    def next(self) -> tuple[int, bytes] | None:
+    def read(self) -> tuple[int, bytes] | None:
         """Return the next message (opcode, payload); None when the connection ended."""
         opcode, parts = 0, []
         while True:
