@@ -1,4 +1,4 @@
-"""The tracking-error comparison figure (``python -m hyst_lab.studies.compare``)."""
+"""The tracking-error comparison figure (``python -m hyst_lab.analysis.compare``)."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from hyst_lab.studies import compare
+from hyst_lab.analysis import compare
 
 SHORT = """\
 /experiment:

@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 import pytest
 
-from hyst_lab.analysis.figures import plot_pareto
+from hyst_lab.analysis.study_figures import plot_pareto
 from hyst_lab.cli import main
 from hyst_lab.offline.fastsim import simulate_batch, simulate_fast
 from hyst_lab.offline.metrics import compute_metrics

@@ -83,7 +83,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run a sweep; print its summary (Pareto front or robustness table); write CSV and PNG."""
-    from hyst_lab.analysis.figures import plot_pareto
+    from hyst_lab.analysis.study_figures import plot_pareto
     from hyst_lab.offline.params import load_run_config
     from hyst_lab.studies.points import (
         build_configs,

@@ -5,7 +5,7 @@ The results of a study: one row per run, the CSV, the Pareto front and the summa
 metric of ``hyst sim --json``, ``note``); :func:`pareto_front` and :func:`pareto_rows` find the
 runs not dominated in rms e_1 and peak |u|; :func:`robustness_table` and :func:`pareto_table`
 summarise them as text (:func:`format_table`, which ``hyst sim`` and ``hyst tune`` print with
-too). The Pareto plot is :func:`hyst_lab.analysis.figures.plot_pareto`.
+too). The Pareto plot is :func:`hyst_lab.analysis.study_figures.plot_pareto`.
 """
 
 from __future__ import annotations

@@ -5,7 +5,7 @@ One sweep, end to end: every point over a base configuration; CSV, Pareto plot a
 runs them and the base configuration on the batch engine (:mod:`hyst_lab.studies.engine`),
 and writes ``sweep.csv``, the Pareto plot and ``summary.txt`` (:mod:`hyst_lab.studies.results`).
 The plot is drawn by the function passed as ``plot`` (``hyst sweep`` passes
-:func:`hyst_lab.analysis.figures.plot_pareto`; the studies do not import the analysis).
+:func:`hyst_lab.analysis.study_figures.plot_pareto`; the studies do not import the analysis).
 """
 
 from __future__ import annotations
@@ -73,7 +73,7 @@ def run_sweep(
     :param description: the first line of the summary (what was swept, how).
     :param configs: ``build_configs(base, points)`` if already built (validated).
     :param peak_torque_limit: if given, the robustness table counts the runs within it.
-    :param plot: draws ``pareto.png`` (:func:`hyst_lab.analysis.figures.plot_pareto`).
+    :param plot: draws ``pareto.png`` (:func:`hyst_lab.analysis.study_figures.plot_pareto`).
     """
     import time
 

@@ -1,10 +1,10 @@
 """
 The tracking errors of several configurations on their nominal plant, in one figure.
 
-``python -m hyst_lab.studies.compare --out FIG.png CONFIG...``: each parameter file (over
+``python -m hyst_lab.analysis.compare --out FIG.png CONFIG...``: each parameter file (over
 ``config/paper.yaml``) is run by the compiled closed loop
 (:func:`hyst_lab.offline.fastsim.simulate_fast`) for its method and experiment, and e_1 of
-all of them is drawn by :func:`hyst_lab.analysis.figures.plot_tracking_errors`. Used for the
+all of them is drawn by :func:`hyst_lab.analysis.study_figures.plot_tracking_errors`. Used for the
 three-way comparison of docs/results (proposed, DSC, PID, each tuned).
 """
 
@@ -40,9 +40,9 @@ def tracking_runs(configs: Sequence[Path]) -> tuple[dict[str, RunData], tuple[fl
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the configurations and write the figure; exit code 0, 2 for a bad file."""
-    from hyst_lab.analysis.figures import plot_tracking_errors
+    from hyst_lab.analysis.study_figures import plot_tracking_errors
 
-    parser = argparse.ArgumentParser(prog='python -m hyst_lab.studies.compare')
+    parser = argparse.ArgumentParser(prog='python -m hyst_lab.analysis.compare')
     parser.add_argument('--out', type=Path, required=True, help='the figure (.png)')
     parser.add_argument('--title', default='tracking error e_1, nominal plant')
     parser.add_argument('configs', type=Path, nargs='+', help='ROS 2 parameter files')
