@@ -3,7 +3,8 @@ Live view of a run: a Foxglove WebSocket server fed with the run's messages; no 
 
 :class:`LiveView` (view) serves what it is offered as ``(topic, log_time_ns, CDR)``, with the
 controller's signals by name (signals) and the run's parameters (parameters);
-:func:`feed_bag` (replay) feeds one from a recorded bag.
+:func:`feed_bag` (replay) feeds one from a recorded bag, :func:`rate_limits_for` names a bag's
+topics in rate limits given as the recorder's.
 """
 
 from hyst_lab.live.replay import feed_bag, live_view_for_bag, rate_limits_for

@@ -19,13 +19,14 @@ Channels, on ``127.0.0.1:<port>`` (subprotocol ``foxglove.sdk.v1``):
 - ``/hyst/live_view`` (JSON): the view's counters, every ``stats_period_s``.
 
 The run's parameters (its run record, :mod:`hyst_lab.live.parameters`) are served as Foxglove
-parameters. A full queue drops the newest message: the drops are counted
-(:attr:`LiveView.stats`), published on ``/hyst/live_view`` and said to the clients as a
-warning status; the recording itself never sees the view. Per-topic rate limits (by log time)
-thin the high-rate topics for the clients, counted as ``decimated``: measured on this 2-core
-machine (load 4-5) with the reference bag offered at 12 000 messages/s (a lockstep run's rate),
-the view cost 6 % of a core without a client and 23 % with one subscribed to everything, 2.5 %
-and 6 % with 100 Hz limits on the four 1 kHz topics. No ROS.
+parameters. The view notes the clients' subscriptions: :meth:`LiveView.wait_for_subscriber` lets a
+producer hold its start until a client watches (``hyst run --live-wait-client``). A full queue
+drops the newest message: the drops are counted (:attr:`LiveView.stats`), published on
+``/hyst/live_view`` and said to the clients as a warning status; the recording itself never sees
+the view. Per-topic rate limits (by log time) thin the high-rate topics for the clients, counted as
+``decimated``: measured on this 2-core machine (load 4-5) with the reference bag offered at 12 000
+messages/s (a lockstep run's rate), the view cost 6 % of a core without a client and 23 % with one
+subscribed to everything, 2.5 % and 6 % with 100 Hz limits on the four 1 kHz topics. No ROS.
 """
 
 from __future__ import annotations
