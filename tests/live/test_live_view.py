@@ -283,3 +283,16 @@ def test_a_rate_limit_thins_a_topic_by_log_time() -> None:
     for rate in (0.0, -1.0, math.inf, math.nan):
         with pytest.raises(LiveViewError, match='rate limit of /joint_states must be > 0 Hz'):
             LiveView(TOPICS, port=0, rate_limits_hz={'/joint_states': rate})
+
+
+def test_waiting_for_a_subscriber_without_one_ends_at_the_timeout() -> None:
+    with LiveView(TOPICS, port=0) as live:
+        start = time.monotonic()
+        assert live.wait_for_subscriber(0.2) is False
+        assert time.monotonic() - start >= 0.2
+        assert live.subscribed_topics == set()
+        for bad in (-1.0, math.inf, math.nan):
+            with pytest.raises(LiveViewError, match='timeout_s must be >= 0 s'):
+                live.wait_for_subscriber(bad)
+        with pytest.raises(LiveViewError, match='settle_s must be >= 0 s'):
+            live.wait_for_subscriber(1.0, settle_s=-1.0)
