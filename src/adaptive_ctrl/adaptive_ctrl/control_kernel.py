@@ -81,22 +81,18 @@ from adaptive_ctrl.control_layout import (
     C_TF,
     C_TWO,
     METHOD_CODES,
+    METHOD_COMMAND_FILTER,
+    METHOD_PID,
+    n_fields,
+    pack_controller,
     pack_params,
     REF_SINES,
     S_INIT,
     S_INTEGRAL,
     S_THETA,
     set_layout,
+    state_size,
 )
-from adaptive_ctrl.control_layout import controller_layout as controller_layout
-from adaptive_ctrl.control_layout import ControllerLayout as ControllerLayout
-from adaptive_ctrl.control_layout import METHOD_COMMAND_FILTER as METHOD_COMMAND_FILTER
-from adaptive_ctrl.control_layout import METHOD_DSC as METHOD_DSC
-from adaptive_ctrl.control_layout import METHOD_PID as METHOD_PID
-from adaptive_ctrl.control_layout import n_fields as n_fields
-from adaptive_ctrl.control_layout import pack_controller as pack_controller
-from adaptive_ctrl.control_layout import reference_key as reference_key
-from adaptive_ctrl.control_layout import state_size as state_size
 from adaptive_ctrl.controllers import (
     controller_class,
     ControllerBase,
@@ -499,7 +495,7 @@ class FastController(ControllerBase):
         return float(v)
 
     def step(self, t_s: float, state: Sequence[float] | FloatArray, dt_s: float) -> ControlStep:
-        """Return the readable controller's step (same floats, same errors), compiled."""
+        """Advance one control period, compiled: the same floats and errors as the readable one."""
         x = self._check_state(state)
         v = self._run(t_s, x, dt_s, self._out)
         return ControlStep(v, tuple(self._out.tolist()), self.limited)

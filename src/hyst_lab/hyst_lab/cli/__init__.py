@@ -60,7 +60,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest='command', required=True)
     for command in COMMANDS:
         sub_parser = sub.add_parser(
-            command.name, help=command.help, description=command.description
+            command.name, help=command.summary, description=command.description
         )
         command.add_arguments(sub_parser)
         sub_parser.set_defaults(func=command.run)

@@ -35,7 +35,7 @@ class Command:
     """One ``hyst`` subcommand (see the module docstring)."""
 
     name: str
-    help: str
+    summary: str
     add_arguments: Callable[[argparse.ArgumentParser], None]
     run: Callable[[argparse.Namespace], int]
     description: str | None = None

@@ -47,7 +47,6 @@ import numpy.typing as npt
 from adaptive_ctrl import control_kernel as ck
 from adaptive_ctrl import control_layout as cl
 from adaptive_ctrl.control_kernel import (
-    controller_layout,
     controller_step,
     CTRL_BAD_INPUT,
     CTRL_BAD_STATE,
@@ -55,6 +54,7 @@ from adaptive_ctrl.control_kernel import (
     CTRL_LIMITED,
     diverged_message,
 )
+from adaptive_ctrl.control_layout import controller_layout
 from hyst_lab.offline.metrics import metric_window, metrics_dict, RunData
 from hyst_lab.offline.params import load_run_config, RunConfig
 from hyst_lab.offline.simulate import steps_for

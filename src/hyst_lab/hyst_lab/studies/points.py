@@ -246,7 +246,7 @@ class Bound:
 
     @property
     def array(self) -> bool:
-        """Return True for a double array (its elements are searched together)."""
+        """Return True for a parameter of kind double_array: its elements are searched together."""
         return self.param.kind == 'double_array'
 
     @property
