@@ -33,7 +33,6 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-import importlib
 from pathlib import Path
 import sys
 import threading
@@ -51,17 +50,13 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.type_support import check_is_valid_msg_type
 from rosbags.interfaces import (
     Qos,
-    QosDurability,
-    QosHistory,
-    QosLiveliness,
-    QosReliability,
-    QosTime,
 )
 
 from hyst_lab import __version__
 from hyst_lab.bag import BagError, BagWriter, has_builtin_definition
 from hyst_lab.bag.msgdefs import msgdef_for
 from hyst_lab.bag.run_record import RECORD_NAME, RunRecord
+from hyst_lab.ros.message_types import message_class, qos_to_rosbag2
 from hyst_lab.ros.recording import plan_topics, publish_time_ns, Tally
 from hyst_node_common.forward import Forward
 from hyst_node_common.paramspec import ConfigError
@@ -73,7 +68,7 @@ from hyst_node_common.ros_params import (
     plain_value,
 )
 from hyst_node_common.ros_runtime import run_node
-from hyst_node_common.timeconv import NS_PER_S, s_to_ns
+from hyst_node_common.timeconv import s_to_ns
 from hyst_node_common.topics import RECORDER_NODE_NAME
 
 if TYPE_CHECKING:
@@ -95,42 +90,6 @@ class _TopicState:
     msg_class: Any = None
     offered_qos: list[Qos] | None = None
     registered: bool = False
-
-
-def message_class(type_name: str) -> Any:
-    """Import the Python class of a ROS message type such as 'sensor_msgs/msg/JointState'."""
-    package, _, name = type_name.split('/')
-    try:
-        module = importlib.import_module(f'{package}.msg')
-        return getattr(module, name)
-    except (ImportError, AttributeError) as exc:
-        raise ValueError(f'message type {type_name} is not importable: {exc}') from None
-
-
-def _qos_time(nanoseconds: int) -> QosTime:
-    """Return rosbag2's {sec, nsec} of a duration (2**63 - 1 and above: infinite)."""
-    sec, nsec = divmod(min(int(nanoseconds), 9223372036854775807), NS_PER_S)
-    return QosTime(sec, nsec)
-
-
-def qos_to_rosbag2(qos: QoSProfile) -> Qos:
-    """Convert an rclpy QoSProfile (e.g. from get_publishers_info_by_topic) for the bag."""
-
-    def member(enum: Any, policy: Any) -> Any:
-        name = str(getattr(policy, 'name', '')).upper()
-        return enum[name] if name in enum.__members__ else enum.UNKNOWN
-
-    return Qos(
-        member(QosHistory, qos.history),
-        int(qos.depth),
-        member(QosReliability, qos.reliability),
-        member(QosDurability, qos.durability),
-        _qos_time(qos.deadline.nanoseconds),
-        _qos_time(qos.lifespan.nanoseconds),
-        member(QosLiveliness, qos.liveliness),
-        _qos_time(qos.liveliness_lease_duration.nanoseconds),
-        bool(qos.avoid_ros_namespace_conventions),
-    )
 
 
 class RecorderNode(Node):
