@@ -76,7 +76,7 @@ def test_arguments_of_each_launch_file() -> None:
     }
     choices = {a.name: a.choices for a in ARGUMENTS if a.choices}
     assert choices == {
-        'method': ('cf', 'command_filter', 'dsc'),
+        'method': ('cf', 'command_filter', 'dsc', 'pid'),
         'mode': ('lockstep', 'realtime'),
         'record': ('true', 'false'),
     }
@@ -127,6 +127,7 @@ def test_method_mode_record_and_t_end(tmp_path: Path) -> None:
     assert settings(tmp_path, method='cf').method == 'command_filter'
     assert settings(tmp_path, method='command_filter').method == 'command_filter'
     assert settings(tmp_path, method='dsc').method == 'dsc'
+    assert settings(tmp_path, method='pid').method == 'pid'
     assert settings(tmp_path, mode='realtime').realtime
     assert not settings(tmp_path, mode='lockstep').realtime
     off = settings(tmp_path, record='false')
@@ -145,7 +146,7 @@ def test_arm_launch_never_records(tmp_path: Path) -> None:
 @pytest.mark.parametrize(
     ('name', 'value', 'message'),
     [
-        ('method', 'pid', 'method must be one of cf, command_filter, dsc'),
+        ('method', 'lqr', 'method must be one of cf, command_filter, dsc, pid'),
         ('mode', 'fast', 'mode must be one of lockstep, realtime'),
         ('record', 'yes', 'record must be true or false'),
         ('t_end', 'abc', 't_end must be a number'),
