@@ -172,6 +172,11 @@ def test_bag_dir(tmp_path: Path) -> None:
     (tmp_path / 'full' / 'metadata.yaml').write_text('')
     with pytest.raises(ConfigError, match='exists and is not empty'):
         settings(tmp_path, bag_dir='full')
+    (tmp_path / 'afile').write_text('')
+    with pytest.raises(ConfigError, match=f'{tmp_path}/afile/b: {tmp_path}/afile is not a'):
+        settings(tmp_path, bag_dir='afile/b')
+    with pytest.raises(ConfigError, match='afile exists and is not a folder'):
+        settings(tmp_path, bag_dir='afile')
     # not recording: bag_dir is not looked at
     assert settings(tmp_path, record='false', bag_dir='full').bag_dir is None
 
@@ -356,6 +361,26 @@ def test_launch_args_imports_no_ros() -> None:
         [sys.executable, '-c', code], capture_output=True, text=True, timeout=120, check=True
     )
     assert proc.stdout.strip() == '[]', proc.stdout + proc.stderr
+
+
+@pytest.mark.parametrize(
+    ('node', 'code', 'shutting_down', 'expected'),
+    [
+        ('plant', 0, False, None),
+        ('recorder', 0, True, None),
+        ('plant', 2, False, 'hyst_lab: arm /arm1: plant failed (exit code 2); the launch fails'),
+        ('controller', -11, False, 'controller failed (killed by signal 11)'),
+        ('recorder', 1, True, 'recorder failed (exit code 1)'),  # its bag is closed at shutdown
+        ('plant', -2, True, None),  # stopped by the launch while starting
+        ('controller', 1, True, None),
+    ],
+)
+def test_exit_failure(node: str, code: int, shutting_down: bool, expected: str | None) -> None:
+    failure = launch_args.exit_failure('/arm1', node, code, shutting_down)
+    if expected is None:
+        assert failure is None
+    else:
+        assert failure is not None and expected in failure
 
 
 # -- with launch and launch_ros (a ROS 2 Jazzy installation) ---------------------------------
@@ -544,3 +569,28 @@ def test_paper_launch_runs_in_a_namespace_and_ends_by_itself(
     assert counts['/arm1/effort_controller/commands'] == steps + 2, counts
     assert '/clock' not in counts and '/joint_states' not in counts
     assert 'hyst.params_yaml' in opened.custom_data
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(240)
+@pytest.mark.parametrize('failing', ['recorder', 'plant'])
+def test_a_failing_node_fails_the_launch(
+    ament_prefix: Path, tmp_path: Path, ros_domain_id: int, failing: str
+) -> None:
+    from launch import LaunchDescription, LaunchService
+    from launch.actions import EmitEvent, IncludeLaunchDescription, TimerAction
+    from launch.events import Shutdown
+    from launch.launch_description_sources import PythonLaunchDescriptionSource
+
+    package = {'recorder': 'hyst_lab', 'plant': 'hyst_sim'}[failing]
+    script = ament_prefix / 'lib' / package / failing
+    script.write_text('#!/bin/sh\necho "cannot start" >&2\nexit 3\n')
+    include = IncludeLaunchDescription(
+        PythonLaunchDescriptionSource(str(LAUNCH_FILES['paper'])),
+        launch_arguments={'t_end': '0.3', 'bag_dir': str(tmp_path / 'bag')}.items(),
+    )
+    guard = TimerAction(period=180.0, actions=[EmitEvent(event=Shutdown(reason='test timeout'))])
+    service = LaunchService(argv=[])
+    service.include_launch_description(LaunchDescription([include, guard]))
+    # launch alone returns 0 here; the arm's exit handler makes it 1 (the other nodes stopped)
+    assert service.run() == 1

@@ -9,12 +9,14 @@ The logic is in ``hyst_lab.ros.launch_args`` (ROS-free, unit-tested): the params
 gets the one parameter file written for the arm (in the launch's log folder). In a namespace,
 ``/clock`` is the arm's own ``/<namespace>/clock``. When the plant stops (``t_end`` > 0) the
 controller is stopped, then the launch shuts down; a node that exits on its own shuts the
-launch down too. ``paper.launch.py`` adds the recorder with this file's
-:func:`launch_description`.
+launch down too. A node that fails (exits non-zero by itself, or the recorder at any time) makes
+``ros2 launch`` exit 1, naming it, where launch would exit 0. ``paper.launch.py`` adds the
+recorder with this file's :func:`launch_description`.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 import signal
 
@@ -40,6 +42,10 @@ from hyst_lab.ros import launch_args
 
 # After the plant's exit: how long the controller has to stop before the launch shuts down.
 CONTROLLER_STOP_TIMEOUT_S = 10.0
+
+
+class ArmNodeFailed(RuntimeError):
+    """A node of the arm failed: raised in its exit handler, so that ros2 launch exits 1."""
 
 
 def default_params_file() -> str:
@@ -94,7 +100,15 @@ def arm_actions(context: LaunchContext, recorder: bool) -> list[Action]:
 
     # The plant exits by itself after stop_after_steps (or on an error): stop the controller
     # first (its last command, the safe one, still reaches the recorder), then shut down.
+    def check_exit(name: str, event: ProcessExited, context: LaunchContext) -> None:
+        failure = launch_args.exit_failure(
+            settings.namespace, name, event.returncode, context.is_shutdown
+        )
+        if failure is not None:  # launch logs it, shuts down and returns 1
+            raise ArmNodeFailed(failure)
+
     def on_plant_exit(event: ProcessExited, context: LaunchContext) -> list[Action]:
+        check_exit(launch_args.PLANT.name, event, context)
         if context.is_shutdown:  # Ctrl-C or another node's exit: the launch stops them all
             return []
         return [
@@ -114,20 +128,18 @@ def arm_actions(context: LaunchContext, recorder: bool) -> list[Action]:
         ]
 
     actions.append(RegisterEventHandler(OnProcessExit(target_action=plant, on_exit=on_plant_exit)))
+
+    def on_other_exit(name: str) -> Callable[[ProcessExited, LaunchContext], list[Action]]:
+        def on_exit(event: ProcessExited, context: LaunchContext) -> list[Action]:
+            check_exit(name, event, context)
+            return [EmitEvent(event=Shutdown(reason=f'arm {settings.namespace}: {name} exited'))]
+
+        return on_exit
+
     for name, node in nodes.items():
         if node is not plant:
-            actions.append(
-                RegisterEventHandler(
-                    OnProcessExit(
-                        target_action=node,
-                        on_exit=[
-                            EmitEvent(
-                                event=Shutdown(reason=f'arm {settings.namespace}: {name} exited')
-                            )
-                        ],
-                    )
-                )
-            )
+            handler = OnProcessExit(target_action=node, on_exit=on_other_exit(name))
+            actions.append(RegisterEventHandler(handler))
     return actions
 
 

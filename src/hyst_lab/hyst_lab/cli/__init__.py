@@ -88,3 +88,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BrokenPipeError:  # output piped into a reader that stopped early (e.g. head)
         sys.stdout = open(os.devnull, 'w')
         return 0
+    except OSError as exc:  # a path that cannot be read or written: errno and path, no traceback
+        print(f'hyst: error: {exc}', file=sys.stderr)
+        return 2

@@ -8,6 +8,7 @@ import json
 from pathlib import Path
 
 from hyst_lab.cli import options
+from hyst_node_common.out_paths import check_new_folder
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -57,6 +58,8 @@ def analyze_and_report(
     """
     from hyst_lab.analysis.analyze import bag_metrics, load_bag_run
 
+    if report_dir is not None:
+        check_new_folder(report_dir, '--figures', empty=False)
     bag_runs = [load_bag_run(b, config, namespace) for b in bags]
     results = [bag_metrics(br) for br in bag_runs]
     if report_dir is not None:

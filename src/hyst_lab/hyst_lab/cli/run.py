@@ -20,6 +20,7 @@ from typing import Any
 
 from hyst_lab.cli import options
 from hyst_lab.cli.analyze import analyze_and_report
+from hyst_node_common.out_paths import check_new_folder
 from hyst_node_common.paramspec import ConfigError
 
 # The output folder without --out: bags/run-YYYYmmdd-HHMMSS.
@@ -188,9 +189,7 @@ def run(args: argparse.Namespace) -> int:
         args.namespace = normalize_namespace(args.namespace)
     except ValueError as exc:
         raise ConfigError(f'--namespace: {exc}') from None
-    out_dir = options.out_dir(args.out, OUT_DEFAULT)
-    if out_dir.exists() and any(out_dir.iterdir()):
-        raise ConfigError(f'output folder {out_dir} exists and is not empty')
+    out_dir = check_new_folder(options.out_dir(args.out, OUT_DEFAULT), 'output folder')
     chosen = live_options(args)  # before any node starts: a port in use is exit 2
     live = None if chosen is None else LiveOptions(*chosen)
     out_dir.mkdir(parents=True, exist_ok=True)

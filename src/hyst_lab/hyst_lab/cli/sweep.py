@@ -14,6 +14,7 @@ import math
 import sys
 
 from hyst_lab.cli import options
+from hyst_node_common.out_paths import check_new_folder
 from hyst_node_common.paramspec import ConfigError
 
 # The output folder without --out: sweeps/sweep-YYYYmmdd-HHMMSS.
@@ -122,9 +123,7 @@ def run(args: argparse.Namespace) -> int:
             f'{args.samples} random plant draws, +-{100 * args.spread:g} % around the '
             f'configuration (seed {args.seed}): ' + ', '.join(names)
         )
-    out_dir = options.out_dir(args.out, OUT_DEFAULT)
-    if out_dir.exists() and (not out_dir.is_dir() or any(out_dir.iterdir())):
-        raise ConfigError(f'output folder {out_dir} exists and is not empty')
+    out_dir = check_new_folder(options.out_dir(args.out, OUT_DEFAULT), 'output folder')
     configs = build_configs(base, points)  # every run is valid before any starts
     description = (
         f'{options.command_line("sweep", args)}\n{what}; config {base.source}, '

@@ -13,6 +13,7 @@ from pathlib import Path
 import sys
 
 from hyst_lab.cli import options
+from hyst_node_common.out_paths import check_output_file
 from hyst_node_common.paramspec import ConfigError
 
 
@@ -65,6 +66,7 @@ def run(args: argparse.Namespace) -> int:
     t_end = options.check_t_end(args.t_end)
     if args.out.suffix not in ('.yaml', '.yml'):
         raise ConfigError(f'--out {args.out}: expected a .yaml file')
+    check_output_file(args.out, '--out')
     base = load_run_config(args.config)
     bounds = parse_bounds(args.bounds, base) if args.bounds else None
     print(

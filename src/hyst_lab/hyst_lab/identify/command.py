@@ -88,6 +88,11 @@ def _check_paths(args: argparse.Namespace) -> None:
         raise IdentifyInputError(f'--out {args.out}: expected a .yaml file')
     if args.figure is not None and args.figure.suffix != '.png':
         raise IdentifyInputError(f'--figure {args.figure}: expected a .png file')
+    from hyst_node_common.out_paths import check_output_file
+
+    for option, path in (('--out', args.out), ('--figure', args.figure)):
+        if path is not None:
+            check_output_file(path, option)  # ConfigError: before the fit is spent
 
 
 def run(args: argparse.Namespace) -> int:

@@ -35,6 +35,7 @@ import yaml
 from hyst_lab.offline.params import load_run_config, RunConfig
 from hyst_lab.offline.simulate import steps_for
 from hyst_lab.ros.run import run_params
+from hyst_node_common.out_paths import check_new_folder
 from hyst_node_common.param_file import file_key
 from hyst_node_common.paramspec import ConfigError
 from hyst_node_common.timeconv import ns_to_s
@@ -220,8 +221,7 @@ def parse_settings(
             now or datetime.now(),
             cwd or Path.cwd(),
         )
-        if bag_dir.exists() and (not bag_dir.is_dir() or any(bag_dir.iterdir())):
-            raise ConfigError(f'launch argument bag_dir: {bag_dir} exists and is not empty')
+        check_new_folder(bag_dir, 'launch argument bag_dir')
     return Settings(
         params_file.resolve(),
         METHODS[method],
@@ -331,6 +331,28 @@ class Plan:
             f'run parameters {self.params_file}',
         ]
         return '; '.join(parts)
+
+
+def exit_failure(
+    namespace: str, node_name: str, returncode: int | None, shutting_down: bool
+) -> str | None:
+    """
+    Return why the launch fails when a node of the arm exits, or None if it does not.
+
+    ``ros2 launch`` itself exits 0 whatever its processes did; the launch files raise with this
+    message so that it exits 1. A node that exits non-zero by itself fails the launch. Once the
+    launch is shutting down, the plant and the controller are being stopped (a signal to a node
+    that is still starting shows as a negative code) and only the recorder's code counts: it
+    closes the bag then.
+    :param returncode: the process's exit code; negative: killed by that signal.
+    """
+    if returncode == 0 or (shutting_down and node_name != RECORDER.name):
+        return None
+    if returncode is not None and returncode < 0:
+        how = f'killed by signal {-returncode}'
+    else:
+        how = f'exit code {returncode}'
+    return f'hyst_lab: arm {namespace}: {node_name} failed ({how}); the launch fails'
 
 
 def params_file_name(namespace: str) -> str:
