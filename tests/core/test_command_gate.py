@@ -27,6 +27,15 @@ def test_the_first_publisher_commands_and_the_others_are_foreign() -> None:
     assert g.admit(A, 0, NAMES)
 
 
+def test_an_invalid_command_chooses_no_commander() -> None:
+    g = gate()
+    assert g.admit(B, 0, NAMES, valid=False), 'judged (to be rejected and counted)'
+    assert g.commander_gid is None and g.foreign == 0
+    assert g.admit(A, 0, NAMES) and g.commander_name == '/controller'
+    assert not g.admit(B, 0, NAMES, valid=False) and g.foreign == 1, 'now foreign'
+    assert not g.admit(B, 0, NAMES) and g.foreign == 2
+
+
 def test_a_named_commander_waits_for_its_name() -> None:
     g = gate('/controller2')
     assert not g.admit(B, 0, {}), 'not chosen while its name is unknown'

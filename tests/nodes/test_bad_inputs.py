@@ -229,6 +229,42 @@ def test_plant_realtime_rejects_bad_commands_and_watchdog(ros_context: Context) 
             assert all_finite(pos + vel + eff)
 
 
+def test_plant_realtime_bad_publisher_first_does_not_take_the_arm(ros_context: Context) -> None:
+    # A publisher whose commands are all invalid speaks first: it is rejected, chooses no
+    # commander, and the controller that commands next is applied (it was foreign for good).
+    with NodeGroup(ros_context) as group:
+        executor = group.executor
+        bad = Recorder(ros_context, publish_commands=True, name='bad_publisher')
+        peer = Recorder(
+            ros_context, joint_states=True, publish_commands=True, name='test_controller'
+        )
+        plant = PlantNode(
+            context=ros_context, parameter_overrides=[Parameter('mode', value='realtime')]
+        )
+        seen = watch_actuator(plant)
+        group.add(bad, peer, plant)
+        spin_until(executor, lambda: len(peer.states) >= 5, WAIT_S, 'held states')
+        for n, data in enumerate(BAD_COMMAND_VALUES, start=1):
+            bad.send_command(data)
+            spin_until(
+                executor,
+                lambda n=n: plant.rejected_commands == n,  # type: ignore[misc]
+                WAIT_S,
+                f'the rejection of {data}',
+            )
+        assert plant.gate.commander_gid is None and plant.foreign_commands == 0
+        spin_sending(
+            executor,
+            lambda: peer.send_command([0.3]),
+            lambda: 0.3 in seen and plant.commander_name == '/test_controller',
+            WAIT_S,
+            'the controller applied and named',
+        )
+        bad.send_command([0.9])  # valid now, but another publisher's: foreign
+        spin_until(executor, lambda: plant.foreign_commands == 1, WAIT_S, 'a foreign command')
+        assert 0.9 not in seen and set(seen) <= {0.3}
+
+
 # -- controller ----------------------------------------------------------------------------
 BAD_STATES = [
     pytest.param(['joint1'], [NAN], [0.0], 'non-finite', id='nan-position'),

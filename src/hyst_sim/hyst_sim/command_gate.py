@@ -8,11 +8,12 @@ log lines). The plant's time and real-time catch-up are in :mod:`hyst_sim.sim_st
 
 - Validation (:class:`CommandLimits`): one finite value, ``|v| <= command_limit``, and a
   hysteresis output ``|u| <= torque_limit_n_m``; anything else is rejected with the reason.
-- One commander: in real time the first publisher (GID) of a command, or the one named
+- One commander: in real time the first publisher (GID) of a valid command, or the one named
   ``wanted`` (:meth:`CommandGate.admit`); in lockstep the same, and a commander silent for the
   plant's patience while it waits is replaced by the next one to command
   (:meth:`CommandGate.choose_lockstep`). The others' commands are foreign (counted, never
-  validated or applied).
+  applied, not counted as rejected). An invalid command chooses no one: it is rejected, and a
+  publisher of bad commands cannot hold the arm against the controller.
 - Stale: in lockstep a command published before the current state went out answers an older
   state (:meth:`CommandGate.answers_state`); in real time one published before the release of
   its commander (a killed controller's last ones, delivered late). Both are counted.
@@ -124,12 +125,20 @@ class CommandGate:
             cfg.commander_node,
         )
 
-    def admit(self, gid: bytes | None, source_wall_ns: int, names: Mapping[bytes, str]) -> bool:
+    def admit(
+        self,
+        gid: bytes | None,
+        source_wall_ns: int,
+        names: Mapping[bytes, str],
+        valid: bool = True,
+    ) -> bool:
         """
-        Return True if a command of publisher ``gid`` is the commander's (chosen on first use).
+        Return True if a command of publisher ``gid`` is to be judged: it is the commander's.
 
         ``names`` maps the GIDs known from the graph to node names; a publisher whose name is
-        not known yet while ``wanted`` is set is neither chosen nor counted.
+        not known yet while ``wanted`` is set is neither chosen nor counted. ``valid``: the
+        command is acceptable; without a commander, a valid one chooses its publisher and an
+        invalid one is judged (rejected) without choosing anyone.
         """
         if gid is None or gid == self.commander_gid:
             return True
@@ -141,8 +150,9 @@ class CommandGate:
             self.foreign_gids.add(gid)
             return False
         if self.commander_gid is None and (not self.wanted or name == self.wanted):
-            self.commander_gid, self.commander_name = gid, name
-            self.foreign_gids.discard(gid)
+            if valid:
+                self.commander_gid, self.commander_name = gid, name
+                self.foreign_gids.discard(gid)
             return True
         self.foreign += 1
         self.foreign_gids.add(gid)

@@ -203,7 +203,10 @@ class PlantNode(ConfiguredNode[PlantConfig]):
     # -- helpers -------------------------------------------------------------------------
     def _validate(self, data: Sequence[float]) -> float | None:
         """Return the command value, or None (counted, warned) if it is not acceptable."""
-        reason = self.limits.problem(data, self.sim)
+        return self._judged(data, self.limits.problem(data, self.sim))
+
+    def _judged(self, data: Sequence[float], reason: str | None) -> float | None:
+        """Return the value of ``data``, or None (counted, warned) if ``reason`` refuses it."""
         if reason is None:
             return float(data[0])
         self.rejected_commands += 1
@@ -289,15 +292,17 @@ class PlantNode(ConfiguredNode[PlantConfig]):
         self.commands_received += 1
         if self.config.mode != 'lockstep':
             with self._rt_lock:
-                # Who sent it first: another publisher's commands are foreign, whatever their
-                # values (not counted as rejected), and never reach the validation.
+                # Who sent it: another publisher's commands are foreign, whatever their values
+                # (not counted as rejected); only a valid command chooses the commander.
+                reason = self.limits.problem(msg.data, self.sim)
                 if info is not None and not self.gate.admit(
                     info.get('publisher_gid'),
                     int(info.get('source_timestamp', 0)),
                     self._gid_names,
+                    valid=reason is None,
                 ):
                     return
-                v = self._validate(msg.data)
+                v = self._judged(msg.data, reason)
                 if v is not None:
                     self.held_command = v  # held; a valid command releases the watchdog
                     if self.gate.accepted(time.monotonic_ns()):
