@@ -66,12 +66,15 @@ def write_bag(
     effort: bool = True,
     commands: bool = True,
     constant_v: float | None = None,
+    bad_sample: tuple[int, str, float] | None = None,
 ) -> Path:
     """
     Write the offline run of ``cfg`` as another writer's bag: joint states and commands only.
 
     The state at t_k carries the effort u_(k-1) applied before it (u(0) first), the command v_k
     follows it by half a period, as the lockstep plant and controller publish them.
+    ``bad_sample``: (k, field, value) writes ``value`` into ``field`` ('position', 'velocity',
+    'effort' or 'command') of sample k, as a faulty writer would.
     """
     run = simulate_fast(cfg, t_end_s)
     dt_ns = cfg.plant.control_period_ns
@@ -84,19 +87,24 @@ def write_bag(
         cmd = writer.add_connection('/effort_controller/commands', COMMANDS, typestore=STORE)
         for k in range(run.time_s.shape[0]):
             stamp = k * dt_ns
+            sample = {
+                'position': run.state[k, 0],
+                'velocity': run.state[k, 1],
+                'effort': u_before if k == 0 else run.u[k - 1],
+                'command': run.v[k] if constant_v is None else constant_v,
+            }
+            if bad_sample is not None and bad_sample[0] == k:
+                sample[bad_sample[1]] = bad_sample[2]
             msg = js_type(
                 header=header(stamp=_time(stamp), frame_id=''),
                 name=['joint1'],
-                position=np.array([run.state[k, 0]]),
-                velocity=np.array([run.state[k, 1]]),
-                effort=np.array([u_before if k == 0 else run.u[k - 1]])
-                if effort
-                else np.array([]),
+                position=np.array([sample['position']]),
+                velocity=np.array([sample['velocity']]),
+                effort=np.array([sample['effort']]) if effort else np.array([]),
             )
             writer.write(js, BAG_START_NS + stamp, STORE.serialize_cdr(msg, JOINT_STATE))
             if commands:
-                v = run.v[k] if constant_v is None else constant_v
-                data = cmd_type(layout=layout, data=np.array([v]))
+                data = cmd_type(layout=layout, data=np.array([sample['command']]))
                 log_ns = BAG_START_NS + stamp + dt_ns // 2
                 writer.write(cmd, log_ns, STORE.serialize_cdr(data, COMMANDS))
     return path
@@ -265,6 +273,32 @@ BAD_INPUT: dict[str, tuple[dict[str, Any], str]] = {
     'too short': ({'t_end_s': 0.3}, 'too short: 149 samples'),
     'constant command': ({'constant_v': 1.5}, 'not excited enough: the command v is constant'),
 }
+
+
+BAD_SAMPLES = [
+    (('position', math.nan), 'the joint position is not finite in 1 of'),
+    (('velocity', math.inf), 'the joint velocity is not finite in 1 of'),
+    (('effort', -math.inf), 'the joint effort is not finite in 1 of'),
+    (('command', math.nan), 'the command v is not finite in 1 of'),
+    (('position', 1e300), 'the joint position is 1e+300 at t = 0.2 s, beyond /experiment.signal'),
+    (('velocity', -2e3), 'the joint velocity is -2000.0 at t = 0.2 s, beyond'),
+    (('effort', 1e300), 'the joint effort is 1e+300 at t = 0.199 s, beyond'),
+    (('command', 1e300), 'the command v is 1e+300 at t = 0.2 s, beyond'),
+]
+
+
+@pytest.mark.parametrize(
+    ('bad', 'message'), BAD_SAMPLES, ids=[f'{b[0]}={b[1]}' for b, _ in BAD_SAMPLES]
+)
+def test_one_bad_sample_exits_2_naming_it(
+    bad: tuple[str, float], message: str, tmp_path: Path
+) -> None:
+    # A faulty writer's single sample, at t = 0.2 s (the effort of a state is u before it).
+    bag = write_bag(tmp_path / 'bag', plant_config({}), 1.0, bad_sample=(200, *bad))
+    code, out, err, _ = identify(str(bag), '--json')
+    assert code == 2 and out == '', err
+    assert err.startswith('hyst identify: error: ') and message in err, err
+    assert 'Traceback' not in err
 
 
 @pytest.mark.parametrize('case', sorted(BAD_INPUT))

@@ -250,7 +250,7 @@ def identify_data(
         first, held_out = bags[0].segment.halves()
         fit_segments = [first]
     for seg in (*fit_segments, held_out):
-        check_segment(seg)
+        check_segment(seg, signal_bound=base.experiment.signal_bound)
     notes = []
     hyst = fit_hysteresis(fit_segments, base.plant, held=held)
     use = arm_input

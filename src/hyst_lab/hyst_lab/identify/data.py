@@ -246,12 +246,37 @@ def read_bag(path: Path, joint: str | None = None, namespace: str | None = None)
     return data
 
 
-def check_segment(seg: Segment, min_samples: int = MIN_SEGMENT_SAMPLES) -> None:
+def _check_values(seg: Segment, label: str, values: FloatArray, bound: float | None) -> None:
+    """Refuse non-finite ``values`` or values beyond ``bound``, naming the first sample's time."""
+    bad = ~np.isfinite(values)
+    if bad.any():
+        first = int(np.argmax(bad))
+        raise IdentifyInputError(
+            f'{seg.source}: the {label} is not finite in {int(bad.sum())} of {seg.samples} '
+            f'samples (first {float(values[first])!r} at t = {seg.time_s[first]:.6g} s)'
+        )
+    if bound is not None:
+        beyond = np.abs(values) > bound
+        if beyond.any():
+            first = int(np.argmax(beyond))
+            raise IdentifyInputError(
+                f'{seg.source}: the {label} is {float(values[first])!r} at t = '
+                f'{seg.time_s[first]:.6g} s, beyond /experiment.signal_bound {bound:g} '
+                f'({int(beyond.sum())} of {seg.samples} samples beyond it: a diverged run or a '
+                'faulty writer)'
+            )
+
+
+def check_segment(
+    seg: Segment, min_samples: int = MIN_SEGMENT_SAMPLES, signal_bound: float | None = None
+) -> None:
     """
     Refuse samples that cannot be identified from; the message names the problem.
 
-    :raises IdentifyInputError: effort missing, non-finite values, too few samples, a constant
-        command or a joint that does not move.
+    :param signal_bound: largest magnitude a sample may have (``/experiment.signal_bound``);
+        None: only finite.
+    :raises IdentifyInputError: effort missing, non-finite values or values beyond the bound,
+        too few samples, a constant command or a joint that does not move.
     """
     where = seg.source
     missing = int(np.count_nonzero(np.isnan(seg.u)))
@@ -260,11 +285,9 @@ def check_segment(seg: Segment, min_samples: int = MIN_SEGMENT_SAMPLES) -> None:
             f'{where}: effort missing in {missing} of {seg.samples} joint states (the applied '
             'torque u is needed for the hysteresis and the arm)'
         )
-    for label, values in (('position', seg.q), ('velocity', seg.dq), ('effort', seg.u)):
-        if not np.all(np.isfinite(values)):
-            raise IdentifyInputError(f'{where}: the joint {label} is not finite in some samples')
-    if not np.all(np.isfinite(seg.v)):
-        raise IdentifyInputError(f'{where}: the command v is not finite in some samples')
+    signals = (('joint position', seg.q), ('joint velocity', seg.dq), ('joint effort', seg.u))
+    for label, values in (*signals, ('command v', seg.v)):
+        _check_values(seg, label, values, signal_bound)
     if seg.samples < min_samples:
         raise IdentifyInputError(
             f'{where}: too short: {seg.samples} samples ({seg.duration_s:.4g} s), at least '
