@@ -194,22 +194,13 @@ def bench_run(t_end_s: float) -> dict[str, Any]:
     The rate is the plant's own report (steps over the wall time from its t = 0 state to its
     last step, with controller and recorder running); ``run_wall_s`` is the whole command.
     """
+    from hyst_lab.bench.nodes import hyst_run_command
+
     with tempfile.TemporaryDirectory(prefix='hyst-bench-run-') as tmp:
         out = Path(tmp) / 'run'
         start = time.perf_counter()
         proc = subprocess.run(
-            [
-                sys.executable,
-                '-m',
-                'hyst_lab.cli',
-                'run',
-                '--method',
-                'cf',
-                '--t-end',
-                repr(t_end_s),
-                '--out',
-                str(out),
-            ],
+            hyst_run_command(out, t_end_s),
             capture_output=True,
             text=True,
             timeout=600,

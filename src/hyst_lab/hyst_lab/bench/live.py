@@ -26,7 +26,6 @@ import socket
 import statistics
 import struct
 import subprocess
-import sys
 import tempfile
 import threading
 import time
@@ -196,20 +195,9 @@ def free_port() -> int:
 
 def _run_once(out: Path, t_end_s: float, live: str) -> dict[str, Any]:
     """Run ``hyst run`` (``live``: off, on, client); return its plant step rate and counters."""
-    from hyst_lab.bench.nodes import STEPS_RE
+    from hyst_lab.bench.nodes import hyst_run_command, STEPS_RE
 
-    command = [
-        sys.executable,
-        '-m',
-        'hyst_lab.cli',
-        'run',
-        '--method',
-        'cf',
-        '--t-end',
-        repr(t_end_s),
-        '--out',
-        str(out),
-    ]
+    command = hyst_run_command(out, t_end_s)
     port = free_port()
     if live != 'off':
         command += ['--live', '--live-port', str(port)]

@@ -50,6 +50,23 @@ PING_PERIOD_NS = 1_000_000  # the ping's header stamps advance 1 ms per message
 STEPS_RE = re.compile(r'(\d+) steps in ([0-9.eE+-]+) s of wall time')
 
 
+def hyst_run_command(out: Path, t_end_s: float, *extra: str) -> list[str]:
+    """Return the argv of a recorded ``hyst run`` of the proposed method into ``out``."""
+    return [
+        sys.executable,
+        '-m',
+        'hyst_lab.cli',
+        'run',
+        '--method',
+        'cf',
+        '--t-end',
+        repr(t_end_s),
+        '--out',
+        str(out),
+        *extra,
+    ]
+
+
 # -- environment ------------------------------------------------------------------------------
 def bench_domain_id() -> int:
     """Return a ROS domain id for this caller's measurements (102..232)."""
