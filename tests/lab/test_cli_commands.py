@@ -152,3 +152,14 @@ def test_building_the_parser_imports_no_heavy_library() -> None:
         [sys.executable, '-c', code], capture_output=True, text=True, timeout=120, check=True
     )
     assert result.stdout.strip() == '', f'building the hyst parser imports {result.stdout}'
+
+
+def test_a_run_shorter_than_the_metric_window_says_so(capsys: pytest.CaptureFixture[str]) -> None:
+    # paper.yaml's window starts at 5 s: a 1 s run has none, and its rms is n/a, not 0.
+    assert cli.main(['sim', '--t-end', '1', '--method', 'cf']) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].endswith(
+        't_end 1.0 s, no metric window: the run ends before the window starts at 5.0 s'
+    )
+    rms = next(line for line in out if line.startswith('rms e_1'))
+    assert rms.split()[-1] == 'n/a' and '(none: the run ends before it)' in rms

@@ -160,6 +160,8 @@ def metrics_table(results: Sequence[dict[str, Any]]) -> str:
 
     window = results[0].get('window_s') if results else None
     suffix = f' {window}' if window and all(r.get('window_s') == window for r in results) else ''
+    if window and window[0] > window[1]:  # the run ends before the window starts: n/a below
+        suffix = ' (none: the run ends before it)'
     rows = [['metric'] + [method_label(r['method']) for r in results]]
     for key, label in METRIC_ROWS:
         rows.append([label.format(window=suffix)] + [format_value(r.get(key)) for r in results])

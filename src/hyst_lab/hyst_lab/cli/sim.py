@@ -51,9 +51,15 @@ def run(args: argparse.Namespace) -> int:
         out: Any = results[0] if len(results) == 1 else results
         print(json.dumps(out, indent=2))
     else:
+        start, end = metric_window(cfg.experiment.window_s, t_end)
+        window = (
+            f'window [{start}, {end}] s'
+            if start <= end
+            else f'no metric window: the run ends before the window starts at {start} s'
+        )
         print(
             f'offline closed loop, config {options.display_path(cfg.source)}, t_end {t_end} s, '
-            f'window {list(metric_window(cfg.experiment.window_s, t_end))} s'
+            + window
         )
         print(options.metrics_table(results))
         for r in results:
