@@ -22,6 +22,7 @@ along A w = const, far from the answer).
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
+import sys
 from typing import Any, cast, TypeVar
 
 import numba
@@ -32,6 +33,9 @@ from hyst_lab.identify.data import Segment
 from hyst_lab.identify.fitting import fit, FitResult, FreeParam
 from hyst_lab.identify.names import ARM_PARAMS, GRAVITY_TERM
 from hyst_lab.identify.schema import free_param, noise_std
+from hyst_node_common import numba_jit
+from hyst_node_common.numba_jit import guard_cache
+from hyst_sim import plant_kernel
 from hyst_sim.config import PlantConfig
 from hyst_sim.plant_kernel import (
     as_int64,
@@ -63,11 +67,11 @@ def _compiled(fn: _F) -> _F:
     """
     Compile ``fn`` with numba as the plant's kernels are (IEEE floats, never fastmath).
 
-    Not cached on disk: numba would keep the plant integrator the cached code was compiled
-    with when only :mod:`hyst_sim.plant_kernel` changes (it checks this file alone), so the
-    loop compiles once per process (a few seconds).
+    Cached on disk; numba checks only this file, so :func:`guard_cache` at the end of the
+    module drops the cache when :mod:`hyst_sim.plant_kernel` (the integrator compiled in) or
+    the numba binding changed.
     """
-    return cast(_F, numba.njit(cache=False, nogil=True, error_model='numpy', fastmath=False)(fn))
+    return cast(_F, numba.njit(cache=True, nogil=True, error_model='numpy', fastmath=False)(fn))
 
 
 @_compiled
@@ -253,3 +257,6 @@ def fit_arm(
     warm = [residuals_for(h) for h in problem.warm_horizons()]
     params = arm_params(model, segments, inputs, base)
     return fit(residuals_for(None), params, warm=warm, held=held, warm_held=WARM_HELD)
+
+
+guard_cache(sys.modules[__name__], (plant_kernel, numba_jit))
