@@ -163,3 +163,22 @@ def test_a_run_shorter_than_the_metric_window_says_so(capsys: pytest.CaptureFixt
     )
     rms = next(line for line in out if line.startswith('rms e_1'))
     assert rms.split()[-1] == 'n/a' and '(none: the run ends before it)' in rms
+
+
+def test_analyze_says_when_a_real_time_bag_is_no_real_time_result(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import shutil
+
+    from hyst_lab.analysis.realtime_verdict import mark_bag
+
+    reference = Path(__file__).resolve().parents[2] / 'bags' / 'reference' / 'dsc'
+    bag = tmp_path / 'dsc'
+    shutil.copytree(reference, bag)
+    problem = 'the plant could not hold 3003 Hz: up to 7.3 % of the deadlines of a second missed'
+    assert mark_bag(bag, {'held': False, 'problems': [problem], 'nodes': {}})
+    assert cli.main(['analyze', str(bag)]) == 0  # bounded: the verdict is said, not an error
+    out = capsys.readouterr().out.splitlines()
+    assert out[-1] == f'dsc: NOT a real-time result: {problem}'
+    assert cli.main(['analyze', str(reference)]) == 0  # not marked: no note
+    assert not capsys.readouterr().out.splitlines()[-1].startswith('dsc:')

@@ -50,11 +50,13 @@ def analyze_and_report(
     config: Path | None = None,
     source: str = '',
     namespace: str | None = None,
+    notes: bool = True,
 ) -> int:
     """
     Print the metrics of ``bags`` (a table or JSON); with ``report_dir`` write figures, report.
 
-    Also the end of ``hyst run``. Return 0 if every run is bounded, else 1.
+    Also the end of ``hyst run``. Return 0 if every run is bounded, else 1. ``notes``: print
+    each run's note below the table (a real-time verdict that the loops did not hold).
     """
     from hyst_lab.analysis.analyze import bag_metrics, load_bag_run
 
@@ -79,6 +81,8 @@ def analyze_and_report(
         print(json.dumps(results[0] if len(results) == 1 else results, indent=2))
     else:
         print(options.metrics_table(results))
+        if notes:  # e.g. a real-time bag whose loops did not hold their rate
+            options.print_result_notes(results)
         if report_dir is not None:
             print(f'report: {report}')
     return 0 if all(r['bounded'] for r in results) else 1

@@ -153,6 +153,13 @@ def print_notes(cfg: Any) -> None:
         print(f'hyst: note: {note}', file=sys.stderr)
 
 
+def print_result_notes(results: Sequence[dict[str, Any]]) -> None:
+    """Print the note of each result that has one (``method: note``), below its table."""
+    for r in results:
+        if r.get('note'):
+            print(f'{r["method"]}: {r["note"]}')
+
+
 def metrics_table(results: Sequence[dict[str, Any]]) -> str:
     """Return a readable metrics table, one column per run (rows as in the report)."""
     from hyst_lab.analysis.report import format_value, method_label, METRIC_ROWS

@@ -239,6 +239,7 @@ def run(args: argparse.Namespace) -> int:
         args.json,
         command.strip(),
         source=options.display_path(cfg.source),
+        notes=False,  # the verdict is said below, with the advice
     )
     return _realtime_exit(code, verdicts, cfg.plant.control_period_s)
 

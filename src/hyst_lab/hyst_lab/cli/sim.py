@@ -62,9 +62,7 @@ def run(args: argparse.Namespace) -> int:
             + window
         )
         print(options.metrics_table(results))
-        for r in results:
-            if 'note' in r:
-                print(f'{r["method"]}: {r["note"]}')
+        options.print_result_notes(results)
     return 0
 
 
