@@ -112,6 +112,7 @@ class FakePlant:
         self.held_command = 0.0
         self.watchdog_active = True
         self.watchdog_trips = 0
+        self.watchdog_trips_after_start = 0
         self.started = False
         self.time_s = 0.0
 

@@ -6,17 +6,20 @@ real-time run tracks like the offline loop at the same rate; started 1.5 rad off
 with a tight ``command_limit`` it saturates, recovers and tracks without a reset; at 10 kHz, a
 rate no Python loop holds, the run says so and exits 3 instead of printing a result. Whether a
 loaded machine held 100 Hz in every second is its business: a run that did not exits 3 and says
-why (checked), and it must track all the same.
+why (checked), and it must track all the same. Without the verdict ``hyst run`` stores (a
+launched run's bag), ``hyst analyze`` finds the same one in the nodes' final /diagnostics.
 """
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
+import shutil
 from typing import Any
 
 from hyst_cli import hyst
 import pytest
+import yaml
 
 from hyst_lab.analysis.realtime_verdict import loop_stats, read_mark, VERDICT_KEY
 
@@ -71,6 +74,19 @@ def realtime(config: Path, t_end: float, out_dir: Path) -> tuple[int, dict[str, 
     return out.returncode, result, out.stderr
 
 
+def analyzed_without_the_stored_verdict(bag: Path, copy: Path) -> dict[str, Any]:
+    """Return ``hyst analyze --json`` of a copy of ``bag`` whose stored verdict is removed."""
+    shutil.copytree(bag, copy)
+    meta = copy / 'metadata.yaml'
+    doc = yaml.safe_load(meta.read_text())
+    del doc['rosbag2_bagfile_information']['custom_data'][VERDICT_KEY]
+    meta.write_text(yaml.safe_dump(doc, sort_keys=False))
+    out = hyst('analyze', '--json', str(copy))
+    assert out.returncode in (0, 1), out.stderr  # 1: not bounded (a rate it cannot hold)
+    result: dict[str, Any] = json.loads(out.stdout)
+    return result
+
+
 def held_or_said_so(code: int, stderr: str) -> None:
     """Exit 0 (held), or 3 with the reason (a loaded machine missed deadlines)."""
     assert code in (0, 3), stderr
@@ -97,6 +113,10 @@ def test_realtime_closed_loop_tracks_like_the_offline_loop(
         assert stats is not None
         if code == 0:
             assert stats['overloaded'] is False, stats
+    if code == 0:  # held: the nodes' last /diagnostics say so too
+        bag = tmp_path / 'run' / 'command_filter'
+        result = analyzed_without_the_stored_verdict(bag, tmp_path / 'launched')
+        assert result['realtime_held'] is True, result.get('note')
     plant_log = (logs / 'command_filter_plant.log').read_text()
     assert 'holding the initial state x(0) until the first valid command' in plant_log
     assert 'first valid command from' in plant_log
@@ -143,6 +163,15 @@ def test_a_rate_the_machine_cannot_hold_exits_3_saying_so(
 
     mark = read_mark(open_bag(tmp_path / 'run' / 'command_filter').custom_data)
     assert mark is not None and mark['held'] is False, VERDICT_KEY
+    # Without it, the nodes' final /diagnostics give the verdict: the same loops overloaded.
+    result = analyzed_without_the_stored_verdict(
+        tmp_path / 'run' / 'command_filter', tmp_path / 'launched'
+    )
+    assert result['realtime_held'] is False
+    assert 'NOT a real-time result (by /diagnostics)' in result['note']
+    for node in ('plant', 'controller'):
+        overloaded = bool(mark['nodes'][node]['overloaded'])
+        assert (f'the {node} could not hold 10000 Hz' in result['note']) == overloaded, node
     for node in ('plant', 'controller'):
         text = (tmp_path / 'run' / 'logs' / f'command_filter_{node}.log').read_text()
         if 'cannot hold 10000 Hz' in text:

@@ -531,8 +531,9 @@ class ControllerNode(ConfiguredNode[ControllerConfig]):
     # -- health and stop -------------------------------------------------------------------
     def statuses(self) -> list[Status]:
         """Return the controller's health: the control loop and the joint-state input."""
-        monitor = self.rt_loop.monitor if self.rt_loop is not None else None
-        return controller_statuses(self, self.get_fully_qualified_name(), self._health, monitor)
+        return controller_statuses(
+            self, self.get_fully_qualified_name(), self._health, self.loop_monitor()
+        )
 
     def loop_counters(self) -> dict[str, Any]:
         """Return the controller's counters logged with its loop statistics."""
@@ -553,6 +554,7 @@ class ControllerNode(ConfiguredNode[ControllerConfig]):
     def on_stop(self) -> None:
         """On SIGINT/SIGTERM: the last command published is the safe command."""
         self.publish_safe_and_flush()
+        self.diagnostics.publish_final(FINAL_ACK_TIMEOUT_S)  # the final counts
         self.get_logger().info('stopped: safe command published')
 
 

@@ -17,6 +17,7 @@ from collections.abc import Callable, Sequence
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock
 from rclpy.clock_type import ClockType
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 
@@ -69,3 +70,16 @@ class DiagnosticsPublisher:
         stamp = self._node.get_clock().now().nanoseconds
         self.publisher.publish(to_message(self._report(), stamp))
         self.published += 1
+
+    def publish_final(self, timeout_s: float) -> None:
+        """
+        Publish the statuses once more at stop and wait up to ``timeout_s`` for the readers.
+
+        The last periodic report can be up to a period old; this one carries the final
+        counts (a recorder running on keeps them: ``hyst analyze`` judges a real-time bag
+        from them when no verdict is stored).
+        """
+        if self.publisher is None:
+            return
+        self.publish()
+        self.publisher.wait_for_all_acked(Duration(seconds=timeout_s))

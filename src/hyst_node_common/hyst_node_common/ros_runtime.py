@@ -34,7 +34,7 @@ from rclpy.utilities import ok, try_shutdown
 from hyst_node_common.lean_executor import LeanExecutor
 from hyst_node_common.param_file import load_param_file
 from hyst_node_common.paramspec import ConfigError, NodeConfig
-from hyst_node_common.realtime import RealtimeLoop, stop_and_report
+from hyst_node_common.realtime import LoopMonitor, RealtimeLoop, stop_and_report
 from hyst_node_common.ros_params import declare_and_read
 from hyst_node_common.throttle import Throttle
 from hyst_node_common.topics import CLOCK_TOPIC
@@ -74,7 +74,8 @@ class ConfiguredNode(StoppableNode, Generic[ConfigT]):
     The config is validated from the node's declared parameters (the schema and section of
     ``config_type``); ``_throttle`` lets a hot-path warning through once per key and
     ``WARN_THROTTLE_S``; ``rt_loop``, if the node starts one, is stopped on release and its
-    statistics logged with :meth:`loop_counters`.
+    statistics logged with :meth:`loop_counters`; :meth:`loop_monitor` keeps judging its
+    deadlines after the stop (the final diagnostics).
     """
 
     def __init__(self, name: str, config_type: type[ConfigT], **kwargs: object) -> None:
@@ -84,6 +85,11 @@ class ConfiguredNode(StoppableNode, Generic[ConfigT]):
         values = declare_and_read(self, config_type.PARAMS, config_type.SECTION)
         self.config: ConfigT = config_type.from_params(values, config_type.SECTION)
         self.rt_loop: RealtimeLoop | None = None
+        self._stopped_monitor: LoopMonitor | None = None
+
+    def loop_monitor(self) -> LoopMonitor | None:
+        """Return the deadline monitor of the real-time loop, running or stopped (None: none)."""
+        return self.rt_loop.monitor if self.rt_loop is not None else self._stopped_monitor
 
     def loop_counters(self) -> dict[str, Any]:
         """Return the node's counters logged with its loop statistics (none here)."""
@@ -92,6 +98,8 @@ class ConfiguredNode(StoppableNode, Generic[ConfigT]):
     def stop_loop(self) -> None:
         """Stop the real-time loop thread (if any) and log its period statistics."""
         loop, self.rt_loop = self.rt_loop, None
+        if loop is not None:
+            self._stopped_monitor = loop.monitor
         stop_and_report(loop, self.get_logger(), self.loop_counters)
 
     def release(self) -> None:

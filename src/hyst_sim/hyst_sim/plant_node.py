@@ -568,13 +568,15 @@ class PlantNode(ConfiguredNode[PlantConfig]):
 
     def statuses(self) -> list[Status]:
         """Return the plant's health: the simulation loop and the command input."""
-        monitor = self.rt_loop.monitor if self.rt_loop is not None else None
-        return plant_statuses(self, self.get_fully_qualified_name(), self._health, monitor)
+        return plant_statuses(
+            self, self.get_fully_qualified_name(), self._health, self.loop_monitor()
+        )
 
     def on_stop(self) -> None:
         """On SIGINT/SIGTERM: stop the loop, let subscribers acknowledge the last states."""
         self.stop_loop()
         self._wait_acked(STOP_ACK_TIMEOUT_S)
+        self.diagnostics.publish_final(STOP_ACK_TIMEOUT_S)  # the final counts
         self.get_logger().info(f'stopped at t = {self.time_s} s ({self.step_index} steps)')
 
 

@@ -34,6 +34,7 @@ class PlantView(Protocol):
     held_command: float
     watchdog_active: bool
     watchdog_trips: int
+    watchdog_trips_after_start: int  # real time: with a command flowing since t = 0
 
     @property
     def started(self) -> bool:
@@ -100,6 +101,7 @@ def plant_statuses(
             'held_command': plant.held_command,
             'watchdog_active': plant.watchdog_active,
             'watchdog_trips': plant.watchdog_trips,
+            'watchdog_trips_after_start': plant.watchdog_trips_after_start,
         }
     )
     if plant.watchdog_active and started:

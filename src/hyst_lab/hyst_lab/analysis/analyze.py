@@ -9,6 +9,8 @@ controller's times are those stamps (lockstep: every step time is a state stamp)
 recorder's receive times (real time: controller and plant clocks differ). On a lockstep bag
 this reproduces the offline simulation exactly, so the metrics equal ``hyst sim``'s. A bag that
 ends before its run's t_end (a killed run) is reported ``completed: false`` with the time reached.
+A real-time run's verdict (whether the loops held their rate) is the one ``hyst run`` stored in
+the bag, or, for a launched run, the one the nodes' last /diagnostics statuses give.
 """
 
 from __future__ import annotations
@@ -20,8 +22,9 @@ from typing import Any
 
 import numpy as np
 
-from hyst_lab.analysis.realtime_verdict import read_mark
+from hyst_lab.analysis.realtime_verdict import read_mark, verdict_from_diagnostics
 from hyst_lab.bag import BagError, open_bag
+from hyst_lab.bag.reader import Bag
 from hyst_lab.bag.run_record import RECORD_NAME, RunRecord
 from hyst_lab.offline.metrics import compute_metrics, RunData
 from hyst_lab.offline.params import (
@@ -32,7 +35,15 @@ from hyst_lab.offline.params import (
 )
 from hyst_node_common.paramspec import ConfigError
 from hyst_node_common.timeconv import NS_PER_S, ns_to_s
-from hyst_node_common.topics import CONTROLLER_NODE_NAME, normalize_namespace, run_topics
+from hyst_node_common.topics import (
+    CONTROLLER_NODE_NAME,
+    DIAGNOSTICS_TOPIC,
+    normalize_namespace,
+    run_topics,
+)
+
+# The type of /diagnostics whose statuses give a launched real-time run's verdict.
+DIAGNOSTIC_ARRAY = 'diagnostic_msgs/msg/DiagnosticArray'
 
 
 @dataclass
@@ -45,7 +56,8 @@ class BagRun:
     record: RunRecord | None
     message_counts: dict[str, int]
     t_end_s: float  # the run's t_end if it completed, else the time it reached
-    # hyst run --realtime: whether the loops held their rate (hyst_lab.analysis.realtime_verdict)
+    # Real time: whether the loops held their rate (hyst_lab.analysis.realtime_verdict), stored
+    # by hyst run or derived from /diagnostics
     realtime_verdict: dict[str, Any] | None = None
     namespace: str = '/'
 
@@ -193,9 +205,21 @@ def read_bag_run(
         record,
         dict(bag.message_counts),
         t_end if cfg is not None and completed else reached,
-        read_mark(bag.custom_data),
+        _realtime_verdict(bag, arm),
         arm,
     )
+
+
+def _realtime_verdict(bag: Bag, namespace: str) -> dict[str, Any] | None:
+    """Return the verdict stored in ``bag``, else the one of its /diagnostics, else None."""
+    stored = read_mark(bag.custom_data)
+    if stored is not None or bag.topics.get(DIAGNOSTICS_TOPIC) != DIAGNOSTIC_ARRAY:
+        return stored
+    last: dict[str, dict[str, str]] = {}
+    for m in bag.messages([DIAGNOSTICS_TOPIC]):
+        for status in m.msg.status:
+            last[str(status.name)] = {str(kv.key): str(kv.value) for kv in status.values}
+    return verdict_from_diagnostics(last, namespace)
 
 
 def _align(
@@ -263,8 +287,9 @@ def bag_metrics(br: BagRun) -> dict[str, Any]:
         held = bool(br.realtime_verdict.get('held', False))
         metrics['realtime_held'] = held
         if not held:
+            source = ' (by /diagnostics)' if br.realtime_verdict.get('source') else ''
             notes.append(
-                'NOT a real-time result: '
+                f'NOT a real-time result{source}: '
                 + '; '.join(str(p) for p in br.realtime_verdict.get('problems', []))
             )
     if notes:

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 import json
+import math
 import os
 from pathlib import Path
 from typing import Any
@@ -109,6 +110,64 @@ def verdict(
                 f'(control_period_s {1.0 / holdable:g})'
             )
     return out
+
+
+def _count(figures: Mapping[str, str], key: str, node: str, problems: list[str]) -> int:
+    """Return the count ``key`` of a status's key-values (text), 0 if absent; note a bad one."""
+    text = figures.get(key, '0')
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value >= 0 and value == int(value)):
+        problems.append(f'the {node} status on /diagnostics has {key} = {text!r}, not a count')
+        return 0
+    return int(value)
+
+
+def verdict_from_diagnostics(
+    statuses: Mapping[str, Mapping[str, str]], namespace: str = '/'
+) -> dict[str, Any] | None:
+    """
+    Return the verdict of a real-time run from its nodes' statuses on /diagnostics, or None.
+
+    For a bag that stores no verdict (a run started by ``ros2 launch``, not ``hyst run``):
+    ``statuses`` maps each status name (``<node>: simulation loop``, ...) to the key-values of
+    the last one recorded, which the nodes publish once more at stop with their final counts.
+    The same findings as :func:`verdict` where the statuses carry them: a loop with overloaded
+    seconds, control stopped, the watchdog after t = 0. None if the arm's plant status is
+    missing or says lockstep.
+    :param namespace: the arm's namespace (the status names carry the nodes' full names).
+    """
+    prefix = namespace.rstrip('/')
+    sim = statuses.get(f'{prefix}/plant: simulation loop')
+    if sim is None or sim.get('mode') != 'realtime':
+        return None
+    command = statuses.get(f'{prefix}/plant: command input', {})
+    control = statuses.get(f'{prefix}/controller: control loop')
+    problems: list[str] = []
+    for node, figures in (('plant', sim), ('controller', control)):
+        if figures is None or 'overloaded_windows' not in figures:
+            problems.append(f'no deadline figures of the {node} on /diagnostics')
+            continue
+        windows = _count(figures, 'overloaded_windows', node, problems)
+        missed = _count(figures, 'deadlines_missed', node, problems)
+        if windows:
+            problems.append(
+                f'the {node} could not hold {figures.get("rate_hz", "?")} Hz: {windows} '
+                f'overloaded second(s), {missed} deadlines missed; it can hold about '
+                f'{figures.get("holdable_hz", "?")} Hz by its tick time'
+            )
+    if control is not None and control.get('control_stopped') == 'true':
+        problems.append('the controller stopped control after repeated resets (reset_stop_count)')
+    trips = _count(command, 'watchdog_trips_after_start', 'plant', problems)
+    if trips:
+        problems.append(
+            f"the plant's watchdog zeroed the drive {trips} time(s) after t = 0 (no valid "
+            'command for command_timeout_s)'
+        )
+    nodes = {'plant': dict(sim), 'controller': dict(control or {})}
+    return {'held': not problems, 'problems': problems, 'nodes': nodes, 'source': 'diagnostics'}
 
 
 def cpu_holdable_rate_hz(cores_used: float, rate_hz: float, cpu_count: int) -> float:

@@ -1,0 +1,116 @@
+"""
+The real-time verdict from the nodes' /diagnostics statuses (a launched run's bag), ROS-free.
+
+Known answers: statuses as the nodes publish them (key-values as text) give the same findings
+as the loop-statistics verdict of ``hyst run``; a lockstep arm or another arm gives none.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import pytest
+
+from hyst_lab.analysis.realtime_verdict import verdict_from_diagnostics
+
+HELD = {'mode': 'realtime', 'rate_hz': '1000', 'deadlines_missed': '2', 'overloaded_windows': '0'}
+
+
+def statuses(prefix: str = '', **changes: dict[str, str]) -> dict[str, dict[str, str]]:
+    """Return the last statuses of an arm whose loops held; ``changes`` per status key."""
+    base = {
+        'plant: simulation loop': dict(HELD, holdable_hz='1000'),
+        'plant: command input': {'watchdog_trips': '0', 'watchdog_trips_after_start': '0'},
+        'controller: control loop': {
+            'time_source': 'realtime',
+            'rate_hz': '1000',
+            'control_stopped': 'false',
+            'deadlines_missed': '0',
+            'overloaded_windows': '0',
+            'holdable_hz': '500',
+        },
+    }
+    keys = {'sim': 'plant: simulation loop', 'cmd': 'plant: command input'}
+    keys['control'] = 'controller: control loop'
+    for short, values in changes.items():
+        base[keys[short]] = dict(base[keys[short]], **values)
+    return {f'{prefix}/{name}': values for name, values in base.items()}
+
+
+def test_loops_that_held_give_a_held_verdict() -> None:
+    out = verdict_from_diagnostics(statuses())
+    assert out is not None
+    assert out['held'] is True and out['problems'] == [] and out['source'] == 'diagnostics'
+    assert out['nodes']['plant']['deadlines_missed'] == '2'
+
+
+@pytest.mark.parametrize(
+    ('changes', 'expected'),
+    [
+        (
+            {'sim': {'overloaded_windows': '3', 'deadlines_missed': '462'}},
+            [
+                'the plant could not hold 1000 Hz: 3 overloaded second(s), 462 deadlines missed; '
+                'it can hold about 1000 Hz by its tick time'
+            ],
+        ),
+        (
+            {'control': {'overloaded_windows': '1'}},
+            [
+                'the controller could not hold 1000 Hz: 1 overloaded second(s), 0 deadlines '
+                'missed; it can hold about 500 Hz by its tick time'
+            ],
+        ),
+        (
+            {'control': {'control_stopped': 'true'}},
+            ['the controller stopped control after repeated resets (reset_stop_count)'],
+        ),
+        (
+            {'cmd': {'watchdog_trips_after_start': '2'}},
+            [
+                "the plant's watchdog zeroed the drive 2 time(s) after t = 0 (no valid command "
+                'for command_timeout_s)'
+            ],
+        ),
+    ],
+    ids=['plant-overloaded', 'controller-overloaded', 'control-stopped', 'watchdog'],
+)
+def test_each_finding_is_named(changes: dict[str, Any], expected: list[str]) -> None:
+    out = verdict_from_diagnostics(statuses(**changes))
+    assert out is not None and out['held'] is False
+    assert out['problems'] == expected
+
+
+def test_missing_figures_are_a_finding_not_a_pass() -> None:
+    given = statuses()
+    del given['/controller: control loop']
+    given['/plant: simulation loop'].pop('overloaded_windows')
+    out = verdict_from_diagnostics(given)
+    assert out is not None and out['held'] is False
+    assert out['problems'] == [
+        'no deadline figures of the plant on /diagnostics',
+        'no deadline figures of the controller on /diagnostics',
+    ]
+
+
+def test_the_arm_in_its_namespace_only() -> None:
+    both = {**statuses('/arm1'), **statuses('/arm2', sim={'overloaded_windows': '4'})}
+    arm1 = verdict_from_diagnostics(both, '/arm1')
+    arm2 = verdict_from_diagnostics(both, '/arm2')
+    assert arm1 is not None and arm1['held'] is True
+    assert arm2 is not None and arm2['held'] is False
+    assert verdict_from_diagnostics(both, '/') is None, 'no plant of the root namespace'
+
+
+def test_lockstep_or_no_plant_gives_no_verdict() -> None:
+    assert verdict_from_diagnostics(statuses(sim={'mode': 'lockstep'})) is None
+    assert verdict_from_diagnostics({}) is None
+
+
+@pytest.mark.parametrize('text', ['many', 'nan', '-1', '2.5', 'inf'])
+def test_a_count_that_is_not_one_is_a_finding(text: str) -> None:
+    out = verdict_from_diagnostics(statuses(sim={'overloaded_windows': text}))
+    assert out is not None and out['held'] is False
+    assert out['problems'] == [
+        f'the plant status on /diagnostics has overloaded_windows = {text!r}, not a count'
+    ]
