@@ -98,8 +98,6 @@ def arm_actions(context: LaunchContext, recorder: bool) -> list[Action]:
     actions += [LogInfo(msg=f'hyst_lab: note: {note}') for note in plan.notes]
     actions += list(nodes.values())
 
-    # The plant exits by itself after stop_after_steps (or on an error): stop the controller
-    # first (its last command, the safe one, still reaches the recorder), then shut down.
     def check_exit(name: str, event: ProcessExited, context: LaunchContext) -> None:
         failure = launch_args.exit_failure(
             settings.namespace, name, event.returncode, context.is_shutdown
@@ -107,6 +105,8 @@ def arm_actions(context: LaunchContext, recorder: bool) -> list[Action]:
         if failure is not None:  # launch logs it, shuts down and returns 1
             raise ArmNodeFailed(failure)
 
+    # The plant exits by itself after stop_after_steps (or on an error): stop the controller
+    # first (its last command, the safe one, still reaches the recorder), then shut down.
     def on_plant_exit(event: ProcessExited, context: LaunchContext) -> list[Action]:
         check_exit(launch_args.PLANT.name, event, context)
         if context.is_shutdown:  # Ctrl-C or another node's exit: the launch stops them all
