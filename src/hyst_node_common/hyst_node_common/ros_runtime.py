@@ -74,8 +74,8 @@ class ConfiguredNode(StoppableNode, Generic[ConfigT]):
     The config is validated from the node's declared parameters (the schema and section of
     ``config_type``); ``_throttle`` lets a hot-path warning through once per key and
     ``WARN_THROTTLE_S``; ``rt_loop``, if the node starts one, is stopped on release and its
-    statistics logged with :meth:`loop_counters`; :meth:`loop_monitor` keeps judging its
-    deadlines after the stop (the final diagnostics).
+    statistics logged with :meth:`loop_counters`; :meth:`loop_monitor` gives its deadline
+    figures after the stop too (the final diagnostics).
     """
 
     def __init__(self, name: str, config_type: type[ConfigT], **kwargs: object) -> None:
