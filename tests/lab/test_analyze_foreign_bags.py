@@ -136,3 +136,32 @@ def test_mcap_ros2_support_bare_mcap(tmp_path: Path, expected: dict[str, Any]) -
     assert open_bag(path).custom_data == {}
     for key in KEYS:
         assert got[key] == expected[key], key
+
+
+def test_a_controller_that_skipped_its_last_periods_before_t_end_completed(
+    tmp_path: Path,
+) -> None:
+    # As a real-time controller that missed deadlines: no steps at 1.998 and 1.999 s, one at
+    # t_end = 2 s. The run got to t_end: completed (and bounded), not 'ends before t_end'.
+    store = get_typestore(Stores.ROS2_JAZZY)
+    bag_dir = tmp_path / 'skipped'
+    state = '/controller/controller_state'
+    at_t_end = next(
+        m for m in open_bag(REFERENCE).messages([state]) if float(m.msg.data[0]) == T_END_S
+    )
+    messages = [
+        m
+        for m in [*first_seconds(), at_t_end]
+        if m.topic != state or not 1.9975 < float(m.msg.data[0]) < T_END_S
+    ]
+    assert sum(m.topic == state for m in messages) == round(T_END_S * 1000) - 1
+    with RosbagsWriter(bag_dir, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        writer.set_custom_data(PARAMS_KEY, yaml.safe_dump(short_params()))
+        conns = {}
+        for m in sorted(messages, key=lambda m: m.log_time_ns):
+            if m.topic not in conns:
+                conns[m.topic] = writer.add_connection(m.topic, m.type_name, typestore=store)
+            writer.write(conns[m.topic], m.log_time_ns, m.cdr)
+    got = analyze_bag(bag_dir)
+    assert got['completed'] is True and got['bounded'] is True, got
+    assert got['t_end_s'] == T_END_S

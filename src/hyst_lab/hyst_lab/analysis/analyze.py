@@ -180,6 +180,9 @@ def read_bag_run(
     values = np.vstack(rows)
     t_col = names.index('time_s')
     t_end = cfg.experiment.t_end_s if cfg else float('inf')
+    # Completed: the controller stepped up to t_end, judged before the steps from t_end on are
+    # cut (a real-time controller that skipped the last periods before t_end still got there).
+    last_step_s = float(values[:, t_col].max() - values[:, t_col].min())
     keep = values[:, t_col] < t_end - 1e-12
     values = values[keep]
     fields = {name: values[:, j].copy() for j, name in enumerate(names)}
@@ -196,7 +199,7 @@ def read_bag_run(
         else (float(np.median(np.diff(t_s))) if t_s.size > 1 else 0.0)
     )
     reached = float(t_s[-1] - t_s[0]) + dt_s if t_s.size else 0.0
-    completed = cfg is None or reached >= t_end - 0.5 * dt_s
+    completed = cfg is None or max(reached, last_step_s) >= t_end - 0.5 * dt_s
     run = _align(method, dt_s, fields, step_ns, stamps, np.asarray(js_x), completed)
     return BagRun(
         path,
