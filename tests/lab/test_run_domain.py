@@ -155,7 +155,22 @@ def test_domain_with_a_plant_of_another_run_is_refused(
         other.destroy_node()
     assert out.returncode == 2, out.stderr
     assert f'ROS domain {ros_domain_id} already has /other_run/plant of another run' in out.stderr
-    assert not (tmp_path / 'run' / 'command_filter').exists()  # nothing was started
+    assert not (tmp_path / 'run').exists()  # nothing was started, no folder left behind
+
+
+@pytest.mark.parametrize('domain', ['-1', '233', '300'])
+def test_a_domain_out_of_range_is_refused_before_anything(tmp_path: Path, domain: str) -> None:
+    out = subprocess.run(
+        [sys.executable, '-m', 'hyst_lab.cli', 'run', '--t-end', '0.1', '--domain', domain]
+        + ['--out', str(tmp_path / 'run')],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=REPO,
+    )
+    assert out.returncode == 2, out.stderr
+    assert out.stderr.strip().endswith(f'--domain must be in 0..232, got {domain}'), out.stderr
+    assert not (tmp_path / 'run').exists()
 
 
 def test_a_free_domain_is_picked_when_none_is_given(

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Mapping
+from pathlib import Path
 import signal
 import sys
 from typing import Any
@@ -174,7 +175,13 @@ def run(args: argparse.Namespace) -> int:
     import dataclasses
 
     from hyst_lab.offline.params import load_run_config
-    from hyst_lab.ros.run import DomainBusyError, LiveOptions, run_experiment, RunError
+    from hyst_lab.ros.run import (
+        DomainBusyError,
+        LiveOptions,
+        MAX_DOMAIN_ID,
+        run_experiment,
+        RunError,
+    )
 
     cfg = load_run_config(args.config)
     options.print_notes(cfg)
@@ -189,9 +196,12 @@ def run(args: argparse.Namespace) -> int:
         args.namespace = normalize_namespace(args.namespace)
     except ValueError as exc:
         raise ConfigError(f'--namespace: {exc}') from None
+    if args.domain is not None and not 0 <= args.domain <= MAX_DOMAIN_ID:
+        raise ConfigError(f'--domain must be in 0..{MAX_DOMAIN_ID}, got {args.domain}')
     out_dir = check_new_folder(options.out_dir(args.out, OUT_DEFAULT), 'output folder')
     chosen = live_options(args)  # before any node starts: a port in use is exit 2
     live = None if chosen is None else LiveOptions(*chosen)
+    created = not out_dir.exists()
     out_dir.mkdir(parents=True, exist_ok=True)
     mode = 'real time' if args.realtime else 'lockstep'
     print(
@@ -206,7 +216,7 @@ def run(args: argparse.Namespace) -> int:
                 f'hyst run: each run waits up to {live.wait_client_s:g} s for a live client',
                 file=sys.stderr,
             )
-    bags = []
+    bags: list[Path] = []
     verdicts: dict[str, dict[str, Any]] = {}
     for method in options.methods(args.method):
         try:
@@ -220,6 +230,8 @@ def run(args: argparse.Namespace) -> int:
                 live=live,
             )
         except DomainBusyError as exc:
+            if created and not bags:  # nothing ran: leave no empty folder behind
+                out_dir.rmdir()
             raise ConfigError(str(exc)) from None
         except RunError as exc:
             print(f'\nhyst run: {method} failed: {exc}', file=sys.stderr)

@@ -371,20 +371,24 @@ def run_experiment(
     """
     method = cfg.controller.method
     bag_dir = out_dir / method
-    log_dir = out_dir / 'logs'
-    log_dir.mkdir(parents=True, exist_ok=True)
-    params_file = out_dir / f'{method}_params.yaml'
-    params = run_params(cfg, bag_dir, params_file, realtime, live)
-    params_file.write_text(
-        yaml.safe_dump({file_key(k): v for k, v in params.items()}, sort_keys=False)
-    )
     t_end = cfg.experiment.t_end_s
     n_steps = steps_for(t_end, cfg.plant.control_period_ns)
     limit = (
         timeout_s if timeout_s is not None else (t_end + 60.0 if realtime else 60.0 + 10.0 * t_end)
     ) + (live.wait_client_s if live is not None else 0.0)
     namespace = normalize_namespace(namespace)
-    monitor = open_monitor(domain_id, namespace)
+    monitor = open_monitor(domain_id, namespace)  # a busy domain: nothing written yet
+    log_dir = out_dir / 'logs'
+    params_file = out_dir / f'{method}_params.yaml'
+    try:
+        log_dir.mkdir(parents=True, exist_ok=True)
+        params = run_params(cfg, bag_dir, params_file, realtime, live)
+        params_file.write_text(
+            yaml.safe_dump({file_key(k): v for k, v in params.items()}, sort_keys=False)
+        )
+    except BaseException:
+        monitor.close()
+        raise
     env = ros_environment()
     env['ROS_DOMAIN_ID'] = str(monitor.domain_id)
     procs: dict[str, tuple[subprocess.Popen[bytes], Path]] = {}
