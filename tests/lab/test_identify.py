@@ -330,6 +330,7 @@ def test_bad_input_exits_2_naming_what_is_missing(case: str, tmp_path: Path) -> 
     ('argv', 'message'),
     [
         (('{missing}',), 'no such bag file or directory'),
+        (('{bag}', '{bag}/'), 'given twice (first as '),
         (('{bag}', '--fix', 'inertia'), "cannot hold 'inertia'"),
         (('{bag}', '--out', '{tmp}/plant.txt'), 'expected a .yaml file'),
         (('{bag}', '--figure', '{tmp}/fit.pdf'), 'expected a .png file'),

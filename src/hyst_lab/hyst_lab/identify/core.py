@@ -303,6 +303,13 @@ def identify(
     :raises BagError: a bag that cannot be read.
     :raises ConfigError: a base configuration that does not load.
     """
+    resolved = [Path(p).resolve() for p in paths]
+    for i, path in enumerate(resolved):
+        if path in resolved[:i]:  # the last bag is held out: it would validate on itself
+            raise IdentifyInputError(
+                f'{paths[i]}: given twice (first as {paths[resolved.index(path)]}); each bag is '
+                'fitted on or held out once'
+            )
     base = load_run_config(base_file)
     bags = [read_bag(Path(p), joint=joint, namespace=namespace) for p in paths]
     return identify_data(bags, base, model=model, held=held, arm_input=arm_input)
