@@ -88,6 +88,20 @@ def spin_until(
         executor.spin_once(timeout_sec=0.01)
 
 
+def start_and_match(
+    executor: SingleThreadedExecutor, recorder: RecorderNode, talker: Node, *publishers: Any
+) -> None:
+    """Add ``recorder`` and ``talker``; spin until it is ready and subscribed to each one."""
+    executor.add_node(recorder)
+    executor.add_node(talker)
+    spin_until(
+        executor,
+        lambda: recorder.is_ready() and all(p.get_subscription_count() >= 1 for p in publishers),
+        5.0,
+        'recorder readiness',
+    )
+
+
 def test_parse_topic_spec() -> None:
     assert parse_topic_spec('/a') == ('/a', None)
     assert parse_topic_spec(' /a : std_msgs/msg/Float64 ') == ('/a', 'std_msgs/msg/Float64')
@@ -139,18 +153,7 @@ def test_records_every_message_once_in_order(
     try:
         js_pub = talker.create_publisher(JointState, JS_TOPIC, reliable_qos(N))
         th_pub = talker.create_publisher(Float64MultiArray, TH_TOPIC, reliable_qos(N))
-        executor.add_node(recorder)
-        executor.add_node(talker)
-        spin_until(
-            executor,
-            lambda: (
-                recorder.is_ready()
-                and js_pub.get_subscription_count() >= 1
-                and th_pub.get_subscription_count() >= 1
-            ),
-            5.0,
-            'recorder readiness',
-        )
+        start_and_match(executor, recorder, talker, js_pub, th_pub)
         for i in range(N):
             js_pub.publish(joint_state(i))
             th_pub.publish(multi_array(i))
@@ -416,18 +419,7 @@ def test_log_time_is_sim_time_with_use_sim_time(
     try:
         clock_pub = talker.create_publisher(Clock, '/clock', reliable_qos(10))
         js_pub = talker.create_publisher(JointState, JS_TOPIC, reliable_qos(10))
-        executor.add_node(recorder)
-        executor.add_node(talker)
-        spin_until(
-            executor,
-            lambda: (
-                recorder.is_ready()
-                and js_pub.get_subscription_count() >= 1
-                and clock_pub.get_subscription_count() >= 1
-            ),
-            5.0,
-            'recorder readiness',
-        )
+        start_and_match(executor, recorder, talker, js_pub, clock_pub)
         tick = Clock()
         tick.clock.sec, tick.clock.nanosec = 42, 500_000_000
         clock_pub.publish(tick)
@@ -520,14 +512,7 @@ def test_queue_overflow_is_counted_as_lost(
     talker = Node('lossy_talker', context=ros_context)
     try:
         js_pub = talker.create_publisher(JointState, JS_TOPIC, reliable_qos(100))
-        executor.add_node(recorder)
-        executor.add_node(talker)
-        spin_until(
-            executor,
-            lambda: recorder.is_ready() and js_pub.get_subscription_count() >= 1,
-            5.0,
-            'recorder readiness',
-        )
+        start_and_match(executor, recorder, talker, js_pub)
         js_pub.publish(joint_state(0))
         spin_until(executor, lambda: recorder.written == {JS_TOPIC: 1}, 5.0, 'first message')
         with recorder._lock:  # the take loop waits: the burst overflows the queue of 3
@@ -669,18 +654,7 @@ def test_the_live_view_is_offered_what_the_bag_gets(
     try:
         js_pub = talker.create_publisher(JointState, JS_TOPIC, reliable_qos(N))
         th_pub = talker.create_publisher(Float64MultiArray, TH_TOPIC, reliable_qos(N))
-        executor.add_node(recorder)
-        executor.add_node(talker)
-        spin_until(
-            executor,
-            lambda: (
-                recorder.is_ready()
-                and js_pub.get_subscription_count() >= 1
-                and th_pub.get_subscription_count() >= 1
-            ),
-            5.0,
-            'recorder readiness',
-        )
+        start_and_match(executor, recorder, talker, js_pub, th_pub)
         # /theta's type came from the graph: its channel was added when it was subscribed.
         assert live.topics[JS_TOPIC] == JOINT_STATE and live.topics[TH_TOPIC] == MULTI_ARRAY
         for i in range(N):
