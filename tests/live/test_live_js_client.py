@@ -21,7 +21,6 @@ from typing import Any
 
 from live_support import (
     DIAGNOSTICS,
-    install_js_client,
     JsClient,
     labelled,
     LAYOUT,
@@ -46,16 +45,6 @@ SCRIPT_OUTPUT = '/studio_script/controller_signals'
 RUN_S = 1.0  # log time of the short run
 STATS_PERIOD_S = 0.1
 CLIENT_TIMEOUT_MS = 60_000
-
-
-@pytest.fixture(scope='module')
-def node_modules() -> Path:
-    return install_js_client()
-
-
-@pytest.fixture
-def js(node_modules: Path, tmp_path: Path) -> JsClient:
-    return JsClient(node_modules, tmp_path)
 
 
 @pytest.fixture(scope='module')

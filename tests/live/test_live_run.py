@@ -29,7 +29,6 @@ import time
 from typing import Any
 
 from live_support import (
-    install_js_client,
     JsClient,
     labelled,
     LAYOUT,
@@ -184,16 +183,6 @@ def check_client_saw_the_bag(result: dict[str, Any], bag_dir: Path) -> None:
     assert params == run_parameters(bag.custom_data)
     assert params['hyst.mode'] == 'lockstep'
     assert params['/controller.method'] == 'command_filter'
-
-
-@pytest.fixture(scope='module')
-def node_modules() -> Path:
-    return install_js_client()
-
-
-@pytest.fixture
-def js(node_modules: Path, tmp_path: Path) -> JsClient:
-    return JsClient(node_modules, tmp_path)
 
 
 @pytest.fixture(scope='module')
