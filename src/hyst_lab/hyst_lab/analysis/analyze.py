@@ -208,16 +208,18 @@ def read_bag_run(
         record,
         dict(bag.message_counts),
         t_end if cfg is not None and completed else reached,
-        _realtime_verdict(bag, arm),
+        _realtime_verdict(bag, arm, record),
         arm,
     )
 
 
-def _realtime_verdict(bag: Bag, namespace: str) -> dict[str, Any] | None:
+def _realtime_verdict(bag: Bag, namespace: str, record: RunRecord | None) -> dict[str, Any] | None:
     """Return the verdict stored in ``bag``, else the one of its /diagnostics, else None."""
     stored = read_mark(bag.custom_data)
     if stored is not None or bag.topics.get(DIAGNOSTICS_TOPIC) != DIAGNOSTIC_ARRAY:
         return stored
+    if record is not None and record.mode == 'lockstep':  # no loop to judge: not read
+        return None
     last: dict[str, dict[str, str]] = {}
     for m in bag.messages([DIAGNOSTICS_TOPIC]):
         for status in m.msg.status:
