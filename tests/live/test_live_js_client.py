@@ -285,3 +285,25 @@ def test_rate_limits_thin_the_stream_as_said(js: JsClient, run_bag: Path) -> Non
         assert [g['message'] for g in got] == [plain(recorded[topic][i]) for i in indices]
     named = [labelled(recorded[STATE][i]) for i in kept[STATE]]
     assert [g['message'] for g in result['messages'][SIGNALS]] == named
+
+
+def test_closing_the_view_delivers_what_it_published_to_a_subscribed_client(
+    js: JsClient, run_bag: Path
+) -> None:
+    # The SDK drops a client's backlog when its server stops: close() must let it be sent
+    # first. The bag is offered as fast as it goes and the view closed at once, so the
+    # backlog is at its fullest when the server stops.
+    topic = '/joint_states'
+    live, bag = live_view_for_bag(run_bag, port=0, stats_period_s=STATS_PERIOD_S)
+    with live:
+        config = collect_config(live, None, keep=[topic], untilClose=True, readyOnSubscribe=True)
+        proc = js.start('collect', config)
+        with running(proc):
+            js.wait_event(proc, 'ready')
+            assert live.wait_for_subscriber(CLIENT_TIMEOUT_MS / 1000.0)
+            fed = feed_bag(live, bag, speed=math.inf, topics=[topic])
+            live.close()
+            result = js.wait_event(proc, 'result')
+    assert fed == bag.message_counts[topic] == live.stats.published
+    times = [m.log_time_ns for m in bag.messages([topic])]
+    assert [int(g['logTime']) for g in result['messages'].get(topic, [])] == times

@@ -87,6 +87,11 @@ DEFAULT_SUBSCRIBE_SETTLE_S: Final = 1.0
 _DROP_STATUS_ID: Final = 'hyst.live_view.dropped'
 _ERROR_STATUS_ID: Final = 'hyst.live_view.errors'
 _PORT_POLL_S: Final = 0.01
+# close(): the SDK drops what a client's backlog still holds when its server stops, so while a
+# client is subscribed the view waits this long after its last message before stopping it.
+# The backlog (DEFAULT_CLIENT_BACKLOG messages of a few hundred bytes) goes out in a few ms
+# on loopback; the margin is for a loaded machine whose SDK threads wait for a core.
+DEFAULT_CLOSE_GRACE_S: Final = 1.0
 _CHECK_EVERY: Final = 256  # messages between two looks at the clock while the queue is full
 
 
@@ -559,18 +564,22 @@ class LiveView:
 
     # -- closing -------------------------------------------------------------------------------
 
-    def close(self, timeout_s: float = 5.0) -> None:
+    def close(self, timeout_s: float = 5.0, grace_s: float = DEFAULT_CLOSE_GRACE_S) -> None:
         """
         Publish what is queued, stop the server and wait until its port is free (idempotent).
 
         The queue and the port get ``timeout_s`` each at most (the SDK stops its server
-        asynchronously: the port is released a moment after ``stop``).
+        asynchronously: the port is released a moment after ``stop``). While a client is
+        subscribed, the server is stopped ``grace_s`` after the last message only: the SDK
+        drops a client's unsent backlog at ``stop``, and has no call that says it was sent.
         """
         if self._closed:
             return
         self._closed = True
         self._stopping = True
         self._thread.join(timeout=timeout_s)
+        if grace_s > 0.0 and self._subscriptions.topics():
+            time.sleep(grace_s)
         port = self.port
         self._server.stop()
         for route in list(self._routes.values()):
