@@ -771,3 +771,54 @@ def test_the_recorder_waits_for_a_live_client_at_most_as_long_as_asked(
     finally:
         recorder.destroy_node()
     assert open_bag(tmp_path / 'waited').message_counts == {'/quiet': 0}
+
+
+def test_a_flooded_topic_does_not_hold_back_the_others(
+    ros_context: Context, executor: SingleThreadedExecutor, tmp_path: Path
+) -> None:
+    # Draining a topic to empty let one that arrives faster than the recorder writes hold the
+    # take thread while the other topics' histories overflowed (seen at 3 kHz on a loaded
+    # machine). Both histories are filled while the take thread waits for the lock; when it
+    # gets it, the other topic's message must come within two batches of the flooded one (the
+    # thread may have found only the flooded topic ready before it waited for the lock); it
+    # came after all of them before.
+    from hyst_lab.ros.recorder_node import TAKE_BATCH
+
+    flood = 5 * TAKE_BATCH
+    bag_dir = tmp_path / 'bag'
+    recorder = RecorderNode(
+        context=ros_context,
+        namespace=NS,
+        parameter_overrides=[
+            Parameter('output_dir', value=str(bag_dir)),
+            Parameter('topics', value=[f'{JS_TOPIC}:{JOINT_STATE}', f'{TH_TOPIC}:{MULTI_ARRAY}']),
+            Parameter('qos_depth', value=2 * flood),
+        ],
+    )
+    talker = Node('talker', context=ros_context)
+    try:
+        js_pub = talker.create_publisher(JointState, JS_TOPIC, reliable_qos(2 * flood))
+        th_pub = talker.create_publisher(Float64MultiArray, TH_TOPIC, reliable_qos(2 * flood))
+        start_and_match(executor, recorder, talker, js_pub, th_pub)
+        with recorder._lock:  # the take thread waits here (or at its next turn)
+            for i in range(flood):
+                js_pub.publish(joint_state(i))
+            th_pub.publish(multi_array(0))
+            for pub in (js_pub, th_pub):  # acknowledged: in the recorder's history
+                assert pub.wait_for_all_acked(Duration(seconds=10))
+        spin_until(
+            executor,
+            lambda: recorder.written == {JS_TOPIC: flood, TH_TOPIC: 1},
+            10.0,
+            f'every message (have {recorder.written})',
+        )
+        assert recorder.lost == {}
+        recorder.close()
+    finally:
+        executor.remove_node(recorder)
+        executor.remove_node(talker)
+        recorder.destroy_node()
+        talker.destroy_node()
+    order = [topic for topic, _ in stored_messages(bag_dir)]
+    assert order.count(JS_TOPIC) == flood and order.count(TH_TOPIC) == 1
+    assert order.index(TH_TOPIC) <= 2 * TAKE_BATCH, order.index(TH_TOPIC)

@@ -123,6 +123,11 @@ def test_tally_counts_receipts_writes_and_sequence_gaps() -> None:
     assert tally.lost == {'/a': 5}
     assert tally.gaps_text() == '/a=5'
     assert tally.counts_text(['/b', '/a', '/never']) == '5 messages: /b=0, /a=5, /never=0'
+    assert tally.stats() == {
+        'written': {'/a': 5, '/b': 0},
+        'lost': {'/a': 5},
+        'first_sequence': {'/a': 1, '/b': 7},  # /b: 6 published before its first one taken
+    }
 
 
 def test_tally_without_gaps_and_progress() -> None:

@@ -7,11 +7,15 @@ as the loop-statistics verdict of ``hyst run``; a lockstep arm or another arm gi
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
 from typing import Any
 
 import pytest
 
-from hyst_lab.analysis.realtime_verdict import verdict_from_diagnostics
+from hyst_lab.analysis.realtime_verdict import verdict, verdict_from_diagnostics
+from hyst_node_common.realtime import LOOP_STATS_TAG
+from hyst_node_common.recorder_config import RECORDING_STATS_TAG
 
 HELD = {'mode': 'realtime', 'rate_hz': '1000', 'deadlines_missed': '2', 'overloaded_windows': '0'}
 
@@ -114,3 +118,46 @@ def test_a_count_that_is_not_one_is_a_finding(text: str) -> None:
     assert out['problems'] == [
         f'the plant status on /diagnostics has overloaded_windows = {text!r}, not a count'
     ]
+
+
+def _logs(tmp_path: Path, recorder_line: str | None) -> dict[str, Path]:
+    """Write plant and controller logs whose loops held, and a recorder log ending in a line."""
+    logs = {}
+    for node in ('plant', 'controller'):
+        logs[node] = tmp_path / f'{node}.log'
+        logs[node].write_text(f'[INFO] [1.0] [{node}]: {LOOP_STATS_TAG} {{"rate_hz": 1000.0}}\n')
+    logs['recorder'] = tmp_path / 'recorder.log'
+    logs['recorder'].write_text(
+        '[INFO] [1.0] [recorder]: recorder ready\n'
+        + (f'[INFO] [2.0] [recorder]: {recorder_line}\n' if recorder_line else '')
+    )
+    return logs
+
+
+def test_messages_the_recorder_lost_are_a_finding(tmp_path: Path) -> None:
+    stats = {
+        'written': {'/joint_states': 900, '/clock': 10, '/effort_controller/commands': 970},
+        'lost': {'/joint_states': 100, '/effort_controller/commands': 30},
+        'first_sequence': {'/joint_states': 1},
+    }
+    judged = verdict(_logs(tmp_path, f'{RECORDING_STATS_TAG} {json.dumps(stats)}'))
+    assert not judged['held']
+    assert judged['problems'] == [
+        'the recorder lost 130 of 2000 messages of /joint_states, /effort_controller/commands '
+        'before it could take them (their DDS histories overflowed; the bag has holes there): '
+        '/joint_states=100, /effort_controller/commands=30'
+    ]
+
+
+def test_a_recorder_that_lost_nothing_leaves_the_verdict_held(tmp_path: Path) -> None:
+    stats = {'written': {'/joint_states': 1000}, 'lost': {}, 'first_sequence': {}}
+    assert verdict(_logs(tmp_path, f'{RECORDING_STATS_TAG} {json.dumps(stats)}'))['held']
+    assert verdict(_logs(tmp_path, None))['held']  # no stats line (a recorder before them)
+
+
+def test_an_unreadable_recording_stats_line_is_a_finding(tmp_path: Path) -> None:
+    stats = {'written': {'/joint_states': 'many'}, 'lost': {'/joint_states': 3}}
+    judged = verdict(_logs(tmp_path, f'{RECORDING_STATS_TAG} {json.dumps(stats)}'))
+    assert not judged['held']
+    (problem,) = judged['problems']
+    assert problem.startswith(f'the recorder\'s "{RECORDING_STATS_TAG}" line cannot be read')

@@ -22,6 +22,10 @@ from hyst_node_common.paramspec import ConfigError, NodeConfig, ParamSpec
 from hyst_node_common.topics import RECORDER_NODE_NAME
 
 SECTION: Final = '/' + RECORDER_NODE_NAME
+# The recorder's last log line at close: ``recording stats: {json}`` with the counts per topic
+# (written, lost: skipped publisher sequence numbers, first_sequence: of the first message
+# taken); ``hyst run`` reads it (hyst_lab.analysis.realtime_verdict.recording_stats).
+RECORDING_STATS_TAG: Final = 'recording stats:'
 # The mode a run record states: that of the plant, or unknown (a bag that does not say).
 RUN_MODES: Final = ('lockstep', 'realtime', 'unknown')
 _TYPE_RE: Final = re.compile(r'^[A-Za-z0-9_]+/msg/[A-Za-z0-9_]+$')

@@ -6,7 +6,8 @@ Each real-time node logs its loop statistics at stop (``real-time loop stats: {j
 LoopMonitor`). :func:`verdict` reads them from the run's logs and says what makes the run no
 real-time result: a loop that could not hold its rate (more than 1 % of the deadlines of some
 second missed), control stopped after repeated resets, the plant's watchdog zeroing the drive
-after t = 0 (commands came late), or statistics missing. The verdict goes into the bag's
+after t = 0 (commands came late), statistics missing, or messages the recorder lost
+(:func:`recording_losses`, from its ``recording stats:`` line). The verdict goes into the bag's
 ``metadata.yaml`` as custom data (:data:`VERDICT_KEY`, JSON), so that ``hyst analyze`` marks the
 run later too. ROS-free.
 """
@@ -24,6 +25,7 @@ import yaml
 
 from hyst_lab.bag.writer import METADATA_FILENAME
 from hyst_node_common.realtime import LOOP_STATS_TAG
+from hyst_node_common.recorder_config import RECORDING_STATS_TAG
 
 VERDICT_KEY = 'hyst.realtime_verdict'
 LOOP_NODES = ('plant', 'controller')
@@ -36,12 +38,47 @@ STANDARD_RATES_HZ = (5000.0, 2000.0, 1000.0, 500.0, 250.0, 200.0, 100.0, 50.0, 2
 
 def loop_stats(log_path: Path) -> dict[str, Any] | None:
     """Return the last loop-statistics record in a node's log, or None if it has none."""
+    return _last_record(log_path, LOOP_STATS_TAG)
+
+
+def recording_stats(log_path: Path) -> dict[str, Any] | None:
+    """Return the recorder's counts at close (``written``, ``lost`` ...), None if not logged."""
+    return _last_record(log_path, RECORDING_STATS_TAG)
+
+
+def recording_losses(stats: Mapping[str, Any] | None) -> str | None:
+    """
+    Say what the recorder lost (skipped publisher sequence numbers), None if nothing.
+
+    Those messages were published but dropped before the recorder took them (a DDS history of
+    ``qos_depth`` overflowed while it could not keep up): the bag has holes there.
+    """
+    if not stats:
+        return None
+    try:
+        lost = {str(t): int(n) for t, n in (stats.get('lost') or {}).items() if int(n) > 0}
+        written = sum(int((stats.get('written') or {}).get(t, 0)) for t in lost)
+    except (AttributeError, TypeError, ValueError) as exc:
+        return f'the recorder\'s "{RECORDING_STATS_TAG}" line cannot be read: {exc}'
+    if not lost:
+        return None
+    total = sum(lost.values())
+    per_topic = ', '.join(f'{t}={n}' for t, n in lost.items())
+    return (
+        f'the recorder lost {total} of {total + written} messages of {", ".join(lost)} before '
+        f'it could take them (their DDS histories overflowed; the bag has holes there): '
+        f'{per_topic}'
+    )
+
+
+def _last_record(log_path: Path, tag_text: str) -> dict[str, Any] | None:
+    """Return the JSON object after the last ``tag_text`` in a log, None if none or not JSON."""
     try:
         lines = log_path.read_text(errors='replace').splitlines()
     except OSError:
         return None
     for line in reversed(lines):
-        _, tag, rest = line.partition(LOOP_STATS_TAG)
+        _, tag, rest = line.partition(tag_text)
         if tag:
             try:
                 stats = json.loads(rest)
@@ -82,7 +119,8 @@ def verdict(
     """
     Return the verdict of a real-time run from the logs of its loop nodes.
 
-    :param logs: node name (``plant``, ``controller``) -> its log file.
+    :param logs: node name (``plant``, ``controller``; ``recorder``: its losses count as a
+        problem too) -> its log file.
     :param extra: more figures per process (the recorder's CPU time per period), kept as given.
     :returns: ``held`` (no problem), ``problems`` (sentences), ``nodes`` (the statistics).
     """
@@ -94,6 +132,10 @@ def verdict(
         problems += _problems(node, stats)
     for name, figures in (extra or {}).items():
         nodes.setdefault(name, {}).update(figures)
+    if 'recorder' in logs:
+        losses = recording_losses(recording_stats(logs['recorder']))
+        if losses is not None:
+            problems.append(losses)
     out: dict[str, Any] = {'held': not problems, 'problems': problems, 'nodes': nodes}
     cpu = {n: s.get('cpu_per_period_ms') for n, s in nodes.items() if s}
     rate = next((float(s['rate_hz']) for s in nodes.values() if s and 'rate_hz' in s), 0.0)

@@ -243,7 +243,9 @@ def run(args: argparse.Namespace) -> int:
         )
         bags.append(outcome.bag_dir)
         if outcome.realtime_verdict is not None:
-            verdicts[method] = outcome.realtime_verdict
+            verdicts[method] = outcome.realtime_verdict  # the losses are among its problems
+        elif outcome.recorder_losses is not None:
+            print(f'hyst run: {method}: {outcome.recorder_losses}', file=sys.stderr)
     command = options.command_line('run', args, quote=False)
     code = analyze_and_report(
         bags,

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+import json
 from pathlib import Path
 import sys
 import threading
@@ -60,7 +61,12 @@ from hyst_lab.ros.message_types import message_class, qos_to_rosbag2
 from hyst_lab.ros.recording import plan_topics, publish_time_ns, Tally
 from hyst_node_common.forward import Forward
 from hyst_node_common.paramspec import ConfigError
-from hyst_node_common.recorder_config import RECORDER_PARAMS, RecorderConfig, SECTION
+from hyst_node_common.recorder_config import (
+    RECORDER_PARAMS,
+    RecorderConfig,
+    RECORDING_STATS_TAG,
+    SECTION,
+)
 from hyst_node_common.ros_params import (
     declare_and_read,
     descriptor,
@@ -77,6 +83,11 @@ if TYPE_CHECKING:
 _POLL_PERIOD_S = 0.1
 _DRAIN_LIMIT_S = 0.5  # after a stop signal, at most this long taking pending messages
 _DRAIN_IDLE_S = 0.05  # ... and stop as soon as none arrived for this long
+# Messages taken from one subscription before the next ready one gets its turn. Draining a
+# topic to empty let one that arrives faster than the recorder writes (a 3 kHz run on an
+# overloaded machine) hold the take thread for seconds, while the others overflowed their
+# DDS histories.
+TAKE_BATCH = 100
 
 
 @dataclass
@@ -374,13 +385,18 @@ class RecorderNode(Node):
             with self._lock:
                 for state in states:
                     if state.subscription.pointer in ready:
-                        self._drain(state)
+                        self._drain(state, TAKE_BATCH)
                 self._flush_if_due()
 
-    def _drain(self, state: _TopicState) -> int:
-        """Take and record every queued message of one topic; return how many (lock held)."""
+    def _drain(self, state: _TopicState, limit: int) -> int:
+        """
+        Take and record up to ``limit`` queued messages of one topic (lock held).
+
+        Return how many were taken; what is left waits for the topic's next turn (the wait
+        set finds it ready again at once).
+        """
         handle, n = state.subscription, 0
-        while not self._closed:
+        while n < limit and not self._closed:
             with handle:
                 taken = handle.take_message(state.msg_class, True)
             if taken is None:
@@ -404,7 +420,9 @@ class RecorderNode(Node):
         while time.monotonic() < deadline and time.monotonic() - idle_since < idle_s:
             with self._lock:
                 taken = sum(
-                    self._drain(s) for s in self._topics.values() if s.subscription is not None
+                    self._drain(s, TAKE_BATCH)
+                    for s in self._topics.values()
+                    if s.subscription is not None
                 )
             if taken:
                 idle_since = time.monotonic()
@@ -536,6 +554,7 @@ class RecorderNode(Node):
             self.get_logger().warning(
                 f'publisher sequence gaps (messages lost before recording): {gaps}'
             )
+        self.get_logger().info(f'{RECORDING_STATS_TAG} {json.dumps(self.tally.stats())}')
 
     def _log_progress(self) -> None:
         """Log the counters if they changed since the last progress line."""

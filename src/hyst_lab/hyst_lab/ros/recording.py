@@ -75,6 +75,7 @@ class Tally:
         self.lost: dict[str, int] = {}
         self.receive_count = 0
         self._last_sequence: dict[str, int] = {}
+        self.first_sequence: dict[str, int] = {}
         self._last_progress = 0
 
     def track(self, topic: str) -> None:
@@ -88,8 +89,18 @@ class Tally:
         self.received[topic] += 1
         last = self._last_sequence.get(topic)
         self._last_sequence[topic] = sequence
+        if last is None:
+            self.first_sequence[topic] = sequence
         if last is not None and sequence > last + 1:
             self.lost[topic] = self.lost.get(topic, 0) + sequence - last - 1
+
+    def stats(self) -> dict[str, dict[str, int]]:
+        """Return ``written``, ``lost`` and ``first_sequence``, each topic -> count."""
+        return {
+            'written': dict(self.written),
+            'lost': {name: n for name, n in self.lost.items() if n},
+            'first_sequence': dict(self.first_sequence),
+        }
 
     def wrote(self, topic: str) -> None:
         """Count a message written to the bag."""

@@ -36,7 +36,13 @@ from typing import Any, IO, TYPE_CHECKING
 
 import yaml
 
-from hyst_lab.analysis.realtime_verdict import mark_bag, process_cpu_s, verdict
+from hyst_lab.analysis.realtime_verdict import (
+    mark_bag,
+    process_cpu_s,
+    recording_losses,
+    recording_stats,
+    verdict,
+)
 from hyst_lab.offline.params import RunConfig
 from hyst_lab.offline.simulate import steps_for
 from hyst_lab.ros.domain_lock import DomainLock, holder, lock_dir, LOCK_DIR_ENV, try_lock
@@ -97,6 +103,8 @@ class RunOutcome:
     sim_time_s: float  # the last simulated time the run itself published
     # Real time: whether the loops held their rate (hyst_lab.analysis.realtime_verdict.verdict).
     realtime_verdict: dict[str, Any] | None = None
+    # What the recorder lost before it could take it (a sentence), None if nothing.
+    recorder_losses: str | None = None
 
 
 def ros_environment(base: Mapping[str, str] | None = None) -> dict[str, str]:
@@ -455,7 +463,7 @@ def run_experiment(
                 'process_cpu_s': recorder_cpu_s,
                 'cpu_per_period_ms': 1e3 * recorder_cpu_s / max(1, n_steps),
             }
-        judged = verdict({n: procs[n][1] for n in ('plant', 'controller')}, extra)
+        judged = verdict({n: procs[n][1] for n in ('plant', 'controller', 'recorder')}, extra)
         mark_bag(bag_dir, judged)
     return RunOutcome(
         method,
@@ -467,4 +475,5 @@ def run_experiment(
         monitor.domain_id,
         monitor.sim_time_s,
         judged,
+        recording_losses(recording_stats(procs['recorder'][1])),
     )
