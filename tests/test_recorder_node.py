@@ -102,6 +102,14 @@ def start_and_match(
     )
 
 
+def release(executor: SingleThreadedExecutor, *nodes: Node) -> None:
+    """Remove ``nodes`` from ``executor`` and destroy them."""
+    for node in nodes:
+        executor.remove_node(node)
+    for node in nodes:
+        node.destroy_node()
+
+
 def test_parse_topic_spec() -> None:
     assert parse_topic_spec('/a') == ('/a', None)
     assert parse_topic_spec(' /a : std_msgs/msg/Float64 ') == ('/a', 'std_msgs/msg/Float64')
@@ -171,10 +179,7 @@ def test_records_every_message_once_in_order(
         recorder.close()
         recorder.close()  # idempotent
     finally:
-        executor.remove_node(recorder)
-        executor.remove_node(talker)
-        recorder.destroy_node()
-        talker.destroy_node()
+        release(executor, recorder, talker)
 
     bag = open_bag(bag_dir)
     assert bag.topics == {JS_TOPIC: JOINT_STATE, TH_TOPIC: MULTI_ARRAY}
@@ -434,10 +439,7 @@ def test_log_time_is_sim_time_with_use_sim_time(
         spin_until(executor, lambda: recorder.written == {JS_TOPIC: 5}, 5.0, '5 messages')
         recorder.close()
     finally:
-        executor.remove_node(recorder)
-        executor.remove_node(talker)
-        recorder.destroy_node()
-        talker.destroy_node()
+        release(executor, recorder, talker)
     messages = list(open_bag(bag_dir).messages())
     assert [m.log_time_ns for m in messages] == [42_500_000_000] * 5
     assert [m.msg.header.stamp.sec for m in messages] == list(range(5))  # ties keep order
@@ -527,10 +529,7 @@ def test_queue_overflow_is_counted_as_lost(
         )
         recorder.close()
     finally:
-        executor.remove_node(recorder)
-        executor.remove_node(talker)
-        recorder.destroy_node()
-        talker.destroy_node()
+        release(executor, recorder, talker)
     assert recorder.lost[JS_TOPIC] > 0
     stamps = [m.msg.header.stamp.sec for m in open_bag(tmp_path / 'lossy').messages()]
     assert stamps[0] == 0 and stamps[-1] == 59 and stamps == sorted(stamps)
@@ -668,10 +667,7 @@ def test_the_live_view_is_offered_what_the_bag_gets(
         )
         recorder.close()
     finally:
-        executor.remove_node(recorder)
-        executor.remove_node(talker)
-        recorder.destroy_node()
-        talker.destroy_node()
+        release(executor, recorder, talker)
     assert recorder.live is None  # closed with the bag
     ensure_port_free(port)  # and its port released
     stats = live.stats
@@ -815,10 +811,7 @@ def test_a_flooded_topic_does_not_hold_back_the_others(
         assert recorder.lost == {}
         recorder.close()
     finally:
-        executor.remove_node(recorder)
-        executor.remove_node(talker)
-        recorder.destroy_node()
-        talker.destroy_node()
+        release(executor, recorder, talker)
     order = [topic for topic, _ in stored_messages(bag_dir)]
     assert order.count(JS_TOPIC) == flood and order.count(TH_TOPIC) == 1
     assert order.index(TH_TOPIC) <= 2 * TAKE_BATCH, order.index(TH_TOPIC)
