@@ -165,3 +165,27 @@ def test_a_controller_that_skipped_its_last_periods_before_t_end_completed(
     got = analyze_bag(bag_dir)
     assert got['completed'] is True and got['bounded'] is True, got
     assert got['t_end_s'] == T_END_S
+
+
+def test_a_bag_that_lacks_the_runs_beginning_says_so(tmp_path: Path) -> None:
+    # A recorder that joined late (or lost the first messages): the first controller step in
+    # the bag is at 0.5 s. Not complete, and not 'ends before t_end' (it does not).
+    store = get_typestore(Stores.ROS2_JAZZY)
+    bag_dir = tmp_path / 'late'
+    state = '/controller/controller_state'
+    messages = [
+        m for m in first_seconds() if m.topic != state or float(m.msg.data[0]) >= 0.5 - 1e-9
+    ]
+    with RosbagsWriter(bag_dir, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        writer.set_custom_data(PARAMS_KEY, yaml.safe_dump(short_params()))
+        conns = {}
+        for m in messages:
+            if m.topic not in conns:
+                conns[m.topic] = writer.add_connection(m.topic, m.type_name, typestore=store)
+            writer.write(conns[m.topic], m.log_time_ns, m.cdr)
+    got = analyze_bag(bag_dir)
+    assert got['completed'] is False and got['bounded'] is False, got
+    assert got['note'] == (
+        "the bag begins at t = 0.5 s, after the run's start (its first controller steps are "
+        'not recorded)'
+    )

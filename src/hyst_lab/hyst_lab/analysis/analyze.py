@@ -182,7 +182,8 @@ def read_bag_run(
     t_end = cfg.experiment.t_end_s if cfg else float('inf')
     # Completed: the controller stepped up to t_end, judged before the steps from t_end on are
     # cut (a real-time controller that skipped the last periods before t_end still got there).
-    last_step_s = float(values[:, t_col].max() - values[:, t_col].min())
+    first_step_s = float(values[:, t_col].min())
+    last_step_s = float(values[:, t_col].max()) - first_step_s
     keep = values[:, t_col] < t_end - 1e-12
     values = values[keep]
     fields = {name: values[:, j].copy() for j, name in enumerate(names)}
@@ -200,7 +201,16 @@ def read_bag_run(
     )
     reached = float(t_s[-1] - t_s[0]) + dt_s if t_s.size else 0.0
     completed = cfg is None or max(reached, last_step_s) >= t_end - 0.5 * dt_s
-    run = _align(method, dt_s, fields, step_ns, stamps, np.asarray(js_x), completed)
+    note = '' if completed else "the bag ends before the run's t_end"
+    if cfg is not None and first_step_s > 0.5 * dt_s:
+        # A run of these nodes steps from t = 0: a bag whose first step is later lacks the
+        # run's beginning (a recorder that joined late, or lost those messages).
+        completed = False
+        note = (
+            f"the bag begins at t = {first_step_s:g} s, after the run's start (its first "
+            'controller steps are not recorded)'
+        )
+    run = _align(method, dt_s, fields, step_ns, stamps, np.asarray(js_x), completed, note)
     return BagRun(
         path,
         run,
@@ -235,6 +245,7 @@ def _align(
     js_t: np.ndarray,
     js_x: np.ndarray,
     completed: bool,
+    note: str,
 ) -> RunData:
     """Pair each step (time ``step_ns``) with the joint state at or before it, u after it."""
     order = np.argsort(js_t, kind='stable')
@@ -251,7 +262,7 @@ def _align(
         u.copy(),
         fields,
         completed=completed,
-        note='' if completed else "the bag ends before the run's t_end",
+        note=note,
     )
 
 
