@@ -27,7 +27,7 @@ import yaml
 
 from hyst_lab.bag import open_bag
 from hyst_lab.ros.recorder_node import qos_to_rosbag2, RecorderNode
-from hyst_node_common.recorder_config import parse_topic_spec
+from hyst_node_common.recorder_config import parse_topic_spec, RECORDING_STATS_KEY
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 JOINT_STATE = 'sensor_msgs/msg/JointState'
@@ -184,6 +184,12 @@ def test_records_every_message_once_in_order(
     bag = open_bag(bag_dir)
     assert bag.topics == {JS_TOPIC: JOINT_STATE, TH_TOPIC: MULTI_ARRAY}
     assert bag.message_counts == {JS_TOPIC: N, TH_TOPIC: N}
+    stats = json.loads(bag.custom_data.pop(RECORDING_STATS_KEY))  # the recorder's own counts
+    assert stats == {
+        'written': {JS_TOPIC: N, TH_TOPIC: N},
+        'lost': {},
+        'first_sequence': {JS_TOPIC: 1, TH_TOPIC: 1},
+    }
     assert bag.custom_data == custom
     assert bag.mcap_metadata['hyst_run'] == custom
     messages = list(bag.messages())
@@ -378,7 +384,8 @@ def test_main_process_closes_bag_on_signal(
     assert not bag.truncated
     assert (bag_dir / 'metadata.yaml').is_file()
     assert bag.message_counts == {JS_TOPIC: 50, TH_TOPIC: 50}
-    assert bag.custom_data == {'run': 'proc'}
+    assert bag.custom_data.keys() == {'run', RECORDING_STATS_KEY}
+    assert bag.custom_data['run'] == 'proc'
     assert [m.msg.header.stamp.sec for m in bag.messages([JS_TOPIC])] == list(range(50))
 
 
@@ -474,7 +481,8 @@ def test_run_record_from_the_run_parameter_file(ros_context: Context, tmp_path: 
     assert {k: dict(v) for k, v in record.params.items()} == {
         k: v['ros__parameters'] for k, v in params.items()
     }
-    assert bag.mcap_metadata['hyst_run'] == bag.custom_data
+    recorded = {k: v for k, v in bag.custom_data.items() if k != RECORDING_STATS_KEY}
+    assert bag.mcap_metadata['hyst_run'] == recorded  # the run record; the counts at close
 
 
 def test_custom_type_definition_from_share_dirs(

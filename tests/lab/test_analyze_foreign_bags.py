@@ -9,6 +9,7 @@ simulation of the same 2 s.
 from __future__ import annotations
 
 import dataclasses
+import json
 from pathlib import Path
 from typing import Any
 
@@ -25,6 +26,7 @@ from hyst_lab.bag.run_record import PARAMS_KEY
 from hyst_lab.offline.fastsim import simulate_fast
 from hyst_lab.offline.metrics import compute_metrics
 from hyst_lab.offline.params import load_run_config
+from hyst_node_common.recorder_config import RECORDING_STATS_KEY
 
 REFERENCE = Path(__file__).resolve().parents[2] / 'bags' / 'reference' / 'command_filter'
 T_END_S = 2.0
@@ -189,3 +191,31 @@ def test_a_bag_that_lacks_the_runs_beginning_says_so(tmp_path: Path) -> None:
         "the bag begins at t = 0.5 s, after the run's start (its first controller steps are "
         'not recorded)'
     )
+
+
+def test_the_messages_a_recorder_lost_are_noted(tmp_path: Path) -> None:
+    # The recorder stores its counts in the bag (custom data hyst.recording): a launched or
+    # lockstep run's bag says what it lacks; analysis goes on with what is there.
+    store = get_typestore(Stores.ROS2_JAZZY)
+    stats = {
+        'written': {'/joint_states': 1990, '/controller/controller_state': 2000},
+        'lost': {'/joint_states': 11},
+        'first_sequence': {'/joint_states': 1},
+    }
+    notes = {}
+    for name, text in (('lost', json.dumps(stats)), ('garbled', '{"lost": ')):
+        bag_dir = tmp_path / name
+        with RosbagsWriter(bag_dir, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+            writer.set_custom_data(PARAMS_KEY, yaml.safe_dump(short_params()))
+            writer.set_custom_data(RECORDING_STATS_KEY, text)
+            conns = {}
+            for m in first_seconds():
+                if m.topic not in conns:
+                    conns[m.topic] = writer.add_connection(m.topic, m.type_name, typestore=store)
+                writer.write(conns[m.topic], m.log_time_ns, m.cdr)
+        notes[name] = analyze_bag(bag_dir)['note']
+    assert notes['lost'] == (
+        'the recorder lost 11 of 2001 messages of /joint_states before it could take them '
+        '(their DDS histories overflowed; the bag has holes there): /joint_states=11'
+    )
+    assert notes['garbled'] == f"the bag's {RECORDING_STATS_KEY} is not valid JSON"

@@ -197,6 +197,9 @@ def test_the_run_parameters_of_a_reference_bag() -> None:
     assert params['/plant.link_mass_kg'] == 1.0
     assert params['/controller.gains_k'] == [10.0, 10.0]
     assert 'hyst.params_yaml' not in params
+    # The recorder's counts at close are not a parameter of the run.
+    counted = run_parameters({**bag.custom_data, 'hyst.recording': '{"lost": {}}'})
+    assert counted == params
 
 
 class FakeClock:

@@ -26,6 +26,8 @@ SECTION: Final = '/' + RECORDER_NODE_NAME
 # (written, lost: skipped publisher sequence numbers, first_sequence: of the first message
 # taken); ``hyst run`` reads it (hyst_lab.analysis.realtime_verdict.recording_stats).
 RECORDING_STATS_TAG: Final = 'recording stats:'
+# ... and the same JSON in the bag's metadata.yaml custom data, so that the bag says it too.
+RECORDING_STATS_KEY: Final = 'hyst.recording'
 # The mode a run record states: that of the plant, or unknown (a bag that does not say).
 RUN_MODES: Final = ('lockstep', 'realtime', 'unknown')
 _TYPE_RE: Final = re.compile(r'^[A-Za-z0-9_]+/msg/[A-Za-z0-9_]+$')

@@ -22,7 +22,11 @@ from typing import Any
 
 import numpy as np
 
-from hyst_lab.analysis.realtime_verdict import read_mark, verdict_from_diagnostics
+from hyst_lab.analysis.realtime_verdict import (
+    bag_recording_losses,
+    read_mark,
+    verdict_from_diagnostics,
+)
 from hyst_lab.bag import BagError, open_bag
 from hyst_lab.bag.reader import Bag
 from hyst_lab.bag.run_record import RECORD_NAME, RunRecord
@@ -60,6 +64,8 @@ class BagRun:
     # by hyst run or derived from /diagnostics
     realtime_verdict: dict[str, Any] | None = None
     namespace: str = '/'
+    # What the bag's recorder lost before it could take it (a sentence), None if nothing
+    recording_losses: str | None = None
 
     @property
     def mode(self) -> str:
@@ -220,6 +226,7 @@ def read_bag_run(
         t_end if cfg is not None and completed else reached,
         _realtime_verdict(bag, arm, record),
         arm,
+        bag_recording_losses(bag.custom_data),
     )
 
 
@@ -308,6 +315,9 @@ def bag_metrics(br: BagRun) -> dict[str, Any]:
                 f'NOT a real-time result{source}: '
                 + '; '.join(str(p) for p in br.realtime_verdict.get('problems', []))
             )
+    verdict = br.realtime_verdict
+    if br.recording_losses is not None and (verdict is None or verdict.get('source')):
+        notes.append(br.recording_losses)  # a verdict of hyst run names them already
     if notes:
         metrics['note'] = '; '.join(notes)
     return metrics

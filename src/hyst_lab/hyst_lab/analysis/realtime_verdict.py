@@ -25,7 +25,7 @@ import yaml
 
 from hyst_lab.bag.writer import METADATA_FILENAME
 from hyst_node_common.realtime import LOOP_STATS_TAG
-from hyst_node_common.recorder_config import RECORDING_STATS_TAG
+from hyst_node_common.recorder_config import RECORDING_STATS_KEY, RECORDING_STATS_TAG
 
 VERDICT_KEY = 'hyst.realtime_verdict'
 LOOP_NODES = ('plant', 'controller')
@@ -69,6 +69,20 @@ def recording_losses(stats: Mapping[str, Any] | None) -> str | None:
         f'it could take them (their DDS histories overflowed; the bag has holes there): '
         f'{per_topic}'
     )
+
+
+def bag_recording_losses(custom_data: Mapping[str, str]) -> str | None:
+    """Say what the recorder of a bag lost (its :data:`RECORDING_STATS_KEY` entry), else None."""
+    text = custom_data.get(RECORDING_STATS_KEY)
+    if text is None:
+        return None
+    try:
+        stats = json.loads(text)
+    except json.JSONDecodeError:
+        return f"the bag's {RECORDING_STATS_KEY} is not valid JSON"
+    if not isinstance(stats, dict):
+        return f"the bag's {RECORDING_STATS_KEY} is not a JSON object"
+    return recording_losses(stats)
 
 
 def _last_record(log_path: Path, tag_text: str) -> dict[str, Any] | None:

@@ -5,7 +5,8 @@ The input is a run record (``hyst_node_common.run_record``: the bag's ``custom_d
 the recorder puts there): ``hyst.params_yaml`` is a ROS 2 parameter file, whose entries become
 ``<node>.<parameter>`` (``/controller.gains_k``), the name foxglove_bridge gives a node's
 parameter on a Jazzy machine; every other entry (``hyst.mode``, ``hyst.method``,
-``hyst.version``) is served as its text. No ROS, no foxglove.
+``hyst.version``) is served as its text, but for the recorder's counts at close
+(``hyst.recording``), which are no parameter of the run. No ROS, no foxglove.
 """
 
 from __future__ import annotations
@@ -14,6 +15,8 @@ from collections.abc import Mapping
 from typing import Final, TypeAlias
 
 import yaml
+
+from hyst_node_common.recorder_config import RECORDING_STATS_KEY
 
 # The run record's key of the parameter file (hyst.params_yaml); the record's module is being
 # moved (hyst_node_common.run_record -> hyst_lab.bag.run_record), so it is named here too.
@@ -43,6 +46,8 @@ def run_parameters(record: Mapping[str, str]) -> dict[str, ParamValue]:
     for key, text in record.items():
         if not isinstance(key, str) or not isinstance(text, str):
             raise RunParametersError(f'run record entry {key!r}: {text!r} is not text')
+        if key == RECORDING_STATS_KEY:
+            continue
         if key != PARAMS_KEY:
             out[key] = text
             continue

@@ -64,6 +64,7 @@ from hyst_node_common.paramspec import ConfigError
 from hyst_node_common.recorder_config import (
     RECORDER_PARAMS,
     RecorderConfig,
+    RECORDING_STATS_KEY,
     RECORDING_STATS_TAG,
     SECTION,
 )
@@ -542,6 +543,7 @@ class RecorderNode(Node):
                     except BagError as exc:
                         self.get_logger().error(f'cannot add {state.name} to the bag: {exc}')
         finally:
+            bag.custom_data[RECORDING_STATS_KEY] = json.dumps(self.tally.stats(), sort_keys=True)
             bag.close()
             self._close_live_view()
         self.get_logger().info(f'recorded {self.tally.counts_text(self._topics)}')
