@@ -71,6 +71,22 @@ def short_params() -> dict[str, Any]:
     return params
 
 
+def write_rosbags_bag(
+    bag_dir: Path, messages: list[Any], custom: dict[str, str] | None = None
+) -> Path:
+    """Write ``messages`` with rosbags' writer, the short run's parameters as custom data."""
+    store = get_typestore(Stores.ROS2_JAZZY)
+    with RosbagsWriter(bag_dir, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        for key, text in {PARAMS_KEY: yaml.safe_dump(short_params()), **(custom or {})}.items():
+            writer.set_custom_data(key, text)
+        conns = {}
+        for m in messages:
+            if m.topic not in conns:
+                conns[m.topic] = writer.add_connection(m.topic, m.type_name, typestore=store)
+            writer.write(conns[m.topic], m.log_time_ns, m.cdr)
+    return bag_dir
+
+
 @pytest.fixture(scope='module')
 def expected() -> dict[str, Any]:
     cfg = load_run_config()
@@ -88,17 +104,7 @@ def expected() -> dict[str, Any]:
 
 
 def test_rosbags_written_rosbag2_mcap(tmp_path: Path, expected: dict[str, Any]) -> None:
-    store = get_typestore(Stores.ROS2_JAZZY)
-    bag_dir = tmp_path / 'rosbags_copy'
-    messages = first_seconds()
-    with RosbagsWriter(bag_dir, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
-        writer.set_custom_data(PARAMS_KEY, yaml.safe_dump(short_params()))
-        conns = {}
-        for m in messages:
-            if m.topic not in conns:
-                conns[m.topic] = writer.add_connection(m.topic, m.type_name, typestore=store)
-            writer.write(conns[m.topic], m.log_time_ns, m.cdr)
-    got = analyze_bag(bag_dir)
+    got = analyze_bag(write_rosbags_bag(tmp_path / 'rosbags_copy', first_seconds()))
     for key in KEYS:
         assert got[key] == expected[key], key
 
@@ -145,7 +151,6 @@ def test_a_controller_that_skipped_its_last_periods_before_t_end_completed(
 ) -> None:
     # As a real-time controller that missed deadlines: no steps at 1.998 and 1.999 s, one at
     # t_end = 2 s. The run got to t_end: completed (and bounded), not 'ends before t_end'.
-    store = get_typestore(Stores.ROS2_JAZZY)
     bag_dir = tmp_path / 'skipped'
     state = '/controller/controller_state'
     at_t_end = next(
@@ -157,14 +162,7 @@ def test_a_controller_that_skipped_its_last_periods_before_t_end_completed(
         if m.topic != state or not 1.9975 < float(m.msg.data[0]) < T_END_S
     ]
     assert sum(m.topic == state for m in messages) == round(T_END_S * 1000) - 1
-    with RosbagsWriter(bag_dir, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
-        writer.set_custom_data(PARAMS_KEY, yaml.safe_dump(short_params()))
-        conns = {}
-        for m in sorted(messages, key=lambda m: m.log_time_ns):
-            if m.topic not in conns:
-                conns[m.topic] = writer.add_connection(m.topic, m.type_name, typestore=store)
-            writer.write(conns[m.topic], m.log_time_ns, m.cdr)
-    got = analyze_bag(bag_dir)
+    got = analyze_bag(write_rosbags_bag(bag_dir, sorted(messages, key=lambda m: m.log_time_ns)))
     assert got['completed'] is True and got['bounded'] is True, got
     assert got['t_end_s'] == T_END_S
 
@@ -172,20 +170,12 @@ def test_a_controller_that_skipped_its_last_periods_before_t_end_completed(
 def test_a_bag_that_lacks_the_runs_beginning_says_so(tmp_path: Path) -> None:
     # A recorder that joined late (or lost the first messages): the first controller step in
     # the bag is at 0.5 s. Not complete, and not 'ends before t_end' (it does not).
-    store = get_typestore(Stores.ROS2_JAZZY)
     bag_dir = tmp_path / 'late'
     state = '/controller/controller_state'
     messages = [
         m for m in first_seconds() if m.topic != state or float(m.msg.data[0]) >= 0.5 - 1e-9
     ]
-    with RosbagsWriter(bag_dir, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
-        writer.set_custom_data(PARAMS_KEY, yaml.safe_dump(short_params()))
-        conns = {}
-        for m in messages:
-            if m.topic not in conns:
-                conns[m.topic] = writer.add_connection(m.topic, m.type_name, typestore=store)
-            writer.write(conns[m.topic], m.log_time_ns, m.cdr)
-    got = analyze_bag(bag_dir)
+    got = analyze_bag(write_rosbags_bag(bag_dir, messages))
     assert got['completed'] is False and got['bounded'] is False, got
     assert got['note'] == (
         "the bag begins at t = 0.5 s, after the run's start (its first controller steps are "
@@ -196,7 +186,6 @@ def test_a_bag_that_lacks_the_runs_beginning_says_so(tmp_path: Path) -> None:
 def test_the_messages_a_recorder_lost_are_noted(tmp_path: Path) -> None:
     # The recorder stores its counts in the bag (custom data hyst.recording): a launched or
     # lockstep run's bag says what it lacks; analysis goes on with what is there.
-    store = get_typestore(Stores.ROS2_JAZZY)
     stats = {
         'written': {'/joint_states': 1990, '/controller/controller_state': 2000},
         'lost': {'/joint_states': 11},
@@ -204,15 +193,7 @@ def test_the_messages_a_recorder_lost_are_noted(tmp_path: Path) -> None:
     }
     notes = {}
     for name, text in (('lost', json.dumps(stats)), ('garbled', '{"lost": ')):
-        bag_dir = tmp_path / name
-        with RosbagsWriter(bag_dir, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
-            writer.set_custom_data(PARAMS_KEY, yaml.safe_dump(short_params()))
-            writer.set_custom_data(RECORDING_STATS_KEY, text)
-            conns = {}
-            for m in first_seconds():
-                if m.topic not in conns:
-                    conns[m.topic] = writer.add_connection(m.topic, m.type_name, typestore=store)
-                writer.write(conns[m.topic], m.log_time_ns, m.cdr)
+        bag_dir = write_rosbags_bag(tmp_path / name, first_seconds(), {RECORDING_STATS_KEY: text})
         notes[name] = analyze_bag(bag_dir)['note']
     assert notes['lost'] == (
         'the recorder lost 11 of 2001 messages of /joint_states before it could take them '

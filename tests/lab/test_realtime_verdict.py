@@ -13,7 +13,12 @@ from typing import Any
 
 import pytest
 
-from hyst_lab.analysis.realtime_verdict import verdict, verdict_from_diagnostics
+from hyst_lab.analysis.realtime_verdict import (
+    read_mark,
+    verdict,
+    verdict_from_diagnostics,
+    VERDICT_KEY,
+)
 from hyst_node_common.realtime import LOOP_STATS_TAG
 from hyst_node_common.recorder_config import RECORDING_STATS_TAG
 
@@ -161,3 +166,17 @@ def test_an_unreadable_recording_stats_line_is_a_finding(tmp_path: Path) -> None
     assert not judged['held']
     (problem,) = judged['problems']
     assert problem.startswith(f'the recorder\'s "{RECORDING_STATS_TAG}" line cannot be read')
+
+
+def test_a_stored_verdict_that_cannot_be_read_is_no_pass() -> None:
+    assert read_mark({}) is None
+    assert read_mark({VERDICT_KEY: '{"held": true, "problems": []}'}) == {
+        'held': True,
+        'problems': [],
+    }
+    for text, why in (('{"held": tr', 'is not valid JSON'), ('[true]', 'is not a JSON object')):
+        assert read_mark({VERDICT_KEY: text}) == {
+            'held': False,
+            'problems': [f"the bag's {VERDICT_KEY} {why}"],
+            'nodes': {},
+        }

@@ -73,16 +73,25 @@ def recording_losses(stats: Mapping[str, Any] | None) -> str | None:
 
 def bag_recording_losses(custom_data: Mapping[str, str]) -> str | None:
     """Say what the recorder of a bag lost (its :data:`RECORDING_STATS_KEY` entry), else None."""
-    text = custom_data.get(RECORDING_STATS_KEY)
+    stats = custom_json(custom_data, RECORDING_STATS_KEY)
+    return stats if isinstance(stats, str) else recording_losses(stats)
+
+
+def custom_json(custom_data: Mapping[str, str], key: str) -> dict[str, Any] | str | None:
+    """
+    Return the JSON object of a bag's custom data entry ``key``.
+
+    None if the bag has no such entry; a sentence saying what is wrong if it is not a JSON
+    object.
+    """
+    text = custom_data.get(key)
     if text is None:
         return None
     try:
-        stats = json.loads(text)
+        found = json.loads(text)
     except json.JSONDecodeError:
-        return f"the bag's {RECORDING_STATS_KEY} is not valid JSON"
-    if not isinstance(stats, dict):
-        return f"the bag's {RECORDING_STATS_KEY} is not a JSON object"
-    return recording_losses(stats)
+        return f"the bag's {key} is not valid JSON"
+    return found if isinstance(found, dict) else f"the bag's {key} is not a JSON object"
 
 
 def _last_record(log_path: Path, tag_text: str) -> dict[str, Any] | None:
@@ -261,14 +270,10 @@ def mark_bag(bag_dir: Path, record: Mapping[str, Any]) -> bool:
 
 def read_mark(custom_data: Mapping[str, str]) -> dict[str, Any] | None:
     """Return the verdict stored in a bag's custom data, or None if it carries none."""
-    text = custom_data.get(VERDICT_KEY)
-    if text is None:
-        return None
-    try:
-        record = json.loads(text)
-    except json.JSONDecodeError:
-        return {'held': False, 'problems': [f'{VERDICT_KEY} is not valid JSON'], 'nodes': {}}
-    return record if isinstance(record, dict) else None
+    record = custom_json(custom_data, VERDICT_KEY)
+    if isinstance(record, str):  # a verdict that cannot be read is no pass
+        return {'held': False, 'problems': [record], 'nodes': {}}
+    return record
 
 
 def process_cpu_s(pid: int) -> float | None:
