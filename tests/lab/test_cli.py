@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
+import re
 import subprocess
 import sys
 
@@ -104,6 +105,12 @@ def test_replay_check_controller_on_reference() -> None:
 
 
 @pytest.mark.timeout(200)
+def sim_time_reached(log_path: Path) -> float:
+    """Return the largest sim time that ``hyst run``'s progress bar printed in a log, else 0."""
+    text = log_path.read_text(errors='replace') if log_path.is_file() else ''
+    return max((float(t) for t in re.findall(r'([0-9.]+)/[0-9.]+ s sim time', text)), default=0.0)
+
+
 def test_run_interrupted_leaves_a_closed_consistent_bag(
     tmp_path: Path, ros_domain_id: int
 ) -> None:
@@ -126,9 +133,9 @@ def test_run_interrupted_leaves_a_closed_consistent_bag(
     )
     try:
         deadline = time.monotonic() + 120
-        mcap = out_dir / 'command_filter' / 'command_filter_0.mcap'
-        # The recorder flushes its first chunk after flush_interval_s: messages are flowing.
-        while not (mcap.is_file() and mcap.stat().st_size > 4096):
+        # Interrupt once the run has stepped (its progress bar, from /clock, shows sim time):
+        # the bag's size said nothing, its schemas and run record fill the first flush.
+        while sim_time_reached(tmp_path / 'hyst.log') < 0.5:
             assert proc.poll() is None, (tmp_path / 'hyst.log').read_text()
             assert time.monotonic() < deadline, 'the run did not start stepping'
             time.sleep(0.1)
