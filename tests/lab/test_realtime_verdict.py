@@ -14,13 +14,14 @@ from typing import Any
 import pytest
 
 from hyst_lab.analysis.realtime_verdict import (
+    bag_recording_losses,
     read_mark,
     verdict,
     verdict_from_diagnostics,
     VERDICT_KEY,
 )
 from hyst_node_common.realtime import LOOP_STATS_TAG
-from hyst_node_common.recorder_config import RECORDING_STATS_TAG
+from hyst_node_common.recorder_config import RECORDING_STATS_KEY
 
 HELD = {'mode': 'realtime', 'rate_hz': '1000', 'deadlines_missed': '2', 'overloaded_windows': '0'}
 
@@ -125,18 +126,13 @@ def test_a_count_that_is_not_one_is_a_finding(text: str) -> None:
     ]
 
 
-def _logs(tmp_path: Path, recorder_line: str | None) -> dict[str, Path]:
-    """Write plant and controller logs whose loops held, and a recorder log ending in a line."""
+def _held_verdict(tmp_path: Path, custom_data: dict[str, str]) -> dict[str, Any]:
+    """Judge loops that held (their logs) with the recorder's counts of a bag's custom data."""
     logs = {}
     for node in ('plant', 'controller'):
         logs[node] = tmp_path / f'{node}.log'
         logs[node].write_text(f'[INFO] [1.0] [{node}]: {LOOP_STATS_TAG} {{"rate_hz": 1000.0}}\n')
-    logs['recorder'] = tmp_path / 'recorder.log'
-    logs['recorder'].write_text(
-        '[INFO] [1.0] [recorder]: recorder ready\n'
-        + (f'[INFO] [2.0] [recorder]: {recorder_line}\n' if recorder_line else '')
-    )
-    return logs
+    return verdict(logs, None, bag_recording_losses(custom_data))
 
 
 def test_messages_the_recorder_lost_are_a_finding(tmp_path: Path) -> None:
@@ -145,7 +141,7 @@ def test_messages_the_recorder_lost_are_a_finding(tmp_path: Path) -> None:
         'lost': {'/joint_states': 100, '/effort_controller/commands': 30},
         'first_sequence': {'/joint_states': 1},
     }
-    judged = verdict(_logs(tmp_path, f'{RECORDING_STATS_TAG} {json.dumps(stats)}'))
+    judged = _held_verdict(tmp_path, {RECORDING_STATS_KEY: json.dumps(stats)})
     assert not judged['held']
     assert judged['problems'] == [
         'the recorder lost 130 of 2000 messages of /joint_states, /effort_controller/commands '
@@ -156,16 +152,16 @@ def test_messages_the_recorder_lost_are_a_finding(tmp_path: Path) -> None:
 
 def test_a_recorder_that_lost_nothing_leaves_the_verdict_held(tmp_path: Path) -> None:
     stats = {'written': {'/joint_states': 1000}, 'lost': {}, 'first_sequence': {}}
-    assert verdict(_logs(tmp_path, f'{RECORDING_STATS_TAG} {json.dumps(stats)}'))['held']
-    assert verdict(_logs(tmp_path, None))['held']  # no stats line (a recorder before them)
+    assert _held_verdict(tmp_path, {RECORDING_STATS_KEY: json.dumps(stats)})['held']
+    assert _held_verdict(tmp_path, {})['held']  # no counts (a bag of a recorder before them)
 
 
-def test_an_unreadable_recording_stats_line_is_a_finding(tmp_path: Path) -> None:
+def test_unreadable_recording_counts_are_a_finding(tmp_path: Path) -> None:
     stats = {'written': {'/joint_states': 'many'}, 'lost': {'/joint_states': 3}}
-    judged = verdict(_logs(tmp_path, f'{RECORDING_STATS_TAG} {json.dumps(stats)}'))
+    judged = _held_verdict(tmp_path, {RECORDING_STATS_KEY: json.dumps(stats)})
     assert not judged['held']
     (problem,) = judged['problems']
-    assert problem.startswith(f'the recorder\'s "{RECORDING_STATS_TAG}" line cannot be read')
+    assert problem.startswith(f"the bag's {RECORDING_STATS_KEY} cannot be read")
 
 
 def test_a_stored_verdict_that_cannot_be_read_is_no_pass() -> None:

@@ -22,11 +22,9 @@ from hyst_node_common.paramspec import ConfigError, NodeConfig, ParamSpec
 from hyst_node_common.topics import RECORDER_NODE_NAME
 
 SECTION: Final = '/' + RECORDER_NODE_NAME
-# The recorder's last log line at close: ``recording stats: {json}`` with the counts per topic
-# (written, lost: skipped publisher sequence numbers, first_sequence: of the first message
-# taken); ``hyst run`` reads it (hyst_lab.analysis.realtime_verdict.recording_stats).
-RECORDING_STATS_TAG: Final = 'recording stats:'
-# ... and the same JSON in the bag's metadata.yaml custom data, so that the bag says it too.
+# The recorder's counts at close, JSON in the bag's custom data: per topic written, lost
+# (skipped publisher sequence numbers) and first_sequence (of the first message taken);
+# hyst run and hyst analyze read them (hyst_lab.analysis.realtime_verdict.bag_recording_losses).
 RECORDING_STATS_KEY: Final = 'hyst.recording'
 # The mode a run record states: that of the plant, or unknown (a bag that does not say).
 RUN_MODES: Final = ('lockstep', 'realtime', 'unknown')

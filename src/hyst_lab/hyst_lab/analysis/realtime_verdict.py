@@ -7,7 +7,8 @@ LoopMonitor`). :func:`verdict` reads them from the run's logs and says what make
 real-time result: a loop that could not hold its rate (more than 1 % of the deadlines of some
 second missed), control stopped after repeated resets, the plant's watchdog zeroing the drive
 after t = 0 (commands came late), statistics missing, or messages the recorder lost
-(:func:`recording_losses`, from its ``recording stats:`` line). The verdict goes into the bag's
+(:func:`bag_recording_losses`, from the counts it stores in the bag). The verdict goes into the
+bag's
 ``metadata.yaml`` as custom data (:data:`VERDICT_KEY`, JSON), so that ``hyst analyze`` marks the
 run later too. ROS-free.
 """
@@ -25,7 +26,7 @@ import yaml
 
 from hyst_lab.bag.writer import METADATA_FILENAME
 from hyst_node_common.realtime import LOOP_STATS_TAG
-from hyst_node_common.recorder_config import RECORDING_STATS_KEY, RECORDING_STATS_TAG
+from hyst_node_common.recorder_config import RECORDING_STATS_KEY
 
 VERDICT_KEY = 'hyst.realtime_verdict'
 LOOP_NODES = ('plant', 'controller')
@@ -41,11 +42,6 @@ def loop_stats(log_path: Path) -> dict[str, Any] | None:
     return _last_record(log_path, LOOP_STATS_TAG)
 
 
-def recording_stats(log_path: Path) -> dict[str, Any] | None:
-    """Return the recorder's counts at close (``written``, ``lost`` ...), None if not logged."""
-    return _last_record(log_path, RECORDING_STATS_TAG)
-
-
 def recording_losses(stats: Mapping[str, Any] | None) -> str | None:
     """
     Say what the recorder lost (skipped publisher sequence numbers), None if nothing.
@@ -59,7 +55,7 @@ def recording_losses(stats: Mapping[str, Any] | None) -> str | None:
         lost = {str(t): int(n) for t, n in (stats.get('lost') or {}).items() if int(n) > 0}
         written = sum(int((stats.get('written') or {}).get(t, 0)) for t in lost)
     except (AttributeError, TypeError, ValueError) as exc:
-        return f'the recorder\'s "{RECORDING_STATS_TAG}" line cannot be read: {exc}'
+        return f"the bag's {RECORDING_STATS_KEY} cannot be read: {exc}"
     if not lost:
         return None
     total = sum(lost.values())
@@ -137,14 +133,16 @@ def _problems(node: str, stats: Mapping[str, Any] | None) -> list[str]:
 
 
 def verdict(
-    logs: Mapping[str, Path], extra: Mapping[str, Mapping[str, Any]] | None = None
+    logs: Mapping[str, Path],
+    extra: Mapping[str, Mapping[str, Any]] | None = None,
+    losses: str | None = None,
 ) -> dict[str, Any]:
     """
     Return the verdict of a real-time run from the logs of its loop nodes.
 
-    :param logs: node name (``plant``, ``controller``; ``recorder``: its losses count as a
-        problem too) -> its log file.
+    :param logs: node name (``plant``, ``controller``) -> its log file.
     :param extra: more figures per process (the recorder's CPU time per period), kept as given.
+    :param losses: what the recorder lost (:func:`bag_recording_losses`), a problem if given.
     :returns: ``held`` (no problem), ``problems`` (sentences), ``nodes`` (the statistics).
     """
     nodes: dict[str, Any] = {}
@@ -155,10 +153,8 @@ def verdict(
         problems += _problems(node, stats)
     for name, figures in (extra or {}).items():
         nodes.setdefault(name, {}).update(figures)
-    if 'recorder' in logs:
-        losses = recording_losses(recording_stats(logs['recorder']))
-        if losses is not None:
-            problems.append(losses)
+    if losses is not None:
+        problems.append(losses)
     out: dict[str, Any] = {'held': not problems, 'problems': problems, 'nodes': nodes}
     cpu = {n: s.get('cpu_per_period_ms') for n, s in nodes.items() if s}
     rate = next((float(s['rate_hz']) for s in nodes.values() if s and 'rate_hz' in s), 0.0)

@@ -65,7 +65,6 @@ from hyst_node_common.recorder_config import (
     RECORDER_PARAMS,
     RecorderConfig,
     RECORDING_STATS_KEY,
-    RECORDING_STATS_TAG,
     SECTION,
 )
 from hyst_node_common.ros_params import (
@@ -556,7 +555,6 @@ class RecorderNode(Node):
             self.get_logger().warning(
                 f'publisher sequence gaps (messages lost before recording): {gaps}'
             )
-        self.get_logger().info(f'{RECORDING_STATS_TAG} {json.dumps(self.tally.stats())}')
 
     def _log_progress(self) -> None:
         """Log the counters if they changed since the last progress line."""

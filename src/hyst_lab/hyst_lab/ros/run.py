@@ -37,12 +37,12 @@ from typing import Any, IO, TYPE_CHECKING
 import yaml
 
 from hyst_lab.analysis.realtime_verdict import (
+    bag_recording_losses,
     mark_bag,
     process_cpu_s,
-    recording_losses,
-    recording_stats,
     verdict,
 )
+from hyst_lab.bag import BagError, open_bag
 from hyst_lab.offline.params import RunConfig
 from hyst_lab.offline.simulate import steps_for
 from hyst_lab.ros.domain_lock import DomainLock, holder, lock_dir, LOCK_DIR_ENV, try_lock
@@ -455,6 +455,10 @@ def run_experiment(
         monitor.close()
     if progress is not None:
         progress(method, min(monitor.sim_time_s, t_end), t_end)
+    try:  # the recorder's counts at close, in the bag it closed
+        losses = bag_recording_losses(open_bag(bag_dir).custom_data)
+    except BagError as exc:
+        losses = f"the bag cannot be read for the recorder's counts: {exc}"
     judged = None
     if realtime:
         extra = {}
@@ -463,7 +467,7 @@ def run_experiment(
                 'process_cpu_s': recorder_cpu_s,
                 'cpu_per_period_ms': 1e3 * recorder_cpu_s / max(1, n_steps),
             }
-        judged = verdict({n: procs[n][1] for n in ('plant', 'controller', 'recorder')}, extra)
+        judged = verdict({n: procs[n][1] for n in ('plant', 'controller')}, extra, losses)
         mark_bag(bag_dir, judged)
     return RunOutcome(
         method,
@@ -475,5 +479,5 @@ def run_experiment(
         monitor.domain_id,
         monitor.sim_time_s,
         judged,
-        recording_losses(recording_stats(procs['recorder'][1])),
+        losses,
     )
