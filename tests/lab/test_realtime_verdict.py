@@ -176,3 +176,22 @@ def test_a_stored_verdict_that_cannot_be_read_is_no_pass() -> None:
             'problems': [f"the bag's {VERDICT_KEY} {why}"],
             'nodes': {},
         }
+
+
+@pytest.mark.parametrize(
+    'counts',
+    [
+        '{"lost": {"/a": Infinity}}',
+        '{"lost": {"/a": 1e400}}',
+        '{"lost": {"/a": NaN}}',
+        '{"lost": {"/a": -5}}',
+        '{"lost": {"/a": "3"}}',
+        '{"lost": {"/a": true}}',
+        '{"lost": {"/a": 2}, "written": {"/a": 1.5}}',
+        '{"lost": [1]}',
+        '{"lost": {"/a": 2}, "written": []}',
+    ],
+)
+def test_counts_that_are_not_counts_are_named(counts: str) -> None:
+    text = bag_recording_losses({RECORDING_STATS_KEY: counts})
+    assert text is not None and text.startswith(f"the bag's {RECORDING_STATS_KEY} cannot be read")

@@ -51,11 +51,18 @@ def recording_losses(stats: Mapping[str, Any] | None) -> str | None:
     """
     if not stats:
         return None
-    try:
-        lost = {str(t): int(n) for t, n in (stats.get('lost') or {}).items() if int(n) > 0}
-        written = sum(int((stats.get('written') or {}).get(t, 0)) for t in lost)
-    except (AttributeError, TypeError, ValueError) as exc:
-        return f"the bag's {RECORDING_STATS_KEY} cannot be read: {exc}"
+    lost_counts, written_counts = stats.get('lost', {}), stats.get('written', {})
+    for name, counts in (('lost', lost_counts), ('written', written_counts)):
+        if not isinstance(counts, dict):
+            return f"the bag's {RECORDING_STATS_KEY} cannot be read: {name} is not a mapping"
+        for topic, n in counts.items():
+            if isinstance(n, bool) or not isinstance(n, int) or n < 0:
+                return (
+                    f"the bag's {RECORDING_STATS_KEY} cannot be read: {name} {topic} = {n!r} "
+                    'is not a count'
+                )
+    lost = {str(t): n for t, n in lost_counts.items() if n > 0}
+    written = sum(written_counts.get(t, 0) for t in lost)
     if not lost:
         return None
     total = sum(lost.values())
