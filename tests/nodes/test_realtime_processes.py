@@ -9,10 +9,14 @@ process subscribes to the joint states, the commands and the controllers' ``~/co
 topics and keeps every message with the (wall) time it arrived.
 
 Tracking is judged on the joint states: the position at the state's stamp against the
-commanding controller's reference ``zeta_d`` at that time, bounded by ``TRACK_TOL_RAD`` over its
-control time ``TRACK_WINDOW_S``. The controller's ``time_s`` axis is put on the wall clock by
-the source stamps of its commands (a row and its command carry the same v), so an observer that
-falls behind on a loaded machine does not make the arm look late.
+commanding controller's reference ``zeta_d`` at that time, its rms bounded by
+``TRACK_RMS_TOL_RAD`` and its largest value by ``TRACK_MAX_TOL_RAD`` over its control time
+``TRACK_WINDOW_S``, or from the observer's first row of the controller when it missed the
+start of that window (:func:`tracking_window`); a failure says where in the window the error
+was and whether the loop stalled there (:func:`tracking_account`). The controller's
+``time_s`` axis is put on the wall clock by the source stamps of its commands (a row and its
+command carry the same v), so an observer that falls behind on a loaded machine does not make
+the arm look late.
 
 - ``test_restarted_controller_takes_over``: plant and controller A; A tracks; A is SIGKILLed;
   the plant's watchdog trips and commands zero (the torque is held); controller B (same node
@@ -47,6 +51,7 @@ from typing import Any
 
 from node_helpers import NodeProcess, REPO_ROOT, wait_exit
 import numpy as np
+import pytest
 from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -66,8 +71,12 @@ CONTROLLER = 'adaptive_ctrl.controller_node'
 PARAMS_FILE = REPO_ROOT / 'config' / 'paper.yaml'
 PERIOD_S = 0.005  # 200 Hz: held by plant and controllers on a loaded 2-core machine
 SECOND_CONTROLLER = f'{CONTROLLER_NODE_NAME}2'
-TRACK_WINDOW_S = (2.0, 3.0)  # controller time over which the arm must track
-TRACK_TOL_RAD = 0.15  # |position - zeta_d| bound in that window
+TRACK_WINDOW_S = (2.0, 3.0)  # controller time over which the arm must track (at the latest)
+# Bounds on |position - zeta_d| in that window. Offline at 200 Hz (hyst sim, paper.yaml) the
+# closed loop gives rms 0.030 and max 0.0505 rad there; with zero command (no controller) the
+# arm falls: rms 0.68, max 1.03 rad.
+TRACK_RMS_TOL_RAD = 0.1
+TRACK_MAX_TOL_RAD = 0.15
 MIN_TRACKED = 100  # joint states in the window (200 are published; half must arrive)
 START_S = 60.0  # bound on a process start (imports, kernel load, discovery)
 WAIT_S = 30.0  # bound on anything else awaited
@@ -315,7 +324,7 @@ class Rig:
                 except AssertionError:
                     return False  # the commands of its rows not all taken yet
             states = self.observer.states
-            return bool(states) and states[-1].stamp_s >= origin[0] + TRACK_WINDOW_S[1]
+            return bool(states) and states[-1].stamp_s >= origin[0] + tracking_window(ctrl())[1]
 
         self.spin_until(ready, WAIT_S, f"the joint states to the end of {what}'s window")
 
@@ -375,9 +384,9 @@ def controller_origin(ctrl: CtrlRows, commands: Sequence[CommandSeen]) -> float:
 
 def tracking_errors(
     states: Sequence[StateSeen], ctrl: CtrlRows, commands: Sequence[CommandSeen]
-) -> np.ndarray:
+) -> tuple[np.ndarray, np.ndarray]:
     """
-    Return |position - zeta_d| of the joint states inside ``TRACK_WINDOW_S`` of ``ctrl``.
+    Return (controller time [s], |position - zeta_d|) of the joint states in ``ctrl``'s window.
 
     The reference of ``ctrl`` is interpolated at each state's stamp (the plant's wall time),
     its control time placed on the wall clock by :func:`controller_origin`.
@@ -385,36 +394,107 @@ def tracking_errors(
     t_ctrl = ctrl.column('time_s')
     zeta_d = ctrl.column('zeta_d')
     origin = controller_origin(ctrl, commands)
-    lo, hi = TRACK_WINDOW_S
-    errors = [
-        abs(s.position - float(np.interp(s.stamp_s - origin, t_ctrl, zeta_d)))
-        for s in states
-        if lo <= s.stamp_s - origin <= hi
+    lo, hi = tracking_window(ctrl)
+    t_states = np.array([s.stamp_s - origin for s in states])
+    positions = np.array([s.position for s in states])
+    inside = (t_states >= lo) & (t_states <= hi)
+    t_in = t_states[inside]
+    return t_in, np.abs(positions[inside] - np.interp(t_in, t_ctrl, zeta_d))
+
+
+def longest_gap(times_s: np.ndarray) -> tuple[float, float]:
+    """Return the longest gap between consecutive ``times_s`` and the time it ends at."""
+    if len(times_s) < 2:
+        return math.nan, math.nan
+    gaps = np.diff(times_s)
+    i = int(np.argmax(gaps))
+    return float(gaps[i]), float(times_s[i + 1])
+
+
+def tracking_account(
+    t_s: np.ndarray,
+    errors: np.ndarray,
+    ctrl: CtrlRows,
+    commands: Sequence[CommandSeen],
+    origin_s: float,
+) -> str:
+    """
+    Say where the error of a tracking window came from, for a failure message.
+
+    The error's largest value per tenth of the window, the controller's own ``e_1`` there (the
+    error it saw), and the longest gaps in the loop inside the window: between joint-state
+    stamps (the plant stalled) and between the source stamps of the controller's commands (the
+    controller stalled); a stall of either leaves the arm without fresh torque for its length.
+    """
+    lo, hi = tracking_window(ctrl)
+    edges = np.linspace(lo, hi, 11)
+    bins = [
+        f'{a:.1f}: {np.max(errors[(t_s >= a) & (t_s < b)], initial=0.0):.3f}'
+        for a, b in zip(edges[:-1], edges[1:])
     ]
-    return np.array(errors)
+    t_ctrl = ctrl.column('time_s')
+    worst_t = float(t_s[int(np.argmax(errors))])
+    e_1 = float(np.interp(worst_t, t_ctrl, ctrl.column('e_1')))
+    gap_state, at_state = longest_gap(t_s)
+    sent = np.array(sorted(c.source_ns / 1e9 - origin_s for c in commands))
+    gap_cmd, at_cmd = longest_gap(sent[(sent >= lo) & (sent <= hi)])
+    in_rows = (t_ctrl >= lo) & (t_ctrl <= hi)
+    gap_row, at_row = longest_gap(t_ctrl[in_rows])
+    return (
+        f'worst at controller time {worst_t:.3f} s, where the controller saw e_1 = {e_1:.3f} '
+        f'rad; largest error per 0.1 s: {", ".join(bins)}; longest gaps in the window '
+        f'(controller time): joint-state stamps {gap_state:.3f} s (ending at {at_state:.3f}), '
+        f'command source stamps {gap_cmd:.3f} s (ending at {at_cmd:.3f}), controller rows '
+        f'{gap_row:.3f} s (ending at {at_row:.3f})'
+    )
 
 
 def assert_tracks(
     states: Sequence[StateSeen], ctrl: CtrlRows, commands: Sequence[CommandSeen], what: str
-) -> float:
-    """Assert the arm tracks ``ctrl``'s reference in ``TRACK_WINDOW_S``; return the max error."""
+) -> tuple[float, float]:
+    """Assert the arm tracks ``ctrl``'s reference in its tracking window; return (rms, max)."""
     t_ctrl = ctrl.column('time_s')
     assert np.all(np.diff(t_ctrl) > 0), f'{what}: controller time does not increase'
-    errors = tracking_errors(states, ctrl, commands)
+    t_s, errors = tracking_errors(states, ctrl, commands)
     assert len(errors) >= MIN_TRACKED, (
-        f'{what}: only {len(errors)} joint states in controller time {TRACK_WINDOW_S}'
+        f'{what}: only {len(errors)} joint states in controller time {tracking_window(ctrl)}'
     )
+    rms = float(np.sqrt(np.mean(errors**2)))
     worst = float(np.max(errors))
-    assert worst <= TRACK_TOL_RAD, (
-        f'{what}: |position - zeta_d| up to {worst:.3f} rad in controller time '
-        f'{TRACK_WINDOW_S} s (bound {TRACK_TOL_RAD})'
+    account = tracking_account(t_s, errors, ctrl, commands, controller_origin(ctrl, commands))
+    print(f'\n{what}: rms {rms:.3f} rad, max {worst:.3f} rad; {account}')
+    assert rms <= TRACK_RMS_TOL_RAD and worst <= TRACK_MAX_TOL_RAD, (
+        f'{what}: |position - zeta_d| rms {rms:.3f} rad, max {worst:.3f} rad in controller '
+        f'time {tracking_window(ctrl)} s (bounds {TRACK_RMS_TOL_RAD}, {TRACK_MAX_TOL_RAD}); '
+        f'{account}'
     )
-    return worst
+    return rms, worst
 
 
-def controller_time_reached(ctrl: CtrlRows, t_s: float) -> bool:
-    """Return True when ``ctrl`` published a row at controller time ``t_s`` or later."""
-    return bool(ctrl.rows) and ctrl.rows[-1][ctrl.names.index('time_s')] >= t_s
+def tracking_window(ctrl: CtrlRows) -> tuple[float, float]:
+    """
+    Return the controller-time window over which the arm must track ``ctrl``'s reference.
+
+    ``TRACK_WINDOW_S``, unless the observer's first row of ``ctrl`` is later than its start:
+    then the window of the same length from that row. The observer matches a new controller's
+    ``~/controller_state`` by its own discovery, on a loaded machine seconds after the
+    controller started (a restarted controller's first rows are lost to it), and a state
+    before the first row has no reference to be compared with (interpolation would hold the
+    first row's). Before this rule one CI run failed A's window with 0.153 rad, and a run here
+    gave 0.134 rad where the rows began at 2.26 s (0.054 rad from 2.26 s on).
+    """
+    lo, hi = TRACK_WINDOW_S
+    if not ctrl.rows:
+        return lo, hi
+    start = max(lo, float(ctrl.rows[0][ctrl.names.index('time_s')]))
+    return start, start + (hi - lo)
+
+
+def window_covered(ctrl: CtrlRows) -> bool:
+    """Return True when ``ctrl``'s rows reach the end of its tracking window."""
+    return (
+        bool(ctrl.rows) and ctrl.rows[-1][ctrl.names.index('time_s')] >= tracking_window(ctrl)[1]
+    )
 
 
 def log_lines(text: str) -> list[tuple[float, str]]:
@@ -471,6 +551,48 @@ def assert_all_finite(rig: Rig) -> None:
 
 
 # -- tests -------------------------------------------------------------------------------------
+def test_judging_starts_at_the_first_row_the_observer_has() -> None:
+    """
+    An arm that follows the reference exactly shows no error, though rows begin late.
+
+    The observer's rows of a controller begin at 2.26 s of control time (its discovery came
+    late), joint states from 0 s: the window moves to [2.26, 3.26] s and no state is compared
+    with a reference the observer does not have. Measured over [2, 3] with the first row's
+    reference held before 2.26 s, this exact arm showed 0.11 rad: on top of the loop's own
+    0.05 rad, most of the way to the bound.
+    """
+    origin_s = 1000.0
+    period_s = PERIOD_S
+
+    def reference(t_s: float) -> float:
+        return 0.5 * math.sin(2.0 * t_s)
+
+    ctrl = CtrlRows()
+    commands = []
+    for k in range(452, 800):  # control time 2.26 s to 3.995 s
+        t_s = k * period_s
+        v = 1.0 + k  # distinct, non-zero commands
+        ctrl.add(0.0, [t_s, reference(t_s), v], 'time_s,zeta_d,v')
+        commands.append(CommandSeen(0.0, [v], b'', round((origin_s + t_s) * 1e9)))
+    states = [
+        StateSeen(0.0, origin_s + k * period_s, reference(k * period_s), 0.0, 0.0)
+        for k in range(800)
+    ]
+    assert tracking_window(ctrl) == pytest.approx((2.26, 3.26))
+    assert window_covered(ctrl)
+    t_s, errors = tracking_errors(states, ctrl, commands)
+    assert 2.26 <= t_s[0] < 2.26 + period_s and 3.26 - period_s < t_s[-1] <= 3.26
+    assert len(errors) >= 199 and float(np.max(errors)) < 1e-5
+    old = [s for s in states if 2.0 <= s.stamp_s - origin_s < 2.26]
+    held = max(abs(s.position - reference(2.26)) for s in old)
+    assert held > 0.11  # what the window [2, 3] would have judged
+    # A controller whose rows begin before the window: the window stays TRACK_WINDOW_S.
+    early = CtrlRows()
+    early.add(0.0, [0.5, 0.0, 1.0], 'time_s,zeta_d,v')
+    assert tracking_window(early) == TRACK_WINDOW_S
+    assert not window_covered(early)
+
+
 def test_restarted_controller_takes_over(
     ros_context: Context, ros_domain_id: int, tmp_path: Path
 ) -> None:
@@ -482,12 +604,12 @@ def test_restarted_controller_takes_over(
         plant = rig.start(PLANT, plant_args(), 'plant')
         ctrl_a = rig.start(CONTROLLER, controller_args(), 'controller_a')
         rig.spin_until(
-            lambda: controller_time_reached(rows, TRACK_WINDOW_S[1]),
+            lambda: window_covered(rows),
             START_S + WAIT_S,
-            f'controller A at control time {TRACK_WINDOW_S[1]} s',
+            "controller A's rows to the end of its tracking window",
         )
         rig.wait_tracking_data(lambda: rows, 'controller A')
-        worst_a = assert_tracks(seen.states, rows, seen.commands, 'controller A')
+        rms_a, worst_a = assert_tracks(seen.states, rows, seen.commands, 'controller A')
         assert plant.stderr().count(APPLYING_CONTROLLER) == 1, plant.output()
 
         # Times on the wall clock from here: the plant's log lines, its state stamps and the
@@ -511,15 +633,13 @@ def test_restarted_controller_takes_over(
             + plant.output()
         )
         rig.spin_until(
-            lambda: (
-                rows.runs() >= 2 and controller_time_reached(rows.last_run(), TRACK_WINDOW_S[1])
-            ),
+            lambda: rows.runs() >= 2 and window_covered(rows.last_run()),
             WAIT_S,
-            f'controller B at control time {TRACK_WINDOW_S[1]} s',
+            "controller B's rows to the end of its tracking window",
         )
         rig.wait_tracking_data(rows.last_run, 'controller B')
         rows_b = rows.last_run()
-        worst_b = assert_tracks(seen.states, rows_b, seen.commands, 'controller B')
+        rms_b, worst_b = assert_tracks(seen.states, rows_b, seen.commands, 'controller B')
         lines = log_lines(plant.stderr()[mark:])
         # The trip that held the arm until B: the last before B's start (a command of A still
         # on its way may come after a first trip and take the released commander back for
@@ -563,12 +683,14 @@ def test_restarted_controller_takes_over(
         stats = loop_stats(plant)
         stats_b = loop_stats(ctrl_b)
         print(
-            f'\nA tracked within {worst_a:.3f} rad; watchdog {trips[0][0] - t_kill:.3f} s after '
+            f'\nA tracked with rms {rms_a:.3f}, max {worst_a:.3f} rad; watchdog '
+            f'{trips[0][0] - t_kill:.3f} s after '
             f"A's kill ({len(trips)} trip(s) before B); B's first command at the plant "
             f'{t_first_b - t_restart:.2f} s after its start (first seen by the observer: '
             f'sent {t_seen_b - t_restart:.2f} s after it), '
             f'commander named {t_applied - t_first_b:.3f} s and torque moved '
-            f'{t_moved - t_first_b:.3f} s after it; B tracked within {worst_b:.3f} rad\n'
+            f'{t_moved - t_first_b:.3f} s after it; B tracked with rms {rms_b:.3f}, max '
+            f'{worst_b:.3f} rad\n'
             f'plant stats {stats}\ncontroller B stats {stats_b}'
         )
         assert t_applied - t_first_b <= APPLY_S, 'the plant did not name B its commander in time'
@@ -609,23 +731,24 @@ def test_two_controllers_one_commander(
         rig.wait_log(plant, warning + f'/{commander} only', WAIT_S)
         rows = seen.ctrl[commander]
         rig.spin_until(
-            lambda: controller_time_reached(rows, TRACK_WINDOW_S[1]),
+            lambda: window_covered(rows),
             WAIT_S,
-            f'{commander} at control time {TRACK_WINDOW_S[1]} s',
+            f"{commander}'s rows to the end of its tracking window",
         )
         rig.wait_tracking_data(lambda: rows, commander)
         # One commander throughout (a watchdog trip would release it to the other one).
         chosen = COMMANDER_RE.findall(plant.stderr())
         gaps = '\n'.join(f'/{n}: {command_gaps(seen.commands_of("/" + n))}' for n in names)
         assert chosen == [f'/{commander}'], f'commanders chosen: {chosen}\n{gaps}\n{rig.outputs()}'
-        worst = assert_tracks(seen.states, rows, seen.commands, commander)
+        rms, worst = assert_tracks(seen.states, rows, seen.commands, commander)
         assert seen.ctrl[other].rows, f'{other} published no controller state'
 
         exits = rig.stop_all()
         assert_clean_stop(exits, plant, *ctrls)
         stats = loop_stats(plant)
         print(
-            f'\ncommander /{commander}, /{other} ignored; tracked within {worst:.3f} rad\n'
+            f'\ncommander /{commander}, /{other} ignored; tracked with rms {rms:.3f}, max '
+            f'{worst:.3f} rad\n'
             f'{gaps}\nplant stats {stats}'
         )
         assert stats['foreign_commands'] > 0, stats
