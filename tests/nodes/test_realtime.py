@@ -16,7 +16,7 @@ from node_helpers import record_logger
 from rclpy.context import Context
 from rclpy.parameter import Parameter
 
-from hyst_node_common.realtime import RealtimeLoop
+from hyst_node_common.realtime import period_stats, RealtimeLoop
 from hyst_sim.plant_node import PlantNode
 
 DT_NS = 1_000_000
@@ -36,6 +36,17 @@ class ListLogger:
     def warning(self, message: str) -> None:
         """Keep a warning line."""
         self.lines.append(message)
+
+
+def test_period_stats_count_skipped_ticks_at_any_rate() -> None:
+    """At 200 Hz a period of twice the nominal or longer is counted, a nominal one is not."""
+    ms = 1_000_000
+    wakeups = [0, 5 * ms, 10 * ms, 21 * ms, 26 * ms, 36 * ms]  # periods 5, 5, 11, 5, 10 ms
+    stats = period_stats(wakeups, len(wakeups), 5 * ms)
+    assert stats['periods'] == 5
+    assert stats['periods_over_2x'] == 2  # the 11 ms and the 10 ms period, not the 5 ms ones
+    assert stats['period_error_max_ms'] == 6.0
+    assert stats['period_error_p50_ms'] == 0.0
 
 
 def test_plant_catches_up_with_wall_time(ros_context: Context) -> None:
@@ -89,7 +100,7 @@ def test_loop_thread_ticks_and_reports() -> None:
         'period_error_p50_ms',
         'period_error_p99_ms',
         'period_error_max_ms',
-        'periods_over_2ms',
+        'periods_over_2x',
         'sched_fifo',
     }
     assert any('SCHED_FIFO' in line for line in log.lines)

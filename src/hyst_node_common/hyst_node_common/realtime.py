@@ -22,9 +22,10 @@ them missed means the loop cannot hold its rate, and the owner is told once per 
 with the figures and the rate that the tick time allows (:func:`holdable_rate_hz`).
 
 The loop keeps the last ``STATS_WINDOW`` wake-up and tick times; :meth:`RealtimeLoop.stats`
-gives the period error (|actual period - nominal|) p50/p99/max in ms, the periods over
-``LONG_PERIOD_MS``, the tick time p50/p99/max, the deadlines missed and the overload verdict;
-:func:`stop_and_report` stops a node's loop and logs them with the node's own counters.
+gives the period error (|actual period - nominal|) p50/p99/max in ms, the periods of
+``LONG_PERIOD_FACTOR`` times the nominal or longer (a tick skipped, at any rate), the tick time
+p50/p99/max, the deadlines missed and the overload verdict; :func:`stop_and_report` stops a
+node's loop and logs them with the node's own counters.
 """
 
 # mypy: allow-untyped-calls, implicit-reexport, disable-error-code="import-untyped"
@@ -53,7 +54,7 @@ MCL_FUTURE = 2
 EINTR = 4
 PR_SET_TIMERSLACK = 29
 STATS_WINDOW = 120_000
-LONG_PERIOD_MS = 2.0
+LONG_PERIOD_FACTOR = 2  # a period this many times the nominal or longer skipped a tick
 SWITCH_INTERVAL_S = 5e-5
 # Overload: more than this fraction of the deadlines of one judged window missed.
 OVERLOAD_MISS_FRACTION = 0.01
@@ -471,7 +472,7 @@ def period_stats(wakeups: Any, count: int, period_ns: int, **extra: Any) -> dict
         'period_error_p50_ms': _percentile(errors, 0.5),
         'period_error_p99_ms': _percentile(errors, 0.99),
         'period_error_max_ms': errors[-1] if errors else float('nan'),
-        'periods_over_2ms': sum(1 for p in periods if p > LONG_PERIOD_MS * 1e6),
+        'periods_over_2x': sum(1 for p in periods if p >= LONG_PERIOD_FACTOR * period_ns),
     }
     out.update(extra)
     return out

@@ -18,7 +18,7 @@ under the same load. Keys (JSON with ``--json``):
 - ``run_steps_per_s``: the full ``hyst run`` (plant, controller and recorder processes), from
   the recorded receive times of the first and last joint state; ``run_vs_pingpong``;
   ``run_wall_s``: the whole command, start-up and report included.
-- ``rt_period_error_{p50,p99,max}_ms``, ``rt_periods_over_2ms``, ``rt_sched_fifo``: the
+- ``rt_period_error_{p50,p99,max}_ms``, ``rt_periods_over_2x``, ``rt_sched_fifo``: the
   controller's real-time loop at 1 kHz; the same with ``rclpy_timer_`` for a bare rclpy timer
   measured beside it.
 - ``recorder_lossless_msgs_per_s``: the highest message rate the recorder took without loss.

@@ -308,7 +308,7 @@ def measure_realtime(
     Plant and controller run in real time (``control_period_s`` = 1/``rate_hz`` for both
     1/``rate_hz``) for ``duration_s``, a bare rclpy timer process at ``rate_hz`` beside them.
     Keys: ``rt_period_error_p50_ms``, ``rt_period_error_p99_ms``, ``rt_period_error_max_ms``,
-    ``rt_periods_over_2ms``, ``rt_sched_fifo``, the same with ``rclpy_timer_`` instead of
+    ``rt_periods_over_2x``, ``rt_sched_fifo``, the same with ``rclpy_timer_`` instead of
     ``rt_``, the plant's ``plant_late_periods`` (periods integrated late, to catch up with wall
     time) and ``plant_watchdog_trips_after_start`` (watchdog trips once commands flowed).
     ``priority`` overrides both nodes' ``realtime_priority`` (0: no SCHED_FIFO, as where it is
@@ -342,7 +342,7 @@ def measure_realtime(
         'period_error_p50_ms',
         'period_error_p99_ms',
         'period_error_max_ms',
-        'periods_over_2ms',
+        'periods_over_2x',
         'sched_fifo',
         'periods',
     ):
