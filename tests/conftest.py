@@ -7,10 +7,8 @@ rclpy is imported lazily, inside the fixtures, so the tests of the ROS-free core
 from __future__ import annotations
 
 from collections.abc import Iterator
-import fcntl
 import os
 from pathlib import Path
-import tempfile
 from typing import TYPE_CHECKING
 
 import pytest
@@ -36,12 +34,10 @@ os.environ.setdefault('MPLBACKEND', 'Agg')
 
 # Domain ids handed to tests: 1..101 (valid for Fast DDS on Linux; 0 is everyone's default),
 # never the session's own ROS_DOMAIN_ID, starting just after it and wrapping around. A test
-# holds a lock file of its domain (an flock, so a killed session leaves none held) and a domain
-# whose lock another pytest session on this machine holds is skipped: two sessions at once
-# (two terminals, a test beside a CI rehearsal) once shared domain 94 here, and one test's
-# plant at rest was seen by the other's observer as the arm's state.
+# holds its domain's lock (tests/domain_claims.py: an flock, so a killed session holds none) and
+# a domain that another pytest session or a hyst run on this machine holds is skipped: two
+# sessions at once (two terminals, a test beside a CI rehearsal) shared domain 94 here.
 _DOMAIN_IDS = range(1, 102)
-_DOMAIN_LOCK_DIR = Path(tempfile.gettempdir()) / 'hyst-ros-domains'
 
 
 def _session_domain_id() -> int:
@@ -87,32 +83,6 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
             item.add_marker(pytest.mark.ros)
 
 
-def _lock_domain(domain_id: int) -> int | None:
-    """Return an open descriptor holding ``domain_id``'s lock, or None if another holds it."""
-    _DOMAIN_LOCK_DIR.mkdir(mode=0o777, exist_ok=True)
-    fd = os.open(_DOMAIN_LOCK_DIR / f'{domain_id}.lock', os.O_RDWR | os.O_CREAT, 0o666)
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        os.close(fd)
-        return None
-    return fd
-
-
-def claim_domain(ids: Iterator[int], tries: int) -> tuple[int, int]:
-    """
-    Return the first of up to ``tries`` domains from ``ids`` whose lock is free, and its lock.
-
-    The lock is an open descriptor; closing it frees the domain.
-    """
-    for _ in range(tries):
-        domain_id = next(ids)
-        fd = _lock_domain(domain_id)
-        if fd is not None:
-            return domain_id, fd
-    pytest.fail(f'{tries} ROS domains tried, all held by other tests ({_DOMAIN_LOCK_DIR})')
-
-
 @pytest.fixture
 def ros_domain_id(monkeypatch: pytest.MonkeyPatch) -> Iterator[int]:
     """
@@ -121,12 +91,15 @@ def ros_domain_id(monkeypatch: pytest.MonkeyPatch) -> Iterator[int]:
     ROS_DOMAIN_ID is set to it for the test's duration, so node processes that the test starts
     inherit it (the lock's descriptor is not inherited: it is released when the test ends).
     """
-    domain_id, fd = claim_domain(_next_domain_ids, len(_DOMAIN_IDS))
-    monkeypatch.setenv('ROS_DOMAIN_ID', str(domain_id))
+    from domain_claims import claim_domain, DomainsHeld
+
     try:
-        yield domain_id
-    finally:
-        os.close(fd)
+        lock = claim_domain(_next_domain_ids, len(_DOMAIN_IDS))
+    except DomainsHeld as exc:
+        pytest.fail(str(exc))
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(lock.domain_id))
+    with lock:
+        yield lock.domain_id
 
 
 @pytest.fixture

@@ -1,4 +1,4 @@
-"""Each test's ROS domain is its own across pytest sessions on one machine (tests/conftest.py)."""
+"""Each test's ROS domain is its own across pytest sessions and hyst runs on one machine."""
 
 from __future__ import annotations
 
@@ -6,41 +6,54 @@ import os
 import subprocess
 import sys
 
-from conftest import _lock_domain, claim_domain
+from domain_claims import claim_domain, DomainsHeld, TEST_NAMESPACE
 import pytest
 
+from hyst_lab.ros.domain_lock import SHARED_LOCK_DIR, try_lock
 
-def test_a_test_holds_the_lock_of_its_domain(ros_domain_id: int) -> None:
-    """While a test runs, its domain cannot be claimed by another session."""
-    assert _lock_domain(ros_domain_id) is None
-    assert os.environ['ROS_DOMAIN_ID'] == str(ros_domain_id)
+HOLD = (
+    'import sys; from hyst_lab.ros.domain_lock import SHARED_LOCK_DIR, try_lock; '
+    'lock = try_lock(int(sys.argv[1]), SHARED_LOCK_DIR, sys.argv[2]); '
+    'print(lock is not None, flush=True); sys.stdin.read()'
+)
 
 
-def test_a_domain_held_by_another_process_is_skipped() -> None:
-    """A domain whose lock another process holds is passed over for the next free one."""
-    first, fd = claim_domain(iter([97, 98, 99]), 3)
-    os.close(fd)  # free again
-    holder = subprocess.Popen(
-        [
-            sys.executable,
-            '-c',
-            'import fcntl, os, sys; from conftest import _lock_domain; '
-            f'fd = _lock_domain({first}); print(fd is not None, flush=True); sys.stdin.read()',
-        ],
-        cwd=os.path.dirname(__file__),
+def hold(domain_id: int, namespace: str) -> subprocess.Popen[str]:
+    """Start a process that holds ``domain_id``'s lock of ``namespace`` until its stdin ends."""
+    proc = subprocess.Popen(
+        [sys.executable, '-c', HOLD, str(domain_id), namespace],
         stdin=subprocess.PIPE,
         stdout=subprocess.PIPE,
         text=True,
     )
+    assert proc.stdout is not None and proc.stdout.readline().strip() == 'True'
+    return proc
+
+
+def test_a_test_holds_the_lock_of_its_domain(ros_domain_id: int) -> None:
+    """While a test runs, its domain cannot be claimed by another test, but its run may lock."""
+    assert os.environ['ROS_DOMAIN_ID'] == str(ros_domain_id)
+    assert try_lock(ros_domain_id, SHARED_LOCK_DIR, TEST_NAMESPACE) is None
+    run_lock = try_lock(ros_domain_id, SHARED_LOCK_DIR)  # what the test's own hyst run takes
+    assert run_lock is not None
+    run_lock.release()
+
+
+@pytest.mark.parametrize('namespace', [TEST_NAMESPACE, '/'], ids=['another test', 'a hyst run'])
+def test_a_domain_held_elsewhere_is_passed_over(namespace: str) -> None:
+    """A domain another process holds (as a test or as a run) is skipped for the next one."""
+    first = claim_domain(iter(range(90, 102)), 12)
+    domain_id = first.domain_id
+    first.release()
+    holder = hold(domain_id, namespace)
     try:
-        assert holder.stdout is not None and holder.stdout.readline().strip() == 'True'
-        domain_id, fd = claim_domain(iter([first, first + 1]), 2)
-        os.close(fd)
-        assert domain_id == first + 1
-        with pytest.raises(pytest.fail.Exception, match='all held by other tests'):
-            claim_domain(iter([first]), 1)
+        lock = claim_domain(iter([domain_id, domain_id + 1]), 2)
+        assert lock.domain_id == domain_id + 1
+        lock.release()
+        with pytest.raises(DomainsHeld, match=rf'ROS domains \[{domain_id}\] are all held'):
+            claim_domain(iter([domain_id]), 1)
     finally:
         holder.communicate('', timeout=10)
-    domain_id, fd = claim_domain(iter([first]), 1)  # released with the process
-    os.close(fd)
-    assert domain_id == first
+    lock = claim_domain(iter([domain_id]), 1)  # released with the process
+    assert lock.domain_id == domain_id
+    lock.release()
