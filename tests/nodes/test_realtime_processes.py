@@ -383,19 +383,18 @@ def controller_origin(ctrl: CtrlRows, commands: Sequence[CommandSeen]) -> float:
 
 
 def tracking_errors(
-    states: Sequence[StateSeen], ctrl: CtrlRows, commands: Sequence[CommandSeen]
+    states: Sequence[StateSeen], ctrl: CtrlRows, origin_s: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """
     Return (controller time [s], |position - zeta_d|) of the joint states in ``ctrl``'s window.
 
     The reference of ``ctrl`` is interpolated at each state's stamp (the plant's wall time),
-    its control time placed on the wall clock by :func:`controller_origin`.
+    its control time placed on the wall clock at ``origin_s`` (:func:`controller_origin`).
     """
     t_ctrl = ctrl.column('time_s')
     zeta_d = ctrl.column('zeta_d')
-    origin = controller_origin(ctrl, commands)
     lo, hi = tracking_window(ctrl)
-    t_states = np.array([s.stamp_s - origin for s in states])
+    t_states = np.array([s.stamp_s - origin_s for s in states])
     positions = np.array([s.position for s in states])
     inside = (t_states >= lo) & (t_states <= hi)
     t_in = t_states[inside]
@@ -455,13 +454,14 @@ def assert_tracks(
     """Assert the arm tracks ``ctrl``'s reference in its tracking window; return (rms, max)."""
     t_ctrl = ctrl.column('time_s')
     assert np.all(np.diff(t_ctrl) > 0), f'{what}: controller time does not increase'
-    t_s, errors = tracking_errors(states, ctrl, commands)
+    origin_s = controller_origin(ctrl, commands)
+    t_s, errors = tracking_errors(states, ctrl, origin_s)
     assert len(errors) >= MIN_TRACKED, (
         f'{what}: only {len(errors)} joint states in controller time {tracking_window(ctrl)}'
     )
     rms = float(np.sqrt(np.mean(errors**2)))
     worst = float(np.max(errors))
-    account = tracking_account(t_s, errors, ctrl, commands, controller_origin(ctrl, commands))
+    account = tracking_account(t_s, errors, ctrl, commands, origin_s)
     print(f'\n{what}: rms {rms:.3f} rad, max {worst:.3f} rad; {account}')
     assert rms <= TRACK_RMS_TOL_RAD and worst <= TRACK_MAX_TOL_RAD, (
         f'{what}: |position - zeta_d| rms {rms:.3f} rad, max {worst:.3f} rad in controller '
@@ -580,7 +580,8 @@ def test_judging_starts_at_the_first_row_the_observer_has() -> None:
     ]
     assert tracking_window(ctrl) == pytest.approx((2.26, 3.26))
     assert window_covered(ctrl)
-    t_s, errors = tracking_errors(states, ctrl, commands)
+    assert controller_origin(ctrl, commands) == pytest.approx(origin_s)
+    t_s, errors = tracking_errors(states, ctrl, origin_s)
     assert 2.26 <= t_s[0] < 2.26 + period_s and 3.26 - period_s < t_s[-1] <= 3.26
     assert len(errors) >= 199 and float(np.max(errors)) < 1e-5
     old = [s for s in states if 2.0 <= s.stamp_s - origin_s < 2.26]

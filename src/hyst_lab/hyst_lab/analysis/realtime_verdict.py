@@ -8,9 +8,8 @@ real-time result: a loop that could not hold its rate (more than 1 % of the dead
 second missed), control stopped after repeated resets, the plant's watchdog zeroing the drive
 after t = 0 (commands came late), statistics missing, or messages the recorder lost
 (:func:`bag_recording_losses`, from the counts it stores in the bag). The verdict goes into the
-bag's
-``metadata.yaml`` as custom data (:data:`VERDICT_KEY`, JSON), so that ``hyst analyze`` marks the
-run later too. ROS-free.
+bag's ``metadata.yaml`` as custom data (:data:`VERDICT_KEY`, JSON), so that ``hyst analyze``
+marks the run later too. ROS-free.
 """
 
 from __future__ import annotations
@@ -39,7 +38,19 @@ STANDARD_RATES_HZ = (5000.0, 2000.0, 1000.0, 500.0, 250.0, 200.0, 100.0, 50.0, 2
 
 def loop_stats(log_path: Path) -> dict[str, Any] | None:
     """Return the last loop-statistics record in a node's log, or None if it has none."""
-    return _last_record(log_path, LOOP_STATS_TAG)
+    try:
+        lines = log_path.read_text(errors='replace').splitlines()
+    except OSError:
+        return None
+    for line in reversed(lines):
+        _, tag, rest = line.partition(LOOP_STATS_TAG)
+        if tag:
+            try:
+                stats = json.loads(rest)
+            except json.JSONDecodeError:
+                return None
+            return stats if isinstance(stats, dict) else None
+    return None
 
 
 def recording_losses(stats: Mapping[str, Any] | None) -> str | None:
@@ -62,9 +73,9 @@ def recording_losses(stats: Mapping[str, Any] | None) -> str | None:
                     'is not a count'
                 )
     lost = {str(t): n for t, n in lost_counts.items() if n > 0}
-    written = sum(written_counts.get(t, 0) for t in lost)
     if not lost:
         return None
+    written = sum(written_counts.get(t, 0) for t in lost)
     total = sum(lost.values())
     per_topic = ', '.join(f'{t}={n}' for t, n in lost.items())
     return (
@@ -95,23 +106,6 @@ def custom_json(custom_data: Mapping[str, str], key: str) -> dict[str, Any] | st
     except json.JSONDecodeError:
         return f"the bag's {key} is not valid JSON"
     return found if isinstance(found, dict) else f"the bag's {key} is not a JSON object"
-
-
-def _last_record(log_path: Path, tag_text: str) -> dict[str, Any] | None:
-    """Return the JSON object after the last ``tag_text`` in a log, None if none or not JSON."""
-    try:
-        lines = log_path.read_text(errors='replace').splitlines()
-    except OSError:
-        return None
-    for line in reversed(lines):
-        _, tag, rest = line.partition(tag_text)
-        if tag:
-            try:
-                stats = json.loads(rest)
-            except json.JSONDecodeError:
-                return None
-            return stats if isinstance(stats, dict) else None
-    return None
 
 
 def _problems(node: str, stats: Mapping[str, Any] | None) -> list[str]:
