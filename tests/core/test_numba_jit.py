@@ -48,7 +48,13 @@ def _run_kernel(folder: Path) -> float:
     out = subprocess.run(
         [sys.executable, '-c', code],
         cwd=folder,
-        env={'PYTHONPATH': ':'.join([str(folder), *src]), 'PATH': '/usr/bin:/bin'},
+        # No bytecode: dep.py is rewritten with a file of the same size, maybe within the same
+        # second, and a .pyc is taken as current by its source's mtime (in seconds) and size.
+        env={
+            'PYTHONPATH': ':'.join([str(folder), *src]),
+            'PATH': '/usr/bin:/bin',
+            'PYTHONDONTWRITEBYTECODE': '1',
+        },
         capture_output=True,
         text=True,
         timeout=120,

@@ -1,17 +1,19 @@
 """
 A node of ``hyst run``'s own in the run's ROS domain: picks the domain, follows the run.
 
-Before a run it looks at the domain's graph: a domain where no node is discovered is free; a
-domain that already has a ``plant``, ``controller`` or ``recorder`` belongs to another run,
-and a run there would step its plant twice per state. During the run it follows the simulated
-time from the messages the plant publishes (``/clock`` in lockstep, the ``/joint_states``
-stamps in real time), taken raw and reliable with a queue of one: the progress bar shows what
-the run reached, not a log line.
+Before a run it looks at the domain's graph: a domain that already has a ``plant``, ``controller``
+or ``recorder`` belongs to another run, and a run there would step its plant twice per state. How
+long to look is not a guess: :meth:`RunMonitor.domain_nodes` waits until discovery has shown the
+endpoints of as many participants as the host has bound on the domain
+(:mod:`hyst_lab.ros.domain_ports`), each with its node known. During the run it follows the
+simulated time from the messages the plant publishes (``/clock`` in lockstep, the ``/joint_states``
+stamps in real time), taken raw and reliable with a queue of one: the progress bar shows what the
+run reached, not a log line.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 import struct
 import threading
 import time
@@ -39,7 +41,9 @@ if TYPE_CHECKING:
 
 RUN_NODE_NAMES = (PLANT_NODE_NAME, CONTROLLER_NODE_NAME, RECORDER_NODE_NAME)
 MONITOR_NODE_NAME = 'hyst_run_monitor'
-DISCOVERY_S = 3.0  # a domain watched this long without a node is free (graph: 0.2-2.8 s here)
+DISCOVERY_S = 3.0  # where the host's participants cannot be counted: watched this long
+UNKNOWN_NODE = '_NODE_NAME_UNKNOWN_'  # an endpoint whose participant's node list is not in yet
+GID_PREFIX_BYTES = 12  # an endpoint's GID starts with its participant's GUID prefix
 
 
 class RunMonitor:
@@ -90,6 +94,32 @@ class RunMonitor:
             if early or time.monotonic() >= deadline:
                 return sorted(f'{ns.rstrip("/")}/{name}' for ns, name in found)
             time.sleep(0.05)
+
+    def domain_nodes(self, participants: Callable[[], int], timeout_s: float) -> list[str] | None:
+        """
+        Return every node of the domain, once discovery has shown all of them (None: timeout).
+
+        Discovery is complete when the endpoints of at least ``participants()`` participants
+        (counted anew each time, this monitor's own included) are discovered and every one of
+        them belongs to a known node: each ROS node has endpoints (``/rosout``,
+        ``/parameter_events``), and an endpoint's node is known once its participant's node
+        list has arrived.
+        """
+        deadline = time.monotonic() + timeout_s
+        while True:
+            seen: set[bytes] = set()
+            complete = True
+            for topic, _ in self.node.get_topic_names_and_types():
+                infos = self.node.get_publishers_info_by_topic(topic)
+                infos += self.node.get_subscriptions_info_by_topic(topic)
+                for info in infos:
+                    seen.add(bytes(info.endpoint_gid[:GID_PREFIX_BYTES]))
+                    complete = complete and info.node_name != UNKNOWN_NODE
+            if complete and len(seen) >= participants():
+                return self.other_nodes(wait_s=0.0)
+            if time.monotonic() >= deadline:
+                return None
+            time.sleep(0.02)
 
     def follow(self, realtime: bool, namespace: str = '/') -> None:
         """Follow the run's time: its clock (lockstep) or the joint-state stamps (real time)."""

@@ -9,10 +9,12 @@ which closes the bag. Real time: the same processes on wall-clock timers.
 
 DDS stays on loopback: the packaged Fast DDS profile is set when the caller did not set one.
 The run's domain is ROS_DOMAIN_ID (or ``domain_id``) if given, else a free one (not locked, no
-node discovered). The run holds the domain's machine-wide lock (:mod:`hyst_lab.ros.domain_lock`)
-from before it looks at the domain until its nodes have stopped: a domain locked by another run
-is refused at once (two runs started together each see no node of the other), and so is one that
-already has a plant, controller or recorder (a run on another host or outside the lock). A node
+DDS participant bound on this host). The run holds the domain's machine-wide lock
+(:mod:`hyst_lab.ros.domain_lock`) from before it looks at the domain until its nodes have
+stopped: a domain locked by another run is refused at once (two runs started together each see
+no node of the other), and so is one that already has a plant, controller or recorder (a run
+outside the lock), found by a discovery that lasts until every participant the host has bound
+on the domain has shown its nodes (:mod:`hyst_lab.ros.domain_ports`). A node
 of hyst's own (:mod:`hyst_lab.ros.monitor`) follows the run's simulated time for the progress
 bar.
 
@@ -46,6 +48,7 @@ from hyst_lab.bag import BagError, open_bag
 from hyst_lab.offline.params import RunConfig
 from hyst_lab.offline.simulate import steps_for
 from hyst_lab.ros.domain_lock import DomainLock, holder, lock_dir, LOCK_DIR_ENV, try_lock
+from hyst_lab.ros.domain_ports import participant_ids
 from hyst_node_common.dds_env import BEYOND_PROFILE, dds_env, loopback_profile
 from hyst_node_common.param_file import file_key
 from hyst_node_common.topics import (
@@ -75,6 +78,7 @@ POLL_S = 0.2
 DOMAIN_IDS = range(1, 102)  # searched for a free domain; 0 is everyone's default
 MAX_DOMAIN_ID = 232  # the largest domain id Fast DDS accepts on Linux
 FREE_DOMAIN_TRIES = 20
+DISCOVERY_TIMEOUT_S = 20.0  # the longest wait for the nodes of a domain's participants
 
 
 class RunError(RuntimeError):
@@ -252,10 +256,10 @@ def open_monitor(domain_id: int | None = None, namespace: str = '/') -> RunMonit
     """
     Return hyst's monitor node on the run's domain, holding the domain's lock until it closes.
 
-    The domain is ``domain_id``, else ROS_DOMAIN_ID if set, else the first free domain (not
-    locked, then no node discovered) from one derived from the PID. A ROS_DOMAIN_ID that a shell
-    set up only as a default (``HYST_DOMAIN_DEFAULTED=1`` beside it) is where the search for a
-    free one starts. The lock is taken before the domain is looked at, so that two runs started
+    The domain is ``domain_id``, else ROS_DOMAIN_ID if set, else the first free domain (not locked,
+    no DDS participant bound on this host) from one derived from the PID. A ROS_DOMAIN_ID that a
+    shell set up only as a default (``HYST_DOMAIN_DEFAULTED=1`` beside it) is where the search for
+    a free one starts. The lock is taken before the domain is looked at, so that two runs started
     together never take the same domain.
 
     With a ``namespace`` other than ``/``, the run is one arm of several on a given domain:
@@ -291,7 +295,7 @@ def open_monitor(domain_id: int | None = None, namespace: str = '/') -> RunMonit
 
         monitor = _monitor(int(given), lock)
         try:
-            others = monitor.other_nodes(stop_at=RUN_NODE_NAMES)
+            others = _domain_nodes(monitor)
         except BaseException:
             monitor.close()
             raise
@@ -308,8 +312,6 @@ def open_monitor(domain_id: int | None = None, namespace: str = '/') -> RunMonit
                 'choose another domain (--domain N, or unset ROS_DOMAIN_ID to pick a free one)'
             )
         return monitor
-    from hyst_lab.ros.monitor import DISCOVERY_S
-
     tried: list[int] = []
     locked: list[int] = []
     for domain in [d for d in DOMAIN_IDS if d >= first] + [d for d in DOMAIN_IDS if d < first]:
@@ -320,9 +322,12 @@ def open_monitor(domain_id: int | None = None, namespace: str = '/') -> RunMonit
             locked.append(domain)
             continue
         tried.append(domain)
+        if participant_ids(domain):  # someone's participants on this host: not free
+            lock.release()
+            continue
         monitor = _monitor(domain, lock)
         try:
-            found = monitor.other_nodes(DISCOVERY_S, stop_at=None)
+            found = _domain_nodes(monitor)
         except BaseException:
             monitor.close()
             raise
@@ -338,8 +343,36 @@ def open_monitor(domain_id: int | None = None, namespace: str = '/') -> RunMonit
         f' and {len(locked)} more are in use by other hyst runs on this machine' if locked else ''
     )
     raise DomainBusyError(
-        f'no free ROS domain: every one of {tried} has nodes{also}; pass --domain'
+        f'no free ROS domain: every one of {tried} has nodes or DDS participants{also}; pass '
+        '--domain'
     )
+
+
+def _domain_nodes(monitor: RunMonitor) -> list[str]:
+    """
+    Return the other nodes of the monitor's domain, once discovery has shown every one of them.
+
+    The host's participants on the domain are counted from its sockets (:mod:`.domain_ports`),
+    so the wait lasts as long as discovery needs and no longer: on a domain where only the
+    monitor is bound it returns at once. Where the sockets cannot be read, the domain is
+    watched for DISCOVERY_S.
+
+    :raises DomainBusyError: if participants stay without known nodes for DISCOVERY_TIMEOUT_S.
+    """
+    from hyst_lab.ros.monitor import DISCOVERY_S
+
+    domain = monitor.domain_id
+    if participant_ids(domain) is None:
+        return monitor.other_nodes(DISCOVERY_S, stop_at=None)
+    nodes = monitor.domain_nodes(lambda: len(participant_ids(domain) or ()), DISCOVERY_TIMEOUT_S)
+    if nodes is None:
+        count = len(participant_ids(domain) or ()) - 1
+        raise DomainBusyError(
+            f'ROS domain {domain} has {count} other DDS participant(s) on this host whose nodes '
+            f'discovery did not show within {DISCOVERY_TIMEOUT_S:g} s; stop them or choose '
+            'another domain (--domain N, or unset ROS_DOMAIN_ID to pick a free one)'
+        )
+    return nodes
 
 
 def _monitor(domain: int, lock: DomainLock) -> RunMonitor:
