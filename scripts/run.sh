@@ -7,4 +7,4 @@ cd "$root"
 bash scripts/bootstrap.sh
 # shellcheck source=scripts/env.sh
 source scripts/env.sh
-exec hyst run "$@"
+exec hyst run --report "$@"

@@ -61,7 +61,9 @@ def test_bad_parameter_file_fails_with_named_parameter(tmp_path: Path) -> None:
 def test_run_main_job_short(tmp_path: Path, ros_domain_id: int) -> None:
     env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain_id))
     out_dir = tmp_path / 'run'
-    out = hyst('run', '--t-end', '0.3', '--out', str(out_dir), '--json', env=env, timeout=360)
+    out = hyst(
+        'run', '--t-end', '0.3', '--out', str(out_dir), '--json', '--report', env=env, timeout=360
+    )
     assert out.returncode == 0, out.stderr[-3000:]
     results = json.loads(out.stdout)
     assert [r['method'] for r in results] == ['command_filter', 'dsc']

@@ -1,5 +1,8 @@
 """
-``hyst run``: the main job: one recorded ROS run per method, then the analysis and figures.
+``hyst run``: the main job: one recorded ROS run per method, then the analysis.
+
+The metrics table (or ``--json``) is printed at once; ``--report`` also writes the figures and
+``report.md`` to ``<out>/report`` (``scripts/run.sh`` asks for them).
 
 Exit codes: 0 done and tracked, 1 a run failed or did not track (bounded false), 2 a bad
 configuration (a live port in use included), 3 a real-time run whose loops did not hold their
@@ -107,6 +110,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     options.add_out_dir(parser, OUT_DEFAULT)
     options.add_json(parser)
+    parser.add_argument(
+        '--report',
+        action='store_true',
+        help='also write the figures and report.md to <out>/report',
+    )
     add_live_arguments(parser, 'run')
     parser.add_argument(
         '--domain',
@@ -170,7 +178,7 @@ def _interrupt_on_signals() -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Record one ROS run per method, analyse the bags, write figures and a report."""
+    """Record one ROS run per method, analyse the bags (``--report``: figures and a report)."""
     _interrupt_on_signals()
     import dataclasses
 
@@ -249,7 +257,7 @@ def run(args: argparse.Namespace) -> int:
     command = options.command_line('run', args, quote=False)
     code = analyze_and_report(
         bags,
-        out_dir / 'report',
+        out_dir / 'report' if args.report else None,
         args.json,
         command.strip(),
         source=options.display_path(cfg.source),
@@ -297,7 +305,7 @@ def _realtime_exit(code: int, verdicts: Mapping[str, Mapping[str, Any]], period_
 COMMAND = options.Command(
     'run',
     'the main job: lockstep ROS runs of both methods, '
-    'recorded to MCAP bags, then the analysis and figures',
+    'recorded to MCAP bags, then the analysis (--report: figures)',
     add_arguments,
     run,
 )

@@ -464,7 +464,10 @@ def run_experiment(
                 progress(method, min(monitor.sim_time_s, t_end), t_end)
             if realtime and recorder_cpu0 is None and monitor.sim_time_s > 0.0:
                 recorder_cpu0 = process_cpu_s(procs['recorder'][0].pid)
-            time.sleep(POLL_S)
+            try:  # back at once when the plant exits, else after POLL_S
+                plant.wait(POLL_S)
+            except subprocess.TimeoutExpired:
+                pass
         if plant.returncode != 0:
             raise RunError(
                 f'plant exited with code {plant.returncode}; log {plant_log}:\n{_tail(plant_log)}'
