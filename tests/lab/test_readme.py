@@ -12,7 +12,18 @@ README = ROOT / 'README.md'
 PARAMETERS = ROOT / 'docs' / 'parameters.md'
 # The reference pages the README links (docs/DEVELOPING.md and docs/SPEC.md are not checked).
 DOCS = tuple(
-    ROOT / 'docs' / f'{name}.md' for name in ('parameters', 'reference', 'method', 'performance')
+    ROOT / 'docs' / f'{name}.md'
+    for name in (
+        'parameters',
+        'reference',
+        'method',
+        'performance',
+        'ros',
+        'real-arm',
+        'realtime',
+        'live-view',
+        'architecture',
+    )
 )
 # [text](target) in markdown, the target without a title; images too.
 LINK = re.compile(r'\]\(([^)\s]+)\)')
