@@ -80,7 +80,7 @@ pip_quiet() {
 echo "bootstrap: installing requirements and packages into .venv (once per change)" >&2
 rm -f "$stamp"
 # The runtime and the development tools (dev.txt holds runtime.txt's pins too, at the same
-# versions: tests/test_packaging.py checks it; pip takes the two as one set of requirements).
+# versions: tests/toolchain/test_packaging.py checks it; pip takes the two as one set of requirements).
 pip_quiet install -r requirements/runtime.txt -r requirements/dev.txt
 # PEP 660 editable installs (--use-pep517, whatever pip version) with the pinned setuptools
 # from the lock (--no-build-isolation: nothing is fetched to build). pip writes the

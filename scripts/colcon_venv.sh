@@ -4,7 +4,7 @@
 # requirements.txt (ROS 2 Jazzy wheels, numpy, PyYAML, numba, setuptools, pytest and
 # pytest-timeout, which the repository's pytest configuration names). In it
 # `colcon build`, `colcon build --symlink-install` and `colcon test` work on ros2_ws/ without a
-# ROS installation, and the installed `plant` and `controller` run (tests/test_colcon.py).
+# ROS installation, and the installed `plant` and `controller` run (tests/toolchain/test_colcon.py).
 #
 # Re-running is cheap: nothing is installed while a hash of both requirement files, this
 # script and the Python version matches the stamp kept in the venv. Prints the venv's path.

@@ -25,18 +25,18 @@ packages=(src/hyst_node_common src/hyst_sim src/adaptive_ctrl src/hyst_lab)
 # runs; test_kernel's test_paper_example_20s runs them too and compares the 3.12-compiled
 # kernels with them bit for bit), the same against numpy's rounding and the low-gain sign study.
 tests=(
-    tests/core
-    tests/lab/test_sweep.py
-    tests/lab/test_tune.py
-    tests/lab/test_cli.py::test_sim_json_has_the_documented_keys
-    tests/lab/test_cli.py::test_sim_table_lists_both_methods
-    tests/lab/test_cli.py::test_bad_parameter_file_fails_with_named_parameter
-    tests/lab/test_cli.py::test_model_mismatch_is_noted
-    tests/lab/test_analyze_foreign_bags.py
-    --deselect tests/core/test_kernel.py::test_paper_example_20s_against_numpy_rounding
-    --deselect tests/core/test_controllers.py::test_low_gains_printed_vs_corrected
-    --deselect tests/core/test_controllers.py::test_paper_example
-    --deselect tests/core/test_controllers.py::test_determinism_bit_identical
+    tests/unit/core
+    tests/unit/lab/test_sweep.py
+    tests/unit/lab/test_tune.py
+    tests/unit/lab/test_cli.py::test_sim_json_has_the_documented_keys
+    tests/unit/lab/test_cli.py::test_sim_table_lists_both_methods
+    tests/unit/lab/test_cli.py::test_bad_parameter_file_fails_with_named_parameter
+    tests/unit/lab/test_cli.py::test_model_mismatch_is_noted
+    tests/unit/lab/test_analyze_foreign_bags.py
+    --deselect tests/unit/core/test_kernel.py::test_paper_example_20s_against_numpy_rounding
+    --deselect tests/unit/core/test_controllers.py::test_low_gains_printed_vs_corrected
+    --deselect tests/unit/core/test_controllers.py::test_paper_example
+    --deselect tests/unit/core/test_controllers.py::test_determinism_bit_identical
 )
 
 die() {

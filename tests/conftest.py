@@ -16,6 +16,7 @@ import pytest
 from hyst_node_common.dds_env import BEYOND_PROFILE, dds_env
 
 if TYPE_CHECKING:
+    from live_support import JsClient
     from rclpy.context import Context
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
@@ -34,9 +35,9 @@ os.environ.setdefault('MPLBACKEND', 'Agg')
 
 # Domain ids handed to tests: 1..101 (valid for Fast DDS on Linux; 0 is everyone's default),
 # never the session's own ROS_DOMAIN_ID, starting just after it and wrapping around. A test
-# holds its domain's lock (tests/domain_claims.py: an flock, so a killed session holds none) and
-# a domain that another pytest session or a hyst run on this machine holds is skipped: two
-# sessions at once (two terminals, a test beside a CI rehearsal) shared domain 94 here.
+# holds its domain's lock (tests/support/domain_claims.py: an flock, so a killed session holds
+# none); a domain that another pytest session, an xdist worker or a hyst run on this machine
+# holds is skipped.
 _DOMAIN_IDS = range(1, 102)
 
 
@@ -76,11 +77,59 @@ def pytest_configure(config: pytest.Config) -> None:
         )
 
 
+TESTS_DIR = Path(__file__).resolve().parent
+# The tiers, one folder each; a test's tier is its folder's unless it carries another tier's
+# marker (a test that starts node processes among in-process ones, say).
+TIERS = ('unit', 'inprocess', 'processes', 'toolchain')
+ROS_FIXTURES = {'ros_context', 'ros_domain_id'}
+
+
+def _tier(item: pytest.Item) -> str:
+    """Return the tier of ``item``: its own tier marker, else the folder it lives in."""
+    marked = [m.name for m in item.iter_markers() if m.name in TIERS]
+    if marked:
+        return marked[0]
+    folder = Path(str(item.path)).resolve().relative_to(TESTS_DIR).parts[0]
+    if folder not in TIERS:
+        raise pytest.UsageError(
+            f'{item.nodeid}: a test lives in a tier folder (tests/{{{",".join(TIERS)}}}/)'
+        )
+    return folder
+
+
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
-    """Mark every test that uses ``ros_context`` with ``ros`` (so ``-m 'not ros'`` skips it)."""
+    """
+    Mark every test with its tier, and with ``ros`` when it uses a ROS domain.
+
+    A unit test that asks for a ROS domain is refused: ``-m unit`` must never start DDS.
+    """
     for item in items:
-        if 'ros_context' in getattr(item, 'fixturenames', ()):
+        tier = _tier(item)
+        item.add_marker(getattr(pytest.mark, tier))
+        uses_ros = bool(ROS_FIXTURES & set(getattr(item, 'fixturenames', ())))
+        if uses_ros:
             item.add_marker(pytest.mark.ros)
+        if tier == 'unit' and uses_ros:
+            raise pytest.UsageError(
+                f'{item.nodeid} uses a ROS domain but is a unit test: move it to '
+                'tests/inprocess/ or mark it with its tier'
+            )
+
+
+@pytest.fixture(scope='module')
+def node_modules() -> Path:
+    """Return the node_modules of the pinned @foxglove/ws-protocol client (installed once)."""
+    from live_support import install_js_client
+
+    return install_js_client()
+
+
+@pytest.fixture
+def js(node_modules: Path, tmp_path: Path) -> JsClient:
+    """Return the JavaScript client of the live-view tests, its scripts in ``tmp_path``."""
+    from live_support import JsClient
+
+    return JsClient(node_modules, tmp_path)
 
 
 @pytest.fixture

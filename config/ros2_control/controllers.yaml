@@ -9,7 +9,7 @@
 # Both names are relative: in a namespace (`-r __ns:=/arm1`) they move with it, as the
 # project's nodes do. The keys /**/name apply to the node of that name in any namespace.
 # Use it with the controller manager (package controller_manager, ros2_control_node) and the
-# robot description of single_link_arm.urdf (tests/test_ros2_control_files.py checks both
+# robot description of single_link_arm.urdf (tests/unit/test_ros2_control_files.py checks both
 # against config/paper.yaml and the project's topic names).
 /**/controller_manager:
   ros__parameters:

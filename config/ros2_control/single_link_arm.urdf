@@ -9,7 +9,7 @@
   points along -z of base_link, gravity is -z, and joint1 turns about y, so the centre of
   mass at (0, 0, -l/2) moves to (-l/2 sin q, 0, -l/2 cos q), potential -1/2 m_1 g l cos q.
   The inertia about the joint is the paper's M: iyy about the centre of mass is
-  M - m_1 (l/2)^2 = 0.25 kg m^2 (parallel axes). tests/test_ros2_control_files.py checks the
+  M - m_1 (l/2)^2 = 0.25 kg m^2 (parallel axes). tests/unit/test_ros2_control_files.py checks the
   numbers against config/paper.yaml and the controllers of controllers.yaml.
 -->
 <robot name="single_link_arm">

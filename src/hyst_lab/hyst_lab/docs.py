@@ -4,7 +4,7 @@ Markdown tables of the nodes' parameters, generated from the schemas and the def
 The plant's, the controller's and the recorder's, in that order (:data:`NODES`).
 
 ``hyst params`` prints them; docs/parameters.md embeds the same text (linked from the README)
-and tests/lab/test_readme.py keeps the two equal.
+and tests/unit/lab/test_readme.py keeps the two equal.
 """
 
 from __future__ import annotations

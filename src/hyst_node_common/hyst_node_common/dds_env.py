@@ -7,7 +7,8 @@ Fast DDS takes its transports from the profile ``FASTRTPS_DEFAULT_PROFILES_FILE`
 not: rmw_fastrtps (Jazzy) then replaces the profile's transports with its own, which adds
 shared memory and, as measured here, binds UDP sockets on 0.0.0.0 and on the host's external
 address besides 127.0.0.1. Shared memory also stalled plant and controller for seconds when a
-peer (the recorder) was SIGKILLed while holding a port lock (``tests/faults/test_sigkill.py``).
+peer (the recorder) was SIGKILLed while holding a port lock
+(``tests/processes/faults/test_sigkill.py``).
 Variables that add peers or servers beyond the profile are removed.
 """
 

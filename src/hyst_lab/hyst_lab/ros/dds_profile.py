@@ -12,7 +12,8 @@ Sends are non-blocking: with Fast DDS's default blocking sockets, a publisher wh
 unreachable (link without carrier, neighbour entry incomplete) blocks in ``sendto`` once the
 kernel's queue of packets awaiting ARP fills the socket's send buffer, for up to the ARP
 timeout (about 3 s, measured as a 1 s freeze of the real-time loop in
-``tests/faults/test_two_hosts.py``); rclpy holds the GIL meanwhile, so the whole node stalls.
+``tests/processes/faults/test_two_hosts.py``); rclpy holds the GIL meanwhile, so the whole node
+stalls.
 A non-blocking send drops the datagram instead and reliable QoS repairs it.
 """
 

@@ -1,0 +1,148 @@
+"""
+The shared numba binding (hyst_node_common.numba_jit) and the layouts the kernels derive.
+
+``guard_cache``: numba re-validates a cached kernel only against its own file; a constant of
+another module is compiled into it. The test runs a cached kernel that reads a constant of a
+second module, changes that module, and runs it again in a new process: without the guard
+the stale constant comes back from the cache (numba's behaviour the guard exists for), with
+it the kernel compiles again.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from adaptive_ctrl import control_kernel as ck
+from adaptive_ctrl import control_layout as cl
+from adaptive_ctrl.controllers import FIELD_LAYOUTS, field_names, field_offsets
+from hyst_lab.offline.params import load_run_config
+from hyst_node_common import numba_jit
+from hyst_sim import plant_kernel as pk
+from hyst_sim.plants import LinearActuator
+
+REPO = Path(__file__).resolve().parents[3]
+
+KERNEL_MODULE = """
+import sys
+import dep
+from hyst_node_common.numba_jit import guard_cache, kernel
+
+@kernel
+def shifted(x: float) -> float:
+    return x + dep.SHIFT
+
+if {guard}:
+    guard_cache(sys.modules[__name__], (dep,))
+"""
+
+
+def _run_kernel(folder: Path) -> float:
+    """Return ``shifted(0.0)`` of the module in ``folder``, run in a fresh interpreter."""
+    src = [str(REPO / 'src' / p) for p in ('hyst_node_common',)]
+    code = 'import kern; print(kern.shifted(0.0))'
+    out = subprocess.run(
+        [sys.executable, '-c', code],
+        cwd=folder,
+        # No bytecode: dep.py is rewritten with a file of the same size, maybe within the same
+        # second, and a .pyc is taken as current by its source's mtime (in seconds) and size.
+        env={
+            'PYTHONPATH': ':'.join([str(folder), *src]),
+            'PATH': '/usr/bin:/bin',
+            'PYTHONDONTWRITEBYTECODE': '1',
+        },
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=True,
+    )
+    return float(out.stdout)
+
+
+@pytest.mark.parametrize('guard', [False, True])
+def test_guard_cache_drops_kernels_compiled_with_a_changed_module(
+    tmp_path: Path, guard: bool
+) -> None:
+    (tmp_path / 'kern.py').write_text(KERNEL_MODULE.format(guard=guard))
+    (tmp_path / 'dep.py').write_text('SHIFT = 1.0\n')
+    assert _run_kernel(tmp_path) == 1.0
+    (tmp_path / 'dep.py').write_text('SHIFT = 2.0\n')
+    assert _run_kernel(tmp_path) == (2.0 if guard else 1.0)
+    assert _run_kernel(tmp_path) == (2.0 if guard else 1.0)
+
+
+def test_one_binding_for_every_kernel_module() -> None:
+    # The options and C functions the kernels compile with are the shared module's.
+    for mod in (pk, ck):
+        assert mod.kernel is numba_jit.kernel
+        assert mod.c_exp is numba_jit.c_exp
+    assert numba_jit.KERNEL_OPTIONS['fastmath'] is False
+    assert numba_jit.KERNEL_OPTIONS['cache'] is True
+
+
+@pytest.mark.parametrize('method', sorted(FIELD_LAYOUTS))
+@pytest.mark.parametrize('n', [2, 3, 5])
+def test_kernel_layout_slots_follow_the_field_declaration(method: str, n: int) -> None:
+    names = field_names(method, n)
+    offsets = field_offsets(method, n)
+    assert cl.n_fields(method, n) == len(names) == sum(size for _, size in offsets.values())
+    cp = np.zeros(cl.C_HEADER)
+    cl.set_layout(cp, method, n, 1)
+    for slot, block in enumerate(cl.FIELD_SLOTS):
+        start = int(cp[cl.C_F_TIME + slot])
+        if block == 'e' and method == 'pid':
+            # The PID has e_1 alone; C_F_E is where the batch engine reads every method's e_1.
+            assert names[start] == 'e_1'
+            continue
+        if block not in offsets:
+            assert start == -1
+            continue
+        assert start == offsets[block][0]
+        first = names[start]
+        assert first == block or first.startswith(f'{block}_'), (block, first)
+    assert names[int(cp[cl.C_F_E])] == 'e_1'
+    if 'theta_hat' not in offsets:  # the PID adapts nothing
+        assert int(cp[cl.C_N_THETA]) == 0
+        return
+    th_start, th_size = offsets['theta_hat']
+    assert int(cp[cl.C_N_THETA]) == th_size
+    assert all(name.startswith('theta_hat') for name in names[th_start : th_start + th_size])
+
+
+def test_field_names_of_an_unknown_method_are_refused() -> None:
+    with pytest.raises(ValueError, match="unknown method 'nope'"):
+        field_names('nope', 2)
+
+
+def test_every_kernel_model_packs_and_steps() -> None:
+    # warm_up and the batch engine take the models from KERNEL_MODELS: each one packs with
+    # its own code and steps like the readable simulator.
+    codes = set()
+    for cls, (code, _) in pk.KERNEL_MODELS.items():
+        model = cls()
+        p = pk.pack_model(model, LinearActuator(2.0), np.full(model.order, 0.1), 2)
+        assert int(p[pk.P_MODEL]) == code and int(p[pk.P_ORDER]) == model.order
+        codes.add(code)
+        plant = pk.FastPlant(model, LinearActuator(2.0), np.full(model.order, 0.1), 2)
+        assert plant.step(0.5, 0.0, 1e-3) == 1.0
+    assert len(codes) == len(pk.KERNEL_MODELS)
+
+
+def test_pack_model_names_an_unknown_model_and_actuator() -> None:
+    cfg = load_run_config()
+    model = cfg.plant.build_model()
+
+    class Other:
+        order = 2
+        control_gains = (1.0, 1.0)
+
+    with pytest.raises(ValueError, match='no compiled kernel for plant model Other'):
+        pk.pack_model(Other(), LinearActuator(1.0), (0.0, 0.0), 1)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match='no compiled kernel for actuator Other'):
+        pk.pack_model(model, Other(), (0.0, 0.0), 1)
+    with pytest.raises(ValueError, match='initial_state must have 2 entries, got 3'):
+        pk.pack_model(model, LinearActuator(1.0), (0.0, 0.0, 0.0), 1)
