@@ -1,5 +1,5 @@
 """
-Issue 8, nodes part: each numbered failure of hostile input, reproduced against live nodes.
+Hostile input against live nodes, one kind of failure per number.
 
 (1) enormous and large commands, (2) stamps that are legal int32/uint32 but not ROS times,
 (3) a finite outlier state and a diverged adaptive state, (4) two commanders and command

@@ -1,5 +1,5 @@
 """
-Issue 8, crashes: each node process killed with SIGKILL mid-run, in lockstep and in real time.
+Crashes: each node process killed with SIGKILL mid-run, in lockstep and in real time.
 
 Real processes (``python -m <node module> --ros-args ...``, the test's own ROS domain, DDS on
 loopback), killed with ``Popen.kill()``. An observer node in the test process subscribes like

@@ -86,3 +86,17 @@ def test_live_section_reports_the_run_with_and_without_the_live_view(ros_domain_
     assert result['live_client_channels'] == 7
     assert result['live_client_messages'] >= result['live_passed_on'] > 0
     assert result['live_offered'] > result['live_passed_on']
+
+
+def test_run_section_reports_start_up_and_end_to_end_rate(ros_domain_id: int) -> None:
+    result = run_bench(['pingpong', 'run'], quick=True)
+    assert result['run_startup_t_end_s'] == 0.1
+    assert 0.0 < result['run_startup_s'] < result['run_wall_s'] + 60.0
+    assert result['run_steps'] == 500  # the quick run: 0.5 s at 1 kHz
+    assert result['run_end_to_end_steps_per_s'] == pytest.approx(
+        result['run_steps'] / result['run_wall_s']
+    )
+    assert result['run_end_to_end_vs_pingpong'] == pytest.approx(
+        result['run_end_to_end_steps_per_s'] / result['pingpong_roundtrips_per_s']
+    )
+    assert result['run_end_to_end_steps_per_s'] < result['run_steps_per_s']

@@ -73,7 +73,7 @@ def _finish(procs: list[subprocess.Popen[str]]) -> list[tuple[int, float, str]]:
 def test_two_runs_given_the_same_domain_at_once_one_is_refused_at_once(
     ros_domain_id: int, tmp_path: Path
 ) -> None:
-    """Issue #13: both used to start their nodes on the domain and hang; now one is refused."""
+    """Both lock the domain before they look at it: one runs, the other is refused at once."""
     procs = [
         _start_run(tmp_path / f'run{i}', os.environ, '--domain', str(ros_domain_id))
         for i in (0, 1)
@@ -101,7 +101,7 @@ def test_two_runs_without_a_domain_at_once_take_two_domains(
 
     'unset': no ROS_DOMAIN_ID (the search starts from the PID). 'same start': ROS_DOMAIN_ID
     as env.sh defaults it (HYST_DOMAIN_DEFAULTED=1), the same for both, so that both searches
-    start at the same domain: the case where both used to take it.
+    start at the same domain, and only the locks keep them apart.
     """
     env = {
         k: v for k, v in os.environ.items() if k not in ('ROS_DOMAIN_ID', 'HYST_DOMAIN_DEFAULTED')

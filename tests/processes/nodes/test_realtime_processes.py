@@ -1,5 +1,5 @@
 """
-Issue 13, real time across processes: one commander, and a restarted controller takes over.
+Real time across processes: one commander, and a restarted controller takes over.
 
 Real processes (``python -m <node module> --ros-args --params-file config/paper.yaml -p ...``,
 the plant with ``mode: realtime``, the controllers with ``time_source: realtime`` (no sim
@@ -31,7 +31,7 @@ the arm look late.
   by name, counts foreign commands in its stats line; the arm tracks the commander's reference.
   The plant's ``command_timeout_s`` is ``TWO_CONTROLLERS_TIMEOUT_S`` here: a watchdog trip (a
   0.05 s gap, which a loaded machine does show) releases the commander, and the other
-  controller, commanding all along, is applied next, as issue 13 has it.
+  controller, commanding all along, is applied next (the plant's command gate).
 
 In both, nothing on the topics is ever NaN or Inf, and every process stops on SIGINT with exit
 code 0 and no traceback. The measured figures are printed (``pytest -s``).
@@ -85,9 +85,9 @@ DEAD_S = 0.5  # how long the plant runs without a controller
 EXIT_S = 15.0  # bound on the exit after SIGINT
 # The plant's watchdog in the two-controller test. A trip releases the commander and the next
 # publisher to command is applied: with a second controller running, a transient gap of
-# paper.yaml's 0.05 s (seen on a loaded 2-core machine) hands the arm to it. That is the rule of
-# issue 13, not the one-commander rule under test, so the timeout is made longer than the
-# stalls a loaded machine shows (up to about 0.1 s measured).
+# paper.yaml's 0.05 s (seen on a loaded 2-core machine) hands the arm to it. That is the
+# command gate's release rule, not the one-commander rule under test, so the timeout is made
+# longer than the stalls a loaded machine shows (up to about 0.1 s measured).
 TWO_CONTROLLERS_TIMEOUT_S = 0.5
 STATS_TAG = 'real-time loop stats:'
 APPLYING_CONTROLLER = f'realtime: applying commands from /{CONTROLLER_NODE_NAME} only'
@@ -480,8 +480,8 @@ def tracking_window(ctrl: CtrlRows) -> tuple[float, float]:
     ``~/controller_state`` by its own discovery, on a loaded machine seconds after the
     controller started (a restarted controller's first rows are lost to it), and a state
     before the first row has no reference to be compared with (interpolation would hold the
-    first row's). Before this rule one CI run failed A's window with 0.153 rad, and a run here
-    gave 0.134 rad where the rows began at 2.26 s (0.054 rad from 2.26 s on).
+    first row's: with rows from 2.26 s that held reference gave 0.134 rad against 0.054 rad
+    judged from 2.26 s on).
     """
     lo, hi = TRACK_WINDOW_S
     if not ctrl.rows:

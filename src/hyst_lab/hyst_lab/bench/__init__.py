@@ -15,9 +15,11 @@ under the same load. Keys (JSON with ``--json``):
 - ``pingpong_roundtrips_per_s``: a bare rclpy two-process ping-pong with the lockstep loop's
   message types and QoS; ``lockstep_steps_per_s``: plant and controller processes in lockstep;
   ``lockstep_vs_pingpong``.
-- ``run_steps_per_s``: the full ``hyst run`` (plant, controller and recorder processes), from
-  the recorded receive times of the first and last joint state; ``run_vs_pingpong``;
-  ``run_wall_s``: the whole command, start-up and report included.
+- ``run_startup_s``: the wall time of ``hyst run --method cf --t-end 0.1``, command to exit.
+  ``run_steps_per_s``: a 10 s ``hyst run`` (plant, controller and recorder processes), the
+  plant's steps over its wall time from t = 0 to its last step; ``run_vs_pingpong``;
+  ``run_wall_s``: that whole command, start-up and analysis included;
+  ``run_end_to_end_steps_per_s``: its steps over ``run_wall_s``; ``run_end_to_end_vs_pingpong``.
 - ``rt_period_error_{p50,p99,max}_ms``, ``rt_periods_over_2x``, ``rt_sched_fifo``: the
   controller's real-time loop at 1 kHz; the same with ``rclpy_timer_`` for a bare rclpy timer
   measured beside it.
@@ -56,6 +58,8 @@ import time
 from typing import Any
 
 PAPER_T_END_S = 20.0
+STARTUP_T_END_S = 0.1  # run_startup_s: the shortest run, start-up and shutdown alone
+END_TO_END_T_END_S = 10.0  # run_end_to_end_vs_pingpong: a 10 s run, command to exit
 SECTIONS = (
     'offline',
     'batch',
@@ -187,37 +191,46 @@ def _plant_step_rate(log: Path) -> tuple[int, float]:
     return steps, steps / wall_s
 
 
-def bench_run(t_end_s: float) -> dict[str, Any]:
-    """
-    Return the step rate of a full recorded ``hyst run`` (command-filter method).
-
-    The rate is the plant's own report (steps over the wall time from its t = 0 state to its
-    last step, with controller and recorder running); ``run_wall_s`` is the whole command.
-    """
+def _timed_run(out: Path, t_end_s: float) -> float:
+    """Return the wall time of one recorded ``hyst run`` into ``out``, command to exit."""
     from hyst_lab.bench.nodes import hyst_run_command
 
+    start = time.perf_counter()
+    proc = subprocess.run(
+        hyst_run_command(out, t_end_s), capture_output=True, text=True, timeout=600, check=False
+    )
+    wall = time.perf_counter() - start
+    if proc.returncode != 0:
+        raise RuntimeError(f'hyst run failed ({proc.returncode}):\n{proc.stderr[-3000:]}')
+    return wall
+
+
+def bench_run(t_end_s: float, startup_t_end_s: float = STARTUP_T_END_S) -> dict[str, Any]:
+    """
+    Return the start-up and the step rates of a full recorded ``hyst run`` (command filter).
+
+    ``run_startup_s`` is the whole command for ``startup_t_end_s`` of simulated time (process
+    starts, domain check, discovery, shutdown, analysis). Of the ``t_end_s`` run,
+    ``run_steps_per_s`` is the plant's own report (steps over the wall time from its t = 0
+    state to its last step, with controller and recorder running) and
+    ``run_end_to_end_steps_per_s`` the steps over ``run_wall_s``, the whole command.
+    """
     with tempfile.TemporaryDirectory(prefix='hyst-bench-run-') as tmp:
+        startup = _timed_run(Path(tmp) / 'startup', startup_t_end_s)
         out = Path(tmp) / 'run'
-        start = time.perf_counter()
-        proc = subprocess.run(
-            hyst_run_command(out, t_end_s),
-            capture_output=True,
-            text=True,
-            timeout=600,
-            check=False,
-        )
-        wall = time.perf_counter() - start
-        if proc.returncode != 0:
-            raise RuntimeError(f'hyst run failed ({proc.returncode}):\n{proc.stderr[-3000:]}')
+        wall = _timed_run(out, t_end_s)
         logs = sorted(out.rglob('*_plant.log'))
         if not logs:
             raise RuntimeError(f'hyst run left no plant log in {out}')
         steps, rate = _plant_step_rate(logs[0])
     return {
+        'run_startup_t_end_s': startup_t_end_s,
+        'run_startup_s': startup,
         'run_t_end_s': t_end_s,
         'run_steps': steps,
         'run_steps_per_s': rate,
         'run_wall_s': wall,
+        'run_end_to_end_steps_per_s': steps / wall,
     }
 
 
@@ -362,7 +375,7 @@ def run_bench(
         'batch': lambda: bench_batch(20 if quick else 1000),
         'pingpong': lambda: bench_pingpong(500 if quick else 5000),
         'lockstep': lambda: bench_lockstep(500 if quick else 20000),
-        'run': lambda: bench_run(0.5 if quick else PAPER_T_END_S),
+        'run': lambda: bench_run(0.5 if quick else END_TO_END_T_END_S),
         'realtime': lambda: bench_realtime(2.0 if quick else rt_duration_s),
         'recorder': bench_recorder,
         'rt_run': lambda: bench_rt_run(
@@ -382,6 +395,7 @@ def run_bench(
         for key, ratio in (
             ('lockstep_steps_per_s', 'lockstep_vs_pingpong'),
             ('run_steps_per_s', 'run_vs_pingpong'),
+            ('run_end_to_end_steps_per_s', 'run_end_to_end_vs_pingpong'),
         ):
             if key in result:
                 result[ratio] = result[key] / ping
