@@ -138,7 +138,7 @@ sys.exit(importlib.util.find_spec("rclpy") is not None and "rclpy is importable 
 
 failed=()
 echo "core312: pytest on $("$venv/bin/python" -V)"
-run "$venv/bin/python" -m pytest -q -m 'not ros' "${tests[@]}" "$@" || failed+=(pytest)
+run "$venv/bin/python" -m pytest -q -n "${HYST_TEST_WORKERS:-2}" -m 'not ros' "${tests[@]}" "$@" || failed+=(pytest)
 echo 'core312: hyst sim --t-end 1'
 run "$venv/bin/hyst" sim --t-end 1 || failed+=('hyst sim')
 if [ "${#failed[@]}" -gt 0 ]; then

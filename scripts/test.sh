@@ -12,7 +12,8 @@
 #     bash scripts/test.sh          everything (what CI runs)
 #     bash scripts/test.sh --fast   ruff and the unit and inprocess tiers only (before a commit)
 #
-# Other arguments go to every pytest call of the suite.
+# Other arguments go to every pytest call of the suite. HYST_TEST_WORKERS sets the number of
+# xdist workers (default 2; core312.sh takes it too).
 set -uo pipefail
 
 fast=0
