@@ -12,6 +12,7 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
+from adaptive_ctrl.methods import BY_NAME, method_names, PID, word_list
 from adaptive_ctrl.reference import make_reference, Reference
 from hyst_node_common.node_params import (
     DIAGNOSTICS_PERIOD_PARAM,
@@ -23,7 +24,7 @@ from hyst_node_common.paramspec import ConfigError, NodeConfig, ParamSpec
 from hyst_node_common.timeconv import s_to_ns
 
 SECTION = '/controller'
-METHODS = ('command_filter', 'dsc', 'pid')
+METHODS = method_names()
 CROSS_TERM_SIGNS = ('corrected', 'paper_printed')
 REFERENCE_KINDS = ('sine', 'sum_of_sines', 'step')
 STATE_AGE_FROM = ('stamp', 'receipt')
@@ -57,8 +58,7 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
     _P(
         'method',
         'string',
-        'control method: command_filter (the paper), dsc (baseline [20], a reconstruction) or '
-        'pid (baseline: PID on e_1 with conditional-integration anti-windup)',
+        'control method: ' + word_list(f'{m.name} ({m.summary})' for m in BY_NAME.values()),
         choices=METHODS,
     ),
     _design_gains('gains_k', 'backstepping gains k_i, one per state (n = length)'),
@@ -124,18 +124,18 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
     ),
     _pid_gain(
         'pid_kp',
-        'PID proportional gain K_p on e_1 = zeta_1 - zeta_d (method pid) [1/rad]: '
+        f'PID proportional gain K_p on e_1 = zeta_1 - zeta_d (method {PID}) [1/rad]: '
         'v = -(K_p e_1 + K_i int e_1 dt + K_d de_1/dt)',
     ),
     _pid_gain(
         'pid_ki',
-        'PID integral gain K_i (method pid) [1/(rad s)]; the integral is held while the '
+        f'PID integral gain K_i (method {PID}) [1/(rad s)]; the integral is held while the '
         'command is clipped (by output_limit, else command_limit) and integrating would push '
         'it further into the limit (conditional-integration anti-windup)',
     ),
     _pid_gain(
         'pid_kd',
-        'PID derivative gain K_d (method pid) [s/rad], on de_1/dt = g_1 zeta_2 - dzeta_d: '
+        f'PID derivative gain K_d (method {PID}) [s/rad], on de_1/dt = g_1 zeta_2 - dzeta_d: '
         'the measured velocity and the reference rate, no differentiation of data',
     ),
     _P(

@@ -29,7 +29,7 @@ import sys
 import numpy as np
 import numpy.typing as npt
 
-from adaptive_ctrl import control_layout
+from adaptive_ctrl import control_layout, methods
 from adaptive_ctrl.config import ControllerConfig
 from adaptive_ctrl.control_layout import (
     C_BETA,
@@ -100,6 +100,7 @@ from adaptive_ctrl.controllers import (
     ControlStep,
     field_names,
 )
+from adaptive_ctrl.methods import COMMAND_FILTER, PID
 from hyst_node_common import numba_jit
 from hyst_node_common.numba_jit import c_exp, c_pow, guard_cache, kernel
 
@@ -454,14 +455,14 @@ class FastController(ControllerBase):
     @property
     def theta_hat(self) -> float | FloatArray:
         """Return the adaptive estimate: a float (command_filter), theta_hat_i (dsc; pid none)."""
-        if self.method == 'command_filter':
+        if self.method == COMMAND_FILTER:
             return float(self._cs[S_THETA])
         return self._cs[S_THETA : S_THETA + int(self._cp[C_N_THETA])].copy()
 
     @property
     def integral(self) -> float:
         """Return the PID's integral of e_1 [rad s] (0 for the other methods)."""
-        return float(self._cs[S_INTEGRAL]) if self.method == 'pid' else 0.0
+        return float(self._cs[S_INTEGRAL]) if self.method == PID else 0.0
 
     @property
     def xi(self) -> FloatArray:
@@ -515,8 +516,8 @@ class FastController(ControllerBase):
 
     def lyapunov(self, t_s: float, state: Sequence[float] | FloatArray) -> float:
         """Return V_n = 1/2 sum z_i^2 for the current controller state (command_filter)."""
-        if self.method != 'command_filter':
-            raise ValueError('lyapunov() is defined for the command_filter method only')
+        if self.method != COMMAND_FILTER:
+            raise ValueError(f'lyapunov() is defined for the {COMMAND_FILTER} method only')
         init = self._cs[S_INIT] != 0.0
         s_f, s_w = int(self._cp[C_S_FILTERS]), int(self._cp[C_S_WIDTH])
         zeta_c = [float(self._cs[s_f + s_w * j]) if init else 0.0 for j in range(self.n - 1)]
@@ -553,5 +554,5 @@ def warm_up(cfg: ControllerConfig | None = None) -> None:
 
 
 # Last, once every kernel is defined: they compile with numba_jit's options and C functions
-# and control_layout's constants.
-guard_cache(sys.modules[__name__], (numba_jit, control_layout))
+# and control_layout's constants (the method codes among them from the methods registry).
+guard_cache(sys.modules[__name__], (numba_jit, control_layout, methods))

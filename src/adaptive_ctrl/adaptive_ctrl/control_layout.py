@@ -6,8 +6,9 @@ Controller parameters ``cp`` (:func:`pack_controller`): the header ``C_*``, then
 amplitudes, frequencies and phases (m each), the RBF centres (l rows of n). Its layout slots
 (:func:`set_layout`) say where the sines and centres are, the parts of the controller state
 ``cs`` (:func:`state_layout`) and each block of the diagnostics, whose order is the one
-declaration :data:`adaptive_ctrl.controllers.FIELD_LAYOUTS`. The kernels compile these
-constants in (their cache is guarded on this file). No numba, no ROS.
+declaration :data:`adaptive_ctrl.controllers.FIELD_LAYOUTS`. The method codes ``METHOD_*`` are
+the registry's (:attr:`adaptive_ctrl.methods.Method.code`). The kernels compile these
+constants in (their cache is guarded on this file and the registry's). No numba, no ROS.
 """
 
 from __future__ import annotations
@@ -25,14 +26,15 @@ from adaptive_ctrl.controllers import (
     make_controller,
     pid_limit,
 )
+from adaptive_ctrl.methods import BY_NAME, COMMAND_FILTER, DSC, METHODS, PID
 from adaptive_ctrl.rbf import GaussianRBF
 
 FloatArray = npt.NDArray[np.float64]
 
-METHOD_COMMAND_FILTER = 0
-METHOD_DSC = 1
-METHOD_PID = 2
-METHOD_CODES = {'command_filter': METHOD_COMMAND_FILTER, 'dsc': METHOD_DSC, 'pid': METHOD_PID}
+METHOD_COMMAND_FILTER = BY_NAME[COMMAND_FILTER].code
+METHOD_DSC = BY_NAME[DSC].code
+METHOD_PID = BY_NAME[PID].code
+METHOD_CODES = {m.name: m.code for m in METHODS}
 REF_SINES = 0
 REF_STEP = 1
 
@@ -104,9 +106,9 @@ def state_layout(method: str, n: int) -> tuple[int, int, int, int, int]:
     ``cs[0]``: filters initialised (0/1); the theta estimates from ``cs[1]``; command filter:
     ``xi`` at ``cs[2:2+n]``, then ``(chi_1, chi_2)`` per filter; DSC: ``chi`` per filter.
     """
-    if method == 'command_filter':
+    if method == COMMAND_FILTER:
         return 2, 2 + n, 2, 3 * n, 1
-    if method == 'pid':
+    if method == PID:
         return -1, 2, 0, 2, 0
     return -1, 1 + n, 1, 2 * n, n
 
@@ -119,7 +121,7 @@ def set_layout(cp: FloatArray, method: str, n: int, m: int) -> None:
     offsets = field_offsets(method, n)
     for slot, name in enumerate(FIELD_SLOTS):
         cp[C_F_TIME + slot] = offsets[name][0] if name in offsets else -1
-    if method == 'pid':
+    if method == PID:
         # C_F_E is where every method's e_1 is (the batch engine reads it there).
         cp[C_F_E] = cp[C_F_E1]
 

@@ -34,13 +34,14 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from itertools import chain
 import math
-from typing import NamedTuple, Protocol
+from typing import NamedTuple, Protocol, TypeAlias
 
 import numpy as np
 import numpy.typing as npt
 
 from adaptive_ctrl.command_filter import FirstOrderFilter, SecondOrderCommandFilter
 from adaptive_ctrl.config import ControllerConfig
+from adaptive_ctrl.methods import COMMAND_FILTER, DSC, method_names, PID
 from adaptive_ctrl.rbf import GaussianRBF
 
 FloatArray = npt.NDArray[np.float64]
@@ -98,12 +99,12 @@ _COMMON_FIELDS = (
 # The diagnostic fields of each method in data order (DSC: e_i are its surfaces s_i, zeta_c_i
 # and dzeta_c_i its filter outputs chi and dchi/dt).
 FIELD_LAYOUTS: dict[str, tuple[FieldBlock, ...]] = {
-    'command_filter': _COMMON_FIELDS
+    COMMAND_FILTER: _COMMON_FIELDS
     + (FieldBlock('xi', 1), FieldBlock('z', 1), FieldBlock('theta_hat'), FieldBlock('v')),
-    'dsc': _COMMON_FIELDS + (FieldBlock('theta_hat', 1), FieldBlock('v')),
+    DSC: _COMMON_FIELDS + (FieldBlock('theta_hat', 1), FieldBlock('v')),
     # PID: e_1 and its rate de_1 = g_1 zeta_2 - dzeta_d, the integral of e_1 used in this
     # step [rad s], the three terms of v and v.
-    'pid': tuple(
+    PID: tuple(
         FieldBlock(name)
         for name in (
             'time_s',
@@ -363,7 +364,7 @@ class _RecursiveController(ControllerBase):
 class CommandFilterController(_RecursiveController):
     """The paper's adaptive NN command-filter controller with error compensation (xi, theta)."""
 
-    method = 'command_filter'
+    method = COMMAND_FILTER
     filters: list[SecondOrderCommandFilter]
     xi: FloatArray
     theta_hat: float
@@ -436,7 +437,7 @@ class DSCController(_RecursiveController):
     ``s_i = zeta_i - chi^(i-1)``, one adaptive parameter per step.
     """
 
-    method = 'dsc'
+    method = DSC
     filters: list[FirstOrderFilter]
     theta_hat: FloatArray
 
@@ -495,7 +496,7 @@ class PIDController(ControllerBase):
     direction. No model, no RBF network (built by the base class, not used).
     """
 
-    method = 'pid'
+    method = PID
 
     def __init__(self, cfg: ControllerConfig) -> None:
         """Create the controller in its initial state (integral 0)."""
@@ -547,19 +548,22 @@ class PIDController(ControllerBase):
 
 
 Controller = CommandFilterController | DSCController | PIDController
+ControllerClass: TypeAlias = (
+    type[CommandFilterController] | type[DSCController] | type[PIDController]
+)
+_CLASSES: dict[str, ControllerClass] = {
+    cls.method: cls for cls in (CommandFilterController, DSCController, PIDController)
+}
+if tuple(FIELD_LAYOUTS) != method_names() or set(_CLASSES) != set(method_names()):
+    raise AssertionError('FIELD_LAYOUTS and the controller classes must cover methods.METHODS')
 
 
-def controller_class(
-    method: str,
-) -> type[CommandFilterController] | type[DSCController] | type[PIDController]:
+def controller_class(method: str) -> ControllerClass:
     """Return the readable controller class of ``method``; ValueError for another."""
-    if method == 'command_filter':
-        return CommandFilterController
-    if method == 'dsc':
-        return DSCController
-    if method == 'pid':
-        return PIDController
-    raise ValueError(f'unknown method {method!r}')
+    try:
+        return _CLASSES[method]
+    except KeyError:
+        raise ValueError(f'unknown method {method!r}') from None
 
 
 def make_controller(cfg: ControllerConfig) -> Controller:

@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from adaptive_ctrl.methods import COMMAND_FILTER, DSC, PID
 from hyst_lab.analysis.realtime_verdict import (
     bag_recording_losses,
     read_mark,
@@ -88,8 +89,8 @@ CONTROLLER_STATE_SUFFIX = f'/{CONTROLLER_NODE_NAME}/controller_state'
 def _method_of_fields(fields: dict[str, Any]) -> str:
     """Return the method whose diagnostic fields a bag without a run record carries."""
     if 'int_e_1' in fields:
-        return 'pid'
-    return 'dsc' if 'theta_hat_1' in fields else 'command_filter'
+        return PID
+    return DSC if 'theta_hat_1' in fields else COMMAND_FILTER
 
 
 def bag_namespace(topics: Iterable[str], namespace: str | None, where: object) -> str:

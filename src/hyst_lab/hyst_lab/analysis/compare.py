@@ -14,11 +14,12 @@ import argparse
 from collections.abc import Sequence
 from pathlib import Path
 
+from adaptive_ctrl.methods import METHODS
 from hyst_lab.offline.metrics import RunData
 from hyst_lab.offline.params import load_run_config
 from hyst_node_common.paramspec import ConfigError
 
-LABELS = {'command_filter': 'proposed', 'dsc': 'DSC [20]', 'pid': 'PID'}
+LABELS = {m.name: m.short_label for m in METHODS}
 
 
 def tracking_runs(configs: Sequence[Path]) -> tuple[dict[str, RunData], tuple[float, float]]:

@@ -22,27 +22,22 @@ from typing import Any, Literal, TYPE_CHECKING
 
 import numpy as np
 
+from adaptive_ctrl.methods import BASELINE, BY_NAME, PAPER_METHODS, PROPOSED
 from hyst_lab.offline.metrics import FloatArray, RunData
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
-PROPOSED = 'command_filter'
-BASELINE = 'dsc'
-METHODS = (PROPOSED, BASELINE)
-# Methods outside the paper's figures: a run of one gets its run overview instead.
-PID = 'pid'
-OVERVIEW_METHODS = (PID,)
+# The methods of the paper's figures (PROPOSED, BASELINE) and, outside them, the methods whose
+# run gets its run overview instead; labels, colours and line styles: adaptive_ctrl.methods.
+METHODS = PAPER_METHODS
+OVERVIEW_METHODS = tuple(m.name for m in BY_NAME.values() if not m.in_paper)
 
-METHOD_LABELS = {
-    PROPOSED: 'proposed (command filter)',
-    BASELINE: 'DSC baseline [20] (reconstruction)',
-    PID: 'PID baseline',
-}
-SHORT_LABELS = {PROPOSED: 'proposed', BASELINE: 'DSC [20]', PID: 'PID'}
-COLORS = {PROPOSED: 'tab:blue', BASELINE: 'tab:red', PID: 'tab:green'}
-STYLES = {PROPOSED: '-', BASELINE: '--'}
+METHOD_LABELS = {m.name: m.label for m in BY_NAME.values()}
+SHORT_LABELS = {m.name: m.short_label for m in BY_NAME.values()}
+COLORS = {m.name: m.color for m in BY_NAME.values()}
+STYLES = {m.name: m.line_style for m in BY_NAME.values() if m.line_style is not None}
 
 LegendLoc = Literal['best', 'upper right', 'upper center', 'lower right', 'lower left']
 
@@ -237,7 +232,7 @@ def _fig5_theta_hat(runs: dict[str, RunData]) -> Figure:
     label = METHOD_LABELS[PROPOSED]
     return _theta_figure(
         runs,
-        (PROPOSED, 'proposed (command filter)'),
+        (PROPOSED, BY_NAME[PROPOSED].plain_label),
         ('Figure 5: adaptive law theta_hat, proposed method', 'theta_hat [-]'),
         lambda j, name, run: {
             'color': COLORS[PROPOSED],
@@ -254,8 +249,9 @@ def _fig6_theta_hat_dsc(runs: dict[str, RunData]) -> Figure:
     def style(j: int, name: str, run: RunData) -> dict[str, Any]:
         return {'color': colors[j % 4], 'ls': styles[j % 4], 'label': f'{name}{_incomplete(run)}'}
 
-    title = 'Figure 6: theta_hat_1, theta_hat_2, DSC baseline [20] (reconstruction)'
-    return _theta_figure(runs, (BASELINE, 'DSC baseline'), (title, 'theta_hat_i [-]'), style)
+    title = f'Figure 6: theta_hat_1, theta_hat_2, {METHOD_LABELS[BASELINE]}'
+    plain = BY_NAME[BASELINE].plain_label
+    return _theta_figure(runs, (BASELINE, plain), (title, 'theta_hat_i [-]'), style)
 
 
 def _fig7_v_u(runs: dict[str, RunData], window: tuple[float, float]) -> Figure:

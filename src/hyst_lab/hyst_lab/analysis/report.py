@@ -17,6 +17,7 @@ from urllib.parse import quote
 
 import numpy as np
 
+from adaptive_ctrl.methods import BASELINE, PROPOSED
 from hyst_lab.analysis.figures import figure_caption, METHOD_LABELS
 
 REPORT_NAME = 'report.md'
@@ -31,10 +32,6 @@ METRIC_ROWS: tuple[tuple[str, str], ...] = (
     ('theta_hat_max', 'max theta_hat (all adaptive parameters)'),
     ('bounded', 'bounded'),
 )
-
-# The paper's claim (section 4) that the comparison sentence checks.
-PROPOSED = 'command_filter'
-BASELINE = 'dsc'
 
 
 def method_label(method: str) -> str:
@@ -112,6 +109,7 @@ def comparison_sentence(metrics: Sequence[Mapping[str, Any]]) -> str:
     if best.get('bounded') is False:
         text += ' Note that this run is not bounded.'
     methods = {str(m.get('method')) for _, m in ranked}
+    # The paper's claim (section 4): the proposed method tracks better than its baseline.
     if {PROPOSED, BASELINE} <= methods:
         agrees = best.get('method') == PROPOSED
         text += (' This agrees with' if agrees else ' This does not reproduce') + (

@@ -148,12 +148,13 @@ def bench_offline() -> dict[str, Any]:
 
 def bench_batch(runs: int) -> dict[str, Any]:
     """Return the aggregate real-time factor of ``runs`` 20 s runs in one batch call."""
+    from adaptive_ctrl.methods import DSC
     from hyst_lab.offline.fastsim import simulate_batch_metrics, warm_up
     from hyst_lab.offline.params import load_run_config
 
     warm_up()
     cfg = load_run_config()
-    cfgs = [cfg if r % 2 == 0 else cfg.with_method('dsc') for r in range(runs)]
+    cfgs = [cfg if r % 2 == 0 else cfg.with_method(DSC) for r in range(runs)]
     start = time.perf_counter()
     metrics = simulate_batch_metrics(cfgs, PAPER_T_END_S)
     wall = time.perf_counter() - start
@@ -273,11 +274,13 @@ def _hyst_json(args: Sequence[str], timeout_s: float) -> tuple[int, dict[str, An
 
 def _rt_paper_run(tmp: Path, rate_hz: float, t_end_s: float) -> dict[str, Any]:
     """Run the paper's example in real time at ``rate_hz`` and the lockstep reference."""
+    from adaptive_ctrl.methods import BY_NAME, PROPOSED
     from hyst_lab.analysis.realtime_verdict import read_mark
     from hyst_lab.bag import open_bag
 
     config = _period_config(tmp / f'rate_{rate_hz:g}.yaml', rate_hz)
-    common = ['--config', str(config), '--method', 'cf', '--t-end', repr(t_end_s)]
+    method = BY_NAME[PROPOSED].short_name
+    common = ['--config', str(config), '--method', method, '--t-end', repr(t_end_s)]
     code, lockstep, err = _hyst_json(['sim', *common], 600.0)
     if code != 0:
         raise RuntimeError(f'hyst sim failed ({code}):\n{err[-3000:]}')
@@ -287,7 +290,7 @@ def _rt_paper_run(tmp: Path, rate_hz: float, t_end_s: float) -> dict[str, Any]:
     )
     if code not in (0, 1, 3):
         raise RuntimeError(f'hyst run --realtime failed ({code}):\n{err[-3000:]}')
-    mark = read_mark(open_bag(out / 'command_filter').custom_data) or {}
+    mark = read_mark(open_bag(out / PROPOSED).custom_data) or {}
     rms, ref = result.get('rms_e1'), lockstep.get('rms_e1')
     tracks = bool(
         result.get('bounded')

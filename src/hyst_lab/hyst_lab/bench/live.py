@@ -195,6 +195,7 @@ def free_port() -> int:
 
 def _run_once(out: Path, t_end_s: float, live: str) -> dict[str, Any]:
     """Run ``hyst run`` (``live``: off, on, client); return its plant step rate and counters."""
+    from adaptive_ctrl.methods import PROPOSED
     from hyst_lab.bench.nodes import hyst_run_command, STEPS_RE
 
     command = hyst_run_command(out, t_end_s)
@@ -214,14 +215,14 @@ def _run_once(out: Path, t_end_s: float, live: str) -> dict[str, Any]:
     if proc.returncode != 0:
         raise RuntimeError(f'hyst run ({live}) failed ({proc.returncode}):\n{proc.stderr[-3000:]}')
     logs = out / 'logs'
-    match = STEPS_RE.search((logs / 'command_filter_plant.log').read_text(errors='replace'))
+    match = STEPS_RE.search((logs / f'{PROPOSED}_plant.log').read_text(errors='replace'))
     if match is None:
         raise RuntimeError(f'{logs}: the plant reported no step rate')
     result: dict[str, Any] = {
         'mode': live,
         'steps_per_s': int(match.group(1)) / float(match.group(2)),
     }
-    recorder_log = (logs / 'command_filter_recorder.log').read_text('utf-8', 'replace')
+    recorder_log = (logs / f'{PROPOSED}_recorder.log').read_text('utf-8', 'replace')
     cpu = _CPU_LINE.search(recorder_log)
     if cpu is None:
         raise RuntimeError(f'{logs}: the recorder reported no CPU time')

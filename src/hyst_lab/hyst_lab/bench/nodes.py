@@ -36,6 +36,7 @@ import tempfile
 import time
 from typing import Any
 
+from adaptive_ctrl.methods import BY_NAME, PROPOSED
 from hyst_node_common.dds_env import dds_env, loopback_profile
 from hyst_node_common.param_file import default_param_file, load_param_file
 from hyst_node_common.timeconv import NS_PER_S, s_to_ns
@@ -58,7 +59,7 @@ def hyst_run_command(out: Path, t_end_s: float, *extra: str) -> list[str]:
         'hyst_lab.cli',
         'run',
         '--method',
-        'cf',
+        BY_NAME[PROPOSED].short_name,
         '--t-end',
         repr(t_end_s),
         '--out',

@@ -22,12 +22,18 @@ import shlex
 import sys
 from typing import Any
 
+from adaptive_ctrl.methods import aliases, BY_NAME, METHODS, PAPER_METHODS, short_names, word_list
 from hyst_node_common.paramspec import ConfigError
 
 CONFIG_HELP = 'ROS 2 parameter file (default: the packaged config/paper.yaml)'
 JSON_HELP = 'print JSON instead of a table'
-# --method when not given: both methods, the proposed one first.
-DEFAULT_METHODS = ('cf,dsc',)
+# --method when not given: both methods of the paper, the proposed one first.
+DEFAULT_METHODS = (','.join(BY_NAME[m].short_name for m in PAPER_METHODS),)
+METHOD_HELP = (
+    f'{word_list(m.short_name for m in METHODS if m.proposed)} (proposed), '
+    f'{word_list(m.short_name for m in METHODS if not m.proposed)} (baselines), '
+    f'comma-separated, e.g. {",".join(short_names())} (default: {DEFAULT_METHODS[0]})'
+)
 
 
 @dataclass(frozen=True)
@@ -52,8 +58,7 @@ def add_method(parser: argparse.ArgumentParser) -> None:
         '--method',
         action='append',
         default=None,
-        help='cf (proposed), dsc or pid (baselines), comma-separated, e.g. cf,dsc,pid '
-        '(default: cf,dsc)',
+        help=METHOD_HELP,
     )
 
 
@@ -90,14 +95,13 @@ def methods(values: Sequence[str] | None) -> list[str]:
 
     :raises ConfigError: naming an unknown method.
     """
-    from hyst_lab.studies.refs import METHOD_ALIASES
-
+    by_name = aliases()
     out = []
     for v in DEFAULT_METHODS if values is None else values:
         for part in v.split(','):
-            if part not in METHOD_ALIASES:
-                raise ConfigError(f'unknown method {part!r} (cf, dsc, pid)')
-            out.append(METHOD_ALIASES[part])
+            if part not in by_name:
+                raise ConfigError(f'unknown method {part!r} ({", ".join(short_names())})')
+            out.append(by_name[part])
     return out
 
 

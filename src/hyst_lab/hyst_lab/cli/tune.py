@@ -12,9 +12,21 @@ import argparse
 from pathlib import Path
 import sys
 
+from adaptive_ctrl.methods import METHODS, word_list
 from hyst_lab.cli import options
 from hyst_node_common.out_paths import check_output_file
 from hyst_node_common.paramspec import ConfigError
+
+
+def _default_bounds_text() -> str:
+    """Return the methods' default bounds for the help, the methods of equal ones together."""
+    groups: dict[str, list[str]] = {}
+    for m in METHODS:
+        groups.setdefault(m.tune_bounds, []).append(m.short_name)
+    return 'default ' + '; '.join(
+        f'for {word_list(names, "and")}: {bounds.replace(",", ", ")}'
+        for bounds, names in groups.items()
+    )
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -34,9 +46,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar='BOUNDS',
         help="NAME=LO:HI, comma-separated, e.g. 'gains_k=[2,2]:[40,40]' "
         '(a number for every element of an array; NAME_i for element i alone); '
-        '/controller double parameters (default for cf and dsc: gains_k=2:40, '
-        'gains_a=0.1:10, adaptation_rho=0.05:5, adaptation_beta=0.1:20; for pid: '
-        'pid_kp=0:500, pid_ki=0:5000, pid_kd=0:100)',
+        f'/controller double parameters ({_default_bounds_text()})',
     )
     parser.add_argument('--maxiter', type=int, default=60, help='generations (default 60)')
     parser.add_argument(

@@ -46,6 +46,7 @@ import numpy.typing as npt
 
 from adaptive_ctrl import control_kernel as ck
 from adaptive_ctrl import control_layout as cl
+from adaptive_ctrl import methods
 from adaptive_ctrl.control_kernel import (
     controller_step,
     CTRL_BAD_INPUT,
@@ -55,6 +56,7 @@ from adaptive_ctrl.control_kernel import (
     diverged_message,
 )
 from adaptive_ctrl.control_layout import controller_layout
+from adaptive_ctrl.methods import DSC
 from hyst_lab.offline.metrics import metric_window, metrics_dict, RunData
 from hyst_lab.offline.params import load_run_config, RunConfig
 from hyst_lab.offline.simulate import steps_for
@@ -205,7 +207,7 @@ def _run_one(
 
 
 # The loop is compiled with the kernels of plant and controller and their binding.
-guard_cache(sys.modules[__name__], (pk, ck, cl, numba_jit))
+guard_cache(sys.modules[__name__], (pk, ck, cl, methods, numba_jit))
 
 
 @dataclass
@@ -572,7 +574,7 @@ def warm_up() -> float:
     pk.warm_up()
     ck.warm_up()
     cfg = load_run_config()
-    cfgs = [cfg, cfg.with_method('dsc')]
+    cfgs = [cfg, cfg.with_method(DSC)]
     simulate_fast(cfg, 0.002)
     simulate_fast(cfg, 0.002, progress=lambda k, n: None)
     simulate_batch(cfgs, 0.002)

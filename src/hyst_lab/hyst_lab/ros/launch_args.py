@@ -32,6 +32,7 @@ from typing import Any
 
 import yaml
 
+from adaptive_ctrl.methods import aliases, BY_NAME, PROPOSED, word_list
 from hyst_lab.offline.params import load_run_config, RunConfig
 from hyst_lab.offline.simulate import steps_for
 from hyst_lab.ros.run import run_params
@@ -48,12 +49,9 @@ from hyst_node_common.topics import (
     RECORDER_NODE_NAME,
 )
 
-METHODS = {
-    'cf': 'command_filter',
-    'command_filter': 'command_filter',
-    'dsc': 'dsc',
-    'pid': 'pid',
-}
+# Every name of a method -> the method (adaptive_ctrl.methods: aliases first).
+METHODS = aliases()
+_PROPOSED = BY_NAME[PROPOSED]
 MODES = ('lockstep', 'realtime')
 BOOLEANS = ('true', 'false')
 TIME_PLACEHOLDER = '<time>'
@@ -80,8 +78,9 @@ ARGUMENTS: tuple[Argument, ...] = (
     ),
     Argument(
         'method',
-        'cf',
-        'controller method: cf (= command_filter, the proposed one), dsc or pid (the baselines)',
+        _PROPOSED.short_name,
+        f'controller method: {_PROPOSED.short_name} (= {_PROPOSED.name}, the proposed one), '
+        f'{word_list(m.short_name for m in BY_NAME.values() if not m.proposed)} (the baselines)',
         tuple(METHODS),
     ),
     Argument(

@@ -27,11 +27,11 @@ from typing import Any, cast
 
 import numpy as np
 
+from adaptive_ctrl.methods import aliases
 from hyst_lab.offline.params import run_config_from_sections, RunConfig
 from hyst_lab.studies.refs import (
     as_numbers,
     base_value,
-    METHOD_ALIASES,
     param_at,
     ParamRef,
     plain,
@@ -131,8 +131,9 @@ def parse_axis(text: str) -> Axis:
     if not sep or not name.strip() or not spec.strip():
         raise ConfigError(f'{where}: expected NAME=LO:HI:N, NAME=A|B|C or NAME=VALUE')
     param = param_at(name, where)
+    method_aliases = aliases()
     alternatives = [
-        METHOD_ALIASES.get(a.strip(), a) if param.name == 'method' else a
+        method_aliases.get(a.strip(), a) if param.name == 'method' else a
         for a in split_top_level(spec, '|')
     ]
     colon = split_top_level(spec, ':')

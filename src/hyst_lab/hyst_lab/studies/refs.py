@@ -33,13 +33,6 @@ SECTIONS: dict[str, tuple[ParamSpec, ...]] = {
 # Names in both schemas that mean the same physical quantity: unqualified, the plant's.
 PREFERRED_SECTION = {'hysteresis_gamma': '/plant'}
 SWEEPABLE_KINDS = ('double', 'int', 'double_array', 'bool', 'string')
-# The names a user may give a control method (hyst sim/run --method, a grid axis method=...).
-METHOD_ALIASES = {
-    'cf': 'command_filter',
-    'command_filter': 'command_filter',
-    'dsc': 'dsc',
-    'pid': 'pid',
-}
 
 
 @dataclass(frozen=True)

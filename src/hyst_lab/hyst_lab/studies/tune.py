@@ -39,6 +39,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from adaptive_ctrl.methods import METHODS
 from hyst_lab.offline.params import load_run_config, RunConfig
 from hyst_lab.studies.engine import (
     check_t_end,
@@ -58,15 +59,8 @@ PENALTY = 1e6
 UNBOUNDED = 1e9
 INVALID = 2e9
 DEFAULT_LIMIT_N_M = 30.0
-# The default search space of each method. The adaptive ones: the design constants the paper
-# chose by trial and error, k_i, a_i (every element in the range), rho and beta. The PID
-# baseline: its three gains, from 0 (term off) to 25-125 times the hand-chosen ones.
-_ADAPTIVE_BOUNDS = 'gains_k=2:40,gains_a=0.1:10,adaptation_rho=0.05:5,adaptation_beta=0.1:20'
-DEFAULT_BOUNDS = {
-    'command_filter': _ADAPTIVE_BOUNDS,
-    'dsc': _ADAPTIVE_BOUNDS,
-    'pid': 'pid_kp=0:500,pid_ki=0:5000,pid_kd=0:100',
-}
+# The default search space of each method (adaptive_ctrl.methods.Method.tune_bounds).
+DEFAULT_BOUNDS = {m.name: m.tune_bounds for m in METHODS}
 SIGNIFICANT_DIGITS = 6
 
 
