@@ -169,13 +169,13 @@ def test_records_every_message_once_in_order(
                 executor.spin_once(timeout_sec=0)
         spin_until(
             executor,
-            lambda: recorder.written == {JS_TOPIC: N, TH_TOPIC: N},
+            lambda: recorder.tally.written == {JS_TOPIC: N, TH_TOPIC: N},
             8.0,
-            f'{N} messages per topic (have {recorder.written})',
+            f'{N} messages per topic (have {recorder.tally.written})',
         )
-        assert recorder.received == {JS_TOPIC: N, TH_TOPIC: N}
-        assert recorder.receive_count == 2 * N
-        assert recorder.lost == {}
+        assert recorder.tally.received == {JS_TOPIC: N, TH_TOPIC: N}
+        assert recorder.tally.receive_count == 2 * N
+        assert recorder.tally.lost == {}
         recorder.close()
         recorder.close()  # idempotent
     finally:
@@ -444,7 +444,7 @@ def test_log_time_is_sim_time_with_use_sim_time(
         )
         for i in range(5):
             js_pub.publish(joint_state(i))
-        spin_until(executor, lambda: recorder.written == {JS_TOPIC: 5}, 5.0, '5 messages')
+        spin_until(executor, lambda: recorder.tally.written == {JS_TOPIC: 5}, 5.0, '5 messages')
         recorder.close()
     finally:
         release(executor, recorder, talker)
@@ -525,24 +525,24 @@ def test_queue_overflow_is_counted_as_lost(
         js_pub = talker.create_publisher(JointState, JS_TOPIC, reliable_qos(100))
         start_and_match(executor, recorder, talker, js_pub)
         js_pub.publish(joint_state(0))
-        spin_until(executor, lambda: recorder.written == {JS_TOPIC: 1}, 5.0, 'first message')
+        spin_until(executor, lambda: recorder.tally.written == {JS_TOPIC: 1}, 5.0, 'first message')
         with recorder._lock:  # the take loop waits: the burst overflows the queue of 3
             for i in range(1, 60):
                 js_pub.publish(joint_state(i))
             assert js_pub.wait_for_all_acked(Duration(seconds=5.0))
         spin_until(
             executor,
-            lambda: recorder.lost.get(JS_TOPIC, 0) + recorder.written[JS_TOPIC] == 60,
+            lambda: recorder.tally.lost.get(JS_TOPIC, 0) + recorder.tally.written[JS_TOPIC] == 60,
             5.0,
             'the last message of the burst',
         )
         recorder.close()
     finally:
         release(executor, recorder, talker)
-    assert recorder.lost[JS_TOPIC] > 0
+    assert recorder.tally.lost[JS_TOPIC] > 0
     stamps = [m.msg.header.stamp.sec for m in open_bag(tmp_path / 'lossy').messages()]
     assert stamps[0] == 0 and stamps[-1] == 59 and stamps == sorted(stamps)
-    assert len(stamps) + recorder.lost[JS_TOPIC] == 60
+    assert len(stamps) + recorder.tally.lost[JS_TOPIC] == 60
 
 
 @pytest.mark.processes  # starts node processes
@@ -671,9 +671,9 @@ def test_the_live_view_is_offered_what_the_bag_gets(
             th_pub.publish(multi_array(i))
         spin_until(
             executor,
-            lambda: recorder.written == {JS_TOPIC: N, TH_TOPIC: N},
+            lambda: recorder.tally.written == {JS_TOPIC: N, TH_TOPIC: N},
             8.0,
-            f'{N} messages per topic (have {recorder.written})',
+            f'{N} messages per topic (have {recorder.tally.written})',
         )
         recorder.close()
     finally:
@@ -814,11 +814,11 @@ def test_a_flooded_topic_does_not_hold_back_the_others(
                 assert pub.wait_for_all_acked(Duration(seconds=10))
         spin_until(
             executor,
-            lambda: recorder.written == {JS_TOPIC: flood, TH_TOPIC: 1},
+            lambda: recorder.tally.written == {JS_TOPIC: flood, TH_TOPIC: 1},
             10.0,
-            f'every message (have {recorder.written})',
+            f'every message (have {recorder.tally.written})',
         )
-        assert recorder.lost == {}
+        assert recorder.tally.lost == {}
         recorder.close()
     finally:
         release(executor, recorder, talker)

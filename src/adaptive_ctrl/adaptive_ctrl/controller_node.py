@@ -109,7 +109,6 @@ from adaptive_ctrl.supervisor import (
 )
 from hyst_node_common.cdr import ArrayPrefix, decode_joint_state, JointStateFields
 from hyst_node_common.diagnostics import DiagnosticsPublisher
-from hyst_node_common.forward import Forward
 from hyst_node_common.health import Counters, Status
 from hyst_node_common.lean_executor import drain_serialized, gid_taker, poll_in_loop
 from hyst_node_common.qos import check_qos_overrides, overridable, reliable_qos
@@ -137,15 +136,6 @@ LOOP_NAME = 'controller-loop'
 
 class ControllerNode(ConfiguredNode[ControllerConfig]):
     """The adaptive controller as a ROS 2 node (see the module docstring)."""
-
-    # The rules' state, under the node's names (tests and diagnostics read them): the plain
-    # classes of adaptive_ctrl.supervisor hold it.
-    stale = Forward[bool]('freshness', 'stale')
-    stale_events = Forward[int]('freshness', 'events')
-    controller_resets = Forward[int]('resets', 'resets')
-    control_stopped = Forward[bool]('resets', 'stopped')
-    plant_silent = Forward[bool]('silence', 'silent')
-    silent_events = Forward[int]('silence', 'events')
 
     def __init__(self, **kwargs: object) -> None:
         """Declare parameters, build the controller, create topics (kwargs go to Node)."""
@@ -516,7 +506,7 @@ class ControllerNode(ConfiguredNode[ControllerConfig]):
         elif self._throttle.due('reset'):
             self.get_logger().error(
                 f'control step at t = {t_s} s: {problem}; adaptive state reset '
-                f'({self.controller_resets} resets so far), safe command '
+                f'({self.resets.resets} resets so far), safe command '
                 f'{self.config.safe_command} published, control resumes next step',
             )
         self._publish_command(self.config.safe_command)
@@ -539,10 +529,10 @@ class ControllerNode(ConfiguredNode[ControllerConfig]):
         """Return the controller's counters logged with its loop statistics."""
         return {
             'saturated_steps': self.saturated_steps,
-            'controller_resets': self.controller_resets,
-            'control_stopped': self.control_stopped,
+            'controller_resets': self.resets.resets,
+            'control_stopped': self.resets.stopped,
             'late_states': self.late_states,
-            'stale_events': self.stale_events,
+            'stale_events': self.freshness.events,
         }
 
     def publish_safe_and_flush(self) -> None:

@@ -13,7 +13,7 @@ from __future__ import annotations
 from typing import Protocol
 
 from adaptive_ctrl.config import ControllerConfig
-from adaptive_ctrl.supervisor import JointSample
+from adaptive_ctrl.supervisor import Freshness, JointSample, ResetGuard, Silence
 from hyst_node_common.health import Counters, Status
 from hyst_node_common.realtime import LoopMonitor
 
@@ -26,14 +26,12 @@ class ControllerView(Protocol):
     latest: JointSample | None  # the newest valid state
     commands_published: int
     saturated_steps: int
-    controller_resets: int
-    control_stopped: bool
+    resets: ResetGuard  # the adaptive-state resets, control stopped after too many
     states_received: int
     rejected_states: int
     late_states: int
-    stale: bool
-    stale_events: int
-    plant_silent: bool
+    freshness: Freshness  # stale input and how often it became stale
+    silence: Silence  # lockstep: a silent plant
 
 
 def controller_statuses(
@@ -50,7 +48,7 @@ def controller_statuses(
         {
             'steps': ctrl.commands_published,
             'saturated': ctrl.saturated_steps,
-            'resets': ctrl.controller_resets,
+            'resets': ctrl.resets.resets,
             'received': ctrl.states_received,
             'rejected': ctrl.rejected_states,
             'late': ctrl.late_states,
@@ -66,8 +64,8 @@ def controller_statuses(
             'commands_published': ctrl.commands_published,
             'commands_in_period': d['steps'],
             'saturated_steps': ctrl.saturated_steps,
-            'controller_resets': ctrl.controller_resets,
-            'control_stopped': ctrl.control_stopped,
+            'controller_resets': ctrl.resets.resets,
+            'control_stopped': ctrl.resets.stopped,
         }
     )
     if monitor is not None:
@@ -76,7 +74,7 @@ def controller_statuses(
             'of the deadlines missed)'
         )
         monitor.add_figures(control, overloaded, d['missed'])
-    if ctrl.control_stopped:
+    if ctrl.resets.stopped:
         control.error('control stopped after repeated resets: safe command')
     control.warn_counts(
         d,
@@ -93,15 +91,15 @@ def controller_statuses(
             'states_in_period': d['received'],
             'rejected_states': ctrl.rejected_states,
             'late_states': ctrl.late_states,
-            'stale': ctrl.stale,
-            'stale_events': ctrl.stale_events,
+            'stale': ctrl.freshness.stale,
+            'stale_events': ctrl.freshness.events,
         }
     )
     if ctrl.latest is None:
         state.warn('no valid joint state yet')
-    if ctrl.stale:
+    if ctrl.freshness.stale:
         state.warn(f'state stale: safe command {cfg.safe_command} published')
-    if ctrl.plant_silent:
+    if ctrl.silence.silent:
         state.warn('lockstep: no new state (plant stopped, finished or killed)')
     state.warn_counts(
         d,

@@ -14,7 +14,7 @@ lockstep mode, ``/clock``.
   permitted) wakes at absolute CLOCK_MONOTONIC deadlines, takes the commands waiting on its
   shallow subscription itself (``realtime_input_depth``, drained to the newest on every tick:
   never a backlog), integrates every period due since t = 0 and publishes the state, so a late
-  wake-up catches up (counted in ``missed_ticks``, logged) instead of slowing physics
+  wake-up catches up (counted in ``late_periods``, logged) instead of slowing physics
   (``realtime_thread: false``: an rclpy wall timer, the executor delivering the commands).
   Common start: the plant holds and publishes its initial state x(0) until the first valid
   command; that tick is t = 0, from which it integrates. Watchdog: the last command is held for
@@ -62,7 +62,6 @@ from std_msgs.msg import Float64MultiArray
 
 from hyst_node_common.cdr import JointStatePrefix
 from hyst_node_common.diagnostics import DiagnosticsPublisher
-from hyst_node_common.forward import Forward
 from hyst_node_common.health import Counters, Status
 from hyst_node_common.lean_executor import (
     drain,
@@ -90,21 +89,6 @@ STOP_ACK_TIMEOUT_S = 0.3
 
 class PlantNode(ConfiguredNode[PlantConfig]):
     """The plant simulator as a ROS 2 node (see the module docstring)."""
-
-    # The rules' state, under the node's names (tests and diagnostics read them): the gate
-    # (hyst_sim.command_gate), the time and the real-time catch-up (hyst_sim.sim_steps) and
-    # the lockstep watch (hyst_sim.peer_watch) hold it.
-    commander_gid = Forward[bytes | None]('gate', 'commander_gid')
-    commander_name = Forward[str]('gate', 'commander_name')
-    foreign_commands = Forward[int]('gate', 'foreign')
-    stale_commands = Forward[int]('gate', 'stale')
-    watchdog_active = Forward[bool]('gate', 'watchdog_active')
-    watchdog_trips = Forward[int]('gate', 'trips')
-    missed_ticks = Forward[int]('catchup', 'late')
-    step_index = Forward[int]('timeline', 'steps')
-    time_ns = Forward[int]('timeline', 'time_ns')
-    time_s = Forward[float]('timeline', 'time_s')
-    republished_states = Forward[int]('watch', 'republished')
 
     def __init__(self, **kwargs: object) -> None:
         """Declare parameters, build the simulator, create topics (kwargs go to Node)."""
@@ -328,8 +312,9 @@ class PlantNode(ConfiguredNode[PlantConfig]):
         ):
             if self._throttle.due('stale'):
                 self.get_logger().warning(
-                    f'lockstep: command published before the state at t = {self.time_s} s '
-                    f'ignored ({self.stale_commands} so far): one command per state',
+                    'lockstep: command published before the state at t = '
+                    f'{self.timeline.time_s} s ignored ({self.gate.stale} so far): '
+                    'one command per state',
                 )
             return
         self.held_command = v
@@ -357,14 +342,15 @@ class PlantNode(ConfiguredNode[PlantConfig]):
                 f'realtime: applying commands from {name} only '
                 f'({self.command_sub.get_publisher_count()} publisher(s) on {self.command_topic})'
             )
-        if self.foreign_commands > self._foreign_said and self._throttle.due('foreign_rt'):
-            self._foreign_said = self.foreign_commands
+        if self.gate.foreign > self._foreign_said and self._throttle.due('foreign_rt'):
+            self._foreign_said = self.gate.foreign
             names = self.gate.foreign_names(self._gid_names)
             if names:
                 self.get_logger().warning(
                     f'realtime: commands from {", ".join(names)} ignored: the plant applies '
-                    f'commands of {self.commander_name or self.config.commander_node or "?"} only '
-                    f'({self.foreign_commands} ignored so far)',
+                    'commands of '
+                    f'{self.gate.commander_name or self.config.commander_node or "?"} only '
+                    f'({self.gate.foreign} ignored so far)',
                 )
 
     # -- one commander (lockstep) ----------------------------------------------------------
@@ -387,7 +373,7 @@ class PlantNode(ConfiguredNode[PlantConfig]):
             return True
         names = self._publishers_by_gid()
         name = names.get(gid, '?')
-        previous = self.commander_name
+        previous = self.gate.commander_name
         silent_s = time.monotonic() - self.watch.sent_mono_s
         choice = self.gate.choose_lockstep(
             gid, name, silent_s, self.config.lockstep_republish_after_s
@@ -397,7 +383,7 @@ class PlantNode(ConfiguredNode[PlantConfig]):
             # endpoints linger in discovery until their lease ends): another takes over.
             self.get_logger().warning(
                 f'lockstep: commander {previous} silent for {silent_s:.1f} s at '
-                f't = {self.time_s} s: applying commands from {name} now'
+                f't = {self.timeline.time_s} s: applying commands from {name} now'
             )
         if choice is not Choice.FOREIGN:
             self.get_logger().info(
@@ -408,8 +394,8 @@ class PlantNode(ConfiguredNode[PlantConfig]):
         if self._throttle.due('foreign'):
             self.get_logger().warning(
                 f'lockstep: command from {name} ignored: the plant applies commands of '
-                f'{self.commander_name or self.config.commander_node} only '
-                f'({self.foreign_commands} ignored so far)',
+                f'{self.gate.commander_name or self.config.commander_node} only '
+                f'({self.gate.foreign} ignored so far)',
             )
         return False
 
@@ -427,12 +413,13 @@ class PlantNode(ConfiguredNode[PlantConfig]):
                 f'{self.command_topic} publishers {old_pubs} -> {pubs}'
             )
             if (
-                self.commander_gid is not None
-                and self.commander_gid not in self._publishers_by_gid()
+                self.gate.commander_gid is not None
+                and self.gate.commander_gid not in self._publishers_by_gid()
             ):
                 self.get_logger().warning(
-                    f'lockstep: commander {self.commander_name} is gone; waiting at t = '
-                    f'{self.time_s} s for a controller (the next one to command is applied)'
+                    f'lockstep: commander {self.gate.commander_name} is gone; waiting at t = '
+                    f'{self.timeline.time_s} s for a controller '
+                    '(the next one to command is applied)'
                 )
                 self.gate.drop_commander()
             if subs > old_subs and self.watch.waiting:
@@ -450,12 +437,12 @@ class PlantNode(ConfiguredNode[PlantConfig]):
             self._republish(why)
         elif action is Waiting.SAY:
             self.get_logger().warning(
-                f'lockstep: waiting for the command of t = {self.time_s} s: {why}'
+                f'lockstep: waiting for the command of t = {self.timeline.time_s} s: {why}'
             )
 
     def _republish(self, why: str) -> None:
         self.get_logger().warning(
-            f'lockstep: waiting for the command of t = {self.time_s} s: {why}; '
+            f'lockstep: waiting for the command of t = {self.timeline.time_s} s: {why}; '
             'publishing the current state again'
         )
         self.watch.republish(time.monotonic())
@@ -472,8 +459,8 @@ class PlantNode(ConfiguredNode[PlantConfig]):
         self._wait_acked(FINAL_ACK_TIMEOUT_S)
         wall_s = time.perf_counter() - self._run_start_wall
         self.get_logger().info(
-            f'run complete after {self.step_index} steps '
-            f'(t = {self.time_s} s): {self.step_index} steps in '
+            f'run complete after {self.timeline.steps} steps '
+            f'(t = {self.timeline.time_s} s): {self.timeline.steps} steps in '
             f'{wall_s:.6f} s of wall time'
         )
         self.finished = True
@@ -498,7 +485,7 @@ class PlantNode(ConfiguredNode[PlantConfig]):
             # The first valid command: its period [0, dt] is integrated in this tick.
             self.catchup.start(deadline_ns)
             self.get_logger().info(
-                f'realtime: first valid command from {self.commander_name or "?"}: t = 0, '
+                f'realtime: first valid command from {self.gate.commander_name or "?"}: t = 0, '
                 'integrating'
             )
         due, n = self.catchup.due(now_mono_ns)
@@ -507,7 +494,7 @@ class PlantNode(ConfiguredNode[PlantConfig]):
         if due > 1 and self._throttle.due('late'):
             self.get_logger().warning(
                 f'realtime: {due - 1} period(s) late, integrating {n} now '
-                f'({self.missed_ticks} late periods so far)',
+                f'({self.catchup.late} late periods so far)',
             )
         for _ in range(n):
             self.catchup.steps += 1
@@ -527,7 +514,7 @@ class PlantNode(ConfiguredNode[PlantConfig]):
                 self.watchdog_trips_after_start += 1
             self.get_logger().warning(
                 f'no valid command for {self.config.command_timeout_s} s at t = '
-                f'{self.time_s} s: commanding zero (watchdog)'
+                f'{self.timeline.time_s} s: commanding zero (watchdog)'
             )
         if judged.released is not None:
             self.get_logger().warning(
@@ -554,9 +541,9 @@ class PlantNode(ConfiguredNode[PlantConfig]):
     def loop_counters(self) -> dict[str, Any]:
         """Return the plant's counters logged with its loop statistics."""
         return {
-            'late_periods': self.missed_ticks,
+            'late_periods': self.catchup.late,
             'watchdog_trips_after_start': self.watchdog_trips_after_start,
-            'foreign_commands': self.foreign_commands,
+            'foreign_commands': self.gate.foreign,
             'started': self.catchup.started,
         }
 
@@ -577,7 +564,9 @@ class PlantNode(ConfiguredNode[PlantConfig]):
         self.stop_loop()
         self._wait_acked(STOP_ACK_TIMEOUT_S)
         self.diagnostics.publish_final(STOP_ACK_TIMEOUT_S)  # the final counts
-        self.get_logger().info(f'stopped at t = {self.time_s} s ({self.step_index} steps)')
+        self.get_logger().info(
+            f'stopped at t = {self.timeline.time_s} s ({self.timeline.steps} steps)'
+        )
 
 
 def main(args: Sequence[str] | None = None) -> int:

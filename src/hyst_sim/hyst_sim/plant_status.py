@@ -13,7 +13,9 @@ from typing import Protocol
 
 from hyst_node_common.health import Counters, Status
 from hyst_node_common.realtime import LoopMonitor
+from hyst_sim.command_gate import CommandGate
 from hyst_sim.config import PlantConfig
+from hyst_sim.sim_steps import CatchUp, SimSteps
 
 
 class PlantView(Protocol):
@@ -23,26 +25,18 @@ class PlantView(Protocol):
     command_topic: str
     finished: bool
     dt_s: float
-    step_index: int
-    missed_ticks: int  # periods integrated late
-    commander_name: str  # '' while unknown
+    timeline: SimSteps  # the steps integrated, the simulated time of the current state
+    catchup: CatchUp  # real time: the periods integrated late
+    gate: CommandGate  # the commander ('' while unknown), foreign and stale commands, watchdog
     commands_received: int
     commands_applied: int
     rejected_commands: int
-    foreign_commands: int
-    stale_commands: int
     held_command: float
-    watchdog_active: bool
-    watchdog_trips: int
     watchdog_trips_after_start: int  # real time: with a command flowing since t = 0
 
     @property
     def started(self) -> bool:
         """Return True after t = 0 (real time) or the start (lockstep)."""
-
-    @property
-    def time_s(self) -> float:
-        """Return the simulated time of the current state [s]."""
 
 
 def plant_statuses(
@@ -57,11 +51,11 @@ def plant_statuses(
     cfg = plant.config
     d = health.delta(
         {
-            'steps': plant.step_index,
-            'late': plant.missed_ticks,
+            'steps': plant.timeline.steps,
+            'late': plant.catchup.late,
             'rejected': plant.rejected_commands,
-            'foreign': plant.foreign_commands,
-            'stale': plant.stale_commands,
+            'foreign': plant.gate.foreign,
+            'stale': plant.gate.stale,
         }
     )
     started = plant.started
@@ -70,10 +64,10 @@ def plant_statuses(
         {
             'mode': cfg.mode,
             'rate_hz': 1.0 / plant.dt_s,
-            'sim_time_s': plant.time_s,
-            'steps': plant.step_index,
+            'sim_time_s': plant.timeline.time_s,
+            'steps': plant.timeline.steps,
             'steps_in_period': d['steps'],
-            'late_periods': plant.missed_ticks,
+            'late_periods': plant.catchup.late,
             'started': started,
         }
     )
@@ -92,19 +86,19 @@ def plant_statuses(
     cmd.add_all(
         {
             'topic': plant.command_topic,
-            'commander': plant.commander_name or '',
+            'commander': plant.gate.commander_name or '',
             'commands_received': plant.commands_received,
             'commands_applied': plant.commands_applied,
             'rejected_commands': plant.rejected_commands,
-            'foreign_commands': plant.foreign_commands,
-            'stale_commands': plant.stale_commands,
+            'foreign_commands': plant.gate.foreign,
+            'stale_commands': plant.gate.stale,
             'held_command': plant.held_command,
-            'watchdog_active': plant.watchdog_active,
-            'watchdog_trips': plant.watchdog_trips,
+            'watchdog_active': plant.gate.watchdog_active,
+            'watchdog_trips': plant.gate.trips,
             'watchdog_trips_after_start': plant.watchdog_trips_after_start,
         }
     )
-    if plant.watchdog_active and started:
+    if plant.gate.watchdog_active and started:
         cmd.warn(f'watchdog: no valid command for {cfg.command_timeout_s} s, drive 0')
     cmd.warn_counts(
         d,

@@ -93,7 +93,7 @@ def test_plant_lockstep_rejects_bad_commands(ros_context: Context) -> None:
                     f'the rejection of {data}',
                 )
                 assert plant.held_command == held
-                assert plant.step_index == step, f'{data} advanced the plant'
+                assert plant.timeline.steps == step, f'{data} advanced the plant'
                 assert_plant_finite(plant, seen)
             spin_for(executor, 0.05)
             assert len(peer.states) == step + 1, 'a rejected command produced a state'
@@ -102,7 +102,7 @@ def test_plant_lockstep_rejects_bad_commands(ros_context: Context) -> None:
         assert seen == []
         peer.send_command([0.7])
         spin_until(executor, lambda: len(peer.states) == 2, WAIT_S, 'the state after 0.7')
-        assert plant.held_command == 0.7 and plant.step_index == 1 and seen == [0.7]
+        assert plant.held_command == 0.7 and plant.timeline.steps == 1 and seen == [0.7]
         reject_all(held=0.7, step=1)
         assert seen == [0.7]
         peer.send_command([-0.3])
@@ -152,7 +152,7 @@ def test_plant_realtime_rejects_bad_commands_and_watchdog(ros_context: Context) 
 
         # No command yet: the plant holds and publishes its initial state, integrating nothing.
         spin_until(executor, lambda: len(peer.states) >= 20, WAIT_S, '20 held states')
-        assert seen == [] and plant.step_index == 0
+        assert seen == [] and plant.timeline.steps == 0
         assert {s[2][0] for s in peer.states} == {plant.config.initial_state[0]}
 
         # Bad commands: rejected, counted; they neither start the plant nor drive it.
@@ -166,18 +166,18 @@ def test_plant_realtime_rejects_bad_commands_and_watchdog(ros_context: Context) 
                 f'the rejection of {data}',
             )
             assert plant.held_command == 0.0
-        assert seen == [] and plant.step_index == 0
+        assert seen == [] and plant.timeline.steps == 0
         assert_plant_finite(plant, seen)
 
         # Valid commands: t = 0, the command drives the plant.
         spin_sending(
             executor,
             lambda: peer.send_command([0.4]),
-            lambda: not plant.watchdog_active and 0.4 in seen,
+            lambda: not plant.gate.watchdog_active and 0.4 in seen,
             WAIT_S,
             'the start by valid commands',
         )
-        assert plant.watchdog_trips == 0
+        assert plant.gate.trips == 0
         assert plant.held_command == 0.4
         # Bad commands among valid ones: rejected, the valid ones keep driving.
         for data in BAD_COMMAND_VALUES:
@@ -198,18 +198,18 @@ def test_plant_realtime_rejects_bad_commands_and_watchdog(ros_context: Context) 
         spin_sending(
             executor,
             lambda: peer.send_command([0.4]),
-            lambda: not plant.watchdog_active,
+            lambda: not plant.gate.watchdog_active,
             WAIT_S,
             'valid commands to drive',
         )
-        trips = plant.watchdog_trips
+        trips = plant.gate.trips
         spin_until(
             executor,
-            lambda: plant.watchdog_trips == trips + 1,
+            lambda: plant.gate.trips == trips + 1,
             WAIT_S,
             'the watchdog to trip after the commands stopped',
         )
-        assert plant.watchdog_active
+        assert plant.gate.watchdog_active
         n_seen = len(seen)
         spin_until(executor, lambda: len(seen) >= n_seen + 20, WAIT_S, '20 more ticks')
         assert set(seen[n_seen:]) == {0.0}, 'the watchdog did not command zero'
@@ -218,7 +218,7 @@ def test_plant_realtime_rejects_bad_commands_and_watchdog(ros_context: Context) 
         spin_sending(
             executor,
             lambda: peer.send_command([-0.2]),
-            lambda: not plant.watchdog_active and -0.2 in seen,
+            lambda: not plant.gate.watchdog_active and -0.2 in seen,
             WAIT_S,
             'the watchdog release by returning commands',
         )
@@ -252,16 +252,16 @@ def test_plant_realtime_bad_publisher_first_does_not_take_the_arm(ros_context: C
                 WAIT_S,
                 f'the rejection of {data}',
             )
-        assert plant.gate.commander_gid is None and plant.foreign_commands == 0
+        assert plant.gate.commander_gid is None and plant.gate.foreign == 0
         spin_sending(
             executor,
             lambda: peer.send_command([0.3]),
-            lambda: 0.3 in seen and plant.commander_name == '/test_controller',
+            lambda: 0.3 in seen and plant.gate.commander_name == '/test_controller',
             WAIT_S,
             'the controller applied and named',
         )
         bad.send_command([0.9])  # valid now, but another publisher's: foreign
-        spin_until(executor, lambda: plant.foreign_commands == 1, WAIT_S, 'a foreign command')
+        spin_until(executor, lambda: plant.gate.foreign == 1, WAIT_S, 'a foreign command')
         assert 0.9 not in seen and set(seen) <= {0.3}
 
 
@@ -396,14 +396,14 @@ def test_controller_state_timeout_and_resume(ros_context: Context) -> None:
         # No state at all: the safe command, and a warning saying so.
         spin_until(executor, lambda: len(peer.commands) >= 10, WAIT_S, '10 commands')
         assert set(commands()) == {safe}
-        assert ctrl.stale and ctrl.stale_events == 1
+        assert ctrl.freshness.stale and ctrl.freshness.events == 1
         warnings = log.messages('warning')
         assert any(
             'stale' in w and 'none received' in w and f'safe command {safe}' in w for w in warnings
         ), warnings
 
         # Fresh state: control runs by itself.
-        spin_sending(executor, feed, lambda: not ctrl.stale, WAIT_S, 'control to resume')
+        spin_sending(executor, feed, lambda: not ctrl.freshness.stale, WAIT_S, 'control to resume')
         n = len(peer.commands)
         spin_sending(
             executor,
@@ -417,10 +417,10 @@ def test_controller_state_timeout_and_resume(ros_context: Context) -> None:
 
         # The state stops: after state_timeout_s the safe command again, said so.
         n_stop = len(peer.commands)
-        events = ctrl.stale_events
+        events = ctrl.freshness.events
         spin_until(
             executor,
-            lambda: ctrl.stale_events == events + 1,
+            lambda: ctrl.freshness.events == events + 1,
             WAIT_S,
             'the state timeout after the state stopped',
         )
@@ -439,7 +439,9 @@ def test_controller_state_timeout_and_resume(ros_context: Context) -> None:
         assert any('stale' in w and 's old' in w for w in log.messages('warning'))
 
         # Fresh state returns: resumed by itself.
-        spin_sending(executor, feed, lambda: not ctrl.stale, WAIT_S, 'control to resume again')
+        spin_sending(
+            executor, feed, lambda: not ctrl.freshness.stale, WAIT_S, 'control to resume again'
+        )
         n = len(peer.commands)
         spin_sending(
             executor,
@@ -449,7 +451,7 @@ def test_controller_state_timeout_and_resume(ros_context: Context) -> None:
             '20 commands under control',
         )
         assert any(v != safe for v in commands()[n:])
-        assert ctrl.stale_events >= 2
+        assert ctrl.freshness.events >= 2
         assert all_finite(commands())
         assert ctrl.rejected_states == 0
 
@@ -491,14 +493,14 @@ def test_controller_realtime_states_held_up_on_the_way(
         spin_sending(
             executor,
             feed,
-            lambda: not ctrl.stale and ctrl.latest is not None,
+            lambda: not ctrl.freshness.stale and ctrl.latest is not None,
             WAIT_S,
             'control to start',
         )
         # The "cut": no state; the controller goes stale.
         cut_ns = peer.get_clock().now().nanoseconds
-        events = ctrl.stale_events
-        spin_until(executor, lambda: ctrl.stale_events == events + 1, WAIT_S, 'the timeout')
+        events = ctrl.freshness.events
+        spin_until(executor, lambda: ctrl.freshness.events == events + 1, WAIT_S, 'the timeout')
         spin_for(executor, 0.6 - (peer.get_clock().now().nanoseconds - cut_ns) / 1e9)
         # The link returns: the 30 states published during the cut arrive at once, stamped
         # 0.3-0.6 s before now (all older than the timeout).
@@ -519,7 +521,7 @@ def test_controller_realtime_states_held_up_on_the_way(
         late = ctrl.late_states
         assert depth <= late <= 30, late
         assert ctrl.rejected_states == 0
-        assert ctrl.stale, 'the burst of old states ended the timeout'
+        assert ctrl.freshness.stale, 'the burst of old states ended the timeout'
         assert set(burst_commands) == {safe}, 'control ran on states held up on the way'
         assert any('late so far' in w and 'old on arrival' in w for w in log.messages('warning'))
         # A state stamped 1 s ahead of the node's clock: not used either.
@@ -528,10 +530,10 @@ def test_controller_realtime_states_held_up_on_the_way(
         spin_until(
             executor, lambda: ctrl.late_states == late + 1, WAIT_S, 'the state from the future'
         )
-        assert ctrl.stale
+        assert ctrl.freshness.stale
         # Fresh state: control resumes by itself.
         n = len(peer.commands)
-        spin_sending(executor, feed, lambda: not ctrl.stale, WAIT_S, 'control to resume')
+        spin_sending(executor, feed, lambda: not ctrl.freshness.stale, WAIT_S, 'control to resume')
         spin_sending(executor, feed, lambda: len(peer.commands) >= n + 20, WAIT_S, '20 commands')
         assert any(v != safe for v in commands()[n:])
         assert ctrl.late_states == late + 1

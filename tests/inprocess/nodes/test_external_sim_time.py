@@ -86,7 +86,7 @@ def test_ros_timer_steps_on_the_external_clock_with_the_newest_state(
             )
         rows = peer.ctrl.rows
         assert len(rows) == TICKS - 1, 'one step per period of the external clock'
-        assert ctrl.rejected_states == 0 and ctrl.late_states == 0 and not ctrl.stale
+        assert ctrl.rejected_states == 0 and ctrl.late_states == 0 and not ctrl.freshness.stale
 
     # The offline loop: the same kernel, stepped at the controller's own step times with the
     # newest joint state at or before each and the elapsed time since the previous step.

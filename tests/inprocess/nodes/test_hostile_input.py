@@ -75,12 +75,12 @@ def test_plant_rejects_commands_beyond_limits(ros_context: Context, value: float
         log = record_logger(plant)
         send_and_settle(group, plant, peer, [value])
         assert plant.rejected_commands == 1, f'{value} was not rejected'
-        assert plant.step_index == 0 and plant.held_command == 0.0
+        assert plant.timeline.steps == 0 and plant.held_command == 0.0
         assert 'command_limit' in log.messages('warning')[-1]
         # A command within the limits is applied next; the state stays finite.
         send_and_settle(group, plant, peer, [3.0])
         spin_until(group.executor, lambda: len(peer.states) == 2, WAIT_S, 'the state after 3.0')
-        assert plant.step_index == 1 and plant.held_command == 3.0
+        assert plant.timeline.steps == 1 and plant.held_command == 3.0
         for _, _, pos, vel, eff in peer.states:
             assert all_finite(pos + vel + eff)
             assert abs(eff[0]) <= plant.config.torque_limit_n_m
@@ -91,9 +91,9 @@ def test_plant_rejects_command_whose_torque_exceeds_limit(ros_context: Context) 
         # gamma = 4.125: v = 60 is within command_limit 100 but gives |u| > 200 N m.
         peer, plant = lockstep_plant_rig(ros_context, group)
         send_and_settle(group, plant, peer, [60.0])
-        assert plant.rejected_commands == 1 and plant.step_index == 0
+        assert plant.rejected_commands == 1 and plant.timeline.steps == 0
         send_and_settle(group, plant, peer, [40.0])
-        assert plant.rejected_commands == 1 and plant.step_index == 1
+        assert plant.rejected_commands == 1 and plant.timeline.steps == 1
         assert abs(plant.sim.u) <= plant.config.torque_limit_n_m
 
 
@@ -197,7 +197,7 @@ def test_controller_rejects_an_outlier_and_continues(ros_context: Context, outli
     offline = make_controller(cfg.controller)
     expected = [offline.step(k * DT_NS / 1e9, states[k], DT_NS / 1e9).v for k in range(40)]
     assert got == expected, 'the outlier changed the commands'
-    assert ctrl.rejected_states == 1 and ctrl.controller_resets == 0
+    assert ctrl.rejected_states == 1 and ctrl.resets.resets == 0
 
 
 def test_controller_accepts_a_new_level_after_one_sample(ros_context: Context) -> None:
@@ -224,7 +224,7 @@ def test_controller_resets_a_diverged_adaptive_state_and_resumes(ros_context: Co
         feed(group, peer, ctrl, 10, states[10][0], states[10][1])
         spin_until(group.executor, lambda: len(peer.commands) == 11, WAIT_S, 'command 10')
         assert peer.commands[10] == [ctrl.config.safe_command]
-        assert ctrl.controller_resets == 1
+        assert ctrl.resets.resets == 1
         assert any('adaptive state reset' in m for m in log.messages('error'))
         for k in range(11, 20):
             feed(group, peer, ctrl, k, states[k][0], states[k][1])
@@ -232,7 +232,7 @@ def test_controller_resets_a_diverged_adaptive_state_and_resumes(ros_context: Co
     fresh = make_controller(cfg.controller)
     expected = [fresh.step(k * DT_NS / 1e9, states[k], DT_NS / 1e9).v for k in range(11, 20)]
     assert [c[0] for c in peer.commands[11:]] == expected, 'control did not resume from reset'
-    assert ctrl.controller_resets == 1
+    assert ctrl.resets.resets == 1
     assert all(abs(c[0]) <= ctrl.config.command_limit for c in peer.commands)
 
 
@@ -250,14 +250,14 @@ def test_lockstep_plant_applies_one_commander(ros_context: Context) -> None:
             'the second publisher',
         )
         send_and_settle(group, plant, peer, [1.0])  # the first valid command: the commander
-        assert plant.step_index == 1 and plant.commander_name == '/test_controller'
+        assert plant.timeline.steps == 1 and plant.gate.commander_name == '/test_controller'
         spin_until(group.executor, lambda: len(peer.states) == 2, WAIT_S, 'state 1')
         for _ in range(5):
             send_and_settle(group, plant, other, [2.0])
-        assert plant.step_index == 1 and plant.foreign_commands == 5
+        assert plant.timeline.steps == 1 and plant.gate.foreign == 5
         assert any('second_controller' in m for m in log.messages('warning'))
         send_and_settle(group, plant, peer, [1.5])
-        assert plant.step_index == 2 and plant.held_command == 1.5
+        assert plant.timeline.steps == 2 and plant.held_command == 1.5
 
 
 def test_lockstep_plant_named_commander(ros_context: Context) -> None:
@@ -272,9 +272,9 @@ def test_lockstep_plant_named_commander(ros_context: Context) -> None:
             'the second publisher',
         )
         send_and_settle(group, plant, peer, [1.0])
-        assert plant.step_index == 0 and plant.foreign_commands == 1
+        assert plant.timeline.steps == 0 and plant.gate.foreign == 1
         send_and_settle(group, plant, other, [2.0])
-        assert plant.step_index == 1 and plant.commander_name == '/second_controller'
+        assert plant.timeline.steps == 1 and plant.gate.commander_name == '/second_controller'
 
 
 def test_lockstep_burst_advances_one_step_per_state(ros_context: Context) -> None:
@@ -284,8 +284,8 @@ def test_lockstep_burst_advances_one_step_per_state(ros_context: Context) -> Non
             peer.send_command([0.5])
         spin_until(group.executor, lambda: plant.commands_received >= 50, WAIT_S, 'the burst')
         spin_for(group.executor, 0.05)
-        assert plant.step_index == 1, f'a burst of 50 advanced {plant.step_index} steps'
-        assert plant.stale_commands == 49
+        assert plant.timeline.steps == 1, f'a burst of 50 advanced {plant.timeline.steps} steps'
+        assert plant.gate.stale == 49
         assert [s[0] for s in peer.states] == [0, DT_NS]
 
 
@@ -332,7 +332,7 @@ def test_lockstep_plant_resumes_with_a_restarted_controller(ros_context: Context
             ],
         )
         group.add(recorder, plant, first)
-        spin_until(group.executor, lambda: plant.step_index >= 50, WAIT_S, '50 steps')
+        spin_until(group.executor, lambda: plant.timeline.steps >= 50, WAIT_S, '50 steps')
         group.executor.remove_node(first)
         group.nodes.remove(first)
         first.destroy_node()  # the controller dies
@@ -342,7 +342,7 @@ def test_lockstep_plant_resumes_with_a_restarted_controller(ros_context: Context
             WAIT_S,
             'the plant to notice the controller is gone',
         )
-        k = plant.step_index
+        k = plant.timeline.steps
         second = ControllerNode(
             context=ros_context,
             parameter_overrides=[
@@ -353,11 +353,11 @@ def test_lockstep_plant_resumes_with_a_restarted_controller(ros_context: Context
         group.add(second)
         spin_until(
             group.executor,
-            lambda: plant.step_index >= k + 50,
+            lambda: plant.timeline.steps >= k + 50,
             WAIT_S,
             'the plant to step with the restarted controller',
         )
-        assert plant.republished_states >= 1
+        assert plant.watch.republished >= 1
         # The new controller started from the plant's state at t_k, not from t = 0.
         assert second.last_step_stamp_ns is not None and second.last_step_stamp_ns >= k * DT_NS
         assert any('publishing the current state again' in m for m in log.messages('warning'))

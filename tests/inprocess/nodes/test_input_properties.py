@@ -202,7 +202,7 @@ def test_controller_survives_any_joint_state(ros_context: Context) -> None:
     assert all(abs(v) <= ctrl.config.command_limit for v in values)
     print(
         f'{expected["rejected"]} states rejected, {expected["steps"]} steps, '
-        f'{ctrl.controller_resets} resets'
+        f'{ctrl.resets.resets} resets'
     )
 
 
@@ -245,7 +245,7 @@ def test_plant_survives_any_command(ros_context: Context) -> None:
             else:
                 expected['rejected'] += 1
             assert plant.rejected_commands == expected['rejected']
-            assert plant.step_index == expected['steps'], 'one step per valid command'
+            assert plant.timeline.steps == expected['steps'], 'one step per valid command'
             assert all_finite(list(plant.sim.state)) and math.isfinite(plant.sim.u)
 
         check()
@@ -260,5 +260,5 @@ def test_plant_survives_any_command(ros_context: Context) -> None:
         assert names == [cfg.joint_name]
         assert all_finite(pos + vel + eff)
         assert abs(eff[0]) <= cfg.torque_limit_n_m
-    assert plant.foreign_commands == 0 and plant.stale_commands == 0
+    assert plant.gate.foreign == 0 and plant.gate.stale == 0
     print(f'{expected["rejected"]} commands rejected, {expected["steps"]} applied')

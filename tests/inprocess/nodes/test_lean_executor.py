@@ -61,7 +61,7 @@ def test_publisher_gid_reaches_the_plant(ros_context: Context) -> None:
         group.add(peer, plant)
         spin_until(group.executor, lambda: len(peer.states) == 1, 10.0, 'the state at t = 0')
         peer.send_command([0.5])
-        spin_until(group.executor, lambda: plant.step_index == 1, 10.0, 'one step')
+        spin_until(group.executor, lambda: plant.timeline.steps == 1, 10.0, 'one step')
         endpoints = plant.get_publishers_info_by_topic(COMMAND_TOPIC)
         mine = [gid_bytes(e.endpoint_gid) for e in endpoints if e.node_name == 'commander']
-        assert plant.commander_gid is not None and [plant.commander_gid] == mine
+        assert plant.gate.commander_gid is not None and [plant.gate.commander_gid] == mine

@@ -52,7 +52,7 @@ def test_lockstep_matches_offline_simulation(ros_context: Context, method: str) 
             120.0,
             lambda: (
                 f'{N_STEPS} controller_state messages (got '
-                f'{len(recorder.ctrl.rows)}, plant step {plant.step_index})'
+                f'{len(recorder.ctrl.rows)}, plant step {plant.timeline.steps})'
             ),
         )
         rows = recorder.ctrl.rows
@@ -66,7 +66,7 @@ def test_lockstep_matches_offline_simulation(ros_context: Context, method: str) 
         assert max(abs(t - k * 0.001) for k, t in enumerate(times)) < 1e-12
         assert controller.commands_published == n_rows
         assert controller.rejected_states == 0
-        assert controller.stale_events == 0
+        assert controller.freshness.events == 0
         assert controller.diverged_events == 0
 
         # /joint_states and /clock: 0, dt, 2 dt, ... without gaps.

@@ -178,14 +178,12 @@ class FakeController:
         self.latest: JointSample | None = None
         self.commands_published = 0
         self.saturated_steps = 0
-        self.controller_resets = 0
-        self.control_stopped = False
+        self.resets = ResetGuard(self.config.reset_stop_count)
         self.states_received = 0
         self.rejected_states = 0
         self.late_states = 0
-        self.stale = False
-        self.stale_events = 0
-        self.plant_silent = False
+        self.freshness = Freshness(self.config.state_timeout_ns, from_stamp=True)
+        self.silence = Silence(self.config.lockstep_state_timeout_s)
 
 
 def test_controller_statuses_by_what_happened_since_the_last_report() -> None:
@@ -195,7 +193,7 @@ def test_controller_statuses_by_what_happened_since_the_last_report() -> None:
     assert control.level == OK and control.name == '/controller: control loop'
     assert (state.level, state.message) == (WARN, 'no valid joint state yet')
     ctrl.latest = JointSample(0, 0, 0.0, 0.0)
-    ctrl.commands_published, ctrl.saturated_steps, ctrl.controller_resets = 10, 4, 1
+    ctrl.commands_published, ctrl.saturated_steps, ctrl.resets.resets = 10, 4, 1
     ctrl.late_states = 2
     control, state = controller_statuses(ctrl, '/controller', health, None)
     assert (
@@ -203,7 +201,7 @@ def test_controller_statuses_by_what_happened_since_the_last_report() -> None:
         == '1 adaptive-state reset(s); command saturated in 4 step(s) (command_limit)'
     )
     assert state.message == '2 state(s) late on arrival (not used)'
-    ctrl.control_stopped = True
+    ctrl.resets.stopped = True
     control, state = controller_statuses(ctrl, '/controller', health, None)
     assert (control.level, control.message) == (
         ERROR,

@@ -1,4 +1,4 @@
-"""The plain helpers the nodes share: shared parameters, config base, forwarding, loop report."""
+"""The plain helpers the nodes share: shared parameters, config base, loop report."""
 
 from __future__ import annotations
 
@@ -8,7 +8,6 @@ from typing import Any
 
 import pytest
 
-from hyst_node_common.forward import Forward
 from hyst_node_common.node_params import realtime_loop_params
 from hyst_node_common.paramspec import ConfigError, NodeConfig, ParamSpec
 from hyst_node_common.realtime import LOOP_STATS_TAG, node_loop, stop_and_report
@@ -65,31 +64,6 @@ def test_node_config_validates_round_trips_and_replaces() -> None:
         Small.from_params({'rate_hz': -1, 'count': 0}, '/other')
     with pytest.raises(ConfigError, match=r'missing parameter /small.count'):
         Small.from_params({'rate_hz': 1.0})
-
-
-@dataclass
-class Part:
-    """The part that holds the value."""
-
-    value: int = 0
-
-
-class Owner:
-    """Reads and writes ``part.value`` as ``count``."""
-
-    count = Forward[int]('part', 'value')
-
-    def __init__(self) -> None:
-        self.part = Part()
-
-
-def test_forward_reads_and_writes_the_part() -> None:
-    owner = Owner()
-    owner.part.value = 3
-    assert owner.count == 3
-    owner.count += 1
-    assert owner.part.value == 4
-    assert isinstance(Owner.count, Forward) and Owner.count.name == 'value'
 
 
 class ListLogger:

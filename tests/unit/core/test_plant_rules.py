@@ -10,6 +10,7 @@ import pytest
 from hyst_node_common.health import Counters, OK, WARN
 from hyst_node_common.param_file import default_param_file, load_param_file, node_section
 from hyst_node_common.paramspec import ConfigError
+from hyst_sim.command_gate import CommandGate
 from hyst_sim.config import PlantConfig
 from hyst_sim.peer_watch import LockstepWatch, StartNeeds, StartWait, Waiting
 from hyst_sim.plant_status import plant_statuses
@@ -101,20 +102,16 @@ class FakePlant:
         self.command_topic = '/effort_controller/commands'
         self.finished = False
         self.dt_s = 0.001
-        self.step_index = 0
-        self.missed_ticks = 0
-        self.commander_name = ''
+        self.timeline = SimSteps.of(cfg)
+        self.catchup = CatchUp.of(cfg)
+        self.gate = CommandGate.of(cfg)
+        self.gate.watchdog_active = True
         self.commands_received = 0
         self.commands_applied = 0
         self.rejected_commands = 0
-        self.foreign_commands = 0
-        self.stale_commands = 0
         self.held_command = 0.0
-        self.watchdog_active = True
-        self.watchdog_trips = 0
         self.watchdog_trips_after_start = 0
         self.started = False
-        self.time_s = 0.0
 
 
 def test_plant_statuses_warn_for_what_happened_since_the_last_report() -> None:
@@ -124,12 +121,17 @@ def test_plant_statuses_warn_for_what_happened_since_the_last_report() -> None:
     assert sim.name == '/plant: simulation loop' and sim.hardware_id == 'joint1'
     assert (sim.level, sim.message) == (WARN, 'holding x(0) until the first valid command')
     assert cmd.level == OK, 'the watchdog before t = 0 is no finding'
-    plant.started, plant.step_index, plant.missed_ticks, plant.rejected_commands = True, 10, 3, 2
+    plant.started, plant.timeline.steps, plant.catchup.late, plant.rejected_commands = (
+        True,
+        10,
+        3,
+        2,
+    )
     sim, cmd = plant_statuses(plant, '/plant', health, None)
     assert sim.message == '3 period(s) integrated late (caught up)'
     assert sim.values['steps_in_period'] == '10' and sim.values['rate_hz'] == '1000'
     assert cmd.message == 'watchdog: no valid command for 0.05 s, drive 0; 2 command(s) rejected'
-    plant.watchdog_active = False
+    plant.gate.watchdog_active = False
     sim, cmd = plant_statuses(plant, '/plant', health, None)
     assert (sim.level, cmd.level) == (OK, OK), 'nothing new since the last report'
 

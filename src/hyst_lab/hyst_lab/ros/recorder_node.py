@@ -59,7 +59,6 @@ from hyst_lab.bag.msgdefs import msgdef_for
 from hyst_lab.bag.run_record import RECORD_NAME, RunRecord
 from hyst_lab.ros.message_types import message_class, qos_to_rosbag2
 from hyst_lab.ros.recording import plan_topics, publish_time_ns, Tally
-from hyst_node_common.forward import Forward
 from hyst_node_common.paramspec import ConfigError
 from hyst_node_common.recorder_config import (
     RECORDER_PARAMS,
@@ -108,17 +107,11 @@ class RecorderNode(Node):
     Subscribe raw to the requested topics and write every message to a rosbag2 MCAP bag.
 
     Messages are written in receive order; log time is the node clock (sim time with
-    use_sim_time), publish time the DDS source timestamp.  ``received``/``written`` count per
-    topic, ``receive_count`` is the global receive-order sequence, ``lost`` counts gaps in the
-    publishers' sequence numbers (exact for one publisher per topic).
+    use_sim_time), publish time the DDS source timestamp.  The counters are the ``tally``'s
+    (:class:`Tally`): ``received``/``written`` per topic, ``receive_count`` the global
+    receive-order sequence, ``lost`` the gaps in the publishers' sequence numbers (exact for one
+    publisher per topic).
     """
-
-    # The counters, kept by the tally: messages taken and written per topic, lost before
-    # recording per topic (only topics with gaps), taken in all (the global receive order).
-    received = Forward[dict[str, int]]('tally', 'received')
-    written = Forward[dict[str, int]]('tally', 'written')
-    lost = Forward[dict[str, int]]('tally', 'lost')
-    receive_count = Forward[int]('tally', 'receive_count')
 
     def __init__(self, **kwargs: Any) -> None:
         """Declare parameters, open the bag and subscribe (kwargs go to ``Node``)."""
