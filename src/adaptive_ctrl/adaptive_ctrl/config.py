@@ -1,16 +1,16 @@
 """
-Controller configuration: the parameter schema of the controller node and its frozen config.
+Controller configuration: the controller node's frozen config, whose fields are its parameters.
 
-The schema (:data:`CONTROLLER_PARAMS`) is the one list of the controller's parameters, used
-to declare ROS 2 parameters (with descriptors) and to validate parameter files offline.
-Defaults live only in ``config/paper.yaml`` (section ``/controller``), those of the PID
-baseline (``pid_*``) too: hand-chosen there, tuned in docs/results.
+Each field of :class:`ControllerConfig` is the one declaration of a parameter; the schema
+derived from them (:data:`CONTROLLER_PARAMS`, in field order) declares the ROS 2 parameters
+(with descriptors) and validates parameter files offline. Defaults live only in
+``config/paper.yaml`` (section ``/controller``), those of the PID baseline (``pid_*``) too:
+hand-chosen there, tuned in docs/results.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
 
 from adaptive_ctrl.methods import BY_NAME, method_names, PID, word_list
 from adaptive_ctrl.reference import make_reference, Reference
@@ -20,7 +20,14 @@ from hyst_node_common.node_params import (
     REALTIME_INPUT_DEPTH_PARAM,
     realtime_loop_params,
 )
-from hyst_node_common.paramspec import ConfigError, NodeConfig, ParamSpec
+from hyst_node_common.paramspec import (
+    ConfigError,
+    node_config,
+    NodeConfig,
+    param,
+    param_of,
+    ParamSpec,
+)
 from hyst_node_common.timeconv import s_to_ns
 
 SECTION = '/controller'
@@ -30,15 +37,15 @@ REFERENCE_KINDS = ('sine', 'sum_of_sines', 'step')
 STATE_AGE_FROM = ('stamp', 'receipt')
 TIME_SOURCES = ('realtime', 'lockstep', 'ros_timer')
 
-_P = ParamSpec
 MAX_DESIGN_GAIN = 1e4
 MAX_PID_GAIN = 1e4
+_LOOP = realtime_loop_params('real time', 'run the control loop')
 
 
-def _design_gains(name: str, description: str) -> ParamSpec:
+def _design_gains(description: str) -> ParamSpec:
     """Return the spec of a live array of positive design constants, one per state."""
-    return _P(
-        name,
+    return ParamSpec(
+        '',
         'double_array',
         description,
         minimum=0.0,
@@ -49,216 +56,180 @@ def _design_gains(name: str, description: str) -> ParamSpec:
     )
 
 
-def _pid_gain(name: str, description: str) -> ParamSpec:
+def _pid_gain(description: str) -> ParamSpec:
     """Return the spec of a live non-negative PID gain (0 switches its term off)."""
-    return _P(name, 'double', description, minimum=0.0, maximum=MAX_PID_GAIN, read_only=False)
+    return ParamSpec('', 'double', description, minimum=0.0, maximum=MAX_PID_GAIN, read_only=False)
 
 
-CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
-    _P(
-        'method',
+@node_config
+class ControllerConfig(NodeConfig):
+    """Validated controller parameters, one field each (its spec: meaning, unit, range)."""
+
+    SECTION = SECTION
+
+    method: str = param(
         'string',
         'control method: ' + word_list(f'{m.name} ({m.summary})' for m in BY_NAME.values()),
         choices=METHODS,
-    ),
-    _design_gains('gains_k', 'backstepping gains k_i, one per state (n = length)'),
-    _design_gains('gains_a', 'RBF design constants a_i, one per state'),
-    _P(
-        'adaptation_rho',
+    )
+    gains_k: tuple[float, ...] = param_of(
+        _design_gains('backstepping gains k_i, one per state (n = length)')
+    )
+    gains_a: tuple[float, ...] = param_of(_design_gains('RBF design constants a_i, one per state'))
+    adaptation_rho: float = param(
         'double',
         'sigma-modification rate rho of the adaptive law (3.29) [1/s]',
         minimum=0.0,
         exclusive_minimum=True,
         maximum=1e3,
         read_only=False,
-    ),
-    _P(
-        'adaptation_beta',
+    )
+    adaptation_beta: float = param(
         'double',
         'adaptation gain beta of (3.29)',
         minimum=0.0,
         exclusive_minimum=True,
         maximum=1e4,
         read_only=False,
-    ),
-    _P(
-        'control_gains_g',
+    )
+    control_gains_g: tuple[float, ...] = param(
         'double_array',
         'known plant gains g_i of (2.1), one per state',
         minimum=0.0,
         exclusive_minimum=True,
         maximum=1e6,
         min_length=2,
-    ),
-    _P(
-        'hysteresis_gamma',
+    )
+    hysteresis_gamma: float = param(
         'double',
         'known hysteresis slope gamma of (2.2)',
         minimum=0.0,
         exclusive_minimum=True,
         maximum=1e6,
-    ),
-    _P(
-        'filter_omega_n_rad_s',
+    )
+    filter_omega_n_rad_s: float = param(
         'double',
         'command filter natural frequency omega_n [rad/s]',
         minimum=0.0,
         exclusive_minimum=True,
         maximum=1e5,
-    ),
-    _P(
-        'filter_tau',
+    )
+    filter_tau: float = param(
         'double',
         'command filter damping tau, in (0, 1]',
         minimum=0.0,
         exclusive_minimum=True,
         maximum=1.0,
-    ),
-    _P(
-        'dsc_filter_time_constant_s',
+    )
+    dsc_filter_time_constant_s: float = param(
         'double',
         'DSC first-order filter time constant T_f [s]',
         minimum=0.0,
         exclusive_minimum=True,
         maximum=10.0,
-    ),
-    _pid_gain(
-        'pid_kp',
-        f'PID proportional gain K_p on e_1 = zeta_1 - zeta_d (method {PID}) [1/rad]: '
-        'v = -(K_p e_1 + K_i int e_1 dt + K_d de_1/dt)',
-    ),
-    _pid_gain(
-        'pid_ki',
-        f'PID integral gain K_i (method {PID}) [1/(rad s)]; the integral is held while the '
-        'command is clipped (by output_limit, else command_limit) and integrating would push '
-        'it further into the limit (conditional-integration anti-windup)',
-    ),
-    _pid_gain(
-        'pid_kd',
-        f'PID derivative gain K_d (method {PID}) [s/rad], on de_1/dt = g_1 zeta_2 - dzeta_d: '
-        'the measured velocity and the reference rate, no differentiation of data',
-    ),
-    _P(
-        'rbf_grid_min',
-        'double',
-        'lower edge of the RBF centre grid, every state axis',
-        minimum=-1e3,
-        maximum=1e3,
-    ),
-    _P(
-        'rbf_grid_max',
-        'double',
-        'upper edge of the RBF centre grid, every state axis',
-        minimum=-1e3,
-        maximum=1e3,
-    ),
-    _P(
-        'rbf_points_per_dim',
-        'int',
-        'RBF centres per state axis (l = points^n)',
-        minimum=1,
-        maximum=50,
-    ),
-    _P('rbf_width', 'double', 'RBF width eta', minimum=0.0, exclusive_minimum=True, maximum=1e3),
-    _P(
-        'cross_term_sign',
+    )
+    pid_kp: float = param_of(
+        _pid_gain(
+            f'PID proportional gain K_p on e_1 = zeta_1 - zeta_d (method {PID}) [1/rad]: '
+            'v = -(K_p e_1 + K_i int e_1 dt + K_d de_1/dt)'
+        )
+    )
+    pid_ki: float = param_of(
+        _pid_gain(
+            f'PID integral gain K_i (method {PID}) [1/(rad s)]; the integral is held while the '
+            'command is clipped (by output_limit, else command_limit) and integrating would push '
+            'it further into the limit (conditional-integration anti-windup)'
+        )
+    )
+    pid_kd: float = param_of(
+        _pid_gain(
+            f'PID derivative gain K_d (method {PID}) [s/rad], on de_1/dt = g_1 zeta_2 - dzeta_d: '
+            'the measured velocity and the reference rate, no differentiation of data'
+        )
+    )
+    rbf_grid_min: float = param(
+        'double', 'lower edge of the RBF centre grid, every state axis', minimum=-1e3, maximum=1e3
+    )
+    rbf_grid_max: float = param(
+        'double', 'upper edge of the RBF centre grid, every state axis', minimum=-1e3, maximum=1e3
+    )
+    rbf_points_per_dim: int = param(
+        'int', 'RBF centres per state axis (l = points^n)', minimum=1, maximum=50
+    )
+    rbf_width: float = param(
+        'double', 'RBF width eta', minimum=0.0, exclusive_minimum=True, maximum=1e3
+    )
+    cross_term_sign: str = param(
         'string',
         'sign of g_{i-1} e_{i-1} in (3.7)/(3.8): corrected '
         '(minus, SPEC.md) or paper_printed (plus)',
         choices=CROSS_TERM_SIGNS,
-    ),
-    _P(
-        'reference_kind',
+    )
+    reference_kind: str = param(
         'string',
         'reference trajectory zeta_d: sine, sum_of_sines or step',
         choices=REFERENCE_KINDS,
         read_only=False,
-    ),
-    _P(
-        'reference_amplitudes_rad',
+    )
+    reference_amplitudes_rad: tuple[float, ...] = param(
         'double_array',
         'sine amplitudes A_j [rad]',
         minimum=-10.0,
         maximum=10.0,
         min_length=1,
         read_only=False,
-    ),
-    _P(
-        'reference_frequencies_rad_s',
+    )
+    reference_frequencies_rad_s: tuple[float, ...] = param(
         'double_array',
         'sine frequencies w_j [rad/s]',
         minimum=0.0,
         maximum=1e3,
         min_length=1,
         read_only=False,
-    ),
-    _P(
-        'reference_phases_rad',
+    )
+    reference_phases_rad: tuple[float, ...] = param(
         'double_array',
         'sine phases phi_j [rad]',
         minimum=-1e3,
         maximum=1e3,
         min_length=1,
         read_only=False,
-    ),
-    _P(
-        'reference_offset_rad',
-        'double',
-        'constant offset of zeta_d [rad]',
-        minimum=-10.0,
-        maximum=10.0,
-        read_only=False,
-    ),
-    _P(
-        'reference_step_height_rad',
-        'double',
-        'step height [rad] (kind step)',
-        minimum=-10.0,
-        maximum=10.0,
-        read_only=False,
-    ),
-    _P(
-        'reference_step_start_s',
-        'double',
-        'step start time [s] (kind step)',
-        minimum=0.0,
-        maximum=1e6,
-        read_only=False,
-    ),
-    _P(
-        'reference_step_rise_s',
+    )
+    reference_offset_rad: float = param(
+        'double', 'constant offset of zeta_d [rad]', minimum=-10.0, maximum=10.0, read_only=False
+    )
+    reference_step_height_rad: float = param(
+        'double', 'step height [rad] (kind step)', minimum=-10.0, maximum=10.0, read_only=False
+    )
+    reference_step_start_s: float = param(
+        'double', 'step start time [s] (kind step)', minimum=0.0, maximum=1e6, read_only=False
+    )
+    reference_step_rise_s: float = param(
         'double',
         'step cosine-ramp duration [s] (kind step)',
         minimum=0.0,
         exclusive_minimum=True,
         maximum=1e3,
         read_only=False,
-    ),
-    _P(
-        'control_period_s',
+    )
+    control_period_s: float = param(
         'double',
         "control period [s]: the same value as the plant's control_period_s",
         minimum=1e-5,
         maximum=1.0,
-    ),
-    _P(
-        'output_limit',
-        'double',
-        'symmetric limit on the command v; 0 disables it',
-        minimum=0.0,
-        maximum=1e6,
-    ),
-    _P('joint_name', 'string', 'name of the controlled joint in /joint_states'),
-    _P(
-        'state_timeout_s',
+    )
+    output_limit: float = param(
+        'double', 'symmetric limit on the command v; 0 disables it', minimum=0.0, maximum=1e6
+    )
+    joint_name: str = param('string', 'name of the controlled joint in /joint_states')
+    state_timeout_s: float = param(
         'double',
         'state older than this gives the safe command [s]',
         minimum=0.0,
         exclusive_minimum=True,
         maximum=60.0,
-    ),
-    _P(
-        'time_source',
+    )
+    time_source: str = param(
         'string',
         'what drives the control law: realtime (a loop on wall time, use_sim_time false), '
         "lockstep (the project's lockstep plant: one step per new joint-state stamp, "
@@ -266,17 +237,15 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
         'use_sim_time the /clock of an external simulator or a bag, the newest state and the '
         'true elapsed time)',
         choices=TIME_SOURCES,
-    ),
-    _P(
-        'state_age_from',
+    )
+    state_age_from: str = param(
         'string',
         "real time: a state's age is this node's ROS time minus its header stamp (stamp: "
         "states held up longer than state_timeout_s are not used; needs the hosts' clocks "
         'synchronized) or the time since it arrived (receipt)',
         choices=STATE_AGE_FROM,
-    ),
-    _P(
-        'lockstep_state_timeout_s',
+    )
+    lockstep_state_timeout_s: float = param(
         'double',
         'lockstep: no new state for this long of wall time after a step, the controller says '
         'so (the plant stopped, finished or was killed; it commands nothing until a new state '
@@ -284,32 +253,28 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
         minimum=0.0,
         exclusive_minimum=True,
         maximum=3600.0,
-    ),
-    _P(
-        'safe_command',
+    )
+    safe_command: float = param(
         'double',
         'command v published while the state is stale or invalid',
         minimum=-1e6,
         maximum=1e6,
-    ),
-    _P(
-        'wait_for_subscribers',
+    )
+    wait_for_subscribers: int = param(
         'int',
         'before the first step, wait until /effort_controller/'
         'commands has this many matched subscribers',
         minimum=0,
         maximum=100,
-    ),
-    _P(
-        'wait_for_state_subscribers',
+    )
+    wait_for_state_subscribers: int = param(
         'int',
         'before the first step, wait until ~/controller_state has this many matched subscribers',
         minimum=0,
         maximum=100,
-    ),
-    QOS_DEPTH_PARAM,
-    _P(
-        'command_limit',
+    )
+    qos_depth: int = param_of(QOS_DEPTH_PARAM)
+    command_limit: float = param(
         'double',
         'largest |v| that leaves the node; a control result beyond it is '
         'clipped to it (saturated: counted, flagged in ~/controller_state), the adaptive law '
@@ -317,34 +282,30 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
         minimum=0.0,
         exclusive_minimum=True,
         maximum=1e6,
-    ),
-    _P(
-        'reset_stop_count',
+    )
+    reset_stop_count: int = param(
         'int',
         'this many adaptive-state resets (non-finite or beyond '
         'internal_state_limit) within 1 s stop control: the safe command from then on, and an '
         'error (0: never stop)',
         minimum=0,
         maximum=1000000,
-    ),
-    _P(
-        'state_position_limit_rad',
+    )
+    state_position_limit_rad: float = param(
         'double',
         'joint states with |position| above this are rejected (counted) [rad]',
         minimum=0.0,
         exclusive_minimum=True,
         maximum=1e6,
-    ),
-    _P(
-        'state_velocity_limit_rad_s',
+    )
+    state_velocity_limit_rad_s: float = param(
         'double',
         'joint states with |velocity| above this are rejected (counted) [rad/s]',
         minimum=0.0,
         exclusive_minimum=True,
         maximum=1e6,
-    ),
-    _P(
-        'state_max_jump_rad',
+    )
+    state_max_jump_rad: float = param(
         'double',
         'a joint state whose position differs from the last '
         'accepted one by more than this is rejected (counted), unless the one before was such a '
@@ -352,100 +313,20 @@ CONTROLLER_PARAMS: tuple[ParamSpec, ...] = (
         minimum=0.0,
         exclusive_minimum=True,
         maximum=1e6,
-    ),
-    _P(
-        'internal_state_limit',
+    )
+    internal_state_limit: float = param(
         'double',
         'if any controller signal (filters, compensation, '
         'theta_hat, ...) leaves +-this or is non-finite, the adaptive state is reset',
         minimum=0.0,
         exclusive_minimum=True,
         maximum=1e12,
-    ),
-    *realtime_loop_params('real time', 'run the control loop'),
-    REALTIME_INPUT_DEPTH_PARAM,
-    DIAGNOSTICS_PERIOD_PARAM,
-)
-
-LIVE_PARAMS = frozenset(s.name for s in CONTROLLER_PARAMS if not s.read_only)
-
-
-def refused_live_change(
-    changes: Mapping[str, object], current: Callable[[], ControllerConfig], section: str = SECTION
-) -> str | None:
-    """
-    Return why a running controller refuses a set of parameter ``changes``, or None.
-
-    Only the live parameters may change, and the set is validated as a whole against the
-    ``current()`` config (range, finite, consistency); nothing is changed here.
-    """
-    others = [name for name in changes if name not in LIVE_PARAMS]
-    if others:
-        return f'parameter {others[0]} cannot change while running'
-    if not changes:
-        return None
-    try:
-        current().replace(changes, section)
-    except ConfigError as exc:
-        return str(exc)
-    return None
-
-
-@dataclass(frozen=True)
-class ControllerConfig(NodeConfig):
-    """Validated controller parameters (see :data:`CONTROLLER_PARAMS` for meanings)."""
-
-    PARAMS = CONTROLLER_PARAMS
-    SECTION = SECTION
-
-    method: str
-    gains_k: tuple[float, ...]
-    gains_a: tuple[float, ...]
-    adaptation_rho: float
-    adaptation_beta: float
-    control_gains_g: tuple[float, ...]
-    hysteresis_gamma: float
-    filter_omega_n_rad_s: float
-    filter_tau: float
-    dsc_filter_time_constant_s: float
-    pid_kp: float
-    pid_ki: float
-    pid_kd: float
-    rbf_grid_min: float
-    rbf_grid_max: float
-    rbf_points_per_dim: int
-    rbf_width: float
-    cross_term_sign: str
-    reference_kind: str
-    reference_amplitudes_rad: tuple[float, ...]
-    reference_frequencies_rad_s: tuple[float, ...]
-    reference_phases_rad: tuple[float, ...]
-    reference_offset_rad: float
-    reference_step_height_rad: float
-    reference_step_start_s: float
-    reference_step_rise_s: float
-    control_period_s: float
-    output_limit: float
-    joint_name: str
-    state_timeout_s: float
-    time_source: str
-    state_age_from: str
-    lockstep_state_timeout_s: float
-    safe_command: float
-    wait_for_subscribers: int
-    wait_for_state_subscribers: int
-    qos_depth: int
-    command_limit: float
-    reset_stop_count: int
-    state_position_limit_rad: float
-    state_velocity_limit_rad_s: float
-    state_max_jump_rad: float
-    internal_state_limit: float
-    realtime_thread: bool
-    realtime_priority: int
-    realtime_lock_memory: bool
-    realtime_input_depth: int
-    diagnostics_period_s: float
+    )
+    realtime_thread: bool = param_of(_LOOP[0])
+    realtime_priority: int = param_of(_LOOP[1])
+    realtime_lock_memory: bool = param_of(_LOOP[2])
+    realtime_input_depth: int = param_of(REALTIME_INPUT_DEPTH_PARAM)
+    diagnostics_period_s: float = param_of(DIAGNOSTICS_PERIOD_PARAM)
 
     def check_consistency(self, section: str = SECTION) -> None:
         """Check the relations between parameters; raise ConfigError naming them."""
@@ -581,3 +462,29 @@ class ControllerConfig(NodeConfig):
             self.reference_step_start_s,
             self.reference_step_rise_s,
         )
+
+
+# The schema: the fields' specs, in field order.
+CONTROLLER_PARAMS = ControllerConfig.PARAMS
+LIVE_PARAMS = frozenset(s.name for s in CONTROLLER_PARAMS if not s.read_only)
+
+
+def refused_live_change(
+    changes: Mapping[str, object], current: Callable[[], ControllerConfig], section: str = SECTION
+) -> str | None:
+    """
+    Return why a running controller refuses a set of parameter ``changes``, or None.
+
+    Only the live parameters may change, and the set is validated as a whole against the
+    ``current()`` config (range, finite, consistency); nothing is changed here.
+    """
+    others = [name for name in changes if name not in LIVE_PARAMS]
+    if others:
+        return f'parameter {others[0]} cannot change while running'
+    if not changes:
+        return None
+    try:
+        current().replace(changes, section)
+    except ConfigError as exc:
+        return str(exc)
+    return None

@@ -1,10 +1,10 @@
 """
 The parameters that plant and controller share: one spec each, ROS-free.
 
-Both nodes list these in their schemas (``hyst_sim.config.PLANT_PARAMS``,
-``adaptive_ctrl.config.CONTROLLER_PARAMS``); the defaults are in ``config/paper.yaml``, one
-per node section. The real-time loop's three parameters carry the node's own wording
-(:func:`realtime_loop_params`), so that each node's descriptors read as before.
+Both nodes' configs declare a field with each (``paramspec.param_of``:
+``hyst_sim.config.PlantConfig``, ``adaptive_ctrl.config.ControllerConfig``); the defaults are
+in ``config/paper.yaml``, one per node section. The real-time loop's three parameters carry
+the node's own wording (:func:`realtime_loop_params`).
 """
 
 from __future__ import annotations

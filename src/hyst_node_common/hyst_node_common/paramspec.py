@@ -5,19 +5,39 @@ A :class:`ParamSpec` describes one ROS 2 parameter (type, unit, range, choices, 
 change at run time). :func:`validate_params` checks a mapping of values against a schema and
 raises :class:`ConfigError` with a message that names the parameter, the value and what is
 allowed. :class:`NodeConfig` is the base of a node's frozen config dataclass (built from its
-schema, back to a parameter mapping). Default values are not kept here: they live in
-``config/paper.yaml`` only.
+schema, back to a parameter mapping); with :func:`node_config` each field declares its parameter
+(:func:`param`, :func:`param_of`) and the schema is derived from the fields. Default values
+are not kept here: they live in ``config/paper.yaml`` only.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, fields, is_dataclass
+from dataclasses import dataclass, Field, field, fields, is_dataclass, replace
 import math
-from typing import Any, ClassVar, Literal, Self
+from typing import (
+    Any,
+    ClassVar,
+    dataclass_transform,
+    Final,
+    get_type_hints,
+    Literal,
+    Self,
+    TypeVar,
+)
 
 ParamKind = Literal['double', 'int', 'bool', 'string', 'double_array', 'string_array']
 ParamValue = float | int | bool | str | tuple[float, ...] | tuple[str, ...]
+# The type of a config field that holds a parameter of each kind.
+FIELD_TYPES: Final[dict[ParamKind, object]] = {
+    'double': float,
+    'int': int,
+    'bool': bool,
+    'string': str,
+    'double_array': tuple[float, ...],
+    'string_array': tuple[str, ...],
+}
+_SPEC_KEY: Final = 'hyst_node_common.param'  # a parameter field's metadata key of its spec
 
 
 class ConfigError(ValueError):
@@ -163,13 +183,14 @@ class NodeConfig:
     """
     Base of a node's frozen config dataclass: built from its schema, back to parameters.
 
-    A subclass (a ``@dataclass(frozen=True)`` with one field per parameter) sets ``PARAMS``, its
-    schema, and ``SECTION``, its parameter-file section, and overrides
-    :meth:`check_consistency` for the relations between parameters.
+    A subclass (a frozen dataclass with one field per parameter, made by :func:`node_config`
+    or one that sets ``PARAMS``, its schema, itself) sets ``SECTION``, its parameter-file
+    section, and overrides :meth:`check_consistency` for the relations between parameters.
     """
 
     PARAMS: ClassVar[tuple[ParamSpec, ...]]
     SECTION: ClassVar[str]
+    __dataclass_fields__: ClassVar[dict[str, Field[Any]]]  # set by the dataclass decorator
 
     @classmethod
     def from_params(cls, values: Mapping[str, object], section: str | None = None) -> Self:
@@ -192,3 +213,91 @@ class NodeConfig:
 
     def check_consistency(self, section: str) -> None:
         """Check the relations between parameters; raise ConfigError naming them."""
+
+
+def param(
+    kind: ParamKind,
+    description: str,
+    *,
+    minimum: float | None = None,
+    maximum: float | None = None,
+    exclusive_minimum: bool = False,
+    choices: tuple[str, ...] | None = None,
+    min_length: int = 0,
+    read_only: bool = True,
+) -> Any:
+    """
+    Return a config field (no default) that declares its parameter; see :class:`ParamSpec`.
+
+    The parameter's name is the field's, given by :func:`node_config`.
+    """
+    return param_of(
+        ParamSpec(
+            '',
+            kind,
+            description,
+            minimum,
+            maximum,
+            exclusive_minimum,
+            choices,
+            min_length,
+            read_only,
+        )
+    )
+
+
+def param_of(spec: ParamSpec) -> Any:
+    """
+    Return a config field (no default) declared by ``spec``, shared or built by a helper.
+
+    A spec of empty name takes the field's name (given by :func:`node_config`); any other must be
+    named as the field.
+    """
+    return field(metadata={_SPEC_KEY: spec})
+
+
+def _field_spec(owner: type, f: Field[Any], annotation: object) -> ParamSpec:
+    """
+    Return the spec that the field ``f`` of ``owner`` declares, named after the field.
+
+    :raises TypeError: if the field has no spec, a spec of another name, or a type that is not
+        the one of its kind (:data:`FIELD_TYPES`).
+    """
+    where = f'{owner.__name__}.{f.name}'
+    spec = f.metadata.get(_SPEC_KEY)
+    if not isinstance(spec, ParamSpec):
+        raise TypeError(f'{where} declares no parameter: give it param(...) or param_of(...)')
+    if not spec.name:
+        spec = replace(spec, name=f.name)
+    elif spec.name != f.name:
+        raise TypeError(f'{where} is given the spec of parameter {spec.name}')
+    expected = FIELD_TYPES[spec.kind]
+    if annotation != expected:
+        raise TypeError(
+            f'{where} is of type {_type_text(annotation)}; a {spec.kind} parameter is of '
+            f'type {_type_text(expected)}'
+        )
+    return spec
+
+
+def _type_text(annotation: object) -> str:
+    return annotation.__name__ if isinstance(annotation, type) else str(annotation)
+
+
+ConfigT = TypeVar('ConfigT', bound=NodeConfig)
+
+
+@dataclass_transform(frozen_default=True, field_specifiers=(param, param_of))
+def node_config(cls: type[ConfigT]) -> type[ConfigT]:
+    """
+    Make a :class:`NodeConfig` subclass a frozen dataclass whose fields declare its parameters.
+
+    Every field is a :func:`param` or a :func:`param_of`; ``PARAMS``, the schema, is their
+    specs in the fields' order.
+    """
+    if 'PARAMS' in vars(cls):
+        raise TypeError(f'{cls.__name__} sets PARAMS: node_config derives it from the fields')
+    config = dataclass(frozen=True)(cls)
+    annotations = get_type_hints(config)
+    config.PARAMS = tuple(_field_spec(config, f, annotations[f.name]) for f in fields(config))
+    return config

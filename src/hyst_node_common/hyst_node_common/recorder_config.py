@@ -1,24 +1,24 @@
 """
-Recorder configuration: the parameter schema of the recorder node and its frozen config.
+Recorder configuration: the recorder node's frozen config, whose fields are its parameters.
 
-The schema (:data:`RECORDER_PARAMS`) is the one list of the parameters of hyst_lab's
-``recorder`` node (``hyst_lab.ros.recorder_node``), used to declare its ROS 2 parameters with
-descriptors and by ``hyst params``; it lives here, ROS-free, beside the recorder's node name
-and parameter-file section, so that every tool that reads the nodes' schemas finds it.
-Defaults live only in ``config/paper.yaml`` (section ``/recorder``). ``output_dir`` and
-``topics`` must be given; the string arrays may be left empty. The ``live_*`` parameters are
-the live view's (``hyst_lab.live``: a Foxglove WebSocket server fed with what is recorded;
-``live_port`` 0 = none).
+Each field of :class:`RecorderConfig` is the one declaration of a parameter of hyst_lab's
+``recorder`` node (``hyst_lab.ros.recorder_node``); the schema derived from them
+(:data:`RECORDER_PARAMS`, in field order) declares its ROS 2 parameters with descriptors and is
+read by ``hyst params``. It lives here, ROS-free, beside the recorder's node name and
+parameter-file section, so that every tool that reads the nodes' schemas finds it. Defaults
+live only in ``config/paper.yaml`` (section ``/recorder``). ``output_dir`` and ``topics`` must
+be given; the string arrays may be left empty. The ``live_*`` parameters are the live view's
+(``hyst_lab.live``: a Foxglove WebSocket server fed with what is recorded; ``live_port`` 0 =
+none).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
 import re
 from typing import Final
 
-from hyst_node_common.paramspec import ConfigError, NodeConfig, ParamSpec
+from hyst_node_common.paramspec import ConfigError, node_config, NodeConfig, param
 from hyst_node_common.topics import RECORDER_NODE_NAME
 
 SECTION: Final = '/' + RECORDER_NODE_NAME
@@ -32,81 +32,6 @@ _TYPE_RE: Final = re.compile(r'^[A-Za-z0-9_]+/msg/[A-Za-z0-9_]+$')
 # A live rate limit: messages per second of log time (above a recorded topic's rate: no limit).
 LIVE_RATE_MIN_HZ: Final = 0.001
 LIVE_RATE_MAX_HZ: Final = 1e6
-
-_P = ParamSpec
-RECORDER_PARAMS: tuple[ParamSpec, ...] = (
-    _P('output_dir', 'string', 'bag directory to create (absent or empty); required'),
-    _P(
-        'topics',
-        'string_array',
-        "topics: 'name' (type from the graph) or 'name:pkg/msg/Type'; required",
-    ),
-    _P('best_effort_topics', 'string_array', 'topics subscribed best effort, not reliable'),
-    _P(
-        'custom_data',
-        'string_array',
-        "'key=value' entries of rosbag2 custom_data and of the MCAP record 'hyst_run'",
-    ),
-    _P(
-        'run_params_file',
-        'string',
-        "the run's ROS 2 parameter file: its run record goes into the bag's custom_data",
-    ),
-    _P('run_mode', 'string', 'mode of the run, stated in its run record', choices=RUN_MODES),
-    _P(
-        'qos_depth',
-        'int',
-        'KEEP_LAST depth of the subscriptions',
-        minimum=1,
-        maximum=100000,
-    ),
-    _P(
-        'expected_publishers',
-        'int',
-        'ready when every subscription has at least this many matched publishers',
-        minimum=0,
-        maximum=1000,
-    ),
-    _P(
-        'progress_period',
-        'double',
-        "seconds between 'recorder progress' log lines with the counters (0: off)",
-        minimum=0.0,
-        maximum=3600.0,
-    ),
-    _P(
-        'flush_interval_s',
-        'double',
-        'write the open chunk to the bag file and fsync it at least this often [s]: '
-        'what a killed recorder loses at most',
-        minimum=0.01,
-        maximum=3600.0,
-    ),
-    _P(
-        'live_port',
-        'int',
-        'TCP port of the live view, a Foxglove WebSocket server on 127.0.0.1 fed with what is '
-        'recorded (0: no live view)',
-        minimum=0,
-        maximum=65535,
-    ),
-    _P(
-        'live_rate_limits',
-        'string_array',
-        "'topic=hz' entries: the live view passes on at most hz messages per second of log "
-        f'time of that recorded topic (hz in [{LIVE_RATE_MIN_HZ:g}, {LIVE_RATE_MAX_HZ:g}]; '
-        'names as in topics, entries of topics not recorded ignored); the bag gets every '
-        'message',
-    ),
-    _P(
-        'live_wait_client_s',
-        'double',
-        'with a live view: before subscribing to the topics, wait up to this long for a '
-        'client to subscribe, so that it sees the run from its start [s] (0: do not wait)',
-        minimum=0.0,
-        maximum=3600.0,
-    ),
-)
 
 
 def parse_topic_spec(spec: str) -> tuple[str, str | None]:
@@ -170,26 +95,70 @@ def parse_rate_limits(entries: Sequence[str]) -> list[tuple[str, float]]:
     return out
 
 
-@dataclass(frozen=True)
+@node_config
 class RecorderConfig(NodeConfig):
-    """Validated recorder parameters (see :data:`RECORDER_PARAMS` for meanings)."""
+    """Validated recorder parameters, one field each (its spec: meaning, unit, range)."""
 
-    PARAMS = RECORDER_PARAMS
     SECTION = SECTION
 
-    output_dir: str
-    topics: tuple[str, ...]
-    best_effort_topics: tuple[str, ...]
-    custom_data: tuple[str, ...]
-    run_params_file: str
-    run_mode: str
-    qos_depth: int
-    expected_publishers: int
-    progress_period: float
-    flush_interval_s: float
-    live_port: int
-    live_rate_limits: tuple[str, ...]
-    live_wait_client_s: float
+    output_dir: str = param('string', 'bag directory to create (absent or empty); required')
+    topics: tuple[str, ...] = param(
+        'string_array', "topics: 'name' (type from the graph) or 'name:pkg/msg/Type'; required"
+    )
+    best_effort_topics: tuple[str, ...] = param(
+        'string_array', 'topics subscribed best effort, not reliable'
+    )
+    custom_data: tuple[str, ...] = param(
+        'string_array',
+        "'key=value' entries of rosbag2 custom_data and of the MCAP record 'hyst_run'",
+    )
+    run_params_file: str = param(
+        'string', "the run's ROS 2 parameter file: its run record goes into the bag's custom_data"
+    )
+    run_mode: str = param('string', 'mode of the run, stated in its run record', choices=RUN_MODES)
+    qos_depth: int = param(
+        'int', 'KEEP_LAST depth of the subscriptions', minimum=1, maximum=100000
+    )
+    expected_publishers: int = param(
+        'int',
+        'ready when every subscription has at least this many matched publishers',
+        minimum=0,
+        maximum=1000,
+    )
+    progress_period: float = param(
+        'double',
+        "seconds between 'recorder progress' log lines with the counters (0: off)",
+        minimum=0.0,
+        maximum=3600.0,
+    )
+    flush_interval_s: float = param(
+        'double',
+        'write the open chunk to the bag file and fsync it at least this often [s]: '
+        'what a killed recorder loses at most',
+        minimum=0.01,
+        maximum=3600.0,
+    )
+    live_port: int = param(
+        'int',
+        'TCP port of the live view, a Foxglove WebSocket server on 127.0.0.1 fed with what is '
+        'recorded (0: no live view)',
+        minimum=0,
+        maximum=65535,
+    )
+    live_rate_limits: tuple[str, ...] = param(
+        'string_array',
+        "'topic=hz' entries: the live view passes on at most hz messages per second of log "
+        f'time of that recorded topic (hz in [{LIVE_RATE_MIN_HZ:g}, {LIVE_RATE_MAX_HZ:g}]; '
+        'names as in topics, entries of topics not recorded ignored); the bag gets every '
+        'message',
+    )
+    live_wait_client_s: float = param(
+        'double',
+        'with a live view: before subscribing to the topics, wait up to this long for a '
+        'client to subscribe, so that it sees the run from its start [s] (0: do not wait)',
+        minimum=0.0,
+        maximum=3600.0,
+    )
 
     def check_consistency(self, section: str = SECTION) -> None:
         """Check the required parameters and the entries' syntax; raise ConfigError."""
@@ -217,3 +186,7 @@ class RecorderConfig(NodeConfig):
     def topic_specs(self) -> list[tuple[str, str | None]]:
         """Return (name as given, type or None) of every ``topics`` entry."""
         return [parse_topic_spec(spec) for spec in self.topics]
+
+
+# The schema: the fields' specs, in field order.
+RECORDER_PARAMS = RecorderConfig.PARAMS

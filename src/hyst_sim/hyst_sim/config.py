@@ -1,14 +1,12 @@
 """
-Plant-simulator configuration: the parameter schema of the plant node and its frozen config.
+Plant-simulator configuration: the plant node's frozen config, whose fields are its parameters.
 
-The schema (:data:`PLANT_PARAMS`) is the one list of the plant's parameters, used to declare
-ROS 2 parameters and to validate parameter files offline. Defaults live only in
-``config/paper.yaml`` (section ``/plant``).
+Each field of :class:`PlantConfig` is the one declaration of a parameter; the schema derived
+from them (:data:`PLANT_PARAMS`, in field order) declares the ROS 2 parameters and validates
+parameter files offline. Defaults live only in ``config/paper.yaml`` (section ``/plant``).
 """
 
 from __future__ import annotations
-
-from dataclasses import dataclass
 
 from hyst_node_common.node_params import (
     DIAGNOSTICS_PERIOD_PARAM,
@@ -16,7 +14,7 @@ from hyst_node_common.node_params import (
     REALTIME_INPUT_DEPTH_PARAM,
     realtime_loop_params,
 )
-from hyst_node_common.paramspec import ConfigError, NodeConfig, ParamSpec
+from hyst_node_common.paramspec import ConfigError, node_config, NodeConfig, param, param_of
 from hyst_node_common.timeconv import s_to_ns
 from hyst_sim.hysteresis import BacklashHysteresis, HysteresisParams
 from hyst_sim.plants import ArmWithMotor, Disturbance, PlantModel, PlantSimulator, SingleLinkArm
@@ -25,197 +23,168 @@ SECTION = '/plant'
 MODELS = ('single_link_arm', 'arm_with_motor')
 MODES = ('lockstep', 'realtime')
 
-_P = ParamSpec
-PLANT_PARAMS: tuple[ParamSpec, ...] = (
-    _P(
-        'model',
+_LOOP = realtime_loop_params('realtime', 'integrate')
+
+
+@node_config
+class PlantConfig(NodeConfig):
+    """Validated plant parameters, one field each (its spec: meaning, unit, range)."""
+
+    SECTION = SECTION
+
+    model: str = param(
         'string',
         'plant model: single_link_arm (paper, n = 2) or arm_with_motor (n = 3)',
         choices=MODELS,
-    ),
-    _P(
-        'inertia_kg_m2',
+    )
+    inertia_kg_m2: float = param(
         'double',
         'link moment of inertia M [kg m^2]',
         minimum=0.0,
         exclusive_minimum=True,
         maximum=1e4,
-    ),
-    _P('link_mass_kg', 'double', 'link mass m_1 [kg]', minimum=0.0, maximum=1e4),
-    _P('link_length_m', 'double', 'link length l [m]', minimum=0.0, maximum=1e3),
-    _P(
-        'gravity_m_s2',
-        'double',
-        'gravitational acceleration g [m/s^2]',
-        minimum=0.0,
-        maximum=100.0,
-    ),
-    _P(
-        'motor_inductance_h',
+    )
+    link_mass_kg: float = param('double', 'link mass m_1 [kg]', minimum=0.0, maximum=1e4)
+    link_length_m: float = param('double', 'link length l [m]', minimum=0.0, maximum=1e3)
+    gravity_m_s2: float = param(
+        'double', 'gravitational acceleration g [m/s^2]', minimum=0.0, maximum=100.0
+    )
+    motor_inductance_h: float = param(
         'double',
         'motor inductance L [H] (arm_with_motor only)',
         minimum=0.0,
         exclusive_minimum=True,
         maximum=1e3,
-    ),
-    _P(
-        'motor_resistance_ohm',
-        'double',
-        'motor resistance R [ohm] (arm_with_motor only)',
-        minimum=0.0,
-        maximum=1e4,
-    ),
-    _P(
-        'motor_back_emf_n_m_s',
+    )
+    motor_resistance_ohm: float = param(
+        'double', 'motor resistance R [ohm] (arm_with_motor only)', minimum=0.0, maximum=1e4
+    )
+    motor_back_emf_n_m_s: float = param(
         'double',
         'back-EMF coefficient K_b [N m s] (arm_with_motor only)',
         minimum=0.0,
         maximum=1e4,
-    ),
-    _P(
-        'disturbance_amplitude',
+    )
+    disturbance_amplitude: float = param(
         'double',
         'amplitude of d(t) = A sin(w t) on the acceleration [rad/s^2]',
         minimum=-1e4,
         maximum=1e4,
-    ),
-    _P(
-        'disturbance_frequency_rad_s',
-        'double',
-        'frequency w of d(t) [rad/s]',
-        minimum=0.0,
-        maximum=1e4,
-    ),
-    _P(
-        'hysteresis_m',
+    )
+    disturbance_frequency_rad_s: float = param(
+        'double', 'frequency w of d(t) [rad/s]', minimum=0.0, maximum=1e4
+    )
+    hysteresis_m: float = param(
         'double',
         'hysteresis constant m of (2.2)',
         minimum=0.0,
         exclusive_minimum=True,
         maximum=1e6,
-    ),
-    _P(
-        'hysteresis_gamma',
+    )
+    hysteresis_gamma: float = param(
         'double',
         'hysteresis slope gamma of (2.2), > c',
         minimum=0.0,
         exclusive_minimum=True,
         maximum=1e6,
-    ),
-    _P(
-        'hysteresis_c',
+    )
+    hysteresis_c: float = param(
         'double',
         'hysteresis constant c of (2.2), 0 < c < gamma',
         minimum=0.0,
         exclusive_minimum=True,
         maximum=1e6,
-    ),
-    _P(
-        'hysteresis_u0',
-        'double',
-        'initial hysteresis output u(0) [N m]',
-        minimum=-1e6,
-        maximum=1e6,
-    ),
-    _P('hysteresis_v0', 'double', 'initial hysteresis input v(0)', minimum=-1e6, maximum=1e6),
-    _P(
-        'initial_state',
+    )
+    hysteresis_u0: float = param(
+        'double', 'initial hysteresis output u(0) [N m]', minimum=-1e6, maximum=1e6
+    )
+    hysteresis_v0: float = param(
+        'double', 'initial hysteresis input v(0)', minimum=-1e6, maximum=1e6
+    )
+    initial_state: tuple[float, ...] = param(
         'double_array',
         'initial state zeta(0): [q rad, dq rad/s (, tau N m)]',
         minimum=-1e6,
         maximum=1e6,
         min_length=2,
-    ),
-    _P('joint_name', 'string', 'joint name published in /joint_states'),
-    _P('physics_substeps', 'int', 'RK4 substeps per control period', minimum=1, maximum=10000),
-    _P(
-        'control_period_s',
-        'double',
-        'control (command hold) period [s]',
-        minimum=1e-6,
-        maximum=10.0,
-    ),
-    _P(
-        'mode',
+    )
+    joint_name: str = param('string', 'joint name published in /joint_states')
+    physics_substeps: int = param(
+        'int', 'RK4 substeps per control period', minimum=1, maximum=10000
+    )
+    control_period_s: float = param(
+        'double', 'control (command hold) period [s]', minimum=1e-6, maximum=10.0
+    )
+    mode: str = param(
         'string',
         'lockstep: advance one period per command, publish /clock; '
         'realtime: integrate on a wall-clock timer',
         choices=MODES,
-    ),
-    _P(
-        'command_timeout_s',
+    )
+    command_timeout_s: float = param(
         'double',
         'realtime watchdog: hold the last command this long, then command zero [s]',
         minimum=0.0,
         exclusive_minimum=True,
         maximum=60.0,
-    ),
-    _P(
-        'wait_for_subscribers',
+    )
+    wait_for_subscribers: int = param(
         'int',
         'before the first state, wait until /joint_states has this many matched subscribers',
         minimum=0,
         maximum=100,
-    ),
-    _P(
-        'wait_for_clock_subscribers',
+    )
+    wait_for_clock_subscribers: int = param(
         'int',
         'lockstep: before the first state, wait until '
         '/clock has this many matched subscribers (a node with use_sim_time has one)',
         minimum=0,
         maximum=100,
-    ),
-    QOS_DEPTH_PARAM,
-    _P(
-        'stop_after_steps',
+    )
+    qos_depth: int = param_of(QOS_DEPTH_PARAM)
+    stop_after_steps: int = param(
         'int',
         'after this many steps publish the final state, wait for '
         'its acknowledgement and exit (0: run until stopped)',
         minimum=0,
         maximum=10**12,
-    ),
-    _P(
-        'progress_log_period_s',
+    )
+    progress_log_period_s: float = param(
         'double',
         'log "sim time t s" every this much simulated time (0: off)',
         minimum=0.0,
         maximum=1e6,
-    ),
-    _P(
-        'command_limit',
+    )
+    command_limit: float = param(
         'double',
         'commands with |v| above this are rejected (counted, the last valid command held)',
         minimum=0.0,
         exclusive_minimum=True,
         maximum=1e6,
-    ),
-    _P(
-        'torque_limit_n_m',
+    )
+    torque_limit_n_m: float = param(
         'double',
         'commands whose hysteresis output |u| would exceed this are '
         'rejected (counted, the last valid command held) [N m]',
         minimum=0.0,
         exclusive_minimum=True,
         maximum=1e9,
-    ),
-    _P(
-        'commander_node',
+    )
+    commander_node: str = param(
         'string',
         'lockstep: fully qualified name of the one node whose '
         "commands are applied (e.g. '/controller'); empty: the publisher of the first valid "
         'command after t = 0',
-    ),
-    _P(
-        'lockstep_watch_period_s',
+    )
+    lockstep_watch_period_s: float = param(
         'double',
         'lockstep: how often the plant checks its peers '
         '(matched subscribers and publishers) while running [s]',
         minimum=0.0,
         exclusive_minimum=True,
         maximum=60.0,
-    ),
-    _P(
-        'lockstep_republish_after_s',
+    )
+    lockstep_republish_after_s: float = param(
         'double',
         'lockstep: waiting this long for a command, the '
         'plant says so, and if a peer came or went since the last command it publishes its '
@@ -223,18 +192,18 @@ PLANT_PARAMS: tuple[ParamSpec, ...] = (
         minimum=0.0,
         exclusive_minimum=True,
         maximum=3600.0,
-    ),
-    *realtime_loop_params('realtime', 'integrate'),
-    _P(
-        'realtime_max_catchup_steps',
+    )
+    realtime_thread: bool = param_of(_LOOP[0])
+    realtime_priority: int = param_of(_LOOP[1])
+    realtime_lock_memory: bool = param_of(_LOOP[2])
+    realtime_max_catchup_steps: int = param(
         'int',
         'realtime: at most this many periods integrated in '
         'one tick to catch up with wall time (the rest on the next ticks; all counted)',
         minimum=1,
         maximum=100000,
-    ),
-    _P(
-        'realtime_commander_release_s',
+    )
+    realtime_commander_release_s: float = param(
         'double',
         'realtime: a commander silent this long is released and the next publisher to command '
         'is applied (a restarted controller takes over); longer than command_timeout_s, so '
@@ -243,57 +212,9 @@ PLANT_PARAMS: tuple[ParamSpec, ...] = (
         minimum=0.0,
         exclusive_minimum=True,
         maximum=3600.0,
-    ),
-    REALTIME_INPUT_DEPTH_PARAM,
-    DIAGNOSTICS_PERIOD_PARAM,
-)
-
-
-@dataclass(frozen=True)
-class PlantConfig(NodeConfig):
-    """Validated plant parameters (see :data:`PLANT_PARAMS` for meanings)."""
-
-    PARAMS = PLANT_PARAMS
-    SECTION = SECTION
-
-    model: str
-    inertia_kg_m2: float
-    link_mass_kg: float
-    link_length_m: float
-    gravity_m_s2: float
-    motor_inductance_h: float
-    motor_resistance_ohm: float
-    motor_back_emf_n_m_s: float
-    disturbance_amplitude: float
-    disturbance_frequency_rad_s: float
-    hysteresis_m: float
-    hysteresis_gamma: float
-    hysteresis_c: float
-    hysteresis_u0: float
-    hysteresis_v0: float
-    initial_state: tuple[float, ...]
-    joint_name: str
-    physics_substeps: int
-    control_period_s: float
-    mode: str
-    command_timeout_s: float
-    wait_for_subscribers: int
-    wait_for_clock_subscribers: int
-    qos_depth: int
-    stop_after_steps: int
-    progress_log_period_s: float
-    command_limit: float
-    torque_limit_n_m: float
-    commander_node: str
-    lockstep_watch_period_s: float
-    lockstep_republish_after_s: float
-    realtime_thread: bool
-    realtime_priority: int
-    realtime_lock_memory: bool
-    realtime_max_catchup_steps: int
-    realtime_commander_release_s: float
-    realtime_input_depth: int
-    diagnostics_period_s: float
+    )
+    realtime_input_depth: int = param_of(REALTIME_INPUT_DEPTH_PARAM)
+    diagnostics_period_s: float = param_of(DIAGNOSTICS_PERIOD_PARAM)
 
     def check_consistency(self, section: str = SECTION) -> None:
         """Check relations between parameters; raise ConfigError naming them."""
@@ -375,3 +296,7 @@ class PlantConfig(NodeConfig):
             self.initial_state,
             self.physics_substeps,
         )
+
+
+# The schema: the fields' specs, in field order.
+PLANT_PARAMS = PlantConfig.PARAMS

@@ -1,0 +1,145 @@
+"""Config fields that declare their parameters: the schema derived from them, and its checks."""
+
+from __future__ import annotations
+
+from dataclasses import fields, FrozenInstanceError, MISSING
+import inspect
+
+import pytest
+
+from adaptive_ctrl.config import CONTROLLER_PARAMS, ControllerConfig
+from hyst_node_common.node_params import (
+    DIAGNOSTICS_PERIOD_PARAM,
+    QOS_DEPTH_PARAM,
+    REALTIME_INPUT_DEPTH_PARAM,
+    realtime_loop_params,
+)
+from hyst_node_common.paramspec import (
+    ConfigError,
+    node_config,
+    NodeConfig,
+    param,
+    param_of,
+    ParamSpec,
+)
+from hyst_node_common.recorder_config import RECORDER_PARAMS, RecorderConfig
+from hyst_sim.config import PLANT_PARAMS, PlantConfig
+
+CONFIGS = [
+    (ControllerConfig, CONTROLLER_PARAMS),
+    (PlantConfig, PLANT_PARAMS),
+    (RecorderConfig, RECORDER_PARAMS),
+]
+SHARED = ParamSpec('shared', 'int', 'a spec two configs share', minimum=0)
+
+
+@pytest.mark.parametrize('config, schema', CONFIGS, ids=lambda c: getattr(c, '__name__', ''))
+def test_schema_is_the_fields_specs_in_order(
+    config: type[NodeConfig], schema: tuple[ParamSpec, ...]
+) -> None:
+    assert config.PARAMS is schema
+    assert [s.name for s in schema] == [f.name for f in fields(config)]
+    assert all(isinstance(s, ParamSpec) for s in schema)
+    # every field is a required constructor argument, none has a default
+    assert all(f.default is MISSING and f.default_factory is MISSING for f in fields(config))
+    signature = inspect.signature(config)
+    assert list(signature.parameters) == [s.name for s in schema]
+    assert all(p.default is inspect.Parameter.empty for p in signature.parameters.values())
+    with pytest.raises(TypeError, match='missing'):
+        config()
+
+
+def test_shared_specs_are_the_node_params_ones() -> None:
+    for config, mode, job in (
+        (PlantConfig, 'realtime', 'integrate'),
+        (ControllerConfig, 'real time', 'run the control loop'),
+    ):
+        by_name = {s.name: s for s in config.PARAMS}
+        for spec in (
+            QOS_DEPTH_PARAM,
+            REALTIME_INPUT_DEPTH_PARAM,
+            DIAGNOSTICS_PERIOD_PARAM,
+            *realtime_loop_params(mode, job),
+        ):
+            assert by_name[spec.name] == spec
+
+
+def test_a_spec_is_named_after_its_field() -> None:
+    @node_config
+    class Small(NodeConfig):
+        SECTION = '/small'
+
+        rate_hz: float = param('double', 'a rate [Hz]', minimum=0.0, exclusive_minimum=True)
+        shared: int = param_of(SHARED)
+        names: tuple[str, ...] = param('string_array', 'some names', min_length=1)
+        live: bool = param_of(ParamSpec('', 'bool', 'from a helper', read_only=False))
+
+    assert Small.PARAMS == (
+        ParamSpec('rate_hz', 'double', 'a rate [Hz]', minimum=0.0, exclusive_minimum=True),
+        SHARED,
+        ParamSpec('names', 'string_array', 'some names', min_length=1),
+        ParamSpec('live', 'bool', 'from a helper', read_only=False),
+    )
+    cfg = Small.from_params({'rate_hz': 2, 'shared': 1, 'names': ['a'], 'live': True})
+    assert cfg == Small(2.0, 1, ('a',), True)
+    assert cfg.to_params() == {'rate_hz': 2.0, 'shared': 1, 'names': ['a'], 'live': True}
+    with pytest.raises(FrozenInstanceError):
+        cfg.rate_hz = 3.0  # type: ignore[misc]
+    with pytest.raises(ConfigError, match=r'parameter /small.rate_hz = 0 is invalid'):
+        cfg.replace({'rate_hz': 0})
+
+
+def test_a_field_without_a_spec_is_refused() -> None:
+    with pytest.raises(
+        TypeError,
+        match=r'^Bare.count declares no parameter: give it param\(\.\.\.\) or param_of\(\.\.\.\)$',
+    ):
+
+        @node_config
+        class Bare(NodeConfig):
+            SECTION = '/bare'
+
+            rate_hz: float = param('double', 'a rate')
+            count: int
+
+
+def test_a_spec_of_another_name_is_refused() -> None:
+    with pytest.raises(TypeError, match=r'^Other.count is given the spec of parameter shared$'):
+
+        @node_config
+        class Other(NodeConfig):
+            SECTION = '/other'
+
+            count: int = param_of(SHARED)
+
+
+@pytest.mark.parametrize(
+    'kind, message',
+    [
+        ('int', 'Typed.value is of type float; a int parameter is of type int'),
+        (
+            'double_array',
+            r'Typed.value is of type float; a double_array parameter is of type '
+            r'tuple\[float, \.\.\.\]',
+        ),
+    ],
+)
+def test_a_field_of_another_type_than_its_kind_is_refused(kind: str, message: str) -> None:
+    with pytest.raises(TypeError, match=f'^{message}$'):
+
+        @node_config
+        class Typed(NodeConfig):
+            SECTION = '/typed'
+
+            value: float = param(kind, 'a value')  # type: ignore[arg-type]
+
+
+def test_a_schema_beside_the_fields_is_refused() -> None:
+    with pytest.raises(TypeError, match='Twice sets PARAMS: node_config derives it'):
+
+        @node_config
+        class Twice(NodeConfig):
+            PARAMS = (SHARED,)
+            SECTION = '/twice'
+
+            shared: int = param_of(SHARED)
