@@ -80,12 +80,12 @@ pytestmark = pytest.mark.ros
 def test_a_participant_whose_nodes_never_show_is_refused_after_the_wait(
     ros_domain_id: int, fake_participant: int, monkeypatch: pytest.MonkeyPatch, tmp_path: Path
 ) -> None:
-    from hyst_lab.ros import run
+    from hyst_lab.ros import domain_choice
 
     monkeypatch.setenv('HYST_LOCK_DIR', str(tmp_path / 'locks'))
-    monkeypatch.setattr(run, 'DISCOVERY_TIMEOUT_S', 0.5)
-    with pytest.raises(run.DomainBusyError) as refused:
-        run.open_monitor(ros_domain_id)
+    monkeypatch.setattr(domain_choice, 'DISCOVERY_TIMEOUT_S', 0.5)
+    with pytest.raises(domain_choice.DomainBusyError) as refused:
+        domain_choice.open_monitor(ros_domain_id)
     assert str(refused.value).startswith(
         f'ROS domain {ros_domain_id} has 1 other DDS participant(s) on this host whose nodes '
         'discovery did not show within 0.5 s'
@@ -95,11 +95,11 @@ def test_a_participant_whose_nodes_never_show_is_refused_after_the_wait(
 def test_the_free_domain_search_passes_over_a_domain_with_participants(
     ros_domain_id: int, fake_participant: int, monkeypatch: pytest.MonkeyPatch, tmp_path: Path
 ) -> None:
-    from hyst_lab.ros import run
+    from hyst_lab.ros import domain_choice
 
     monkeypatch.setenv('HYST_LOCK_DIR', str(tmp_path / 'locks'))
     monkeypatch.setenv('HYST_DOMAIN_DEFAULTED', '1')  # the search starts at ros_domain_id
-    monitor = run.open_monitor()
+    monitor = domain_choice.open_monitor()
     try:
         assert monitor.domain_id != ros_domain_id
     finally:
@@ -109,8 +109,8 @@ def test_the_free_domain_search_passes_over_a_domain_with_participants(
 def test_a_free_domain_is_taken_without_a_discovery_wait(
     ros_domain_id: int, monkeypatch: pytest.MonkeyPatch, tmp_path: Path
 ) -> None:
+    from hyst_lab.ros import domain_choice
     from hyst_lab.ros import monitor as monitor_module
-    from hyst_lab.ros import run
 
     monkeypatch.setenv('HYST_LOCK_DIR', str(tmp_path / 'locks'))
     waits: list[float] = []
@@ -122,7 +122,7 @@ def test_a_free_domain_is_taken_without_a_discovery_wait(
 
     monkeypatch.setattr(monitor_module.RunMonitor, 'other_nodes', spy)
     assert participant_ids(ros_domain_id) == []
-    monitor = run.open_monitor(ros_domain_id)
+    monitor = domain_choice.open_monitor(ros_domain_id)
     try:
         assert monitor.domain_id == ros_domain_id
         assert waits == [0.0]  # read once discovery is complete, never watched for a while

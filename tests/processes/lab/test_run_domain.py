@@ -123,7 +123,7 @@ def test_domain_with_a_plant_of_another_run_is_refused(
 ) -> None:
     from rclpy.node import Node
 
-    from hyst_lab.ros.run import DomainBusyError, open_monitor
+    from hyst_lab.ros.domain_choice import DomainBusyError, open_monitor
 
     other = Node('plant', namespace='/other_run', context=ros_context)
     try:
@@ -180,7 +180,7 @@ def test_a_free_domain_is_picked_when_none_is_given(
     from rclpy.context import Context
     from rclpy.node import Node
 
-    from hyst_lab.ros.run import open_monitor
+    from hyst_lab.ros.domain_choice import open_monitor
 
     first = os.getpid() % 100 + 1  # the domain the search tries first
     context = Context()
@@ -205,7 +205,7 @@ def test_a_defaulted_domain_that_is_busy_is_left_for_a_free_one(
     """env.sh's own pick (HYST_DOMAIN_DEFAULTED=1) is a starting point, not a demand."""
     from rclpy.node import Node
 
-    from hyst_lab.ros.run import open_monitor
+    from hyst_lab.ros.domain_choice import open_monitor
 
     squatter = Node('someone_else', context=ros_context)
     monkeypatch.setenv('HYST_DOMAIN_DEFAULTED', '1')
@@ -234,8 +234,8 @@ time.sleep(300)
 def test_domain_lock_is_held_by_one_process_and_freed_when_it_dies(
     ros_domain_id: int, lock_dir: Path
 ) -> None:
+    from hyst_lab.ros.domain_choice import DomainBusyError, open_monitor
     from hyst_lab.ros.domain_lock import holder, lock_path, try_lock
-    from hyst_lab.ros.run import DomainBusyError, open_monitor
 
     proc = subprocess.Popen(
         [sys.executable, '-c', HOLDER, str(ros_domain_id)],
@@ -278,8 +278,8 @@ def test_domain_lock_is_held_by_one_process_and_freed_when_it_dies(
 def test_the_free_domain_search_skips_a_locked_domain_and_locks_its_own(
     ros_domain_id: int, monkeypatch: pytest.MonkeyPatch
 ) -> None:
+    from hyst_lab.ros.domain_choice import open_monitor
     from hyst_lab.ros.domain_lock import try_lock
-    from hyst_lab.ros.run import open_monitor
 
     taken = try_lock(ros_domain_id)
     assert taken is not None

@@ -38,7 +38,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Run the benchmark sections and print their figures."""
     from hyst_lab.bench import format_bench, run_bench, SECTIONS
-    from hyst_lab.ros.run import ros_environment
+    from hyst_lab.ros.domain_choice import ros_environment
 
     sections = [s for s in args.only.split(',') if s]
     unknown = [s for s in sections if s not in SECTIONS]

@@ -110,7 +110,7 @@ def run(args: argparse.Namespace) -> int:
             f'--topic {unknown[0]}: no such topic in {args.bag} (it has '
             f'{", ".join(sorted(known))})'
         )
-    from hyst_lab.ros.run import ros_environment
+    from hyst_lab.ros.domain_choice import ros_environment
 
     os.environ.update(ros_environment())
     from hyst_lab.ros.replay import replay_bag, ReplayError

@@ -183,13 +183,8 @@ def run(args: argparse.Namespace) -> int:
     import dataclasses
 
     from hyst_lab.offline.params import load_run_config
-    from hyst_lab.ros.run import (
-        DomainBusyError,
-        LiveOptions,
-        MAX_DOMAIN_ID,
-        run_experiment,
-        RunError,
-    )
+    from hyst_lab.ros.domain_choice import DomainBusyError, MAX_DOMAIN_ID
+    from hyst_lab.ros.run import LiveOptions, run_experiment, RunError
 
     cfg = load_run_config(args.config)
     options.print_notes(cfg)
