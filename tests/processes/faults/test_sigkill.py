@@ -354,7 +354,7 @@ def test_plant_killed_in_real_time_controller_commands_safe_and_resumes(rig: Rig
 
     rig.spin_until(controlling(0.0), START_S, '100 control commands and states observed')
     # The mark before the kill: on a loaded machine this process may get the CPU back only
-    # after the controller has already said 'stale' (the old order failed 1 run in 3 at load 5).
+    # after the controller has already said 'stale', and a mark taken then would miss it.
     mark = len(ctrl.text())
     t_kill = plant.sigkill()
     t_last_state = rig.seen.states[-1][0]

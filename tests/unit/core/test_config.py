@@ -138,7 +138,7 @@ def error_of(tmp_path: Path, sections: dict) -> str:
             ['metric_window_start_s = 30.0', 'metric_window_end_s = 20.0', 'end > start'],
         ),
         ({'/controller': {'rbf_grid_min': 3.0}}, ['rbf_grid_min = 3.0', 'rbf_grid_max = 2.0']),
-        # the input and output bounds of the nodes (issue 8)
+        # the input and output bounds of the nodes
         (
             {'/controller': {'safe_command': 200.0}},
             ['/controller.safe_command = 200.0', 'command_limit = 100.0', '|safe_command|'],
