@@ -105,6 +105,7 @@ class Proc:
         self.log_path = log_dir / f'{tag}.log'
         self._log = self.log_path.open('wb')
         self.ended = False  # killed or interrupted by the test
+        self.killed_wall_s = self.reaped_wall_s = float('nan')
         self.popen = subprocess.Popen(
             [sys.executable, '-m', module, '--ros-args', *args],
             env=node_env(domain_id),
@@ -131,6 +132,7 @@ class Proc:
         self.killed_wall_s = time.time()
         self.popen.kill()
         self.popen.wait(timeout=10.0)
+        self.reaped_wall_s = time.time()
         assert self.popen.returncode == -signal.SIGKILL
         return t
 
@@ -170,6 +172,8 @@ class Observed:
 
     states: list[tuple[float, int, float, float]] = field(default_factory=list)  # t, stamp, q, u
     commands: list[tuple[float, float]] = field(default_factory=list)  # t, v
+    # Per command, the publisher's source timestamp (wall clock, ns; the same host's clock).
+    command_sources_ns: list[int] = field(default_factory=list)
 
     def stamps(self, since: float = 0.0) -> list[int]:
         """Return the state stamps received at or after ``since``."""
@@ -178,6 +182,14 @@ class Observed:
     def command_values(self, since: float = 0.0, until: float = float('inf')) -> list[float]:
         """Return the commands received in [since, until)."""
         return [v for t, v in self.commands if since <= t < until]
+
+    def published_after(self, wall_s: float) -> list[float]:
+        """Return the commands whose publisher stamped them after ``wall_s`` (time.time())."""
+        return [
+            v
+            for (_, v), source_ns in zip(self.commands, self.command_sources_ns)
+            if source_ns > wall_s * 1e9
+        ]
 
 
 class Observer(Node):
@@ -198,8 +210,9 @@ class Observer(Node):
         u = msg.effort[0] if len(msg.effort) else float('nan')
         self.seen.states.append((time.monotonic(), stamp, msg.position[0], u))
 
-    def _on_command(self, msg: Float64MultiArray) -> None:
+    def _on_command(self, msg: Float64MultiArray, info: dict[str, Any]) -> None:
         self.seen.commands.append((time.monotonic(), msg.data[0]))
+        self.seen.command_sources_ns.append(int(info['source_timestamp']))
 
 
 class Rig:
@@ -406,7 +419,10 @@ def test_controller_killed_in_real_time_plant_watchdog_and_restart(rig: Rig) -> 
     t_end_dead = time.monotonic()
     # Zero drive: v held at 0, so the hysteresis output (the torque, effort) stays constant.
     held = [u for t, _, _, u in rig.seen.states if t_kill + COMMAND_TIMEOUT_S + SLACK_S <= t]
-    commands_dead = rig.seen.command_values(since=t_kill + 0.1)
+    # Judged on the publisher's stamps: a command sent before the kill may reach a starved
+    # observer late, but a reaped process sends nothing.
+    commands_dead = rig.seen.published_after(ctrl.reaped_wall_s)
+    assert rig.seen.published_after(ctrl.killed_wall_s - 1.0), 'no wall-clock source stamps'
     rig.alive(plant)
     t_restart = time.monotonic()
     ctrl2 = rig.start(CONTROLLER, params_args(rate), 'controller2')
