@@ -83,3 +83,14 @@ def test_cli_names_an_out_path_it_cannot_write(
     argv = ['dds-profile', '--address', '10.1.2.3', '--peer', '10.1.2.4', '--out', str(out)]
     assert main(argv) == 2
     assert f'cannot write {out}' in capsys.readouterr().err
+
+
+def test_initial_announcements_as_in_the_loopback_profile() -> None:
+    generated = ET.fromstring(multi_host_profile('10.0.0.1', ['10.0.0.2']))
+    loopback = ET.parse(Path(__file__).resolve().parents[3] / 'config' / 'fastdds_loopback.xml')
+    path = './/f:builtin/f:discovery_config/f:initialAnnouncements'
+    for root in (generated, loopback.getroot()):
+        announcements = root.find(path, NS)
+        assert announcements is not None
+        assert announcements.findtext('f:count', namespaces=NS) == '30'
+        assert announcements.findtext('f:period/f:nanosec', namespaces=NS) == '100000000'

@@ -5,16 +5,16 @@ The repository's ``config/fastdds_loopback.xml`` keeps every participant on 127.
 hosts each host needs its own profile: UDPv4 only on this host's address (interface whitelist,
 unicast metatraffic and user-data locators; no shared memory, which would bypass the network
 between processes that share ``/dev/shm``, and no multicast), static initial peers (this
-address, for the other participants of the same host, and every peer host), and reliable
-writers that heartbeat every 50 ms as in the loopback profile.
+address, for the other participants of the same host, and every peer host), reliable writers
+that heartbeat every 50 ms, and 30 initial announcements 0.1 s apart, as in the loopback
+profile.
 
 Sends are non-blocking: with Fast DDS's default blocking sockets, a publisher whose peer became
 unreachable (link without carrier, neighbour entry incomplete) blocks in ``sendto`` once the
 kernel's queue of packets awaiting ARP fills the socket's send buffer, for up to the ARP
 timeout (about 3 s, measured as a 1 s freeze of the real-time loop in
 ``tests/processes/faults/test_two_hosts.py``); rclpy holds the GIL meanwhile, so the whole node
-stalls.
-A non-blocking send drops the datagram instead and reliable QoS repairs it.
+stalls. A non-blocking send drops the datagram instead and reliable QoS repairs it.
 """
 
 from __future__ import annotations
@@ -26,6 +26,8 @@ from typing import Final
 from hyst_node_common.timeconv import NS_PER_S
 
 HEARTBEAT_NS: Final = 50_000_000  # as in config/fastdds_loopback.xml
+INITIAL_ANNOUNCEMENTS: Final = 30  # as in config/fastdds_loopback.xml
+ANNOUNCEMENT_PERIOD_NS: Final = 100_000_000
 
 
 class ProfileError(ValueError):
@@ -89,6 +91,12 @@ def multi_host_profile(
       <userTransports><transport_id>udp_host</transport_id></userTransports>
       <useBuiltinTransports>false</useBuiltinTransports>
       <builtin>
+        <discovery_config>
+          <initialAnnouncements>
+            <count>{INITIAL_ANNOUNCEMENTS}</count>
+            <period><sec>0</sec><nanosec>{ANNOUNCEMENT_PERIOD_NS}</nanosec></period>
+          </initialAnnouncements>
+        </discovery_config>
         <metatrafficUnicastLocatorList>{_locator(own)}</metatrafficUnicastLocatorList>
         <initialPeersList>{initial_peers}</initialPeersList>
       </builtin>
