@@ -13,7 +13,7 @@ mock_components/GenericSystem until a real hardware plugin replaces it), the con
 project's ``controller`` in real time (``time_source: realtime``), whose topics are those two.
 
 On hardware the forward command controller keeps applying the last effort if this controller
-dies: the hardware interface must add its own command timeout (README: On a real arm). Needs
+dies: the hardware interface must add its own command timeout (docs/real-arm.md). Needs
 the Jazzy packages ros2_control, ros2_controllers and robot_state_publisher.
 """
 

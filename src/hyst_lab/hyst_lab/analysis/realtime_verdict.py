@@ -31,7 +31,7 @@ VERDICT_KEY = 'hyst.realtime_verdict'
 LOOP_NODES = ('plant', 'controller')
 # By CPU, a rate is holdable when the run's processes together need at most this share of the
 # machine's cores at that rate (the rest is left to the middleware's wake-ups, the kernel and
-# other processes; measured: see the README's real-time section).
+# other processes; measured: see docs/realtime.md).
 CPU_SHARE_HOLDABLE = 0.5
 STANDARD_RATES_HZ = (5000.0, 2000.0, 1000.0, 500.0, 250.0, 200.0, 100.0, 50.0, 20.0, 10.0)
 

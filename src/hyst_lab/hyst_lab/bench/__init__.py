@@ -369,7 +369,7 @@ def run_bench(
     """
     Measure the chosen ``sections`` (of :data:`SECTIONS`) and return every figure.
 
-    ``quick`` shrinks every measurement (for a smoke test; its figures are not the README's).
+    ``quick`` shrinks every measurement (for a smoke test; its figures are not the ones to quote).
     """
     say = log or (lambda text: None)
     result: dict[str, Any] = {'machine': machine_facts(), 'quick': quick}
