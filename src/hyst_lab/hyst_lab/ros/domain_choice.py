@@ -175,11 +175,15 @@ def _domain_nodes(monitor: RunMonitor) -> list[str]:
     from hyst_lab.ros.monitor import DISCOVERY_S
 
     domain = monitor.domain_id
+
+    def bound() -> int:
+        return len(participant_ids(domain) or ())
+
     if participant_ids(domain) is None:
         return monitor.other_nodes(DISCOVERY_S, stop_at=None)
-    nodes = monitor.domain_nodes(lambda: len(participant_ids(domain) or ()), DISCOVERY_TIMEOUT_S)
+    nodes = monitor.domain_nodes(bound, DISCOVERY_TIMEOUT_S)
     if nodes is None:
-        count = len(participant_ids(domain) or ()) - 1
+        count = bound() - 1
         raise DomainBusyError(
             f'ROS domain {domain} has {count} other DDS participant(s) on this host whose nodes '
             f'discovery did not show within {DISCOVERY_TIMEOUT_S:g} s; stop them or choose '
