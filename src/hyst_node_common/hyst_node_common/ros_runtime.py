@@ -32,9 +32,10 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import ok, try_shutdown
 
 from hyst_node_common.lean_executor import LeanExecutor
+from hyst_node_common.loop_monitor import LoopMonitor
 from hyst_node_common.param_file import load_param_file
 from hyst_node_common.paramspec import ConfigError, NodeConfig
-from hyst_node_common.realtime import LoopMonitor, RealtimeLoop, stop_and_report
+from hyst_node_common.realtime import RealtimeLoop, stop_and_report
 from hyst_node_common.ros_params import declare_and_read
 from hyst_node_common.throttle import Throttle
 from hyst_node_common.topics import CLOCK_TOPIC

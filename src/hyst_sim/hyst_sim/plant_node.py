@@ -19,8 +19,9 @@ lockstep mode, ``/clock``.
   Common start: the plant holds and publishes its initial state x(0) until the first valid
   command; that tick is t = 0, from which it integrates. Watchdog: the last command is held for
   ``command_timeout_s``, then the drive is commanded zero until a valid command arrives again.
-  The loop's deadlines are judged every second (:class:`~hyst_node_common.realtime.LoopMonitor`):
-  a plant that cannot hold its rate says so, with the figures and the rate it can hold.
+  The loop's deadlines are judged every second
+  (:class:`~hyst_node_common.loop_monitor.LoopMonitor`): a plant that cannot hold its rate says
+  so, with the figures and the rate it can hold.
 
 The rules are plain classes the node binds (:mod:`hyst_sim.command_gate`,
 :mod:`hyst_sim.peer_watch`; their docstrings say them in full). Bad commands (NaN, Inf, wrong

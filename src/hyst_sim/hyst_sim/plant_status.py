@@ -12,7 +12,7 @@ from __future__ import annotations
 from typing import Protocol
 
 from hyst_node_common.health import Counters, Status
-from hyst_node_common.realtime import LoopMonitor
+from hyst_node_common.loop_monitor import LoopMonitor
 from hyst_sim.command_gate import CommandGate
 from hyst_sim.config import PlantConfig
 from hyst_sim.sim_steps import CatchUp, SimSteps

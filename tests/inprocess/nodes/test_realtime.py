@@ -16,7 +16,8 @@ from node_helpers import record_logger
 from rclpy.context import Context
 from rclpy.parameter import Parameter
 
-from hyst_node_common.realtime import period_stats, RealtimeLoop
+from hyst_node_common.loop_monitor import period_stats
+from hyst_node_common.realtime import RealtimeLoop
 from hyst_sim.plant_node import PlantNode
 
 DT_NS = 1_000_000

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from hyst_node_common.realtime import (
+from hyst_node_common.loop_monitor import (
     holdable_rate_hz,
     LoopMonitor,
     overload_message,

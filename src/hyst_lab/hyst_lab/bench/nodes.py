@@ -369,7 +369,7 @@ def _loop_stats(log: Path) -> dict[str, Any]:
 
 
 def _rclpy_timer_main(rate_hz: float) -> int:
-    from hyst_node_common.realtime import period_stats
+    from hyst_node_common.loop_monitor import period_stats
 
     with _child_node('bench_rclpy_timer') as (node, ex, stop):
         stamps: list[int] = []
