@@ -7,8 +7,10 @@ controller's signals by name (signals) and the run's parameters (parameters);
 topics in rate limits given as the recorder's.
 """
 
+from hyst_lab.live.errors import LiveViewError
+from hyst_lab.live.ports import ensure_port_free
 from hyst_lab.live.replay import feed_bag, live_view_for_bag, rate_limits_for
-from hyst_lab.live.view import ensure_port_free, LiveStats, LiveView, LiveViewError
+from hyst_lab.live.view import LiveStats, LiveView
 
 __all__ = [
     'LiveStats',

@@ -22,14 +22,14 @@ from mcap.reader import make_reader
 
 from hyst_lab.bag import BagError, has_builtin_definition, open_bag
 from hyst_lab.bag.reader import Bag
+from hyst_lab.live.errors import LiveViewError
+from hyst_lab.live.ports import DEFAULT_HOST
 from hyst_lab.live.signals import is_controller_state, LabelledArrayError, SignalDecoder
 from hyst_lab.live.view import (
     DEFAULT_CLIENT_BACKLOG,
-    DEFAULT_HOST,
     DEFAULT_QUEUE_SIZE,
     DEFAULT_STATS_PERIOD_S,
     LiveView,
-    LiveViewError,
 )
 
 _MAX_SLEEP_S: Final = 0.1  # the longest single sleep, so that a stop request is seen soon

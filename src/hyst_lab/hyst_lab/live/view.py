@@ -27,6 +27,10 @@ the view. Per-topic rate limits (by log time) thin the high-rate topics for the 
 ``decimated``: measured on this 2-core machine (load 4-5) with the reference bag offered at 12 000
 messages/s (a lockstep run's rate), the view cost 6 % of a core without a client and 23 % with one
 subscribed to everything, 2.5 % and 6 % with 100 Hz limits on the four 1 kHz topics. No ROS.
+
+The channels and their schemas are made by :mod:`hyst_lab.live.channels`, the clients'
+subscriptions and parameter requests answered by :mod:`hyst_lab.live.clients`, the port
+checked by :mod:`hyst_lab.live.ports`.
 """
 
 from __future__ import annotations
@@ -35,42 +39,24 @@ from collections import deque
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 import errno
-import functools
 import json
 import math
-import socket
 import threading
 import time
 from types import TracebackType
 from typing import Final
 
 import foxglove
-from foxglove import Channel, Context, Schema
-from foxglove.websocket import (
-    AnyInnerParameterValue,
-    AnyNativeParameterValue,
-    Capability,
-    ChannelView,
-    Client,
-    Parameter,
-    ServerListener,
-    StatusLevel,
-    WebSocketServer,
-)
-from rosbags.typesys import get_typestore, Stores, TypesysError
+from foxglove import Channel, Context
+from foxglove.websocket import Capability, StatusLevel, WebSocketServer
 
-from hyst_lab.bag import has_builtin_definition
+from hyst_lab.live.channels import open_route, ros2msg_definition, Route
+from hyst_lab.live.clients import ClientListener, Subscriptions
+from hyst_lab.live.errors import LiveViewError
 from hyst_lab.live.parameters import ParamValue, run_parameters
-from hyst_lab.live.signals import (
-    is_controller_state,
-    LabelledArrayError,
-    SignalDecoder,
-    signals_json,
-    signals_json_schema,
-    signals_topic,
-)
+from hyst_lab.live.ports import check_port_number, DEFAULT_HOST, port_is_free, port_message
+from hyst_lab.live.signals import LabelledArrayError, signals_json
 
-DEFAULT_HOST: Final = '127.0.0.1'
 STATS_TOPIC: Final = '/hyst/live_view'
 SERVER_NAME: Final = 'hyst live view'
 # What the view holds back at most, in messages (about 1 s of a lockstep run at full speed)
@@ -95,10 +81,6 @@ DEFAULT_CLOSE_GRACE_S: Final = 1.0
 _CHECK_EVERY: Final = 256  # messages between two looks at the clock while the queue is full
 
 
-class LiveViewError(Exception):
-    """The live view cannot start (a port in use, a bad topic or parameter); says which."""
-
-
 @dataclass(frozen=True)
 class LiveStats:
     """
@@ -119,150 +101,6 @@ class LiveStats:
     unknown: int
     errors: int
     queued: int
-
-
-@functools.cache
-def ros2msg_definition(type_name: str) -> str:
-    """
-    Return the full ros2msg text of a ROS 2 Jazzy type that rosbags knows; raise LiveViewError.
-
-    It is the text the bag writer stores for such a type (rosbags' ``generate_msgdef``).
-    """
-    if not has_builtin_definition(type_name):
-        raise LiveViewError(
-            f'live view: {type_name} is not a ROS 2 Jazzy type rosbags knows; give its ros2msg '
-            'definition (definitions=...)'
-        )
-    try:
-        return str(get_typestore(Stores.ROS2_JAZZY).generate_msgdef(type_name, ros_version=2)[0])
-    except (TypesysError, KeyError) as exc:
-        raise LiveViewError(f'live view: no definition of {type_name}: {exc}') from None
-
-
-def ensure_port_free(port: int, host: str = DEFAULT_HOST) -> None:
-    """Raise LiveViewError naming ``host:port`` if a server listens there (a pre-check)."""
-    _check_port_number(port)
-    try:
-        _bind_probe(host, port)
-    except OSError as exc:
-        raise LiveViewError(_port_message(host, port, exc.strerror or str(exc))) from None
-
-
-def _bind_probe(host: str, port: int) -> None:
-    """Bind a socket to ``host:port`` and close it; raise OSError if one listens there."""
-    probe = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-    try:
-        # As a server binds: connections of a past server (TIME_WAIT) do not count, a listener
-        # does (Linux refuses the bind then, SO_REUSEADDR or not).
-        probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        probe.bind((host, port))
-    finally:
-        probe.close()
-
-
-def _port_is_free(host: str, port: int) -> bool:
-    try:
-        _bind_probe(host, port)
-    except OSError:
-        return False
-    return True
-
-
-def _check_port_number(port: int) -> None:
-    if not isinstance(port, int) or isinstance(port, bool) or not 0 <= port <= 65535:
-        raise LiveViewError(f'live view: port must be an integer 0..65535, got {port!r}')
-
-
-def _port_message(host: str, port: int, why: str) -> str:
-    return (
-        f'live view: cannot listen on {host}:{port}: {why} (is another live view or '
-        f'foxglove_bridge running? choose another port)'
-    )
-
-
-class _Subscriptions:
-    """The clients' subscriptions by topic (the SDK's threads report them), waited on."""
-
-    def __init__(self) -> None:
-        self._changed = threading.Condition()
-        self._by_topic: dict[str, set[int]] = {}
-        self.count = 0  # subscriptions made in all (unsubscribing does not lower it)
-        self.last_s = 0.0  # monotonic time of the last one
-
-    def subscribed(self, client_id: int, topic: str) -> None:
-        with self._changed:
-            self._by_topic.setdefault(topic, set()).add(client_id)
-            self.count += 1
-            self.last_s = time.monotonic()
-            self._changed.notify_all()
-
-    def unsubscribed(self, client_id: int, topic: str) -> None:
-        with self._changed:
-            self._by_topic.get(topic, set()).discard(client_id)
-            self._changed.notify_all()
-
-    def topics(self) -> set[str]:
-        """Return the topics that have a subscriber now."""
-        with self._changed:
-            return {t for t, clients in self._by_topic.items() if clients}
-
-    def wait(self, timeout_s: float) -> None:
-        """Wait until a subscription changes or ``timeout_s`` passes."""
-        with self._changed:
-            self._changed.wait(timeout_s)
-
-
-class _Listener(ServerListener):
-    """Answer the parameter requests with the run's parameters (read-only); note subscriptions."""
-
-    def __init__(
-        self, parameters: Mapping[str, ParamValue], subscriptions: _Subscriptions
-    ) -> None:
-        self._subscriptions = subscriptions
-        self._values: dict[str, AnyNativeParameterValue] = {}
-        for name, value in parameters.items():
-            if isinstance(value, list):
-                items: list[AnyInnerParameterValue] = list(value)
-                self._values[name] = items
-            else:
-                self._values[name] = value
-
-    def on_subscribe(self, client: Client, channel: ChannelView) -> None:
-        """Note that ``client`` subscribed to ``channel``."""
-        self._subscriptions.subscribed(client.id, channel.topic)
-
-    def on_unsubscribe(self, client: Client, channel: ChannelView) -> None:
-        """Note that ``client`` left ``channel`` (or disconnected)."""
-        self._subscriptions.unsubscribed(client.id, channel.topic)
-
-    def _params(self, names: list[str]) -> list[Parameter]:
-        wanted = names or list(self._values)
-        return [Parameter(n, value=self._values[n]) for n in wanted if n in self._values]
-
-    def on_get_parameters(
-        self, client: Client, param_names: list[str], request_id: str | None = None
-    ) -> list[Parameter]:
-        """Return the requested parameters (all of them for an empty list)."""
-        return self._params(param_names)
-
-    def on_set_parameters(
-        self, client: Client, parameters: list[Parameter], request_id: str | None = None
-    ) -> list[Parameter]:
-        """Refuse changes: answer with the run's values (a run's parameters are fixed)."""
-        return self._params([p.name for p in parameters])
-
-
-class _Route:
-    """Where the messages of one topic go: its channel, and the named twin of a state."""
-
-    __slots__ = ('channel', 'decoder', 'signals')
-
-    def __init__(
-        self, channel: Channel, signals: Channel | None, decoder: SignalDecoder | None
-    ) -> None:
-        self.channel = channel
-        self.signals = signals
-        self.decoder = decoder
 
 
 class LiveView:
@@ -296,7 +134,7 @@ class LiveView:
         idle_sleep_s: float = DEFAULT_IDLE_SLEEP_S,
     ) -> None:
         """Create the channels, start the server and the view's thread."""
-        _check_port_number(port)
+        check_port_number(port)
         for name, value, low in (
             ('queue_size', queue_size, 1),
             ('client_backlog', client_backlog, 1),
@@ -333,8 +171,8 @@ class LiveView:
         self._closed = False
         self._stopping = False
         self._context = Context()
-        self._subscriptions = _Subscriptions()
-        self._routes: dict[str, _Route] = {}
+        self._subscriptions = Subscriptions()
+        self._routes: dict[str, Route] = {}
         self._stats_channel = Channel(
             STATS_TOPIC, schema=self._stats_schema(), context=self._context
         )
@@ -363,14 +201,14 @@ class LiveView:
                 host=host,
                 port=port,
                 capabilities=[Capability.Parameters],
-                server_listener=_Listener(params, self._subscriptions),
+                server_listener=ClientListener(params, self._subscriptions),
                 context=self._context,
                 message_backlog_size=backlog,
             )
         except RuntimeError as exc:
             text = str(exc)
             if 'in use' in text or f'os error {errno.EADDRINUSE}' in text:
-                raise LiveViewError(_port_message(host, port, 'address already in use')) from None
+                raise LiveViewError(port_message(host, port, 'address already in use')) from None
             raise LiveViewError(f'live view: cannot start on {host}:{port}: {text}') from None
 
     # -- channels ------------------------------------------------------------------------------
@@ -389,17 +227,9 @@ class LiveView:
         if topic in self._routes:
             raise LiveViewError(f'live view: topic {topic} added twice')
         text = definition or self._definitions.get(type_name) or ros2msg_definition(type_name)
-        schema = Schema(name=type_name, encoding='ros2msg', data=text.encode())
-        channel = Channel(topic, schema=schema, message_encoding='cdr', context=self._context)
-        signals = decoder = None
-        if is_controller_state(topic, type_name):
-            signals = Channel(
-                signals_topic(topic),
-                schema=signals_json_schema(self._signal_fields),
-                context=self._context,
-            )
-            decoder = SignalDecoder()
-        self._routes[topic] = _Route(channel, signals, decoder)
+        self._routes[topic] = open_route(
+            self._context, topic, type_name, text, self._signal_fields
+        )
 
     @property
     def topics(self) -> dict[str, str]:
@@ -583,12 +413,10 @@ class LiveView:
         port = self.port
         self._server.stop()
         for route in list(self._routes.values()):
-            route.channel.close()
-            if route.signals is not None:
-                route.signals.close()
+            route.close()
         self._stats_channel.close()
         deadline = time.monotonic() + timeout_s
-        while not _port_is_free(self.host, port) and time.monotonic() < deadline:
+        while not port_is_free(self.host, port) and time.monotonic() < deadline:
             time.sleep(_PORT_POLL_S)
 
     def __enter__(self) -> LiveView:
