@@ -788,7 +788,7 @@ def test_a_flooded_topic_does_not_hold_back_the_others(
     # gets it, the other topic's message must come within two batches of the flooded one (the
     # thread may have found only the flooded topic ready before it waited for the lock); it
     # came after all of them before.
-    from hyst_lab.ros.recorder_node import TAKE_BATCH
+    from hyst_lab.ros.take_thread import TAKE_BATCH
 
     flood = 5 * TAKE_BATCH
     bag_dir = tmp_path / 'bag'

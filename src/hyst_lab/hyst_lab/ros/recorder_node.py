@@ -7,7 +7,7 @@ must be quoted for the YAML parser: ``-p 'topics:=["/theta:std_msgs/msg/Float64M
 
 Messages are taken by a thread of the node's own that waits on the raw subscriptions in one
 reused wait set and drains each ready one (the subscriptions are not in the executor: see
-``RecorderNode._take_messages``); the executor runs only the graph poll, the progress timer
+:mod:`hyst_lab.ros.take_thread`); the executor runs only the graph poll, the progress timer
 and the parameter services. Every ``flush_interval_s`` (default 1 s) the open chunk goes to the
 file and is fsync'd, so a killed recorder loses at most that much (``hyst bag repair`` rebuilds
 the summary and metadata.yaml). With ``run_params_file`` the run record (``hyst_lab.bag.
@@ -18,7 +18,7 @@ descriptors, defaults from ``config/paper.yaml``); what to record and the counts
 classes of :mod:`hyst_lab.ros.recording`, which this node binds to its subscriptions.
 
 With ``live_port`` > 0 the recorder also serves what it records live, as a Foxglove WebSocket
-server on 127.0.0.1 (:class:`hyst_lab.live.LiveView`, imported only then): the take thread
+server on 127.0.0.1 (:mod:`hyst_lab.ros.recorder_live`, imported only then): the take thread
 offers each message, right after the bag has it, with the same bytes and log time; the view
 queues it (bounded, never blocking) and a thread of its own serves the clients, thinned by
 ``live_rate_limits``. A port in use is a configuration error (exit 2) before any bag is made;
@@ -32,7 +32,6 @@ written (at most 0.5 s), and the bag is closed.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
 import json
 from pathlib import Path
 import sys
@@ -49,16 +48,20 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.type_support import check_is_valid_msg_type
-from rosbags.interfaces import (
-    Qos,
-)
 
 from hyst_lab import __version__
 from hyst_lab.bag import BagError, BagWriter, has_builtin_definition
 from hyst_lab.bag.msgdefs import msgdef_for
 from hyst_lab.bag.run_record import RECORD_NAME, RunRecord
 from hyst_lab.ros.message_types import message_class, qos_to_rosbag2
+from hyst_lab.ros.recorder_live import (
+    add_live_topic,
+    close_live_view,
+    open_live_view,
+    wait_for_live_client,
+)
 from hyst_lab.ros.recording import plan_topics, publish_time_ns, Tally
+from hyst_lab.ros.take_thread import DRAIN_IDLE_S, DRAIN_LIMIT_S, TakeThread, TopicState
 from hyst_node_common.paramspec import ConfigError
 from hyst_node_common.recorder_config import (
     RECORDER_PARAMS,
@@ -73,33 +76,12 @@ from hyst_node_common.ros_params import (
     plain_value,
 )
 from hyst_node_common.ros_runtime import run_node
-from hyst_node_common.timeconv import s_to_ns
 from hyst_node_common.topics import RECORDER_NODE_NAME
 
 if TYPE_CHECKING:
     from hyst_lab.live import LiveView
 
 _POLL_PERIOD_S = 0.1
-_DRAIN_LIMIT_S = 0.5  # after a stop signal, at most this long taking pending messages
-_DRAIN_IDLE_S = 0.05  # ... and stop as soon as none arrived for this long
-# Messages taken from one subscription before the next ready one gets its turn. Draining a
-# topic to empty let one that arrives faster than the recorder writes (a 3 kHz run on an
-# overloaded machine) hold the take thread for seconds, while the others overflowed their
-# DDS histories.
-TAKE_BATCH = 100
-
-
-@dataclass
-class _TopicState:
-    """What the recorder knows about one requested topic."""
-
-    name: str
-    type_name: str | None
-    best_effort: bool
-    subscription: Any = None  # an rclpy C subscription handle, outside any executor
-    msg_class: Any = None
-    offered_qos: list[Qos] | None = None
-    registered: bool = False
 
 
 class RecorderNode(Node):
@@ -124,108 +106,50 @@ class RecorderNode(Node):
         self._write_error_logged = False
         self.finished = False  # run_node stops spinning when True
         self._lock = threading.Lock()  # the bag, the counters and the subscription list
-        self._stopping = False
-        self._subs_changed = True
-        self._wake = _rclpy.GuardCondition(self.context.handle)
-        self._thread = threading.Thread(target=self._take_loop, name='recorder-take', daemon=True)
         self.config = self._read_config()
         self._custom_data = self._run_custom_data()
         self._topics = {
-            name: _TopicState(name, request.type_name, request.best_effort)
+            name: TopicState(name, request.type_name, request.best_effort)
             for name, request in plan_topics(
                 self.config.topic_specs(), self.config.best_effort_topics, self.resolve_topic_name
             ).items()
         }
+        self._take = TakeThread(
+            self.context,
+            self._topics,
+            self._lock,
+            self._record,
+            self._flush_if_due,
+            lambda: self._closed,
+            self._take_failed,
+        )
         self._clock_handle = self.get_clock().handle
         for state in self._topics.values():
             if state.type_name is not None:
                 message_class(state.type_name)  # fail before creating the bag
         has_builtin_definition('std_msgs/msg/Header')  # load the typestore now, not on 1st msg
-        self.live = self._open_live_view()  # a busy port fails here, before the bag is made
+        # A busy port fails here, before the bag is made.
+        self.live = open_live_view(
+            self.config,
+            {name: state.type_name for name, state in self._topics.items()},
+            self.resolve_topic_name,
+            self._custom_data,
+            self.get_logger(),
+        )
         try:
-            self._wait_for_live_client()
+            wait_for_live_client(self.live, self.config.live_wait_client_s, self.get_logger())
             self._open_bag()
         except BaseException:
             self._close_live_view()
             raise
         self._start_timers()
-        self._thread.start()
+        self._take.start()
         self.get_logger().info(f'recording {", ".join(self._topics)} to {self.config.output_dir}')
-
-    def _open_live_view(self) -> LiveView | None:
-        """
-        Start the live view on ``live_port`` with the topics whose type is given (0: none).
-
-        Its channels are added as the topics become known; its rate limits are the entries of
-        ``live_rate_limits`` that name a recorded topic. A port in use is a ConfigError.
-        """
-        if not self.config.live_port:
-            return None
-        from hyst_lab.live import LiveView, LiveViewError
-
-        limits = {}
-        for given, rate_hz in self.config.rate_limits():
-            name = self.resolve_topic_name(given)
-            if name in self._topics:
-                limits[name] = rate_hz
-        try:
-            live = LiveView(
-                {},
-                port=self.config.live_port,
-                parameters=self._custom_data,
-                rate_limits_hz=limits,
-            )
-        except LiveViewError as exc:
-            raise ConfigError(f'parameter {SECTION}.live_port: {exc}') from None
-        self.live = live
-        for state in self._topics.values():
-            if state.type_name is not None:
-                self._add_live_topic(state.name, state.type_name)
-        self.get_logger().info(
-            f'live view on ws://{live.host}:{live.port} (Foxglove: Open connection -> '
-            f'Foxglove WebSocket); rate limits {limits or "none"}'
-        )
-        return live
-
-    def _add_live_topic(self, name: str, type_name: str) -> None:
-        """Give the live view a channel of ``name``; a type it cannot describe is left out."""
-        if self.live is None:
-            return
-        from hyst_lab.live import LiveViewError
-
-        try:
-            self.live.add_topic(name, type_name, msgdef_for(type_name))
-        except (LiveViewError, BagError, OSError, ValueError) as exc:
-            self.get_logger().warning(f'live view: {name} left out (recorded all the same): {exc}')
-
-    def _wait_for_live_client(self) -> None:
-        """Wait up to ``live_wait_client_s`` for a client of the live view to subscribe."""
-        wait_s = self.config.live_wait_client_s
-        if self.live is None or wait_s <= 0.0:
-            return
-        self.get_logger().info(f'live view: waiting up to {wait_s:g} s for a client')
-        if self.live.wait_for_subscriber(wait_s):
-            taken, offered = len(self.live.subscribed_topics), len(self.live.topics)
-            self.get_logger().info(
-                f'live view: a client subscribed to {taken} of {offered} channels'
-            )
-        else:
-            self.get_logger().warning(
-                f'live view: no client within {wait_s:g} s; recording without one'
-            )
 
     def _close_live_view(self) -> None:
         """Close the live view (after the bag) and log its counters (idempotent)."""
         live, self.live = self.live, None
-        if live is None:
-            return
-        live.close()
-        s = live.stats
-        self.get_logger().info(
-            f'live view: {s.offered} messages offered, {s.published} passed on, {s.decimated} '
-            f'thinned by the rate limits, {s.dropped} dropped (queue full), {s.errors} not '
-            'publishable; the bag has every message'
-        )
+        close_live_view(live, self.get_logger())
 
     def _open_bag(self) -> None:
         """Create the bag and subscribe to the topics whose type is given."""
@@ -302,7 +226,7 @@ class RecorderNode(Node):
 
     # -- subscriptions -------------------------------------------------------------------------
 
-    def _subscribe(self, state: _TopicState) -> None:
+    def _subscribe(self, state: TopicState) -> None:
         """Create the raw subscription of a topic whose type is known."""
         assert state.type_name is not None
         qos = QoSProfile(
@@ -321,12 +245,9 @@ class RecorderNode(Node):
                 self.handle, msg_class, state.name, qos.get_c_qos_profile()
             )
         state.msg_class = msg_class
-        with self._lock:
-            state.subscription = handle
-            self._subs_changed = True
-        self._wake.trigger_guard_condition()
+        self._take.add(state, handle)
 
-    def _subscribe_discovered(self, state: _TopicState, type_name: str) -> None:
+    def _subscribe_discovered(self, state: TopicState, type_name: str) -> None:
         """Subscribe to a topic whose type was found in the graph (log unusable types once)."""
         if state.type_name == type_name:
             return  # already failed for this type
@@ -336,67 +257,19 @@ class RecorderNode(Node):
         except ValueError as exc:
             self.get_logger().error(f'cannot subscribe to {state.name}: {exc}')
             return
-        self._add_live_topic(state.name, type_name)  # its channel before its first message
+        # Its channel before its first message.
+        add_live_topic(self.live, state.name, type_name, self.get_logger())
         try:
             self._subscribe(state)
         except ValueError as exc:
             self.get_logger().error(f'cannot subscribe to {state.name}: {exc}')
 
-    # -- the take loop -----------------------------------------------------------------------
+    # -- the take thread (hyst_lab.ros.take_thread) --------------------------------------------
 
-    def _take_loop(self) -> None:
-        """Run :meth:`_take_messages`; an error ends the node (``finished``), logged."""
-        try:
-            self._take_messages()
-        except Exception as exc:  # noqa: BLE001 - reported, then the node stops
-            self.get_logger().error(f'the take loop failed: {type(exc).__name__}: {exc}')
-            self.finished = True
-
-    def _take_messages(self) -> None:
-        """
-        Wait on the subscriptions and take every queued message with its info, in a thread.
-
-        The subscriptions are not in the node's executor: an executor takes one message per
-        ready subscription and wake-up (rclpy's rebuilds its wait set each time, and rclpy
-        7.1's EventsExecutor fails on callbacks that take message info). Here one wait set is
-        reused and each ready subscription is drained.
-        """
-        states: list[_TopicState] = []
-        wait_set: Any = None
-        while not self._stopping:
-            with self._lock:
-                if self._subs_changed or wait_set is None:
-                    states = [s for s in self._topics.values() if s.subscription is not None]
-                    wait_set = _rclpy.WaitSet(len(states), 1, 0, 0, 0, 0, self.context.handle)
-                    self._subs_changed = False
-            wait_set.clear_entities()
-            for state in states:
-                wait_set.add_subscription(state.subscription)
-            wait_set.add_guard_condition(self._wake)
-            wait_set.wait(s_to_ns(_POLL_PERIOD_S))
-            ready = set(wait_set.get_ready_entities('subscription'))
-            with self._lock:
-                for state in states:
-                    if state.subscription.pointer in ready:
-                        self._drain(state, TAKE_BATCH)
-                self._flush_if_due()
-
-    def _drain(self, state: _TopicState, limit: int) -> int:
-        """
-        Take and record up to ``limit`` queued messages of one topic (lock held).
-
-        Return how many were taken; what is left waits for the topic's next turn (the wait
-        set finds it ready again at once).
-        """
-        handle, n = state.subscription, 0
-        while n < limit and not self._closed:
-            with handle:
-                taken = handle.take_message(state.msg_class, True)
-            if taken is None:
-                break
-            self._record(state, taken[0], taken[1])
-            n += 1
-        return n
+    def _take_failed(self, exc: Exception) -> None:
+        """Log that the take thread failed and end the node (``finished``)."""
+        self.get_logger().error(f'the take loop failed: {type(exc).__name__}: {exc}')
+        self.finished = True
 
     def _flush_if_due(self) -> None:
         if self._bag is not None:
@@ -405,30 +278,11 @@ class RecorderNode(Node):
             except (BagError, OSError) as exc:
                 self.get_logger().error(f'cannot flush the bag: {exc}')
 
-    def drain(self, limit_s: float = _DRAIN_LIMIT_S, idle_s: float = _DRAIN_IDLE_S) -> None:
-        """Stop the take loop, then take what arrives until ``idle_s`` passes with nothing."""
-        self._stop_take_loop()
-        deadline = time.monotonic() + limit_s
-        idle_since = time.monotonic()
-        while time.monotonic() < deadline and time.monotonic() - idle_since < idle_s:
-            with self._lock:
-                taken = sum(
-                    self._drain(s, TAKE_BATCH)
-                    for s in self._topics.values()
-                    if s.subscription is not None
-                )
-            if taken:
-                idle_since = time.monotonic()
-            else:
-                time.sleep(0.005)
+    def drain(self, limit_s: float = DRAIN_LIMIT_S, idle_s: float = DRAIN_IDLE_S) -> None:
+        """Stop the take thread, then take what arrives until ``idle_s`` passes with nothing."""
+        self._take.drain(limit_s, idle_s)
 
-    def _stop_take_loop(self) -> None:
-        self._stopping = True
-        self._wake.trigger_guard_condition()
-        if self._thread.is_alive() and self._thread is not threading.current_thread():
-            self._thread.join(timeout=5.0)
-
-    def _record(self, state: _TopicState, data: bytes, info: dict[str, Any]) -> None:
+    def _record(self, state: TopicState, data: bytes, info: dict[str, Any]) -> None:
         """Write one raw message: log time = node clock now, publish time = source stamp."""
         clock = self._clock_handle  # the node clock's C handle: Clock.now() costs 4x more
         with clock:
@@ -450,7 +304,7 @@ class RecorderNode(Node):
         if self.live is not None:
             self.live.offer(state.name, log_time, data)  # what the bag got; never blocks
 
-    def _register(self, bag: BagWriter, state: _TopicState, *, refresh: bool) -> None:
+    def _register(self, bag: BagWriter, state: TopicState, *, refresh: bool) -> None:
         """Add the topic to the bag, with the publishers' offered QoS as far as known."""
         assert state.type_name is not None
         if refresh:
@@ -459,7 +313,7 @@ class RecorderNode(Node):
         bag.add_topic(state.name, state.type_name, state.offered_qos or [], msgdef=msgdef)
         state.registered = True
 
-    def _refresh_offered_qos(self, state: _TopicState) -> None:
+    def _refresh_offered_qos(self, state: TopicState) -> None:
         """Cache the offered QoS of the topic's current publishers (skipped when none)."""
         try:
             infos = self.get_publishers_info_by_topic(state.name)
@@ -515,7 +369,7 @@ class RecorderNode(Node):
 
     def close(self) -> None:
         """Register topics without messages, close the bag and log the counts (idempotent)."""
-        self._stop_take_loop()
+        self._take.stop()
         with self._lock:
             if self._closed:
                 return
