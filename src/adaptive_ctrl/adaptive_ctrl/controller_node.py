@@ -91,9 +91,8 @@ from adaptive_ctrl.config import (
     refused_live_change,
     SECTION,
 )
-from adaptive_ctrl.control_kernel import make_fast_controller
+from adaptive_ctrl.controller import Controller, ControllerDiverged
 from adaptive_ctrl.controller_status import controller_statuses
-from adaptive_ctrl.controllers import ControllerDiverged
 from adaptive_ctrl.supervisor import (
     fields_of,
     Freshness,
@@ -142,16 +141,14 @@ class ControllerNode(ConfiguredNode[ControllerConfig]):
         super().__init__('controller', ControllerConfig, **kwargs)
         use_sim_time = bool(self.get_parameter('use_sim_time').value)
         self.config.check_node(use_sim_time)
-        # The compiled kernel (same floats as the readable controllers and hyst sim); a
-        # throwaway copy is stepped once so that compiling or loading it never happens in the
-        # loop. step_into writes into preallocated arrays (no allocation per step).
-        self.controller = make_fast_controller(self.config)
+        # The compiled law (the floats of hyst sim); a throwaway copy is stepped once so that
+        # compiling or loading it never happens in the loop. step_into writes into
+        # preallocated arrays (no allocation per step).
+        self.controller = Controller(self.config)
         self._x = np.zeros(self.config.order)
         self._out = np.zeros(len(self.controller.field_names))
         try:
-            make_fast_controller(self.config).step_into(
-                0.0, self._x, self.dt_s_of(self.config), self._out
-            )
+            Controller(self.config).step_into(0.0, self._x, self.dt_s_of(self.config), self._out)
         except (ControllerDiverged, ValueError):
             pass  # compiled all the same; only the warm-up's made-up state diverged
         self._pending_config: ControllerConfig | None = None

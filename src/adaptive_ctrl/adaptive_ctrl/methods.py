@@ -4,11 +4,11 @@ The control methods: the one registry of their names, aliases, labels and defaul
 :data:`METHODS` lists the methods in the order every list of them follows (the parameter's
 choices, the CLI's and the launch files' names, table columns): the paper's proposed
 command-filter controller, the DSC baseline [20] it is compared with, and a PID baseline the
-paper does not have. A method's names, labels, kernel code and defaults are fields of its
-:class:`Method` (its diagnostic fields are :data:`adaptive_ctrl.controllers.FIELD_LAYOUTS`,
-keyed by name); other modules import the name constants (:data:`COMMAND_FILTER`, :data:`DSC`,
-:data:`PID`) or look a method up with :func:`method` instead of spelling its name. No ROS, no
-numpy.
+paper does not have. A method's names, labels, law module and defaults are fields of its
+:class:`Method` (its law, parameters, state and diagnostic fields are its law module's, see
+:mod:`adaptive_ctrl.laws`); other modules import the name constants (:data:`COMMAND_FILTER`,
+:data:`DSC`, :data:`PID`) or look a method up with :func:`method` instead of spelling its
+name. No ROS, no numpy.
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ class Method:
     One control method and everything spelled per method.
 
     :param name: the value of the controller parameter ``method``, the key of its runs.
-    :param code: its code in the packed parameters of the kernels (``cp[C_METHOD]``).
+    :param law: the module of its law (:mod:`adaptive_ctrl.laws`).
     :param aliases: the other names the CLI, the launch files and grid axes accept.
     :param summary: its words in the description of the parameter ``method``.
     :param label: its name in tables, legends and reports.
@@ -45,7 +45,7 @@ class Method:
     """
 
     name: str
-    code: int
+    law: str
     aliases: tuple[str, ...]
     summary: str
     label: str
@@ -71,7 +71,7 @@ class Method:
 METHODS: tuple[Method, ...] = (
     Method(
         name=COMMAND_FILTER,
-        code=0,
+        law='adaptive_ctrl.laws.command_filter',
         aliases=('cf',),
         summary='the paper',
         label='proposed (command filter)',
@@ -85,7 +85,7 @@ METHODS: tuple[Method, ...] = (
     ),
     Method(
         name=DSC,
-        code=1,
+        law='adaptive_ctrl.laws.dsc',
         aliases=(),
         summary='baseline [20], a reconstruction',
         label='DSC baseline [20] (reconstruction)',
@@ -99,7 +99,7 @@ METHODS: tuple[Method, ...] = (
     ),
     Method(
         name=PID,
-        code=2,
+        law='adaptive_ctrl.laws.pid',
         aliases=(),
         summary='baseline: PID on e_1 with conditional-integration anti-windup',
         label='PID baseline',
@@ -122,8 +122,8 @@ BASELINE: str = next(m.name for m in METHODS if m.in_paper and not m.proposed)
 
 if len(_BY_ANY_NAME) != sum(len(m.names) for m in METHODS):
     raise AssertionError('a method name or alias is given twice')
-if len({m.code for m in METHODS}) != len(METHODS):
-    raise AssertionError('two methods share a kernel code')
+if len({m.law for m in METHODS}) != len(METHODS):
+    raise AssertionError('two methods share a law module')
 if [m.name for m in METHODS if m.proposed] != [PROPOSED] or PAPER_METHODS != (PROPOSED, BASELINE):
     raise AssertionError('the paper compares one proposed method with one baseline, in order')
 

@@ -1,7 +1,7 @@
 """
 The numba binding of the compiled kernels: options, the C math library, the cache guard.
 
-Shared by :mod:`hyst_sim.plant_kernel`, :mod:`adaptive_ctrl.control_kernel` and
+Shared by :mod:`hyst_sim.plant_kernel`, :mod:`adaptive_ctrl.laws` and
 :mod:`hyst_lab.offline.fastsim`, so that all of them compile with the same options and call
 the same C functions:
 
@@ -62,8 +62,11 @@ def _bind_libm(name: str, nargs: int, fallback: Callable[..., float]) -> Callabl
     called directly, return the same floats as CPython's ``math`` module and numpy's scalar
     power (the oracle) and save those hops, a few percent of a step. The binding is a named
     symbol (``hyst_libm_<name>``) so that cached kernels stay valid in every process; without
-    a C math library (not glibc) ``fallback`` (``math.<name>``) is used.
+    a C math library (not glibc), or with numba's JIT disabled, ``fallback`` (``math.<name>``)
+    is used.
     """
+    if numba.config.DISABLE_JIT:  # type: ignore[attr-defined]  # the kernels run as Python
+        return fallback
     path = ctypes.util.find_library('m')
     try:
         lib = ctypes.CDLL(path)

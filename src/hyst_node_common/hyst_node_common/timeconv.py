@@ -16,6 +16,11 @@ def ns_to_s(t_ns: int) -> float:
     return t_ns / 1e9
 
 
+def steps_for(t_end_s: float, dt_ns: int) -> int:
+    """Return the number of control steps of period ``dt_ns`` in a run of ``t_end_s``."""
+    return int(round(t_end_s * 1e9 / dt_ns))
+
+
 def s_to_ns(t_s: float) -> int:
     """Return integer nanoseconds nearest to ``t_s`` seconds."""
     return int(round(t_s * 1e9))

@@ -18,7 +18,7 @@ import pytest
 from rclpy.context import Context
 from rclpy.parameter import Parameter
 
-from adaptive_ctrl.control_kernel import make_fast_controller
+from adaptive_ctrl.controller import Controller
 from adaptive_ctrl.controller_node import ControllerNode
 from hyst_node_common.paramspec import ConfigError
 
@@ -95,7 +95,7 @@ def test_ros_timer_steps_on_the_external_clock_with_the_newest_state(
     step_ns = [int(round(r[t_col] * 1e9)) for r in rows]
     # The controller's time starts at its first step (t = 1 ms of sim time).
     assert step_ns[0] == 0 and all(b - a == CLOCK_PERIOD_NS for a, b in zip(step_ns, step_ns[1:]))
-    offline = make_fast_controller(ctrl.config)
+    offline = Controller(ctrl.config)
     out = np.zeros(len(offline.field_names))
     x = np.zeros(2)
     expected = []

@@ -26,15 +26,15 @@ from node_helpers import (
     spin_for,
     spin_until,
 )
+from oracle.closed_loop import simulate
 import pytest
 from rclpy.context import Context
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
-from adaptive_ctrl.control_kernel import make_fast_controller as make_controller
+from adaptive_ctrl.controller import Controller
 from adaptive_ctrl.controller_node import ControllerNode
 from hyst_lab.offline.params import load_run_config
-from hyst_lab.offline.simulate import simulate
 from hyst_node_common.paramspec import ConfigError
 from hyst_sim.plant_node import PlantNode
 
@@ -194,7 +194,7 @@ def test_controller_rejects_an_outlier_and_continues(ros_context: Context, outli
                 group.executor, lambda k=k: len(peer.commands) == k + 1, WAIT_S, f'command {k}'
             )
         got = [c[0] for c in peer.commands]
-    offline = make_controller(cfg.controller)
+    offline = Controller(cfg.controller)
     expected = [offline.step(k * DT_NS / 1e9, states[k], DT_NS / 1e9).v for k in range(40)]
     assert got == expected, 'the outlier changed the commands'
     assert ctrl.rejected_states == 1 and ctrl.resets.resets == 0
@@ -220,7 +220,7 @@ def test_controller_resets_a_diverged_adaptive_state_and_resumes(ros_context: Co
         for k in range(10):
             feed(group, peer, ctrl, k, states[k][0], states[k][1])
         spin_until(group.executor, lambda: len(peer.commands) == 10, WAIT_S, '10 commands')
-        ctrl.controller._cs[1] = 1e300  # corrupt theta_hat in the kernel's state vector
+        ctrl.controller.state.theta[0] = 1e300  # corrupt theta_hat in the law's state
         feed(group, peer, ctrl, 10, states[10][0], states[10][1])
         spin_until(group.executor, lambda: len(peer.commands) == 11, WAIT_S, 'command 10')
         assert peer.commands[10] == [ctrl.config.safe_command]
@@ -229,7 +229,7 @@ def test_controller_resets_a_diverged_adaptive_state_and_resumes(ros_context: Co
         for k in range(11, 20):
             feed(group, peer, ctrl, k, states[k][0], states[k][1])
         spin_until(group.executor, lambda: len(peer.commands) == 20, WAIT_S, '20 commands')
-    fresh = make_controller(cfg.controller)
+    fresh = Controller(cfg.controller)
     expected = [fresh.step(k * DT_NS / 1e9, states[k], DT_NS / 1e9).v for k in range(11, 20)]
     assert [c[0] for c in peer.commands[11:]] == expected, 'control did not resume from reset'
     assert ctrl.resets.resets == 1

@@ -16,7 +16,7 @@ from rclpy.parameter import Parameter
 from rclpy.time import Time
 from rosgraph_msgs.msg import Clock
 
-from adaptive_ctrl.control_kernel import make_fast_controller as make_controller
+from adaptive_ctrl.controller import Controller
 from adaptive_ctrl.controller_node import ControllerNode
 from hyst_lab.offline.params import load_run_config
 
@@ -82,7 +82,7 @@ def test_one_command_per_stamp_in_any_arrival_order(ros_context: Context) -> Non
         spin_for(executor, 0.3)  # anything extra would arrive now
         got = [c[0] for c in peer.commands]
     assert len(got) == len(script), f'expected one command per stamp, got {got}'
-    offline = make_controller(load_run_config().controller)
+    offline = Controller(load_run_config().controller)
     expected = [
         offline.step(k * DT_NS / 1e9, state_at(k), DT_NS / 1e9).v for k in range(len(script))
     ]

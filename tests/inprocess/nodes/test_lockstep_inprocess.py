@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from node_helpers import DT_NS, NodeGroup, Recorder, spin_until
 import numpy as np
+from oracle.closed_loop import simulate
 import pytest
 from rclpy.context import Context
 from rclpy.parameter import Parameter
@@ -17,7 +18,6 @@ from rclpy.parameter import Parameter
 from adaptive_ctrl.controller_node import ControllerNode
 from hyst_lab.offline.fastsim import simulate_fast
 from hyst_lab.offline.params import load_run_config
-from hyst_lab.offline.simulate import simulate
 from hyst_sim.plant_node import PlantNode
 
 N_STEPS = 1500

@@ -17,6 +17,7 @@ import sys
 import time
 
 from node_helpers import DT_NS, node_env, Recorder, REPO_ROOT, spin_until
+from oracle.closed_loop import simulate
 import pytest
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.context import Context
@@ -26,10 +27,9 @@ from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
 
 from adaptive_ctrl.config import ControllerConfig
-from adaptive_ctrl.control_kernel import make_fast_controller as make_controller
+from adaptive_ctrl.controller import Controller
 from adaptive_ctrl.controller_node import ControllerNode
 from hyst_lab.offline.params import load_run_config
-from hyst_lab.offline.simulate import simulate
 from hyst_node_common.paramspec import ConfigError
 from hyst_sim.plant_node import PlantNode
 
@@ -310,7 +310,7 @@ def offline_steps(
     cfg: ControllerConfig, states: object, k0: int, k1: int, changes: dict[int, dict[str, object]]
 ) -> list[float]:
     """Return v of steps k0..k1-1 of an offline controller reconfigured at the given steps."""
-    ctrl = make_controller(cfg)
+    ctrl = Controller(cfg)
     out: list[float] = []
     for k in range(k1):
         if k in changes:

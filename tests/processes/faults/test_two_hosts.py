@@ -600,8 +600,9 @@ def assert_lockstep_complete(
 
 def offline_commands(params: dict[str, Any], steps: int, tmp: Path) -> np.ndarray:
     """Return the offline closed loop's commands v for the run's parameters (no ROS)."""
+    from oracle.closed_loop import simulate
+
     from hyst_lab.offline.params import load_run_config
-    from hyst_lab.offline.simulate import simulate
 
     config = {
         k: v

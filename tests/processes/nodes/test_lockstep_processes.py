@@ -15,13 +15,14 @@ import time
 
 from node_helpers import DT_NS, NodeProcess, Recorder, spin_until, wait_exit
 import numpy as np
+from oracle.closed_loop import simulate
 import pytest
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 
 from hyst_lab.offline.fastsim import simulate_fast
 from hyst_lab.offline.params import load_run_config
-from hyst_lab.offline.simulate import simulate, steps_for
+from hyst_node_common.timeconv import steps_for
 
 TOL = 1e-9
 # Two runs of 20 000 lockstep steps across processes: ~1-3 min on 2 cores. pytest-timeout

@@ -14,18 +14,18 @@ import math
 from pathlib import Path
 
 import numpy as np
-import pytest
-
-from adaptive_ctrl.config import ControllerConfig
-from adaptive_ctrl.controllers import (
+from oracle.closed_loop import simulate
+from oracle.controllers import (
     CommandFilterController,
     ControllerDiverged,
     DSCController,
     make_controller,
 )
+import pytest
+
+from adaptive_ctrl.config import ControllerConfig
 from hyst_lab.offline.metrics import compute_metrics, RunData
 from hyst_lab.offline.params import load_run_config, RunConfig
-from hyst_lab.offline.simulate import simulate
 from hyst_sim.hysteresis import BacklashHysteresis, HysteresisParams
 from hyst_sim.plants import IntegratorChain, LinearActuator, PlantSimulator
 

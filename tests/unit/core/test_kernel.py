@@ -24,18 +24,26 @@ import re
 from typing import Any
 
 import numpy as np
+from oracle.closed_loop import simulate
+from oracle.controllers import ControllerDiverged, make_controller
 import pytest
 
-from adaptive_ctrl import control_kernel as ck
+from adaptive_ctrl import laws
 from adaptive_ctrl.config import ControllerConfig
-from adaptive_ctrl.control_kernel import FastController, make_fast_controller
-from adaptive_ctrl.controllers import ControllerDiverged, make_controller
+from adaptive_ctrl.controller import Controller
+from adaptive_ctrl.laws.common import (
+    make_rbf,
+    network,
+    rbf_squared_norm,
+    reference_eval,
+    reference_params,
+)
+from adaptive_ctrl.methods import METHODS
 from adaptive_ctrl.rbf import GaussianRBF
 from hyst_lab.offline import fastsim
 from hyst_lab.offline.fastsim import simulate_batch, simulate_batch_metrics, simulate_fast
 from hyst_lab.offline.metrics import compute_metrics, RunData
 from hyst_lab.offline.params import load_run_config, run_config_from_sections, RunConfig
-from hyst_lab.offline.simulate import simulate
 from hyst_sim import plant_kernel as pk
 from hyst_sim.hysteresis import backlash_map, BacklashHysteresis, HysteresisParams
 from hyst_sim.plant_kernel import FastPlant
@@ -333,12 +341,13 @@ def test_rbf_norm_and_reference_kernels(paper: RunConfig, third: RunConfig) -> N
     rng = np.random.default_rng(3)
     for seed in RANDOM_SEEDS:
         cfg = seeded_config(seed, paper, third).controller
-        cp = ck.pack_controller(cfg)
         rbf = make_controller(cfg).rbf
+        net = network(make_rbf(cfg))
         ref = cfg.reference()
+        compiled = reference_params(cfg)
         for _ in range(50):
             x = rng.uniform(-3.0, 3.0, cfg.order)
-            got = ck.rbf_squared_norm(cp, x, 0)
+            got = rbf_squared_norm(net, x)
             assert got == _libm_squared_norm(rbf, x)
             assert got == pytest.approx(rbf.squared_norm(x), rel=1e-14, abs=1e-300)
         for t in [
@@ -347,18 +356,18 @@ def test_rbf_norm_and_reference_kernels(paper: RunConfig, third: RunConfig) -> N
             cfg.reference_step_start_s,
             cfg.reference_step_start_s + cfg.reference_step_rise_s,
         ]:
-            assert ck.reference_eval(cp, float(t)) == ref(float(t))
+            assert reference_eval(compiled, float(t)) == ref(float(t))
 
 
-def _controller_pair(cfg: ControllerConfig) -> tuple[Any, FastController]:
+def _controller_pair(cfg: ControllerConfig) -> tuple[Any, Controller]:
     ref = make_controller(cfg)
-    fast = make_fast_controller(cfg)
+    fast = Controller(cfg)
     assert fast.field_names == ref.field_names
     assert fast.config is cfg and fast.steps == 0
     return ref, fast
 
 
-def _same_step(ref: Any, fast: FastController, t: float, x: Any, dt: float) -> Any:
+def _same_step(ref: Any, fast: Controller, t: float, x: Any, dt: float) -> Any:
     """Step both controllers; return the step, or None if both raised the same error."""
     try:
         a = ref.step(t, x, dt)
@@ -506,8 +515,9 @@ def test_fast_controller_rejects_unknown_method(paper: RunConfig) -> None:
     with pytest.raises(ValueError) as ref_exc:
         make_controller(cfg)
     with pytest.raises(ValueError) as fast_exc:
-        make_fast_controller(cfg)
-    assert str(fast_exc.value) == str(ref_exc.value)
+        Controller(cfg)
+    assert str(fast_exc.value).startswith(str(ref_exc.value))  # + the accepted names
+    assert 'accepted: cf, command_filter, dsc, pid' in str(fast_exc.value)
 
 
 # --- closed loop -----------------------------------------------------------------------------
@@ -712,10 +722,10 @@ def test_batch_metrics_are_hyst_sim_json_of_the_readable_loop(paper: RunConfig) 
 
 @pytest.mark.usefixtures('libm_rbf')
 def test_hot_loop_of_the_drop_ins(paper: RunConfig) -> None:
-    # The loop a node runs: FastController.step_into on FastPlant.state_view.
+    # The loop a node runs: Controller.step_into on FastPlant.state_view.
     ref = simulate(paper, 0.5)
     plant = FastPlant.from_config(paper.plant)
-    ctrl = FastController(paper.controller)
+    ctrl = Controller(paper.controller)
     out = np.empty(len(ctrl.field_names))
     for k in range(500):
         t = k / 1000
@@ -731,17 +741,21 @@ def ref_values(run: RunData, k: int) -> list[float]:
 
 def test_kernels_compile_once_per_process(paper: RunConfig, third: RunConfig) -> None:
     plant = FastPlant.from_config(paper.plant)
-    ctrl = FastController(paper.controller)
+    ctrl = Controller(paper.controller)
     ctrl.step_into(0.0, plant.state_view, 1e-3, np.empty(len(ctrl.field_names)))
     simulate_batch(_mixed_batch(paper, third), 0.05)
     simulate_batch_metrics(_mixed_batch(paper, third), 0.05)
     simulate_fast(third, 0.05, progress=lambda k, n: None)
     kernels = [
         getattr(mod, name)
-        for mod in (pk, ck, fastsim)
+        for mod in (pk, laws, laws.common, *laws.kernel_sources()[4:], fastsim)
         for name in dir(mod)
         if hasattr(getattr(mod, name), 'signatures')
     ]
     assert len(kernels) > 10
+    # The drivers of the laws compile once per law (its Params or Diagnostics type), the
+    # rest once.
+    per_law = {laws.control_step, fastsim._run_one, laws.common.flatten}
     for fn in kernels:
-        assert len(fn.signatures) <= 1, (fn.__name__, fn.signatures)
+        limit = len(METHODS) if fn in per_law else 1
+        assert len(fn.signatures) <= limit, (fn.__name__, fn.signatures)

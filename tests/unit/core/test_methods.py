@@ -12,13 +12,25 @@ from __future__ import annotations
 import argparse
 import ast
 import dataclasses
+import importlib
 from pathlib import Path
 import re
 
+from oracle import controllers
 import pytest
 
-from adaptive_ctrl import config, control_layout, controllers, methods
-from adaptive_ctrl.methods import aliases, method, method_names, METHODS, short_names, word_list
+from adaptive_ctrl import config, methods
+from adaptive_ctrl.controller import Controller
+from adaptive_ctrl.laws import check_law, law_module
+from adaptive_ctrl.methods import (
+    aliases,
+    method,
+    method_names,
+    METHODS,
+    PROPOSED,
+    short_names,
+    word_list,
+)
 from hyst_lab.cli import options
 from hyst_lab.offline.params import load_run_config
 from hyst_node_common.paramspec import ConfigError
@@ -91,19 +103,21 @@ def test_the_parameter_schema_offers_the_registry() -> None:
     )
 
 
-def test_the_kernel_codes_field_layouts_and_classes_are_the_registry_s() -> None:
-    assert control_layout.METHOD_CODES == {m.name: m.code for m in METHODS}
-    assert (
-        control_layout.METHOD_COMMAND_FILTER,
-        control_layout.METHOD_DSC,
-        control_layout.METHOD_PID,
-    ) == (0, 1, 2)
+def test_each_method_s_law_module_is_a_law_and_the_oracle_covers_it() -> None:
     assert tuple(controllers.FIELD_LAYOUTS) == method_names()
     for m in METHODS:
+        law = law_module(m.name)
+        assert law.__name__ == m.law
+        assert Controller(load_run_config().with_method(m.name).controller).law is law
         assert controllers.controller_class(m.name).method == m.name
-    for alias in ('cf', 'lqr'):
-        with pytest.raises(ValueError, match=f"^unknown method '{alias}'$"):
-            controllers.controller_class(alias)
+    assert law_module('cf') is law_module(PROPOSED)
+    with pytest.raises(ValueError, match="^unknown method 'lqr'"):
+        law_module('lqr')
+
+
+def test_a_module_that_is_not_a_law_is_refused_naming_what_it_lacks() -> None:
+    with pytest.raises(ValueError, match='law module adaptive_ctrl.laws.common lacks'):
+        check_law(importlib.import_module('adaptive_ctrl.laws.common'))
 
 
 def test_the_cli_method_choices_are_the_registry_s() -> None:

@@ -15,11 +15,13 @@ import subprocess
 import sys
 
 import numpy as np
+from oracle.controllers import FIELD_LAYOUTS, field_names
 import pytest
 
-from adaptive_ctrl import control_kernel as ck
-from adaptive_ctrl import control_layout as cl
-from adaptive_ctrl.controllers import FIELD_LAYOUTS, field_names, field_offsets
+from adaptive_ctrl import laws
+from adaptive_ctrl.controller import method_fields
+from adaptive_ctrl.laws import law_module
+from adaptive_ctrl.laws.common import new_diagnostics
 from hyst_lab.offline.params import load_run_config
 from hyst_node_common import numba_jit
 from hyst_sim import plant_kernel as pk
@@ -77,7 +79,7 @@ def test_guard_cache_drops_kernels_compiled_with_a_changed_module(
 
 def test_one_binding_for_every_kernel_module() -> None:
     # The options and C functions the kernels compile with are the shared module's.
-    for mod in (pk, ck):
+    for mod in (pk, laws.common):
         assert mod.kernel is numba_jit.kernel
         assert mod.c_exp is numba_jit.c_exp
     assert numba_jit.KERNEL_OPTIONS['fastmath'] is False
@@ -86,31 +88,17 @@ def test_one_binding_for_every_kernel_module() -> None:
 
 @pytest.mark.parametrize('method', sorted(FIELD_LAYOUTS))
 @pytest.mark.parametrize('n', [2, 3, 5])
-def test_kernel_layout_slots_follow_the_field_declaration(method: str, n: int) -> None:
+def test_each_law_s_diagnostics_are_the_oracle_s_fields(method: str, n: int) -> None:
+    law = law_module(method)
     names = field_names(method, n)
-    offsets = field_offsets(method, n)
-    assert cl.n_fields(method, n) == len(names) == sum(size for _, size in offsets.values())
-    cp = np.zeros(cl.C_HEADER)
-    cl.set_layout(cp, method, n, 1)
-    for slot, block in enumerate(cl.FIELD_SLOTS):
-        start = int(cp[cl.C_F_TIME + slot])
-        if block == 'e' and method == 'pid':
-            # The PID has e_1 alone; C_F_E is where the batch engine reads every method's e_1.
-            assert names[start] == 'e_1'
-            continue
-        if block not in offsets:
-            assert start == -1
-            continue
-        assert start == offsets[block][0]
-        first = names[start]
-        assert first == block or first.startswith(f'{block}_'), (block, first)
-    assert names[int(cp[cl.C_F_E])] == 'e_1'
-    if 'theta_hat' not in offsets:  # the PID adapts nothing
-        assert int(cp[cl.C_N_THETA]) == 0
-        return
-    th_start, th_size = offsets['theta_hat']
-    assert int(cp[cl.C_N_THETA]) == th_size
-    assert all(name.startswith('theta_hat') for name in names[th_start : th_start + th_size])
+    assert method_fields(method, n) == names
+    d = new_diagnostics(law.Diagnostics, law.FIELDS, n)
+    assert sum(a.size for a in d) == len(names)
+    assert tuple(d._fields) == tuple(b.name for b in law.FIELDS)
+    for block, values in zip(law.FIELDS, d):
+        got = block.names(n)
+        assert len(got) == values.size
+        assert all(name == block.name or name.startswith(f'{block.name}_') for name in got)
 
 
 def test_field_names_of_an_unknown_method_are_refused() -> None:

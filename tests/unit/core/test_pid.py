@@ -2,7 +2,7 @@
 The PID baseline (method pid): known answers, anti-windup, the compiled kernel, bad input.
 
 The readable :class:`~adaptive_ctrl.controllers.PIDController` is the oracle; the compiled
-:class:`~adaptive_ctrl.control_kernel.FastController` must give the same floats (no RBF norm
+:class:`~adaptive_ctrl.control_kernel.Controller` must give the same floats (no RBF norm
 is involved, so there is no rounding exception) and the closed loop of the kernel must equal
 the readable loop to 1e-12.
 """
@@ -12,21 +12,21 @@ from __future__ import annotations
 from collections.abc import Mapping
 
 import numpy as np
-import pytest
-
-from adaptive_ctrl.config import ControllerConfig
-from adaptive_ctrl.control_kernel import FastController, make_fast_controller
-from adaptive_ctrl.controllers import (
+from oracle.closed_loop import simulate
+from oracle.controllers import (
     ControllerDiverged,
     field_names,
     make_controller,
     pid_limit,
     PIDController,
 )
+import pytest
+
+from adaptive_ctrl.config import ControllerConfig
+from adaptive_ctrl.controller import Controller
 from hyst_lab.offline.fastsim import simulate_fast
 from hyst_lab.offline.metrics import RunData
 from hyst_lab.offline.params import load_run_config, RunConfig
-from hyst_lab.offline.simulate import simulate
 
 DT = 1e-3
 TOL = 1e-12
@@ -118,7 +118,7 @@ def test_without_anti_windup_the_integral_would_have_grown(pid: RunConfig) -> No
 
 def test_diverged_and_bad_state_change_nothing(pid: RunConfig) -> None:
     cfg = _config(pid, {'pid_kp': 1e4, 'pid_ki': 1e4})
-    for ctrl in (_readable(cfg), make_fast_controller(cfg)):
+    for ctrl in (_readable(cfg), Controller(cfg)):
         with pytest.raises(ValueError, match='state must be finite'):
             ctrl.step(0.0, [float('nan'), 0.0], DT)
         with pytest.raises(ControllerDiverged, match='control law gave v'):
@@ -133,7 +133,7 @@ def test_diverged_and_bad_state_change_nothing(pid: RunConfig) -> None:
     assert ctrl.integral == 1.797e308 and ctrl.steps == 0
 
 
-def _same(ref: PIDController, fast: FastController, t: float, x: list[float]) -> None:
+def _same(ref: PIDController, fast: Controller, t: float, x: list[float]) -> None:
     try:
         a = ref.step(t, x, DT)
     except ControllerDiverged as exc:
@@ -157,7 +157,7 @@ def test_kernel_steps_like_the_readable_pid(pid: RunConfig, seed: int) -> None:
         'control_gains_g': [float(rng.uniform(0.5, 2)), 2.0],
     }
     cfg = _config(pid, changes)
-    ref, fast = _readable(cfg), make_fast_controller(cfg)
+    ref, fast = _readable(cfg), Controller(cfg)
     assert fast.field_names == ref.field_names
     for k in range(300):
         _same(ref, fast, k * DT, [float(v) for v in rng.normal(0.0, 0.3, 2)])
@@ -171,7 +171,7 @@ def test_kernel_steps_like_the_readable_pid(pid: RunConfig, seed: int) -> None:
 
 
 def test_kernel_reconfigures_like_the_readable_pid(pid: RunConfig) -> None:
-    ref, fast = _readable(pid.controller), make_fast_controller(pid.controller)
+    ref, fast = _readable(pid.controller), Controller(pid.controller)
     for k in range(20):
         _same(ref, fast, k * DT, [0.1, 0.0])
     new = pid.controller.replace({'pid_kp': 5.0, 'pid_ki': 1.0, 'pid_kd': 0.1})

@@ -5,10 +5,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from oracle.command_filter import FirstOrderFilter, SecondOrderCommandFilter
+from oracle.controllers import make_rbf
 import pytest
 
-from adaptive_ctrl.command_filter import FirstOrderFilter, SecondOrderCommandFilter
-from adaptive_ctrl.controllers import make_rbf
 from adaptive_ctrl.rbf import GaussianRBF
 from adaptive_ctrl.reference import make_reference, SmoothStep, SumOfSines
 from hyst_lab.offline.params import load_run_config

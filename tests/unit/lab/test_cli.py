@@ -82,15 +82,16 @@ def test_run_main_job_short(tmp_path: Path, ros_domain_id: int) -> None:
 
 
 def test_replay_check_controller_on_reference() -> None:
-    # The references were recorded by the nodes running the compiled kernel: exact; the
-    # readable numpy controllers agree to rounding.
+    # The references were recorded by the nodes running the compiled law: exact, and the
+    # same law run in the interpreter reproduces them too.
     out = hyst('replay', str(REFERENCE / 'dsc'), '--check-controller')
     assert out.returncode == 0, out.stderr
     assert 'all 20000 commands reproduced exactly' in out.stdout
-    numpy_ref = hyst(
-        'replay', str(REFERENCE / 'dsc'), '--check-controller', '--json', '--numpy-reference'
+    interpreted = hyst(
+        'replay', str(REFERENCE / 'dsc'), '--check-controller', '--json', '--interpreted'
     )
-    assert json.loads(numpy_ref.stdout)['max_abs_diff'] < 1e-12
+    assert interpreted.returncode == 0, interpreted.stderr
+    assert json.loads(interpreted.stdout)['identical'] is True
     changed = hyst(
         'replay',
         str(REFERENCE / 'dsc'),

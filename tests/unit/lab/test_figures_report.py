@@ -15,6 +15,7 @@ import sys
 from typing import Any
 
 import numpy as np
+from oracle.closed_loop import simulate
 import pytest
 
 from hyst_lab.analysis.figures import (
@@ -33,7 +34,6 @@ from hyst_lab.analysis.report import (
 )
 from hyst_lab.offline.metrics import compute_metrics, RunData
 from hyst_lab.offline.params import load_run_config
-from hyst_lab.offline.simulate import simulate
 
 REPO_ROOT = Path(__file__).resolve().parents[3]
 T_SHORT_S = 2.0

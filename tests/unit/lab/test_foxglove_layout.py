@@ -24,11 +24,11 @@ from pathlib import Path
 import re
 from typing import Any
 
+from oracle.controllers import make_controller
 import pytest
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import get_typestore, Stores
 
-from adaptive_ctrl.controllers import make_controller
 from hyst_lab.offline.params import load_run_config
 from hyst_node_common.topics import (
     COMMAND_TOPIC,

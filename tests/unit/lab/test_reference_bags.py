@@ -10,12 +10,12 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from oracle.closed_loop import simulate
 import pytest
 
 from hyst_lab.analysis.analyze import analyze_bag, read_bag_run
 from hyst_lab.offline.metrics import compute_metrics
 from hyst_lab.offline.params import load_run_config, RunConfig
-from hyst_lab.offline.simulate import simulate
 
 REFERENCE = Path(__file__).resolve().parents[3] / 'bags' / 'reference'
 TOL = 1e-9

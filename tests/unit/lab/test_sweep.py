@@ -8,6 +8,7 @@ from pathlib import Path
 
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from oracle.closed_loop import simulate
 import pytest
 
 from hyst_lab.analysis.study_figures import plot_pareto
@@ -15,7 +16,6 @@ from hyst_lab.cli import main
 from hyst_lab.offline.fastsim import simulate_batch, simulate_fast
 from hyst_lab.offline.metrics import compute_metrics
 from hyst_lab.offline.params import load_run_config, RunConfig
-from hyst_lab.offline.simulate import simulate
 from hyst_lab.studies import engine, points, refs, results, sweep
 from hyst_node_common.paramspec import ConfigError
 

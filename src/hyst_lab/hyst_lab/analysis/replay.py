@@ -5,9 +5,7 @@ The controller is built from the parameters recorded in the bag (optionally chan
 the joint state of every recorded control step at its recorded time, and its commands are
 compared with the recorded ones. On a lockstep bag an unchanged controller reproduces every
 command exactly; a changed gain shows as a reported difference. No ROS is needed. The
-controller is the compiled kernel the controller node runs; ``reference=True`` takes the
-readable numpy controllers instead (what recorded bags made before the kernel: they agree with
-the kernel to about 1e-15).
+controller is the one the controller node runs (:class:`adaptive_ctrl.controller.Controller`).
 """
 
 from __future__ import annotations
@@ -19,8 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from adaptive_ctrl.control_kernel import make_fast_controller
-from adaptive_ctrl.controllers import make_controller
+from adaptive_ctrl.controller import Controller
 from hyst_lab.analysis.analyze import read_bag_run
 from hyst_node_common.paramspec import ConfigError
 from hyst_node_common.timeconv import ns_to_s
@@ -58,14 +55,12 @@ class RegressionResult:
 def regression_replay(
     path: Path,
     changes: Mapping[str, object] | None = None,
-    reference: bool = False,
     namespace: str | None = None,
 ) -> RegressionResult:
     """
     Replay the bag's joint states through a fresh controller and compare the commands.
 
     :param changes: controller parameters to change before the replay (validated).
-    :param reference: use the readable numpy controller instead of the compiled kernel.
     :param namespace: the arm whose run is replayed (default: the bag's only one).
     :raises ConfigError: if the bag carries no run parameters or a change is invalid.
     """
@@ -78,7 +73,7 @@ def regression_replay(
     cfg = br.config.controller
     if changes:
         cfg = cfg.replace(dict(changes))
-    ctrl = make_controller(cfg) if reference else make_fast_controller(cfg)
+    ctrl = Controller(cfg)
     run = br.run
     dt_s = ns_to_s(cfg.control_period_ns)
     replayed = np.empty(run.time_s.size)

@@ -8,8 +8,9 @@ under the same load. Keys (JSON with ``--json``):
 - ``offline_compile_s``: compiling every numba kernel in a fresh process with an empty cache;
   ``offline_cache_load_s``: loading them from the on-disk cache (what a second run pays).
 - ``offline_rt_factor``: one 20 s paper run through the compiled kernel, simulated seconds per
-  wall second, compile excluded; ``reference_rt_factor``: the same run through the readable
-  numpy reference (``hyst_lab.offline.simulate``); ``offline_vs_reference``: their ratio.
+  wall second, compile excluded; ``interpreted_rt_factor``: the same run with the same code in
+  the Python interpreter (``NUMBA_DISABLE_JIT=1``, ``hyst sim --interpreted``);
+  ``offline_vs_interpreted``: their ratio.
 - ``batch_rt_factor``: ``batch_runs`` runs of 20 s in one parallel batch call (metrics mode),
   aggregate simulated seconds per wall second.
 - ``pingpong_roundtrips_per_s``: a bare rclpy two-process ping-pong with the lockstep loop's
@@ -118,11 +119,26 @@ def _compile_in_fresh_process() -> float:
     return float(out.stdout.strip().splitlines()[-1])
 
 
+def _interpreted_run_s() -> float:
+    """Return the wall seconds of the 20 s paper run with numba's JIT disabled (a subprocess)."""
+    code = (
+        'import time; from hyst_lab.offline.fastsim import simulate_fast; '
+        'from hyst_lab.offline.params import load_run_config; cfg = load_run_config(); '
+        f'start = time.perf_counter(); run = simulate_fast(cfg, {PAPER_T_END_S!r}); '
+        'assert run.completed; print(time.perf_counter() - start)'
+    )
+    env = dict(os.environ, NUMBA_DISABLE_JIT='1')
+    out = subprocess.run(
+        [sys.executable, '-c', code], env=env, check=True, capture_output=True, text=True,
+        timeout=600,
+    )  # fmt: skip
+    return float(out.stdout.strip().splitlines()[-1])
+
+
 def bench_offline() -> dict[str, Any]:
-    """Return compile time, kernel and reference real-time factors of the 20 s paper run."""
+    """Return compile time, compiled and interpreted real-time factors of the 20 s paper run."""
     from hyst_lab.offline.fastsim import simulate_fast, warm_up
     from hyst_lab.offline.params import load_run_config
-    from hyst_lab.offline.simulate import simulate
 
     compile_s = _compile_in_fresh_process()
     cache_s = warm_up()
@@ -132,17 +148,15 @@ def bench_offline() -> dict[str, Any]:
         start = time.perf_counter()
         fast = simulate_fast(cfg, PAPER_T_END_S)
         best = min(best, time.perf_counter() - start)
-    start = time.perf_counter()
-    ref = simulate(cfg, PAPER_T_END_S)
-    ref_s = time.perf_counter() - start
-    if not (fast.completed and ref.completed):
+    if not fast.completed:
         raise RuntimeError('the 20 s paper run did not complete')
+    interpreted_s = _interpreted_run_s()
     return {
         'offline_compile_s': compile_s,
         'offline_cache_load_s': cache_s,
         'offline_rt_factor': PAPER_T_END_S / best,
-        'reference_rt_factor': PAPER_T_END_S / ref_s,
-        'offline_vs_reference': ref_s / best,
+        'interpreted_rt_factor': PAPER_T_END_S / interpreted_s,
+        'offline_vs_interpreted': interpreted_s / best,
     }
 
 

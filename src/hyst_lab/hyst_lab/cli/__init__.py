@@ -73,6 +73,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv_list = list(sys.argv[1:] if argv is None else argv)
     args = parser.parse_args(argv_list)
     args.argv_text = argv_list[1:]
+    args.argv_list = argv_list
     from hyst_lab.bag import BagError
 
     try:

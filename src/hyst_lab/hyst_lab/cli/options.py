@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+import os
 from pathlib import Path
 import shlex
 import sys
@@ -118,8 +119,7 @@ def check_t_end(t_end_s: float | None, control_period_ns: int | None = None) -> 
 
     check_run_length(t_end_s)
     if control_period_ns is not None:
-        from hyst_lab.offline.simulate import steps_for
-        from hyst_node_common.timeconv import ns_to_s
+        from hyst_node_common.timeconv import ns_to_s, steps_for
 
         if steps_for(t_end_s, control_period_ns) < 1:
             raise ConfigError(
@@ -177,3 +177,30 @@ def metrics_table(results: Sequence[dict[str, Any]]) -> str:
     for key, label in METRIC_ROWS:
         rows.append([label.format(window=suffix)] + [format_value(r.get(key)) for r in results])
     return format_table(rows)
+
+
+INTERPRETED_HELP = (
+    'step the same law and plant code in the Python interpreter instead of compiled '
+    "(numba's NUMBA_DISABLE_JIT=1): to debug a law with pdb or print; the same numbers, slower"
+)
+
+
+def add_interpreted(parser: argparse.ArgumentParser) -> None:
+    """Add ``--interpreted`` (the kernels run as Python, see :func:`run_interpreted`)."""
+    parser.add_argument('--interpreted', action='store_true', help=INTERPRETED_HELP)
+
+
+def run_interpreted(args: argparse.Namespace) -> None:
+    """
+    Run this command again with numba's JIT disabled if ``--interpreted`` asks for it.
+
+    numba reads ``NUMBA_DISABLE_JIT`` when it is first imported, so the command starts anew
+    in a fresh interpreter with it set (this process is replaced; it does not return).
+    """
+    if not args.interpreted or os.environ.get('NUMBA_DISABLE_JIT') == '1':
+        return
+    env = {**os.environ, 'NUMBA_DISABLE_JIT': '1'}
+    code = 'import sys; from hyst_lab.cli import main; sys.exit(main())'
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os.execve(sys.executable, [sys.executable, '-c', code, *args.argv_list], env)

@@ -57,12 +57,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar='NAME=VALUE',
         help='with --check-controller: change a controller parameter',
     )
-    parser.add_argument(
-        '--numpy-reference',
-        action='store_true',
-        help='with --check-controller: the readable numpy controller instead of '
-        'the compiled kernel the node runs (bags recorded before the kernel)',
-    )
+    options.add_interpreted(parser)
     parser.add_argument(
         '--namespace',
         default=None,
@@ -91,9 +86,11 @@ def run(args: argparse.Namespace) -> int:
     if args.live or args.live_port is not None or args.live_wait_client is not None:
         return _live(args)
     if args.check_controller:
+        options.run_interpreted(args)
         return _check_controller(args)
-    if args.set:
-        raise ConfigError('--set goes with --check-controller')
+    for flag, given in (('--set', args.set), ('--interpreted', args.interpreted)):
+        if given:
+            raise ConfigError(f'{flag} goes with --check-controller')
 
     if not (math.isfinite(args.rate) and args.rate > 0.0):
         raise ConfigError(f'--rate must be a finite number > 0, got {args.rate}')
@@ -143,7 +140,7 @@ def _live(args: argparse.Namespace) -> int:
         ('--clock', args.clock),
         ('--wait-for-subscribers', args.wait_for_subscribers),
         ('--set', args.set),
-        ('--numpy-reference', args.numpy_reference),
+        ('--interpreted', args.interpreted),
     ):
         if given:
             raise ConfigError(f'{flag} does not go with --live (it serves the bag, no ROS)')
@@ -206,7 +203,6 @@ def _check_controller(args: argparse.Namespace) -> int:
     result = regression_replay(
         args.bag,
         _parse_set(args.set),
-        reference=args.numpy_reference,
         namespace=args.namespace,
     )
     if args.json:

@@ -15,12 +15,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     options.add_method(parser)
     options.add_t_end(parser)
     options.add_json(parser)
-    parser.add_argument(
-        '--numpy-reference',
-        action='store_true',
-        help='run the readable numpy reference loop (the test oracle) instead of '
-        'the compiled kernel the nodes run',
-    )
+    options.add_interpreted(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -28,10 +23,8 @@ def run(args: argparse.Namespace) -> int:
     from hyst_lab.offline.metrics import compute_metrics, metric_window
     from hyst_lab.offline.params import load_run_config
 
-    if args.numpy_reference:
-        from hyst_lab.offline.simulate import simulate as run_loop
-    else:
-        from hyst_lab.offline.fastsim import simulate_fast as run_loop
+    options.run_interpreted(args)
+    from hyst_lab.offline.fastsim import simulate_fast as run_loop
 
     cfg = load_run_config(args.config)
     options.print_notes(cfg)

@@ -1,15 +1,14 @@
 """
 Compiled offline closed loop: :func:`simulate_fast` and the parallel batch engine.
 
-One numba loop (``@njit(cache=True)``, IEEE arithmetic, no ``fastmath``) runs what
-:func:`hyst_lab.offline.simulate.simulate` runs, in the same order: at ``t_k = k dt_ns / 1e9`` the
-controller kernel (:mod:`adaptive_ctrl.control_kernel`) computes ``v`` from the measured
-state, the plant kernel (:mod:`hyst_sim.plant_kernel`) applies it through the hysteresis
-(zero-order hold) and integrates the model over the period in RK4 substeps; the run stops at
-the same step, with the same ``completed`` flag and note, when the controller diverges, the
-state is not finite or a signal reaches ``signal_bound``. :func:`simulate` stays the readable
-reference; the results agree to rounding (``exp`` and the dot product in ``P^T P``, see
-:mod:`adaptive_ctrl.control_kernel`), the plant to the bit.
+One numba loop (``@njit(cache=True)``, IEEE arithmetic, no ``fastmath``), :func:`_run_one`, is
+the offline closed loop: at ``t_k = k dt_ns / 1e9`` the controller's law
+(:func:`adaptive_ctrl.laws.control_step`) computes ``v`` from the measured state, the plant
+kernel (:mod:`hyst_sim.plant_kernel`) applies it through the hysteresis (zero-order hold) and
+integrates the model over the period in RK4 substeps; the run stops early, with its note,
+when the controller diverges, the state is not finite or a signal reaches ``signal_bound``.
+The loop compiles once per law (the law's ``Params`` type selects its step). The tests check
+it against an independent numpy closed loop written from docs/SPEC.md (tests/support/oracle).
 
 :func:`simulate_batch` runs many configurations (any mix of methods, orders, gains, plants)
 in one call, one run per core at a time: the compiled loop releases the GIL, so a pool of
@@ -44,28 +43,28 @@ from typing import Any, TypeVar
 import numpy as np
 import numpy.typing as npt
 
-from adaptive_ctrl import control_kernel as ck
-from adaptive_ctrl import control_layout as cl
-from adaptive_ctrl import methods
-from adaptive_ctrl.control_kernel import (
-    controller_step,
-    CTRL_BAD_INPUT,
-    CTRL_BAD_STATE,
-    CTRL_BAD_V,
-    CTRL_LIMITED,
-    diverged_message,
+from adaptive_ctrl import laws
+from adaptive_ctrl.controller import Controller, diverged_message
+from adaptive_ctrl.laws import control_step, law_module
+from adaptive_ctrl.laws.common import (
+    BAD_INPUT,
+    BAD_STATE,
+    BAD_V,
+    field_names,
+    flatten,
+    LIMITED,
+    new_diagnostics,
+    reference_params,
 )
-from adaptive_ctrl.control_layout import controller_layout
-from adaptive_ctrl.methods import DSC
+from adaptive_ctrl.methods import METHODS
 from hyst_lab.offline.metrics import metric_window, metrics_dict, RunData
 from hyst_lab.offline.params import load_run_config, RunConfig
-from hyst_lab.offline.simulate import steps_for
 from hyst_lab.offline.tables import disturbance_tables, reference_tables
 from hyst_node_common import numba_jit
 from hyst_node_common.numba_jit import guard_cache, kernel
-from hyst_node_common.timeconv import ns_to_s
+from hyst_node_common.timeconv import ns_to_s, steps_for
 from hyst_sim import plant_kernel as pk
-from hyst_sim.plant_kernel import actuator_apply, as_int64, pack_plant, plant_integrate, S_X
+from hyst_sim.plant_kernel import actuator_apply, pack_plant, plant_integrate, S_X
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -95,10 +94,11 @@ def _run_one(
     pp: FloatArray,
     ps: FloatArray,
     pw: FloatArray,
-    cp: FloatArray,
-    cs: FloatArray,
-    cw: FloatArray,
-    scratch: FloatArray,
+    law: Any,
+    ref: Any,
+    cs: Any,
+    cw: Any,
+    d: Any,
     dt_ns: int,
     k0: int,
     k1: int,
@@ -109,31 +109,30 @@ def _run_one(
     v_rec: FloatArray,
     u_rec: FloatArray,
     f_rec: FloatArray,
+    nf: int,
     e1_rec: FloatArray,
     stats: FloatArray,
     so: int,
     tab: FloatArray,
     rtab: FloatArray,
-) -> tuple[int, int, float]:
+) -> tuple[int, int, float, bool]:
     """
-    Run steps ``k0 <= k < k1`` of one closed loop; return ``(status, samples, aux)``.
+    Run steps ``k0 <= k < k1`` of one closed loop; return ``(status, samples, aux, swapped)``.
 
-    The loop body of :func:`hyst_lab.offline.simulate.simulate`. ``full``: record time, state, v, u
-    and the diagnostics of step k at row k of the ``*_rec`` arrays (flat, row-major);
-    otherwise only ``e_1`` and the running statistics ``stats[so:so + ST_SIZE]``. ``aux`` is
-    the controller's ``v`` for ``CTRL_BAD_V``. ``tab``, ``rtab``: the run's disturbance and
-    reference tables from step 0 (:func:`hyst_sim.plant_kernel.disturbance_table`,
-    :func:`adaptive_ctrl.control_kernel.reference_table`), or empty.
+    The controller is the law's constants ``law``, the reference ``ref``, its state ``cs``
+    (and ``cw`` of the same shape for the next one; ``swapped``: the state is in ``cw`` on
+    return) and the diagnostics ``d`` (:func:`adaptive_ctrl.laws.control_step`). ``full``:
+    record time, state, v, u and the ``nf`` diagnostics of step k at row k of the ``*_rec``
+    arrays (flat, row-major); otherwise only ``e_1 = zeta_1 - zeta_d`` and the running
+    statistics ``stats[so:so + ST_SIZE]``. ``aux`` is the controller's ``v`` for ``BAD_V``.
+    ``tab``, ``rtab``: the run's disturbance and reference tables from step 0
+    (:func:`hyst_sim.plant_kernel.disturbance_table`,
+    :func:`adaptive_ctrl.laws.common.reference_table`), or empty.
     """
     n = int(pp[pk.P_ORDER])
     stride = 3 * int(pp[pk.P_SUBSTEPS])
-    nf = scratch.shape[0]
-    o_e1 = int(cp[cl.C_F_E])
-    th0 = int(cp[cl.C_F_THETA])
-    th1 = th0 + int(cp[cl.C_N_THETA])
     dt_s = dt_ns / 1e9
-    xo = as_int64(S_X)  # run-time int: a literal argument would specialise the callee again
-    out = f_rec if full else scratch
+    x = ps[S_X : S_X + n]  # a view: the plant integrates it in place
     # Running statistics of the metrics mode, kept in locals (no array traffic per step).
     mx_x = stats[so + ST_MAX_ABS_X]
     mx_v = stats[so + ST_MAX_ABS_V]
@@ -144,18 +143,19 @@ def _run_one(
     nan_v = stats[so + ST_NAN_V] != 0.0
     nan_u = stats[so + ST_NAN_U] != 0.0
     nan_th = stats[so + ST_NAN_THETA] != 0.0
-    status, samples, aux = RUN_OK, k1, 0.0
+    status, samples, aux, swapped = RUN_OK, k1, 0.0, False
     for k in range(k0, k1):
         t_s = (k * dt_ns) / 1e9
-        oo = k * nf if full else 0
-        st, v = controller_step(cp, cs, cw, t_s, ps, xo, dt_s, out, oo, rtab, 2 * k)
-        if st > CTRL_LIMITED:
+        st, v = control_step(law, ref, cs, cw, t_s, x, dt_s, d, rtab, 2 * k)
+        if st > LIMITED:
             status, samples, aux = st, k, v
             break
+        cs, cw = cw, cs
+        swapped = not swapped
         inside = abs(v) < bound
-        e1_rec[k] = out[oo + o_e1]
+        e1_rec[k] = x[0] - d.zeta_d[0]
         for i in range(n):
-            xi = ps[S_X + i]
+            xi = x[i]
             if not abs(xi) < bound:
                 inside = False
             if full:
@@ -173,6 +173,7 @@ def _run_one(
             t_rec[k] = t_s
             v_rec[k] = v
             u_rec[k] = u
+            flatten(d, f_rec, k * nf)
         else:
             # np.max propagates NaN: note it apart from the maximum of the numbers.
             if abs(v) > mx_v:
@@ -182,8 +183,7 @@ def _run_one(
             nan_v |= v != v
             nan_u |= u != u
             nonfinite |= not (math.isfinite(v) and math.isfinite(u))
-            for j in range(th0, th1):
-                th = out[oo + j]
+            for th in d.theta_hat:
                 if th > mx_th:
                     mx_th = th
                 if abs(th) > mx_abs_th:
@@ -203,11 +203,22 @@ def _run_one(
         stats[so + ST_NAN_V] = 1.0 if nan_v else 0.0
         stats[so + ST_NAN_U] = 1.0 if nan_u else 0.0
         stats[so + ST_NAN_THETA] = 1.0 if nan_th else 0.0
-    return status, samples, aux
+    return status, samples, aux, swapped
 
 
 # The loop is compiled with the kernels of plant and controller and their binding.
-guard_cache(sys.modules[__name__], (pk, ck, cl, methods, numba_jit))
+guard_cache(sys.modules[__name__], (pk, numba_jit, *laws.kernel_sources()))
+
+
+@dataclass
+class _Member:
+    """The controller of a member: its law's constants, reference, state and diagnostics."""
+
+    law: Any
+    reference: Any
+    state: Any
+    spare: Any
+    diagnostics: Any
 
 
 @dataclass
@@ -219,6 +230,7 @@ class _Batch:
     orders: list[int]
     n_steps: IntArray
     arrays: dict[str, Any]
+    controllers: list[_Member]
 
     def run_member(self, r: int) -> None:
         """Run member ``r`` from ``k_begin[r]`` to ``k_end[r]`` (releases the GIL)."""
@@ -237,14 +249,16 @@ class _Batch:
             u_rec, f_rec = a['u'][ta:tb], part('f', 'f_ptr')
         else:  # empty arrays: only e_1 and the statistics are kept
             t_rec, x_rec, v_rec, u_rec, f_rec = a['t'], a['x'], a['v'], a['u'], a['f']
-        st, k, aux = _run_one(
+        c = self.controllers[r]
+        st, k, aux, swapped = _run_one(
             part('pp', 'pp_ptr'),
             part('ps', 'ps_ptr'),
             part('pw', 'pw_ptr'),
-            part('cp', 'cp_ptr'),
-            part('cs', 'cs_ptr'),
-            part('cw', 'cs_ptr'),
-            part('sc', 'sc_ptr'),
+            c.law,
+            c.reference,
+            c.state,
+            c.spare,
+            c.diagnostics,
             int(a['dt_ns'][r]),
             int(a['k_begin'][r]),
             int(a['k_end'][r]),
@@ -255,6 +269,7 @@ class _Batch:
             v_rec,
             u_rec,
             f_rec,
+            len(self.names[r]),
             a['e1'][ta:tb],
             a['stats'],
             r * ST_SIZE,
@@ -262,6 +277,8 @@ class _Batch:
             a['rtab'][a['rtab_lo'][r] : a['rtab_hi'][r]],
         )
         a['status'][r], a['samples'][r], a['aux'][r] = st, k, aux
+        if swapped:
+            c.state, c.spare = c.spare, c.state
 
     def call(self, workers: int) -> None:
         """
@@ -296,16 +313,28 @@ def _ptr(sizes: Sequence[int] | IntArray) -> IntArray:
 
 def _pack(cfgs: Sequence[RunConfig], t_end_s: float | None, full: bool) -> _Batch:
     """Validate and pack the runs of ``cfgs`` (ValueError where ``simulate`` raises)."""
-    pps, pss, cps, names, orders, steps, dts, bounds = [], [], [], [], [], [], [], []
+    pps, pss, names, orders, steps, dts, bounds = [], [], [], [], [], [], []
+    members: list[_Member] = []
     for cfg in cfgs:
         t_end = cfg.experiment.t_end_s if t_end_s is None else t_end_s
         dt_ns = cfg.plant.control_period_ns
         pp = pack_plant(cfg.plant)
-        layout = controller_layout(cfg.controller)
+        ctrl = cfg.controller
+        law = law_module(ctrl.method)
+        n_ctrl = ctrl.order
         pps.append(pp)
         pss.append(pk.initial_state(pp))
-        cps.append(layout.params)
-        names.append(layout.field_names)
+        ref = reference_params(ctrl)
+        members.append(
+            _Member(
+                law.make_params(ctrl),
+                ref,
+                law.initial_state(n_ctrl),
+                law.initial_state(n_ctrl),
+                new_diagnostics(law.Diagnostics, law.FIELDS, n_ctrl),
+            )
+        )
+        names.append(field_names(law.FIELDS, n_ctrl))
         orders.append(int(pp[pk.P_ORDER]))
         steps.append(steps_for(t_end, dt_ns))
         dts.append(dt_ns)
@@ -316,13 +345,12 @@ def _pack(cfgs: Sequence[RunConfig], t_end_s: float | None, full: bool) -> _Batc
     t_ptr = _ptr(n_steps)
     x_ptr = _ptr(n_steps * n_arr) if full else np.zeros(len(cfgs) + 1, dtype=np.int64)
     f_ptr = _ptr(n_steps * nf) if full else np.zeros(len(cfgs) + 1, dtype=np.int64)
-    cs_sizes = [cl.state_size(n) for n in orders]
     status = np.zeros(len(cfgs), dtype=np.int64)
     for r, cfg in enumerate(cfgs):
         if cfg.controller.order != orders[r]:
-            status[r] = CTRL_BAD_INPUT  # the readable loop fails its first step
+            status[r] = BAD_INPUT  # the controller refuses the first state
     tab, tab_lo, tab_hi = disturbance_tables(cfgs, pps, n_steps)
-    rtab, rtab_lo, rtab_hi = reference_tables(cfgs, cps, n_steps)
+    rtab, rtab_lo, rtab_hi = reference_tables(cfgs, [m.reference for m in members], n_steps)
     arrays: dict[str, Any] = {
         'tab': tab,
         'tab_lo': tab_lo,
@@ -336,13 +364,6 @@ def _pack(cfgs: Sequence[RunConfig], t_end_s: float | None, full: bool) -> _Batc
         'ps_ptr': _ptr([s.size for s in pss]),
         'pw': np.zeros(sum(pk.work_size(n) for n in orders)),
         'pw_ptr': _ptr([pk.work_size(n) for n in orders]),
-        'cp': np.concatenate(cps) if cps else np.zeros(0),
-        'cp_ptr': _ptr([c.size for c in cps]),
-        'cs': np.zeros(sum(cs_sizes)),
-        'cw': np.zeros(sum(cs_sizes)),
-        'cs_ptr': _ptr(cs_sizes),
-        'sc': np.zeros(int(nf.sum())),
-        'sc_ptr': _ptr(nf),
         'dt_ns': np.asarray(dts, dtype=np.int64),
         'k_begin': np.zeros(len(cfgs), dtype=np.int64),
         'k_end': n_steps.copy(),
@@ -362,7 +383,7 @@ def _pack(cfgs: Sequence[RunConfig], t_end_s: float | None, full: bool) -> _Batc
         'samples': np.zeros(len(cfgs), dtype=np.int64),
         'aux': np.zeros(len(cfgs)),
     }
-    return _Batch(list(cfgs), names, orders, n_steps, arrays)
+    return _Batch(list(cfgs), names, orders, n_steps, arrays, members)
 
 
 def _initial_stats(runs: int) -> FloatArray:
@@ -386,14 +407,14 @@ def _note(batch: _Batch, r: int) -> tuple[bool, str]:
     t_s = ns_to_s(k * dt_ns)
     if st == RUN_PLANT_DOMAIN:
         raise ValueError('math domain error')
-    if st == CTRL_BAD_INPUT:
+    if st == BAD_INPUT:
         n_ctrl = cfg.controller.order
         if n_ctrl != batch.orders[r]:
             msg = f'state must have {n_ctrl} entries, got shape {(batch.orders[r],)}'
         else:
             ps = a['ps'][a['ps_ptr'][r] : a['ps_ptr'][r + 1]]
             msg = f'state must be finite, got {ps[S_X:].tolist()}'
-    elif st in (CTRL_BAD_V, CTRL_BAD_STATE):
+    elif st in (BAD_V, BAD_STATE):
         msg = diverged_message(st, float(a['aux'][r]), t_s)
     else:  # pragma: no cover - no other codes exist
         raise AssertionError(f'unknown run status {st}')
@@ -566,15 +587,16 @@ def warm_up() -> float:
     """
     Compile (or load from the on-disk cache) every kernel; return the seconds it took.
 
-    Runs the plant and controller kernels (:class:`~hyst_sim.plant_kernel.FastPlant`,
-    :class:`~adaptive_ctrl.control_kernel.FastController`) and the closed loop (single, with
-    progress, batch, metrics) once on tiny runs of both methods, so later calls only run.
+    Runs the plant kernels (:class:`~hyst_sim.plant_kernel.FastPlant`), every law
+    (:class:`~adaptive_ctrl.controller.Controller`) and the closed loop (single, with
+    progress, batch, metrics) once on tiny runs of every method, so later calls only run.
     """
     start = time.perf_counter()
     pk.warm_up()
-    ck.warm_up()
     cfg = load_run_config()
-    cfgs = [cfg, cfg.with_method(DSC)]
+    cfgs = [cfg.with_method(m.name) for m in METHODS]
+    for member in cfgs:  # the controller node's step, per law
+        Controller(member.controller).step(0.0, np.full(member.controller.order, 0.1), 1e-3)
     simulate_fast(cfg, 0.002)
     simulate_fast(cfg, 0.002, progress=lambda k, n: None)
     simulate_batch(cfgs, 0.002)

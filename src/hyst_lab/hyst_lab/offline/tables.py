@@ -4,7 +4,7 @@ The input tables that the members of a batch share (:mod:`hyst_lab.offline.fasts
 Members with the same disturbance frequency, period and substeps share one table of
 ``sin(w t)`` at the RK4 stage times (:func:`hyst_sim.plant_kernel.disturbance_table`);
 members with the same reference and period one table of ``(zeta_d, dzeta_d)`` at the control
-instants (:func:`adaptive_ctrl.control_kernel.reference_table`). Each holds the floats the
+instants (:func:`adaptive_ctrl.laws.common.reference_table`). Each holds the floats the
 kernels would compute themselves, so a member with a table equals its run without one. The
 tables of a group are made when at least two members share them, the most shared first.
 """
@@ -17,8 +17,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from adaptive_ctrl import control_kernel as ck
-from adaptive_ctrl import control_layout as cl
+from adaptive_ctrl.laws.common import reference_key, reference_table, ReferenceParams
 from hyst_lab.offline.params import RunConfig
 from hyst_sim import plant_kernel as pk
 
@@ -47,16 +46,16 @@ def disturbance_tables(
 
 
 def reference_tables(
-    cfgs: Sequence[RunConfig], cps: Sequence[FloatArray], n_steps: IntArray
+    cfgs: Sequence[RunConfig], refs: Sequence[ReferenceParams], n_steps: IntArray
 ) -> tuple[FloatArray, IntArray, IntArray]:
     """Return the shared reference tables and each member's slice of them (empty: none)."""
     groups: dict[Any, list[int]] = {}
-    for r, cp in enumerate(cps):
-        key = cl.reference_key(cp) + (float(cfgs[r].plant.control_period_ns),)
+    for r, ref in enumerate(refs):
+        key = reference_key(ref) + (cfgs[r].plant.control_period_ns,)
         groups.setdefault(key, []).append(r)
 
     def fill(key: Any, first: int, steps: int, table: FloatArray) -> None:
-        ck.reference_table(cps[first], cfgs[first].plant.control_period_ns, 0, steps, table)
+        reference_table(refs[first], cfgs[first].plant.control_period_ns, 0, steps, table)
 
     return _shared_tables(len(cfgs), groups, n_steps, lambda key: 2, fill)
 

@@ -34,12 +34,11 @@ import yaml
 
 from adaptive_ctrl.methods import aliases, BY_NAME, PROPOSED, word_list
 from hyst_lab.offline.params import load_run_config, RunConfig
-from hyst_lab.offline.simulate import steps_for
 from hyst_lab.ros.run import run_params
 from hyst_node_common.out_paths import check_new_folder
 from hyst_node_common.param_file import file_key
 from hyst_node_common.paramspec import ConfigError
-from hyst_node_common.timeconv import ns_to_s
+from hyst_node_common.timeconv import ns_to_s, steps_for
 from hyst_node_common.topics import (
     arm_clock_topic,
     CLOCK_TOPIC,

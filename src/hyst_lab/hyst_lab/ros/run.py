@@ -39,9 +39,9 @@ from hyst_lab.analysis.realtime_verdict import (
 )
 from hyst_lab.bag import BagError, open_bag
 from hyst_lab.offline.params import RunConfig
-from hyst_lab.offline.simulate import steps_for
 from hyst_lab.ros.domain_choice import open_monitor, ros_environment
 from hyst_node_common.param_file import file_key
+from hyst_node_common.timeconv import steps_for
 from hyst_node_common.topics import (
     arm_ros_args,
     CLOCK_TOPIC,

@@ -12,15 +12,10 @@ from collections.abc import Callable
 
 import numpy as np
 
-from adaptive_ctrl.controllers import ControllerDiverged, make_controller
 from hyst_lab.offline.metrics import RunData
 from hyst_lab.offline.params import RunConfig
-from hyst_node_common.timeconv import ns_to_s
-
-
-def steps_for(t_end_s: float, dt_ns: int) -> int:
-    """Return the number of control steps in a run of ``t_end_s``."""
-    return int(round(t_end_s * 1e9 / dt_ns))
+from hyst_node_common.timeconv import ns_to_s, steps_for
+from oracle.controllers import ControllerDiverged, make_controller
 
 
 def simulate(

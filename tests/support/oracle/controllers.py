@@ -39,31 +39,13 @@ from typing import NamedTuple, Protocol, TypeAlias
 import numpy as np
 import numpy.typing as npt
 
-from adaptive_ctrl.command_filter import FirstOrderFilter, SecondOrderCommandFilter
 from adaptive_ctrl.config import ControllerConfig
+from adaptive_ctrl.controller import ControllerDiverged, ControlStep
 from adaptive_ctrl.methods import COMMAND_FILTER, DSC, method_names, PID
 from adaptive_ctrl.rbf import GaussianRBF
+from oracle.command_filter import FirstOrderFilter, SecondOrderCommandFilter
 
 FloatArray = npt.NDArray[np.float64]
-
-
-class ControllerDiverged(ArithmeticError):
-    """The control law produced a non-finite value; the controller state was not changed."""
-
-
-@dataclass(frozen=True)
-class ControlStep:
-    """
-    Result of one control step.
-
-    :param v: the command (hysteresis input), finite, after the optional output limit.
-    :param values: diagnostic values, aligned with the controller's ``field_names``.
-    :param limited: True if the output limit clipped ``v``.
-    """
-
-    v: float
-    values: tuple[float, ...]
-    limited: bool
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,206 @@
+"""
+What every control law shares: the reference, the RBF norm, the diagnostics and the status.
+
+A law (:mod:`adaptive_ctrl.laws`) is written once, as numba kernels over named tuples: its
+parameters (:class:`typing.NamedTuple` of floats and arrays), its state (a named tuple of
+float arrays, changed in place) and its diagnostics (a named tuple of float arrays, one per
+block of :class:`FieldBlock`). This module holds the pieces they share:
+
+- the reference ``(zeta_d, dzeta_d/dt)`` (:func:`reference_eval`, Assumption 1), the floats
+  of :mod:`adaptive_ctrl.reference`;
+- the squared norm of the Gaussian RBF vector ``P(X)^T P(X)`` (2.4)-(2.5) with ``X = zeta``
+  (:func:`rbf_squared_norm`), the network of :mod:`adaptive_ctrl.rbf`;
+- the status codes a step returns and the field blocks of the diagnostics.
+
+No ROS.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+from typing import Any, NamedTuple
+
+import numpy as np
+import numpy.typing as npt
+
+from adaptive_ctrl.config import ControllerConfig
+from adaptive_ctrl.rbf import GaussianRBF
+from hyst_node_common.numba_jit import c_exp, kernel
+
+FloatArray = npt.NDArray[np.float64]
+
+# The status a step returns with its command.
+OK = 0
+LIMITED = 1  # ok, the output limit clipped v
+BAD_V = 2  # the law gave a non-finite v (returned with it); nothing changed
+BAD_STATE = 3  # the next controller state is not finite (the raw v returned); nothing changed
+BAD_INPUT = 4  # the measured state is not finite; nothing computed
+
+REFERENCE_SINES = 0
+REFERENCE_STEP = 1
+
+
+class ReferenceParams(NamedTuple):
+    """The reference of a config for the kernels: sum of sines or a smooth step [rad, s]."""
+
+    kind: int
+    offset_rad: float
+    step_height_rad: float
+    step_start_s: float
+    step_rise_s: float
+    amplitudes_rad: FloatArray
+    frequencies_rad_s: FloatArray
+    phases_rad: FloatArray
+
+
+def reference_params(cfg: ControllerConfig) -> ReferenceParams:
+    """Return the reference of ``cfg`` (checked by ``cfg.reference()``: ValueError if bad)."""
+    cfg.reference()
+    return ReferenceParams(
+        REFERENCE_STEP if cfg.reference_kind == 'step' else REFERENCE_SINES,
+        cfg.reference_offset_rad,
+        cfg.reference_step_height_rad,
+        cfg.reference_step_start_s,
+        cfg.reference_step_rise_s,
+        np.asarray(cfg.reference_amplitudes_rad, dtype=np.float64),
+        np.asarray(cfg.reference_frequencies_rad_s, dtype=np.float64),
+        np.asarray(cfg.reference_phases_rad, dtype=np.float64),
+    )
+
+
+def reference_key(ref: ReferenceParams) -> tuple[Any, ...]:
+    """Return ``ref`` as a hashable key (runs with equal keys share a reference table)."""
+    arrays = (ref.amplitudes_rad, ref.frequencies_rad_s, ref.phases_rad)
+    return tuple(ref[:5]) + tuple(tuple(a.tolist()) for a in arrays)
+
+
+@kernel
+def reference_eval(ref: ReferenceParams, t: float) -> tuple[float, float]:
+    """
+    Return ``(zeta_d(t), dzeta_d/dt(t))``.
+
+    Sum of sines ``offset + sum_j A_j sin(w_j t + phi_j)``, or the cosine-ramped step
+    ``offset + height (1 - cos(pi s)) / 2``, ``s = (t - start) / rise`` clipped to [0, 1].
+    """
+    offset = ref.offset_rad
+    if ref.kind == REFERENCE_SINES:
+        r = offset
+        dr = 0.0
+        for j in range(ref.amplitudes_rad.shape[0]):
+            a = ref.amplitudes_rad[j]
+            w = ref.frequencies_rad_s[j]
+            ph = ref.phases_rad[j]
+            r += a * math.sin(w * t + ph)
+            dr += a * w * math.cos(w * t + ph)
+        return r, dr
+    height = ref.step_height_rad
+    rise = ref.step_rise_s
+    s = (t - ref.step_start_s) / rise
+    if s <= 0.0:
+        return offset, 0.0
+    if s >= 1.0:
+        return offset + height, 0.0
+    r = offset + 0.5 * height * (1.0 - math.cos(math.pi * s))
+    dr = 0.5 * height * math.pi * math.sin(math.pi * s) / rise
+    return r, dr
+
+
+@kernel
+def reference_table(ref: ReferenceParams, dt_ns: int, k0: int, k1: int, out: FloatArray) -> None:
+    """
+    Write ``(zeta_d, dzeta_d)`` at ``t_k = k dt_ns / 1e9``, ``k0 <= k < k1``, to ``out``.
+
+    The floats :func:`reference_eval` gives a loop at those instants, shared by the runs of
+    a batch with the same reference and period.
+    """
+    for k in range(k0, k1):
+        zd, dzd = reference_eval(ref, (k * dt_ns) / 1e9)
+        out[2 * (k - k0)] = zd
+        out[2 * (k - k0) + 1] = dzd
+
+
+class Network(NamedTuple):
+    """The Gaussian RBF network (2.4): centres kappa_j (l rows of n) and ``1 / eta^2``."""
+
+    centres: FloatArray
+    inv_eta2: float
+
+
+def make_rbf(cfg: ControllerConfig) -> GaussianRBF:
+    """Return the RBF network of ``cfg`` over the whole state (nonstrict feedback: X = zeta)."""
+    return GaussianRBF.grid(
+        cfg.rbf_grid_min, cfg.rbf_grid_max, cfg.rbf_points_per_dim, cfg.order, cfg.rbf_width
+    )
+
+
+def network(rbf: GaussianRBF) -> Network:
+    """Return the kernels' form of ``rbf``."""
+    centres = np.ascontiguousarray(rbf.centres, dtype=np.float64)
+    return Network(centres, 1.0 / (rbf.width * rbf.width))
+
+
+@kernel
+def rbf_squared_norm(net: Network, x: FloatArray) -> float:
+    """Return ``P(X)^T P(X) = sum_j exp(-||X - kappa_j||^2 / eta^2)^2`` (2.4)-(2.5), X = x."""
+    total = 0.0
+    for j in range(net.centres.shape[0]):
+        d = net.centres[j, 0] - x[0]
+        acc = d * d
+        for i in range(1, x.shape[0]):
+            d = net.centres[j, i] - x[i]
+            acc += d * d
+        p = c_exp(-acc * net.inv_eta2)
+        total += p * p
+    return total
+
+
+@dataclass(frozen=True)
+class FieldBlock:
+    """
+    A block of diagnostic fields: the scalar ``name``, or ``name_i`` for ``i = first..n + last``.
+
+    :param name: the field, or the prefix of the indexed fields; the name of the block's
+        array in the law's diagnostics.
+    :param first: the first index i; 0 for a scalar.
+    :param last: the last index relative to n (0: n, -1: n - 1).
+    :param present: False for a block the law keeps empty (a PID has no ``theta_hat``).
+    """
+
+    name: str
+    first: int = 0
+    last: int = 0
+    present: bool = True
+
+    def names(self, n: int) -> tuple[str, ...]:
+        """Return the field names of the block for ``n`` states."""
+        if not self.present:
+            return ()
+        if not self.first:
+            return (self.name,)
+        return tuple(f'{self.name}_{i}' for i in range(self.first, n + self.last + 1))
+
+
+# The blocks every law's diagnostics begin with, and the ones every law has.
+LEADING_FIELDS = (FieldBlock('time_s'), FieldBlock('zeta_d'), FieldBlock('dzeta_d'))
+REQUIRED_FIELDS = frozenset(('time_s', 'zeta_d', 'dzeta_d', 'theta_hat', 'v'))
+
+
+def field_names(blocks: tuple[FieldBlock, ...], n: int) -> tuple[str, ...]:
+    """Return the diagnostic field names of ``blocks`` for ``n`` states, in data order."""
+    return tuple(name for block in blocks for name in block.names(n))
+
+
+def new_diagnostics(cls: type[Any], blocks: tuple[FieldBlock, ...], n: int) -> Any:
+    """Return the diagnostics named tuple ``cls`` of ``blocks``, zeros, for ``n`` states."""
+    return cls(*(np.zeros(len(b.names(n))) for b in blocks))
+
+
+@kernel
+def flatten(d: Any, out: FloatArray, start: int) -> None:
+    """Write the arrays of the diagnostics ``d`` one after the other to ``out[start:]``."""
+    j = start
+    for block in d:
+        for value in block:
+            out[j] = value
+            j += 1

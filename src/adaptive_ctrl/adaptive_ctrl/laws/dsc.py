@@ -1,0 +1,179 @@
+"""
+The dynamic-surface baseline ("existing method [20]"): a reconstruction, see SPEC.md.
+
+The recursion of :mod:`adaptive_ctrl.laws.command_filter` without compensation and with one
+adaptive parameter per step: first-order filters ``T_f dchi/dt + chi = alpha_i`` (started at
+``chi = alpha_i``), surfaces ``s_1 = zeta_1 - zeta_d``, ``s_i = zeta_i - chi^(i-1)``, and
+
+    alpha_i = (-k_i s_i - s_i + s g_{i-1} s_{i-1} + dchi^(i-1) - s_i theta_i S_i) / g_i
+    v       = (... the same for i = n ...) / (g_n gamma)
+    dtheta_i = beta s_i^2 S_i - rho theta_i,    S_i = P^T P / (2 a_i^2)
+
+(no cross term and ``dchi^(0) = dzeta_d`` for i = 1). Forward Euler once per period. The
+diagnostics name the surfaces ``e_i`` and the filter outputs ``zeta_c_i``, ``dzeta_c_i``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+import numpy.typing as npt
+
+from adaptive_ctrl.config import ControllerConfig
+from adaptive_ctrl.laws.common import (
+    BAD_STATE,
+    BAD_V,
+    FieldBlock,
+    LEADING_FIELDS,
+    LIMITED,
+    make_rbf,
+    Network,
+    network,
+    OK,
+    rbf_squared_norm,
+)
+from hyst_node_common.numba_jit import c_pow, kernel
+
+FloatArray = npt.NDArray[np.float64]
+
+FIELDS = LEADING_FIELDS + (
+    FieldBlock('e', 1),
+    FieldBlock('zeta_c', 2),
+    FieldBlock('dzeta_c', 2),
+    FieldBlock('alpha', 1, -1),
+    FieldBlock('theta_hat', 1),
+    FieldBlock('v'),
+)
+
+
+class Params(NamedTuple):
+    """The law's constants (``two_a_sq``: ``2 a_i^2``; ``output_limit`` 0: none)."""
+
+    k: FloatArray
+    two_a_sq: FloatArray
+    g: FloatArray
+    gamma: float
+    cross_sign: float
+    filter_time_constant_s: float
+    beta: float
+    rho: float
+    output_limit: float
+    net: Network
+
+
+class State(NamedTuple):
+    """theta_i, each filter's chi, and whether the filters have started (1.0)."""
+
+    theta: FloatArray
+    chi: FloatArray
+    started: FloatArray
+
+
+class Diagnostics(NamedTuple):
+    """One step's values, a block of :data:`FIELDS` each (theta_hat: before the step)."""
+
+    time_s: FloatArray
+    zeta_d: FloatArray
+    dzeta_d: FloatArray
+    e: FloatArray
+    zeta_c: FloatArray
+    dzeta_c: FloatArray
+    alpha: FloatArray
+    theta_hat: FloatArray
+    v: FloatArray
+
+
+def make_params(cfg: ControllerConfig) -> Params:
+    """Return the constants of ``cfg``; ValueError for a bad network or filter."""
+    net = network(make_rbf(cfg))
+    tf = cfg.dsc_filter_time_constant_s
+    if not (math.isfinite(tf) and tf > 0.0):
+        raise ValueError(f'time_constant_s must be finite and > 0, got {tf!r}')
+    return Params(
+        np.asarray(cfg.gains_k, dtype=np.float64),
+        np.asarray([2.0 * a**2 for a in cfg.gains_a], dtype=np.float64),
+        np.asarray(cfg.control_gains_g, dtype=np.float64),
+        cfg.hysteresis_gamma,
+        cfg.cross_sign,
+        tf,
+        cfg.adaptation_beta,
+        cfg.adaptation_rho,
+        cfg.output_limit,
+        net,
+    )
+
+
+def initial_state(n: int) -> State:
+    """Return the initial state: theta_i = 0, filters not started."""
+    return State(np.zeros(n), np.zeros(n - 1), np.zeros(1))
+
+
+def theta_hat(s: State) -> FloatArray:
+    """Return the adaptive estimates theta_i."""
+    return s.theta.copy()
+
+
+@kernel
+def step(
+    p: Params,
+    s: State,
+    nxt: State,
+    x: FloatArray,
+    zd: float,
+    dzd: float,
+    dt: float,
+    d: Diagnostics,
+) -> tuple[int, float]:
+    """
+    Return ``(status, v)`` of one step from the measured ``x``; write the next state to ``nxt``.
+
+    ``zd``, ``dzd``: the reference now. ``s`` is not changed; ``nxt`` is complete on success.
+    """
+    n = x.shape[0]
+    started = s.started[0] != 0.0
+    ptp = rbf_squared_norm(p.net, x)
+    zc, dzc = zd, dzd
+    e_prev = 0.0
+    alpha = 0.0
+    v = 0.0
+    for i in range(n):
+        if i > 0:  # the filter of alpha_{i-1}, its next state by forward Euler
+            chi = s.chi[i - 1] if started else alpha
+            dchi = (alpha - chi) / p.filter_time_constant_s
+            nxt.chi[i - 1] = chi + dt * dchi
+            zc, dzc = chi, dchi
+            d.zeta_c[i - 1] = zc
+            d.dzeta_c[i - 1] = dzc
+        e = x[i] - zc
+        d.e[i] = e
+        common = -p.k[i] * e - e
+        if i > 0:
+            common = common + p.cross_sign * p.g[i - 1] * e_prev
+        common = common + dzc - e * s.theta[i] * ptp / p.two_a_sq[i]
+        if i < n - 1:
+            alpha = common / p.g[i]
+            d.alpha[i] = alpha
+        else:
+            v = common / (p.g[i] * p.gamma)
+        e_prev = e
+    if not math.isfinite(v):
+        return BAD_V, v
+    status, v_out = OK, v
+    if p.output_limit > 0.0 and abs(v) > p.output_limit:
+        status, v_out = LIMITED, math.copysign(p.output_limit, v)
+    finite = True
+    for i in range(n):
+        theta = s.theta[i]
+        rate = p.beta * c_pow(d.e[i], 2.0) * ptp / p.two_a_sq[i] - p.rho * theta
+        nxt.theta[i] = theta + dt * rate
+        d.theta_hat[i] = theta
+        finite = finite and math.isfinite(nxt.theta[i])
+    for i in range(n - 1):
+        finite = finite and math.isfinite(nxt.chi[i])
+    if not finite:
+        return BAD_STATE, v
+    nxt.started[0] = 1.0
+    d.v[0] = v_out
+    return status, v_out

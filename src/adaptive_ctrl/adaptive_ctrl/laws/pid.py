@@ -1,0 +1,127 @@
+"""
+The PID baseline on the tracking error, with conditional-integration anti-windup.
+
+``e_1 = zeta_1 - zeta_d``, ``de_1 = g_1 zeta_2 - dzeta_d`` (the measured velocity and the
+reference generator's rate: no differentiation of data) and
+``v = -K_p e_1 - K_i I - K_d de_1`` with ``I`` the integral of e_1 (forward Euler). ``v`` is
+clipped to ``output_limit`` if set (> 0), else to the node's ``command_limit``: the limit the
+other methods are held to. Anti-windup by conditional integration: while ``v`` is clipped,
+the integral is held wherever ``e_1`` would drive it further into the limit (``e_1 v < 0``)
+and integrates where it unwinds it. No model, no RBF network, no adaptive parameter.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+import numpy.typing as npt
+
+from adaptive_ctrl.config import ControllerConfig
+from adaptive_ctrl.laws.common import BAD_STATE, BAD_V, FieldBlock, LEADING_FIELDS, LIMITED, OK
+from hyst_node_common.numba_jit import kernel
+
+FloatArray = npt.NDArray[np.float64]
+
+# e_1, its rate de_1, the integral of e_1 used in this step [rad s], the three terms and v.
+FIELDS = LEADING_FIELDS + tuple(
+    FieldBlock(name) for name in ('e_1', 'de_1', 'int_e_1', 'p_term', 'i_term', 'd_term', 'v')
+)
+FIELDS += (FieldBlock('theta_hat', present=False),)
+
+
+class Params(NamedTuple):
+    """The gains, g_1 and the clip on v."""
+
+    kp: float
+    ki: float
+    kd: float
+    g_1: float
+    limit: float
+
+
+class State(NamedTuple):
+    """The integral of e_1 [rad s]."""
+
+    integral: FloatArray
+
+
+class Diagnostics(NamedTuple):
+    """One step's values, a block of :data:`FIELDS` each (int_e_1: before the step)."""
+
+    time_s: FloatArray
+    zeta_d: FloatArray
+    dzeta_d: FloatArray
+    e_1: FloatArray
+    de_1: FloatArray
+    int_e_1: FloatArray
+    p_term: FloatArray
+    i_term: FloatArray
+    d_term: FloatArray
+    v: FloatArray
+    theta_hat: FloatArray
+
+
+def limit(cfg: ControllerConfig) -> float:
+    """Return the clip on ``v``: ``output_limit`` if set (> 0), else ``command_limit``."""
+    return cfg.output_limit if cfg.output_limit > 0.0 else cfg.command_limit
+
+
+def make_params(cfg: ControllerConfig) -> Params:
+    """Return the constants of ``cfg``."""
+    return Params(cfg.pid_kp, cfg.pid_ki, cfg.pid_kd, cfg.control_gains_g[0], limit(cfg))
+
+
+def initial_state(n: int) -> State:
+    """Return the initial state: integral 0."""
+    return State(np.zeros(1))
+
+
+def integral(s: State) -> float:
+    """Return the integral of e_1 [rad s]."""
+    return float(s.integral[0])
+
+
+@kernel
+def step(
+    p: Params,
+    s: State,
+    nxt: State,
+    x: FloatArray,
+    zd: float,
+    dzd: float,
+    dt: float,
+    d: Diagnostics,
+) -> tuple[int, float]:
+    """
+    Return ``(status, v)`` of one step from the measured ``x``; write the next state to ``nxt``.
+
+    ``zd``, ``dzd``: the reference now. ``s`` is not changed; ``nxt`` is complete on success.
+    """
+    e1 = x[0] - zd
+    de1 = p.g_1 * x[1] - dzd
+    integral = s.integral[0]
+    p_term = -p.kp * e1
+    i_term = -p.ki * integral
+    d_term = -p.kd * de1
+    v = p_term + i_term + d_term
+    if not math.isfinite(v):
+        return BAD_V, v
+    status, v_out = OK, v
+    if abs(v) > p.limit:
+        status, v_out = LIMITED, math.copysign(p.limit, v)
+    if status == LIMITED and e1 * v < 0.0:  # held: e_1 would push v further out
+        nxt.integral[0] = integral
+    else:
+        nxt.integral[0] = integral + dt * e1
+    if not math.isfinite(nxt.integral[0]):
+        return BAD_STATE, v
+    d.e_1[0] = e1
+    d.de_1[0] = de1
+    d.int_e_1[0] = integral
+    d.p_term[0] = p_term
+    d.i_term[0] = i_term
+    d.d_term[0] = d_term
+    d.v[0] = v_out
+    return status, v_out
