@@ -18,12 +18,11 @@ import numpy as np
 import numpy.typing as npt
 
 from adaptive_ctrl.config import ControllerConfig
-from adaptive_ctrl.laws import control_step, law_module
+from adaptive_ctrl.laws import drivers, law_module
 from adaptive_ctrl.laws.common import (
     BAD_INPUT,
     BAD_V,
     field_names,
-    flatten,
     LIMITED,
     new_diagnostics,
     reference_eval,
@@ -76,6 +75,7 @@ class Controller:
     def __init__(self, cfg: ControllerConfig) -> None:
         """Create the controller in its initial state (ValueError for bad values in ``cfg``)."""
         self.law = law_module(cfg.method)
+        self._control_step, self._flatten = drivers(self.law)
         self.method = cfg.method
         self.n = cfg.order
         self.reference = reference_params(cfg)
@@ -130,7 +130,7 @@ class Controller:
 
     def _run(self, t_s: float, x: FloatArray, dt_s: float, out: FloatArray) -> float:
         d = self.diagnostics
-        status, v = control_step(
+        status, v = self._control_step(
             self.params, self.reference, self._state, self._next, float(t_s), x, float(dt_s),
             d, _NO_TABLE, 0,
         )  # fmt: skip
@@ -138,7 +138,7 @@ class Controller:
             if status == BAD_INPUT:
                 raise ValueError(f'state must be finite, got {x.tolist()}')
             raise ControllerDiverged(diverged_message(status, v, t_s))
-        flatten(d, out, 0)
+        self._flatten(d, out, 0)
         self._state, self._next = self._next, self._state
         self.limited = status == LIMITED
         self.steps += 1

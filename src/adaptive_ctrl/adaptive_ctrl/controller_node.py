@@ -25,7 +25,7 @@ steps with the newest valid state at the current ROS time and publishes
 control law's time (reference, ``time_s`` of ``~/controller_state``) is sim time in lockstep
 and the time since the first step in real time (the simulated plant holds x(0) until the first
 command, so both start from the initial state). The loop's deadlines are judged every second
-(:class:`~hyst_node_common.realtime.LoopMonitor`): a controller that cannot hold its rate says
+(:class:`~hyst_node_common.loop_monitor.LoopMonitor`): a controller that cannot hold its rate says
 so, with the figures and the rate it can hold. On stop the loop's statistics are logged.
 
 Safety. Bad state input is ignored and counted in ``rejected_states``: the joint missing,

@@ -15,7 +15,7 @@ from typing import Protocol
 from adaptive_ctrl.config import ControllerConfig
 from adaptive_ctrl.supervisor import Freshness, JointSample, ResetGuard, Silence
 from hyst_node_common.health import Counters, Status
-from hyst_node_common.realtime import LoopMonitor
+from hyst_node_common.loop_monitor import LoopMonitor
 
 
 class ControllerView(Protocol):

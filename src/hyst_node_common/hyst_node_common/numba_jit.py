@@ -1,7 +1,7 @@
 """
 The numba binding of the compiled kernels: options, the C math library, the cache guard.
 
-Shared by :mod:`hyst_sim.plant_kernel`, :mod:`adaptive_ctrl.laws` and
+Shared by :mod:`hyst_sim.models`, :mod:`hyst_sim.plant`, :mod:`adaptive_ctrl.laws` and
 :mod:`hyst_lab.offline.fastsim`, so that all of them compile with the same options and call
 the same C functions:
 

@@ -35,7 +35,8 @@ from typing import Protocol
 
 from hyst_node_common.timeconv import s_to_ns
 from hyst_sim.config import PlantConfig
-from hyst_sim.hysteresis import backlash_map, HysteresisParams
+from hyst_sim.hysteresis import HysteresisParams
+from hyst_sim.models.backlash import backlash_map
 
 
 class HysteresisState(Protocol):

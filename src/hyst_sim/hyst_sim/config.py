@@ -16,8 +16,8 @@ from hyst_node_common.node_params import (
 )
 from hyst_node_common.paramspec import ConfigError, node_config, NodeConfig, param, param_of
 from hyst_node_common.timeconv import s_to_ns
-from hyst_sim.hysteresis import BacklashHysteresis, HysteresisParams
-from hyst_sim.plants import ArmWithMotor, Disturbance, PlantModel, PlantSimulator, SingleLinkArm
+from hyst_sim.hysteresis import HysteresisParams
+from hyst_sim.plants import ArmWithMotor, Disturbance, PlantModel, SingleLinkArm
 
 SECTION = '/plant'
 MODELS = ('single_link_arm', 'arm_with_motor')
@@ -286,15 +286,6 @@ class PlantConfig(NodeConfig):
             c=self.hysteresis_c,
             u0=self.hysteresis_u0,
             v0=self.hysteresis_v0,
-        )
-
-    def build_simulator(self) -> PlantSimulator:
-        """Return a plant simulator (model + hysteresis) in its initial state."""
-        return PlantSimulator(
-            self.build_model(),
-            BacklashHysteresis(self.hysteresis_params()),
-            self.initial_state,
-            self.physics_substeps,
         )
 
 

@@ -11,7 +11,8 @@ K = (c - gamma) / lambda) the solution is
     u(v1) = gamma v1 + K + (u0 - gamma v0 - K) exp(-lambda (v1 - v0)),
 
 so a zero-order-held command needs no stiff ODE: the map is applied at each change of ``v``
-and ``u`` stays constant while ``v`` is held.
+and ``u`` stays constant while ``v`` is held. The map, compiled, and the element that holds
+``(u, v)`` are :mod:`hyst_sim.models.backlash`; this module holds the constants (no numba).
 """
 
 from __future__ import annotations
@@ -55,59 +56,3 @@ class HysteresisParams:
     def offset_bound(self) -> float:
         """Return the bound (gamma - c) / m that ``|u - gamma v|`` approaches on monotone moves."""
         return (self.gamma - self.c) / self.m
-
-
-def backlash_map(params: HysteresisParams, u0: float, v0: float, v1: float) -> float:
-    """
-    Return ``u`` after ``v`` moves monotonically from ``v0`` to ``v1`` starting at ``u0``.
-
-    This is the exact solution of (2.2) on a monotone stretch (see the module docstring).
-    """
-    dv = v1 - v0
-    if dv == 0.0:
-        return u0
-    lam = params.m if dv > 0.0 else -params.m
-    k_off = (params.c - params.gamma) / lam
-    return params.gamma * v1 + k_off + (u0 - params.gamma * v0 - k_off) * math.exp(-lam * dv)
-
-
-class BacklashHysteresis:
-    """
-    Stateful backlash-like hysteresis holding ``(u, last v)``.
-
-    ``apply(v)`` moves the input to ``v`` (one monotone stretch from the last input) and
-    returns the new output; ``reset()`` restores the initial state.
-    """
-
-    def __init__(self, params: HysteresisParams) -> None:
-        """Create the element in its initial state ``(u0, v0)``."""
-        self.params = params
-        self._u = params.u0
-        self._v = params.v0
-
-    @property
-    def u(self) -> float:
-        """Return the current output (plant input torque)."""
-        return self._u
-
-    @property
-    def v(self) -> float:
-        """Return the last input (controller output)."""
-        return self._v
-
-    def reset(self) -> None:
-        """Restore the initial state."""
-        self._u = self.params.u0
-        self._v = self.params.v0
-
-    def apply(self, v: float) -> float:
-        """
-        Move the input to ``v`` and return the output ``u``.
-
-        :raises ValueError: if ``v`` is not finite (the state is left unchanged).
-        """
-        if not math.isfinite(v):
-            raise ValueError(f'hysteresis input must be finite, got {v!r}')
-        self._u = backlash_map(self.params, self._u, self._v, v)
-        self._v = v
-        return self._u

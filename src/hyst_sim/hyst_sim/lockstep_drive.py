@@ -25,7 +25,7 @@ from hyst_node_common.throttle import Throttle
 from hyst_sim.command_gate import Choice, CommandGate, CommandLimits
 from hyst_sim.config import PlantConfig
 from hyst_sim.peer_watch import LockstepWatch, Waiting
-from hyst_sim.plant_kernel import FastPlant
+from hyst_sim.plant import Plant
 from hyst_sim.sim_steps import SimSteps
 
 
@@ -33,7 +33,7 @@ class LockstepPlant(Protocol):
     """The plant node as the lockstep drive uses it: its rules, counters and outputs."""
 
     config: PlantConfig
-    sim: FastPlant
+    sim: Plant
     limits: CommandLimits
     gate: CommandGate
     watch: LockstepWatch

@@ -76,7 +76,7 @@ from hyst_sim.command_gate import CommandGate, CommandLimits
 from hyst_sim.config import PlantConfig
 from hyst_sim.lockstep_drive import LockstepDrive
 from hyst_sim.peer_watch import LockstepWatch, StartWait
-from hyst_sim.plant_kernel import FastPlant
+from hyst_sim.plant import Plant
 from hyst_sim.plant_status import plant_statuses
 from hyst_sim.realtime_drive import RealtimeDrive
 from hyst_sim.sim_steps import CatchUp, SimSteps
@@ -93,10 +93,10 @@ class PlantNode(ConfiguredNode[PlantConfig]):
     def __init__(self, **kwargs: object) -> None:
         """Declare parameters, build the simulator, create topics (kwargs go to Node)."""
         super().__init__('plant', PlantConfig, **kwargs)
-        # The compiled kernel (same floats as PlantSimulator and hyst sim); a throwaway copy is
-        # stepped once so that compiling or loading it never happens inside the loop.
-        self.sim = FastPlant.from_config(self.config)
-        FastPlant.from_config(self.config).step(0.0, 0.0, self.config.control_period_s)
+        # The compiled plant (the floats of hyst sim); a throwaway copy is stepped once so
+        # that compiling or loading it never happens inside the loop.
+        self.sim = Plant.from_config(self.config)
+        Plant.from_config(self.config).step(0.0, 0.0, self.config.control_period_s)
         use_sim_time = bool(self.get_parameter('use_sim_time').value)
         self.config.check_node(use_sim_time)
         cfg = self.config

@@ -1,5 +1,5 @@
 """
-Plants of the class (2.1) and their fixed-step RK4 simulation.
+The plant models of the class (2.1): their parameters, order and known gains.
 
 Every model has the nonstrict-feedback chain form
 
@@ -7,7 +7,9 @@ Every model has the nonstrict-feedback chain form
     dzeta_n/dt = f_n(zeta) + g_n u + d_n(t)
 
 with constant known gains ``g_i`` (exposed as ``control_gains`` so that a controller config
-can be checked against the plant). Time is explicit: ``derivative(t_s, state, u)``.
+can be checked against the plant). These are the descriptions a config builds; their
+dynamics are written once, compiled, in :mod:`hyst_sim.models`, and :class:`hyst_sim.plant.
+Plant` steps them.
 """
 
 from __future__ import annotations
@@ -20,13 +22,11 @@ from typing import Protocol
 import numpy as np
 import numpy.typing as npt
 
-from hyst_sim.hysteresis import BacklashHysteresis
-
 FloatArray = npt.NDArray[np.float64]
 
 
 class PlantModel(Protocol):
-    """A plant of the class (2.1): order, known gains and the state derivative."""
+    """A plant of the class (2.1): its order and known gains (its dynamics: hyst_sim.models)."""
 
     @property
     def order(self) -> int:
@@ -36,27 +36,6 @@ class PlantModel(Protocol):
     @property
     def control_gains(self) -> tuple[float, ...]:
         """Return the known gains (g_1, ..., g_n)."""
-        ...
-
-    def derivative(self, t_s: float, state: FloatArray, u: float) -> FloatArray:
-        """Return dzeta/dt at time ``t_s`` for plant input ``u``."""
-        ...
-
-
-class Actuator(Protocol):
-    """Maps the controller output v to the plant input u (with memory)."""
-
-    @property
-    def u(self) -> float:
-        """Return the current plant input."""
-        ...
-
-    def apply(self, v: float) -> float:
-        """Move the controller output to ``v`` and return the plant input."""
-        ...
-
-    def reset(self) -> None:
-        """Restore the initial state."""
         ...
 
 
@@ -70,10 +49,6 @@ class Disturbance:
 
     amplitude: float = 1.0
     frequency_rad_s: float = 1.0
-
-    def __call__(self, t_s: float) -> float:
-        """Return d(t_s)."""
-        return self.amplitude * math.sin(self.frequency_rad_s * t_s)
 
 
 @dataclass(frozen=True)
@@ -106,10 +81,6 @@ class _Link:
             self.link_mass_kg * self.gravity_m_s2 * self.link_length_m / (2.0 * self.inertia_kg_m2)
         )
 
-    def acceleration(self, q: float, torque: float, d: float) -> float:
-        """Return ddq = torque / M - (m_1 g l / (2 M)) sin q + d of the link (4.2)."""
-        return torque / self.inertia_kg_m2 - self.gravity_coefficient * math.sin(q) + d
-
 
 @dataclass(frozen=True)
 class SingleLinkArm(_Link):
@@ -126,11 +97,6 @@ class SingleLinkArm(_Link):
     def control_gains(self) -> tuple[float, ...]:
         """Return (1, 1/M)."""
         return (1.0, 1.0 / self.inertia_kg_m2)
-
-    def derivative(self, t_s: float, state: FloatArray, u: float) -> FloatArray:
-        """Return (dzeta_1, dzeta_2) of (4.2)."""
-        q, dq = float(state[0]), float(state[1])
-        return np.array((dq, self.acceleration(q, u, self.disturbance(t_s))))
 
     def energy_j(self, state: FloatArray) -> float:
         """Return the mechanical energy 1/2 M dq^2 - 1/2 m_1 g l cos q [J] (no input)."""
@@ -165,13 +131,6 @@ class ArmWithMotor(_Link):
         """Return (1, 1/M, 1/L)."""
         return (1.0, 1.0 / self.inertia_kg_m2, 1.0 / self.inductance_h)
 
-    def derivative(self, t_s: float, state: FloatArray, u: float) -> FloatArray:
-        """Return the state derivative."""
-        q, dq, tau = float(state[0]), float(state[1]), float(state[2])
-        ddq = self.acceleration(q, tau, self.disturbance(t_s))
-        dtau = (-self.resistance_ohm * tau - self.back_emf_n_m_s * dq + u) / self.inductance_h
-        return np.array((dq, ddq, dtau))
-
 
 @dataclass(frozen=True)
 class IntegratorChain:
@@ -192,14 +151,6 @@ class IntegratorChain:
     def control_gains(self) -> tuple[float, ...]:
         """Return the gains."""
         return self.gains
-
-    def derivative(self, t_s: float, state: FloatArray, u: float) -> FloatArray:
-        """Return g_i zeta_{i+1} and g_n u."""
-        out = np.empty(len(self.gains))
-        for i, g in enumerate(self.gains[:-1]):
-            out[i] = g * float(state[i + 1])
-        out[-1] = self.gains[-1] * u
-        return out
 
 
 class LinearActuator:
@@ -227,16 +178,6 @@ class LinearActuator:
         self._u = 0.0
 
 
-def rk4_step(model: PlantModel, t_s: float, state: FloatArray, u: float, h_s: float) -> FloatArray:
-    """Return the state after one classical RK4 step of length ``h_s`` with ``u`` held."""
-    k1 = model.derivative(t_s, state, u)
-    k2 = model.derivative(t_s + 0.5 * h_s, state + (0.5 * h_s) * k1, u)
-    k3 = model.derivative(t_s + 0.5 * h_s, state + (0.5 * h_s) * k2, u)
-    k4 = model.derivative(t_s + h_s, state + h_s * k3, u)
-    result: FloatArray = state + (h_s / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-    return result
-
-
 def checked_initial_state(
     model: PlantModel, initial_state: Sequence[float] | FloatArray, substeps: int
 ) -> FloatArray:
@@ -254,60 +195,3 @@ def checked_initial_state(
     if substeps < 1:
         raise ValueError(f'substeps must be >= 1, got {substeps}')
     return init
-
-
-class PlantSimulator:
-    """
-    Zero-order-hold plant: actuator (hysteresis) followed by the model, RK4 substeps.
-
-    ``step(v, t_s, dt_s)`` applies the held command ``v`` through the actuator at ``t_s``
-    and integrates the model to ``t_s + dt_s`` in ``substeps`` RK4 steps. Time is given by
-    the caller so that an offline loop and a ROS node that use the same times produce the
-    same floats.
-    """
-
-    def __init__(
-        self,
-        model: PlantModel,
-        actuator: Actuator | BacklashHysteresis,
-        initial_state: FloatArray | tuple[float, ...],
-        substeps: int,
-    ) -> None:
-        """Create the simulator; ``initial_state`` must have ``model.order`` entries."""
-        init = checked_initial_state(model, initial_state, substeps)
-        self.model = model
-        self.actuator = actuator
-        self.substeps = substeps
-        self._initial_state = init
-        self._state = init.copy()
-
-    @property
-    def state(self) -> FloatArray:
-        """Return a copy of the current state."""
-        return self._state.copy()
-
-    @property
-    def u(self) -> float:
-        """Return the plant input currently applied."""
-        return self.actuator.u
-
-    def reset(self) -> None:
-        """Restore the initial state of model and actuator."""
-        self._state = self._initial_state.copy()
-        self.actuator.reset()
-
-    def step(self, v: float, t_s: float, dt_s: float) -> float:
-        """
-        Apply command ``v`` at ``t_s``, integrate over ``dt_s``; return the applied ``u``.
-
-        :raises ValueError: for a non-finite command or a non-positive period.
-        """
-        if not dt_s > 0.0:
-            raise ValueError(f'dt_s must be > 0, got {dt_s!r}')
-        u = self.actuator.apply(v)
-        h_s = dt_s / self.substeps
-        x = self._state
-        for j in range(self.substeps):
-            x = rk4_step(self.model, t_s + j * h_s, x, u, h_s)
-        self._state = x
-        return u

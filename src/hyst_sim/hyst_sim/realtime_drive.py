@@ -28,7 +28,7 @@ from typing import Any, Protocol
 from hyst_node_common.throttle import Throttle
 from hyst_sim.command_gate import CommandGate, CommandLimits
 from hyst_sim.config import PlantConfig
-from hyst_sim.plant_kernel import FastPlant
+from hyst_sim.plant import Plant
 from hyst_sim.sim_steps import CatchUp, SimSteps
 
 
@@ -36,7 +36,7 @@ class RealtimePlant(Protocol):
     """The plant node as the real-time drive uses it: its rules, counters and outputs."""
 
     config: PlantConfig
-    sim: FastPlant
+    sim: Plant
     limits: CommandLimits
     gate: CommandGate
     catchup: CatchUp

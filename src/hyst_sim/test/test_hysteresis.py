@@ -2,7 +2,8 @@
 
 import math
 
-from hyst_sim.hysteresis import backlash_map, BacklashHysteresis, HysteresisParams
+from hyst_sim.hysteresis import HysteresisParams
+from hyst_sim.models.backlash import backlash_map, BacklashHysteresis
 
 # The paper's example (section 4): m = 1, gamma = 4.125, c = 0.432.
 PARAMS = HysteresisParams(m=1.0, gamma=4.125, c=0.432)

@@ -24,7 +24,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from adaptive_ctrl.config import ControllerConfig
 from adaptive_ctrl.controller_node import ControllerNode
-from hyst_sim.hysteresis import backlash_map
+from hyst_sim.models.backlash import backlash_map
 from hyst_sim.plant_node import PlantNode
 
 WAIT_S = 10.0

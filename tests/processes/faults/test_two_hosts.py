@@ -621,7 +621,8 @@ def offline_commands(params: dict[str, Any], steps: int, tmp: Path) -> np.ndarra
 
 def backlash_zero(params: dict[str, Any], u0: float, v0: float) -> float:
     """Return the torque after the hysteresis input moves from ``v0`` to 0 (watchdog)."""
-    from hyst_sim.hysteresis import backlash_map, HysteresisParams
+    from hyst_sim.hysteresis import HysteresisParams
+    from hyst_sim.models.backlash import backlash_map
 
     p = params['/plant']['ros__parameters']
     hp = HysteresisParams(

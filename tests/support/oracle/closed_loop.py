@@ -16,6 +16,7 @@ from hyst_lab.offline.metrics import RunData
 from hyst_lab.offline.params import RunConfig
 from hyst_node_common.timeconv import ns_to_s, steps_for
 from oracle.controllers import ControllerDiverged, make_controller
+from oracle.plants import simulator
 
 
 def simulate(
@@ -33,7 +34,7 @@ def simulate(
     dt_ns = cfg.plant.control_period_ns
     dt_s = ns_to_s(dt_ns)
     n_steps = steps_for(t_end, dt_ns)
-    plant = cfg.plant.build_simulator()
+    plant = simulator(cfg.plant)
     ctrl = make_controller(cfg.controller)
     names = ctrl.field_names
     n = plant.model.order

@@ -21,13 +21,15 @@ from oracle.controllers import (
     DSCController,
     make_controller,
 )
+from oracle.plants import PlantSimulator
 import pytest
 
 from adaptive_ctrl.config import ControllerConfig
 from hyst_lab.offline.metrics import compute_metrics, RunData
 from hyst_lab.offline.params import load_run_config, RunConfig
-from hyst_sim.hysteresis import BacklashHysteresis, HysteresisParams
-from hyst_sim.plants import IntegratorChain, LinearActuator, PlantSimulator
+from hyst_sim.hysteresis import HysteresisParams
+from hyst_sim.models.backlash import BacklashHysteresis
+from hyst_sim.plants import IntegratorChain, LinearActuator
 
 REPO = Path(__file__).resolve().parents[3]
 DT = 1e-3

@@ -15,7 +15,8 @@ import math
 import numpy as np
 import pytest
 
-from hyst_sim.hysteresis import backlash_map, BacklashHysteresis, HysteresisParams
+from hyst_sim.hysteresis import HysteresisParams
+from hyst_sim.models.backlash import backlash_map, BacklashHysteresis
 
 PAPER = HysteresisParams(m=1.0, gamma=4.125, c=0.432)
 

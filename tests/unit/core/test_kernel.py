@@ -23,9 +23,12 @@ from pathlib import Path
 import re
 from typing import Any
 
+import numba
 import numpy as np
 from oracle.closed_loop import simulate
 from oracle.controllers import ControllerDiverged, make_controller
+from oracle.plants import backlash_map as oracle_map
+from oracle.plants import PlantSimulator, simulator
 import pytest
 
 from adaptive_ctrl import laws
@@ -38,21 +41,21 @@ from adaptive_ctrl.laws.common import (
     reference_eval,
     reference_params,
 )
-from adaptive_ctrl.methods import METHODS
 from adaptive_ctrl.rbf import GaussianRBF
 from hyst_lab.offline import fastsim
 from hyst_lab.offline.fastsim import simulate_batch, simulate_batch_metrics, simulate_fast
 from hyst_lab.offline.metrics import compute_metrics, RunData
 from hyst_lab.offline.params import load_run_config, run_config_from_sections, RunConfig
-from hyst_sim import plant_kernel as pk
-from hyst_sim.hysteresis import backlash_map, BacklashHysteresis, HysteresisParams
-from hyst_sim.plant_kernel import FastPlant
+from hyst_sim import models
+from hyst_sim import plant as pk
+from hyst_sim.hysteresis import HysteresisParams
+from hyst_sim.models.backlash import backlash_step, BacklashHysteresis
+from hyst_sim.plant import Plant
 from hyst_sim.plants import (
     ArmWithMotor,
     Disturbance,
     IntegratorChain,
     LinearActuator,
-    PlantSimulator,
     SingleLinkArm,
 )
 
@@ -232,7 +235,7 @@ def test_backlash_map_is_the_readable_map() -> None:
         params = HysteresisParams(m, c + rng.uniform(0.01, 5.0), c)
         u0, v0, v1 = rng.normal(0, 3, 3)
         v1 = v0 if rng.random() < 0.05 else v1
-        assert pk.backlash_map(params.m, params.gamma, params.c, u0, v0, v1) == backlash_map(
+        assert backlash_step(params.m, params.gamma, params.c, u0, v0, v1) == oracle_map(
             params, u0, v0, v1
         )
 
@@ -265,7 +268,7 @@ def test_fast_plant_steps_like_plant_simulator(
 ) -> None:
     ref_act, fast_act = _actuators(act)
     ref = PlantSimulator(model, ref_act, x0, substeps)
-    fast = FastPlant(model, fast_act, x0, substeps)
+    fast = Plant(model, fast_act, x0, substeps)
     rng = np.random.default_rng(7)
     for _ in range(2):
         for k in range(300):
@@ -286,7 +289,7 @@ def test_fast_plant_steps_like_plant_simulator(
 def test_fast_plant_rejects_what_plant_simulator_rejects(act: str) -> None:
     ref_act, fast_act = _actuators(act)
     ref = PlantSimulator(SingleLinkArm(), ref_act, (0.5, 0.0), 10)
-    fast = FastPlant(SingleLinkArm(), fast_act, (0.5, 0.0), 10)
+    fast = Plant(SingleLinkArm(), fast_act, (0.5, 0.0), 10)
     for v, dt in [(1.0, 0.0), (1.0, -1e-3), (math.nan, 1e-3), (math.inf, 1e-3)]:
         with pytest.raises(ValueError) as ref_exc:
             ref.step(v, 0.0, dt)
@@ -304,14 +307,14 @@ def test_fast_plant_rejects_what_plant_simulator_rejects(act: str) -> None:
         with pytest.raises(ValueError) as ref_exc:
             PlantSimulator(SingleLinkArm(), ref_act, **args)
         with pytest.raises(ValueError) as fast_exc:
-            FastPlant(SingleLinkArm(), fast_act, **args)
+            Plant(SingleLinkArm(), fast_act, **args)
         assert str(fast_exc.value) == str(ref_exc.value)
 
 
 def test_fast_plant_raises_where_math_sin_raises() -> None:
     params = HysteresisParams(1.0, 4.125, 0.432)
     ref = PlantSimulator(SingleLinkArm(), BacklashHysteresis(params), (0.5, 1e308), 10)
-    fast = FastPlant(SingleLinkArm(), BacklashHysteresis(params), (0.5, 1e308), 10)
+    fast = Plant(SingleLinkArm(), BacklashHysteresis(params), (0.5, 1e308), 10)
     for _ in range(3):
         outcomes = []
         for plant in (ref, fast):
@@ -326,8 +329,8 @@ def test_fast_plant_raises_where_math_sin_raises() -> None:
 
 def test_fast_plant_from_config_is_build_simulator(paper: RunConfig, third: RunConfig) -> None:
     for cfg in (paper, third):
-        ref = cfg.plant.build_simulator()
-        fast = FastPlant.from_config(cfg.plant)
+        ref = simulator(cfg.plant)
+        fast = Plant.from_config(cfg.plant)
         for k in range(500):
             v = math.sin(k * 0.01) * 3.0
             assert fast.step(v, k * 1e-3, 1e-3) == ref.step(v, k * 1e-3, 1e-3)
@@ -390,7 +393,7 @@ def test_fast_controller_steps_like_the_readable_one(
 ) -> None:
     run = seeded_config(seed, paper, third)
     ref, fast = _controller_pair(run.controller)
-    plant = run.plant.build_simulator()
+    plant = simulator(run.plant)
     dt = run.controller.control_period_s
     out = np.empty(len(fast.field_names))
     for k in range(400):
@@ -722,9 +725,9 @@ def test_batch_metrics_are_hyst_sim_json_of_the_readable_loop(paper: RunConfig) 
 
 @pytest.mark.usefixtures('libm_rbf')
 def test_hot_loop_of_the_drop_ins(paper: RunConfig) -> None:
-    # The loop a node runs: Controller.step_into on FastPlant.state_view.
+    # The loop a node runs: Controller.step_into on Plant.state_view.
     ref = simulate(paper, 0.5)
-    plant = FastPlant.from_config(paper.plant)
+    plant = Plant.from_config(paper.plant)
     ctrl = Controller(paper.controller)
     out = np.empty(len(ctrl.field_names))
     for k in range(500):
@@ -740,7 +743,7 @@ def ref_values(run: RunData, k: int) -> list[float]:
 
 
 def test_kernels_compile_once_per_process(paper: RunConfig, third: RunConfig) -> None:
-    plant = FastPlant.from_config(paper.plant)
+    plant = Plant.from_config(paper.plant)
     ctrl = Controller(paper.controller)
     ctrl.step_into(0.0, plant.state_view, 1e-3, np.empty(len(ctrl.field_names)))
     simulate_batch(_mixed_batch(paper, third), 0.05)
@@ -748,14 +751,23 @@ def test_kernels_compile_once_per_process(paper: RunConfig, third: RunConfig) ->
     simulate_fast(third, 0.05, progress=lambda k, n: None)
     kernels = [
         getattr(mod, name)
-        for mod in (pk, laws, laws.common, *laws.kernel_sources()[4:], fastsim)
+        for mod in (
+            pk,
+            *models.kernel_sources()[1:],
+            laws,
+            laws.common,
+            *laws.kernel_sources()[4:],
+            fastsim,
+        )
         for name in dir(mod)
         if hasattr(getattr(mod, name), 'signatures')
     ]
     assert len(kernels) > 10
-    # The drivers of the laws compile once per law (its Params or Diagnostics type), the
-    # rest once.
-    per_law = {laws.control_step, fastsim._run_one, laws.common.flatten}
+    # Once per kind of constants (a law's or a model's named tuples), else once: never a
+    # second specialisation for another array layout or a literal argument.
     for fn in kernels:
-        limit = len(METHODS) if fn in per_law else 1
-        assert len(fn.signatures) <= limit, (fn.__name__, fn.signatures)
+        kinds = [
+            tuple(a for a in sig if isinstance(a, numba.types.BaseNamedTuple))
+            for sig in fn.signatures
+        ]
+        assert len(kinds) == len(set(kinds)), (fn.__name__, fn.signatures)

@@ -20,7 +20,7 @@ algebra (the link's pose from a quaternion), its RK4 combines the stages with th
 1.8e-15), 1.8e-15 rad, 1.8e-15 rad/s and 8.9e-16 N m in tau for arm_with_motor.
 
 The readable :class:`~hyst_sim.plants.PlantSimulator` is stepped (the oracle; the compiled
-:class:`~hyst_sim.plant_kernel.FastPlant` gives the same floats, ``test_kernel.py``). The
+:class:`~hyst_sim.plant_kernel.Plant` gives the same floats, ``test_kernel.py``). The
 ``arm_with_motor`` model maps onto MuJoCo only without its back-EMF: its motor torque tau
 with ``dtau/dt = (u - R tau) / L`` is MuJoCo's first-order filter actuator (time constant
 L / R, ctrl = u / R), but the back-EMF term ``-K_b dq / L`` of the same equation couples the
@@ -38,11 +38,12 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
+from oracle.plants import PlantSimulator
 import pytest
 
 from hyst_node_common.param_file import default_param_file, load_param_file, node_section
 from hyst_sim.config import PlantConfig
-from hyst_sim.plants import ArmWithMotor, LinearActuator, PlantSimulator, SingleLinkArm
+from hyst_sim.plants import ArmWithMotor, LinearActuator, SingleLinkArm
 
 mujoco: Any = pytest.importorskip(
     'mujoco',

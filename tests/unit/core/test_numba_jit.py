@@ -24,7 +24,11 @@ from adaptive_ctrl.laws import law_module
 from adaptive_ctrl.laws.common import new_diagnostics
 from hyst_lab.offline.params import load_run_config
 from hyst_node_common import numba_jit
-from hyst_sim import plant_kernel as pk
+from hyst_sim import models as hyst_models
+from hyst_sim import plant as hyst_plant
+from hyst_sim.models import backlash as hysteresis
+from hyst_sim.models import MODELS
+from hyst_sim.plant import Plant, plant_params
 from hyst_sim.plants import LinearActuator
 
 REPO = Path(__file__).resolve().parents[3]
@@ -79,9 +83,10 @@ def test_guard_cache_drops_kernels_compiled_with_a_changed_module(
 
 def test_one_binding_for_every_kernel_module() -> None:
     # The options and C functions the kernels compile with are the shared module's.
-    for mod in (pk, laws.common):
+    for mod in (hyst_plant, hyst_models.common, hyst_models.arm, laws.common, laws.pid):
         assert mod.kernel is numba_jit.kernel
-        assert mod.c_exp is numba_jit.c_exp
+    assert laws.common.c_exp is hysteresis.c_exp is numba_jit.c_exp
+    assert hyst_models.common.c_sin is hyst_models.arm.c_sin is numba_jit.c_sin
     assert numba_jit.KERNEL_OPTIONS['fastmath'] is False
     assert numba_jit.KERNEL_OPTIONS['cache'] is True
 
@@ -106,18 +111,15 @@ def test_field_names_of_an_unknown_method_are_refused() -> None:
         field_names('nope', 2)
 
 
-def test_every_kernel_model_packs_and_steps() -> None:
-    # warm_up and the batch engine take the models from KERNEL_MODELS: each one packs with
-    # its own code and steps like the readable simulator.
-    codes = set()
-    for cls, (code, _) in pk.KERNEL_MODELS.items():
+def test_every_registered_model_steps() -> None:
+    # warm_up and the batch engine take the models from MODELS: each one builds its
+    # constants and steps.
+    for cls, module in MODELS.items():
         model = cls()
-        p = pk.pack_model(model, LinearActuator(2.0), np.full(model.order, 0.1), 2)
-        assert int(p[pk.P_MODEL]) == code and int(p[pk.P_ORDER]) == model.order
-        codes.add(code)
-        plant = pk.FastPlant(model, LinearActuator(2.0), np.full(model.order, 0.1), 2)
+        p = plant_params(model, LinearActuator(2.0), np.full(model.order, 0.1), 2)
+        assert isinstance(p.model, module.Params) and len(p.initial_state) == model.order
+        plant = Plant(model, LinearActuator(2.0), np.full(model.order, 0.1), 2)
         assert plant.step(0.5, 0.0, 1e-3) == 1.0
-    assert len(codes) == len(pk.KERNEL_MODELS)
 
 
 def test_pack_model_names_an_unknown_model_and_actuator() -> None:
@@ -129,8 +131,8 @@ def test_pack_model_names_an_unknown_model_and_actuator() -> None:
         control_gains = (1.0, 1.0)
 
     with pytest.raises(ValueError, match='no compiled kernel for plant model Other'):
-        pk.pack_model(Other(), LinearActuator(1.0), (0.0, 0.0), 1)  # type: ignore[arg-type]
+        plant_params(Other(), LinearActuator(1.0), (0.0, 0.0), 1)  # type: ignore[arg-type]
     with pytest.raises(ValueError, match='no compiled kernel for actuator Other'):
-        pk.pack_model(model, Other(), (0.0, 0.0), 1)
+        plant_params(model, Other(), (0.0, 0.0), 1)
     with pytest.raises(ValueError, match='initial_state must have 2 entries, got 3'):
-        pk.pack_model(model, LinearActuator(1.0), (0.0, 0.0, 0.0), 1)
+        plant_params(model, LinearActuator(1.0), (0.0, 0.0, 0.0), 1)

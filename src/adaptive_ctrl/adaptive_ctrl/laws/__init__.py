@@ -25,9 +25,11 @@ from __future__ import annotations
 import importlib
 import math
 import sys
+import types
 from types import ModuleType
 from typing import Any
 
+import numba
 from numba.extending import overload
 import numpy as np
 import numpy.typing as npt
@@ -131,9 +133,45 @@ def control_step(
     return status, v
 
 
+def is_builtin(law: ModuleType) -> bool:
+    """Return whether ``law`` is one of this package's laws (else a user's, from outside)."""
+    return law.__name__.startswith(__name__ + '.')
+
+
+def uncached(fn: Any, **bindings: Any) -> Any:
+    """
+    Return a copy of the kernel ``fn`` compiled without the on-disk cache.
+
+    ``bindings`` replace globals it calls (their uncached copies). A law from outside this
+    package runs through such copies: its types never enter the caches of the project's
+    drivers, whose index every process reads (a type there that a process cannot import
+    would break it).
+    """
+    py_func = getattr(fn, 'py_func', None)
+    if py_func is None:  # numba's JIT is disabled: the kernels are Python functions
+        return fn
+    copy = types.FunctionType(
+        py_func.__code__, {**py_func.__globals__, **bindings}, py_func.__name__,
+        py_func.__defaults__, py_func.__closure__,
+    )  # fmt: skip
+    return numba.njit(**_INLINE_OPTIONS)(copy)
+
+
+control_step_uncached = uncached(control_step)
+flatten_uncached = uncached(common.flatten)
+
+
+def drivers(law: ModuleType) -> tuple[Any, Any]:
+    """Return the ``(control_step, flatten)`` kernels ``law`` runs through (see uncached)."""
+    if is_builtin(law):
+        return control_step, common.flatten
+    return control_step_uncached, flatten_uncached
+
+
 def kernel_sources() -> tuple[ModuleType, ...]:
-    """Return the modules a compiled driver of the laws is compiled from (its cache guard)."""
-    laws = tuple(law_module(m.name) for m in METHODS)
+    """Return the modules the cached drivers of the laws are compiled from (their guard)."""
+    prefix = __name__ + '.'
+    laws = tuple(law_module(m.name) for m in METHODS if m.law.startswith(prefix))
     return (numba_jit, methods, common, sys.modules[__name__], *laws)
 
 

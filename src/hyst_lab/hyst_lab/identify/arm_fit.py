@@ -1,8 +1,8 @@
 """
 The arm fit: inertia, gravity term m_1 g l, disturbance (and the motor) by output error.
 
-The plant's own integrator (:func:`hyst_sim.plant_kernel.plant_integrate`, the compiled RK4
-substeps of :class:`~hyst_sim.plants.PlantSimulator`, same floats) is driven by the torque u_k
+The plant's own integrator (:func:`hyst_sim.models.model_integrate`, the compiled RK4
+substeps the plant runs, same floats) is driven by the torque u_k
 held on [t_k, t_k+1) from an initial state, and the simulated q and dq are compared with the
 measured ones, each weighted by its noise estimate: a simulation error, no derivative of the
 data is taken. The models are those of :mod:`hyst_sim.plants`:
@@ -35,19 +35,10 @@ from hyst_lab.identify.names import ARM_PARAMS, GRAVITY_TERM
 from hyst_lab.identify.schema import free_param, noise_std
 from hyst_node_common import numba_jit
 from hyst_node_common.numba_jit import guard_cache
-from hyst_sim import plant_kernel
+from hyst_sim import models, plant
 from hyst_sim.config import PlantConfig
-from hyst_sim.plant_kernel import (
-    as_int64,
-    P_ORDER,
-    pack_model,
-    plant_integrate,
-    PLANT_OK,
-    plant_reset,
-    S_X,
-    state_size,
-    work_size,
-)
+from hyst_sim.models import model_integrate
+from hyst_sim.plant import PLANT_OK, plant_params, plant_reset, PlantParams, work_size
 from hyst_sim.plants import ArmWithMotor, Disturbance, LinearActuator, SingleLinkArm
 
 FloatArray = npt.NDArray[np.float64]
@@ -68,16 +59,17 @@ def _compiled(fn: _F) -> _F:
     Compile ``fn`` with numba as the plant's kernels are (IEEE floats, never fastmath).
 
     Cached on disk; numba checks only this file, so :func:`guard_cache` at the end of the
-    module drops the cache when :mod:`hyst_sim.plant_kernel` (the integrator compiled in) or
-    the numba binding changed.
+    module drops the cache when a plant module (the integrator compiled in) or the numba
+    binding changed.
     """
     return cast(_F, numba.njit(cache=True, nogil=True, error_model='numpy', fastmath=False)(fn))
 
 
 @_compiled
 def _integrate_run(
-    p: FloatArray,
-    s: FloatArray,
+    p: PlantParams,
+    x: FloatArray,
+    hs: FloatArray,
     w: FloatArray,
     tab: FloatArray,
     u: FloatArray,
@@ -86,16 +78,17 @@ def _integrate_run(
     out: FloatArray,
 ) -> int:
     """Write the states of ``p`` driven by ``u`` to ``out`` (rows); return the rows written."""
-    plant_reset(p, s)
-    n = int(p[P_ORDER])
+    plant_reset(p, x, hs)
+    n = x.shape[0]
     steps: int = u.shape[0]
     for i in range(n):
-        out[0, i] = s[S_X + i]
+        out[0, i] = x[i]
     for k in range(steps - 1):
-        if plant_integrate(p, s, u[k], t_s[k], dt_s[k], w, tab, as_int64(0)) != PLANT_OK:
+        status = model_integrate(p.model, x, u[k], t_s[k], dt_s[k], p.substeps, w, tab, 0)
+        if status != PLANT_OK:
             return k + 1
         for i in range(n):
-            out[k + 1, i] = s[S_X + i]
+            out[k + 1, i] = x[i]
     return steps
 
 
@@ -133,15 +126,15 @@ def simulate_arm(
 
     Step k integrates from ``time_s[k]`` over ``dt_s[k]`` (as the plant does).
     """
-    p = pack_model(arm, LinearActuator(1.0), np.asarray(x0, float), substeps)
+    p = plant_params(arm, LinearActuator(1.0), np.asarray(x0, float), substeps)
     n = arm.order
     out = np.full((u.shape[0], n), np.nan)
-    s = np.empty(state_size(n))
     w = np.zeros(work_size(n))
     n_u = u.shape[0]
     _integrate_run(
         p,
-        s,
+        np.empty(n),
+        np.empty(2),
         w,
         np.zeros(0),
         np.ascontiguousarray(u, dtype=np.float64),
@@ -259,4 +252,4 @@ def fit_arm(
     return fit(residuals_for(None), params, warm=warm, held=held, warm_held=WARM_HELD)
 
 
-guard_cache(sys.modules[__name__], (plant_kernel, numba_jit))
+guard_cache(sys.modules[__name__], (plant, numba_jit, *models.kernel_sources()))

@@ -1,9 +1,9 @@
 """
 The hysteresis fit: m, gamma, c and u0 of (2.2) from the command v and the measured effort u.
 
-Output error: the element of :mod:`hyst_sim.hysteresis` (its exact rate-independent update,
-:class:`~hyst_sim.hysteresis.BacklashHysteresis`) is driven by the recorded commands, which are
-exact, from its state before the first sample, and its output is compared with the measured
+Output error: the hysteresis element (its exact rate-independent update,
+:class:`~hyst_sim.models.backlash.BacklashHysteresis`) is driven by the recorded commands, which
+are exact, from its state before the first sample, and its output is compared with the measured
 effort, weighted by the effort's noise estimate. Each segment has its own initial output: the
 plant's ``hysteresis_u0`` for the first segment if it starts at its bag's start (the input before
 it is the ``hysteresis_v0`` of the bag's run record; a bag without one starts at rest at its
@@ -22,7 +22,8 @@ from hyst_lab.identify.fitting import fit, FitResult, FreeParam
 from hyst_lab.identify.names import U0_NAME
 from hyst_lab.identify.schema import free_param, noise_std, plant_bounds
 from hyst_sim.config import PlantConfig
-from hyst_sim.hysteresis import BacklashHysteresis, HysteresisParams
+from hyst_sim.hysteresis import HysteresisParams
+from hyst_sim.models.backlash import BacklashHysteresis
 
 FloatArray = npt.NDArray[np.float64]
 # Residual of an infeasible trial (gamma <= c): far worse than any feasible one.

@@ -4,7 +4,7 @@ Compiled offline closed loop: :func:`simulate_fast` and the parallel batch engin
 One numba loop (``@njit(cache=True)``, IEEE arithmetic, no ``fastmath``), :func:`_run_one`, is
 the offline closed loop: at ``t_k = k dt_ns / 1e9`` the controller's law
 (:func:`adaptive_ctrl.laws.control_step`) computes ``v`` from the measured state, the plant
-kernel (:mod:`hyst_sim.plant_kernel`) applies it through the hysteresis (zero-order hold) and
+step (:func:`hyst_sim.plant.plant_step`) applies it through the hysteresis (zero-order hold) and
 integrates the model over the period in RK4 substeps; the run stops early, with its note,
 when the controller diverges, the state is not finite or a signal reaches ``signal_bound``.
 The loop compiles once per law (the law's ``Params`` type selects its step). The tests check
@@ -63,8 +63,9 @@ from hyst_lab.offline.tables import disturbance_tables, reference_tables
 from hyst_node_common import numba_jit
 from hyst_node_common.numba_jit import guard_cache, kernel
 from hyst_node_common.timeconv import ns_to_s, steps_for
-from hyst_sim import plant_kernel as pk
-from hyst_sim.plant_kernel import actuator_apply, pack_plant, plant_integrate, S_X
+from hyst_sim import plant
+from hyst_sim.models import kernel_sources as plant_sources
+from hyst_sim.plant import config_params, PLANT_OK, plant_step, PlantParams, work_size
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -91,9 +92,10 @@ _PROGRESS_EVERY = 1000
 
 @kernel
 def _run_one(
-    pp: FloatArray,
-    ps: FloatArray,
-    pw: FloatArray,
+    pp: PlantParams,
+    x: FloatArray,
+    hs: FloatArray,
+    work: FloatArray,
     law: Any,
     ref: Any,
     cs: Any,
@@ -119,20 +121,21 @@ def _run_one(
     """
     Run steps ``k0 <= k < k1`` of one closed loop; return ``(status, samples, aux, swapped)``.
 
-    The controller is the law's constants ``law``, the reference ``ref``, its state ``cs``
+    The plant is ``pp`` with its state ``x`` and actuator state ``hs``
+    (:func:`hyst_sim.plant.plant_step`, ``work`` its scratch). The controller is the law's
+    constants ``law``, the reference ``ref``, its state ``cs``
     (and ``cw`` of the same shape for the next one; ``swapped``: the state is in ``cw`` on
     return) and the diagnostics ``d`` (:func:`adaptive_ctrl.laws.control_step`). ``full``:
     record time, state, v, u and the ``nf`` diagnostics of step k at row k of the ``*_rec``
     arrays (flat, row-major); otherwise only ``e_1 = zeta_1 - zeta_d`` and the running
     statistics ``stats[so:so + ST_SIZE]``. ``aux`` is the controller's ``v`` for ``BAD_V``.
     ``tab``, ``rtab``: the run's disturbance and reference tables from step 0
-    (:func:`hyst_sim.plant_kernel.disturbance_table`,
+    (:func:`hyst_sim.models.common.disturbance_table`,
     :func:`adaptive_ctrl.laws.common.reference_table`), or empty.
     """
-    n = int(pp[pk.P_ORDER])
-    stride = 3 * int(pp[pk.P_SUBSTEPS])
+    n = x.shape[0]
+    stride = 3 * pp.substeps
     dt_s = dt_ns / 1e9
-    x = ps[S_X : S_X + n]  # a view: the plant integrates it in place
     # Running statistics of the metrics mode, kept in locals (no array traffic per step).
     mx_x = stats[so + ST_MAX_ABS_X]
     mx_v = stats[so + ST_MAX_ABS_V]
@@ -165,10 +168,10 @@ def _run_one(
                     mx_x = abs(xi)
                 if not math.isfinite(xi):
                     nonfinite = True
-        u = actuator_apply(pp, ps, v)
-        if plant_integrate(pp, ps, u, t_s, dt_s, pw, tab, k * stride) != pk.PLANT_OK:
+        if plant_step(pp, x, hs, v, t_s, dt_s, work, tab, k * stride) != PLANT_OK:
             status, samples = RUN_PLANT_DOMAIN, k
             break
+        u = hs[0]
         if full:
             t_rec[k] = t_s
             v_rec[k] = v
@@ -207,13 +210,22 @@ def _run_one(
 
 
 # The loop is compiled with the kernels of plant and controller and their binding.
-guard_cache(sys.modules[__name__], (pk, numba_jit, *laws.kernel_sources()))
+guard_cache(sys.modules[__name__], (plant, numba_jit, *plant_sources(), *laws.kernel_sources()))
+# The loop of a law from outside the project (adaptive_ctrl.laws.uncached: not cached).
+_run_one_uncached = laws.uncached(
+    _run_one, control_step=laws.control_step_uncached, flatten=laws.flatten_uncached
+)
 
 
 @dataclass
 class _Member:
-    """The controller of a member: its law's constants, reference, state and diagnostics."""
+    """A member's plant (constants, state, scratch) and controller (law, state, diagnostics)."""
 
+    plant: PlantParams
+    x: FloatArray
+    hs: FloatArray
+    work: FloatArray
+    builtin: bool
     law: Any
     reference: Any
     state: Any
@@ -250,10 +262,12 @@ class _Batch:
         else:  # empty arrays: only e_1 and the statistics are kept
             t_rec, x_rec, v_rec, u_rec, f_rec = a['t'], a['x'], a['v'], a['u'], a['f']
         c = self.controllers[r]
-        st, k, aux, swapped = _run_one(
-            part('pp', 'pp_ptr'),
-            part('ps', 'ps_ptr'),
-            part('pw', 'pw_ptr'),
+        loop = _run_one if c.builtin else _run_one_uncached
+        st, k, aux, swapped = loop(
+            c.plant,
+            c.x,
+            c.hs,
+            c.work,
             c.law,
             c.reference,
             c.state,
@@ -313,20 +327,26 @@ def _ptr(sizes: Sequence[int] | IntArray) -> IntArray:
 
 def _pack(cfgs: Sequence[RunConfig], t_end_s: float | None, full: bool) -> _Batch:
     """Validate and pack the runs of ``cfgs`` (ValueError where ``simulate`` raises)."""
-    pps, pss, names, orders, steps, dts, bounds = [], [], [], [], [], [], []
+    names, orders, steps, dts, bounds = [], [], [], [], []
     members: list[_Member] = []
     for cfg in cfgs:
         t_end = cfg.experiment.t_end_s if t_end_s is None else t_end_s
         dt_ns = cfg.plant.control_period_ns
-        pp = pack_plant(cfg.plant)
+        pp = config_params(cfg.plant)
+        n = len(pp.initial_state)
+        x, hs = np.empty(n), np.empty(2)
+        plant.plant_reset(pp, x, hs)
         ctrl = cfg.controller
         law = law_module(ctrl.method)
         n_ctrl = ctrl.order
-        pps.append(pp)
-        pss.append(pk.initial_state(pp))
         ref = reference_params(ctrl)
         members.append(
             _Member(
+                pp,
+                x,
+                hs,
+                np.zeros(work_size(n)),
+                laws.is_builtin(law),
                 law.make_params(ctrl),
                 ref,
                 law.initial_state(n_ctrl),
@@ -335,7 +355,7 @@ def _pack(cfgs: Sequence[RunConfig], t_end_s: float | None, full: bool) -> _Batc
             )
         )
         names.append(field_names(law.FIELDS, n_ctrl))
-        orders.append(int(pp[pk.P_ORDER]))
+        orders.append(n)
         steps.append(steps_for(t_end, dt_ns))
         dts.append(dt_ns)
         bounds.append(cfg.experiment.signal_bound)
@@ -349,7 +369,7 @@ def _pack(cfgs: Sequence[RunConfig], t_end_s: float | None, full: bool) -> _Batc
     for r, cfg in enumerate(cfgs):
         if cfg.controller.order != orders[r]:
             status[r] = BAD_INPUT  # the controller refuses the first state
-    tab, tab_lo, tab_hi = disturbance_tables(cfgs, pps, n_steps)
+    tab, tab_lo, tab_hi = disturbance_tables(cfgs, [m.plant for m in members], n_steps)
     rtab, rtab_lo, rtab_hi = reference_tables(cfgs, [m.reference for m in members], n_steps)
     arrays: dict[str, Any] = {
         'tab': tab,
@@ -358,12 +378,6 @@ def _pack(cfgs: Sequence[RunConfig], t_end_s: float | None, full: bool) -> _Batc
         'rtab': rtab,
         'rtab_lo': rtab_lo,
         'rtab_hi': rtab_hi,
-        'pp': np.concatenate(pps) if pps else np.zeros(0),
-        'pp_ptr': _ptr([p.size for p in pps]),
-        'ps': np.concatenate(pss) if pss else np.zeros(0),
-        'ps_ptr': _ptr([s.size for s in pss]),
-        'pw': np.zeros(sum(pk.work_size(n) for n in orders)),
-        'pw_ptr': _ptr([pk.work_size(n) for n in orders]),
         'dt_ns': np.asarray(dts, dtype=np.int64),
         'k_begin': np.zeros(len(cfgs), dtype=np.int64),
         'k_end': n_steps.copy(),
@@ -412,8 +426,7 @@ def _note(batch: _Batch, r: int) -> tuple[bool, str]:
         if n_ctrl != batch.orders[r]:
             msg = f'state must have {n_ctrl} entries, got shape {(batch.orders[r],)}'
         else:
-            ps = a['ps'][a['ps_ptr'][r] : a['ps_ptr'][r + 1]]
-            msg = f'state must be finite, got {ps[S_X:].tolist()}'
+            msg = f'state must be finite, got {batch.controllers[r].x.tolist()}'
     elif st in (BAD_V, BAD_STATE):
         msg = diverged_message(st, float(a['aux'][r]), t_s)
     else:  # pragma: no cover - no other codes exist
@@ -587,12 +600,12 @@ def warm_up() -> float:
     """
     Compile (or load from the on-disk cache) every kernel; return the seconds it took.
 
-    Runs the plant kernels (:class:`~hyst_sim.plant_kernel.FastPlant`), every law
+    Runs the plant kernels (:class:`~hyst_sim.plant.Plant`), every law
     (:class:`~adaptive_ctrl.controller.Controller`) and the closed loop (single, with
     progress, batch, metrics) once on tiny runs of every method, so later calls only run.
     """
     start = time.perf_counter()
-    pk.warm_up()
+    plant.warm_up()
     cfg = load_run_config()
     cfgs = [cfg.with_method(m.name) for m in METHODS]
     for member in cfgs:  # the controller node's step, per law

@@ -2,7 +2,7 @@
 The input tables that the members of a batch share (:mod:`hyst_lab.offline.fastsim`).
 
 Members with the same disturbance frequency, period and substeps share one table of
-``sin(w t)`` at the RK4 stage times (:func:`hyst_sim.plant_kernel.disturbance_table`);
+``sin(w t)`` at the RK4 stage times (:func:`hyst_sim.models.common.disturbance_table`);
 members with the same reference and period one table of ``(zeta_d, dzeta_d)`` at the control
 instants (:func:`adaptive_ctrl.laws.common.reference_table`). Each holds the floats the
 kernels would compute themselves, so a member with a table equals its run without one. The
@@ -19,7 +19,8 @@ import numpy.typing as npt
 
 from adaptive_ctrl.laws.common import reference_key, reference_table, ReferenceParams
 from hyst_lab.offline.params import RunConfig
-from hyst_sim import plant_kernel as pk
+from hyst_sim.models.common import disturbance_table
+from hyst_sim.plant import PlantParams
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -29,18 +30,19 @@ TABLE_BUDGET_VALUES = 1 << 25
 
 
 def disturbance_tables(
-    cfgs: Sequence[RunConfig], pps: Sequence[FloatArray], n_steps: IntArray
+    cfgs: Sequence[RunConfig], plants: Sequence[PlantParams], n_steps: IntArray
 ) -> tuple[FloatArray, IntArray, IntArray]:
     """Return the shared disturbance tables and each member's slice of them (empty: none)."""
     groups: dict[Any, list[int]] = {}
-    for r, pp in enumerate(pps):
-        if int(pp[pk.P_MODEL]) == pk.MODEL_INTEGRATOR_CHAIN:
+    for r, pp in enumerate(plants):
+        freq = getattr(pp.model, 'disturbance_frequency_rad_s', None)
+        if freq is None:  # a model without a disturbance
             continue
-        key = (float(pp[pk.P_DIST_FREQ]), cfgs[r].plant.control_period_ns, int(pp[pk.P_SUBSTEPS]))
+        key = (float(freq), cfgs[r].plant.control_period_ns, pp.substeps)
         groups.setdefault(key, []).append(r)
 
     def fill(key: Any, first: int, steps: int, table: FloatArray) -> None:
-        pk.disturbance_table(key[0], key[1], key[2], 0, steps, table)
+        disturbance_table(key[0], key[1], key[2], 0, steps, table)
 
     return _shared_tables(len(cfgs), groups, n_steps, lambda key: 3 * key[2], fill)
 

@@ -1,0 +1,130 @@
+"""
+The arms of the paper's example, compiled: the link (4.1)-(4.2), with or without a motor.
+
+Symbols of SPEC.md / paper section 4, ``gc = m_1 g l / (2 M)``, ``d(t) = A sin(w t)``:
+
+- single-link arm, (4.2): ``dq = dq``, ``ddq = u / M - gc sin q + d(t)``;
+- arm with motor: ``ddq = tau / M - gc sin q + d(t)``, ``dtau = (-R tau - K_b dq + u) / L``.
+
+:func:`integrate` takes ``substeps`` classical RK4 steps of ``h = dt / substeps`` with ``u``
+held, stage by stage: ``k1 = f(t, x)``, ``k2 = f(t + h/2, x + h/2 k1)``,
+``k3 = f(t + h/2, x + h/2 k2)``, ``k4 = f(t + h, x + h k3)``,
+``x + h/6 (k1 + 2 k2 + 2 k3 + k4)``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+import numpy.typing as npt
+
+from hyst_node_common.numba_jit import c_sin, kernel
+from hyst_sim.models.common import DOMAIN_ERROR, OK, stage_sines
+from hyst_sim.plants import ArmWithMotor, SingleLinkArm
+
+FloatArray = npt.NDArray[np.float64]
+
+
+class Params(NamedTuple):
+    """The arm's constants (the motor's are unused without it)."""
+
+    inertia_kg_m2: float
+    gravity_coefficient: float  # m_1 g l / (2 M) [1/s^2]
+    disturbance_amplitude: float
+    disturbance_frequency_rad_s: float
+    motor: bool
+    inductance_h: float
+    resistance_ohm: float
+    back_emf_n_m_s: float
+
+
+def make_params(model: SingleLinkArm | ArmWithMotor) -> Params:
+    """Return the constants of a readable arm model."""
+    motor = isinstance(model, ArmWithMotor)
+    return Params(
+        model.inertia_kg_m2,
+        model.gravity_coefficient,
+        model.disturbance.amplitude,
+        model.disturbance.frequency_rad_s,
+        motor,
+        model.inductance_h if isinstance(model, ArmWithMotor) else 0.0,
+        model.resistance_ohm if isinstance(model, ArmWithMotor) else 0.0,
+        model.back_emf_n_m_s if isinstance(model, ArmWithMotor) else 0.0,
+    )
+
+
+@kernel
+def _rates(
+    p: Params, q: float, dq: float, tau: float, d: float, u: float, u_m: float
+) -> tuple[float, float, float]:
+    """Return (dq, ddq, dtau) at one stage; ``u_m = u / M`` (dtau = 0 without the motor)."""
+    if p.motor:
+        ddq = tau / p.inertia_kg_m2 - p.gravity_coefficient * c_sin(q) + d
+        return dq, ddq, (-p.resistance_ohm * tau - p.back_emf_n_m_s * dq + u) / p.inductance_h
+    return dq, u_m - p.gravity_coefficient * c_sin(q) + d, 0.0
+
+
+@kernel
+def _stage(
+    p: Params,
+    q: float,
+    dq: float,
+    tau: float,
+    step: float,
+    rate: tuple[float, float, float],
+    d: float,
+    u: float,
+    u_m: float,
+) -> tuple[float, tuple[float, float, float]]:
+    """Return the angle of the stage ``(q, dq, tau) + step * rate`` and the rates there."""
+    q1 = q + step * rate[0]
+    return q1, _rates(p, q1, dq + step * rate[1], tau + step * rate[2], d, u, u_m)
+
+
+@kernel
+def integrate(
+    p: Params,
+    x: FloatArray,
+    u: float,
+    t: float,
+    dt: float,
+    substeps: int,
+    work: FloatArray,
+    tab: FloatArray,
+    to: int,
+) -> int:
+    """
+    Integrate ``x = (q, dq[, tau])`` in place from ``t`` over ``dt`` with ``u`` held.
+
+    Returns ``OK``, or ``DOMAIN_ERROR`` (x unchanged) where a stage reaches an infinite
+    angle. ``tab`` (empty: not used) holds ``sin(w t)`` of this step's stages from ``to``.
+    """
+    h = dt / substeps
+    amp = p.disturbance_amplitude
+    u_m = u / p.inertia_kg_m2  # the same float in every stage
+    q = x[0]
+    dq = x[1]
+    tau = x[2] if p.motor else 0.0
+    for j in range(substeps):
+        if tab.shape[0] > 0:
+            o = to + 3 * j
+            sin0, sin_half, sin1 = tab[o], tab[o + 1], tab[o + 2]
+        else:
+            sin0, sin_half, sin1 = stage_sines(p.disturbance_frequency_rad_s, t + j * h, h)
+        r1 = _rates(p, q, dq, tau, amp * sin0, u, u_m)
+        q2, r2 = _stage(p, q, dq, tau, 0.5 * h, r1, amp * sin_half, u, u_m)
+        q3, r3 = _stage(p, q, dq, tau, 0.5 * h, r2, amp * sin_half, u, u_m)
+        q4, r4 = _stage(p, q, dq, tau, h, r3, amp * sin1, u, u_m)
+        if math.isinf(q) or math.isinf(q2) or math.isinf(q3) or math.isinf(q4):
+            return DOMAIN_ERROR
+        q = q + (h / 6.0) * (r1[0] + 2.0 * r2[0] + 2.0 * r3[0] + r4[0])
+        dq = dq + (h / 6.0) * (r1[1] + 2.0 * r2[1] + 2.0 * r3[1] + r4[1])
+        if p.motor:
+            tau = tau + (h / 6.0) * (r1[2] + 2.0 * r2[2] + 2.0 * r3[2] + r4[2])
+    x[0] = q
+    x[1] = dq
+    if p.motor:
+        x[2] = tau
+    return OK
