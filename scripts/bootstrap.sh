@@ -1,12 +1,15 @@
 #!/usr/bin/env bash
 # Create or reuse the project venv .venv/ and install the complete locks requirements/runtime.txt
 # and requirements/dev.txt (every transitive dependency pinned) plus the four ament_python
-# packages of src/ into it (editable).
+# packages of src/ into it (editable), and, for the tests only, the example package of a
+# control method from outside the project, examples/hyst_pd_gravity (editable; no package of
+# src/ depends on it, see docs/extending.md).
 #
 # Re-running is cheap: the install is skipped while a hash of the two locks, the packages'
-# setup.py/setup.cfg/package.xml, this script and the Python version matches the stamp kept in
-# .venv/. Set PYTHON to choose the interpreter (default: python3.11, else python3; the ROS 2
-# Jazzy wheels need CPython 3.11). Set BOOTSTRAP_FORCE=1 to reinstall anyway.
+# setup.py/setup.cfg/package.xml, the examples' pyproject.toml, this script and the Python
+# version matches the stamp kept in .venv/. Set PYTHON to choose the interpreter (default:
+# python3.11, else python3; the ROS 2 Jazzy wheels need CPython 3.11). Set BOOTSTRAP_FORCE=1
+# to reinstall anyway.
 set -euo pipefail
 
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -14,6 +17,8 @@ cd "$root"
 venv="$root/.venv"
 stamp="$venv/.bootstrap-stamp"
 packages=(src/hyst_node_common src/hyst_sim src/adaptive_ctrl src/hyst_lab)
+# Dev/test installs: plain setuptools projects (pyproject.toml) the tests use.
+examples=(examples/hyst_pd_gravity)
 
 die() {
     echo "bootstrap: $*" >&2
@@ -34,6 +39,9 @@ pick_python() {
 inputs=(requirements/runtime.txt requirements/dev.txt scripts/bootstrap.sh)
 for p in "${packages[@]}"; do
     inputs+=("$p/setup.py" "$p/setup.cfg" "$p/package.xml")
+done
+for p in "${examples[@]}"; do
+    inputs+=("$p/pyproject.toml")
 done
 for f in "${inputs[@]}"; do
     [ -f "$f" ] || die "missing $f"
@@ -86,8 +94,9 @@ pip_quiet install -r requirements/runtime.txt -r requirements/dev.txt
 # from the lock (--no-build-isolation: nothing is fetched to build). pip writes the
 # console scripts plant, controller, hyst and recorder into .venv/bin; the setup.cfg
 # script_dir settings only steer colcon's 'setup.py develop/install' into lib/<package>.
+# The examples the same way.
 editables=()
-for p in "${packages[@]}"; do
+for p in "${packages[@]}" "${examples[@]}"; do
     editables+=(-e "$p")
 done
 pip_quiet install --no-build-isolation --use-pep517 --no-deps "${editables[@]}"

@@ -27,6 +27,7 @@ import xml.etree.ElementTree as ET
 
 import pytest
 
+from adaptive_ctrl.methods import aliases
 from hyst_lab.bag.run_record import RunRecord
 from hyst_lab.offline.params import load_run_config
 from hyst_lab.ros import launch_args
@@ -76,10 +77,11 @@ def test_arguments_of_each_launch_file() -> None:
     }
     choices = {a.name: a.choices for a in ARGUMENTS if a.choices}
     assert choices == {
-        'method': ('cf', 'command_filter', 'dsc', 'pid'),
+        'method': tuple(aliases()),  # the built-in methods, then installed packages' methods
         'mode': ('lockstep', 'realtime'),
         'record': ('true', 'false'),
     }
+    assert tuple(aliases())[:4] == ('cf', 'command_filter', 'dsc', 'pid')
     assert all(a.description.strip() for a in ARGUMENTS)
 
 

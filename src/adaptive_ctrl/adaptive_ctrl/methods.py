@@ -4,17 +4,39 @@ The control methods: the one registry of their names, aliases, labels and defaul
 :data:`METHODS` lists the methods in the order every list of them follows (the parameter's
 choices, the CLI's and the launch files' names, table columns): the paper's proposed
 command-filter controller, the DSC baseline [20] it is compared with, and a PID baseline the
-paper does not have. A method's names, labels, law module and defaults are fields of its
+paper does not have (:data:`BUILTIN_METHODS`), then the methods other installed packages add
+through the entry-point group ``hyst.methods`` (:data:`EXTERNAL_METHODS`, see
+docs/extending.md). A method's names, labels, law module and defaults are fields of its
 :class:`Method` (its law, parameters, state and diagnostic fields are its law module's, see
 :mod:`adaptive_ctrl.laws`); other modules import the name constants (:data:`COMMAND_FILTER`,
 :data:`DSC`, :data:`PID`) or look a method up with :func:`method` instead of spelling its
 name. No ROS, no numpy.
+
+An entry point ``NAME = MODULE:ATTR`` names the ``Method`` record ``ATTR`` of ``MODULE``,
+usually the module of its law. The registry reads that record from the module's source
+without running it (:func:`read_record`): the law module imports numpy, numba and
+:mod:`adaptive_ctrl.laws`, which import this registry, so importing it here would be slow and
+circular. The record must therefore be a ``Method(...)`` call of literal values
+(``law=__name__`` names the module itself). :func:`external_methods` refuses, naming the
+entry point, a record that is not such a call or not a valid method, a name, alias or law
+module another method has, and a law module that cannot be found or lacks a name of the law
+contract; the law itself is checked in full where it is loaded
+(:func:`adaptive_ctrl.laws.check_law`). ``HYST_EXTERNAL_METHODS=0`` in the environment leaves
+the entry points out (the built-in methods alone).
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable
-from dataclasses import dataclass
+import ast
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, fields
+import importlib.abc
+from importlib.machinery import ModuleSpec, PathFinder
+from importlib.metadata import entry_points, EntryPoint
+import importlib.util
+import os
+import re
+import sys
 
 COMMAND_FILTER = 'command_filter'
 DSC = 'dsc'
@@ -68,7 +90,7 @@ class Method:
         return (*self.aliases, self.name)
 
 
-METHODS: tuple[Method, ...] = (
+BUILTIN_METHODS: tuple[Method, ...] = (
     Method(
         name=COMMAND_FILTER,
         law='adaptive_ctrl.laws.command_filter',
@@ -113,6 +135,268 @@ METHODS: tuple[Method, ...] = (
         line_style=None,
     ),
 )
+
+ENTRY_POINT_GROUP = 'hyst.methods'
+# The environment variable that leaves the entry points out when it is 0.
+EXTERNAL_METHODS_ENV = 'HYST_EXTERNAL_METHODS'
+# The names a law module defines (adaptive_ctrl.laws.check_law checks what they hold).
+LAW_NAMES = ('FIELDS', 'Params', 'State', 'Diagnostics', 'make_params', 'initial_state', 'step')
+# A method's name or alias: it goes into file names, comma-separated lists and parameters.
+NAME_PATTERN = re.compile(r'[a-z][a-z0-9_]*')
+_MODULE_PATTERN = re.compile(r'[A-Za-z_]\w*(\.[A-Za-z_]\w*)*')
+_FIELD_NAMES = tuple(f.name for f in fields(Method))
+# Its fields of type str (name, law, summary, the labels, tune_bounds, color; the annotations
+# are strings here).
+_STR_FIELDS = tuple(f.name for f in fields(Method) if f.type == 'str')
+
+
+class MethodEntryPointError(RuntimeError):
+    """An entry point of the group ``hyst.methods`` that does not give a usable method."""
+
+
+def _problem(ep: EntryPoint, text: str) -> MethodEntryPointError:
+    """Return the error naming ``ep`` (and its distribution) and what is wrong with it."""
+    dist = getattr(ep, 'dist', None)
+    of = f' of {dist.name} {dist.version}' if dist is not None else ''
+    return MethodEntryPointError(
+        f'{ENTRY_POINT_GROUP} entry point {ep.name!r} = {ep.value!r}{of}: {text}'
+    )
+
+
+def find_spec(module: str) -> ModuleSpec | None:
+    """Return the spec of ``module`` without running it or its packages (None: not found)."""
+    spec: ModuleSpec | None = None
+    parts = module.split('.')
+    for i in range(len(parts)):
+        name = '.'.join(parts[: i + 1])
+        loaded = sys.modules.get(name)
+        try:
+            if loaded is not None and loaded.__spec__ is not None:
+                spec = loaded.__spec__
+            elif spec is None:  # a top-level module: finding it runs nothing
+                spec = importlib.util.find_spec(name)
+            elif spec.submodule_search_locations is None:
+                return None  # the parent is no package
+            else:
+                spec = PathFinder.find_spec(name, list(spec.submodule_search_locations))
+        except (ImportError, ValueError):
+            return None
+        if spec is None:
+            return None
+    return spec
+
+
+def module_source(spec: ModuleSpec) -> str | None:
+    """Return the Python source of the module of ``spec`` (None: it has none, e.g. compiled)."""
+    loader = spec.loader
+    if spec.origin is None or not isinstance(loader, importlib.abc.InspectLoader):
+        return None
+    try:
+        return loader.get_source(spec.name)
+    except ImportError:
+        return None
+
+
+def _bound_names(body: Sequence[ast.stmt]) -> set[str] | None:
+    """Return the names the top-level statements ``body`` bind (None: a ``*`` import)."""
+    names: set[str] = set()
+    for node in body:
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+            names.add(node.name)
+        elif isinstance(node, (ast.Assign, ast.AnnAssign, ast.AugAssign)):
+            targets = node.targets if isinstance(node, ast.Assign) else [node.target]
+            for target in targets:
+                names.update(n.id for n in ast.walk(target) if isinstance(n, ast.Name))
+        elif isinstance(node, (ast.Import, ast.ImportFrom)):
+            for alias in node.names:
+                if alias.name == '*':
+                    return None
+                names.add(alias.asname or alias.name.split('.')[0])
+        elif isinstance(node, (ast.If, ast.Try, ast.With)):  # e.g. try: import ... except
+            blocks = [getattr(node, key, []) for key in ('body', 'orelse', 'finalbody')]
+            blocks += [h.body for h in getattr(node, 'handlers', [])]
+            for block in blocks:
+                inner = _bound_names(block)
+                if inner is None:
+                    return None
+                names |= inner
+    return names
+
+
+def _record_call(ep: EntryPoint, tree: ast.Module, module: str, attr: str) -> ast.Call:
+    """Return the ``Method(...)`` call that ``attr`` of ``module`` is assigned (else refuse)."""
+    found = [
+        node.value
+        for node in tree.body
+        if isinstance(node, (ast.Assign, ast.AnnAssign))
+        and node.value is not None
+        and any(
+            isinstance(t, ast.Name) and t.id == attr
+            for t in (node.targets if isinstance(node, ast.Assign) else [node.target])
+        )
+    ]
+    if not found:
+        raise _problem(ep, f'module {module} assigns no {attr} at its top level')
+    if len(found) > 1:
+        raise _problem(ep, f'module {module} assigns {attr} more than once')
+    call = found[0]
+    if isinstance(call, ast.Call) and (
+        (isinstance(call.func, ast.Name) and call.func.id == 'Method')
+        or (isinstance(call.func, ast.Attribute) and call.func.attr == 'Method')
+    ):
+        return call
+    raise _problem(
+        ep,
+        f'{attr} = {ast.unparse(call)[:60]} is not a Method record: the registry reads '
+        f'{attr} = Method(...) from the source, without running the module',
+    )
+
+
+def _literal(ep: EntryPoint, field: str, node: ast.expr, module: str) -> object:
+    """Return the value of the literal ``node`` (``__name__``: ``module``), else refuse."""
+    if isinstance(node, ast.Name) and node.id == '__name__':
+        return module
+    try:
+        return ast.literal_eval(node)
+    except (ValueError, TypeError, SyntaxError, MemoryError, RecursionError):
+        raise _problem(
+            ep,
+            f'Method field {field} = {ast.unparse(node)[:60]} is not a literal (the registry '
+            'reads the record without running the module: strings, tuples, True/False, None)',
+        ) from None
+
+
+def _check_values(ep: EntryPoint, values: dict[str, object]) -> Method:
+    """Return the Method of the field ``values`` if each has its type, else refuse."""
+    missing = [f for f in _FIELD_NAMES if f not in values]
+    if missing:
+        raise _problem(ep, f'the Method record lacks {", ".join(missing)}')
+    wrong = [f for f in _STR_FIELDS if not isinstance(values[f], str)]
+    aliases = values['aliases']
+    if not (isinstance(aliases, tuple) and all(isinstance(a, str) for a in aliases)):
+        wrong.append('aliases (a tuple of strings)')
+    wrong += [f for f in ('proposed', 'in_paper') if not isinstance(values[f], bool)]
+    if not (values['line_style'] is None or isinstance(values['line_style'], str)):
+        wrong.append('line_style (a string or None)')
+    if wrong:
+        raise _problem(ep, f'Method fields of the wrong type: {", ".join(wrong)}')
+    m = Method(**values)  # type: ignore[arg-type]  # the types are checked above
+    bad = [n for n in m.names if not NAME_PATTERN.fullmatch(n)]
+    if bad:
+        raise _problem(ep, f'method names must match {NAME_PATTERN.pattern}, got {bad}')
+    if len(set(m.names)) != len(m.names):
+        raise _problem(ep, f'its name and aliases {m.names} repeat a name')
+    if not _MODULE_PATTERN.fullmatch(m.law):
+        raise _problem(ep, f'law {m.law!r} is not a module name')
+    if m.proposed or m.in_paper:
+        raise _problem(
+            ep,
+            'proposed and in_paper must be False: the paper compares its proposed method '
+            'with its baseline, an added method is shown outside that comparison',
+        )
+    if ep.name != m.name:
+        raise _problem(ep, f'the entry point must be named after its method {m.name!r}')
+    return m
+
+
+def read_record(ep: EntryPoint) -> Method:
+    """
+    Return the Method record that ``ep`` names, read from its module's source.
+
+    The module is not run: its ``ATTR = Method(...)`` must be a call of literal values
+    (``law=__name__``: the module itself). :raises MethodEntryPointError: naming ``ep``.
+    """
+    return _read(ep)[0]
+
+
+def _read(ep: EntryPoint) -> tuple[Method, str, ast.Module]:
+    """Return the record of ``ep`` (:func:`read_record`), its module and the module's tree."""
+    match = EntryPoint.pattern.match(ep.value)
+    module, attr = (match.group('module'), match.group('attr')) if match else ('', None)
+    if not module or attr is None or not attr.isidentifier():
+        raise _problem(ep, 'expected MODULE:ATTR, ATTR the name of its Method record')
+    spec = find_spec(module)
+    if spec is None:
+        raise _problem(ep, f'no module {module}')
+    source = module_source(spec)
+    if source is None:
+        raise _problem(ep, f'module {module} has no Python source to read its record from')
+    try:
+        tree = ast.parse(source, spec.origin or module)
+    except SyntaxError as exc:
+        raise _problem(ep, f'module {module} does not parse: {exc}') from None
+    call = _record_call(ep, tree, module, attr)
+    if len(call.args) > len(_FIELD_NAMES) or any(isinstance(a, ast.Starred) for a in call.args):
+        raise _problem(ep, f'Method takes {len(_FIELD_NAMES)} fields ({", ".join(_FIELD_NAMES)})')
+    values = {f: _literal(ep, f, a, module) for f, a in zip(_FIELD_NAMES, call.args)}
+    for kw in call.keywords:
+        if kw.arg is None or kw.arg not in _FIELD_NAMES:
+            what = '**' if kw.arg is None else kw.arg
+            raise _problem(ep, f'Method has no field {what!r}: {", ".join(_FIELD_NAMES)}')
+        if kw.arg in values:
+            raise _problem(ep, f'Method field {kw.arg} is given twice')
+        values[kw.arg] = _literal(ep, kw.arg, kw.value, module)
+    return _check_values(ep, values), module, tree
+
+
+def _check_law_names(ep: EntryPoint, m: Method, module: str, tree: ast.Module) -> None:
+    """Refuse a law module that cannot be found or binds no name the law contract needs."""
+    if m.law != module:
+        spec = find_spec(m.law)
+        if spec is None:
+            raise _problem(ep, f'no law module {m.law}')
+        source = module_source(spec)
+        if source is None:  # compiled: adaptive_ctrl.laws.check_law checks it when loaded
+            return
+        try:
+            tree = ast.parse(source, spec.origin or m.law)
+        except SyntaxError as exc:
+            raise _problem(ep, f'law module {m.law} does not parse: {exc}') from None
+    bound = _bound_names(tree.body)
+    missing = [] if bound is None else [n for n in LAW_NAMES if n not in bound]
+    if missing:
+        raise _problem(
+            ep,
+            f'law module {m.law} is not a law: it defines no {", ".join(missing)} '
+            '(the law contract: adaptive_ctrl.laws)',
+        )
+
+
+def external_methods(eps: Iterable[EntryPoint], taken: Sequence[Method]) -> tuple[Method, ...]:
+    """
+    Return the methods the entry points ``eps`` name, in the order of their names.
+
+    Each is read by :func:`read_record` and refused (:class:`MethodEntryPointError`, naming
+    the entry point) if a name, alias or law module of it is that of a method of ``taken``
+    or of an entry point before it, or if its law module cannot be found or lacks a name of
+    the law contract (``adaptive_ctrl.laws.check_law`` checks the law in full when loaded).
+    """
+    found: list[Method] = []
+    for ep in sorted(eps, key=lambda e: (e.name, e.value)):
+        m, module, tree = _read(ep)
+        others = (*taken, *found)
+        for name in m.names:
+            owner = next((o for o in others if name in o.names), None)
+            if owner is not None:
+                raise _problem(ep, f'the name {name!r} is taken by the method {owner.name!r}')
+        owner = next((o for o in others if o.law == m.law), None)
+        if owner is not None:
+            raise _problem(ep, f'the law module {m.law} is that of the method {owner.name!r}')
+        _check_law_names(ep, m, module, tree)
+        found.append(m)
+    return tuple(found)
+
+
+def _installed_methods() -> tuple[Method, ...]:
+    """Return the methods of the installed ``hyst.methods`` entry points (none if disabled)."""
+    if os.environ.get(EXTERNAL_METHODS_ENV, '').strip() == '0':
+        return ()
+    return external_methods(entry_points(group=ENTRY_POINT_GROUP), BUILTIN_METHODS)
+
+
+# The methods other packages add (docs/extending.md), after the built-in ones.
+EXTERNAL_METHODS: tuple[Method, ...] = _installed_methods()
+METHODS: tuple[Method, ...] = BUILTIN_METHODS + EXTERNAL_METHODS
 BY_NAME: dict[str, Method] = {m.name: m for m in METHODS}
 _BY_ANY_NAME: dict[str, Method] = {n: m for m in METHODS for n in m.names}
 # The methods of the paper's comparison, the proposed one first.

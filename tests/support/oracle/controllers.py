@@ -41,7 +41,7 @@ import numpy.typing as npt
 
 from adaptive_ctrl.config import ControllerConfig
 from adaptive_ctrl.controller import ControllerDiverged, ControlStep
-from adaptive_ctrl.methods import COMMAND_FILTER, DSC, method_names, PID
+from adaptive_ctrl.methods import BUILTIN_METHODS, COMMAND_FILTER, DSC, PID
 from adaptive_ctrl.rbf import GaussianRBF
 from oracle.command_filter import FirstOrderFilter, SecondOrderCommandFilter
 
@@ -536,8 +536,10 @@ ControllerClass: TypeAlias = (
 _CLASSES: dict[str, ControllerClass] = {
     cls.method: cls for cls in (CommandFilterController, DSCController, PIDController)
 }
-if tuple(FIELD_LAYOUTS) != method_names() or set(_CLASSES) != set(method_names()):
-    raise AssertionError('FIELD_LAYOUTS and the controller classes must cover methods.METHODS')
+# The built-in methods (adaptive_ctrl.methods.BUILTIN_METHODS); an installed package's have none.
+_BUILTIN = tuple(m.name for m in BUILTIN_METHODS)
+if tuple(FIELD_LAYOUTS) != _BUILTIN or set(_CLASSES) != set(_BUILTIN):
+    raise AssertionError('FIELD_LAYOUTS and the controller classes must cover BUILTIN_METHODS')
 
 
 def controller_class(method: str) -> ControllerClass:

@@ -5,6 +5,11 @@ Every method resolves by its name and its aliases, an unknown name is refused na
 accepted ones, and the lists the parameter schema, the CLI and the launch files offer are the
 registry's in its order. No module of src/ but the registry spells a method's name in a string
 constant (docstrings aside): the others import the constants or look the method up.
+
+The registry is the built-in methods, then those of installed packages (the entry points of
+``hyst.methods``; in the project venv the example examples/hyst_pd_gravity): the literal
+expectations below are the built-in ones, followed by whatever is installed
+(tests/unit/core/test_external_method.py tests the loading).
 """
 
 from __future__ import annotations
@@ -24,6 +29,8 @@ from adaptive_ctrl.controller import Controller
 from adaptive_ctrl.laws import check_law, law_module
 from adaptive_ctrl.methods import (
     aliases,
+    BUILTIN_METHODS,
+    EXTERNAL_METHODS,
     method,
     method_names,
     METHODS,
@@ -42,20 +49,24 @@ REGISTRY = SRC / 'adaptive_ctrl' / 'adaptive_ctrl' / 'methods.py'
 NAMES = ('command_filter', 'dsc', 'pid', 'cf')
 # A name as a word of a longer text: not part of an identifier such as pid_kp or dsc_filter.
 NAME_WORD = re.compile(r'(?<!\w)(?:' + '|'.join(NAMES) + r')(?!\w)')
+# The installed packages' methods, after the built-in ones: their names and their short names.
+EXTRA_NAMES = tuple(m.name for m in EXTERNAL_METHODS)
+EXTRA_SHORT = tuple(m.short_name for m in EXTERNAL_METHODS)
 
 
 def test_the_registry_order_and_names() -> None:
-    assert method_names() == ('command_filter', 'dsc', 'pid')
-    assert short_names() == ('cf', 'dsc', 'pid')
+    assert METHODS == BUILTIN_METHODS + EXTERNAL_METHODS
+    assert method_names() == ('command_filter', 'dsc', 'pid', *EXTRA_NAMES)
+    assert short_names() == ('cf', 'dsc', 'pid', *EXTRA_SHORT)
     assert aliases() == {
         'cf': 'command_filter',
         'command_filter': 'command_filter',
         'dsc': 'dsc',
         'pid': 'pid',
-    }
-    assert set(aliases()) == set(NAMES)
+    } | {n: m.name for m in EXTERNAL_METHODS for n in m.names}
+    assert {n for m in BUILTIN_METHODS for n in m.names} == set(NAMES)
     assert methods.BY_NAME == {m.name: m for m in METHODS}
-    assert (methods.COMMAND_FILTER, methods.DSC, methods.PID) == method_names()
+    assert (methods.COMMAND_FILTER, methods.DSC, methods.PID) == method_names()[:3]
 
 
 @pytest.mark.parametrize('m', METHODS, ids=lambda m: m.name)
@@ -71,7 +82,9 @@ def test_every_method_resolves_by_name_and_alias(m: methods.Method) -> None:
 def test_an_unknown_name_is_refused_naming_the_accepted_ones(name: str) -> None:
     with pytest.raises(ValueError) as info:
         method(name)
-    assert str(info.value) == (f'unknown method {name!r} (accepted: cf, command_filter, dsc, pid)')
+    accepted = ', '.join(('cf', 'command_filter', 'dsc', 'pid'))
+    accepted += ''.join(f', {n}' for m in EXTERNAL_METHODS for n in m.names)
+    assert str(info.value) == f'unknown method {name!r} (accepted: {accepted})'
 
 
 def test_a_method_is_frozen() -> None:
@@ -83,7 +96,7 @@ def test_the_paper_compares_the_proposed_method_with_one_baseline() -> None:
     assert [m.name for m in METHODS if m.proposed] == [methods.PROPOSED] == ['command_filter']
     assert methods.PAPER_METHODS == (methods.PROPOSED, methods.BASELINE)
     assert methods.PAPER_METHODS == ('command_filter', 'dsc')
-    assert [m.name for m in METHODS if not m.in_paper] == ['pid']
+    assert [m.name for m in METHODS if not m.in_paper] == ['pid', *EXTRA_NAMES]
 
 
 def test_word_list() -> None:
@@ -97,18 +110,27 @@ def test_the_parameter_schema_offers_the_registry() -> None:
     assert config.METHODS == method_names()
     (spec,) = [p for p in config.CONTROLLER_PARAMS if p.name == 'method']
     assert spec.choices == method_names()
-    assert spec.description == (
-        'control method: command_filter (the paper), dsc (baseline [20], a reconstruction) or '
-        'pid (baseline: PID on e_1 with conditional-integration anti-windup)'
-    )
+    builtin = [
+        'command_filter (the paper)',
+        'dsc (baseline [20], a reconstruction)',
+        'pid (baseline: PID on e_1 with conditional-integration anti-windup)',
+    ]
+    extra = [f'{m.name} ({m.summary})' for m in EXTERNAL_METHODS]
+    assert spec.description == 'control method: ' + word_list(builtin + extra)
+    if not extra:
+        assert spec.description == (
+            'control method: command_filter (the paper), dsc (baseline [20], a reconstruction) '
+            'or pid (baseline: PID on e_1 with conditional-integration anti-windup)'
+        )
 
 
 def test_each_method_s_law_module_is_a_law_and_the_oracle_covers_it() -> None:
-    assert tuple(controllers.FIELD_LAYOUTS) == method_names()
+    assert tuple(controllers.FIELD_LAYOUTS) == tuple(m.name for m in BUILTIN_METHODS)
     for m in METHODS:
         law = law_module(m.name)
         assert law.__name__ == m.law
         assert Controller(load_run_config().with_method(m.name).controller).law is law
+    for m in BUILTIN_METHODS:  # an installed package's method has no readable oracle here
         assert controllers.controller_class(m.name).method == m.name
     assert law_module('cf') is law_module(PROPOSED)
     with pytest.raises(ValueError, match="^unknown method 'lqr'"):
@@ -124,13 +146,17 @@ def test_the_cli_method_choices_are_the_registry_s() -> None:
     assert options.methods(None) == ['command_filter', 'dsc']
     assert options.methods([','.join(short_names())]) == list(config.METHODS)
     assert options.methods(list(aliases())) == list(aliases().values())
-    with pytest.raises(ConfigError, match=r"^unknown method 'lqr' \(cf, dsc, pid\)$"):
+    shown = ', '.join(('cf', 'dsc', 'pid', *EXTRA_SHORT))
+    with pytest.raises(ConfigError, match=rf"^unknown method 'lqr' \({shown}\)$"):
         options.methods(['cf,lqr'])
     parser = argparse.ArgumentParser()
     options.add_method(parser)
     (action,) = [a for a in parser._actions if a.dest == 'method']
+    baselines = word_list(('dsc', 'pid', *EXTRA_SHORT))
+    example = ','.join(('cf', 'dsc', 'pid', *EXTRA_SHORT))
     assert action.help == (
-        'cf (proposed), dsc or pid (baselines), comma-separated, e.g. cf,dsc,pid (default: cf,dsc)'
+        f'cf (proposed), {baselines} (baselines), comma-separated, e.g. {example} '
+        '(default: cf,dsc)'
     )
 
 
@@ -139,8 +165,9 @@ def test_the_launch_method_choices_are_the_registry_s() -> None:
     (arg,) = [a for a in launch_args.ARGUMENTS if a.name == 'method']
     assert arg.choices == tuple(aliases())
     assert arg.default == 'cf'
+    baselines = word_list(('dsc', 'pid', *EXTRA_SHORT))
     assert arg.description == (
-        'controller method: cf (= command_filter, the proposed one), dsc or pid (the baselines)'
+        f'controller method: cf (= command_filter, the proposed one), {baselines} (the baselines)'
     )
 
 
@@ -162,10 +189,10 @@ def test_the_labels_are_the_registry_s() -> None:
         'command_filter': 'proposed (command filter)',
         'dsc': 'DSC baseline [20] (reconstruction)',
         'pid': 'PID baseline',
-    }
+    } | {m.name: m.label for m in EXTERNAL_METHODS}
     assert figures.SHORT_LABELS == compare.LABELS == {m.name: m.short_label for m in METHODS}
     assert figures.METHODS == methods.PAPER_METHODS
-    assert figures.OVERVIEW_METHODS == ('pid',)
+    assert figures.OVERVIEW_METHODS == ('pid', *EXTRA_NAMES)
     assert figures.STYLES == {'command_filter': '-', 'dsc': '--'}
     assert (report.PROPOSED, report.BASELINE) == ('command_filter', 'dsc')
 

@@ -11,6 +11,7 @@ import re
 
 import pytest
 
+from adaptive_ctrl.methods import short_names
 import hyst_lab.cli as cli
 from hyst_lab.cli import options
 from hyst_lab.studies.results import format_table
@@ -107,7 +108,9 @@ def test_methods() -> None:
         'command_filter',
         'command_filter',
     ]
-    with pytest.raises(ConfigError, match=r"unknown method 'lqr' \(cf, dsc, pid\)"):
+    # The built-in methods, then those of installed packages (tests/unit/core/test_methods.py).
+    assert short_names()[:3] == ('cf', 'dsc', 'pid')
+    with pytest.raises(ConfigError, match=rf"unknown method 'lqr' \({', '.join(short_names())}\)"):
         options.methods(['cf,lqr'])
 
 

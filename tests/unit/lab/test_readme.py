@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 import re
+import subprocess
+import sys
 
+from adaptive_ctrl.methods import EXTERNAL_METHODS, EXTERNAL_METHODS_ENV
 from hyst_lab.docs import all_params_markdown
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -29,12 +33,29 @@ DOCS = tuple(
 LINK = re.compile(r'\]\(([^)\s]+)\)')
 
 
+def project_params_markdown() -> str:
+    """Return the parameter tables of the project alone (no installed package's methods)."""
+    if not EXTERNAL_METHODS:
+        return all_params_markdown()
+    env = {**os.environ, EXTERNAL_METHODS_ENV: '0'}
+    done = subprocess.run(
+        [sys.executable, '-m', 'hyst_lab.cli', 'params'],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=True,
+    )
+    return done.stdout
+
+
 def test_parameter_tables_are_current() -> None:
     text = PARAMETERS.read_text(encoding='utf-8')
     begin, end = '<!-- params:begin -->\n', '<!-- params:end -->'
     embedded = text[text.index(begin) + len(begin) : text.index(end)]
-    assert embedded == all_params_markdown(), (
-        'docs/parameters.md parameter tables are stale: regenerate them from `hyst params`'
+    assert embedded == project_params_markdown(), (
+        'docs/parameters.md parameter tables are stale: regenerate them from '
+        f'`{EXTERNAL_METHODS_ENV}=0 hyst params`'
     )
 
 
