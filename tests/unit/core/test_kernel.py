@@ -42,7 +42,7 @@ from adaptive_ctrl.laws.common import (
     reference_params,
 )
 from adaptive_ctrl.rbf import GaussianRBF
-from hyst_lab.offline import fastsim
+from hyst_lab.offline import closed_loop, fastsim
 from hyst_lab.offline.fastsim import simulate_batch, simulate_batch_metrics, simulate_fast
 from hyst_lab.offline.metrics import compute_metrics, RunData
 from hyst_lab.offline.params import load_run_config, run_config_from_sections, RunConfig
@@ -758,6 +758,7 @@ def test_kernels_compile_once_per_process(paper: RunConfig, third: RunConfig) ->
             laws.common,
             *laws.kernel_sources()[4:],
             fastsim,
+            closed_loop,
         )
         for name in dir(mod)
         if hasattr(getattr(mod, name), 'signatures')
