@@ -37,7 +37,7 @@ from adaptive_ctrl.laws.common import (
     new_diagnostics,
     reference_params,
 )
-from adaptive_ctrl.methods import METHODS
+from adaptive_ctrl.methods import BUILTIN_METHODS
 from hyst_lab.offline.closed_loop import (
     new_stats,
     RUN_BOUND,
@@ -341,12 +341,14 @@ def warm_up() -> float:
 
     Runs the plant kernels (:class:`~hyst_sim.plant.Plant`), every law
     (:class:`~adaptive_ctrl.controller.Controller`) and the closed loop (single, with
-    progress, batch, metrics) once on tiny runs of every method, so later calls only run.
+    progress, batch, metrics) once on tiny runs of every built-in method, so later calls only
+    run.
     """
     start = time.perf_counter()
     plant.warm_up()
     cfg = load_run_config()
-    cfgs = [cfg.with_method(m.name) for m in METHODS]
+    # The built-in laws (a law from outside compiles where it first runs, uncached).
+    cfgs = [cfg.with_method(m.name) for m in BUILTIN_METHODS]
     for member in cfgs:  # the controller node's step, per law
         Controller(member.controller).step(0.0, np.full(member.controller.order, 0.1), 1e-3)
     simulate_fast(cfg, 0.002)
