@@ -188,7 +188,7 @@ def test_a_record_that_is_not_a_literal_method_is_refused(mods: Path) -> None:
         ({'aliases': ('cf',)}, "the name 'cf' is taken by the method 'command_filter'"),
         (
             {'law': "'adaptive_ctrl.laws.dsc'"},
-            "law module adaptive_ctrl.laws.dsc is that of 'dsc'",
+            "the law module adaptive_ctrl.laws.dsc is that of the method 'dsc'",
         ),
         ({'aliases': ('Bad-Name',)}, 'method names must match'),
         ({'aliases': ('ext_c',)}, 'repeat a name'),
@@ -199,7 +199,7 @@ def test_a_clash_or_a_bad_record_is_refused(
     mods: Path, kwargs: dict[str, object], expected: str
 ) -> None:
     ep = write_module(mods, 'ext_c', **kwargs)  # type: ignore[arg-type]
-    refused([ep], expected.replace("is that of '", "is that of the method '"))
+    refused([ep], expected)
 
 
 def test_an_entry_point_not_named_after_its_method_is_refused(mods: Path) -> None:
