@@ -22,6 +22,24 @@
     hysteresis_u0: 0.0
     hysteresis_v0: 0.0
     initial_state: [0.5, 0.0]   # zeta_1(0) rad, zeta_2(0) rad/s
+    # What a real arm adds (docs/real-arm.md): all off, the paper's ideal plant.
+    encoder_resolution_rad: 0.0
+    position_noise_std_rad: 0.0
+    velocity_noise_std_rad_s: 0.0
+    noise_seed: 0
+    velocity_from_position: false
+    velocity_filter_time_constant_s: 0.0
+    measurement_delay_periods: 0
+    actuation_delay_periods: 0
+    friction_coulomb_n_m: 0.0
+    friction_viscous_n_m_s: 0.0
+    friction_smoothing_rad_s: 0.01
+    payload_time_s: 0.0
+    payload_mass_kg: 0.0
+    payload_inertia_kg_m2: 0.0
+    hysteresis_drift: none
+    hysteresis_drift_fraction: 0.0
+    hysteresis_drift_period_s: 10.0
     joint_name: joint1
     physics_substeps: 10
     control_period_s: 0.001     # the one control period: /controller states the same

@@ -17,11 +17,20 @@ from hyst_node_common.node_params import (
 from hyst_node_common.paramspec import ConfigError, node_config, NodeConfig, param, param_of
 from hyst_node_common.timeconv import s_to_ns
 from hyst_sim.hysteresis import HysteresisParams
-from hyst_sim.plants import ArmWithMotor, Disturbance, PlantModel, SingleLinkArm
+from hyst_sim.plants import (
+    ArmWithMotor,
+    Disturbance,
+    JointEffects,
+    PlantModel,
+    SensorParams,
+    SingleLinkArm,
+)
 
 SECTION = '/plant'
 MODELS = ('single_link_arm', 'arm_with_motor')
 MODES = ('lockstep', 'realtime')
+# Drift shapes of the hysteresis constants (hyst_sim.plant.ActuatorParams.drift indexes them).
+DRIFT_KINDS = ('none', 'ramp', 'sine')
 
 _LOOP = realtime_loop_params('realtime', 'integrate')
 
@@ -107,6 +116,98 @@ class PlantConfig(NodeConfig):
         minimum=-1e6,
         maximum=1e6,
         min_length=2,
+    )
+    # What a real arm adds (docs/real-arm.md); all off in config/paper.yaml.
+    encoder_resolution_rad: float = param(
+        'double',
+        'effects: the measured q is rounded to a multiple of this encoder step [rad] (0: off)',
+        minimum=0.0,
+        maximum=1.0,
+    )
+    position_noise_std_rad: float = param(
+        'double',
+        'effects: std of Gaussian noise on the measured q [rad]',
+        minimum=0.0,
+        maximum=10.0,
+    )
+    velocity_noise_std_rad_s: float = param(
+        'double',
+        'effects: std of Gaussian noise on the measured dq [rad/s]',
+        minimum=0.0,
+        maximum=100.0,
+    )
+    noise_seed: int = param(
+        'int', 'effects: seed of the noise (the same seed, the same noise)', minimum=0,
+        maximum=2**62,
+    )  # fmt: skip
+    velocity_from_position: bool = param(
+        'bool',
+        'effects: measure dq as the backward difference of the measured q through a '
+        'first-order filter instead of the true dq',
+    )
+    velocity_filter_time_constant_s: float = param(
+        'double',
+        'effects: time constant of the velocity estimate filter [s] (0: the raw difference)',
+        minimum=0.0,
+        maximum=10.0,
+    )
+    measurement_delay_periods: int = param(
+        'int', 'effects: the state is measured this many control periods late', minimum=0,
+        maximum=1000,
+    )  # fmt: skip
+    actuation_delay_periods: int = param(
+        'int', 'effects: a command is applied this many control periods late', minimum=0,
+        maximum=1000,
+    )  # fmt: skip
+    friction_coulomb_n_m: float = param(
+        'double',
+        'effects: Coulomb friction F_c of F = F_c tanh(dq / w) + F_v dq at the joint [N m]',
+        minimum=0.0,
+        maximum=1e4,
+    )
+    friction_viscous_n_m_s: float = param(
+        'double', 'effects: viscous friction F_v at the joint [N m s]', minimum=0.0, maximum=1e4
+    )
+    friction_smoothing_rad_s: float = param(
+        'double',
+        'effects: velocity w of the smooth Coulomb term tanh(dq / w) [rad/s]',
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=100.0,
+    )
+    payload_time_s: float = param(
+        'double', 'effects: time the payload is picked up [s]', minimum=0.0, maximum=1e6
+    )
+    payload_mass_kg: float = param(
+        'double',
+        'effects: payload point mass at the link tip from payload_time_s on [kg] (0: none)',
+        minimum=0.0,
+        maximum=1e4,
+    )
+    payload_inertia_kg_m2: float = param(
+        'double',
+        'effects: payload inertia about its own centre [kg m^2]',
+        minimum=0.0,
+        maximum=1e4,
+    )
+    hysteresis_drift: str = param(
+        'string',
+        'effects: drift of hysteresis m, gamma, c by 1 + a f(t): none, ramp f = min(t / T, 1) '
+        'or sine f = sin(2 pi t / T)',
+        choices=DRIFT_KINDS,
+    )
+    hysteresis_drift_fraction: float = param(
+        'double',
+        'effects: relative change a of the hysteresis drift',
+        minimum=-0.9,
+        maximum=0.9,
+    )
+    hysteresis_drift_period_s: float = param(
+        'double',
+        'effects: ramp duration or sine period T of the hysteresis drift [s]',
+        minimum=0.0,
+        exclusive_minimum=True,
+        maximum=1e6,
     )
     joint_name: str = param('string', 'joint name published in /joint_states')
     physics_substeps: int = param(
@@ -261,11 +362,24 @@ class PlantConfig(NodeConfig):
         return s_to_ns(self.control_period_s)
 
     def build_model(self) -> PlantModel:
-        """Return the plant model."""
+        """Return the plant model (with its joint's friction and payload)."""
         dist = Disturbance(self.disturbance_amplitude, self.disturbance_frequency_rad_s)
+        fx = JointEffects(
+            self.friction_coulomb_n_m,
+            self.friction_viscous_n_m_s,
+            self.friction_smoothing_rad_s,
+            self.payload_time_s,
+            self.payload_mass_kg,
+            self.payload_inertia_kg_m2,
+        )
         if self.model == 'single_link_arm':
             return SingleLinkArm(
-                self.inertia_kg_m2, self.link_mass_kg, self.link_length_m, self.gravity_m_s2, dist
+                self.inertia_kg_m2,
+                self.link_mass_kg,
+                self.link_length_m,
+                self.gravity_m_s2,
+                dist,
+                fx,
             )
         return ArmWithMotor(
             self.inertia_kg_m2,
@@ -276,6 +390,27 @@ class PlantConfig(NodeConfig):
             self.motor_resistance_ohm,
             self.motor_back_emf_n_m_s,
             dist,
+            fx,
+        )
+
+    def sensor_params(self) -> SensorParams:
+        """Return the measurement's effects."""
+        active = (
+            self.measurement_delay_periods > 0
+            or self.position_noise_std_rad > 0.0
+            or self.velocity_noise_std_rad_s > 0.0
+            or self.encoder_resolution_rad > 0.0
+            or self.velocity_from_position
+        )
+        return SensorParams(
+            active,
+            self.measurement_delay_periods,
+            self.position_noise_std_rad,
+            self.velocity_noise_std_rad_s,
+            self.noise_seed,
+            self.encoder_resolution_rad,
+            self.velocity_from_position,
+            self.velocity_filter_time_constant_s,
         )
 
     def hysteresis_params(self) -> HysteresisParams:

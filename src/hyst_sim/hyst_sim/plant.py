@@ -1,12 +1,13 @@
 """
-The simulated plant: the actuator (backlash-like hysteresis, zero-order hold) and a model.
+The simulated plant: actuator (backlash-like hysteresis, zero-order hold), model and sensor.
 
 :func:`plant_step` is the plant's step every driver runs, compiled: the plant node (through
-:class:`Plant`) and the batch engine (:mod:`hyst_lab.offline.fastsim`). It moves the
+:class:`Plant`) and the closed loop (:mod:`hyst_lab.offline.closed_loop`). It moves the
 actuator to the held command ``v`` (the exact map of (2.2), :func:`hyst_sim.models.backlash.
-backlash_step`, or the ideal ``u = gamma v``) and integrates the model over the period in
-RK4 substeps (:mod:`hyst_sim.models`). State: the model's ``x`` and the actuator's
-``(u, v)``, arrays changed in place. No ROS.
+backlash_step`, or the ideal ``u = gamma v``; with an actuation delay of D periods the
+command of D steps before, the hysteresis constants drifting if so set), integrates the
+model over the period in RK4 substeps (:mod:`hyst_sim.models`) and measures the new state
+(:mod:`hyst_sim.models.sensor`). State: :class:`PlantState`, arrays changed in place. No ROS.
 """
 
 from __future__ import annotations
@@ -21,10 +22,17 @@ import numpy.typing as npt
 
 from hyst_node_common.numba_jit import guard_cache, kernel
 from hyst_sim import models
+from hyst_sim.config import DRIFT_KINDS
 from hyst_sim.hysteresis import HysteresisParams
-from hyst_sim.models import backlash, model_integrate, model_module
+from hyst_sim.models import backlash, model_integrate, model_module, sensor
 from hyst_sim.models.backlash import backlash_step, BacklashHysteresis
-from hyst_sim.plants import checked_initial_state, LinearActuator, PlantModel
+from hyst_sim.plants import (
+    checked_initial_state,
+    LinearActuator,
+    PlantModel,
+    SENSOR_OFF,
+    SensorParams,
+)
 
 if TYPE_CHECKING:
     from hyst_sim.config import PlantConfig
@@ -36,7 +44,12 @@ PLANT_DOMAIN_ERROR = models.common.DOMAIN_ERROR
 
 
 class ActuatorParams(NamedTuple):
-    """The backlash-like hysteresis (2.2) with its initial ``(u0, v0)``, or ``u = gamma v``."""
+    """
+    The backlash-like hysteresis (2.2) with its initial ``(u0, v0)``, or ``u = gamma v``.
+
+    Drift: m, gamma and c times ``1 + a f(t)``, ``f = min(t / T, 1)`` (ramp) or
+    ``sin(2 pi t / T)`` (sine), ``a = drift_fraction``, ``T = drift_period_s``.
+    """
 
     backlash: bool
     m: float
@@ -44,6 +57,9 @@ class ActuatorParams(NamedTuple):
     c: float
     u0: float
     v0: float
+    drift: int = 0  # index into DRIFT_KINDS
+    drift_fraction: float = 0.0
+    drift_period_s: float = 1.0
 
 
 def actuator_params(actuator: object) -> ActuatorParams:
@@ -59,16 +75,40 @@ def actuator_params(actuator: object) -> ActuatorParams:
 
 
 class PlantParams(NamedTuple):
-    """A plant: its model's constants, the actuator, the RK4 substeps and ``zeta(0)``."""
+    """A plant: model, actuator, RK4 substeps, ``zeta(0)``, actuation delay and sensor."""
 
     model: Any
     actuator: ActuatorParams
     substeps: int
     initial_state: FloatArray
+    actuation_delay_periods: int = 0
+    sensor: SensorParams = SENSOR_OFF
+
+
+class PlantState(NamedTuple):
+    """
+    The plant's state: true ``x``, actuator ``(u, v)``, what the sensor measured ``y``.
+
+    ``commands``: the delayed commands (a ring); ``history`` and ``velocity_filter``: the
+    sensor's; ``steps``: the steps taken.
+    """
+
+    x: FloatArray
+    actuator: FloatArray
+    y: FloatArray
+    commands: FloatArray
+    history: FloatArray
+    velocity_filter: FloatArray
+    steps: FloatArray
 
 
 def plant_params(
-    model: PlantModel, actuator: object, initial_state: Sequence[float] | FloatArray, substeps: int
+    model: PlantModel,
+    actuator: object,
+    initial_state: Sequence[float] | FloatArray,
+    substeps: int,
+    actuation_delay_periods: int = 0,
+    sensor_params: SensorParams = SENSOR_OFF,
 ) -> PlantParams:
     """
     Return the constants of a readable model, an actuator, an initial state and substeps.
@@ -78,14 +118,49 @@ def plant_params(
     """
     init = checked_initial_state(model, initial_state, substeps)
     params = model_module(model).make_params(model)
-    return PlantParams(params, actuator_params(actuator), int(substeps), init)
+    return PlantParams(
+        params,
+        actuator_params(actuator),
+        int(substeps),
+        init,
+        int(actuation_delay_periods),
+        sensor_params,
+    )
 
 
 def config_params(cfg: PlantConfig) -> PlantParams:
-    """Return the plant (model + hysteresis) of a plant config."""
-    return plant_params(
-        cfg.build_model(), cfg.hysteresis_params(), cfg.initial_state, cfg.physics_substeps
+    """Return the plant (model, hysteresis and its drift, delays, sensor) of a plant config."""
+    p = plant_params(
+        cfg.build_model(),
+        cfg.hysteresis_params(),
+        cfg.initial_state,
+        cfg.physics_substeps,
+        cfg.actuation_delay_periods,
+        cfg.sensor_params(),
     )
+    drift = DRIFT_KINDS.index(cfg.hysteresis_drift)
+    actuator = p.actuator._replace(
+        drift=drift,
+        drift_fraction=cfg.hysteresis_drift_fraction,
+        drift_period_s=cfg.hysteresis_drift_period_s,
+    )
+    return p._replace(actuator=actuator)
+
+
+def new_state(p: PlantParams) -> PlantState:
+    """Return a plant state in the initial state of ``p``."""
+    n = len(p.initial_state)
+    s = PlantState(
+        np.empty(n),
+        np.empty(2),
+        np.empty(n),
+        np.empty(max(p.actuation_delay_periods, 1)),
+        np.empty(sensor.history_rows(p.sensor) * n),
+        np.zeros(2),
+        np.zeros(1),
+    )
+    plant_reset(p, s)
+    return s
 
 
 def work_size(order: int) -> int:
@@ -94,21 +169,37 @@ def work_size(order: int) -> int:
 
 
 @kernel
-def plant_reset(p: PlantParams, x: FloatArray, hs: FloatArray) -> None:
-    """Write the initial state: ``x = zeta(0)``, actuator ``(u, v) = (u0, v0)``."""
-    for i in range(x.shape[0]):
-        x[i] = p.initial_state[i]
-    hs[0] = p.actuator.u0
-    hs[1] = p.actuator.v0
+def plant_reset(p: PlantParams, s: PlantState) -> None:
+    """
+    Write the initial state into ``s``.
+
+    ``x = zeta(0)``, actuator ``(u, v) = (u0, v0)``, the delayed commands ``v0``, no steps,
+    and the sensor's measurement of ``zeta(0)``.
+    """
+    for i in range(s.x.shape[0]):
+        s.x[i] = p.initial_state[i]
+    s.actuator[0] = p.actuator.u0
+    s.actuator[1] = p.actuator.v0
+    for j in range(s.commands.shape[0]):
+        s.commands[j] = p.actuator.v0
+    s.steps[0] = 0.0
+    sensor.sensor_reset(p.sensor, s.x, s.history, s.velocity_filter)
+    sensor.measure(p.sensor, s.x, 0, 0.0, s.history, s.velocity_filter, s.y)
 
 
 @kernel
-def actuator_apply(a: ActuatorParams, hs: FloatArray, v: float) -> float:
-    """Move the actuator input to ``v`` (its state ``hs = (u, v)`` updated); return ``u``."""
+def actuator_apply(a: ActuatorParams, hs: FloatArray, v: float, t: float) -> float:
+    """Move the actuator input to ``v`` at ``t`` (``hs = (u, v)`` updated); return ``u``."""
+    m, gamma, c = a.m, a.gamma, a.c
+    if a.drift != 0:
+        phase = t / a.drift_period_s
+        shape = min(phase, 1.0) if a.drift == 1 else math.sin(2.0 * math.pi * phase)
+        scale = 1.0 + a.drift_fraction * shape
+        m, gamma, c = m * scale, gamma * scale, c * scale
     if a.backlash:
-        u = backlash_step(a.m, a.gamma, a.c, hs[0], hs[1], v)
+        u = backlash_step(m, gamma, c, hs[0], hs[1], v)
     else:
-        u = a.gamma * v
+        u = gamma * v
     hs[0] = u
     hs[1] = v
     return u
@@ -117,8 +208,7 @@ def actuator_apply(a: ActuatorParams, hs: FloatArray, v: float) -> float:
 @kernel
 def plant_step(
     p: PlantParams,
-    x: FloatArray,
-    hs: FloatArray,
+    s: PlantState,
     v: float,
     t: float,
     dt: float,
@@ -127,15 +217,26 @@ def plant_step(
     to: int,
 ) -> int:
     """
-    Apply the held command ``v`` at ``t`` through the actuator and integrate over ``dt``.
+    Apply the held command ``v`` at ``t`` through the actuator, integrate over ``dt``, measure.
 
-    Returns the model's status (on ``PLANT_DOMAIN_ERROR`` the actuator has moved and ``x``
-    is unchanged); the applied ``u`` is ``hs[0]``. ``tab`` (empty: not used) holds the
-    disturbance's sines of this step from ``to`` (:func:`hyst_sim.models.common.
-    disturbance_table`).
+    Returns the model's status (on ``PLANT_DOMAIN_ERROR`` the actuator has moved and the
+    state is unchanged otherwise); the applied ``u`` is ``s.actuator[0]``, the measurement
+    ``s.y``. ``tab`` (empty: not used) holds the disturbance's sines of this step from ``to``
+    (:func:`hyst_sim.models.common.disturbance_table`).
     """
-    u = actuator_apply(p.actuator, hs, v)
-    return model_integrate(p.model, x, u, t, dt, p.substeps, work, tab, to)
+    k = int(s.steps[0])
+    if p.actuation_delay_periods > 0:
+        slot = k % p.actuation_delay_periods
+        v_now = s.commands[slot]
+        s.commands[slot] = v
+        v = v_now
+    u = actuator_apply(p.actuator, s.actuator, v, t)
+    status = model_integrate(p.model, s.x, u, t, dt, p.substeps, work, tab, to)
+    if status != PLANT_OK:
+        return status
+    s.steps[0] = k + 1
+    sensor.measure(p.sensor, s.x, k + 1, dt, s.history, s.velocity_filter, s.y)
+    return PLANT_OK
 
 
 _NO_TABLE = np.zeros(0)
@@ -165,49 +266,55 @@ class Plant:
         self.substeps = substeps
         self.order = model.order
         self._linear = isinstance(actuator, LinearActuator)
-        self._x = np.empty(self.order)
-        self._hs = np.empty(2)
+        self._s = new_state(self.params)
         self._work = np.zeros(work_size(self.order))
-        plant_reset(self.params, self._x, self._hs)
 
     @classmethod
     def from_config(cls, cfg: PlantConfig) -> Plant:
-        """Return the plant of a plant config."""
-        return cls(
+        """Return the plant of a plant config (its effects included)."""
+        plant = cls(
             cfg.build_model(),
             BacklashHysteresis(cfg.hysteresis_params()),
             cfg.initial_state,
             cfg.physics_substeps,
         )
+        plant.params = config_params(cfg)
+        plant._s = new_state(plant.params)
+        return plant
 
     @property
     def state(self) -> FloatArray:
-        """Return a copy of the current model state zeta."""
-        return self._x.copy()
+        """Return a copy of the current (true) model state zeta."""
+        return self._s.x.copy()
 
     @property
     def state_view(self) -> FloatArray:
         """
-        Return the current model state itself (no copy; it changes with every step).
+        Return the current true model state itself (no copy; it changes with every step).
 
-        For hot loops (``Controller.step_into``); do not write to it. (It is not marked
-        read-only: numba would compile its kernels again for a read-only array type.)
+        For hot loops; do not write to it. (It is not marked read-only: numba would compile
+        its kernels again for a read-only array type.)
         """
-        return self._x
+        return self._s.x
+
+    @property
+    def measured_view(self) -> FloatArray:
+        """Return what the sensor measured of the current state (a view, as state_view)."""
+        return self._s.y
 
     @property
     def u(self) -> float:
         """Return the plant input currently applied."""
-        return float(self._hs[0])
+        return float(self._s.actuator[0])
 
     @property
     def v(self) -> float:
         """Return the last actuator input (hysteresis input v)."""
-        return float(self._hs[1])
+        return float(self._s.actuator[1])
 
     def reset(self) -> None:
-        """Restore the initial state of model and actuator."""
-        plant_reset(self.params, self._x, self._hs)
+        """Restore the initial state of model, actuator and sensor."""
+        plant_reset(self.params, self._s)
 
     def step(self, v: float, t_s: float, dt_s: float) -> float:
         """
@@ -223,12 +330,11 @@ class Plant:
             what = 'actuator' if self._linear else 'hysteresis'
             raise ValueError(f'{what} input must be finite, got {v!r}')
         status = plant_step(
-            self.params, self._x, self._hs, float(v), float(t_s), float(dt_s), self._work,
-            _NO_TABLE, 0,
-        )  # fmt: skip
+            self.params, self._s, float(v), float(t_s), float(dt_s), self._work, _NO_TABLE, 0
+        )
         if status != PLANT_OK:
             raise ValueError('math domain error')
-        return float(self._hs[0])
+        return float(self._s.actuator[0])
 
 
 def warm_up() -> None:
@@ -243,4 +349,4 @@ def warm_up() -> None:
 
 
 # Last, once every kernel is defined: plant_step is compiled with every model it binds.
-guard_cache(sys.modules[__name__], (backlash, *models.kernel_sources()))
+guard_cache(sys.modules[__name__], (backlash, sensor, *models.kernel_sources()))

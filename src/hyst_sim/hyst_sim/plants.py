@@ -17,7 +17,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 import math
-from typing import Protocol
+from typing import NamedTuple, Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -49,6 +49,38 @@ class Disturbance:
 
     amplitude: float = 1.0
     frequency_rad_s: float = 1.0
+
+
+@dataclass(frozen=True)
+class JointEffects:
+    """
+    What a real joint adds to the paper's link: friction and a payload picked up at a time.
+
+    Friction ``F = F_c tanh(dq / w) + F_v dq`` against the motion (a smooth Coulomb term of
+    width ``w``, no stick-slip); from ``payload_time_s`` on a point mass ``m_p`` at the tip
+    (distance l) and an inertia ``J_p`` about its centre: ``M`` grows by ``m_p l^2 + J_p`` and
+    the gravity torque ``1/2 m_1 g l sin q`` by ``m_p g l sin q``. All zero: the paper's arm.
+    """
+
+    friction_coulomb_n_m: float = 0.0
+    friction_viscous_n_m_s: float = 0.0
+    friction_smoothing_rad_s: float = 0.01
+    payload_time_s: float = 0.0
+    payload_mass_kg: float = 0.0
+    payload_inertia_kg_m2: float = 0.0
+
+    @property
+    def active(self) -> bool:
+        """Return whether any effect is on."""
+        return any(
+            v != 0.0
+            for v in (
+                self.friction_coulomb_n_m,
+                self.friction_viscous_n_m_s,
+                self.payload_mass_kg,
+                self.payload_inertia_kg_m2,
+            )
+        )
 
 
 @dataclass(frozen=True)
@@ -92,6 +124,7 @@ class SingleLinkArm(_Link):
     """
 
     disturbance: Disturbance = Disturbance()
+    effects: JointEffects = JointEffects()
 
     @property
     def control_gains(self) -> tuple[float, ...]:
@@ -125,6 +158,7 @@ class ArmWithMotor(_Link):
     resistance_ohm: float = 1.0
     back_emf_n_m_s: float = 0.2
     disturbance: Disturbance = Disturbance()
+    effects: JointEffects = JointEffects()
 
     @property
     def control_gains(self) -> tuple[float, ...]:
@@ -195,3 +229,19 @@ def checked_initial_state(
     if substeps < 1:
         raise ValueError(f'substeps must be >= 1, got {substeps}')
     return init
+
+
+class SensorParams(NamedTuple):
+    """The measurement's effects (``active`` False: the true state is measured)."""
+
+    active: bool
+    delay_periods: int
+    position_noise_std_rad: float
+    velocity_noise_std_rad_s: float
+    seed: int
+    resolution_rad: float
+    velocity_from_position: bool
+    velocity_filter_time_constant_s: float
+
+
+SENSOR_OFF = SensorParams(False, 0, 0.0, 0.0, 0, 0.0, False, 0.0)

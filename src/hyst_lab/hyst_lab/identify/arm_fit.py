@@ -38,7 +38,7 @@ from hyst_node_common.numba_jit import guard_cache
 from hyst_sim import models, plant
 from hyst_sim.config import PlantConfig
 from hyst_sim.models import model_integrate
-from hyst_sim.plant import PLANT_OK, plant_params, plant_reset, PlantParams, work_size
+from hyst_sim.plant import PLANT_OK, plant_params, PlantParams, work_size
 from hyst_sim.plants import ArmWithMotor, Disturbance, LinearActuator, SingleLinkArm
 
 FloatArray = npt.NDArray[np.float64]
@@ -69,7 +69,6 @@ def _compiled(fn: _F) -> _F:
 def _integrate_run(
     p: PlantParams,
     x: FloatArray,
-    hs: FloatArray,
     w: FloatArray,
     tab: FloatArray,
     u: FloatArray,
@@ -78,8 +77,9 @@ def _integrate_run(
     out: FloatArray,
 ) -> int:
     """Write the states of ``p`` driven by ``u`` to ``out`` (rows); return the rows written."""
-    plant_reset(p, x, hs)
     n = x.shape[0]
+    for i in range(n):
+        x[i] = p.initial_state[i]
     steps: int = u.shape[0]
     for i in range(n):
         out[0, i] = x[i]
@@ -134,7 +134,6 @@ def simulate_arm(
     _integrate_run(
         p,
         np.empty(n),
-        np.empty(2),
         w,
         np.zeros(0),
         np.ascontiguousarray(u, dtype=np.float64),

@@ -29,7 +29,7 @@ from hyst_node_common import numba_jit
 from hyst_node_common.numba_jit import guard_cache, kernel
 from hyst_sim import plant
 from hyst_sim.models import kernel_sources as plant_sources
-from hyst_sim.plant import PLANT_OK, plant_step, PlantParams
+from hyst_sim.plant import PLANT_OK, plant_step, PlantParams, PlantState
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -63,8 +63,7 @@ def new_stats() -> RunStats:
 @kernel
 def run_steps(
     pp: PlantParams,
-    x: FloatArray,
-    hs: FloatArray,
+    ps: PlantState,
     work: FloatArray,
     law: Any,
     ref: Any,
@@ -78,6 +77,7 @@ def run_steps(
     full: bool,
     t_rec: FloatArray,
     x_rec: FloatArray,
+    y_rec: FloatArray,
     v_rec: FloatArray,
     u_rec: FloatArray,
     f_rec: FloatArray,
@@ -90,18 +90,21 @@ def run_steps(
     """
     Run steps ``k0 <= k < k1`` of one closed loop; return ``(status, samples, aux, swapped)``.
 
-    The plant is ``pp`` with its state ``x`` and actuator state ``hs``
-    (:func:`hyst_sim.plant.plant_step`, ``work`` its scratch). The controller is the law's
+    The plant is ``pp`` with its state ``ps`` (:func:`hyst_sim.plant.plant_step`, ``work`` its
+    scratch): the controller is given what its sensor measured (``ps.y``), the statistics and
+    ``e_1 = zeta_1 - zeta_d`` are of the true state (``ps.x``). The controller is the law's
     constants ``law``, the reference ``ref``, its state ``cs``
     (and ``cw`` of the same shape for the next one; ``swapped``: the state is in ``cw`` on
     return) and the diagnostics ``d`` (:func:`adaptive_ctrl.laws.control_step`). ``full``:
-    record time, state, v, u and the ``nf`` diagnostics of step k at row k of the ``*_rec``
-    arrays (flat, row-major); otherwise only ``e_1 = zeta_1 - zeta_d`` and the running
-    statistics ``stats``. ``aux`` is the controller's ``v`` for ``BAD_V``.
+    record time, true and measured state, v, u and the ``nf`` diagnostics of step k at row k
+    of the ``*_rec`` arrays (flat, row-major); otherwise only ``e_1 = zeta_1 - zeta_d`` and
+    the running statistics ``stats``. ``aux`` is the controller's ``v`` for ``BAD_V``.
     ``tab``, ``rtab``: the run's disturbance and reference tables from step 0
     (:func:`hyst_sim.models.common.disturbance_table`,
     :func:`adaptive_ctrl.laws.common.reference_table`), or empty.
     """
+    x = ps.x
+    y = ps.y
     n = x.shape[0]
     stride = 3 * pp.substeps
     dt_s = dt_ns / 1e9
@@ -118,7 +121,7 @@ def run_steps(
     status, samples, aux, swapped = RUN_OK, k1, 0.0, False
     for k in range(k0, k1):
         t_s = (k * dt_ns) / 1e9
-        st, v = control_step(law, ref, cs, cw, t_s, x, dt_s, d, rtab, 2 * k)
+        st, v = control_step(law, ref, cs, cw, t_s, y, dt_s, d, rtab, 2 * k)
         if st > LIMITED:
             status, samples, aux = st, k, v
             break
@@ -132,15 +135,16 @@ def run_steps(
                 inside = False
             if full:
                 x_rec[k * n + i] = xi
+                y_rec[k * n + i] = y[i]
             else:
                 if abs(xi) > mx_x:
                     mx_x = abs(xi)
                 if not math.isfinite(xi):
                     nonfinite = True
-        if plant_step(pp, x, hs, v, t_s, dt_s, work, tab, k * stride) != PLANT_OK:
+        if plant_step(pp, ps, v, t_s, dt_s, work, tab, k * stride) != PLANT_OK:
             status, samples = RUN_PLANT_DOMAIN, k
             break
-        u = hs[0]
+        u = ps.actuator[0]
         if full:
             t_rec[k] = t_s
             v_rec[k] = v

@@ -52,7 +52,7 @@ from hyst_lab.offline.params import load_run_config, RunConfig
 from hyst_lab.offline.tables import disturbance_tables, reference_tables
 from hyst_node_common.timeconv import ns_to_s, steps_for
 from hyst_sim import plant
-from hyst_sim.plant import config_params, PlantParams, work_size
+from hyst_sim.plant import config_params, new_state, PlantParams, PlantState, work_size
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -70,8 +70,7 @@ class _Run:
     full: bool
     names: tuple[str, ...]
     plant: PlantParams
-    x: FloatArray
-    hs: FloatArray
+    ps: PlantState
     work: FloatArray
     builtin: bool
     law: Any
@@ -96,11 +95,12 @@ class _Run:
         rec = self.record
         loop = run_steps if self.builtin else run_steps_uncached
         self.status, self.samples, self.aux, swapped = loop(
-            self.plant, self.x, self.hs, self.work,
+            self.plant, self.ps, self.work,
             self.law, self.reference, self.state, self.spare, self.diagnostics,
             self.cfg.plant.control_period_ns, self.k_begin, self.k_end,
             self.cfg.experiment.signal_bound, self.full,
-            rec['t'], rec['x'], rec['v'], rec['u'], rec['f'], len(self.names), rec['e1'],
+            rec['t'], rec['x'], rec['y'], rec['v'], rec['u'], rec['f'], len(self.names),
+            rec['e1'],
             self.stats, self.tab, self.rtab,
         )  # fmt: skip
         if swapped:
@@ -113,8 +113,6 @@ def _make_run(cfg: RunConfig, t_end_s: float | None, full: bool) -> _Run:
     n_steps = steps_for(t_end, cfg.plant.control_period_ns)
     pp = config_params(cfg.plant)
     n = len(pp.initial_state)
-    x, hs = np.empty(n), np.empty(2)
-    plant.plant_reset(pp, x, hs)
     ctrl = cfg.controller
     law = law_module(ctrl.method)
     ref = reference_params(ctrl)
@@ -123,13 +121,14 @@ def _make_run(cfg: RunConfig, t_end_s: float | None, full: bool) -> _Run:
     record = {
         't': np.zeros(rows),
         'x': np.zeros(rows * n),
+        'y': np.zeros(rows * n),
         'v': np.zeros(rows),
         'u': np.zeros(rows),
         'f': np.zeros(rows * len(names)),
         'e1': np.zeros(n_steps),
     }
     run = _Run(
-        cfg, t_end, n_steps, full, names, pp, x, hs, np.zeros(work_size(n)),
+        cfg, t_end, n_steps, full, names, pp, new_state(pp), np.zeros(work_size(n)),
         laws.is_builtin(law), law.make_params(ctrl), ref,
         law.initial_state(ctrl.order), law.initial_state(ctrl.order),
         new_diagnostics(law.Diagnostics, law.FIELDS, ctrl.order), record, new_stats(),
@@ -188,11 +187,11 @@ def _note(run: _Run) -> tuple[bool, str]:
     if st == RUN_PLANT_DOMAIN:
         raise ValueError('math domain error')
     if st == BAD_INPUT:
-        n_ctrl, n = cfg.controller.order, run.x.shape[0]
+        n_ctrl, n = cfg.controller.order, run.ps.y.shape[0]
         if n_ctrl != n:
             msg = f'state must have {n_ctrl} entries, got shape {(n,)}'
         else:
-            msg = f'state must be finite, got {run.x.tolist()}'
+            msg = f'state must be finite, got {run.ps.y.tolist()}'
     elif st in (BAD_V, BAD_STATE):
         msg = diverged_message(st, run.aux, t_s)
     else:  # pragma: no cover - no other codes exist
@@ -203,7 +202,7 @@ def _note(run: _Run) -> tuple[bool, str]:
 def _run_data(run: _Run) -> RunData:
     """Return a run (full mode) as RunData."""
     completed, note = _note(run)
-    k, n, rec = run.samples, run.x.shape[0], run.record
+    k, n, rec = run.samples, run.ps.x.shape[0], run.record
     values = rec['f'].reshape(run.n_steps, len(run.names))
     # One transposing copy, each field a contiguous row of it (one pass over memory).
     by_field = np.ascontiguousarray(values[:k].T)
@@ -217,6 +216,7 @@ def _run_data(run: _Run) -> RunData:
         {name: by_field[j] for j, name in enumerate(run.names)},
         completed,
         note,
+        rec['y'].reshape(run.n_steps, n)[:k],
     )
 
 

@@ -32,12 +32,13 @@ class RunData:
     :param method: controller method.
     :param dt_s: control period.
     :param time_s: (N,) control instants.
-    :param state: (N, n) measured state at t_k.
+    :param state: (N, n) true state at t_k (from a bag: what it recorded as such).
     :param v: (N,) command applied on [t_k, t_k+1).
     :param u: (N,) hysteresis output applied on [t_k, t_k+1).
     :param fields: controller diagnostics, name -> (N,) array (see the controllers).
     :param completed: False if the run stopped early (divergence, bound exceeded).
     :param note: why the run stopped early, if it did.
+    :param measured: (N, n) what the controller was given at t_k (None: the state itself).
     """
 
     method: str
@@ -49,10 +50,23 @@ class RunData:
     fields: dict[str, FloatArray]
     completed: bool = True
     note: str = ''
+    measured: FloatArray | None = None
 
     @property
     def e1(self) -> FloatArray:
-        """Return the tracking error e_1."""
+        """
+        Return the tracking error of the true state, ``e_1 = zeta_1 - zeta_d``.
+
+        Without a measurement apart from the state it is the controller's ``e_1``.
+        """
+        if self.measured is None:
+            return self.fields['e_1']
+        e1: FloatArray = self.state[:, 0] - self.fields['zeta_d']
+        return e1
+
+    @property
+    def e1_measured(self) -> FloatArray:
+        """Return the tracking error the controller saw (of the measured state)."""
         return self.fields['e_1']
 
     def theta_columns(self) -> list[str]:

@@ -4,7 +4,11 @@ The arms of the paper's example, compiled: the link (4.1)-(4.2), with or without
 Symbols of SPEC.md / paper section 4, ``gc = m_1 g l / (2 M)``, ``d(t) = A sin(w t)``:
 
 - single-link arm, (4.2): ``dq = dq``, ``ddq = u / M - gc sin q + d(t)``;
-- arm with motor: ``ddq = tau / M - gc sin q + d(t)``, ``dtau = (-R tau - K_b dq + u) / L``.
+- arm with motor: ``ddq = tau / M - gc sin q + d(t)``, ``dtau = (-R tau - K_b dq + u) / L``;
+- with the joint's effects (:class:`hyst_sim.plants.JointEffects`), the torque ``T`` (u, or
+  tau with the motor): ``ddq = (T - G sin q - F_c tanh(dq / w) - F_v dq) / M' + d(t)`` with
+  ``G = m_1 g l / 2`` and ``M' = M``, from the payload's time on ``G + m_p g l`` and
+  ``M + m_p l^2 + J_p`` (at each RK4 stage's time).
 
 :func:`integrate` takes ``substeps`` classical RK4 steps of ``h = dt / substeps`` with ``u``
 held, stage by stage: ``k1 = f(t, x)``, ``k2 = f(t + h/2, x + h/2 k1)``,
@@ -38,11 +42,21 @@ class Params(NamedTuple):
     inductance_h: float
     resistance_ohm: float
     back_emf_n_m_s: float
+    effects: bool  # friction or payload on (else the paper's arm, its own operations)
+    gravity_torque_n_m: float  # G = m_1 g l / 2
+    friction_coulomb_n_m: float
+    friction_viscous_n_m_s: float
+    friction_smoothing_rad_s: float
+    payload_time_s: float
+    payload_inertia_kg_m2: float  # m_p l^2 + J_p
+    payload_gravity_n_m: float  # m_p g l
 
 
 def make_params(model: SingleLinkArm | ArmWithMotor) -> Params:
     """Return the constants of a readable arm model."""
     motor = isinstance(model, ArmWithMotor)
+    fx = model.effects
+    length = model.link_length_m
     return Params(
         model.inertia_kg_m2,
         model.gravity_coefficient,
@@ -52,14 +66,41 @@ def make_params(model: SingleLinkArm | ArmWithMotor) -> Params:
         model.inductance_h if isinstance(model, ArmWithMotor) else 0.0,
         model.resistance_ohm if isinstance(model, ArmWithMotor) else 0.0,
         model.back_emf_n_m_s if isinstance(model, ArmWithMotor) else 0.0,
+        fx.active,
+        0.5 * model.link_mass_kg * model.gravity_m_s2 * length,
+        fx.friction_coulomb_n_m,
+        fx.friction_viscous_n_m_s,
+        fx.friction_smoothing_rad_s,
+        fx.payload_time_s,
+        fx.payload_mass_kg * length * length + fx.payload_inertia_kg_m2,
+        fx.payload_mass_kg * model.gravity_m_s2 * length,
     )
 
 
 @kernel
+def _joint_acceleration(p: Params, q: float, dq: float, torque: float, t: float) -> float:
+    """Return ``(T - G sin q - F) / M'`` of the joint with its effects at time ``t``."""
+    inertia, gravity = p.inertia_kg_m2, p.gravity_torque_n_m
+    if t >= p.payload_time_s:
+        inertia += p.payload_inertia_kg_m2
+        gravity += p.payload_gravity_n_m
+    friction = (
+        p.friction_coulomb_n_m * math.tanh(dq / p.friction_smoothing_rad_s)
+        + p.friction_viscous_n_m_s * dq
+    )
+    return (torque - gravity * c_sin(q) - friction) / inertia
+
+
+@kernel
 def _rates(
-    p: Params, q: float, dq: float, tau: float, d: float, u: float, u_m: float
+    p: Params, q: float, dq: float, tau: float, d: float, u: float, u_m: float, t: float
 ) -> tuple[float, float, float]:
     """Return (dq, ddq, dtau) at one stage; ``u_m = u / M`` (dtau = 0 without the motor)."""
+    if p.effects:
+        ddq = _joint_acceleration(p, q, dq, tau if p.motor else u, t) + d
+        if p.motor:
+            return dq, ddq, (-p.resistance_ohm * tau - p.back_emf_n_m_s * dq + u) / p.inductance_h
+        return dq, ddq, 0.0
     if p.motor:
         ddq = tau / p.inertia_kg_m2 - p.gravity_coefficient * c_sin(q) + d
         return dq, ddq, (-p.resistance_ohm * tau - p.back_emf_n_m_s * dq + u) / p.inductance_h
@@ -77,10 +118,11 @@ def _stage(
     d: float,
     u: float,
     u_m: float,
+    t: float,
 ) -> tuple[float, tuple[float, float, float]]:
     """Return the angle of the stage ``(q, dq, tau) + step * rate`` and the rates there."""
     q1 = q + step * rate[0]
-    return q1, _rates(p, q1, dq + step * rate[1], tau + step * rate[2], d, u, u_m)
+    return q1, _rates(p, q1, dq + step * rate[1], tau + step * rate[2], d, u, u_m, t)
 
 
 @kernel
@@ -113,10 +155,11 @@ def integrate(
             sin0, sin_half, sin1 = tab[o], tab[o + 1], tab[o + 2]
         else:
             sin0, sin_half, sin1 = stage_sines(p.disturbance_frequency_rad_s, t + j * h, h)
-        r1 = _rates(p, q, dq, tau, amp * sin0, u, u_m)
-        q2, r2 = _stage(p, q, dq, tau, 0.5 * h, r1, amp * sin_half, u, u_m)
-        q3, r3 = _stage(p, q, dq, tau, 0.5 * h, r2, amp * sin_half, u, u_m)
-        q4, r4 = _stage(p, q, dq, tau, h, r3, amp * sin1, u, u_m)
+        t0 = t + j * h
+        r1 = _rates(p, q, dq, tau, amp * sin0, u, u_m, t0)
+        q2, r2 = _stage(p, q, dq, tau, 0.5 * h, r1, amp * sin_half, u, u_m, t0 + 0.5 * h)
+        q3, r3 = _stage(p, q, dq, tau, 0.5 * h, r2, amp * sin_half, u, u_m, t0 + 0.5 * h)
+        q4, r4 = _stage(p, q, dq, tau, h, r3, amp * sin1, u, u_m, t0 + h)
         if math.isinf(q) or math.isinf(q2) or math.isinf(q3) or math.isinf(q4):
             return DOMAIN_ERROR
         q = q + (h / 6.0) * (r1[0] + 2.0 * r2[0] + 2.0 * r3[0] + r4[0])
