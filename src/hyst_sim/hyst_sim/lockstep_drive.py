@@ -3,8 +3,9 @@ The plant in lockstep: one step per valid command of its one commander, its peer
 
 The plant owns the time. It publishes the state at t_k (and /clock t_k), waits for one valid
 command, integrates one control period and publishes t_{k+1}: each valid command advances
-exactly one step, so the run is deterministic. :meth:`LockstepDrive.command` applies a command
-that answers the current state (one published before it went out is stale) and comes from the
+exactly one step, so the run is deterministic. :meth:`LockstepDrive.start` publishes t = 0
+once the node's peers have matched; :meth:`LockstepDrive.on_input` applies a command that
+answers the current state (one published before it went out is stale) and comes from the
 commander: the node named ``commander_node``, else the publisher of the first valid command,
 told apart by the publisher GID of the message info; the others' commands are ignored,
 counted in ``foreign_commands`` and warned about, naming both, and a commander silent for
@@ -12,12 +13,13 @@ counted in ``foreign_commands`` and warned about, naming both, and a commander s
 (:class:`~hyst_sim.command_gate.CommandGate`). :meth:`LockstepDrive.watch`
 (``lockstep_watch_period_s``) says when peers come and go and that the plant waits, and
 publishes the current state again after a peer change, so that a restarted controller resumes
-from it (:class:`~hyst_sim.peer_watch.LockstepWatch`). ``hyst_sim.plant_node`` binds it.
+from it (:class:`~hyst_sim.peer_watch.LockstepWatch`). ``hyst_sim.plant_node`` binds it, as
+the :class:`~hyst_node_common.drive.Drive` of its lockstep mode.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 import time
 from typing import Any, Protocol
 
@@ -73,6 +75,9 @@ class LockstepPlant(Protocol):
     def command_publishers(self) -> int:
         """Return the number of publishers matched on the command topic."""
 
+    def start_watch(self, period_s: float, watch: Callable[[], None]) -> None:
+        """Call ``watch`` every ``period_s`` of steady time, on the executor thread."""
+
 
 class LockstepDrive:
     """What the plant does in lockstep, bound to the plant node ``plant``."""
@@ -83,7 +88,15 @@ class LockstepDrive:
         self._throttle = throttle
         self._gid_warned = False
 
-    def command(self, data: Sequence[float], info: dict[str, Any] | None) -> None:
+    def start(self) -> None:
+        """Publish t = 0 (the node's peers have matched), then watch the peers."""
+        p = self._plant
+        p.get_logger().info('lockstep: subscribers matched, publishing t = 0')
+        p.watch.waiting = True
+        self.publish_new_state()
+        p.start_watch(p.config.lockstep_watch_period_s, self.watch)
+
+    def on_input(self, data: Sequence[float], info: dict[str, Any] | None) -> None:
         """Apply a valid command of the commander that answers the current state: one step."""
         p = self._plant
         v = p.judged(data, p.limits.problem(data, p.sim))

@@ -21,8 +21,9 @@ lockstep mode, ``/clock``.
 
 The rules are plain classes the node binds (:mod:`hyst_sim.command_gate`,
 :mod:`hyst_sim.peer_watch`, :mod:`hyst_sim.sim_steps`), and what each mode does with them is the
-drive of that mode, bound to the node's topics and counters (:mod:`hyst_sim.lockstep_drive`,
-:mod:`hyst_sim.realtime_drive`); their docstrings say them in full. Bad commands (NaN, Inf, wrong
+drive of that mode (:class:`~hyst_node_common.drive.Drive`), chosen once and bound to the node's
+topics and counters (:mod:`hyst_sim.lockstep_drive`, :mod:`hyst_sim.realtime_drive`); their
+docstrings say them in full. Bad commands (NaN, Inf, wrong
 length, |v| above ``command_limit``, a hysteresis output |u| above ``torque_limit_n_m``) are
 rejected with a throttled warning, counted in ``rejected_commands``, and the last valid command
 is held; the layout of a command is ignored. One commander, told apart by the publisher GID of
@@ -44,7 +45,7 @@ subscription is dropped) and refused in realtime; it cannot change while running
 # (rclpy 7.1 and the ROS message packages ship no complete type information)
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 import time
 from typing import Any
 
@@ -60,6 +61,7 @@ from std_msgs.msg import Float64MultiArray
 
 from hyst_node_common.cdr import JointStatePrefix
 from hyst_node_common.diagnostics import DiagnosticsPublisher
+from hyst_node_common.drive import Drive
 from hyst_node_common.health import Counters, Status
 from hyst_node_common.lean_executor import (
     drain,
@@ -82,7 +84,6 @@ from hyst_sim.realtime_drive import RealtimeDrive
 from hyst_sim.sim_steps import CatchUp, SimSteps
 
 STARTUP_POLL_S = 0.01
-REALTIME_WATCH_PERIOD_S = 0.05  # realtime: names of command publishers, the end of the run
 FINAL_ACK_TIMEOUT_S = 2.0
 STOP_ACK_TIMEOUT_S = 0.3
 
@@ -151,11 +152,12 @@ class PlantNode(ConfiguredNode[PlantConfig]):
             poll_in_loop(self.command_sub)
             take_with_publisher_gid(self.command_sub)  # binds rcl once (0.2 s), not in the loop
         self.watchdog_trips_after_start = 0
-        # What each mode does with a command and a tick (hyst_sim.lockstep_drive,
-        # realtime_drive); the node dispatches to the drive of its mode.
-        self.lockstep = LockstepDrive(self, self._throttle)
-        self.realtime = RealtimeDrive(
-            self, self._throttle, self._take_commands if self._polled else None
+        # What the mode does at the start, with a command and a tick (hyst_sim.lockstep_drive,
+        # realtime_drive): the drive of the mode, chosen once.
+        self.drive: Drive[[Sequence[float], dict[str, Any] | None]] = (
+            LockstepDrive(self, self._throttle)
+            if lockstep
+            else RealtimeDrive(self, self._throttle, self._take_commands if self._polled else None)
         )
         self._start_wait = StartWait.of(cfg, time.monotonic())
         self._state_cdr = JointStatePrefix(cfg.joint_name)
@@ -258,40 +260,37 @@ class PlantNode(ConfiguredNode[PlantConfig]):
         self._started = True
         self._run_start_wall = time.perf_counter()
         self._startup_timer.cancel()
-        if self.config.mode == 'lockstep':
-            self.get_logger().info('lockstep: subscribers matched, publishing t = 0')
-            self.watch.waiting = True
-            self.watch.counts = (counts[0], counts[2])
-            self.lockstep.publish_new_state()
-            self._watch_timer = self.create_timer(
-                self.config.lockstep_watch_period_s, self.lockstep.watch, clock=self._steady
-            )
-            return
-        self.get_logger().info(
-            'realtime: holding the initial state x(0) until the first valid command '
-            f'(then t = 0), publishing it every {self.dt_s} s'
-        )
-        # x(0) is published from the loop's first tick on (not before: starting the loop can
-        # take a second under load, and a state published before it would start a
-        # controller's clock that long before the plant's).
-        self._watch_timer = self.create_timer(
-            REALTIME_WATCH_PERIOD_S, self.realtime.watch, clock=self._steady
-        )
+        self.watch.counts = (counts[0], counts[2])  # the peers the lockstep watch starts from
+        self.drive.start()
+
+    def start_watch(self, period_s: float, watch: Callable[[], None]) -> None:
+        """Call the drive's ``watch`` every ``period_s`` of steady time, on the executor."""
+        self._watch_timer = self.create_timer(period_s, watch, clock=self._steady)
+
+    def start_ticks(
+        self, loop_tick: Callable[[int, int], None], timer_tick: Callable[[], None]
+    ) -> None:
+        """Real time: start the loop thread on ``loop_tick``, or a wall timer on ``timer_tick``."""
         if self.config.realtime_thread:
             self.rt_loop = node_loop(
-                self.config, self.dt_ns, self._on_loop_tick, self.get_logger(), 'plant-loop'
+                self.config, self.dt_ns, loop_tick, self.get_logger(), 'plant-loop'
             )
             self.rt_loop.start()
         else:
-            self._tick_timer = self.create_timer(self.dt_s, self._on_realtime_tick)
+            self._tick_timer = self.create_timer(self.dt_s, timer_tick)
+
+    def stop_ticks(self) -> bool:
+        """Cancel the wall timer of :meth:`start_ticks`; return False if there is none."""
+        if self._tick_timer is None:
+            return False
+        self._tick_timer.cancel()
+        self._tick_timer = None
+        return True
 
     # -- callbacks -----------------------------------------------------------------------
     def _on_command(self, msg: Float64MultiArray, info: dict[str, Any] | None) -> None:
         self.commands_received += 1
-        if self.config.mode != 'lockstep':
-            self.realtime.command(msg.data, info)
-            return
-        self.lockstep.command(msg.data, info)
+        self.drive.on_input(msg.data, info)
 
     def _take_commands(self) -> None:
         """Real-time loop thread: pass the commands waiting on the subscription to the node."""
@@ -309,20 +308,6 @@ class PlantNode(ConfiguredNode[PlantConfig]):
             f'{wall_s:.6f} s of wall time'
         )
         self.finished = True
-
-    # -- real time -------------------------------------------------------------------------
-    def _on_loop_tick(self, deadline_ns: int, now_mono_ns: int) -> None:
-        """Real-time loop thread: what is due by now (:meth:`RealtimeDrive.tick`)."""
-        self.realtime.tick(deadline_ns, now_mono_ns)
-
-    def _on_realtime_tick(self) -> None:
-        """Wall timer (``realtime_thread: false``): what is due, as the loop thread does."""
-        now = time.monotonic_ns()
-        self._on_loop_tick(now, now)
-        if self.realtime.done and self._tick_timer is not None:
-            self._tick_timer.cancel()
-            self._tick_timer = None
-            self.finish()
 
     def loop_counters(self) -> dict[str, Any]:
         """Return the plant's counters logged with its loop statistics."""

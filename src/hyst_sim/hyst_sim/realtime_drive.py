@@ -1,21 +1,23 @@
 """
 The plant in real time: its loop's tick, the commands it takes, the watchdog (ROS-free).
 
-Integration is locked to wall time with the newest valid command. The plant node's loop
-thread (:class:`~hyst_node_common.realtime.RealtimeLoop`; SCHED_FIFO and mlockall where
-permitted) wakes at absolute CLOCK_MONOTONIC deadlines and calls :meth:`RealtimeDrive.tick`,
-which takes the commands waiting on the node's shallow subscription itself
-(``realtime_input_depth``, drained to the newest on every tick: never a backlog), integrates
-every period due since t = 0 (:class:`~hyst_sim.sim_steps.CatchUp`) and publishes the state,
-so a late wake-up catches up (counted in ``late_periods``, logged) instead of slowing physics
-(``realtime_thread: false``: an rclpy wall timer calls it, the executor delivering the
+Integration is locked to wall time with the newest valid command. Once the node's peers have
+matched, :meth:`RealtimeDrive.start` starts the plant node's loop thread
+(:class:`~hyst_node_common.realtime.RealtimeLoop`; SCHED_FIFO and mlockall where permitted),
+which wakes at absolute CLOCK_MONOTONIC deadlines and calls :meth:`RealtimeDrive.tick`: it
+takes the commands waiting on the node's shallow subscription itself (``realtime_input_depth``,
+drained to the newest on every tick: never a backlog), integrates every period due since t = 0
+(:class:`~hyst_sim.sim_steps.CatchUp`) and publishes the state, so a late wake-up catches up
+(counted in ``late_periods``, logged) instead of slowing physics (``realtime_thread: false``:
+an rclpy wall timer calls :meth:`RealtimeDrive.timer_tick`, the executor delivering the
 commands). Common start: the plant holds and publishes its initial state x(0) until the first
 valid command; that tick is t = 0, from which it integrates. Watchdog: the last command is
 held for ``command_timeout_s``, then the drive is commanded zero until a valid command arrives
 again; a commander silent for ``realtime_commander_release_s`` is released
 (:class:`~hyst_sim.command_gate.CommandGate`). :meth:`RealtimeDrive.watch`, on the executor
 thread, names the commander and the ignored publishers (the loop only records their GIDs: a
-graph look-up takes milliseconds) and ends a finished run. ``hyst_sim.plant_node`` binds it.
+graph look-up takes milliseconds) and ends a finished run. ``hyst_sim.plant_node`` binds it,
+as the :class:`~hyst_node_common.drive.Drive` of its realtime mode.
 """
 
 from __future__ import annotations
@@ -31,6 +33,8 @@ from hyst_sim.config import PlantConfig
 from hyst_sim.plant import Plant
 from hyst_sim.sim_steps import CatchUp, SimSteps
 
+WATCH_PERIOD_S = 0.05  # how often the executor names the command publishers, ends the run
+
 
 class RealtimePlant(Protocol):
     """The plant node as the real-time drive uses it: its rules, counters and outputs."""
@@ -42,6 +46,7 @@ class RealtimePlant(Protocol):
     catchup: CatchUp
     timeline: SimSteps
     command_topic: str
+    dt_s: float
     held_command: float
     commands_applied: int
     watchdog_trips_after_start: int
@@ -71,6 +76,17 @@ class RealtimePlant(Protocol):
     def command_publishers(self) -> int:
         """Return the number of publishers matched on the command topic."""
 
+    def start_watch(self, period_s: float, watch: Callable[[], None]) -> None:
+        """Call ``watch`` every ``period_s`` of steady time, on the executor thread."""
+
+    def start_ticks(
+        self, loop_tick: Callable[[int, int], None], timer_tick: Callable[[], None]
+    ) -> None:
+        """Start the loop thread on ``loop_tick`` (``realtime_thread``), else a wall timer."""
+
+    def stop_ticks(self) -> bool:
+        """Cancel the wall timer of ``start_ticks``; return False if none was running."""
+
 
 class RealtimeDrive:
     """
@@ -95,7 +111,20 @@ class RealtimeDrive:
         self._foreign_said = 0
         self.done = False  # the run's last period integrated; the executor finishes it
 
-    def command(self, data: Sequence[float], info: dict[str, Any] | None) -> None:
+    def start(self) -> None:
+        """Hold x(0) until the first valid command (the node's peers have matched); tick."""
+        p = self._plant
+        p.get_logger().info(
+            'realtime: holding the initial state x(0) until the first valid command '
+            f'(then t = 0), publishing it every {p.dt_s} s'
+        )
+        # x(0) is published from the loop's first tick on (not before: starting the loop can
+        # take a second under load, and a state published before it would start a
+        # controller's clock that long before the plant's).
+        p.start_watch(WATCH_PERIOD_S, self.watch)
+        p.start_ticks(self.tick, self.timer_tick)
+
+    def on_input(self, data: Sequence[float], info: dict[str, Any] | None) -> None:
         """Take one command: from the commander and valid, it is held (the watchdog released)."""
         p = self._plant
         with self._lock:
@@ -183,6 +212,13 @@ class RealtimeDrive:
         p.publish_state(p.now_ns())
         if p.timeline.done:
             self.done = True  # finished by the executor (watch): no waiting here
+
+    def timer_tick(self) -> None:
+        """Wall timer (``realtime_thread: false``): what is due, as the loop thread does."""
+        now = time.monotonic_ns()
+        self.tick(now, now)
+        if self.done and self._plant.stop_ticks():
+            self._plant.finish()
 
     def _step(self, now_mono_ns: int) -> None:
         """Integrate one period with the held command, or zero when the watchdog has tripped."""

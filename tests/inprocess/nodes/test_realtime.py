@@ -19,6 +19,7 @@ from rclpy.parameter import Parameter
 from hyst_node_common.loop_monitor import period_stats
 from hyst_node_common.realtime import RealtimeLoop
 from hyst_sim.plant_node import PlantNode
+from hyst_sim.realtime_drive import RealtimeDrive
 
 DT_NS = 1_000_000
 
@@ -62,19 +63,21 @@ def test_plant_catches_up_with_wall_time(ros_context: Context) -> None:
         log = record_logger(plant)
         plant.rt_loop = SimpleNamespace(start_ns=0)  # type: ignore[assignment]
         plant.catchup.start(DT_NS)  # started: t = 0 at monotonic time 0
-        plant._on_loop_tick(DT_NS, DT_NS)  # on time: one period
+        assert isinstance(plant.drive, RealtimeDrive)
+        tick = plant.drive.tick  # what the loop thread calls
+        tick(DT_NS, DT_NS)  # on time: one period
         assert plant.timeline.steps == 1 and plant.catchup.late == 0
-        plant._on_loop_tick(2 * DT_NS, 6 * DT_NS)  # woke 4 periods late: integrates all 5
+        tick(2 * DT_NS, 6 * DT_NS)  # woke 4 periods late: integrates all 5
         assert plant.timeline.steps == 6 and plant.catchup.late == 4
         assert any('late' in m for m in log.messages('warning'))
-        plant._on_loop_tick(7 * DT_NS, 6 * DT_NS + 10)  # nothing due yet
+        tick(7 * DT_NS, 6 * DT_NS + 10)  # nothing due yet
         assert plant.timeline.steps == 6
-        plant._on_loop_tick(7 * DT_NS, 206 * DT_NS)  # 200 due: 50 now, the rest next ticks
+        tick(7 * DT_NS, 206 * DT_NS)  # 200 due: 50 now, the rest next ticks
         assert plant.timeline.steps == 56
-        plant._on_loop_tick(207 * DT_NS, 207 * DT_NS)
-        plant._on_loop_tick(208 * DT_NS, 208 * DT_NS)
-        plant._on_loop_tick(209 * DT_NS, 209 * DT_NS)
-        plant._on_loop_tick(210 * DT_NS, 210 * DT_NS)
+        tick(207 * DT_NS, 207 * DT_NS)
+        tick(208 * DT_NS, 208 * DT_NS)
+        tick(209 * DT_NS, 209 * DT_NS)
+        tick(210 * DT_NS, 210 * DT_NS)
         assert plant.timeline.steps == 210, 'physics fell behind wall time'
     finally:
         plant.rt_loop = None
