@@ -16,6 +16,9 @@ def test_offline_and_batch_sections_report_positive_rates() -> None:
     result = run_bench(['batch'], quick=True)
     assert result['batch_runs'] == 20
     assert result['batch_rt_factor'] > 0.0 and math.isfinite(result['batch_rt_factor'])
+    assert result['batch_realistic_rt_factor'] > 0.0
+    ratio = result['batch_realistic_rt_factor'] / result['batch_rt_factor']
+    assert result['batch_realistic_vs_nominal'] == pytest.approx(ratio)
     assert result['machine']['cpu_count'] >= 1
 
 

@@ -12,7 +12,9 @@ under the same load. Keys (JSON with ``--json``):
   the Python interpreter (``NUMBA_DISABLE_JIT=1``, ``hyst sim --interpreted``);
   ``offline_vs_interpreted``: their ratio.
 - ``batch_rt_factor``: ``batch_runs`` runs of 20 s in one parallel batch call (metrics mode),
-  aggregate simulated seconds per wall second.
+  aggregate simulated seconds per wall second; ``batch_realistic_rt_factor``: the same with
+  the plant of config/scenarios/realistic.yaml (every effect at once),
+  ``batch_realistic_vs_nominal`` their ratio.
 - ``pingpong_roundtrips_per_s``: a bare rclpy two-process ping-pong with the lockstep loop's
   message types and QoS; ``lockstep_steps_per_s``: plant and controller processes in lockstep;
   ``lockstep_vs_pingpong``.
@@ -161,24 +163,33 @@ def bench_offline() -> dict[str, Any]:
 
 
 def bench_batch(runs: int) -> dict[str, Any]:
-    """Return the aggregate real-time factor of ``runs`` 20 s runs in one batch call."""
+    """
+    Return the aggregate real-time factor of ``runs`` 20 s runs in one batch call.
+
+    Nominal (every plant effect off), then the same runs with the plant of
+    config/scenarios/realistic.yaml (``batch_realistic_*``, its ratio to nominal).
+    """
     from adaptive_ctrl.methods import DSC
     from hyst_lab.offline.fastsim import simulate_batch_metrics, warm_up
     from hyst_lab.offline.params import load_run_config
+    from hyst_node_common.param_file import default_param_file
 
     warm_up()
-    cfg = load_run_config()
-    cfgs = [cfg if r % 2 == 0 else cfg.with_method(DSC) for r in range(runs)]
-    start = time.perf_counter()
-    metrics = simulate_batch_metrics(cfgs, PAPER_T_END_S)
-    wall = time.perf_counter() - start
-    if not all(m['completed'] for m in metrics):
-        raise RuntimeError('a batch member did not complete')
-    return {
-        'batch_runs': runs,
-        'batch_wall_s': wall,
-        'batch_rt_factor': runs * PAPER_T_END_S / wall,
-    }
+    out: dict[str, Any] = {'batch_runs': runs}
+    scenario = default_param_file().parent / 'scenarios' / 'realistic.yaml'
+    for key, path in (('batch', None), ('batch_realistic', scenario)):
+        cfg = load_run_config(path)
+        cfgs = [cfg if r % 2 == 0 else cfg.with_method(DSC) for r in range(runs)]
+        simulate_batch_metrics(cfgs[:2], 0.01)  # compiled for this plant before the clock
+        start = time.perf_counter()
+        metrics = simulate_batch_metrics(cfgs, PAPER_T_END_S)
+        wall = time.perf_counter() - start
+        if not all(m['completed'] for m in metrics):
+            raise RuntimeError(f'a {key} member did not complete')
+        out[f'{key}_wall_s'] = wall
+        out[f'{key}_rt_factor'] = runs * PAPER_T_END_S / wall
+    out['batch_realistic_vs_nominal'] = out['batch_realistic_rt_factor'] / out['batch_rt_factor']
+    return out
 
 
 def bench_pingpong(n: int) -> dict[str, Any]:

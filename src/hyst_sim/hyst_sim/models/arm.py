@@ -24,7 +24,7 @@ from typing import NamedTuple
 import numpy as np
 import numpy.typing as npt
 
-from hyst_node_common.numba_jit import c_sin, kernel
+from hyst_node_common.numba_jit import c_sin, c_tanh, kernel
 from hyst_sim.models.common import DOMAIN_ERROR, OK, stage_sines
 from hyst_sim.plants import ArmWithMotor, SingleLinkArm
 
@@ -46,10 +46,11 @@ class Params(NamedTuple):
     gravity_torque_n_m: float  # G = m_1 g l / 2
     friction_coulomb_n_m: float
     friction_viscous_n_m_s: float
-    friction_smoothing_rad_s: float
+    inverse_friction_smoothing_s_rad: float  # 1 / w
     payload_time_s: float
-    payload_inertia_kg_m2: float  # m_p l^2 + J_p
-    payload_gravity_n_m: float  # m_p g l
+    inverse_inertia: float  # 1 / M
+    loaded_inverse_inertia: float  # 1 / (M + m_p l^2 + J_p)
+    loaded_gravity_torque_n_m: float  # G + m_p g l
 
 
 def make_params(model: SingleLinkArm | ArmWithMotor) -> Params:
@@ -70,25 +71,30 @@ def make_params(model: SingleLinkArm | ArmWithMotor) -> Params:
         0.5 * model.link_mass_kg * model.gravity_m_s2 * length,
         fx.friction_coulomb_n_m,
         fx.friction_viscous_n_m_s,
-        fx.friction_smoothing_rad_s,
+        1.0 / fx.friction_smoothing_rad_s,
         fx.payload_time_s,
-        fx.payload_mass_kg * length * length + fx.payload_inertia_kg_m2,
-        fx.payload_mass_kg * model.gravity_m_s2 * length,
+        1.0 / model.inertia_kg_m2,
+        1.0
+        / (model.inertia_kg_m2 + fx.payload_mass_kg * length * length + fx.payload_inertia_kg_m2),
+        0.5 * model.link_mass_kg * model.gravity_m_s2 * length
+        + fx.payload_mass_kg * model.gravity_m_s2 * length,
     )
 
 
 @kernel
 def _joint_acceleration(p: Params, q: float, dq: float, torque: float, t: float) -> float:
     """Return ``(T - G sin q - F) / M'`` of the joint with its effects at time ``t``."""
-    inertia, gravity = p.inertia_kg_m2, p.gravity_torque_n_m
     if t >= p.payload_time_s:
-        inertia += p.payload_inertia_kg_m2
-        gravity += p.payload_gravity_n_m
-    friction = (
-        p.friction_coulomb_n_m * math.tanh(dq / p.friction_smoothing_rad_s)
-        + p.friction_viscous_n_m_s * dq
-    )
-    return (torque - gravity * c_sin(q) - friction) / inertia
+        inverse, gravity = p.loaded_inverse_inertia, p.loaded_gravity_torque_n_m
+    else:
+        inverse, gravity = p.inverse_inertia, p.gravity_torque_n_m
+    friction = p.friction_viscous_n_m_s * dq
+    if p.friction_coulomb_n_m != 0.0:
+        r = dq * p.inverse_friction_smoothing_s_rad
+        # tanh is exactly +-1.0 in double precision beyond |r| = 19.1: no call needed there.
+        smooth_sign = 1.0 if r > 20.0 else -1.0 if r < -20.0 else c_tanh(r)
+        friction += p.friction_coulomb_n_m * smooth_sign
+    return (torque - gravity * c_sin(q) - friction) * inverse
 
 
 @kernel
