@@ -115,6 +115,14 @@ class TimedDrive:
             return
         p.latest = JointSample(sample.stamp_ns, now_ns, sample.position, sample.velocity)
 
+    def due(self) -> tuple[int, JointSample] | None:
+        """Return the ROS time now and the state if a step is due (ready, fresh), else None."""
+        p = self._ctrl
+        now_ns: int = p.get_clock().now().nanoseconds
+        if not p.ready or p.check_stale(now_ns) or p.latest is None:
+            return None
+        return now_ns, p.latest
+
 
 class RealtimeDrive(TimedDrive):
     """
@@ -143,12 +151,10 @@ class RealtimeDrive(TimedDrive):
     def tick(self) -> None:
         """One control period at the current ROS time, with the newest valid state."""
         p = self._ctrl
-        now_ns = p.get_clock().now().nanoseconds
-        if not p.ready:
+        due = self.due()
+        if due is None:
             return
-        if p.check_stale(now_ns):
-            return
-        assert p.latest is not None
+        now_ns, latest = due
         if self.origin_ns is None and p.rt_loop is not None:
             p.rt_loop.reset_stats()  # period statistics of the control phase only
         if p.resets.stopped:
@@ -156,7 +162,7 @@ class RealtimeDrive(TimedDrive):
             return
         if self.origin_ns is None:
             self.origin_ns = now_ns  # the run starts at the first step
-        p.step(now_ns, ns_to_s(now_ns - self.origin_ns), p.latest, p.dt_s)
+        p.step(now_ns, ns_to_s(now_ns - self.origin_ns), latest, p.dt_s)
 
 
 class RosTimerDrive(TimedDrive):
@@ -165,12 +171,10 @@ class RosTimerDrive(TimedDrive):
     def tick(self) -> None:
         """ROS timer: one step with the newest valid state and the true elapsed time."""
         p = self._ctrl
-        now_ns = p.get_clock().now().nanoseconds
-        if not p.ready:
+        due = self.due()
+        if due is None:
             return
-        if p.check_stale(now_ns):
-            return
-        assert p.latest is not None
+        now_ns, latest = due
         if p.resets.stopped:
             p.publish_command(p.config.safe_command)
             return
@@ -190,4 +194,4 @@ class RosTimerDrive(TimedDrive):
                 dt_s = ns_to_s(now_ns - last)  # the true elapsed time, not the nominal period
         if self.origin_ns is None:
             self.origin_ns = now_ns  # the run starts at the first step
-        p.step(now_ns, ns_to_s(now_ns - self.origin_ns), p.latest, dt_s)
+        p.step(now_ns, ns_to_s(now_ns - self.origin_ns), latest, dt_s)
