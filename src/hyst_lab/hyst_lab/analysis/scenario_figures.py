@@ -81,7 +81,7 @@ def plot_scenario_spread(
             if s0 is not None:
                 ax.scatter([p], [s0], marker='D', s=22, color='black', zorder=4)
         values = [v for d in data for v in d]
-        if values and min(values) > 0 and max(values) / min(values) > 20:
+        if values and min(values) > 0 and max(values) / min(values) > 10:
             ax.set_yscale('log')
         ax.set_xticks(positions, list(methods))
         ax.set_xlim(0.4, len(methods) + 0.6)

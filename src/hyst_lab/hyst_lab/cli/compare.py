@@ -154,7 +154,7 @@ def run(args: argparse.Namespace) -> int:
         args.seeds,
         t_end_s=t_end,
         spread=args.spread,
-        out_dir=out_dir,
+        out_dir=Path(options.display_path(out_dir)),
         scheduler=args.scheduler,
         chunk_size=args.chunk_size,
         workers=args.workers,

@@ -337,7 +337,7 @@ def run_compare(
                     f'draws +-{100 * spread:g} %; diamond: seed 0), each method with its file '
                     'on every scenario'
                 )
-                paths[metric] = plot(
+                paths[f'figure_{metric}'] = plot(
                     rows,
                     methods,
                     [s.name for s in scenarios],
