@@ -7,7 +7,9 @@ The names follow ros2_control where it has one: the joint state on ``joint_state
 their topics with the relative names (``*_NAME``), so that a namespace (``-r __ns:=/arm1``, a
 launch file's ``namespace``) moves them: ``/arm1/joint_states``. ``/clock`` stays absolute, as
 ROS 2 defines it. The tools that record and read bags use the resolved names of a namespace
-(:func:`run_topics`; ``*_TOPIC`` are those of the root namespace). This module does not import
+(:func:`run_topics`; ``*_TOPIC`` are those of the root namespace). The plant publishes the
+true state on its private ``~/true_state`` (``/plant/true_state``) only when its sensor has
+effects, ``joint_states`` then carrying the measurement. This module does not import
 ROS, so the tools that read bags can use the names without rclpy. The parameters that plant and
 controller share (``qos_depth`` ...) are in :mod:`hyst_node_common.node_params`.
 """
@@ -26,6 +28,12 @@ PLANT_NODE_NAME: Final = 'plant'
 RECORDER_NODE_NAME: Final = 'recorder'
 # The controller publishes its labelled diagnostics on its private topic ``~/controller_state``.
 CONTROLLER_STATE_RELATIVE: Final = '~/controller_state'
+# The plant publishes the true state (sensor_msgs/JointState: position, velocity, effort = u)
+# on its private topic ``~/true_state`` when its sensor has effects (joint_states: the
+# measurement); with the sensor off it does not (joint_states: the true state).
+TRUE_STATE_RELATIVE: Final = '~/true_state'
+# The same topic as the other nodes name it, relative to the arm's namespace.
+TRUE_STATE_NAME: Final = f'{PLANT_NODE_NAME}/{TRUE_STATE_RELATIVE[2:]}'
 
 
 def normalize_namespace(namespace: str) -> str:
@@ -63,6 +71,7 @@ class RunTopics(NamedTuple):
     command: str
     controller_state: str
     clock: str
+    true_state: str  # the plant's ~/true_state: messages only when its sensor has effects
 
 
 def run_topics(namespace: str = '/') -> RunTopics:
@@ -72,6 +81,7 @@ def run_topics(namespace: str = '/') -> RunTopics:
         in_namespace(COMMAND_TOPIC_NAME, namespace),
         in_namespace(f'{CONTROLLER_NODE_NAME}/controller_state', namespace),
         CLOCK_TOPIC,
+        in_namespace(TRUE_STATE_NAME, namespace),
     )
 
 
@@ -98,5 +108,7 @@ def arm_ros_args(namespace: str = '/') -> list[str]:
 STATE_TOPIC: Final = run_topics().state
 COMMAND_TOPIC: Final = run_topics().command
 CONTROLLER_STATE_TOPIC: Final = run_topics().controller_state
-# Every topic a run records, in the order the tools list them.
+TRUE_STATE_TOPIC: Final = run_topics().true_state
+# Every topic a run records, in the order the tools list them (true_state only when the plant's
+# sensor has effects).
 RUN_TOPICS: Final = tuple(run_topics())

@@ -3,8 +3,12 @@ Plant-simulator node: the single-link arm behind backlash-like hysteresis.
 
 Subscribes ``effort_controller/commands`` (std_msgs/Float64MultiArray, one value per joint:
 the hysteresis input v), publishes ``joint_states`` (sensor_msgs/JointState: position,
-velocity, effort = the torque u applied), both relative to the node's namespace, and, in
-lockstep mode, ``/clock``.
+velocity = what the sensor measured, effort = the torque u applied), both relative to the
+node's namespace, and, in lockstep mode, ``/clock``. With the sensor's effects on (delay,
+noise, encoder resolution, velocity estimate: ``self.sim.params.sensor.active``) it publishes
+the true state as well, on its private ``~/true_state`` (same stamp, joint and effort), just
+before each joint state; with them off ``joint_states`` is the true state and ``~/true_state``
+has no publisher (one state message per step, as before).
 
 - ``lockstep`` (:mod:`hyst_sim.lockstep_drive`): the plant owns the time. It publishes the
   state at t_k (and /clock t_k), waits for one valid command, integrates one control period and
@@ -73,7 +77,12 @@ from hyst_node_common.qos import check_qos_overrides, overridable, reliable_qos
 from hyst_node_common.realtime import node_loop
 from hyst_node_common.ros_runtime import ConfiguredNode, drop_clock_subscription, run_node
 from hyst_node_common.timeconv import NS_PER_S, ns_to_s
-from hyst_node_common.topics import CLOCK_TOPIC, COMMAND_TOPIC_NAME, STATE_TOPIC_NAME
+from hyst_node_common.topics import (
+    CLOCK_TOPIC,
+    COMMAND_TOPIC_NAME,
+    STATE_TOPIC_NAME,
+    TRUE_STATE_RELATIVE,
+)
 from hyst_sim.command_gate import CommandGate, CommandLimits
 from hyst_sim.config import PlantConfig
 from hyst_sim.lockstep_drive import LockstepDrive
@@ -132,6 +141,14 @@ class PlantNode(ConfiguredNode[PlantConfig]):
         self.clock_pub = (
             self.create_publisher(Clock, CLOCK_TOPIC, qos, qos_overriding_options=overridable())
             if lockstep
+            else None
+        )
+        # The truth beside the measurement, only when the two can differ (the sensor's effects).
+        self.true_state_pub = (
+            self.create_publisher(
+                JointState, TRUE_STATE_RELATIVE, qos, qos_overriding_options=overridable()
+            )
+            if self.sim.params.sensor.active
             else None
         )
         # (msg, info) callback: the publisher GID picks the one commander (rclpy 7.1 supports
@@ -201,16 +218,25 @@ class PlantNode(ConfiguredNode[PlantConfig]):
         return None
 
     def publish_state(self, stamp_ns: int) -> None:
-        """Publish the state (and, in lockstep, /clock) stamped ``stamp_ns``; messages reused."""
-        x = self.sim.state_view
+        """
+        Publish the state (and, in lockstep, /clock) stamped ``stamp_ns``; messages reused.
+
+        ``joint_states`` carries the measurement; ``~/true_state``, if the sensor has effects,
+        the true state, published first.
+        """
         if self.clock_pub is not None:
             clock = self._clock_msg.clock
             clock.sec, clock.nanosec = divmod(stamp_ns, NS_PER_S)
             self.clock_pub.publish(self._clock_msg)
+        u = float(self.sim.u)
         # CDR bytes packed from a preallocated layout (hyst_node_common.cdr): no conversion.
-        self.state_pub.publish(
-            self._state_cdr.encode(stamp_ns, float(x[0]), float(x[1]), float(self.sim.u))
-        )
+        if self.true_state_pub is not None:
+            x = self.sim.state_view
+            self.true_state_pub.publish(
+                self._state_cdr.encode(stamp_ns, float(x[0]), float(x[1]), u)
+            )
+        y = self.sim.measured_view
+        self.state_pub.publish(self._state_cdr.encode(stamp_ns, float(y[0]), float(y[1]), u))
 
     def advance(self, v: float) -> None:
         """Integrate one period with the hysteresis input ``v``; log the simulated time."""
@@ -221,7 +247,7 @@ class PlantNode(ConfiguredNode[PlantConfig]):
 
     def _wait_acked(self, timeout_s: float) -> None:
         """Wait (at most ``timeout_s`` each) until the subscribers acknowledged the outputs."""
-        for pub in (self.state_pub, self.clock_pub):
+        for pub in (self.state_pub, self.clock_pub, self.true_state_pub):
             if pub is not None:
                 pub.wait_for_all_acked(Duration(seconds=timeout_s))
 

@@ -50,6 +50,7 @@ from hyst_node_common.topics import (
     DIAGNOSTICS_TOPIC,
     normalize_namespace,
     STATE_TOPIC_NAME,
+    TRUE_STATE_NAME,
 )
 
 # Relative names: the recorder resolves them in its (the arm's) namespace; /clock is remapped
@@ -61,6 +62,10 @@ RECORDED_TOPICS = (
     f'{CLOCK_TOPIC}:rosgraph_msgs/msg/Clock',
     f'{DIAGNOSTICS_TOPIC}:diagnostic_msgs/msg/DiagnosticArray',
 )
+# Recorded only when the plant's sensor has effects (the plant publishes it only then), right
+# after joint_states: the recorder subscribes in this order, and the plant starts once the
+# later /clock subscription has matched, so none of its messages goes by unrecorded.
+TRUE_STATE_RECORDED = f'{TRUE_STATE_NAME}:sensor_msgs/msg/JointState'
 STOP_TIMEOUT_S = 10.0
 POLL_S = 0.2
 
@@ -102,6 +107,14 @@ class LiveOptions:
         return {'live_port': self.port, 'live_wait_client_s': float(self.wait_client_s)}
 
 
+def recorded_topics(cfg: RunConfig) -> list[str]:
+    """Return the recorder's ``topics`` of a run: ~/true_state too if the sensor has effects."""
+    topics = list(RECORDED_TOPICS)
+    if cfg.plant.sensor_params().active:
+        topics.insert(1, TRUE_STATE_RECORDED)
+    return topics
+
+
 def run_params(
     cfg: RunConfig,
     bag_dir: Path,
@@ -140,7 +153,7 @@ def run_params(
     params['/recorder'] = {
         'ros__parameters': {
             'output_dir': str(bag_dir),
-            'topics': list(RECORDED_TOPICS),
+            'topics': recorded_topics(cfg),
             'run_params_file': str(params_file),  # the recorder takes its run record from here
             'run_mode': 'realtime' if realtime else 'lockstep',
             'qos_depth': depth,
