@@ -7,7 +7,12 @@ joint state at or before the step and u_k, the torque applied on [t_k, t_k+1), i
 the next joint state. Steps and states are paired by the states' header stamps when the
 controller's times are those stamps (lockstep: every step time is a state stamp), else by the
 recorder's receive times (real time: controller and plant clocks differ). On a lockstep bag
-this reproduces the offline simulation exactly, so the metrics equal ``hyst sim``'s. A bag that
+this reproduces the offline simulation exactly, so the metrics equal ``hyst sim``'s. A bag with
+messages on the plant's ``~/true_state`` (``/plant/true_state``: a plant whose sensor has
+effects, ``/joint_states`` then the measurement) gives the true state as ``RunData.state`` and
+the joint states as ``RunData.measured``, each true state paired with the joint state of the
+same header stamp, so that the metrics are on the truth, as ``hyst sim``'s; a bag without them
+(the sensor off, older bags) gives the joint states as the state. A bag that
 ends before its run's t_end (a killed run) is reported ``completed: false`` with the time reached.
 A real-time run's verdict (whether the loops held their rate) is the one ``hyst run`` stored in
 the bag, or, for a launched run, the one the nodes' last /diagnostics statuses give.
@@ -137,7 +142,7 @@ def read_bag_run(
     bag = open_bag(path)
     arm = bag_namespace(bag.topics, namespace, path)
     topics = run_topics(arm)
-    ctrl_topic, state_topic = topics.controller_state, topics.state
+    ctrl_topic, state_topic, true_topic = topics.controller_state, topics.state, topics.true_state
     record = _record(path, bag.custom_data, bag.mcap_metadata)
     cfg = fallback_config
     if record is not None:  # parameters added since the bag was recorded: today's defaults
@@ -152,9 +157,18 @@ def read_bag_run(
     js_t: list[int] = []
     js_log_ns: list[int] = []
     js_x: list[tuple[float, float, float]] = []
-    for m in bag.messages([ctrl_topic, state_topic]):
+    truth: dict[int, tuple[float, float]] = {}  # header stamp -> true (position, velocity)
+    wanted = [ctrl_topic, state_topic] + ([true_topic] if true_topic in bag.topics else [])
+    for m in bag.messages(wanted):
         msg = m.msg
-        if m.topic == ctrl_topic:
+        if m.topic == true_topic:
+            jn = list(msg.name)
+            name = joint_name if joint_name is not None else (jn[0] if jn else '')
+            if name in jn:
+                i = jn.index(name)
+                stamp = int(msg.header.stamp.sec) * NS_PER_S + int(msg.header.stamp.nanosec)
+                truth[stamp] = (float(msg.position[i]), float(msg.velocity[i]))
+        elif m.topic == ctrl_topic:
             label = str(msg.layout.dim[0].label) if len(msg.layout.dim) else ''
             these = tuple(label.split(','))
             if names is None:
@@ -217,7 +231,16 @@ def read_bag_run(
             f"the bag begins at t = {first_step_s:g} s, after the run's start (its first "
             'controller steps are not recorded)'
         )
-    run = _align(method, dt_s, fields, step_ns, stamps, np.asarray(js_x), completed, note)
+    js_true = None
+    if truth:  # the true state of each joint state, by its stamp (NaN: none recorded)
+        nan2 = (float('nan'), float('nan'))
+        js_true = np.asarray([truth.get(t, nan2) for t in js_t], dtype=np.float64)
+    run = _align(method, dt_s, fields, step_ns, stamps, np.asarray(js_x), completed, note, js_true)
+    if js_true is not None:
+        missing = int(np.count_nonzero(np.isnan(run.state[:, 0])))
+        if missing:
+            lack = f'{missing} of {run.time_s.size} steps have no {true_topic} of their state'
+            run.note = f'{run.note}; {lack}' if run.note else lack
     return BagRun(
         path,
         run,
@@ -254,13 +277,22 @@ def _align(
     js_x: np.ndarray,
     completed: bool,
     note: str,
+    js_true: np.ndarray | None = None,
 ) -> RunData:
-    """Pair each step (time ``step_ns``) with the joint state at or before it, u after it."""
+    """
+    Pair each step (time ``step_ns``) with the joint state at or before it, u after it.
+
+    ``js_true``: the true (position, velocity) of each joint state, if the bag has them: then
+    the state is the truth and the joint state the measurement.
+    """
     order = np.argsort(js_t, kind='stable')
     js_t, js_x = js_t[order], js_x[order]
     idx = np.clip(np.searchsorted(js_t, step_ns, side='right') - 1, 0, len(js_t) - 1)
     state = js_x[idx, :2]
     u = js_x[np.clip(idx + 1, 0, len(js_t) - 1), 2]
+    measured = None
+    if js_true is not None:
+        measured, state = state, js_true[order][idx]
     return RunData(
         method,
         dt_s,
@@ -271,6 +303,7 @@ def _align(
         fields,
         completed=completed,
         note=note,
+        measured=None if measured is None else measured.copy(),
     )
 
 

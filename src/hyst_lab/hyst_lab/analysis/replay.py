@@ -77,8 +77,9 @@ def regression_replay(
     run = br.run
     dt_s = ns_to_s(cfg.control_period_ns)
     replayed = np.empty(run.time_s.size)
+    seen = run.state if run.measured is None else run.measured  # what the controller was given
     for k in range(run.time_s.size):
-        replayed[k] = ctrl.step(float(run.time_s[k]), run.state[k], dt_s).v
+        replayed[k] = ctrl.step(float(run.time_s[k]), seen[k], dt_s).v
     diff = np.abs(replayed - run.v)
     bad = np.nonzero(replayed != run.v)[0]
     first = int(bad[0]) if bad.size else None
