@@ -1,0 +1,5 @@
+# Scenario noise_x0.50: Gaussian noise 0.50 x that of config/scenarios/noise.yaml (hyst compare variant).
+/**/plant:
+  ros__parameters:
+    position_noise_std_rad: 0.0005
+    velocity_noise_std_rad_s: 0.01
