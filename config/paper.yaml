@@ -132,6 +132,7 @@
       - joint_states=100
       - effort_controller/commands=100
       - controller/controller_state=100
+      - plant/true_state=100
       - /clock=10
     live_wait_client_s: 0.0       # wait this long for a live client before recording
 

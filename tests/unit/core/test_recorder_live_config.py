@@ -26,6 +26,7 @@ def test_the_packaged_defaults_have_no_live_view_and_limit_the_fast_topics() -> 
         ('joint_states', 100.0),
         ('effort_controller/commands', 100.0),
         ('controller/controller_state', 100.0),
+        ('plant/true_state', 100.0),
         ('/clock', 10.0),
     ]
 
