@@ -30,6 +30,7 @@ from hyst_lab.analysis.report import (
     comparison_sentence,
     METRIC_ROWS,
     metrics_table_markdown,
+    shown_rows,
     write_report,
 )
 from hyst_lab.offline.metrics import compute_metrics, RunData
@@ -166,8 +167,10 @@ def test_table_numbers_equal_metrics(short_metrics: list[dict[str, Any]]) -> Non
     assert rows[0] == ['metric'] + [LABELS[m['method']] for m in short_metrics]
     assert all(len(r) == 1 + len(short_metrics) for r in rows), rows
     body = rows[2:]
-    assert len(body) == len(METRIC_ROWS)
-    for (key, _), row in zip(METRIC_ROWS, body):
+    shown = shown_rows(short_metrics)
+    # A run without a measurement apart from its state has no row of it.
+    assert len(body) == len(shown) == len(METRIC_ROWS) - 1
+    for (key, _), row in zip(shown, body):
         for m, cell in zip(short_metrics, row[1:]):
             value = _expected(m[key])
             if isinstance(value, str):

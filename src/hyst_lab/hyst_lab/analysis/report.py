@@ -25,6 +25,7 @@ REPORT_NAME = 'report.md'
 # (metrics key, row label); '{window}' is replaced by the metric window when all runs share it.
 METRIC_ROWS: tuple[tuple[str, str], ...] = (
     ('rms_e1', 'rms e_1 in window{window} [rad]'),
+    ('rms_e1_measured', 'rms e_1 of the measured state in window{window} [rad]'),
     ('max_abs_e1', 'max |e_1| in window{window} [rad]'),
     ('iae_e1', 'IAE e_1, whole run [rad s]'),
     ('peak_abs_v', 'peak |v| (hysteresis input)'),
@@ -32,6 +33,19 @@ METRIC_ROWS: tuple[tuple[str, str], ...] = (
     ('theta_hat_max', 'max theta_hat (all adaptive parameters)'),
     ('bounded', 'bounded'),
 )
+
+
+def shown_rows(metrics: Sequence[Mapping[str, Any]]) -> list[tuple[str, str]]:
+    """
+    Return the rows of :data:`METRIC_ROWS` that apply to ``metrics``.
+
+    ``rms_e1_measured`` only where a run has a measurement apart from the true state.
+    """
+    return [
+        (key, label)
+        for key, label in METRIC_ROWS
+        if key != 'rms_e1_measured' or any(key in m for m in metrics)
+    ]
 
 
 def method_label(method: str) -> str:
@@ -63,7 +77,7 @@ def metrics_table_markdown(metrics: Sequence[Mapping[str, Any]]) -> str:
     window_text = '' if window is None else f' [{window[0]:g}, {window[1]:g}] s'
     header = ['metric'] + _column_labels(metrics)
     lines = [_row(header), _row(['---'] + ['---:'] * len(metrics))]
-    for key, label in METRIC_ROWS:
+    for key, label in shown_rows(metrics):
         cells = [label.format(window=window_text)]
         cells += [format_value(m.get(key)) for m in metrics]
         lines.append(_row(cells))

@@ -166,7 +166,7 @@ def print_result_notes(results: Sequence[dict[str, Any]]) -> None:
 
 def metrics_table(results: Sequence[dict[str, Any]]) -> str:
     """Return a readable metrics table, one column per run (rows as in the report)."""
-    from hyst_lab.analysis.report import format_value, method_label, METRIC_ROWS
+    from hyst_lab.analysis.report import format_value, method_label, shown_rows
     from hyst_lab.studies.results import format_table
 
     window = results[0].get('window_s') if results else None
@@ -174,7 +174,7 @@ def metrics_table(results: Sequence[dict[str, Any]]) -> str:
     if window and window[0] > window[1]:  # the run ends before the window starts: n/a below
         suffix = ' (none: the run ends before it)'
     rows = [['metric'] + [method_label(r['method']) for r in results]]
-    for key, label in METRIC_ROWS:
+    for key, label in shown_rows(results):
         rows.append([label.format(window=suffix)] + [format_value(r.get(key)) for r in results])
     return format_table(rows)
 

@@ -216,7 +216,8 @@ def _run_data(run: _Run) -> RunData:
         {name: by_field[j] for j, name in enumerate(run.names)},
         completed,
         note,
-        rec['y'].reshape(run.n_steps, n)[:k],
+        # None: the sensor has no effect, the controller was given the state itself.
+        rec['y'].reshape(run.n_steps, n)[:k] if run.plant.sensor.active else None,
     )
 
 

@@ -107,7 +107,7 @@ def compute_metrics(
     signals = [run.state.ravel(), run.v, run.u, theta, e1]
     finite = all(bool(np.all(np.isfinite(s))) for s in signals)
     peak = max((float(np.max(np.abs(s))) for s in signals if s.size), default=0.0)
-    return metrics_dict(
+    out = metrics_dict(
         run.method,
         t_end_s,
         window_s,
@@ -123,6 +123,11 @@ def compute_metrics(
         bool(run.completed and finite and peak < bound),
         bool(run.completed),
     )
+    if run.measured is not None:  # the error the controller saw, named as such
+        seen = run.e1_measured[mask]
+        rms = float(np.sqrt(np.mean(seen * seen))) if seen.size else math.nan
+        out['rms_e1_measured'] = _or_nan(rms)
+    return out
 
 
 def metrics_dict(
