@@ -20,6 +20,7 @@ import math
 from pathlib import Path
 import sys
 
+from adaptive_ctrl.methods import BUILTIN_METHODS
 from hyst_lab.cli import options
 from hyst_node_common.out_paths import check_new_folder
 from hyst_node_common.paramspec import ConfigError
@@ -27,14 +28,18 @@ from hyst_node_common.paramspec import ConfigError
 # The output folder without --out: sweeps/compare-YYYYmmdd-HHMMSS.
 OUT_DEFAULT = 'sweeps/compare'
 
+# Every built-in method by the name the CLI shows; the first one in examples.
+DEFAULT_METHODS = tuple(m.short_name for m in BUILTIN_METHODS)
+_EXAMPLE = DEFAULT_METHODS[0]
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Add the options of ``hyst compare``."""
     parser.add_argument(
         '--methods',
-        default='cf,dsc,pid',
+        default=','.join(DEFAULT_METHODS),
         metavar='NAMES',
-        help='the control methods, comma-separated (default: cf,dsc,pid)',
+        help=f'the control methods, comma-separated (default: {",".join(DEFAULT_METHODS)})',
     )
     parser.add_argument(
         '--scenarios',
@@ -56,8 +61,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action='append',
         default=[],
         metavar='METHOD=FILE',
-        help="a method's parameter file, e.g. cf=docs/results/tuned.yaml (default: the "
-        "paper's gains, config/paper.yaml); repeatable",
+        help=f"a method's parameter file, e.g. {_EXAMPLE}=docs/results/tuned.yaml (default: "
+        "the paper's gains, config/paper.yaml); repeatable",
     )
     parser.add_argument(
         '--spread',
@@ -109,7 +114,9 @@ def config_of(values: list[str]) -> list[tuple[str, Path]]:
     for text in values:
         method, sep, file = text.partition('=')
         if not sep or not method.strip() or not file.strip():
-            raise ConfigError(f'--config-of {text!r}: expected METHOD=FILE, e.g. cf=tuned.yaml')
+            raise ConfigError(
+                f'--config-of {text!r}: expected METHOD=FILE, e.g. {_EXAMPLE}=tuned.yaml'
+            )
         out.append((method.strip(), Path(file.strip())))
     return out
 

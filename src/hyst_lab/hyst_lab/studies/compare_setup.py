@@ -21,7 +21,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from adaptive_ctrl.methods import aliases
+from adaptive_ctrl.methods import aliases, BUILTIN_METHODS
 from adaptive_ctrl.methods import method as method_record
 from hyst_lab.offline.params import load_run_config, run_config_from_sections, RunConfig
 from hyst_lab.studies.points import base_sections, build_configs, Point, sample_points
@@ -44,7 +44,8 @@ SCENARIO_ORDER = (
 # The physical plant parameters drawn for seeds >= 1, and their relative spread.
 DRAW_PARAMS = ('inertia_kg_m2', 'link_mass_kg', 'hysteresis_m', 'hysteresis_gamma', 'hysteresis_c')
 DRAW_SPREAD = 0.1
-DEFAULT_METHODS = ('cf', 'dsc', 'pid')
+# Every built-in method, by the name the CLI shows.
+DEFAULT_METHODS = tuple(m.short_name for m in BUILTIN_METHODS)
 
 
 @dataclass(frozen=True)
