@@ -160,4 +160,4 @@ def test_nominal_plant_publishes_no_true_state(ros_context: Context) -> None:
         n = len(recorder.states)
         fast = simulate_fast(load_run_config(), n * DT_NS / 1e9)
         pos = np.array([s[2][0] for s in recorder.states])
-        assert np.array_equal(pos, fast.state[:, 0]) and np.array_equal(pos, fast.measured[:, 0])
+        assert np.array_equal(pos, fast.state[:, 0]) and fast.measured is None
