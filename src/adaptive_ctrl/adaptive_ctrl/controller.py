@@ -96,7 +96,7 @@ class Controller:
 
     @property
     def state(self) -> Any:
-        """Return the law's state (a named tuple of arrays: read it, do not change it)."""
+        """Return the law's state, a named tuple of arrays: read it, do not change it."""
         return self._state
 
     def reconfigure(self, cfg: ControllerConfig) -> None:
@@ -181,7 +181,7 @@ class Controller:
 
     @property
     def theta_hat(self) -> float | FloatArray:
-        """Return the adaptive estimate(s): the law's ``theta_hat(state)`` (none: empty)."""
+        """Return the adaptive estimates as the law gives them (a law without any: empty)."""
         estimate = getattr(self.law, 'theta_hat', None)
         return np.zeros(0) if estimate is None else estimate(self._state)
 

@@ -116,7 +116,7 @@ class TimedDrive:
         p.latest = JointSample(sample.stamp_ns, now_ns, sample.position, sample.velocity)
 
     def due(self) -> tuple[int, JointSample] | None:
-        """Return the ROS time now and the state if a step is due (ready, fresh), else None."""
+        """Return the ROS time now and the state when a step is to be taken, else None."""
         p = self._ctrl
         now_ns: int = p.get_clock().now().nanoseconds
         if not p.ready or p.check_stale(now_ns) or p.latest is None:

@@ -89,7 +89,7 @@ _INLINE_OPTIONS = {k: v for k, v in KERNEL_OPTIONS.items() if k != 'cache'}
 def _law_step_compiled(
     p: Any, s: Any, nxt: Any, x: Any, zd: Any, dzd: Any, dt: Any, d: Any
 ) -> Any:
-    """Bind the ``step`` of the law whose ``Params`` type ``p`` has."""
+    # Binds the ``step`` of the law whose ``Params`` type ``p`` has.
     law_kernel = sys.modules[p.instance_class.__module__].step
 
     def call(p: Any, s: Any, nxt: Any, x: Any, zd: Any, dzd: Any, dt: Any, d: Any) -> Any:

@@ -41,7 +41,7 @@ NAN = math.nan
 
 
 def median(a: FloatArray, axis: int | None = None) -> Any:
-    """Return the median (along ``axis``)."""
+    """Return the middle value, along ``axis`` if given."""
     return np.median(a, axis=axis)
 
 

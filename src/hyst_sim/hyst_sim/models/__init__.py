@@ -57,7 +57,7 @@ _INLINE_OPTIONS = {k: v for k, v in KERNEL_OPTIONS.items() if k != 'cache'}
 def _model_integrate_compiled(
     p: Any, x: Any, u: Any, t: Any, dt: Any, substeps: Any, work: Any, tab: Any, to: Any
 ) -> Any:
-    """Bind the ``integrate`` of the model whose ``Params`` type ``p`` has."""
+    # Binds the ``integrate`` of the model whose ``Params`` type ``p`` has.
     integrate = sys.modules[p.instance_class.__module__].integrate
 
     def call(
