@@ -52,6 +52,11 @@ def kernel(fn: _F) -> _F:
     return cast(_F, numba.njit(**KERNEL_OPTIONS)(fn))
 
 
+def inline_kernel(fn: _F) -> _F:
+    """Compile ``fn`` as :func:`kernel`, inlined into its callers by numba."""
+    return cast(_F, numba.njit(inline='always', **KERNEL_OPTIONS)(fn))
+
+
 def _bind_libm(name: str, nargs: int, fallback: Callable[..., float]) -> Callable[..., float]:
     """
     Return the C library's ``name`` as a function compiled code calls directly.

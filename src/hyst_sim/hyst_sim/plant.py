@@ -20,7 +20,7 @@ from typing import Any, NamedTuple, TYPE_CHECKING
 import numpy as np
 import numpy.typing as npt
 
-from hyst_node_common.numba_jit import guard_cache, kernel
+from hyst_node_common.numba_jit import guard_cache, inline_kernel, kernel
 from hyst_sim import models
 from hyst_sim.config import DRIFT_KINDS
 from hyst_sim.hysteresis import HysteresisParams
@@ -187,7 +187,7 @@ def plant_reset(p: PlantParams, s: PlantState) -> None:
     sensor.measure(p.sensor, s.x, 0, 0.0, s.history, s.velocity_filter, s.y)
 
 
-@kernel
+@inline_kernel
 def actuator_apply(a: ActuatorParams, hs: FloatArray, v: float, t: float) -> float:
     """Move the actuator input to ``v`` at ``t`` (``hs = (u, v)`` updated); return ``u``."""
     m, gamma, c = a.m, a.gamma, a.c
@@ -205,7 +205,7 @@ def actuator_apply(a: ActuatorParams, hs: FloatArray, v: float, t: float) -> flo
     return u
 
 
-@kernel
+@inline_kernel
 def plant_step(
     p: PlantParams,
     s: PlantState,

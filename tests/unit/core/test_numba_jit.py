@@ -83,8 +83,15 @@ def test_guard_cache_drops_kernels_compiled_with_a_changed_module(
 
 def test_one_binding_for_every_kernel_module() -> None:
     # The options and C functions the kernels compile with are the shared module's.
-    for mod in (hyst_plant, hyst_models.common, hyst_models.arm, laws.common, laws.pid):
+    for mod in (hyst_plant, hyst_models.common, hyst_models.arm, laws.common):
         assert mod.kernel is numba_jit.kernel
+    for mod in (hyst_plant, hyst_models.arm, laws, laws.pid, laws.command_filter):
+        assert mod.inline_kernel is numba_jit.inline_kernel
+    # The steps a driver calls every period are inlined into it (their named tuples are not
+    # passed through a call each time).
+    assert laws.pid.step.targetoptions['inline'] == 'always'
+    assert hyst_plant.plant_step.targetoptions['inline'] == 'always'
+    assert laws.pid.step._cache.cache_path  # cached on disk as every kernel
     assert laws.common.c_exp is hysteresis.c_exp is numba_jit.c_exp
     assert hyst_models.common.c_sin is hyst_models.arm.c_sin is numba_jit.c_sin
     assert numba_jit.KERNEL_OPTIONS['fastmath'] is False

@@ -40,7 +40,7 @@ from adaptive_ctrl.laws.common import BAD_INPUT, reference_eval, REQUIRED_FIELDS
 from adaptive_ctrl.methods import method as method_record
 from adaptive_ctrl.methods import METHODS
 from hyst_node_common import numba_jit
-from hyst_node_common.numba_jit import guard_cache, kernel, KERNEL_OPTIONS
+from hyst_node_common.numba_jit import guard_cache, inline_kernel, KERNEL_OPTIONS
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -85,7 +85,7 @@ def law_step(p: Any, s: Any, nxt: Any, x: Any, zd: float, dzd: float, dt: float,
 _INLINE_OPTIONS = {k: v for k, v in KERNEL_OPTIONS.items() if k != 'cache'}
 
 
-@overload(law_step, jit_options=_INLINE_OPTIONS)  # type: ignore[arg-type]
+@overload(law_step, jit_options=_INLINE_OPTIONS, inline='always')  # type: ignore[arg-type]
 def _law_step_compiled(
     p: Any, s: Any, nxt: Any, x: Any, zd: Any, dzd: Any, dt: Any, d: Any
 ) -> Any:
@@ -98,7 +98,7 @@ def _law_step_compiled(
     return call
 
 
-@kernel
+@inline_kernel
 def control_step(
     p: Any,
     ref: common.ReferenceParams,

@@ -40,7 +40,7 @@ from adaptive_ctrl.laws.common import (
     OK,
     rbf_squared_norm,
 )
-from hyst_node_common.numba_jit import c_pow, kernel
+from hyst_node_common.numba_jit import c_pow, inline_kernel
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -141,7 +141,7 @@ def filter_outputs(s: State) -> FloatArray:
     return s.chi_1.copy()
 
 
-@kernel
+@inline_kernel
 def step(
     p: Params,
     s: State,

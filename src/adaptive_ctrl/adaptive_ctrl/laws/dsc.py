@@ -34,7 +34,7 @@ from adaptive_ctrl.laws.common import (
     OK,
     rbf_squared_norm,
 )
-from hyst_node_common.numba_jit import c_pow, kernel
+from hyst_node_common.numba_jit import c_pow, inline_kernel
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -115,7 +115,7 @@ def theta_hat(s: State) -> FloatArray:
     return s.theta.copy()
 
 
-@kernel
+@inline_kernel
 def step(
     p: Params,
     s: State,

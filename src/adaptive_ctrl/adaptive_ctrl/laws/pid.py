@@ -20,7 +20,7 @@ import numpy.typing as npt
 
 from adaptive_ctrl.config import ControllerConfig
 from adaptive_ctrl.laws.common import BAD_STATE, BAD_V, FieldBlock, LEADING_FIELDS, LIMITED, OK
-from hyst_node_common.numba_jit import kernel
+from hyst_node_common.numba_jit import inline_kernel
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -83,7 +83,7 @@ def integral(s: State) -> float:
     return float(s.integral[0])
 
 
-@kernel
+@inline_kernel
 def step(
     p: Params,
     s: State,

@@ -53,7 +53,7 @@ def model_integrate(
 _INLINE_OPTIONS = {k: v for k, v in KERNEL_OPTIONS.items() if k != 'cache'}
 
 
-@overload(model_integrate, jit_options=_INLINE_OPTIONS)  # type: ignore[arg-type]
+@overload(model_integrate, jit_options=_INLINE_OPTIONS, inline='always')  # type: ignore[arg-type]
 def _model_integrate_compiled(
     p: Any, x: Any, u: Any, t: Any, dt: Any, substeps: Any, work: Any, tab: Any, to: Any
 ) -> Any:

@@ -24,7 +24,7 @@ from typing import NamedTuple
 import numpy as np
 import numpy.typing as npt
 
-from hyst_node_common.numba_jit import c_sin, c_tanh, kernel
+from hyst_node_common.numba_jit import c_sin, c_tanh, inline_kernel, kernel
 from hyst_sim.models.common import DOMAIN_ERROR, OK, stage_sines
 from hyst_sim.plants import ArmWithMotor, SingleLinkArm
 
@@ -131,7 +131,7 @@ def _stage(
     return q1, _rates(p, q1, dq + step * rate[1], tau + step * rate[2], d, u, u_m, t)
 
 
-@kernel
+@inline_kernel
 def integrate(
     p: Params,
     x: FloatArray,

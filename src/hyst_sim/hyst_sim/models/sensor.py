@@ -23,7 +23,7 @@ import math
 import numpy as np
 import numpy.typing as npt
 
-from hyst_node_common.numba_jit import kernel
+from hyst_node_common.numba_jit import inline_kernel, kernel
 from hyst_sim.plants import SensorParams
 
 FloatArray = npt.NDArray[np.float64]
@@ -70,7 +70,7 @@ def sensor_reset(p: SensorParams, x: FloatArray, history: FloatArray, filt: Floa
     filt[1] = 0.0
 
 
-@kernel
+@inline_kernel
 def measure(
     p: SensorParams,
     x: FloatArray,
