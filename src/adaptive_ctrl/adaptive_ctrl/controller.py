@@ -28,6 +28,7 @@ from adaptive_ctrl.laws.common import (
     reference_eval,
     reference_params,
 )
+from hyst_node_common.numba_jit import entry_point
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -88,6 +89,16 @@ class Controller:
         self._out = np.zeros(len(self.field_names))
         self.steps = 0
         self.limited = False
+        self._bind()
+
+    def _bind(self) -> None:
+        """Bind the compiled step and flatten for this controller's argument types."""
+        example = np.zeros(self.n)
+        self._step_code = entry_point(
+            self._control_step, self.params, self.reference, self._state, self._next, 0.0,
+            example, 0.0, self.diagnostics, _NO_TABLE, 0,
+        )  # fmt: skip
+        self._flatten_code = entry_point(self._flatten, self.diagnostics, self._out, 0)
 
     @property
     def config(self) -> ControllerConfig:
@@ -130,7 +141,7 @@ class Controller:
 
     def _run(self, t_s: float, x: FloatArray, dt_s: float, out: FloatArray) -> float:
         d = self.diagnostics
-        status, v = self._control_step(
+        status, v = self._step_code(
             self.params, self.reference, self._state, self._next, float(t_s), x, float(dt_s),
             d, _NO_TABLE, 0,
         )  # fmt: skip
@@ -138,7 +149,7 @@ class Controller:
             if status == BAD_INPUT:
                 raise ValueError(f'state must be finite, got {x.tolist()}')
             raise ControllerDiverged(diverged_message(status, v, t_s))
-        self._flatten(d, out, 0)
+        self._flatten_code(d, out, 0)
         self._state, self._next = self._next, self._state
         self.limited = status == LIMITED
         self.steps += 1
@@ -165,6 +176,9 @@ class Controller:
             raise ValueError(f'state must have {self.n} entries, got shape {state.shape}')
         if out.shape[0] != len(self.field_names):
             raise ValueError(f'out must have {len(self.field_names)} entries, got {out.shape[0]}')
+        for name, a in (('state', state), ('out', out)):
+            if a.ndim != 1 or a.dtype != np.float64 or not a.flags.c_contiguous:
+                raise ValueError(f'{name} must be a contiguous float64 array, got {a.dtype}')
         return self._run(t_s, state, dt_s, out)
 
     @property

@@ -57,6 +57,23 @@ def inline_kernel(fn: _F) -> _F:
     return cast(_F, numba.njit(inline='always', **KERNEL_OPTIONS)(fn))
 
 
+def entry_point(fn: Callable[..., Any], *args: Any) -> Callable[..., Any]:
+    """
+    Return the compiled code of the kernel ``fn`` for the types of ``args``, to call directly.
+
+    A kernel called through its dispatcher works out the numba type of every argument on each
+    call, which for named tuples of arrays costs several microseconds; the entry point of one
+    signature skips that. Its caller must pass arguments of exactly these types (the same
+    named tuples, C-contiguous float64 arrays). With numba's JIT disabled: ``fn`` itself.
+    """
+    if numba.config.DISABLE_JIT:  # type: ignore[attr-defined]
+        return fn
+    signature = tuple(numba.typeof(a) for a in args)
+    dispatcher = cast(Any, fn)
+    dispatcher.compile(signature)
+    return cast(Callable[..., Any], dispatcher.overloads[signature].entry_point)
+
+
 def _bind_libm(name: str, nargs: int, fallback: Callable[..., float]) -> Callable[..., float]:
     """
     Return the C library's ``name`` as a function compiled code calls directly.

@@ -20,7 +20,7 @@ from typing import Any, NamedTuple, TYPE_CHECKING
 import numpy as np
 import numpy.typing as npt
 
-from hyst_node_common.numba_jit import guard_cache, inline_kernel, kernel
+from hyst_node_common.numba_jit import entry_point, guard_cache, inline_kernel, kernel
 from hyst_sim import models
 from hyst_sim.config import DRIFT_KINDS
 from hyst_sim.hysteresis import HysteresisParams
@@ -268,6 +268,13 @@ class Plant:
         self._linear = isinstance(actuator, LinearActuator)
         self._s = new_state(self.params)
         self._work = np.zeros(work_size(self.order))
+        self._bind()
+
+    def _bind(self) -> None:
+        """Bind the compiled step for this plant's argument types."""
+        self._step_code = entry_point(
+            plant_step, self.params, self._s, 0.0, 0.0, 1e-3, self._work, _NO_TABLE, 0
+        )
 
     @classmethod
     def from_config(cls, cfg: PlantConfig) -> Plant:
@@ -280,6 +287,7 @@ class Plant:
         )
         plant.params = config_params(cfg)
         plant._s = new_state(plant.params)
+        plant._bind()
         return plant
 
     @property
@@ -329,7 +337,7 @@ class Plant:
         if not math.isfinite(v):
             what = 'actuator' if self._linear else 'hysteresis'
             raise ValueError(f'{what} input must be finite, got {v!r}')
-        status = plant_step(
+        status = self._step_code(
             self.params, self._s, float(v), float(t_s), float(dt_s), self._work, _NO_TABLE, 0
         )
         if status != PLANT_OK:
