@@ -88,20 +88,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar='N',
         help='threads running members of a local batch (default: all cores)',
     )
-    parser.add_argument(
-        '--scheduler',
-        default=None,
-        metavar='ADDRESS',
-        help='run on this Dask distributed scheduler (e.g. tcp://host:8786); '
-        'default: here, all cores',
-    )
-    parser.add_argument(
-        '--chunk-size',
-        type=int,
-        default=None,
-        help='runs per batch call (default: from the cores or workers)',
-    )
-    parser.add_argument('--no-progress', action='store_true', help='no progress bar')
+    options.add_batch_engine(parser)
 
 
 def config_of(values: list[str]) -> list[tuple[str, Path]]:

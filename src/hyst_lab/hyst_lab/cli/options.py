@@ -204,3 +204,21 @@ def run_interpreted(args: argparse.Namespace) -> None:
     sys.stdout.flush()
     sys.stderr.flush()
     os.execve(sys.executable, [sys.executable, '-c', code, *args.argv_list], env)
+
+
+def add_batch_engine(parser: argparse.ArgumentParser) -> None:
+    """Add where a study's batches run: ``--scheduler``, ``--chunk-size``, ``--no-progress``."""
+    parser.add_argument(
+        '--scheduler',
+        default=None,
+        metavar='ADDRESS',
+        help='run on this Dask distributed scheduler (e.g. tcp://host:8786); '
+        'default: here, all cores',
+    )
+    parser.add_argument(
+        '--chunk-size',
+        type=int,
+        default=None,
+        help='runs per batch call (default: from the cores or workers)',
+    )
+    parser.add_argument('--no-progress', action='store_true', help='no progress bar')

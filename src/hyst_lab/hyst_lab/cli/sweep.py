@@ -66,20 +66,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     options.add_t_end(parser)
     options.add_out_dir(parser, OUT_DEFAULT)
-    parser.add_argument(
-        '--scheduler',
-        default=None,
-        metavar='ADDRESS',
-        help='run on this Dask distributed scheduler (e.g. tcp://host:8786); '
-        'default: here, all cores',
-    )
-    parser.add_argument(
-        '--chunk-size',
-        type=int,
-        default=None,
-        help='runs per batch call (default: from the cores or workers)',
-    )
-    parser.add_argument('--no-progress', action='store_true', help='no progress bar')
+    options.add_batch_engine(parser)
 
 
 def run(args: argparse.Namespace) -> int:
