@@ -43,6 +43,7 @@ import pytest
 
 from hyst_node_common.param_file import default_param_file, load_param_file, node_section
 from hyst_sim.config import PlantConfig
+from hyst_sim.plant import new_state, plant_params, plant_step, work_size
 from hyst_sim.plants import ArmWithMotor, LinearActuator, SingleLinkArm
 
 mujoco: Any = pytest.importorskip(
@@ -81,7 +82,9 @@ def torque(t_s: float) -> float:
     )
 
 
-def mjcf(arm: SingleLinkArm | ArmWithMotor, h_s: float, inertia_scale: float = 1.0) -> str:
+def mjcf(
+    arm: SingleLinkArm | ArmWithMotor, h_s: float, inertia_scale: float = 1.0, damping: float = 0.0
+) -> str:
     """
     Return the MJCF of the arm: a hinge about y, the link hanging along -z at q = 0.
 
@@ -107,7 +110,7 @@ def mjcf(arm: SingleLinkArm | ArmWithMotor, h_s: float, inertia_scale: float = 1
   </option>
   <worldbody>
     <body name="link">
-      <joint name="hinge" type="hinge" axis="0 1 0" limited="false" damping="0"
+      <joint name="hinge" type="hinge" axis="0 1 0" limited="false" damping="{damping!r}"
              armature="0" frictionloss="0" stiffness="0"/>
       <inertial pos="0 0 {-r!r}" mass="{arm.link_mass_kg!r}"
                 diaginertia="{i_com!r} {i_com!r} {i_com!r}"/>
@@ -215,3 +218,29 @@ def test_a_one_percent_inertia_error_shows() -> None:
     cfg = paper()
     dev = max_deviation(cfg, mujoco_model(cfg, inertia_scale=1.01))
     assert np.all(dev > 1e6 * TOLERANCE), f'max |plant - MuJoCo| (q, dq) = {dev.tolist()}'
+
+
+def test_the_compiled_plant_with_viscous_friction_follows_mujocos_joint_damping() -> None:
+    # The plant's joint effect F_v dq (hyst_sim.models.arm) against MuJoCo's joint damping,
+    # both integrated by RK4 at the same step; the compiled plant itself is stepped here.
+    viscous = 0.2
+    cfg = paper(friction_viscous_n_m_s=viscous)
+    arm = cfg.build_model()
+    assert isinstance(arm, SingleLinkArm) and arm.effects.active
+    p = plant_params(arm, LinearActuator(1.0), cfg.initial_state, cfg.physics_substeps)
+    s = new_state(p)
+    work = np.zeros(work_size(2))
+    steps = round(T_END_S / cfg.control_period_s)
+    ours = np.empty((steps + 1, 2))
+    ours[0] = s.x
+    for k in range(steps):
+        t_s = k * cfg.control_period_s
+        plant_step(p, s, torque(t_s), t_s, cfg.control_period_s, work, np.zeros(0), 0)
+        ours[k + 1] = s.x
+    h_s = cfg.control_period_s / cfg.physics_substeps
+    model = mujoco.MjModel.from_xml_string(mjcf(arm, h_s, damping=viscous))
+    assert model.dof_damping[0] == viscous
+    dev = np.max(np.abs(ours - mujoco_run(cfg, model)), axis=0)
+    assert np.all(dev <= TOLERANCE), f'max |plant - MuJoCo| (q, dq) = {dev.tolist()}'
+    free = np.max(np.abs(ours - project_run(paper())), axis=0)
+    assert np.all(free > 1e-3)  # the damping acts: without it the arm moves otherwise
