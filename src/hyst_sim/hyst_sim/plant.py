@@ -258,9 +258,17 @@ class Plant:
         actuator: BacklashHysteresis | LinearActuator,
         initial_state: FloatArray | tuple[float, ...],
         substeps: int,
+        params: PlantParams | None = None,
     ) -> None:
-        """Create the plant in its initial state (ValueError for bad arguments)."""
-        self.params = plant_params(model, actuator, initial_state, substeps)
+        """
+        Create the plant in its initial state (ValueError for bad arguments).
+
+        ``params``: the plant's constants with its effects (:func:`config_params`); None:
+        those of the arguments, no effects.
+        """
+        if params is None:
+            params = plant_params(model, actuator, initial_state, substeps)
+        self.params = params
         self.model = model
         self.actuator = actuator
         self.substeps = substeps
@@ -279,16 +287,13 @@ class Plant:
     @classmethod
     def from_config(cls, cfg: PlantConfig) -> Plant:
         """Return the plant of a plant config (its effects included)."""
-        plant = cls(
+        return cls(
             cfg.build_model(),
             BacklashHysteresis(cfg.hysteresis_params()),
             cfg.initial_state,
             cfg.physics_substeps,
+            config_params(cfg),
         )
-        plant.params = config_params(cfg)
-        plant._s = new_state(plant.params)
-        plant._bind()
-        return plant
 
     @property
     def state(self) -> FloatArray:
