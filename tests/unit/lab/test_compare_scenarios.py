@@ -198,6 +198,7 @@ def test_cli_tiny_run_json(method_files: dict[str, Path], tmp_path: Path) -> Non
         (['--scenarios', 'nominal,nope'], "unknown scenario 'nope' (known: nominal,"),
         (['--scenarios', 'missing/x.yaml'], 'scenario file missing/x.yaml not found'),
         (['--seeds', '0'], '--seeds must be at least 1, got 0'),
+        (['--seeds', '99999999999'], '--seeds must be at most 10000, got 99999999999'),
         (['--methods', 'cf,xyz'], "unknown method 'xyz'"),
         (['--methods', 'cf,command_filter'], 'a method given twice'),
         (['--config-of', 'cf=/no/such.yaml'], '--config-of cf=/no/such.yaml: no such file'),

@@ -112,14 +112,18 @@ def run(args: argparse.Namespace) -> int:
     """Run the comparison; print its summary (or JSON); write CSVs, tables and the figure."""
     from hyst_lab.analysis.scenario_figures import plot_scenario_spread
     from hyst_lab.studies.compare import run_compare
-    from hyst_lab.studies.compare_setup import check_spread, method_setups, resolve_scenarios
+    from hyst_lab.studies.compare_setup import (
+        check_seeds,
+        check_spread,
+        method_setups,
+        resolve_scenarios,
+    )
 
     t_end = options.check_t_end(args.t_end)
     for name, value in (('--workers', args.workers), ('--chunk-size', args.chunk_size)):
         if value is not None and value < 1:
             raise ConfigError(f'{name} must be at least 1, got {value}')
-    if args.seeds < 1:
-        raise ConfigError(f'--seeds must be at least 1, got {args.seeds}')
+    check_seeds(args.seeds)
     check_spread(args.spread)
     limit = args.peak_torque_limit
     if limit is not None and not (math.isfinite(limit) and limit > 0.0):

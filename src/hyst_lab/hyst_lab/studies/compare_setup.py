@@ -44,8 +44,18 @@ SCENARIO_ORDER = (
 # The physical plant parameters drawn for seeds >= 1, and their relative spread.
 DRAW_PARAMS = ('inertia_kg_m2', 'link_mass_kg', 'hysteresis_m', 'hysteresis_gamma', 'hysteresis_c')
 DRAW_SPREAD = 0.1
+# At most this many seeds: each is a run of every method on every scenario.
+MAX_SEEDS = 10_000
 # Every built-in method, by the name the CLI shows.
 DEFAULT_METHODS = tuple(m.short_name for m in BUILTIN_METHODS)
+
+
+def check_seeds(seeds: int) -> None:
+    """Raise ConfigError unless ``1 <= seeds <= MAX_SEEDS``."""
+    if seeds < 1:
+        raise ConfigError(f'--seeds must be at least 1, got {seeds}')
+    if seeds > MAX_SEEDS:
+        raise ConfigError(f'--seeds must be at most {MAX_SEEDS}, got {seeds}')
 
 
 @dataclass(frozen=True)
@@ -239,8 +249,7 @@ def build_runs(
 
     :raises ConfigError: for ``seeds < 1``, a bad spread or an invalid run (named).
     """
-    if seeds < 1:
-        raise ConfigError(f'--seeds must be at least 1, got {seeds}')
+    check_seeds(seeds)
     check_spread(spread)
     out: list[CompareRun] = []
     for setup in setups:
