@@ -1,28 +1,10 @@
 """
-Which commands the plant applies and when its watchdog zeroes the drive (ROS-free).
+The plant's command rules: validation, one commander, stale commands, the watchdog (ROS-free).
 
 The plant node binds a :class:`CommandGate` and :class:`CommandLimits` to its command
-subscription and its loop, as ros2/demos' pendulum_control keeps motor logic out of the node:
-these hold the rules, the node the ROS wiring (GIDs and node names from the graph, messages,
-log lines). The plant's time and real-time catch-up are in :mod:`hyst_sim.sim_steps`.
-
-- Validation (:class:`CommandLimits`): one finite value, ``|v| <= command_limit``, and a
-  hysteresis output ``|u| <= torque_limit_n_m``; anything else is rejected with the reason.
-- One commander: in real time the first publisher (GID) of a valid command, or the one named
-  ``wanted`` (:meth:`CommandGate.admit`); in lockstep the same, and a commander silent for the
-  plant's patience while it waits is replaced by the next one to command
-  (:meth:`CommandGate.choose_lockstep`). The others' commands are foreign (counted, never
-  applied, not counted as rejected). An invalid command chooses no one: it is rejected, and a
-  publisher of bad commands cannot hold the arm against the controller.
-- Stale: in lockstep a command published before the current state went out answers an older
-  state (:meth:`CommandGate.answers_state`); in real time one published before the release of
-  its commander (a killed controller's last ones, delivered late). Both are counted.
-- Watchdog (real time): no valid command for ``timeout_ns`` commands zero until one comes
-  again. Release: a commander silent for ``release_ns`` (longer than the watchdog) is released,
-  so the next publisher to command takes over (a restarted controller).
-
-Times are explicit: monotonic ns for silence and the loop, the publishers' wall-clock source
-stamps for staleness.
+subscription and loop and keeps the ROS wiring (GIDs and node names from the graph, messages,
+logs). Times are explicit: monotonic ns for silence and the loop, the publishers' wall-clock
+source stamps for staleness.
 """
 
 from __future__ import annotations
@@ -101,7 +83,15 @@ class GateTick:
 
 @dataclass
 class CommandGate:
-    """The commander choice, the watchdog and the release of a silent commander."""
+    """
+    The commander choice, the watchdog and the release of a silent commander.
+
+    Commands of other publishers are foreign: counted, never applied, not rejected. An invalid
+    command chooses no one, so a publisher of bad commands cannot hold the arm against the
+    controller. Watchdog (real time): no valid command for ``timeout_ns`` commands zero until
+    one comes again; a commander silent for ``release_ns`` (longer) is released, so the next
+    publisher to command takes over (a restarted controller).
+    """
 
     timeout_ns: int
     release_ns: int
@@ -134,12 +124,13 @@ class CommandGate:
         valid: bool = True,
     ) -> bool:
         """
-        Return True if a command of publisher ``gid`` is to be judged: it is the commander's.
+        Real time: return True if a command of publisher ``gid`` is to be judged.
 
-        ``names`` maps the GIDs known from the graph to node names; a publisher whose name is
-        not known yet while ``wanted`` is set is neither chosen nor counted. ``valid``: the
-        command is acceptable; without a commander, a valid one chooses its publisher and an
-        invalid one is judged (rejected) without choosing anyone.
+        It is the commander's, or chooses its publisher: the first of a valid command, or the
+        one named ``wanted``. ``names`` maps the GIDs known from the graph to node names; a
+        publisher not named yet while ``wanted`` is set is neither chosen nor counted. Without
+        a commander an invalid command is judged (rejected) without choosing anyone. One
+        published before the last release (a killed controller's, delivered late) is stale.
         """
         if gid is None or gid == self.commander_gid:
             return True
