@@ -1,88 +1,29 @@
 """
 The plant in lockstep: one step per valid command of its one commander, its peers watched.
 
-The plant owns the time. It publishes the state at t_k (and /clock t_k), waits for one valid
-command, integrates one control period and publishes t_{k+1}: each valid command advances
-exactly one step, so the run is deterministic. :meth:`LockstepDrive.start` publishes t = 0
-once the node's peers have matched; :meth:`LockstepDrive.on_input` applies a command that
-answers the current state (one published before it went out is stale) and comes from the
-commander: the node named ``commander_node``, else the publisher of the first valid command,
-told apart by the publisher GID of the message info; the others' commands are ignored,
-counted in ``foreign_commands`` and warned about, naming both, and a commander silent for
-``lockstep_republish_after_s`` while the plant waits is replaced by the next one to command
-(:class:`~hyst_sim.command_gate.CommandGate`). :meth:`LockstepDrive.watch`
-(``lockstep_watch_period_s``) says when peers come and go and that the plant waits, and
-publishes the current state again after a peer change, so that a restarted controller resumes
-from it (:class:`~hyst_sim.peer_watch.LockstepWatch`). ``hyst_sim.plant_node`` binds it, as
-the :class:`~hyst_node_common.drive.Drive` of its lockstep mode.
+The plant owns the time: it publishes the state at t_k (and /clock t_k), waits for one valid
+command that answers it, integrates one control period and publishes t_{k+1}, so the run is
+deterministic. The rules are :class:`~hyst_sim.command_gate.CommandGate` (the commander, told
+apart by the publisher GID of the message info; stale commands) and
+:class:`~hyst_sim.peer_watch.LockstepWatch` (the peers, republishing the state).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 import time
-from typing import Any, Protocol
+from typing import Any
 
 from hyst_node_common.throttle import Throttle
-from hyst_sim.command_gate import Choice, CommandGate, CommandLimits
-from hyst_sim.config import PlantConfig
-from hyst_sim.peer_watch import LockstepWatch, Waiting
-from hyst_sim.plant import Plant
-from hyst_sim.sim_steps import SimSteps
-
-
-class LockstepPlant(Protocol):
-    """The plant node as the lockstep drive uses it: its rules, counters and outputs."""
-
-    config: PlantConfig
-    sim: Plant
-    limits: CommandLimits
-    gate: CommandGate
-    watch: LockstepWatch
-    timeline: SimSteps
-    state_topic: str
-    command_topic: str
-    held_command: float
-    commands_applied: int
-    commands_after_end: int
-    finished: bool
-
-    @property
-    def started(self) -> bool:
-        """Return True once the plant has published t = 0."""
-
-    def get_logger(self) -> Any:
-        """Return the node's logger."""
-
-    def judged(self, data: Sequence[float], reason: str | None) -> float | None:
-        """Return the command value of ``data``, or None (counted, warned) if refused."""
-
-    def advance(self, v: float) -> None:
-        """Integrate one period with the hysteresis input ``v``."""
-
-    def publish_state(self, stamp_ns: int) -> None:
-        """Publish the state (and /clock) stamped ``stamp_ns``."""
-
-    def finish(self) -> None:
-        """End the run (the last state flushed)."""
-
-    def publishers_by_gid(self) -> dict[bytes, str]:
-        """Return publisher GID -> node name of the command topic."""
-
-    def state_subscribers(self) -> int:
-        """Return the number of subscribers matched on the state topic."""
-
-    def command_publishers(self) -> int:
-        """Return the number of publishers matched on the command topic."""
-
-    def start_watch(self, period_s: float, watch: Callable[[], None]) -> None:
-        """Call ``watch`` every ``period_s`` of steady time, on the executor thread."""
+from hyst_sim.command_gate import Choice
+from hyst_sim.peer_watch import Waiting
+from hyst_sim.plant_status import PlantView
 
 
 class LockstepDrive:
     """What the plant does in lockstep, bound to the plant node ``plant``."""
 
-    def __init__(self, plant: LockstepPlant, throttle: Throttle) -> None:
+    def __init__(self, plant: PlantView, throttle: Throttle) -> None:
         """Bind the drive to ``plant``; hot-path lines go through ``throttle``."""
         self._plant = plant
         self._throttle = throttle
@@ -108,9 +49,7 @@ class LockstepDrive:
                 return
             # A command before t = 0 was published: the controller cannot have seen a state.
             if self._throttle.due('early'):
-                p.get_logger().warning(
-                    'lockstep: command before the first state ignored',
-                )
+                p.get_logger().warning('lockstep: command before the first state ignored')
             return
         if not self._from_commander(info):
             return

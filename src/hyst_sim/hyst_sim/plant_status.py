@@ -1,42 +1,87 @@
 """
-The plant's health as diagnostic statuses, from what the node counts (ROS-free).
+The plant node as its drives and statuses use it, and its health as diagnostic statuses.
 
-:func:`plant_statuses` reads a :class:`PlantView` (the plant node is one) and gives two
-statuses by diagnostic_updater's conventions (:mod:`hyst_node_common.health`): the simulation
-loop and the command input, WARN for what happened since the last report and while the
-watchdog commands zero after t = 0.
+:func:`plant_statuses` gives two statuses by diagnostic_updater's conventions
+(:mod:`hyst_node_common.health`): the simulation loop and the command input, WARN for what
+happened since the last report and while the watchdog commands zero after t = 0. ROS-free.
 """
 
 from __future__ import annotations
 
-from typing import Protocol
+from collections.abc import Callable, Sequence
+from typing import Any, Protocol
 
 from hyst_node_common.health import Counters, Status
 from hyst_node_common.loop_monitor import LoopMonitor
-from hyst_sim.command_gate import CommandGate
+from hyst_sim.command_gate import CommandGate, CommandLimits
 from hyst_sim.config import PlantConfig
+from hyst_sim.peer_watch import LockstepWatch
+from hyst_sim.plant import Plant
 from hyst_sim.sim_steps import CatchUp, SimSteps
 
 
 class PlantView(Protocol):
-    """What the plant's statuses read (the plant node has these; counters are cumulative)."""
+    """The plant node's rules, counters (cumulative) and outputs, as its drives use them."""
 
     config: PlantConfig
-    command_topic: str
-    finished: bool
-    dt_s: float
+    sim: Plant
+    limits: CommandLimits
+    gate: CommandGate  # the commander ('' while unknown), foreign and stale commands, watchdog
+    watch: LockstepWatch  # lockstep: the state out and the peers
     timeline: SimSteps  # the steps integrated, the simulated time of the current state
     catchup: CatchUp  # real time: the periods integrated late
-    gate: CommandGate  # the commander ('' while unknown), foreign and stale commands, watchdog
+    state_topic: str
+    command_topic: str
+    dt_s: float
+    held_command: float
     commands_received: int
     commands_applied: int
+    commands_after_end: int
     rejected_commands: int
-    held_command: float
     watchdog_trips_after_start: int  # real time: with a command flowing since t = 0
+    finished: bool
 
     @property
     def started(self) -> bool:
         """Return True after t = 0 (real time) or the start (lockstep)."""
+
+    def get_logger(self) -> Any:
+        """Return the node's logger."""
+
+    def now_ns(self) -> int:
+        """Return the node clock's time [ns]: the stamp of a state published now."""
+
+    def judged(self, data: Sequence[float], reason: str | None) -> float | None:
+        """Return the command value of ``data``, or None (counted, warned) if refused."""
+
+    def advance(self, v: float) -> None:
+        """Integrate one period with the hysteresis input ``v``."""
+
+    def publish_state(self, stamp_ns: int) -> None:
+        """Publish the state (and, in lockstep, /clock) stamped ``stamp_ns``."""
+
+    def finish(self) -> None:
+        """End the run (the last state flushed)."""
+
+    def publishers_by_gid(self) -> dict[bytes, str]:
+        """Return publisher GID -> node name of the command topic."""
+
+    def state_subscribers(self) -> int:
+        """Return the number of subscribers matched on the state topic."""
+
+    def command_publishers(self) -> int:
+        """Return the number of publishers matched on the command topic."""
+
+    def start_watch(self, period_s: float, watch: Callable[[], None]) -> None:
+        """Call ``watch`` every ``period_s`` of steady time, on the executor thread."""
+
+    def start_ticks(
+        self, loop_tick: Callable[[int, int], None], timer_tick: Callable[[], None]
+    ) -> None:
+        """Start the loop thread on ``loop_tick`` (``realtime_thread``), else a wall timer."""
+
+    def stop_ticks(self) -> bool:
+        """Cancel the wall timer of ``start_ticks``; return False if none was running."""
 
 
 def plant_statuses(

@@ -1,23 +1,12 @@
 """
 The plant in real time: its loop's tick, the commands it takes, the watchdog (ROS-free).
 
-Integration is locked to wall time with the newest valid command. Once the node's peers have
-matched, :meth:`RealtimeDrive.start` starts the plant node's loop thread
-(:class:`~hyst_node_common.realtime.RealtimeLoop`; SCHED_FIFO and mlockall where permitted),
-which wakes at absolute CLOCK_MONOTONIC deadlines and calls :meth:`RealtimeDrive.tick`: it
-takes the commands waiting on the node's shallow subscription itself (``realtime_input_depth``,
-drained to the newest on every tick: never a backlog), integrates every period due since t = 0
-(:class:`~hyst_sim.sim_steps.CatchUp`) and publishes the state, so a late wake-up catches up
-(counted in ``late_periods``, logged) instead of slowing physics (``realtime_thread: false``:
-an rclpy wall timer calls :meth:`RealtimeDrive.timer_tick`, the executor delivering the
-commands). Common start: the plant holds and publishes its initial state x(0) until the first
-valid command; that tick is t = 0, from which it integrates. Watchdog: the last command is
-held for ``command_timeout_s``, then the drive is commanded zero until a valid command arrives
-again; a commander silent for ``realtime_commander_release_s`` is released
-(:class:`~hyst_sim.command_gate.CommandGate`). :meth:`RealtimeDrive.watch`, on the executor
-thread, names the commander and the ignored publishers (the loop only records their GIDs: a
-graph look-up takes milliseconds) and ends a finished run. ``hyst_sim.plant_node`` binds it,
-as the :class:`~hyst_node_common.drive.Drive` of its realtime mode.
+Integration is locked to wall time with the newest valid command. The plant node's loop thread
+(:class:`~hyst_node_common.realtime.RealtimeLoop`; SCHED_FIFO and mlockall where permitted)
+wakes at absolute CLOCK_MONOTONIC deadlines and calls :meth:`RealtimeDrive.tick`, which drains
+the shallow subscription (``realtime_input_depth``) to the newest command: never a backlog.
+With ``realtime_thread: false`` an rclpy wall timer calls :meth:`RealtimeDrive.timer_tick` and
+the executor delivers the commands.
 """
 
 from __future__ import annotations
@@ -25,67 +14,12 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 import threading
 import time
-from typing import Any, Protocol
+from typing import Any
 
 from hyst_node_common.throttle import Throttle
-from hyst_sim.command_gate import CommandGate, CommandLimits
-from hyst_sim.config import PlantConfig
-from hyst_sim.plant import Plant
-from hyst_sim.sim_steps import CatchUp, SimSteps
+from hyst_sim.plant_status import PlantView
 
 WATCH_PERIOD_S = 0.05  # how often the executor names the command publishers, ends the run
-
-
-class RealtimePlant(Protocol):
-    """The plant node as the real-time drive uses it: its rules, counters and outputs."""
-
-    config: PlantConfig
-    sim: Plant
-    limits: CommandLimits
-    gate: CommandGate
-    catchup: CatchUp
-    timeline: SimSteps
-    command_topic: str
-    dt_s: float
-    held_command: float
-    commands_applied: int
-    watchdog_trips_after_start: int
-    finished: bool
-
-    def get_logger(self) -> Any:
-        """Return the node's logger."""
-
-    def now_ns(self) -> int:
-        """Return the node clock's time [ns]: the stamp of a state published now."""
-
-    def judged(self, data: Sequence[float], reason: str | None) -> float | None:
-        """Return the command value of ``data``, or None (counted, warned) if refused."""
-
-    def advance(self, v: float) -> None:
-        """Integrate one period with the hysteresis input ``v``."""
-
-    def publish_state(self, stamp_ns: int) -> None:
-        """Publish the state stamped ``stamp_ns``."""
-
-    def finish(self) -> None:
-        """End the run (the last state flushed)."""
-
-    def publishers_by_gid(self) -> dict[bytes, str]:
-        """Return publisher GID -> node name of the command topic."""
-
-    def command_publishers(self) -> int:
-        """Return the number of publishers matched on the command topic."""
-
-    def start_watch(self, period_s: float, watch: Callable[[], None]) -> None:
-        """Call ``watch`` every ``period_s`` of steady time, on the executor thread."""
-
-    def start_ticks(
-        self, loop_tick: Callable[[int, int], None], timer_tick: Callable[[], None]
-    ) -> None:
-        """Start the loop thread on ``loop_tick`` (``realtime_thread``), else a wall timer."""
-
-    def stop_ticks(self) -> bool:
-        """Cancel the wall timer of ``start_ticks``; return False if none was running."""
 
 
 class RealtimeDrive:
@@ -97,10 +31,7 @@ class RealtimeDrive:
     """
 
     def __init__(
-        self,
-        plant: RealtimePlant,
-        throttle: Throttle,
-        take_commands: Callable[[], None] | None,
+        self, plant: PlantView, throttle: Throttle, take_commands: Callable[[], None] | None
     ) -> None:
         """Bind the drive to ``plant``; hot-path lines go through ``throttle``."""
         self._plant = plant
@@ -128,8 +59,6 @@ class RealtimeDrive:
         """Take one command: from the commander and valid, it is held (the watchdog released)."""
         p = self._plant
         with self._lock:
-            # Who sent it: another publisher's commands are foreign, whatever their values
-            # (not counted as rejected); only a valid command chooses the commander.
             reason = p.limits.problem(data, p.sim)
             if info is not None and not p.gate.admit(
                 info.get('publisher_gid'),
