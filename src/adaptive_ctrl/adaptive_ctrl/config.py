@@ -1,11 +1,9 @@
 """
-Controller configuration: the controller node's frozen config, whose fields are its parameters.
+Controller configuration: the node's frozen config, whose fields declare its parameters.
 
-Each field of :class:`ControllerConfig` is the one declaration of a parameter; the schema
-derived from them (:data:`CONTROLLER_PARAMS`, in field order) declares the ROS 2 parameters
-(with descriptors) and validates parameter files offline. Defaults live only in
-``config/paper.yaml`` (section ``/controller``), those of the PID baseline (``pid_*``) too:
-hand-chosen there, tuned in docs/results.
+The schema derived from the fields (:data:`CONTROLLER_PARAMS`) declares the ROS 2 parameters
+and validates parameter files offline. Defaults live only in ``config/paper.yaml`` (section
+``/controller``), the PID baseline's (``pid_*``) too: hand-chosen there, tuned in docs/results.
 """
 
 from __future__ import annotations
@@ -20,14 +18,7 @@ from hyst_node_common.node_params import (
     REALTIME_INPUT_DEPTH_PARAM,
     realtime_loop_params,
 )
-from hyst_node_common.paramspec import (
-    ConfigError,
-    node_config,
-    NodeConfig,
-    param,
-    param_of,
-    ParamSpec,
-)
+from hyst_node_common.paramspec import ConfigError, node_config, NodeConfig, param, param_of
 from hyst_node_common.timeconv import s_to_ns
 
 SECTION = '/controller'
@@ -37,28 +28,7 @@ REFERENCE_KINDS = ('sine', 'sum_of_sines', 'step')
 STATE_AGE_FROM = ('stamp', 'receipt')
 TIME_SOURCES = ('realtime', 'lockstep', 'ros_timer')
 
-MAX_DESIGN_GAIN = 1e4
-MAX_PID_GAIN = 1e4
 _LOOP = realtime_loop_params('real time', 'run the control loop')
-
-
-def _design_gains(description: str) -> ParamSpec:
-    """Return the spec of a live array of positive design constants, one per state."""
-    return ParamSpec(
-        '',
-        'double_array',
-        description,
-        minimum=0.0,
-        exclusive_minimum=True,
-        maximum=MAX_DESIGN_GAIN,
-        min_length=2,
-        read_only=False,
-    )
-
-
-def _pid_gain(description: str) -> ParamSpec:
-    """Return the spec of a live non-negative PID gain (0 switches its term off)."""
-    return ParamSpec('', 'double', description, minimum=0.0, maximum=MAX_PID_GAIN, read_only=False)
 
 
 @node_config
@@ -72,162 +42,112 @@ class ControllerConfig(NodeConfig):
         'control method: ' + word_list(f'{m.name} ({m.summary})' for m in BY_NAME.values()),
         choices=METHODS,
     )
-    gains_k: tuple[float, ...] = param_of(
-        _design_gains('backstepping gains k_i, one per state (n = length)')
+    gains_k: tuple[float, ...] = param(
+        'double_array',
+        'backstepping gains k_i, one per state (n = length)',
+        '(0, 1e4]',
+        min_length=2,
+        live=True,
     )
-    gains_a: tuple[float, ...] = param_of(_design_gains('RBF design constants a_i, one per state'))
+    gains_a: tuple[float, ...] = param(
+        'double_array',
+        'RBF design constants a_i, one per state',
+        '(0, 1e4]',
+        min_length=2,
+        live=True,
+    )
     adaptation_rho: float = param(
         'double',
         'sigma-modification rate rho of the adaptive law (3.29) [1/s]',
-        minimum=0.0,
-        exclusive_minimum=True,
-        maximum=1e3,
-        read_only=False,
+        '(0, 1e3]',
+        live=True,
     )
     adaptation_beta: float = param(
-        'double',
-        'adaptation gain beta of (3.29)',
-        minimum=0.0,
-        exclusive_minimum=True,
-        maximum=1e4,
-        read_only=False,
+        'double', 'adaptation gain beta of (3.29)', '(0, 1e4]', live=True
     )
     control_gains_g: tuple[float, ...] = param(
-        'double_array',
-        'known plant gains g_i of (2.1), one per state',
-        minimum=0.0,
-        exclusive_minimum=True,
-        maximum=1e6,
-        min_length=2,
+        'double_array', 'known plant gains g_i of (2.1), one per state', '(0, 1e6]', min_length=2
     )
-    hysteresis_gamma: float = param(
-        'double',
-        'known hysteresis slope gamma of (2.2)',
-        minimum=0.0,
-        exclusive_minimum=True,
-        maximum=1e6,
-    )
+    hysteresis_gamma: float = param('double', 'known hysteresis slope gamma of (2.2)', '(0, 1e6]')
     filter_omega_n_rad_s: float = param(
-        'double',
-        'command filter natural frequency omega_n [rad/s]',
-        minimum=0.0,
-        exclusive_minimum=True,
-        maximum=1e5,
+        'double', 'command filter natural frequency omega_n [rad/s]', '(0, 1e5]'
     )
-    filter_tau: float = param(
-        'double',
-        'command filter damping tau, in (0, 1]',
-        minimum=0.0,
-        exclusive_minimum=True,
-        maximum=1.0,
-    )
+    filter_tau: float = param('double', 'command filter damping tau, in (0, 1]', '(0, 1]')
     dsc_filter_time_constant_s: float = param(
+        'double', 'DSC first-order filter time constant T_f [s]', '(0, 10]'
+    )
+    pid_kp: float = param(
         'double',
-        'DSC first-order filter time constant T_f [s]',
-        minimum=0.0,
-        exclusive_minimum=True,
-        maximum=10.0,
+        f'PID proportional gain K_p on e_1 = zeta_1 - zeta_d (method {PID}) [1/rad]: '
+        'v = -(K_p e_1 + K_i int e_1 dt + K_d de_1/dt)',
+        '[0, 1e4]',
+        live=True,
     )
-    pid_kp: float = param_of(
-        _pid_gain(
-            f'PID proportional gain K_p on e_1 = zeta_1 - zeta_d (method {PID}) [1/rad]: '
-            'v = -(K_p e_1 + K_i int e_1 dt + K_d de_1/dt)'
-        )
+    pid_ki: float = param(
+        'double',
+        f'PID integral gain K_i (method {PID}) [1/(rad s)]; the integral is held while the '
+        'command is clipped (by output_limit, else command_limit) and integrating would push '
+        'it further into the limit (conditional-integration anti-windup)',
+        '[0, 1e4]',
+        live=True,
     )
-    pid_ki: float = param_of(
-        _pid_gain(
-            f'PID integral gain K_i (method {PID}) [1/(rad s)]; the integral is held while the '
-            'command is clipped (by output_limit, else command_limit) and integrating would push '
-            'it further into the limit (conditional-integration anti-windup)'
-        )
-    )
-    pid_kd: float = param_of(
-        _pid_gain(
-            f'PID derivative gain K_d (method {PID}) [s/rad], on de_1/dt = g_1 zeta_2 - dzeta_d: '
-            'the measured velocity and the reference rate, no differentiation of data'
-        )
+    pid_kd: float = param(
+        'double',
+        f'PID derivative gain K_d (method {PID}) [s/rad], on de_1/dt = g_1 zeta_2 - dzeta_d: '
+        'the measured velocity and the reference rate, no differentiation of data',
+        '[0, 1e4]',
+        live=True,
     )
     rbf_grid_min: float = param(
-        'double', 'lower edge of the RBF centre grid, every state axis', minimum=-1e3, maximum=1e3
+        'double', 'lower edge of the RBF centre grid, every state axis', '[-1e3, 1e3]'
     )
     rbf_grid_max: float = param(
-        'double', 'upper edge of the RBF centre grid, every state axis', minimum=-1e3, maximum=1e3
+        'double', 'upper edge of the RBF centre grid, every state axis', '[-1e3, 1e3]'
     )
-    rbf_points_per_dim: int = param(
-        'int', 'RBF centres per state axis (l = points^n)', minimum=1, maximum=50
-    )
-    rbf_width: float = param(
-        'double', 'RBF width eta', minimum=0.0, exclusive_minimum=True, maximum=1e3
-    )
+    rbf_points_per_dim: int = param('int', 'RBF centres per state axis (l = points^n)', '[1, 50]')
+    rbf_width: float = param('double', 'RBF width eta', '(0, 1e3]')
     cross_term_sign: str = param(
         'string',
-        'sign of g_{i-1} e_{i-1} in (3.7)/(3.8): corrected '
-        '(minus, SPEC.md) or paper_printed (plus)',
+        'sign of g_{i-1} e_{i-1} in (3.7)/(3.8): corrected (minus, SPEC.md) or paper_printed '
+        '(plus)',
         choices=CROSS_TERM_SIGNS,
     )
     reference_kind: str = param(
         'string',
         'reference trajectory zeta_d: sine, sum_of_sines or step',
         choices=REFERENCE_KINDS,
-        read_only=False,
+        live=True,
     )
     reference_amplitudes_rad: tuple[float, ...] = param(
-        'double_array',
-        'sine amplitudes A_j [rad]',
-        minimum=-10.0,
-        maximum=10.0,
-        min_length=1,
-        read_only=False,
+        'double_array', 'sine amplitudes A_j [rad]', '[-10, 10]', min_length=1, live=True
     )
     reference_frequencies_rad_s: tuple[float, ...] = param(
-        'double_array',
-        'sine frequencies w_j [rad/s]',
-        minimum=0.0,
-        maximum=1e3,
-        min_length=1,
-        read_only=False,
+        'double_array', 'sine frequencies w_j [rad/s]', '[0, 1e3]', min_length=1, live=True
     )
     reference_phases_rad: tuple[float, ...] = param(
-        'double_array',
-        'sine phases phi_j [rad]',
-        minimum=-1e3,
-        maximum=1e3,
-        min_length=1,
-        read_only=False,
+        'double_array', 'sine phases phi_j [rad]', '[-1e3, 1e3]', min_length=1, live=True
     )
     reference_offset_rad: float = param(
-        'double', 'constant offset of zeta_d [rad]', minimum=-10.0, maximum=10.0, read_only=False
+        'double', 'constant offset of zeta_d [rad]', '[-10, 10]', live=True
     )
     reference_step_height_rad: float = param(
-        'double', 'step height [rad] (kind step)', minimum=-10.0, maximum=10.0, read_only=False
+        'double', 'step height [rad] (kind step)', '[-10, 10]', live=True
     )
     reference_step_start_s: float = param(
-        'double', 'step start time [s] (kind step)', minimum=0.0, maximum=1e6, read_only=False
+        'double', 'step start time [s] (kind step)', '[0, 1e6]', live=True
     )
     reference_step_rise_s: float = param(
-        'double',
-        'step cosine-ramp duration [s] (kind step)',
-        minimum=0.0,
-        exclusive_minimum=True,
-        maximum=1e3,
-        read_only=False,
+        'double', 'step cosine-ramp duration [s] (kind step)', '(0, 1e3]', live=True
     )
     control_period_s: float = param(
-        'double',
-        "control period [s]: the same value as the plant's control_period_s",
-        minimum=1e-5,
-        maximum=1.0,
+        'double', "control period [s]: the same value as the plant's control_period_s", '[1e-5, 1]'
     )
     output_limit: float = param(
-        'double', 'symmetric limit on the command v; 0 disables it', minimum=0.0, maximum=1e6
+        'double', 'symmetric limit on the command v; 0 disables it', '[0, 1e6]'
     )
     joint_name: str = param('string', 'name of the controlled joint in /joint_states')
     state_timeout_s: float = param(
-        'double',
-        'state older than this gives the safe command [s]',
-        minimum=0.0,
-        exclusive_minimum=True,
-        maximum=60.0,
+        'double', 'state older than this gives the safe command [s]', '(0, 60]'
     )
     time_source: str = param(
         'string',
@@ -250,77 +170,57 @@ class ControllerConfig(NodeConfig):
         'lockstep: no new state for this long of wall time after a step, the controller says '
         'so (the plant stopped, finished or was killed; it commands nothing until a new state '
         'comes, and says when one does) [s]',
-        minimum=0.0,
-        exclusive_minimum=True,
-        maximum=3600.0,
+        '(0, 3600]',
     )
     safe_command: float = param(
-        'double',
-        'command v published while the state is stale or invalid',
-        minimum=-1e6,
-        maximum=1e6,
+        'double', 'command v published while the state is stale or invalid', '[-1e6, 1e6]'
     )
     wait_for_subscribers: int = param(
         'int',
-        'before the first step, wait until /effort_controller/'
-        'commands has this many matched subscribers',
-        minimum=0,
-        maximum=100,
+        'before the first step, wait until /effort_controller/commands has this many matched '
+        'subscribers',
+        '[0, 100]',
     )
     wait_for_state_subscribers: int = param(
         'int',
         'before the first step, wait until ~/controller_state has this many matched subscribers',
-        minimum=0,
-        maximum=100,
+        '[0, 100]',
     )
     qos_depth: int = param_of(QOS_DEPTH_PARAM)
     command_limit: float = param(
         'double',
-        'largest |v| that leaves the node; a control result beyond it is '
-        'clipped to it (saturated: counted, flagged in ~/controller_state), the adaptive law '
-        'goes on',
-        minimum=0.0,
-        exclusive_minimum=True,
-        maximum=1e6,
+        'largest |v| that leaves the node; a control result beyond it is clipped to it '
+        '(saturated: counted, flagged in ~/controller_state), the adaptive law goes on',
+        '(0, 1e6]',
     )
     reset_stop_count: int = param(
         'int',
-        'this many adaptive-state resets (non-finite or beyond '
-        'internal_state_limit) within 1 s stop control: the safe command from then on, and an '
-        'error (0: never stop)',
-        minimum=0,
-        maximum=1000000,
+        'this many adaptive-state resets (non-finite or beyond internal_state_limit) within 1 s '
+        'stop control: the safe command from then on, and an error (0: never stop)',
+        '[0, 1e6]',
     )
     state_position_limit_rad: float = param(
         'double',
         'joint states with |position| above this are rejected (counted) [rad]',
-        minimum=0.0,
-        exclusive_minimum=True,
-        maximum=1e6,
+        '(0, 1e6]',
     )
     state_velocity_limit_rad_s: float = param(
         'double',
         'joint states with |velocity| above this are rejected (counted) [rad/s]',
-        minimum=0.0,
-        exclusive_minimum=True,
-        maximum=1e6,
+        '(0, 1e6]',
     )
     state_max_jump_rad: float = param(
         'double',
-        'a joint state whose position differs from the last '
-        'accepted one by more than this is rejected (counted), unless the one before was such a '
-        'jump and this one is within the limit of it (a new level) [rad]',
-        minimum=0.0,
-        exclusive_minimum=True,
-        maximum=1e6,
+        'a joint state whose position differs from the last accepted one by more than this is '
+        'rejected (counted), unless the one before was such a jump and this one is within the '
+        'limit of it (a new level) [rad]',
+        '(0, 1e6]',
     )
     internal_state_limit: float = param(
         'double',
-        'if any controller signal (filters, compensation, '
-        'theta_hat, ...) leaves +-this or is non-finite, the adaptive state is reset',
-        minimum=0.0,
-        exclusive_minimum=True,
-        maximum=1e12,
+        'if any controller signal (filters, compensation, theta_hat, ...) leaves +-this or is '
+        'non-finite, the adaptive state is reset',
+        '(0, 1e12]',
     )
     realtime_thread: bool = param_of(_LOOP[0])
     realtime_priority: int = param_of(_LOOP[1])
@@ -331,24 +231,17 @@ class ControllerConfig(NodeConfig):
     def check_consistency(self, section: str = SECTION) -> None:
         """Check the relations between parameters; raise ConfigError naming them."""
         n = self.order
-        for name in ('gains_a', 'control_gains_g'):
-            if len(getattr(self, name)) != n:
-                raise ConfigError(
-                    f'parameter {section}.{name} has {len(getattr(self, name))} elements but '
-                    f'{section}.gains_k has {n}: both need one per state'
-                )
+        self._check_lengths(
+            section, 'gains_k', ('gains_a', 'control_gains_g'), ': both need one per state'
+        )
         if not self.rbf_grid_max > self.rbf_grid_min:
             raise ConfigError(
                 f'parameters {section}.rbf_grid_min = {self.rbf_grid_min!r} and '
                 f'rbf_grid_max = {self.rbf_grid_max!r}: need rbf_grid_max > rbf_grid_min'
             )
+        terms = ('reference_frequencies_rad_s', 'reference_phases_rad')
+        self._check_lengths(section, 'reference_amplitudes_rad', terms)
         n_terms = len(self.reference_amplitudes_rad)
-        for name in ('reference_frequencies_rad_s', 'reference_phases_rad'):
-            if len(getattr(self, name)) != n_terms:
-                raise ConfigError(
-                    f'parameter {section}.{name} has {len(getattr(self, name))} elements but '
-                    f'{section}.reference_amplitudes_rad has {n_terms}'
-                )
         if self.reference_kind == 'sine' and n_terms != 1:
             raise ConfigError(
                 f"parameter {section}.reference_kind = 'sine' takes one term but "
@@ -384,6 +277,19 @@ class ControllerConfig(NodeConfig):
                 f'parameter {section}.rbf_points_per_dim = {self.rbf_points_per_dim} gives '
                 f'{self.rbf_points_per_dim**n} RBF nodes for n = {n}; at most 100000'
             )
+
+    def _check_lengths(
+        self, section: str, ref: str, names: tuple[str, ...], why: str = ''
+    ) -> None:
+        """Raise ConfigError if an array of ``names`` has not the length of ``ref``."""
+        want = len(getattr(self, ref))
+        for name in names:
+            have = len(getattr(self, name))
+            if have != want:
+                raise ConfigError(
+                    f'parameter {section}.{name} has {have} elements but {section}.{ref} has '
+                    f'{want}{why}'
+                )
 
     def check_node(self, use_sim_time: bool, section: str = SECTION) -> None:
         """

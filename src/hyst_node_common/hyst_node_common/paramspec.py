@@ -15,6 +15,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, Field, field, fields, is_dataclass, replace
 import math
+import re
 from typing import (
     Any,
     ClassVar,
@@ -218,32 +219,76 @@ class NodeConfig:
 def param(
     kind: ParamKind,
     description: str,
+    interval: str | None = None,
     *,
+    live: bool = False,
+    choices: tuple[str, ...] | None = None,
+    min_length: int = 0,
     minimum: float | None = None,
     maximum: float | None = None,
     exclusive_minimum: bool = False,
-    choices: tuple[str, ...] | None = None,
-    min_length: int = 0,
-    read_only: bool = True,
 ) -> Any:
     """
     Return a config field (no default) that declares its parameter; see :class:`ParamSpec`.
 
-    The parameter's name is the field's, given by :func:`node_config`.
+    The parameter's name is the field's, given by :func:`node_config`. The range of a number
+    (or of array elements) is either ``interval`` (:func:`parse_interval`, e.g. ``'(0, 1]'``)
+    or ``minimum``, ``maximum`` and ``exclusive_minimum``; ``live``: it may change while the
+    node runs.
+
+    :raises ValueError: if ``interval`` is malformed or given with the keyword bounds.
     """
-    return param_of(
-        ParamSpec(
-            '',
-            kind,
-            description,
-            minimum,
-            maximum,
-            exclusive_minimum,
-            choices,
-            min_length,
-            read_only,
-        )
+    if interval is not None:
+        if minimum is not None or maximum is not None or exclusive_minimum:
+            raise ValueError(f'interval {interval!r} given with minimum, maximum too')
+        minimum, maximum, exclusive_minimum = parse_interval(interval, kind)
+    spec = ParamSpec(
+        '', kind, description, minimum, maximum, exclusive_minimum, choices, min_length, not live
     )
+    return param_of(spec)
+
+
+_NUMBER_KINDS: Final = ('double', 'int', 'double_array')
+_INTERVAL: Final = re.compile(r'([\[(])\s*([^,\s]+)\s*,\s*([^,\s]+)\s*([\])])')
+
+
+def parse_interval(text: str, kind: ParamKind) -> tuple[float | None, float | None, bool]:
+    """
+    Return ``(minimum, maximum, exclusive_minimum)`` of an interval such as ``'(0, 1]'``.
+
+    ``[``/``(`` open it including/excluding the lower bound; it closes with ``]`` (an exclusive
+    maximum is not supported). ``(-inf`` and ``inf)`` leave a side unbounded (None). The bounds
+    of an ``int`` parameter are whole numbers, converted to int.
+
+    :raises ValueError: naming the interval, if it is malformed, empty or given to a parameter
+        that is not a number or an array of numbers.
+    """
+    match = _INTERVAL.fullmatch(text)
+    if kind not in _NUMBER_KINDS or match is None:
+        raise ValueError(
+            f'malformed interval {text!r} of a {kind} parameter: expected one like '
+            "'[0, 1e6]', '(0, 1]' or '[1, inf)' for a number or an array of numbers"
+        )
+    left, lo_text, hi_text, right = match.groups()
+    try:
+        lo, hi = float(lo_text), float(hi_text)
+    except ValueError:
+        raise ValueError(f'malformed interval {text!r}: its bounds are not numbers') from None
+    if not lo < hi:
+        raise ValueError(f'malformed interval {text!r}: need lower bound < upper bound')
+    if lo == -math.inf and left == '[':
+        raise ValueError(f'malformed interval {text!r}: write (-inf for no lower bound')
+    if (hi == math.inf) != (right == ')'):
+        raise ValueError(
+            f'malformed interval {text!r}: close with ] (an exclusive maximum is not '
+            'supported), or with inf) for no upper bound'
+        )
+    if kind == 'int':
+        if not all(math.isinf(b) or b.is_integer() for b in (lo, hi)):
+            raise ValueError(f'malformed interval {text!r}: bounds of an int are whole numbers')
+        lo, hi = (b if math.isinf(b) else int(b) for b in (lo, hi))
+    minimum = None if lo == -math.inf else lo
+    return minimum, None if hi == math.inf else hi, left == '(' and minimum is not None
 
 
 def param_of(spec: ParamSpec) -> Any:

@@ -21,6 +21,7 @@ from hyst_node_common.paramspec import (
     param,
     param_of,
     ParamSpec,
+    parse_interval,
 )
 from hyst_node_common.recorder_config import RECORDER_PARAMS, RecorderConfig
 from hyst_sim.config import PLANT_PARAMS, PlantConfig
@@ -143,3 +144,54 @@ def test_a_schema_beside_the_fields_is_refused() -> None:
             SECTION = '/twice'
 
             shared: int = param_of(SHARED)
+
+
+@pytest.mark.parametrize(
+    'text, kind, bounds',
+    [
+        ('(0, 1]', 'double', (0.0, 1.0, True)),
+        ('[-1e3, 1e3]', 'double_array', (-1000.0, 1000.0, False)),
+        ('[1, 1e6]', 'int', (1, 1000000, False)),
+        ('[0, inf)', 'double', (0.0, None, False)),
+        ('(-inf, 2]', 'int', (None, 2, False)),
+    ],
+)
+def test_an_interval_gives_the_bounds(text: str, kind: str, bounds: tuple[object, ...]) -> None:
+    parsed = parse_interval(text, kind)  # type: ignore[arg-type]
+    assert parsed == bounds
+    assert [type(b) for b in parsed] == [type(b) for b in bounds]
+
+
+@pytest.mark.parametrize(
+    'text, kind, message',
+    [
+        ('0, 1', 'double', "malformed interval '0, 1' of a double parameter: expected one like"),
+        ('[0, 1]', 'string', 'of a string parameter'),
+        ('[a, 1]', 'double', 'its bounds are not numbers'),
+        ('[1, 1]', 'double', r'need lower bound < upper bound'),
+        ('[0, nan]', 'double', r'need lower bound < upper bound'),
+        ('[-inf, 1]', 'double', r'write \(-inf for no lower bound'),
+        ('(0, 1)', 'double', 'an exclusive maximum is not supported'),
+        ('[0, inf]', 'double', 'or with inf'),
+        ('[0.5, 2]', 'int', 'bounds of an int are whole numbers'),
+    ],
+)
+def test_a_malformed_interval_is_refused(text: str, kind: str, message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        parse_interval(text, kind)  # type: ignore[arg-type]
+
+
+def test_a_field_states_its_range_as_an_interval() -> None:
+    @node_config
+    class Ranged(NodeConfig):
+        SECTION = '/ranged'
+
+        gain: float = param('double', 'a gain', '(0, 1e4]', live=True)
+        count: int = param('int', 'a count', '[1, 100]')
+
+    assert Ranged.PARAMS == (
+        ParamSpec('gain', 'double', 'a gain', 0.0, 1e4, exclusive_minimum=True, read_only=False),
+        ParamSpec('count', 'int', 'a count', minimum=1, maximum=100),
+    )
+    with pytest.raises(ValueError, match="interval '.0, 1.' given with minimum, maximum too"):
+        param('double', 'a gain', '[0, 1]', maximum=2.0)
