@@ -5,41 +5,17 @@ Subscribes ``effort_controller/commands`` (std_msgs/Float64MultiArray, one value
 the hysteresis input v), publishes ``joint_states`` (sensor_msgs/JointState: position,
 velocity = what the sensor measured, effort = the torque u applied), both relative to the
 node's namespace, and, in lockstep mode, ``/clock``. With the sensor's effects on (delay,
-noise, encoder resolution, velocity estimate: ``self.sim.params.sensor.active``) it publishes
-the true state as well, on its private ``~/true_state`` (same stamp, joint and effort), just
-before each joint state; with them off ``joint_states`` is the true state and ``~/true_state``
-has no publisher (one state message per step, as before).
+noise, encoder resolution, velocity estimate) it publishes the true state as well, on its
+private ``~/true_state`` (same stamp, joint and effort), just before each joint state.
 
-- ``lockstep`` (:mod:`hyst_sim.lockstep_drive`): the plant owns the time. It publishes the
-  state at t_k (and /clock t_k), waits for one valid command, integrates one control period and
-  publishes t_{k+1}. Each valid command advances exactly one step; the run is deterministic.
-- ``realtime`` (:mod:`hyst_sim.realtime_drive`): integration locked to wall time with the
-  newest valid command, on a dedicated loop thread
-  (:class:`~hyst_node_common.realtime.RealtimeLoop`; SCHED_FIFO and mlockall where permitted)
-  that takes the commands itself and integrates every period due since t = 0, so a late
-  wake-up catches up (counted in ``late_periods``, logged) instead of slowing physics. The
-  plant holds and publishes x(0) until the first valid command (t = 0); a watchdog commands
-  zero after ``command_timeout_s`` without one. The loop's deadlines are judged every second
-  (:class:`~hyst_node_common.loop_monitor.LoopMonitor`): a plant that cannot hold its rate says
-  so, with the figures and the rate it can hold.
-
-The rules are plain classes the node binds (:mod:`hyst_sim.command_gate`,
-:mod:`hyst_sim.peer_watch`, :mod:`hyst_sim.sim_steps`), and what each mode does with them is the
-drive of that mode (:class:`~hyst_node_common.drive.Drive`), chosen once and bound to the node's
-topics and counters (:mod:`hyst_sim.lockstep_drive`, :mod:`hyst_sim.realtime_drive`); their
-docstrings say them in full. Bad commands (NaN, Inf, wrong
-length, |v| above ``command_limit``, a hysteresis output |u| above ``torque_limit_n_m``) are
-rejected with a throttled warning, counted in ``rejected_commands``, and the last valid command
-is held; the layout of a command is ignored. One commander, told apart by the publisher GID of
-the message info (:mod:`hyst_node_common.lean_executor`): the node named ``commander_node``,
-else the publisher of the first valid command; the others' commands are ignored, counted in
-``foreign_commands`` and warned about, naming both. A commander silent for
-``realtime_commander_release_s`` (real time) or ``lockstep_republish_after_s`` while the plant
-waits (lockstep) is replaced by the next one to command. Stale commands (``stale_commands``):
-in lockstep one published before the current state went out (one command per state), in real
-time one published before its commander's release. In lockstep the plant watches its peers
-(``lockstep_watch_period_s``), says when they come and go and that it waits, and publishes its
-current state again after a peer change, so that a restarted controller resumes from it.
+The mode's :class:`~hyst_node_common.drive.Drive` is chosen once: :mod:`hyst_sim.lockstep_drive`
+(the plant owns the time, one step per valid command: deterministic) or
+:mod:`hyst_sim.realtime_drive` (integration locked to wall time on a loop thread whose deadlines
+:class:`~hyst_node_common.loop_monitor.LoopMonitor` judges every second). Bad commands (NaN,
+Inf, wrong length, |v| above ``command_limit``, |u| above ``torque_limit_n_m``) are rejected
+with a throttled warning, counted in ``rejected_commands``, and the last valid command is held.
+One commander (``commander_node``, else the first publisher of a valid command; the others'
+counted in ``foreign_commands``) and stale commands: :mod:`hyst_sim.command_gate`.
 
 ``use_sim_time`` true is ignored in lockstep (the plant is the time source; its own /clock
 subscription is dropped) and refused in realtime; it cannot change while running.
@@ -58,6 +34,7 @@ from rclpy.clock import Clock as RosClock
 from rclpy.clock_type import ClockType
 from rclpy.duration import Duration
 from rclpy.parameter import Parameter
+from rclpy.publisher import Publisher
 from rclpy.timer import Timer
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -111,9 +88,6 @@ class PlantNode(ConfiguredNode[PlantConfig]):
         self.config.check_node(use_sim_time)
         cfg = self.config
         lockstep = cfg.mode == 'lockstep'
-        # The rules, in plain classes the node binds (hyst_sim.command_gate, peer_watch): the
-        # commander (both modes), validation, stale commands, the watchdog and the release,
-        # the catch-up (real time), the peers (lockstep).
         self.gate = CommandGate.of(cfg)
         self.limits = CommandLimits.of(cfg)
         self.catchup = CatchUp.of(cfg)
@@ -135,22 +109,14 @@ class PlantNode(ConfiguredNode[PlantConfig]):
                 'use_sim_time is true: ignored, the plant is the time source (it publishes /clock)'
             )
         qos = reliable_qos(cfg.qos_depth)
-        self.state_pub = self.create_publisher(
-            JointState, STATE_TOPIC_NAME, qos, qos_overriding_options=overridable()
-        )
-        self.clock_pub = (
-            self.create_publisher(Clock, CLOCK_TOPIC, qos, qos_overriding_options=overridable())
-            if lockstep
-            else None
-        )
-        # The truth beside the measurement, only when the two can differ (the sensor's effects).
-        self.true_state_pub = (
-            self.create_publisher(
-                JointState, TRUE_STATE_RELATIVE, qos, qos_overriding_options=overridable()
-            )
-            if self.sim.params.sensor.active
-            else None
-        )
+
+        def publisher(kind: Any, topic: str) -> Publisher:
+            return self.create_publisher(kind, topic, qos, qos_overriding_options=overridable())
+
+        self.state_pub = publisher(JointState, STATE_TOPIC_NAME)
+        self.clock_pub = publisher(Clock, CLOCK_TOPIC) if lockstep else None
+        effects = self.sim.params.sensor.active  # only then can the truth differ from y
+        self.true_state_pub = publisher(JointState, TRUE_STATE_RELATIVE) if effects else None
         # (msg, info) callback: the publisher GID picks the one commander (rclpy 7.1 supports
         # the form; its type hint names only (msg)).
         self.command_sub = self.create_subscription(
@@ -169,8 +135,6 @@ class PlantNode(ConfiguredNode[PlantConfig]):
             poll_in_loop(self.command_sub)
             take_with_publisher_gid(self.command_sub)  # binds rcl once (0.2 s), not in the loop
         self.watchdog_trips_after_start = 0
-        # What the mode does at the start, with a command and a tick (hyst_sim.lockstep_drive,
-        # realtime_drive): the drive of the mode, chosen once.
         self.drive: Drive[[Sequence[float], dict[str, Any] | None]] = (
             LockstepDrive(self, self._throttle)
             if lockstep
@@ -272,11 +236,7 @@ class PlantNode(ConfiguredNode[PlantConfig]):
         if self._started:
             return
         clock = self.clock_pub.get_subscription_count() if self.clock_pub is not None else 0
-        counts = (
-            self.state_pub.get_subscription_count(),
-            clock,
-            self.command_sub.get_publisher_count(),
-        )
+        counts = (self.state_subscribers(), clock, self.command_publishers())
         if not self._start_wait.needs.met(*counts):
             topics = (self.state_topic, CLOCK_TOPIC, self.command_topic)
             missing = self._start_wait.report(time.monotonic(), counts, topics)
