@@ -2,17 +2,7 @@
 The plant's peers: what it waits for before t = 0, and what it does while it waits (ROS-free).
 
 The plant node counts its matched peers from the graph (subscribers of the state and the
-clock, publishers of commands) and hands the counts here; the rules are:
-
-- :class:`StartNeeds`: before t = 0 the plant waits for ``wait_for_subscribers`` subscribers
-  of its state (in lockstep at least one: the state must reach a controller), in lockstep for
-  ``wait_for_clock_subscribers`` of its clock and for one command publisher;
-  :class:`StartWait` says once, after ``lockstep_republish_after_s``, what is still missing.
-- :class:`LockstepWatch` (lockstep, while running): when the current state went out and
-  whether its command is still awaited; a change in the peer counts is reported; while the
-  plant waits for a command longer than its patience (``lockstep_republish_after_s``) it
-  publishes its current state again if a peer came or went since the state went out (a
-  restarted controller may have missed it), else it says once that it waits.
+clock, publishers of commands) and hands the counts here.
 """
 
 from __future__ import annotations
@@ -33,7 +23,7 @@ class StartNeeds:
 
     @classmethod
     def of(cls, cfg: PlantConfig) -> StartNeeds:
-        """Return the needs of the plant configuration ``cfg`` (real time: no clock, commander)."""
+        """Return the needs of ``cfg`` (lockstep: the state must reach a controller)."""
         if cfg.mode != 'lockstep':
             return cls(cfg.wait_for_subscribers, 0, 0)
         return cls(max(cfg.wait_for_subscribers, 1), cfg.wait_for_clock_subscribers, 1)
@@ -138,7 +128,12 @@ class LockstepWatch:
         return old
 
     def action(self, now_mono_s: float) -> Waiting:
-        """Return what to do at ``now_mono_s`` while the current state's command is awaited."""
+        """
+        Return what to do at ``now_mono_s`` while the current state's command is awaited.
+
+        After ``patience_s``: publish the state again if a peer came or went since it went out
+        (a restarted controller may have missed it), else say once that the plant waits.
+        """
         if now_mono_s - self.published_mono_s < self.patience_s:
             return Waiting.NOTHING
         if self.changed:

@@ -1,11 +1,8 @@
 """
 The plant's simulated time: whole control periods from t = 0, the real-time catch-up (ROS-free).
 
-:class:`SimSteps` counts the periods integrated (the time of the current state is steps times
-the period, in integer ns), says when the progress line is due and when ``stop_after_steps``
-ends the run. In real time :class:`CatchUp` locks the steps to CLOCK_MONOTONIC: the periods due
-since t = 0 are integrated, a late tick integrating what it missed, at most ``max_catchup`` at
-once (the rest on the next ticks), and the late ones are counted; physics never slows silently.
+In real time :class:`CatchUp` locks the steps to CLOCK_MONOTONIC: a late tick integrates the
+periods it missed (counted late), so physics never slows silently.
 """
 
 from __future__ import annotations
@@ -81,7 +78,7 @@ class CatchUp:
         Return (periods due and not integrated, how many to integrate now) at ``now_ns``.
 
         More than one due means the tick was late: the extra ones are counted in ``late``.
-        The caller counts each period it integrates in ``steps``.
+        The caller counts each period it integrates in ``steps``. RuntimeError before start.
         """
         if self.origin_ns is None:
             raise RuntimeError('CatchUp.due before start: t = 0 is not set')
@@ -97,8 +94,7 @@ def periods_due(
     """
     Return (periods due since t = 0 at ``origin_ns`` and not yet integrated, how many now).
 
-    A late tick integrates what it missed, at most ``max_catchup`` at once (the rest on the
-    next ticks): physics stays locked to the clock and never slows silently.
+    At most ``max_catchup`` at once: the rest on the next ticks.
     """
     due = (now_ns - origin_ns) // period_ns - done
     return due, max(0, min(due, max_catchup))
