@@ -258,7 +258,7 @@ def parse_interval(text: str, kind: ParamKind) -> tuple[float | None, float | No
 
     ``[``/``(`` open it including/excluding the lower bound; it closes with ``]`` (an exclusive
     maximum is not supported). ``(-inf`` and ``inf)`` leave a side unbounded (None). The bounds
-    of an ``int`` parameter are whole numbers, converted to int.
+    of an ``int`` parameter are whole numbers, converted to int (exactly, if written as digits).
 
     :raises ValueError: naming the interval, if it is malformed, empty or given to a parameter
         that is not a number or an array of numbers.
@@ -271,9 +271,9 @@ def parse_interval(text: str, kind: ParamKind) -> tuple[float | None, float | No
         )
     left, lo_text, hi_text, right = match.groups()
     try:
-        lo, hi = float(lo_text), float(hi_text)
-    except ValueError:
-        raise ValueError(f'malformed interval {text!r}: its bounds are not numbers') from None
+        lo, hi = _bound(lo_text, kind), _bound(hi_text, kind)
+    except ValueError as exc:
+        raise ValueError(f'malformed interval {text!r}: {exc}') from None
     if not lo < hi:
         raise ValueError(f'malformed interval {text!r}: need lower bound < upper bound')
     if lo == -math.inf and left == '[':
@@ -283,12 +283,21 @@ def parse_interval(text: str, kind: ParamKind) -> tuple[float | None, float | No
             f'malformed interval {text!r}: close with ] (an exclusive maximum is not '
             'supported), or with inf) for no upper bound'
         )
-    if kind == 'int':
-        if not all(math.isinf(b) or b.is_integer() for b in (lo, hi)):
-            raise ValueError(f'malformed interval {text!r}: bounds of an int are whole numbers')
-        lo, hi = (b if math.isinf(b) else int(b) for b in (lo, hi))
     minimum = None if lo == -math.inf else lo
     return minimum, None if hi == math.inf else hi, left == '(' and minimum is not None
+
+
+def _bound(text: str, kind: ParamKind) -> float:
+    """Return a bound of an interval: for an ``int`` parameter an int (exact), else a float."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise ValueError('its bounds are not numbers') from None
+    if kind != 'int' or math.isinf(value):
+        return value
+    if not value.is_integer():
+        raise ValueError('bounds of an int are whole numbers')
+    return int(text) if text.lstrip('+-').isdigit() else int(value)
 
 
 def param_of(spec: ParamSpec) -> Any:

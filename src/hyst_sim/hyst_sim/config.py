@@ -1,9 +1,9 @@
 """
-Plant-simulator configuration: the plant node's frozen config, whose fields are its parameters.
+Plant-simulator configuration: the node's frozen config, whose fields declare its parameters.
 
-Each field of :class:`PlantConfig` is the one declaration of a parameter; the schema derived
-from them (:data:`PLANT_PARAMS`, in field order) declares the ROS 2 parameters and validates
-parameter files offline. Defaults live only in ``config/paper.yaml`` (section ``/plant``).
+The schema derived from the fields (:data:`PLANT_PARAMS`) declares the ROS 2 parameters and
+validates parameter files offline. Defaults live only in ``config/paper.yaml`` (section
+``/plant``).
 """
 
 from __future__ import annotations
@@ -46,100 +46,51 @@ class PlantConfig(NodeConfig):
         'plant model: single_link_arm (paper, n = 2) or arm_with_motor (n = 3)',
         choices=MODELS,
     )
-    inertia_kg_m2: float = param(
-        'double',
-        'link moment of inertia M [kg m^2]',
-        minimum=0.0,
-        exclusive_minimum=True,
-        maximum=1e4,
-    )
-    link_mass_kg: float = param('double', 'link mass m_1 [kg]', minimum=0.0, maximum=1e4)
-    link_length_m: float = param('double', 'link length l [m]', minimum=0.0, maximum=1e3)
-    gravity_m_s2: float = param(
-        'double', 'gravitational acceleration g [m/s^2]', minimum=0.0, maximum=100.0
-    )
+    inertia_kg_m2: float = param('double', 'link moment of inertia M [kg m^2]', '(0, 1e4]')
+    link_mass_kg: float = param('double', 'link mass m_1 [kg]', '[0, 1e4]')
+    link_length_m: float = param('double', 'link length l [m]', '[0, 1e3]')
+    gravity_m_s2: float = param('double', 'gravitational acceleration g [m/s^2]', '[0, 100]')
     motor_inductance_h: float = param(
-        'double',
-        'motor inductance L [H] (arm_with_motor only)',
-        minimum=0.0,
-        exclusive_minimum=True,
-        maximum=1e3,
+        'double', 'motor inductance L [H] (arm_with_motor only)', '(0, 1e3]'
     )
     motor_resistance_ohm: float = param(
-        'double', 'motor resistance R [ohm] (arm_with_motor only)', minimum=0.0, maximum=1e4
+        'double', 'motor resistance R [ohm] (arm_with_motor only)', '[0, 1e4]'
     )
     motor_back_emf_n_m_s: float = param(
-        'double',
-        'back-EMF coefficient K_b [N m s] (arm_with_motor only)',
-        minimum=0.0,
-        maximum=1e4,
+        'double', 'back-EMF coefficient K_b [N m s] (arm_with_motor only)', '[0, 1e4]'
     )
     disturbance_amplitude: float = param(
-        'double',
-        'amplitude of d(t) = A sin(w t) on the acceleration [rad/s^2]',
-        minimum=-1e4,
-        maximum=1e4,
+        'double', 'amplitude of d(t) = A sin(w t) on the acceleration [rad/s^2]', '[-1e4, 1e4]'
     )
-    disturbance_frequency_rad_s: float = param(
-        'double', 'frequency w of d(t) [rad/s]', minimum=0.0, maximum=1e4
-    )
-    hysteresis_m: float = param(
-        'double',
-        'hysteresis constant m of (2.2)',
-        minimum=0.0,
-        exclusive_minimum=True,
-        maximum=1e6,
-    )
-    hysteresis_gamma: float = param(
-        'double',
-        'hysteresis slope gamma of (2.2), > c',
-        minimum=0.0,
-        exclusive_minimum=True,
-        maximum=1e6,
-    )
+    disturbance_frequency_rad_s: float = param('double', 'frequency w of d(t) [rad/s]', '[0, 1e4]')
+    hysteresis_m: float = param('double', 'hysteresis constant m of (2.2)', '(0, 1e6]')
+    hysteresis_gamma: float = param('double', 'hysteresis slope gamma of (2.2), > c', '(0, 1e6]')
     hysteresis_c: float = param(
-        'double',
-        'hysteresis constant c of (2.2), 0 < c < gamma',
-        minimum=0.0,
-        exclusive_minimum=True,
-        maximum=1e6,
+        'double', 'hysteresis constant c of (2.2), 0 < c < gamma', '(0, 1e6]'
     )
-    hysteresis_u0: float = param(
-        'double', 'initial hysteresis output u(0) [N m]', minimum=-1e6, maximum=1e6
-    )
-    hysteresis_v0: float = param(
-        'double', 'initial hysteresis input v(0)', minimum=-1e6, maximum=1e6
-    )
+    hysteresis_u0: float = param('double', 'initial hysteresis output u(0) [N m]', '[-1e6, 1e6]')
+    hysteresis_v0: float = param('double', 'initial hysteresis input v(0)', '[-1e6, 1e6]')
     initial_state: tuple[float, ...] = param(
         'double_array',
         'initial state zeta(0): [q rad, dq rad/s (, tau N m)]',
-        minimum=-1e6,
-        maximum=1e6,
+        '[-1e6, 1e6]',
         min_length=2,
     )
     # What a real arm adds (docs/real-arm.md); all off in config/paper.yaml.
     encoder_resolution_rad: float = param(
         'double',
         'effects: the measured q is rounded to a multiple of this encoder step [rad] (0: off)',
-        minimum=0.0,
-        maximum=1.0,
+        '[0, 1]',
     )
     position_noise_std_rad: float = param(
-        'double',
-        'effects: std of Gaussian noise on the measured q [rad]',
-        minimum=0.0,
-        maximum=10.0,
+        'double', 'effects: std of Gaussian noise on the measured q [rad]', '[0, 10]'
     )
     velocity_noise_std_rad_s: float = param(
-        'double',
-        'effects: std of Gaussian noise on the measured dq [rad/s]',
-        minimum=0.0,
-        maximum=100.0,
+        'double', 'effects: std of Gaussian noise on the measured dq [rad/s]', '[0, 100]'
     )
     noise_seed: int = param(
-        'int', 'effects: seed of the noise (the same seed, the same noise)', minimum=0,
-        maximum=2**62,
-    )  # fmt: skip
+        'int', 'effects: seed of the noise (the same seed, the same noise)', f'[0, {2**62}]'
+    )
     velocity_from_position: bool = param(
         'bool',
         'effects: measure dq as the backward difference of the measured q through a '
@@ -148,47 +99,35 @@ class PlantConfig(NodeConfig):
     velocity_filter_time_constant_s: float = param(
         'double',
         'effects: time constant of the velocity estimate filter [s] (0: the raw difference)',
-        minimum=0.0,
-        maximum=10.0,
+        '[0, 10]',
     )
     measurement_delay_periods: int = param(
-        'int', 'effects: the state is measured this many control periods late', minimum=0,
-        maximum=1000,
-    )  # fmt: skip
+        'int', 'effects: the state is measured this many control periods late', '[0, 1000]'
+    )
     actuation_delay_periods: int = param(
-        'int', 'effects: a command is applied this many control periods late', minimum=0,
-        maximum=1000,
-    )  # fmt: skip
+        'int', 'effects: a command is applied this many control periods late', '[0, 1000]'
+    )
     friction_coulomb_n_m: float = param(
         'double',
         'effects: Coulomb friction F_c of F = F_c tanh(dq / w) + F_v dq at the joint [N m]',
-        minimum=0.0,
-        maximum=1e4,
+        '[0, 1e4]',
     )
     friction_viscous_n_m_s: float = param(
-        'double', 'effects: viscous friction F_v at the joint [N m s]', minimum=0.0, maximum=1e4
+        'double', 'effects: viscous friction F_v at the joint [N m s]', '[0, 1e4]'
     )
     friction_smoothing_rad_s: float = param(
-        'double',
-        'effects: velocity w of the smooth Coulomb term tanh(dq / w) [rad/s]',
-        minimum=0.0,
-        exclusive_minimum=True,
-        maximum=100.0,
+        'double', 'effects: velocity w of the smooth Coulomb term tanh(dq / w) [rad/s]', '(0, 100]'
     )
     payload_time_s: float = param(
-        'double', 'effects: time the payload is picked up [s]', minimum=0.0, maximum=1e6
+        'double', 'effects: time the payload is picked up [s]', '[0, 1e6]'
     )
     payload_mass_kg: float = param(
         'double',
         'effects: payload point mass at the link tip from payload_time_s on [kg] (0: none)',
-        minimum=0.0,
-        maximum=1e4,
+        '[0, 1e4]',
     )
     payload_inertia_kg_m2: float = param(
-        'double',
-        'effects: payload inertia about its own centre [kg m^2]',
-        minimum=0.0,
-        maximum=1e4,
+        'double', 'effects: payload inertia about its own centre [kg m^2]', '[0, 1e4]'
     )
     hysteresis_drift: str = param(
         'string',
@@ -197,25 +136,14 @@ class PlantConfig(NodeConfig):
         choices=DRIFT_KINDS,
     )
     hysteresis_drift_fraction: float = param(
-        'double',
-        'effects: relative change a of the hysteresis drift',
-        minimum=-0.9,
-        maximum=0.9,
+        'double', 'effects: relative change a of the hysteresis drift', '[-0.9, 0.9]'
     )
     hysteresis_drift_period_s: float = param(
-        'double',
-        'effects: ramp duration or sine period T of the hysteresis drift [s]',
-        minimum=0.0,
-        exclusive_minimum=True,
-        maximum=1e6,
+        'double', 'effects: ramp duration or sine period T of the hysteresis drift [s]', '(0, 1e6]'
     )
     joint_name: str = param('string', 'joint name published in /joint_states')
-    physics_substeps: int = param(
-        'int', 'RK4 substeps per control period', minimum=1, maximum=10000
-    )
-    control_period_s: float = param(
-        'double', 'control (command hold) period [s]', minimum=1e-6, maximum=10.0
-    )
+    physics_substeps: int = param('int', 'RK4 substeps per control period', '[1, 10000]')
+    control_period_s: float = param('double', 'control (command hold) period [s]', '[1e-6, 10]')
     mode: str = param(
         'string',
         'lockstep: advance one period per command, publish /clock; '
@@ -225,84 +153,66 @@ class PlantConfig(NodeConfig):
     command_timeout_s: float = param(
         'double',
         'realtime watchdog: hold the last command this long, then command zero [s]',
-        minimum=0.0,
-        exclusive_minimum=True,
-        maximum=60.0,
+        '(0, 60]',
     )
     wait_for_subscribers: int = param(
         'int',
         'before the first state, wait until /joint_states has this many matched subscribers',
-        minimum=0,
-        maximum=100,
+        '[0, 100]',
     )
     wait_for_clock_subscribers: int = param(
         'int',
-        'lockstep: before the first state, wait until '
-        '/clock has this many matched subscribers (a node with use_sim_time has one)',
-        minimum=0,
-        maximum=100,
+        'lockstep: before the first state, wait until /clock has this many matched subscribers '
+        '(a node with use_sim_time has one)',
+        '[0, 100]',
     )
     qos_depth: int = param_of(QOS_DEPTH_PARAM)
     stop_after_steps: int = param(
         'int',
-        'after this many steps publish the final state, wait for '
-        'its acknowledgement and exit (0: run until stopped)',
-        minimum=0,
-        maximum=10**12,
+        'after this many steps publish the final state, wait for its acknowledgement and exit '
+        '(0: run until stopped)',
+        '[0, 1e12]',
     )
     progress_log_period_s: float = param(
-        'double',
-        'log "sim time t s" every this much simulated time (0: off)',
-        minimum=0.0,
-        maximum=1e6,
+        'double', 'log "sim time t s" every this much simulated time (0: off)', '[0, 1e6]'
     )
     command_limit: float = param(
         'double',
         'commands with |v| above this are rejected (counted, the last valid command held)',
-        minimum=0.0,
-        exclusive_minimum=True,
-        maximum=1e6,
+        '(0, 1e6]',
     )
     torque_limit_n_m: float = param(
         'double',
-        'commands whose hysteresis output |u| would exceed this are '
-        'rejected (counted, the last valid command held) [N m]',
-        minimum=0.0,
-        exclusive_minimum=True,
-        maximum=1e9,
+        'commands whose hysteresis output |u| would exceed this are rejected (counted, the last '
+        'valid command held) [N m]',
+        '(0, 1e9]',
     )
     commander_node: str = param(
         'string',
-        'lockstep: fully qualified name of the one node whose '
-        "commands are applied (e.g. '/controller'); empty: the publisher of the first valid "
-        'command after t = 0',
+        'lockstep: fully qualified name of the one node whose commands are applied (e.g. '
+        "'/controller'); empty: the publisher of the first valid command after t = 0",
     )
     lockstep_watch_period_s: float = param(
         'double',
-        'lockstep: how often the plant checks its peers '
-        '(matched subscribers and publishers) while running [s]',
-        minimum=0.0,
-        exclusive_minimum=True,
-        maximum=60.0,
+        'lockstep: how often the plant checks its peers (matched subscribers and publishers) '
+        'while running [s]',
+        '(0, 60]',
     )
     lockstep_republish_after_s: float = param(
         'double',
-        'lockstep: waiting this long for a command, the '
-        'plant says so, and if a peer came or went since the last command it publishes its '
-        'current state again (a restarted controller resumes from it) [s]',
-        minimum=0.0,
-        exclusive_minimum=True,
-        maximum=3600.0,
+        'lockstep: waiting this long for a command, the plant says so, and if a peer came or '
+        'went since the last command it publishes its current state again (a restarted '
+        'controller resumes from it) [s]',
+        '(0, 3600]',
     )
     realtime_thread: bool = param_of(_LOOP[0])
     realtime_priority: int = param_of(_LOOP[1])
     realtime_lock_memory: bool = param_of(_LOOP[2])
     realtime_max_catchup_steps: int = param(
         'int',
-        'realtime: at most this many periods integrated in '
-        'one tick to catch up with wall time (the rest on the next ticks; all counted)',
-        minimum=1,
-        maximum=100000,
+        'realtime: at most this many periods integrated in one tick to catch up with wall time '
+        '(the rest on the next ticks; all counted)',
+        '[1, 100000]',
     )
     realtime_commander_release_s: float = param(
         'double',
@@ -310,9 +220,7 @@ class PlantConfig(NodeConfig):
         'is applied (a restarted controller takes over); longer than command_timeout_s, so '
         'that a short stall of the commander zeroes the drive without handing the arm to '
         'another publisher',
-        minimum=0.0,
-        exclusive_minimum=True,
-        maximum=3600.0,
+        '(0, 3600]',
     )
     realtime_input_depth: int = param_of(REALTIME_INPUT_DEPTH_PARAM)
     diagnostics_period_s: float = param_of(DIAGNOSTICS_PERIOD_PARAM)
@@ -372,26 +280,11 @@ class PlantConfig(NodeConfig):
             self.payload_mass_kg,
             self.payload_inertia_kg_m2,
         )
+        arm = (self.inertia_kg_m2, self.link_mass_kg, self.link_length_m, self.gravity_m_s2)
         if self.model == 'single_link_arm':
-            return SingleLinkArm(
-                self.inertia_kg_m2,
-                self.link_mass_kg,
-                self.link_length_m,
-                self.gravity_m_s2,
-                dist,
-                fx,
-            )
-        return ArmWithMotor(
-            self.inertia_kg_m2,
-            self.link_mass_kg,
-            self.link_length_m,
-            self.gravity_m_s2,
-            self.motor_inductance_h,
-            self.motor_resistance_ohm,
-            self.motor_back_emf_n_m_s,
-            dist,
-            fx,
-        )
+            return SingleLinkArm(*arm, dist, fx)
+        motor = (self.motor_inductance_h, self.motor_resistance_ohm, self.motor_back_emf_n_m_s)
+        return ArmWithMotor(*arm, *motor, dist, fx)
 
     def sensor_params(self) -> SensorParams:
         """Return the measurement's effects."""

@@ -154,6 +154,7 @@ def test_a_schema_beside_the_fields_is_refused() -> None:
         ('[1, 1e6]', 'int', (1, 1000000, False)),
         ('[0, inf)', 'double', (0.0, None, False)),
         ('(-inf, 2]', 'int', (None, 2, False)),
+        (f'[0, {2**62 + 1}]', 'int', (0, 2**62 + 1, False)),
     ],
 )
 def test_an_interval_gives_the_bounds(text: str, kind: str, bounds: tuple[object, ...]) -> None:
