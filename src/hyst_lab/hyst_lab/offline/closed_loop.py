@@ -1,16 +1,10 @@
 """
 The one closed loop, compiled: the controller's law and the plant, step after step.
 
-:func:`run_steps`: at ``t_k = k dt_ns / 1e9`` the controller's law
-(:func:`adaptive_ctrl.laws.control_step`) computes ``v`` from the measured state and the
-plant (:func:`hyst_sim.plant.plant_step`) applies it through the hysteresis (zero-order
-hold) and integrates the model over the period; the run stops early when the controller
-diverges, the state is not finite or a signal reaches the bound. It compiles once per law
-and model (their ``Params`` types select their steps) and is cached on disk, the cache
-dropped when a file it is compiled from changes
-(:func:`hyst_node_common.numba_jit.guard_cache`). :mod:`hyst_lab.offline.fastsim` runs it
-(``hyst sim``, batches, sweeps, tune); the tests check it against an independent numpy
-closed loop (tests/support/oracle).
+It compiles once per law and model (their ``Params`` types select their steps) and is cached
+on disk, dropped when a file it is compiled from changes
+(:func:`hyst_node_common.numba_jit.guard_cache`); the tests check it against a numpy closed
+loop (tests/support/oracle).
 """
 
 from __future__ import annotations
@@ -90,18 +84,17 @@ def run_steps(
     """
     Run steps ``k0 <= k < k1`` of one closed loop; return ``(status, samples, aux, swapped)``.
 
-    The plant is ``pp`` with its state ``ps`` (:func:`hyst_sim.plant.plant_step`, ``work`` its
-    scratch): the controller is given what its sensor measured (``ps.y``), the statistics and
-    ``e_1 = zeta_1 - zeta_d`` are of the true state (``ps.x``). The controller is the law's
-    constants ``law``, the reference ``ref``, its state ``cs``
-    (and ``cw`` of the same shape for the next one; ``swapped``: the state is in ``cw`` on
-    return) and the diagnostics ``d`` (:func:`adaptive_ctrl.laws.control_step`). ``full``:
-    record time, true and measured state, v, u and the ``nf`` diagnostics of step k at row k
-    of the ``*_rec`` arrays (flat, row-major); otherwise only ``e_1 = zeta_1 - zeta_d`` and
-    the running statistics ``stats``. ``aux`` is the controller's ``v`` for ``BAD_V``.
-    ``tab``, ``rtab``: the run's disturbance and reference tables from step 0
-    (:func:`hyst_sim.models.common.disturbance_table`,
-    :func:`adaptive_ctrl.laws.common.reference_table`), or empty.
+    At ``t_k = k dt_ns / 1e9`` the law (constants ``law``, reference ``ref``, state ``cs``,
+    next state ``cw``, diagnostics ``d``; :func:`adaptive_ctrl.laws.control_step`) computes
+    ``v`` from what the sensor measured (``ps.y``), and the plant ``pp``
+    (:func:`hyst_sim.plant.plant_step`, ``work`` its scratch) applies it over the period; the
+    run stops early when the controller diverges, the state is not finite or a signal reaches
+    ``bound``. The statistics and ``e_1 = zeta_1 - zeta_d`` are of the true state ``ps.x``.
+    ``full``: record time, true and measured state, v, u and the ``nf`` diagnostics of step k
+    at row k of the flat ``*_rec`` arrays; otherwise only ``e1_rec`` and ``stats``.
+    ``swapped``: the state is in ``cw`` on return; ``aux``: the controller's ``v`` for
+    ``BAD_V``. ``tab``, ``rtab``: the disturbance and reference tables from step 0
+    (:mod:`hyst_lab.offline.tables`), or empty.
     """
     x = ps.x
     y = ps.y

@@ -1,16 +1,9 @@
 """
-The offline closed loop, compiled: :func:`simulate_fast` and the parallel batch engine.
+The offline closed loop (:func:`hyst_lab.offline.closed_loop.run_steps`), single and batched.
 
-Every run goes through the one compiled closed loop, :func:`hyst_lab.offline.closed_loop.
-run_steps`; a run stops early, with its note, when the controller diverges, the state is not
-finite or a signal reaches ``signal_bound``. :func:`warm_up` compiles or loads it.
-
-:func:`simulate_batch` runs many configurations (any mix of methods, orders, gains, plants)
-in one call: the loop releases the GIL, so a pool of threads (one per core) runs the members
-side by side, longest first. :func:`simulate_batch_metrics` keeps only what
-:func:`hyst_lab.offline.metrics.compute_metrics` needs, so that thousands of long runs fit in
-memory. A member equals its single run exactly; members with the same disturbance and
-period, or the same reference, share a table of its floats (:mod:`hyst_lab.offline.tables`).
+A batch runs its members on a pool of threads (the loop releases the GIL), longest first; a
+member equals its single run exactly, members with the same disturbance or reference sharing
+a table of its floats (:mod:`hyst_lab.offline.tables`).
 """
 
 from __future__ import annotations
@@ -118,15 +111,9 @@ def _make_run(cfg: RunConfig, t_end_s: float | None, full: bool) -> _Run:
     ref = reference_params(ctrl)
     names = field_names(law.FIELDS, ctrl.order)
     rows = n_steps if full else 0
-    record = {
-        't': np.zeros(rows),
-        'x': np.zeros(rows * n),
-        'y': np.zeros(rows * n),
-        'v': np.zeros(rows),
-        'u': np.zeros(rows),
-        'f': np.zeros(rows * len(names)),
-        'e1': np.zeros(n_steps),
-    }
+    widths = {'t': 1, 'x': n, 'y': n, 'v': 1, 'u': 1, 'f': len(names)}
+    record = {key: np.zeros(rows * width) for key, width in widths.items()}
+    record['e1'] = np.zeros(n_steps)
     run = _Run(
         cfg, t_end, n_steps, full, names, pp, new_state(pp), np.zeros(work_size(n)),
         laws.is_builtin(law), law.make_params(ctrl), ref,
@@ -150,20 +137,31 @@ def _pack(cfgs: Sequence[RunConfig], t_end_s: float | None, full: bool) -> list[
     return runs
 
 
-def _call(runs: Sequence[_Run], workers: int) -> None:
-    """
-    Run every member, on ``workers`` threads at once (the compiled loop runs without the GIL).
+_T = TypeVar('_T')
 
-    Members are handed out longest first, one at a time, so the threads stay busy.
+
+def _batch(result: Callable[[_Run], _T], runs: Sequence[_Run], workers: int | None) -> list[_T]:
+    """
+    Run the members on ``workers`` threads at once, longest first; ``result`` of each, in order.
+
+    :raises ValueError: ``result``'s, naming the member.
     """
     order = sorted(runs, key=lambda r: -r.n_steps)
+    workers = default_workers() if workers is None else workers
     if workers <= 1 or len(order) <= 1:
-        for r in order:
-            r.run()
-        return
-    with ThreadPoolExecutor(max_workers=min(workers, len(order))) as pool:
-        for future in [pool.submit(r.run) for r in order]:
-            future.result()
+        for run in order:
+            run.run()
+    else:
+        with ThreadPoolExecutor(max_workers=min(workers, len(order))) as pool:
+            for future in [pool.submit(run.run) for run in order]:
+                future.result()
+    out = []
+    for r, run in enumerate(runs):
+        try:
+            out.append(result(run))
+        except ValueError as exc:
+            raise ValueError(f'batch member {r}: {exc}') from exc
+    return out
 
 
 def default_workers() -> int:
@@ -238,18 +236,13 @@ def simulate_fast(
         run.run()
         return _run_data(run)
     k = 0
-    while k < run.n_steps:
-        every = _PROGRESS_EVERY
-        stop = k + 1 if k % every == 0 else min(run.n_steps, (k // every + 1) * every + 1)
+    while k < run.n_steps and run.status == RUN_OK:
+        stop = min(run.n_steps, k + _PROGRESS_EVERY) if k else 1
         run.k_begin, run.k_end = k, stop
         run.run()
-        if run.status != RUN_OK:
-            break
+        if run.status == RUN_OK and (stop - 1) % _PROGRESS_EVERY == 0:
+            progress(stop - 1, run.n_steps)
         k = stop
-        if (k - 1) % every == 0:
-            progress(k - 1, run.n_steps)
-    if run.status == RUN_OK:
-        run.samples = run.n_steps
     return _run_data(run)
 
 
@@ -259,26 +252,12 @@ def simulate_batch(
     """
     Run every configuration of ``cfgs`` (any mix) and return their RunData, in order.
 
-    Member r equals ``simulate_fast(cfgs[r], t_end_s)``; ``t_end_s`` defaults to each
-    run's own experiment length. ``workers``: threads running members at once (default: one
-    per core, :func:`default_workers`; 1: this thread only).
+    Member r equals ``simulate_fast(cfgs[r], t_end_s)``. ``workers``: threads running members
+    at once (default: :func:`default_workers`; 1: this thread only).
 
     :raises ValueError: for a member whose plant reached an infinite angle, naming it.
     """
-    runs = _pack(cfgs, t_end_s, full=True)
-    _call(runs, default_workers() if workers is None else workers)
-    return [_member(_run_data, runs, r) for r in range(len(runs))]
-
-
-_T = TypeVar('_T')
-
-
-def _member(result: Callable[[_Run], _T], runs: Sequence[_Run], r: int) -> _T:
-    """Return ``result(runs[r])``; a ValueError names member r."""
-    try:
-        return result(runs[r])
-    except ValueError as exc:
-        raise ValueError(f'batch member {r}: {exc}') from exc
+    return _batch(_run_data, _pack(cfgs, t_end_s, full=True), workers)
 
 
 def _metrics(run: _Run) -> dict[str, Any]:
@@ -327,23 +306,18 @@ def simulate_batch_metrics(
     Run every configuration of ``cfgs`` and return the ``hyst sim --json`` metrics of each.
 
     Each entry equals ``compute_metrics`` of ``simulate_fast(cfg, t)`` over the run's window
-    and bound, with ``note`` added when the run stopped early, as ``hyst sim`` prints it.
-    Only ``e_1`` is kept per step (8 bytes), the other signals are folded into running
-    maxima. ``workers`` as for :func:`simulate_batch`.
+    and bound, plus ``note`` when the run stopped early. Only ``e_1`` is kept per step (8
+    bytes), the other signals are folded into running maxima. ``workers`` as for
+    :func:`simulate_batch`.
     """
-    runs = _pack(cfgs, t_end_s, full=False)
-    _call(runs, default_workers() if workers is None else workers)
-    return [_member(_metrics, runs, r) for r in range(len(runs))]
+    return _batch(_metrics, _pack(cfgs, t_end_s, full=False), workers)
 
 
 def warm_up() -> float:
     """
     Compile (or load from the on-disk cache) every kernel; return the seconds it took.
 
-    Runs the plant kernels (:class:`~hyst_sim.plant.Plant`), every law
-    (:class:`~adaptive_ctrl.controller.Controller`) and the closed loop (single, with
-    progress, batch, metrics) once on tiny runs of every built-in method, so later calls only
-    run.
+    Runs the plant, every built-in law and each way of running the closed loop once, briefly.
     """
     start = time.perf_counter()
     plant.warm_up()
