@@ -72,7 +72,7 @@ class ControllerConfig(NodeConfig):
     filter_omega_n_rad_s: float = param(
         'double', 'command filter natural frequency omega_n [rad/s]', '(0, 1e5]'
     )
-    filter_tau: float = param('double', 'command filter damping tau, in (0, 1]', '(0, 1]')
+    filter_tau: float = param('double', 'command filter damping tau', '(0, 1]')
     dsc_filter_time_constant_s: float = param(
         'double', 'DSC first-order filter time constant T_f [s]', '(0, 10]'
     )
