@@ -8,6 +8,7 @@ file, validates all three sections and checks that they agree with each other.
 from __future__ import annotations
 
 from collections.abc import Mapping
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -120,14 +121,7 @@ class RunConfig:
         return {
             '/plant': {'ros__parameters': self.plant.to_params()},
             '/controller': {'ros__parameters': self.controller.to_params()},
-            EXPERIMENT_SECTION: {
-                'ros__parameters': {
-                    't_end_s': self.experiment.t_end_s,
-                    'metric_window_start_s': self.experiment.metric_window_start_s,
-                    'metric_window_end_s': self.experiment.metric_window_end_s,
-                    'signal_bound': self.experiment.signal_bound,
-                }
-            },
+            EXPERIMENT_SECTION: {'ros__parameters': dataclasses.asdict(self.experiment)},
         }
 
 
