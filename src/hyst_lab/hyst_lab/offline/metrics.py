@@ -35,7 +35,7 @@ class RunData:
     :param state: (N, n) true state at t_k (from a bag: what it recorded as such).
     :param v: (N,) command applied on [t_k, t_k+1).
     :param u: (N,) hysteresis output applied on [t_k, t_k+1).
-    :param fields: controller diagnostics, name -> (N,) array (see the controllers).
+    :param fields: controller diagnostics, name -> (N,) array.
     :param completed: False if the run stopped early (divergence, bound exceeded).
     :param note: why the run stopped early, if it did.
     :param measured: (N, n) what the controller was given at t_k (None: the state itself).
@@ -75,12 +75,7 @@ class RunData:
 
 
 def metric_window(window_s: tuple[float, float], t_end_s: float) -> tuple[float, float]:
-    """
-    Return the part of the metric window ``window_s`` that a run of ``t_end_s`` covers.
-
-    ``(start, min(end, t_end_s))``: a run shorter than the window's end has samples up to
-    ``t_end_s`` only; the result is empty (end < start) if the run ends before ``start``.
-    """
+    """Return ``(start, min(end, t_end_s))``: the part of ``window_s`` a run covers."""
     return float(window_s[0]), min(float(window_s[1]), float(t_end_s))
 
 
@@ -99,11 +94,8 @@ def compute_metrics(
     window_s = metric_window(window_s, t_end_s)
     mask = (t >= window_s[0]) & (t <= window_s[1])
     win = e1[mask]
-    theta = (
-        np.concatenate([run.fields[c] for c in run.theta_columns()])
-        if run.theta_columns()
-        else np.zeros(0)
-    )
+    thetas = [run.fields[c] for c in run.theta_columns()]
+    theta = np.concatenate(thetas) if thetas else np.zeros(0)
     signals = [run.state.ravel(), run.v, run.u, theta, e1]
     finite = all(bool(np.all(np.isfinite(s))) for s in signals)
     peak = max((float(np.max(np.abs(s))) for s in signals if s.size), default=0.0)
@@ -124,9 +116,7 @@ def compute_metrics(
         bool(run.completed),
     )
     if run.measured is not None:  # the error the controller saw, named as such
-        seen = run.e1_measured[mask]
-        rms = float(np.sqrt(np.mean(seen * seen))) if seen.size else math.nan
-        out['rms_e1_measured'] = _or_nan(rms)
+        out['rms_e1_measured'] = _or_nan(_rms(run.e1_measured[mask]))
     return out
 
 
@@ -154,7 +144,7 @@ def metrics_dict(
         't_end_s': float(t_end_s),
         'window_s': [float(window_s[0]), float(window_s[1])],
         'samples': samples,
-        'rms_e1': _or_nan(float(np.sqrt(np.mean(win * win))) if win.size else math.nan),
+        'rms_e1': _or_nan(_rms(win)),
         'max_abs_e1': _or_nan(float(np.max(np.abs(win))) if win.size else math.nan),
         'iae_e1': _or_nan(float(np.sum(np.abs(e1)) * dt_s)),
         'peak_abs_v': _or_nan(peaks[0]),
@@ -163,6 +153,11 @@ def metrics_dict(
         'bounded': bounded,
         'completed': completed,
     }
+
+
+def _rms(a: FloatArray) -> float:
+    """Return the root mean square of ``a`` (NaN if empty)."""
+    return float(np.sqrt(np.mean(a * a))) if a.size else math.nan
 
 
 def _or_nan(x: float) -> float | None:
