@@ -235,10 +235,8 @@ class ControllerConfig(NodeConfig):
             section, 'gains_k', ('gains_a', 'control_gains_g'), ': both need one per state'
         )
         if not self.rbf_grid_max > self.rbf_grid_min:
-            raise ConfigError(
-                f'parameters {section}.rbf_grid_min = {self.rbf_grid_min!r} and '
-                f'rbf_grid_max = {self.rbf_grid_max!r}: need rbf_grid_max > rbf_grid_min'
-            )
+            need = 'rbf_grid_max > rbf_grid_min'
+            raise self.relation_error(section, 'rbf_grid_min', 'rbf_grid_max', need)
         terms = ('reference_frequencies_rad_s', 'reference_phases_rad')
         self._check_lengths(section, 'reference_amplitudes_rad', terms)
         n_terms = len(self.reference_amplitudes_rad)
@@ -261,17 +259,11 @@ class ControllerConfig(NodeConfig):
                 f'{0.5 / stiff:.6g} s)'
             )
         if abs(self.safe_command) > self.command_limit:
-            raise ConfigError(
-                f'parameters {section}.safe_command = {self.safe_command!r} and '
-                f'{section}.command_limit = {self.command_limit!r}: need |safe_command| <= '
-                'command_limit'
-            )
+            need = '|safe_command| <= command_limit'
+            raise self.relation_error(section, 'safe_command', 'command_limit', need)
         if self.output_limit > self.command_limit:
-            raise ConfigError(
-                f'parameters {section}.output_limit = {self.output_limit!r} and '
-                f'{section}.command_limit = {self.command_limit!r}: need output_limit <= '
-                'command_limit (0 disables output_limit)'
-            )
+            need = 'output_limit <= command_limit (0 disables output_limit)'
+            raise self.relation_error(section, 'output_limit', 'command_limit', need)
         if self.rbf_points_per_dim**n > 100000:
             raise ConfigError(
                 f'parameter {section}.rbf_points_per_dim = {self.rbf_points_per_dim} gives '

@@ -215,6 +215,13 @@ class NodeConfig:
     def check_consistency(self, section: str) -> None:
         """Check the relations between parameters; raise ConfigError naming them."""
 
+    def relation_error(self, section: str, first: str, second: str, need: str) -> ConfigError:
+        """Return the error of parameters ``first`` and ``second`` that break ``need``."""
+        return ConfigError(
+            f'parameters {section}.{first} = {getattr(self, first)!r} and '
+            f'{section}.{second} = {getattr(self, second)!r}: need {need}'
+        )
+
 
 def param(
     kind: ParamKind,

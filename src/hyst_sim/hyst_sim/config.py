@@ -228,10 +228,7 @@ class PlantConfig(NodeConfig):
     def check_consistency(self, section: str = SECTION) -> None:
         """Check relations between parameters; raise ConfigError naming them."""
         if not self.hysteresis_gamma > self.hysteresis_c:
-            raise ConfigError(
-                f'parameters {section}.hysteresis_gamma = {self.hysteresis_gamma!r} and '
-                f'{section}.hysteresis_c = {self.hysteresis_c!r}: need gamma > c'
-            )
+            raise self.relation_error(section, 'hysteresis_gamma', 'hysteresis_c', 'gamma > c')
         n = self.build_model().order
         if len(self.initial_state) != n:
             raise ConfigError(
