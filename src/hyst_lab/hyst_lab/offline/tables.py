@@ -1,12 +1,10 @@
 """
 The input tables that the members of a batch share (:mod:`hyst_lab.offline.fastsim`).
 
-Members with the same disturbance frequency, period and substeps share one table of
-``sin(w t)`` at the RK4 stage times (:func:`hyst_sim.models.common.disturbance_table`);
-members with the same reference and period one table of ``(zeta_d, dzeta_d)`` at the control
-instants (:func:`adaptive_ctrl.laws.common.reference_table`). Each holds the floats the
-kernels would compute themselves, so a member with a table equals its run without one. The
-tables of a group are made when at least two members share them, the most shared first.
+Members with the same disturbance (frequency, period, substeps) share a table of ``sin(w t)``
+at the RK4 stage times, members with the same reference and period one of
+``(zeta_d, dzeta_d)`` at the control instants: the floats the kernels would compute, so a
+member with a table equals its run without one.
 """
 
 from __future__ import annotations
