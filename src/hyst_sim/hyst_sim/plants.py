@@ -6,10 +6,8 @@ Every model has the nonstrict-feedback chain form
     dzeta_i/dt = f_i(zeta) + g_i zeta_{i+1} + d_i(t),   i = 1..n-1
     dzeta_n/dt = f_n(zeta) + g_n u + d_n(t)
 
-with constant known gains ``g_i`` (exposed as ``control_gains`` so that a controller config
-can be checked against the plant). These are the descriptions a config builds; their
-dynamics are written once, compiled, in :mod:`hyst_sim.models`, and :class:`hyst_sim.plant.
-Plant` steps them.
+with constant known gains ``g_i`` (``control_gains``, against which a controller config is
+checked). Their dynamics are compiled in :mod:`hyst_sim.models`.
 """
 
 from __future__ import annotations
@@ -31,12 +29,10 @@ class PlantModel(Protocol):
     @property
     def order(self) -> int:
         """Return the state dimension n."""
-        ...
 
     @property
     def control_gains(self) -> tuple[float, ...]:
         """Return the known gains (g_1, ..., g_n)."""
-        ...
 
 
 @dataclass(frozen=True)

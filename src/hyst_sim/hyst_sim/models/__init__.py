@@ -3,12 +3,11 @@ The compiled plant models, each written once, and the one registry of them.
 
 A model module (:mod:`~hyst_sim.models.arm` for both arms, :mod:`~hyst_sim.models.
 integrator_chain`) defines ``Params`` (a named tuple), ``make_params(model)`` from the
-readable model of :mod:`hyst_sim.plants` (the parameters, order and known gains a config
-builds) and a kernel ``integrate(p, x, u, t, dt, substeps, work, tab, to) -> status`` that
-advances the state ``x`` in place over one control period with the plant input ``u`` held.
-:data:`MODELS` maps each readable model class to its module; :func:`model_integrate` calls
-the ``integrate`` of the module whose ``Params`` it is given, bound when numba compiles the
-caller (:mod:`hyst_sim.plant`, the batch engine), which so caches once per model.
+readable model of :mod:`hyst_sim.plants` and a kernel ``integrate(p, x, u, t, dt, substeps,
+work, tab, to) -> status`` that advances the state ``x`` in place over one control period with
+the plant input ``u`` held. :func:`model_integrate` calls the ``integrate`` of the module whose
+``Params`` it is given, bound when numba compiles the caller (:mod:`hyst_sim.plant`, the batch
+engine), which so caches once per model.
 """
 
 from __future__ import annotations

@@ -19,9 +19,8 @@ def backlash_step(m: float, gamma: float, c: float, u0: float, v0: float, v1: fl
     """
     Return ``u`` after ``v`` moves monotonically from ``v0`` to ``v1``, starting at ``u0``.
 
-    The exact solution of (2.2) on a monotone stretch (see the module docstring):
-    ``gamma v1 + K + (u0 - gamma v0 - K) exp(-lambda (v1 - v0))``, ``lambda = m sign(v1 - v0)``,
-    ``K = (c - gamma) / lambda``. Compiled; the plant's actuator and the command gate call it.
+    The exact solution of (2.2) on a monotone stretch, ``lambda = m sign(v1 - v0)``,
+    ``K = (c - gamma) / lambda`` (:mod:`hyst_sim.hysteresis`).
     """
     dv = v1 - v0
     if dv == 0.0:
@@ -37,12 +36,7 @@ def backlash_map(params: HysteresisParams, u0: float, v0: float, v1: float) -> f
 
 
 class BacklashHysteresis:
-    """
-    Stateful backlash-like hysteresis holding ``(u, last v)``.
-
-    ``apply(v)`` moves the input to ``v`` (one monotone stretch from the last input) and
-    returns the new output; ``reset()`` restores the initial state.
-    """
+    """Stateful backlash-like hysteresis holding ``(u, last v)``."""
 
     def __init__(self, params: HysteresisParams) -> None:
         """Create the element in its initial state ``(u0, v0)``."""
@@ -67,7 +61,7 @@ class BacklashHysteresis:
 
     def apply(self, v: float) -> float:
         """
-        Move the input to ``v`` and return the output ``u``.
+        Move the input to ``v`` (one monotone stretch) and return the output ``u``.
 
         :raises ValueError: if ``v`` is not finite (the state is left unchanged).
         """
