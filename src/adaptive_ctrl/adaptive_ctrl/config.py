@@ -18,7 +18,15 @@ from hyst_node_common.node_params import (
     REALTIME_INPUT_DEPTH_PARAM,
     realtime_loop_params,
 )
-from hyst_node_common.paramspec import ConfigError, node_config, NodeConfig, param, param_of
+from hyst_node_common.paramspec import (
+    ConfigError,
+    node_config,
+    NodeConfig,
+    param,
+    param_of,
+    param_spec,
+    ParamSpec,
+)
 from hyst_node_common.timeconv import s_to_ns
 
 SECTION = '/controller'
@@ -29,6 +37,16 @@ STATE_AGE_FROM = ('stamp', 'receipt')
 TIME_SOURCES = ('realtime', 'lockstep', 'ros_timer')
 
 _LOOP = realtime_loop_params('real time', 'run the control loop')
+
+
+def _design_gains(description: str) -> ParamSpec:
+    """Return the spec of a live array of positive design constants, one per state."""
+    return param_spec('', 'double_array', description, '(0, 1e4]', min_length=2, live=True)
+
+
+def _pid_gain(description: str) -> ParamSpec:
+    """Return the spec of a live non-negative PID gain (0 switches its term off)."""
+    return param_spec('', 'double', description, '[0, 1e4]', live=True)
 
 
 @node_config
@@ -42,20 +60,10 @@ class ControllerConfig(NodeConfig):
         'control method: ' + word_list(f'{m.name} ({m.summary})' for m in BY_NAME.values()),
         choices=METHODS,
     )
-    gains_k: tuple[float, ...] = param(
-        'double_array',
-        'backstepping gains k_i, one per state (n = length)',
-        '(0, 1e4]',
-        min_length=2,
-        live=True,
+    gains_k: tuple[float, ...] = param_of(
+        _design_gains('backstepping gains k_i, one per state (n = length)')
     )
-    gains_a: tuple[float, ...] = param(
-        'double_array',
-        'RBF design constants a_i, one per state',
-        '(0, 1e4]',
-        min_length=2,
-        live=True,
-    )
+    gains_a: tuple[float, ...] = param_of(_design_gains('RBF design constants a_i, one per state'))
     adaptation_rho: float = param(
         'double',
         'sigma-modification rate rho of the adaptive law (3.29) [1/s]',
@@ -76,27 +84,24 @@ class ControllerConfig(NodeConfig):
     dsc_filter_time_constant_s: float = param(
         'double', 'DSC first-order filter time constant T_f [s]', '(0, 10]'
     )
-    pid_kp: float = param(
-        'double',
-        f'PID proportional gain K_p on e_1 = zeta_1 - zeta_d (method {PID}) [1/rad]: '
-        'v = -(K_p e_1 + K_i int e_1 dt + K_d de_1/dt)',
-        '[0, 1e4]',
-        live=True,
+    pid_kp: float = param_of(
+        _pid_gain(
+            f'PID proportional gain K_p on e_1 = zeta_1 - zeta_d (method {PID}) [1/rad]: '
+            'v = -(K_p e_1 + K_i int e_1 dt + K_d de_1/dt)'
+        )
     )
-    pid_ki: float = param(
-        'double',
-        f'PID integral gain K_i (method {PID}) [1/(rad s)]; the integral is held while the '
-        'command is clipped (by output_limit, else command_limit) and integrating would push '
-        'it further into the limit (conditional-integration anti-windup)',
-        '[0, 1e4]',
-        live=True,
+    pid_ki: float = param_of(
+        _pid_gain(
+            f'PID integral gain K_i (method {PID}) [1/(rad s)]; the integral is held while the '
+            'command is clipped (by output_limit, else command_limit) and integrating would push '
+            'it further into the limit (conditional-integration anti-windup)'
+        )
     )
-    pid_kd: float = param(
-        'double',
-        f'PID derivative gain K_d (method {PID}) [s/rad], on de_1/dt = g_1 zeta_2 - dzeta_d: '
-        'the measured velocity and the reference rate, no differentiation of data',
-        '[0, 1e4]',
-        live=True,
+    pid_kd: float = param_of(
+        _pid_gain(
+            f'PID derivative gain K_d (method {PID}) [s/rad], on de_1/dt = g_1 zeta_2 - dzeta_d: '
+            'the measured velocity and the reference rate, no differentiation of data'
+        )
     )
     rbf_grid_min: float = param(
         'double', 'lower edge of the RBF centre grid, every state axis', '[-1e3, 1e3]'

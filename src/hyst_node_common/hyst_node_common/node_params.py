@@ -11,37 +11,28 @@ from __future__ import annotations
 
 from typing import Final
 
-from hyst_node_common.paramspec import ParamSpec
+from hyst_node_common.paramspec import param_spec, ParamSpec
 
-# The history depth of the reliable state and command topics: one parameter of plant and
-# controller alike.
-QOS_DEPTH_PARAM: Final = ParamSpec(
-    'qos_depth',
-    'int',
-    'history depth of the reliable state and command topics',
-    minimum=1,
-    maximum=100000,
+QOS_DEPTH_PARAM: Final = param_spec(
+    'qos_depth', 'int', 'history depth of the reliable state and command topics', '[1, 100000]'
 )
 # Real time: the history depth of the plant's command and the controller's state subscription.
 # Shallow, and drained to the newest sample on every tick of the loop (as ros2_control's
 # real-time buffers hand the newest command over): a consumer that fell behind acts on the
 # newest sample, never on a backlog; the recorder keeps its own deep, lossless subscription.
-REALTIME_INPUT_DEPTH_PARAM: Final = ParamSpec(
+REALTIME_INPUT_DEPTH_PARAM: Final = param_spec(
     'realtime_input_depth',
     'int',
     'realtime: history depth of the input subscription (commands for the plant, joint states '
     'for the controller), drained to the newest on every tick',
-    minimum=1,
-    maximum=1000,
+    '[1, 1000]',
 )
-# The period of the /diagnostics statuses of plant and controller (0: none).
-DIAGNOSTICS_PERIOD_PARAM: Final = ParamSpec(
+DIAGNOSTICS_PERIOD_PARAM: Final = param_spec(
     'diagnostics_period_s',
     'double',
     'period of the health statuses on /diagnostics (diagnostic_msgs/DiagnosticArray, wall '
     'time; 0: none)',
-    minimum=0.0,
-    maximum=3600.0,
+    '[0, 3600]',
 )
 MAX_FIFO_PRIORITY: Final = 99  # SCHED_FIFO priorities are 1..99 on Linux
 
@@ -61,13 +52,12 @@ def realtime_loop_params(mode: str, job: str) -> tuple[ParamSpec, ParamSpec, Par
             f'{mode}: {job} on a dedicated thread that sleeps to absolute monotonic deadlines '
             '(false: an rclpy wall timer)',
         ),
-        ParamSpec(
+        param_spec(
             'realtime_priority',
             'int',
             f'{mode}: SCHED_FIFO priority of the loop thread (0: do not ask; refused without '
             'the privilege, then logged)',
-            minimum=0,
-            maximum=MAX_FIFO_PRIORITY,
+            f'[0, {MAX_FIFO_PRIORITY}]',
         ),
         ParamSpec(
             'realtime_lock_memory',

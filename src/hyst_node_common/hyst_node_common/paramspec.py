@@ -223,6 +223,37 @@ class NodeConfig:
         )
 
 
+def param_spec(
+    name: str,
+    kind: ParamKind,
+    description: str,
+    interval: str | None = None,
+    *,
+    live: bool = False,
+    choices: tuple[str, ...] | None = None,
+    min_length: int = 0,
+    minimum: float | None = None,
+    maximum: float | None = None,
+    exclusive_minimum: bool = False,
+) -> ParamSpec:
+    """
+    Return a :class:`ParamSpec`, its range stated as ``interval`` or by the keyword bounds.
+
+    The range of a number (or of array elements) is either ``interval`` (:func:`parse_interval`,
+    e.g. ``'(0, 1]'``) or ``minimum``, ``maximum`` and ``exclusive_minimum``; ``live``: the
+    parameter may change while the node runs.
+
+    :raises ValueError: if ``interval`` is malformed or given with the keyword bounds.
+    """
+    if interval is not None:
+        if minimum is not None or maximum is not None or exclusive_minimum:
+            raise ValueError(f'interval {interval!r} given with minimum, maximum too')
+        minimum, maximum, exclusive_minimum = parse_interval(interval, kind)
+    return ParamSpec(
+        name, kind, description, minimum, maximum, exclusive_minimum, choices, min_length, not live
+    )
+
+
 def param(
     kind: ParamKind,
     description: str,
@@ -236,21 +267,21 @@ def param(
     exclusive_minimum: bool = False,
 ) -> Any:
     """
-    Return a config field (no default) that declares its parameter; see :class:`ParamSpec`.
+    Return a config field (no default) that declares its parameter (:func:`param_spec`).
 
-    The parameter's name is the field's, given by :func:`node_config`. The range of a number
-    (or of array elements) is either ``interval`` (:func:`parse_interval`, e.g. ``'(0, 1]'``)
-    or ``minimum``, ``maximum`` and ``exclusive_minimum``; ``live``: it may change while the
-    node runs.
-
-    :raises ValueError: if ``interval`` is malformed or given with the keyword bounds.
+    The parameter's name is the field's, given by :func:`node_config`.
     """
-    if interval is not None:
-        if minimum is not None or maximum is not None or exclusive_minimum:
-            raise ValueError(f'interval {interval!r} given with minimum, maximum too')
-        minimum, maximum, exclusive_minimum = parse_interval(interval, kind)
-    spec = ParamSpec(
-        '', kind, description, minimum, maximum, exclusive_minimum, choices, min_length, not live
+    spec = param_spec(
+        '',
+        kind,
+        description,
+        interval,
+        live=live,
+        choices=choices,
+        min_length=min_length,
+        minimum=minimum,
+        maximum=maximum,
+        exclusive_minimum=exclusive_minimum,
     )
     return param_of(spec)
 

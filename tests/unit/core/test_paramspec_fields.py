@@ -20,6 +20,7 @@ from hyst_node_common.paramspec import (
     NodeConfig,
     param,
     param_of,
+    param_spec,
     ParamSpec,
     parse_interval,
 )
@@ -194,5 +195,6 @@ def test_a_field_states_its_range_as_an_interval() -> None:
         ParamSpec('gain', 'double', 'a gain', 0.0, 1e4, exclusive_minimum=True, read_only=False),
         ParamSpec('count', 'int', 'a count', minimum=1, maximum=100),
     )
+    assert param_spec('n', 'int', 'a count', '[1, inf)') == ParamSpec('n', 'int', 'a count', 1)
     with pytest.raises(ValueError, match="interval '.0, 1.' given with minimum, maximum too"):
         param('double', 'a gain', '[0, 1]', maximum=2.0)
