@@ -8,14 +8,13 @@ file, validates all three sections and checks that they agree with each other.
 from __future__ import annotations
 
 from collections.abc import Mapping
-import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from adaptive_ctrl.config import CONTROLLER_PARAMS, ControllerConfig
 from hyst_node_common.param_file import default_param_file, load_param_file, WILDCARD
-from hyst_node_common.paramspec import ConfigError, ParamSpec, validate_params
+from hyst_node_common.paramspec import ConfigError, node_config, NodeConfig, param
 from hyst_sim.config import PLANT_PARAMS, PlantConfig
 
 EXPERIMENT_SECTION = '/experiment'
@@ -23,56 +22,32 @@ KNOWN_SECTIONS = ('/plant', '/controller', EXPERIMENT_SECTION)
 # Node sections a parameter file may hold that are not part of a run's configuration.
 OTHER_NODE_SECTIONS = ('/recorder',)
 
-EXPERIMENT_PARAMS: tuple[ParamSpec, ...] = (
-    ParamSpec(
-        't_end_s', 'double', 'run length [s]', minimum=0.0, exclusive_minimum=True, maximum=1e5
-    ),
-    ParamSpec(
-        'metric_window_start_s',
-        'double',
-        'start of the steady-state metric window [s]',
-        minimum=0.0,
-        maximum=1e5,
-    ),
-    ParamSpec(
-        'metric_window_end_s',
-        'double',
-        'end of the steady-state metric window [s]',
-        minimum=0.0,
-        maximum=1e5,
-    ),
-    ParamSpec(
-        'signal_bound',
-        'double',
-        'a run is bounded if every signal stays below this',
-        minimum=0.0,
-        exclusive_minimum=True,
-        maximum=1e300,
-    ),
-)
 
-
-@dataclass(frozen=True)
-class ExperimentConfig:
+@node_config
+class ExperimentConfig(NodeConfig):
     """Run length, metric window and the bound used for ``bounded``."""
 
-    t_end_s: float
-    metric_window_start_s: float
-    metric_window_end_s: float
-    signal_bound: float
+    SECTION = EXPERIMENT_SECTION
 
-    @classmethod
-    def from_params(cls, values: Mapping[str, object]) -> ExperimentConfig:
-        """Validate and return; raise ConfigError naming the parameter."""
-        checked = validate_params(EXPERIMENT_PARAMS, values, EXPERIMENT_SECTION)
-        cfg = cls(**checked)  # type: ignore[arg-type]
-        if not cfg.metric_window_end_s > cfg.metric_window_start_s:
+    t_end_s: float = param('double', 'run length [s]', '(0, 1e5]')
+    metric_window_start_s: float = param(
+        'double', 'start of the steady-state metric window [s]', '[0, 1e5]'
+    )
+    metric_window_end_s: float = param(
+        'double', 'end of the steady-state metric window [s]', '[0, 1e5]'
+    )
+    signal_bound: float = param(
+        'double', 'a run is bounded if every signal stays below this', '(0, 1e300]'
+    )
+
+    def check_consistency(self, section: str) -> None:
+        """Check that the metric window ends after it starts."""
+        if not self.metric_window_end_s > self.metric_window_start_s:
             raise ConfigError(
-                f'parameters {EXPERIMENT_SECTION}.metric_window_start_s = '
-                f'{cfg.metric_window_start_s!r} and metric_window_end_s = '
-                f'{cfg.metric_window_end_s!r}: need end > start'
+                f'parameters {section}.metric_window_start_s = '
+                f'{self.metric_window_start_s!r} and metric_window_end_s = '
+                f'{self.metric_window_end_s!r}: need end > start'
             )
-        return cfg
 
     @property
     def window_s(self) -> tuple[float, float]:
@@ -121,7 +96,7 @@ class RunConfig:
         return {
             '/plant': {'ros__parameters': self.plant.to_params()},
             '/controller': {'ros__parameters': self.controller.to_params()},
-            EXPERIMENT_SECTION: {'ros__parameters': dataclasses.asdict(self.experiment)},
+            EXPERIMENT_SECTION: {'ros__parameters': self.experiment.to_params()},
         }
 
 
