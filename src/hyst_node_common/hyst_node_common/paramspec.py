@@ -6,8 +6,8 @@ change at run time). :func:`validate_params` checks a mapping of values against 
 raises :class:`ConfigError` with a message that names the parameter, the value and what is
 allowed. :class:`NodeConfig` is the base of a node's frozen config dataclass (built from its
 schema, back to a parameter mapping); with :func:`node_config` each field declares its parameter
-(:func:`param`, :func:`param_of`) and the schema is derived from the fields. Default values
-are not kept here: they live in ``config/paper.yaml`` only.
+(:func:`param`, :func:`param_of`; a range as an interval, ``'(0, 1]'``) and the schema is derived
+from the fields. Default values are not kept here: they live in ``config/paper.yaml`` only.
 """
 
 from __future__ import annotations
