@@ -107,7 +107,6 @@ def _bind_libm(name: str, nargs: int, fallback: Callable[..., float]) -> Callabl
 c_sin = _bind_libm('sin', 1, math.sin)
 c_exp = _bind_libm('exp', 1, math.exp)
 c_pow = _bind_libm('pow', 2, math.pow)
-c_tanh = _bind_libm('tanh', 1, math.tanh)
 
 
 def guard_cache(module: ModuleType, sources: Iterable[ModuleType]) -> None:

@@ -12,6 +12,7 @@ from hyst_lab.offline.fastsim import simulate_batch_metrics, simulate_fast
 from hyst_lab.offline.params import load_run_config, RunConfig
 from hyst_node_common.paramspec import ConfigError
 from hyst_sim.config import PlantConfig
+from hyst_sim.models.arm import inline_tanh
 from hyst_sim.models.sensor import standard_normal
 from hyst_sim.plant import config_params, new_state, plant_params, plant_step, work_size
 from hyst_sim.plants import LinearActuator, SingleLinkArm
@@ -119,6 +120,23 @@ def test_friction_against_a_hand_computed_acceleration() -> None:
     g_torque = 0.5 * arm.link_mass_kg * arm.gravity_m_s2 * arm.link_length_m
     want = (u - g_torque * math.sin(q) - fc * math.tanh(dq / w) - fv * dq) / arm.inertia_kg_m2
     assert _one_step_acceleration(cfg, q, dq, u) == pytest.approx(want, rel=1e-5)
+
+
+def test_the_friction_tanh_is_within_4_ulp_of_the_c_library() -> None:
+    rng = np.random.default_rng(7)
+    points = np.concatenate(
+        [
+            rng.uniform(-20.0, 20.0, 50_000),
+            10.0 ** rng.uniform(-300.0, 1.5, 50_000) * rng.choice([-1.0, 1.0], 50_000),
+            np.arange(-463, 464) * math.log(2.0) / 16.0,  # the table's edges
+            [0.0, 19.06, 19.07, 19.99, 20.0, 20.01, 1e300],
+        ]
+    )
+    ulps = [abs(inline_tanh(float(r)) - math.tanh(r)) / math.ulp(math.tanh(r)) for r in points]
+    assert max(ulps) <= 4.0
+    assert math.copysign(1.0, inline_tanh(-0.0)) == -1.0
+    assert inline_tanh(math.inf) == 1.0 and inline_tanh(-math.inf) == -1.0
+    assert math.isnan(inline_tanh(math.nan))
 
 
 def test_the_payload_changes_the_dynamics_at_its_time_and_not_before() -> None:

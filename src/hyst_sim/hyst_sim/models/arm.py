@@ -21,10 +21,11 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
+from numba.extending import overload
 import numpy as np
 import numpy.typing as npt
 
-from hyst_node_common.numba_jit import c_sin, c_tanh, inline_kernel, kernel
+from hyst_node_common.numba_jit import c_sin, inline_kernel, kernel, KERNEL_OPTIONS
 from hyst_sim.models.common import DOMAIN_ERROR, OK, stage_sines
 from hyst_sim.plants import ArmWithMotor, SingleLinkArm
 
@@ -42,7 +43,6 @@ class Params(NamedTuple):
     inductance_h: float
     resistance_ohm: float
     back_emf_n_m_s: float
-    effects: bool  # friction or payload on (else the paper's arm, its own operations)
     gravity_torque_n_m: float  # G = m_1 g l / 2
     friction_coulomb_n_m: float
     friction_viscous_n_m_s: float
@@ -53,12 +53,35 @@ class Params(NamedTuple):
     loaded_gravity_torque_n_m: float  # G + m_p g l
 
 
+class JointParams(Params):
+    """The constants of an arm whose joint has friction or a payload (compiled on its own)."""
+
+
+def joint_effects(p: Params) -> bool:
+    """Return whether ``p`` is an arm with joint effects (a constant in compiled code)."""
+    return isinstance(p, JointParams)
+
+
+_INLINE = {k: v for k, v in KERNEL_OPTIONS.items() if k != 'cache'}
+
+
+@overload(joint_effects, jit_options=_INLINE, inline='always')  # type: ignore[arg-type]
+def _joint_effects_compiled(p: object) -> object:
+    on = p.instance_class is JointParams  # type: ignore[attr-defined]
+
+    def constant(p: object) -> bool:
+        return on
+
+    return constant
+
+
 def make_params(model: SingleLinkArm | ArmWithMotor) -> Params:
     """Return the constants of a readable arm model."""
     motor = isinstance(model, ArmWithMotor)
     fx = model.effects
     length = model.link_length_m
-    return Params(
+    cls = JointParams if fx.active else Params
+    return cls(
         model.inertia_kg_m2,
         model.gravity_coefficient,
         model.disturbance.amplitude,
@@ -67,7 +90,6 @@ def make_params(model: SingleLinkArm | ArmWithMotor) -> Params:
         model.inductance_h if isinstance(model, ArmWithMotor) else 0.0,
         model.resistance_ohm if isinstance(model, ArmWithMotor) else 0.0,
         model.back_emf_n_m_s if isinstance(model, ArmWithMotor) else 0.0,
-        fx.active,
         0.5 * model.link_mass_kg * model.gravity_m_s2 * length,
         fx.friction_coulomb_n_m,
         fx.friction_viscous_n_m_s,
@@ -81,6 +103,42 @@ def make_params(model: SingleLinkArm | ArmWithMotor) -> Params:
     )
 
 
+# tanh(a) = -E / (2 + E) with E = expm1(-2a), -2a = -j ln2 / 8 + f, |f| <= ln2 / 16:
+# E = (2^(-j/8) - 1) + 2^(-j/8) expm1(f), the first two from tables, expm1(f) by its Taylor
+# polynomial of degree 9 (error below 1e-17 relative); ln2 split in two (fdlibm's constants)
+# so that j ln2_hi is exact.
+_LN2_HI = 6.93147180369123816490e-01
+_LN2_LO = 1.90821492927058770002e-10
+_TABLE_STEPS = 8
+_TANH_SATURATED = 20.0  # tanh is +-1.0 in double precision beyond 19.1
+_J = range(int(2 * _TANH_SATURATED * _TABLE_STEPS / _LN2_HI) + 2)
+_POW2 = np.array([2.0 ** (-j / _TABLE_STEPS) for j in _J])
+_POW2_M1 = np.array([math.expm1(-j * math.log(2.0) / _TABLE_STEPS) for j in _J])
+_C1, _C2, _C3, _C4, _C5, _C6, _C7, _C8, _C9 = (1.0 / math.factorial(i) for i in range(1, 10))
+
+
+@kernel
+def inline_tanh(r: float) -> float:
+    """
+    Return ``tanh(r)`` within 4 ulp of the C library's, computed inline.
+
+    Arithmetic and two table reads instead of a C call in every RK4 stage (a call spills
+    every live register): the friction scenarios' batch rate gains about a tenth.
+    """
+    a = abs(r)
+    if not a < _TANH_SATURATED:
+        return r if math.isnan(r) else math.copysign(1.0, r)
+    x = 2.0 * a
+    j = int(x * (_TABLE_STEPS / _LN2_HI) + 0.5)
+    f = (j * (_LN2_HI / _TABLE_STEPS) - x) + j * (_LN2_LO / _TABLE_STEPS)
+    f2 = f * f
+    f4 = f2 * f2
+    poly = ((_C1 + _C2 * f) + (_C3 + _C4 * f) * f2) + ((_C5 + _C6 * f) + (_C7 + _C8 * f) * f2) * f4
+    expm1_f = f * (poly + _C9 * (f4 * f4))
+    expm1_x = _POW2_M1[j] + _POW2[j] * expm1_f
+    return math.copysign(-expm1_x / (2.0 + expm1_x), r)
+
+
 @kernel
 def _joint_acceleration(p: Params, q: float, dq: float, torque: float, t: float) -> float:
     """Return ``(T - G sin q - F) / M'`` of the joint with its effects at time ``t``."""
@@ -91,9 +149,7 @@ def _joint_acceleration(p: Params, q: float, dq: float, torque: float, t: float)
     friction = p.friction_viscous_n_m_s * dq
     if p.friction_coulomb_n_m != 0.0:
         r = dq * p.inverse_friction_smoothing_s_rad
-        # tanh is exactly +-1.0 in double precision beyond |r| = 19.1: no call needed there.
-        smooth_sign = 1.0 if r > 20.0 else -1.0 if r < -20.0 else c_tanh(r)
-        friction += p.friction_coulomb_n_m * smooth_sign
+        friction += p.friction_coulomb_n_m * inline_tanh(r)
     return (torque - gravity * c_sin(q) - friction) * inverse
 
 
@@ -102,7 +158,7 @@ def _rates(
     p: Params, q: float, dq: float, tau: float, d: float, u: float, u_m: float, t: float
 ) -> tuple[float, float, float]:
     """Return (dq, ddq, dtau) at one stage; ``u_m = u / M`` (dtau = 0 without the motor)."""
-    if p.effects:
+    if joint_effects(p):
         ddq = _joint_acceleration(p, q, dq, tau if p.motor else u, t) + d
         if p.motor:
             return dq, ddq, (-p.resistance_ohm * tau - p.back_emf_n_m_s * dq + u) / p.inductance_h
