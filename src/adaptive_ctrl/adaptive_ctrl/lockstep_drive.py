@@ -1,24 +1,18 @@
 """
 The controller in lockstep: one step per new joint-state stamp, on sim time (ROS-free).
 
-With ``use_sim_time`` (``time_source: lockstep``, this project's lockstep plant), the node's sim
-time is set from the stamps of the joint states it takes (no ``/clock`` subscription of its own;
-the plant still publishes ``/clock`` for other sim-time users): each new stamp t_k moves the
-clock to t_k (:meth:`LockstepDrive.on_input`) and the sim-time timer steps the control law once
-at t_k (:meth:`LockstepDrive.tick`). A new stamp that does not make the timer due (the first
-one, one after time went back, or one less than a period after the last) is stepped from the
-state callback, and the state waiting when the node becomes ready from :meth:`LockstepDrive.start`,
-so a step is taken exactly once for each new state stamp, whatever order clock and state
-messages arrive in. The law's time (reference, ``time_s`` of ``~/controller_state``) is sim
-time. A stamp earlier than the last step's (a restarted plant's t = 0) resets the controller.
+The node's sim time, the law's time, is set from the stamps of the joint states it takes (no
+``/clock`` subscription of its own): each new stamp t_k moves the clock to t_k
+(:meth:`LockstepDrive.on_input`) and the sim-time timer steps the law once at t_k
+(:meth:`LockstepDrive.tick`). A new stamp that does not make the timer due (the first one, one
+after time went back, or one less than a period after the last) is stepped from the state
+callback, and the state waiting when the node becomes ready from :meth:`LockstepDrive.start`:
+exactly one step per new stamp, whatever order clock and state messages arrive in. A stamp
+earlier than the last step's (a restarted plant) resets the controller.
 
-Sim time stops with the plant, so a plant that stopped or was killed is noticed on wall time
-(:meth:`LockstepDrive.watch`, on a steady timer; :class:`~adaptive_ctrl.supervisor.Silence`): no
-new state for ``lockstep_state_timeout_s`` and the node says so, once; it commands nothing
-meanwhile (a lockstep command answers a state; one sent into the silence could be taken as the
-answer to a state still on its way), and says when a state comes again.
-``adaptive_ctrl.controller_node`` binds it, as the :class:`~hyst_node_common.drive.Drive` of
-``time_source: lockstep``.
+Sim time stops with the plant, so its silence is judged on wall time (:meth:`LockstepDrive.watch`,
+:class:`~adaptive_ctrl.supervisor.Silence`): said once, and nothing is commanded meanwhile (a
+command sent into the silence could be taken as the answer to a state still on its way).
 """
 
 from __future__ import annotations
@@ -27,9 +21,8 @@ from collections.abc import Callable
 import time
 from typing import Any, Protocol
 
-from adaptive_ctrl.config import ControllerConfig
-from adaptive_ctrl.controller import Controller
-from adaptive_ctrl.supervisor import JointSample, ResetGuard, Silence
+from adaptive_ctrl.supervisor import JointSample, Silence
+from adaptive_ctrl.timed_drives import DrivenController
 from hyst_node_common.timeconv import ns_to_s
 
 
@@ -50,34 +43,15 @@ class Due(Protocol):
         """Return True if the timer is due at the clock's current time."""
 
 
-class LockstepController(Protocol):
-    """The controller node as the lockstep drive uses it: its law, rules, counters, outputs."""
+class LockstepController(DrivenController, Protocol):
+    """The controller node as the lockstep drive uses it."""
 
-    config: ControllerConfig
-    controller: Controller
-    latest: JointSample | None
-    last_step_stamp_ns: int | None
-    ready: bool
-    resets: ResetGuard
     silence: Silence
-    dt_s: float
     state_topic: str
 
     @property
     def timer(self) -> Due | None:
         """Return the sim-time timer that calls :meth:`LockstepDrive.tick`."""
-
-    def get_logger(self) -> Any:
-        """Return the node's logger."""
-
-    def check_stale(self, now_ns: int) -> bool:
-        """Publish the safe command and return True if the state is missing or too old."""
-
-    def step(self, t_ns: int, t_s: float, sample: JointSample, dt_s: float) -> None:
-        """Step the law once at ``t_ns`` (law time ``t_s``) with ``sample``; publish."""
-
-    def publish_command(self, v: float) -> None:
-        """Publish the command ``v`` (the safe command if it may not leave the node)."""
 
     def state_publishers(self) -> int:
         """Return the number of publishers matched on the state topic."""

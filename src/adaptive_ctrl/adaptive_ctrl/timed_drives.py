@@ -1,33 +1,21 @@
 """
 The controller on a clock of its own: the real-time loop and a ROS timer (ROS-free).
 
-- ``time_source: realtime`` (:class:`RealtimeDrive`, wall time): the loop runs on a dedicated
-  thread (:class:`~hyst_node_common.realtime.RealtimeLoop`, ``realtime_thread``) that sleeps to
-  absolute monotonic deadlines, with SCHED_FIFO (``realtime_priority``) and locked memory
-  (``realtime_lock_memory``) where permitted; each tick (:meth:`RealtimeDrive.loop_tick`) takes
-  the joint states waiting on the node's shallow subscription itself (``realtime_input_depth``:
-  drained to the newest, never a backlog), steps with the newest valid state at the current ROS
-  time and publishes (``realtime_thread: false``: an rclpy wall timer calls
-  :meth:`RealtimeDrive.tick`, the executor delivering the states). The loop's deadlines are
-  judged every second (:class:`~hyst_node_common.loop_monitor.LoopMonitor`), over the control
-  phase only (its statistics restart at the first step): a controller that cannot hold its rate
-  says so, with the figures and the rate it can hold; on stop its statistics are logged.
-- ``time_source: ros_timer`` (:class:`RosTimerDrive`): a ROS timer at ``control_period_s`` on the
-  node clock (with ``use_sim_time`` the ``/clock`` of Gazebo or of ``ros2 bag play --clock``)
-  steps with the newest state and the true elapsed time since the last step; a clock that went
-  back (a simulator reset, a bag replayed again) resets the controller.
+- ``time_source: realtime`` (:class:`RealtimeDrive`, wall time): a loop thread
+  (:class:`~hyst_node_common.realtime.RealtimeLoop`, ``realtime_thread``) on absolute monotonic
+  deadlines takes the states waiting on the node's shallow subscription itself
+  (``realtime_input_depth``: drained to the newest) and steps with the newest valid state
+  (``realtime_thread: false``: an rclpy wall timer calls :meth:`RealtimeDrive.tick`). Its
+  deadlines are judged over the control phase only (statistics restart at the first step).
+- ``time_source: ros_timer`` (:class:`RosTimerDrive`): a ROS timer on the node clock (with
+  ``use_sim_time`` the ``/clock`` of Gazebo or of ``ros2 bag play --clock``) steps with the true
+  elapsed time since the last step; a clock that went back resets the controller.
 
-The law's time (reference, ``time_s`` of ``~/controller_state``) is the time since the first
-step (the simulated plant holds x(0) until the first command, so lockstep and real time both
-start from the initial state). A state's age is judged on arrival (:meth:`TimedDrive.on_input`):
-by default (``state_age_from: stamp``, as ros2_control's timeouts judge commands) this node's
-ROS time minus the state's header stamp, and a state that arrives already older than
-``state_timeout_s`` (a burst that a cut link held up and reliable QoS delivers late) or stamped
-more than that ahead of this node's clock is not used, counted in ``late_states`` and reported
-(throttled); this needs the hosts' clocks synchronized. With ``state_age_from: receipt`` the age
-is the time since the state arrived (stamps need not be on this node's clock).
-``adaptive_ctrl.controller_node`` binds them, each as the :class:`~hyst_node_common.drive.Drive`
-of its time source.
+The law's time is the time since the first step. A state is judged on arrival
+(:meth:`TimedDrive.on_input`): with ``state_age_from: stamp`` (the default, as ros2_control
+judges commands; the hosts' clocks must be synchronized) one older than ``state_timeout_s``, or
+stamped more than that ahead of this node's clock, is not used, counted in ``late_states`` and
+reported (throttled); with ``state_age_from: receipt`` the age is the time since it arrived.
 """
 
 from __future__ import annotations
@@ -49,8 +37,8 @@ class LoopStats(Protocol):
         """Restart the period statistics."""
 
 
-class TimedController(Protocol):
-    """The controller node as the timed drives use it: its law, rules, counters, outputs."""
+class DrivenController(Protocol):
+    """The controller node as a drive uses it: its law, rules, counters, outputs."""
 
     config: ControllerConfig
     controller: Controller
@@ -58,19 +46,10 @@ class TimedController(Protocol):
     last_step_stamp_ns: int | None
     ready: bool
     resets: ResetGuard
-    freshness: Freshness
-    late_states: int
     dt_s: float
-
-    @property
-    def rt_loop(self) -> LoopStats | None:
-        """Return the node's loop thread (None: none, or stopped)."""
 
     def get_logger(self) -> Any:
         """Return the node's logger."""
-
-    def get_clock(self) -> Any:
-        """Return the node's clock (``.now().nanoseconds``: the ROS time)."""
 
     def check_stale(self, now_ns: int) -> bool:
         """Publish the safe command and return True if the state is missing or too old."""
@@ -80,6 +59,20 @@ class TimedController(Protocol):
 
     def publish_command(self, v: float) -> None:
         """Publish the command ``v`` (the safe command if it may not leave the node)."""
+
+
+class TimedController(DrivenController, Protocol):
+    """The controller node as the timed drives use it."""
+
+    freshness: Freshness
+    late_states: int
+
+    @property
+    def rt_loop(self) -> LoopStats | None:
+        """Return the node's loop thread (None: none, or stopped)."""
+
+    def get_clock(self) -> Any:
+        """Return the node's clock (``.now().nanoseconds``: the ROS time)."""
 
 
 class TimedDrive:
@@ -116,12 +109,24 @@ class TimedDrive:
         p.latest = JointSample(sample.stamp_ns, now_ns, sample.position, sample.velocity)
 
     def due(self) -> tuple[int, JointSample] | None:
-        """Return the ROS time now and the state when a step is to be taken, else None."""
+        """Return the ROS time and the newest state if a step is due (stopped: safe command)."""
         p = self._ctrl
         now_ns: int = p.get_clock().now().nanoseconds
         if not p.ready or p.check_stale(now_ns) or p.latest is None:
             return None
+        if p.resets.stopped:
+            p.publish_command(p.config.safe_command)
+            return None
         return now_ns, p.latest
+
+    def tick(self) -> None:
+        """One control period (timer or loop tick), with the newest valid state if one is due."""
+        due = self.due()
+        if due is not None:
+            self._step(*due)
+
+    def _step(self, now_ns: int, latest: JointSample) -> None:
+        raise NotImplementedError
 
 
 class RealtimeDrive(TimedDrive):
@@ -148,19 +153,12 @@ class RealtimeDrive(TimedDrive):
             self._take_states()
         self.tick()
 
-    def tick(self) -> None:
-        """One control period at the current ROS time, with the newest valid state."""
+    def _step(self, now_ns: int, latest: JointSample) -> None:
+        """Step at the current ROS time ``now_ns``."""
         p = self._ctrl
-        due = self.due()
-        if due is None:
-            return
-        now_ns, latest = due
-        if self.origin_ns is None and p.rt_loop is not None:
-            p.rt_loop.reset_stats()  # period statistics of the control phase only
-        if p.resets.stopped:
-            p.publish_command(p.config.safe_command)
-            return
         if self.origin_ns is None:
+            if p.rt_loop is not None:
+                p.rt_loop.reset_stats()  # period statistics of the control phase only
             self.origin_ns = now_ns  # the run starts at the first step
         p.step(now_ns, ns_to_s(now_ns - self.origin_ns), latest, p.dt_s)
 
@@ -168,16 +166,9 @@ class RealtimeDrive(TimedDrive):
 class RosTimerDrive(TimedDrive):
     """What the controller does on a ROS timer (Gazebo, bag play), bound to the node ``ctrl``."""
 
-    def tick(self) -> None:
-        """ROS timer: one step with the newest valid state and the true elapsed time."""
+    def _step(self, now_ns: int, latest: JointSample) -> None:
+        """Step with the true elapsed time since the last step."""
         p = self._ctrl
-        due = self.due()
-        if due is None:
-            return
-        now_ns, latest = due
-        if p.resets.stopped:
-            p.publish_command(p.config.safe_command)
-            return
         dt_s = p.dt_s
         last = p.last_step_stamp_ns
         if last is not None:
