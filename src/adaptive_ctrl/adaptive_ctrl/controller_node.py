@@ -1,44 +1,30 @@
 """
-Adaptive controller node: command filters, compensation signals and the RBF adaptive law.
+Adaptive controller node: the law of its ``method`` on the controlled joint.
 
-Reads the controlled joint from ``joint_states`` by name (any order, other joints ignored),
-publishes the command v on ``effort_controller/commands`` (std_msgs/Float64MultiArray, as
-ros2_control's effort controller takes it), both relative to the node's namespace, and one
-``~/controller_state`` message per step
-(std_msgs/Float64MultiArray whose ``layout.dim[0].label`` lists the field names, comma
-separated, in data order).
+Reads the joint from ``joint_states`` by name (any order, other joints ignored), publishes the
+command v on ``effort_controller/commands`` (std_msgs/Float64MultiArray, as ros2_control's
+effort controller takes it), both relative to the node's namespace, and one
+``~/controller_state`` per step (Float64MultiArray whose ``layout.dim[0].label`` lists the
+field names, comma separated, in data order).
 
-Timing. The node is the law (:class:`~adaptive_ctrl.controller.Controller`), its topics and the
-drive of its ``time_source`` (:class:`~hyst_node_common.drive.Drive`), chosen once: ``lockstep``
-(:mod:`adaptive_ctrl.lockstep_drive`: one step per new joint-state stamp, on sim time set from
-the stamps), ``realtime`` or ``ros_timer`` (:mod:`adaptive_ctrl.timed_drives`: a loop thread on
-absolute monotonic deadlines that takes the states itself; a ROS timer on the node clock, for
-Gazebo or bag play). The node validates each joint state and hands the valid ones to its drive,
-which decides when the law steps; the drives' docstrings say them in full.
+Timing: the drive of ``time_source``, chosen once: ``lockstep``
+(:mod:`adaptive_ctrl.lockstep_drive`), ``realtime`` or ``ros_timer``
+(:mod:`adaptive_ctrl.timed_drives`). The node validates each joint state and hands the valid
+ones to its drive, which decides when the law steps.
 
 Safety (every input domain: docs/reference.md). Bad state input is ignored and counted in
-``rejected_states`` (:class:`~adaptive_ctrl.supervisor.StateFilter`): the joint missing, lengths
-that disagree with the names, NaN/Inf, a stamp that is no ROS time (sec < 0 or nanosec >= 1e9;
-any int32 / uint32 is taken without error), |position| or |velocity| above
-``state_position_limit_rad`` / ``state_velocity_limit_rad_s``, or a jump beyond
-``state_max_jump_rad`` (unless the next sample confirms the new level). When the newest valid
-state is older than ``state_timeout_s`` (ROS time), the node publishes ``safe_command`` instead
-and says so, until fresh state returns. A silent lockstep plant and states late on arrival (real
-time) are the drives' (their docstrings). If the
-controller's own state becomes non-finite or leaves ``internal_state_limit``, its adaptive
-state is reset, the safe command is published for that step, it says so and control resumes at
-the next step (``controller_resets``); ``reset_stop_count`` resets within one second stop control
-instead (the safe command from then on, an error: ``control_stopped``). A finite v beyond
-``command_limit`` is saturated, not reset: the command is clipped to the limit, counted in
-``saturated_steps``, flagged in the ``saturated`` field of ``~/controller_state`` (whose ``v``
-is the command published) and reported (throttled); the adaptive law goes on. No NaN, Inf or
-|v| above ``command_limit`` is ever published. On SIGINT or SIGTERM the last command published
-is the safe command.
+``rejected_states`` (:class:`~adaptive_ctrl.supervisor.StateFilter`). When the newest valid
+state is older than ``state_timeout_s`` (ROS time), ``safe_command`` is published until fresh
+state returns. A controller state that becomes non-finite or leaves ``internal_state_limit``
+resets the adaptive state and publishes the safe command for that step
+(``controller_resets``); ``reset_stop_count`` resets within one second stop control for good
+(``control_stopped``). A finite v beyond ``command_limit`` is clipped, counted in
+``saturated_steps`` and flagged in the ``saturated`` field of ``~/controller_state``; the
+adaptive law goes on. No NaN, Inf or |v| above ``command_limit`` is ever published, and on
+SIGINT or SIGTERM the last command is the safe command.
 
-Parameters. Integers are accepted for doubles; a live set is validated as a whole in the
-on-set callback (range, finite, consistency; nothing changes there) and applied in the
-post-set callback, from the next step (``set_parameters_atomically``: all or nothing;
-``set_parameters``: each parameter on its own, as ROS defines it).
+Parameters: integers are accepted for doubles; a live set is validated as a whole in the
+on-set callback and applied from the next step in the post-set callback.
 """
 
 # mypy: allow-untyped-calls, implicit-reexport, disable-error-code="import-untyped"
@@ -114,9 +100,8 @@ class ControllerNode(ConfiguredNode[ControllerConfig]):
         super().__init__('controller', ControllerConfig, **kwargs)
         use_sim_time = bool(self.get_parameter('use_sim_time').value)
         self.config.check_node(use_sim_time)
-        # The compiled law (the floats of hyst sim); a throwaway copy is stepped once so that
-        # compiling or loading it never happens in the loop. step_into writes into
-        # preallocated arrays (no allocation per step).
+        # The compiled law; a throwaway copy is stepped once so that compiling or loading it
+        # never happens in the loop.
         self.controller = Controller(self.config)
         self.dt_s = ns_to_s(self.config.control_period_ns)  # the control period as stepped
         self._x = np.zeros(self.config.order)
@@ -134,10 +119,7 @@ class ControllerNode(ConfiguredNode[ControllerConfig]):
         self.last_step_stamp_ns: int | None = None
         self.rejected_states = 0
         self.states_received = 0
-        self.rejected_outputs = 0
         cfg = self.config
-        # The rules, in plain classes the node binds (adaptive_ctrl.supervisor): input
-        # validation, stale input, the lockstep plant's silence, the reset accounting.
         self.filter = StateFilter(cfg.joint_name)
         self.freshness = Freshness(
             cfg.state_timeout_ns, not self.lockstep and cfg.state_age_from == 'stamp'
@@ -171,8 +153,6 @@ class ControllerNode(ConfiguredNode[ControllerConfig]):
             poll_in_loop(self.state_sub)
             gid_taker(self.state_sub)  # binds rcl once (0.2 s), not in the loop
         self.saturated_steps = 0
-        # The drive of the time source, chosen once (adaptive_ctrl.lockstep_drive,
-        # timed_drives): what a valid state, readiness and each tick of its timer or loop do.
         self.drive: Drive[[JointSample]]
         watch: Callable[[], None] | None = None
         if sim_clock is not None:
@@ -206,8 +186,7 @@ class ControllerNode(ConfiguredNode[ControllerConfig]):
         self.add_post_set_parameters_callback(self._post_set_parameters)
         self._layout_label = ','.join((*self.controller.field_names, SATURATED_FIELD))
         self._v_index = self.controller.field_names.index('v')
-        # Commands and controller states are published as CDR bytes packed from preallocated
-        # layouts (hyst_node_common.cdr): no message conversion per step.
+        # Published as CDR bytes packed into preallocated layouts: no conversion per step.
         self._command_cdr = ArrayPrefix(1)
         self._state_cdr = ArrayPrefix(len(self.controller.field_names) + 1, self._layout_label)
         self.get_logger().info(
@@ -374,8 +353,7 @@ class ControllerNode(ConfiguredNode[ControllerConfig]):
 
     def publish_command(self, v: float) -> None:
         """Publish the command ``v`` (the safe command if it may not leave the node)."""
-        if not publishable(v, self.config.command_limit):
-            self.rejected_outputs += 1  # defence in depth: step already checked
+        if not publishable(v, self.config.command_limit):  # defence in depth: step checked
             v = self.config.safe_command
         self.command_pub.publish(self._command_cdr.encode((float(v),)))
         self.commands_published += 1
@@ -397,15 +375,11 @@ class ControllerNode(ConfiguredNode[ControllerConfig]):
             'stale_events': self.freshness.events,
         }
 
-    def publish_safe_and_flush(self) -> None:
-        """Stop the loop, publish the safe command, wait briefly for its acknowledgement."""
+    def on_stop(self) -> None:
+        """On SIGINT/SIGTERM: stop the loop, publish the safe command and wait for its ack."""
         self.stop_loop()
         self.publish_command(self.config.safe_command)
         self.command_pub.wait_for_all_acked(Duration(seconds=FINAL_ACK_TIMEOUT_S))
-
-    def on_stop(self) -> None:
-        """On SIGINT/SIGTERM: the last command published is the safe command."""
-        self.publish_safe_and_flush()
         self.diagnostics.publish_final(FINAL_ACK_TIMEOUT_S)  # the final counts
         self.get_logger().info('stopped: safe command published')
 
