@@ -144,7 +144,7 @@ def _batch(result: Callable[[_Run], _T], runs: Sequence[_Run], workers: int | No
     """
     Run the members on ``workers`` threads at once, longest first; ``result`` of each, in order.
 
-    :raises ValueError: ``result``'s, naming the member.
+    :raises ValueError: that ``result`` raised for a member, prefixed with its index.
     """
     order = sorted(runs, key=lambda r: -r.n_steps)
     workers = default_workers() if workers is None else workers
