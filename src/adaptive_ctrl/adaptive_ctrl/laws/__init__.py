@@ -1,8 +1,8 @@
 """
-The control laws, each written once: readable numba kernels over named tuples.
+The control laws: numba kernels over named tuples, one module each.
 
-A law is one module (:mod:`~adaptive_ctrl.laws.command_filter`, :mod:`~adaptive_ctrl.laws.dsc`,
-:mod:`~adaptive_ctrl.laws.pid`, or a user's own, see docs/extending.md) that defines:
+A law (:mod:`~adaptive_ctrl.laws.command_filter`, :mod:`~adaptive_ctrl.laws.dsc`,
+:mod:`~adaptive_ctrl.laws.pid`, or a user's own: docs/extending.md) defines:
 
 - ``FIELDS``: its diagnostic blocks (:class:`~adaptive_ctrl.laws.common.FieldBlock`), which
   begin with ``time_s``, ``zeta_d``, ``dzeta_d`` and include ``theta_hat`` and ``v``;
@@ -10,14 +10,12 @@ A law is one module (:mod:`~adaptive_ctrl.laws.command_filter`, :mod:`~adaptive_
   (``Diagnostics`` one per block of ``FIELDS``, in that order);
 - ``make_params(cfg)`` (ValueError for bad values) and ``initial_state(n)``;
 - ``step(p, s, nxt, x, zd, dzd, dt, d) -> (status, v)``, a kernel: one control period from the
-  measured state ``x`` and the reference ``(zd, dzd)``; the next state goes to ``nxt``, the
-  diagnostics to ``d``, and ``s`` is not changed.
+  measured state ``x`` and the reference now ``(zd, dzd)``; it writes the next state to ``nxt``
+  (complete on success) and the diagnostics to ``d``, and leaves ``s`` unchanged.
 
-:func:`control_step` is the step every driver runs (the controller node through
-:class:`adaptive_ctrl.controller.Controller`, ``hyst sim`` and batches through
-:mod:`hyst_lab.offline.fastsim`): it checks the input, evaluates the reference and calls the
-``step`` of the law whose ``Params`` it is given, chosen when numba compiles it (a law's
-``Params`` type selects its module), so that compiled drivers cache one loop per law.
+:func:`control_step` is the step every driver runs (:class:`adaptive_ctrl.controller.Controller`,
+:mod:`hyst_lab.offline.fastsim`): it calls the ``step`` of the law whose ``Params`` type it is
+compiled for, so that compiled drivers cache one loop per law.
 """
 
 from __future__ import annotations
@@ -59,8 +57,7 @@ def law_module(method: str) -> ModuleType:
 
 def check_law(module: ModuleType) -> None:
     """Raise ValueError unless ``module`` defines what a law must (see the module doc)."""
-    needed = ('FIELDS', 'Params', 'State', 'Diagnostics', 'make_params', 'initial_state', 'step')
-    missing = [name for name in needed if not hasattr(module, name)]
+    missing = [name for name in methods.LAW_NAMES if not hasattr(module, name)]
     if missing:
         raise ValueError(f'law module {module.__name__} lacks {", ".join(missing)}')
     blocks = tuple(b.name for b in module.FIELDS)

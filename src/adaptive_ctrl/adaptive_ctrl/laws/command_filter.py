@@ -29,14 +29,13 @@ import numpy.typing as npt
 
 from adaptive_ctrl.config import ControllerConfig
 from adaptive_ctrl.laws.common import (
+    backstepping_params,
     BAD_STATE,
     BAD_V,
     FieldBlock,
     LEADING_FIELDS,
     LIMITED,
-    make_rbf,
     Network,
-    network,
     OK,
     rbf_squared_norm,
 )
@@ -57,11 +56,7 @@ FIELDS = LEADING_FIELDS + (
 
 
 class Params(NamedTuple):
-    """
-    The law's constants.
-
-    ``two_a_sq`` holds ``2 a_i^2``; ``cross_sign`` is s; ``output_limit`` 0 means none.
-    """
+    """The law's constants (``cross_sign`` is s; see :func:`.common.backstepping_params`)."""
 
     k: FloatArray
     two_a_sq: FloatArray
@@ -104,26 +99,14 @@ class Diagnostics(NamedTuple):
 
 def make_params(cfg: ControllerConfig) -> Params:
     """Return the constants of ``cfg``; ValueError for a bad network or filter."""
-    net = network(make_rbf(cfg))
+    shared = backstepping_params(cfg)
     if not (math.isfinite(cfg.filter_omega_n_rad_s) and cfg.filter_omega_n_rad_s > 0.0):
         raise ValueError(
             f'filter omega_n must be finite and > 0, got {cfg.filter_omega_n_rad_s!r}'
         )
     if not (math.isfinite(cfg.filter_tau) and 0.0 < cfg.filter_tau <= 1.0):
         raise ValueError(f'filter tau must be in (0, 1], got {cfg.filter_tau!r}')
-    return Params(
-        np.asarray(cfg.gains_k, dtype=np.float64),
-        np.asarray([2.0 * a**2 for a in cfg.gains_a], dtype=np.float64),
-        np.asarray(cfg.control_gains_g, dtype=np.float64),
-        cfg.hysteresis_gamma,
-        cfg.cross_sign,
-        cfg.filter_omega_n_rad_s,
-        cfg.filter_tau,
-        cfg.adaptation_beta,
-        cfg.adaptation_rho,
-        cfg.output_limit,
-        net,
-    )
+    return Params(omega_n_rad_s=cfg.filter_omega_n_rad_s, tau=cfg.filter_tau, **shared)
 
 
 def initial_state(n: int) -> State:
@@ -134,11 +117,6 @@ def initial_state(n: int) -> State:
 def theta_hat(s: State) -> float:
     """Return the adaptive estimate theta."""
     return float(s.theta[0])
-
-
-def filter_outputs(s: State) -> FloatArray:
-    """Return ``zeta_{i+1,c} = chi_1`` of each filter (0 before the first step)."""
-    return s.chi_1.copy()
 
 
 @inline_kernel
@@ -152,11 +130,7 @@ def step(
     dt: float,
     d: Diagnostics,
 ) -> tuple[int, float]:
-    """
-    Return ``(status, v)`` of one step from the measured ``x``; write the next state to ``nxt``.
-
-    ``zd``, ``dzd``: the reference now. ``s`` is not changed; ``nxt`` is complete on success.
-    """
+    """One period of (3.1)-(3.8) and (3.29) (the contract: :mod:`adaptive_ctrl.laws`)."""
     n = x.shape[0]
     started = s.started[0] != 0.0
     theta = s.theta[0]

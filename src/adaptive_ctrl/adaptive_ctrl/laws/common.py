@@ -1,18 +1,8 @@
 """
 What every control law shares: the reference, the RBF norm, the diagnostics and the status.
 
-A law (:mod:`adaptive_ctrl.laws`) is written once, as numba kernels over named tuples: its
-parameters (:class:`typing.NamedTuple` of floats and arrays), its state (a named tuple of
-float arrays, changed in place) and its diagnostics (a named tuple of float arrays, one per
-block of :class:`FieldBlock`). This module holds the pieces they share:
-
-- the reference ``(zeta_d, dzeta_d/dt)`` (:func:`reference_eval`, Assumption 1), the floats
-  of :mod:`adaptive_ctrl.reference`;
-- the squared norm of the Gaussian RBF vector ``P(X)^T P(X)`` (2.4)-(2.5) with ``X = zeta``
-  (:func:`rbf_squared_norm`), the network of :mod:`adaptive_ctrl.rbf`;
-- the status codes a step returns and the field blocks of the diagnostics.
-
-No ROS.
+The reference ``(zeta_d, dzeta_d/dt)`` (Assumption 1) of :mod:`adaptive_ctrl.reference` and the
+norm ``P(X)^T P(X)`` (2.4)-(2.5), X = zeta, of :mod:`adaptive_ctrl.rbf`, as kernels. No ROS.
 """
 
 from __future__ import annotations
@@ -138,6 +128,26 @@ def network(rbf: GaussianRBF) -> Network:
     """Return the kernels' form of ``rbf``."""
     centres = np.ascontiguousarray(rbf.centres, dtype=np.float64)
     return Network(centres, 1.0 / (rbf.width * rbf.width))
+
+
+def backstepping_params(cfg: ControllerConfig) -> dict[str, Any]:
+    """
+    Return the constants the adaptive backstepping laws share, by their ``Params`` names.
+
+    ``two_a_sq`` holds ``2 a_i^2``, ``output_limit`` 0 means none; ValueError for a bad network.
+    """
+    net = network(make_rbf(cfg))
+    return {
+        'k': np.asarray(cfg.gains_k, dtype=np.float64),
+        'two_a_sq': np.asarray([2.0 * a**2 for a in cfg.gains_a], dtype=np.float64),
+        'g': np.asarray(cfg.control_gains_g, dtype=np.float64),
+        'gamma': cfg.hysteresis_gamma,
+        'cross_sign': cfg.cross_sign,
+        'beta': cfg.adaptation_beta,
+        'rho': cfg.adaptation_rho,
+        'output_limit': cfg.output_limit,
+        'net': net,
+    }
 
 
 @kernel

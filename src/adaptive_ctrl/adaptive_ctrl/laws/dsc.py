@@ -23,14 +23,13 @@ import numpy.typing as npt
 
 from adaptive_ctrl.config import ControllerConfig
 from adaptive_ctrl.laws.common import (
+    backstepping_params,
     BAD_STATE,
     BAD_V,
     FieldBlock,
     LEADING_FIELDS,
     LIMITED,
-    make_rbf,
     Network,
-    network,
     OK,
     rbf_squared_norm,
 )
@@ -49,7 +48,7 @@ FIELDS = LEADING_FIELDS + (
 
 
 class Params(NamedTuple):
-    """The law's constants (``two_a_sq``: ``2 a_i^2``; ``output_limit`` 0: none)."""
+    """The law's constants (:func:`~adaptive_ctrl.laws.common.backstepping_params`)."""
 
     k: FloatArray
     two_a_sq: FloatArray
@@ -87,22 +86,11 @@ class Diagnostics(NamedTuple):
 
 def make_params(cfg: ControllerConfig) -> Params:
     """Return the constants of ``cfg``; ValueError for a bad network or filter."""
-    net = network(make_rbf(cfg))
+    shared = backstepping_params(cfg)
     tf = cfg.dsc_filter_time_constant_s
     if not (math.isfinite(tf) and tf > 0.0):
         raise ValueError(f'time_constant_s must be finite and > 0, got {tf!r}')
-    return Params(
-        np.asarray(cfg.gains_k, dtype=np.float64),
-        np.asarray([2.0 * a**2 for a in cfg.gains_a], dtype=np.float64),
-        np.asarray(cfg.control_gains_g, dtype=np.float64),
-        cfg.hysteresis_gamma,
-        cfg.cross_sign,
-        tf,
-        cfg.adaptation_beta,
-        cfg.adaptation_rho,
-        cfg.output_limit,
-        net,
-    )
+    return Params(filter_time_constant_s=tf, **shared)
 
 
 def initial_state(n: int) -> State:
@@ -126,11 +114,7 @@ def step(
     dt: float,
     d: Diagnostics,
 ) -> tuple[int, float]:
-    """
-    Return ``(status, v)`` of one step from the measured ``x``; write the next state to ``nxt``.
-
-    ``zd``, ``dzd``: the reference now. ``s`` is not changed; ``nxt`` is complete on success.
-    """
+    """One period of the DSC recursion (the contract: :mod:`adaptive_ctrl.laws`)."""
     n = x.shape[0]
     started = s.started[0] != 0.0
     ptp = rbf_squared_norm(p.net, x)

@@ -78,11 +78,6 @@ def initial_state(n: int) -> State:
     return State(np.zeros(1))
 
 
-def integral(s: State) -> float:
-    """Return the integral of e_1 [rad s]."""
-    return float(s.integral[0])
-
-
 @inline_kernel
 def step(
     p: Params,
@@ -94,11 +89,7 @@ def step(
     dt: float,
     d: Diagnostics,
 ) -> tuple[int, float]:
-    """
-    Return ``(status, v)`` of one step from the measured ``x``; write the next state to ``nxt``.
-
-    ``zd``, ``dzd``: the reference now. ``s`` is not changed; ``nxt`` is complete on success.
-    """
+    """One period of the PID law (the contract: :mod:`adaptive_ctrl.laws`)."""
     e1 = x[0] - zd
     de1 = p.g_1 * x[1] - dzd
     integral = s.integral[0]
