@@ -1,28 +1,17 @@
 """
 The control methods: the one registry of their names, aliases, labels and defaults.
 
-:data:`METHODS` lists the methods in the order every list of them follows (the parameter's
-choices, the CLI's and the launch files' names, table columns): the paper's proposed
-command-filter controller, the DSC baseline [20] it is compared with, and a PID baseline the
-paper does not have (:data:`BUILTIN_METHODS`), then the methods other installed packages add
-through the entry-point group ``hyst.methods`` (:data:`EXTERNAL_METHODS`, see
-docs/extending.md). A method's names, labels, law module and defaults are fields of its
-:class:`Method` (its law, parameters, state and diagnostic fields are its law module's, see
-:mod:`adaptive_ctrl.laws`); other modules import the name constants (:data:`COMMAND_FILTER`,
-:data:`DSC`, :data:`PID`) or look a method up with :func:`method` instead of spelling its
-name. No ROS, no numpy.
+:data:`METHODS` lists them in the order every list of them follows: the paper's proposed
+command-filter controller, its DSC baseline [20] and a PID baseline (:data:`BUILTIN_METHODS`),
+then those other packages add through the entry-point group ``hyst.methods``
+(:data:`EXTERNAL_METHODS`, docs/extending.md; ``HYST_EXTERNAL_METHODS=0`` leaves them out).
+No ROS, no numpy.
 
-An entry point ``NAME = MODULE:ATTR`` names the ``Method`` record ``ATTR`` of ``MODULE``,
-usually the module of its law. The registry reads that record from the module's source
-without running it (:func:`read_record`): the law module imports numpy, numba and
-:mod:`adaptive_ctrl.laws`, which import this registry, so importing it here would be slow and
-circular. The record must therefore be a ``Method(...)`` call of literal values
-(``law=__name__`` names the module itself). :func:`external_methods` refuses, naming the
-entry point, a record that is not such a call or not a valid method, a name, alias or law
-module another method has, and a law module that cannot be found or lacks a name of the law
-contract; the law itself is checked in full where it is loaded
-(:func:`adaptive_ctrl.laws.check_law`). ``HYST_EXTERNAL_METHODS=0`` in the environment leaves
-the entry points out (the built-in methods alone).
+An entry point ``NAME = MODULE:ATTR`` names the ``Method`` record ``ATTR`` of ``MODULE``. The
+registry reads it from the source without running the module (:func:`read_record`): the law
+modules import numba and :mod:`adaptive_ctrl.laws`, which imports this registry, so importing
+them here would be slow and circular. The record must therefore be a ``Method(...)`` call of
+literal values (``law=__name__`` names the module itself).
 """
 
 from __future__ import annotations
@@ -145,8 +134,7 @@ LAW_NAMES = ('FIELDS', 'Params', 'State', 'Diagnostics', 'make_params', 'initial
 NAME_PATTERN = re.compile(r'[a-z][a-z0-9_]*')
 _MODULE_PATTERN = re.compile(r'[A-Za-z_]\w*(\.[A-Za-z_]\w*)*')
 _FIELD_NAMES = tuple(f.name for f in fields(Method))
-# Its fields of type str (name, law, summary, the labels, tune_bounds, color; the annotations
-# are strings here).
+# Its fields of type str (the annotations are strings here).
 _STR_FIELDS = tuple(f.name for f in fields(Method) if f.type == 'str')
 
 
@@ -195,6 +183,20 @@ def module_source(spec: ModuleSpec) -> str | None:
         return loader.get_source(spec.name)
     except ImportError:
         return None
+
+
+def _parse(ep: EntryPoint, module: str, what: str) -> ast.Module | None:
+    """Return the syntax tree of ``module`` (None: no source); refuse it if absent or invalid."""
+    spec = find_spec(module)
+    if spec is None:
+        raise _problem(ep, f'no {what} {module}')
+    source = module_source(spec)
+    if source is None:
+        return None
+    try:
+        return ast.parse(source, spec.origin or module)
+    except SyntaxError as exc:
+        raise _problem(ep, f'{what} {module} does not parse: {exc}') from None
 
 
 def _bound_names(body: Sequence[ast.stmt]) -> set[str] | None:
@@ -301,10 +303,9 @@ def _check_values(ep: EntryPoint, values: dict[str, object]) -> Method:
 
 def read_record(ep: EntryPoint) -> Method:
     """
-    Return the Method record that ``ep`` names, read from its module's source.
+    Return the Method record that ``ep`` names, read from its module's source (not run).
 
-    The module is not run: its ``ATTR = Method(...)`` must be a call of literal values
-    (``law=__name__``: the module itself). :raises MethodEntryPointError: naming ``ep``.
+    :raises MethodEntryPointError: naming ``ep``.
     """
     return _read(ep)[0]
 
@@ -315,16 +316,9 @@ def _read(ep: EntryPoint) -> tuple[Method, str, ast.Module]:
     module, attr = (match.group('module'), match.group('attr')) if match else ('', None)
     if not module or attr is None or not attr.isidentifier():
         raise _problem(ep, 'expected MODULE:ATTR, ATTR the name of its Method record')
-    spec = find_spec(module)
-    if spec is None:
-        raise _problem(ep, f'no module {module}')
-    source = module_source(spec)
-    if source is None:
+    tree = _parse(ep, module, 'module')
+    if tree is None:
         raise _problem(ep, f'module {module} has no Python source to read its record from')
-    try:
-        tree = ast.parse(source, spec.origin or module)
-    except SyntaxError as exc:
-        raise _problem(ep, f'module {module} does not parse: {exc}') from None
     call = _record_call(ep, tree, module, attr)
     if len(call.args) > len(_FIELD_NAMES) or any(isinstance(a, ast.Starred) for a in call.args):
         raise _problem(ep, f'Method takes {len(_FIELD_NAMES)} fields ({", ".join(_FIELD_NAMES)})')
@@ -342,16 +336,10 @@ def _read(ep: EntryPoint) -> tuple[Method, str, ast.Module]:
 def _check_law_names(ep: EntryPoint, m: Method, module: str, tree: ast.Module) -> None:
     """Refuse a law module that cannot be found or binds no name the law contract needs."""
     if m.law != module:
-        spec = find_spec(m.law)
-        if spec is None:
-            raise _problem(ep, f'no law module {m.law}')
-        source = module_source(spec)
-        if source is None:  # compiled: adaptive_ctrl.laws.check_law checks it when loaded
+        law_tree = _parse(ep, m.law, 'law module')
+        if law_tree is None:  # compiled: adaptive_ctrl.laws.check_law checks it when loaded
             return
-        try:
-            tree = ast.parse(source, spec.origin or m.law)
-        except SyntaxError as exc:
-            raise _problem(ep, f'law module {m.law} does not parse: {exc}') from None
+        tree = law_tree
     bound = _bound_names(tree.body)
     missing = [] if bound is None else [n for n in LAW_NAMES if n not in bound]
     if missing:
@@ -366,10 +354,10 @@ def external_methods(eps: Iterable[EntryPoint], taken: Sequence[Method]) -> tupl
     """
     Return the methods the entry points ``eps`` name, in the order of their names.
 
-    Each is read by :func:`read_record` and refused (:class:`MethodEntryPointError`, naming
-    the entry point) if a name, alias or law module of it is that of a method of ``taken``
-    or of an entry point before it, or if its law module cannot be found or lacks a name of
-    the law contract (``adaptive_ctrl.laws.check_law`` checks the law in full when loaded).
+    :raises MethodEntryPointError: naming the entry point, if its record is not valid
+        (:func:`read_record`), a name, alias or law module of it is that of a method of
+        ``taken`` or of an entry point before it, or its law module cannot be found or lacks a
+        name of the law contract (``adaptive_ctrl.laws.check_law`` checks the law when loaded).
     """
     found: list[Method] = []
     for ep in sorted(eps, key=lambda e: (e.name, e.value)):
