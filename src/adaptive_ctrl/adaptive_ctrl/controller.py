@@ -1,11 +1,9 @@
 """
 A controller: the law of a config's method, its state and its diagnostics, stepped in Python.
 
-:class:`Controller` is what the controller node, replays and tests step: it builds the law's
-constants from a validated :class:`~adaptive_ctrl.config.ControllerConfig` (the law module of
-the method, :func:`adaptive_ctrl.laws.law_module`), keeps the state, runs the compiled
-:func:`adaptive_ctrl.laws.control_step` once per period and commits the next state only when
-the step succeeded. No ROS.
+What the controller node, replays and tests step: the compiled
+:func:`adaptive_ctrl.laws.control_step` once per period, the next state committed only when the
+step succeeded. No ROS.
 """
 
 from __future__ import annotations

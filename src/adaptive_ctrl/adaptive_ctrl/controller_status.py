@@ -1,11 +1,9 @@
 """
 The controller's health as diagnostic statuses, from what the node counts (ROS-free).
 
-:func:`controller_statuses` reads a :class:`ControllerView` (the controller node is one) and
-gives two statuses by diagnostic_updater's conventions (:mod:`hyst_node_common.health`): the
-control loop and the joint-state input. WARN for what happened since the last report (deadlines
-missed over the 1 % limit, saturated steps, resets, rejected or late states) and for a stale
-state or a silent lockstep plant; ERROR when control stopped after repeated resets.
+WARN for what happened since the last report (deadlines missed over the 1 % limit, saturated
+steps, resets, rejected or late states) and for a stale state or a silent lockstep plant;
+ERROR when control stopped after repeated resets.
 """
 
 from __future__ import annotations

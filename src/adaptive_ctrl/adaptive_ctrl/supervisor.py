@@ -1,24 +1,11 @@
 """
 What the controller node accepts, when it stops trusting its input, and when it stops (ROS-free).
 
-The controller node binds these plain rules to its subscription, its loop and its publisher,
-as ros2/demos' pendulum_control keeps controller logic out of the node; the node keeps the ROS
-wiring (messages, clocks, timers, log lines).
-
-- Input validation: :func:`extract_fields` (the joint by name, lengths, finite values, a stamp
-  that is a ROS time: :func:`stamp_ns_of`) and :func:`implausible` (position and velocity
-  limits, a jump from the last accepted sample unless a second sample confirms a new level),
-  together in :class:`StateFilter`.
-- Late (real time): :func:`late_by`, a state whose age on arrival is beyond the timeout, either
-  way, is not used. Stale: :class:`Freshness`, no valid state newer than ``state_timeout_s``
-  gives the safe command until fresh state returns (each change said once). Lockstep
-  silence: :class:`Silence`, no new state for ``lockstep_state_timeout_s`` of wall time is
-  said once.
-- Output: :func:`saturate` clips a finite command to ``command_limit`` (counted by the node);
-  :func:`out_of_bounds` finds a controller signal that is non-finite or beyond
-  ``internal_state_limit``, which resets the adaptive state; :class:`ResetGuard` counts the
-  resets and stops control after ``reset_stop_count`` of them within ``RESET_WINDOW_S``;
-  :func:`publishable` is the last check before a command leaves the node.
+Plain rules the node binds to its subscription, loop and publisher (as ros2/demos'
+pendulum_control keeps controller logic out of the node): input validation
+(:class:`StateFilter`), late and stale input (:func:`late_by`, :class:`Freshness`), a silent
+lockstep plant (:class:`Silence`), the output checks (:func:`saturate`, :func:`out_of_bounds`,
+:func:`publishable`) and the reset accounting (:class:`ResetGuard`).
 """
 
 from __future__ import annotations
