@@ -379,7 +379,13 @@ def _installed_methods() -> tuple[Method, ...]:
     """Return the methods of the installed ``hyst.methods`` entry points (none if disabled)."""
     if os.environ.get(EXTERNAL_METHODS_ENV, '').strip() == '0':
         return ()
-    return external_methods(entry_points(group=ENTRY_POINT_GROUP), BUILTIN_METHODS)
+    try:
+        return external_methods(entry_points(group=ENTRY_POINT_GROUP), BUILTIN_METHODS)
+    except MethodEntryPointError as exc:
+        raise MethodEntryPointError(
+            f'{exc} (fix or uninstall its package; {EXTERNAL_METHODS_ENV}=0 leaves every '
+            f'{ENTRY_POINT_GROUP} entry point out)'
+        ) from None
 
 
 # The methods other packages add (docs/extending.md), after the built-in ones.

@@ -310,7 +310,8 @@ def test_an_installed_clash_stops_the_registry_and_the_switch_leaves_it_out(
     assert (
         "adaptive_ctrl.methods.MethodEntryPointError: hyst.methods entry point 'ext_clash' = "
         "'ext_clash:METHOD' of ext_clash 0.1: the name 'cf' is taken by the method "
-        "'command_filter'"
+        "'command_filter' (fix or uninstall its package; HYST_EXTERNAL_METHODS=0 leaves every "
+        'hyst.methods entry point out)'
     ) in done.stderr
     off = {**env, methods.EXTERNAL_METHODS_ENV: '0'}
     done = run_python('from adaptive_ctrl import methods; print(methods.method_names())', off)
