@@ -11,7 +11,6 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 
 from adaptive_ctrl.methods import BY_NAME, method_names, PID, word_list
-from adaptive_ctrl.reference import make_reference, Reference
 from hyst_node_common.node_params import (
     DIAGNOSTICS_PERIOD_PARAM,
     QOS_DEPTH_PARAM,
@@ -352,19 +351,6 @@ class ControllerConfig(NodeConfig):
     def cross_sign(self) -> float:
         """Return the sign of ``g_{i-1} e_{i-1}`` in (3.7)/(3.8): -1 corrected, +1 printed."""
         return -1.0 if self.cross_term_sign == 'corrected' else 1.0
-
-    def reference(self) -> Reference:
-        """Build the reference trajectory."""
-        return make_reference(
-            self.reference_kind,
-            self.reference_amplitudes_rad,
-            self.reference_frequencies_rad_s,
-            self.reference_phases_rad,
-            self.reference_offset_rad,
-            self.reference_step_height_rad,
-            self.reference_step_start_s,
-            self.reference_step_rise_s,
-        )
 
 
 # The schema: the fields' specs, in field order.

@@ -24,8 +24,8 @@ PID baseline (:class:`PIDController`): ``v = -K_p e_1 - K_i int e_1 dt - K_d de_
 ``de_1 = g_1 zeta_2 - dzeta_d`` (measured velocity, reference rate), clipped to the same limit
 as the others, conditional-integration anti-windup.
 
-The diagnostic values of a step follow :data:`FIELD_LAYOUTS`, the one declaration of their
-order, which the compiled kernels (:mod:`adaptive_ctrl.control_kernel`) lay out by as well.
+The diagnostic values of a step follow :data:`FIELD_LAYOUTS`; the compiled laws declare the
+same order in their ``FIELDS`` (:mod:`adaptive_ctrl.laws`).
 """
 
 from __future__ import annotations
@@ -42,8 +42,9 @@ import numpy.typing as npt
 from adaptive_ctrl.config import ControllerConfig
 from adaptive_ctrl.controller import ControllerDiverged, ControlStep
 from adaptive_ctrl.methods import BUILTIN_METHODS, COMMAND_FILTER, DSC, PID
-from adaptive_ctrl.rbf import GaussianRBF
 from oracle.command_filter import FirstOrderFilter, SecondOrderCommandFilter
+from oracle.rbf import GaussianRBF
+from oracle.reference import reference_of
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -152,7 +153,7 @@ class ControllerBase:
     def __init__(self, cfg: ControllerConfig) -> None:
         """Take ``cfg``: build its reference and RBF network (ValueError where they fail)."""
         self._cfg = cfg
-        self._reference = cfg.reference()
+        self._reference = reference_of(cfg)
         self.rbf = make_rbf(cfg)
         self.n = cfg.order
         self.steps = 0
@@ -170,7 +171,7 @@ class ControllerBase:
         :raises ValueError: if a read-only parameter differs.
         """
         self._cfg.check_live_change(cfg)
-        reference = cfg.reference()
+        reference = reference_of(cfg)
         self._cfg = cfg
         self._reference = reference
 

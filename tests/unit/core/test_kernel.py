@@ -29,19 +29,14 @@ from oracle.closed_loop import simulate
 from oracle.controllers import ControllerDiverged, make_controller
 from oracle.plants import backlash_map as oracle_map
 from oracle.plants import PlantSimulator, simulator
+from oracle.rbf import GaussianRBF
+from oracle.reference import reference_of
 import pytest
 
 from adaptive_ctrl import laws
 from adaptive_ctrl.config import ControllerConfig
 from adaptive_ctrl.controller import Controller
-from adaptive_ctrl.laws.common import (
-    make_rbf,
-    network,
-    rbf_squared_norm,
-    reference_eval,
-    reference_params,
-)
-from adaptive_ctrl.rbf import GaussianRBF
+from adaptive_ctrl.laws.common import network, rbf_squared_norm, reference_eval, reference_params
 from hyst_lab.offline import closed_loop, fastsim
 from hyst_lab.offline.fastsim import simulate_batch, simulate_batch_metrics, simulate_fast
 from hyst_lab.offline.metrics import compute_metrics, RunData
@@ -345,8 +340,10 @@ def test_rbf_norm_and_reference_kernels(paper: RunConfig, third: RunConfig) -> N
     for seed in RANDOM_SEEDS:
         cfg = seeded_config(seed, paper, third).controller
         rbf = make_controller(cfg).rbf
-        net = network(make_rbf(cfg))
-        ref = cfg.reference()
+        net = network(cfg)
+        assert np.array_equal(net.centres, rbf.centres)
+        assert net.inv_eta2 == 1.0 / (rbf.width * rbf.width)
+        ref = reference_of(cfg)
         compiled = reference_params(cfg)
         for _ in range(50):
             x = rng.uniform(-3.0, 3.0, cfg.order)

@@ -7,10 +7,10 @@ import math
 import numpy as np
 from oracle.command_filter import FirstOrderFilter, SecondOrderCommandFilter
 from oracle.controllers import make_rbf
+from oracle.rbf import GaussianRBF
+from oracle.reference import make_reference, reference_of, SmoothStep, SumOfSines
 import pytest
 
-from adaptive_ctrl.rbf import GaussianRBF
-from adaptive_ctrl.reference import make_reference, SmoothStep, SumOfSines
 from hyst_lab.offline.params import load_run_config
 
 # ---------------------------------------------------------------- RBF
@@ -198,7 +198,7 @@ def finite_difference(ref, t: float, h: float = 1e-6) -> float:
 
 
 def test_paper_reference_values() -> None:
-    ref = load_run_config().controller.reference()
+    ref = reference_of(load_run_config().controller)
     for t in (0.0, 0.3, 1.7, 12.0):
         r, dr = ref(t)
         assert r == pytest.approx(0.5 * math.sin(2 * t), abs=1e-15)

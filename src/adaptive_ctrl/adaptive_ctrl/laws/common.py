@@ -1,13 +1,14 @@
 """
 What every control law shares: the reference, the RBF norm, the diagnostics and the status.
 
-The reference ``(zeta_d, dzeta_d/dt)`` (Assumption 1) of :mod:`adaptive_ctrl.reference` and the
-norm ``P(X)^T P(X)`` (2.4)-(2.5), X = zeta, of :mod:`adaptive_ctrl.rbf`, as kernels. No ROS.
+The reference ``(zeta_d, dzeta_d/dt)`` (Assumption 1) and the norm ``P(X)^T P(X)``
+(2.4)-(2.5), X = zeta, as kernels. No ROS.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+import itertools
 import math
 from typing import Any, NamedTuple
 
@@ -15,7 +16,6 @@ import numpy as np
 import numpy.typing as npt
 
 from adaptive_ctrl.config import ControllerConfig
-from adaptive_ctrl.rbf import GaussianRBF
 from hyst_node_common.numba_jit import c_exp, kernel
 
 FloatArray = npt.NDArray[np.float64]
@@ -45,8 +45,7 @@ class ReferenceParams(NamedTuple):
 
 
 def reference_params(cfg: ControllerConfig) -> ReferenceParams:
-    """Return the reference of ``cfg`` (checked by ``cfg.reference()``: ValueError if bad)."""
-    cfg.reference()
+    """Return the reference of ``cfg`` (kind, ranges and term counts checked by the config)."""
     return ReferenceParams(
         REFERENCE_STEP if cfg.reference_kind == 'step' else REFERENCE_SINES,
         cfg.reference_offset_rad,
@@ -117,26 +116,24 @@ class Network(NamedTuple):
     inv_eta2: float
 
 
-def make_rbf(cfg: ControllerConfig) -> GaussianRBF:
-    """Return the RBF network of ``cfg`` over the whole state (nonstrict feedback: X = zeta)."""
-    return GaussianRBF.grid(
-        cfg.rbf_grid_min, cfg.rbf_grid_max, cfg.rbf_points_per_dim, cfg.order, cfg.rbf_width
-    )
+def network(cfg: ControllerConfig) -> Network:
+    """
+    Return the network of ``cfg`` over the whole state (nonstrict feedback: X = zeta).
 
-
-def network(rbf: GaussianRBF) -> Network:
-    """Return the kernels' form of ``rbf``."""
-    centres = np.ascontiguousarray(rbf.centres, dtype=np.float64)
-    return Network(centres, 1.0 / (rbf.width * rbf.width))
+    The centres are the regular grid of ``rbf_points_per_dim`` points per axis from
+    ``rbf_grid_min`` to ``rbf_grid_max``, the last axis varying fastest.
+    """
+    axis = np.linspace(cfg.rbf_grid_min, cfg.rbf_grid_max, cfg.rbf_points_per_dim)
+    centres = np.array(list(itertools.product(axis, repeat=cfg.order)), dtype=np.float64)
+    return Network(centres, 1.0 / (cfg.rbf_width * cfg.rbf_width))
 
 
 def backstepping_params(cfg: ControllerConfig) -> dict[str, Any]:
     """
     Return the constants the adaptive backstepping laws share, by their ``Params`` names.
 
-    ``two_a_sq`` holds ``2 a_i^2``, ``output_limit`` 0 means none; ValueError for a bad network.
+    ``two_a_sq`` holds ``2 a_i^2``, ``output_limit`` 0 means none.
     """
-    net = network(make_rbf(cfg))
     return {
         'k': np.asarray(cfg.gains_k, dtype=np.float64),
         'two_a_sq': np.asarray([2.0 * a**2 for a in cfg.gains_a], dtype=np.float64),
@@ -146,7 +143,7 @@ def backstepping_params(cfg: ControllerConfig) -> dict[str, Any]:
         'beta': cfg.adaptation_beta,
         'rho': cfg.adaptation_rho,
         'output_limit': cfg.output_limit,
-        'net': net,
+        'net': network(cfg),
     }
 
 

@@ -1,7 +1,8 @@
 """
 Reference trajectories zeta_d(t) with their time derivative (Assumption 1: smooth, bounded).
 
-The paper's reference is ``0.5 sin 2t``: a :class:`SumOfSines` with one term.
+The paper's reference is ``0.5 sin 2t`` (SPEC.md): a :class:`SumOfSines` with one term. The
+compiled laws evaluate the same formulas in ``adaptive_ctrl.laws.common.reference_eval``.
 """
 
 from __future__ import annotations
@@ -10,6 +11,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 import math
 from typing import Protocol
+
+from adaptive_ctrl.config import ControllerConfig
 
 
 class Reference(Protocol):
@@ -97,3 +100,17 @@ def make_reference(
     if kind == 'step':
         return SmoothStep(step_height, step_start_s, step_rise_s, offset)
     raise ValueError(f'unknown reference kind {kind!r} (sine, sum_of_sines, step)')
+
+
+def reference_of(cfg: ControllerConfig) -> Reference:
+    """Build the reference of the ``reference_*`` parameters of ``cfg``."""
+    return make_reference(
+        cfg.reference_kind,
+        cfg.reference_amplitudes_rad,
+        cfg.reference_frequencies_rad_s,
+        cfg.reference_phases_rad,
+        cfg.reference_offset_rad,
+        cfg.reference_step_height_rad,
+        cfg.reference_step_start_s,
+        cfg.reference_step_rise_s,
+    )

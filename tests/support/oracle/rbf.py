@@ -1,8 +1,9 @@
 """
-Gaussian radial basis function network input layer, paper eqs. (2.4)-(2.5).
+The Gaussian RBF network input layer, paper eqs. (2.4)-(2.5) (SPEC.md), in numpy.
 
 ``p_j(X) = exp(-||X - kappa_j||^2 / eta^2)``. The controller of the paper only needs the
-squared norm ``P(X)^T P(X)`` (one adaptive scalar), so no weight vector is stored.
+squared norm ``P(X)^T P(X)`` (one adaptive scalar), so no weight vector is stored. The compiled
+laws build the same centre grid in ``adaptive_ctrl.laws.common.network``.
 """
 
 from __future__ import annotations
