@@ -98,7 +98,7 @@ class Diagnostics(NamedTuple):
 
 
 def make_params(cfg: ControllerConfig) -> Params:
-    """Return the constants of ``cfg``; ValueError for a bad network or filter."""
+    """Return the constants of ``cfg``; ValueError for a bad filter constant."""
     shared = backstepping_params(cfg)
     if not (math.isfinite(cfg.filter_omega_n_rad_s) and cfg.filter_omega_n_rad_s > 0.0):
         raise ValueError(

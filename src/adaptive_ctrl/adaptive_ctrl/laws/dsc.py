@@ -85,7 +85,7 @@ class Diagnostics(NamedTuple):
 
 
 def make_params(cfg: ControllerConfig) -> Params:
-    """Return the constants of ``cfg``; ValueError for a bad network or filter."""
+    """Return the constants of ``cfg``; ValueError for a bad filter constant."""
     shared = backstepping_params(cfg)
     tf = cfg.dsc_filter_time_constant_s
     if not (math.isfinite(tf) and tf > 0.0):
