@@ -27,11 +27,14 @@ from hyst_sim.hysteresis import HysteresisParams
 from hyst_sim.models import backlash, model_integrate, model_module, sensor
 from hyst_sim.models.backlash import backlash_step, BacklashHysteresis
 from hyst_sim.plants import (
+    ArmWithMotor,
     checked_initial_state,
+    JointEffects,
     LinearActuator,
     PlantModel,
     SENSOR_OFF,
     SensorParams,
+    SingleLinkArm,
 )
 
 if TYPE_CHECKING:
@@ -352,9 +355,12 @@ class Plant:
 
 def warm_up() -> None:
     """Compile (or load from the on-disk cache) the plant kernels for every model."""
-    for cls in models.MODELS:
-        model = cls()
-        for act in (BacklashHysteresis(HysteresisParams(1.0, 4.125, 0.432)), LinearActuator(1.0)):
+    joint = JointEffects(friction_viscous_n_m_s=0.1)  # an arm with effects compiles apart
+    arms = (SingleLinkArm(effects=joint), ArmWithMotor(effects=joint))
+    variants: list[PlantModel] = [*(cls() for cls in models.MODELS), *arms]
+    actuators = (BacklashHysteresis(HysteresisParams(1.0, 4.125, 0.432)), LinearActuator(1.0))
+    for model in variants:
+        for act in actuators:
             plant = Plant(model, act, np.full(model.order, 0.1), 2)
             plant.step(0.5, 0.0, 1e-3)
             plant.reset()

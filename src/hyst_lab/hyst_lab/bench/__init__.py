@@ -12,9 +12,11 @@ under the same load. Keys (JSON with ``--json``):
   the Python interpreter (``NUMBA_DISABLE_JIT=1``, ``hyst sim --interpreted``);
   ``offline_vs_interpreted``: their ratio.
 - ``batch_rt_factor``: ``batch_runs`` runs of 20 s in one parallel batch call (metrics mode),
-  aggregate simulated seconds per wall second; ``batch_realistic_rt_factor``: the same with
-  the plant of config/scenarios/realistic.yaml (every effect at once),
-  ``batch_realistic_vs_nominal`` their ratio.
+  aggregate simulated seconds per wall second, the best of ``batch_rounds`` calls;
+  ``batch_realistic_rt_factor``: the same with the plant of config/scenarios/realistic.yaml
+  (every effect at once), its calls taking turns with the nominal ones;
+  ``batch_realistic_vs_nominal`` their ratio; ``batch_wall_s``, ``batch_realistic_wall_s``:
+  the wall time of all the calls.
 - ``pingpong_roundtrips_per_s``: a bare rclpy two-process ping-pong with the lockstep loop's
   message types and QoS; ``lockstep_steps_per_s``: plant and controller processes in lockstep;
   ``lockstep_vs_pingpong``.
@@ -162,12 +164,17 @@ def bench_offline() -> dict[str, Any]:
     }
 
 
+BATCH_ROUNDS = 3
+
+
 def bench_batch(runs: int) -> dict[str, Any]:
     """
-    Return the aggregate real-time factor of ``runs`` 20 s runs in one batch call.
+    Return the aggregate real-time factor of batch calls of ``runs`` 20 s runs.
 
-    Nominal (every plant effect off), then the same runs with the plant of
-    config/scenarios/realistic.yaml (``batch_realistic_*``, its ratio to nominal).
+    Nominal (every plant effect off) and the plant of config/scenarios/realistic.yaml
+    (``batch_realistic_*``, its ratio to nominal) take turns, :data:`BATCH_ROUNDS` calls each;
+    each rate is its best call, so a slow spell of the machine does not fall on one side of
+    the ratio only.
     """
     from adaptive_ctrl.methods import DSC
     from hyst_lab.offline.fastsim import simulate_batch_metrics, warm_up
@@ -175,19 +182,24 @@ def bench_batch(runs: int) -> dict[str, Any]:
     from hyst_node_common.param_file import default_param_file
 
     warm_up()
-    out: dict[str, Any] = {'batch_runs': runs}
+    out: dict[str, Any] = {'batch_runs': runs, 'batch_rounds': BATCH_ROUNDS}
     scenario = default_param_file().parent / 'scenarios' / 'realistic.yaml'
+    members = {}
     for key, path in (('batch', None), ('batch_realistic', scenario)):
         cfg = load_run_config(path)
-        cfgs = [cfg if r % 2 == 0 else cfg.with_method(DSC) for r in range(runs)]
-        simulate_batch_metrics(cfgs[:2], 0.01)  # compiled for this plant before the clock
-        start = time.perf_counter()
-        metrics = simulate_batch_metrics(cfgs, PAPER_T_END_S)
-        wall = time.perf_counter() - start
-        if not all(m['completed'] for m in metrics):
-            raise RuntimeError(f'a {key} member did not complete')
-        out[f'{key}_wall_s'] = wall
-        out[f'{key}_rt_factor'] = runs * PAPER_T_END_S / wall
+        members[key] = [cfg if r % 2 == 0 else cfg.with_method(DSC) for r in range(runs)]
+        simulate_batch_metrics(members[key][:2], 0.01)  # compiled for this plant before the clock
+    walls: dict[str, list[float]] = {key: [] for key in members}
+    for _ in range(BATCH_ROUNDS):
+        for key, cfgs in members.items():
+            start = time.perf_counter()
+            metrics = simulate_batch_metrics(cfgs, PAPER_T_END_S)
+            walls[key].append(time.perf_counter() - start)
+            if not all(m['completed'] for m in metrics):
+                raise RuntimeError(f'a {key} member did not complete')
+    for key, wall in walls.items():
+        out[f'{key}_wall_s'] = sum(wall)
+        out[f'{key}_rt_factor'] = runs * PAPER_T_END_S / min(wall)
     out['batch_realistic_vs_nominal'] = out['batch_realistic_rt_factor'] / out['batch_rt_factor']
     return out
 
@@ -400,7 +412,7 @@ def run_bench(
     result: dict[str, Any] = {'machine': machine_facts(), 'quick': quick}
     steps: dict[str, Callable[[], dict[str, Any]]] = {
         'offline': bench_offline,
-        'batch': lambda: bench_batch(20 if quick else 1000),
+        'batch': lambda: bench_batch(20 if quick else 400),
         'pingpong': lambda: bench_pingpong(500 if quick else 5000),
         'lockstep': lambda: bench_lockstep(500 if quick else 20000),
         'run': lambda: bench_run(0.5 if quick else END_TO_END_T_END_S),

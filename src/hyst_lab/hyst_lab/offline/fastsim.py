@@ -332,4 +332,9 @@ def warm_up() -> float:
     simulate_batch(cfgs[:1], 0.002)
     simulate_batch_metrics(cfgs, 0.002)
     simulate_batch_metrics(cfgs, 0.002, workers=1)
+    # The arm with joint effects (config/scenarios) is compiled apart from the paper's.
+    joint = cfg.plant.replace({'friction_viscous_n_m_s': 0.1})
+    effects = [RunConfig(joint, m.controller, m.experiment, m.source) for m in cfgs]
+    simulate_fast(effects[0], 0.002)
+    simulate_batch_metrics(effects, 0.002)
     return time.perf_counter() - start
