@@ -122,8 +122,8 @@ def inline_tanh(r: float) -> float:
     """
     Return ``tanh(r)`` within 4 ulp of the C library's, computed inline.
 
-    Arithmetic and two table reads instead of a C call in every RK4 stage (a call spills
-    every live register): the friction scenarios' batch rate gains about a tenth.
+    Arithmetic and two table reads instead of a C call in every RK4 stage, which spills
+    every live register (docs/performance.md has the batch rates).
     """
     a = abs(r)
     if not a < _TANH_SATURATED:
