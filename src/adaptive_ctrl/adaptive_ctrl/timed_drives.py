@@ -109,7 +109,11 @@ class TimedDrive:
         p.latest = JointSample(sample.stamp_ns, now_ns, sample.position, sample.velocity)
 
     def due(self) -> tuple[int, JointSample] | None:
-        """Return the ROS time and the newest state if a step is due (stopped: safe command)."""
+        """
+        Return the ROS time and the newest state if a step is due, else None.
+
+        Once control has stopped, publish the safe command instead.
+        """
         p = self._ctrl
         now_ns: int = p.get_clock().now().nanoseconds
         if not p.ready or p.check_stale(now_ns) or p.latest is None:
