@@ -839,7 +839,10 @@ def test_realtime_cut_with_blocking_sends(
     assert b is not None
     cut_cmds = b.cmd_pub[in_window(b.cmd_pub, t.cut, t.restore + RESUME_S)]
     max_gap_s = float(np.max(np.diff(cut_cmds))) / 1e9
-    assert max_gap_s > SLACK_S, (
+    # A stall of 20 periods in a row: the loop's own jitter stays far below it (non-blocking
+    # sends: largest gap about 6 ms). How long it lasts depends on when the socket's buffer
+    # fills (about 1 s here on a quiet machine, 0.44 s once under load), so no longer bound.
+    assert max_gap_s > 20.0 / RT_RATE_HZ, (
         f'expected the blocking send to stall the controller; largest gap {max_gap_s:.3f} s'
     )
     safe = float(res.params['/controller']['ros__parameters']['safe_command'])
