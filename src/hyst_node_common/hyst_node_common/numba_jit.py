@@ -39,6 +39,9 @@ KERNEL_OPTIONS: dict[str, Any] = {
     'fastmath': False,
     '_nrt': False,
 }
+# The same for an ``overload`` or an uncached copy: compiled into callers whose caches are
+# guarded, so not cached itself.
+UNCACHED_OPTIONS: dict[str, Any] = {k: v for k, v in KERNEL_OPTIONS.items() if k != 'cache'}
 
 
 def kernel(fn: _F) -> _F:

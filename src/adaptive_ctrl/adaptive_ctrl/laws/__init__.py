@@ -38,7 +38,7 @@ from adaptive_ctrl.laws.common import BAD_INPUT, reference_eval, REQUIRED_FIELDS
 from adaptive_ctrl.methods import method as method_record
 from adaptive_ctrl.methods import METHODS
 from hyst_node_common import numba_jit
-from hyst_node_common.numba_jit import guard_cache, inline_kernel, KERNEL_OPTIONS
+from hyst_node_common.numba_jit import guard_cache, inline_kernel, UNCACHED_OPTIONS
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -78,11 +78,7 @@ def law_step(p: Any, s: Any, nxt: Any, x: Any, zd: float, dzd: float, dt: float,
     return sys.modules[type(p).__module__].step(p, s, nxt, x, zd, dzd, dt, d)
 
 
-# Not cached itself: it is compiled into the drivers that call it, whose caches are guarded.
-_INLINE_OPTIONS = {k: v for k, v in KERNEL_OPTIONS.items() if k != 'cache'}
-
-
-@overload(law_step, jit_options=_INLINE_OPTIONS, inline='always')  # type: ignore[arg-type]
+@overload(law_step, jit_options=UNCACHED_OPTIONS, inline='always')  # type: ignore[arg-type]
 def _law_step_compiled(
     p: Any, s: Any, nxt: Any, x: Any, zd: Any, dzd: Any, dt: Any, d: Any
 ) -> Any:
@@ -151,7 +147,7 @@ def uncached(fn: Any, **bindings: Any) -> Any:
         py_func.__code__, {**py_func.__globals__, **bindings}, py_func.__name__,
         py_func.__defaults__, py_func.__closure__,
     )  # fmt: skip
-    return numba.njit(**_INLINE_OPTIONS)(copy)
+    return numba.njit(**UNCACHED_OPTIONS)(copy)
 
 
 control_step_uncached = uncached(control_step)

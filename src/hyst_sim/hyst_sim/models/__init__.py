@@ -19,7 +19,7 @@ from typing import Any
 from numba.extending import overload
 
 from hyst_node_common import numba_jit
-from hyst_node_common.numba_jit import KERNEL_OPTIONS
+from hyst_node_common.numba_jit import UNCACHED_OPTIONS
 from hyst_sim.models import arm, common, integrator_chain
 from hyst_sim.plants import ArmWithMotor, IntegratorChain, PlantModel, SingleLinkArm
 
@@ -48,11 +48,7 @@ def model_integrate(
     return status
 
 
-# Not cached itself: it is compiled into the callers, whose caches are guarded.
-_INLINE_OPTIONS = {k: v for k, v in KERNEL_OPTIONS.items() if k != 'cache'}
-
-
-@overload(model_integrate, jit_options=_INLINE_OPTIONS, inline='always')  # type: ignore[arg-type]
+@overload(model_integrate, jit_options=UNCACHED_OPTIONS, inline='always')  # type: ignore[arg-type]
 def _model_integrate_compiled(
     p: Any, x: Any, u: Any, t: Any, dt: Any, substeps: Any, work: Any, tab: Any, to: Any
 ) -> Any:

@@ -25,7 +25,7 @@ from numba.extending import overload
 import numpy as np
 import numpy.typing as npt
 
-from hyst_node_common.numba_jit import c_sin, inline_kernel, kernel, KERNEL_OPTIONS
+from hyst_node_common.numba_jit import c_sin, inline_kernel, kernel, UNCACHED_OPTIONS
 from hyst_sim.models.common import DOMAIN_ERROR, OK, stage_sines
 from hyst_sim.plants import ArmWithMotor, SingleLinkArm
 
@@ -62,10 +62,7 @@ def joint_effects(p: Params) -> bool:
     return isinstance(p, JointParams)
 
 
-_INLINE = {k: v for k, v in KERNEL_OPTIONS.items() if k != 'cache'}
-
-
-@overload(joint_effects, jit_options=_INLINE, inline='always')  # type: ignore[arg-type]
+@overload(joint_effects, jit_options=UNCACHED_OPTIONS, inline='always')  # type: ignore[arg-type]
 def _joint_effects_compiled(p: object) -> object:
     on = p.instance_class is JointParams  # type: ignore[attr-defined]
 
