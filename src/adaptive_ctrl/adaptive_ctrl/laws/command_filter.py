@@ -29,72 +29,42 @@ import numpy.typing as npt
 
 from adaptive_ctrl.config import ControllerConfig
 from adaptive_ctrl.laws.common import (
+    backstep,
+    Backstepping,
+    backstepping_fields,
     backstepping_params,
+    BacksteppingDiagnostics,
     BAD_STATE,
     BAD_V,
-    FieldBlock,
-    LEADING_FIELDS,
-    LIMITED,
-    Network,
-    OK,
+    clip,
     rbf_squared_norm,
 )
 from hyst_node_common.numba_jit import c_pow, inline_kernel
 
-FloatArray = npt.NDArray[np.float64]
+Vector = npt.NDArray[np.float64]
 
-FIELDS = LEADING_FIELDS + (
-    FieldBlock('e', 1),
-    FieldBlock('zeta_c', 2),
-    FieldBlock('dzeta_c', 2),
-    FieldBlock('alpha', 1, -1),
-    FieldBlock('xi', 1),
-    FieldBlock('z', 1),
-    FieldBlock('theta_hat'),
-    FieldBlock('v'),
-)
+FIELDS = backstepping_fields(compensated=True, theta_per_step=False)
 
 
 class Params(NamedTuple):
-    """The law's constants (``cross_sign`` is s; see :func:`.common.backstepping_params`)."""
+    """The law's constants: the shared ones (``bs.cross_sign`` is s), omega_n and tau."""
 
-    k: FloatArray
-    two_a_sq: FloatArray
-    g: FloatArray
-    gamma: float
-    cross_sign: float
+    bs: Backstepping
     omega_n_rad_s: float
     tau: float
-    beta: float
-    rho: float
-    output_limit: float
-    net: Network
 
 
 class State(NamedTuple):
     """xi_i, theta, each filter's (chi_1, chi_2), and whether the filters have started (1.0)."""
 
-    xi: FloatArray
-    theta: FloatArray
-    chi_1: FloatArray
-    chi_2: FloatArray
-    started: FloatArray
+    xi: Vector
+    theta: Vector
+    chi_1: Vector
+    chi_2: Vector
+    started: Vector
 
 
-class Diagnostics(NamedTuple):
-    """One step's values, a block of :data:`FIELDS` each (xi, theta_hat: before the step)."""
-
-    time_s: FloatArray
-    zeta_d: FloatArray
-    dzeta_d: FloatArray
-    e: FloatArray
-    zeta_c: FloatArray
-    dzeta_c: FloatArray
-    alpha: FloatArray
-    xi: FloatArray
-    z: FloatArray
-    theta_hat: FloatArray
-    v: FloatArray
+Diagnostics = BacksteppingDiagnostics
 
 
 def make_params(cfg: ControllerConfig) -> Params:
@@ -106,7 +76,7 @@ def make_params(cfg: ControllerConfig) -> Params:
         )
     if not (math.isfinite(cfg.filter_tau) and 0.0 < cfg.filter_tau <= 1.0):
         raise ValueError(f'filter tau must be in (0, 1], got {cfg.filter_tau!r}')
-    return Params(omega_n_rad_s=cfg.filter_omega_n_rad_s, tau=cfg.filter_tau, **shared)
+    return Params(shared, cfg.filter_omega_n_rad_s, cfg.filter_tau)
 
 
 def initial_state(n: int) -> State:
@@ -121,24 +91,16 @@ def theta_hat(s: State) -> float:
 
 @inline_kernel
 def step(
-    p: Params,
-    s: State,
-    nxt: State,
-    x: FloatArray,
-    zd: float,
-    dzd: float,
-    dt: float,
-    d: Diagnostics,
+    p: Params, s: State, nxt: State, x: Vector, zd: float, dzd: float, dt: float, d: Diagnostics
 ) -> tuple[int, float]:
     """One period of (3.1)-(3.8) and (3.29) (the contract: :mod:`adaptive_ctrl.laws`)."""
     n = x.shape[0]
     started = s.started[0] != 0.0
     theta = s.theta[0]
-    ptp = rbf_squared_norm(p.net, x)
+    ptp = rbf_squared_norm(p.bs.net, x)
     zc, dzc = zd, dzd
     e_prev = 0.0
     alpha = 0.0
-    v = 0.0
     for i in range(n):
         if i > 0:  # the filter of alpha_{i-1} (3.1)-(3.2), its next state by forward Euler
             chi_1 = s.chi_1[i - 1] if started else alpha
@@ -154,34 +116,27 @@ def step(
         d.e[i] = e
         d.xi[i] = s.xi[i]
         d.z[i] = z
-        common = -p.k[i] * e - z
-        if i > 0:
-            common = common + p.cross_sign * p.g[i - 1] * e_prev
-        common = common + dzc - z * theta * ptp / p.two_a_sq[i]
+        alpha = backstep(p.bs, i, n, e, z, e_prev, dzc, theta, ptp)
         if i < n - 1:
-            alpha = common / p.g[i]
             d.alpha[i] = alpha
-        else:
-            v = common / (p.g[i] * p.gamma)
         e_prev = e
+    v = alpha  # i = n: the command
     if not math.isfinite(v):
         return BAD_V, v
-    status, v_out = OK, v
-    if p.output_limit > 0.0 and abs(v) > p.output_limit:
-        status, v_out = LIMITED, math.copysign(p.output_limit, v)
+    status, v_out = clip(v, p.bs.output_limit)
     finite = True
     for i in range(n):  # compensation (3.3)-(3.5)
-        dxi = -p.k[i] * s.xi[i]
+        dxi = -p.bs.k[i] * s.xi[i]
         if i > 0:
-            dxi -= p.g[i - 1] * s.xi[i - 1]
+            dxi -= p.bs.g[i - 1] * s.xi[i - 1]
         if i < n - 1:
-            dxi += p.g[i] * s.xi[i + 1] + p.g[i] * (d.zeta_c[i] - d.alpha[i])
+            dxi += p.bs.g[i] * s.xi[i + 1] + p.bs.g[i] * (d.zeta_c[i] - d.alpha[i])
         nxt.xi[i] = s.xi[i] + dt * dxi
         finite = finite and math.isfinite(nxt.xi[i])
     rate = 0.0
     for i in range(n):  # adaptive law (3.29)
-        rate += p.beta * c_pow(d.z[i], 2.0) * ptp / p.two_a_sq[i]
-    nxt.theta[0] = theta + dt * (rate - p.rho * theta)
+        rate += p.bs.beta * c_pow(d.z[i], 2.0) * ptp / p.bs.two_a_sq[i]
+    nxt.theta[0] = theta + dt * (rate - p.bs.rho * theta)
     finite = finite and math.isfinite(nxt.theta[0])
     for i in range(n - 1):
         finite = finite and math.isfinite(nxt.chi_1[i]) and math.isfinite(nxt.chi_2[i])

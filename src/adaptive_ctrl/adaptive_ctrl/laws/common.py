@@ -16,7 +16,7 @@ import numpy as np
 import numpy.typing as npt
 
 from adaptive_ctrl.config import ControllerConfig
-from hyst_node_common.numba_jit import c_exp, kernel
+from hyst_node_common.numba_jit import c_exp, inline_kernel, kernel
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -128,23 +128,54 @@ def network(cfg: ControllerConfig) -> Network:
     return Network(centres, 1.0 / (cfg.rbf_width * cfg.rbf_width))
 
 
-def backstepping_params(cfg: ControllerConfig) -> dict[str, Any]:
+class Backstepping(NamedTuple):
     """
-    Return the constants the adaptive backstepping laws share, by their ``Params`` names.
+    The constants the adaptive backstepping laws share (command filter, DSC).
 
-    ``two_a_sq`` holds ``2 a_i^2``, ``output_limit`` 0 means none.
+    Gains k_i, ``2 a_i^2``, g_i and gamma, the cross-term sign s, beta and rho of the
+    adaptive law, the output limit (0: none) and the network.
     """
-    return {
-        'k': np.asarray(cfg.gains_k, dtype=np.float64),
-        'two_a_sq': np.asarray([2.0 * a**2 for a in cfg.gains_a], dtype=np.float64),
-        'g': np.asarray(cfg.control_gains_g, dtype=np.float64),
-        'gamma': cfg.hysteresis_gamma,
-        'cross_sign': cfg.cross_sign,
-        'beta': cfg.adaptation_beta,
-        'rho': cfg.adaptation_rho,
-        'output_limit': cfg.output_limit,
-        'net': network(cfg),
-    }
+
+    k: FloatArray
+    two_a_sq: FloatArray
+    g: FloatArray
+    gamma: float
+    cross_sign: float
+    beta: float
+    rho: float
+    output_limit: float
+    net: Network
+
+
+def backstepping_params(cfg: ControllerConfig) -> Backstepping:
+    """Return the shared constants of ``cfg``."""
+    return Backstepping(
+        np.asarray(cfg.gains_k, dtype=np.float64),
+        np.asarray([2.0 * a**2 for a in cfg.gains_a], dtype=np.float64),
+        np.asarray(cfg.control_gains_g, dtype=np.float64),
+        cfg.hysteresis_gamma,
+        cfg.cross_sign,
+        cfg.adaptation_beta,
+        cfg.adaptation_rho,
+        cfg.output_limit,
+        network(cfg),
+    )
+
+
+class BacksteppingDiagnostics(NamedTuple):
+    """One step's values of a backstepping law, a block of :func:`backstepping_fields` each."""
+
+    time_s: FloatArray
+    zeta_d: FloatArray
+    dzeta_d: FloatArray
+    e: FloatArray
+    zeta_c: FloatArray
+    dzeta_c: FloatArray
+    alpha: FloatArray
+    xi: FloatArray
+    z: FloatArray
+    theta_hat: FloatArray
+    v: FloatArray
 
 
 @kernel
@@ -160,6 +191,41 @@ def rbf_squared_norm(net: Network, x: FloatArray) -> float:
         p = c_exp(-acc * net.inv_eta2)
         total += p * p
     return total
+
+
+@inline_kernel
+def backstep(
+    p: Backstepping,
+    i: int,
+    n: int,
+    e: float,
+    z: float,
+    e_prev: float,
+    dzc: float,
+    theta: float,
+    ptp: float,
+) -> float:
+    """
+    Return the virtual control alpha_i of step ``i`` of ``n``, or at the last the command v.
+
+    ``(-k_i e_i - z_i + s g_{i-1} e_{i-1} + dzeta_{i,c} - z_i theta S_i) / g_i`` (3.6)-(3.7),
+    divided by ``g_n gamma`` instead at i = n (3.8), ``S_i = ptp / (2 a_i^2)``; no cross
+    term at i = 1.
+    """
+    u: float = -p.k[i] * e - z
+    if i > 0:
+        u = u + p.cross_sign * p.g[i - 1] * e_prev
+    u = u + dzc - z * theta * ptp / p.two_a_sq[i]
+    g_i: float = p.g[i]
+    return u / g_i if i < n - 1 else u / (g_i * p.gamma)
+
+
+@inline_kernel
+def clip(v: float, limit: float) -> tuple[int, float]:
+    """Return ``(LIMITED, +-limit)`` if ``limit > 0`` and ``|v| > limit``, else ``(OK, v)``."""
+    if limit > 0.0 and abs(v) > limit:
+        return LIMITED, math.copysign(limit, v)
+    return OK, v
 
 
 @dataclass(frozen=True)
@@ -191,6 +257,26 @@ class FieldBlock:
 # The blocks every law's diagnostics begin with, and the ones every law has.
 LEADING_FIELDS = (FieldBlock('time_s'), FieldBlock('zeta_d'), FieldBlock('dzeta_d'))
 REQUIRED_FIELDS = frozenset(('time_s', 'zeta_d', 'dzeta_d', 'theta_hat', 'v'))
+
+
+def backstepping_fields(compensated: bool, theta_per_step: bool) -> tuple[FieldBlock, ...]:
+    """
+    Return the ``FIELDS`` of a backstepping law (:class:`BacksteppingDiagnostics`).
+
+    The errors e_i, the filter outputs zeta_{i,c} and their rates, alpha_1..alpha_{n-1}; the
+    compensation xi_i and the compensated errors z_i (``compensated``, else empty), then
+    theta_hat (before the step: ``theta_hat_i`` if ``theta_per_step``, else one) and v.
+    """
+    return LEADING_FIELDS + (
+        FieldBlock('e', 1),
+        FieldBlock('zeta_c', 2),
+        FieldBlock('dzeta_c', 2),
+        FieldBlock('alpha', 1, -1),
+        FieldBlock('xi', 1, present=compensated),
+        FieldBlock('z', 1, present=compensated),
+        FieldBlock('theta_hat', 1 if theta_per_step else 0),
+        FieldBlock('v'),
+    )
 
 
 def field_names(blocks: tuple[FieldBlock, ...], n: int) -> tuple[str, ...]:

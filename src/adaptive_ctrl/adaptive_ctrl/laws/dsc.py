@@ -23,65 +23,39 @@ import numpy.typing as npt
 
 from adaptive_ctrl.config import ControllerConfig
 from adaptive_ctrl.laws.common import (
+    backstep,
+    Backstepping,
+    backstepping_fields,
     backstepping_params,
+    BacksteppingDiagnostics,
     BAD_STATE,
     BAD_V,
-    FieldBlock,
-    LEADING_FIELDS,
-    LIMITED,
-    Network,
-    OK,
+    clip,
     rbf_squared_norm,
 )
 from hyst_node_common.numba_jit import c_pow, inline_kernel
 
-FloatArray = npt.NDArray[np.float64]
+Vector = npt.NDArray[np.float64]
 
-FIELDS = LEADING_FIELDS + (
-    FieldBlock('e', 1),
-    FieldBlock('zeta_c', 2),
-    FieldBlock('dzeta_c', 2),
-    FieldBlock('alpha', 1, -1),
-    FieldBlock('theta_hat', 1),
-    FieldBlock('v'),
-)
+FIELDS = backstepping_fields(compensated=False, theta_per_step=True)
 
 
 class Params(NamedTuple):
-    """The law's constants (:func:`~adaptive_ctrl.laws.common.backstepping_params`)."""
+    """The law's constants: the shared ones and the filter time constant T_f."""
 
-    k: FloatArray
-    two_a_sq: FloatArray
-    g: FloatArray
-    gamma: float
-    cross_sign: float
+    bs: Backstepping
     filter_time_constant_s: float
-    beta: float
-    rho: float
-    output_limit: float
-    net: Network
 
 
 class State(NamedTuple):
     """theta_i, each filter's chi, and whether the filters have started (1.0)."""
 
-    theta: FloatArray
-    chi: FloatArray
-    started: FloatArray
+    theta: Vector
+    chi: Vector
+    started: Vector
 
 
-class Diagnostics(NamedTuple):
-    """One step's values, a block of :data:`FIELDS` each (theta_hat: before the step)."""
-
-    time_s: FloatArray
-    zeta_d: FloatArray
-    dzeta_d: FloatArray
-    e: FloatArray
-    zeta_c: FloatArray
-    dzeta_c: FloatArray
-    alpha: FloatArray
-    theta_hat: FloatArray
-    v: FloatArray
+Diagnostics = BacksteppingDiagnostics
 
 
 def make_params(cfg: ControllerConfig) -> Params:
@@ -90,7 +64,7 @@ def make_params(cfg: ControllerConfig) -> Params:
     tf = cfg.dsc_filter_time_constant_s
     if not (math.isfinite(tf) and tf > 0.0):
         raise ValueError(f'time_constant_s must be finite and > 0, got {tf!r}')
-    return Params(filter_time_constant_s=tf, **shared)
+    return Params(shared, tf)
 
 
 def initial_state(n: int) -> State:
@@ -98,30 +72,22 @@ def initial_state(n: int) -> State:
     return State(np.zeros(n), np.zeros(n - 1), np.zeros(1))
 
 
-def theta_hat(s: State) -> FloatArray:
+def theta_hat(s: State) -> Vector:
     """Return the adaptive estimates theta_i."""
     return s.theta.copy()
 
 
 @inline_kernel
 def step(
-    p: Params,
-    s: State,
-    nxt: State,
-    x: FloatArray,
-    zd: float,
-    dzd: float,
-    dt: float,
-    d: Diagnostics,
+    p: Params, s: State, nxt: State, x: Vector, zd: float, dzd: float, dt: float, d: Diagnostics
 ) -> tuple[int, float]:
     """One period of the DSC recursion (the contract: :mod:`adaptive_ctrl.laws`)."""
     n = x.shape[0]
     started = s.started[0] != 0.0
-    ptp = rbf_squared_norm(p.net, x)
+    ptp = rbf_squared_norm(p.bs.net, x)
     zc, dzc = zd, dzd
     e_prev = 0.0
     alpha = 0.0
-    v = 0.0
     for i in range(n):
         if i > 0:  # the filter of alpha_{i-1}, its next state by forward Euler
             chi = s.chi[i - 1] if started else alpha
@@ -132,25 +98,18 @@ def step(
             d.dzeta_c[i - 1] = dzc
         e = x[i] - zc
         d.e[i] = e
-        common = -p.k[i] * e - e
-        if i > 0:
-            common = common + p.cross_sign * p.g[i - 1] * e_prev
-        common = common + dzc - e * s.theta[i] * ptp / p.two_a_sq[i]
+        alpha = backstep(p.bs, i, n, e, e, e_prev, dzc, s.theta[i], ptp)
         if i < n - 1:
-            alpha = common / p.g[i]
             d.alpha[i] = alpha
-        else:
-            v = common / (p.g[i] * p.gamma)
         e_prev = e
+    v = alpha  # i = n: the command
     if not math.isfinite(v):
         return BAD_V, v
-    status, v_out = OK, v
-    if p.output_limit > 0.0 and abs(v) > p.output_limit:
-        status, v_out = LIMITED, math.copysign(p.output_limit, v)
+    status, v_out = clip(v, p.bs.output_limit)
     finite = True
     for i in range(n):
         theta = s.theta[i]
-        rate = p.beta * c_pow(d.e[i], 2.0) * ptp / p.two_a_sq[i] - p.rho * theta
+        rate = p.bs.beta * c_pow(d.e[i], 2.0) * ptp / p.bs.two_a_sq[i] - p.bs.rho * theta
         nxt.theta[i] = theta + dt * rate
         d.theta_hat[i] = theta
         finite = finite and math.isfinite(nxt.theta[i])

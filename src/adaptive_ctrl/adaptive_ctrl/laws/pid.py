@@ -19,10 +19,10 @@ import numpy as np
 import numpy.typing as npt
 
 from adaptive_ctrl.config import ControllerConfig
-from adaptive_ctrl.laws.common import BAD_STATE, BAD_V, FieldBlock, LEADING_FIELDS, LIMITED, OK
+from adaptive_ctrl.laws.common import BAD_STATE, BAD_V, clip, FieldBlock, LEADING_FIELDS, LIMITED
 from hyst_node_common.numba_jit import inline_kernel
 
-FloatArray = npt.NDArray[np.float64]
+Vector = npt.NDArray[np.float64]
 
 # e_1, its rate de_1, the integral of e_1 used in this step [rad s], the three terms and v.
 FIELDS = LEADING_FIELDS + tuple(
@@ -44,23 +44,23 @@ class Params(NamedTuple):
 class State(NamedTuple):
     """The integral of e_1 [rad s]."""
 
-    integral: FloatArray
+    integral: Vector
 
 
 class Diagnostics(NamedTuple):
     """One step's values, a block of :data:`FIELDS` each (int_e_1: before the step)."""
 
-    time_s: FloatArray
-    zeta_d: FloatArray
-    dzeta_d: FloatArray
-    e_1: FloatArray
-    de_1: FloatArray
-    int_e_1: FloatArray
-    p_term: FloatArray
-    i_term: FloatArray
-    d_term: FloatArray
-    v: FloatArray
-    theta_hat: FloatArray
+    time_s: Vector
+    zeta_d: Vector
+    dzeta_d: Vector
+    e_1: Vector
+    de_1: Vector
+    int_e_1: Vector
+    p_term: Vector
+    i_term: Vector
+    d_term: Vector
+    v: Vector
+    theta_hat: Vector
 
 
 def limit(cfg: ControllerConfig) -> float:
@@ -80,14 +80,7 @@ def initial_state(n: int) -> State:
 
 @inline_kernel
 def step(
-    p: Params,
-    s: State,
-    nxt: State,
-    x: FloatArray,
-    zd: float,
-    dzd: float,
-    dt: float,
-    d: Diagnostics,
+    p: Params, s: State, nxt: State, x: Vector, zd: float, dzd: float, dt: float, d: Diagnostics
 ) -> tuple[int, float]:
     """One period of the PID law (the contract: :mod:`adaptive_ctrl.laws`)."""
     e1 = x[0] - zd
@@ -99,9 +92,7 @@ def step(
     v = p_term + i_term + d_term
     if not math.isfinite(v):
         return BAD_V, v
-    status, v_out = OK, v
-    if abs(v) > p.limit:
-        status, v_out = LIMITED, math.copysign(p.limit, v)
+    status, v_out = clip(v, p.limit)
     if status == LIMITED and e1 * v < 0.0:  # held: e_1 would push v further out
         nxt.integral[0] = integral
     else:
