@@ -17,12 +17,10 @@ link's gravity torque. ``v`` is clipped to ``output_limit`` if set (> 0), else t
 ``command_limit``, as the PID baseline's. No model of the hysteresis beyond its slope, no
 adaptation, no memory.
 
-Its parameters are fields the controller config already has (:func:`make_params`): the PID
-baseline's gains ``pid_kp`` and ``pid_kd`` with their meaning and units (``v`` per rad and per
-rad/s: a PID with ``pid_ki = 0`` plus the feed-forward), ``control_gains_g`` (g_1),
-``hysteresis_gamma`` and the limits. The config has no link constants (mass, length, g are
-the plant's), so ``G`` is the paper's arm's, :data:`GRAVITY_TORQUE_N_M`, a constant of this
-law.
+Its own parameters, declared in its record with their defaults, are ``pdg_kp`` and ``pdg_kd``
+(``v`` per rad and per rad/s, live) and ``pdg_gravity_torque_n_m`` (G, 4.9 N m for the paper's
+arm: m_1 = 1 kg, g = 9.8 m/s^2, l = 1 m); from the controller config it reads
+``control_gains_g`` (g_1), ``hysteresis_gamma`` and the limits.
 """
 
 from __future__ import annotations
@@ -37,11 +35,12 @@ from adaptive_ctrl.config import ControllerConfig
 from adaptive_ctrl.laws.common import BAD_V, FieldBlock, LEADING_FIELDS, LIMITED, OK
 from adaptive_ctrl.methods import Method
 from hyst_node_common.numba_jit import c_sin, kernel
+from hyst_node_common.paramspec import param_spec
 
 FloatArray = npt.NDArray[np.float64]
 
 # The registry record: read from this source without running it, so literal values only
-# (law=__name__: this module is the law).
+# (law=__name__: this module is the law; params: param_spec calls of literal arguments).
 METHOD = Method(
     name='pd_gravity',
     law=__name__,
@@ -52,13 +51,22 @@ METHOD = Method(
     plain_label='PD + gravity feed-forward',
     proposed=False,
     in_paper=False,
-    tune_bounds='pid_kp=0:500,pid_kd=0:100',
+    tune_bounds='pdg_kp=0:500,pdg_kd=0:100',
     color='tab:purple',
     line_style=None,
+    # Named after the method (pdg_...); a method from outside gives their defaults.
+    params=(
+        param_spec('pdg_kp', 'double', 'PD gain K_p on e_1 [1/rad]', '[0, 1e4]', live=True),
+        param_spec('pdg_kd', 'double', 'PD gain K_d on de_1/dt [s/rad]', '[0, 1e4]', live=True),
+        param_spec(
+            'pdg_gravity_torque_n_m',
+            'double',
+            "gravity torque G = m_1 g l / 2 of the arm's link [N m]",
+            '[0, 1e4]',
+        ),
+    ),
+    defaults={'pdg_kp': 18.0, 'pdg_kd': 2.5, 'pdg_gravity_torque_n_m': 4.9},
 )
-
-# m_1 g l / 2 of the paper's arm (SPEC.md, section 4: m_1 = 1 kg, g = 9.8 m/s^2, l = 1 m).
-GRAVITY_TORQUE_N_M = 0.5 * 1.0 * 9.8 * 1.0
 
 # e_1, its rate, the three terms of v and v.
 FIELDS = LEADING_FIELDS + tuple(
@@ -97,10 +105,11 @@ class Diagnostics(NamedTuple):
 
 
 def make_params(cfg: ControllerConfig) -> Params:
-    """Return the constants of ``cfg``: PID gains without K_i, g_1, G / gamma and the limit."""
+    """Return the constants of ``cfg``: the gains, g_1, G / gamma and the limit."""
     limit = cfg.output_limit if cfg.output_limit > 0.0 else cfg.command_limit
-    gravity_v = GRAVITY_TORQUE_N_M / cfg.hysteresis_gamma
-    return Params(cfg.pid_kp, cfg.pid_kd, cfg.control_gains_g[0], gravity_v, limit)
+    gravity_v = cfg.number('pdg_gravity_torque_n_m') / cfg.hysteresis_gamma
+    kp, kd = cfg.number('pdg_kp'), cfg.number('pdg_kd')
+    return Params(kp, kd, cfg.control_gains_g[0], gravity_v, limit)
 
 
 def initial_state(n: int) -> State:

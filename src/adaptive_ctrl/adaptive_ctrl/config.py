@@ -2,15 +2,19 @@
 Controller configuration: the node's frozen config, whose fields declare its parameters.
 
 The schema derived from the fields (:data:`CONTROLLER_PARAMS`) declares the ROS 2 parameters
-and validates parameter files offline. Defaults live only in ``config/paper.yaml`` (section
-``/controller``), the PID baseline's (``pid_*``) too: hand-chosen there, tuned in docs/results.
+and validates parameter files offline; the parameters of the methods' laws are declared in
+their records (:mod:`adaptive_ctrl.methods`) and held by :attr:`ControllerConfig.law_params`.
+Defaults live in ``config/paper.yaml`` (section ``/controller``), the PID baseline's
+(``pid_*``) too: hand-chosen there, tuned in docs/results; a method from another package gives
+its own.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 
-from adaptive_ctrl.methods import BY_NAME, method_names, PID, word_list
+from adaptive_ctrl import methods
+from adaptive_ctrl.methods import BY_NAME, method_names, word_list
 from hyst_node_common.node_params import (
     DIAGNOSTICS_PERIOD_PARAM,
     QOS_DEPTH_PARAM,
@@ -22,9 +26,11 @@ from hyst_node_common.paramspec import (
     node_config,
     NodeConfig,
     param,
+    param_group,
     param_of,
     param_spec,
     ParamSpec,
+    ParamValue,
 )
 from hyst_node_common.timeconv import s_to_ns
 
@@ -43,16 +49,13 @@ def _design_gains(description: str) -> ParamSpec:
     return param_spec('', 'double_array', description, '(0, 1e4]', min_length=2, live=True)
 
 
-def _pid_gain(description: str) -> ParamSpec:
-    """Return the spec of a live non-negative PID gain (0 switches its term off)."""
-    return param_spec('', 'double', description, '[0, 1e4]', live=True)
-
-
 @node_config
 class ControllerConfig(NodeConfig):
     """Validated controller parameters, one field each (its spec: meaning, unit, range)."""
 
     SECTION = SECTION
+    GROUP_PARAMS = tuple(spec for m in methods.METHODS for spec in m.params)
+    DEFAULTS = {k: v for m in methods.METHODS for k, v in m.defaults.items()}
 
     method: str = param(
         'string',
@@ -76,32 +79,8 @@ class ControllerConfig(NodeConfig):
         'double_array', 'known plant gains g_i of (2.1), one per state', '(0, 1e6]', min_length=2
     )
     hysteresis_gamma: float = param('double', 'known hysteresis slope gamma of (2.2)', '(0, 1e6]')
-    filter_omega_n_rad_s: float = param(
-        'double', 'command filter natural frequency omega_n [rad/s]', '(0, 1e5]'
-    )
-    filter_tau: float = param('double', 'command filter damping tau', '(0, 1]')
-    dsc_filter_time_constant_s: float = param(
-        'double', 'DSC first-order filter time constant T_f [s]', '(0, 10]'
-    )
-    pid_kp: float = param_of(
-        _pid_gain(
-            f'PID proportional gain K_p on e_1 = zeta_1 - zeta_d (method {PID}) [1/rad]: '
-            'v = -(K_p e_1 + K_i int e_1 dt + K_d de_1/dt)'
-        )
-    )
-    pid_ki: float = param_of(
-        _pid_gain(
-            f'PID integral gain K_i (method {PID}) [1/(rad s)]; the integral is held while the '
-            'command is clipped (by output_limit, else command_limit) and integrating would push '
-            'it further into the limit (conditional-integration anti-windup)'
-        )
-    )
-    pid_kd: float = param_of(
-        _pid_gain(
-            f'PID derivative gain K_d (method {PID}) [s/rad], on de_1/dt = g_1 zeta_2 - dzeta_d: '
-            'the measured velocity and the reference rate, no differentiation of data'
-        )
-    )
+    # The parameters of the methods' laws (Method.params), name -> value.
+    law_params: Mapping[str, ParamValue] = param_group()
     rbf_grid_min: float = param(
         'double', 'lower edge of the RBF centre grid, every state axis', '[-1e3, 1e3]'
     )
@@ -249,18 +228,16 @@ class ControllerConfig(NodeConfig):
                 f"parameter {section}.reference_kind = 'sine' takes one term but "
                 f'{section}.reference_amplitudes_rad has {n_terms}; use sum_of_sines'
             )
-        dt = self.control_period_s
-        stiff = max(
-            self.filter_omega_n_rad_s,
-            max(self.gains_k) + 1.0,
-            1.0 / self.dsc_filter_time_constant_s,
-        )
-        if stiff * dt > 0.5:
+        rates = {'gains_k': max(self.gains_k) + 1.0}
+        for m in methods.METHODS:
+            rates |= {name: self.number(name) for name in m.stiff_rates}
+            rates |= {name: 1.0 / self.number(name) for name in m.stiff_time_constants}
+        stiff = max(rates.values())
+        if stiff * self.control_period_s > 0.5:
             raise ConfigError(
                 f'controller states are integrated once per period (forward Euler): '
                 f'{section}.control_period_s = {self.control_period_s!r} is too long for '
-                f'filter_omega_n_rad_s / gains_k / dsc_filter_time_constant_s (need period <= '
-                f'{0.5 / stiff:.6g} s)'
+                f'{" / ".join(rates)} (need period <= {0.5 / stiff:.6g} s)'
             )
         if abs(self.safe_command) > self.command_limit:
             need = '|safe_command| <= command_limit'

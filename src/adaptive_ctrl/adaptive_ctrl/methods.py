@@ -1,24 +1,26 @@
 """
-The control methods: the one registry of their names, aliases, labels and defaults.
+The control methods: the one registry of their names, aliases, labels and parameters.
 
 :data:`METHODS` lists them in the order every list of them follows: the paper's proposed
-command-filter controller, its DSC baseline [20] and a PID baseline (:data:`BUILTIN_METHODS`),
-then those other packages add through the entry-point group ``hyst.methods``
-(:data:`EXTERNAL_METHODS`, docs/extending.md; ``HYST_EXTERNAL_METHODS=0`` leaves them out).
-No ROS, no numpy.
+command-filter controller, its DSC baseline [20] and a PID baseline (:data:`BUILTIN_METHODS`,
+the laws of :data:`BUILTIN_LAWS`), then those other packages add through the entry-point group
+``hyst.methods`` (:data:`EXTERNAL_METHODS`, docs/extending.md; ``HYST_EXTERNAL_METHODS=0``
+leaves them out). No ROS, no numpy.
 
-An entry point ``NAME = MODULE:ATTR`` names the ``Method`` record ``ATTR`` of ``MODULE``. The
-registry reads it from the source without running the module (:func:`read_record`): the law
-modules import numba and :mod:`adaptive_ctrl.laws`, which imports this registry, so importing
-them here would be slow and circular. The record must therefore be a ``Method(...)`` call of
-literal values (``law=__name__`` names the module itself).
+A method is one module: its record ``METHOD = Method(...)`` and its law. An entry point
+``NAME = MODULE:ATTR`` names the record ``ATTR`` of ``MODULE``. The registry reads every record
+from the source without running the module (:func:`read_record`): the law modules import numba
+and :mod:`adaptive_ctrl.laws`, which imports this registry, so importing them here would be slow
+and circular. The record must therefore be a ``Method(...)`` call of literal values
+(``law=__name__`` names the module itself; ``params`` is a tuple of ``param_spec(...)`` calls
+of literal arguments).
 """
 
 from __future__ import annotations
 
 import ast
-from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, fields
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field, fields, MISSING, replace
 import importlib.abc
 from importlib.machinery import ModuleSpec, PathFinder
 from importlib.metadata import entry_points, EntryPoint
@@ -27,13 +29,14 @@ import os
 import re
 import sys
 
-COMMAND_FILTER = 'command_filter'
-DSC = 'dsc'
-PID = 'pid'
+from hyst_node_common.paramspec import param_spec, ParamSpec, ParamValue
 
-# The default `hyst tune` search space of the adaptive methods: the design constants the paper
-# chose by trial and error, k_i, a_i (every element in the range), rho and beta.
-_ADAPTIVE_BOUNDS = 'gains_k=2:40,gains_a=0.1:10,adaptation_rho=0.05:5,adaptation_beta=0.1:20'
+# The modules of the methods of this package, in registry order (each one's record: METHOD).
+BUILTIN_LAWS = (
+    'adaptive_ctrl.laws.command_filter',
+    'adaptive_ctrl.laws.dsc',
+    'adaptive_ctrl.laws.pid',
+)
 
 
 @dataclass(frozen=True)
@@ -53,6 +56,13 @@ class Method:
     :param tune_bounds: the default search space of ``hyst tune`` (a ``--bounds`` spec).
     :param color: its matplotlib colour in the figures.
     :param line_style: its line style in the paper's figures (None: not drawn there).
+    :param params: the parameters of its law, declared here once: each a parameter of the
+        controller node (``/controller``), for every method (a parameter file sets them all).
+    :param defaults: their default values, for a method from another package (whose parameters
+        ``config/paper.yaml`` does not list); a parameter file overrides them.
+    :param stiff_rates: those of its parameters that are rates [1/s] of its states, which the
+        forward-Euler step must resolve: ``control_period_s * rate <= 0.5``.
+    :param stiff_time_constants: those that are time constants [s]: ``period / T <= 0.5``.
     """
 
     name: str
@@ -67,6 +77,10 @@ class Method:
     tune_bounds: str
     color: str
     line_style: str | None
+    params: tuple[ParamSpec, ...] = ()
+    defaults: Mapping[str, ParamValue] = field(default_factory=dict, hash=False)
+    stiff_rates: tuple[str, ...] = ()
+    stiff_time_constants: tuple[str, ...] = ()
 
     @property
     def short_name(self) -> str:
@@ -79,52 +93,6 @@ class Method:
         return (*self.aliases, self.name)
 
 
-BUILTIN_METHODS: tuple[Method, ...] = (
-    Method(
-        name=COMMAND_FILTER,
-        law='adaptive_ctrl.laws.command_filter',
-        aliases=('cf',),
-        summary='the paper',
-        label='proposed (command filter)',
-        short_label='proposed',
-        plain_label='proposed (command filter)',
-        proposed=True,
-        in_paper=True,
-        tune_bounds=_ADAPTIVE_BOUNDS,
-        color='tab:blue',
-        line_style='-',
-    ),
-    Method(
-        name=DSC,
-        law='adaptive_ctrl.laws.dsc',
-        aliases=(),
-        summary='baseline [20], a reconstruction',
-        label='DSC baseline [20] (reconstruction)',
-        short_label='DSC [20]',
-        plain_label='DSC baseline',
-        proposed=False,
-        in_paper=True,
-        tune_bounds=_ADAPTIVE_BOUNDS,
-        color='tab:red',
-        line_style='--',
-    ),
-    Method(
-        name=PID,
-        law='adaptive_ctrl.laws.pid',
-        aliases=(),
-        summary='baseline: PID on e_1 with conditional-integration anti-windup',
-        label='PID baseline',
-        short_label='PID',
-        plain_label='PID baseline',
-        proposed=False,
-        in_paper=False,
-        # Its three gains, from 0 (term off) to 25-125 times the hand-chosen ones.
-        tune_bounds='pid_kp=0:500,pid_ki=0:5000,pid_kd=0:100',
-        color='tab:green',
-        line_style=None,
-    ),
-)
-
 ENTRY_POINT_GROUP = 'hyst.methods'
 # The environment variable that leaves the entry points out when it is 0.
 EXTERNAL_METHODS_ENV = 'HYST_EXTERNAL_METHODS'
@@ -134,6 +102,9 @@ LAW_NAMES = ('FIELDS', 'Params', 'State', 'Diagnostics', 'make_params', 'initial
 NAME_PATTERN = re.compile(r'[a-z][a-z0-9_]*')
 _MODULE_PATTERN = re.compile(r'[A-Za-z_]\w*(\.[A-Za-z_]\w*)*')
 _FIELD_NAMES = tuple(f.name for f in fields(Method))
+_REQUIRED_FIELDS = tuple(
+    f.name for f in fields(Method) if f.default is MISSING and f.default_factory is MISSING
+)
 # Its fields of type str (the annotations are strings here).
 _STR_FIELDS = tuple(f.name for f in fields(Method) if f.type == 'str')
 
@@ -258,28 +229,53 @@ def _literal(ep: EntryPoint, field: str, node: ast.expr, module: str) -> object:
     """Return the value of the literal ``node`` (``__name__``: ``module``), else refuse."""
     if isinstance(node, ast.Name) and node.id == '__name__':
         return module
+    if field == 'params' and isinstance(node, (ast.Tuple, ast.List)):
+        return tuple(_param_spec(ep, call, module) for call in node.elts)
     try:
         return ast.literal_eval(node)
     except (ValueError, TypeError, SyntaxError, MemoryError, RecursionError):
         raise _problem(
             ep,
             f'Method field {field} = {ast.unparse(node)[:60]} is not a literal (the registry '
-            'reads the record without running the module: strings, tuples, True/False, None)',
+            'reads the record without running the module: strings, tuples, dicts, True/False, '
+            'None; params a tuple of param_spec(...) calls)',
         ) from None
 
 
-def _check_values(ep: EntryPoint, values: dict[str, object]) -> Method:
+def _param_spec(ep: EntryPoint, node: ast.expr, module: str) -> ParamSpec:
+    """Return the spec of the ``param_spec(...)`` call ``node`` of literal arguments."""
+    func = node.func if isinstance(node, ast.Call) else None
+    if not (isinstance(node, ast.Call) and (
+        (isinstance(func, ast.Name) and func.id == 'param_spec')
+        or (isinstance(func, ast.Attribute) and func.attr == 'param_spec')
+    )):  # fmt: skip
+        raise _problem(ep, f'params entry {ast.unparse(node)[:60]} is not a param_spec(...) call')
+    args = [_literal(ep, 'param_spec', a, module) for a in node.args]
+    kwargs = {kw.arg or '**': _literal(ep, 'param_spec', kw.value, module) for kw in node.keywords}
+    try:
+        spec = param_spec(*args, **kwargs)  # type: ignore[arg-type]  # param_spec checks
+    except (TypeError, ValueError) as exc:
+        raise _problem(ep, f'params entry {ast.unparse(node)[:60]}: {exc}') from None
+    if not isinstance(spec.name, str) or not NAME_PATTERN.fullmatch(spec.name):
+        raise _problem(ep, f'parameter names must match {NAME_PATTERN.pattern}: {spec.name!r}')
+    return spec
+
+
+def _check_values(ep: EntryPoint, values: dict[str, object], builtin: bool) -> Method:
     """Return the Method of the field ``values`` if each has its type, else refuse."""
-    missing = [f for f in _FIELD_NAMES if f not in values]
+    missing = [f for f in _REQUIRED_FIELDS if f not in values]
     if missing:
         raise _problem(ep, f'the Method record lacks {", ".join(missing)}')
     wrong = [f for f in _STR_FIELDS if not isinstance(values[f], str)]
-    aliases = values['aliases']
-    if not (isinstance(aliases, tuple) and all(isinstance(a, str) for a in aliases)):
-        wrong.append('aliases (a tuple of strings)')
+    for name in ('aliases', 'stiff_rates', 'stiff_time_constants'):
+        value = values.get(name, ())
+        if not (isinstance(value, tuple) and all(isinstance(a, str) for a in value)):
+            wrong.append(f'{name} (a tuple of strings)')
     wrong += [f for f in ('proposed', 'in_paper') if not isinstance(values[f], bool)]
     if not (values['line_style'] is None or isinstance(values['line_style'], str)):
         wrong.append('line_style (a string or None)')
+    if not isinstance(values.get('defaults', {}), dict):
+        wrong.append('defaults (a dict)')
     if wrong:
         raise _problem(ep, f'Method fields of the wrong type: {", ".join(wrong)}')
     m = Method(**values)  # type: ignore[arg-type]  # the types are checked above
@@ -290,6 +286,9 @@ def _check_values(ep: EntryPoint, values: dict[str, object]) -> Method:
         raise _problem(ep, f'its name and aliases {m.names} repeat a name')
     if not _MODULE_PATTERN.fullmatch(m.law):
         raise _problem(ep, f'law {m.law!r} is not a module name')
+    m = replace(m, defaults=_checked_defaults(ep, m, builtin))
+    if builtin:
+        return m
     if m.proposed or m.in_paper:
         raise _problem(
             ep,
@@ -301,6 +300,40 @@ def _check_values(ep: EntryPoint, values: dict[str, object]) -> Method:
     return m
 
 
+def _checked_defaults(ep: EntryPoint, m: Method, builtin: bool) -> dict[str, ParamValue]:
+    """
+    Return the defaults of ``m``'s parameters, checked; refuse a repeated name or a bad default.
+
+    A method from another package names its parameters after itself (``NAME_...`` for its
+    name or an alias), so that they cannot clash with the project's, and gives each a
+    default; the built-in methods' defaults are in ``config/paper.yaml``.
+    """
+    names = [spec.name for spec in m.params]
+    if len(set(names)) != len(names):
+        raise _problem(ep, f'its parameters {names} repeat a name')
+    stiff = [n for n in (*m.stiff_rates, *m.stiff_time_constants) if n not in names]
+    if stiff:
+        raise _problem(ep, f'stiff_rates or stiff_time_constants name no parameter: {stiff}')
+    if builtin:
+        if m.defaults:
+            raise _problem(ep, 'the defaults of a built-in method are in config/paper.yaml')
+        return {}
+    prefixes = tuple(f'{n}_' for n in m.names)
+    foreign = [n for n in names if not n.startswith(prefixes)]
+    if foreign:
+        raise _problem(ep, f'parameter {foreign[0]} must begin with {" or ".join(prefixes)}')
+    undeclared = sorted(set(m.defaults) - set(names))
+    if undeclared:
+        raise _problem(ep, f'defaults given for no parameter of it: {undeclared}')
+    missing = [spec.name for spec in m.params if spec.name not in m.defaults]
+    if missing:
+        raise _problem(ep, f'parameter {missing[0]} has no default (Method defaults)')
+    try:
+        return {spec.name: spec.check(m.defaults[spec.name], '') for spec in m.params}
+    except ValueError as exc:
+        raise _problem(ep, f'the default of {exc}') from None
+
+
 def read_record(ep: EntryPoint) -> Method:
     """
     Return the Method record that ``ep`` names, read from its module's source (not run).
@@ -310,7 +343,7 @@ def read_record(ep: EntryPoint) -> Method:
     return _read(ep)[0]
 
 
-def _read(ep: EntryPoint) -> tuple[Method, str, ast.Module]:
+def _read(ep: EntryPoint, builtin: bool = False) -> tuple[Method, str, ast.Module]:
     """Return the record of ``ep`` (:func:`read_record`), its module and the module's tree."""
     match = EntryPoint.pattern.match(ep.value)
     module, attr = (match.group('module'), match.group('attr')) if match else ('', None)
@@ -330,7 +363,7 @@ def _read(ep: EntryPoint) -> tuple[Method, str, ast.Module]:
         if kw.arg in values:
             raise _problem(ep, f'Method field {kw.arg} is given twice')
         values[kw.arg] = _literal(ep, kw.arg, kw.value, module)
-    return _check_values(ep, values), module, tree
+    return _check_values(ep, values, builtin), module, tree
 
 
 def _check_law_names(ep: EntryPoint, m: Method, module: str, tree: ast.Module) -> None:
@@ -370,6 +403,10 @@ def external_methods(eps: Iterable[EntryPoint], taken: Sequence[Method]) -> tupl
         owner = next((o for o in others if o.law == m.law), None)
         if owner is not None:
             raise _problem(ep, f'the law module {m.law} is that of the method {owner.name!r}')
+        for spec in m.params:
+            owner = next((o for o in others if spec.name in {q.name for q in o.params}), None)
+            if owner is not None:
+                raise _problem(ep, f'parameter {spec.name} is that of the method {owner.name!r}')
         _check_law_names(ep, m, module, tree)
         found.append(m)
     return tuple(found)
@@ -388,6 +425,16 @@ def _installed_methods() -> tuple[Method, ...]:
         ) from None
 
 
+def _builtin_methods() -> tuple[Method, ...]:
+    """Return the records of :data:`BUILTIN_LAWS`, read as an entry point's are."""
+    found = []
+    for law in BUILTIN_LAWS:
+        ep = EntryPoint(law.rsplit('.', 1)[1], f'{law}:METHOD', ENTRY_POINT_GROUP)
+        found.append(_read(ep, builtin=True)[0])
+    return tuple(found)
+
+
+BUILTIN_METHODS: tuple[Method, ...] = _builtin_methods()
 # The methods other packages add (docs/extending.md), after the built-in ones.
 EXTERNAL_METHODS: tuple[Method, ...] = _installed_methods()
 METHODS: tuple[Method, ...] = BUILTIN_METHODS + EXTERNAL_METHODS
@@ -397,6 +444,7 @@ _BY_ANY_NAME: dict[str, Method] = {n: m for m in METHODS for n in m.names}
 PAPER_METHODS: tuple[str, ...] = tuple(m.name for m in METHODS if m.in_paper)
 PROPOSED: str = next(m.name for m in METHODS if m.proposed)
 BASELINE: str = next(m.name for m in METHODS if m.in_paper and not m.proposed)
+COMMAND_FILTER, DSC, PID = (m.name for m in BUILTIN_METHODS)
 
 if len(_BY_ANY_NAME) != sum(len(m.names) for m in METHODS):
     raise AssertionError('a method name or alias is given twice')

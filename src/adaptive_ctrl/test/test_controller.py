@@ -12,7 +12,8 @@ from hyst_node_common.param_file import default_param_file, load_param_file, nod
 def paper_config() -> ControllerConfig:
     """Return the controller config of the paper example (config/paper.yaml)."""
     section = node_section(load_param_file(default_param_file()), '/controller')
-    return ControllerConfig.from_params({'method': PROPOSED, **section})
+    values = {**ControllerConfig.DEFAULTS, **section, 'method': PROPOSED}
+    return ControllerConfig.from_params(values)
 
 
 def test_first_command_of_the_paper_example() -> None:

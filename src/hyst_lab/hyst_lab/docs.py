@@ -9,17 +9,13 @@ and tests/unit/lab/test_readme.py keeps the two equal.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from typing import Any
 
-from adaptive_ctrl.config import CONTROLLER_PARAMS
-from adaptive_ctrl.config import SECTION as CONTROLLER_SECTION
+from adaptive_ctrl.config import ControllerConfig
 from hyst_node_common.param_file import default_param_file, load_param_file, node_section
-from hyst_node_common.paramspec import ParamSpec
-from hyst_node_common.recorder_config import RECORDER_PARAMS
-from hyst_node_common.recorder_config import SECTION as RECORDER_SECTION
-from hyst_sim.config import PLANT_PARAMS
-from hyst_sim.config import SECTION as PLANT_SECTION
+from hyst_node_common.paramspec import NodeConfig
+from hyst_node_common.recorder_config import RecorderConfig
+from hyst_sim.config import PlantConfig
 
 
 def _fmt(value: Any) -> str:
@@ -30,14 +26,15 @@ def _fmt(value: Any) -> str:
     return str(value)
 
 
-def params_table(specs: Sequence[ParamSpec], section: str) -> str:
-    """Return a markdown table: name, default, allowed, live, description."""
-    defaults = node_section(load_param_file(default_param_file()), section)
+def params_table(config: type[NodeConfig]) -> str:
+    """Return a markdown table of a node's parameters: name, default, allowed, live, meaning."""
+    section = config.SECTION
+    defaults = {**config.DEFAULTS, **node_section(load_param_file(default_param_file()), section)}
     lines = [
         '| parameter | default | allowed | live | description |',
         '| --- | --- | --- | --- | --- |',
     ]
-    for s in specs:
+    for s in config.PARAMS:
         allowed = s.allowed().replace('|', '\\|')
         live = 'yes' if not s.read_only else 'no'
         lines.append(
@@ -47,10 +44,10 @@ def params_table(specs: Sequence[ParamSpec], section: str) -> str:
     return '\n'.join(lines)
 
 
-NODES: tuple[tuple[str, Sequence[ParamSpec], str], ...] = (
-    ('Plant', PLANT_PARAMS, PLANT_SECTION),
-    ('Controller', CONTROLLER_PARAMS, CONTROLLER_SECTION),
-    ('Recorder', RECORDER_PARAMS, RECORDER_SECTION),
+NODES: tuple[tuple[str, type[NodeConfig]], ...] = (
+    ('Plant', PlantConfig),
+    ('Controller', ControllerConfig),
+    ('Recorder', RecorderConfig),
 )
 
 
@@ -58,8 +55,8 @@ def all_params_markdown() -> str:
     """Return the parameter tables of the nodes (plant, controller, recorder) with headings."""
     return (
         '\n\n'.join(
-            f'#### {title} node (`{section}`)\n\n' + params_table(specs, section)
-            for title, specs, section in NODES
+            f'#### {title} node (`{config.SECTION}`)\n\n' + params_table(config)
+            for title, config in NODES
         )
         + '\n'
     )

@@ -6,18 +6,21 @@ change at run time). :func:`validate_params` checks a mapping of values against 
 raises :class:`ConfigError` with a message that names the parameter, the value and what is
 allowed. :class:`NodeConfig` is the base of a node's frozen config dataclass (built from its
 schema, back to a parameter mapping); with :func:`node_config` each field declares its parameter
-(:func:`param`, :func:`param_of`; a range as an interval, ``'(0, 1]'``) and the schema is derived
-from the fields. Default values are not kept here: they live in ``config/paper.yaml`` only.
+(:func:`param`, :func:`param_of`; a range as an interval, ``'(0, 1]'``), or holds a group of
+parameters declared elsewhere (:func:`param_group`), and the schema is derived from the fields.
+Default values are not kept here: they live in ``config/paper.yaml``.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, Field, field, fields, is_dataclass, replace
+from dataclasses import dataclass, Field, field, fields, replace
 import math
 import re
+from types import MappingProxyType
 from typing import (
     Any,
+    cast,
     ClassVar,
     dataclass_transform,
     Final,
@@ -39,6 +42,7 @@ FIELD_TYPES: Final[dict[ParamKind, object]] = {
     'string_array': tuple[str, ...],
 }
 _SPEC_KEY: Final = 'hyst_node_common.param'  # a parameter field's metadata key of its spec
+_GROUP_KEY: Final = 'hyst_node_common.param_group'  # the metadata key of a group field
 
 
 class ConfigError(ValueError):
@@ -169,17 +173,6 @@ def validate_params(
     return {s.name: s.check(values[s.name], section) for s in specs}
 
 
-def config_to_params(config: object) -> dict[str, Any]:
-    """Return a frozen config dataclass as a plain parameter mapping (arrays as lists)."""
-    if not is_dataclass(config) or isinstance(config, type):
-        raise TypeError(f'expected a config dataclass instance, got {type(config).__name__}')
-    out: dict[str, Any] = {}
-    for f in fields(config):
-        value = getattr(config, f.name)
-        out[f.name] = list(value) if isinstance(value, tuple) else value
-    return out
-
-
 class NodeConfig:
     """
     Base of a node's frozen config dataclass: built from its schema, back to parameters.
@@ -187,10 +180,14 @@ class NodeConfig:
     A subclass (a frozen dataclass with one field per parameter, made by :func:`node_config`
     or one that sets ``PARAMS``, its schema, itself) sets ``SECTION``, its parameter-file
     section, and overrides :meth:`check_consistency` for the relations between parameters.
+    ``GROUP_PARAMS`` are the parameters its :func:`param_group` field holds, ``DEFAULTS``
+    the default values of parameters the packaged parameter file does not list.
     """
 
     PARAMS: ClassVar[tuple[ParamSpec, ...]]
     SECTION: ClassVar[str]
+    GROUP_PARAMS: ClassVar[tuple[ParamSpec, ...]] = ()
+    DEFAULTS: ClassVar[Mapping[str, ParamValue]] = {}
     __dataclass_fields__: ClassVar[dict[str, Field[Any]]]  # set by the dataclass decorator
 
     @classmethod
@@ -198,13 +195,37 @@ class NodeConfig:
         """Validate a full parameter mapping and return the config, or raise ConfigError."""
         where = cls.SECTION if section is None else section
         checked = validate_params(cls.PARAMS, values, where)
-        cfg = cls(**checked)
+        group = {s.name for s in cls.GROUP_PARAMS}
+        fields_: dict[str, object] = {k: v for k, v in checked.items() if k not in group}
+        for f in cls.__dataclass_fields__.values():
+            if f.metadata.get(_GROUP_KEY):
+                fields_[f.name] = MappingProxyType({k: checked[k] for k in checked if k in group})
+        cfg = cls(**fields_)
         cfg.check_consistency(where)
         return cfg
 
+    def value(self, name: str) -> ParamValue:
+        """Return the value of the parameter ``name`` (a field's or a group's)."""
+        if name in self.__dataclass_fields__:
+            value: ParamValue = getattr(self, name)
+            return value
+        for f in self.__dataclass_fields__.values():
+            group = getattr(self, f.name) if f.metadata.get(_GROUP_KEY) else {}
+            if name in group:
+                return cast(ParamValue, group[name])
+        raise KeyError(f'{type(self).__name__} has no parameter {name!r}')
+
+    def number(self, name: str) -> float:
+        """Return the value of the ``double`` parameter ``name``."""
+        value = self.value(name)
+        if isinstance(value, bool) or not isinstance(value, float):
+            raise TypeError(f'parameter {name} = {value!r} is not a double')
+        return value
+
     def to_params(self) -> dict[str, Any]:
         """Return the parameters as a plain mapping (arrays as lists), for YAML and ROS."""
-        return config_to_params(self)
+        values = {s.name: self.value(s.name) for s in self.PARAMS}
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in values.items()}
 
     def replace(self, changes: Mapping[str, object], section: str | None = None) -> Self:
         """Return a validated copy with ``changes`` applied (all checks re-run)."""
@@ -218,8 +239,8 @@ class NodeConfig:
     def relation_error(self, section: str, first: str, second: str, need: str) -> ConfigError:
         """Return the error of parameters ``first`` and ``second`` that break ``need``."""
         return ConfigError(
-            f'parameters {section}.{first} = {getattr(self, first)!r} and '
-            f'{section}.{second} = {getattr(self, second)!r}: need {need}'
+            f'parameters {section}.{first} = {self.value(first)!r} and '
+            f'{section}.{second} = {self.value(second)!r}: need {need}'
         )
 
 
@@ -348,6 +369,16 @@ def param_of(spec: ParamSpec) -> Any:
     return field(metadata={_SPEC_KEY: spec})
 
 
+def param_group() -> Any:
+    """
+    Return a config field that holds the values of its class's ``GROUP_PARAMS``.
+
+    A read-only mapping, name -> value; :meth:`NodeConfig.value` reads one. In the schema
+    the group's parameters stand where the field is declared.
+    """
+    return field(metadata={_GROUP_KEY: True}, hash=False)
+
+
 def _field_spec(owner: type, f: Field[Any], annotation: object) -> ParamSpec:
     """
     Return the spec that the field ``f`` of ``owner`` declares, named after the field.
@@ -379,17 +410,33 @@ def _type_text(annotation: object) -> str:
 ConfigT = TypeVar('ConfigT', bound=NodeConfig)
 
 
-@dataclass_transform(frozen_default=True, field_specifiers=(param, param_of))
+@dataclass_transform(frozen_default=True, field_specifiers=(param, param_of, param_group))
 def node_config(cls: type[ConfigT]) -> type[ConfigT]:
     """
     Make a :class:`NodeConfig` subclass a frozen dataclass whose fields declare its parameters.
 
-    Every field is a :func:`param` or a :func:`param_of`; ``PARAMS``, the schema, is their
-    specs in the fields' order.
+    Every field is a :func:`param` or a :func:`param_of`, or the one :func:`param_group`;
+    ``PARAMS``, the schema, is their specs in the fields' order, the group's in its place.
+
+    :raises TypeError: naming the class, if it sets ``PARAMS``, has ``GROUP_PARAMS`` but not
+        one group field (or the reverse), or two of its parameters share a name.
     """
     if 'PARAMS' in vars(cls):
         raise TypeError(f'{cls.__name__} sets PARAMS: node_config derives it from the fields')
     config = dataclass(frozen=True)(cls)
     annotations = get_type_hints(config)
-    config.PARAMS = tuple(_field_spec(config, f, annotations[f.name]) for f in fields(config))
+    groups = [f for f in fields(config) if f.metadata.get(_GROUP_KEY)]
+    if len(groups) != (1 if config.GROUP_PARAMS else 0):
+        raise TypeError(f'{cls.__name__}: one param_group() field holds GROUP_PARAMS, if any')
+    specs: list[ParamSpec] = []
+    for f in fields(config):
+        if f.metadata.get(_GROUP_KEY):
+            specs += config.GROUP_PARAMS
+        else:
+            specs.append(_field_spec(config, f, annotations[f.name]))
+    names = [s.name for s in specs]
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise TypeError(f'{cls.__name__}: parameter {twice[0]} is declared twice')
+    config.PARAMS = tuple(specs)
     return config

@@ -36,7 +36,7 @@ from hyst_node_common.loop_monitor import LoopMonitor
 from hyst_node_common.param_file import load_param_file
 from hyst_node_common.paramspec import ConfigError, NodeConfig
 from hyst_node_common.realtime import RealtimeLoop, stop_and_report
-from hyst_node_common.ros_params import declare_and_read
+from hyst_node_common.ros_params import declare_and_read, packaged_defaults
 from hyst_node_common.throttle import Throttle
 from hyst_node_common.topics import CLOCK_TOPIC
 
@@ -83,7 +83,9 @@ class ConfiguredNode(StoppableNode, Generic[ConfigT]):
         """Create the node ``name`` and read its config (kwargs go to Node)."""
         super().__init__(name, **kwargs)  # type: ignore[arg-type]
         self._throttle = Throttle(WARN_THROTTLE_S)  # hot-path log lines, cheaply throttled
-        values = declare_and_read(self, config_type.PARAMS, config_type.SECTION)
+        section = config_type.SECTION
+        defaults = {**config_type.DEFAULTS, **packaged_defaults(section)}
+        values = declare_and_read(self, config_type.PARAMS, section, defaults)
         self.config: ConfigT = config_type.from_params(values, config_type.SECTION)
         self.rt_loop: RealtimeLoop | None = None
         self._stopped_monitor: LoopMonitor | None = None

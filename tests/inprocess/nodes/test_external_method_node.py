@@ -49,6 +49,10 @@ def test_the_example_method_in_lockstep_matches_hyst_sim(ros_context: Context, n
         )
         assert controller.config.method == EXAMPLE
         assert controller.controller.law.__name__ == 'hyst_pd_gravity.pd_gravity'
+        # Its own parameters, declared with the defaults of its record (paper.yaml has none).
+        assert controller.get_parameter('pdg_kp').value == 18.0
+        assert controller.get_parameter('pdg_gravity_torque_n_m').value == 4.9
+        assert controller.describe_parameter('pdg_kp').read_only is False
         group.add(recorder, plant, controller)
         spin_until(
             group.executor,

@@ -153,7 +153,7 @@ def test_valid_overrides_are_used(ros_context: Context) -> None:
     )
     try:
         assert node.config.gains_k == (12.0, 11.0)
-        assert node.config.filter_tau == 1.0
+        assert node.config.number('filter_tau') == 1.0
     finally:
         node.destroy_node()
 

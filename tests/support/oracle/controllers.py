@@ -356,7 +356,7 @@ class CommandFilterController(_RecursiveController):
     def make_filters(cfg: ControllerConfig) -> list[SecondOrderCommandFilter]:
         """Return the n - 1 command filters (3.1)-(3.2) of ``cfg`` (ValueError: bad values)."""
         return [
-            SecondOrderCommandFilter(cfg.filter_omega_n_rad_s, cfg.filter_tau)
+            SecondOrderCommandFilter(cfg.number('filter_omega_n_rad_s'), cfg.number('filter_tau'))
             for _ in range(cfg.order - 1)
         ]
 
@@ -427,7 +427,10 @@ class DSCController(_RecursiveController):
     @staticmethod
     def make_filters(cfg: ControllerConfig) -> list[FirstOrderFilter]:
         """Return the n - 1 first-order filters of ``cfg`` (ValueError: bad time constant)."""
-        return [FirstOrderFilter(cfg.dsc_filter_time_constant_s) for _ in range(cfg.order - 1)]
+        return [
+            FirstOrderFilter(cfg.number('dsc_filter_time_constant_s'))
+            for _ in range(cfg.order - 1)
+        ]
 
     def _clear_estimates(self) -> None:
         self.theta_hat = np.zeros(self.n)
@@ -511,9 +514,9 @@ class PIDController(ControllerBase):
         e1 = float(x[0]) - zd
         de1 = cfg.control_gains_g[0] * float(x[1]) - dzd
         integral = self.integral
-        p_term = -cfg.pid_kp * e1
-        i_term = -cfg.pid_ki * integral
-        d_term = -cfg.pid_kd * de1
+        p_term = -cfg.number('pid_kp') * e1
+        i_term = -cfg.number('pid_ki') * integral
+        d_term = -cfg.number('pid_kd') * de1
         v = p_term + i_term + d_term
         if not math.isfinite(v):
             raise ControllerDiverged(f'control law gave v = {v!r}')

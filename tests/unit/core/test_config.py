@@ -211,9 +211,11 @@ def test_default_param_file_is_config_paper_yaml() -> None:
     assert set(sections) == {'/plant', '/controller', '/recorder', '/experiment'}
     # One control period: the same parameter, the same value, in both node sections.
     assert sections['/plant']['control_period_s'] == sections['/controller']['control_period_s']
-    # The file holds every schema parameter (it is the single source of defaults).
+    # The file holds every schema parameter (it is the single source of defaults) but those of
+    # methods from other packages, whose records give theirs.
     assert set(node_section(sections, '/plant')) == {s.name for s in PLANT_PARAMS}
-    assert set(node_section(sections, '/controller')) == {s.name for s in CONTROLLER_PARAMS}
+    project = {s.name for s in CONTROLLER_PARAMS} - set(ControllerConfig.DEFAULTS)
+    assert set(node_section(sections, '/controller')) == project
 
 
 def test_paper_defaults_match_spec_table() -> None:
@@ -240,7 +242,7 @@ def test_paper_defaults_match_spec_table() -> None:
     model = p.build_model()
     assert isinstance(model, SingleLinkArm) and model.control_gains == c.control_gains_g
     # The project's defaults for what the paper leaves open (SPEC.md table).
-    assert (c.filter_omega_n_rad_s, c.filter_tau) == (50.0, 0.9)
+    assert (c.number('filter_omega_n_rad_s'), c.number('filter_tau')) == (50.0, 0.9)
     assert (c.rbf_grid_min, c.rbf_grid_max, c.rbf_points_per_dim, c.rbf_width) == (
         -2.0,
         2.0,
@@ -254,7 +256,7 @@ def test_paper_defaults_match_spec_table() -> None:
     assert (p.hysteresis_u0, p.hysteresis_v0) == (0.0, 0.0)
     assert e.t_end_s == 20.0 and e.window_s == (5.0, 20.0)
     assert c.output_limit == 0.0  # no limit by default
-    assert c.dsc_filter_time_constant_s == 0.02  # SPEC.md: T_f = 0.02 s
+    assert c.number('dsc_filter_time_constant_s') == 0.02  # SPEC.md: T_f = 0.02 s
 
 
 def test_third_order_file() -> None:

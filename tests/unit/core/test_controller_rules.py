@@ -35,7 +35,8 @@ MS = 1_000_000
 
 def paper() -> ControllerConfig:
     sections = load_param_file(Path(default_param_file()))
-    return ControllerConfig.from_params(node_section(sections, '/controller'))
+    section = {**ControllerConfig.DEFAULTS, **node_section(sections, '/controller')}
+    return ControllerConfig.from_params(section)
 
 
 def fields(q: float, dq: float = 0.0, sec: int = 1, names: tuple[str, ...] = ('joint1',)):

@@ -45,6 +45,7 @@ from hyst_lab.cli import main
 from hyst_lab.offline.fastsim import simulate_fast
 from hyst_lab.offline.params import load_run_config, RunConfig
 from hyst_lab.studies import engine, points, sweep, tune
+from hyst_node_common.paramspec import param_spec
 
 REPO = Path(__file__).resolve().parents[3]
 EXAMPLE = 'pd_gravity'
@@ -202,6 +203,74 @@ def test_a_clash_or_a_bad_record_is_refused(
     refused([ep], expected)
 
 
+PARAMS = """\
+    params=(
+        param_spec('ext_p_gain', 'double', 'a gain [1/rad]', '[0, 10]', live=True),
+        paramspec.param_spec('ext_p_mode', 'string', 'a mode', choices=('a', 'b')),
+    ),
+    defaults={'ext_p_gain': 2, 'ext_p_mode': 'b'},
+    stiff_rates=('ext_p_gain',),
+"""
+
+
+def write_params(mods: Path, module: str, params: str = PARAMS) -> EntryPoint:
+    """Write a record of ``module`` with the fields ``params``; return its entry point."""
+    ep = write_module(mods, module)
+    path = mods / f'{module}.py'
+    text = path.read_text().replace(
+        '    line_style=None,\n)', '    line_style=None,\n' + params + ')'
+    )
+    path.write_text(text)
+    return ep
+
+
+def test_a_record_declares_its_parameters_with_defaults(mods: Path) -> None:
+    ep = write_params(mods, 'ext_p')
+    (m,) = external_methods([ep], BUILTIN_METHODS)
+    assert m.params == (
+        param_spec('ext_p_gain', 'double', 'a gain [1/rad]', '[0, 10]', live=True),
+        param_spec('ext_p_mode', 'string', 'a mode', choices=('a', 'b')),
+    )
+    assert m.defaults == {'ext_p_gain': 2.0, 'ext_p_mode': 'b'}  # checked: a double
+    assert m.stiff_rates == ('ext_p_gain',) and m.stiff_time_constants == ()
+
+
+@pytest.mark.parametrize(
+    ('old', 'new', 'expected'),
+    [
+        ("'ext_p_mode', 'string'", "'mode', 'string'", 'parameter mode must begin with ext_p_'),
+        ("'[0, 10]'", "'[0, 1'", "malformed interval '[0, 1'"),
+        ("'[0, 10]'", 'RANGE', 'param_spec = RANGE is not a literal'),
+        ("param_spec('ext_p_gain'", "spec('ext_p_gain'", 'is not a param_spec(...) call'),
+        ('live=True', 'alive=True', "unexpected keyword argument 'alive'"),
+        ("'ext_p_gain': 2,", "'ext_p_gain': 20,", 'the default of parameter ext_p_gain = 20'),
+        ("'ext_p_gain': 2,", '', 'parameter ext_p_gain has no default'),
+        (
+            "'ext_p_mode': 'b'",
+            "'ext_p_mode': 'b', 'ext_p_x': 1",
+            'defaults given for no parameter',
+        ),
+        ("stiff_rates=('ext_p_gain',)", "stiff_rates=('ext_p_rate',)", 'name no parameter'),
+        ("'ext_p_mode', 'string'", "'ext_p_gain', 'string'", 'repeat a name'),
+    ],
+)
+def test_a_bad_parameter_of_a_record_is_refused(
+    mods: Path, old: str, new: str, expected: str
+) -> None:
+    assert old in PARAMS
+    refused([write_params(mods, 'ext_p', PARAMS.replace(old, new))], expected)
+
+
+def test_a_parameter_of_another_method_is_refused(mods: Path) -> None:
+    one = """\
+    params=(param_spec('ext_p_q_gain', 'double', 'a gain', '[0, 1]'),),
+    defaults={'ext_p_q_gain': 0.5},
+"""
+    first = write_params(mods, 'ext_p', one)  # ext_p_q_gain begins with ext_p_
+    second = write_params(mods, 'ext_p_q', one)
+    refused([first, second], "parameter ext_p_q_gain is that of the method 'ext_p'")
+
+
 def test_an_entry_point_not_named_after_its_method_is_refused(mods: Path) -> None:
     ep = write_module(mods, 'ext_d', name='other')
     ep = EntryPoint('ext_d', ep.value, ENTRY_POINT_GROUP)
@@ -357,7 +426,7 @@ def test_the_example_is_registered_and_its_law_is_its_module() -> None:
     assert law.__name__ == m.law == 'hyst_pd_gravity.pd_gravity'
     assert law.METHOD == m  # the record the registry read is the one the module builds
     assert methods.aliases()['pdg'] == EXAMPLE
-    assert tune.DEFAULT_BOUNDS[EXAMPLE] == 'pid_kp=0:500,pid_kd=0:100'
+    assert tune.DEFAULT_BOUNDS[EXAMPLE] == 'pdg_kp=0:500,pdg_kd=0:100'
     from hyst_lab.analysis import figures
 
     assert figures.METHOD_LABELS[EXAMPLE] == 'PD + gravity feed-forward (example)'
@@ -372,7 +441,7 @@ def test_the_example_law_is_pd_plus_gravity_feed_forward() -> None:
     e1 = 0.5 - 0.0  # zeta_d(0) = 0, dzeta_d(0) = 0.5 * 2 = 1
     de1 = cfg.control_gains_g[0] * 0.3 - 1.0
     g = 0.5 * 1.0 * 9.8 * 1.0 / cfg.hysteresis_gamma * math.sin(0.5)
-    v = -cfg.pid_kp * e1 - cfg.pid_kd * de1 + g
+    v = -18.0 * e1 - 2.5 * de1 + g  # the defaults of its record
     assert step.v == pytest.approx(v, rel=1e-15) and not step.limited
     values = dict(zip(c.field_names, step.values))
     assert values['g_term'] == pytest.approx(g, rel=1e-15) and values['v'] == step.v
@@ -430,19 +499,22 @@ def short(tmp_path: Path) -> Path:
 @needs_example
 def test_hyst_sweep_runs_the_example(short: Path, tmp_path: Path) -> None:
     base = load_run_config(short)
-    pts = points.grid_points(points.parse_grid('method=pdg|pid,pid_kp=10|30'))
+    pts = points.grid_points(points.parse_grid('method=pdg|pid,pdg_kp=10|30'))
     result = sweep.run_sweep(base, pts, out_dir=tmp_path / 'out')
-    assert [(r['method'], r['pid_kp']) for r in result.rows] == [
+    assert [(r['method'], r['pdg_kp']) for r in result.rows] == [
         (EXAMPLE, 10.0),
         (EXAMPLE, 30.0),
         ('pid', 10.0),
         ('pid', 30.0),
     ]
     assert all(r['bounded'] for r in result.rows)
+    # Its own gain moves its runs, not the PID's.
+    assert result.rows[0]['rms_e1'] != result.rows[1]['rms_e1']
+    assert result.rows[2]['rms_e1'] == result.rows[3]['rms_e1']
     one = base.with_method(EXAMPLE)
     alone = engine.run_metrics(one, simulate_fast(one, 1.0), 1.0)
     assert result.base_metrics['rms_e1'] == alone['rms_e1']
-    argv = ['--config', str(short), '--grid', 'pid_kd=1|4', '--no-progress']
+    argv = ['--config', str(short), '--grid', 'pdg_kd=1|4', '--no-progress']
     code = main(['sweep', *argv, '--out', str(tmp_path / 'cli')])
     assert code == 0
     assert (tmp_path / 'cli' / 'sweep.csv').read_text().count('\n') == 3
@@ -454,19 +526,19 @@ def test_hyst_tune_tunes_the_example_over_its_default_bounds(
 ) -> None:
     base: RunConfig = load_run_config(short)
     bounds = tune.default_bounds(base)
-    assert [b.text() for b in bounds] == ['pid_kp=0.0:500.0', 'pid_kd=0.0:100.0']
+    assert [b.text() for b in bounds] == ['pdg_kp=0.0:500.0', 'pdg_kd=0.0:100.0']
     result = tune.tune(base, maxiter=2, popsize=2, seed=3)
-    assert set(result.params) == {'pid_kp', 'pid_kd'}
+    assert set(result.params) == {'pdg_kp', 'pdg_kd'}
     assert result.objective <= result.start_objective
     out = tmp_path / 'tuned.yaml'
     argv = ['--config', str(short), '--maxiter', '1', '--popsize', '2', '--no-progress']
     code = main(['tune', *argv, '--out', str(out)])
     captured = capsys.readouterr()
     assert code in (0, 1), captured.err
-    assert f'method {EXAMPLE}' in captured.err and 'pid_kd' in captured.out
+    assert f'method {EXAMPLE}' in captured.err and 'pdg_kd' in captured.out
     tuned = load_run_config(out)
     assert tuned.controller.method == EXAMPLE
-    assert 0.0 <= tuned.controller.pid_kp <= 500.0
+    assert 0.0 <= tuned.controller.number('pdg_kp') <= 500.0
 
 
 @needs_example

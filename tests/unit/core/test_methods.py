@@ -3,8 +3,9 @@ The registry of the control methods (adaptive_ctrl.methods) and what derives fro
 
 Every method resolves by its name and its aliases, an unknown name is refused naming the
 accepted ones, and the lists the parameter schema, the CLI and the launch files offer are the
-registry's in its order. No module of src/ but the registry spells a method's name in a string
-constant (docstrings aside): the others import the constants or look the method up.
+registry's in its order. No module of src/ but a method's own (its record and law) spells its
+name in a string constant (docstrings aside): the others import the constants or look the method
+up.
 
 The registry is the built-in methods, then those of installed packages (the entry points of
 ``hyst.methods``; in the project venv the example examples/hyst_pd_gravity): the literal
@@ -44,11 +45,18 @@ from hyst_node_common.paramspec import ConfigError
 
 REPO = Path(__file__).resolve().parents[3]
 SRC = REPO / 'src'
-REGISTRY = SRC / 'adaptive_ctrl' / 'adaptive_ctrl' / 'methods.py'
-# Every name a method is selected by: the registry's own spelling of them.
-NAMES = ('command_filter', 'dsc', 'pid', 'cf')
-# A name as a word of a longer text: not part of an identifier such as pid_kp or dsc_filter.
-NAME_WORD = re.compile(r'(?<!\w)(?:' + '|'.join(NAMES) + r')(?!\w)')
+LAWS = SRC / 'adaptive_ctrl' / 'adaptive_ctrl' / 'laws'
+# Every name a method is selected by, and the one module that spells it: its record's.
+OWNERS = {
+    'command_filter': LAWS / 'command_filter.py',
+    'cf': LAWS / 'command_filter.py',
+    'dsc': LAWS / 'dsc.py',
+    'pid': LAWS / 'pid.py',
+}
+NAMES = tuple(OWNERS)
+# A name as a word of a longer text: not part of an identifier such as pid_kp or dsc_filter,
+# nor the last part of a module's dotted name.
+NAME_WORD = re.compile(r'(?<![\w.])(?:' + '|'.join(NAMES) + r')(?!\w)')
 # The installed packages' methods, after the built-in ones: their names and their short names.
 EXTRA_NAMES = tuple(m.name for m in EXTERNAL_METHODS)
 EXTRA_SHORT = tuple(m.short_name for m in EXTERNAL_METHODS)
@@ -133,6 +141,8 @@ def test_each_method_s_law_module_is_a_law_and_the_oracle_covers_it() -> None:
     for m in BUILTIN_METHODS:  # an installed package's method has no readable oracle here
         assert controllers.controller_class(m.name).method == m.name
     assert law_module('cf') is law_module(PROPOSED)
+    for m in METHODS:  # the record the registry read from the source is the one the law builds
+        assert law_module(m.name).METHOD == m
     with pytest.raises(ValueError, match="^unknown method 'lqr'"):
         law_module('lqr')
 
@@ -217,17 +227,16 @@ def method_spellings(src: Path, *, in_text: bool = False) -> list[str]:
     """
     Return ``path:line: 'value'`` of each string constant under ``src`` that spells a name.
 
-    The registry module is left out. A constant spells a name when it is one (``in_text``:
-    when it holds one as a word, as in ``'cf,dsc'`` or ``'(cf, dsc, pid)'``).
+    A name's own module (:data:`OWNERS`) is left out for it. A constant spells a name when it
+    is one (``in_text``: when it holds one as a word, as in ``'cf,dsc'`` or ``'(cf, dsc, pid)'``).
     """
     found = []
     for path in sorted(src.rglob('*.py')):
-        if path.resolve() == REGISTRY.resolve():
-            continue
         tree = ast.parse(path.read_text(encoding='utf-8'), str(path))
         for node in sorted(_string_values(tree), key=lambda n: (n.lineno, n.col_offset)):
             value = node.value
-            if value in NAMES or (in_text and NAME_WORD.search(value)):
+            words = NAME_WORD.findall(value) if in_text else [value] if value in NAMES else []
+            if any(OWNERS[w].resolve() != path.resolve() for w in words):
                 found.append(f'{path.relative_to(src)}:{node.lineno}: {value!r}')
     return found
 
@@ -235,14 +244,12 @@ def method_spellings(src: Path, *, in_text: bool = False) -> list[str]:
 def test_no_module_but_the_registry_spells_a_method_name() -> None:
     assert len(list(SRC.rglob('*.py'))) > 100
     found = method_spellings(SRC)
-    assert not found, 'method names spelled outside adaptive_ctrl/methods.py:\n' + '\n'.join(found)
+    assert not found, "method names spelled outside their method's module:\n" + '\n'.join(found)
 
 
 def test_no_message_or_help_text_spells_a_method_name() -> None:
     found = method_spellings(SRC, in_text=True)
-    assert not found, 'texts naming a method outside adaptive_ctrl/methods.py:\n' + '\n'.join(
-        found
-    )
+    assert not found, 'texts naming a method outside its module:\n' + '\n'.join(found)
 
 
 def test_the_spelling_check_sees_names_and_skips_docstrings(tmp_path: Path) -> None:

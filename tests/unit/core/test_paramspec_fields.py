@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import fields, FrozenInstanceError, MISSING
 import inspect
 
@@ -19,9 +20,11 @@ from hyst_node_common.paramspec import (
     node_config,
     NodeConfig,
     param,
+    param_group,
     param_of,
     param_spec,
     ParamSpec,
+    ParamValue,
     parse_interval,
 )
 from hyst_node_common.recorder_config import RECORDER_PARAMS, RecorderConfig
@@ -40,12 +43,14 @@ def test_schema_is_the_fields_specs_in_order(
     config: type[NodeConfig], schema: tuple[ParamSpec, ...]
 ) -> None:
     assert config.PARAMS is schema
-    assert [s.name for s in schema] == [f.name for f in fields(config)]
+    group = [s.name for s in config.GROUP_PARAMS]
+    names = [n for f in fields(config) for n in (group if f.name == 'law_params' else [f.name])]
+    assert [s.name for s in schema] == names
     assert all(isinstance(s, ParamSpec) for s in schema)
     # every field is a required constructor argument, none has a default
     assert all(f.default is MISSING and f.default_factory is MISSING for f in fields(config))
     signature = inspect.signature(config)
-    assert list(signature.parameters) == [s.name for s in schema]
+    assert list(signature.parameters) == [f.name for f in fields(config)]
     assert all(p.default is inspect.Parameter.empty for p in signature.parameters.values())
     with pytest.raises(TypeError, match='missing'):
         config()
@@ -89,6 +94,55 @@ def test_a_spec_is_named_after_its_field() -> None:
         cfg.rate_hz = 3.0  # type: ignore[misc]
     with pytest.raises(ConfigError, match=r'parameter /small.rate_hz = 0 is invalid'):
         cfg.replace({'rate_hz': 0})
+
+
+def test_a_group_field_holds_the_group_params_in_its_place() -> None:
+    extra = (SHARED, ParamSpec('gain', 'double', 'a gain', minimum=0.0, read_only=False))
+
+    @node_config
+    class Grouped(NodeConfig):
+        SECTION = '/grouped'
+        GROUP_PARAMS = extra
+
+        first: float = param('double', 'the first')
+        group: Mapping[str, ParamValue] = param_group()
+        last: str = param('string', 'the last')
+
+    assert [s.name for s in Grouped.PARAMS] == ['first', 'shared', 'gain', 'last']
+    cfg = Grouped.from_params({'first': 1.0, 'shared': 2, 'gain': 3, 'last': 'x'})
+    assert dict(cfg.group) == {'shared': 2, 'gain': 3.0}
+    assert (cfg.value('first'), cfg.value('shared'), cfg.number('gain')) == (1.0, 2, 3.0)
+    assert cfg.to_params() == {'first': 1.0, 'shared': 2, 'gain': 3.0, 'last': 'x'}
+    assert cfg.replace({'gain': 4.0}).number('gain') == 4.0
+    with pytest.raises(TypeError, match='parameter shared = 2 is not a double'):
+        cfg.number('shared')
+    with pytest.raises(KeyError, match="Grouped has no parameter 'other'"):
+        cfg.value('other')
+    with pytest.raises(ConfigError, match=r'parameter /grouped.gain = -1.0 is invalid'):
+        cfg.replace({'gain': -1.0})
+    with pytest.raises(TypeError):
+        cfg.group['gain'] = 5.0  # type: ignore[index]  # read-only
+
+
+def test_a_group_without_its_field_or_a_name_twice_is_refused() -> None:
+    with pytest.raises(TypeError, match=r'^Lost: one param_group\(\) field holds GROUP_PARAMS'):
+
+        @node_config
+        class Lost(NodeConfig):
+            SECTION = '/lost'
+            GROUP_PARAMS = (SHARED,)
+
+            first: float = param('double', 'the first')
+
+    with pytest.raises(TypeError, match=r'^Clash: parameter shared is declared twice$'):
+
+        @node_config
+        class Clash(NodeConfig):
+            SECTION = '/clash'
+            GROUP_PARAMS = (SHARED,)
+
+            shared: int = param_of(SHARED)
+            group: Mapping[str, ParamValue] = param_group()
 
 
 def test_a_field_without_a_spec_is_refused() -> None:

@@ -39,9 +39,39 @@ from adaptive_ctrl.laws.common import (
     clip,
     rbf_squared_norm,
 )
+from adaptive_ctrl.methods import Method
 from hyst_node_common.numba_jit import c_pow, inline_kernel
+from hyst_node_common.paramspec import param_spec
 
 Vector = npt.NDArray[np.float64]
+
+# The record (adaptive_ctrl.methods: literal values, read without running this module).
+METHOD = Method(
+    name='command_filter',
+    law=__name__,
+    aliases=('cf',),
+    summary='the paper',
+    label='proposed (command filter)',
+    short_label='proposed',
+    plain_label='proposed (command filter)',
+    proposed=True,
+    in_paper=True,
+    # The design constants the paper chose by trial and error: k_i, a_i (every element in
+    # the range), rho and beta.
+    tune_bounds='gains_k=2:40,gains_a=0.1:10,adaptation_rho=0.05:5,adaptation_beta=0.1:20',
+    color='tab:blue',
+    line_style='-',
+    params=(
+        param_spec(
+            'filter_omega_n_rad_s',
+            'double',
+            'command filter natural frequency omega_n [rad/s]',
+            '(0, 1e5]',
+        ),
+        param_spec('filter_tau', 'double', 'command filter damping tau', '(0, 1]'),
+    ),
+    stiff_rates=('filter_omega_n_rad_s',),
+)
 
 FIELDS = backstepping_fields(compensated=True, theta_per_step=False)
 
@@ -68,15 +98,9 @@ Diagnostics = BacksteppingDiagnostics
 
 
 def make_params(cfg: ControllerConfig) -> Params:
-    """Return the constants of ``cfg``; ValueError for a bad filter constant."""
-    shared = backstepping_params(cfg)
-    if not (math.isfinite(cfg.filter_omega_n_rad_s) and cfg.filter_omega_n_rad_s > 0.0):
-        raise ValueError(
-            f'filter omega_n must be finite and > 0, got {cfg.filter_omega_n_rad_s!r}'
-        )
-    if not (math.isfinite(cfg.filter_tau) and 0.0 < cfg.filter_tau <= 1.0):
-        raise ValueError(f'filter tau must be in (0, 1], got {cfg.filter_tau!r}')
-    return Params(shared, cfg.filter_omega_n_rad_s, cfg.filter_tau)
+    """Return the constants of ``cfg``."""
+    omega_n, tau = cfg.number('filter_omega_n_rad_s'), cfg.number('filter_tau')
+    return Params(backstepping_params(cfg), omega_n, tau)
 
 
 def initial_state(n: int) -> State:

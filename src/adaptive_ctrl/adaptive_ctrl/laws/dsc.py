@@ -33,9 +33,37 @@ from adaptive_ctrl.laws.common import (
     clip,
     rbf_squared_norm,
 )
+from adaptive_ctrl.methods import Method
 from hyst_node_common.numba_jit import c_pow, inline_kernel
+from hyst_node_common.paramspec import param_spec
 
 Vector = npt.NDArray[np.float64]
+
+# The record (adaptive_ctrl.methods: literal values, read without running this module).
+METHOD = Method(
+    name='dsc',
+    law=__name__,
+    aliases=(),
+    summary='baseline [20], a reconstruction',
+    label='DSC baseline [20] (reconstruction)',
+    short_label='DSC [20]',
+    plain_label='DSC baseline',
+    proposed=False,
+    in_paper=True,
+    # The design constants of the proposed method's search space.
+    tune_bounds='gains_k=2:40,gains_a=0.1:10,adaptation_rho=0.05:5,adaptation_beta=0.1:20',
+    color='tab:red',
+    line_style='--',
+    params=(
+        param_spec(
+            'dsc_filter_time_constant_s',
+            'double',
+            'DSC first-order filter time constant T_f [s]',
+            '(0, 10]',
+        ),
+    ),
+    stiff_time_constants=('dsc_filter_time_constant_s',),
+)
 
 FIELDS = backstepping_fields(compensated=False, theta_per_step=True)
 
@@ -59,12 +87,8 @@ Diagnostics = BacksteppingDiagnostics
 
 
 def make_params(cfg: ControllerConfig) -> Params:
-    """Return the constants of ``cfg``; ValueError for a bad filter constant."""
-    shared = backstepping_params(cfg)
-    tf = cfg.dsc_filter_time_constant_s
-    if not (math.isfinite(tf) and tf > 0.0):
-        raise ValueError(f'time_constant_s must be finite and > 0, got {tf!r}')
-    return Params(shared, tf)
+    """Return the constants of ``cfg``."""
+    return Params(backstepping_params(cfg), cfg.number('dsc_filter_time_constant_s'))
 
 
 def initial_state(n: int) -> State:

@@ -20,9 +20,56 @@ import numpy.typing as npt
 
 from adaptive_ctrl.config import ControllerConfig
 from adaptive_ctrl.laws.common import BAD_STATE, BAD_V, clip, FieldBlock, LEADING_FIELDS, LIMITED
+from adaptive_ctrl.methods import Method
 from hyst_node_common.numba_jit import inline_kernel
+from hyst_node_common.paramspec import param_spec
 
 Vector = npt.NDArray[np.float64]
+
+# The record (adaptive_ctrl.methods: literal values, read without running this module). The
+# gains are live; 0 switches a term off.
+METHOD = Method(
+    name='pid',
+    law=__name__,
+    aliases=(),
+    summary='baseline: PID on e_1 with conditional-integration anti-windup',
+    label='PID baseline',
+    short_label='PID',
+    plain_label='PID baseline',
+    proposed=False,
+    in_paper=False,
+    # Its three gains, from 0 (term off) to 25-125 times the hand-chosen ones.
+    tune_bounds='pid_kp=0:500,pid_ki=0:5000,pid_kd=0:100',
+    color='tab:green',
+    line_style=None,
+    params=(
+        param_spec(
+            'pid_kp',
+            'double',
+            'PID proportional gain K_p on e_1 = zeta_1 - zeta_d (method pid) [1/rad]: '
+            'v = -(K_p e_1 + K_i int e_1 dt + K_d de_1/dt)',
+            '[0, 1e4]',
+            live=True,
+        ),
+        param_spec(
+            'pid_ki',
+            'double',
+            'PID integral gain K_i (method pid) [1/(rad s)]; the integral is held while the '
+            'command is clipped (by output_limit, else command_limit) and integrating would '
+            'push it further into the limit (conditional-integration anti-windup)',
+            '[0, 1e4]',
+            live=True,
+        ),
+        param_spec(
+            'pid_kd',
+            'double',
+            'PID derivative gain K_d (method pid) [s/rad], on de_1/dt = g_1 zeta_2 - dzeta_d: '
+            'the measured velocity and the reference rate, no differentiation of data',
+            '[0, 1e4]',
+            live=True,
+        ),
+    ),
+)
 
 # e_1, its rate de_1, the integral of e_1 used in this step [rad s], the three terms and v.
 FIELDS = LEADING_FIELDS + tuple(
@@ -70,7 +117,8 @@ def limit(cfg: ControllerConfig) -> float:
 
 def make_params(cfg: ControllerConfig) -> Params:
     """Return the constants of ``cfg``."""
-    return Params(cfg.pid_kp, cfg.pid_ki, cfg.pid_kd, cfg.control_gains_g[0], limit(cfg))
+    kp, ki, kd = (cfg.number(name) for name in ('pid_kp', 'pid_ki', 'pid_kd'))
+    return Params(kp, ki, kd, cfg.control_gains_g[0], limit(cfg))
 
 
 def initial_state(n: int) -> State:

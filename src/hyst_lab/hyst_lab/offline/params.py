@@ -130,8 +130,13 @@ def run_config_from_sections(sections: Mapping[str, Mapping[str, Any]], source: 
 
 
 def default_sections() -> dict[str, dict[str, Any]]:
-    """Return the sections of the packaged defaults, its ``/**`` section given to the nodes."""
-    sections: dict[str, dict[str, Any]] = {}
+    """
+    Return the sections of the packaged defaults, its ``/**`` section given to the nodes.
+
+    Over the defaults of the parameters the file does not list (a method's from another
+    package, :attr:`~hyst_node_common.paramspec.NodeConfig.DEFAULTS`).
+    """
+    sections: dict[str, dict[str, Any]] = {'/controller': dict(ControllerConfig.DEFAULTS)}
     path = default_param_file()
     _merge_file(sections, load_param_file(path), str(path))
     return sections

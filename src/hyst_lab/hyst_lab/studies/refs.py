@@ -167,7 +167,7 @@ def param_at(text: str, where: str) -> ParamRef:
 def base_value(base: RunConfig, param: ParamRef) -> ParamValue:
     """Return the value of ``param`` in the base configuration."""
     section = base.plant if param.section == '/plant' else base.controller
-    value: ParamValue = getattr(section, param.name)
+    value = section.value(param.name)
     if param.element is None:
         return value
     assert isinstance(value, tuple)
