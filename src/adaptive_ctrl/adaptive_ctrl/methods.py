@@ -245,10 +245,8 @@ def _literal(ep: EntryPoint, field: str, node: ast.expr, module: str) -> object:
 def _param_spec(ep: EntryPoint, node: ast.expr, module: str) -> ParamSpec:
     """Return the spec of the ``param_spec(...)`` call ``node`` of literal arguments."""
     func = node.func if isinstance(node, ast.Call) else None
-    if not (isinstance(node, ast.Call) and (
-        (isinstance(func, ast.Name) and func.id == 'param_spec')
-        or (isinstance(func, ast.Attribute) and func.attr == 'param_spec')
-    )):  # fmt: skip
+    called = func.id if isinstance(func, ast.Name) else getattr(func, 'attr', None)
+    if not isinstance(node, ast.Call) or called != 'param_spec':
         raise _problem(ep, f'params entry {ast.unparse(node)[:60]} is not a param_spec(...) call')
     args = [_literal(ep, 'param_spec', a, module) for a in node.args]
     kwargs = {kw.arg or '**': _literal(ep, 'param_spec', kw.value, module) for kw in node.keywords}

@@ -28,17 +28,7 @@ import numpy as np
 import numpy.typing as npt
 
 from adaptive_ctrl.config import ControllerConfig
-from adaptive_ctrl.laws.common import (
-    backstep,
-    Backstepping,
-    backstepping_fields,
-    backstepping_params,
-    BacksteppingDiagnostics,
-    BAD_STATE,
-    BAD_V,
-    clip,
-    rbf_squared_norm,
-)
+from adaptive_ctrl.laws import common
 from adaptive_ctrl.methods import Method
 from hyst_node_common.numba_jit import c_pow, inline_kernel
 from hyst_node_common.paramspec import param_spec
@@ -73,13 +63,13 @@ METHOD = Method(
     stiff_rates=('filter_omega_n_rad_s',),
 )
 
-FIELDS = backstepping_fields(compensated=True, theta_per_step=False)
+FIELDS = common.backstepping_fields(compensated=True, theta_per_step=False)
 
 
 class Params(NamedTuple):
     """The law's constants: the shared ones (``bs.cross_sign`` is s), omega_n and tau."""
 
-    bs: Backstepping
+    bs: common.Backstepping
     omega_n_rad_s: float
     tau: float
 
@@ -94,13 +84,13 @@ class State(NamedTuple):
     started: Vector
 
 
-Diagnostics = BacksteppingDiagnostics
+Diagnostics = common.BacksteppingDiagnostics
 
 
 def make_params(cfg: ControllerConfig) -> Params:
     """Return the constants of ``cfg``."""
     omega_n, tau = cfg.number('filter_omega_n_rad_s'), cfg.number('filter_tau')
-    return Params(backstepping_params(cfg), omega_n, tau)
+    return Params(common.backstepping_params(cfg), omega_n, tau)
 
 
 def initial_state(n: int) -> State:
@@ -121,7 +111,7 @@ def step(
     n = x.shape[0]
     started = s.started[0] != 0.0
     theta = s.theta[0]
-    ptp = rbf_squared_norm(p.bs.net, x)
+    ptp = common.rbf_squared_norm(p.bs.net, x)
     zc, dzc = zd, dzd
     e_prev = 0.0
     alpha = 0.0
@@ -140,14 +130,14 @@ def step(
         d.e[i] = e
         d.xi[i] = s.xi[i]
         d.z[i] = z
-        alpha = backstep(p.bs, i, n, e, z, e_prev, dzc, theta, ptp)
+        alpha = common.backstep(p.bs, i, n, e, z, e_prev, dzc, theta, ptp)
         if i < n - 1:
             d.alpha[i] = alpha
         e_prev = e
     v = alpha  # i = n: the command
     if not math.isfinite(v):
-        return BAD_V, v
-    status, v_out = clip(v, p.bs.output_limit)
+        return common.BAD_V, v
+    status, v_out = common.clip(v, p.bs.output_limit)
     finite = True
     for i in range(n):  # compensation (3.3)-(3.5)
         dxi = -p.bs.k[i] * s.xi[i]
@@ -165,7 +155,7 @@ def step(
     for i in range(n - 1):
         finite = finite and math.isfinite(nxt.chi_1[i]) and math.isfinite(nxt.chi_2[i])
     if not finite:
-        return BAD_STATE, v
+        return common.BAD_STATE, v
     nxt.started[0] = 1.0
     d.theta_hat[0] = theta
     d.v[0] = v_out

@@ -22,17 +22,7 @@ import numpy as np
 import numpy.typing as npt
 
 from adaptive_ctrl.config import ControllerConfig
-from adaptive_ctrl.laws.common import (
-    backstep,
-    Backstepping,
-    backstepping_fields,
-    backstepping_params,
-    BacksteppingDiagnostics,
-    BAD_STATE,
-    BAD_V,
-    clip,
-    rbf_squared_norm,
-)
+from adaptive_ctrl.laws import common
 from adaptive_ctrl.methods import Method
 from hyst_node_common.numba_jit import c_pow, inline_kernel
 from hyst_node_common.paramspec import param_spec
@@ -65,13 +55,13 @@ METHOD = Method(
     stiff_time_constants=('dsc_filter_time_constant_s',),
 )
 
-FIELDS = backstepping_fields(compensated=False, theta_per_step=True)
+FIELDS = common.backstepping_fields(compensated=False, theta_per_step=True)
 
 
 class Params(NamedTuple):
     """The law's constants: the shared ones and the filter time constant T_f."""
 
-    bs: Backstepping
+    bs: common.Backstepping
     filter_time_constant_s: float
 
 
@@ -83,12 +73,12 @@ class State(NamedTuple):
     started: Vector
 
 
-Diagnostics = BacksteppingDiagnostics
+Diagnostics = common.BacksteppingDiagnostics
 
 
 def make_params(cfg: ControllerConfig) -> Params:
     """Return the constants of ``cfg``."""
-    return Params(backstepping_params(cfg), cfg.number('dsc_filter_time_constant_s'))
+    return Params(common.backstepping_params(cfg), cfg.number('dsc_filter_time_constant_s'))
 
 
 def initial_state(n: int) -> State:
@@ -108,7 +98,7 @@ def step(
     """One period of the DSC recursion (the contract: :mod:`adaptive_ctrl.laws`)."""
     n = x.shape[0]
     started = s.started[0] != 0.0
-    ptp = rbf_squared_norm(p.bs.net, x)
+    ptp = common.rbf_squared_norm(p.bs.net, x)
     zc, dzc = zd, dzd
     e_prev = 0.0
     alpha = 0.0
@@ -122,14 +112,14 @@ def step(
             d.dzeta_c[i - 1] = dzc
         e = x[i] - zc
         d.e[i] = e
-        alpha = backstep(p.bs, i, n, e, e, e_prev, dzc, s.theta[i], ptp)
+        alpha = common.backstep(p.bs, i, n, e, e, e_prev, dzc, s.theta[i], ptp)
         if i < n - 1:
             d.alpha[i] = alpha
         e_prev = e
     v = alpha  # i = n: the command
     if not math.isfinite(v):
-        return BAD_V, v
-    status, v_out = clip(v, p.bs.output_limit)
+        return common.BAD_V, v
+    status, v_out = common.clip(v, p.bs.output_limit)
     finite = True
     for i in range(n):
         theta = s.theta[i]
@@ -140,7 +130,7 @@ def step(
     for i in range(n - 1):
         finite = finite and math.isfinite(nxt.chi[i])
     if not finite:
-        return BAD_STATE, v
+        return common.BAD_STATE, v
     nxt.started[0] = 1.0
     d.v[0] = v_out
     return status, v_out
