@@ -49,11 +49,8 @@ METHOD = Method(
     label='PD + gravity feed-forward (example)',
     short_label='PD+g',
     plain_label='PD + gravity feed-forward',
-    proposed=False,
-    in_paper=False,
     tune_bounds='pdg_kp=0:500,pdg_kd=0:100',
     color='tab:purple',
-    line_style=None,
     # Named after the method (pdg_...); a method from outside gives their defaults.
     params=(
         param_spec('pdg_kp', 'double', 'PD gain K_p on e_1 [1/rad]', '[0, 1e4]', live=True),

@@ -46,15 +46,15 @@ class Method:
 
     :param name: the value of the controller parameter ``method``, the key of its runs.
     :param law: the module of its law (:mod:`adaptive_ctrl.laws`).
-    :param aliases: the other names the CLI, the launch files and grid axes accept.
     :param summary: its words in the description of the parameter ``method``.
     :param label: its name in tables, legends and reports.
     :param short_label: its name where space is short (figure statistics, comparisons).
     :param plain_label: its label without reference or caveat (a figure's missing-run notice).
-    :param proposed: the paper's proposed method (else a baseline).
-    :param in_paper: compared in the paper's figures and claim (else: a run overview only).
     :param tune_bounds: the default search space of ``hyst tune`` (a ``--bounds`` spec).
     :param color: its matplotlib colour in the figures.
+    :param aliases: the other names the CLI, the launch files and grid axes accept.
+    :param proposed: the paper's proposed method (else a baseline).
+    :param in_paper: compared in the paper's figures and claim (else: a run overview only).
     :param line_style: its line style in the paper's figures (None: not drawn there).
     :param params: the parameters of its law, declared here once: each a parameter of the
         controller node (``/controller``), for every method (a parameter file sets them all).
@@ -67,16 +67,16 @@ class Method:
 
     name: str
     law: str
-    aliases: tuple[str, ...]
     summary: str
     label: str
     short_label: str
     plain_label: str
-    proposed: bool
-    in_paper: bool
     tune_bounds: str
     color: str
-    line_style: str | None
+    aliases: tuple[str, ...] = ()
+    proposed: bool = False
+    in_paper: bool = False
+    line_style: str | None = None
     params: tuple[ParamSpec, ...] = ()
     defaults: Mapping[str, ParamValue] = field(default_factory=dict, hash=False)
     stiff_rates: tuple[str, ...] = ()
@@ -269,8 +269,8 @@ def _check_values(ep: EntryPoint, values: dict[str, object], builtin: bool) -> M
         value = values.get(name, ())
         if not (isinstance(value, tuple) and all(isinstance(a, str) for a in value)):
             wrong.append(f'{name} (a tuple of strings)')
-    wrong += [f for f in ('proposed', 'in_paper') if not isinstance(values[f], bool)]
-    if not (values['line_style'] is None or isinstance(values['line_style'], str)):
+    wrong += [f for f in ('proposed', 'in_paper') if not isinstance(values.get(f, False), bool)]
+    if not (values.get('line_style') is None or isinstance(values['line_style'], str)):
         wrong.append('line_style (a string or None)')
     if not isinstance(values.get('defaults', {}), dict):
         wrong.append('defaults (a dict)')

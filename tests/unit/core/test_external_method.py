@@ -176,8 +176,17 @@ def test_a_record_that_is_not_a_literal_method_is_refused(mods: Path) -> None:
     refused([EntryPoint('ext_v', 'ext_v:METHOD', ENTRY_POINT_GROUP)], 'summary = SUMMARY')
     (mods / 'ext_w.py').write_text(text.replace("'a test method'", '3'))
     refused([EntryPoint('ext_w', 'ext_w:METHOD', ENTRY_POINT_GROUP)], 'wrong type: summary')
-    (mods / 'ext_x.py').write_text(text.replace('    line_style=None,\n', ''))
-    refused([EntryPoint('ext_x', 'ext_x:METHOD', ENTRY_POINT_GROUP)], 'lacks line_style')
+    (mods / 'ext_x.py').write_text(text.replace("    color='tab:gray',\n", ''))
+    refused([EntryPoint('ext_x', 'ext_x:METHOD', ENTRY_POINT_GROUP)], 'lacks color')
+    # The fields with defaults may be left out.
+    optional = ('    in_paper=False,\n', '    line_style=None,\n', '    aliases=(),\n')
+    minimal = text
+    for line in optional:
+        assert line in minimal
+        minimal = minimal.replace(line, '')
+    (mods / 'ext_min.py').write_text(minimal.replace("'ext_v'", "'ext_min'") + LAW_NAMES)
+    (m,) = external_methods([EntryPoint('ext_min', 'ext_min:METHOD', ENTRY_POINT_GROUP)], ())
+    assert (m.aliases, m.in_paper, m.line_style, m.params) == ((), False, None, ())
     refused([EntryPoint('ext_y', 'ext_y', ENTRY_POINT_GROUP)], 'expected MODULE:ATTR')
     refused([EntryPoint('ext_z', 'no_such_module:METHOD', ENTRY_POINT_GROUP)], 'no module')
 

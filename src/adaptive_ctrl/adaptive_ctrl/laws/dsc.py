@@ -33,12 +33,10 @@ Vector = npt.NDArray[np.float64]
 METHOD = Method(
     name='dsc',
     law=__name__,
-    aliases=(),
     summary='baseline [20], a reconstruction',
     label='DSC baseline [20] (reconstruction)',
     short_label='DSC [20]',
     plain_label='DSC baseline',
-    proposed=False,
     in_paper=True,
     # The design constants of the proposed method's search space.
     tune_bounds='gains_k=2:40,gains_a=0.1:10,adaptation_rho=0.05:5,adaptation_beta=0.1:20',

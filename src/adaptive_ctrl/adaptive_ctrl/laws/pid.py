@@ -31,17 +31,13 @@ Vector = npt.NDArray[np.float64]
 METHOD = Method(
     name='pid',
     law=__name__,
-    aliases=(),
     summary='baseline: PID on e_1 with conditional-integration anti-windup',
     label='PID baseline',
     short_label='PID',
     plain_label='PID baseline',
-    proposed=False,
-    in_paper=False,
     # Its three gains, from 0 (term off) to 25-125 times the hand-chosen ones.
     tune_bounds='pid_kp=0:500,pid_ki=0:5000,pid_kd=0:100',
     color='tab:green',
-    line_style=None,
     params=(
         param_spec(
             'pid_kp',
