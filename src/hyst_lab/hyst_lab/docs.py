@@ -12,7 +12,7 @@ from __future__ import annotations
 from typing import Any
 
 from adaptive_ctrl.config import ControllerConfig
-from hyst_node_common.param_file import default_param_file, load_param_file, node_section
+from hyst_node_common.param_file import config_defaults
 from hyst_node_common.paramspec import NodeConfig
 from hyst_node_common.recorder_config import RecorderConfig
 from hyst_sim.config import PlantConfig
@@ -28,8 +28,7 @@ def _fmt(value: Any) -> str:
 
 def params_table(config: type[NodeConfig]) -> str:
     """Return a markdown table of a node's parameters: name, default, allowed, live, meaning."""
-    section = config.SECTION
-    defaults = {**config.DEFAULTS, **node_section(load_param_file(default_param_file()), section)}
+    defaults = config_defaults(config)
     lines = [
         '| parameter | default | allowed | live | description |',
         '| --- | --- | --- | --- | --- |',

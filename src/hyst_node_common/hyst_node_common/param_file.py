@@ -20,7 +20,7 @@ from typing import Any
 
 import yaml
 
-from hyst_node_common.paramspec import ConfigError
+from hyst_node_common.paramspec import ConfigError, NodeConfig
 from hyst_node_common.topics import CONTROLLER_NODE_NAME, PLANT_NODE_NAME, RECORDER_NODE_NAME
 
 DEFAULT_FILE_NAME = 'paper.yaml'
@@ -121,3 +121,16 @@ def default_param_file() -> Path:
         f'default parameter file {DEFAULT_FILE_NAME} not found in: '
         + ', '.join(str(c) for c in candidates)
     )
+
+
+def config_defaults(config: type[NodeConfig]) -> dict[str, Any]:
+    """
+    Return the default values of a node's parameters.
+
+    Its section of the packaged ``paper.yaml`` (with its ``/**`` values) over the config's
+    ``DEFAULTS``, those of parameters the file does not list.
+    """
+    return {
+        **config.DEFAULTS,
+        **node_section(load_param_file(default_param_file()), config.SECTION),
+    }

@@ -20,7 +20,6 @@ import re
 from types import MappingProxyType
 from typing import (
     Any,
-    cast,
     ClassVar,
     dataclass_transform,
     Final,
@@ -180,13 +179,15 @@ class NodeConfig:
     A subclass (a frozen dataclass with one field per parameter, made by :func:`node_config`
     or one that sets ``PARAMS``, its schema, itself) sets ``SECTION``, its parameter-file
     section, and overrides :meth:`check_consistency` for the relations between parameters.
-    ``GROUP_PARAMS`` are the parameters its :func:`param_group` field holds, ``DEFAULTS``
-    the default values of parameters the packaged parameter file does not list.
+    ``GROUP_PARAMS`` are the parameters its :func:`param_group` field (``GROUP_FIELD``, set by
+    :func:`node_config`) holds, ``DEFAULTS`` the default values of parameters the packaged
+    parameter file does not list.
     """
 
     PARAMS: ClassVar[tuple[ParamSpec, ...]]
     SECTION: ClassVar[str]
     GROUP_PARAMS: ClassVar[tuple[ParamSpec, ...]] = ()
+    GROUP_FIELD: ClassVar[str] = ''
     DEFAULTS: ClassVar[Mapping[str, ParamValue]] = {}
     __dataclass_fields__: ClassVar[dict[str, Field[Any]]]  # set by the dataclass decorator
 
@@ -197,9 +198,8 @@ class NodeConfig:
         checked = validate_params(cls.PARAMS, values, where)
         group = {s.name for s in cls.GROUP_PARAMS}
         fields_: dict[str, object] = {k: v for k, v in checked.items() if k not in group}
-        for f in cls.__dataclass_fields__.values():
-            if f.metadata.get(_GROUP_KEY):
-                fields_[f.name] = MappingProxyType({k: checked[k] for k in checked if k in group})
+        if cls.GROUP_FIELD:
+            fields_[cls.GROUP_FIELD] = MappingProxyType({k: checked[k] for k in group})
         cfg = cls(**fields_)
         cfg.check_consistency(where)
         return cfg
@@ -209,10 +209,11 @@ class NodeConfig:
         if name in self.__dataclass_fields__:
             value: ParamValue = getattr(self, name)
             return value
-        for f in self.__dataclass_fields__.values():
-            group = getattr(self, f.name) if f.metadata.get(_GROUP_KEY) else {}
-            if name in group:
-                return cast(ParamValue, group[name])
+        group: Mapping[str, ParamValue] = (
+            getattr(self, self.GROUP_FIELD) if self.GROUP_FIELD else {}
+        )
+        if name in group:
+            return group[name]
         raise KeyError(f'{type(self).__name__} has no parameter {name!r}')
 
     def number(self, name: str) -> float:
@@ -439,4 +440,5 @@ def node_config(cls: type[ConfigT]) -> type[ConfigT]:
     if twice:
         raise TypeError(f'{cls.__name__}: parameter {twice[0]} is declared twice')
     config.PARAMS = tuple(specs)
+    config.GROUP_FIELD = groups[0].name if groups else ''
     return config

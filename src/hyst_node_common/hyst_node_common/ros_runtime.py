@@ -33,10 +33,10 @@ from rclpy.utilities import ok, try_shutdown
 
 from hyst_node_common.lean_executor import LeanExecutor
 from hyst_node_common.loop_monitor import LoopMonitor
-from hyst_node_common.param_file import load_param_file
+from hyst_node_common.param_file import config_defaults, load_param_file
 from hyst_node_common.paramspec import ConfigError, NodeConfig
 from hyst_node_common.realtime import RealtimeLoop, stop_and_report
-from hyst_node_common.ros_params import declare_and_read, packaged_defaults
+from hyst_node_common.ros_params import declare_and_read
 from hyst_node_common.throttle import Throttle
 from hyst_node_common.topics import CLOCK_TOPIC
 
@@ -84,8 +84,7 @@ class ConfiguredNode(StoppableNode, Generic[ConfigT]):
         super().__init__(name, **kwargs)  # type: ignore[arg-type]
         self._throttle = Throttle(WARN_THROTTLE_S)  # hot-path log lines, cheaply throttled
         section = config_type.SECTION
-        defaults = {**config_type.DEFAULTS, **packaged_defaults(section)}
-        values = declare_and_read(self, config_type.PARAMS, section, defaults)
+        values = declare_and_read(self, config_type.PARAMS, section, config_defaults(config_type))
         self.config: ConfigT = config_type.from_params(values, config_type.SECTION)
         self.rt_loop: RealtimeLoop | None = None
         self._stopped_monitor: LoopMonitor | None = None
