@@ -232,12 +232,14 @@ class ControllerConfig(NodeConfig):
         for m in methods.METHODS:
             rates |= {name: self.number(name) for name in m.stiff_rates}
             rates |= {name: 1.0 / self.number(name) for name in m.stiff_time_constants}
-        stiff = max(rates.values())
+        worst = max(rates, key=rates.__getitem__)
+        stiff = rates[worst]
         if stiff * self.control_period_s > 0.5:
+            value = self.value(worst) if worst != 'gains_k' else max(self.gains_k)
             raise ConfigError(
                 f'controller states are integrated once per period (forward Euler): '
                 f'{section}.control_period_s = {self.control_period_s!r} is too long for '
-                f'{" / ".join(rates)} (need period <= {0.5 / stiff:.6g} s)'
+                f'{section}.{worst} = {value!r} (need period <= {0.5 / stiff:.6g} s)'
             )
         if abs(self.safe_command) > self.command_limit:
             need = '|safe_command| <= command_limit'

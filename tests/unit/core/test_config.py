@@ -153,6 +153,19 @@ def error_of(tmp_path: Path, sections: dict) -> str:
             {'/controller': {'control_period_s': 0.02}, '/plant': {'control_period_s': 0.02}},
             ['/controller.control_period_s = 0.02', 'too long', '0.01 s'],
         ),
+        # the parameter that binds the forward-Euler step is named, a method's own ones too
+        (
+            {'/controller': {'filter_omega_n_rad_s': 2000.0}},
+            ['too long for /controller.filter_omega_n_rad_s = 2000.0', '0.00025 s'],
+        ),
+        (
+            {'/controller': {'dsc_filter_time_constant_s': 0.0005}},
+            ['too long for /controller.dsc_filter_time_constant_s = 0.0005', '0.00025 s'],
+        ),
+        (
+            {'/controller': {'gains_k': [1200.0, 10.0]}},
+            ['too long for /controller.gains_k = 1200.0', '0.00041632 s'],
+        ),
     ],
 )
 def test_validation_messages(tmp_path: Path, sections: dict, needles: list[str]) -> None:
