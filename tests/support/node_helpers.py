@@ -8,6 +8,7 @@ Processes started here get the test's ROS domain and the loopback Fast DDS profi
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+import contextlib
 from dataclasses import dataclass, field
 import math
 import os
@@ -43,6 +44,8 @@ PACKAGES = ('hyst_node_common', 'hyst_sim', 'adaptive_ctrl', 'hyst_lab')
 SRC_DIRS = [REPO_ROOT / 'src' / p for p in PACKAGES]
 
 DT_NS = 1_000_000  # config/paper.yaml: 1 kHz
+# How long a process that does not exit gets to print its stacks after SIGABRT [s].
+STACK_DUMP_WAIT_S = 5.0
 
 
 def reliable_qos(depth: int = 1000) -> QoSProfile:
@@ -312,6 +315,7 @@ def node_env(domain_id: int) -> dict[str, str]:
     """Return the environment for a node process: the test's domain, DDS on loopback."""
     env = dds_env(LOOPBACK_PROFILE, domain_id)
     env['PYTHONUNBUFFERED'] = '1'
+    env['PYTHONFAULTHANDLER'] = '1'  # SIGABRT prints every thread's stack (wait_exit)
     env['RCUTILS_LOGGING_BUFFERED_STREAM'] = '0'
     old = env.get('PYTHONPATH', '')
     env['PYTHONPATH'] = os.pathsep.join([str(p) for p in SRC_DIRS] + ([old] if old else []))
@@ -387,7 +391,8 @@ def wait_exit(
     Wait until every process exited (spinning ``executor`` meanwhile, if given).
 
     :returns: tag -> (exit code, monotonic time the exit was noticed).
-    :raises AssertionError: after ``timeout_s``, with the output of those still running.
+    :raises AssertionError: after ``timeout_s``, with the output of those still running and
+        the Python stack of each of their threads where it hangs (SIGABRT to faulthandler).
     """
     deadline = time.monotonic() + timeout_s
     done: dict[str, tuple[int, float]] = {}
@@ -401,6 +406,11 @@ def wait_exit(
             break
         if time.monotonic() > deadline:
             running = [p for p in procs if p.tag not in done]
+            for p in running:
+                p.signal(signal.SIGABRT)
+            for p in running:
+                with contextlib.suppress(subprocess.TimeoutExpired):
+                    p.popen.wait(STACK_DUMP_WAIT_S)
             raise AssertionError(
                 f'processes {[p.tag for p in running]} did not exit within {timeout_s} s\n'
                 + '\n'.join(p.output() for p in running)
